@@ -1,0 +1,113 @@
+"""Every tunable of the flight controller, declared once: name, default, bounds, unit, meaning.
+
+The FC's live registry, the MAVLink parameter protocol, `.parm` gain files and the tuner all
+read these declarations; nothing else may restate a bound or a unit.
+
+Ids are MAVLink parameter ids (at most 16 characters, upper case). Every value travels as
+MAV_PARAM_TYPE_REAL32; integer-valued ones say so with ``integer=True`` and are checked for it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+AXES: tuple[str, ...] = ("ROLL", "PITCH", "YAW", "X", "Y", "Z")
+"""The six controlled outputs, in the paper's order (phi, theta, psi, x, y, z)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """One parameter: its id, default, inclusive bounds, unit and a one-line description."""
+
+    name: str
+    default: float
+    min: float
+    max: float
+    unit: str
+    description: str
+    integer: bool = False
+
+    def __post_init__(self) -> None:
+        if not (1 <= len(self.name) <= 16) or self.name != self.name.upper():
+            raise ValueError(f"parameter id {self.name!r} must be 1..16 upper-case characters")
+        if not (self.min <= self.default <= self.max):
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+    def check(self, value: float) -> str | None:
+        """Return None if ``value`` is acceptable, else a message saying why and what is allowed."""
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return f"{self.name}: {value!r} is not a number"
+        if not math.isfinite(value):
+            return f"{self.name}: {value} is not finite; allowed range [{self.min:g}, {self.max:g}]"
+        if value < self.min or value > self.max:
+            return (f"{self.name}: {value:g} out of range; allowed range "
+                    f"[{self.min:g}, {self.max:g}] {self.unit}".rstrip())
+        if self.integer and value != int(value):
+            return f"{self.name}: {value:g} must be an integer in [{self.min:g}, {self.max:g}]"
+        return None
+
+
+# Table II of the paper, PSO column: the shipped defaults.
+PAPER_PSO_LAMBDA = (67.50988, 42.66285, 42.07678, 2.85765, 2.43910, 3.09832)
+PAPER_PSO_K = (0.54350, 0.00001, 5.33146, 0.00001, 0.00001, 0.33234)
+PAPER_CS_LAMBDA = (218.712, 108.118, 30.254, 13.932, 3.378, 2.867)
+PAPER_CS_K = (5.476, 13.679, 2.708, 0.294, 0.541, 0.078)
+
+GAIN_MAX = 1000.0
+"""Upper bound on every SMC gain; wide enough for any tuner's search space."""
+
+_ANGLE_AXES = {"ROLL", "PITCH", "YAW"}
+
+
+def _gain_specs() -> list[ParamSpec]:
+    specs: list[ParamSpec] = []
+    for axis, lam in zip(AXES, PAPER_PSO_LAMBDA, strict=True):
+        specs.append(ParamSpec(f"SMC_LAM_{axis}", lam, 0.0, GAIN_MAX, "1/s",
+                               f"SMC sliding-surface slope lambda for {axis.lower()} (eq 33)"))
+    for axis, k in zip(AXES, PAPER_PSO_K, strict=True):
+        unit = "rad/s^2" if axis in _ANGLE_AXES else "m/s^2"
+        specs.append(ParamSpec(f"SMC_K_{axis}", k, 0.0, GAIN_MAX, unit,
+                               f"SMC switching gain k for {axis.lower()} (eq 38)"))
+    return specs
+
+
+GAIN_NAMES: tuple[str, ...] = tuple(s.name for s in _gain_specs())
+"""The twelve gain ids in kernel order: lambda_1..6 then k_1..6 (roll, pitch, yaw, x, y, z)."""
+
+PARAMS: tuple[ParamSpec, ...] = (
+    *_gain_specs(),
+    ParamSpec("SMC_SW_MODE", 0, 0, 2, "", "switching function: 0 sign, 1 sat(s/phi), 2 tanh(s/phi)",
+              integer=True),
+    ParamSpec("SMC_BL_PHI", 0.05, 1e-6, 100.0, "", "boundary-layer width phi for sat/tanh switching"),
+    ParamSpec("SMC_ADAPT", 0, 0, 1, "", "adaptive switching gain (paper III.B, safe discrete form)",
+              integer=True),
+    ParamSpec("SMC_AD_GAMMA", 5.0, 0.0, 1000.0, "1/s", "adaptation rate gamma of k"),
+    ParamSpec("SMC_AD_EPS", 0.01, 0.0, 10.0, "", "adaptation dead zone on |s|"),
+    ParamSpec("SMC_AD_SIGMA", 0.1, 0.0, 100.0, "1/s", "adaptation leakage sigma towards the tuned k"),
+    ParamSpec("SMC_AD_KMAX", 20.0, 0.0, GAIN_MAX, "", "upper bound of the adapted k"),
+    ParamSpec("SMC_TILT_MAX", 0.0, 0.0, 1.5, "rad", "tilt limit on desired roll/pitch; 0 = off"),
+    ParamSpec("CTRL_RATE_HZ", 500, 50, 2000, "Hz", "controller update rate", integer=True),
+    ParamSpec("MOT_OMEGA_MAX", 400.0, 50.0, 2000.0, "rad/s",
+              "rotor speed that a normalised command of 1.0 means"),
+    ParamSpec("NAV_TKO_SPD", 2.0 / 3.0, 0.05, 5.0, "m/s", "mean climb speed of a take-off"),
+    ParamSpec("NAV_LND_SPD", 0.5, 0.05, 3.0, "m/s", "mean descent speed of a landing"),
+    ParamSpec("NAV_CRUISE_SPD", 1.0, 0.05, 15.0, "m/s", "mean horizontal speed between items"),
+    ParamSpec("NAV_SETTLE_S", 1.0, 0.0, 30.0, "s", "hold after take-off before the next item"),
+    ParamSpec("NAV_ACC_RAD", 0.3, 0.01, 20.0, "m", "acceptance radius of a waypoint"),
+    ParamSpec("MIS_TAKEOFF_ALT", 2.0, 0.2, 100.0, "m", "take-off altitude when none is given"),
+    ParamSpec("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "landed this long before auto-disarm; 0 = off"),
+    ParamSpec("COM_PLNT_LOSS_T", 0.5, 0.05, 10.0, "s", "no plant state this long: plant link lost"),
+    ParamSpec("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "no GCS heartbeat this long: GCS link lost"),
+    ParamSpec("NAV_DLL_ACT", 0, 0, 4, "",
+              "GCS link loss action: 0 none, 1 hold, 2 land, 3 RTL, 4 disarm", integer=True),
+    ParamSpec("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "no offboard setpoint this long: hold"),
+    ParamSpec("RTL_RETURN_ALT", 2.0, 0.2, 100.0, "m", "altitude of the return leg of RTL"),
+)
+
+SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAMS}
+
+
+def defaults() -> dict[str, float]:
+    """A fresh mapping of every parameter id to its default value."""
+    return {s.name: float(s.default) for s in PARAMS}

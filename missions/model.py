@@ -1,0 +1,69 @@
+"""The mission model every part shares: a mission is an ordered tuple of items, as MAVLink has them.
+
+Positions are WGS84 latitude/longitude in degrees and altitude in metres relative to home
+(MAV_FRAME_GLOBAL_RELATIVE_ALT), or none at all for items in MAV_FRAME_MISSION (DO_* and
+CONDITION_* commands). The sequence number of an item is its index.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# MAV_CMD ids of the items the FC flies (MAVLink common.xml).
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_TURNS = 18
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_CONDITION_YAW = 115
+MAV_CMD_DO_CHANGE_SPEED = 178
+
+SUPPORTED_COMMANDS: dict[int, str] = {
+    MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
+    MAV_CMD_NAV_LOITER_TURNS: "NAV_LOITER_TURNS",
+    MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
+    MAV_CMD_NAV_LAND: "NAV_LAND",
+    MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
+    MAV_CMD_CONDITION_YAW: "CONDITION_YAW",
+    MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+}
+NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TURNS,
+                          MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF})
+
+# MAV_FRAME ids used by missions.
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+
+
+class MissionError(ValueError):
+    """A mission (or mission file) that cannot be flown; the message names the item or place."""
+
+
+@dataclass(frozen=True, slots=True)
+class MissionItem:
+    """One mission item, MAVLink-shaped (MISSION_ITEM_INT with lat/lon in degrees).
+
+    param1..param4 keep the meaning MAV_CMD gives them (e.g. NAV_LOITER_TURNS: param1 turns,
+    param3 radius in m, negative for counter-clockwise; param4 of NAV_* is yaw in degrees,
+    NaN for "keep"). lat_deg/lon_deg/alt_m are NaN where the command has no position.
+    """
+
+    command: int
+    frame: int = MAV_FRAME_GLOBAL_RELATIVE_ALT
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = math.nan
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_m: float = math.nan
+    autocontinue: bool = True
+
+    @property
+    def name(self) -> str:
+        return SUPPORTED_COMMANDS.get(self.command, f"MAV_CMD({self.command})")
+
+
+Mission = tuple[MissionItem, ...]
