@@ -1,0 +1,109 @@
+"""Fixed-rate loops on absolute monotonic deadlines, and a deadline helper for waits.
+
+A loop that sleeps one period per iteration drifts by its own run time; this one advances
+an absolute deadline by exactly one period per tick, so the mean rate is exact, and counts
+the ticks it could not keep (overruns). Nothing here reads the wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(slots=True)
+class JitterStats:
+    """Lateness of the wake-ups of a FixedRateClock, in seconds (Welford running moments)."""
+
+    count: int = 0
+    mean_s: float = 0.0
+    max_s: float = 0.0
+    _m2: float = 0.0
+
+    def add(self, late_s: float) -> None:
+        self.count += 1
+        delta = late_s - self.mean_s
+        self.mean_s += delta / self.count
+        self._m2 += delta * (late_s - self.mean_s)
+        self.max_s = max(self.max_s, late_s)
+
+    @property
+    def std_s(self) -> float:
+        """Standard deviation of the lateness, s (0 with fewer than two samples)."""
+        return math.sqrt(self._m2 / (self.count - 1)) if self.count > 1 else 0.0
+
+
+class FixedRateClock:
+    """Tick at ``period_s`` on absolute deadlines of ``time.monotonic()``.
+
+    ``wait()`` sleeps until the next deadline and returns the monotonic time of the tick.
+    When a tick is more than one period late it counts an overrun and re-anchors the
+    deadline to now instead of bursting to catch up (a controller wants fresh ticks, not
+    a backlog). ``now_fn``/``sleep_fn`` are injectable for tests.
+    """
+
+    def __init__(self, period_s: float, now_fn: Callable[[], float] = time.monotonic,
+                 sleep_fn: Callable[[float], None] = time.sleep) -> None:
+        if not (period_s > 0 and math.isfinite(period_s)):
+            raise ValueError(f"period_s must be a positive finite number, got {period_s!r}")
+        self.period_s = float(period_s)
+        self._now = now_fn
+        self._sleep = sleep_fn
+        self._next_s: float | None = None
+        self.ticks = 0
+        self.overruns = 0
+        self.jitter = JitterStats()
+
+    def start(self, now_s: float | None = None) -> None:
+        """Anchor the first deadline one period after ``now_s`` (default: now)."""
+        self._next_s = (self._now() if now_s is None else now_s) + self.period_s
+
+    @property
+    def next_deadline_s(self) -> float:
+        """Monotonic time of the next tick, s."""
+        if self._next_s is None:
+            self.start()
+        assert self._next_s is not None
+        return self._next_s
+
+    def wait(self) -> float:
+        """Sleep until the next deadline; return the monotonic time of this tick, s."""
+        deadline = self.next_deadline_s
+        now = self._now()
+        if now < deadline:
+            self._sleep(deadline - now)
+            now = self._now()
+        late = max(0.0, now - deadline)
+        self.jitter.add(late)
+        self.ticks += 1
+        if late > self.period_s:
+            self.overruns += 1
+            self._next_s = now + self.period_s
+        else:
+            self._next_s = deadline + self.period_s
+        return now
+
+    def stats(self) -> dict[str, float]:
+        """Counters and lateness statistics (s) for reports."""
+        return {"ticks": self.ticks, "overruns": self.overruns, "late_mean_s": self.jitter.mean_s,
+                "late_std_s": self.jitter.std_s, "late_max_s": self.jitter.max_s}
+
+
+class Deadline:
+    """A point ``timeout_s`` seconds ahead on ``time.monotonic()``; every wait takes one."""
+
+    def __init__(self, timeout_s: float, now_fn: Callable[[], float] = time.monotonic) -> None:
+        if not (timeout_s >= 0 and math.isfinite(timeout_s)):
+            raise ValueError(f"timeout_s must be a finite number >= 0, got {timeout_s!r}")
+        self._now = now_fn
+        self.timeout_s = float(timeout_s)
+        self.at_s = now_fn() + self.timeout_s
+
+    def remaining(self) -> float:
+        """Seconds left, never negative."""
+        return max(0.0, self.at_s - self._now())
+
+    def expired(self) -> bool:
+        return self._now() >= self.at_s
