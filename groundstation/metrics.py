@@ -1,0 +1,146 @@
+"""Flight metrics (DESIGN section 6) as streaming accumulators, written once.
+
+The batched rollout feeds :func:`metrics_update` one control tick at a time (no trace kept),
+and :func:`metrics_from_trace` replays a recorded flight (an FC log) through the very same
+function, so offline and SITL numbers are computed identically.
+
+Per axis (roll, pitch, yaw, x, y, z): ISE = sum e^2 dt (rad^2 s or m^2 s), RMS =
+sqrt(ISE / duration), 2 % settling time and overshoot Mp (%) for axes given a step, and the
+residual error (peak |e| over the second half of the run). Whole run: control total variation
+(sum of |change| of the four rotor commands, rad/s: chattering), rotor energy (integral of
+d omega^3 over the four rotors, J), time with a rotor command clipped (s). Fitness F = sum of
+the six ISEs (eq 53), plus the graded divergence penalty of DESIGN section 7.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from common.jit import kernel
+
+FloatArray = npt.NDArray[np.float64]
+
+AXIS_NAMES = ("roll", "pitch", "yaw", "x", "y", "z")
+SETTLING_BAND = 0.02
+DIVERGENCE_PENALTY = 1000.0
+"""F of a run that diverges at once is 2x this, one that diverges at the very end ~1x: a graded
+penalty, so a swarm in an almost everywhere unstable space still has a slope to follow."""
+
+# Metric configuration: step size per axis (0 = no step), run duration, control period.
+MC_STEP, MC_DURATION, MC_DT = 0, 6, 7
+N_MC = 8
+
+# Accumulator layout.
+A_ISE, A_TS, A_MP, A_RES = 0, 6, 12, 18
+A_TV, A_ENERGY, A_SAT, A_N, A_PREV = 24, 25, 26, 27, 28
+N_ACC = 32
+
+# Result layout (one row per run).
+M_ISE, M_RMS, M_TS, M_MP, M_RES = 0, 6, 12, 18, 24
+M_TV, M_ENERGY, M_SAT, M_DIVERGED, M_T_DIV, M_F, M_DURATION = 30, 31, 32, 33, 34, 35, 36
+N_METRICS = 37
+
+
+def metric_config(step: npt.ArrayLike, duration_s: float, dt_s: float) -> FloatArray:
+    mc = np.zeros(N_MC, dtype=np.float64)
+    mc[MC_STEP:MC_STEP + 6] = step
+    mc[MC_DURATION] = duration_s
+    mc[MC_DT] = dt_s
+    return mc
+
+
+@kernel
+def metrics_update(acc, mc, t_s, err, omega, saturated, drag_coeff):  # type: ignore[no-untyped-def]
+    """Add one control tick at time ``t_s``: errors ``err`` (6), rotor commands ``omega`` (4,
+    rad/s), ``saturated`` (1 if a rotor was clipped), rotor drag coefficient d (N m s^2)."""
+    dt = mc[MC_DT]
+    late = t_s >= 0.5 * mc[MC_DURATION]
+    for i in range(6):
+        e = err[i]
+        acc[A_ISE + i] += e * e * dt
+        step = mc[MC_STEP + i]
+        if step != 0.0:
+            if abs(e) > SETTLING_BAND * abs(step):
+                acc[A_TS + i] = t_s + dt
+            v = e if step > 0.0 else -e
+            if v > acc[A_MP + i]:
+                acc[A_MP + i] = v
+        if late and abs(e) > acc[A_RES + i]:
+            acc[A_RES + i] = abs(e)
+    power = 0.0
+    for j in range(4):
+        w = omega[j]
+        if acc[A_N] > 0.0:
+            acc[A_TV] += abs(w - acc[A_PREV + j])
+        acc[A_PREV + j] = w
+        power += drag_coeff * w * w * w
+    acc[A_ENERGY] += power * dt
+    acc[A_SAT] += saturated * dt
+    acc[A_N] += 1.0
+
+
+@kernel
+def metrics_finish(acc, mc, diverged, t_div_s, out):  # type: ignore[no-untyped-def]
+    """Fill a result row ``out`` (N_METRICS) from the accumulators."""
+    dt = mc[MC_DT]
+    duration = acc[A_N] * dt
+    t_end = duration
+    f = 0.0
+    for i in range(6):
+        ise = acc[A_ISE + i]
+        out[M_ISE + i] = ise
+        out[M_RMS + i] = math.sqrt(ise / duration) if duration > 0.0 else math.nan
+        step = mc[MC_STEP + i]
+        if step != 0.0:
+            ts = acc[A_TS + i]
+            # Still outside the band at the last sample: it never settled.
+            out[M_TS + i] = math.inf if (ts >= t_end - 0.5 * dt or diverged) else ts
+            out[M_MP + i] = 100.0 * acc[A_MP + i] / abs(step)
+        else:
+            out[M_TS + i] = math.nan
+            out[M_MP + i] = math.nan
+        out[M_RES + i] = acc[A_RES + i]
+        f += ise
+    out[M_TV] = acc[A_TV]
+    out[M_ENERGY] = acc[A_ENERGY]
+    out[M_SAT] = acc[A_SAT]
+    out[M_DIVERGED] = 1.0 if diverged else 0.0
+    out[M_T_DIV] = t_div_s if diverged else math.nan
+    total = mc[MC_DURATION]
+    if diverged:
+        f += DIVERGENCE_PENALTY * (1.0 + max(total - t_div_s, 0.0) / total)
+    out[M_F] = f
+    out[M_DURATION] = duration
+
+
+@kernel
+def metrics_from_trace(t_s, err, omega, saturated, mc, drag_coeff, out):  # type: ignore[no-untyped-def]
+    """Metrics of a recorded run: t_s (n), err (n, 6), omega (n, 4), saturated (n)."""
+    acc = np.zeros(N_ACC)
+    for k in range(t_s.shape[0]):
+        metrics_update(acc, mc, t_s[k], err[k], omega[k], saturated[k], drag_coeff)
+    metrics_finish(acc, mc, False, math.nan, out)
+
+
+def metrics_dict(row: FloatArray) -> dict[str, float | dict[str, float]]:
+    """A result row as a readable mapping (angles also in deg^2 s, as the paper's yaw row)."""
+    out: dict[str, float | dict[str, float]] = {}
+    deg2 = (180.0 / math.pi) ** 2
+    for i, name in enumerate(AXIS_NAMES):
+        ax = {"ise": float(row[M_ISE + i]), "rms": float(row[M_RMS + i]),
+              "ts_s": float(row[M_TS + i]), "mp_pct": float(row[M_MP + i]),
+              "residual": float(row[M_RES + i])}
+        if i < 3:
+            ax["ise_deg2s"] = ax["ise"] * deg2
+            ax["residual_deg"] = math.degrees(ax["residual"])
+        out[name] = ax
+    out["tv_radps"] = float(row[M_TV])
+    out["energy_j"] = float(row[M_ENERGY])
+    out["saturated_s"] = float(row[M_SAT])
+    out["diverged"] = float(row[M_DIVERGED])
+    out["t_diverged_s"] = float(row[M_T_DIV])
+    out["F"] = float(row[M_F])
+    out["duration_s"] = float(row[M_DURATION])
+    return out

@@ -1,0 +1,204 @@
+"""The paper's nonlinear quadrotor (eqs 10-16 as DESIGN section 4 corrects them), RK4 and ground.
+
+Kernels are numba-compiled functions on plain float64 arrays, written once: the plant process
+steps one vehicle with them, the tuner's batched rollout calls the same functions per candidate.
+
+Frames and units: world ENU, Euler ZYX (phi, theta, psi), SI units, radians. State layout is
+``sim_plant.params.X_*``: 12 rigid-body states then the 4 actual rotor speeds (rad/s).
+
+The model's own approximation (typo 6 of DESIGN): eqs (10)-(12) give the Euler-angle second
+derivatives from body-frame torque balances, i.e. they treat d/dt of the Euler rates as the
+body angular acceleration. We keep it, because the controller is derived from that model.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from common.jit import inline_kernel, kernel
+
+from sim_plant.params import (
+    D_AMP0,
+    D_FREQ,
+    D_KIND,
+    DIST_CONST,
+    DIST_SINE,
+    N_STATE,
+    P_B,
+    P_D,
+    P_FRICTION_LITERAL,
+    P_G,
+    P_IX,
+    P_IY,
+    P_IZ,
+    P_JR,
+    P_KFAX,
+    P_KFAY,
+    P_KFAZ,
+    P_KFTX,
+    P_KFTY,
+    P_KFTZ,
+    P_L,
+    P_M,
+    P_OMEGA_MAX,
+    P_TAU_MOTOR,
+)
+
+
+@inline_kernel
+def _clip(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@inline_kernel
+def disturbance(t_s, dist, out):  # type: ignore[no-untyped-def]
+    """Write d1..d6 at time ``t_s`` into ``out[0:6]`` (rad/s^2 for angles, m/s^2 for x, y, z)."""
+    kind = int(dist[D_KIND])
+    if kind == DIST_SINE:
+        s = math.sin(dist[D_FREQ] * t_s)
+        for i in range(6):
+            out[i] = dist[D_AMP0 + i] * s
+    elif kind == DIST_CONST:
+        for i in range(6):
+            out[i] = dist[D_AMP0 + i]
+    else:
+        for i in range(6):
+            out[i] = 0.0
+
+
+@inline_kernel
+def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
+    """Time derivative of the state ``x`` (16) into ``dx`` (16).
+
+    omega_cmd: the four commanded rotor speeds (rad/s), clipped here to [0, omega_max]; with a
+    motor lag (tau > 0) the actual speeds are the states x[12:16] and follow the command,
+    otherwise the clipped command is applied directly. d6: disturbances d1..d6.
+    Eqs (10)-(16) with p|p| friction (or the literal p^2 behind a flag), gyroscopic term and
+    the thrust rotated once (typos 1-3, 5).
+    """
+    ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
+    b, dk, l, m, jr = p[P_B], p[P_D], p[P_L], p[P_M], p[P_JR]
+    wmax = p[P_OMEGA_MAX]
+    tau = p[P_TAU_MOTOR]
+
+    w1 = _clip(omega_cmd[0], 0.0, wmax)
+    w2 = _clip(omega_cmd[1], 0.0, wmax)
+    w3 = _clip(omega_cmd[2], 0.0, wmax)
+    w4 = _clip(omega_cmd[3], 0.0, wmax)
+    if tau > 0.0:
+        dx[12] = (w1 - x[12]) / tau
+        dx[13] = (w2 - x[13]) / tau
+        dx[14] = (w3 - x[14]) / tau
+        dx[15] = (w4 - x[15]) / tau
+        w1 = _clip(x[12], 0.0, wmax)
+        w2 = _clip(x[13], 0.0, wmax)
+        w3 = _clip(x[14], 0.0, wmax)
+        w4 = _clip(x[15], 0.0, wmax)
+    else:
+        dx[12] = 0.0
+        dx[13] = 0.0
+        dx[14] = 0.0
+        dx[15] = 0.0
+
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    u1 = b * (s1 + s2 + s3 + s4)  # eq (16)
+    u2 = b * (s4 - s2)
+    u3 = b * (s3 - s1)
+    u4 = dk * (s1 - s2 + s3 - s4)
+    omega_r = w1 - w2 + w3 - w4
+
+    phi, theta, psi = x[0], x[1], x[2]
+    dphi, dtheta, dpsi = x[6], x[7], x[8]
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    spsi, cpsi = math.sin(psi), math.cos(psi)
+
+    # Body rates from Euler rates (eq 6 with the missing c(theta) restored).
+    pr = dphi - dpsi * sth
+    qr = dtheta * cphi + dpsi * sphi * cth
+    rr = -dtheta * sphi + dpsi * cphi * cth
+    if p[P_FRICTION_LITERAL] > 0.5:
+        fp, fq, fr = pr * pr, qr * qr, rr * rr
+    else:
+        fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
+
+    dx[0] = dphi
+    dx[1] = dtheta
+    dx[2] = dpsi
+    dx[3] = x[9]
+    dx[4] = x[10]
+    dx[5] = x[11]
+    # eqs (10)-(12)
+    dx[6] = (qr * rr * (iy - iz) - qr * jr * omega_r - p[P_KFAX] * fp + l * u2) / ix + d6[0]
+    dx[7] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d6[1]
+    dx[8] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d6[2]
+    # eqs (13)-(15)
+    dx[9] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * x[9]) / m + d6[3]
+    dx[10] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * x[10]) / m + d6[4]
+    dx[11] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * x[11]) / m + d6[5]
+
+
+@inline_kernel
+def _ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
+    """Keep the vehicle on or above z = 0: the ground pushes back and, while the thrust cannot
+    lift the vehicle, holds it at rest and level (it stands on its legs)."""
+    if x[5] > 0.0:
+        return
+    x[5] = 0.0
+    if x[11] < 0.0:
+        x[11] = 0.0
+    wmax = p[P_OMEGA_MAX]
+    lag = p[P_TAU_MOTOR] > 0.0
+    thrust = 0.0
+    for i in range(4):
+        w = _clip(x[12 + i] if lag else omega_cmd[i], 0.0, wmax)
+        thrust += p[P_B] * w * w
+    if thrust * math.cos(x[0]) * math.cos(x[1]) <= p[P_M] * p[P_G]:
+        x[0] = 0.0
+        x[1] = 0.0
+        for i in range(6, 12):
+            x[i] = 0.0
+
+
+@kernel
+def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
+    """Advance ``x`` in place by one fixed RK4 step of ``dt_s`` with the command held.
+
+    ``work`` is scratch of shape (6, 16) (k1..k4, the stage state, disturbances), so a step
+    allocates nothing. Rotor speeds are clipped before forces are formed; without motor lag the
+    stored rotor speeds are the applied (clipped) ones.
+    """
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    xs = work[4]
+    d6 = work[5]
+    n = N_STATE
+    h = dt_s
+    disturbance(t_s, dist, d6)
+    derivatives(x, omega_cmd, d6, p, k1)
+    for i in range(n):
+        xs[i] = x[i] + 0.5 * h * k1[i]
+    disturbance(t_s + 0.5 * h, dist, d6)
+    derivatives(xs, omega_cmd, d6, p, k2)
+    for i in range(n):
+        xs[i] = x[i] + 0.5 * h * k2[i]
+    derivatives(xs, omega_cmd, d6, p, k3)
+    for i in range(n):
+        xs[i] = x[i] + h * k3[i]
+    disturbance(t_s + h, dist, d6)
+    derivatives(xs, omega_cmd, d6, p, k4)
+    for i in range(n):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    if p[P_TAU_MOTOR] <= 0.0:
+        wmax = p[P_OMEGA_MAX]
+        for i in range(4):
+            x[12 + i] = _clip(omega_cmd[i], 0.0, wmax)
+    _ground_contact(x, omega_cmd, p)
+
+
+def new_work() -> np.ndarray:  # type: ignore[type-arg]
+    """Scratch space for :func:`rk4_step`."""
+    return np.zeros((6, N_STATE), dtype=np.float64)

@@ -1,0 +1,141 @@
+"""The vehicle's physical parameters (paper Table I, as DESIGN section 4 corrects it).
+
+The numeric kernels take parameters as a flat float64 array; the named indices below are the
+contract between this dataclass and the kernels (`QuadParams.as_array`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+# Indices into the parameter array the kernels read.
+P_IX, P_IY, P_IZ = 0, 1, 2
+P_KFAX, P_KFAY, P_KFAZ = 3, 4, 5
+P_KFTX, P_KFTY, P_KFTZ = 6, 7, 8
+P_G, P_JR, P_B, P_D, P_M, P_L = 9, 10, 11, 12, 13, 14
+P_OMEGA_MAX, P_TAU_MOTOR, P_FRICTION_LITERAL = 15, 16, 17
+N_PARAMS = 18
+
+
+@dataclass(frozen=True, slots=True)
+class QuadParams:
+    """Quadrotor parameters in SI units (Table I of the paper, values as printed).
+
+    ``omega_max_radps`` is ours (the paper gives no rotor limit): 400 rad/s gives a
+    thrust-to-weight ratio of about 3. ``tau_motor_s`` > 0 adds a first-order lag from the
+    commanded to the actual rotor speed (off, as in the paper). ``friction_literal`` selects the
+    paper's printed friction terms (p^2, not sign-preserving) instead of p|p|.
+    """
+
+    ix_kgm2: float = 7.5e-3
+    iy_kgm2: float = 7.5e-3
+    iz_kgm2: float = 1.3e-3
+    kfax: float = 5.567e-4  # rotational friction, N m s^2/rad^2
+    kfay: float = 5.567e-4
+    kfaz: float = 6.354e-4
+    kftx_nspm: float = 5.567e-4  # translational drag, N s/m
+    kfty_nspm: float = 5.567e-4
+    kftz_nspm: float = 6.354e-4
+    g_mps2: float = 9.806
+    jr_kgm2: float = 2.8385e-5  # rotor inertia
+    b_ns2: float = 2.9842e-5  # thrust coefficient, N s^2/rad^2
+    d_nms2: float = 3.232e-6  # drag-torque coefficient, N m s^2/rad^2
+    mass_kg: float = 0.65
+    arm_m: float = 0.23
+    omega_max_radps: float = 400.0
+    tau_motor_s: float = 0.0
+    friction_literal: bool = False
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "friction_literal":
+                continue
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"QuadParams.{f.name} = {v!r}: must be finite and >= 0")
+        for name in ("ix_kgm2", "iy_kgm2", "iz_kgm2", "b_ns2", "d_nms2", "mass_kg", "arm_m",
+                     "omega_max_radps"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"QuadParams.{name} must be > 0")
+
+    @property
+    def hover_omega_radps(self) -> float:
+        """Rotor speed at which the four rotors together carry the weight: sqrt(m g / 4 b)."""
+        return math.sqrt(self.mass_kg * self.g_mps2 / (4.0 * self.b_ns2))
+
+    def scaled(self, mass: float = 1.0, inertia: float = 1.0) -> QuadParams:
+        """A copy with mass and the three inertias multiplied (for robust tuning)."""
+        return replace(self, mass_kg=self.mass_kg * mass, ix_kgm2=self.ix_kgm2 * inertia,
+                       iy_kgm2=self.iy_kgm2 * inertia, iz_kgm2=self.iz_kgm2 * inertia)
+
+    def as_array(self) -> FloatArray:
+        """The flat array the kernels take, laid out by the P_* indices."""
+        a = np.empty(N_PARAMS, dtype=np.float64)
+        a[P_IX], a[P_IY], a[P_IZ] = self.ix_kgm2, self.iy_kgm2, self.iz_kgm2
+        a[P_KFAX], a[P_KFAY], a[P_KFAZ] = self.kfax, self.kfay, self.kfaz
+        a[P_KFTX], a[P_KFTY], a[P_KFTZ] = self.kftx_nspm, self.kfty_nspm, self.kftz_nspm
+        a[P_G], a[P_JR], a[P_B], a[P_D] = self.g_mps2, self.jr_kgm2, self.b_ns2, self.d_nms2
+        a[P_M], a[P_L] = self.mass_kg, self.arm_m
+        a[P_OMEGA_MAX], a[P_TAU_MOTOR] = self.omega_max_radps, self.tau_motor_s
+        a[P_FRICTION_LITERAL] = 1.0 if self.friction_literal else 0.0
+        return a
+
+
+# Disturbance model array: kind, six amplitudes (SI units of each acceleration), frequency.
+DIST_OFF, DIST_SINE, DIST_CONST = 0, 1, 2
+D_KIND, D_AMP0, D_FREQ = 0, 1, 7
+N_DIST = 8
+
+
+@dataclass(frozen=True, slots=True)
+class Disturbance:
+    """Additive disturbances d1..d6 on the six accelerations (DESIGN section 4, typo 7).
+
+    kind "paper": d_i = A_i sin(omega t) with omega = 0.5 rad/s; "constant": d_i = A_i;
+    "off". Amplitudes in rad/s^2 (roll, pitch, yaw) and m/s^2 (x, y, z); the paper gives
+    none, the default is 1 on every axis.
+    """
+
+    kind: str = "off"
+    amplitude: tuple[float, float, float, float, float, float] = (1.0,) * 6
+    freq_radps: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("off", "paper", "constant"):
+            raise ValueError(f"disturbance kind {self.kind!r}: expected off, paper or constant")
+        if len(self.amplitude) != 6 or not all(math.isfinite(a) for a in self.amplitude):
+            raise ValueError("disturbance amplitude: expected six finite numbers")
+        if not math.isfinite(self.freq_radps):
+            raise ValueError("disturbance frequency must be finite")
+
+    def scaled(self, factor: float) -> Disturbance:
+        return replace(self, amplitude=tuple(a * factor for a in self.amplitude))  # type: ignore[arg-type]
+
+    def as_array(self) -> FloatArray:
+        a = np.zeros(N_DIST, dtype=np.float64)
+        a[D_KIND] = {"off": DIST_OFF, "paper": DIST_SINE, "constant": DIST_CONST}[self.kind]
+        a[D_AMP0:D_AMP0 + 6] = self.amplitude
+        a[D_FREQ] = self.freq_radps
+        return a
+
+
+# State vector layout: the paper's 12 states (ENU world, ZYX Euler) then the 4 rotor speeds.
+X_PHI, X_THETA, X_PSI, X_X, X_Y, X_Z = 0, 1, 2, 3, 4, 5
+X_DPHI, X_DTHETA, X_DPSI, X_DX, X_DY, X_DZ = 6, 7, 8, 9, 10, 11
+X_OMEGA0 = 12
+N_STATE = 16
+
+
+def initial_state(pos_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                  yaw_rad: float = 0.0) -> FloatArray:
+    """A vehicle at rest at ``pos_enu_m`` with yaw ``yaw_rad`` and rotors stopped."""
+    x = np.zeros(N_STATE, dtype=np.float64)
+    x[X_X:X_Z + 1] = pos_enu_m
+    x[X_PSI] = yaw_rad
+    return x
