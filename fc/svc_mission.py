@@ -1,0 +1,348 @@
+"""MAVLink mission protocol, FC side (MISSION_ITEM_INT), and the persisted mission store.
+
+Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) per item (re-sent after
+``item_timeout_s``, up to ``max_retries`` times) -> MISSION_ACK. The stored mission changes
+only when a whole, valid upload ends; every error or cancellation leaves it as it was.
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT/MISSION_REQUEST ->
+MISSION_ITEM_INT; the client's final MISSION_ACK ends it. Time comes in as ``now_s``.
+Only mission_type MISSION is stored: a fence/rally download is answered with an empty
+list (honest: there is none) and a non-empty fence/rally upload with MAV_MISSION_UNSUPPORTED.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common import link as ml
+from common.link import Link, MavMessage
+from fc.params import atomic_write_text, quarantine
+from fc.svc_params import Sender, StatusSender
+from missions.model import (
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_MISSION,
+    SUPPORTED_COMMANDS,
+    Mission,
+    MissionError,
+    MissionItem,
+)
+
+log = logging.getLogger(__name__)
+
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+ACCEPTED_FRAMES = (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                   MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
+
+
+# --- item conversion -----------------------------------------------------------------------
+
+def item_to_wire(item: MissionItem, seq: int, target_system: int, target_component: int,
+                 current: bool = False) -> MavMessage:
+    """MissionItem -> MISSION_ITEM_INT; NaN lat/lon ("no position" / "here") travel as 0."""
+    x = 0 if math.isnan(item.lat_deg) else int(round(item.lat_deg * 1e7))
+    y = 0 if math.isnan(item.lon_deg) else int(round(item.lon_deg * 1e7))
+    return ml.mission_item_int(target_system, target_component, seq, item.frame, item.command,
+                               (item.param1, item.param2, item.param3, item.param4), x, y,
+                               item.alt_m, current=int(current),
+                               autocontinue=int(item.autocontinue))
+
+
+def item_from_wire(msg: MavMessage) -> MissionItem:
+    """MISSION_ITEM_INT (or float MISSION_ITEM) -> MissionItem, frame 6 normalised to 3.
+
+    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN.
+    """
+    frame = int(msg.frame)
+    if frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+        frame = MAV_FRAME_GLOBAL_RELATIVE_ALT
+    if msg.get_type() == "MISSION_ITEM":
+        lat, lon = float(msg.x), float(msg.y)
+        unset = lat == 0.0 and lon == 0.0
+    else:
+        unset = (msg.x == 0 and msg.y == 0) or ml.INT32_MAX in (msg.x, msg.y)
+        lat, lon = msg.x / 1e7, msg.y / 1e7
+    if frame == MAV_FRAME_MISSION or unset:
+        lat = lon = math.nan
+    alt = math.nan if frame == MAV_FRAME_MISSION else float(msg.z)
+    item = MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1),
+                       param2=float(msg.param2), param3=float(msg.param3),
+                       param4=float(msg.param4), lat_deg=lat, lon_deg=lon, alt_m=alt,
+                       autocontinue=bool(msg.autocontinue))
+    try:
+        from missions.validate import normalise_item
+    except ImportError:  # validator not installed: keep the item as received
+        return item
+    return normalise_item(item)
+
+
+def item_result(item: MissionItem) -> tuple[int, str] | None:
+    """(MAV_MISSION_RESULT, why) if ``item`` cannot be stored, else None."""
+    if item.command not in SUPPORTED_COMMANDS:
+        return ml.MAV_MISSION_UNSUPPORTED, f"command {item.command} not supported"
+    if item.frame not in (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT):
+        return ml.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} not supported"
+    try:
+        from missions.validate import item_error
+    except ImportError:
+        return None
+    problem = item_error(item)
+    return None if problem is None else (ml.MAV_MISSION_INVALID, problem)
+
+
+# --- store ---------------------------------------------------------------------------------
+
+def _to_json(item: MissionItem) -> dict[str, object]:
+    d = dataclasses.asdict(item)
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def _from_json(d: dict[str, object]) -> MissionItem:
+    kw = {k: (math.nan if d.get(k, 0) is None else d[k]) for k in _FIELDS if k in d}
+    return MissionItem(**kw)  # type: ignore[arg-type]
+
+
+class MissionStore:
+    """The current mission, persisted as JSON atomically when ``path`` is given."""
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self._mission: Mission = ()
+        self.warnings: list[str] = []
+        if self.path is not None and self.path.exists():
+            try:
+                doc = json.loads(self.path.read_text(encoding="utf-8"))
+                self._mission = tuple(_from_json(d) for d in doc["items"])
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                bad = quarantine(self.path)
+                text = f"mission file {self.path} unreadable ({exc}); kept as {bad}, mission empty"
+                log.warning("%s", text)
+                self.warnings.append(text)
+
+    def get(self) -> Mission:
+        return self._mission
+
+    def set(self, mission: Mission) -> None:
+        """Replace the mission; raises OSError if it cannot be saved (then nothing changes)."""
+        mission = tuple(mission)
+        if self.path is not None:
+            doc = {"version": 1, "items": [_to_json(i) for i in mission]}
+            atomic_write_text(self.path, json.dumps(doc, indent=1) + "\n")
+        self._mission = mission
+
+
+# --- protocol ------------------------------------------------------------------------------
+
+@dataclass
+class _Upload:
+    client: tuple[int, int]
+    sender: Sender
+    count: int
+    items: list[MissionItem] = field(default_factory=list)
+    last_sent_s: float = 0.0
+    retries: int = 0
+
+
+class MissionService:
+    """The mission protocol server over a store with ``get()``/``set(mission)``."""
+
+    def __init__(self, store: MissionStore, link: Link, status: StatusSender | None = None,
+                 item_timeout_s: float = 1.5, max_retries: int = 5, max_items: int = 1000,
+                 on_changed: Callable[[Mission], None] | None = None,
+                 on_set_current: Callable[[int], bool] | None = None) -> None:
+        self.store = store
+        self.link = link
+        self.status = status or StatusSender(link)
+        self.item_timeout_s = item_timeout_s
+        self.max_retries = max_retries
+        self.max_items = max_items
+        self.on_changed = on_changed
+        self.on_set_current = on_set_current
+        self.upload: _Upload | None = None
+        self.current_seq = 0
+        self.counters = {"denied": 0, "cancelled": 0, "timeouts": 0, "retries": 0,
+                         "ignored": 0, "rejected": 0, "accepted": 0}
+        self._last_done: tuple[tuple[int, int], int] | None = None
+
+    # replies -------------------------------------------------------------------------------
+
+    def _ack(self, sender: Sender, result: int, mission_type: int = 0) -> None:
+        self.link.send(ml.mission_ack(sender.sysid, sender.compid, result, mission_type))
+
+    def _request(self, up: _Upload, now_s: float) -> None:
+        seq = len(up.items)
+        self.link.send(ml.mission_request_int(up.sender.sysid, up.sender.compid, seq))
+        up.last_sent_s = now_s
+
+    def _fail(self, up: _Upload, result: int, why: str) -> None:
+        self.upload = None
+        self.counters["rejected"] += 1
+        self._ack(up.sender, result)
+        self.status.send(ml.MAV_SEVERITY_ERROR, f"mission upload refused: {why}")
+
+    def send_current(self, mission_state: int = 0) -> None:
+        """Broadcast MISSION_CURRENT (seq, total items)."""
+        self.link.send(ml.mission_current(self.current_seq, len(self.store.get()), mission_state))
+
+    def send_item_reached(self, seq: int) -> None:
+        self.link.send(ml.mission_item_reached(seq))
+
+    # upload --------------------------------------------------------------------------------
+
+    def _busy_for(self, sender: Sender) -> bool:
+        return self.upload is not None and self.upload.client != (sender.sysid, sender.compid)
+
+    def handle_count(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        count, mtype = int(msg.count), int(msg.mission_type)
+        if self._busy_for(sender):
+            self.counters["denied"] += 1
+            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        self.upload = None  # the same client starting again restarts the transfer
+        if mtype != ml.MAV_MISSION_TYPE_MISSION:
+            self._ack(sender, ml.MAV_MISSION_ACCEPTED if count == 0 else
+                      ml.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if count > self.max_items:
+            self.counters["rejected"] += 1
+            self._ack(sender, ml.MAV_MISSION_NO_SPACE)
+            self.status.send(ml.MAV_SEVERITY_ERROR,
+                             f"mission of {count} items refused: at most {self.max_items}")
+            return
+        if count == 0:
+            self._commit(sender, ())
+            return
+        self.upload = _Upload((sender.sysid, sender.compid), sender, count)
+        self._request(self.upload, now_s)
+
+    def handle_item(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        up = self.upload
+        client = (sender.sysid, sender.compid)
+        if up is None or up.client != client:
+            # A repeat of the last item after our ACK got lost: ACK again.
+            if self._last_done == (client, int(msg.seq)):
+                self._ack(sender, ml.MAV_MISSION_ACCEPTED)
+            else:
+                self.counters["ignored"] += 1
+            return
+        seq, expected = int(msg.seq), len(up.items)
+        if int(msg.mission_type) != ml.MAV_MISSION_TYPE_MISSION:
+            self._fail(up, ml.MAV_MISSION_UNSUPPORTED, f"mission_type {msg.mission_type}")
+            return
+        if seq < expected:  # duplicate of an item we have: ask again for the one we need
+            self._request(up, now_s)
+            return
+        if seq > expected or seq >= up.count:
+            self._fail(up, ml.MAV_MISSION_INVALID_SEQUENCE, f"item {seq}, expected {expected}")
+            return
+        frame = int(msg.frame)
+        if frame not in ACCEPTED_FRAMES:
+            self._fail(up, ml.MAV_MISSION_UNSUPPORTED_FRAME, f"item {seq}: frame {frame}")
+            return
+        item = item_from_wire(msg)
+        bad = item_result(item)
+        if bad is not None:
+            self._fail(up, bad[0], f"item {seq} ({item.name}): {bad[1]}")
+            return
+        up.items.append(item)
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request(up, now_s)
+            return
+        self.upload = None
+        self._commit(sender, tuple(up.items))
+
+    def _commit(self, sender: Sender, mission: Mission) -> None:
+        if mission:
+            try:
+                from missions.validate import validate_mission
+            except ImportError:
+                validate_mission = None  # noqa: N806 (optional dependency)
+            if validate_mission is not None:
+                try:
+                    validate_mission(mission)
+                except MissionError as exc:
+                    self.counters["rejected"] += 1
+                    self._ack(sender, ml.MAV_MISSION_INVALID)
+                    self.status.send(ml.MAV_SEVERITY_ERROR, f"mission refused: {exc}")
+                    return
+        try:
+            self.store.set(mission)
+        except OSError as exc:
+            self.counters["rejected"] += 1
+            self._ack(sender, ml.MAV_MISSION_ERROR)
+            self.status.send(ml.MAV_SEVERITY_ERROR, f"mission not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self._last_done = ((sender.sysid, sender.compid), len(mission) - 1)
+        self.current_seq = 0
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED)
+        if self.on_changed is not None:
+            self.on_changed(mission)
+        self.send_current()
+
+    def handle_ack(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """A client's MISSION_ACK: ends a download, or cancels its own upload."""
+        up = self.upload
+        if up is not None and up.client == (sender.sysid, sender.compid):
+            self.upload = None
+            self.counters["cancelled"] += 1
+            self.status.send(ml.MAV_SEVERITY_WARNING,
+                             f"mission upload cancelled by client (result {msg.type})")
+
+    def tick(self, now_s: float) -> None:
+        """Re-request a missing item after a timeout; give up after max_retries."""
+        up = self.upload
+        if up is None or now_s - up.last_sent_s < self.item_timeout_s:
+            return
+        if up.retries >= self.max_retries:
+            self.counters["timeouts"] += 1
+            self._fail(up, ml.MAV_MISSION_OPERATION_CANCELLED,
+                       f"no item {len(up.items)} after {up.retries} retries")
+            return
+        up.retries += 1
+        self.counters["retries"] += 1
+        self._request(up, now_s)
+
+    # download, clear, current --------------------------------------------------------------
+
+    def handle_request_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        mtype = int(msg.mission_type)
+        n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else 0
+        self.link.send(ml.mission_count(sender.sysid, sender.compid, n, mtype))
+
+    def handle_request(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """MISSION_REQUEST_INT or MISSION_REQUEST: answered with MISSION_ITEM_INT."""
+        mission, seq, mtype = self.store.get(), int(msg.seq), int(msg.mission_type)
+        if mtype != ml.MAV_MISSION_TYPE_MISSION or not (0 <= seq < len(mission)):
+            self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        self.link.send(item_to_wire(mission[seq], seq, sender.sysid, sender.compid,
+                                    current=seq == self.current_seq))
+
+    def handle_clear_all(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        mtype = int(msg.mission_type)
+        if self._busy_for(sender):
+            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        if mtype != ml.MAV_MISSION_TYPE_MISSION:
+            self._ack(sender, ml.MAV_MISSION_ACCEPTED, mtype)  # nothing of that type is held
+            return
+        self.upload = None
+        self._commit(sender, ())
+
+    def handle_set_current(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        seq = int(msg.seq)
+        if not (0 <= seq < len(self.store.get())):
+            self.status.send(ml.MAV_SEVERITY_WARNING, f"set current: no mission item {seq}")
+            return
+        if self.on_set_current is not None and not self.on_set_current(seq):
+            self.status.send(ml.MAV_SEVERITY_WARNING, f"set current {seq} refused now")
+            return
+        self.current_seq = seq
+        self.send_current()
