@@ -1,0 +1,265 @@
+"""The ground-station side of the MAVLink microservices, used by ``quad-gcs``.
+
+Every method waits with a deadline on ``time.monotonic()`` and raises a typed error
+(:class:`GcsTimeout`, :class:`CommandRefused`, :class:`ParamRefused`,
+:class:`MissionRefused`). While waiting it sends a GCS HEARTBEAT at 1 Hz. Messages that
+are not what a wait looks for are kept in ``self.statustexts`` (STATUSTEXT) or handed to
+``on_message``.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import struct
+import time
+from collections.abc import Callable
+
+from common import link as ml
+from common.errors import CommandRefused, GcsTimeout, MissionRefused, ParamRefused
+from common.link import Link, MavMessage
+from missions.model import Mission, MissionItem
+
+Predicate = Callable[[MavMessage], bool]
+
+
+def _f32(x: float) -> float:
+    return float(struct.unpack("<f", struct.pack("<f", x))[0])
+
+
+class MavClient:
+    """A MAVLink client of one vehicle (``target_sysid``, ``target_compid``) over a Link."""
+
+    def __init__(self, link: Link, target_sysid: int = 1, target_compid: int = 1,
+                 on_message: Callable[[MavMessage], None] | None = None) -> None:
+        self.link = link
+        self.ts, self.tc = target_sysid, target_compid
+        self.on_message = on_message
+        self.statustexts: collections.deque[str] = collections.deque(maxlen=100)
+        self.last_heartbeat: MavMessage | None = None
+        self._next_hb_s = 0.0
+
+    # --- waiting ---------------------------------------------------------------------------
+
+    def _from_target(self, m: MavMessage) -> bool:
+        if m.get_srcSystem() != self.ts:
+            return False
+        tsys = getattr(m, "target_system", 0)
+        tcomp = getattr(m, "target_component", 0)
+        return tsys in (0, self.link.src_system) and tcomp in (0, self.link.src_component)
+
+    def heartbeat_tick(self) -> None:
+        """Send a GCS HEARTBEAT if one is due (1 Hz)."""
+        now = time.monotonic()
+        if now >= self._next_hb_s:
+            self.link.send(ml.gcs_heartbeat())
+            self._next_hb_s = now + 1.0
+
+    def wait_for(self, pred: Predicate, timeout_s: float, what: str) -> MavMessage:
+        """The first message from the vehicle, addressed to us, for which ``pred`` holds."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.heartbeat_tick()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise GcsTimeout(f"no {what} from system {self.ts} within {timeout_s:g} s")
+            for m, _addr in self.link.recv(min(left, 0.1)):
+                if not self._from_target(m):
+                    continue
+                t = m.get_type()
+                if t == "HEARTBEAT" and m.get_srcComponent() == self.tc:
+                    self.last_heartbeat = m
+                elif t == "STATUSTEXT":
+                    self.statustexts.append(str(m.text))
+                if pred(m):
+                    return m
+                if self.on_message is not None:
+                    self.on_message(m)
+
+    def wait_heartbeat(self, timeout_s: float = 5.0) -> MavMessage:
+        return self.wait_for(lambda m: m.get_type() == "HEARTBEAT"
+                             and m.get_srcComponent() == self.tc, timeout_s, "HEARTBEAT")
+
+    # --- commands --------------------------------------------------------------------------
+
+    def command_long(self, command: int, params: tuple[float, ...] = (), timeout_s: float = 1.0,
+                     retries: int = 3, require_accepted: bool = True) -> int:
+        """Send a COMMAND_LONG (resent with rising confirmation) and return the MAV_RESULT.
+
+        Raises CommandRefused unless ACCEPTED when ``require_accepted``; GcsTimeout if no ACK.
+        """
+        for attempt in range(retries + 1):
+            self.link.send(ml.command_long(self.ts, self.tc, command, params, attempt))
+            try:
+                ack = self.wait_for(lambda m: m.get_type() == "COMMAND_ACK"
+                                    and m.command == command, timeout_s, f"ACK of {command}")
+            except GcsTimeout:
+                continue
+            result = int(ack.result)
+            if require_accepted and result != ml.MAV_RESULT_ACCEPTED:
+                raise CommandRefused(command, result)
+            return result
+        raise GcsTimeout(f"command {command}: no COMMAND_ACK after {retries + 1} tries")
+
+    def set_mode(self, main: int, sub: int = 0, **kw: float) -> int:
+        """MAV_CMD_DO_SET_MODE in PX4's encoding (param1 CUSTOM_MODE_ENABLED, main, sub)."""
+        return self.command_long(ml.MAV_CMD_DO_SET_MODE,
+                                 (ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub), **kw)  # type: ignore[arg-type]
+
+    def arm(self, force: bool = False) -> int:
+        return self.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1, 21196 if force else 0))
+
+    def disarm(self, force: bool = False) -> int:
+        return self.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (0, 21196 if force else 0))
+
+    def takeoff(self, alt_m: float) -> int:
+        """NAV_TAKEOFF to ``alt_m`` above home, here (lat/lon NaN), yaw kept."""
+        nan = math.nan
+        return self.command_long(ml.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, nan, nan, nan, alt_m))
+
+    def land(self) -> int:
+        nan = math.nan
+        return self.command_long(ml.MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
+
+    def rtl(self) -> int:
+        return self.command_long(ml.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def mission_start(self, first: int = 0, last: int = 0) -> int:
+        return self.command_long(ml.MAV_CMD_MISSION_START, (first, last))
+
+    def goto_local_ned(self, pos_ned_m: tuple[float, float, float], yaw_ned_rad: float) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED (position + yaw); the caller repeats it."""
+        t_ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
+        self.link.send(ml.set_position_target_local_ned(t_ms, self.ts, self.tc, pos_ned_m,
+                                                        yaw_ned_rad))
+
+    # --- parameters ------------------------------------------------------------------------
+
+    def _param_value(self, name: str, timeout_s: float) -> MavMessage:
+        return self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name,
+                             timeout_s, f"PARAM_VALUE {name}")
+
+    def param_get(self, name: str, timeout_s: float = 1.0, retries: int = 2) -> float:
+        for _ in range(retries + 1):
+            self.link.send(ml.param_request_read(self.ts, self.tc, name))
+            try:
+                return float(self._param_value(name, timeout_s).param_value)
+            except GcsTimeout:
+                continue
+        raise GcsTimeout(f"parameter {name}: no PARAM_VALUE (unknown id?)")
+
+    def param_set(self, name: str, value: float, timeout_s: float = 1.0,
+                  retries: int = 2) -> float:
+        """Set and read back; ParamRefused when the echoed value is not what was asked."""
+        for _ in range(retries + 1):
+            self.link.send(ml.param_set(self.ts, self.tc, name, value))
+            try:
+                echo = float(self._param_value(name, timeout_s).param_value)
+            except GcsTimeout:
+                continue
+            if echo != _f32(value) and not (math.isnan(echo) and math.isnan(value)):
+                why = self.statustexts[-1] if self.statustexts else ""
+                raise ParamRefused(name, value, echo,
+                                   f"parameter {name}: asked {value!r}, vehicle kept {echo!r}"
+                                   + (f" ({why})" if why else ""))
+            return echo
+        raise GcsTimeout(f"parameter {name}: no PARAM_VALUE after PARAM_SET (unknown id?)")
+
+    def param_list(self, timeout_s: float = 5.0) -> dict[str, float]:
+        """Every parameter; missing indices are re-read one by one."""
+        self.link.send(ml.param_request_list(self.ts, self.tc))
+        values: dict[int, tuple[str, float]] = {}
+        count: int | None = None
+        deadline = time.monotonic() + timeout_s
+        idle_s = 0.5
+        while count is None or len(values) < count:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise GcsTimeout(f"param list: {len(values)} of {count} after {timeout_s:g} s")
+            try:
+                m = self.wait_for(lambda m: m.get_type() == "PARAM_VALUE", min(left, idle_s),
+                                  "PARAM_VALUE")
+            except GcsTimeout:
+                if count is None:
+                    self.link.send(ml.param_request_list(self.ts, self.tc))
+                else:
+                    missing = next(i for i in range(count) if i not in values)
+                    self.link.send(ml.param_request_read(self.ts, self.tc, "", missing))
+                continue
+            count = int(m.param_count)
+            if 0 <= m.param_index < count:
+                values[int(m.param_index)] = (str(m.param_id), float(m.param_value))
+        return dict(values[i] for i in sorted(values))
+
+    # --- missions --------------------------------------------------------------------------
+
+    def _mission_ack(self, m: MavMessage) -> None:
+        if int(m.type) != ml.MAV_MISSION_ACCEPTED:
+            why = self.statustexts[-1] if self.statustexts else ""
+            raise MissionRefused(int(m.type), f"mission refused: MAV_MISSION_RESULT {m.type}"
+                                 + (f" ({why})" if why else ""))
+
+    def mission_upload(self, mission: Mission, timeout_s: float = 1.5, retries: int = 5) -> None:
+        """Upload ``mission``; answers MISSION_REQUEST_INT and MISSION_REQUEST."""
+        from fc.svc_mission import item_to_wire  # one conversion for both sides
+
+        want = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        self.link.send(ml.mission_count(self.ts, self.tc, len(mission)))
+        tries = 0
+        while True:
+            try:
+                m = self.wait_for(lambda m: m.get_type() in want, timeout_s, "mission request")
+            except GcsTimeout:
+                tries += 1
+                if tries > retries:
+                    raise
+                self.link.send(ml.mission_count(self.ts, self.tc, len(mission)))
+                continue
+            if m.get_type() == "MISSION_ACK":
+                self._mission_ack(m)
+                return
+            seq = int(m.seq)
+            if not (0 <= seq < len(mission)):
+                self.link.send(ml.mission_ack(self.ts, self.tc, ml.MAV_MISSION_INVALID_SEQUENCE))
+                raise MissionRefused(ml.MAV_MISSION_INVALID_SEQUENCE,
+                                     f"vehicle asked for item {seq} of {len(mission)}")
+            tries = 0
+            self.link.send(item_to_wire(mission[seq], seq, self.ts, self.tc, current=seq == 0))
+
+    def mission_download(self, timeout_s: float = 1.5, retries: int = 5) -> Mission:
+        from fc.svc_mission import item_from_wire
+
+        def ask(make: Callable[[], MavMessage], pred: Predicate, what: str) -> MavMessage:
+            for _ in range(retries + 1):
+                self.link.send(make())
+                try:
+                    return self.wait_for(pred, timeout_s, what)
+                except GcsTimeout:
+                    continue
+            raise GcsTimeout(f"mission download: no {what} after {retries + 1} tries")
+
+        cnt = ask(lambda: ml.mission_request_list(self.ts, self.tc),
+                  lambda m: m.get_type() == "MISSION_COUNT", "MISSION_COUNT")
+        items: list[MissionItem] = []
+        for seq in range(int(cnt.count)):
+            m = ask(lambda s=seq: ml.mission_request_int(self.ts, self.tc, s),  # type: ignore[misc]
+                    lambda m, s=seq: (m.get_type() == "MISSION_ITEM_INT" and m.seq == s)
+                    or m.get_type() == "MISSION_ACK", f"item {seq}")
+            if m.get_type() == "MISSION_ACK":
+                self._mission_ack(m)
+                raise MissionRefused(int(m.type), "download ended by the vehicle")
+            items.append(item_from_wire(m))
+        self.link.send(ml.mission_ack(self.ts, self.tc, ml.MAV_MISSION_ACCEPTED))
+        return tuple(items)
+
+    def mission_clear(self, timeout_s: float = 1.5, retries: int = 3) -> None:
+        for _ in range(retries + 1):
+            self.link.send(ml.mission_clear_all(self.ts, self.tc))
+            try:
+                m = self.wait_for(lambda m: m.get_type() == "MISSION_ACK", timeout_s,
+                                  "MISSION_ACK")
+            except GcsTimeout:
+                continue
+            self._mission_ack(m)
+            return
+        raise GcsTimeout("mission clear: no MISSION_ACK")
