@@ -38,6 +38,9 @@ class MavClient:
         self.statustexts: collections.deque[str] = collections.deque(maxlen=100)
         self.last_heartbeat: MavMessage | None = None
         self._next_hb_s = 0.0
+        # A recv returns a batch; what a wait did not consume stays here for the next one.
+        self._pending: collections.deque[MavMessage] = collections.deque()
+        self._text_id = 0
 
     # --- waiting ---------------------------------------------------------------------------
 
@@ -55,6 +58,15 @@ class MavClient:
             self.link.send(ml.gcs_heartbeat())
             self._next_hb_s = now + 1.0
 
+    def _add_statustext(self, m: MavMessage) -> None:
+        """Keep STATUSTEXTs, joining the chunks of a long one (MAVLink 2 id/chunk_seq)."""
+        text, chunk_id = str(m.text), int(getattr(m, "id", 0))
+        if chunk_id and chunk_id == self._text_id and int(m.chunk_seq) > 0 and self.statustexts:
+            self.statustexts[-1] += text
+        else:
+            self.statustexts.append(text)
+        self._text_id = chunk_id
+
     def wait_for(self, pred: Predicate, timeout_s: float, what: str) -> MavMessage:
         """The first message from the vehicle, addressed to us, for which ``pred`` holds."""
         deadline = time.monotonic() + timeout_s
@@ -63,14 +75,17 @@ class MavClient:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise GcsTimeout(f"no {what} from system {self.ts} within {timeout_s:g} s")
-            for m, _addr in self.link.recv(min(left, 0.1)):
+            if not self._pending:
+                self._pending.extend(m for m, _addr in self.link.recv(min(left, 0.1)))
+            while self._pending:
+                m = self._pending.popleft()
                 if not self._from_target(m):
                     continue
                 t = m.get_type()
                 if t == "HEARTBEAT" and m.get_srcComponent() == self.tc:
                     self.last_heartbeat = m
                 elif t == "STATUSTEXT":
-                    self.statustexts.append(str(m.text))
+                    self._add_statustext(m)
                 if pred(m):
                     return m
                 if self.on_message is not None:
