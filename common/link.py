@@ -25,14 +25,15 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeAlias
 
 from pymavlink.dialects.v20 import common as mavlink
 
 log = logging.getLogger(__name__)
 
-MavMessage = mavlink.MAVLink_message
-"""The type of every message object sent or received."""
+MavMessage: TypeAlias = Any
+"""A pymavlink message object (``mavlink.MAVLink_message``); typed Any because every message
+type carries its own fields as dynamic attributes."""
 Addr = tuple[str, int] | str
 """A peer address: (host, port) for UDP, a link name for MemoryLink."""
 
@@ -421,10 +422,10 @@ def _packet_length(head: bytes) -> int | None:
     """Total length of the packet starting with ``head`` (>= 3 bytes), None if no packet."""
     if head[0] == mavlink.PROTOCOL_MARKER_V2:
         signed = head[2] & mavlink.MAVLINK_IFLAG_SIGNED
-        return mavlink.HEADER_LEN_V2 + head[1] + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-                                                      if signed else 0)
+        return int(mavlink.HEADER_LEN_V2 + head[1] + 2
+                   + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0))
     if head[0] == mavlink.PROTOCOL_MARKER_V1:
-        return mavlink.HEADER_LEN_V1 + head[1] + 2
+        return int(mavlink.HEADER_LEN_V1 + head[1] + 2)
     return None
 
 

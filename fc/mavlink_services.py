@@ -9,6 +9,7 @@ another system. The FC shell owns the link, the clock and everything else it rec
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 
 from common.link import Addr, Link, MavMessage
 from fc.params import ParamRegistry
@@ -21,6 +22,7 @@ __all__ = ["CommandService", "FcMavlinkServices", "Handler", "MissionService", "
 
 log = logging.getLogger(__name__)
 
+Route = Callable[[MavMessage, Sender, float], None]
 _MISSION_PLANNER_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER: some GCSes address missions to it
 
 
@@ -44,7 +46,7 @@ class FcMavlinkServices:
         m, p, c = self.mission, self.params, self.commands
         # message type -> (handler, accepted target components)
         own, any_ = (0, compid), (0, compid, _MISSION_PLANNER_COMPID)
-        self._routes = {
+        self._routes: dict[str, tuple[Route, tuple[int, ...]]] = {
             "PARAM_REQUEST_LIST": (lambda msg, s, t: p.handle_request_list(msg, s), own),
             "PARAM_REQUEST_READ": (lambda msg, s, t: p.handle_request_read(msg, s), own),
             "PARAM_SET": (lambda msg, s, t: p.handle_set(msg, s), own),

@@ -261,9 +261,9 @@ class MissionService:
         if mission:
             try:
                 from missions.validate import validate_mission
-            except ImportError:
-                validate_mission = None  # noqa: N806 (optional dependency)
-            if validate_mission is not None:
+            except ImportError:  # validator not installed: the per-item checks stand
+                pass
+            else:
                 try:
                     validate_mission(mission)
                 except MissionError as exc:

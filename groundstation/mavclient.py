@@ -257,9 +257,13 @@ class MavClient:
                   lambda m: m.get_type() == "MISSION_COUNT", "MISSION_COUNT")
         items: list[MissionItem] = []
         for seq in range(int(cnt.count)):
-            m = ask(lambda s=seq: ml.mission_request_int(self.ts, self.tc, s),  # type: ignore[misc]
-                    lambda m, s=seq: (m.get_type() == "MISSION_ITEM_INT" and m.seq == s)
-                    or m.get_type() == "MISSION_ACK", f"item {seq}")
+            def make(s: int = seq) -> MavMessage:
+                return ml.mission_request_int(self.ts, self.tc, s)
+
+            def is_item(m: MavMessage, s: int = seq) -> bool:
+                return bool((m.get_type() == "MISSION_ITEM_INT" and m.seq == s)
+                            or m.get_type() == "MISSION_ACK")
+            m = ask(make, is_item, f"item {seq}")
             if m.get_type() == "MISSION_ACK":
                 self._mission_ack(m)
                 raise MissionRefused(int(m.type), "download ended by the vehicle")
