@@ -62,7 +62,8 @@ class ControllerConfig:
 
     ``switching``: "sign" (the paper), "sat" or "tanh" with boundary layer ``bl_phi``.
     ``adaptive``: the section III.B law, k <- clip(k + dt gamma max(|s|-eps,0)
-    - dt sigma (k - k0), 0, kmax). ``tilt_max_rad`` 0 disables the tilt limit.
+    - dt sigma (k - k0), 0, max(kmax, k0)); on this plant it needs the boundary layer (with
+    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad`` 0 disables the tilt limit.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -71,10 +72,10 @@ class ControllerConfig:
     switching: str = "sign"
     bl_phi: float = 0.05
     adaptive: bool = False
-    ad_gamma: float = 5.0
-    ad_eps: float = 0.01
-    ad_sigma: float = 0.1
-    ad_kmax: float = 20.0
+    ad_gamma: float = 0.5
+    ad_eps: float = 0.02
+    ad_sigma: float = 0.02
+    ad_kmax: float = 3.0
     tilt_max_rad: float = 0.0
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()

@@ -207,7 +207,11 @@ class _Planner:
     def circle(self, centre: FloatArray, radius: float, turns: float, clockwise: bool,
                z_end: float, yaw1: float) -> None:
         rel = self.pos[:2] - centre[:2]
-        if abs(float(np.hypot(*rel)) - radius) > 0.01:
+        if abs(float(np.hypot(*rel)) - radius) <= 0.01:
+            # On the circle up to the mission's coordinate rounding (1e-7 deg ~ 1 cm): fly the
+            # circle through where the vehicle is, so the reference does not jump.
+            radius = float(np.hypot(*rel))
+        else:
             # Not on the circle: fly to its nearest point first.
             n = float(np.hypot(*rel))
             direction = rel / n if n > 1e-9 else np.array([1.0, 0.0])

@@ -45,7 +45,7 @@ def smc_axis(e, de, xdd_d, f, inv_b, lam, k, mode, phi):  # type: ignore[no-unty
 @inline_kernel
 def adapt_gain(k, k0, s, dt, gamma, eps, sigma, kmax):  # type: ignore[no-untyped-def]
     """The adaptive law of section III.B made safe in discrete time (DESIGN section 5):
-    k <- clip(k + dt gamma max(|s| - eps, 0) - dt sigma (k - k0), 0, kmax).
+    k <- clip(k + dt gamma max(|s| - eps, 0) - dt sigma (k - k0), 0, max(kmax, k0)).
 
     The dead zone stops k growing on noise inside |s| < eps; the leakage pulls k back to the
     tuned k0 so it cannot drift without bound; the clip bounds it whatever happens."""
@@ -55,6 +55,7 @@ def adapt_gain(k, k0, s, dt, gamma, eps, sigma, kmax):  # type: ignore[no-untype
     k_new = k + dt * gamma * grow - dt * sigma * (k - k0)
     if k_new < 0.0:
         return 0.0
-    if k_new > kmax:
-        return kmax
+    upper = kmax if kmax > k0 else k0  # never clip below the tuned gain
+    if k_new > upper:
+        return upper
     return k_new
