@@ -1,0 +1,41 @@
+"""Population optimisers for offline gain tuning (DESIGN section 7): PSO and cuckoo search.
+
+Pure numpy, ask/tell, a ``numpy.random.Generator`` passed in; :func:`minimize` drives either
+over a batched fitness ``f_batch((N, D)) -> (N,)``.
+"""
+
+from groundstation.optim.base import (
+    BOUND_MODES,
+    Box,
+    MinimizeResult,
+    Optimizer,
+    apply_bounds,
+    minimize,
+)
+from groundstation.optim.cs import CSConfig, CuckooSearch, levy_steps, mantegna_sigma_u
+from groundstation.optim.pso import PSO, PSOConfig
+
+ALGORITHMS = ("pso", "cs")
+
+
+def make_optimizer(algo: str, box: Box, rng: "object", population: int,
+                   bound_mode: str = "clip", x0: "object" = None) -> Optimizer:
+    """``pso`` or ``cs`` with the paper's settings and ``population`` particles/nests."""
+    import numpy as np
+
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("rng must be a numpy.random.Generator")
+    if algo == "pso":
+        return PSO(box, rng, PSOConfig(n_particles=population, bound_mode=bound_mode),
+                   x0=x0)  # type: ignore[arg-type]
+    if algo == "cs":
+        return CuckooSearch(box, rng, CSConfig(n_nests=population, bound_mode=bound_mode),
+                            x0=x0)  # type: ignore[arg-type]
+    raise ValueError(f"algorithm {algo!r}: expected one of {', '.join(ALGORITHMS)}")
+
+
+__all__ = [
+    "ALGORITHMS", "BOUND_MODES", "Box", "CSConfig", "CuckooSearch", "MinimizeResult",
+    "Optimizer", "PSO", "PSOConfig", "apply_bounds", "levy_steps", "make_optimizer",
+    "mantegna_sigma_u", "minimize",
+]
