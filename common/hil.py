@@ -1,0 +1,97 @@
+"""The plant <-> FC wire contract (DESIGN section 8), both directions in one place.
+
+Plant -> FC, every state step: LOCAL_POSITION_NED (float32 position and velocity: the
+exact state, since HIL_STATE_QUATERNION's lat/lon carry 1e-7 deg ~ 1 cm and its velocity
+cm/s) then HIL_STATE_QUATERNION (attitude quaternion NED/FRD w-first, FRD body rates, WGS84
+position, sim ``time_usec``), which closes the step. FC -> plant: HIL_ACTUATOR_CONTROLS,
+rotor commands normalised to omega / omega_max in controls[0..3], mode 128 when armed,
+flags bit 0 = lockstep, ``time_usec`` echoing the state it answers.
+
+Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from common import link
+from common.frames import (
+    Home,
+    body_rates_flu_to_frd,
+    body_rates_frd_to_flu,
+    body_rates_to_euler_rates,
+    enu_to_geodetic,
+    euler_enu_to_quat_ned,
+    euler_rates_to_body_rates,
+    quat_ned_to_euler_enu,
+)
+
+FloatArray = npt.NDArray[np.float64]
+ARMED_MODE_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+LOCKSTEP_FLAG = 1
+
+
+def state_messages(x: FloatArray, t_us: int, home: Home) -> tuple[Any, Any]:
+    """(LOCAL_POSITION_NED, HIL_STATE_QUATERNION) for core state ``x`` at sim time ``t_us``."""
+    phi, theta, psi = float(x[0]), float(x[1]), float(x[2])
+    q = euler_enu_to_quat_ned(phi, theta, psi)
+    rates = body_rates_flu_to_frd(*euler_rates_to_body_rates(phi, theta, float(x[6]),
+                                                             float(x[7]), float(x[8])))
+    e, n, u = float(x[3]), float(x[4]), float(x[5])
+    ve, vn, vu = float(x[9]), float(x[10]), float(x[11])
+    lat, lon, alt = enu_to_geodetic(e, n, u, home)
+    lpos = link.local_position_ned(t_us // 1000, (n, e, -u), (vn, ve, -vu))
+    hil = link.hil_state_quaternion(t_us, q, rates, lat, lon, alt, (vn, ve, -vu))
+    return lpos, hil
+
+
+def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:
+    """The 12 rigid-body states (ENU, Euler ZYX) from a HIL_STATE_QUATERNION and, when it
+    belongs to the same step, its LOCAL_POSITION_NED; raises ValueError on a non-finite or
+    degenerate field (the FC refuses such a sample rather than fly on it)."""
+    vals = [*hil.attitude_quaternion, hil.rollspeed, hil.pitchspeed, hil.yawspeed]
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError("HIL_STATE_QUATERNION with a non-finite attitude or rate")
+    phi, theta, psi = quat_ned_to_euler_enu(hil.attitude_quaternion)
+    if abs(math.cos(theta)) < 1e-6:
+        raise ValueError("attitude at pitch +-90 deg: Euler rates undefined")
+    p, q, r = body_rates_frd_to_flu(hil.rollspeed, hil.pitchspeed, hil.yawspeed)
+    dphi, dtheta, dpsi = body_rates_to_euler_rates(phi, theta, p, q, r)
+    x = np.zeros(12)
+    x[0:3] = phi, theta, psi
+    x[6:9] = dphi, dtheta, dpsi
+    if lpos is not None:
+        pos = (lpos.x, lpos.y, lpos.z, lpos.vx, lpos.vy, lpos.vz)
+        if not all(math.isfinite(v) for v in pos):
+            raise ValueError("LOCAL_POSITION_NED with a non-finite field")
+        x[3], x[4], x[5] = lpos.y, lpos.x, -lpos.z
+        x[9], x[10], x[11] = lpos.vy, lpos.vx, -lpos.vz
+    else:
+        from common.frames import geodetic_to_enu
+
+        e, n, u = geodetic_to_enu(hil.lat * 1e-7, hil.lon * 1e-7, hil.alt * 1e-3, home)
+        x[3:6] = e, n, u
+        x[9], x[10], x[11] = hil.vy * 0.01, hil.vx * 0.01, -hil.vz * 0.01
+    return x
+
+
+def actuator_message(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,
+                     armed: bool, lockstep: bool) -> Any:
+    controls = [float(w) / omega_max_radps for w in omega_cmd_radps] if armed else [0.0] * 4
+    return link.hil_actuator_controls(t_us, controls, ARMED_MODE_FLAG if armed else 0,
+                                      LOCKSTEP_FLAG if lockstep else 0)
+
+
+def rotor_commands(msg: Any, omega_max_radps: float) -> FloatArray:
+    """Rotor speed commands (rad/s) from HIL_ACTUATOR_CONTROLS; disarmed or non-finite: 0."""
+    w = np.zeros(4)
+    if not (msg.mode & ARMED_MODE_FLAG):
+        return w
+    for i in range(4):
+        c = float(msg.controls[i])
+        w[i] = min(max(c, 0.0), 1.0) * omega_max_radps if math.isfinite(c) else 0.0
+    return w

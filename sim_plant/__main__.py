@@ -1,0 +1,186 @@
+"""`quad-plant` / `python -m sim_plant`: the simulated quadrotor as a MAVLink process.
+
+Binds UDP (default 127.0.0.1:4560), prints one ``READY port=N`` line, then waits for the
+FC's first packet to learn its address. Each state step it sends LOCAL_POSITION_NED +
+HIL_STATE_QUATERNION (common.hil) and takes HIL_ACTUATOR_CONTROLS.
+
+- Lockstep (default): the plant advances only when the actuator message for its last
+  state has arrived, so a flight is deterministic. ``--speed F`` paces it to F x wall time;
+  ``--unpaced`` runs as fast as the two processes can go.
+- ``--realtime``: physics steps on the wall clock; the latest command is held.
+
+Ends cleanly on SIGTERM or SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+
+import numpy as np
+
+from common import link
+from common.frames import Home
+from common.hil import rotor_commands, state_messages
+from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.params import Disturbance, QuadParams, initial_state
+
+PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
+RESEND_S = 0.2
+"""Lockstep: resend the last state after this long without an answer (a lost datagram)."""
+
+
+class Plant:
+    """The simulation state and its stepping; the socket loop is in :func:`run`."""
+
+    def __init__(self, params: QuadParams, dist: Disturbance, phys_rate_hz: float,
+                 state_rate_hz: float, home: Home) -> None:
+        self.p = params.as_array()
+        self.dist = dist.as_array()
+        self.dt = 1.0 / phys_rate_hz
+        ratio = phys_rate_hz / state_rate_hz
+        self.steps = int(round(ratio))
+        if self.steps < 1 or abs(ratio - self.steps) > 1e-9:
+            raise ValueError(f"physics rate {phys_rate_hz} Hz is not a multiple of the state "
+                             f"rate {state_rate_hz} Hz")
+        self.x = initial_state()
+        self.work = new_work()
+        self.omega = np.zeros(4)
+        self.k = 0  # physics steps done
+        self.home = home
+        self.omega_max = params.omega_max_radps
+
+    @property
+    def t_us(self) -> int:
+        return int(round(self.k * self.dt * 1e6))
+
+    def advance(self) -> None:
+        """One state period: ``steps`` physics steps with the command held."""
+        for _ in range(self.steps):
+            rk4_step(self.x, self.omega, self.k * self.dt, self.dt, self.p, self.dist, self.work)
+            self.k += 1
+        if not np.isfinite(self.x).all():
+            raise FloatingPointError(f"plant state became non-finite at t={self.t_us} us")
+
+    def messages(self) -> tuple[object, object]:
+        return state_messages(self.x, self.t_us, self.home)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="quad-plant", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=4560, help="UDP port; 0 = any free port")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--realtime", action="store_true", help="step on the wall clock")
+    mode.add_argument("--unpaced", action="store_true", help="lockstep as fast as possible")
+    ap.add_argument("--speed", type=float, default=1.0, help="lockstep pacing factor")
+    ap.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    ap.add_argument("--dist-amp", type=float, default=1.0, help="disturbance amplitude A")
+    ap.add_argument("--omega-max", type=float, default=400.0, help="rotor limit, rad/s")
+    ap.add_argument("--motor-tau", type=float, default=0.0, help="motor lag, s (0 = none)")
+    ap.add_argument("--mass-scale", type=float, default=1.0, help="mass multiplier")
+    ap.add_argument("--phys-rate-hz", type=float, default=1000.0)
+    ap.add_argument("--state-rate-hz", type=float, default=500.0)
+    ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
+    ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
+    return ap.parse_args(argv)
+
+
+def run(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    lat, lon, alt = (float(v) for v in a.home.split(","))
+    params = QuadParams(omega_max_radps=a.omega_max, tau_motor_s=a.motor_tau).scaled(
+        mass=a.mass_scale)
+    dist = Disturbance(a.disturbance if a.disturbance != "paper" else "paper",
+                       (a.dist_amp,) * 6)
+    plant = Plant(params, dist, a.phys_rate_hz, a.state_rate_hz, Home(lat, lon, alt))
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    with link.UdpLink(bind=(a.host, a.port), sysid=1, compid=PLANT_COMPID) as sock:
+        print(f"READY port={sock.port}", flush=True)
+        fc_addr = None
+        # Wait for the FC to say hello (any packet).
+        while fc_addr is None and not stop["flag"]:
+            for _msg, addr in sock.recv(0.2):
+                fc_addr = addr
+        if stop["flag"]:
+            return 0
+        print(f"plant: FC at {fc_addr[0]}:{fc_addr[1]}", file=sys.stderr, flush=True)
+        if a.realtime:
+            return _realtime(plant, sock, fc_addr, stop, a.max_sim_s)
+        return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s,
+                         None if a.unpaced else a.speed)
+
+
+def _send_state(plant: Plant, sock: link.UdpLink, addr: tuple[str, int]) -> None:
+    lpos, hil = plant.messages()
+    sock.send_to(lpos, addr)
+    sock.send_to(hil, addr)
+
+
+def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
+              max_sim_s: float, speed: float | None) -> int:
+    wall0 = time.monotonic()
+    while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
+        t_us = plant.t_us
+        _send_state(plant, sock, fc_addr)
+        sent = time.monotonic()
+        answered = False
+        spins = 0
+        while not answered and not stop["flag"]:
+            # Poll without sleeping first (a blocking wait costs a scheduler wake-up per
+            # tick, DESIGN section 8), then block briefly so an idle plant does not spin.
+            msgs = sock.recv(0.0 if spins < 200 else 0.01)
+            spins += 1
+            for msg, addr in msgs:
+                if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                    fc_addr = addr
+                    if msg.time_usec == t_us:
+                        plant.omega = rotor_commands(msg, plant.omega_max)
+                        answered = True
+            if not answered and time.monotonic() - sent > RESEND_S:
+                _send_state(plant, sock, fc_addr)
+                sent = time.monotonic()
+        if not answered:
+            break
+        plant.advance()
+        if speed is not None:
+            ahead = plant.k * plant.dt / speed - (time.monotonic() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+    return 0
+
+
+def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
+              max_sim_s: float) -> int:
+    from common.clock import FixedRateClock
+
+    clock = FixedRateClock(plant.dt * plant.steps)
+    clock.start()
+    while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
+        _send_state(plant, sock, fc_addr)
+        clock.wait()
+        for msg, addr in sock.recv(0.0):
+            if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                fc_addr = addr
+                plant.omega = rotor_commands(msg, plant.omega_max)
+        plant.advance()
+    print(f"plant: realtime overruns {clock.overruns}", file=sys.stderr, flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
