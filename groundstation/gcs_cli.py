@@ -1,0 +1,602 @@
+"""``quad-gcs``: a command-line ground station for one vehicle over MAVLink (DESIGN 9).
+
+Every subcommand checks its input (files, numbers) before it opens a link, so bad input
+sends nothing; then it waits for the vehicle's HEARTBEAT and does one job, each wait
+bounded by a deadline. Exit codes: 0 done, 1 refused by the vehicle, 2 bad input, usage
+or file, 3 no answer in time. :func:`run` is the testable core; ``link_factory`` is the
+transport seam (tests pass one returning a MemoryLink).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import struct
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from common import link as ml
+from common.errors import CommandRefused, LinkError, LinkTimeout, MissionRefused, ParamRefused
+from common.link import Addr, Link, MavMessage, UdpLink
+from groundstation.mavclient import MavClient
+from missions import (
+    PLAN_SUFFIXES,
+    WPL_SUFFIXES,
+    GainFileError,
+    MissionError,
+    read_mission_file,
+    read_parm,
+    validate_mission,
+    write_mission_file,
+    write_parm,
+)
+
+EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_TIMEOUT = 0, 1, 2, 3
+LinkFactory = Callable[[str, int, int], Link]
+"""(connect spec, GCS sysid, GCS compid) -> an open Link."""
+
+SETPOINT_PERIOD_S = 0.05  # offboard setpoints at 20 Hz (PX4 wants > 2 Hz before and after)
+PRESTREAM_S = 0.5  # setpoints sent before asking for OFFBOARD, as PX4 requires
+
+# mode name -> PX4 (main, sub) mode (DESIGN 9)
+MODES: dict[str, tuple[int, int]] = {
+    "hold": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_LOITER),
+    "loiter": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_LOITER),
+    "mission": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_MISSION),
+    "takeoff": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_TAKEOFF),
+    "land": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_LAND),
+    "rtl": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_RTL),
+    "offboard": (ml.PX4_MAIN_OFFBOARD, 0),
+    "posctl": (ml.PX4_MAIN_POSCTL, 0),
+}
+
+
+class UsageError(Exception):
+    """Input the user can fix (exit 2)."""
+
+
+class Refused(Exception):
+    """The vehicle did not do what was asked, found by reading back (exit 1)."""
+
+
+def _names(prefix: str, names: str) -> dict[int, str]:
+    """Enum value -> name for the names the dialect has (through the common.link seam)."""
+    out: dict[int, str] = {}
+    for n in names.split():
+        value = getattr(ml, prefix + n, None)
+        if value is not None:
+            out[int(value)] = prefix + n
+    return out
+
+
+RESULTS = _names("MAV_RESULT_", "ACCEPTED TEMPORARILY_REJECTED DENIED UNSUPPORTED FAILED "
+                 "IN_PROGRESS CANCELLED COMMAND_LONG_ONLY COMMAND_INT_ONLY")
+MISSION_RESULTS = _names("MAV_MISSION_", "ACCEPTED ERROR UNSUPPORTED_FRAME UNSUPPORTED NO_SPACE "
+                         "INVALID INVALID_PARAM1 INVALID_PARAM2 INVALID_PARAM3 INVALID_PARAM4 "
+                         "INVALID_PARAM5_X INVALID_PARAM6_Y INVALID_PARAM7 INVALID_SEQUENCE "
+                         "DENIED OPERATION_CANCELLED")
+LANDED = {v: k.removeprefix("MAV_LANDED_STATE_") for v, k in _names(
+    "MAV_LANDED_STATE_", "UNDEFINED ON_GROUND IN_AIR TAKEOFF LANDING").items()}
+COMMANDS = {v: k.removeprefix("MAV_CMD_") for v, k in _names(
+    "MAV_CMD_", "COMPONENT_ARM_DISARM DO_SET_MODE NAV_TAKEOFF NAV_LAND NAV_RETURN_TO_LAUNCH "
+    "MISSION_START REQUEST_MESSAGE").items()}
+# SYS_STATUS bits shown by `status`; GEOFENCE and PREARM_CHECK lack the SENSOR_ prefix that
+# common.link re-exports, so their common.xml values are the fallback.
+SENSORS = (("gyro", getattr(ml, "MAV_SYS_STATUS_SENSOR_3D_GYRO", 1)),
+           ("accel", getattr(ml, "MAV_SYS_STATUS_SENSOR_3D_ACCEL", 2)),
+           ("mag", getattr(ml, "MAV_SYS_STATUS_SENSOR_3D_MAG", 4)),
+           ("baro", getattr(ml, "MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE", 8)),
+           ("gps", getattr(ml, "MAV_SYS_STATUS_SENSOR_GPS", 32)),
+           ("motors", getattr(ml, "MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS", 0x8000)),
+           ("geofence", getattr(ml, "MAV_SYS_STATUS_GEOFENCE", 0x100000)),
+           ("prearm", getattr(ml, "MAV_SYS_STATUS_PREARM_CHECK", 0x10000000)))
+
+
+def mode_name(custom_mode: int) -> str:
+    """A PX4 custom_mode word as the name `mode` takes ('hold', ...) or 'main M sub S'."""
+    main, sub = ml.px4_decode_custom_mode(custom_mode)
+    if main != ml.PX4_MAIN_AUTO:
+        sub = 0
+    for name, mode in MODES.items():
+        if mode == (main, sub):
+            return name
+    return f"main {main} sub {sub}"
+
+
+def fmt32(x: float) -> str:
+    """The shortest text that reads back to the same float32 (how a REAL32 param was meant)."""
+    if not math.isfinite(x):
+        return repr(x)
+    for digits in range(1, 10):
+        s = f"{x:.{digits}g}"
+        if struct.pack("<f", float(s)) == struct.pack("<f", x):
+            return s
+    return repr(x)
+
+
+# --- transport ------------------------------------------------------------------------------
+
+def open_link(connect: str, sysid: int, compid: int) -> Link:
+    """UdpLink from ``udpin:HOST:PORT`` (bind, wait for the vehicle) or ``udpout:HOST:PORT``."""
+    kind, _, rest = connect.partition(":")
+    host, _, port = rest.rpartition(":")
+    if kind not in ("udpin", "udpout") or not host or not port.isdigit():
+        raise UsageError(f"--connect {connect!r}: expected udpin:HOST:PORT or udpout:HOST:PORT")
+    addr = ("127.0.0.1" if host == "localhost" else host, int(port))
+    try:
+        if kind == "udpin":
+            return UdpLink(bind=addr, sysid=sysid, compid=compid)
+        return UdpLink(bind=("127.0.0.1", 0), remote=addr, sysid=sysid, compid=compid)
+    except OSError as exc:  # e.g. the port is taken
+        raise UsageError(f"--connect {connect}: {exc.strerror or exc}") from None
+
+
+class _Heard:
+    """A Link wrapper that remembers which systems sent HEARTBEATs (for the timeout message)."""
+
+    def __init__(self, link: Link) -> None:
+        self.inner = link
+        self.src_system, self.src_component = link.src_system, link.src_component
+        self.systems: set[int] = set()
+
+    def send(self, msg: MavMessage) -> None:
+        self.inner.send(msg)
+
+    def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]:
+        got = self.inner.recv(timeout_s)
+        self.systems.update(m.get_srcSystem() for m, _ in got if m.get_type() == "HEARTBEAT")
+        return got
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class Session:
+    """What a subcommand needs: parsed args and a client opened on first use."""
+
+    def __init__(self, args: argparse.Namespace, factory: LinkFactory) -> None:
+        self.args, self.factory = args, factory
+        self.link: _Heard | None = None
+        self._client: MavClient | None = None
+
+    @property
+    def timeout(self) -> float:
+        return float(self.args.timeout)
+
+    def tries(self, per_s: float = 1.0) -> dict[str, float]:
+        """Per-attempt timeout and retries so that all attempts fit in --timeout."""
+        per = min(per_s, self.timeout)
+        return {"timeout_s": per, "retries": max(0, int(self.timeout / per + 1e-9) - 1)}
+
+    def client(self) -> MavClient:
+        """Open the link and wait for the vehicle's HEARTBEAT."""
+        if self._client is None:
+            a = self.args
+            self.link = _Heard(self.factory(a.connect, a.gcs_sysid, a.gcs_compid))
+            self._client = MavClient(self.link, a.sysid, 1)
+            try:
+                self._client.wait_heartbeat(self.timeout)
+            except LinkTimeout:
+                others = sorted(self.link.systems - {a.sysid})
+                hint = (f"; heard system(s) {', '.join(map(str, others))} (--sysid?)" if others
+                        else "; is the vehicle running and is the address right?")
+                raise LinkTimeout(f"no HEARTBEAT from system {a.sysid} on {a.connect} within "
+                                  f"{self.timeout:g} s{hint}") from None
+        return self._client
+
+    def why(self) -> str:
+        """The vehicle's last STATUSTEXT of this session, as ' (vehicle: ...)' or ''."""
+        texts = self._client.statustexts if self._client else ()
+        return f" (vehicle: {texts[-1]})" if texts else ""
+
+    def close(self) -> None:
+        if self.link is not None:
+            self.link.close()
+
+
+def _armed(hb: MavMessage | None) -> bool:
+    return bool(hb is not None and hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def _read(c: MavClient, types: set[str], until_s: float) -> MavMessage | None:
+    """The next message of one of ``types`` before monotonic ``until_s``, else None."""
+    left = until_s - time.monotonic()
+    if left <= 0:
+        return None
+    try:
+        return c.wait_for(lambda m: m.get_type() in types, left, "/".join(sorted(types)))
+    except LinkTimeout:
+        return None
+
+
+# --- subcommands ----------------------------------------------------------------------------
+
+def _check_suffix(path: str, allowed: Sequence[str]) -> None:
+    p = Path(path)
+    if p.suffix.lower() not in allowed:
+        raise UsageError(f"{path}: unknown file type {p.suffix or '(none)'!r}; "
+                         f"use one of {', '.join(allowed)}")
+    if not p.parent.is_dir():
+        raise UsageError(f"{path}: directory {p.parent} does not exist")
+
+
+def cmd_mission_upload(s: Session) -> int:
+    mission, _home = read_mission_file(s.args.file)  # refused here: nothing is sent
+    validate_mission(mission)
+    s.client().mission_upload(mission, **s.tries(1.5))  # type: ignore[arg-type]
+    print(f"mission: uploaded {len(mission)} items from {s.args.file} to system {s.args.sysid}")
+    return EXIT_OK
+
+
+def _request_home(c: MavClient, until_s: float) -> tuple[float, float, float] | None:
+    """HOME_POSITION (lat deg, lon deg, alt m AMSL) by REQUEST_MESSAGE, or None."""
+    c.link.send(ml.request_message(c.ts, c.tc, ml.MAVLINK_MSG_ID_HOME_POSITION))
+    while (m := _read(c, {"HOME_POSITION", "COMMAND_ACK"}, until_s)) is not None:
+        if m.get_type() == "HOME_POSITION":
+            return (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+        if m.command == ml.MAV_CMD_REQUEST_MESSAGE and m.result != ml.MAV_RESULT_ACCEPTED:
+            return None
+    return None
+
+
+def cmd_mission_download(s: Session) -> int:
+    _check_suffix(s.args.file, PLAN_SUFFIXES + WPL_SUFFIXES)
+    c = s.client()
+    mission = c.mission_download(**s.tries(1.5))  # type: ignore[arg-type]
+    if not mission:
+        print(f"mission: system {s.args.sysid} holds no mission; {s.args.file} not written")
+        return EXIT_OK
+    home = _request_home(c, time.monotonic() + min(1.0, s.timeout))
+    write_mission_file(s.args.file, mission, home)
+    print(f"mission: downloaded {len(mission)} items to {s.args.file}"
+          + ("" if home else " (no HOME_POSITION: home not written)"))
+    return EXIT_OK
+
+
+def cmd_mission_clear(s: Session) -> int:
+    s.client().mission_clear(**s.tries(1.5))  # type: ignore[arg-type]
+    print(f"mission: cleared on system {s.args.sysid}")
+    return EXIT_OK
+
+
+def cmd_params_load(s: Session) -> int:
+    """Set every value of a .parm, read each back; any refusal restores what was changed."""
+    wanted = read_parm(s.args.file)  # refused here: nothing is sent
+    c = s.client()
+    before = c.param_list(s.timeout)
+    unknown = [n for n in wanted if n not in before]
+    if unknown:
+        raise Refused(f"{s.args.file}: system {s.args.sysid} has no parameter(s) "
+                      f"{', '.join(unknown)}; nothing set")
+    refused: list[str] = []
+    changed: list[str] = []
+    for name, value in wanted.items():
+        try:
+            c.param_set(name, value, **s.tries())  # type: ignore[arg-type]
+            changed.append(name)
+        except ParamRefused as exc:
+            refused.append(f"{name} (asked {fmt32(value)}, kept {fmt32(exc.actual or math.nan)})")
+    if not refused:
+        for name, value in wanted.items():
+            got = c.param_get(name, **s.tries())  # type: ignore[arg-type]
+            if struct.pack("<f", got) != struct.pack("<f", value):
+                refused.append(f"{name} (asked {fmt32(value)}, read back {fmt32(got)})")
+    if refused:
+        for name in changed:  # leave the vehicle as it was
+            c.param_set(name, before[name], **s.tries())  # type: ignore[arg-type]
+        raise Refused(f"params load {s.args.file}: not taken by system {s.args.sysid}: "
+                      f"{'; '.join(refused)}{s.why()}; {len(changed)} others restored")
+    print(f"params: set {len(wanted)} from {s.args.file}; read back {len(wanted)} equal")
+    return EXIT_OK
+
+
+def cmd_params_save(s: Session) -> int:
+    _check_suffix(s.args.file, (".parm",))
+    values = s.client().param_list(s.timeout)
+    try:
+        write_parm(s.args.file, {n: float(fmt32(v)) for n, v in values.items()},
+                   header=f"quad-gcs params save: {len(values)} parameters of system "
+                   f"{s.args.sysid}")
+    except ValueError as exc:
+        raise UsageError(f"{s.args.file} not written: {exc}") from None
+    print(f"params: saved {len(values)} to {s.args.file}")
+    return EXIT_OK
+
+
+def _param_name(name: str) -> str:
+    if not 1 <= len(name) <= 16:
+        raise UsageError(f"parameter id {name!r}: must be 1..16 characters")
+    return name
+
+
+def cmd_params_set(s: Session) -> int:
+    name = _param_name(s.args.name)
+    c = s.client()
+    old = c.param_get(name, **s.tries())  # type: ignore[arg-type]
+    new = c.param_set(name, s.args.value, **s.tries())  # type: ignore[arg-type]
+    print(f"{name} = {fmt32(new)} (was {fmt32(old)})")
+    return EXIT_OK
+
+
+def cmd_params_get(s: Session) -> int:
+    name = _param_name(s.args.name)
+    print(f"{name} = {fmt32(s.client().param_get(name, **s.tries()))}")  # type: ignore[arg-type]
+    return EXIT_OK
+
+
+def _command(s: Session, what: str, send: Callable[[MavClient], int]) -> int:
+    send(s.client())
+    print(f"{what}: accepted by system {s.args.sysid}")
+    return EXIT_OK
+
+
+def cmd_takeoff(s: Session) -> int:
+    alt = s.args.alt
+    if not (math.isfinite(alt) and alt > 0):
+        raise UsageError(f"takeoff altitude {alt} m: must be a finite number > 0")
+    return _command(s, f"takeoff to {alt:g} m", lambda c: c.takeoff(alt))
+
+
+def cmd_mode(s: Session) -> int:
+    main, sub = MODES[s.args.name]
+    return _command(s, f"mode {s.args.name}", lambda c: c.set_mode(main, sub))
+
+
+def cmd_goto(s: Session) -> int:
+    """Offboard step: stream setpoints, switch to OFFBOARD, stream until there or --hold."""
+    a = s.args
+    target = (a.x, a.y, a.z)
+    if not all(map(math.isfinite, (*target, a.hold, a.tolerance, a.yaw or 0.0))) \
+            or a.hold <= 0 or a.tolerance < 0:
+        raise UsageError("goto: X Y Z, --yaw must be finite, --hold > 0 s, --tolerance >= 0 m")
+    mask = ml.TYPE_MASK_POSITION_YAW
+    if a.yaw is None:
+        mask |= ml.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    yaw = math.radians(a.yaw or 0.0)
+    c = s.client()
+    pos: list[tuple[float, float, float]] = []
+
+    def send() -> None:
+        t_ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
+        c.link.send(ml.set_position_target_local_ned(t_ms, c.ts, c.tc, target, yaw, mask))
+
+    def dist() -> float:
+        return math.dist(pos[-1], target) if pos else math.inf
+
+    def stream(until_s: float, stop: Callable[[MavMessage], bool]) -> MavMessage | None:
+        next_s = time.monotonic()
+        while (now := time.monotonic()) < until_s:
+            if now >= next_s:
+                send()
+                next_s = max(next_s + SETPOINT_PERIOD_S, now)  # absolute deadlines
+            m = _read(c, {"LOCAL_POSITION_NED", "COMMAND_ACK"}, min(next_s, until_s))
+            if m is not None and m.get_type() == "LOCAL_POSITION_NED":
+                pos.append((m.x, m.y, m.z))
+            if m is not None and stop(m):
+                return m
+        return None
+
+    stream(time.monotonic() + PRESTREAM_S, lambda m: False)
+    main = ml.PX4_MAIN_OFFBOARD
+    deadline = time.monotonic() + s.timeout
+    ack = None
+    for attempt in range(int(s.timeout) + 1):  # DO_SET_MODE, resent each second
+        c.link.send(ml.command_long(c.ts, c.tc, ml.MAV_CMD_DO_SET_MODE,
+                                    (ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, 0), attempt))
+        ack = stream(min(deadline, time.monotonic() + 1.0),
+                     lambda m: m.get_type() == "COMMAND_ACK"
+                     and m.command == ml.MAV_CMD_DO_SET_MODE)
+        if ack is not None or time.monotonic() >= deadline:
+            break
+    if ack is None:
+        raise LinkTimeout(f"goto: no COMMAND_ACK of DO_SET_MODE (offboard) within {s.timeout:g} s")
+    if ack.result != ml.MAV_RESULT_ACCEPTED:
+        raise CommandRefused(ml.MAV_CMD_DO_SET_MODE, int(ack.result))
+    print(f"goto: offboard accepted; streaming to NED ({a.x:g}, {a.y:g}, {a.z:g}) m")
+    t0 = time.monotonic()
+    tol = a.tolerance
+    stream(t0 + a.hold, lambda m: tol > 0 and dist() <= tol)
+    if not pos:
+        raise LinkTimeout(f"goto: no LOCAL_POSITION_NED from system {a.sysid}")
+    x, y, z = pos[-1]
+    print(f"goto: at NED ({x:.2f}, {y:.2f}, {z:.2f}) m, {dist():.2f} m from target "
+          f"after {time.monotonic() - t0:.1f} s")
+    if tol > 0 and dist() > tol:
+        raise LinkTimeout(f"goto: not within {tol:g} m of the target after --hold {a.hold:g} s "
+                          f"({dist():.2f} m away)")
+    return EXIT_OK
+
+
+def _status_lines(got: dict[str, MavMessage]) -> list[str]:
+    """Human lines for what `status` gathered."""
+    out = []
+    if (hb := got.get("HEARTBEAT")) is not None:
+        out.append(f"heartbeat: mode {mode_name(hb.custom_mode)}, "
+                   f"{'armed' if _armed(hb) else 'disarmed'}, system_status {hb.system_status}")
+    if (ss := got.get("SYS_STATUS")) is not None:
+        parts = []
+        for name, bit in SENSORS:
+            if ss.onboard_control_sensors_present & bit:
+                ok = ss.onboard_control_sensors_health & bit
+                on = ss.onboard_control_sensors_enabled & bit
+                parts.append(f"{name} {'ok' if ok else 'FAIL'}{'' if on else ' (off)'}")
+        batt = ("unknown" if ss.voltage_battery == 0xFFFF
+                else f"{ss.voltage_battery / 1000:.2f} V")
+        out.append(f"sys_status: {', '.join(parts) or 'no sensors'}; load {ss.load / 10:.1f} %, "
+                   f"battery {batt}")
+    if (es := got.get("EXTENDED_SYS_STATE")) is not None:
+        out.append(f"landed: {LANDED.get(es.landed_state, str(es.landed_state))}")
+    if (lp := got.get("LOCAL_POSITION_NED")) is not None:
+        out.append(f"local NED: x {lp.x:.2f} y {lp.y:.2f} z {lp.z:.2f} m, "
+                   f"v {lp.vx:.2f} {lp.vy:.2f} {lp.vz:.2f} m/s")
+    if (gp := got.get("GLOBAL_POSITION_INT")) is not None:
+        out.append(f"global: lat {gp.lat * 1e-7:.7f} lon {gp.lon * 1e-7:.7f} deg, alt "
+                   f"{gp.alt / 1000:.2f} m AMSL, {gp.relative_alt / 1000:.2f} m above home")
+    if (hp := got.get("HOME_POSITION")) is not None:
+        out.append(f"home: lat {hp.latitude * 1e-7:.7f} lon {hp.longitude * 1e-7:.7f} deg, alt "
+                   f"{hp.altitude / 1000:.2f} m AMSL")
+    else:
+        out.append("home: not sent")
+    return out
+
+
+def cmd_status(s: Session) -> int:
+    required = {"SYS_STATUS", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"}
+    c = s.client()
+    got: dict[str, MavMessage] = {"HEARTBEAT": c.last_heartbeat}
+    deadline = time.monotonic() + s.timeout
+    c.link.send(ml.request_message(c.ts, c.tc, ml.MAVLINK_MSG_ID_HOME_POSITION))
+    home_until = deadline  # shortened once the rest is in, or when the request is refused
+    while (m := _read(c, required | {"HEARTBEAT", "HOME_POSITION", "COMMAND_ACK"},
+                      home_until if required <= got.keys() else deadline)) is not None:
+        if m.get_type() == "COMMAND_ACK":
+            if m.command == ml.MAV_CMD_REQUEST_MESSAGE and m.result != ml.MAV_RESULT_ACCEPTED:
+                home_until = time.monotonic()
+            continue
+        got[m.get_type()] = m
+        if required <= got.keys():
+            if "HOME_POSITION" in got:
+                break
+            home_until = min(home_until, time.monotonic() + 1.0)
+    print(f"system {s.args.sysid}:")
+    for line in _status_lines(got) + [f"statustext: {t}" for t in c.statustexts]:
+        print(f"  {line}")
+    missing = sorted(required - got.keys())
+    if missing:
+        raise LinkTimeout(f"status: no {', '.join(missing)} within {s.timeout:g} s")
+    return EXIT_OK
+
+
+def cmd_wait_landed(s: Session) -> int:
+    timeout = s.args.wait_timeout if s.args.wait_timeout is not None else s.timeout
+    c = s.client()
+    deadline = time.monotonic() + timeout
+    landed: int | None = None
+    shown: tuple[str, bool] | None = None
+    while True:
+        now_state = (LANDED.get(landed, "unknown") if landed is not None else "unknown",
+                     _armed(c.last_heartbeat))
+        if now_state != shown:
+            shown = now_state
+            print(f"wait-landed: {now_state[0]}, {'armed' if now_state[1] else 'disarmed'}")
+        if landed == ml.MAV_LANDED_STATE_ON_GROUND and not now_state[1]:
+            print("wait-landed: on the ground and disarmed")
+            return EXIT_OK
+        m = _read(c, {"EXTENDED_SYS_STATE", "HEARTBEAT"}, deadline)
+        if m is None:
+            raise LinkTimeout(f"wait-landed: not on the ground and disarmed within {timeout:g} s "
+                              f"(landed state {now_state[0]}, "
+                              f"{'armed' if now_state[1] else 'disarmed'})")
+        if m.get_type() == "EXTENDED_SYS_STATE":
+            landed = int(m.landed_state)
+
+
+# --- command line ---------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``quad-gcs`` argument parser; each leaf sets ``func``."""
+    p = argparse.ArgumentParser(prog="quad-gcs", description="MAVLink ground station CLI. "
+                                "Exit: 0 ok, 1 refused, 2 bad input, 3 no answer in time.")
+    p.add_argument("--connect", default="udpin:127.0.0.1:14550",
+                   help="udpin:HOST:PORT (bind, the vehicle sends to us; default "
+                   "%(default)s) or udpout:HOST:PORT (send to the vehicle's listen port)")
+    p.add_argument("--sysid", type=int, default=1, help="target vehicle (default 1)")
+    p.add_argument("--gcs-sysid", type=int, default=255, help="our MAVLink system id")
+    p.add_argument("--gcs-compid", type=int, default=190, help="our MAVLink component id")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    def leaf(parent: argparse._SubParsersAction,  # type: ignore[type-arg]
+             name: str, func: Callable[[Session], int], help_: str) -> argparse.ArgumentParser:
+        q: argparse.ArgumentParser = parent.add_parser(name, help=help_, description=help_)
+        q.set_defaults(func=func)
+        return q
+
+    mis = sub.add_parser("mission", help="upload, download, clear, start").add_subparsers(
+        dest="sub", required=True, metavar="ACTION")
+    leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file").add_argument(
+        "file")
+    leaf(mis, "download", cmd_mission_download, "download to a .plan or .waypoints file"
+         ).add_argument("file")
+    leaf(mis, "clear", cmd_mission_clear, "clear the vehicle's mission")
+    leaf(mis, "start", lambda s: _command(s, "mission start", lambda c: c.mission_start()),
+         "MAV_CMD_MISSION_START")
+    par = sub.add_parser("params", help="load, save, set, get").add_subparsers(
+        dest="sub", required=True, metavar="ACTION")
+    leaf(par, "load", cmd_params_load, "set every value of a .parm file and read it back"
+         ).add_argument("file")
+    leaf(par, "save", cmd_params_save, "write all parameters to a .parm file").add_argument("file")
+    q = leaf(par, "set", cmd_params_set, "set one parameter")
+    q.add_argument("name")
+    q.add_argument("value", type=float)
+    leaf(par, "get", cmd_params_get, "read one parameter").add_argument("name")
+    for name, arm in (("arm", True), ("disarm", False)):
+        q = leaf(sub, name, (lambda s, arm=arm: _command(   # type: ignore[misc]
+            s, "arm" if arm else "disarm",
+            lambda c: c.arm(s.args.force) if arm else c.disarm(s.args.force))),
+            f"MAV_CMD_COMPONENT_ARM_DISARM ({name})")
+        q.add_argument("--force", action="store_true", help="skip the vehicle's checks")
+    leaf(sub, "takeoff", cmd_takeoff, "NAV_TAKEOFF to ALT m above home").add_argument(
+        "alt", type=float)
+    leaf(sub, "land", lambda s: _command(s, "land", lambda c: c.land()), "NAV_LAND here")
+    leaf(sub, "rtl", lambda s: _command(s, "rtl", lambda c: c.rtl()), "NAV_RETURN_TO_LAUNCH")
+    leaf(sub, "mode", cmd_mode, "DO_SET_MODE (PX4 modes)").add_argument(
+        "name", choices=sorted(MODES))
+    q = leaf(sub, "goto", cmd_goto, "offboard step to local NED X Y Z (m)")
+    for axis in "xyz":
+        q.add_argument(axis, type=float, metavar=axis.upper())
+    q.add_argument("--yaw", type=float, default=None, help="heading, deg from north")
+    q.add_argument("--hold", type=float, default=10.0, help="stream at most S s (default 10)")
+    q.add_argument("--tolerance", type=float, default=0.3,
+                   help="stop once within M m (default 0.3; 0 streams the whole --hold)")
+    leaf(sub, "status", cmd_status, "mode, armed, SYS_STATUS, landed state, positions, home")
+    leaf(sub, "wait-landed", cmd_wait_landed, "wait until on the ground and disarmed"
+         ).add_argument("--timeout", dest="wait_timeout", type=float, default=None)
+    return p
+
+
+def _fail(code: int, text: str) -> int:
+    print(f"quad-gcs: {text}", file=sys.stderr)
+    return code
+
+
+def run(argv: Sequence[str] | None = None, link_factory: LinkFactory = open_link) -> int:
+    """Parse ``argv``, do the subcommand, print what happened; return the exit code."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # argparse printed the usage error
+        return EXIT_USAGE if exc.code else EXIT_OK
+    if not (args.timeout > 0 and math.isfinite(args.timeout)):
+        return _fail(EXIT_USAGE, f"--timeout {args.timeout}: must be a finite number > 0 s")
+    s = Session(args, link_factory)
+    try:
+        return int(args.func(s))
+    except CommandRefused as exc:
+        what = COMMANDS.get(exc.command, f"command {exc.command}")
+        return _fail(EXIT_REFUSED, f"{what} refused by system {args.sysid}: "
+                     f"{RESULTS.get(exc.result, f'MAV_RESULT {exc.result}')}{s.why()}")
+    except MissionRefused as exc:
+        return _fail(EXIT_REFUSED, f"{exc} [{MISSION_RESULTS.get(exc.result, exc.result)}]")
+    except (ParamRefused, Refused) as exc:
+        return _fail(EXIT_REFUSED, str(exc))
+    except LinkTimeout as exc:  # before OSError: a TimeoutError is one
+        return _fail(EXIT_TIMEOUT, f"timeout: {exc}")
+    except (UsageError, GainFileError, MissionError, LinkError) as exc:
+        return _fail(EXIT_USAGE, str(exc))
+    except OSError as exc:  # unreadable or unwritable file
+        return _fail(EXIT_USAGE, f"{exc.filename or ''}: {exc.strerror or exc}")
+    except KeyboardInterrupt:
+        return _fail(130, "interrupted")
+    finally:
+        s.close()
+
+
+def main() -> None:
+    """Entry point of ``quad-gcs``."""
+    sys.exit(run())
+
+
+if __name__ == "__main__":
+    main()
