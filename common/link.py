@@ -40,7 +40,7 @@ Addr = tuple[str, int] | str
 _EXPORT_PREFIXES = (
     "MAV_CMD_", "MAV_RESULT_", "MAV_MISSION_", "MAV_MODE_FLAG_", "MAV_STATE_", "MAV_TYPE_",
     "MAV_AUTOPILOT_", "MAV_PARAM_TYPE_", "MAV_FRAME_", "MAV_PROTOCOL_CAPABILITY_",
-    "MAV_LANDED_STATE_", "MAV_SEVERITY_", "MAV_SYS_STATUS_SENSOR_", "MAVLINK_MSG_ID_",
+    "MAV_LANDED_STATE_", "MAV_SEVERITY_", "MAV_SYS_STATUS_", "MAVLINK_MSG_ID_",
     "POSITION_TARGET_TYPEMASK_", "MAV_COMP_ID_", "MAV_VTOL_STATE_", "GPS_FIX_TYPE_",
 )
 
@@ -208,6 +208,10 @@ class UdpLink:
             raise
         self._sock.setblocking(False)
         self.port: int = self._sock.getsockname()[1]
+
+    def pack(self, msg: MavMessage) -> bytes:
+        """The wire bytes of ``msg`` from this link's identity (for logs), without sending."""
+        return self._codec.pack(msg)
 
     def fileno(self) -> int:
         return self._sock.fileno()

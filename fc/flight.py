@@ -1,0 +1,288 @@
+"""Flight logic of the FC: arming, modes, the reference each mode flies, landing detection.
+
+No sockets and no clock: times are sim seconds passed in by the process shell (fc.__main__).
+Modes use PX4's custom-mode encoding (DESIGN section 9) so MAVSDK and QGC read them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from common.frames import Home
+from common.parameters import AXES
+from fc.control import (
+    N_CSTATE,
+    N_OUT,
+    N_REF,
+    ControllerConfig,
+    controller_update,
+    gains_array,
+    new_controller_state,
+)
+from fc.guidance import (
+    NAV_LAND,
+    NAV_RTL,
+    NAV_TAKEOFF,
+    T_T0,
+    GuidanceConfig,
+    NavItem,
+    Plan,
+    hold_table,
+    plan_mission,
+    reference_at,
+)
+from fc.mission_nav import nav_items
+from fc.params import ParamRegistry
+from missions.model import Mission
+from sim_plant.params import N_STATE, QuadParams
+
+FloatArray = npt.NDArray[np.float64]
+
+# PX4 main modes and AUTO sub-modes.
+MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 3, 4, 6
+SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 2, 3, 4, 5, 6
+
+MODE_NAMES = {
+    (MAIN_AUTO, SUB_LOITER): "HOLD", (MAIN_AUTO, SUB_TAKEOFF): "TAKEOFF",
+    (MAIN_AUTO, SUB_MISSION): "MISSION", (MAIN_AUTO, SUB_RTL): "RTL",
+    (MAIN_AUTO, SUB_LAND): "LAND", (MAIN_OFFBOARD, 0): "OFFBOARD",
+    (MAIN_POSCTL, 0): "POSCTL",
+}
+
+LANDED_Z_M = 0.05
+LANDED_VZ_MPS = 0.15
+
+
+@dataclass
+class Events:
+    """What happened in a tick that the shell reports over MAVLink."""
+
+    texts: list[tuple[int, str]] = field(default_factory=list)  # (MAV_SEVERITY, text)
+    reached: list[int] = field(default_factory=list)  # mission seqs done
+    current: int | None = None  # new current mission item
+
+
+class Flight:
+    """The vehicle's flight state; :meth:`tick` runs the controller for one state sample."""
+
+    def __init__(self, registry: ParamRegistry, home: Home) -> None:
+        self.registry = registry
+        self.home = home
+        self.armed = False
+        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.x = np.zeros(N_STATE)
+        self.t_s = 0.0
+        self.have_state = False
+        self.table: FloatArray = hold_table((0.0, 0.0, 0.0), 0.0)
+        self.plan: Plan | None = None
+        self.plan_items_left: list[tuple[int, float]] = []
+        self.on_ground = True
+        self.landing = False
+        self.landing_after_s = math.inf  # landing detection armed from this sim time
+        self.landed_since: float | None = None
+        self.cstate = new_controller_state()
+        self.out = np.zeros(N_OUT)
+        self.ref = np.zeros(N_REF)
+        self.offboard_target: tuple[FloatArray, float] | None = None
+        self.offboard_last_s = -math.inf
+        self.mission: Mission = ()
+        self.reload_params()
+
+    # --- parameters ---------------------------------------------------------------------
+    def reload_params(self) -> None:
+        r = self.registry
+        lam = [r.get(f"SMC_LAM_{a}") for a in AXES]
+        k = [r.get(f"SMC_K_{a}") for a in AXES]
+        self.gains = gains_array(lam, k)
+        omega_max = r.get("MOT_OMEGA_MAX")
+        self.ctrl = ControllerConfig(
+            switching=("sign", "sat", "tanh")[int(r.get("SMC_SW_MODE"))],
+            bl_phi=r.get("SMC_BL_PHI"), adaptive=r.get("SMC_ADAPT") > 0.5,
+            ad_gamma=r.get("SMC_AD_GAMMA"), ad_eps=r.get("SMC_AD_EPS"),
+            ad_sigma=r.get("SMC_AD_SIGMA"), ad_kmax=r.get("SMC_AD_KMAX"),
+            tilt_max_rad=r.get("SMC_TILT_MAX"), rate_hz=r.get("CTRL_RATE_HZ"),
+            model=QuadParams(omega_max_radps=omega_max))
+        self.cfg = self.ctrl.as_array()
+        self.omega_max = omega_max
+        self.guidance = GuidanceConfig(
+            takeoff_speed_mps=r.get("NAV_TKO_SPD"), land_speed_mps=r.get("NAV_LND_SPD"),
+            cruise_speed_mps=r.get("NAV_CRUISE_SPD"), settle_s=r.get("NAV_SETTLE_S"),
+            rtl_alt_m=r.get("RTL_RETURN_ALT"))
+
+    def gains_problem(self) -> str | None:
+        for i, a in enumerate(AXES):
+            if not self.gains[i] > 0.0:
+                return f"SMC_LAM_{a} = {self.gains[i]:g}: every lambda must be > 0 to arm"
+        return None
+
+    # --- references -----------------------------------------------------------------------
+    @property
+    def pos(self) -> FloatArray:
+        return self.x[3:6]
+
+    @property
+    def yaw(self) -> float:
+        return float(self.x[2])
+
+    def hold_here(self) -> None:
+        self.table = hold_table(self.pos.copy(), self.yaw, self.t_s)
+        self.plan = None
+        self.plan_items_left = []
+        self.landing = False
+
+    def _fly(self, items: list[NavItem]) -> None:
+        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance)
+        self.table = self.plan.table
+        self.plan_items_left = list(self.plan.item_done_s)
+        # A plan that ends with a landing: detect touch-down once its final descent begins.
+        ends_landing = bool(items) and items[-1].kind in (NAV_LAND, NAV_RTL)
+        self.landing = ends_landing
+        self.landing_after_s = float(self.table[-1, T_T0]) if ends_landing else math.inf
+
+    # --- commands (return None if accepted, else the reason) ---------------------------------
+    def arm(self, plant_alive: bool) -> str | None:
+        if self.armed:
+            return None
+        if not plant_alive or not self.have_state:
+            return "Arming denied: no state from the plant"
+        why = self.gains_problem()
+        if why:
+            return "Arming denied: " + why
+        self.armed = True
+        self.cstate = new_controller_state()
+        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.hold_here()
+        self.landed_since = None
+        return None
+
+    def disarm(self, force: bool = False) -> str | None:
+        if self.armed and not self.on_ground and not force:
+            return "Disarm denied: in the air (use force)"
+        self.armed = False
+        self.landing = False
+        self.mode = (MAIN_AUTO, SUB_LOITER)
+        return None
+
+    def takeoff(self, alt_m: float | None = None) -> str | None:
+        if not self.armed:
+            return "Takeoff denied: not armed"
+        alt = alt_m if alt_m is not None and math.isfinite(alt_m) and alt_m > 0 \
+            else self.registry.get("MIS_TAKEOFF_ALT")
+        self.mode = (MAIN_AUTO, SUB_TAKEOFF)
+        self._fly([NavItem(NAV_TAKEOFF, (math.nan, math.nan, alt))])
+        return None
+
+    def land(self) -> str | None:
+        if not self.armed:
+            return "Land denied: not armed"
+        self.mode = (MAIN_AUTO, SUB_LAND)
+        self._fly([NavItem(NAV_LAND)])
+        return None
+
+    def rtl(self) -> str | None:
+        if not self.armed:
+            return "RTL denied: not armed"
+        self.mode = (MAIN_AUTO, SUB_RTL)
+        self._fly([NavItem(NAV_RTL)])
+        return None
+
+    def start_mission(self, mission: Mission) -> str | None:
+        if not mission:
+            return "Mission denied: no mission uploaded"
+        if not self.armed:
+            return "Mission denied: not armed"
+        try:
+            items = nav_items(mission, self.home)
+        except ValueError as exc:
+            return f"Mission denied: {exc}"
+        self.mode = (MAIN_AUTO, SUB_MISSION)
+        self.mission = mission
+        self._fly(items)
+        return None
+
+    def hold(self) -> str | None:
+        self.mode = (MAIN_AUTO, SUB_LOITER)
+        if self.armed:
+            self.hold_here()
+        return None
+
+    def offboard(self, now_s: float) -> str | None:
+        if self.offboard_target is None or now_s - self.offboard_last_s > \
+                self.registry.get("COM_OF_LOSS_T"):
+            return "Offboard denied: no recent setpoint"
+        self.mode = (MAIN_OFFBOARD, 0)
+        self._apply_offboard()
+        return None
+
+    def set_offboard_target(self, pos_enu_m: FloatArray, yaw_rad: float, now_s: float) -> None:
+        self.offboard_target = (pos_enu_m, yaw_rad)
+        self.offboard_last_s = now_s
+        if self.mode == (MAIN_OFFBOARD, 0):
+            self._apply_offboard()
+
+    def _apply_offboard(self) -> None:
+        assert self.offboard_target is not None
+        pos, yaw = self.offboard_target
+        # A position step, as the paper's hover scenario: the reference jumps to the target.
+        self.table = hold_table(pos, yaw, self.t_s)
+        self.plan = None
+        self.plan_items_left = []
+
+    # --- the tick -----------------------------------------------------------------------------
+    def set_state(self, x12: FloatArray, t_s: float) -> None:
+        if self.have_state:
+            dt = t_s - self.t_s
+            if 0.0 < dt < 0.1:
+                self.cfg[9] = dt  # C_DT: the controller's period from the timestamps
+        self.x[:12] = x12
+        self.t_s = t_s
+        self.have_state = True
+
+    def tick(self, now_wall_s: float) -> Events:
+        """Run the controller on the latest state; returns what to report."""
+        ev = Events()
+        z, vz = float(self.x[5]), float(self.x[11])
+        self.on_ground = z < LANDED_Z_M and abs(vz) < LANDED_VZ_MPS
+        if not self.armed:
+            self.out[:] = 0.0
+            reference_at(self.table, self.t_s, self.ref)
+            return ev
+        if self.mode == (MAIN_OFFBOARD, 0) and \
+                now_wall_s - self.offboard_last_s > self.registry.get("COM_OF_LOSS_T"):
+            ev.texts.append((4, "Offboard setpoints lost: holding"))
+            self.mode = (MAIN_AUTO, SUB_LOITER)
+            self.hold_here()
+        reference_at(self.table, self.t_s, self.ref)
+        assert self.cstate.shape[0] == N_CSTATE
+        controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
+        while self.plan_items_left and self.t_s >= self.plan_items_left[0][1]:
+            seq, _ = self.plan_items_left.pop(0)
+            if self.mode == (MAIN_AUTO, SUB_MISSION) and seq >= 0:
+                ev.reached.append(seq)
+                nxt = seq + 1
+                ev.current = nxt if nxt < len(self.mission) else seq
+        if self.plan is not None and not self.plan_items_left and self.t_s >= self.plan.end_s:
+            if self.mode == (MAIN_AUTO, SUB_TAKEOFF) or (
+                    self.mode == (MAIN_AUTO, SUB_MISSION) and not self.landing):
+                ev.texts.append((6, f"{MODE_NAMES[self.mode].lower()} complete: holding"))
+                self.mode = (MAIN_AUTO, SUB_LOITER)
+                self.plan = None
+        # Landing detection: on the ground with the reference at the ground.
+        if (self.landing and self.t_s >= self.landing_after_s and self.on_ground
+                and self.ref[2] <= 0.01):
+            if self.landed_since is None:
+                self.landed_since = self.t_s
+            delay = self.registry.get("COM_DISARM_LAND")
+            if delay > 0 and self.t_s - self.landed_since >= delay:
+                ev.texts.append((6, "Landing detected: disarmed"))
+                self.armed = False
+                self.landing = False
+                self.mode = (MAIN_AUTO, SUB_LOITER)
+                self.out[:] = 0.0
+        else:
+            self.landed_since = None
+        return ev
