@@ -285,7 +285,7 @@ def cmd_params_load(s: Session) -> int:
                 refused.append(f"{name} (asked {fmt32(value)}, read back {fmt32(got)})")
     if refused:
         for name in changed:  # leave the vehicle as it was
-            c.param_set(name, before[name], **s.tries())  # type: ignore[arg-type]
+            c.param_set(name, float(fmt32(before[name])), **s.tries())  # type: ignore[arg-type]
         raise Refused(f"params load {s.args.file}: not taken by system {s.args.sysid}: "
                       f"{'; '.join(refused)}{s.why()}; {len(changed)} others restored")
     print(f"params: set {len(wanted)} from {s.args.file}; read back {len(wanted)} equal")
