@@ -16,22 +16,14 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
+import missions
 from common import link as ml
 from common.errors import CommandRefused, LinkError, LinkTimeout, MissionRefused, ParamRefused
 from common.link import Addr, Link, MavMessage, UdpLink
 from groundstation.mavclient import MavClient
-from missions import (
-    PLAN_SUFFIXES,
-    WPL_SUFFIXES,
-    GainFileError,
-    MissionError,
-    read_mission_file,
-    read_parm,
-    validate_mission,
-    write_mission_file,
-    write_parm,
-)
+from missions import GainFileError, MissionError
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_TIMEOUT = 0, 1, 2, 3
 LinkFactory = Callable[[str, int, int], Link]
@@ -61,48 +53,34 @@ class Refused(Exception):
     """The vehicle did not do what was asked, found by reading back (exit 1)."""
 
 
-def _names(prefix: str, names: str) -> dict[int, str]:
-    """Enum value -> name for the names the dialect has (through the common.link seam)."""
-    out: dict[int, str] = {}
-    for n in names.split():
-        value = getattr(ml, prefix + n, None)
-        if value is not None:
-            out[int(value)] = prefix + n
-    return out
+def _names(prefix: str, names: str, keep: str = "") -> dict[int, str]:
+    """Enum value -> name (``keep`` + suffix) for names the dialect has, via common.link."""
+    return {int(getattr(ml, prefix + n)): keep + n for n in names.split()
+            if getattr(ml, prefix + n, None) is not None}
 
 
 RESULTS = _names("MAV_RESULT_", "ACCEPTED TEMPORARILY_REJECTED DENIED UNSUPPORTED FAILED "
-                 "IN_PROGRESS CANCELLED COMMAND_LONG_ONLY COMMAND_INT_ONLY")
-MISSION_RESULTS = _names("MAV_MISSION_", "ACCEPTED ERROR UNSUPPORTED_FRAME UNSUPPORTED NO_SPACE "
-                         "INVALID INVALID_PARAM1 INVALID_PARAM2 INVALID_PARAM3 INVALID_PARAM4 "
+                 "IN_PROGRESS CANCELLED COMMAND_LONG_ONLY COMMAND_INT_ONLY", "MAV_RESULT_")
+MISSION_RESULTS = _names("MAV_MISSION_", "ERROR UNSUPPORTED_FRAME UNSUPPORTED NO_SPACE INVALID "
+                         "INVALID_PARAM1 INVALID_PARAM2 INVALID_PARAM3 INVALID_PARAM4 "
                          "INVALID_PARAM5_X INVALID_PARAM6_Y INVALID_PARAM7 INVALID_SEQUENCE "
-                         "DENIED OPERATION_CANCELLED")
-LANDED = {v: k.removeprefix("MAV_LANDED_STATE_") for v, k in _names(
-    "MAV_LANDED_STATE_", "UNDEFINED ON_GROUND IN_AIR TAKEOFF LANDING").items()}
-COMMANDS = {v: k.removeprefix("MAV_CMD_") for v, k in _names(
-    "MAV_CMD_", "COMPONENT_ARM_DISARM DO_SET_MODE NAV_TAKEOFF NAV_LAND NAV_RETURN_TO_LAUNCH "
-    "MISSION_START REQUEST_MESSAGE").items()}
-# SYS_STATUS bits shown by `status`; GEOFENCE and PREARM_CHECK lack the SENSOR_ prefix that
+                         "DENIED OPERATION_CANCELLED", "MAV_MISSION_")
+LANDED = _names("MAV_LANDED_STATE_", "UNDEFINED ON_GROUND IN_AIR TAKEOFF LANDING")
+COMMANDS = _names("MAV_CMD_", "COMPONENT_ARM_DISARM DO_SET_MODE NAV_TAKEOFF NAV_LAND "
+                  "NAV_RETURN_TO_LAUNCH MISSION_START REQUEST_MESSAGE")
+# SYS_STATUS bits `status` shows. GEOFENCE and PREARM_CHECK lack the SENSOR_ prefix that
 # common.link re-exports, so their common.xml values are the fallback.
-SENSORS = (("gyro", getattr(ml, "MAV_SYS_STATUS_SENSOR_3D_GYRO", 1)),
-           ("accel", getattr(ml, "MAV_SYS_STATUS_SENSOR_3D_ACCEL", 2)),
-           ("mag", getattr(ml, "MAV_SYS_STATUS_SENSOR_3D_MAG", 4)),
-           ("baro", getattr(ml, "MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE", 8)),
-           ("gps", getattr(ml, "MAV_SYS_STATUS_SENSOR_GPS", 32)),
-           ("motors", getattr(ml, "MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS", 0x8000)),
-           ("geofence", getattr(ml, "MAV_SYS_STATUS_GEOFENCE", 0x100000)),
-           ("prearm", getattr(ml, "MAV_SYS_STATUS_PREARM_CHECK", 0x10000000)))
+SENSORS = tuple((label, getattr(ml, name, bit)) for label, name, bit in (
+    ("gyro", "MAV_SYS_STATUS_SENSOR_3D_GYRO", 1), ("accel", "MAV_SYS_STATUS_SENSOR_3D_ACCEL", 2),
+    ("gps", "MAV_SYS_STATUS_SENSOR_GPS", 32), ("geofence", "MAV_SYS_STATUS_GEOFENCE", 1 << 20),
+    ("prearm", "MAV_SYS_STATUS_PREARM_CHECK", 1 << 28)))
 
 
 def mode_name(custom_mode: int) -> str:
     """A PX4 custom_mode word as the name `mode` takes ('hold', ...) or 'main M sub S'."""
     main, sub = ml.px4_decode_custom_mode(custom_mode)
-    if main != ml.PX4_MAIN_AUTO:
-        sub = 0
-    for name, mode in MODES.items():
-        if mode == (main, sub):
-            return name
-    return f"main {main} sub {sub}"
+    sub = sub if main == ml.PX4_MAIN_AUTO else 0
+    return next((n for n, mode in MODES.items() if mode == (main, sub)), f"main {main} sub {sub}")
 
 
 def fmt32(x: float) -> str:
@@ -137,20 +115,14 @@ class _Heard:
     """A Link wrapper that remembers which systems sent HEARTBEATs (for the timeout message)."""
 
     def __init__(self, link: Link) -> None:
-        self.inner = link
+        self.inner, self.send, self.close = link, link.send, link.close
         self.src_system, self.src_component = link.src_system, link.src_component
         self.systems: set[int] = set()
-
-    def send(self, msg: MavMessage) -> None:
-        self.inner.send(msg)
 
     def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]:
         got = self.inner.recv(timeout_s)
         self.systems.update(m.get_srcSystem() for m, _ in got if m.get_type() == "HEARTBEAT")
         return got
-
-    def close(self) -> None:
-        self.inner.close()
 
 
 class Session:
@@ -160,12 +132,9 @@ class Session:
         self.args, self.factory = args, factory
         self.link: _Heard | None = None
         self._client: MavClient | None = None
+        self.timeout = float(args.timeout)
 
-    @property
-    def timeout(self) -> float:
-        return float(self.args.timeout)
-
-    def tries(self, per_s: float = 1.0) -> dict[str, float]:
+    def tries(self, per_s: float = 1.0) -> dict[str, Any]:
         """Per-attempt timeout and retries so that all attempts fit in --timeout."""
         per = min(per_s, self.timeout)
         return {"timeout_s": per, "retries": max(0, int(self.timeout / per + 1e-9) - 1)}
@@ -223,9 +192,9 @@ def _check_suffix(path: str, allowed: Sequence[str]) -> None:
 
 
 def cmd_mission_upload(s: Session) -> int:
-    mission, _home = read_mission_file(s.args.file)  # refused here: nothing is sent
-    validate_mission(mission)
-    s.client().mission_upload(mission, **s.tries(1.5))  # type: ignore[arg-type]
+    mission, _home = missions.read_mission_file(s.args.file)  # refused here: nothing is sent
+    missions.validate_mission(mission)
+    s.client().mission_upload(mission, **s.tries(1.5))
     print(f"mission: uploaded {len(mission)} items from {s.args.file} to system {s.args.sysid}")
     return EXIT_OK
 
@@ -242,28 +211,28 @@ def _request_home(c: MavClient, until_s: float) -> tuple[float, float, float] | 
 
 
 def cmd_mission_download(s: Session) -> int:
-    _check_suffix(s.args.file, PLAN_SUFFIXES + WPL_SUFFIXES)
+    _check_suffix(s.args.file, missions.PLAN_SUFFIXES + missions.WPL_SUFFIXES)
     c = s.client()
-    mission = c.mission_download(**s.tries(1.5))  # type: ignore[arg-type]
+    mission = c.mission_download(**s.tries(1.5))
     if not mission:
         print(f"mission: system {s.args.sysid} holds no mission; {s.args.file} not written")
         return EXIT_OK
     home = _request_home(c, time.monotonic() + min(1.0, s.timeout))
-    write_mission_file(s.args.file, mission, home)
+    missions.write_mission_file(s.args.file, mission, home)
     print(f"mission: downloaded {len(mission)} items to {s.args.file}"
           + ("" if home else " (no HOME_POSITION: home not written)"))
     return EXIT_OK
 
 
 def cmd_mission_clear(s: Session) -> int:
-    s.client().mission_clear(**s.tries(1.5))  # type: ignore[arg-type]
+    s.client().mission_clear(**s.tries(1.5))
     print(f"mission: cleared on system {s.args.sysid}")
     return EXIT_OK
 
 
 def cmd_params_load(s: Session) -> int:
     """Set every value of a .parm, read each back; any refusal restores what was changed."""
-    wanted = read_parm(s.args.file)  # refused here: nothing is sent
+    wanted = missions.read_parm(s.args.file)  # refused here: nothing is sent
     c = s.client()
     before = c.param_list(s.timeout)
     unknown = [n for n in wanted if n not in before]
@@ -274,18 +243,18 @@ def cmd_params_load(s: Session) -> int:
     changed: list[str] = []
     for name, value in wanted.items():
         try:
-            c.param_set(name, value, **s.tries())  # type: ignore[arg-type]
+            c.param_set(name, value, **s.tries())
             changed.append(name)
         except ParamRefused as exc:
             refused.append(f"{name} (asked {fmt32(value)}, kept {fmt32(exc.actual or math.nan)})")
     if not refused:
         for name, value in wanted.items():
-            got = c.param_get(name, **s.tries())  # type: ignore[arg-type]
+            got = c.param_get(name, **s.tries())
             if struct.pack("<f", got) != struct.pack("<f", value):
                 refused.append(f"{name} (asked {fmt32(value)}, read back {fmt32(got)})")
     if refused:
         for name in changed:  # leave the vehicle as it was
-            c.param_set(name, float(fmt32(before[name])), **s.tries())  # type: ignore[arg-type]
+            c.param_set(name, float(fmt32(before[name])), **s.tries())
         raise Refused(f"params load {s.args.file}: not taken by system {s.args.sysid}: "
                       f"{'; '.join(refused)}{s.why()}; {len(changed)} others restored")
     print(f"params: set {len(wanted)} from {s.args.file}; read back {len(wanted)} equal")
@@ -296,7 +265,7 @@ def cmd_params_save(s: Session) -> int:
     _check_suffix(s.args.file, (".parm",))
     values = s.client().param_list(s.timeout)
     try:
-        write_parm(s.args.file, {n: float(fmt32(v)) for n, v in values.items()},
+        missions.write_parm(s.args.file, {n: float(fmt32(v)) for n, v in values.items()},
                    header=f"quad-gcs params save: {len(values)} parameters of system "
                    f"{s.args.sysid}")
     except ValueError as exc:
@@ -314,15 +283,15 @@ def _param_name(name: str) -> str:
 def cmd_params_set(s: Session) -> int:
     name = _param_name(s.args.name)
     c = s.client()
-    old = c.param_get(name, **s.tries())  # type: ignore[arg-type]
-    new = c.param_set(name, s.args.value, **s.tries())  # type: ignore[arg-type]
+    old = c.param_get(name, **s.tries())
+    new = c.param_set(name, s.args.value, **s.tries())
     print(f"{name} = {fmt32(new)} (was {fmt32(old)})")
     return EXIT_OK
 
 
 def cmd_params_get(s: Session) -> int:
     name = _param_name(s.args.name)
-    print(f"{name} = {fmt32(s.client().param_get(name, **s.tries()))}")  # type: ignore[arg-type]
+    print(f"{name} = {fmt32(s.client().param_get(name, **s.tries()))}")
     return EXIT_OK
 
 
@@ -495,6 +464,23 @@ def cmd_wait_landed(s: Session) -> int:
 
 # --- command line ---------------------------------------------------------------------------
 
+Arg = str | tuple[str, dict[str, Any]]
+
+
+def _leaf(parent: Any, name: str, func: Callable[[Session], int], help_: str, *args: Arg) -> None:
+    q = parent.add_parser(name, help=help_, description=help_)
+    q.set_defaults(func=func)
+    for a in args:
+        flag, opts = (a, {}) if isinstance(a, str) else a
+        q.add_argument(flag, **opts)
+
+
+def _simple(what: str, send: Callable[[MavClient, argparse.Namespace], int]
+            ) -> Callable[[Session], int]:
+    """A subcommand that sends one command and reports its ACK."""
+    return lambda s: _command(s, what, lambda c: send(c, s.args))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``quad-gcs`` argument parser; each leaf sets ``func``."""
     p = argparse.ArgumentParser(prog="quad-gcs", description="MAVLink ground station CLI. "
@@ -503,57 +489,41 @@ def build_parser() -> argparse.ArgumentParser:
                    help="udpin:HOST:PORT (bind, the vehicle sends to us; default "
                    "%(default)s) or udpout:HOST:PORT (send to the vehicle's listen port)")
     p.add_argument("--sysid", type=int, default=1, help="target vehicle (default 1)")
-    p.add_argument("--gcs-sysid", type=int, default=255, help="our MAVLink system id")
-    p.add_argument("--gcs-compid", type=int, default=190, help="our MAVLink component id")
+    p.add_argument("--gcs-sysid", type=int, default=255, help="our system id (default 255)")
+    p.add_argument("--gcs-compid", type=int, default=190, help="our component id (default 190)")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-
-    def leaf(parent: argparse._SubParsersAction,  # type: ignore[type-arg]
-             name: str, func: Callable[[Session], int], help_: str) -> argparse.ArgumentParser:
-        q: argparse.ArgumentParser = parent.add_parser(name, help=help_, description=help_)
-        q.set_defaults(func=func)
-        return q
-
-    mis = sub.add_parser("mission", help="upload, download, clear, start").add_subparsers(
-        dest="sub", required=True, metavar="ACTION")
-    leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file").add_argument(
-        "file")
-    leaf(mis, "download", cmd_mission_download, "download to a .plan or .waypoints file"
-         ).add_argument("file")
-    leaf(mis, "clear", cmd_mission_clear, "clear the vehicle's mission")
-    leaf(mis, "start", lambda s: _command(s, "mission start", lambda c: c.mission_start()),
-         "MAV_CMD_MISSION_START")
-    par = sub.add_parser("params", help="load, save, set, get").add_subparsers(
-        dest="sub", required=True, metavar="ACTION")
-    leaf(par, "load", cmd_params_load, "set every value of a .parm file and read it back"
-         ).add_argument("file")
-    leaf(par, "save", cmd_params_save, "write all parameters to a .parm file").add_argument("file")
-    q = leaf(par, "set", cmd_params_set, "set one parameter")
-    q.add_argument("name")
-    q.add_argument("value", type=float)
-    leaf(par, "get", cmd_params_get, "read one parameter").add_argument("name")
-    for name, arm in (("arm", True), ("disarm", False)):
-        q = leaf(sub, name, (lambda s, arm=arm: _command(   # type: ignore[misc]
-            s, "arm" if arm else "disarm",
-            lambda c: c.arm(s.args.force) if arm else c.disarm(s.args.force))),
-            f"MAV_CMD_COMPONENT_ARM_DISARM ({name})")
-        q.add_argument("--force", action="store_true", help="skip the vehicle's checks")
-    leaf(sub, "takeoff", cmd_takeoff, "NAV_TAKEOFF to ALT m above home").add_argument(
-        "alt", type=float)
-    leaf(sub, "land", lambda s: _command(s, "land", lambda c: c.land()), "NAV_LAND here")
-    leaf(sub, "rtl", lambda s: _command(s, "rtl", lambda c: c.rtl()), "NAV_RETURN_TO_LAUNCH")
-    leaf(sub, "mode", cmd_mode, "DO_SET_MODE (PX4 modes)").add_argument(
-        "name", choices=sorted(MODES))
-    q = leaf(sub, "goto", cmd_goto, "offboard step to local NED X Y Z (m)")
-    for axis in "xyz":
-        q.add_argument(axis, type=float, metavar=axis.upper())
-    q.add_argument("--yaw", type=float, default=None, help="heading, deg from north")
-    q.add_argument("--hold", type=float, default=10.0, help="stream at most S s (default 10)")
-    q.add_argument("--tolerance", type=float, default=0.3,
-                   help="stop once within M m (default 0.3; 0 streams the whole --hold)")
-    leaf(sub, "status", cmd_status, "mode, armed, SYS_STATUS, landed state, positions, home")
-    leaf(sub, "wait-landed", cmd_wait_landed, "wait until on the ground and disarmed"
-         ).add_argument("--timeout", dest="wait_timeout", type=float, default=None)
+    top = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    mis, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
+                                                          metavar="ACTION")
+                for g, h in (("mission", "upload, download, clear, start"),
+                             ("params", "load, save, set, get")))
+    real: dict[str, Any] = {"type": float}
+    force = ("--force", {"action": "store_true", "help": "skip the vehicle's checks"})
+    _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file")
+    _leaf(mis, "download", cmd_mission_download, "download to a .plan or .waypoints", "file")
+    _leaf(mis, "clear", cmd_mission_clear, "clear the vehicle's mission")
+    _leaf(mis, "start", _simple("mission start", lambda c, a: c.mission_start()),
+          "MAV_CMD_MISSION_START")
+    _leaf(par, "load", cmd_params_load, "set every value of a .parm, read each back", "file")
+    _leaf(par, "save", cmd_params_save, "write all parameters to a .parm file", "file")
+    _leaf(par, "set", cmd_params_set, "set one parameter", "name", ("value", real))
+    _leaf(par, "get", cmd_params_get, "read one parameter", "name")
+    _leaf(top, "arm", _simple("arm", lambda c, a: c.arm(a.force)), "arm the motors", force)
+    _leaf(top, "disarm", _simple("disarm", lambda c, a: c.disarm(a.force)), "disarm", force)
+    _leaf(top, "takeoff", cmd_takeoff, "NAV_TAKEOFF to ALT m above home", ("alt", real))
+    _leaf(top, "land", _simple("land", lambda c, a: c.land()), "NAV_LAND here")
+    _leaf(top, "rtl", _simple("rtl", lambda c, a: c.rtl()), "NAV_RETURN_TO_LAUNCH")
+    _leaf(top, "mode", cmd_mode, "DO_SET_MODE in PX4's modes",
+          ("name", {"choices": sorted(MODES)}))
+    _leaf(top, "goto", cmd_goto, "offboard step to local NED X Y Z (m)",
+          *((axis, {**real, "metavar": axis.upper()}) for axis in "xyz"),
+          ("--yaw", {**real, "help": "heading, deg from north (default: not set)"}),
+          ("--hold", {**real, "default": 10.0, "help": "stream at most S s (default 10)"}),
+          ("--tolerance", {**real, "default": 0.3,
+                           "help": "done within M m (default 0.3; 0: stream all of --hold)"}))
+    _leaf(top, "status", cmd_status, "mode, armed, SYS_STATUS, landed state, positions, home")
+    _leaf(top, "wait-landed", cmd_wait_landed, "wait until on the ground and disarmed",
+          ("--timeout", {**real, "dest": "wait_timeout", "help": "seconds (default: --timeout)"}))
     return p
 
 
