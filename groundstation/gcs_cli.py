@@ -65,6 +65,8 @@ MISSION_RESULTS = _names("MAV_MISSION_", "ERROR UNSUPPORTED_FRAME UNSUPPORTED NO
                          "INVALID_PARAM1 INVALID_PARAM2 INVALID_PARAM3 INVALID_PARAM4 "
                          "INVALID_PARAM5_X INVALID_PARAM6_Y INVALID_PARAM7 INVALID_SEQUENCE "
                          "DENIED OPERATION_CANCELLED", "MAV_MISSION_")
+STATES = _names("MAV_STATE_", "UNINIT BOOT CALIBRATING STANDBY ACTIVE CRITICAL EMERGENCY "
+                "POWEROFF FLIGHT_TERMINATION")
 LANDED = _names("MAV_LANDED_STATE_", "UNDEFINED ON_GROUND IN_AIR TAKEOFF LANDING")
 COMMANDS = _names("MAV_CMD_", "COMPONENT_ARM_DISARM DO_SET_MODE NAV_TAKEOFF NAV_LAND "
                   "NAV_RETURN_TO_LAUNCH MISSION_START REQUEST_MESSAGE")
@@ -199,12 +201,12 @@ def cmd_mission_upload(s: Session) -> int:
     return EXIT_OK
 
 
-def _request_home(c: MavClient, until_s: float) -> tuple[float, float, float] | None:
-    """HOME_POSITION (lat deg, lon deg, alt m AMSL) by REQUEST_MESSAGE, or None."""
+def _request_home(c: MavClient, until_s: float) -> MavMessage | None:
+    """HOME_POSITION by REQUEST_MESSAGE; None if refused or not sent by ``until_s``."""
     c.link.send(ml.request_message(c.ts, c.tc, ml.MAVLINK_MSG_ID_HOME_POSITION))
     while (m := _read(c, {"HOME_POSITION", "COMMAND_ACK"}, until_s)) is not None:
         if m.get_type() == "HOME_POSITION":
-            return (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+            return m
         if m.command == ml.MAV_CMD_REQUEST_MESSAGE and m.result != ml.MAV_RESULT_ACCEPTED:
             return None
     return None
@@ -217,7 +219,8 @@ def cmd_mission_download(s: Session) -> int:
     if not mission:
         print(f"mission: system {s.args.sysid} holds no mission; {s.args.file} not written")
         return EXIT_OK
-    home = _request_home(c, time.monotonic() + min(1.0, s.timeout))
+    hp = _request_home(c, time.monotonic() + min(1.0, s.timeout))
+    home = None if hp is None else (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
     missions.write_mission_file(s.args.file, mission, home)
     print(f"mission: downloaded {len(mission)} items to {s.args.file}"
           + ("" if home else " (no HOME_POSITION: home not written)"))
@@ -383,7 +386,8 @@ def _status_lines(got: dict[str, MavMessage]) -> list[str]:
     out = []
     if (hb := got.get("HEARTBEAT")) is not None:
         out.append(f"heartbeat: mode {mode_name(hb.custom_mode)}, "
-                   f"{'armed' if _armed(hb) else 'disarmed'}, system_status {hb.system_status}")
+                   f"{'armed' if _armed(hb) else 'disarmed'}, "
+                   f"{STATES.get(hb.system_status, hb.system_status)}")
     if (ss := got.get("SYS_STATUS")) is not None:
         parts = []
         for name, bit in SENSORS:
@@ -416,50 +420,40 @@ def cmd_status(s: Session) -> int:
     c = s.client()
     got: dict[str, MavMessage] = {"HEARTBEAT": c.last_heartbeat}
     deadline = time.monotonic() + s.timeout
-    c.link.send(ml.request_message(c.ts, c.tc, ml.MAVLINK_MSG_ID_HOME_POSITION))
-    home_until = deadline  # shortened once the rest is in, or when the request is refused
-    while (m := _read(c, required | {"HEARTBEAT", "HOME_POSITION", "COMMAND_ACK"},
-                      home_until if required <= got.keys() else deadline)) is not None:
-        if m.get_type() == "COMMAND_ACK":
-            if m.command == ml.MAV_CMD_REQUEST_MESSAGE and m.result != ml.MAV_RESULT_ACCEPTED:
-                home_until = time.monotonic()
-            continue
+    while not required <= got.keys() and (m := _read(
+            c, required | {"HEARTBEAT", "HOME_POSITION"}, deadline)) is not None:
         got[m.get_type()] = m
-        if required <= got.keys():
-            if "HOME_POSITION" in got:
-                break
-            home_until = min(home_until, time.monotonic() + 1.0)
+    missing = sorted(required - got.keys())
+    if not missing and "HOME_POSITION" not in got:
+        if (hp := _request_home(c, min(deadline, time.monotonic() + 1.0))) is not None:
+            got["HOME_POSITION"] = hp
     print(f"system {s.args.sysid}:")
     for line in _status_lines(got) + [f"statustext: {t}" for t in c.statustexts]:
         print(f"  {line}")
-    missing = sorted(required - got.keys())
     if missing:
         raise LinkTimeout(f"status: no {', '.join(missing)} within {s.timeout:g} s")
     return EXIT_OK
 
 
 def cmd_wait_landed(s: Session) -> int:
-    timeout = s.args.wait_timeout if s.args.wait_timeout is not None else s.timeout
+    timeout = s.timeout if s.args.wait_timeout is None else s.args.wait_timeout
     c = s.client()
     deadline = time.monotonic() + timeout
-    landed: int | None = None
-    shown: tuple[str, bool] | None = None
+    landed, shown = "unknown", ""
     while True:
-        now_state = (LANDED.get(landed, "unknown") if landed is not None else "unknown",
-                     _armed(c.last_heartbeat))
-        if now_state != shown:
-            shown = now_state
-            print(f"wait-landed: {now_state[0]}, {'armed' if now_state[1] else 'disarmed'}")
-        if landed == ml.MAV_LANDED_STATE_ON_GROUND and not now_state[1]:
+        state = f"{landed}, {'armed' if _armed(c.last_heartbeat) else 'disarmed'}"
+        if state != shown:
+            print(f"wait-landed: {state}")
+            shown = state
+        if state == "ON_GROUND, disarmed":
             print("wait-landed: on the ground and disarmed")
             return EXIT_OK
         m = _read(c, {"EXTENDED_SYS_STATE", "HEARTBEAT"}, deadline)
         if m is None:
             raise LinkTimeout(f"wait-landed: not on the ground and disarmed within {timeout:g} s "
-                              f"(landed state {now_state[0]}, "
-                              f"{'armed' if now_state[1] else 'disarmed'})")
+                              f"({state})")
         if m.get_type() == "EXTENDED_SYS_STATE":
-            landed = int(m.landed_state)
+            landed = LANDED.get(int(m.landed_state), f"landed_state {m.landed_state}")
 
 
 # --- command line ---------------------------------------------------------------------------
