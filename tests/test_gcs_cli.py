@@ -202,8 +202,7 @@ def test_params_get_set_save(sim, gcs, tmp_path, capsys):
 
 # --- missions --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["truncated.plan", "latitude-out-of-range.plan",
-                                  "malformed-line.waypoints"])
+@pytest.mark.parametrize("name", sorted(p.name for p in BROKEN.iterdir() if p.suffix != ".parm"))
 def test_broken_mission_file_is_refused_with_place_and_nothing_sent(sim, gcs, capsys, name):
     path = BROKEN / name
     assert gcs("mission", "upload", path) == 2
@@ -425,3 +424,67 @@ def test_udpin_waits_for_the_vehicle_to_send_to_us(capsys):
                             "params", "set", "SMC_K_X", "0.5"])
     assert code == 0
     assert "SMC_K_X = 0.5 (was 1e-05)" in capsys.readouterr().out
+
+
+def _start(argv, tmp_path, name):
+    """A child process; returns (proc, its READY line), waiting at most 20 s for READY."""
+    out = open(tmp_path / f"{name}.out", "w+")  # closed by _stop
+    proc = subprocess.Popen([sys.executable, "-m", *argv], cwd=ROOT, stdout=out,
+                            stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and proc.poll() is None:
+        out.seek(0)
+        ready = [line for line in out.read().splitlines() if line.startswith("READY")]
+        if ready:
+            proc.log = out
+            return proc, ready[0]
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait(5)
+    out.seek(0)
+    text = out.read()[-2000:]
+    out.close()
+    pytest.fail(f"{name} gave no READY line: {text}")
+
+
+def _stop(proc):
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
+    proc.log.close()
+
+
+@pytest.mark.skipif(not (ROOT / "fc" / "__main__.py").exists()
+                    or not (ROOT / "sim_plant" / "__main__.py").exists(),
+                    reason="needs the FC and plant processes")
+def test_flight_against_the_real_fc_process(tmp_path):
+    plant, ready = _start(["sim_plant", "--port", "0", "--speed", "4"], tmp_path, "plant")
+    procs = [plant]
+    try:
+        port = ready.split("port=")[1].split()[0]
+        fc, ready = _start(["fc", "--plant", f"127.0.0.1:{port}", "--gcs-target", "none",
+                            "--api-target", "none", "--state-dir", str(tmp_path / "fc")],
+                           tmp_path, "fc")
+        procs.append(fc)
+        listen = ready.split("listen=")[1].split()[0]
+
+        def gcs(*argv):
+            p = _cli("--connect", f"udpout:127.0.0.1:{listen}", "--timeout", "5", *argv)
+            assert p.returncode == 0, (argv, p.stdout, p.stderr)
+            return p.stdout
+        assert "landed: ON_GROUND" in gcs("status")
+        assert "read back 12 equal" in gcs("params", "load", str(gains_path("paper-pso")))
+        gcs("mission", "upload", str(mission_path("circle_land")))
+        gcs("mission", "download", str(tmp_path / "down.plan"))
+        assert _same(read_mission_file(tmp_path / "down.plan")[0],
+                     read_mission_file(mission_path("circle_land"))[0])
+        gcs("arm")
+        gcs("takeoff", "1")
+        gcs("land")
+        assert "on the ground and disarmed" in gcs("wait-landed", "--timeout", "20")
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
