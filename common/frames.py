@@ -113,27 +113,29 @@ def rot_zyx(roll: float, pitch: float, yaw: float) -> FloatArray:
 
 
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> FloatArray:
-    """Euler ZYX (rad) -> unit quaternion (w, x, y, z) of the same rotation, w >= 0."""
+    """Euler ZYX (rad) -> unit quaternion (w, x, y, z) of the same rotation, w >= 0.
+
+    Plain math rather than numpy on four numbers: the plant calls this every state step."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    q = np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0:
+        n = -n
+    return np.array((w / n, x / n, y / n, z / n))
 
 
 def quat_to_euler(q_wxyz: npt.ArrayLike) -> tuple[float, float, float]:
     """Quaternion (w, x, y, z), normalised here -> Euler ZYX (roll, pitch, yaw), rad."""
-    q = np.asarray(q_wxyz, dtype=np.float64)
-    n = float(np.linalg.norm(q))
+    w, x, y, z = (float(c) for c in q_wxyz)  # type: ignore[union-attr]
+    n = math.sqrt(w * w + x * x + y * y + z * z)
     if not (n > 0 and math.isfinite(n)):
-        raise ValueError(f"quaternion {q.tolist()} has no direction")
-    w, x, y, z = (float(c) for c in q / n)
+        raise ValueError(f"quaternion {[w, x, y, z]} has no direction")
+    w, x, y, z = w / n, x / n, y / n, z / n
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -204,3 +206,29 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float,
     """(lat_deg, lon_deg, alt_m) -> local ENU (e, n, u) in m about ``home``."""
     e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, home.lat_deg, home.lon_deg, home.alt_m)
     return (float(e), float(n), float(u))
+
+
+class LocalTangentPlane:
+    """ENU <-> WGS84 near ``home`` by the first-order map pymap3d gives at home.
+
+    For the plant's every-step HIL_STATE_QUATERNION, where pymap3d's full conversion would
+    cost more than the physics. Within 1 km of home the horizontal error is below 1 mm and
+    the altitude error (earth curvature, e^2 / 2R) below 8 cm; exact conversions (the FC's
+    GLOBAL_POSITION_INT, missions) use :func:`enu_to_geodetic`.
+    """
+
+    def __init__(self, home: Home = Home()) -> None:  # noqa: B008 (frozen)
+        self.home = home
+        d = 1.0
+        lat_n, _, _ = enu_to_geodetic(0.0, d, 0.0, home)
+        _, lon_e, _ = enu_to_geodetic(d, 0.0, 0.0, home)
+        self.deg_per_m_north = (lat_n - home.lat_deg) / d
+        self.deg_per_m_east = (lon_e - home.lon_deg) / d
+
+    def to_geodetic(self, e_m: float, n_m: float, u_m: float) -> tuple[float, float, float]:
+        return (self.home.lat_deg + n_m * self.deg_per_m_north,
+                self.home.lon_deg + e_m * self.deg_per_m_east, self.home.alt_m + u_m)
+
+    def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+        return ((lon_deg - self.home.lon_deg) / self.deg_per_m_east,
+                (lat_deg - self.home.lat_deg) / self.deg_per_m_north, alt_m - self.home.alt_m)

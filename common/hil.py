@@ -7,6 +7,13 @@ position, sim ``time_usec``), which closes the step. FC -> plant: HIL_ACTUATOR_C
 rotor commands normalised to omega / omega_max in controls[0..3], mode 128 when armed,
 flags bit 0 = lockstep, ``time_usec`` echoing the state it answers.
 
+Beside those standard messages the plant sends the exact float64 state in a
+DEBUG_FLOAT_ARRAY named "STATE64" (each of the 12 states as a float32 pair hi + lo, which
+restores a float64 to within 2^-48 of its value), ahead of the HIL message of the same step.
+With it a SITL flight sees the same numbers as the offline rollout, so the two can be
+compared to the last digit; without it (``exact=False`` on the plant) the FC flies on the
+float32 fields of the standard messages alone, as it would behind PX4's simulator bridge.
+
 Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout).
 """
 
@@ -21,10 +28,10 @@ import numpy.typing as npt
 from common import link
 from common.frames import (
     Home,
+    LocalTangentPlane,
     body_rates_flu_to_frd,
     body_rates_frd_to_flu,
     body_rates_to_euler_rates,
-    enu_to_geodetic,
     euler_enu_to_quat_ned,
     euler_rates_to_body_rates,
     quat_ned_to_euler_enu,
@@ -35,18 +42,45 @@ ARMED_MODE_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1
 
 
-def state_messages(x: FloatArray, t_us: int, home: Home) -> tuple[Any, Any]:
-    """(LOCAL_POSITION_NED, HIL_STATE_QUATERNION) for core state ``x`` at sim time ``t_us``."""
+def state_messages(x: FloatArray, t_us: int, plane: LocalTangentPlane,
+                   exact: bool = True) -> tuple[Any, ...]:
+    """The messages of one state step for core state ``x`` at sim time ``t_us``: STATE64 (if
+    ``exact``), LOCAL_POSITION_NED, HIL_STATE_QUATERNION (which closes the step); WGS84
+    positions come from ``plane`` (exact near home, and cheap)."""
     phi, theta, psi = float(x[0]), float(x[1]), float(x[2])
     q = euler_enu_to_quat_ned(phi, theta, psi)
     rates = body_rates_flu_to_frd(*euler_rates_to_body_rates(phi, theta, float(x[6]),
                                                              float(x[7]), float(x[8])))
     e, n, u = float(x[3]), float(x[4]), float(x[5])
     ve, vn, vu = float(x[9]), float(x[10]), float(x[11])
-    lat, lon, alt = enu_to_geodetic(e, n, u, home)
+    lat, lon, alt = plane.to_geodetic(e, n, u)
     lpos = link.local_position_ned(t_us // 1000, (n, e, -u), (vn, ve, -vu))
     hil = link.hil_state_quaternion(t_us, q, rates, lat, lon, alt, (vn, ve, -vu))
+    if exact:
+        return exact_state_message(x, t_us), lpos, hil
     return lpos, hil
+
+
+STATE64_NAME = "STATE64"
+
+
+def exact_state_message(x: FloatArray, t_us: int) -> Any:
+    """DEBUG_FLOAT_ARRAY "STATE64": the 12 rigid-body states as float32 (hi, lo) pairs."""
+    hi = x[:12].astype(np.float32)
+    lo = (x[:12] - hi.astype(np.float64)).astype(np.float32)
+    data = np.empty(24, dtype=np.float32)
+    data[0::2] = hi
+    data[1::2] = lo
+    return link.debug_float_array(t_us, STATE64_NAME, 0, data.tolist())
+
+
+def exact_state(msg: Any) -> FloatArray:
+    """The float64 state of a STATE64 record; ValueError if a value is not finite."""
+    d = np.asarray(msg.data[:24], dtype=np.float64)
+    x = d[0::2] + d[1::2]
+    if not np.isfinite(x).all():
+        raise ValueError("STATE64 with a non-finite value")
+    return x
 
 
 def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:

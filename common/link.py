@@ -168,6 +168,8 @@ class _Codec:
 
 def _check_loopback(addr: tuple[str, int]) -> tuple[str, int]:
     host, port = addr
+    if (host, port) in _LOOPBACK_OK:
+        return (host, port)
     try:
         ok = ipaddress.ip_address(host) in ipaddress.ip_network("127.0.0.0/8")
     except ValueError:
@@ -178,7 +180,12 @@ def _check_loopback(addr: tuple[str, int]) -> tuple[str, int]:
     if not (0 <= int(port) <= 65535):
         from common.errors import LinkError
         raise LinkError(f"port {port} out of range 0..65535")
+    if len(_LOOPBACK_OK) < 4096:  # checked once per address: parsing costs more than a send
+        _LOOPBACK_OK.add((host, int(port)))
     return (host, int(port))
+
+
+_LOOPBACK_OK: set[tuple[str, int]] = set()
 
 
 class UdpLink:
@@ -244,6 +251,10 @@ class UdpLink:
             self.tlog.write_packet(buf)
         for addr in targets:
             self._sendto(buf, addr)
+
+    def send_many_to(self, msgs: Sequence[MavMessage], addr: tuple[str, int]) -> None:
+        """Several messages in one datagram (one wake-up of the receiver, not several)."""
+        self._sendto(b"".join(self._codec.pack(m) for m in msgs), _check_loopback(addr))
 
     def send_to(self, msg: MavMessage, addr: Addr) -> None:
         """Send to one loopback address only."""
@@ -771,6 +782,16 @@ def hil_actuator_controls(time_usec: int, controls: Sequence[float], mode: int,
         raise ValueError(f"at most 16 controls, got {len(c)}")
     return mavlink.MAVLink_hil_actuator_controls_message(time_usec, c + [0.0] * (16 - len(c)),
                                                          mode, flags)
+
+
+def debug_float_array(time_usec: int, name: str, array_id: int,
+                      data: Sequence[float]) -> MavMessage:
+    """DEBUG_FLOAT_ARRAY (up to 58 floats): the FC's per-tick controller record."""
+    d = [float(v) for v in data]
+    if len(d) > 58:
+        raise ValueError(f"DEBUG_FLOAT_ARRAY holds 58 floats, got {len(d)}")
+    return mavlink.MAVLink_debug_float_array_message(time_usec, name.encode("ascii"), array_id,
+                                                     d + [0.0] * (58 - len(d)))
 
 
 def named_value_float(time_boot_ms: int, name: str, value: float) -> MavMessage:

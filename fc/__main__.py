@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import select
 import signal
 import sys
 import time
@@ -29,8 +30,9 @@ import numpy as np
 from common import link as ml
 from common.clock import FixedRateClock
 from common.frames import Home, enu_to_geodetic, euler_enu_to_euler_ned, yaw_ned_to_enu
-from common.hil import actuator_message, state_from_messages
-from fc.control import O_ERR, O_OMEGA, O_PHI_D, O_SAT, O_SURF, O_U, O_USW
+from common.hil import STATE64_NAME, actuator_message, exact_state, state_from_messages
+from fc import flightlog
+from fc.control import O_OMEGA
 from fc.flight import MAIN_AUTO, MAIN_OFFBOARD, SUB_LOITER, Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
@@ -125,7 +127,8 @@ class FcProcess:
         self.bad_states = 0
         self.stop = False
         self.state_t_us = 0
-        self.state_bufs: tuple[Any, Any] = (None, None)
+        self.state_bufs: tuple[Any, ...] = ()
+        self.state64: Any = None
 
     # --- commands ------------------------------------------------------------------------
     def _handlers(self) -> dict[int, Any]:
@@ -239,7 +242,8 @@ class FcProcess:
         elif name in ("ATTITUDE", "ATTITUDE_QUATERNION"):
             roll, pitch, yaw = euler_enu_to_euler_ned(float(x[0]), float(x[1]), float(x[2]))
             if name == "ATTITUDE":
-                msg = ml.attitude(t_ms, roll, pitch, yaw, float(x[6]), -float(x[7]), -float(x[8]))
+                msg = ml.attitude(t_ms, roll, pitch, yaw, float(x[6]), -float(x[7]),
+                                  -float(x[8]))
             else:
                 from common.frames import euler_enu_to_quat_ned
 
@@ -278,13 +282,26 @@ class FcProcess:
         if kind == "LOCAL_POSITION_NED":
             self.lpos = msg
             return False
+        if kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
+            self.state64 = msg
+            return False
         if kind != "HIL_STATE_QUATERNION":
+            return False
+        if self.ticks and msg.time_usec == self.state_t_us:
+            # The same state again (a resend, or a paused plant): answer as before, do not
+            # tick twice, so the flight does not depend on how often it was resent.
+            self.plant.send(self.last_actuator)
+            self.lpos = self.state64 = None
             return False
         lpos = self.lpos if (self.lpos is not None
                              and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
+        exact = self.state64 if (self.state64 is not None
+                                 and self.state64.time_usec == msg.time_usec) else None
         self.lpos = None
+        self.state64 = None
         try:
-            x12 = state_from_messages(msg, lpos, self.home)
+            x12 = exact_state(exact) if exact is not None else \
+                state_from_messages(msg, lpos, self.home)
         except (ValueError, ZeroDivisionError):
             self.bad_states += 1
             return False
@@ -292,30 +309,27 @@ class FcProcess:
         self.state_t_us = int(msg.time_usec)
         self.last_state_wall = time.monotonic()
         self.plant_lost_reported = False
-        self.state_bufs = (lpos, msg)
+        self.state_bufs = (exact, lpos, msg)
         return True
 
     def control_tick(self) -> None:
         f = self.flight
         ev = f.tick(time.monotonic())
-        self.plant.send(actuator_message(self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4],
-                                         f.omega_max, f.armed, not self.a.realtime))
+        self.last_actuator = actuator_message(self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4],
+                                              f.omega_max, f.armed, not self.a.realtime)
+        self.plant.send(self.last_actuator)
         self.ticks += 1
         self.log_tick()
         self.report(ev)
 
     def log_tick(self) -> None:
-        f, o = self.flight, self.flight.out
+        f = self.flight
         t_us = int(f.t_s * 1e6)
         for m in self.state_bufs:
             if m is not None:
                 self.tlog.write_packet(m.get_msgbuf(), t_us)
-        data = np.concatenate(([1.0 if f.armed else 0.0, f.mode[0], f.mode[1]], f.x[:12], f.ref,
-                               o[O_ERR:O_ERR + 6], o[O_SURF:O_SURF + 6], o[O_USW:O_USW + 6],
-                               o[O_U:O_U + 4], o[O_PHI_D:O_PHI_D + 2], o[O_SAT:O_SAT + 1],
-                               o[O_OMEGA:O_OMEGA + 4]))
-        msg = ml.message("DEBUG_FLOAT_ARRAY", time_usec=t_us, name="SMC", array_id=0,
-                         data=[float(v) for v in data])
+        msg = ml.debug_float_array(t_us, flightlog.RECORD_NAME, 0,
+                                   flightlog.record(f.armed, f.mode, f.x, f.ref, f.out))
         self.tlog.write_packet(self.plant.pack(msg), t_us)
 
     def report(self, ev: Events) -> None:
@@ -366,8 +380,11 @@ class FcProcess:
 
     # --- main loop -------------------------------------------------------------------------
     def run(self) -> int:
+        self.started_wall = time.monotonic()
         hello_due = 0.0
         next_poll = 0.0
+        self.plant_fd = self.plant.fileno()
+        self.fds = [self.plant_fd] + [lk.fileno() for lk in self.gcs.links]
         clock = FixedRateClock(1.0 / self.registry.get("CTRL_RATE_HZ")) if self.a.realtime \
             else None
         if clock is not None:
@@ -379,10 +396,14 @@ class FcProcess:
                 self.plant.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))  # tell the plant we exist
                 hello_due = now + 0.2
             if clock is None:
-                msgs = self.plant.recv(0.0 if now < next_poll else 0.001)
-                for msg, _ in msgs:
-                    if self.on_plant(msg):
-                        self.control_tick()
+                # Lockstep: sleep in select until the plant or a ground station speaks.
+                ready, _, _ = select.select(self.fds, [], [], max(0.0, next_poll - now))
+                if self.plant_fd in ready:
+                    for msg, _ in self.plant.recv(0.0):
+                        if self.on_plant(msg):
+                            self.control_tick()
+                if len(ready) > (self.plant_fd in ready):
+                    next_poll = 0.0  # a ground station spoke: serve it now
             else:
                 clock.wait()
                 for msg, _ in self.plant.recv(0.0):
@@ -394,6 +415,10 @@ class FcProcess:
             if now >= next_poll:
                 next_poll = now + GCS_POLL_S
                 self.poll_gcs(now)
+        wall = time.monotonic() - self.started_wall
+        print(f"fc: {self.ticks} control ticks in {wall:.2f} s wall ({self.ticks / wall:.0f}/s), "
+              f"sim time {self.flight.t_s:.2f} s, bad state samples {self.bad_states}",
+              file=sys.stderr, flush=True)
         if clock is not None:
             print(f"fc: realtime ticks {clock.ticks} overruns {clock.overruns}", file=sys.stderr)
         self.tlog.close()
@@ -419,6 +444,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     proc = FcProcess(a)
+    proc.flight.warm_up()
 
     def on_signal(signum: int, frame: object) -> None:
         proc.stop = True

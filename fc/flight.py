@@ -232,6 +232,14 @@ class Flight:
         self.plan = None
         self.plan_items_left = []
 
+    def warm_up(self) -> None:
+        """Load (or compile) the controller and guidance kernels before the first tick."""
+        out = np.zeros(N_OUT)
+        ref = np.zeros(N_REF)
+        reference_at(self.table, 0.0, ref)
+        controller_update(self.gains, self.cfg.copy(), ref, self.x.copy(),
+                          new_controller_state(), out)
+
     # --- the tick -----------------------------------------------------------------------------
     def set_state(self, x12: FloatArray, t_s: float) -> None:
         if self.have_state:

@@ -23,13 +23,14 @@ import time
 import numpy as np
 
 from common import link
-from common.frames import Home
+from common.frames import Home, LocalTangentPlane
 from common.hil import rotor_commands, state_messages
 from sim_plant.dynamics import new_work, rk4_step
 from sim_plant.params import Disturbance, QuadParams, initial_state
 
 PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
 RESEND_S = 0.2
+PAUSED_RESEND_S = 0.05
 """Lockstep: resend the last state after this long without an answer (a lost datagram)."""
 
 
@@ -37,7 +38,7 @@ class Plant:
     """The simulation state and its stepping; the socket loop is in :func:`run`."""
 
     def __init__(self, params: QuadParams, dist: Disturbance, phys_rate_hz: float,
-                 state_rate_hz: float, home: Home) -> None:
+                 state_rate_hz: float, home: Home, exact: bool = True) -> None:
         self.p = params.as_array()
         self.dist = dist.as_array()
         self.dt = 1.0 / phys_rate_hz
@@ -50,8 +51,17 @@ class Plant:
         self.work = new_work()
         self.omega = np.zeros(4)
         self.k = 0  # physics steps done
-        self.home = home
+        self.plane = LocalTangentPlane(home)
+        self.exact = exact
         self.omega_max = params.omega_max_radps
+        self.paused = False
+
+    def warm_up(self) -> None:
+        """Load (or compile) the kernels now, so READY means ready: a first-call JIT pause
+        in the loop would look like a dead plant to the FC."""
+        x = self.x.copy()
+        rk4_step(x, self.omega, 0.0, self.dt, self.p, self.dist, self.work)
+        self.messages()
 
     @property
     def t_us(self) -> int:
@@ -65,8 +75,8 @@ class Plant:
         if not np.isfinite(self.x).all():
             raise FloatingPointError(f"plant state became non-finite at t={self.t_us} us")
 
-    def messages(self) -> tuple[object, object]:
-        return state_messages(self.x, self.t_us, self.home)
+    def messages(self) -> tuple[object, ...]:
+        return state_messages(self.x, self.t_us, self.plane, self.exact)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -86,6 +96,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--phys-rate-hz", type=float, default=1000.0)
     ap.add_argument("--state-rate-hz", type=float, default=500.0)
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
+    ap.add_argument("--start-paused", action="store_true",
+                    help="lockstep: hold sim time at 0 until MAV_CMD_DO_PAUSE_CONTINUE")
+    ap.add_argument("--float32-state", action="store_true",
+                    help="send only the standard float32 HIL messages, not STATE64")
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
     return ap.parse_args(argv)
 
@@ -97,7 +111,10 @@ def run(argv: list[str] | None = None) -> int:
         mass=a.mass_scale)
     dist = Disturbance(a.disturbance if a.disturbance != "paper" else "paper",
                        (a.dist_amp,) * 6)
-    plant = Plant(params, dist, a.phys_rate_hz, a.state_rate_hz, Home(lat, lon, alt))
+    plant = Plant(params, dist, a.phys_rate_hz, a.state_rate_hz, Home(lat, lon, alt),
+                  exact=not a.float32_state)
+    plant.warm_up()
+    plant.paused = a.start_paused
     stop = {"flag": False}
 
     def on_signal(signum: int, frame: object) -> None:
@@ -122,39 +139,58 @@ def run(argv: list[str] | None = None) -> int:
 
 
 def _send_state(plant: Plant, sock: link.UdpLink, addr: tuple[str, int]) -> None:
-    lpos, hil = plant.messages()
-    sock.send_to(lpos, addr)
-    sock.send_to(hil, addr)
+    sock.send_many_to(plant.messages(), addr)
+
+
+def _control_message(plant: Plant, sock: link.UdpLink, msg: object, addr: tuple[str, int]) -> bool:
+    """Handle MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) from a peer; True if
+    it was one. Pausing freezes sim time in lockstep, so a launcher can set a flight up
+    and start it at a known instant: the flight is then reproducible to the bit."""
+    if getattr(msg, "get_type", lambda: "")() != "COMMAND_LONG" or \
+            msg.command != link.MAV_CMD_DO_PAUSE_CONTINUE:  # type: ignore[attr-defined]
+        return False
+    p1 = msg.param1  # type: ignore[attr-defined]
+    ok = p1 in (0.0, 1.0)
+    if ok:
+        plant.paused = p1 == 0.0
+    sock.send_to(link.command_ack(link.MAV_CMD_DO_PAUSE_CONTINUE,
+                                  link.MAV_RESULT_ACCEPTED if ok else link.MAV_RESULT_DENIED,
+                                  msg.get_srcSystem(), msg.get_srcComponent()), addr)  # type: ignore[attr-defined]
+    return True
 
 
 def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
               max_sim_s: float, speed: float | None) -> int:
     wall0 = time.monotonic()
+    sim0 = 0.0
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
         t_us = plant.t_us
         _send_state(plant, sock, fc_addr)
         sent = time.monotonic()
         answered = False
-        spins = 0
-        while not answered and not stop["flag"]:
-            # Poll without sleeping first (a blocking wait costs a scheduler wake-up per
-            # tick, DESIGN section 8), then block briefly so an idle plant does not spin.
-            msgs = sock.recv(0.0 if spins < 200 else 0.01)
-            spins += 1
-            for msg, addr in msgs:
+        while not (answered and not plant.paused) and not stop["flag"]:
+            # Block in select until the answer comes: on this machine a blocking wait costs
+            # far less than spinning on a non-blocking socket (bench/RESULTS.md). Paused,
+            # the same state is resent now and then so the FC knows the plant is alive.
+            for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S):
+                if _control_message(plant, sock, msg, addr):
+                    continue
                 if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
                     fc_addr = addr
                     if msg.time_usec == t_us:
                         plant.omega = rotor_commands(msg, plant.omega_max)
                         answered = True
-            if not answered and time.monotonic() - sent > RESEND_S:
+            wait = PAUSED_RESEND_S if plant.paused else RESEND_S
+            if (not answered or plant.paused) and time.monotonic() - sent > wait:
                 _send_state(plant, sock, fc_addr)
                 sent = time.monotonic()
+            if plant.paused:
+                wall0, sim0 = time.monotonic(), plant.k * plant.dt
         if not answered:
             break
         plant.advance()
         if speed is not None:
-            ahead = plant.k * plant.dt / speed - (time.monotonic() - wall0)
+            ahead = (plant.k * plant.dt - sim0) / speed - (time.monotonic() - wall0)
             if ahead > 0:
                 time.sleep(ahead)
     return 0

@@ -22,6 +22,7 @@ from sim_plant.params import (
     D_AMP0,
     D_FREQ,
     D_KIND,
+    D_T0,
     DIST_CONST,
     DIST_SINE,
     N_STATE,
@@ -56,7 +57,7 @@ def disturbance(t_s, dist, out):  # type: ignore[no-untyped-def]
     """Write d1..d6 at time ``t_s`` into ``out[0:6]`` (rad/s^2 for angles, m/s^2 for x, y, z)."""
     kind = int(dist[D_KIND])
     if kind == DIST_SINE:
-        s = math.sin(dist[D_FREQ] * t_s)
+        s = math.sin(dist[D_FREQ] * (t_s + dist[D_T0]))
         for i in range(6):
             out[i] = dist[D_AMP0 + i] * s
     elif kind == DIST_CONST:

@@ -89,30 +89,33 @@ class QuadParams:
 
 # Disturbance model array: kind, six amplitudes (SI units of each acceleration), frequency.
 DIST_OFF, DIST_SINE, DIST_CONST = 0, 1, 2
-D_KIND, D_AMP0, D_FREQ = 0, 1, 7
-N_DIST = 8
+D_KIND, D_AMP0, D_FREQ, D_T0 = 0, 1, 7, 8
+N_DIST = 9
 
 
 @dataclass(frozen=True, slots=True)
 class Disturbance:
     """Additive disturbances d1..d6 on the six accelerations (DESIGN section 4, typo 7).
 
-    kind "paper": d_i = A_i sin(omega t) with omega = 0.5 rad/s; "constant": d_i = A_i;
-    "off". Amplitudes in rad/s^2 (roll, pitch, yaw) and m/s^2 (x, y, z); the paper gives
-    none, the default is 1 on every axis.
+    kind "paper": d_i = A_i sin(omega (t + t0)) with omega = 0.5 rad/s; "constant":
+    d_i = A_i; "off". Amplitudes in rad/s^2 (roll, pitch, yaw) and m/s^2 (x, y, z); the
+    paper gives none, the default is 1 on every axis. ``t0_s`` shifts the phase, so an
+    offline run can replay the disturbance a SITL flight met (its plant clock had run t0
+    before the scenario began).
     """
 
     kind: str = "off"
     amplitude: tuple[float, float, float, float, float, float] = (1.0,) * 6
     freq_radps: float = 0.5
+    t0_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("off", "paper", "constant"):
             raise ValueError(f"disturbance kind {self.kind!r}: expected off, paper or constant")
         if len(self.amplitude) != 6 or not all(math.isfinite(a) for a in self.amplitude):
             raise ValueError("disturbance amplitude: expected six finite numbers")
-        if not math.isfinite(self.freq_radps):
-            raise ValueError("disturbance frequency must be finite")
+        if not (math.isfinite(self.freq_radps) and math.isfinite(self.t0_s)):
+            raise ValueError("disturbance frequency and time offset must be finite")
 
     def scaled(self, factor: float) -> Disturbance:
         return replace(self, amplitude=tuple(a * factor for a in self.amplitude))  # type: ignore[arg-type]
@@ -122,6 +125,7 @@ class Disturbance:
         a[D_KIND] = {"off": DIST_OFF, "paper": DIST_SINE, "constant": DIST_CONST}[self.kind]
         a[D_AMP0:D_AMP0 + 6] = self.amplitude
         a[D_FREQ] = self.freq_radps
+        a[D_T0] = self.t0_s
         return a
 
 

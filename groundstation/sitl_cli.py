@@ -1,0 +1,297 @@
+"""`quad-sitl`: start plant and FC processes, and fly the paper's scenarios end to end.
+
+    quad-sitl up [--speed F | --unpaced] [--gains FILE.parm] [--vehicles N]
+    quad-sitl fly hover|circle_land|FILE.plan --gains FILE.parm [--disturbance paper]
+                  [--report DIR]
+
+``up`` runs lockstep paced to wall time (``--speed``, as PX4_SIM_SPEED_FACTOR) so people and
+ground stations can attach; ``fly`` runs unpaced, flies the scenario through a real MAVLink
+client, and compares the metrics of the FC's own log with the offline rollout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rich.console import Console
+
+from common import link as ml
+from common.errors import QuadError
+from fc.params import ParamRegistry
+from groundstation import procs
+from groundstation.mavclient import MavClient
+from groundstation.report import divergence_message, record, table3
+from groundstation.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
+from groundstation.sim import simulate
+from groundstation.sitl_report import ise_agreement, read_flight_log, to_trace, trace_metrics
+from missions import GainFileError, MissionError, mission_path, read_gains, read_mission_file
+from sim_plant.params import Disturbance
+
+ISE_AGREEMENT = 0.05
+MAIN_AUTO, SUB_MISSION, MAIN_OFFBOARD = 4, 4, 6
+
+
+class Sitl:
+    """Plant and FC pairs as child processes; ended by PID on exit."""
+
+    def __init__(self, workdir: Path, pacing: list[str], disturbance: str = "off",
+                 start_paused: bool = False) -> None:
+        self.workdir = workdir
+        self.pacing = pacing
+        self.disturbance = disturbance
+        self.start_paused = start_paused
+        self.children: list[procs.Child] = []
+        self.vehicles: list[dict[str, Any]] = []
+
+    def add_vehicle(self, sysid: int, gcs_target: str, api_target: str,
+                    params: dict[str, float] | None = None) -> dict[str, Any]:
+        vdir = self.workdir / f"vehicle{sysid}"
+        vdir.mkdir(parents=True, exist_ok=True)
+        if params:
+            reg = ParamRegistry(vdir / "params.json")
+            for name, value in params.items():
+                ok, why = reg.set(name, value)
+                if not ok:
+                    raise QuadError(why)
+        paused = ["--start-paused"] if self.start_paused else []
+        plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
+                                              "--disturbance", self.disturbance], vdir)
+        self.children.append(plant)
+        fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
+                                        "--sysid", str(sysid), "--gcs-target", gcs_target,
+                                        "--api-target", api_target, "--listen", "0",
+                                        "--state-dir", str(vdir)], vdir)
+        self.children.append(fc)
+        v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc, "dir": vdir, "log": fc.ready["log"],
+             "listen": fc.ready["listen"], "gcs": gcs_target, "api": api_target}
+        self.vehicles.append(v)
+        return v
+
+    def __enter__(self) -> Sitl:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        procs.stop_all(self.children)
+
+
+# --- up ---------------------------------------------------------------------------------------
+
+def cmd_up(a: argparse.Namespace, console: Console) -> int:
+    pacing = ["--unpaced"] if a.unpaced else ["--speed", str(a.speed)]
+    params = dict(read_gains(a.gains).to_params()) if a.gains else None
+    workdir = Path(a.state_dir)
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    with Sitl(workdir, pacing, a.disturbance) as sitl:
+        for i in range(1, a.vehicles + 1):
+            v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params)
+            console.print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
+                          f"udpin:{v['gcs']}) and API {v['api']}; listens on "
+                          f"udpout:127.0.0.1:{v['listen']}; log {v['log']}")
+        console.print("SITL up; Ctrl-C stops every process", style="bold")
+        while not stop["flag"]:
+            for c in sitl.children:
+                if c.proc.poll() is not None:
+                    console.print(f"[red]{c.name} exited ({c.proc.returncode})[/]\n"
+                                  f"{c.stderr_tail()}")
+                    return 1
+            time.sleep(0.2)
+    return 0
+
+
+# --- fly --------------------------------------------------------------------------------------
+
+def _wait_disarmed(client: MavClient, timeout_s: float) -> None:
+    client.wait_for(lambda m: m.get_type() == "HEARTBEAT" and not (m.base_mode & 128),
+                    timeout_s, "the vehicle to land and disarm")
+
+
+def resume_plant(link: ml.UdpLink, port: int, timeout_s: float = 5.0) -> None:
+    """Start the clock of a plant started paused (MAV_CMD_DO_PAUSE_CONTINUE, continue)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        link.send_to(ml.command_long(1, 0, ml.MAV_CMD_DO_PAUSE_CONTINUE, (1.0,)),
+                     ("127.0.0.1", port))
+        for m, addr in link.recv(0.2):
+            if addr == ("127.0.0.1", port) and m.get_type() == "COMMAND_ACK" and \
+                    m.command == ml.MAV_CMD_DO_PAUSE_CONTINUE:
+                return
+    raise QuadError(f"the plant on port {port} did not resume within {timeout_s:g} s")
+
+
+def _fly_mission(client: MavClient, plan_path: Path, timeout_s: float,
+                 resume: Any = None) -> None:
+    mission, _home = read_mission_file(plan_path)
+    client.mission_upload(mission)
+    client.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+    client.command_long(ml.MAV_CMD_MISSION_START, (0.0, 0.0), require_accepted=True)
+    if resume is not None:
+        resume()
+    _wait_disarmed(client, timeout_s)
+
+
+def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
+               resume: Any = None) -> None:
+    e, n, u = HOVER_TARGET_ENU_M
+    target_ned = (n, e, -u)
+    yaw_ned = math.pi / 2 - HOVER_YAW_RAD
+    client.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+    for _ in range(5):
+        client.goto_local_ned(target_ned, yaw_ned)
+        time.sleep(0.02)
+    client.set_mode(MAIN_OFFBOARD)
+    if resume is not None:
+        resume()
+    t_switch = None
+    deadline = time.monotonic() + timeout_s
+    sim_t = 0.0
+    while time.monotonic() < deadline:
+        client.goto_local_ned(target_ned, yaw_ned)
+        m = client.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 2.0,
+                            "local position")
+        sim_t = m.time_boot_ms * 1e-3
+        t_switch = sim_t if t_switch is None else t_switch
+        if sim_t >= t_switch + duration_s + 1.0:
+            break
+        time.sleep(0.02)
+    else:
+        raise QuadError(f"hover not finished within {timeout_s:g} s wall (sim t {sim_t:.1f} s)")
+    client.command_long(ml.MAV_CMD_NAV_LAND, (), require_accepted=True)
+    _wait_disarmed(client, timeout_s)
+
+
+def cmd_fly(a: argparse.Namespace, console: Console) -> int:
+    scn = scenario_named(a.scenario, a.disturbance)
+    gains = read_gains(a.gains)
+    report = Path(a.report) if a.report else Path(tempfile.mkdtemp(prefix="quad-sitl-"))
+    report.mkdir(parents=True, exist_ok=True)
+    workdir = report / "sitl"
+    if workdir.exists():
+        import shutil
+
+        shutil.rmtree(workdir)
+    t_wall = time.monotonic()
+    with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
+            Sitl(workdir, ["--unpaced"], a.disturbance, start_paused=True) as sitl:
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none")
+
+        def resume() -> None:
+            # Sim time was held at 0 while the flight was set up: it starts now, at t = 0,
+            # so the flight is reproducible and meets the offline run's disturbance.
+            resume_plant(gcs_link, v["plant_port"])
+
+        client = MavClient(gcs_link)
+        client.wait_heartbeat(30.0)
+        for name, value in gains.to_params().items():
+            client.param_set(name, value)
+        console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
+        if scn.name == "hover":
+            _fly_hover(client, scn.duration_s, a.timeout, resume)
+        else:
+            path = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
+                else mission_path(a.scenario)
+            _fly_mission(client, path, a.timeout, resume)
+        texts = list(getattr(client, "statustexts", []))
+    wall = time.monotonic() - t_wall
+    log = read_flight_log(v["log"])
+    start = log.first_tick(*((MAIN_OFFBOARD, 0) if scn.name == "hover" else
+                             (MAIN_AUTO, SUB_MISSION)))
+    if start is None:
+        raise QuadError(f"{v['log']}: the flight never entered its scenario mode")
+    dt = 1.0 / 500.0
+    # The comparison window: from the scenario's start for its duration, or to the disarm
+    # after the landing if that comes first; the offline run is scored on the same window.
+    armed = log.column("armed")[start:, 0] > 0.5
+    flown = int(np.argmin(armed)) if not armed.all() else armed.size
+    n = min(int(round(scn.duration_s / dt)), flown)
+    trace = to_trace(log, start, n)
+    window_s = n * dt
+    sitl_m = trace_metrics(trace, scn.step, window_s, dt)
+    # Offline, with the disturbance the plant applied (its clock had run t0 before the start).
+    t0 = float(log.t_s[start])
+    dist = scn.disturbance
+    offline_scn = replace(scn, duration_s=window_s,
+                          disturbance=Disturbance(dist.kind, dist.amplitude, dist.freq_radps, t0))
+    offline = simulate(offline_scn, gains.as_array())
+    table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
+    agree = ise_agreement(sitl_m, offline.metrics)
+    worst = max(rel for *_, rel in agree)
+    for name, s_ise, o_ise, rel in agree:
+        console.print(f"  ISE {name:5s} SITL {s_ise:.6g}  offline {o_ise:.6g}  "
+                      f"difference {100 * rel:.2f} %")
+    verdict = "agree" if worst <= ISE_AGREEMENT else "DISAGREE"
+    console.print(f"SITL and offline ISE {verdict}: worst axis {100 * worst:.2f} % "
+                  f"(bound {100 * ISE_AGREEMENT:.0f} %)", style="bold")
+    from groundstation.plots import plot_flight
+
+    files = plot_flight(trace, report / f"{scn.name}-sitl.png",
+                        f"SITL {scn.name}, gains {Path(a.gains).stem}, disturbance {a.disturbance}")
+    doc = {"scenario": scn.name, "gains": str(a.gains), "disturbance": a.disturbance,
+           "wall_s": wall, "sim_s": float(log.t_s[-1]), "log": str(v["log"]),
+           "sitl": record(sitl_m), "offline": record(offline.metrics),
+           "ise_rel_diff": {name: rel for name, _, _, rel in agree}, "verdict": verdict,
+           "statustexts": texts, "diverged": divergence_message(sitl_m)}
+    (report / "report.json").write_text(json.dumps(doc, indent=2))
+    console.print(f"flight: {log.t_s[-1]:.1f} s simulated in {wall:.1f} s wall; compared over "
+                  f"{window_s:.2f} s from t = {t0:.3f} s; log {v['log']}")
+    console.print(f"report: {report.resolve()} (report.json, " +
+                  ", ".join(f.name for f in files) + ")")
+    return 0 if verdict == "agree" else 4
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="quad-sitl", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    up = sub.add_parser("up", help="start plant+FC pairs for ground stations to attach")
+    pace = up.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
+    pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
+    up.add_argument("--gains", help=".parm gain set for every vehicle")
+    up.add_argument("--vehicles", type=int, default=1)
+    up.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    up.add_argument("--gcs-target", default="127.0.0.1:14550")
+    up.add_argument("--api-base", type=int, default=14540, help="API port of vehicle 1")
+    up.add_argument("--state-dir", default="sitl-state")
+    up.set_defaults(func=cmd_up)
+    fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
+    fly.add_argument("scenario", help="hover, circle_land or a mission file")
+    fly.add_argument("--gains", required=True)
+    fly.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    fly.add_argument("--report", help="directory for the report (default: a temp dir)")
+    fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")
+    fly.set_defaults(func=cmd_fly)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    console = Console()
+    try:
+        return int(a.func(a, console))
+    except (GainFileError, MissionError, ValueError, OSError) as exc:
+        console.print(f"[bold red]error:[/] {exc}")
+        return 2
+    except QuadError as exc:
+        console.print(f"[bold red]failed:[/] {exc}")
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())
