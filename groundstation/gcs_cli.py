@@ -249,7 +249,8 @@ def cmd_params_load(s: Session) -> int:
             c.param_set(name, value, **s.tries())
             changed.append(name)
         except ParamRefused as exc:
-            refused.append(f"{name} (asked {fmt32(value)}, kept {fmt32(exc.actual or math.nan)})")
+            kept = math.nan if exc.actual is None else exc.actual
+            refused.append(f"{name} (asked {fmt32(value)}, kept {fmt32(kept)})")
     if not refused:
         for name, value in wanted.items():
             got = c.param_get(name, **s.tries())
@@ -259,7 +260,7 @@ def cmd_params_load(s: Session) -> int:
         for name in changed:  # leave the vehicle as it was
             c.param_set(name, float(fmt32(before[name])), **s.tries())
         raise Refused(f"params load {s.args.file}: not taken by system {s.args.sysid}: "
-                      f"{'; '.join(refused)}{s.why()}; {len(changed)} others restored")
+                      f"{'; '.join(refused)}{s.why()}; restored the {len(changed)} changed")
     print(f"params: set {len(wanted)} from {s.args.file}; read back {len(wanted)} equal")
     return EXIT_OK
 
@@ -269,8 +270,8 @@ def cmd_params_save(s: Session) -> int:
     values = s.client().param_list(s.timeout)
     try:
         missions.write_parm(s.args.file, {n: float(fmt32(v)) for n, v in values.items()},
-                   header=f"quad-gcs params save: {len(values)} parameters of system "
-                   f"{s.args.sysid}")
+                            header=f"quad-gcs params save: {len(values)} parameters of "
+                            f"system {s.args.sysid}")
     except ValueError as exc:
         raise UsageError(f"{s.args.file} not written: {exc}") from None
     print(f"params: saved {len(values)} to {s.args.file}")

@@ -481,6 +481,10 @@ def test_flight_against_the_real_fc_process(tmp_path):
         gcs("mission", "download", str(tmp_path / "down.plan"))
         assert _same(read_mission_file(tmp_path / "down.plan")[0],
                      read_mission_file(mission_path("circle_land"))[0])
+        deadline = time.monotonic() + 15  # arming needs plant state: wait for pre-arm ok
+        while "prearm ok" not in (out := gcs("status")) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert "prearm ok" in out, out
         gcs("arm")
         gcs("takeoff", "1")
         gcs("land")
