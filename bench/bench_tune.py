@@ -2,6 +2,7 @@
 500 Hz control) on this machine, and where the time goes.
 
     PYTHONPATH=. python bench/bench_tune.py [--repeats 3]
+    PYTHONPATH=. python bench/bench_tune.py --dask-only   # the same run over a LocalCluster
 
 For PSO and CS, box ``paper`` and ``wide-log``, seed 0: total wall time (kernels already
 compiled), time inside the batched fitness vs. in the optimiser, and the share of rollouts
@@ -55,7 +56,13 @@ def one(algo: str, box_name: str, seed: int) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dask-only", action="store_true",
+                    help="PSO wide-log seed 0 through `quad-tune run --dask` on a 2-worker "
+                         "LocalCluster (127.0.0.1), compared with the same run locally")
     a = ap.parse_args()
+    if a.dask_only:
+        dask_run()
+        return
     BatchFitness(FitnessSpec())(np.zeros((2, 12)))  # compile / load the cached kernels
     out: dict[str, object] = {"cpus": os.cpu_count(), "runs": {}}
     for algo in ("pso", "cs"):
@@ -82,6 +89,34 @@ def main() -> None:
           f"(a paper-sized run of only stable flights: ~{20 * statistics.median(ts):.0f} s)")
     (ROOT / "bench/out").mkdir(parents=True, exist_ok=True)
     (ROOT / "bench/out/bench_tune.json").write_text(json.dumps(out, indent=2) + "\n")
+
+
+def dask_run() -> None:
+    import tempfile
+
+    from distributed import LocalCluster
+    from rich.console import Console
+
+    from groundstation.tune_cli import build_parser
+
+    res = {}
+    with tempfile.TemporaryDirectory() as tmp, \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None) as cluster:
+        for mode in ("local", "dask"):
+            out = Path(tmp) / f"{mode}.parm"
+            argv = ["run", "--algo", "pso", "--bounds", "wide-log", "--seed", "0",
+                    "--no-progress", "-o", str(out)]
+            if mode == "dask":
+                argv += ["--dask", cluster.scheduler_address]
+            args = build_parser().parse_args(argv)
+            args.func(args, Console(quiet=True))
+            res[mode] = json.loads(out.with_suffix(".json").read_text())
+    same = (res["local"]["best_F"] == res["dask"]["best_F"]
+            and res["local"]["history"] == res["dask"]["history"])
+    for mode, d in res.items():
+        print(f"{mode}: best F {d['best_F']!r}, wall {d['wall_time_s']:.2f} s")
+    print(f"dask result identical to local: {same}")
 
 
 if __name__ == "__main__":
