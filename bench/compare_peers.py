@@ -70,7 +70,7 @@ def ours(algo: str) -> Callable[[Budgeted, int, int], None]:
 def pyswarms_pso(fb: Budgeted, budget: int, seed: int) -> None:
     import pyswarms as ps
 
-    np.random.seed(seed)  # pyswarms draws from numpy's global state
+    np.random.seed(seed)  # noqa: NPY002 (pyswarms draws from numpy's global state)
     opt = ps.single.GlobalBestPSO(n_particles=POP, dimensions=DIM,
                                   options={"c1": 0.8, "c2": 1.2, "w": 0.8},
                                   bounds=(np.full(DIM, LO), np.full(DIM, HI)),

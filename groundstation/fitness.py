@@ -19,6 +19,7 @@ gathered back in order. Rows are independent rollouts, so the result is identica
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -105,9 +106,7 @@ class FitnessSpec:
 
     def describe(self) -> dict[str, Any]:
         return {"cases": [c.label for c in self.cases], "tv_weight": self.tv_weight,
-                "variations": [vars(v) if hasattr(v, "__dict__") else
-                               {"mass": v.mass, "inertia": v.inertia, "amplitude": v.amplitude}
-                               for v in self.variations],
+                "variations": [dataclasses.asdict(v) for v in self.variations],
                 "aggregate": self.aggregate, "log10": self.log10}
 
 
@@ -185,7 +184,8 @@ class BatchFitness:
         """Scores (N,) from :meth:`metrics` output."""
         per_flight = m[..., M_F] + self.spec.tv_weight * m[..., M_TV]  # (cases, var, N)
         per_var = per_flight.sum(axis=0)
-        return per_var.max(axis=0) if self.spec.aggregate == "worst" else per_var.mean(axis=0)
+        agg = per_var.max(axis=0) if self.spec.aggregate == "worst" else per_var.mean(axis=0)
+        return np.asarray(agg, dtype=np.float64)
 
     def __call__(self, x: npt.ArrayLike) -> FloatArray:
         return self.score(self.metrics(x))

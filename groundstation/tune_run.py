@@ -17,6 +17,7 @@ Ctrl-C stops after the current batch is abandoned and still writes the best foun
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import sys
@@ -30,7 +31,15 @@ from rich.console import Console
 
 from groundstation.fitness import AGGREGATES, BatchFitness, Case, FitnessSpec, sample_variations
 from groundstation.metrics import AXIS_NAMES, metrics_dict
-from groundstation.optim import ALGORITHMS, BOUND_MODES, Box, MinimizeResult, make_optimizer
+from groundstation.optim import (
+    ALGORITHMS,
+    BOUND_MODES,
+    Box,
+    CSConfig,
+    MinimizeResult,
+    PSOConfig,
+    make_optimizer,
+)
 from groundstation.optim import minimize as run_optimizer
 from groundstation.tune_cli import add_model_options, configs
 from missions import GainSet, write_gains
@@ -138,17 +147,15 @@ def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
     m = fitness.metrics(res.x)[:, :, 0, :]  # (cases, variations, metrics) of the best
     delta = fitness.disturbance_bound()
     k = gains.k
-    algo_settings: dict[str, Any]
-    if args.algo == "pso":
-        algo_settings = {"w": 0.8, "c1": 0.8, "c2": 1.2, "v0_frac": 0.1, "v_max": None}
-    else:
-        algo_settings = {"pa": 0.25, "beta": 1.5, "alpha": 0.01}
+    cfg = (PSOConfig(n_particles=args.particles, bound_mode=args.bound_mode)
+           if args.algo == "pso" else
+           CSConfig(n_nests=args.particles, bound_mode=args.bound_mode))
+    algo_settings = dataclasses.asdict(cfg)
     return {
         "algorithm": args.algo,
         "settings": {"population": args.particles, "iterations": args.iterations,
                      "bounds": args.bounds, "box": list(BOUNDS[args.bounds]),
-                     "search_log10": args.bounds == "wide-log", "bound_mode": args.bound_mode,
-                     **algo_settings},
+                     "search_log10": args.bounds == "wide-log", **algo_settings},
         "seed": args.seed,
         "fitness": fitness.spec.describe(),
         "controller": {"rate_hz": args.rate_hz, "switching": args.switching,
@@ -164,7 +171,8 @@ def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
         "dask": args.dask,
         "best_metrics": {c.label: [metrics_dict(row) for row in m[i]]
                          for i, c in enumerate(fitness.spec.cases)},
-        "k_vs_delta": {ax: {"k": k[i], "delta": float(delta[i]), "k_ge_delta": bool(k[i] >= delta[i])}
+        "k_vs_delta": {ax: {"k": k[i], "delta": float(delta[i]),
+                            "k_ge_delta": bool(k[i] >= delta[i])}
                        for i, ax in enumerate(AXIS_NAMES)},
         "versions": package_versions(),
         "command": " ".join(sys.argv),
@@ -208,7 +216,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
     if args.dask:
         from distributed import Client
 
-        client = Client(args.dask, timeout=30)
+        client = Client(args.dask, timeout=30)  # type: ignore[no-untyped-call]
     try:
         fitness = BatchFitness(spec, client=client, n_chunks=args.chunks)
         res, wall = tune(args, fitness, console)
@@ -219,7 +227,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         doc = record(args, fitness, res, gains, wall)
     finally:
         if client is not None:
-            client.close()
+            client.close()  # type: ignore[no-untyped-call]
     header = (f"SMC gains tuned by {args.algo.upper()} (quad-tune run), seed {args.seed}, "
               f"{args.particles} x {args.iterations}, bounds {args.bounds}\n"
               f"fitness {' + '.join(doc['fitness']['cases'])}: best F = {res.f!r}"

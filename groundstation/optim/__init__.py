@@ -4,9 +4,12 @@ Pure numpy, ask/tell, a ``numpy.random.Generator`` passed in; :func:`minimize` d
 over a batched fitness ``f_batch((N, D)) -> (N,)``.
 """
 
+import numpy as np
+
 from groundstation.optim.base import (
     BOUND_MODES,
     Box,
+    FloatArray,
     MinimizeResult,
     Optimizer,
     apply_bounds,
@@ -18,19 +21,16 @@ from groundstation.optim.pso import PSO, PSOConfig
 ALGORITHMS = ("pso", "cs")
 
 
-def make_optimizer(algo: str, box: Box, rng: "object", population: int,
-                   bound_mode: str = "clip", x0: "object" = None) -> Optimizer:
+def make_optimizer(algo: str, box: Box, rng: np.random.Generator, population: int,
+                   bound_mode: str = "clip", x0: FloatArray | None = None) -> Optimizer:
     """``pso`` or ``cs`` with the paper's settings and ``population`` particles/nests."""
-    import numpy as np
-
     if not isinstance(rng, np.random.Generator):
-        raise TypeError("rng must be a numpy.random.Generator")
+        raise TypeError("rng must be a numpy.random.Generator (no global random state)")
     if algo == "pso":
-        return PSO(box, rng, PSOConfig(n_particles=population, bound_mode=bound_mode),
-                   x0=x0)  # type: ignore[arg-type]
+        return PSO(box, rng, PSOConfig(n_particles=population, bound_mode=bound_mode), x0=x0)
     if algo == "cs":
         return CuckooSearch(box, rng, CSConfig(n_nests=population, bound_mode=bound_mode),
-                            x0=x0)  # type: ignore[arg-type]
+                            x0=x0)
     raise ValueError(f"algorithm {algo!r}: expected one of {', '.join(ALGORITHMS)}")
 
 
