@@ -177,3 +177,13 @@ def test_dask_localcluster_result_equals_local(tmp_path: Path) -> None:
         assert rd["best_gains"] == ld["best_gains"] and rd["dask"] == addr
     finally:
         cluster.close()
+
+
+def test_also_adds_flights_and_reflect_mode_is_recorded(tmp_path: Path) -> None:
+    rc, doc, out = tune(tmp_path, "--algo", "cs", "--bounds", "wide-log", "--bound-mode",
+                        "reflect", "--also", "circle_land:paper", "--particles", "6")
+    assert rc == 0
+    assert doc["fitness"]["cases"] == ["hover:off", "circle_land:paper"]
+    assert doc["settings"]["bound_mode"] == "reflect"
+    fit = BatchFitness(FitnessSpec(cases=(Case("hover"), Case.parse("circle_land:paper"))))
+    assert fit(read_gains(out).as_array())[0] == doc["best_F"]
