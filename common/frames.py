@@ -131,7 +131,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> FloatArray:
 
 def quat_to_euler(q_wxyz: npt.ArrayLike) -> tuple[float, float, float]:
     """Quaternion (w, x, y, z), normalised here -> Euler ZYX (roll, pitch, yaw), rad."""
-    w, x, y, z = (float(c) for c in q_wxyz)  # type: ignore[union-attr]
+    w, x, y, z = (float(c) for c in np.asarray(q_wxyz, dtype=np.float64).reshape(4))
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not (n > 0 and math.isfinite(n)):
         raise ValueError(f"quaternion {[w, x, y, z]} has no direction")

@@ -55,7 +55,7 @@ def state_messages(x: FloatArray, t_us: int, plane: LocalTangentPlane,
     ve, vn, vu = float(x[9]), float(x[10]), float(x[11])
     lat, lon, alt = plane.to_geodetic(e, n, u)
     lpos = link.local_position_ned(t_us // 1000, (n, e, -u), (vn, ve, -vu))
-    hil = link.hil_state_quaternion(t_us, q, rates, lat, lon, alt, (vn, ve, -vu))
+    hil = link.hil_state_quaternion(t_us, q.tolist(), rates, lat, lon, alt, (vn, ve, -vu))
     if exact:
         return exact_state_message(x, t_us), lpos, hil
     return lpos, hil

@@ -32,7 +32,8 @@ class ParamSpec:
         if not (1 <= len(self.name) <= 16) or self.name != self.name.upper():
             raise ValueError(f"parameter id {self.name!r} must be 1..16 upper-case characters")
         if not (self.min <= self.default <= self.max):
-            raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+            raise ValueError(f"{self.name}: default {self.default} outside "
+                             f"[{self.min}, {self.max}]")
 
     def check(self, value: float) -> str | None:
         """Return None if ``value`` is acceptable, else a message saying why and what is allowed."""
@@ -79,12 +80,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     *_gain_specs(),
     ParamSpec("SMC_SW_MODE", 0, 0, 2, "", "switching function: 0 sign, 1 sat(s/phi), 2 tanh(s/phi)",
               integer=True),
-    ParamSpec("SMC_BL_PHI", 0.05, 1e-6, 100.0, "", "boundary-layer width phi for sat/tanh switching"),
+    ParamSpec("SMC_BL_PHI", 0.05, 1e-6, 100.0, "",
+              "boundary-layer width phi for sat/tanh switching"),
     ParamSpec("SMC_ADAPT", 0, 0, 1, "", "adaptive switching gain (paper III.B, safe discrete form)",
               integer=True),
     ParamSpec("SMC_AD_GAMMA", 0.5, 0.0, 1000.0, "1/s", "adaptation rate gamma of k"),
     ParamSpec("SMC_AD_EPS", 0.02, 0.0, 10.0, "", "adaptation dead zone on |s|"),
-    ParamSpec("SMC_AD_SIGMA", 0.02, 0.0, 100.0, "1/s", "adaptation leakage sigma towards the tuned k"),
+    ParamSpec("SMC_AD_SIGMA", 0.02, 0.0, 100.0, "1/s",
+              "adaptation leakage sigma towards the tuned k"),
     ParamSpec("SMC_AD_KMAX", 3.0, 0.0, GAIN_MAX, "", "upper bound of the adapted k"),
     ParamSpec("SMC_TILT_MAX", 0.0, 0.0, 1.5, "rad", "tilt limit on desired roll/pitch; 0 = off"),
     ParamSpec("CTRL_RATE_HZ", 500, 50, 2000, "Hz", "controller update rate", integer=True),
@@ -96,7 +99,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_SETTLE_S", 1.0, 0.0, 30.0, "s", "hold after take-off before the next item"),
     ParamSpec("NAV_ACC_RAD", 0.3, 0.01, 20.0, "m", "acceptance radius of a waypoint"),
     ParamSpec("MIS_TAKEOFF_ALT", 2.0, 0.2, 100.0, "m", "take-off altitude when none is given"),
-    ParamSpec("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s", "landed this long before auto-disarm; 0 = off"),
+    ParamSpec("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s",
+              "landed this long before auto-disarm; 0 = off"),
     ParamSpec("COM_PLNT_LOSS_T", 0.5, 0.05, 10.0, "s", "no plant state this long: plant link lost"),
     ParamSpec("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "no GCS heartbeat this long: GCS link lost"),
     ParamSpec("NAV_DLL_ACT", 0, 0, 4, "",

@@ -79,6 +79,20 @@ class MultiLink:
             lk.close()
 
 
+REALTIME_RECORD_TICKS = 2_000_000  # tick times kept for the jitter report (bounded)
+
+
+def realtime_summary(tick_s: np.ndarray, period_s: float, overruns: int) -> str:
+    """One line: period p50/p99 and |period - nominal| p99 in ms, overruns."""
+    if tick_s.size < 3:
+        return f"fc: realtime ticks {tick_s.size} overruns {overruns}"
+    periods = np.diff(tick_s) * 1e3
+    dev = np.abs(periods - period_s * 1e3)
+    return (f"fc: realtime ticks {tick_s.size} period p50 {np.percentile(periods, 50):.4f} ms "
+            f"p99 {np.percentile(periods, 99):.4f} ms |jitter| p99 "
+            f"{np.percentile(dev, 99):.4f} ms max {dev.max():.4f} ms overruns {overruns}")
+
+
 def _addr(text: str) -> tuple[str, int] | None:
     if text in ("", "none"):
         return None
@@ -247,9 +261,9 @@ class FcProcess:
             else:
                 from common.frames import euler_enu_to_quat_ned
 
-                msg = ml.attitude_quaternion(t_ms, euler_enu_to_quat_ned(
-                    float(x[0]), float(x[1]), float(x[2])), (float(x[6]), -float(x[7]),
-                                                             -float(x[8])))
+                q = euler_enu_to_quat_ned(float(x[0]), float(x[1]), float(x[2]))
+                msg = ml.attitude_quaternion(t_ms, q.tolist(),
+                                             (float(x[6]), -float(x[7]), -float(x[8])))
         elif name == "LOCAL_POSITION_NED":
             msg = ml.local_position_ned(t_ms, (x[4], x[3], -x[5]), (x[10], x[9], -x[11]))
         elif name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT"):
@@ -292,6 +306,7 @@ class FcProcess:
             # tick twice, so the flight does not depend on how often it was resent.
             self.plant.send(self.last_actuator)
             self.lpos = self.state64 = None
+            self.last_state_wall = time.monotonic()  # the plant is alive, only paused
             return False
         lpos = self.lpos if (self.lpos is not None
                              and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
@@ -390,6 +405,8 @@ class FcProcess:
         if clock is not None:
             clock.start()
         have_new = False
+        rt_times = np.empty(REALTIME_RECORD_TICKS if clock is not None else 0)
+        n_rt = 0
         while not self.stop:
             now = time.monotonic()
             if self.last_state_wall == -math.inf and now >= hello_due:
@@ -405,7 +422,10 @@ class FcProcess:
                 if len(ready) > (self.plant_fd in ready):
                     next_poll = 0.0  # a ground station spoke: serve it now
             else:
-                clock.wait()
+                tick_s = clock.wait()
+                if n_rt < rt_times.size:
+                    rt_times[n_rt] = tick_s
+                    n_rt += 1
                 for msg, _ in self.plant.recv(0.0):
                     have_new = self.on_plant(msg) or have_new
                 if have_new:
@@ -420,7 +440,8 @@ class FcProcess:
               f"sim time {self.flight.t_s:.2f} s, bad state samples {self.bad_states}",
               file=sys.stderr, flush=True)
         if clock is not None:
-            print(f"fc: realtime ticks {clock.ticks} overruns {clock.overruns}", file=sys.stderr)
+            print(realtime_summary(rt_times[:n_rt], clock.period_s, clock.overruns),
+                  file=sys.stderr, flush=True)
         self.tlog.close()
         self.plant.close()
         self.gcs.close()

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from common.jit import inline_kernel, kernel
 
+from common.jit import inline_kernel, kernel
 from fc.mixer import mix
 from fc.pid import pid_axis
 from fc.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis
@@ -63,7 +63,8 @@ class ControllerConfig:
     ``switching``: "sign" (the paper), "sat" or "tanh" with boundary layer ``bl_phi``.
     ``adaptive``: the section III.B law, k <- clip(k + dt gamma max(|s|-eps,0)
     - dt sigma (k - k0), 0, max(kmax, k0)); on this plant it needs the boundary layer (with
-    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad`` 0 disables the tilt limit.
+    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad`` 0 disables
+    the tilt limit.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from common.jit import inline_kernel, kernel
 
+from common.jit import inline_kernel, kernel
 from fc.control import N_REF
 
 FloatArray = npt.NDArray[np.float64]

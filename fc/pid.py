@@ -6,7 +6,7 @@ position-to-attitude mapping and mixer as the SMC follow it (fc.control).
 
 from __future__ import annotations
 
-from common.jit import inline_kernel, kernel
+from common.jit import inline_kernel
 
 INTEGRAL_LIMIT = 2.0
 """Clamp of each integral state (m s or rad s): keeps a saturated start from winding up."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from common.jit import inline_kernel, kernel
+from common.jit import inline_kernel
 
 SW_SIGN, SW_SAT, SW_TANH = 0, 1, 2
 

@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+
 from common.jit import kernel
 
 FloatArray = npt.NDArray[np.float64]

@@ -54,16 +54,28 @@ class Child:
 
 
 def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TIMEOUT_S,
-          env: dict[str, str] | None = None) -> Child:
-    """Start ``python -m <args>`` and wait for its READY line (fields key=value)."""
+          env: dict[str, str] | None = None, cpu: int | None = None) -> Child:
+    """Start ``python -m <args>`` and wait for its READY line (fields key=value).
+
+    ``cpu``: pin the child to that CPU. A lockstep plant and its FC take turns, never run
+    at once, so putting both on one CPU costs no parallelism and saves the cross-CPU
+    wake-up of every tick (bench/RESULTS.md)."""
     log_dir.mkdir(parents=True, exist_ok=True)
     err_path = log_dir / f"{name}.stderr"
     err = open(err_path, "w")  # noqa: SIM115 (the child owns it; closed by the OS at exit)
     full_env = dict(os.environ)
     full_env.update(env or {})
     full_env.setdefault("PYTHONUNBUFFERED", "1")
+    pin = None
+    if cpu is not None and hasattr(os, "sched_setaffinity"):
+        cpus = sorted(os.sched_getaffinity(0))
+        target = {cpus[cpu % len(cpus)]}
+
+        def pin() -> None:
+            os.sched_setaffinity(0, target)
+
     proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=err,
-                            text=True, env=full_env)
+                            text=True, env=full_env, preexec_fn=pin)
     err.close()
     child = Child(name, proc, stderr_path=err_path)
     assert proc.stdout is not None

@@ -21,7 +21,6 @@ import numpy.typing as npt
 from numba import prange
 
 from common.jit import kernel, parallel_kernel
-
 from fc.control import N_CSTATE, N_OUT, N_REF, O_ERR, O_OMEGA, O_SAT, controller_update
 from fc.guidance import reference_at
 from groundstation.metrics import (
@@ -49,8 +48,8 @@ N_TRACE = TR_OUT + N_OUT
 
 
 @kernel
-def rollout_one(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s,
-                out, trace):  # type: ignore[no-untyped-def]
+def rollout_one(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s,  # type: ignore[no-untyped-def]
+                out, trace):
     """Fly one candidate; write its metrics row into ``out`` and, if ``trace`` has rows,
     one row per control tick into it. Returns the number of control ticks flown."""
     dt_ctrl = steps_per_ctrl * dt_phys_s
@@ -96,8 +95,8 @@ def rollout_one(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s,
 
 
 @parallel_kernel
-def rollout_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl, dt_phys_s,
-                  out_n):  # type: ignore[no-untyped-def]
+def rollout_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl, dt_phys_s,  # type: ignore[no-untyped-def]
+                  out_n):
     """:func:`rollout_one` for each row i of gains_n (N, 18) with plant p_n[i] and
     disturbance dist_n[i]; metrics into out_n (N, N_METRICS). Runs in parallel."""
     no_trace = np.zeros((0, N_TRACE))

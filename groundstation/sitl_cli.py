@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from rich.console import Console
 
 from common import link as ml
@@ -51,6 +50,7 @@ class Sitl:
         self.pacing = pacing
         self.disturbance = disturbance
         self.start_paused = start_paused
+        self.realtime = "--realtime" in pacing
         self.children: list[procs.Child] = []
         self.vehicles: list[dict[str, Any]] = []
 
@@ -65,15 +65,17 @@ class Sitl:
                 if not ok:
                     raise QuadError(why)
         paused = ["--start-paused"] if self.start_paused else []
+        cpu = None if self.realtime else sysid - 1  # a lockstep pair shares one CPU
         plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
-                                              "--disturbance", self.disturbance], vdir)
+                                              "--disturbance", self.disturbance], vdir, cpu=cpu)
         self.children.append(plant)
         fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
                                         "--sysid", str(sysid), "--gcs-target", gcs_target,
                                         "--api-target", api_target, "--listen", "0",
-                                        "--state-dir", str(vdir)], vdir)
+                                        "--state-dir", str(vdir)], vdir, cpu=cpu)
         self.children.append(fc)
-        v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc, "dir": vdir, "log": fc.ready["log"],
+        v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc,
+             "dir": vdir, "log": fc.ready["log"],
              "listen": fc.ready["listen"], "gcs": gcs_target, "api": api_target}
         self.vehicles.append(v)
         return v
@@ -101,10 +103,12 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     with Sitl(workdir, pacing, a.disturbance) as sitl:
         for i in range(1, a.vehicles + 1):
             v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params)
-            console.print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
-                          f"udpin:{v['gcs']}) and API {v['api']}; listens on "
-                          f"udpout:127.0.0.1:{v['listen']}; log {v['log']}")
-        console.print("SITL up; Ctrl-C stops every process", style="bold")
+            # Plain print, one line per vehicle: scripts read these lines.
+            print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
+                  f"udpin:{v['gcs']}) and API {v['api']}; listens on "
+                  f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; "
+                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}", flush=True)
+        print("SITL up; Ctrl-C stops every process", flush=True)
         while not stop["flag"]:
             for c in sitl.children:
                 if c.proc.poll() is not None:

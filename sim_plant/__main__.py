@@ -124,18 +124,24 @@ def run(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     with link.UdpLink(bind=(a.host, a.port), sysid=1, compid=PLANT_COMPID) as sock:
         print(f"READY port={sock.port}", flush=True)
-        fc_addr = None
+        fc_addr: tuple[str, int] | None = None
         # Wait for the FC to say hello (any packet).
         while fc_addr is None and not stop["flag"]:
             for _msg, addr in sock.recv(0.2):
-                fc_addr = addr
-        if stop["flag"]:
+                fc_addr = _udp(addr)
+        if stop["flag"] or fc_addr is None:
             return 0
         print(f"plant: FC at {fc_addr[0]}:{fc_addr[1]}", file=sys.stderr, flush=True)
         if a.realtime:
             return _realtime(plant, sock, fc_addr, stop, a.max_sim_s)
         return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s,
                          None if a.unpaced else a.speed)
+
+
+def _udp(addr: object) -> tuple[str, int]:
+    """A UDP peer address (UdpLink reports them as (host, port))."""
+    assert isinstance(addr, tuple)
+    return (str(addr[0]), int(addr[1]))
 
 
 def _send_state(plant: Plant, sock: link.UdpLink, addr: tuple[str, int]) -> None:
@@ -173,6 +179,7 @@ def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
             # far less than spinning on a non-blocking socket (bench/RESULTS.md). Paused,
             # the same state is resent now and then so the FC knows the plant is alive.
             for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S):
+                addr = _udp(addr)
                 if _control_message(plant, sock, msg, addr):
                     continue
                 if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
@@ -207,7 +214,7 @@ def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
         clock.wait()
         for msg, addr in sock.recv(0.0):
             if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
-                fc_addr = addr
+                fc_addr = _udp(addr)
                 plant.omega = rotor_commands(msg, plant.omega_max)
         plant.advance()
     print(f"plant: realtime overruns {clock.overruns}", file=sys.stderr, flush=True)

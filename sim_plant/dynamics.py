@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from common.jit import inline_kernel, kernel
 
+from common.jit import inline_kernel, kernel
 from sim_plant.params import (
     D_AMP0,
     D_FREQ,
@@ -200,6 +200,6 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
     _ground_contact(x, omega_cmd, p)
 
 
-def new_work() -> np.ndarray:  # type: ignore[type-arg]
+def new_work() -> np.ndarray:
     """Scratch space for :func:`rk4_step`."""
     return np.zeros((6, N_STATE), dtype=np.float64)

@@ -15,37 +15,12 @@ import numpy as np
 import pytest
 
 from common import link as ml
-from groundstation.mavclient import MavClient
-from groundstation.sitl_cli import Sitl, _fly_mission, resume_plant
+from groundstation.sitl_cli import _fly_mission
 from groundstation.sitl_report import read_flight_log
 from missions import mission_path, read_gains
+from tests.sitl_helpers import PSO, ROOT, Vehicle
 
-ROOT = Path(__file__).resolve().parents[1]
-PSO = ROOT / "missions/gains/paper-pso.parm"
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
-
-
-class Vehicle:
-    """One plant+FC pair and a GCS client bound on a private loopback port."""
-
-    def __init__(self, tmp: Path, pacing: list[str] | None = None, paused: bool = True,
-                 disturbance: str = "off") -> None:
-        self.gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
-        self.sitl = Sitl(tmp, pacing or ["--unpaced"], disturbance, start_paused=paused)
-        try:
-            self.v = self.sitl.add_vehicle(1, f"127.0.0.1:{self.gcs.port}", "none")
-        except Exception:
-            self.close()
-            raise
-        self.client = MavClient(self.gcs)
-        self.client.wait_heartbeat(30.0)
-
-    def resume(self) -> None:
-        resume_plant(self.gcs, self.v["plant_port"])
-
-    def close(self) -> None:
-        self.sitl.__exit__(None, None, None)
-        self.gcs.close()
 
 
 def fly_circle(tmp: Path) -> Path:

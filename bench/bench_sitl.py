@@ -1,0 +1,137 @@
+"""Benchmarks of the SITL slice (issue 4).
+
+1. Lockstep speed of the circle_land flight (unpaced): simulated seconds per wall second
+   at 500 Hz, from the plant's resume to the FC's auto-disarm.
+2. Where the time of one tick goes: each piece of the plant's and the FC's per-tick work,
+   timed on its own in this process.
+3. Real-time mode at 500 Hz for --seconds (default 60): tick period p50/p99, |jitter| p99
+   and overruns, from the FC's own report.
+
+    PYTHONPATH=. python bench/bench_sitl.py [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+from common import link as ml
+from common.frames import Home, LocalTangentPlane
+from common.hil import actuator_message, exact_state, state_messages
+from fc import flightlog
+from fc.flight import Flight
+from fc.params import ParamRegistry
+from groundstation import procs
+from groundstation.mavclient import MavClient
+from groundstation.sitl_cli import Sitl, _fly_mission, resume_plant
+from groundstation.sitl_report import read_flight_log
+from missions import mission_path, read_gains
+from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.params import Disturbance, QuadParams, initial_state
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def lockstep_speed(tmp: Path) -> tuple[float, float, float]:
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    with Sitl(tmp, ["--unpaced"], "paper", start_paused=True) as sitl:
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
+        c = MavClient(gcs)
+        c.wait_heartbeat(30)
+        for name, value in read_gains(ROOT / "missions/gains/paper-pso.parm").to_params().items():
+            c.param_set(name, value)
+        t = {}
+
+        def resume() -> None:
+            resume_plant(gcs, v["plant_port"])
+            t["start"] = time.monotonic()
+
+        _fly_mission(c, mission_path("circle_land"), 120.0, resume)
+        wall = time.monotonic() - t["start"]
+    gcs.close()
+    log = read_flight_log(v["log"])
+    armed = log.column("armed")[:, 0] > 0.5
+    sim = float(log.t_s[np.nonzero(armed)[0][-1]])
+    return sim, wall, sim / wall
+
+
+def per_tick_costs() -> list[tuple[str, float]]:
+    """Microseconds of each piece of one lockstep tick, measured alone."""
+    n = 3000
+    x = initial_state((0.3, 0.2, 2.0))
+    plane = LocalTangentPlane(Home())
+    p, d, work = QuadParams().as_array(), Disturbance("paper").as_array(), new_work()
+    w = np.full(4, 231.0)
+    codec = ml.UdpLink(bind=("127.0.0.1", 0))
+    msgs = state_messages(x, 2000, plane)
+    bufs = b"".join(codec.pack(m) for m in msgs)
+    reg = ParamRegistry(None)
+    fl = Flight(reg, Home())
+    fl.set_state(x[:12], 0.0)
+    fl.armed = True
+    fl.warm_up()
+    act = actuator_message(2000, w, 400.0, True, True)
+    act_buf = codec.pack(act)
+    parser = ml.UdpLink(bind=("127.0.0.1", 0))
+    rows: list[tuple[str, float]] = []
+
+    def t(name: str, fn: object) -> None:
+        rows.append((name, timeit.timeit(fn, number=n) / n * 1e6))  # type: ignore[arg-type]
+
+    t("plant: 2 RK4 physics steps (numba, from Python)",
+      lambda: (rk4_step(x, w, 0.0, 1e-3, p, d, work), rk4_step(x, w, 0.0, 1e-3, p, d, work)))
+    t("plant: build the 3 state messages", lambda: state_messages(x, 2000, plane))
+    t("plant: pack them (pymavlink)", lambda: [codec.pack(m) for m in msgs])
+    t("plant: parse HIL_ACTUATOR_CONTROLS", lambda: parser._codec.parse_datagram(act_buf))
+    t("fc: parse the 3 state messages", lambda: parser._codec.parse_datagram(bufs))
+    t("fc: STATE64 -> state", lambda: exact_state(msgs[0]))
+    t("fc: flight tick (reference + SMC kernel + mode logic)", lambda: fl.tick(0.0))
+    t("fc: build + pack HIL_ACTUATOR_CONTROLS",
+      lambda: codec.pack(actuator_message(2000, w, 400.0, True, True)))
+    t("fc: log record + pack DEBUG_FLOAT_ARRAY",
+      lambda: codec.pack(ml.debug_float_array(0, "SMC", 0, flightlog.record(
+          True, (4, 4), fl.x, fl.ref, fl.out))))
+    codec.close()
+    parser.close()
+    return rows
+
+
+def realtime(seconds: float, tmp: Path) -> str:
+    plant = procs.start("plant-rt", ["sim_plant", "--port", "0", "--realtime"], tmp)
+    fc = procs.start("fc-rt", ["fc", "--realtime", "--plant", f"127.0.0.1:{plant.ready['port']}",
+                               "--gcs-target", "none", "--api-target", "none", "--listen", "none",
+                               "--state-dir", str(tmp / "fc")], tmp)
+    try:
+        time.sleep(seconds)
+    finally:
+        fc.stop()
+        plant.stop()
+    text = fc.stderr_tail(50)
+    m = re.search(r"fc: realtime ticks.*", text)
+    return m.group(0) if m else text
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=60.0)
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        sim, wall, speed = lockstep_speed(Path(d) / "lockstep")
+        print(f"lockstep circle_land (unpaced, paper disturbance): {sim:.2f} s simulated in "
+              f"{wall:.2f} s wall = {speed:.1f} x real time = {speed * 500:.0f} control ticks/s")
+        total = 0.0
+        for name, us in per_tick_costs():
+            total += us
+            print(f"  {us:7.1f} us  {name}")
+        print(f"  {total:7.1f} us  sum of the pieces (the rest: sockets, select, wake-ups)")
+        print(realtime(a.seconds, Path(d) / "rt"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""A plant+FC pair started for a test, with a GCS client on a private loopback port.
+
+Children are started by groundstation.procs (READY line with a deadline) and ended by their
+PIDs in ``close``; use it as a context manager."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from common import link as ml
+from groundstation.mavclient import MavClient
+from groundstation.sitl_cli import Sitl, resume_plant
+
+ROOT = Path(__file__).resolve().parents[1]
+PSO = ROOT / "missions/gains/paper-pso.parm"
+TUNED = ROOT / "missions/gains/tuned-pso.parm"
+
+
+class Vehicle:
+    def __init__(self, tmp: Path, pacing: list[str] | None = None, paused: bool = True,
+                 disturbance: str = "off") -> None:
+        self.tmp = tmp
+        self.gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+        self.sitl = Sitl(tmp, pacing or ["--unpaced"], disturbance, start_paused=paused)
+        try:
+            self.v = self.sitl.add_vehicle(1, f"127.0.0.1:{self.gcs.port}", "none")
+        except Exception:
+            self.close()
+            raise
+        self.client = MavClient(self.gcs)
+        self.client.wait_heartbeat(30.0)
+
+    @property
+    def listen(self) -> str:
+        return f"udpout:127.0.0.1:{self.v['listen']}"
+
+    def resume(self) -> None:
+        resume_plant(self.gcs, self.v["plant_port"])
+
+    def close(self) -> None:
+        self.sitl.__exit__(None, None, None)
+        self.gcs.close()
+
+    def __enter__(self) -> Vehicle:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def quad_gcs(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """Run the real `quad-gcs` command in a subprocess."""
+    return subprocess.run([sys.executable, "-m", "groundstation.gcs_cli", *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)

@@ -1,0 +1,80 @@
+"""`quad-sitl up`: several vehicles side by side, paced to wall time, told apart by sysid,
+every child ended by its PID when the launcher gets SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from common import link as ml
+from tests.sitl_helpers import ROOT
+
+pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie still answers kill(0): look at its state.
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"
+
+
+def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> None:
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    api = ml.UdpLink(bind=("127.0.0.1", 0))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.sitl_cli", "up", "--vehicles", "2",
+         "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base", str(api.port - 1),
+         "--state-dir", str(tmp_path), "--gains", str(ROOT / "missions/gains/paper-pso.parm")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    pids: list[int] = []
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 90
+        lines = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            pids += [int(p) for p in re.findall(r"(?:plant|fc)=(\d+)", line)]
+            if line.startswith("SITL up"):
+                break
+        assert len(pids) == 4, "".join(lines)
+        # Both vehicles reach the GCS port, told apart by sysid; vehicle 2 also reaches its
+        # API port (api-base + 1 = our second socket).
+        seen: dict[int, list[int]] = {1: [], 2: []}
+        t_end = time.monotonic() + 15
+        while time.monotonic() < t_end and not (len(seen[1]) > 3 and len(seen[2]) > 3):
+            for m, _ in gcs.recv(0.2):
+                if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() in seen:
+                    seen[m.get_srcSystem()].append(m.time_boot_ms)
+        assert len(seen[1]) > 3 and len(seen[2]) > 3
+        assert any(m.get_srcSystem() == 2 for m, _ in api.recv(3.0))
+        # Paced lockstep (speed 1): sim time follows wall time.
+        t0_sim, t0_wall = seen[1][-1], time.monotonic()
+        time.sleep(2.0)
+        latest = t0_sim
+        for m, _ in gcs.recv(0.5):
+            if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
+                latest = max(latest, m.time_boot_ms)
+        rate = (latest - t0_sim) / 1000 / (time.monotonic() - t0_wall)
+        assert 0.7 < rate < 1.3, rate
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+        gcs.close()
+        api.close()
+    assert proc.returncode == 0
+    time.sleep(0.2)
+    assert pids and not any(alive(p) for p in pids)
