@@ -121,6 +121,13 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
 
 # --- fly --------------------------------------------------------------------------------------
 
+def wait_armable(client: MavClient, timeout_s: float = 30.0) -> None:
+    """Wait until SYS_STATUS reports the pre-arm check healthy (plant state flowing)."""
+    bit = int(ml.MAV_SYS_STATUS_PREARM_CHECK)
+    client.wait_for(lambda m: m.get_type() == "SYS_STATUS" and bool(
+        m.onboard_control_sensors_health & bit), timeout_s, "pre-arm checks to pass")
+
+
 def _wait_disarmed(client: MavClient, timeout_s: float) -> None:
     client.wait_for(lambda m: m.get_type() == "HEARTBEAT" and not (m.base_mode & 128),
                     timeout_s, "the vehicle to land and disarm")
@@ -202,6 +209,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
 
         client = MavClient(gcs_link)
         client.wait_heartbeat(30.0)
+        wait_armable(client)
         for name, value in gains.to_params().items():
             client.param_set(name, value)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from common import link as ml
 from groundstation.mavclient import MavClient
-from groundstation.sitl_cli import Sitl, resume_plant
+from groundstation.sitl_cli import Sitl, resume_plant, wait_armable
 
 ROOT = Path(__file__).resolve().parents[1]
 PSO = ROOT / "missions/gains/paper-pso.parm"
@@ -31,6 +31,7 @@ class Vehicle:
             raise
         self.client = MavClient(self.gcs)
         self.client.wait_heartbeat(30.0)
+        wait_armable(self.client)
 
     @property
     def listen(self) -> str:
