@@ -23,7 +23,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from common import link as ml
 from common.clock import FixedRateClock
 from common.frames import Home, enu_to_geodetic, euler_enu_to_euler_ned, yaw_ned_to_enu
 from common.hil import STATE64_NAME, actuator_message, exact_state, state_from_messages
-from fc import flightlog
+from fc import flightlog, telemetry
 from fc.control import O_OMEGA
 from fc.flight import MAIN_AUTO, MAIN_OFFBOARD, SUB_LOITER, Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
@@ -53,6 +53,22 @@ DEFAULT_STREAMS = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.
                    "MISSION_CURRENT": 1.0}
 
 
+class Observer(Protocol):
+    """Something that watches the FC without being on its control path (telemetry, fc.telemetry).
+
+    Each call must return at once (queue and drop, never block): ``on_tick`` after every
+    control tick, ``on_text`` for every STATUSTEXT, ``on_mavlink_out`` with the wire bytes of
+    every message sent to ground stations, ``close`` at exit."""
+
+    def on_tick(self, proc: FcProcess) -> None: ...
+
+    def on_text(self, severity: int, text: str) -> None: ...
+
+    def on_mavlink_out(self, buf: bytes) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class MultiLink:
     """Several UDP links seen as one by the services: a reply goes out on every link."""
 
@@ -60,10 +76,15 @@ class MultiLink:
         self.links = links
         self.src_system = links[0].src_system if links else 1
         self.src_component = COMPID
+        self.observers: list[Observer] = []
 
     def send(self, msg: Any) -> None:
         for lk in self.links:
             lk.send(msg)
+        if self.observers and self.links:
+            buf = bytes(msg.get_msgbuf())
+            for ob in self.observers:
+                ob.on_mavlink_out(buf)
 
     def send_to(self, msg: Any, addr: Any) -> None:
         self.send(msg)
@@ -130,6 +151,8 @@ class FcProcess:
         self.gcs = MultiLink(gcs_links)
         self.services = FcMavlinkServices(self.gcs, self.registry, self.store, a.sysid, COMPID,
                                           self._handlers())
+        self.observers: list[Observer] = telemetry.observers(a, self)
+        self.gcs.observers = self.observers
         self.log_path = state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
         self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S)
         self.intervals = dict(DEFAULT_STREAMS)
@@ -219,6 +242,8 @@ class FcProcess:
         print(f"fc: {text}", file=sys.stderr, flush=True)
         msg = ml.statustext(severity, text)
         self.gcs.send(msg)
+        for ob in self.observers:
+            ob.on_text(severity, text)
         self.tlog.write(msg, int(self.flight.t_s * 1e6))
 
     # --- streams -------------------------------------------------------------------------
@@ -336,6 +361,8 @@ class FcProcess:
         self.ticks += 1
         self.log_tick()
         self.report(ev)
+        for ob in self.observers:
+            ob.on_tick(self)
 
     def log_tick(self) -> None:
         f = self.flight
@@ -442,6 +469,8 @@ class FcProcess:
         if clock is not None:
             print(realtime_summary(rt_times[:n_rt], clock.period_s, clock.overruns),
                   file=sys.stderr, flush=True)
+        for ob in self.observers:
+            ob.close()
         self.tlog.close()
         self.plant.close()
         self.gcs.close()
@@ -459,6 +488,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--state-dir", default="fc-state", help="params, mission and logs")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
+    telemetry.add_arguments(ap)
     return ap.parse_args(argv)
 
 
