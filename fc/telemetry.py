@@ -1,19 +1,228 @@
-"""Telemetry observers of the FC process (issue 6: Zenoh fan-out).
+"""Telemetry observers of the FC process (issue 6: Zenoh fan-out, DESIGN section 10).
 
 ``add_arguments`` adds the command-line options; ``observers`` builds the observers the
-options ask for (fc.__main__.Observer protocol). With telemetry off there are none.
+options ask for (fc.__main__.Observer protocol). With ``--telemetry off`` (the default) there
+are none and no session is opened.
+
+Off the control path: ``on_tick``, ``on_text`` and ``on_mavlink_out`` copy what they need
+into a bounded queue with ``put_nowait`` and return; when the queue is full the item is
+dropped and counted (``drops`` in the status queryable). A background thread encodes and
+publishes (CongestionControl.DROP, so a stalled subscriber fills a zenoh queue that drops
+rather than blocking that thread for long). Rates: every per-tick stream at the control
+rate, or one tick in N with ``--telem-decimate NAME=N,...`` (command line, read at start).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import queue
+import sys
+import threading
+import time
 from typing import Any
+
+TICK, FRAME, TEXT, STOP = 0, 1, 2, 3
+CLOSE_TIMEOUT_S = 3.0
+# The publisher thread runs Python code between puts; when the control loop wakes it must
+# get the GIL back soon, not after CPython's default 5 ms switch interval.
+SWITCH_INTERVAL_S = 0.0005
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--telemetry", default="off", choices=("off",),
-                    help="telemetry fan-out (off)")
+    from common import telemetry as tm
+
+    g = ap.add_argument_group("telemetry (Zenoh fan-out)")
+    g.add_argument("--telemetry", default="off", choices=("off", "zenoh"),
+                   help="telemetry fan-out (default off)")
+    tm.add_arguments(g, lease_ms=1000)
+    g.add_argument("--telem-decimate", default="",
+                   help="per-tick stream rates, NAME=N publishes one tick in N (0 = off), "
+                        "e.g. all=1,rotor_cmd=5; streams: attitude position reference "
+                        "smc_error smc_surface smc_terms rotor_cmd mode")
+    g.add_argument("--telem-queue", type=int, default=8192,
+                   help="items held for the publisher thread before dropping (default "
+                        "%(default)s)")
+    g.add_argument("--telem-express", action="store_true",
+                   help="send each sample at once instead of batching (zenoh express)")
 
 
 def observers(args: argparse.Namespace, proc: Any) -> list[Any]:
-    return []
+    if args.telemetry == "off":
+        return []
+    return [ZenohTelemetry(args, proc)]
+
+
+def _signed_sqrt(v: float) -> float:
+    return math.copysign(math.sqrt(abs(v)), v)
+
+
+class ZenohTelemetry:
+    """The FC's Zenoh publisher: a bounded queue fed by the control loop, drained by a thread."""
+
+    def __init__(self, a: argparse.Namespace, proc: Any) -> None:
+        from common import telemetry as tm  # zenoh only when asked for
+
+        self.tm = tm
+        settings = tm.settings_from_args(a)
+        decim = {name: 1 for name in tm.TICK_STREAMS}
+        decim.update(tm.parse_decimation(a.telem_decimate))
+        if a.telem_queue < 1:
+            raise tm.TelemetryConfigError(f"--telem-queue {a.telem_queue}: must be >= 1")
+        self.decimation = decim
+        self._decims = tuple(sorted({d for d in decim.values() if d > 0}))
+        self._every_tick = 1 in self._decims
+        self.proc = proc
+        self.sysid = int(proc.sysid)
+        self.q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=a.telem_queue)
+        self.drops = {"tick": 0, "frame": 0, "text": 0}
+        self.published: dict[str, int] = dict.fromkeys(tm.STREAMS, 0)
+        self.put_errors = 0
+        self.last: tuple[Any, ...] | None = None
+        self.progress: bytes | None = None
+        self._mission = (-1, -1)
+        self.pub = tm.VehiclePublisher(settings, self.sysid, express=a.telem_express)
+        self.pub.answer("status", self._status)
+        self.pub.answer("gains", self._gains)
+        self.pub.answer(tm.STREAMS["mission_progress"].suffix, self._progress)
+        self._closed = False
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self.thread = threading.Thread(target=self._run, name="zenoh-telemetry", daemon=True)
+        self.thread.start()
+
+    # --- the control loop's side: copy, enqueue, return --------------------------------------
+    def on_tick(self, proc: Any) -> None:
+        tick = proc.ticks
+        mission = proc.services.mission
+        mstate = (mission.current_seq, len(proc.store.get()))
+        due = self._every_tick or any(tick % d == 0 for d in self._decims)
+        if not due and mstate == self._mission:
+            return
+        f = proc.flight
+        item = (TICK, tick, proc.state_t_us, f.armed, f.mode, f.x.copy(), f.ref.copy(),
+                f.out.copy(), mstate if mstate != self._mission else None, due)
+        self._mission = mstate
+        try:
+            self.q.put_nowait(item)
+        except queue.Full:
+            self.drops["tick"] += 1
+
+    def on_text(self, severity: int, text: str) -> None:
+        try:
+            self.q.put_nowait((TEXT, self.proc.ticks, self.proc.state_t_us, severity, text))
+        except queue.Full:
+            self.drops["text"] += 1
+
+    def on_mavlink_out(self, buf: bytes) -> None:
+        try:
+            self.q.put_nowait((FRAME, buf))
+        except queue.Full:
+            self.drops["frame"] += 1
+
+    def close(self) -> None:
+        """Publish what is queued (bounded wait), then close the session."""
+        if self._closed:
+            return
+        self._closed = True
+        deadline = time.monotonic() + CLOSE_TIMEOUT_S
+        try:
+            self.q.put((STOP,), timeout=CLOSE_TIMEOUT_S)
+        except queue.Full:
+            pass
+        self.thread.join(max(0.0, deadline - time.monotonic()))
+        d = self.drops
+        print(f"fc: telemetry published {sum(self.published.values())} samples, dropped "
+              f"{d['tick']} ticks {d['frame']} frames {d['text']} texts before publishing, "
+              f"{self.put_errors} put errors", file=sys.stderr, flush=True)
+        self.pub.close()
+
+    # --- the publisher thread ----------------------------------------------------------------
+    def _run(self) -> None:
+        get = self.q.get
+        while True:
+            item = get()
+            kind = item[0]
+            try:
+                if kind == TICK:
+                    self._publish_tick(item)
+                elif kind == FRAME:
+                    self._put("mavlink_out", item[1])
+                elif kind == TEXT:
+                    _, tick, t_us, sev, text = item
+                    self._put("text", self.tm.encode((tick, t_us, time.time_ns(), sev, text)))
+                else:
+                    return
+            except Exception as exc:  # noqa: BLE001 (telemetry never takes the FC down)
+                self.put_errors += 1
+                if self.put_errors <= 3:
+                    print(f"fc: telemetry error {exc!r}", file=sys.stderr, flush=True)
+
+    def _put(self, stream: str, payload: bytes) -> None:
+        self.pub.put(stream, payload)
+        self.published[stream] += 1
+
+    def _publish_tick(self, item: tuple[Any, ...]) -> None:
+        from fc.control import C_B, C_D, O_OMEGA, O_U, O_UEQ
+
+        _, tick, t_us, armed, mode, x, ref, out, mstate, due = item
+        self.last = (tick, t_us, armed, mode)
+        enc = self.tm.encode
+        pub_ns = time.time_ns()
+        head = [tick, t_us, pub_ns]
+        if mstate is not None:
+            self.progress = enc((*head, mstate[0], mstate[1]))
+            self._put("mission_progress", self.progress)
+        if not due:
+            return
+        d = self.decimation
+        xs = x.tolist()
+        o = out.tolist()
+
+        def want(name: str) -> bool:
+            n = d[name]
+            return n > 0 and tick % n == 0
+
+        if want("attitude"):
+            self._put("attitude", enc(head + xs[0:3] + xs[6:9]))
+        if want("position"):
+            self._put("position", enc(head + xs[3:6] + xs[9:12]))
+        if want("reference"):
+            self._put("reference", enc(head + ref.tolist()))
+        if want("smc_error"):
+            self._put("smc_error", enc(head + o[4:10]))
+        if want("smc_surface"):
+            self._put("smc_surface", enc(head + o[10:16]))
+        if want("smc_terms"):
+            # u_eq (6), u_sw (6), U1..U4, phi_d, theta_d, saturation: out[16:35]
+            self._put("smc_terms", enc(head + o[O_UEQ:O_UEQ + 19]))
+        if want("rotor_cmd"):
+            cfg = self.proc.flight.cfg
+            b, dd = float(cfg[C_B]), float(cfg[C_D])
+            u1, u2, u3, u4 = o[O_U:O_U + 4]
+            base, roll, pitch, yaw = u1 / (4 * b), u2 / (2 * b), u3 / (2 * b), u4 / (4 * dd)
+            cmd = [_signed_sqrt(base - pitch + yaw), _signed_sqrt(base - roll - yaw),
+                   _signed_sqrt(base + pitch + yaw), _signed_sqrt(base + roll - yaw)]
+            self._put("rotor_cmd", enc(head + cmd + o[O_OMEGA:O_OMEGA + 4]))
+        if want("mode"):
+            self._put("mode", enc((*head, bool(armed), int(mode[0]), int(mode[1]))))
+
+    # --- queryables (zenoh threads: read only) -------------------------------------------------
+    def _status(self) -> tuple[bytes, str]:
+        last = self.last
+        doc = {"sysid": self.sysid, "tick": None, "t_us": None, "armed": None, "mode": None,
+               "drops": dict(self.drops), "published": dict(self.published),
+               "put_errors": self.put_errors, "queue": self.q.qsize(),
+               "queue_max": self.q.maxsize, "decimation": self.decimation,
+               "mission": {"current_seq": self._mission[0], "count": self._mission[1]}}
+        if last is not None:
+            doc.update(tick=last[0], t_us=last[1], armed=bool(last[2]), mode=list(last[3]))
+        return json.dumps(doc).encode(), self.tm.JSON_ENCODING
+
+    def _gains(self) -> tuple[bytes, str]:
+        return json.dumps(self.proc.registry.values()).encode(), self.tm.JSON_ENCODING
+
+    def _progress(self) -> tuple[bytes, str]:
+        if self.progress is None:
+            raise LookupError("no mission progress published yet")
+        return self.progress, self.tm.STREAMS["mission_progress"].encoding

@@ -45,8 +45,9 @@ class Sitl:
     """Plant and FC pairs as child processes; ended by PID on exit."""
 
     def __init__(self, workdir: Path, pacing: list[str], disturbance: str = "off",
-                 start_paused: bool = False) -> None:
+                 start_paused: bool = False, fc_args: list[str] | None = None) -> None:
         self.workdir = workdir
+        self.fc_args = list(fc_args or [])  # extra FC options for every vehicle
         self.pacing = pacing
         self.disturbance = disturbance
         self.start_paused = start_paused
@@ -55,7 +56,8 @@ class Sitl:
         self.vehicles: list[dict[str, Any]] = []
 
     def add_vehicle(self, sysid: int, gcs_target: str, api_target: str,
-                    params: dict[str, float] | None = None) -> dict[str, Any]:
+                    params: dict[str, float] | None = None,
+                    fc_args: list[str] | None = None) -> dict[str, Any]:
         vdir = self.workdir / f"vehicle{sysid}"
         vdir.mkdir(parents=True, exist_ok=True)
         if params:
@@ -72,7 +74,8 @@ class Sitl:
         fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
                                         "--sysid", str(sysid), "--gcs-target", gcs_target,
                                         "--api-target", api_target, "--listen", "0",
-                                        "--state-dir", str(vdir)], vdir, cpu=cpu)
+                                        "--state-dir", str(vdir), *self.fc_args,
+                                        *(fc_args or [])], vdir, cpu=cpu)
         self.children.append(fc)
         v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc,
              "dir": vdir, "log": fc.ready["log"],

@@ -1,0 +1,574 @@
+"""Telemetry over Zenoh (DESIGN section 10): the one module that imports zenoh.
+
+- Settings and sessions: :class:`ZenohSettings` -> :func:`open_session`. Peer mode on
+  loopback by default, multicast scouting off, explicit endpoints only; client mode (attach
+  to a router) and router mode (:func:`run_router`) for several machines. A listen endpoint
+  on an unspecified address (0.0.0.0, [::]) is refused: bind a real interface.
+- Keys: ``uav/<sysid>/<suffix>``, suffixes in :data:`STREAMS` (published), ``status`` and
+  ``gains`` (queryables, JSON), ``alive`` (liveliness token).
+- Payloads: msgspec MessagePack, positional (``array_like``) for the high-rate streams; the
+  schema name and version travel in the encoding (``application/msgpack;Attitude/1``), a
+  receiver skips (and counts) a schema it does not know. Every sample carries the FC tick
+  (1 = the first control tick, the tlog's first record), the sim time ``t_us`` and the
+  wall-clock publish time ``pub_ns`` (time.time_ns, for one-way latency on one machine).
+- :class:`VehiclePublisher` (the FC side: publishers with CongestionControl.DROP, the
+  liveliness token, queryables) and :class:`TelemetrySubscriber` (any number of them:
+  decoded samples and vehicle up/lost events to callbacks).
+
+Known traps handled here: every session is closed in ``close`` (and at exit, through
+atexit), since a process whose callback subscribers outlive the interpreter hangs at exit;
+sessions are only opened in the process that uses them (never across fork); the lease that
+decides how fast a dead vehicle is seen lost is the publisher's (``lease_ms``).
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import re
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+import zenoh
+
+ROOT = "uav"
+SCHEMA_ENCODING = "application/msgpack;{name}/{version}"
+MAVLINK_ENCODING = "application/mavlink;MavlinkFrame/2"
+JSON_ENCODING = "application/json"
+DEFAULT_HUB = "tcp/127.0.0.1:7447"
+DEFAULT_LEASE_MS = 1000
+# A put that meets a full transmit queue waits this long (us) before it is dropped (zenoh's
+# default is 1000 us; the publisher thread should not sit on a stalled link that long).
+WAIT_BEFORE_DROP_US = 100
+
+
+class TelemetryConfigError(ValueError):
+    """Zenoh settings that cannot be used (bad endpoint, mode); the message says which."""
+
+
+# --- schemas -------------------------------------------------------------------------------
+
+class Header(msgspec.Struct, array_like=True, frozen=True):
+    """Common first fields: FC tick (1-based), sim time (us), publish wall time (ns)."""
+
+    tick: int
+    t_us: int
+    pub_ns: int
+
+
+class Attitude(Header):
+    """Euler ZYX attitude (world ENU) and Euler angle rates (state x[0:3], x[6:9])."""
+
+    phi_rad: float
+    theta_rad: float
+    psi_rad: float
+    dphi_radps: float
+    dtheta_radps: float
+    dpsi_radps: float
+
+
+class Position(Header):
+    """Position and velocity, world ENU (state x[3:6], x[9:12])."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    vx_mps: float
+    vy_mps: float
+    vz_mps: float
+
+
+class Reference(Header):
+    """The reference the controller tracked (fc.control R_* layout), world ENU."""
+
+    x_m: float
+    y_m: float
+    z_m: float
+    vx_mps: float
+    vy_mps: float
+    vz_mps: float
+    ax_mps2: float
+    ay_mps2: float
+    az_mps2: float
+    yaw_rad: float
+    yaw_rate_radps: float
+    yaw_acc_radps2: float
+
+
+class SmcError(Header):
+    """Tracking errors e = X - X_d (eq 31): roll, pitch, yaw (rad), x, y, z (m)."""
+
+    e_phi_rad: float
+    e_theta_rad: float
+    e_psi_rad: float
+    e_x_m: float
+    e_y_m: float
+    e_z_m: float
+
+
+class SmcSurface(Header):
+    """Sliding surfaces s = de + lambda e (eq 32), same axis order as SmcError."""
+
+    s_phi: float
+    s_theta: float
+    s_psi: float
+    s_x: float
+    s_y: float
+    s_z: float
+
+
+class SmcTerms(Header):
+    """Equivalent and switching parts (U2, U3, U4, Ux, Uy, Uz), U1..U4 demanded (N, N m),
+    desired roll and pitch (rad), 1 if the mixer clipped a rotor."""
+
+    ueq_u2: float
+    ueq_u3: float
+    ueq_u4: float
+    ueq_ux: float
+    ueq_uy: float
+    ueq_uz: float
+    usw_u2: float
+    usw_u3: float
+    usw_u4: float
+    usw_ux: float
+    usw_uy: float
+    usw_uz: float
+    u1_n: float
+    u2_nm: float
+    u3_nm: float
+    u4_nm: float
+    phi_d_rad: float
+    theta_d_rad: float
+    saturated: float
+
+
+class RotorCmd(Header):
+    """Rotor speeds: what the mixer asked before the clip (signed sqrt of the demanded
+    omega^2, rad/s) and what was sent after the clip to [0, omega_max] (rad/s)."""
+
+    cmd1_radps: float
+    cmd2_radps: float
+    cmd3_radps: float
+    cmd4_radps: float
+    omega1_radps: float
+    omega2_radps: float
+    omega3_radps: float
+    omega4_radps: float
+
+
+class ModeState(Header):
+    """Armed flag and PX4 main/sub mode (DESIGN section 9)."""
+
+    armed: bool
+    main_mode: int
+    sub_mode: int
+
+
+class MissionProgress(Header):
+    """Current mission item and the number of items (published on change; the last value
+    is also answered to a query on the same key, for late joiners)."""
+
+    current_seq: int
+    count: int
+
+
+class Text(Header):
+    """A STATUSTEXT the FC sent (MAV_SEVERITY, text)."""
+
+    severity: int
+    text: str
+
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Stream:
+    """One published stream: its name (for options and files), key suffix and schema."""
+
+    name: str
+    suffix: str
+    schema: type[msgspec.Struct] | None  # None: raw MAVLink frames
+
+    @property
+    def encoding(self) -> str:
+        if self.schema is None:
+            return MAVLINK_ENCODING
+        return SCHEMA_ENCODING.format(name=self.schema.__name__, version=SCHEMA_VERSION)
+
+
+STREAMS: dict[str, Stream] = {s.name: s for s in (
+    Stream("attitude", "telem/attitude", Attitude),
+    Stream("position", "telem/position", Position),
+    Stream("reference", "ctrl/reference", Reference),
+    Stream("smc_error", "ctrl/smc/error", SmcError),
+    Stream("smc_surface", "ctrl/smc/surface", SmcSurface),
+    Stream("smc_terms", "ctrl/smc/terms", SmcTerms),
+    Stream("rotor_cmd", "ctrl/rotor_cmd", RotorCmd),
+    Stream("mode", "state/mode", ModeState),
+    Stream("mission_progress", "mission/progress", MissionProgress),
+    Stream("text", "event/text", Text),
+    Stream("mavlink_out", "mavlink/out", None),
+)}
+TICK_STREAMS = ("attitude", "position", "reference", "smc_error", "smc_surface", "smc_terms",
+                "rotor_cmd", "mode")  # one sample per (decimated) control tick
+_BY_SUFFIX = {s.suffix: s for s in STREAMS.values()}
+_DECODERS = {s.name: msgspec.msgpack.Decoder(s.schema) for s in STREAMS.values() if s.schema}
+
+
+def key(sysid: int | str, suffix: str) -> str:
+    """``uav/<sysid>/<suffix>``; sysid ``*`` for every vehicle."""
+    return f"{ROOT}/{sysid}/{suffix}"
+
+
+def parse_key(k: str) -> tuple[int, str] | None:
+    """(sysid, suffix) of a ``uav/<sysid>/...`` key, None for anything else."""
+    parts = k.split("/", 2)
+    if len(parts) != 3 or parts[0] != ROOT or not parts[1].isdigit():
+        return None
+    return int(parts[1]), parts[2]
+
+
+def schema_fields(stream: str) -> tuple[str, ...]:
+    """Field names of a stream's schema, in wire order (empty for raw frames)."""
+    schema = STREAMS[stream].schema
+    return tuple(schema.__struct_fields__) if schema else ()
+
+
+def parse_decimation(text: str) -> dict[str, int]:
+    """``name=N,...`` (``all=N`` for every tick stream) -> {stream: N}; N = 0 turns it off."""
+    out: dict[str, int] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, value = part.partition("=")
+        if not sep or not value.strip().isdigit():
+            raise TelemetryConfigError(f"decimation {part!r}: expected NAME=N with N >= 0")
+        names = TICK_STREAMS if name == "all" else (name,)
+        for n in names:
+            if n not in TICK_STREAMS:
+                raise TelemetryConfigError(f"decimation {name!r}: not a per-tick stream; "
+                                           f"choose from all, {', '.join(TICK_STREAMS)}")
+            out[n] = int(value)
+    return out
+
+
+# --- sessions ------------------------------------------------------------------------------
+
+_ENDPOINT = re.compile(r"^(tcp|udp|quic|tls)/(\[[0-9a-fA-F:]+\]|[^:/\[\]]+):(\d{1,5})$")
+
+
+def check_endpoint(ep: str, listen: bool) -> str:
+    m = _ENDPOINT.match(ep)
+    if m is None:
+        raise TelemetryConfigError(f"zenoh endpoint {ep!r}: expected PROTO/HOST:PORT, e.g. "
+                                   "tcp/127.0.0.1:7447")
+    if listen and m.group(2) in ("0.0.0.0", "[::]", "::"):
+        raise TelemetryConfigError(f"zenoh listen endpoint {ep!r}: an unspecified address "
+                                   "listens on every interface; give the interface's address "
+                                   "(tcp/127.0.0.1:PORT on one machine)")
+    if int(m.group(3)) > 65535:
+        raise TelemetryConfigError(f"zenoh endpoint {ep!r}: port above 65535")
+    return ep
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """How a process joins the Zenoh network.
+
+    ``mode``: peer (default), client (through a router) or router. ``connect``/``listen``:
+    explicit endpoints (a client does not listen). ``lease_ms``: how long this process may
+    go silent before the others drop it (so, on a vehicle, how fast it is seen lost)."""
+
+    mode: str = "peer"
+    connect: tuple[str, ...] = (DEFAULT_HUB,)
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    lease_ms: int = 10_000
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client", "router"):
+            raise TelemetryConfigError(f"zenoh mode {self.mode!r}: choose peer, client or "
+                                       "router")
+        for ep in self.connect:
+            check_endpoint(ep, listen=False)
+        for ep in self.listen:
+            check_endpoint(ep, listen=True)
+        if self.mode == "client" and not self.connect:
+            raise TelemetryConfigError("zenoh client mode needs a router to connect to")
+        if not 100 <= self.lease_ms <= 600_000:
+            raise TelemetryConfigError(f"zenoh lease {self.lease_ms} ms: allowed 100..600000")
+
+    def config_json(self) -> dict[str, Any]:
+        retry = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+        return {
+            "mode": self.mode,
+            "connect": {"endpoints": list(self.connect), "retry": retry},
+            "listen": {"endpoints": [] if self.mode == "client" else list(self.listen)},
+            "scouting": {"multicast": {"enabled": False}},
+            "adminspace": {"enabled": False},
+            "transport": {"link": {"tx": {
+                "lease": self.lease_ms, "keep_alive": 4,
+                "queue": {"congestion_control": {"drop": {
+                    "wait_before_drop": WAIT_BEFORE_DROP_US}}}}}},
+        }
+
+
+def split_endpoints(text: str) -> tuple[str, ...]:
+    return tuple(e.strip() for e in text.split(",") if e.strip() and e.strip() != "none")
+
+
+def add_arguments(ap: Any, connect: str = DEFAULT_HUB, listen: str = "tcp/127.0.0.1:0",
+                  lease_ms: int = 10_000) -> None:
+    """``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-lease-ms``."""
+    ap.add_argument("--zenoh-mode", default="peer", choices=("peer", "client"),
+                    help="peer (default) or client of a router")
+    ap.add_argument("--zenoh-connect", default=connect,
+                    help="comma-separated endpoints to connect to (default %(default)s; none)")
+    ap.add_argument("--zenoh-listen", default=listen,
+                    help="comma-separated endpoints to listen on (default %(default)s; none)")
+    ap.add_argument("--zenoh-lease-ms", type=int, default=lease_ms,
+                    help="this process is dropped by the others after this silence "
+                         "(default %(default)s ms)")
+
+
+def settings_from_args(a: Any) -> ZenohSettings:
+    return ZenohSettings(a.zenoh_mode, split_endpoints(a.zenoh_connect),
+                         split_endpoints(a.zenoh_listen), a.zenoh_lease_ms)
+
+
+_OPEN: set[Any] = set()
+_OPEN_LOCK = threading.Lock()
+
+
+def _close_all_at_exit() -> None:
+    with _OPEN_LOCK:
+        sessions = list(_OPEN)
+        _OPEN.clear()
+    for s in sessions:
+        try:
+            s.close()
+        except Exception:  # noqa: BLE001 (exiting: nothing left to tell)
+            pass
+
+
+atexit.register(_close_all_at_exit)
+
+
+def open_session(settings: ZenohSettings) -> Any:
+    """A zenoh session for these settings; closed at exit if the caller forgets."""
+    cfg = zenoh.Config.from_json5(json.dumps(settings.config_json()))
+    session = zenoh.open(cfg)
+    with _OPEN_LOCK:
+        _OPEN.add(session)
+    return session
+
+
+def close_session(session: Any) -> None:
+    with _OPEN_LOCK:
+        _OPEN.discard(session)
+    session.close()
+
+
+def run_router(settings: ZenohSettings, stop: threading.Event) -> None:
+    """A Zenoh router (a session in router mode) until ``stop`` is set."""
+    session = open_session(ZenohSettings("router", settings.connect, settings.listen,
+                                         settings.lease_ms))
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        close_session(session)
+
+
+# --- the vehicle side -------------------------------------------------------------------------
+
+class VehiclePublisher:
+    """Publishers of one vehicle (CongestionControl.DROP: a full link drops, never blocks),
+    its liveliness token and its queryables. ``put`` may be called from one thread only."""
+
+    def __init__(self, settings: ZenohSettings, sysid: int, express: bool = False) -> None:
+        self.sysid = sysid
+        self.session = open_session(settings)
+        self._pubs: dict[str, Any] = {}
+        self._queryables: list[Any] = []
+        try:
+            for s in STREAMS.values():
+                self._pubs[s.name] = self.session.declare_publisher(
+                    key(sysid, s.suffix), encoding=zenoh.Encoding(s.encoding),
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    priority=zenoh.Priority.DATA, express=express)
+            self._token = self.session.liveliness().declare_token(key(sysid, "alive"))
+        except Exception:
+            close_session(self.session)
+            raise
+
+    def put(self, stream: str, payload: bytes) -> None:
+        self._pubs[stream].put(payload)
+
+    def answer(self, suffix: str, reply: Callable[[], tuple[bytes, str]]) -> None:
+        """Declare a queryable on ``uav/<sysid>/<suffix>``; ``reply()`` -> (payload, encoding).
+        It runs on a zenoh thread: it must only read."""
+        k = key(self.sysid, suffix)
+
+        def on_query(q: Any) -> None:
+            try:
+                payload, enc = reply()
+                q.reply(k, payload, encoding=zenoh.Encoding(enc))
+            except Exception as exc:  # noqa: BLE001 (an answer, not a crash of the FC)
+                q.reply_err(repr(exc).encode())
+
+        self._queryables.append(self.session.declare_queryable(k, on_query))
+
+    def close(self) -> None:
+        try:
+            self._token.undeclare()
+        finally:
+            close_session(self.session)
+
+
+def encode(values: list[Any] | tuple[Any, ...]) -> bytes:
+    """A positional sample (the fields of a schema in order) as MessagePack: the same bytes
+    as ``msgspec.msgpack.encode`` of the array_like struct, without building it."""
+    return msgspec.msgpack.encode(values)
+
+
+def encode_json(doc: Any) -> bytes:
+    return msgspec.json.encode(doc)
+
+
+# --- the subscriber side -----------------------------------------------------------------------
+
+@dataclass
+class Received:
+    """A decoded sample: vehicle, stream name, value (schema struct; bytes for raw frames),
+    arrival wall time (ns, time.time_ns)."""
+
+    sysid: int
+    stream: str
+    value: Any
+    recv_ns: int
+
+
+@dataclass
+class SubscriberCounters:
+    received: int = 0
+    unknown: int = 0  # a key or schema this build does not know
+    errors: int = 0  # the callback raised
+    per_stream: dict[str, int] = field(default_factory=dict)
+
+
+class TelemetrySubscriber:
+    """Subscribes to the telemetry of one vehicle (``sysid``) or all (None).
+
+    ``on_sample(Received)`` runs on a zenoh thread for every sample; ``on_alive(sysid, up)``
+    when a vehicle's liveliness token appears (also for tokens already there) or goes.
+    Late joiners: after subscribing, the last mission progress of each vehicle is asked for.
+    Use as a context manager (the session must be closed before exit)."""
+
+    def __init__(self, settings: ZenohSettings, sysid: int | None,
+                 on_sample: Callable[[Received], None],
+                 on_alive: Callable[[int, bool], None] | None = None,
+                 streams: Iterable[str] | None = None) -> None:
+        self.counters = SubscriberCounters()
+        self._on_sample = on_sample
+        self._on_alive = on_alive
+        self._vid = "*" if sysid is None else str(sysid)
+        wanted = set(streams) if streams is not None else set(STREAMS)
+        unknown = wanted - set(STREAMS)
+        if unknown:
+            raise TelemetryConfigError(f"streams {sorted(unknown)}: not known; choose from "
+                                       f"{', '.join(STREAMS)}")
+        self.session = open_session(settings)
+        self._subs: list[Any] = []
+        try:
+            if wanted == set(STREAMS):
+                self._subs.append(self.session.declare_subscriber(key(self._vid, "**"),
+                                                                  self._on_zsample))
+            else:
+                for name in sorted(wanted):
+                    self._subs.append(self.session.declare_subscriber(
+                        key(self._vid, STREAMS[name].suffix), self._on_zsample))
+            if on_alive is not None:
+                self._subs.append(self.session.liveliness().declare_subscriber(
+                    key(self._vid, "alive"), self._on_token, history=True))
+            if "mission_progress" in wanted:
+                self.session.get(key(self._vid, STREAMS["mission_progress"].suffix),
+                                 self._on_reply, timeout=2.0)
+        except Exception:
+            close_session(self.session)
+            raise
+
+    def _on_reply(self, reply: Any) -> None:
+        if reply.ok is not None:
+            self._on_zsample(reply.ok)
+
+    def _on_token(self, sample: Any) -> None:
+        parsed = parse_key(str(sample.key_expr))
+        if parsed is None or self._on_alive is None:
+            return
+        try:
+            self._on_alive(parsed[0], sample.kind == zenoh.SampleKind.PUT)
+        except Exception:  # noqa: BLE001 (never raise into zenoh's thread)
+            self.counters.errors += 1
+
+    def _on_zsample(self, sample: Any) -> None:
+        now = time.time_ns()
+        parsed = parse_key(str(sample.key_expr))
+        stream = _BY_SUFFIX.get(parsed[1]) if parsed else None
+        if parsed is None or stream is None or str(sample.encoding) != stream.encoding:
+            self.counters.unknown += 1
+            return
+        raw = sample.payload.to_bytes()
+        try:
+            value = raw if stream.schema is None else _DECODERS[stream.name].decode(raw)
+        except msgspec.DecodeError:
+            self.counters.unknown += 1
+            return
+        c = self.counters
+        c.received += 1
+        c.per_stream[stream.name] = c.per_stream.get(stream.name, 0) + 1
+        try:
+            self._on_sample(Received(parsed[0], stream.name, value, now))
+        except Exception:  # noqa: BLE001 (never raise into zenoh's thread)
+            c.errors += 1
+
+    def query(self, sysid: int | str, what: str, timeout_s: float = 2.0) -> dict[int, Any]:
+        """Ask ``status`` or ``gains`` (JSON) of one vehicle or ``*``: {sysid: document}."""
+        out: dict[int, Any] = {}
+        for reply in self.session.get(key(sysid, what), timeout=timeout_s):
+            if reply.ok is None:
+                continue
+            parsed = parse_key(str(reply.ok.key_expr))
+            if parsed is not None:
+                out[parsed[0]] = json.loads(reply.ok.payload.to_bytes())
+        return out
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:  # noqa: BLE001 (closing anyway)
+                pass
+        close_session(self.session)
+
+    def __enter__(self) -> TelemetrySubscriber:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def decode(stream: str, raw: bytes) -> Any:
+    """Decode one stored payload of a stream (schema struct; bytes for raw frames)."""
+    schema = STREAMS[stream].schema
+    return raw if schema is None else _DECODERS[stream].decode(raw)
+
+
+def schema_types(stream: str) -> list[tuple[str, type]]:
+    """(field, Python type) of a stream's schema in wire order (empty for raw frames)."""
+    schema = STREAMS[stream].schema
+    if schema is None:
+        return []
+    return [(f.name, f.type) for f in msgspec.structs.fields(schema)]

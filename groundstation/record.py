@@ -1,0 +1,164 @@
+"""``quad-gcs record FILE`` / ``python -m groundstation.record FILE``: every telemetry sample
+of every vehicle (or one) on the Zenoh network, written to a Parquet file (pyarrow).
+
+One row per sample, long format: ``sysid``, ``stream``, ``recv_ns`` (arrival, time.time_ns),
+``tick``, ``t_us``, ``pub_ns`` (from the sample), then the fields of every schema as
+``<stream>.<field>`` columns (null in the rows of other streams), ``frame`` (bytes of a raw
+MAVLink frame). In pandas: ``df = pandas.read_parquet(FILE); df[df.stream == "attitude"]``.
+Rows are written in row groups every ``FLUSH_S``, so a killed recorder loses at most that.
+
+Prints ``READY subscribed=...`` once subscribed; stops on SIGINT/SIGTERM, after
+``--duration`` s, or with ``--until-lost`` once every vehicle it saw has gone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from common import telemetry as tm
+
+FLUSH_S = 0.5
+LOST_GRACE_S = 0.3  # after the last vehicle went: samples still in flight
+
+
+def _arrow_type(pa: Any, t: type) -> Any:
+    return {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}[t]
+
+
+def arrow_schema() -> Any:
+    import pyarrow as pa
+
+    cols = [pa.field("sysid", pa.int32()), pa.field("stream", pa.string()),
+            pa.field("recv_ns", pa.int64()), pa.field("tick", pa.int64()),
+            pa.field("t_us", pa.int64()), pa.field("pub_ns", pa.int64())]
+    for name in tm.STREAMS:
+        for fname, ftype in tm.schema_types(name)[3:]:
+            cols.append(pa.field(f"{name}.{fname}", _arrow_type(pa, ftype)))
+    cols.append(pa.field("frame", pa.binary()))
+    return pa.schema(cols)
+
+
+class Recorder:
+    """Collects samples from the zenoh thread; ``flush`` writes them from the caller's."""
+
+    def __init__(self, path: Path) -> None:
+        import pyarrow.parquet as pq
+
+        self.schema = arrow_schema()
+        self.path = path
+        self.writer = pq.ParquetWriter(str(path), self.schema, compression="zstd")
+        self.pending: list[tm.Received] = []
+        self.lock = threading.Lock()
+        self.rows = 0
+        self.alive: dict[int, bool] = {}
+        self.lost_at: float | None = None
+
+    def on_sample(self, r: tm.Received) -> None:
+        with self.lock:
+            self.pending.append(r)
+
+    def on_alive(self, sysid: int, up: bool) -> None:
+        self.alive[sysid] = up
+        print(f"vehicle {sysid} {'up' if up else 'LOST'}", flush=True)
+        if not up and not any(self.alive.values()):
+            self.lost_at = time.monotonic()
+
+    def flush(self) -> None:
+        import pyarrow as pa
+
+        with self.lock:
+            batch, self.pending = self.pending, []
+        if not batch:
+            return
+        by_stream: dict[str, list[tm.Received]] = {}
+        for r in batch:
+            by_stream.setdefault(r.stream, []).append(r)
+        for stream, rs in by_stream.items():
+            n = len(rs)
+            cols: dict[str, Any] = {
+                "sysid": [r.sysid for r in rs], "stream": [stream] * n,
+                "recv_ns": [r.recv_ns for r in rs]}
+            if stream == "mavlink_out":
+                cols["frame"] = [r.value for r in rs]
+            else:
+                for fname, _ in tm.schema_types(stream):
+                    col = fname if fname in ("tick", "t_us", "pub_ns") else f"{stream}.{fname}"
+                    cols[col] = [getattr(r.value, fname) for r in rs]
+            arrays = [pa.array(cols[f.name], f.type) if f.name in cols else pa.nulls(n, f.type)
+                      for f in self.schema]
+            self.writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
+            self.rows += n
+
+    def close(self) -> None:
+        self.flush()
+        self.writer.close()
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("file", help="Parquet file to write")
+    ap.add_argument("--vehicle", default="all", help="sysid or all (default all)")
+    ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    ap.add_argument("--until-lost", action="store_true",
+                    help="stop once every vehicle seen has gone (liveliness)")
+    tm.add_arguments(ap)
+
+
+def vehicle_arg(text: str) -> int | None:
+    if text == "all":
+        return None
+    if not text.isdigit() or not 1 <= int(text) <= 255:
+        raise ValueError(f"--vehicle {text!r}: a sysid 1..255 or all")
+    return int(text)
+
+
+def record(a: argparse.Namespace) -> int:
+    settings = tm.settings_from_args(a)
+    sysid = vehicle_arg(a.vehicle)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    rec = Recorder(Path(a.file))
+    t_end = time.monotonic() + a.duration if a.duration else None
+    try:
+        with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive) as sub:
+            print(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}", flush=True)
+            while not stop.wait(FLUSH_S):
+                rec.flush()
+                now = time.monotonic()
+                if t_end is not None and now >= t_end:
+                    break
+                if a.until_lost and rec.lost_at is not None and \
+                        now - rec.lost_at >= LOST_GRACE_S:
+                    break
+            counters = sub.counters
+    finally:
+        rec.close()
+    print(f"record: {rec.rows} samples written to {a.file} (received {counters.received}, "
+          f"unknown schema {counters.unknown}, callback errors {counters.errors})", flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="quad-gcs record", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(ap)
+    a = ap.parse_args(argv)
+    try:
+        return record(a)
+    except (tm.TelemetryConfigError, ValueError, OSError) as exc:
+        print(f"quad-gcs record: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
