@@ -126,6 +126,8 @@ def new_controller_state() -> FloatArray:
 @inline_kernel
 def wrap_pi(a):  # type: ignore[no-untyped-def]
     """Angle wrapped to [-pi, pi)."""
+    if -math.pi <= a < math.pi:  # the usual case, without the cost of a float modulo
+        return a
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -211,5 +213,5 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
     out[O_U + 3] = u4
     out[O_PHI_D] = phi_d
     out[O_THETA_D] = theta_d
-    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out[O_OMEGA:O_OMEGA + 4])
+    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA)
     out[O_SAT] = 1.0 if clipped else 0.0

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 
-from common.jit import kernel
+from common.jit import inline_kernel
 
 
-@kernel
-def mix(u1, u2, u3, u4, b, d, omega_max, out):  # type: ignore[no-untyped-def]
-    """Write the four rotor speeds (rad/s) into ``out[0:4]``; return True if any was clipped.
+@inline_kernel
+def mix(u1, u2, u3, u4, b, d, omega_max, out, at=0):  # type: ignore[no-untyped-def]
+    """Write the four rotor speeds (rad/s) into ``out[at:at + 4]``; True if any was clipped.
 
     w1^2 = U1/4b - U3/2b + U4/4d, w2^2 = U1/4b - U2/2b - U4/4d,
     w3^2 = U1/4b + U3/2b + U4/4d, w4^2 = U1/4b + U2/2b - U4/4d, each clipped to
@@ -31,5 +31,5 @@ def mix(u1, u2, u3, u4, b, d, omega_max, out):  # type: ignore[no-untyped-def]
         elif sq > wmax2:
             sq = wmax2
             clipped = True
-        out[i] = math.sqrt(sq)
+        out[at + i] = math.sqrt(sq)
     return clipped

@@ -64,11 +64,15 @@ def rollout_one(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s,  
     diverged = False
     t_div = math.nan
     k_done = 0
+    # Views made once: slicing inside the loop would cost a view (and its reference count)
+    # per use, several times per tick.
+    omega = o[O_OMEGA:O_OMEGA + 4]
+    err = o[O_ERR:O_ERR + 6]
     for k in range(n_ctrl):
         t = k * dt_ctrl
         reference_at(table, t, ref)
         controller_update(gains, cfg, ref, x, cstate, o)
-        metrics_update(acc, mc, t, o[O_ERR:O_ERR + 6], o[O_OMEGA:O_OMEGA + 4], o[O_SAT], p[P_D])
+        metrics_update(acc, mc, t, err, omega, o[O_SAT], p[P_D])
         if k < keep:
             trace[k, 0] = t
             trace[k, 1:1 + N_STATE] = x
@@ -76,7 +80,7 @@ def rollout_one(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s,  
             trace[k, 1 + N_STATE + N_REF:] = o
         k_done = k + 1
         for j in range(steps_per_ctrl):
-            rk4_step(x, o[O_OMEGA:O_OMEGA + 4], t + j * dt_phys_s, dt_phys_s, p, dist, work)
+            rk4_step(x, omega, t + j * dt_phys_s, dt_phys_s, p, dist, work)
         bad = False
         for i in range(N_STATE):
             if not math.isfinite(x[i]):
