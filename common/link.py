@@ -42,6 +42,7 @@ _EXPORT_PREFIXES = (
     "MAV_AUTOPILOT_", "MAV_PARAM_TYPE_", "MAV_FRAME_", "MAV_PROTOCOL_CAPABILITY_",
     "MAV_LANDED_STATE_", "MAV_SEVERITY_", "MAV_SYS_STATUS_", "MAVLINK_MSG_ID_",
     "POSITION_TARGET_TYPEMASK_", "MAV_COMP_ID_", "MAV_VTOL_STATE_", "GPS_FIX_TYPE_",
+    "MAV_BATTERY_",
 )
 
 
@@ -595,6 +596,23 @@ def home_position(lat_deg: float, lon_deg: float, alt_amsl_m: float,
                    approach_x=0.0, approach_y=0.0, approach_z=0.0, time_usec=time_usec)
 
 
+def battery_status(voltage_v: float, current_a: float, consumed_mah: float,
+                   remaining_pct: int, battery_id: int = 0) -> MavMessage:
+    """BATTERY_STATUS of one pack: total voltage in the first cell slot (the rest unused)."""
+    cells = [min(int(voltage_v * 1000), UINT16_MAX - 1)] + [UINT16_MAX] * 9
+    return message("BATTERY_STATUS", id=battery_id,
+                   battery_function=mavlink.MAV_BATTERY_FUNCTION_ALL,
+                   type=mavlink.MAV_BATTERY_TYPE_LIPO, temperature=32767, voltages=cells,
+                   current_battery=int(current_a * 100), current_consumed=int(consumed_mah),
+                   energy_consumed=-1, battery_remaining=int(remaining_pct),
+                   charge_state=mavlink.MAV_BATTERY_CHARGE_STATE_OK)
+
+
+def message_interval(msg_id: int, interval_us: float) -> MavMessage:
+    """MESSAGE_INTERVAL: the answer to MAV_CMD_GET_MESSAGE_INTERVAL (-1 stopped, 0 n/a)."""
+    return message("MESSAGE_INTERVAL", message_id=msg_id, interval_us=int(interval_us))
+
+
 def autopilot_version(capabilities: int, flight_sw_version: int = 0, uid: int = 0) -> MavMessage:
     return message("AUTOPILOT_VERSION", capabilities=capabilities,
                    flight_sw_version=flight_sw_version, uid=uid)
@@ -726,6 +744,19 @@ def mission_request_list(target_system: int, target_component: int,
                          mission_type: int = 0) -> MavMessage:
     return mavlink.MAVLink_mission_request_list_message(target_system, target_component,
                                                         mission_type)
+
+
+def mission_write_partial_list(target_system: int, target_component: int, start_index: int,
+                               end_index: int, mission_type: int = 0) -> MavMessage:
+    return mavlink.MAVLink_mission_write_partial_list_message(target_system, target_component,
+                                                              start_index, end_index,
+                                                              mission_type)
+
+
+def mission_request_partial_list(target_system: int, target_component: int, start_index: int,
+                                 end_index: int, mission_type: int = 0) -> MavMessage:
+    return mavlink.MAVLink_mission_request_partial_list_message(
+        target_system, target_component, start_index, end_index, mission_type)
 
 
 def mission_set_current(target_system: int, target_component: int, seq: int) -> MavMessage:

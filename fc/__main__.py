@@ -29,28 +29,21 @@ import numpy as np
 
 from common import link as ml
 from common.clock import FixedRateClock
-from common.frames import Home, enu_to_geodetic, euler_enu_to_euler_ned, yaw_ned_to_enu
+from common.frames import Home, yaw_ned_to_enu
 from common.hil import STATE64_NAME, actuator_message, exact_state, state_from_messages
-from fc import flightlog, telemetry
+from fc import commands, flightlog, telemetry
 from fc.control import O_OMEGA
-from fc.flight import MAIN_AUTO, MAIN_OFFBOARD, SUB_LOITER, Events, Flight
+from fc.flight import Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
+from fc.streams import CAPABILITIES, DEFAULT_STREAMS, Streams  # noqa: F401 (re-exported)
 
 COMPID = 1
 LOG_FLUSH_S = 0.5
 GCS_POLL_S = 0.005
-FORCE_DISARM_MAGIC = 21196.0
-SENSORS = (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-           | ml.MAV_SYS_STATUS_SENSOR_GPS)
-CAPABILITIES = (ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | ml.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
-# Default stream intervals (s, wall time: ground stations live in wall time).
-DEFAULT_STREAMS = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0,
-                   "ATTITUDE": 0.1, "ATTITUDE_QUATERNION": 0.1, "LOCAL_POSITION_NED": 0.1,
-                   "GLOBAL_POSITION_INT": 0.2, "GPS_RAW_INT": 1.0, "HOME_POSITION": 2.0,
-                   "MISSION_CURRENT": 1.0}
+FORCE_DISARM_MAGIC = commands.FORCE_DISARM_MAGIC
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits (MAVLink POSITION_TARGET_TYPEMASK)
+_POS_IGNORE, _VEL_IGNORE, _ACC_IGNORE = 0b111, 0b111 << 3, 0b111 << 6
 
 
 class Observer(Protocol):
@@ -155,8 +148,8 @@ class FcProcess:
         self.gcs.observers = self.observers
         self.log_path = state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
         self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S)
-        self.intervals = dict(DEFAULT_STREAMS)
-        self.next_due = {k: 0.0 for k in self.intervals}
+        self.streams = Streams(self)
+        self.busy_frac = 0.0
         self.lpos: Any = None
         self.last_state_wall = -math.inf
         self.plant_lost_reported = False
@@ -167,73 +160,9 @@ class FcProcess:
         self.state_bufs: tuple[Any, ...] = ()
         self.state64: Any = None
 
-    # --- commands ------------------------------------------------------------------------
+    # --- commands (fc.commands) ---------------------------------------------------------
     def _handlers(self) -> dict[int, Any]:
-        def result(reason: str | None) -> int:
-            if reason is None:
-                return int(ml.MAV_RESULT_ACCEPTED)
-            self.text(4, reason)
-            return int(ml.MAV_RESULT_DENIED)
-
-        def arm(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            if p[0] >= 0.5:
-                return result(self.flight.arm(self.plant_alive()))
-            return result(self.flight.disarm(force=p[1] == FORCE_DISARM_MAGIC))
-
-        def takeoff(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            return result(self.flight.takeoff(p[6] if math.isfinite(p[6]) and p[6] > 0 else None))
-
-        def set_mode(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            main, sub = int(p[1]), int(p[2])
-            if main == MAIN_OFFBOARD:
-                return result(self.flight.offboard(time.monotonic()))
-            if main == MAIN_AUTO:
-                actions = {SUB_LOITER: self.flight.hold, 2: self.flight.takeoff,
-                           4: self.mission_start, 5: self.flight.rtl, 6: self.flight.land}
-                if sub in actions:
-                    return result(actions[sub]())
-            self.text(4, f"Mode main {main} sub {sub} not supported")
-            return int(ml.MAV_RESULT_UNSUPPORTED)
-
-        def request_message(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            name = self.stream_name(int(p[0]))
-            if name == "AUTOPILOT_VERSION":
-                self.gcs.send(ml.autopilot_version(CAPABILITIES))
-                return int(ml.MAV_RESULT_ACCEPTED)
-            if name is None:
-                return int(ml.MAV_RESULT_UNSUPPORTED)
-            self.send_stream(name)
-            return int(ml.MAV_RESULT_ACCEPTED)
-
-        def set_interval(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            name = self.stream_name(int(p[0]))
-            if name is None or name == "AUTOPILOT_VERSION" or not math.isfinite(p[1]):
-                return int(ml.MAV_RESULT_UNSUPPORTED if name is None else ml.MAV_RESULT_DENIED)
-            self.intervals[name] = math.inf if p[1] < 0 else (
-                DEFAULT_STREAMS[name] if p[1] == 0 else p[1] * 1e-6)
-            self.next_due[name] = 0.0
-            return int(ml.MAV_RESULT_ACCEPTED)
-
-        def home(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            self.send_stream("HOME_POSITION")
-            return int(ml.MAV_RESULT_ACCEPTED)
-
-        def capabilities(cmd: int, p: tuple[float, ...], s: Any) -> int:
-            self.gcs.send(ml.autopilot_version(CAPABILITIES))
-            return int(ml.MAV_RESULT_ACCEPTED)
-
-        return {
-            ml.MAV_CMD_COMPONENT_ARM_DISARM: arm,
-            ml.MAV_CMD_NAV_TAKEOFF: takeoff,
-            ml.MAV_CMD_NAV_LAND: lambda c, p, s: result(self.flight.land()),
-            ml.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda c, p, s: result(self.flight.rtl()),
-            ml.MAV_CMD_DO_SET_MODE: set_mode,
-            ml.MAV_CMD_MISSION_START: lambda c, p, s: result(self.mission_start()),
-            ml.MAV_CMD_REQUEST_MESSAGE: request_message,
-            ml.MAV_CMD_SET_MESSAGE_INTERVAL: set_interval,
-            ml.MAV_CMD_GET_HOME_POSITION: home,
-            ml.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: capabilities,
-        }
+        return commands.handlers(self)
 
     def mission_start(self) -> str | None:
         return self.flight.start_mission(self.store.get())
@@ -246,13 +175,10 @@ class FcProcess:
             ob.on_text(severity, text)
         self.tlog.write(msg, int(self.flight.t_s * 1e6))
 
-    # --- streams -------------------------------------------------------------------------
-    @staticmethod
-    def stream_name(msg_id: int) -> str | None:
-        for name in (*DEFAULT_STREAMS, "AUTOPILOT_VERSION"):
-            if ml.message_id(name) == msg_id:
-                return name
-        return None
+    # --- streams (fc.streams) -----------------------------------------------------------
+    def load_permille(self) -> int:
+        """Share of wall time spent working (not waiting), 0..1000, over the last second."""
+        return int(min(1000, self.busy_frac * 1000))
 
     def plant_alive(self) -> bool:
         return time.monotonic() - self.last_state_wall < self.registry.get("COM_PLNT_LOSS_T")
@@ -262,57 +188,6 @@ class FcProcess:
         if self.flight.armed:
             mode |= int(ml.MAV_MODE_FLAG_SAFETY_ARMED)
         return mode
-
-    def send_stream(self, name: str) -> None:
-        f, x = self.flight, self.flight.x
-        t_ms = int(f.t_s * 1000)
-        if name == "HEARTBEAT":
-            status = ml.MAV_STATE_ACTIVE if f.armed else ml.MAV_STATE_STANDBY
-            msg = ml.heartbeat(self.base_mode(), ml.px4_custom_mode(*f.mode), status)
-        elif name == "SYS_STATUS":
-            ok = self.plant_alive()
-            armable = ok and f.gains_problem() is None
-            pre = ml.MAV_SYS_STATUS_PREARM_CHECK
-            health = (SENSORS if ok else 0) | (pre if armable else 0)
-            msg = ml.sys_status(SENSORS | pre, SENSORS | pre, health)
-        elif name == "EXTENDED_SYS_STATE":
-            landed = ml.MAV_LANDED_STATE_ON_GROUND if f.on_ground else ml.MAV_LANDED_STATE_IN_AIR
-            msg = ml.extended_sys_state(landed)
-        elif name in ("ATTITUDE", "ATTITUDE_QUATERNION"):
-            roll, pitch, yaw = euler_enu_to_euler_ned(float(x[0]), float(x[1]), float(x[2]))
-            if name == "ATTITUDE":
-                msg = ml.attitude(t_ms, roll, pitch, yaw, float(x[6]), -float(x[7]),
-                                  -float(x[8]))
-            else:
-                from common.frames import euler_enu_to_quat_ned
-
-                q = euler_enu_to_quat_ned(float(x[0]), float(x[1]), float(x[2]))
-                msg = ml.attitude_quaternion(t_ms, q.tolist(),
-                                             (float(x[6]), -float(x[7]), -float(x[8])))
-        elif name == "LOCAL_POSITION_NED":
-            msg = ml.local_position_ned(t_ms, (x[4], x[3], -x[5]), (x[10], x[9], -x[11]))
-        elif name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT"):
-            lat, lon, alt = enu_to_geodetic(float(x[3]), float(x[4]), float(x[5]), self.home)
-            if name == "GLOBAL_POSITION_INT":
-                msg = ml.global_position_int(t_ms, lat, lon, alt, float(x[5]),
-                                             (float(x[10]), float(x[9]), -float(x[11])),
-                                             math.degrees(math.pi / 2 - float(x[2])))
-            else:
-                msg = ml.gps_raw_int(int(f.t_s * 1e6), lat, lon, alt)
-        elif name == "HOME_POSITION":
-            msg = ml.home_position(self.home.lat_deg, self.home.lon_deg, self.home.alt_m)
-        elif name == "MISSION_CURRENT":
-            self.services.mission.send_current()
-            return
-        else:
-            return
-        self.gcs.send(msg)
-
-    def streams(self, now: float) -> None:
-        for name, interval in self.intervals.items():
-            if now >= self.next_due[name] and math.isfinite(interval):
-                self.next_due[name] = now + interval
-                self.send_stream(name)
 
     # --- plant ---------------------------------------------------------------------------
     def on_plant(self, msg: Any) -> bool:
@@ -395,25 +270,54 @@ class FcProcess:
             print(f"fc: error handling {msg.get_type()}: {exc!r}", file=sys.stderr, flush=True)
 
     def on_setpoint(self, msg: Any, now: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) as MAVSDK's Offboard sends it:
+        a position (+ yaw), or a velocity (+ yaw or yaw rate), chosen by type_mask.
+        Accelerations are not flown. A setpoint refreshes the loss-of-setpoint timer
+        (COM_OF_LOSS_T) only when it is one we can fly."""
         if msg.target_system not in (0, self.sysid):
             return
         mask = int(msg.type_mask)
-        if mask & 0b111:  # position ignored: only position targets are flown
-            self.text(4, "Offboard: only position setpoints are supported")
+        if int(msg.coordinate_frame) != int(ml.MAV_FRAME_LOCAL_NED):
+            self._setpoint_refused(f"Offboard: frame {msg.coordinate_frame} not supported "
+                                   f"(only LOCAL_NED {int(ml.MAV_FRAME_LOCAL_NED)})")
             return
-        vals = (msg.x, msg.y, msg.z)
-        if not all(math.isfinite(v) for v in vals):
+        use_pos = (mask & _POS_IGNORE) == 0
+        use_vel = (mask & _VEL_IGNORE) == 0
+        if not use_pos and not use_vel:
+            self._setpoint_refused("Offboard: need a position or a velocity setpoint "
+                                   f"(type_mask {mask:#x})")
             return
-        yaw_ignored = bool(mask & ml.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
-        yaw = self.flight.yaw if yaw_ignored or not math.isfinite(msg.yaw) else \
-            yaw_ned_to_enu(msg.yaw)
-        self.flight.set_offboard_target(np.array([msg.y, msg.x, -msg.z]), yaw, now)
+        pos = vel = None
+        if use_pos:
+            if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z)):
+                return
+            pos = np.array([msg.y, msg.x, -msg.z])
+        if use_vel:
+            if not all(math.isfinite(v) for v in (msg.vx, msg.vy, msg.vz)):
+                return
+            vel = np.array([msg.vy, msg.vx, -msg.vz])
+        yaw = math.nan
+        if not mask & ml.POSITION_TARGET_TYPEMASK_YAW_IGNORE and math.isfinite(msg.yaw):
+            yaw = yaw_ned_to_enu(msg.yaw)
+        elif pos is not None:
+            yaw = self.flight.yaw
+        rate = 0.0
+        if not mask & ml.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE and \
+                math.isfinite(msg.yaw_rate):
+            rate = -float(msg.yaw_rate)  # NED yaw rate (clockwise) -> ENU (counter-clockwise)
+        self.flight.set_offboard_target(pos, yaw, now, vel, rate)
+
+    def _setpoint_refused(self, text: str) -> None:
+        now = time.monotonic()
+        if now >= getattr(self, "_setpoint_text_due", 0.0):  # at most one text a second
+            self._setpoint_text_due = now + 1.0
+            self.text(4, text)
 
     def poll_gcs(self, now: float) -> None:
         for msg, addr in self.gcs.recv(0.0):
             self.on_gcs(msg, addr, now)
         self.services.tick(now)
-        self.streams(now)
+        self.streams.tick(now)
         if self.flight.armed and not self.plant_alive() and not self.plant_lost_reported:
             self.plant_lost_reported = True
             self.flight.disarm(force=True)
@@ -432,6 +336,7 @@ class FcProcess:
         if clock is not None:
             clock.start()
         have_new = False
+        load_due, idle_s = time.monotonic() + 1.0, 0.0
         rt_times = np.empty(REALTIME_RECORD_TICKS if clock is not None else 0)
         n_rt = 0
         while not self.stop:
@@ -442,6 +347,7 @@ class FcProcess:
             if clock is None:
                 # Lockstep: sleep in select until the plant or a ground station speaks.
                 ready, _, _ = select.select(self.fds, [], [], max(0.0, next_poll - now))
+                idle_s += time.monotonic() - now
                 if self.plant_fd in ready:
                     for msg, _ in self.plant.recv(0.0):
                         if self.on_plant(msg):
@@ -450,6 +356,7 @@ class FcProcess:
                     next_poll = 0.0  # a ground station spoke: serve it now
             else:
                 tick_s = clock.wait()
+                idle_s += time.monotonic() - now
                 if n_rt < rt_times.size:
                     rt_times[n_rt] = tick_s
                     n_rt += 1
@@ -459,6 +366,9 @@ class FcProcess:
                     self.control_tick()
                     have_new = False
             now = time.monotonic()
+            if now >= load_due:  # SYS_STATUS.load: the busy share of the last second
+                self.busy_frac = max(0.0, 1.0 - idle_s / max(1e-9, now - load_due + 1.0))
+                load_due, idle_s = now + 1.0, 0.0
             if now >= next_poll:
                 next_poll = now + GCS_POLL_S
                 self.poll_gcs(now)

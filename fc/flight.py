@@ -18,6 +18,10 @@ from fc.control import (
     N_CSTATE,
     N_OUT,
     N_REF,
+    O_OMEGA,
+    R_POS,
+    R_VEL,
+    R_YAW,
     ControllerConfig,
     controller_update,
     gains_array,
@@ -58,6 +62,40 @@ LANDED_VZ_MPS = 0.15
 
 
 @dataclass
+class Battery:
+    """A simple pack model (4S LiPo, 5 Ah): the current follows the rotor load, the voltage
+    falls linearly with the charge used. Not a plant output: the FC's own estimate, so
+    ground stations get an honest "simulated" battery rather than none.
+
+    current_a = idle_a + load_a * sum((omega_i / omega_max)^2); charge in mAh.
+    """
+
+    capacity_mah: float = 5000.0
+    full_v: float = 16.8
+    empty_v: float = 13.6
+    idle_a: float = 0.4
+    load_a: float = 12.0
+    consumed_mah: float = 0.0
+    current_a: float = 0.4
+
+    def update(self, dt_s: float, omega_frac: FloatArray) -> None:
+        self.current_a = self.idle_a + self.load_a * float(np.dot(omega_frac, omega_frac))
+        self.consumed_mah += self.current_a * dt_s / 3.6
+
+    @property
+    def remaining_frac(self) -> float:
+        return max(0.0, 1.0 - self.consumed_mah / self.capacity_mah)
+
+    @property
+    def remaining_pct(self) -> int:
+        return int(round(100 * self.remaining_frac))
+
+    @property
+    def voltage_v(self) -> float:
+        return self.empty_v + (self.full_v - self.empty_v) * self.remaining_frac
+
+
+@dataclass
 class Events:
     """What happened in a tick that the shell reports over MAVLink."""
 
@@ -88,6 +126,11 @@ class Flight:
         self.out = np.zeros(N_OUT)
         self.ref = np.zeros(N_REF)
         self.offboard_target: tuple[FloatArray, float] | None = None
+        # Velocity offboard: ENU m/s (None = position target) and the yaw rate, rad/s
+        self.offboard_vel: FloatArray | None = None
+        self.offboard_yaw_rate = 0.0
+        self.dt_s = 0.0
+        self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
         self.reload_params()
@@ -218,19 +261,55 @@ class Flight:
         self._apply_offboard()
         return None
 
-    def set_offboard_target(self, pos_enu_m: FloatArray, yaw_rad: float, now_s: float) -> None:
-        self.offboard_target = (pos_enu_m, yaw_rad)
+    def set_offboard_target(self, pos_enu_m: FloatArray | None, yaw_rad: float, now_s: float,
+                            vel_enu_mps: FloatArray | None = None,
+                            yaw_rate_radps: float = 0.0) -> None:
+        """An offboard setpoint: a position to hold, or (``pos_enu_m`` None) a velocity the
+        held point moves with. ``yaw_rad`` absolute, or NaN: keep the yaw, turning at
+        ``yaw_rate_radps``. A velocity given with a position is not used (the point holds)."""
+        if pos_enu_m is None:
+            vel = np.asarray(vel_enu_mps if vel_enu_mps is not None else np.zeros(3), float)
+            flying_velocity = self.offboard_vel is not None and self.offboard_target is not None \
+                and self.mode == (MAIN_OFFBOARD, 0)
+            pos = self.offboard_target[0] if flying_velocity and self.offboard_target is not None \
+                else self.pos.copy()
+            yaw = yaw_rad if math.isfinite(yaw_rad) else (
+                self.offboard_target[1] if flying_velocity and self.offboard_target is not None
+                else self.yaw)
+            self.offboard_target = (pos, yaw)
+            self.offboard_vel = vel
+            self.offboard_yaw_rate = yaw_rate_radps if not math.isfinite(yaw_rad) else 0.0
+        else:
+            self.offboard_target = (np.asarray(pos_enu_m, dtype=np.float64), yaw_rad)
+            self.offboard_vel = None
         self.offboard_last_s = now_s
-        if self.mode == (MAIN_OFFBOARD, 0):
+        if self.mode == (MAIN_OFFBOARD, 0) and self.offboard_vel is None:
             self._apply_offboard()
 
     def _apply_offboard(self) -> None:
         assert self.offboard_target is not None
         pos, yaw = self.offboard_target
+        if not math.isfinite(yaw):
+            yaw = float(self.ref[R_YAW]) if self.mode == (MAIN_OFFBOARD, 0) else self.yaw
+            self.offboard_target = (pos, yaw)
+        if self.offboard_vel is not None:
+            return  # velocity: the reference moves in tick()
         # A position step, as the paper's hover scenario: the reference jumps to the target.
         self.table = hold_table(pos, yaw, self.t_s)
         self.plan = None
         self.plan_items_left = []
+
+    def _offboard_velocity_ref(self) -> None:
+        """Velocity offboard: the held point moves with the commanded velocity (and yaw
+        rate), and the velocity is the SMC's feed-forward."""
+        assert self.offboard_target is not None and self.offboard_vel is not None
+        pos, yaw = self.offboard_target
+        pos = pos + self.offboard_vel * self.dt_s
+        yaw = yaw + self.offboard_yaw_rate * self.dt_s
+        self.offboard_target = (pos, yaw)
+        self.table = hold_table(pos, yaw, self.t_s)
+        reference_at(self.table, self.t_s, self.ref)
+        self.ref[R_VEL:R_VEL + 3] = self.offboard_vel
 
     def warm_up(self) -> None:
         """Load (or compile) the controller and guidance kernels before the first tick."""
@@ -246,6 +325,7 @@ class Flight:
             dt = t_s - self.t_s
             if 0.0 < dt < 0.1:
                 self.cfg[9] = dt  # C_DT: the controller's period from the timestamps
+                self.dt_s = dt
         self.x[:12] = x12
         self.t_s = t_s
         self.have_state = True
@@ -264,9 +344,13 @@ class Flight:
             ev.texts.append((4, "Offboard setpoints lost: holding"))
             self.mode = (MAIN_AUTO, SUB_LOITER)
             self.hold_here()
-        reference_at(self.table, self.t_s, self.ref)
+        if self.mode == (MAIN_OFFBOARD, 0) and self.offboard_vel is not None:
+            self._offboard_velocity_ref()
+        else:
+            reference_at(self.table, self.t_s, self.ref)
         assert self.cstate.shape[0] == N_CSTATE
         controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
+        self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4] / self.omega_max)
         while self.plan_items_left and self.t_s >= self.plan_items_left[0][1]:
             seq, _ = self.plan_items_left.pop(0)
             if self.mode == (MAIN_AUTO, SUB_MISSION) and seq >= 0:

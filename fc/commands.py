@@ -1,0 +1,100 @@
+"""The FC's command handlers (COMMAND_LONG / COMMAND_INT -> MAV_RESULT), behind
+fc.svc_command.CommandService, which acks every command and UNSUPPORTED for the rest.
+
+Modes follow PX4's DO_SET_MODE encoding: param1 base_mode with CUSTOM_MODE_ENABLED,
+param2 main mode, param3 AUTO sub-mode (fc.flight MAIN_*/SUB_*). A refusal is DENIED with
+the reason as a STATUSTEXT just before the ACK.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING, Any
+
+from common import link as ml
+from fc.flight import MAIN_AUTO, MAIN_OFFBOARD, SUB_LAND, SUB_LOITER, SUB_MISSION, SUB_RTL, \
+    SUB_TAKEOFF
+from fc.streams import stream_name
+
+if TYPE_CHECKING:
+    from fc.__main__ import FcProcess
+
+FORCE_DISARM_MAGIC = 21196.0
+Params = tuple[float, ...]
+
+
+def handlers(p: FcProcess) -> dict[int, Any]:
+    """command id -> handler(command, params, sender) for FC ``p``."""
+    f = p.flight
+
+    def result(reason: str | None) -> int:
+        if reason is None:
+            return int(ml.MAV_RESULT_ACCEPTED)
+        p.text(4, reason)
+        return int(ml.MAV_RESULT_DENIED)
+
+    def arm(cmd: int, a: Params, s: Any) -> int:
+        if a[0] >= 0.5:
+            return result(f.arm(p.plant_alive()))
+        return result(f.disarm(force=a[1] == FORCE_DISARM_MAGIC))
+
+    def takeoff(cmd: int, a: Params, s: Any) -> int:
+        return result(f.takeoff(a[6] if math.isfinite(a[6]) and a[6] > 0 else None))
+
+    def set_mode(cmd: int, a: Params, s: Any) -> int:
+        if not int(a[0]) & int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+            p.text(4, f"Mode: base_mode {int(a[0])} without CUSTOM_MODE_ENABLED not supported")
+            return int(ml.MAV_RESULT_UNSUPPORTED)
+        main, sub = int(a[1]), int(a[2])
+        if main == MAIN_OFFBOARD:
+            return result(f.offboard(time.monotonic()))
+        if main == MAIN_AUTO:
+            actions = {SUB_LOITER: f.hold, SUB_TAKEOFF: f.takeoff, SUB_MISSION: p.mission_start,
+                       SUB_RTL: f.rtl, SUB_LAND: f.land}
+            if sub in actions:
+                return result(actions[sub]())
+        p.text(4, f"Mode main {main} sub {sub} not supported")
+        return int(ml.MAV_RESULT_UNSUPPORTED)
+
+    def request_message(cmd: int, a: Params, s: Any) -> int:
+        name = stream_name(int(a[0]))
+        if name is None:
+            return int(ml.MAV_RESULT_UNSUPPORTED)
+        p.streams.send(name)
+        return int(ml.MAV_RESULT_ACCEPTED)
+
+    def set_interval(cmd: int, a: Params, s: Any) -> int:
+        name = stream_name(int(a[0]))
+        if name is None:
+            return int(ml.MAV_RESULT_UNSUPPORTED)
+        return int(ml.MAV_RESULT_ACCEPTED if p.streams.set_interval(name, a[1])
+                   else ml.MAV_RESULT_DENIED)
+
+    def get_interval(cmd: int, a: Params, s: Any) -> int:
+        name = stream_name(int(a[0]))
+        if name is None or name not in p.streams.intervals:
+            p.gcs.send(ml.message_interval(int(a[0]), 0))  # 0: not available
+            return int(ml.MAV_RESULT_ACCEPTED)
+        p.gcs.send(ml.message_interval(int(a[0]), p.streams.interval_us(name)))
+        return int(ml.MAV_RESULT_ACCEPTED)
+
+    def send(name: str) -> Any:
+        def h(cmd: int, a: Params, s: Any) -> int:
+            p.streams.send(name)
+            return int(ml.MAV_RESULT_ACCEPTED)
+        return h
+
+    return {
+        ml.MAV_CMD_COMPONENT_ARM_DISARM: arm,
+        ml.MAV_CMD_NAV_TAKEOFF: takeoff,
+        ml.MAV_CMD_NAV_LAND: lambda c, a, s: result(f.land()),
+        ml.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda c, a, s: result(f.rtl()),
+        ml.MAV_CMD_DO_SET_MODE: set_mode,
+        ml.MAV_CMD_MISSION_START: lambda c, a, s: result(p.mission_start()),
+        ml.MAV_CMD_REQUEST_MESSAGE: request_message,
+        ml.MAV_CMD_SET_MESSAGE_INTERVAL: set_interval,
+        ml.MAV_CMD_GET_MESSAGE_INTERVAL: get_interval,
+        ml.MAV_CMD_GET_HOME_POSITION: send("HOME_POSITION"),
+        ml.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: send("AUTOPILOT_VERSION"),
+    }
