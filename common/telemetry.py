@@ -371,11 +371,14 @@ def close_session(session: Any) -> None:
     session.close()
 
 
-def run_router(settings: ZenohSettings, stop: threading.Event) -> None:
+def run_router(settings: ZenohSettings, stop: threading.Event,
+               on_ready: Callable[[], None] | None = None) -> None:
     """A Zenoh router (a session in router mode) until ``stop`` is set."""
     session = open_session(ZenohSettings("router", settings.connect, settings.listen,
                                          settings.lease_ms))
     try:
+        if on_ready is not None:
+            on_ready()
         while not stop.wait(0.2):
             pass
     finally:

@@ -519,7 +519,30 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(top, "status", cmd_status, "mode, armed, SYS_STATUS, landed state, positions, home")
     _leaf(top, "wait-landed", cmd_wait_landed, "wait until on the ground and disarmed",
           ("--timeout", {**real, "dest": "wait_timeout", "help": "seconds (default: --timeout)"}))
+    _telemetry_commands(top)
     return p
+
+
+def _telemetry_commands(top: Any) -> None:
+    """watch, record, report: Zenoh telemetry (issue 6), no MAVLink link opened."""
+    from groundstation import record, telemetry_report, watch
+
+    for name, mod, run_, help_ in (
+            ("watch", watch, watch.watch, "live view of every vehicle on the Zenoh network"),
+            ("record", record, record.record, "record all telemetry to a Parquet file"),
+            ("report", telemetry_report, telemetry_report.run_report,
+             "flight summary from a recording (.parquet) or an FC log (.tlog)")):
+        q = top.add_parser(name, help=help_, description=mod.__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        mod.add_arguments(q)
+        q.set_defaults(func=lambda s, run_=run_: _as_usage(run_, s.args))
+
+
+def _as_usage(run_: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    try:
+        return run_(args)
+    except ValueError as exc:  # bad endpoint, vehicle id, unreadable recording
+        raise UsageError(str(exc)) from exc
 
 
 def _fail(code: int, text: str) -> int:

@@ -1,0 +1,180 @@
+"""``quad-gcs watch [--vehicle N|all]``: a live view of every vehicle on the Zenoh network.
+
+Per vehicle: link (up, silent, LOST), mode and armed state, position (ENU, m), tracking
+errors, rotor speeds, sample rate, age of the last sample and one-way latency. A vehicle
+whose liveliness token goes (process ended, or silent past its lease) is shown LOST at
+once; one whose token is there but sends nothing for ``SILENT_S`` is shown silent.
+
+On a terminal it is a rich live table; with ``--plain`` (or when stdout is not a terminal)
+it prints one line per event (``vehicle N up``, ``vehicle N LOST``) and a status line per
+vehicle every ``--interval`` s, for scripts and tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from common import telemetry as tm
+from groundstation.record import vehicle_arg
+
+SILENT_S = 1.0
+MODE_NAMES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL",
+              (4, 6): "LAND", (6, 0): "OFFBOARD", (3, 0): "POSCTL"}
+
+
+@dataclass
+class VehicleView:
+    sysid: int
+    alive: bool = True
+    lost_at: float | None = None
+    last_rx: float = 0.0
+    samples: int = 0
+    latest: dict[str, Any] = field(default_factory=dict)
+    latency_ms: float = 0.0
+    rate_hz: float = 0.0
+    _rate_n: int = 0
+    _rate_t: float = 0.0
+
+    def link(self, now: float) -> str:
+        if not self.alive:
+            return "LOST"
+        return "silent" if now - self.last_rx > SILENT_S else "up"
+
+
+class Watcher:
+    """State of every vehicle seen; fed from zenoh threads, read by the display."""
+
+    def __init__(self, plain: bool) -> None:
+        self.vehicles: dict[int, VehicleView] = {}
+        self.lock = threading.Lock()
+        self.plain = plain
+
+    def _view(self, sysid: int) -> VehicleView:
+        v = self.vehicles.get(sysid)
+        if v is None:
+            v = self.vehicles[sysid] = VehicleView(sysid, last_rx=time.monotonic())
+        return v
+
+    def on_alive(self, sysid: int, up: bool) -> None:
+        with self.lock:
+            v = self._view(sysid)
+            v.alive, v.lost_at = up, None if up else time.monotonic()
+        if self.plain:
+            print(f"vehicle {sysid} {'up' if up else 'LOST'}", flush=True)
+
+    def on_sample(self, r: tm.Received) -> None:
+        if r.stream == "mavlink_out":
+            return
+        now = time.monotonic()
+        with self.lock:
+            v = self._view(r.sysid)
+            v.last_rx = now
+            v.samples += 1
+            v.latest[r.stream] = r.value
+            if r.stream == "attitude":
+                v.latency_ms = 0.9 * v.latency_ms + 0.1 * (r.recv_ns - r.value.pub_ns) * 1e-6
+                v._rate_n += 1
+                if now - v._rate_t >= 1.0:
+                    v.rate_hz = v._rate_n / (now - v._rate_t) if v._rate_t else 0.0
+                    v._rate_n, v._rate_t = 0, now
+
+    def rows(self) -> list[dict[str, str]]:
+        now = time.monotonic()
+        out = []
+        with self.lock:
+            for sysid in sorted(self.vehicles):
+                v = self.vehicles[sysid]
+                m, p = v.latest.get("mode"), v.latest.get("position")
+                e, r = v.latest.get("smc_error"), v.latest.get("rotor_cmd")
+                prog = v.latest.get("mission_progress")
+                mode = MODE_NAMES.get((m.main_mode, m.sub_mode), f"{m.main_mode}/{m.sub_mode}") \
+                    if m else "-"
+                out.append({
+                    "vehicle": str(sysid), "link": v.link(now),
+                    "mode": mode + (" armed" if m and m.armed else " disarmed" if m else ""),
+                    "t_s": f"{p.t_us * 1e-6:.2f}" if p else "-",
+                    "pos_enu_m": f"{p.x_m:6.2f} {p.y_m:6.2f} {p.z_m:6.2f}" if p else "-",
+                    "err_xyz_m": f"{e.e_x_m:+.3f} {e.e_y_m:+.3f} {e.e_z_m:+.3f}" if e else "-",
+                    "err_rpy_rad": f"{e.e_phi_rad:+.3f} {e.e_theta_rad:+.3f} "
+                                   f"{e.e_psi_rad:+.3f}" if e else "-",
+                    "omega_radps": " ".join(f"{w:4.0f}" for w in (
+                        r.omega1_radps, r.omega2_radps, r.omega3_radps, r.omega4_radps))
+                    if r else "-",
+                    "mission": f"{prog.current_seq}/{prog.count}" if prog else "-",
+                    "rate_hz": f"{v.rate_hz:.0f}", "age_s": f"{now - v.last_rx:.1f}",
+                    "latency_ms": f"{v.latency_ms:.2f}"})
+        return out
+
+
+def _table(rows: list[dict[str, str]]) -> Any:
+    from rich.table import Table
+
+    t = Table(title="Zenoh telemetry (uav/*)", expand=False)
+    cols = ("vehicle", "link", "mode", "t_s", "pos_enu_m", "err_xyz_m", "err_rpy_rad",
+            "omega_radps", "mission", "rate_hz", "age_s", "latency_ms")
+    for c in cols:
+        t.add_column(c)
+    style = {"up": "green", "silent": "yellow", "LOST": "bold red"}
+    for r in rows:
+        t.add_row(*(f"[{style[r['link']]}]{r[c]}[/]" if c == "link" else r[c] for c in cols))
+    return t
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--vehicle", default="all", help="sysid or all (default all)")
+    ap.add_argument("--plain", action="store_true", help="event and status lines, no table")
+    ap.add_argument("--interval", type=float, default=0.25, help="refresh period, s")
+    ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    tm.add_arguments(ap)
+
+
+def watch(a: argparse.Namespace) -> int:
+    settings = tm.settings_from_args(a)
+    sysid = vehicle_arg(a.vehicle)
+    plain = a.plain or not sys.stdout.isatty()
+    w = Watcher(plain)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    t_end = time.monotonic() + a.duration if a.duration else None
+    streams = [s for s in tm.STREAMS if s != "mavlink_out"]
+    with tm.TelemetrySubscriber(settings, sysid, w.on_sample, w.on_alive, streams):
+        print(f"READY watching={tm.key(sysid or '*', '**')}", flush=True)
+        if plain:
+            while not stop.wait(a.interval) and (t_end is None or time.monotonic() < t_end):
+                for r in w.rows():
+                    print("status " + " ".join(f"{k}={v.replace(' ', ',')}"
+                                               for k, v in r.items()), flush=True)
+        else:
+            from rich.live import Live
+
+            with Live(_table(w.rows()), refresh_per_second=max(1, int(1 / a.interval))) as live:
+                while not stop.wait(a.interval) and (t_end is None or
+                                                     time.monotonic() < t_end):
+                    live.update(_table(w.rows()))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="quad-gcs watch", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(ap)
+    try:
+        return watch(ap.parse_args(argv))
+    except ValueError as exc:
+        print(f"quad-gcs watch: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

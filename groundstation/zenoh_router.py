@@ -1,0 +1,52 @@
+"""``python -m groundstation.zenoh_router``: a Zenoh router, for telemetry across several
+machines (no standalone zenohd is packaged here; this is a session opened in router mode).
+
+    python -m groundstation.zenoh_router [--listen tcp/127.0.0.1:7447] [--connect EP,...]
+
+Vehicles and subscribers attach as clients (``--zenoh-mode client --zenoh-connect EP``) or
+as peers; routers chain with ``--connect``. Prints ``READY listen=...`` and runs until
+SIGINT/SIGTERM. Listening on an unspecified address (0.0.0.0) is refused: give the address
+of the interface the other machines reach.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from common import telemetry as tm
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="quad-zenoh-router", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--listen", default=tm.DEFAULT_HUB, help="endpoints (default %(default)s)")
+    ap.add_argument("--connect", default="none", help="other routers (default none)")
+    ap.add_argument("--lease-ms", type=int, default=10_000)
+    a = ap.parse_args(argv)
+    try:
+        settings = tm.ZenohSettings("router", tm.split_endpoints(a.connect),
+                                    tm.split_endpoints(a.listen), a.lease_ms)
+    except tm.TelemetryConfigError as exc:
+        print(f"zenoh_router: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    def on_ready() -> None:
+        print(f"READY listen={','.join(settings.listen)} connect={','.join(settings.connect)}",
+              flush=True)
+
+    tm.run_router(settings, stop, on_ready)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,218 @@
+"""Telemetry fan-out end to end (issue 6): real FC, plant, subscriber and router processes,
+real Zenoh sessions on 127.0.0.1 only, free ports, every child ended by its PID, every
+wait bounded."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common import link as ml
+from groundstation import telemetry_report as trp
+from groundstation.mavclient import MavClient
+from groundstation.sitl_cli import Sitl, _fly_mission, resume_plant, wait_armable
+from missions import mission_path, read_gains
+from tests.sitl_helpers import PSO
+from tests.telemetry_helpers import Proc, fc_zenoh_args, free_endpoint, recorder
+
+pytestmark = [pytest.mark.timeout(150), pytest.mark.usefixtures("kernels_warm")]
+
+
+def fly_circle(tmp: Path, fc_args: list[str], before_resume: object = None) -> dict:
+    """circle_land in lockstep from a paused start; returns the vehicle record."""
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    sitl = Sitl(tmp, ["--unpaced"], "off", start_paused=True, fc_args=fc_args)
+    try:
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
+        c = MavClient(gcs)
+        c.wait_heartbeat(30.0)
+        wait_armable(c)
+        if callable(before_resume):
+            before_resume()
+        for name, value in read_gains(PSO).to_params().items():
+            c.param_set(name, value)
+        _fly_mission(c, mission_path("circle_land"), 90.0,
+                     lambda: resume_plant(gcs, v["plant_port"]))
+    finally:
+        sitl.__exit__(None, None, None)  # the FC publishes what is queued, then closes
+        gcs.close()
+    return v
+
+
+def assert_recording_equals_log(rec_path: Path, log_path: Path) -> None:
+    log = trp.tlog_rows(log_path)
+    df = trp.read_recording(rec_path)
+    stats = trp.stream_stats(df, 1)
+    for stream in trp.tm.TICK_STREAMS:
+        assert stats[stream]["missing"] == 0 and stats[stream]["out_of_order"] == 0, stats
+    rec = trp.tick_rows(df, 1)
+    # Contiguous from the first tick received to the log's last one: nothing lost.
+    np.testing.assert_array_equal(rec.ticks, np.arange(rec.ticks[0], log.ticks[-1] + 1))
+    armed = np.nonzero(log.rows[:, 0] > 0.5)[0]
+    assert rec.ticks[0] <= armed[0] + 1, "subscribed only after the flight began"
+    rows = log.rows[rec.ticks - 1]
+    # The tlog stores float32 (DEBUG_FLOAT_ARRAY); the telemetry carries the float64 values.
+    np.testing.assert_array_equal(rec.rows.astype(np.float32), rows.astype(np.float32))
+    assert np.abs(rec.t_us - log.t_us[rec.ticks - 1]).max() <= 1  # us (log rounds t_s)
+
+
+def test_three_subscriber_processes_record_the_whole_flight_equal_to_the_fc_log(
+        tmp_path: Path) -> None:
+    ep = free_endpoint()
+    recs = [recorder(tmp_path / f"rec{i}.parquet", ep, "--until-lost") for i in range(3)]
+    try:
+        for r in recs:
+            r.wait_line("READY", 20.0)
+
+        def connected() -> None:
+            for r in recs:
+                r.wait_line("vehicle 1 up", 20.0)
+
+        v = fly_circle(tmp_path / "sitl", fc_zenoh_args(listen=ep), connected)
+        for r in recs:
+            code, out = r.finish(20.0)
+            assert code == 0, out
+            assert "vehicle 1 LOST" in out
+    finally:
+        for r in recs:
+            r.stop()
+    for i in range(3):
+        assert_recording_equals_log(tmp_path / f"rec{i}.parquet", Path(v["log"]))
+    fc_err = (Path(v["dir"]) / "fc1.stderr").read_text()
+    assert re.search(r"dropped 0 ticks 0 frames 0 texts", fc_err), fc_err[-800:]
+
+
+def test_flight_through_two_chained_routers_arrives_whole(tmp_path: Path) -> None:
+    ep1, ep2 = free_endpoint(), free_endpoint()
+    r1 = Proc("groundstation.zenoh_router", "--listen", ep1)
+    r2 = Proc("groundstation.zenoh_router", "--listen", ep2, "--connect", ep1)
+    rec = None
+    try:
+        r1.wait_line("READY", 20.0)
+        r2.wait_line("READY", 20.0)
+        rec = Proc("groundstation.record", str(tmp_path / "rec.parquet"), "--zenoh-mode",
+                   "client", "--zenoh-connect", ep2, "--until-lost")
+        rec.wait_line("READY", 20.0)
+        v = fly_circle(tmp_path / "sitl", fc_zenoh_args(connect=ep1, mode="client"),
+                       lambda: rec.wait_line("vehicle 1 up", 20.0))
+        code, out = rec.finish(20.0)
+        assert code == 0, out
+    finally:
+        for p in (rec, r2, r1):
+            if p is not None:
+                p.stop()
+    assert_recording_equals_log(tmp_path / "rec.parquet", Path(v["log"]))
+    for r in (r1, r2):  # routers exit cleanly on SIGTERM (no hang in zenoh at exit)
+        assert r.p.returncode == 0
+
+
+def test_two_vehicles_one_wildcard_watcher_tells_them_apart_and_sees_one_lost(
+        tmp_path: Path) -> None:
+    eps = {1: free_endpoint(), 2: free_endpoint()}
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    sitl = Sitl(tmp_path, ["--speed", "1.0"], "off")
+    watch = None
+    try:
+        vs = {i: sitl.add_vehicle(i, f"127.0.0.1:{gcs.port}", "none",
+                                  fc_args=fc_zenoh_args(listen=eps[i])) for i in (1, 2)}
+        watch = Proc("groundstation.gcs_cli", "watch", "--plain", "--vehicle", "all",
+                     "--zenoh-connect", f"{eps[1]},{eps[2]}", "--zenoh-listen", "none",
+                     "--interval", "0.1")
+        watch.wait_line("READY", 20.0)
+        seen: dict[str, str] = {}
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and len(seen) < 2:
+            line, _ = watch.wait_line("status ", 5.0)
+            f = dict(kv.split("=", 1) for kv in line.split()[1:])
+            if f["link"] == "up" and f["t_s"] != "-" and float(f["rate_hz"]) > 100:
+                seen[f["vehicle"]] = line
+        assert set(seen) == {"1", "2"}, seen
+        # Told apart: each vehicle's own sysid on its own key (the status queryable agrees).
+        from common.telemetry import TelemetrySubscriber, ZenohSettings
+
+        with TelemetrySubscriber(ZenohSettings(connect=(eps[1], eps[2]), listen=()), None,
+                                 lambda r: None) as sub:
+            deadline = time.monotonic() + 10
+            status: dict = {}
+            while time.monotonic() < deadline and set(status) != {1, 2}:
+                status = sub.query("*", "status")
+            gains = sub.query(1, "gains")
+        assert {k: d["sysid"] for k, d in status.items()} == {1: 1, 2: 2}
+        assert gains[1]["CTRL_RATE_HZ"] == 500
+        os.kill(vs[2]["fc"].pid, signal.SIGKILL)
+        killed = time.monotonic()
+        _, t_lost = watch.wait_line("vehicle 2 LOST", 5.0)
+        assert t_lost - killed < 1.0
+        # Vehicle 1 is still up after that.
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            line, _ = watch.wait_line("status vehicle=1", 3.0)
+            if "link=up" in line:
+                break
+        else:
+            raise AssertionError("vehicle 1 not up after vehicle 2 was lost")
+    finally:
+        if watch is not None:
+            code, out = watch.stop()
+        sitl.__exit__(None, None, None)
+        gcs.close()
+    assert code == 0, out  # ends on SIGTERM, no hang in a zenoh callback
+
+
+RT = re.compile(r"\|jitter\| p99 ([\d.]+) ms max ([\d.]+) ms overruns (\d+)")
+
+
+def realtime_run(tmp: Path, stall: bool, seconds: float) -> tuple[float, int, dict]:
+    """A real-time FC (500 Hz) with one subscriber; stalled (SIGSTOP) or not. Returns the
+    FC's |jitter| p99 (ms), overruns and the status document at the end."""
+    ep = free_endpoint()
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    sitl = Sitl(tmp, ["--realtime"], "off", fc_args=fc_zenoh_args(listen=ep) + ["--realtime"])
+    rec = None
+    try:
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
+        rec = recorder(tmp / "rec.parquet", ep)
+        rec.wait_line("vehicle 1 up", 20.0)
+        c = MavClient(gcs)
+        c.wait_heartbeat(20.0)
+        wait_armable(c)
+        c.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+        c.command_long(ml.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, float("nan"), float("nan"),
+                                                float("nan"), 2.0), require_accepted=True)
+        if stall:
+            os.kill(rec.pid, signal.SIGSTOP)
+        time.sleep(seconds)
+        from common.telemetry import TelemetrySubscriber, ZenohSettings
+
+        with TelemetrySubscriber(ZenohSettings(connect=(ep,), listen=()), 1,
+                                 lambda r: None) as sub:
+            status = sub.query(1, "status").get(1, {})
+    finally:
+        if rec is not None:
+            rec.stop()
+        sitl.__exit__(None, None, None)
+        gcs.close()
+    err = (Path(v["dir"]) / "fc1.stderr").read_text()
+    m = RT.search(err)
+    assert m, err[-1000:]
+    status["recorded_missing"] = trp.stream_stats(trp.read_recording(tmp / "rec.parquet"),
+                                                  1)["attitude"]["missing"]
+    return float(m.group(1)), int(m.group(3)), status
+
+
+def test_a_stalled_subscriber_does_not_change_the_fc_tick_timing(tmp_path: Path) -> None:
+    base_p99, base_over, _ = realtime_run(tmp_path / "live", stall=False, seconds=4.0)
+    p99, over, status = realtime_run(tmp_path / "stalled", stall=True, seconds=6.0)
+    # The stall was real: the stopped subscriber lost samples (zenoh dropped them for it).
+    assert status["recorded_missing"] > 0, status
+    # The FC kept publishing (nothing queued up or dropped on the FC's side) ...
+    assert status["drops"]["tick"] == 0 and status["queue"] < 100, status
+    # ... and ticked as on time as with a live subscriber (2 ms period).
+    assert p99 < max(2.0 * base_p99, base_p99 + 0.3), (base_p99, p99)
+    assert over <= base_over + 10, (base_over, over)
