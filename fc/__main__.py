@@ -143,18 +143,20 @@ class FcProcess:
             gcs_links.append(self.listen)
         self.gcs = MultiLink(gcs_links)
         self.services = FcMavlinkServices(self.gcs, self.registry, self.store, a.sysid, COMPID,
-                                          self._handlers())
+                                          self._handlers(), home_alt_m=self.home.alt_m)
         self.observers: list[Observer] = telemetry.observers(a, self)
         self.gcs.observers = self.observers
         self.log_path = state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
         self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S)
         self.streams = Streams(self)
+        self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self.busy_frac = 0.0
         self.lpos: Any = None
         self.last_state_wall = -math.inf
         self.plant_lost_reported = False
         self.ticks = 0
         self.bad_states = 0
+        self.stale_states = 0
         self.stop = False
         self.state_t_us = 0
         self.state_bufs: tuple[Any, ...] = ()
@@ -207,6 +209,13 @@ class FcProcess:
             self.plant.send(self.last_actuator)
             self.lpos = self.state64 = None
             self.last_state_wall = time.monotonic()  # the plant is alive, only paused
+            return False
+        if self.ticks and msg.time_usec < self.state_t_us and self.plant_alive():
+            # Older than the state last flown: a delayed or reordered duplicate (lockstep
+            # time never goes back). Dropped and counted. A plant that was lost and comes
+            # back starts again from 0: that one is taken (plant_alive() is then False).
+            self.stale_states += 1
+            self.lpos = self.state64 = None
             return False
         lpos = self.lpos if (self.lpos is not None
                              and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
@@ -317,6 +326,12 @@ class FcProcess:
         for msg, addr in self.gcs.recv(0.0):
             self.on_gcs(msg, addr, now)
         self.services.tick(now)
+        state = (self.flight.armed, self.flight.mode)
+        if state != self.reported_state:
+            # A mode or arming change is told at once, not at the next 1 Hz heartbeat: a
+            # take-off paced at 3x can be over before then, and clients show the mode.
+            self.reported_state = state
+            self.streams.next_due["HEARTBEAT"] = 0.0
         self.streams.tick(now)
         if self.flight.armed and not self.plant_alive() and not self.plant_lost_reported:
             self.plant_lost_reported = True
@@ -341,7 +356,7 @@ class FcProcess:
         n_rt = 0
         while not self.stop:
             now = time.monotonic()
-            if self.last_state_wall == -math.inf and now >= hello_due:
+            if not self.plant_alive() and now >= hello_due:
                 self.plant.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))  # tell the plant we exist
                 hello_due = now + 0.2
             if clock is None:
@@ -374,7 +389,8 @@ class FcProcess:
                 self.poll_gcs(now)
         wall = time.monotonic() - self.started_wall
         print(f"fc: {self.ticks} control ticks in {wall:.2f} s wall ({self.ticks / wall:.0f}/s), "
-              f"sim time {self.flight.t_s:.2f} s, bad state samples {self.bad_states}",
+              f"sim time {self.flight.t_s:.2f} s, bad state samples {self.bad_states}, "
+              f"stale (reordered) {self.stale_states}",
               file=sys.stderr, flush=True)
         if clock is not None:
             print(realtime_summary(rt_times[:n_rt], clock.period_s, clock.overruns),

@@ -32,14 +32,14 @@ class FcMavlinkServices:
     def __init__(self, link: Link, registry: ParamRegistry, store: MissionStore,
                  sysid: int = 1, compid: int = 1, handlers: dict[int, Handler] | None = None,
                  item_timeout_s: float = 1.5, max_retries: int = 5,
-                 max_items: int = 1000) -> None:
+                 max_items: int = 1000, home_alt_m: float | None = None) -> None:
         self.link = link
         self.sysid = sysid
         self.compid = compid
         self.status = StatusSender(link)
         self.params = ParamService(registry, link, self.status)
         self.mission = MissionService(store, link, self.status, item_timeout_s, max_retries,
-                                      max_items)
+                                      max_items, home_alt_m=home_alt_m)
         self.commands = CommandService(link, handlers)
         self.errors = 0
         self.ignored_other_target = 0
@@ -59,6 +59,8 @@ class FcMavlinkServices:
             "MISSION_REQUEST": (m.handle_request, any_),
             "MISSION_CLEAR_ALL": (m.handle_clear_all, any_),
             "MISSION_SET_CURRENT": (m.handle_set_current, any_),
+            "MISSION_WRITE_PARTIAL_LIST": (m.handle_write_partial_list, any_),
+            "MISSION_REQUEST_PARTIAL_LIST": (m.handle_request_partial_list, any_),
             "COMMAND_LONG": (c.handle_long, own),
             "COMMAND_INT": (c.handle_int, own),
         }

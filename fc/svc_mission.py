@@ -24,6 +24,7 @@ from common.link import Link, MavMessage
 from fc.params import atomic_write_text, quarantine
 from fc.svc_params import Sender, StatusSender
 from missions.model import (
+    MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
     SUPPORTED_COMMANDS,
@@ -35,6 +36,11 @@ from missions.model import (
 log = logging.getLogger(__name__)
 
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_GLOBAL_INT = 5
+# GLOBAL / GLOBAL_INT (altitude above mean sea level) are taken when the service knows the
+# home altitude, and stored as GLOBAL_RELATIVE_ALT (alt - home alt): this is how item 0 of a
+# WPL 110 file (ArduPilot's home slot, frame 0) arrives from MAVProxy's `wp load`.
+AMSL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
 ACCEPTED_FRAMES = (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
                    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
@@ -53,14 +59,18 @@ def item_to_wire(item: MissionItem, seq: int, target_system: int, target_compone
                                autocontinue=int(item.autocontinue))
 
 
-def item_from_wire(msg: MavMessage) -> MissionItem:
+def item_from_wire(msg: MavMessage, home_alt_m: float | None = None) -> MissionItem:
     """MISSION_ITEM_INT (or float MISSION_ITEM) -> MissionItem, frame 6 normalised to 3.
 
-    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN.
+    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN. With ``home_alt_m``,
+    frames GLOBAL and GLOBAL_INT (AMSL) become GLOBAL_RELATIVE_ALT (z - home_alt_m).
     """
     frame = int(msg.frame)
+    z = float(msg.z)
     if frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
         frame = MAV_FRAME_GLOBAL_RELATIVE_ALT
+    elif frame in AMSL_FRAMES and home_alt_m is not None:
+        frame, z = MAV_FRAME_GLOBAL_RELATIVE_ALT, z - home_alt_m
     if msg.get_type() == "MISSION_ITEM":
         lat, lon = float(msg.x), float(msg.y)
         unset = lat == 0.0 and lon == 0.0
@@ -69,7 +79,7 @@ def item_from_wire(msg: MavMessage) -> MissionItem:
         lat, lon = msg.x / 1e7, msg.y / 1e7
     if frame == MAV_FRAME_MISSION or unset:
         lat = lon = math.nan
-    alt = math.nan if frame == MAV_FRAME_MISSION else float(msg.z)
+    alt = math.nan if frame == MAV_FRAME_MISSION else z
     item = MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1),
                        param2=float(msg.param2), param3=float(msg.param3),
                        param4=float(msg.param4), lat_deg=lat, lon_deg=lon, alt_m=alt,
@@ -138,14 +148,25 @@ class MissionStore:
 
 # --- protocol ------------------------------------------------------------------------------
 
+Client = tuple[int, int, object]
+"""Who runs a transfer: (sysid, compid, link address). Two ground stations often share the
+ids 255/190 (quad-gcs, MAVProxy); the address tells them apart."""
+
+
+def _client(sender: Sender) -> Client:
+    return (sender.sysid, sender.compid, sender.addr)
+
+
 @dataclass
 class _Upload:
-    client: tuple[int, int]
+    client: Client
     sender: Sender
     count: int
     items: list[MissionItem] = field(default_factory=list)
     last_sent_s: float = 0.0
     retries: int = 0
+    start: int = 0  # a partial upload (MISSION_WRITE_PARTIAL_LIST) replaces start..start+count-1
+    partial: bool = False
 
 
 class MissionService:
@@ -154,7 +175,8 @@ class MissionService:
     def __init__(self, store: MissionStore, link: Link, status: StatusSender | None = None,
                  item_timeout_s: float = 1.5, max_retries: int = 5, max_items: int = 1000,
                  on_changed: Callable[[Mission], None] | None = None,
-                 on_set_current: Callable[[int], bool] | None = None) -> None:
+                 on_set_current: Callable[[int], bool] | None = None,
+                 home_alt_m: float | None = None) -> None:
         self.store = store
         self.link = link
         self.status = status or StatusSender(link)
@@ -163,11 +185,12 @@ class MissionService:
         self.max_items = max_items
         self.on_changed = on_changed
         self.on_set_current = on_set_current
+        self.home_alt_m = home_alt_m
         self.upload: _Upload | None = None
         self.current_seq = 0
         self.counters = {"denied": 0, "cancelled": 0, "timeouts": 0, "retries": 0,
                          "ignored": 0, "rejected": 0, "accepted": 0}
-        self._last_done: tuple[tuple[int, int], int] | None = None
+        self._last_done: tuple[Client, int] | None = None
 
     # replies -------------------------------------------------------------------------------
 
@@ -175,7 +198,7 @@ class MissionService:
         self.link.send(ml.mission_ack(sender.sysid, sender.compid, result, mission_type))
 
     def _request(self, up: _Upload, now_s: float) -> None:
-        seq = len(up.items)
+        seq = up.start + len(up.items)
         self.link.send(ml.mission_request_int(up.sender.sysid, up.sender.compid, seq))
         up.last_sent_s = now_s
 
@@ -195,7 +218,7 @@ class MissionService:
     # upload --------------------------------------------------------------------------------
 
     def _busy_for(self, sender: Sender) -> bool:
-        return self.upload is not None and self.upload.client != (sender.sysid, sender.compid)
+        return self.upload is not None and self.upload.client != _client(sender)
 
     def handle_count(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         count, mtype = int(msg.count), int(msg.mission_type)
@@ -217,12 +240,38 @@ class MissionService:
         if count == 0:
             self._commit(sender, ())
             return
-        self.upload = _Upload((sender.sysid, sender.compid), sender, count)
+        self.upload = _Upload(_client(sender), sender, count)
+        self._request(self.upload, now_s)
+
+    def handle_write_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """Replace items start..end of the stored mission (end -1 or = start: one item).
+
+        The spec's partial write; the new items are asked for one by one as in a full
+        upload and stored only once all have arrived and the whole mission validates."""
+        start, end, mtype = int(msg.start_index), int(msg.end_index), int(msg.mission_type)
+        if self._busy_for(sender):
+            self.counters["denied"] += 1
+            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        self.upload = None
+        if mtype != ml.MAV_MISSION_TYPE_MISSION:
+            self._ack(sender, ml.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        n = len(self.store.get())
+        end = start if end < 0 else end
+        if not (0 <= start <= end < n):
+            self.counters["rejected"] += 1
+            self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE)
+            self.status.send(ml.MAV_SEVERITY_ERROR, f"partial upload {start}..{end} refused: "
+                             f"the mission has items 0..{n - 1}")
+            return
+        self.upload = _Upload(_client(sender), sender, end - start + 1, start=start,
+                              partial=True)
         self._request(self.upload, now_s)
 
     def handle_item(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         up = self.upload
-        client = (sender.sysid, sender.compid)
+        client = _client(sender)
         if up is None or up.client != client:
             # A repeat of the last item after our ACK got lost: ACK again.
             if self._last_done == (client, int(msg.seq)):
@@ -230,21 +279,22 @@ class MissionService:
             else:
                 self.counters["ignored"] += 1
             return
-        seq, expected = int(msg.seq), len(up.items)
+        seq, expected = int(msg.seq), up.start + len(up.items)
         if int(msg.mission_type) != ml.MAV_MISSION_TYPE_MISSION:
             self._fail(up, ml.MAV_MISSION_UNSUPPORTED, f"mission_type {msg.mission_type}")
             return
         if seq < expected:  # duplicate of an item we have: ask again for the one we need
             self._request(up, now_s)
             return
-        if seq > expected or seq >= up.count:
+        if seq > expected or seq >= up.start + up.count:
             self._fail(up, ml.MAV_MISSION_INVALID_SEQUENCE, f"item {seq}, expected {expected}")
             return
         frame = int(msg.frame)
-        if frame not in ACCEPTED_FRAMES:
+        if frame not in ACCEPTED_FRAMES and not (frame in AMSL_FRAMES and
+                                                 self.home_alt_m is not None):
             self._fail(up, ml.MAV_MISSION_UNSUPPORTED_FRAME, f"item {seq}: frame {frame}")
             return
-        item = item_from_wire(msg)
+        item = item_from_wire(msg, self.home_alt_m)
         bad = item_result(item)
         if bad is not None:
             self._fail(up, bad[0], f"item {seq} ({item.name}): {bad[1]}")
@@ -255,9 +305,14 @@ class MissionService:
             self._request(up, now_s)
             return
         self.upload = None
+        if up.partial:
+            old = self.store.get()
+            new = (*old[:up.start], *up.items, *old[up.start + up.count:])
+            self._commit(sender, tuple(new), keep_current=True)
+            return
         self._commit(sender, tuple(up.items))
 
-    def _commit(self, sender: Sender, mission: Mission) -> None:
+    def _commit(self, sender: Sender, mission: Mission, keep_current: bool = False) -> None:
         if mission:
             try:
                 from missions.validate import validate_mission
@@ -279,8 +334,9 @@ class MissionService:
             self.status.send(ml.MAV_SEVERITY_ERROR, f"mission not saved: {exc}")
             return
         self.counters["accepted"] += 1
-        self._last_done = ((sender.sysid, sender.compid), len(mission) - 1)
-        self.current_seq = 0
+        self._last_done = (_client(sender), len(mission) - 1)
+        if not keep_current or self.current_seq >= len(mission):
+            self.current_seq = 0
         self._ack(sender, ml.MAV_MISSION_ACCEPTED)
         if self.on_changed is not None:
             self.on_changed(mission)
@@ -289,7 +345,7 @@ class MissionService:
     def handle_ack(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """A client's MISSION_ACK: ends a download, or cancels its own upload."""
         up = self.upload
-        if up is not None and up.client == (sender.sysid, sender.compid):
+        if up is not None and up.client == _client(sender):
             self.upload = None
             self.counters["cancelled"] += 1
             self.status.send(ml.MAV_SEVERITY_WARNING,
@@ -315,6 +371,18 @@ class MissionService:
         mtype = int(msg.mission_type)
         n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else 0
         self.link.send(ml.mission_count(sender.sysid, sender.compid, n, mtype))
+
+    def handle_request_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """MISSION_REQUEST_PARTIAL_LIST: the items are then asked for one by one, as after a
+        MISSION_REQUEST_LIST; the answer is the MISSION_COUNT of the whole mission (PX4 and
+        ArduPilot do the same), out-of-range indices are refused."""
+        n = len(self.store.get())
+        start, end = int(msg.start_index), int(msg.end_index)
+        end = n - 1 if end < 0 else end
+        if int(msg.mission_type) != ml.MAV_MISSION_TYPE_MISSION or not (0 <= start <= end < n):
+            self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, int(msg.mission_type))
+            return
+        self.link.send(ml.mission_count(sender.sysid, sender.compid, n))
 
     def handle_request(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """MISSION_REQUEST_INT or MISSION_REQUEST: answered with MISSION_ITEM_INT."""

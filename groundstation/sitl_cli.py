@@ -1,6 +1,7 @@
 """`quad-sitl`: start plant and FC processes, and fly the paper's scenarios end to end.
 
     quad-sitl up [--speed F | --unpaced] [--gains FILE.parm] [--vehicles N]
+                 [--gcs-target H:P] [--api-base PORT] [--listen-base PORT]
     quad-sitl fly hover|circle_land|FILE.plan --gains FILE.parm [--disturbance paper]
                   [--report DIR]
 
@@ -105,7 +106,11 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     signal.signal(signal.SIGINT, on_signal)
     with Sitl(workdir, pacing, a.disturbance) as sitl:
         for i in range(1, a.vehicles + 1):
-            v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params)
+            # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
+            # the API port and the listen port offset by the instance number.
+            listen = a.listen_base + i - 1 if a.listen_base else 0
+            v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
+                                 listen=listen)
             # Plain print, one line per vehicle: scripts read these lines.
             print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
                   f"udpin:{v['gcs']}) and API {v['api']}; listens on "
@@ -283,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
     up.add_argument("--gcs-target", default="127.0.0.1:14550")
     up.add_argument("--api-base", type=int, default=14540, help="API port of vehicle 1")
+    up.add_argument("--listen-base", type=int, default=0,
+                    help="client listen port of vehicle 1 (vehicle i: +i-1); 0 = any free port")
     up.add_argument("--state-dir", default="sitl-state")
     up.set_defaults(func=cmd_up)
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
