@@ -29,9 +29,11 @@ from sim_plant.dynamics import new_work, rk4_step
 from sim_plant.params import Disturbance, QuadParams, initial_state
 
 PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
-RESEND_S = 0.2
+RESEND_S = 0.005
+"""Lockstep: resend the last state after this long without its answer. The FC answers in
+well under a millisecond; a lost datagram (either way) costs this much, and a resend the FC
+has already answered is answered again without a second tick."""
 PAUSED_RESEND_S = 0.05
-"""Lockstep: resend the last state after this long without an answer (a lost datagram)."""
 
 
 class Plant:
@@ -41,7 +43,10 @@ class Plant:
                  state_rate_hz: float, home: Home, exact: bool = True) -> None:
         self.p = params.as_array()
         self.dist = dist.as_array()
-        self.dt = 1.0 / phys_rate_hz
+        self.dt_us = int(round(1e6 / phys_rate_hz))
+        if abs(self.dt_us - 1e6 / phys_rate_hz) > 1e-9:
+            raise ValueError(f"physics rate {phys_rate_hz} Hz is not a whole number of us")
+        self.dt = self.dt_us * 1e-6
         ratio = phys_rate_hz / state_rate_hz
         self.steps = int(round(ratio))
         if self.steps < 1 or abs(ratio - self.steps) > 1e-9:
@@ -65,7 +70,7 @@ class Plant:
 
     @property
     def t_us(self) -> int:
-        return int(round(self.k * self.dt * 1e6))
+        return self.k * self.dt_us  # exact: sim time is counted in whole microseconds
 
     def advance(self) -> None:
         """One state period: ``steps`` physics steps with the command held."""
