@@ -366,7 +366,10 @@ class MemoryLink:
         self._emit(msg, self.peers)
 
     def send_to(self, msg: MavMessage, addr: Addr) -> None:
-        self._emit(msg, [p for p in self.peers if p.name == addr])
+        """To the peer called ``addr``; to every peer when none is (an address this link
+        has not met, as the FC's MultiLink does)."""
+        named = [p for p in self.peers if p.name == addr]
+        self._emit(msg, named or self.peers)
 
     def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]:
         deadline = time.monotonic() + max(0.0, timeout_s)

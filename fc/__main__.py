@@ -80,6 +80,18 @@ class MultiLink:
                 ob.on_mavlink_out(buf)
 
     def send_to(self, msg: Any, addr: Any) -> None:
+        """To one client only (a reply of a transfer it runs): by the link that knows it.
+
+        Two clients may share MAVLink ids (quad-gcs and MAVProxy are both 255/190); a
+        MISSION_ACK meant for one must not reach the other."""
+        for lk in self.links:
+            if addr == lk.remote or addr in lk.peers:
+                lk.send_to(msg, addr)
+                if self.observers:
+                    buf = bytes(msg.get_msgbuf())
+                    for ob in self.observers:
+                        ob.on_mavlink_out(buf)
+                return
         self.send(msg)
 
     def recv(self, timeout_s: float) -> list[tuple[Any, Any]]:
@@ -175,7 +187,7 @@ class FcProcess:
         self.gcs.send(msg)
         for ob in self.observers:
             ob.on_text(severity, text)
-        self.tlog.write(msg, int(self.flight.t_s * 1e6))
+        self.tlog.write(msg, self.state_t_us)
 
     # --- streams (fc.streams) -----------------------------------------------------------
     def load_permille(self) -> int:
@@ -250,7 +262,7 @@ class FcProcess:
 
     def log_tick(self) -> None:
         f = self.flight
-        t_us = int(f.t_s * 1e6)
+        t_us = self.state_t_us  # exact: the plant counts time in whole microseconds
         for m in self.state_bufs:
             if m is not None:
                 self.tlog.write_packet(m.get_msgbuf(), t_us)

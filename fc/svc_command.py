@@ -44,7 +44,12 @@ class CommandService:
         self.handlers[command] = handler
 
     def _ack(self, sender: Sender, command: int, result: int, progress: int = 0) -> None:
-        self.link.send(ml.command_ack(command, result, sender.sysid, sender.compid, progress))
+        ack = ml.command_ack(command, result, sender.sysid, sender.compid, progress)
+        send_to = getattr(self.link, "send_to", None)
+        if sender.addr is not None and send_to is not None:
+            send_to(ack, sender.addr)  # to the sender only: two clients may share ids
+        else:
+            self.link.send(ack)
 
     def _run(self, command: int, params: tuple[float, ...], sender: Sender) -> tuple[int, int]:
         handler = self.handlers.get(command)

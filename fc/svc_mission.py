@@ -194,12 +194,20 @@ class MissionService:
 
     # replies -------------------------------------------------------------------------------
 
+    def _reply(self, sender: Sender, msg: MavMessage) -> None:
+        """To the sender only when the link can address it (two clients may share ids)."""
+        send_to = getattr(self.link, "send_to", None)
+        if sender.addr is not None and send_to is not None:
+            send_to(msg, sender.addr)
+        else:
+            self.link.send(msg)
+
     def _ack(self, sender: Sender, result: int, mission_type: int = 0) -> None:
-        self.link.send(ml.mission_ack(sender.sysid, sender.compid, result, mission_type))
+        self._reply(sender, ml.mission_ack(sender.sysid, sender.compid, result, mission_type))
 
     def _request(self, up: _Upload, now_s: float) -> None:
         seq = up.start + len(up.items)
-        self.link.send(ml.mission_request_int(up.sender.sysid, up.sender.compid, seq))
+        self._reply(up.sender, ml.mission_request_int(up.sender.sysid, up.sender.compid, seq))
         up.last_sent_s = now_s
 
     def _fail(self, up: _Upload, result: int, why: str) -> None:
@@ -370,7 +378,7 @@ class MissionService:
     def handle_request_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         mtype = int(msg.mission_type)
         n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else 0
-        self.link.send(ml.mission_count(sender.sysid, sender.compid, n, mtype))
+        self._reply(sender, ml.mission_count(sender.sysid, sender.compid, n, mtype))
 
     def handle_request_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """MISSION_REQUEST_PARTIAL_LIST: the items are then asked for one by one, as after a
@@ -382,7 +390,7 @@ class MissionService:
         if int(msg.mission_type) != ml.MAV_MISSION_TYPE_MISSION or not (0 <= start <= end < n):
             self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, int(msg.mission_type))
             return
-        self.link.send(ml.mission_count(sender.sysid, sender.compid, n))
+        self._reply(sender, ml.mission_count(sender.sysid, sender.compid, n))
 
     def handle_request(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """MISSION_REQUEST_INT or MISSION_REQUEST: answered with MISSION_ITEM_INT."""
@@ -390,8 +398,8 @@ class MissionService:
         if mtype != ml.MAV_MISSION_TYPE_MISSION or not (0 <= seq < len(mission)):
             self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
-        self.link.send(item_to_wire(mission[seq], seq, sender.sysid, sender.compid,
-                                    current=seq == self.current_seq))
+        self._reply(sender, item_to_wire(mission[seq], seq, sender.sysid, sender.compid,
+                                         current=seq == self.current_seq))
 
     def handle_clear_all(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         mtype = int(msg.mission_type)
