@@ -69,7 +69,7 @@ class Streams:
     def interval_us(self, name: str) -> float:
         """MESSAGE_INTERVAL's value: us, -1 when stopped."""
         iv = self.intervals[name]
-        return -1.0 if not math.isfinite(iv) else iv * 1e6
+        return -1.0 if not math.isfinite(iv) else float(round(iv * 1e6))
 
     def tick(self, now: float) -> None:
         for name, interval in self.intervals.items():
