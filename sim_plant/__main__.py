@@ -34,6 +34,8 @@ RESEND_S = 0.005
 well under a millisecond; a lost datagram (either way) costs this much, and a resend the FC
 has already answered is answered again without a second tick."""
 PAUSED_RESEND_S = 0.05
+FC_SILENT_S = 0.5
+"""A hello from another address is taken only after the FC has been silent this long."""
 
 
 class Plant:
@@ -174,6 +176,7 @@ def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
               max_sim_s: float, speed: float | None) -> int:
     wall0 = time.monotonic()
     sim0 = 0.0
+    last_answer = wall0
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
         t_us = plant.t_us
         _send_state(plant, sock, fc_addr)
@@ -187,11 +190,21 @@ def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
                 addr = _udp(addr)
                 if _control_message(plant, sock, msg, addr):
                     continue
-                if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                if msg.get_type() == "HEARTBEAT" and addr != fc_addr and \
+                        time.monotonic() - last_answer > FC_SILENT_S:
+                    # The FC went silent and one (re)started on a new port says hello:
+                    # state goes there now. While the FC answers, a hello is ignored.
                     fc_addr = addr
-                    if msg.time_usec == t_us:
-                        plant.omega = rotor_commands(msg, plant.omega_max)
-                        answered = True
+                    _send_state(plant, sock, fc_addr)
+                    sent = time.monotonic()
+                elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == t_us:
+                    # Only an answer to the state just sent moves the FC's address (an FC
+                    # restarted on a new port); any other actuator message is ignored, so a
+                    # stray or hostile sender cannot take the link over.
+                    fc_addr = addr
+                    plant.omega = rotor_commands(msg, plant.omega_max)
+                    answered = True
+                    last_answer = time.monotonic()
             wait = PAUSED_RESEND_S if plant.paused else RESEND_S
             if (not answered or plant.paused) and time.monotonic() - sent > wait:
                 _send_state(plant, sock, fc_addr)
@@ -214,13 +227,17 @@ def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
 
     clock = FixedRateClock(plant.dt * plant.steps)
     clock.start()
+    last_answer = time.monotonic()
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
         _send_state(plant, sock, fc_addr)
         clock.wait()
         for msg, addr in sock.recv(0.0):
-            if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
-                fc_addr = _udp(addr)
+            udp = _udp(addr)
+            if msg.get_type() == "HEARTBEAT" and time.monotonic() - last_answer > FC_SILENT_S:
+                fc_addr = udp  # the FC went silent; one (re)started on a new port says hello
+            elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and udp == fc_addr:
                 plant.omega = rotor_commands(msg, plant.omega_max)
+                last_answer = time.monotonic()
         plant.advance()
     print(f"plant: realtime overruns {clock.overruns}", file=sys.stderr, flush=True)
     return 0

@@ -3,6 +3,8 @@ injected by a UDP proxy between the FC and the plant; the lockstep flight still 
 
 from __future__ import annotations
 
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -59,3 +61,59 @@ def test_lockstep_flight_completes_through_a_faulty_plant_link(tmp_path: Path,
     assert start is not None and not armed[-1]  # flown and disarmed after the landing
     x, ref = log.column("x")[armed], log.column("ref")[armed]
     assert np.linalg.norm(x[:, 3:6] - ref[:, 0:3], axis=1).max() < 0.05
+
+
+def test_fc_killed_and_restarted_comes_back_disarmed_with_everything_kept(tmp_path: Path) -> None:
+    from missions import read_mission_file
+    from tests.sitl_helpers import TUNED, Vehicle, quad_gcs
+
+    with Vehicle(tmp_path, paused=False) as veh:
+        c = veh.client
+        assert quad_gcs("--connect", veh.listen, "params", "load", str(TUNED)).returncode == 0
+        assert quad_gcs("--connect", veh.listen, "mission", "upload",
+                        str(mission_path("circle_land"))).returncode == 0
+        c.arm()
+        c.takeoff(2.0)
+        seen = c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -1.0, 30,
+                          "climb through 1 m")
+        fc = veh.v["fc"]
+        os.kill(fc.pid, signal.SIGKILL)
+        fc.proc.wait(5)
+        old_log = read_flight_log(veh.v["log"])
+        assert seen.time_boot_ms * 1e-3 - old_log.t_s[-1] < 1.0  # at most a second lost
+        # The same FC again, on the same state directory and plant.
+        fc2 = procs.start("fc-restarted", [
+            "fc", "--plant", f"127.0.0.1:{veh.v['plant_port']}", "--gcs-target",
+            f"127.0.0.1:{veh.gcs.port}", "--api-target", "none", "--listen", "none",
+            "--state-dir", str(veh.v["dir"])], tmp_path)
+        veh.sitl.children.append(fc2)
+        hb = c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 20, "heartbeat of the new FC")
+        assert not hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+        wait_armable(c)  # the plant took the new FC's hello: state flows again
+        from missions import read_gains
+
+        for name, value in read_gains(TUNED).to_params().items():
+            assert c.param_get(name) == pytest.approx(value, rel=1e-6), name
+        down = c.mission_download()
+        assert len(down) == len(read_mission_file(mission_path("circle_land"))[0])
+
+
+def test_plant_killed_and_restarted_on_its_port_is_taken_back(tmp_path: Path) -> None:
+    from tests.sitl_helpers import Vehicle
+
+    with Vehicle(tmp_path, paused=False) as veh:
+        c = veh.client
+        c.arm()
+        plant = veh.v["plant"]
+        plant.proc.kill()
+        plant.proc.wait(5)
+        c.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "Plant link lost" in m.text, 5,
+                   "plant lost")
+        new = procs.start("plant-restarted", ["sim_plant", "--port", str(veh.v["plant_port"]),
+                                              "--unpaced"], tmp_path)
+        veh.sitl.children.append(new)
+        wait_armable(c, 20)  # state from the new plant, whose clock starts again at 0
+        c.arm()
+        c.takeoff(1.0)
+        c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -0.5, 30,
+                   "climb on the new plant")
