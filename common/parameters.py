@@ -107,6 +107,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               "GCS link loss action: 0 none, 1 hold, 2 land, 3 RTL, 4 disarm", integer=True),
     ParamSpec("COM_OF_LOSS_T", 1.0, 0.1, 60.0, "s", "no offboard setpoint this long: hold"),
     ParamSpec("RTL_RETURN_ALT", 2.0, 0.2, 100.0, "m", "altitude of the return leg of RTL"),
+    ParamSpec("GF_ACTION", 0, 0, 5, "",
+              "geofence breach action: 0 none, 1 warn, 2 hold, 3 RTL, 5 land", integer=True),
+    ParamSpec("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "geofence radius about home; 0 = off"),
+    ParamSpec("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, "m", "geofence ceiling above home; 0 = off"),
 )
 
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAMS}
