@@ -22,6 +22,15 @@ if TYPE_CHECKING:
 
 FORCE_DISARM_MAGIC = 21196.0
 Params = tuple[float, ...]
+MAX_MSG_ID = 2**24 - 1
+
+
+def whole(v: float, lo: int, hi: int) -> int | None:
+    """``v`` as an integer in [lo, hi], or None if it is not one (NaN, inf, 2.5, out of range):
+    a command whose integer field is none of these is refused, never guessed at."""
+    if not math.isfinite(v) or v != int(v) or not lo <= v <= hi:
+        return None
+    return int(v)
 
 
 def handlers(p: FcProcess) -> dict[int, Any]:
@@ -35,18 +44,31 @@ def handlers(p: FcProcess) -> dict[int, Any]:
         return int(ml.MAV_RESULT_DENIED)
 
     def arm(cmd: int, a: Params, s: Any) -> int:
-        if a[0] >= 0.5:
+        want = whole(a[0], 0, 1)
+        if want is None:
+            return result(f"Arm/disarm: param1 {a[0]!r} is neither 1 (arm) nor 0 (disarm)")
+        if want == 1:
             return result(f.arm(p.plant_alive()))
         return result(f.disarm(force=a[1] == FORCE_DISARM_MAGIC))
 
     def takeoff(cmd: int, a: Params, s: Any) -> int:
-        return result(f.takeoff(a[6] if math.isfinite(a[6]) and a[6] > 0 else None))
+        # NaN means "default" (MAVLink); anything else must be a real altitude and place.
+        spec = p.registry.spec("MIS_TAKEOFF_ALT")
+        if not math.isnan(a[6]) and spec.check(a[6]) is not None:
+            return result(f"Takeoff denied: {spec.check(a[6])}")
+        lat, lon = a[4], a[5]
+        if (math.isfinite(lat) and abs(lat) > 90) or (math.isfinite(lon) and abs(lon) > 180) \
+                or math.isinf(lat) or math.isinf(lon):
+            return result(f"Takeoff denied: position ({lat}, {lon}) is not a place")
+        return result(f.takeoff(None if math.isnan(a[6]) else a[6]))
 
     def set_mode(cmd: int, a: Params, s: Any) -> int:
-        if not int(a[0]) & int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
-            p.text(4, f"Mode: base_mode {int(a[0])} without CUSTOM_MODE_ENABLED not supported")
+        base, main, sub = whole(a[0], 0, 255), whole(a[1], 0, 255), whole(a[2], 0, 255)
+        if base is None or main is None or sub is None:
+            return result(f"Mode: ({a[0]!r}, {a[1]!r}, {a[2]!r}) are not mode numbers")
+        if not base & int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+            p.text(4, f"Mode: base_mode {base} without CUSTOM_MODE_ENABLED not supported")
             return int(ml.MAV_RESULT_UNSUPPORTED)
-        main, sub = int(a[1]), int(a[2])
         if main == MAIN_OFFBOARD:
             return result(f.offboard(time.monotonic()))
         if main == MAIN_AUTO:
@@ -58,25 +80,30 @@ def handlers(p: FcProcess) -> dict[int, Any]:
         return int(ml.MAV_RESULT_UNSUPPORTED)
 
     def request_message(cmd: int, a: Params, s: Any) -> int:
-        name = stream_name(int(a[0]))
+        msg_id = whole(a[0], 0, MAX_MSG_ID)
+        name = None if msg_id is None else stream_name(msg_id)
         if name is None:
             return int(ml.MAV_RESULT_UNSUPPORTED)
         p.streams.send(name)
         return int(ml.MAV_RESULT_ACCEPTED)
 
     def set_interval(cmd: int, a: Params, s: Any) -> int:
-        name = stream_name(int(a[0]))
+        msg_id = whole(a[0], 0, MAX_MSG_ID)
+        name = None if msg_id is None else stream_name(msg_id)
         if name is None:
             return int(ml.MAV_RESULT_UNSUPPORTED)
         return int(ml.MAV_RESULT_ACCEPTED if p.streams.set_interval(name, a[1])
                    else ml.MAV_RESULT_DENIED)
 
     def get_interval(cmd: int, a: Params, s: Any) -> int:
-        name = stream_name(int(a[0]))
+        msg_id = whole(a[0], 0, MAX_MSG_ID)
+        name = None if msg_id is None else stream_name(msg_id)
+        if msg_id is None:
+            return int(ml.MAV_RESULT_DENIED)
         if name is None or name not in p.streams.intervals:
-            p.gcs.send(ml.message_interval(int(a[0]), 0))  # 0: not available
+            p.gcs.send(ml.message_interval(msg_id, 0))  # 0: not available
             return int(ml.MAV_RESULT_ACCEPTED)
-        p.gcs.send(ml.message_interval(int(a[0]), p.streams.interval_us(name)))
+        p.gcs.send(ml.message_interval(msg_id, p.streams.interval_us(name)))
         return int(ml.MAV_RESULT_ACCEPTED)
 
     def send(name: str) -> Any:
