@@ -58,7 +58,7 @@ class Sitl:
 
     def add_vehicle(self, sysid: int, gcs_target: str, api_target: str,
                     params: dict[str, float] | None = None,
-                    fc_args: list[str] | None = None) -> dict[str, Any]:
+                    fc_args: list[str] | None = None, listen: int = 0) -> dict[str, Any]:
         vdir = self.workdir / f"vehicle{sysid}"
         vdir.mkdir(parents=True, exist_ok=True)
         if params:
@@ -74,7 +74,7 @@ class Sitl:
         self.children.append(plant)
         fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
                                         "--sysid", str(sysid), "--gcs-target", gcs_target,
-                                        "--api-target", api_target, "--listen", "0",
+                                        "--api-target", api_target, "--listen", str(listen),
                                         "--state-dir", str(vdir), *self.fc_args,
                                         *(fc_args or [])], vdir, cpu=cpu)
         self.children.append(fc)

@@ -100,7 +100,9 @@ def fly_with_mavproxy(port: int, workdir: Path, observer: MavClient) -> None:
     wp.write_text(WAYPOINTS)
     mp = MavProxy(port, workdir / "mavproxy")
     try:
-        mp.wait_line(lambda ln: "Received 34 parameters" in ln or "Saved 34 param" in ln, 40,
+        from common.parameters import PARAMS
+
+        mp.wait_line(lambda ln: f"Received {len(PARAMS)} parameters" in ln, 40,
                      "the parameter list fetched")
         n = len(mp.lines)
         mp.send("param show SMC_*")
