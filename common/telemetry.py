@@ -60,7 +60,7 @@ class Header(msgspec.Struct, array_like=True, frozen=True):
     pub_ns: int
 
 
-class Attitude(Header):
+class Attitude(Header, frozen=True):
     """Euler ZYX attitude (world ENU) and Euler angle rates (state x[0:3], x[6:9])."""
 
     phi_rad: float
@@ -71,7 +71,7 @@ class Attitude(Header):
     dpsi_radps: float
 
 
-class Position(Header):
+class Position(Header, frozen=True):
     """Position and velocity, world ENU (state x[3:6], x[9:12])."""
 
     x_m: float
@@ -82,7 +82,7 @@ class Position(Header):
     vz_mps: float
 
 
-class Reference(Header):
+class Reference(Header, frozen=True):
     """The reference the controller tracked (fc.control R_* layout), world ENU."""
 
     x_m: float
@@ -99,7 +99,7 @@ class Reference(Header):
     yaw_acc_radps2: float
 
 
-class SmcError(Header):
+class SmcError(Header, frozen=True):
     """Tracking errors e = X - X_d (eq 31): roll, pitch, yaw (rad), x, y, z (m)."""
 
     e_phi_rad: float
@@ -110,7 +110,7 @@ class SmcError(Header):
     e_z_m: float
 
 
-class SmcSurface(Header):
+class SmcSurface(Header, frozen=True):
     """Sliding surfaces s = de + lambda e (eq 32), same axis order as SmcError."""
 
     s_phi: float
@@ -121,7 +121,7 @@ class SmcSurface(Header):
     s_z: float
 
 
-class SmcTerms(Header):
+class SmcTerms(Header, frozen=True):
     """Equivalent and switching parts (U2, U3, U4, Ux, Uy, Uz), U1..U4 demanded (N, N m),
     desired roll and pitch (rad), 1 if the mixer clipped a rotor."""
 
@@ -146,7 +146,7 @@ class SmcTerms(Header):
     saturated: float
 
 
-class RotorCmd(Header):
+class RotorCmd(Header, frozen=True):
     """Rotor speeds: what the mixer asked before the clip (signed sqrt of the demanded
     omega^2, rad/s) and what was sent after the clip to [0, omega_max] (rad/s)."""
 
@@ -160,7 +160,7 @@ class RotorCmd(Header):
     omega4_radps: float
 
 
-class ModeState(Header):
+class ModeState(Header, frozen=True):
     """Armed flag and PX4 main/sub mode (DESIGN section 9)."""
 
     armed: bool
@@ -168,7 +168,7 @@ class ModeState(Header):
     sub_mode: int
 
 
-class MissionProgress(Header):
+class MissionProgress(Header, frozen=True):
     """Current mission item and the number of items (published on change; the last value
     is also answered to a query on the same key, for late joiners)."""
 
@@ -176,7 +176,7 @@ class MissionProgress(Header):
     count: int
 
 
-class Text(Header):
+class Text(Header, frozen=True):
     """A STATUSTEXT the FC sent (MAV_SEVERITY, text)."""
 
     severity: int
@@ -306,7 +306,7 @@ class ZenohSettings:
             "mode": self.mode,
             "connect": {"endpoints": list(self.connect), "retry": retry},
             "listen": {"endpoints": [] if self.mode == "client" else list(self.listen)},
-            "scouting": {"multicast": {"enabled": False}},
+            "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
             "adminspace": {"enabled": False},
             "transport": {"link": {"tx": {
                 "lease": self.lease_ms, "keep_alive": 4,
@@ -356,12 +356,21 @@ def _close_all_at_exit() -> None:
 atexit.register(_close_all_at_exit)
 
 
-def open_session(settings: ZenohSettings) -> Any:
+def open_session(settings: ZenohSettings, connect_wait_s: float = 5.0) -> Any:
     """A zenoh session for these settings; closed at exit if the caller forgets."""
     cfg = zenoh.Config.from_json5(json.dumps(settings.config_json()))
     session = zenoh.open(cfg)
     with _OPEN_LOCK:
         _OPEN.add(session)
+    if settings.connect and settings.mode != "router":
+        # Declarations made before the first link is up were seen to miss the remote
+        # liveliness tokens (history) now and then: wait for a link first (bounded; a peer
+        # that is not there yet may still come later).
+        deadline = time.monotonic() + connect_wait_s
+        info = session.info
+        while time.monotonic() < deadline and not (list(info.peers_zid())
+                                                   or list(info.routers_zid())):
+            time.sleep(0.01)
     return session
 
 
@@ -493,9 +502,12 @@ class TelemetrySubscriber:
                 for name in sorted(wanted):
                     self._subs.append(self.session.declare_subscriber(
                         key(self._vid, STREAMS[name].suffix), self._on_zsample))
+            self._up: set[int] = set()
+            self._up_lock = threading.Lock()
             if on_alive is not None:
                 self._subs.append(self.session.liveliness().declare_subscriber(
                     key(self._vid, "alive"), self._on_token, history=True))
+                self.poll_alive()
             if "mission_progress" in wanted:
                 self.session.get(key(self._vid, STREAMS["mission_progress"].suffix),
                                  self._on_reply, timeout=2.0)
@@ -509,12 +521,33 @@ class TelemetrySubscriber:
 
     def _on_token(self, sample: Any) -> None:
         parsed = parse_key(str(sample.key_expr))
-        if parsed is None or self._on_alive is None:
-            return
+        if parsed is not None:
+            self._alive(parsed[0], sample.kind == zenoh.SampleKind.PUT)
+
+    def _alive(self, sysid: int, up: bool) -> None:
+        with self._up_lock:
+            if (sysid in self._up) == up:
+                return  # already known (the subscriber and a poll both told)
+            (self._up.add if up else self._up.discard)(sysid)
         try:
-            self._on_alive(parsed[0], sample.kind == zenoh.SampleKind.PUT)
+            if self._on_alive is not None:
+                self._on_alive(sysid, up)
         except Exception:  # noqa: BLE001 (never raise into zenoh's thread)
             self.counters.errors += 1
+
+    def poll_alive(self, timeout_s: float = 0.5) -> None:
+        """Ask for the liveliness tokens there now. The liveliness subscriber's history was
+        seen to miss a token now and then with several peers joining at once (zenoh 1.x),
+        so callers also poll this about once a second; a vehicle it finds is reported up."""
+        try:
+            for reply in self.session.liveliness().get(key(self._vid, "alive"),
+                                                       timeout=timeout_s):
+                if reply.ok is not None:
+                    parsed = parse_key(str(reply.ok.key_expr))
+                    if parsed is not None:
+                        self._alive(parsed[0], True)
+        except zenoh.ZError:
+            pass
 
     def _on_zsample(self, sample: Any) -> None:
         now = time.time_ns()

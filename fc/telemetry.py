@@ -210,7 +210,8 @@ class ZenohTelemetry:
     # --- queryables (zenoh threads: read only) -------------------------------------------------
     def _status(self) -> tuple[bytes, str]:
         last = self.last
-        doc = {"sysid": self.sysid, "tick": None, "t_us": None, "armed": None, "mode": None,
+        doc: dict[str, Any] = {
+               "sysid": self.sysid, "tick": None, "t_us": None, "armed": None, "mode": None,
                "drops": dict(self.drops), "published": dict(self.published),
                "put_errors": self.put_errors, "queue": self.q.qsize(),
                "queue_max": self.q.maxsize, "decimation": self.decimation,

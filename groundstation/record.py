@@ -24,6 +24,14 @@ from typing import Any
 from common import telemetry as tm
 
 FLUSH_S = 0.5
+_SAY = threading.Lock()
+
+
+def say(line: str) -> None:
+    """One whole line to stdout (zenoh threads and the main thread both report)."""
+    with _SAY:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
 LOST_GRACE_S = 0.3  # after the last vehicle went: samples still in flight
 
 
@@ -65,7 +73,7 @@ class Recorder:
 
     def on_alive(self, sysid: int, up: bool) -> None:
         self.alive[sysid] = up
-        print(f"vehicle {sysid} {'up' if up else 'LOST'}", flush=True)
+        say(f"vehicle {sysid} {'up' if up else 'LOST'}")
         if not up and not any(self.alive.values()):
             self.lost_at = time.monotonic()
 
@@ -131,9 +139,10 @@ def record(a: argparse.Namespace) -> int:
     t_end = time.monotonic() + a.duration if a.duration else None
     try:
         with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive) as sub:
-            print(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}", flush=True)
+            say(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}")
             while not stop.wait(FLUSH_S):
                 rec.flush()
+                sub.poll_alive(0.2)
                 now = time.monotonic()
                 if t_end is not None and now >= t_end:
                     break

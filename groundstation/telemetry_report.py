@@ -63,7 +63,8 @@ def tick_rows(df: Any, sysid: int) -> TickRows:
 
     def cols(stream: str, names: list[str]) -> FloatArray:
         f = frames[stream].loc[ticks]
-        return f[[f"{stream}.{n}" for n in names]].to_numpy(dtype=np.float64)
+        arr: FloatArray = f[[f"{stream}.{n}" for n in names]].to_numpy(dtype=np.float64)
+        return arr
 
     def fields(stream: str) -> list[str]:
         return [n for n, _ in tm.schema_types(stream)[3:]]

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from common import telemetry as tm
-from groundstation.record import vehicle_arg
+from groundstation.record import say, vehicle_arg
 
 SILENT_S = 1.0
 MODE_NAMES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL",
@@ -66,7 +66,7 @@ class Watcher:
             v = self._view(sysid)
             v.alive, v.lost_at = up, None if up else time.monotonic()
         if self.plain:
-            print(f"vehicle {sysid} {'up' if up else 'LOST'}", flush=True)
+            say(f"vehicle {sysid} {'up' if up else 'LOST'}")
 
     def on_sample(self, r: tm.Received) -> None:
         if r.stream == "mavlink_out":
@@ -126,6 +126,11 @@ def _table(rows: list[dict[str, str]]) -> Any:
     return t
 
 
+def _poll(sub: tm.TelemetrySubscriber, stop: threading.Event) -> None:
+    while not stop.wait(1.0):
+        sub.poll_alive(0.3)
+
+
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--vehicle", default="all", help="sysid or all (default all)")
     ap.add_argument("--plain", action="store_true", help="event and status lines, no table")
@@ -148,13 +153,14 @@ def watch(a: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     t_end = time.monotonic() + a.duration if a.duration else None
     streams = [s for s in tm.STREAMS if s != "mavlink_out"]
-    with tm.TelemetrySubscriber(settings, sysid, w.on_sample, w.on_alive, streams):
-        print(f"READY watching={tm.key(sysid or '*', '**')}", flush=True)
+    with tm.TelemetrySubscriber(settings, sysid, w.on_sample, w.on_alive, streams) as sub:
+        threading.Thread(target=_poll, args=(sub, stop), daemon=True).start()
+        say(f"READY watching={tm.key(sysid or '*', '**')}")
         if plain:
             while not stop.wait(a.interval) and (t_end is None or time.monotonic() < t_end):
                 for r in w.rows():
-                    print("status " + " ".join(f"{k}={v.replace(' ', ',')}"
-                                               for k, v in r.items()), flush=True)
+                    say("status " + " ".join(f"{k}={v.replace(' ', ',')}"
+                                             for k, v in r.items()))
         else:
             from rich.live import Live
 
@@ -162,6 +168,7 @@ def watch(a: argparse.Namespace) -> int:
                 while not stop.wait(a.interval) and (t_end is None or
                                                      time.monotonic() < t_end):
                     live.update(_table(w.rows()))
+        stop.set()  # ends the liveliness poller before the session closes
     return 0
 
 
