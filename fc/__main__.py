@@ -33,6 +33,7 @@ from common.frames import Home, yaw_ned_to_enu
 from common.hil import STATE64_NAME, actuator_message, exact_state, state_from_messages
 from fc import commands, flightlog, telemetry
 from fc.control import O_OMEGA
+from fc.failsafe import Failsafes
 from fc.flight import Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
@@ -140,6 +141,8 @@ class FcProcess:
         self.store = MissionStore(state / "mission.json")
         self.flight = Flight(self.registry, self.home)
         self.registry.add_listener(lambda name, value: self.flight.reload_params())
+        self.failsafes = Failsafes(self.registry, self.flight)
+        self.registry.add_listener(lambda name, value: self.failsafes.reload())
         self.plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
                                 compid=COMPID)
         gcs_links = []
@@ -169,6 +172,7 @@ class FcProcess:
         self.ticks = 0
         self.bad_states = 0
         self.stale_states = 0
+        self.text_id = 0
         self.stop = False
         self.state_t_us = 0
         self.state_bufs: tuple[Any, ...] = ()
@@ -183,11 +187,17 @@ class FcProcess:
 
     def text(self, severity: int, text: str) -> None:
         print(f"fc: {text}", file=sys.stderr, flush=True)
-        msg = ml.statustext(severity, text)
-        self.gcs.send(msg)
+        # Longer than the 50-character field: MAVLink 2 chunks (id, chunk_seq).
+        parts = [text[i:i + 50] for i in range(0, len(text), 50)] or [""]
+        self.text_id = self.text_id % 65535 + 1 if len(parts) > 1 else self.text_id
+        for seq, part in enumerate(parts):
+            msg = ml.statustext(severity, part)
+            if len(parts) > 1:
+                msg.id, msg.chunk_seq = self.text_id, seq
+            self.gcs.send(msg)
+            self.tlog.write(msg, self.state_t_us)
         for ob in self.observers:
             ob.on_text(severity, text)
-        self.tlog.write(msg, self.state_t_us)
 
     # --- streams (fc.streams) -----------------------------------------------------------
     def load_permille(self) -> int:
@@ -251,6 +261,8 @@ class FcProcess:
     def control_tick(self) -> None:
         f = self.flight
         ev = f.tick(time.monotonic())
+        for sev, text in self.failsafes.check_fence():
+            ev.texts.append((sev, text))
         self.last_actuator = actuator_message(self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4],
                                               f.omega_max, f.armed, not self.a.realtime)
         self.plant.send(self.last_actuator)
@@ -282,6 +294,9 @@ class FcProcess:
     # --- GCS -----------------------------------------------------------------------------
     def on_gcs(self, msg: Any, addr: Any, now: float) -> None:
         try:
+            if msg.get_type() == "HEARTBEAT" and msg.type == ml.MAV_TYPE_GCS:
+                for sev, text in self.failsafes.gcs_heartbeat(now):
+                    self.text(sev, text)
             if self.services.handle(msg, addr, now):
                 return
             if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
@@ -345,6 +360,8 @@ class FcProcess:
             self.reported_state = state
             self.streams.next_due["HEARTBEAT"] = 0.0
         self.streams.tick(now)
+        for sev, text in self.failsafes.check_link(now):
+            self.text(sev, text)
         if self.flight.armed and not self.plant_alive() and not self.plant_lost_reported:
             self.plant_lost_reported = True
             self.flight.disarm(force=True)

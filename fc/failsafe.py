@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 ACT_NONE, ACT_HOLD, ACT_LAND, ACT_RTL, ACT_DISARM, ACT_WARN = "none", "hold", "land", "rtl", \
     "disarm", "warn"
@@ -66,9 +67,9 @@ class Geofence:
         up = pos_enu_m[2] - home_enu_m[2]
         why = None
         if self.max_hor_m > 0 and math.hypot(dx, dy) > self.max_hor_m:
-            why = f"{math.hypot(dx, dy):.1f} m from home, fence radius {self.max_hor_m:g} m"
+            why = f"{math.hypot(dx, dy):.1f} m out, radius {self.max_hor_m:g} m"
         elif self.max_ver_m > 0 and up > self.max_ver_m:
-            why = f"{up:.1f} m above home, fence ceiling {self.max_ver_m:g} m"
+            why = f"{up:.1f} m up, ceiling {self.max_ver_m:g} m"
         if why is None:
             self.breached = False
             return None
@@ -76,3 +77,58 @@ class Geofence:
             return None
         self.breached = True
         return why
+
+
+class Failsafes:
+    """The failsafes of one vehicle, configured from its parameters, acting on its flight.
+
+    The process shell calls ``gcs_heartbeat`` for every GCS heartbeat, ``check_link`` from its
+    GCS poll (wall time) and ``check_fence`` after each control tick; each returns the
+    (MAV_SEVERITY, text) lines to report."""
+
+    def __init__(self, registry: Any, flight: Any) -> None:
+        self.registry = registry
+        self.flight = flight
+        self.link = GcsLinkMonitor(1.0)
+        self.fence = Geofence()
+        self.reload()
+
+    def reload(self) -> None:
+        r = self.registry
+        self.link.timeout_s = r.get("COM_DL_LOSS_T")
+        self.link.action = DLL_ACTIONS[int(r.get("NAV_DLL_ACT"))]
+        self.fence.max_hor_m = r.get("GF_MAX_HOR_DIST")
+        self.fence.max_ver_m = r.get("GF_MAX_VER_DIST")
+        self.fence.action = GF_ACTIONS.get(int(r.get("GF_ACTION")), ACT_NONE)
+
+    def _apply(self, action: str) -> str:
+        f = self.flight
+        outcome = {ACT_HOLD: f.hold, ACT_LAND: f.land, ACT_RTL: f.rtl,
+                   ACT_DISARM: lambda: f.disarm(force=True)}.get(action)
+        if outcome is None:
+            return "no action"
+        why = outcome()
+        return action if why is None else f"{action} refused: {why}"
+
+    def gcs_heartbeat(self, now_s: float) -> list[tuple[int, str]]:
+        if self.link.heartbeat(now_s):
+            return [(6, "GCS link regained")]
+        return []
+
+    def check_link(self, now_s: float) -> list[tuple[int, str]]:
+        action = self.link.check(now_s, self.flight.armed)
+        if action is None:
+            return []
+        done = self._apply(action)
+        return [(2, f"GCS link lost {self.link.timeout_s:g} s: {done}")]
+
+    def check_fence(self) -> list[tuple[int, str]]:
+        if not self.flight.armed or self.fence.action == ACT_NONE:
+            return []
+        pos = self.flight.x
+        why = self.fence.breach((float(pos[3]), float(pos[4]), float(pos[5])))
+        if why is None:
+            return []
+        if self.fence.action == ACT_WARN:
+            return [(4, f"Geofence: {why}")]
+        return [(2, f"Geofence: {why}: {self._apply(self.fence.action)}")]

@@ -34,7 +34,7 @@ def test_geofence_cylinder() -> None:
     f = Geofence(max_hor_m=10.0, max_ver_m=5.0)
     assert f.breach((3.0, 4.0, 2.0)) is None
     why = f.breach((8.0, 7.0, 2.0))
-    assert why is not None and "10.6 m from home" in why
+    assert why is not None and "10.6 m out" in why
     assert f.breach((8.0, 7.0, 2.0)) is None  # once per excursion
     assert f.breach((0.0, 0.0, 1.0)) is None
     assert "ceiling 5 m" in (f.breach((0.0, 0.0, 6.0)) or "")
