@@ -230,6 +230,22 @@ class UdpLink:
         unless ``allow_unsigned(msg_id)`` says that message may come unsigned."""
         self._codec.enable_signing(key, link_id, allow_unsigned)
 
+    @property
+    def signing_timestamp(self) -> int:
+        """The signing timestamp (10 us since 2015) the next signed packet will carry."""
+        return int(self._codec.mav.signing.timestamp)
+
+    @signing_timestamp.setter
+    def signing_timestamp(self, value: int) -> None:
+        s = self._codec.mav.signing
+        s.timestamp = max(int(s.timestamp), int(value))
+
+    def signing_counts(self) -> dict[str, int]:
+        """Incoming packets by signature: good, bad (wrong key or replayed), unsigned."""
+        s = self._codec.mav.signing
+        return {"good": int(s.goodsig_count), "bad": int(s.badsig_count),
+                "unsigned": int(s.unsigned_count), "rejected": int(s.reject_count)}
+
     def _sendto(self, buf: bytes, addr: tuple[str, int]) -> None:
         try:
             self._sock.sendto(buf, addr)

@@ -37,6 +37,7 @@ from fc.failsafe import Failsafes
 from fc.flight import Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
+from fc.security import Signing
 from fc.streams import CAPABILITIES, DEFAULT_STREAMS, Streams  # noqa: F401 (re-exported)
 
 COMPID = 1
@@ -156,6 +157,9 @@ class FcProcess:
             self.listen = ml.UdpLink(bind=("127.0.0.1", int(a.listen)), sysid=a.sysid,
                                      compid=COMPID)
             gcs_links.append(self.listen)
+        self.signing = None
+        if getattr(a, "signing_key", None):
+            self.signing = Signing(a.signing_key, state / "signing.json", gcs_links)
         self.gcs = MultiLink(gcs_links)
         self.services = FcMavlinkServices(self.gcs, self.registry, self.store, a.sysid, COMPID,
                                           self._handlers(), home_alt_m=self.home.alt_m)
@@ -362,6 +366,9 @@ class FcProcess:
         self.streams.tick(now)
         for sev, text in self.failsafes.check_link(now):
             self.text(sev, text)
+        if self.signing is not None:
+            for sev, text in self.signing.tick(now):
+                self.text(sev, text)
         if self.flight.armed and not self.plant_alive() and not self.plant_lost_reported:
             self.plant_lost_reported = True
             self.flight.disarm(force=True)
@@ -426,6 +433,8 @@ class FcProcess:
                   file=sys.stderr, flush=True)
         for ob in self.observers:
             ob.close()
+        if self.signing is not None:
+            self.signing.close()
         self.tlog.close()
         self.plant.close()
         self.gcs.close()
@@ -443,6 +452,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--state-dir", default="fc-state", help="params, mission and logs")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
+    ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "
+                    "or 'passphrase:TEXT'): then only signed packets may change anything")
     telemetry.add_arguments(ap)
     return ap.parse_args(argv)
 

@@ -13,8 +13,15 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from common import link as ml
-from fc.flight import MAIN_AUTO, MAIN_OFFBOARD, SUB_LAND, SUB_LOITER, SUB_MISSION, SUB_RTL, \
-    SUB_TAKEOFF
+from fc.flight import (
+    MAIN_AUTO,
+    MAIN_OFFBOARD,
+    SUB_LAND,
+    SUB_LOITER,
+    SUB_MISSION,
+    SUB_RTL,
+    SUB_TAKEOFF,
+)
 from fc.streams import stream_name
 
 if TYPE_CHECKING:

@@ -19,7 +19,6 @@ from fc.control import (
     N_OUT,
     N_REF,
     O_OMEGA,
-    R_POS,
     R_VEL,
     R_YAW,
     ControllerConfig,

@@ -14,6 +14,7 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
 KEY_BYTES = 32
 
@@ -93,3 +94,42 @@ class TimestampStore:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+
+
+class Signing:
+    """Signing on the FC's ground-station links: key, policy, timestamp kept across restarts,
+    and a report of what was dropped."""
+
+    SAVE_EVERY_S = 2.0
+
+    def __init__(self, key_file: str, store_path: Path, links: list[Any]) -> None:
+        from common import link as ml  # the FC process shell's links; the policy is above
+
+        self.key = key_from_file(key_file)
+        self.links = links
+        self.store = TimestampStore(store_path)
+        start = self.store.start(ml.signing_timestamp_now())
+        ids = {ml.message_id(name) for name in READ_ONLY_MESSAGES}
+        for i, lk in enumerate(links):
+            lk.enable_signing(self.key, link_id=i, allow_unsigned=lambda msg_id: msg_id in ids)
+            lk.signing_timestamp = start
+        self.next_save_s = 0.0
+        self.reported = 0
+
+    def dropped(self) -> int:
+        """Packets refused for their signature (unsigned, wrong key or replayed)."""
+        return sum(lk.signing_counts()["rejected"] for lk in self.links)
+
+    def tick(self, now_s: float) -> list[tuple[int, str]]:
+        out: list[tuple[int, str]] = []
+        if now_s >= self.next_save_s:
+            self.next_save_s = now_s + self.SAVE_EVERY_S
+            self.store.save(max(lk.signing_timestamp for lk in self.links))
+            n = self.dropped()
+            if n > self.reported:
+                out.append((4, f"Signing: {n - self.reported} packets dropped ({n} in all)"))
+                self.reported = n
+        return out
+
+    def close(self) -> None:
+        self.store.save(max(lk.signing_timestamp for lk in self.links))

@@ -145,7 +145,12 @@ class Session:
         """Open the link and wait for the vehicle's HEARTBEAT."""
         if self._client is None:
             a = self.args
-            self.link = _Heard(self.factory(a.connect, a.gcs_sysid, a.gcs_compid))
+            raw = self.factory(a.connect, a.gcs_sysid, a.gcs_compid)
+            if getattr(a, "signing_key", None):
+                from fc.security import key_from_file
+
+                raw.enable_signing(key_from_file(a.signing_key))  # type: ignore[attr-defined]
+            self.link = _Heard(raw)
             self._client = MavClient(self.link, a.sysid, 1)
             try:
                 self._client.wait_heartbeat(self.timeout)
@@ -487,6 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-sysid", type=int, default=255, help="our system id (default 255)")
     p.add_argument("--gcs-compid", type=int, default=190, help="our component id (default 190)")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
+    p.add_argument("--signing-key", help="sign with this MAVLink 2 key file (as the FC's)")
     top = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     mis, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
                                                           metavar="ACTION")

@@ -150,12 +150,25 @@ class MavClient:
 
     # --- parameters ------------------------------------------------------------------------
 
+    def _forget_param_values(self, name: str | None = None) -> None:
+        """Drop PARAM_VALUEs already received (for ``name``, or all): the FC broadcasts them
+        to every client, so one waiting here may be an answer to somebody else, or an old
+        one, not the answer to the request about to be sent."""
+        self.link_drain()
+        self._pending = collections.deque(
+            m for m in self._pending
+            if not (m.get_type() == "PARAM_VALUE" and (name is None or m.param_id == name)))
+
+    def link_drain(self) -> None:
+        self._pending.extend(m for m, _addr in self.link.recv(0.0))
+
     def _param_value(self, name: str, timeout_s: float) -> MavMessage:
         return self.wait_for(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name,
                              timeout_s, f"PARAM_VALUE {name}")
 
     def param_get(self, name: str, timeout_s: float = 1.0, retries: int = 2) -> float:
         for _ in range(retries + 1):
+            self._forget_param_values(name)
             self.link.send(ml.param_request_read(self.ts, self.tc, name))
             try:
                 return float(self._param_value(name, timeout_s).param_value)
@@ -167,6 +180,7 @@ class MavClient:
                   retries: int = 2) -> float:
         """Set and read back; ParamRefused when the echoed value is not what was asked."""
         for _ in range(retries + 1):
+            self._forget_param_values(name)
             self.link.send(ml.param_set(self.ts, self.tc, name, value))
             try:
                 echo = float(self._param_value(name, timeout_s).param_value)
@@ -182,6 +196,7 @@ class MavClient:
 
     def param_list(self, timeout_s: float = 5.0) -> dict[str, float]:
         """Every parameter; missing indices are re-read one by one."""
+        self._forget_param_values()
         self.link.send(ml.param_request_list(self.ts, self.tc))
         values: dict[int, tuple[str, float]] = {}
         count: int | None = None

@@ -104,7 +104,8 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    with Sitl(workdir, pacing, a.disturbance) as sitl:
+    signing = ["--signing-key", str(Path(a.signing_key).resolve())] if a.signing_key else []
+    with Sitl(workdir, pacing, a.disturbance, fc_args=signing) as sitl:
         for i in range(1, a.vehicles + 1):
             # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
             # the API port and the listen port offset by the instance number.
@@ -284,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
     pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
     up.add_argument("--gains", help=".parm gain set for every vehicle")
+    up.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
     up.add_argument("--vehicles", type=int, default=1)
     up.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
     up.add_argument("--gcs-target", default="127.0.0.1:14550")

@@ -39,6 +39,9 @@ def test_gcs_link_lost_in_flight_returns_home_and_the_operator_can_resume(
                 if m.get_type() == "STATUSTEXT" and "GCS link lost" in m.text:
                     lost = time.monotonic() - silent_from
         assert lost is not None and 1.0 <= lost < 2.5, lost
+        from tests.figures import record
+
+        record("gcs_link_lost", detect_s=round(lost, 3), timeout_s=1.0, outcome="rtl")
         hb = None
         deadline = time.monotonic() + 3
         while time.monotonic() < deadline and hb is None:

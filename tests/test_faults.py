@@ -60,7 +60,12 @@ def test_lockstep_flight_completes_through_a_faulty_plant_link(tmp_path: Path,
     armed = log.column("armed")[:, 0] > 0.5
     assert start is not None and not armed[-1]  # flown and disarmed after the landing
     x, ref = log.column("x")[armed], log.column("ref")[armed]
-    assert np.linalg.norm(x[:, 3:6] - ref[:, 0:3], axis=1).max() < 0.05
+    err = float(np.linalg.norm(x[:, 3:6] - ref[:, 0:3], axis=1).max())
+    assert err < 0.05
+    from tests.figures import record
+
+    record("plant_link_faults", faults=vars(faults), proxy=vars(proxy.counts),
+           outcome="completed", max_tracking_error_m=round(err, 4), ticks=int(t.size))
 
 
 def test_fc_killed_and_restarted_comes_back_disarmed_with_everything_kept(tmp_path: Path) -> None:
@@ -80,7 +85,11 @@ def test_fc_killed_and_restarted_comes_back_disarmed_with_everything_kept(tmp_pa
         os.kill(fc.pid, signal.SIGKILL)
         fc.proc.wait(5)
         old_log = read_flight_log(veh.v["log"])
-        assert seen.time_boot_ms * 1e-3 - old_log.t_s[-1] < 1.0  # at most a second lost
+        lost_s = seen.time_boot_ms * 1e-3 - old_log.t_s[-1]
+        assert lost_s < 1.0  # at most a second lost
+        from tests.figures import record
+
+        record("fc_killed", log_lost_s=round(float(lost_s), 3), outcome="restarted disarmed")
         # The same FC again, on the same state directory and plant.
         fc2 = procs.start("fc-restarted", [
             "fc", "--plant", f"127.0.0.1:{veh.v['plant_port']}", "--gcs-target",

@@ -94,6 +94,9 @@ def test_plant_killed_in_flight_is_noticed_within_half_a_second(tmp_path: Path) 
         assert not hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED  # stopped commanding
         # COM_PLNT_LOSS_T is 0.5 s; the FC checks every 5 ms: allow the GCS poll and delivery.
         assert noticed < 0.5 + 0.1, noticed
+        from tests.figures import record
+
+        record("plant_killed_in_flight", detect_s=round(noticed, 3), outcome="disarmed")
     finally:
         veh.close()
 
