@@ -188,6 +188,9 @@ def realtime_run(tmp: Path, stall: bool, seconds: float) -> tuple[float, int, di
         if stall:
             os.kill(rec.pid, signal.SIGSTOP)
         time.sleep(seconds)
+        # The subscriber's process state ("T" = stopped) proves the stall happened; whether
+        # zenoh also had to drop samples for it depends on socket buffer sizes.
+        proc_state = Path(f"/proc/{rec.pid}/stat").read_text().split()[2]
         from common.telemetry import TelemetrySubscriber, ZenohSettings
 
         with TelemetrySubscriber(ZenohSettings(connect=(ep,), listen=()), 1,
@@ -201,6 +204,7 @@ def realtime_run(tmp: Path, stall: bool, seconds: float) -> tuple[float, int, di
     err = (Path(v["dir"]) / "fc1.stderr").read_text()
     m = RT.search(err)
     assert m, err[-1000:]
+    status["subscriber_state"] = proc_state
     status["recorded_missing"] = trp.stream_stats(trp.read_recording(tmp / "rec.parquet"),
                                                   1)["attitude"]["missing"]
     return float(m.group(1)), int(m.group(3)), status
@@ -209,8 +213,8 @@ def realtime_run(tmp: Path, stall: bool, seconds: float) -> tuple[float, int, di
 def test_a_stalled_subscriber_does_not_change_the_fc_tick_timing(tmp_path: Path) -> None:
     base_p99, base_over, _ = realtime_run(tmp_path / "live", stall=False, seconds=4.0)
     p99, over, status = realtime_run(tmp_path / "stalled", stall=True, seconds=6.0)
-    # The stall was real: the stopped subscriber lost samples (zenoh dropped them for it).
-    assert status["recorded_missing"] > 0, status
+    # The stall was real: the subscriber was stopped while the FC flew.
+    assert status["subscriber_state"] == "T", status
     # The FC kept publishing (nothing queued up or dropped on the FC's side) ...
     assert status["drops"]["tick"] == 0 and status["queue"] < 100, status
     # ... and ticked as on time as with a live subscriber (2 ms period).
