@@ -85,3 +85,37 @@ def test_geofence_breach_holds_the_vehicle(tmp_path: Path) -> None:
         time.sleep(1.0)
         pos = c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 3, "position")
         assert math.hypot(pos.x, pos.y) < 2.5  # held near the fence, not at the target
+
+
+def test_offboard_setpoints_stopping_hold_the_vehicle(tmp_path: Path) -> None:
+    with Vehicle(tmp_path, pacing=["--speed", "1.0"], paused=False) as veh:
+        c = veh.client
+        c.arm()
+        for _ in range(5):
+            c.goto_local_ned((0.0, 0.0, -1.5), 0.0)
+            time.sleep(0.02)
+        c.set_mode(6)  # offboard
+        t_end = time.monotonic() + 4.0
+        stopped = 0.0
+        while time.monotonic() < t_end:  # stream for a while: the vehicle climbs
+            c.goto_local_ned((0.0, 0.0, -1.5), 0.0)
+            stopped = time.monotonic()  # the last setpoint (COM_OF_LOSS_T 1 s after it)
+            time.sleep(0.05)
+        held = None
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and held is None:
+            for m, _ in veh.gcs.recv(0.05):
+                if m.get_type() == "HEARTBEAT" and mode_of(m) == (MAIN_AUTO, SUB_LOITER):
+                    held = time.monotonic() - stopped
+        assert held is not None and 0.99 <= held < 1.6, held
+        z = None
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:  # the latest position, not one buffered earlier
+            for m, _ in veh.gcs.recv(0.05):
+                if m.get_type() == "LOCAL_POSITION_NED":
+                    z = m.z
+        assert z is not None and z < -1.0, z  # held in the air, not dropped
+        from tests.figures import record
+
+        record("offboard_setpoints_lost", detect_s=round(held, 3), timeout_s=1.0,
+               outcome="hold")
