@@ -15,7 +15,6 @@ import numpy.typing as npt
 from common.frames import Home
 from common.parameters import AXES
 from fc.control import (
-    N_CSTATE,
     N_OUT,
     N_REF,
     O_OMEGA,
@@ -347,7 +346,6 @@ class Flight:
             self._offboard_velocity_ref()
         else:
             reference_at(self.table, self.t_s, self.ref)
-        assert self.cstate.shape[0] == N_CSTATE
         controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
         self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4] / self.omega_max)
         while self.plan_items_left and self.t_s >= self.plan_items_left[0][1]:
