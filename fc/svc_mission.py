@@ -5,8 +5,14 @@ Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) per item (re-sent after
 only when a whole, valid upload ends; every error or cancellation leaves it as it was.
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT/MISSION_REQUEST ->
 MISSION_ITEM_INT; the client's final MISSION_ACK ends it. Time comes in as ``now_s``.
-Only mission_type MISSION is stored: a fence/rally download is answered with an empty
-list (honest: there is none) and a non-empty fence/rally upload with MAV_MISSION_UNSUPPORTED.
+mission_type FENCE (the geofence, missions.fence) runs the same transfers on its own store,
+independent of the mission: uploading, clearing or downloading one never touches the other.
+A fence upload is checked item by item as it arrives (unknown command UNSUPPORTED, frame
+UNSUPPORTED_FRAME, vertex count or radius INVALID_PARAM1, latitude INVALID_PARAM5_X,
+longitude INVALID_PARAM6_Y) and as a whole at the end (polygon vertex counts, a polygon
+crossing itself: INVALID); a refused upload leaves the stored fence as it was. Rally points
+are not stored: a rally download is answered with an empty list (honest: there is none) and
+a non-empty rally upload with MAV_MISSION_UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -23,11 +29,13 @@ from common import link as ml
 from common.link import Link, MavMessage
 from fc.params import atomic_write_text, quarantine
 from fc.svc_params import Sender, StatusSender
+from missions.fence import FenceError, fence_from_items, fence_item_error, fence_to_items
 from missions.model import (
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
     SUPPORTED_COMMANDS,
+    Fence,
     Mission,
     MissionError,
     MissionItem,
@@ -44,19 +52,20 @@ AMSL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
 ACCEPTED_FRAMES = (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
                    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
+FENCE_FILE = "fence.json"
 
 
 # --- item conversion -----------------------------------------------------------------------
 
 def item_to_wire(item: MissionItem, seq: int, target_system: int, target_component: int,
-                 current: bool = False) -> MavMessage:
+                 current: bool = False, mission_type: int = 0) -> MavMessage:
     """MissionItem -> MISSION_ITEM_INT; NaN lat/lon ("no position" / "here") travel as 0."""
     x = 0 if math.isnan(item.lat_deg) else int(round(item.lat_deg * 1e7))
     y = 0 if math.isnan(item.lon_deg) else int(round(item.lon_deg * 1e7))
     return ml.mission_item_int(target_system, target_component, seq, item.frame, item.command,
                                (item.param1, item.param2, item.param3, item.param4), x, y,
                                item.alt_m, current=int(current),
-                               autocontinue=int(item.autocontinue))
+                               autocontinue=int(item.autocontinue), mission_type=mission_type)
 
 
 def item_from_wire(msg: MavMessage, home_alt_m: float | None = None) -> MissionItem:
@@ -117,22 +126,97 @@ def _from_json(d: dict[str, object]) -> MissionItem:
     return MissionItem(**kw)  # type: ignore[arg-type]
 
 
+def _load_items(path: Path, what: str, warnings: list[str]) -> tuple[MissionItem, ...] | None:
+    """The items saved at ``path`` (None if there is no file). A file that cannot be read is
+    moved aside (fc.params.quarantine) and reported in ``warnings``; then ()."""
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        return tuple(_from_json(d) for d in doc["items"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        bad = quarantine(path)
+        text = f"{what} file {path} unreadable ({exc}); kept as {bad}, {what} empty"
+        log.warning("%s", text)
+        warnings.append(text)
+        return ()
+
+
+def _save_items(path: Path, items: tuple[MissionItem, ...]) -> None:
+    """Atomically (fc.params.atomic_write_text: temp file, fsync, rename); OSError on failure."""
+    doc = {"version": 1, "items": [_to_json(i) for i in items]}
+    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
+
+
+class FenceStore:
+    """The current geofence (mission_type FENCE), persisted as its wire items in the same
+    JSON form and by the same atomic write as the mission, when ``path`` is given.
+
+    ``version`` counts changes, so readers (fc.failsafe) can cache what they derive."""
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self._fence = Fence()
+        self._items: tuple[MissionItem, ...] = ()
+        self.version = 0
+        self.warnings: list[str] = []
+        items = _load_items(self.path, "fence", self.warnings) if self.path is not None \
+            else None
+        if items:
+            try:
+                self._fence = fence_from_items(items)
+                self._items = fence_to_items(self._fence)
+            except MissionError as exc:  # hand-edited or from a newer FC: moved aside
+                assert self.path is not None
+                bad = quarantine(self.path)
+                text = f"fence file {self.path} invalid ({exc}); kept as {bad}, no fence"
+                log.warning("%s", text)
+                self.warnings.append(text)
+
+    def get(self) -> Fence:
+        return self._fence
+
+    def items(self) -> tuple[MissionItem, ...]:
+        """The fence as FENCE mission items (what a download sends)."""
+        return self._items
+
+    def set(self, fence: Fence) -> None:
+        """Replace the fence; raises OSError if it cannot be saved (then nothing changes)."""
+        items = fence_to_items(fence)
+        if self.path is not None:
+            _save_items(self.path, items)
+        self._fence, self._items = fence, items
+        self.version += 1
+
+
+_SHARED_FENCES: dict[Path, FenceStore] = {}
+
+
+def shared_fence_store(path: Path) -> FenceStore:
+    """The one FenceStore of the fence file ``path`` in this process (made on first use).
+
+    The mission service and the failsafes of one FC reach the same fence through it when
+    the process shell does not hand the store around (fc.failsafe.Failsafes)."""
+    key = Path(path).resolve()
+    store = _SHARED_FENCES.get(key)
+    if store is None:
+        store = _SHARED_FENCES[key] = FenceStore(key)
+    return store
+
+
 class MissionStore:
-    """The current mission, persisted as JSON atomically when ``path`` is given."""
+    """The current mission, persisted as JSON atomically when ``path`` is given; and the
+    geofence (``fence``), independent of it, in ``fence.json`` next to it."""
 
     def __init__(self, path: Path | None = None) -> None:
         self.path = Path(path) if path is not None else None
         self._mission: Mission = ()
         self.warnings: list[str] = []
-        if self.path is not None and self.path.exists():
-            try:
-                doc = json.loads(self.path.read_text(encoding="utf-8"))
-                self._mission = tuple(_from_json(d) for d in doc["items"])
-            except (OSError, ValueError, KeyError, TypeError) as exc:
-                bad = quarantine(self.path)
-                text = f"mission file {self.path} unreadable ({exc}); kept as {bad}, mission empty"
-                log.warning("%s", text)
-                self.warnings.append(text)
+        if self.path is not None:
+            self._mission = _load_items(self.path, "mission", self.warnings) or ()
+        self.fence = shared_fence_store(self.path.with_name(FENCE_FILE)) \
+            if self.path is not None else FenceStore(None)
+        self.warnings.extend(self.fence.warnings)
 
     def get(self) -> Mission:
         return self._mission
@@ -141,8 +225,7 @@ class MissionStore:
         """Replace the mission; raises OSError if it cannot be saved (then nothing changes)."""
         mission = tuple(mission)
         if self.path is not None:
-            doc = {"version": 1, "items": [_to_json(i) for i in mission]}
-            atomic_write_text(self.path, json.dumps(doc, indent=1) + "\n")
+            _save_items(self.path, mission)
         self._mission = mission
 
 
@@ -167,6 +250,17 @@ class _Upload:
     retries: int = 0
     start: int = 0  # a partial upload (MISSION_WRITE_PARTIAL_LIST) replaces start..start+count-1
     partial: bool = False
+    mission_type: int = ml.MAV_MISSION_TYPE_MISSION
+
+    @property
+    def what(self) -> str:
+        return "fence" if self.mission_type == ml.MAV_MISSION_TYPE_FENCE else "mission"
+
+
+# A refused fence item's field (missions.fence.FenceError.field) -> MAV_MISSION_RESULT.
+_FENCE_RESULTS = {"command": ml.MAV_MISSION_UNSUPPORTED, "frame": ml.MAV_MISSION_UNSUPPORTED_FRAME,
+                  "param1": ml.MAV_MISSION_INVALID_PARAM1, "x": ml.MAV_MISSION_INVALID_PARAM5_X,
+                  "y": ml.MAV_MISSION_INVALID_PARAM6_Y, "z": ml.MAV_MISSION_INVALID_PARAM7}
 
 
 class MissionService:
@@ -178,6 +272,9 @@ class MissionService:
                  on_set_current: Callable[[int], bool] | None = None,
                  home_alt_m: float | None = None) -> None:
         self.store = store
+        # The geofence: the store's own (MissionStore.fence), or one kept here for a store
+        # that has none (a bare get()/set() store in tests).
+        self.fences: FenceStore = getattr(store, "fence", None) or FenceStore(None)
         self.link = link
         self.status = status or StatusSender(link)
         self.item_timeout_s = item_timeout_s
@@ -190,7 +287,7 @@ class MissionService:
         self.current_seq = 0
         self.counters = {"denied": 0, "cancelled": 0, "timeouts": 0, "retries": 0,
                          "ignored": 0, "rejected": 0, "accepted": 0}
-        self._last_done: tuple[Client, int] | None = None
+        self._last_done: tuple[Client, int, int] | None = None  # client, last seq, type
 
     # replies -------------------------------------------------------------------------------
 
@@ -207,14 +304,15 @@ class MissionService:
 
     def _request(self, up: _Upload, now_s: float) -> None:
         seq = up.start + len(up.items)
-        self._reply(up.sender, ml.mission_request_int(up.sender.sysid, up.sender.compid, seq))
+        self._reply(up.sender, ml.mission_request_int(up.sender.sysid, up.sender.compid, seq,
+                                                      up.mission_type))
         up.last_sent_s = now_s
 
     def _fail(self, up: _Upload, result: int, why: str) -> None:
         self.upload = None
         self.counters["rejected"] += 1
-        self._ack(up.sender, result)
-        self.status.send(ml.MAV_SEVERITY_ERROR, f"mission upload refused: {why}")
+        self._ack(up.sender, result, up.mission_type)
+        self.status.send(ml.MAV_SEVERITY_ERROR, f"{up.what} upload refused: {why}")
 
     def send_current(self, mission_state: int = 0) -> None:
         """Broadcast MISSION_CURRENT (seq, total items)."""
@@ -235,20 +333,24 @@ class MissionService:
             self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
             return
         self.upload = None  # the same client starting again restarts the transfer
-        if mtype != ml.MAV_MISSION_TYPE_MISSION:
+        fence = mtype == ml.MAV_MISSION_TYPE_FENCE
+        if mtype != ml.MAV_MISSION_TYPE_MISSION and not fence:
             self._ack(sender, ml.MAV_MISSION_ACCEPTED if count == 0 else
                       ml.MAV_MISSION_UNSUPPORTED, mtype)
             return
         if count > self.max_items:
             self.counters["rejected"] += 1
-            self._ack(sender, ml.MAV_MISSION_NO_SPACE)
-            self.status.send(ml.MAV_SEVERITY_ERROR,
-                             f"mission of {count} items refused: at most {self.max_items}")
+            self._ack(sender, ml.MAV_MISSION_NO_SPACE, mtype)
+            self.status.send(ml.MAV_SEVERITY_ERROR, f"{'fence' if fence else 'mission'} of "
+                             f"{count} items refused: at most {self.max_items}")
             return
         if count == 0:
-            self._commit(sender, ())
+            if fence:
+                self._commit_fence(sender, ())
+            else:
+                self._commit(sender, ())
             return
-        self.upload = _Upload(_client(sender), sender, count)
+        self.upload = _Upload(_client(sender), sender, count, mission_type=mtype)
         self._request(self.upload, now_s)
 
     def handle_write_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
@@ -282,13 +384,13 @@ class MissionService:
         client = _client(sender)
         if up is None or up.client != client:
             # A repeat of the last item after our ACK got lost: ACK again.
-            if self._last_done == (client, int(msg.seq)):
-                self._ack(sender, ml.MAV_MISSION_ACCEPTED)
+            if self._last_done == (client, int(msg.seq), int(msg.mission_type)):
+                self._ack(sender, ml.MAV_MISSION_ACCEPTED, int(msg.mission_type))
             else:
                 self.counters["ignored"] += 1
             return
         seq, expected = int(msg.seq), up.start + len(up.items)
-        if int(msg.mission_type) != ml.MAV_MISSION_TYPE_MISSION:
+        if int(msg.mission_type) != up.mission_type:
             self._fail(up, ml.MAV_MISSION_UNSUPPORTED, f"mission_type {msg.mission_type}")
             return
         if seq < expected:  # duplicate of an item we have: ask again for the one we need
@@ -296,6 +398,9 @@ class MissionService:
             return
         if seq > expected or seq >= up.start + up.count:
             self._fail(up, ml.MAV_MISSION_INVALID_SEQUENCE, f"item {seq}, expected {expected}")
+            return
+        if up.mission_type == ml.MAV_MISSION_TYPE_FENCE:
+            self._fence_item(up, msg, sender, now_s)
             return
         frame = int(msg.frame)
         if frame not in ACCEPTED_FRAMES and not (frame in AMSL_FRAMES and
@@ -342,13 +447,52 @@ class MissionService:
             self.status.send(ml.MAV_SEVERITY_ERROR, f"mission not saved: {exc}")
             return
         self.counters["accepted"] += 1
-        self._last_done = (_client(sender), len(mission) - 1)
+        self._last_done = (_client(sender), len(mission) - 1, ml.MAV_MISSION_TYPE_MISSION)
         if not keep_current or self.current_seq >= len(mission):
             self.current_seq = 0
         self._ack(sender, ml.MAV_MISSION_ACCEPTED)
         if self.on_changed is not None:
             self.on_changed(mission)
         self.send_current()
+
+    def _fence_item(self, up: _Upload, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        seq = int(msg.seq)
+        item = item_from_wire(msg)  # no home altitude: a fence item's altitude is not used
+        bad = fence_item_error(item)
+        if bad is not None:
+            self._fail(up, _FENCE_RESULTS.get(bad[0], ml.MAV_MISSION_INVALID),
+                       f"item {seq}: {bad[1]}")
+            return
+        up.items.append(item)
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request(up, now_s)
+            return
+        self.upload = None
+        self._commit_fence(sender, tuple(up.items))
+
+    def _commit_fence(self, sender: Sender, items: tuple[MissionItem, ...]) -> None:
+        fence_type = ml.MAV_MISSION_TYPE_FENCE
+        try:
+            fence = fence_from_items(items) if items else Fence()
+        except FenceError as exc:
+            self.counters["rejected"] += 1
+            self._ack(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID), fence_type)
+            self.status.send(ml.MAV_SEVERITY_ERROR, f"fence refused: {exc}")
+            return
+        try:
+            self.fences.set(fence)
+        except OSError as exc:
+            self.counters["rejected"] += 1
+            self._ack(sender, ml.MAV_MISSION_ERROR, fence_type)
+            self.status.send(ml.MAV_SEVERITY_ERROR, f"fence not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self._last_done = (_client(sender), len(items) - 1, fence_type)
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED, fence_type)
+        zones = fence.zone_names()
+        self.status.send(ml.MAV_SEVERITY_INFO, f"Geofence: {len(zones)} zones stored"
+                         if zones else "Geofence: cleared (no zones)")
 
     def handle_ack(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """A client's MISSION_ACK: ends a download, or cancels its own upload."""
@@ -357,7 +501,7 @@ class MissionService:
             self.upload = None
             self.counters["cancelled"] += 1
             self.status.send(ml.MAV_SEVERITY_WARNING,
-                             f"mission upload cancelled by client (result {msg.type})")
+                             f"{up.what} upload cancelled by client (result {msg.type})")
 
     def tick(self, now_s: float) -> None:
         """Re-request a missing item after a timeout; give up after max_retries."""
@@ -377,7 +521,8 @@ class MissionService:
 
     def handle_request_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         mtype = int(msg.mission_type)
-        n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else 0
+        n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else \
+            len(self.fences.items()) if mtype == ml.MAV_MISSION_TYPE_FENCE else 0
         self._reply(sender, ml.mission_count(sender.sysid, sender.compid, n, mtype))
 
     def handle_request_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
@@ -395,6 +540,14 @@ class MissionService:
     def handle_request(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """MISSION_REQUEST_INT or MISSION_REQUEST: answered with MISSION_ITEM_INT."""
         mission, seq, mtype = self.store.get(), int(msg.seq), int(msg.mission_type)
+        if mtype == ml.MAV_MISSION_TYPE_FENCE:
+            items = self.fences.items()
+            if not (0 <= seq < len(items)):
+                self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
+                return
+            self._reply(sender, item_to_wire(items[seq], seq, sender.sysid, sender.compid,
+                                             mission_type=mtype))
+            return
         if mtype != ml.MAV_MISSION_TYPE_MISSION or not (0 <= seq < len(mission)):
             self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
@@ -405,6 +558,10 @@ class MissionService:
         mtype = int(msg.mission_type)
         if self._busy_for(sender):
             self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        if mtype == ml.MAV_MISSION_TYPE_FENCE:
+            self.upload = None
+            self._commit_fence(sender, ())
             return
         if mtype != ml.MAV_MISSION_TYPE_MISSION:
             self._ack(sender, ml.MAV_MISSION_ACCEPTED, mtype)  # nothing of that type is held

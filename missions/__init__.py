@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from missions.fence import FenceError, fence_from_items, fence_to_items, validate_fence
 from missions.gains import (
     PAPER_CS,
     PAPER_PSO,
@@ -20,8 +21,8 @@ from missions.gains import (
     write_gains,
     write_parm,
 )
-from missions.model import Mission, MissionError, MissionItem
-from missions.plan import Home, read_plan, write_plan
+from missions.model import Fence, FenceCircle, FencePolygon, Mission, MissionError, MissionItem
+from missions.plan import Home, read_plan, read_plan_fence, read_plan_file, write_plan
 from missions.scenarios import gains_path, mission_path
 from missions.validate import validate_mission
 from missions.wpl import read_wpl, write_wpl
@@ -55,8 +56,10 @@ def write_mission_file(path: str | os.PathLike[str], mission: Mission,
 
 
 __all__ = [
-    "PAPER_CS", "PAPER_PSO", "GainFileError", "GainSet", "Home", "Mission", "MissionError",
-    "MissionItem", "gains_dir", "gains_path", "mission_path", "read_gains", "read_mission_file",
-    "read_parm", "read_plan", "read_wpl", "validate_mission", "write_gains",
+    "PAPER_CS", "PAPER_PSO", "Fence", "FenceCircle", "FenceError", "FencePolygon",
+    "GainFileError", "GainSet", "Home", "Mission", "MissionError", "MissionItem",
+    "fence_from_items", "fence_to_items", "gains_dir", "gains_path", "mission_path",
+    "read_gains", "read_mission_file", "read_parm", "read_plan", "read_plan_fence",
+    "read_plan_file", "read_wpl", "validate_fence", "validate_mission", "write_gains",
     "write_mission_file", "write_parm", "write_plan", "write_wpl",
 ]

@@ -67,3 +67,70 @@ class MissionItem:
 
 
 Mission = tuple[MissionItem, ...]
+
+
+# --- geofence (mission_type FENCE; MAVLink common.xml MAV_CMD_NAV_FENCE_*) -----------------
+
+MAV_CMD_NAV_FENCE_RETURN_POINT = 5000
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
+MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION = 5003
+MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
+
+FENCE_COMMANDS: dict[int, str] = {
+    MAV_CMD_NAV_FENCE_RETURN_POINT: "NAV_FENCE_RETURN_POINT",
+    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION: "NAV_FENCE_POLYGON_VERTEX_INCLUSION",
+    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION: "NAV_FENCE_POLYGON_VERTEX_EXCLUSION",
+    MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION: "NAV_FENCE_CIRCLE_INCLUSION",
+    MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION: "NAV_FENCE_CIRCLE_EXCLUSION",
+}
+
+LatLon = tuple[float, float]
+"""(latitude deg, longitude deg), WGS84."""
+
+
+@dataclass(frozen=True, slots=True)
+class FencePolygon:
+    """A simple (not self-intersecting) polygon: the vehicle must stay inside it
+    (``inclusion``) or outside it. Vertices in order, the last joined to the first."""
+
+    inclusion: bool
+    vertices: tuple[LatLon, ...]
+
+    @property
+    def kind(self) -> str:
+        return f"{'inclusion' if self.inclusion else 'exclusion'} polygon"
+
+
+@dataclass(frozen=True, slots=True)
+class FenceCircle:
+    """A circle of ``radius_m`` m about ``center`` (lat deg, lon deg)."""
+
+    inclusion: bool
+    center: LatLon
+    radius_m: float
+
+    @property
+    def kind(self) -> str:
+        return f"{'inclusion' if self.inclusion else 'exclusion'} circle"
+
+
+@dataclass(frozen=True, slots=True)
+class Fence:
+    """A geofence as the mission protocol's FENCE type carries it: polygons and circles,
+    and an optional breach return point (lat deg, lon deg, alt m relative to home; stored
+    and reported, not flown: RTL returns home). Empty: no fence zones."""
+
+    polygons: tuple[FencePolygon, ...] = ()
+    circles: tuple[FenceCircle, ...] = ()
+    return_point: tuple[float, float, float] | None = None
+
+    @property
+    def empty(self) -> bool:
+        return not self.polygons and not self.circles and self.return_point is None
+
+    def zone_names(self) -> list[str]:
+        """'inclusion polygon 1', 'exclusion circle 1', ...: polygons and circles each
+        numbered from 1 in their order (the order of the .plan file's lists)."""
+        return [f"{p.kind} {i + 1}" for i, p in enumerate(self.polygons)] + \
+            [f"{c.kind} {i + 1}" for i, c in enumerate(self.circles)]

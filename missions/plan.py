@@ -1,9 +1,13 @@
 """QGroundControl `.plan` files (JSON, plan version 1, mission version 2) read and written.
 
 Only "SimpleItem" mission items are supported; a "ComplexItem" (survey, corridor scan,
-structure scan) must be converted to simple items in QGC first. Geofences and rally points
-are refused when present rather than silently dropped. QGC writes ``null`` for a NaN
-parameter (e.g. param4 yaw "keep"); JSON's non-standard NaN/Infinity tokens are refused.
+structure scan) must be converted to simple items in QGC first. The ``geoFence`` section
+(version 2: polygons ``{"inclusion": bool, "polygon": [[lat, lon], ...]}``, circles
+``{"inclusion": bool, "circle": {"center": [lat, lon], "radius": m}}``, optional
+``breachReturn`` [lat, lon, alt m relative to home]) is read into a
+:class:`missions.model.Fence` by :func:`read_plan_file`; rally points are refused when
+present rather than silently dropped. QGC writes ``null`` for a NaN parameter (e.g. param4
+yaw "keep"); JSON's non-standard NaN/Infinity tokens are refused.
 
 ``params[4..6]`` are latitude (deg), longitude (deg) and altitude (m relative to home);
 ``plannedHomePosition`` is (latitude deg, longitude deg, altitude m AMSL).
@@ -16,14 +20,18 @@ import json.decoder
 import json.scanner
 import math
 import os
-from typing import Any
+from typing import Any, NamedTuple
 
 from common.parameters import SPEC_BY_NAME
+from missions.fence import FenceError, circle_error, latlon_error, polygon_error, validate_fence
 from missions.gains import TextDecodeError, read_text, write_text_atomic
 from missions.model import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
     NAV_COMMANDS,
+    Fence,
+    FenceCircle,
+    FencePolygon,
     MissionError,
     MissionItem,
 )
@@ -40,6 +48,8 @@ Home = tuple[float, float, float]
 
 PLAN_VERSION = 1
 MISSION_VERSION = 2
+GEOFENCE_VERSION = 2
+ZONE_VERSION = 1  # of each polygon / circle object, as QGC writes them
 VEHICLE_TYPE_QUADROTOR = 2
 FIRMWARE_TYPE_PX4 = 12  # MAV_AUTOPILOT_PX4: our FC speaks PX4's modes (DESIGN 9)
 ALTITUDE_MODE_RELATIVE = 1  # QGC's QGroundControlQmlGlobal::AltitudeModeRelative
@@ -195,15 +205,95 @@ def _refuse_nonempty(r: _Reader, doc: dict[str, Any], key: str, lists: tuple[str
     for field in lists if section is not None else ():
         value = section.get(field, [])
         if not isinstance(value, list) or value:
-            raise r.fail(f"{key}.{field}", f"{key} is not supported by this FC; remove it "
-                         "(a geofence is set through the FC's parameters)")
+            raise r.fail(f"{key}.{field}", f"{key} is not supported by this FC; remove it")
 
 
-def read_plan(path: str | os.PathLike[str]) -> tuple[tuple[MissionItem, ...], Home | None]:
-    """Read a QGC `.plan` file: (mission, home or None if the file has none).
+def _latlon(r: _Reader, place: str, raw: Any) -> tuple[float, float]:
+    if not isinstance(raw, list) or len(raw) != 2:
+        got = f"{len(raw)} values" if isinstance(raw, list) else _type_name(raw)
+        raise r.fail(place, f"expected [latitude, longitude], got {got}")
+    lat, lon = (r.number(f"{place}[{i}]", v, nullable=False) for i, v in enumerate(raw))
+    bad = latlon_error("", lat, lon)
+    if bad is not None:
+        raise r.fail(place, bad[1].strip())
+    return (lat, lon)
 
-    Raises MissionError naming the file and the JSON place (``mission.items[2].params``)
-    or, for malformed JSON, ``file:LINE:COLUMN``. The file is never modified.
+
+def _zone(r: _Reader, place: str, raw: Any) -> tuple[dict[str, Any], bool]:
+    if not isinstance(raw, dict):
+        raise r.fail(place, f"expected an object, got {_type_name(raw)}")
+    version = r.get(raw, place, "version", int, required=False)
+    if version is not None and version != ZONE_VERSION:
+        raise r.fail(f"{place}.version", f"version {version} not supported; expected "
+                     f"{ZONE_VERSION}")
+    return raw, bool(r.get(raw, place, "inclusion", bool))
+
+
+def _read_fence(r: _Reader, doc: dict[str, Any]) -> Fence:
+    gf = r.get(doc, "", "geoFence", dict, required=False)
+    if gf is None:
+        return Fence()
+    version = r.get(gf, "geoFence", "version", int, required=False)
+    if version is not None and version != GEOFENCE_VERSION:
+        raise r.fail("geoFence.version", f"geofence version {version} not supported; "
+                     f"expected {GEOFENCE_VERSION}")
+    polygons = []
+    for i, raw in enumerate(r.get(gf, "geoFence", "polygons", list, required=False) or []):
+        place = f"geoFence.polygons[{i}]"
+        obj, inclusion = _zone(r, place, raw)
+        pts = r.get(obj, place, "polygon", list)
+        vertices = tuple(_latlon(r, f"{place}.polygon[{k}]", p) for k, p in enumerate(pts))
+        problem = polygon_error(vertices)
+        if problem is not None:
+            raise r.fail(f"{place}.polygon", problem)
+        polygons.append(FencePolygon(inclusion, vertices))
+    circles = []
+    for i, raw in enumerate(r.get(gf, "geoFence", "circles", list, required=False) or []):
+        place = f"geoFence.circles[{i}]"
+        obj, inclusion = _zone(r, place, raw)
+        body = r.get(obj, place, "circle", dict)
+        center = _latlon(r, f"{place}.circle.center", r.get(body, f"{place}.circle", "center",
+                                                            list))
+        radius = r.number(f"{place}.circle.radius",
+                          r.get(body, f"{place}.circle", "radius", (int, float)), False)
+        circle = FenceCircle(inclusion, center, radius)
+        bad = circle_error(circle)
+        if bad is not None:
+            raise r.fail(f"{place}.circle.radius" if bad[0] == "param1" else place, bad[1])
+        circles.append(circle)
+    ret = None
+    raw_ret = r.get(gf, "geoFence", "breachReturn", list, required=False)
+    if raw_ret is not None:
+        place = "geoFence.breachReturn"
+        if len(raw_ret) != 3:
+            raise r.fail(place, f"expected [latitude, longitude, altitude], got {len(raw_ret)} "
+                         "values")
+        lat, lon, alt = (r.number(f"{place}[{i}]", v, nullable=False)
+                         for i, v in enumerate(raw_ret))
+        ret = (lat, lon, alt)
+    fence = Fence(tuple(polygons), tuple(circles), ret)
+    try:
+        validate_fence(fence)
+    except FenceError as exc:
+        raise r.fail("geoFence", str(exc)) from None
+    return fence
+
+
+class PlanFile(NamedTuple):
+    """Everything a `.plan` holds that this FC uses."""
+
+    mission: tuple[MissionItem, ...]
+    home: Home | None
+    fence: Fence
+
+
+def read_plan_file(path: str | os.PathLike[str], require_mission: bool = True) -> PlanFile:
+    """Read a QGC `.plan` file: its mission, home (None if the file has none) and geofence.
+
+    Raises MissionError naming the file and the JSON place (``mission.items[2].params``,
+    ``geoFence.polygons[0].polygon[3]``) or, for malformed JSON, ``file:LINE:COLUMN``.
+    With ``require_mission`` False an empty ``mission.items`` is fine (a fence-only plan).
+    The file is never modified.
     """
     r = _Reader(path)
     doc = _decode(path)
@@ -220,17 +310,33 @@ def read_plan(path: str | os.PathLike[str]) -> tuple[tuple[MissionItem, ...], Ho
                      f"expected {MISSION_VERSION} (re-save the plan with a current QGC)")
     for key in ("cruiseSpeed", "hoverSpeed"):
         r.get(mission, "mission", key, (int, float), required=False)
-    _refuse_nonempty(r, doc, "geoFence", ("polygons", "circles"))
+    fence = _read_fence(r, doc)
     _refuse_nonempty(r, doc, "rallyPoints", ("points",))
     raw_items = r.get(mission, "mission", "items", list)
     items = tuple(_read_item(r, f"mission.items[{i}]", i, raw)
                   for i, raw in enumerate(raw_items))
     home = _read_home(r, mission)
-    try:
-        validate_mission(items)
-    except MissionError as exc:
-        raise r.fail("mission.items", str(exc)) from None
-    return items, home
+    if items or require_mission:
+        try:
+            validate_mission(items)
+        except MissionError as exc:
+            raise r.fail("mission.items", str(exc)) from None
+    return PlanFile(items, home, fence)
+
+
+def read_plan(path: str | os.PathLike[str]) -> tuple[tuple[MissionItem, ...], Home | None]:
+    """Read a QGC `.plan` file: (mission, home or None if the file has none).
+
+    The mission must not be empty; the geofence, when there is one, is checked but not
+    returned (:func:`read_plan_file` gives it)."""
+    plan = read_plan_file(path)
+    return plan.mission, plan.home
+
+
+def read_plan_fence(path: str | os.PathLike[str]) -> tuple[Fence, Home | None]:
+    """The geofence of a `.plan` (and its home); its mission may be empty."""
+    plan = read_plan_file(path, require_mission=False)
+    return plan.fence, plan.home
 
 
 def _json_number(value: float) -> float | int | None:
@@ -259,9 +365,30 @@ def _item_json(index: int, item: MissionItem) -> dict[str, Any]:
     return out
 
 
-def plan_text(mission: tuple[MissionItem, ...], home: Home | None) -> str:
-    """The `.plan` JSON for ``mission`` (validated first; MissionError if it cannot fly)."""
-    validate_mission(mission)
+def _fence_json(fence: Fence) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "circles": [{"circle": {"center": [_json_number(v) for v in c.center],
+                                "radius": _json_number(c.radius_m)},
+                     "inclusion": c.inclusion, "version": ZONE_VERSION}
+                    for c in fence.circles],
+        "polygons": [{"inclusion": p.inclusion,
+                      "polygon": [[_json_number(v) for v in ll] for ll in p.vertices],
+                      "version": ZONE_VERSION} for p in fence.polygons],
+        "version": GEOFENCE_VERSION}
+    if fence.return_point is not None:
+        out["breachReturn"] = [_json_number(v) for v in fence.return_point]
+    return out
+
+
+def plan_text(mission: tuple[MissionItem, ...], home: Home | None,
+              fence: Fence | None = None) -> str:
+    """The `.plan` JSON for ``mission`` and ``fence`` (validated first; MissionError if the
+    mission cannot fly or the fence is unusable). The mission may be empty only when a
+    non-empty fence is given (a fence-only plan)."""
+    fence = fence or Fence()
+    validate_fence(fence)
+    if mission or fence.empty:
+        validate_mission(mission)
     speed = SPEC_BY_NAME["NAV_CRUISE_SPD"].default
     body: dict[str, Any] = {
         "cruiseSpeed": speed, "firmwareType": FIRMWARE_TYPE_PX4,
@@ -276,7 +403,7 @@ def plan_text(mission: tuple[MissionItem, ...], home: Home | None) -> str:
         body["plannedHomePosition"] = [_json_number(v) for v in home]
     body.update({"vehicleType": VEHICLE_TYPE_QUADROTOR, "version": MISSION_VERSION})
     doc = {"fileType": "Plan",
-           "geoFence": {"circles": [], "polygons": [], "version": 2},
+           "geoFence": _fence_json(fence),
            "groundStation": "quad-smc-sitl missions",
            "mission": body,
            "rallyPoints": {"points": [], "version": 2},
@@ -285,7 +412,8 @@ def plan_text(mission: tuple[MissionItem, ...], home: Home | None) -> str:
 
 
 def write_plan(path: str | os.PathLike[str], mission: tuple[MissionItem, ...],
-               home: Home | None) -> None:
-    """Write ``mission`` (and ``home``, lat deg, lon deg, alt m AMSL) as a QGC `.plan`,
-    atomically. Validation happens first, so a bad mission never touches an existing file."""
-    write_text_atomic(path, plan_text(mission, home))
+               home: Home | None, fence: Fence | None = None) -> None:
+    """Write ``mission`` (and ``home``, lat deg, lon deg, alt m AMSL, and ``fence``) as a
+    QGC `.plan`, atomically. Validation happens first, so a bad mission or fence never
+    touches an existing file."""
+    write_text_atomic(path, plan_text(mission, home, fence))

@@ -1,6 +1,6 @@
 """Protocol completeness of the real FC process (issue 5): every command acked (UNSUPPORTED
 for the rest, COMMAND_INT too), streams adjustable and requestable, BATTERY_STATUS and
-honest SYS_STATUS bits, partial mission lists, MISSION_SET_CURRENT, fence/rally refused."""
+honest SYS_STATUS bits, partial mission lists, MISSION_SET_CURRENT, rally refused."""
 
 from __future__ import annotations
 
@@ -95,10 +95,10 @@ def test_commands_streams_battery_and_mission_lists(tmp_path: Path) -> None:
         cur = c.wait_for(lambda m: m.get_type() == "MISSION_CURRENT" and m.seq == 2, 3,
                          "MISSION_CURRENT 2")
         assert cur.total == len(mission)
-        # Fence and rally: not supported yet, refused with the proper result.
-        link.send(ml.mission_count(1, 1, 3, ml.MAV_MISSION_TYPE_FENCE))
-        ack = c.wait_for(lambda m: m.get_type() == "MISSION_ACK", 3, "fence ACK")
-        assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == 1
+        # Rally: not supported, refused with the proper result (the fence is stored).
+        link.send(ml.mission_count(1, 1, 3, ml.MAV_MISSION_TYPE_RALLY))
+        ack = c.wait_for(lambda m: m.get_type() == "MISSION_ACK", 3, "rally ACK")
+        assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == 2
         with pytest.raises(MissionRefused):
             c.mission_upload((dataclasses.replace(mission[0], command=999),))
         assert len(c.mission_download()) == len(mission)  # refused upload changed nothing

@@ -61,7 +61,7 @@ BROKEN_MISSIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "bool-param.plan": (": mission.items[0].params[6]:", ("boolean",)),
     "duplicate-key.plan": (":15:13:", ("duplicate", "'command'")),
     "amsl-frame.plan": (": mission.items[3]:", ("frame 0", "GLOBAL_RELATIVE_ALT")),
-    "geofence.plan": (": geoFence.polygons:", ("not supported",)),
+    "geofence.plan": (": geoFence.polygons[0].polygon:", ("at least 3 vertices", "got 2")),
     "takeoff-zero-alt.plan": (": mission.items[0]:", ("NAV_TAKEOFF", "altitude 0.0", "> 0")),
     "loiter-zero-radius.plan": (": mission.items[3]:", ("radius", "non-zero")),
     "zero-speed.plan": (": mission.items[2]:", ("DO_CHANGE_SPEED", "speed 0.0", "> 0")),
