@@ -102,6 +102,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s",
               "landed this long before auto-disarm; 0 = off"),
     ParamSpec("COM_PLNT_LOSS_T", 0.5, 0.05, 10.0, "s", "no plant state this long: plant link lost"),
+    ParamSpec("COM_STALE_T", 0.1, 0.01, 10.0, "s",
+              "real time, armed: no plant state this long: state stale, blind descent, land"),
     ParamSpec("COM_DL_LOSS_T", 10.0, 1.0, 300.0, "s", "no GCS heartbeat this long: GCS link lost"),
     ParamSpec("NAV_DLL_ACT", 0, 0, 4, "",
               "GCS link loss action: 0 none, 1 hold, 2 land, 3 RTL, 4 disarm", integer=True),

@@ -5,11 +5,20 @@ send rotor commands, answer ground stations (fc.mavlink_services), stream teleme
 
 - Plant link: UDP to ``--plant`` (default 127.0.0.1:4560); lockstep (one control tick per
   state message) or ``--realtime`` (own fixed-rate loop on absolute deadlines, overruns
-  counted).
+  counted). In lockstep a silent plant is paused, never stale. In real time, armed, state
+  older than COM_STALE_T (0.1 s) is stale: the FC says so, switches to LAND and, until state
+  comes back, commands a blind descent (fc.flight.Flight.blind_descent: no controller, equal
+  rotors at 90 % of hover thrust); fresh state again continues the landing closed-loop, from
+  where the vehicle is (the operator may then change mode). No state for COM_PLNT_LOSS_T
+  (0.5 s): disarmed, motors stopped, the last resort.
 - Ground stations, as PX4 SITL: sends to 127.0.0.1:14550 (GCS) and 127.0.0.1:14540 (API)
   from its own sockets and answers there, and serves clients on ``--listen`` (0 = any port).
-- State kept in ``--state-dir``: params.json and mission.json (atomic writes) and
-  logs/fc-<time>.tlog, every control tick, flushed at least every 0.5 s.
+- State kept in ``--state-dir``: params.json and mission.json (atomic writes, only on
+  requests) and logs/fc-<time>-<sysid>.tlog (or ``--log-file``), every control tick. The
+  log is written by a thread (common.link.TlogWriter): the control loop only queues; a slow
+  disk drops records (counted, reported), a full or failing disk stops logging with a
+  STATUSTEXT and the SYS_STATUS logging-health bit cleared, and the vehicle flies on. A
+  killed FC loses at most the last 0.05 s queued; records are fsynced every 0.5 s.
 
 Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 """
@@ -17,6 +26,7 @@ Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import select
 import signal
@@ -34,7 +44,7 @@ from common.hil import STATE64_NAME, actuator_message, exact_state, state_from_m
 from fc import commands, flightlog, telemetry
 from fc.control import O_OMEGA
 from fc.failsafe import Failsafes
-from fc.flight import Events, Flight
+from fc.flight import MAIN_AUTO, SUB_LAND, Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
 from fc.security import Signing
@@ -165,14 +175,20 @@ class FcProcess:
                                           self._handlers(), home_alt_m=self.home.alt_m)
         self.observers: list[Observer] = telemetry.observers(a, self)
         self.gcs.observers = self.observers
-        self.log_path = state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
+        self.log_path = Path(a.log_file) if getattr(a, "log_file", None) else \
+            state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
         self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S)
+        self.log_error_reported = False
+        self.log_drops_reported = 0
+        self.log_text_due = 0.0
         self.streams = Streams(self)
         self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self.busy_frac = 0.0
         self.lpos: Any = None
         self.last_state_wall = -math.inf
         self.plant_lost_reported = False
+        self.stale_since_wall: float | None = None  # real time: state stale since (last state)
+        self.stale_events = 0
         self.ticks = 0
         self.bad_states = 0
         self.stale_states = 0
@@ -257,19 +273,54 @@ class FcProcess:
             return False
         self.flight.set_state(x12, msg.time_usec * 1e-6)
         self.state_t_us = int(msg.time_usec)
-        self.last_state_wall = time.monotonic()
+        now = time.monotonic()
+        if self.stale_since_wall is not None:
+            self.state_back(now)
+        self.last_state_wall = now
         self.plant_lost_reported = False
         self.state_bufs = (exact, lpos, msg)
         return True
+
+    def stale_tick(self, now: float) -> None:
+        """Real time, armed, a clock tick without new state: past COM_STALE_T the state is
+        stale. The first such tick reports it and switches to LAND (PX4's answer to an
+        estimator failure: descend, do not wait for it); every stale tick commands the blind
+        descent, since the plant holds the last command it got."""
+        age_s = now - self.last_state_wall
+        if age_s < self.registry.get("COM_STALE_T"):
+            return
+        f = self.flight
+        if self.stale_since_wall is None:
+            self.stale_since_wall = self.last_state_wall
+            self.stale_events += 1
+            why = f.land()
+            self.text(2, f"State stale for {age_s * 1e3:.0f} ms: "
+                         + ("landing" if why is None else why))
+        f.blind_descent()
+        self.send_actuator(False)
+
+    def state_back(self, now: float) -> None:
+        """Fresh state after a stale spell: the landing goes on closed-loop, re-planned from
+        where the vehicle is now (it sank during the blind descent)."""
+        gap_ms = (now - (self.stale_since_wall or now)) * 1e3
+        self.stale_since_wall = None
+        landing = self.flight.armed and self.flight.mode == (MAIN_AUTO, SUB_LAND)
+        if landing:
+            self.flight.land()
+        self.text(4, f"State back after {gap_ms:.0f} ms" + (": landing" if landing else ""))
+
+    def send_actuator(self, lockstep: bool) -> None:
+        f = self.flight
+        self.last_actuator = actuator_message(self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4],
+                                              f.omega_max, f.armed, lockstep)
+        self.plant.send(self.last_actuator)
 
     def control_tick(self) -> None:
         f = self.flight
         ev = f.tick(time.monotonic())
         for sev, text in self.failsafes.check_fence():
             ev.texts.append((sev, text))
-        self.last_actuator = actuator_message(self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4],
-                                              f.omega_max, f.armed, not self.a.realtime)
-        self.plant.send(self.last_actuator)
+        self.send_actuator(not self.a.realtime)
         self.ticks += 1
         self.log_tick()
         self.report(ev)
@@ -372,8 +423,29 @@ class FcProcess:
         if self.flight.armed and not self.plant_alive() and not self.plant_lost_reported:
             self.plant_lost_reported = True
             self.flight.disarm(force=True)
+            if self.a.realtime:  # the plant holds the last command: tell it to stop
+                self.flight.out[O_OMEGA:O_OMEGA + 4] = 0.0
+                self.send_actuator(False)
             self.text(2, f"Plant link lost: no state for {self.registry.get('COM_PLNT_LOSS_T'):g}"
                          " s; motors stopped")
+        self.check_log(now)
+
+    def check_log(self, now: float) -> None:
+        """Tell the operator once when the on-board log stops (disk full or failing), and at
+        most every 10 s when a slow disk made it drop records."""
+        t = self.tlog
+        if t.error is not None:
+            if not self.log_error_reported:
+                self.log_error_reported = True
+                what = "disk full" if t.error.errno == errno.ENOSPC else \
+                    f"disk error ({t.error.strerror or t.error})"
+                self.text(2, f"Log: {what}, logging stopped ({t.dropped} records lost)")
+            return
+        if t.dropped > self.log_drops_reported and now >= self.log_text_due:
+            self.text(4, f"Log: disk too slow, {t.dropped - self.log_drops_reported} "
+                         f"records dropped ({t.dropped} in all)")
+            self.log_drops_reported = t.dropped
+            self.log_text_due = now + 10.0
 
     # --- main loop -------------------------------------------------------------------------
     def run(self) -> int:
@@ -416,6 +488,8 @@ class FcProcess:
                 if have_new:
                     self.control_tick()
                     have_new = False
+                elif self.flight.armed:
+                    self.stale_tick(tick_s)
             now = time.monotonic()
             if now >= load_due:  # SYS_STATUS.load: the busy share of the last second
                 self.busy_frac = max(0.0, 1.0 - idle_s / max(1e-9, now - load_due + 1.0))
@@ -426,7 +500,7 @@ class FcProcess:
         wall = time.monotonic() - self.started_wall
         print(f"fc: {self.ticks} control ticks in {wall:.2f} s wall ({self.ticks / wall:.0f}/s), "
               f"sim time {self.flight.t_s:.2f} s, bad state samples {self.bad_states}, "
-              f"stale (reordered) {self.stale_states}",
+              f"stale (reordered) {self.stale_states}, state-stale spells {self.stale_events}",
               file=sys.stderr, flush=True)
         if clock is not None:
             print(realtime_summary(rt_times[:n_rt], clock.period_s, clock.overruns),
@@ -436,6 +510,10 @@ class FcProcess:
         if self.signing is not None:
             self.signing.close()
         self.tlog.close()
+        print(f"fc: log {self.log_path}: {self.tlog.packets} records written, "
+              f"{self.tlog.dropped} dropped, {self.tlog.queued} left queued"
+              + (f", stopped by {self.tlog.error}" if self.tlog.error else ""),
+              file=sys.stderr, flush=True)
         self.plant.close()
         self.gcs.close()
         return 0
@@ -450,6 +528,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--api-target", default="127.0.0.1:14540", help="HOST:PORT or none")
     ap.add_argument("--listen", default="0", help="client listen port; 0 = any, none = off")
     ap.add_argument("--state-dir", default="fc-state", help="params, mission and logs")
+    ap.add_argument("--log-file", help="the on-board .tlog (default: STATE_DIR/logs/"
+                    "fc-TIME-SYSID.tlog)")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "

@@ -57,6 +57,8 @@ MODE_NAMES = {
 
 LANDED_Z_M = 0.05
 LANDED_VZ_MPS = 0.15
+STALE_THRUST_FRAC = 0.9
+"""Blind descent (plant state stale): the share of the model's hover thrust it commands."""
 
 
 @dataclass
@@ -327,6 +329,22 @@ class Flight:
         self.x[:12] = x12
         self.t_s = t_s
         self.have_state = True
+
+    def blind_descent(self) -> None:
+        """Rotor commands for a tick without fresh state (real time, state stale).
+
+        The controller is not run: fed a state that no longer answers its commands it would
+        integrate garbage (the adaptive gain grows, the switching terms saturate) and steer
+        by a position that is not the vehicle's. Instead the four rotors turn at one speed,
+        sqrt(STALE_THRUST_FRAC) times the model's hover speed sqrt(m g / 4 b): no torque, so
+        the attitude the controller last held (level, in a hover) is kept, and 90 % of the
+        weight is carried, a descent starting at about 0.1 g (0.4 m/s after 0.4 s). On the
+        ground the rotors stop. The controller state is left as it was, for when fresh state
+        comes back.
+        """
+        w = 0.0 if self.on_ground or not self.armed else \
+            self.ctrl.model.hover_omega_radps * math.sqrt(STALE_THRUST_FRAC)
+        self.out[O_OMEGA:O_OMEGA + 4] = min(w, self.omega_max)
 
     def tick(self, now_wall_s: float) -> Events:
         """Run the controller on the latest state; returns what to report."""

@@ -25,11 +25,20 @@ FILE_VERSION = 1
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` so a crash leaves either the old or the new file, whole."""
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        # A full disk (ENOSPC) or an I/O error: the old file stays as it was, and no
+        # half-written temp file is left to fill the disk further.
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
     try:  # make the rename itself durable
         dir_fd = os.open(path.parent, os.O_RDONLY)
     except OSError:
@@ -140,8 +149,9 @@ class ParamRegistry:
     def set(self, name: str, value: float) -> tuple[bool, str]:
         """Validate and apply. Returns (accepted, message); a refused value leaves the old one.
 
-        An accepted value is saved at once; a failed save keeps the new value in memory and
-        says so in the message.
+        An accepted value is saved at once. A value that cannot be saved (a full disk, an
+        I/O error) is refused: the old value stays, in memory and in the file, so what the
+        vehicle flies is what it would come back up with after a restart.
         """
         spec = self._spec_by_name.get(name)
         if spec is None:
@@ -150,15 +160,18 @@ class ParamRegistry:
         if problem is not None:
             return False, problem
         value = float(value)
-        changed = self._values[name] != value
+        old = self._values[name]
+        changed = old != value
         self._values[name] = value
-        message = f"{name} = {value:g}"
         try:
             self.save()
         except OSError as exc:
             self.save_errors += 1
-            message += f" (not saved: {exc})"
             log.error("saving parameters to %s failed: %s", self.path, exc)
+            if changed:
+                self._values[name] = old
+                return False, f"{name}: not saved ({exc.strerror or exc}); kept {old:g}"
+        message = f"{name} = {value:g}"
         if changed:
             self._notify(name, value)
         return True, message

@@ -10,7 +10,9 @@ gives the FC ground-truth attitude, rates and position in their place) and healt
 plant state flows; the pre-arm check is healthy when arming would be accepted; the battery
 (fc.flight.Battery, a model) is present. There is no magnetometer and no geofence: their
 present/enabled bits are clear. The geofence health bit is set (no breach), because
-ground stations read a clear geofence health bit as "fence breached".
+ground stations read a clear geofence health bit as "fence breached". The on-board log
+(MAV_SYS_STATUS_LOGGING) is present and enabled, healthy unless its disk failed (full, I/O
+error: logging stopped) or records were dropped in the last 5 s (a disk too slow).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ SENSORS = (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 BATTERY_BIT = ml.MAV_SYS_STATUS_SENSOR_BATTERY
 PREARM_BIT = ml.MAV_SYS_STATUS_PREARM_CHECK
 GEOFENCE_BIT = ml.MAV_SYS_STATUS_GEOFENCE
+LOGGING_BIT = ml.MAV_SYS_STATUS_LOGGING
 CAPABILITIES = (ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | ml.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
@@ -97,9 +100,10 @@ class Streams:
             ok = p.plant_alive()
             armable = ok and f.gains_problem() is None
             b = f.battery
-            present = SENSORS | PREARM_BIT | BATTERY_BIT
+            present = SENSORS | PREARM_BIT | BATTERY_BIT | LOGGING_BIT
             health = (SENSORS if ok else 0) | (PREARM_BIT if armable else 0) | GEOFENCE_BIT | (
-                BATTERY_BIT if b.remaining_frac > 0.1 else 0)
+                BATTERY_BIT if b.remaining_frac > 0.1 else 0) | (
+                LOGGING_BIT if p.tlog.healthy() else 0)
             return ml.sys_status(present, present, health, load_permille=p.load_permille(),
                                  voltage_mv=int(b.voltage_v * 1000),
                                  current_ca=int(b.current_a * 100),
