@@ -126,3 +126,63 @@ def test_plant_killed_and_restarted_on_its_port_is_taken_back(tmp_path: Path) ->
         c.takeoff(1.0)
         c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -0.5, 30,
                    "climb on the new plant")
+
+
+# --- the on-board log's disk: full, slow --------------------------------------------------
+
+def wait_text(c: MavClient, needle: str, timeout_s: float) -> str:
+    """A STATUSTEXT containing ``needle``, already seen or still to come."""
+    for t in c.statustexts:
+        if needle in t:
+            return t
+    return str(c.wait_for(lambda m: m.get_type() == "STATUSTEXT" and needle in m.text,
+                          timeout_s, f"STATUSTEXT {needle!r}").text)
+
+
+def test_a_full_log_disk_is_reported_and_the_flight_completes(tmp_path: Path) -> None:
+    from common.errors import MissionRefused, ParamRefused
+    from fc.params import ParamRegistry
+    from fc.svc_mission import MissionStore
+    from missions import read_gains, read_mission_file
+    from tests.sitl_helpers import TUNED, Vehicle, quad_gcs
+
+    full = tmp_path / "full.tlog"
+    full.symlink_to("/dev/full")  # every write fails with ENOSPC, as on a full disk
+    circle = read_mission_file(mission_path("circle_land"))[0]
+    with Vehicle(tmp_path, paused=False, fc_args=["--log-file", str(full)]) as veh:
+        c = veh.client
+        vdir = Path(veh.v["dir"])
+        assert quad_gcs("--connect", veh.listen, "params", "load", str(TUNED)).returncode == 0
+        text = wait_text(c, "Log: disk full", 10.0)
+        assert "logging stopped" in text
+        bit = int(ml.MAV_SYS_STATUS_LOGGING)
+        ss = c.wait_for(lambda m: m.get_type() == "SYS_STATUS", 5.0, "SYS_STATUS")
+        assert ss.onboard_control_sensors_present & bit
+        assert not ss.onboard_control_sensors_health & bit
+        _fly_mission(c, mission_path("circle_land"), 150.0)  # flown, landed, disarmed
+        fc = veh.v["fc"]
+        assert fc.proc.poll() is None
+        # Now the state directory's disk is full too: changes are refused, nothing is lost.
+        (vdir / ".params.json.tmp").symlink_to("/dev/full")
+        before = c.param_get("SMC_K_Z")
+        with pytest.raises(ParamRefused):
+            c.param_set("SMC_K_Z", before * 2.0)
+        assert c.param_get("SMC_K_Z") == before
+        (vdir / ".mission.json.tmp").symlink_to("/dev/full")
+        with pytest.raises(MissionRefused):
+            c.mission_upload(read_mission_file(mission_path("hover"))[0])
+        assert len(c.mission_download()) == len(circle)
+        assert fc.stop() == 0  # a clean exit on SIGTERM
+    err = (vdir / "fc1.stderr").read_text()
+    summary = next(ln for ln in err.splitlines() if "records written" in ln)
+    assert " 0 records written" in summary and "No space left" in summary, summary
+    dropped = int(summary.split(" records written, ")[1].split()[0])
+    reg = ParamRegistry(vdir / "params.json")
+    assert not reg.warnings
+    for name, value in read_gains(TUNED).to_params().items():
+        assert reg.get(name) == pytest.approx(value, rel=1e-6), name
+    assert len(MissionStore(vdir / "mission.json").get()) == len(circle)
+    from tests.figures import record
+
+    record("log_disk_full", outcome="completed, reported", log_records_lost=dropped,
+           params_mission="intact")
