@@ -8,15 +8,32 @@ read no clock and do no I/O. Actions are PX4's numbering where PX4 has one:
   default is 0, as in PX4 and ArduPilot (FS_GCS_ENABLE 0): a failsafe is the operator's
   choice.
 - Geofence (``GF_ACTION`` when the vehicle is farther than ``GF_MAX_HOR_DIST`` m from home
-  horizontally or higher than ``GF_MAX_VER_DIST`` m; 0 = that limit off): 0 none, 1 warn,
-  2 hold, 3 RTL, 5 land (PX4's GF_ACTION values; 4, terminate, is not offered).
+  horizontally or higher than ``GF_MAX_VER_DIST`` m; 0 = that limit off; or when it breaks
+  a zone of the uploaded fence, mission_type FENCE): 0 none, 1 warn, 2 hold, 3 RTL, 5 land
+  (PX4's GF_ACTION values; 4, terminate, is not offered). With GF_ACTION set, arming
+  outside the fence is refused.
+
+Fence zones are polygons and circles, inclusion (stay inside) or exclusion (stay outside),
+converted once to local ENU metres about home (common.frames). A breach is being outside
+*any* inclusion zone or inside any exclusion zone: with several inclusion zones the
+vehicle must be inside all of them, as PX4's navigator does (geofence.cpp
+``isInsidePolygonOrCircle`` ANDs every zone's check) and ArduPilot's AC_Fence. Inside a
+polygon is decided by the crossing-number test (W. R. Franklin's PNPOLY, which PX4 uses).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from common.frames import Home, geodetic_to_enu
+from missions.model import Fence
+
+if TYPE_CHECKING:
+    from fc.svc_mission import FenceStore
 
 ACT_NONE, ACT_HOLD, ACT_LAND, ACT_RTL, ACT_DISARM, ACT_WARN = "none", "hold", "land", "rtl", \
     "disarm", "warn"
@@ -51,25 +68,120 @@ class GcsLinkMonitor:
         return None
 
 
+# --- fence geometry (pure, local ENU metres) -------------------------------------------------
+
+XY = tuple[float, float]
+"""(east m, north m) about home."""
+
+
+@dataclass(frozen=True, slots=True)
+class Zone:
+    """One fence zone in local ENU metres: a polygon (``vertices_m``) or, when that is
+    empty, a circle of ``radius_m`` about ``center_m``. ``name`` is how texts call it."""
+
+    name: str
+    inclusion: bool
+    vertices_m: tuple[XY, ...] = ()
+    center_m: XY = (0.0, 0.0)
+    radius_m: float = 0.0
+
+
+def point_in_polygon(x: float, y: float, vertices: Sequence[XY]) -> bool:
+    """Crossing-number test (PNPOLY): is (x, y) inside the simple polygon ``vertices``?
+
+    A ray from the point towards +x crosses the boundary an odd number of times iff the
+    point is inside. Points exactly on an edge may go either way (measure zero)."""
+    inside = False
+    n = len(vertices)
+    xj, yj = vertices[n - 1]
+    for i in range(n):
+        xi, yi = vertices[i]
+        if (yi > y) != (yj > y) and x < (xj - xi) * (y - yi) / (yj - yi) + xi:
+            inside = not inside
+        xj, yj = xi, yi
+    return inside
+
+
+def distance_to_boundary(x: float, y: float, vertices: Sequence[XY]) -> float:
+    """Distance (m) from (x, y) to the nearest edge of the polygon ``vertices``."""
+    best = math.inf
+    n = len(vertices)
+    for i in range(n):
+        (ax, ay), (bx, by) = vertices[i], vertices[(i + 1) % n]
+        dx, dy = bx - ax, by - ay
+        seg2 = dx * dx + dy * dy
+        t = 0.0 if seg2 == 0.0 else max(0.0, min(1.0, ((x - ax) * dx + (y - ay) * dy) / seg2))
+        best = min(best, math.hypot(x - ax - t * dx, y - ay - t * dy))
+    return best
+
+
+def zone_contains(zone: Zone, x: float, y: float) -> bool:
+    if zone.vertices_m:
+        return point_in_polygon(x, y, zone.vertices_m)
+    return math.hypot(x - zone.center_m[0], y - zone.center_m[1]) < zone.radius_m
+
+
+def zone_edge_distance(zone: Zone, x: float, y: float) -> float:
+    """Distance (m) from (x, y) to the zone's boundary, inside or out."""
+    if zone.vertices_m:
+        return distance_to_boundary(x, y, zone.vertices_m)
+    return abs(math.hypot(x - zone.center_m[0], y - zone.center_m[1]) - zone.radius_m)
+
+
+def local_zones(fence: Fence, home: Home) -> tuple[Zone, ...]:
+    """The zones of ``fence`` (WGS84) in ENU metres about ``home``; named as
+    Fence.zone_names() names them."""
+    def enu(lat: float, lon: float) -> XY:
+        e, n, _ = geodetic_to_enu(lat, lon, home.alt_m, home)
+        return (e, n)
+
+    names = iter(fence.zone_names())
+    zones = [Zone(next(names), p.inclusion, tuple(enu(*v) for v in p.vertices))
+             for p in fence.polygons]
+    zones += [Zone(next(names), c.inclusion, (), enu(*c.center), c.radius_m)
+              for c in fence.circles]
+    return tuple(zones)
+
+
+def zone_violation(zones: Sequence[Zone], x: float, y: float) -> str | None:
+    """Why (x, y) m ENU breaks the fence ``zones`` (the first zone broken), or None."""
+    for z in zones:
+        inside = zone_contains(z, x, y)
+        if z.inclusion != inside:
+            d = zone_edge_distance(z, x, y)
+            where = "outside" if z.inclusion else "inside"
+            return f"{where} {z.name} ({d:.1f} m {'beyond' if z.inclusion else 'within'} " \
+                   "its edge)"
+    return None
+
+
 @dataclass
 class Geofence:
-    """A cylinder about home: horizontal radius and ceiling (m, ENU); 0 disables a limit."""
+    """A cylinder about home: horizontal radius and ceiling (m, ENU), 0 disables a limit;
+    and the zones of an uploaded fence (ENU m about home)."""
 
     max_hor_m: float = 0.0
     max_ver_m: float = 0.0
     action: str = ACT_NONE
     breached: bool = False
+    zones: tuple[Zone, ...] = ()
+
+    def violation(self, pos_enu_m: tuple[float, float, float],
+                  home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> str | None:
+        """Why the vehicle at ``pos_enu_m`` is outside the fence now, or None (no state)."""
+        dx, dy = pos_enu_m[0] - home_enu_m[0], pos_enu_m[1] - home_enu_m[1]
+        up = pos_enu_m[2] - home_enu_m[2]
+        if self.max_hor_m > 0 and math.hypot(dx, dy) > self.max_hor_m:
+            return f"{math.hypot(dx, dy):.1f} m out, radius {self.max_hor_m:g} m"
+        if self.max_ver_m > 0 and up > self.max_ver_m:
+            return f"{up:.1f} m up, ceiling {self.max_ver_m:g} m"
+        return zone_violation(self.zones, dx, dy) if self.zones else None
 
     def breach(self, pos_enu_m: tuple[float, float, float],
                home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> str | None:
-        """Why the vehicle is outside the fence, or None. Fires once per excursion."""
-        dx, dy = pos_enu_m[0] - home_enu_m[0], pos_enu_m[1] - home_enu_m[1]
-        up = pos_enu_m[2] - home_enu_m[2]
-        why = None
-        if self.max_hor_m > 0 and math.hypot(dx, dy) > self.max_hor_m:
-            why = f"{math.hypot(dx, dy):.1f} m out, radius {self.max_hor_m:g} m"
-        elif self.max_ver_m > 0 and up > self.max_ver_m:
-            why = f"{up:.1f} m up, ceiling {self.max_ver_m:g} m"
+        """Why the vehicle is outside the fence, or None. Fires once per excursion: again
+        only after the vehicle has been back inside."""
+        why = self.violation(pos_enu_m, home_enu_m)
         if why is None:
             self.breached = False
             return None
@@ -84,14 +196,43 @@ class Failsafes:
 
     The process shell calls ``gcs_heartbeat`` for every GCS heartbeat, ``check_link`` from its
     GCS poll (wall time) and ``check_fence`` after each control tick; each returns the
-    (MAV_SEVERITY, text) lines to report."""
+    (MAV_SEVERITY, text) lines to report.
 
-    def __init__(self, registry: Any, flight: Any) -> None:
+    ``fences`` is the FC's fence store (fc.svc_mission.FenceStore, the mission store's
+    ``fence``). Not given, it is the shared store of ``fence.json`` next to the registry's
+    file (fc.svc_mission.shared_fence_store: the one the mission store of the same state
+    dir uses), or none for a registry without a file. Arming is refused outside the fence
+    through ``flight.arm_checks``."""
+
+    def __init__(self, registry: Any, flight: Any, fences: FenceStore | None = None) -> None:
         self.registry = registry
         self.flight = flight
         self.link = GcsLinkMonitor(1.0)
         self.fence = Geofence()
+        self.fences = fences if fences is not None else _default_fences(registry)
+        self._fence_version = -1
         self.reload()
+        checks = getattr(flight, "arm_checks", None)
+        if checks is not None:
+            checks.append(self.arm_problem)
+
+    def _sync_zones(self) -> None:
+        """Take up a newly uploaded fence (the store counts its changes)."""
+        if self.fences.version != self._fence_version:
+            self._fence_version = self.fences.version
+            self.fence.zones = local_zones(self.fences.get(), self.flight.home)
+
+    def _pos(self) -> tuple[float, float, float]:
+        pos = self.flight.x
+        return (float(pos[3]), float(pos[4]), float(pos[5]))
+
+    def arm_problem(self) -> str | None:
+        """Why arming is refused by the fence (GF_ACTION set, vehicle outside it), or None."""
+        if self.fence.action == ACT_NONE:
+            return None
+        self._sync_zones()
+        why = self.fence.violation(self._pos())
+        return None if why is None else f"outside the geofence: {why}"
 
     def reload(self) -> None:
         r = self.registry
@@ -125,10 +266,18 @@ class Failsafes:
     def check_fence(self) -> list[tuple[int, str]]:
         if not self.flight.armed or self.fence.action == ACT_NONE:
             return []
-        pos = self.flight.x
-        why = self.fence.breach((float(pos[3]), float(pos[4]), float(pos[5])))
+        self._sync_zones()
+        why = self.fence.breach(self._pos())
         if why is None:
             return []
         if self.fence.action == ACT_WARN:
             return [(4, f"Geofence: {why}")]
         return [(2, f"Geofence: {why}: {self._apply(self.fence.action)}")]
+
+
+def _default_fences(registry: Any) -> FenceStore:
+    from fc.svc_mission import FENCE_FILE, FenceStore, shared_fence_store
+
+    path = getattr(registry, "path", None)
+    return shared_fence_store(Path(path).with_name(FENCE_FILE)) if path is not None \
+        else FenceStore(None)

@@ -7,6 +7,7 @@ Modes use PX4's custom-mode encoding (DESIGN section 9) so MAVSDK and QGC read t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,6 +134,9 @@ class Flight:
         self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
+        # Further pre-arm checks (fc.failsafe: the geofence): each returns why arming is
+        # refused now, or None.
+        self.arm_checks: list[Callable[[], str | None]] = []
         self.reload_params()
 
     # --- parameters ---------------------------------------------------------------------
@@ -192,7 +196,8 @@ class Flight:
             return None
         if not plant_alive or not self.have_state:
             return "Arming denied: no state from the plant"
-        why = self.gains_problem()
+        why = self.gains_problem() or next(
+            (w for w in (check() for check in self.arm_checks) if w), None)
         if why:
             return "Arming denied: " + why
         self.armed = True
