@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import inline_kernel, kernel
+from common.jit import inline_kernel, noalloc_kernel
 from fc.mixer import mix
 from fc.pid import pid_axis
 from fc.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis
@@ -159,7 +159,7 @@ def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: igno
     return u_eq + u_sw
 
 
-@kernel
+@noalloc_kernel
 def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyped-def]
     """One update of the full controller for state ``x`` (16, ENU) and reference ``ref`` (12).
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import inline_kernel, kernel
+from common.jit import inline_kernel, noalloc_kernel
 from fc.control import N_REF
 
 FloatArray = npt.NDArray[np.float64]
@@ -48,7 +48,7 @@ def _min_jerk(tau, duration):  # type: ignore[no-untyped-def]
     return s, ds, dds
 
 
-@kernel
+@noalloc_kernel
 def reference_at(table, t_s, ref):  # type: ignore[no-untyped-def]
     """Write the reference at time ``t_s`` into ``ref`` (N_REF, fc.control R_* layout).
 

@@ -19,7 +19,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import kernel
+from common.jit import kernel, noalloc_kernel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -52,7 +52,7 @@ def metric_config(step: npt.ArrayLike, duration_s: float, dt_s: float) -> FloatA
     return mc
 
 
-@kernel
+@noalloc_kernel
 def metrics_update(acc, mc, t_s, err, omega, saturated, drag_coeff):  # type: ignore[no-untyped-def]
     """Add one control tick at time ``t_s``: errors ``err`` (6), rotor commands ``omega`` (4,
     rad/s), ``saturated`` (1 if a rotor was clipped), rotor drag coefficient d (N m s^2)."""
@@ -82,7 +82,7 @@ def metrics_update(acc, mc, t_s, err, omega, saturated, drag_coeff):  # type: ig
     acc[A_N] += 1.0
 
 
-@kernel
+@noalloc_kernel
 def metrics_finish(acc, mc, diverged, t_div_s, out):  # type: ignore[no-untyped-def]
     """Fill a result row ``out`` (N_METRICS) from the accumulators."""
     dt = mc[MC_DT]

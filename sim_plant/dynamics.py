@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from common.jit import inline_kernel, kernel
+from common.jit import inline_kernel, noalloc_kernel
 from sim_plant.params import (
     D_AMP0,
     D_FREQ,
@@ -53,36 +53,35 @@ def _clip(v: float, lo: float, hi: float) -> float:
 
 
 @inline_kernel
-def disturbance(t_s, dist, out):  # type: ignore[no-untyped-def]
-    """Write d1..d6 at time ``t_s`` into ``out[0:6]`` (rad/s^2 for angles, m/s^2 for x, y, z)."""
-    kind = int(dist[D_KIND])
+def disturbance_scale(t_s, dist):  # type: ignore[no-untyped-def]
+    """The factor every amplitude of ``dist`` is multiplied by at time ``t_s``: sin(w (t + t0))
+    for the paper's sine, 1 for a constant disturbance, 0 when off. A scalar, so the RK4
+    stages need no scratch array for it."""
+    kind = dist[D_KIND]
     if kind == DIST_SINE:
-        s = math.sin(dist[D_FREQ] * (t_s + dist[D_T0]))
-        for i in range(6):
-            out[i] = dist[D_AMP0 + i] * s
-    elif kind == DIST_CONST:
-        for i in range(6):
-            out[i] = dist[D_AMP0 + i]
-    else:
-        for i in range(6):
-            out[i] = 0.0
+        return math.sin(dist[D_FREQ] * (t_s + dist[D_T0]))
+    if kind == DIST_CONST:
+        return 1.0
+    return 0.0
 
 
 @inline_kernel
-def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
-    """Time derivative of the state ``x`` (16) into ``dx`` (16).
+def disturbance(t_s, dist, out):  # type: ignore[no-untyped-def]
+    """Write d1..d6 at time ``t_s`` into ``out[0:6]`` (rad/s^2 for angles, m/s^2 for x, y, z)."""
+    s = disturbance_scale(t_s, dist)
+    for i in range(6):
+        out[i] = dist[D_AMP0 + i] * s
+
+
+@inline_kernel
+def _rotor_inputs(x, omega_cmd, p, dx):  # type: ignore[no-untyped-def]
+    """Rotor speeds in effect and what they give: (u1, u2, u3, u4, omega_r) by eq (16).
 
     omega_cmd: the four commanded rotor speeds (rad/s), clipped here to [0, omega_max]; with a
-    motor lag (tau > 0) the actual speeds are the states x[12:16] and follow the command,
-    otherwise the clipped command is applied directly. d6: disturbances d1..d6.
-    Eqs (10)-(16) with p|p| friction (or the literal p^2 behind a flag), gyroscopic term and
-    the thrust rotated once (typos 1-3, 5).
+    motor lag (tau > 0) the actual speeds are the states x[12:16] and follow the command
+    (their derivatives go into dx[12:16]), otherwise the clipped command is applied directly.
     """
-    ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
-    b, dk, l, m, jr = p[P_B], p[P_D], p[P_L], p[P_M], p[P_JR]
-    wmax = p[P_OMEGA_MAX]
-    tau = p[P_TAU_MOTOR]
-
+    b, dk, wmax, tau = p[P_B], p[P_D], p[P_OMEGA_MAX], p[P_TAU_MOTOR]
     w1 = _clip(omega_cmd[0], 0.0, wmax)
     w2 = _clip(omega_cmd[1], 0.0, wmax)
     w3 = _clip(omega_cmd[2], 0.0, wmax)
@@ -101,20 +100,21 @@ def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
         dx[13] = 0.0
         dx[14] = 0.0
         dx[15] = 0.0
-
     s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-    u1 = b * (s1 + s2 + s3 + s4)  # eq (16)
-    u2 = b * (s4 - s2)
-    u3 = b * (s3 - s1)
-    u4 = dk * (s1 - s2 + s3 - s4)
-    omega_r = w1 - w2 + w3 - w4
+    return (b * (s1 + s2 + s3 + s4), b * (s4 - s2), b * (s3 - s1), dk * (s1 - s2 + s3 - s4),
+            w1 - w2 + w3 - w4)
 
-    phi, theta, psi = x[0], x[1], x[2]
+
+@inline_kernel
+def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
+                p, dx):
+    """dx[0:12] from the state, the rotor inputs, the sines and cosines of the angles and the
+    disturbance (d_i = amp[at + i] * scale): eqs (10)-(15) with p|p| friction (or
+    the literal p^2 behind a flag), gyroscopic term and the thrust rotated once (typos 1-3,
+    5)."""
+    ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
+    l, m, jr = p[P_L], p[P_M], p[P_JR]
     dphi, dtheta, dpsi = x[6], x[7], x[8]
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
-
     # Body rates from Euler rates (eq 6 with the missing c(theta) restored).
     pr = dphi - dpsi * sth
     qr = dtheta * cphi + dpsi * sphi * cth
@@ -124,6 +124,9 @@ def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
     else:
         fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
 
+    d1, d2, d3 = amp[at] * scale, amp[at + 1] * scale, amp[at + 2] * scale
+    d4, d5, d6 = amp[at + 3] * scale, amp[at + 4] * scale, amp[at + 5] * scale
+
     dx[0] = dphi
     dx[1] = dtheta
     dx[2] = dpsi
@@ -131,13 +134,58 @@ def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
     dx[4] = x[10]
     dx[5] = x[11]
     # eqs (10)-(12)
-    dx[6] = (qr * rr * (iy - iz) - qr * jr * omega_r - p[P_KFAX] * fp + l * u2) / ix + d6[0]
-    dx[7] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d6[1]
-    dx[8] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d6[2]
+    dx[6] = (qr * rr * (iy - iz) - qr * jr * omega_r - p[P_KFAX] * fp + l * u2) / ix + d1
+    dx[7] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d2
+    dx[8] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d3
     # eqs (13)-(15)
-    dx[9] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * x[9]) / m + d6[3]
-    dx[10] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * x[10]) / m + d6[4]
-    dx[11] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * x[11]) / m + d6[5]
+    dx[9] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * x[9]) / m + d4
+    dx[10] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * x[10]) / m + d5
+    dx[11] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * x[11]) / m + d6
+
+
+@inline_kernel
+def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
+    """Time derivative of the state ``x`` (16) into ``dx`` (16), for rotor commands
+    ``omega_cmd`` (4, rad/s) and disturbances d1..d6 ``d6``: eqs (10)-(16)."""
+    u1, u2, u3, u4, omega_r = _rotor_inputs(x, omega_cmd, p, dx)
+    _rigid_body(x, u1, u2, u3, u4, omega_r, math.sin(x[0]), math.cos(x[0]), math.sin(x[1]),
+                math.cos(x[1]), math.sin(x[2]), math.cos(x[2]), d6, 0, 1.0, p, dx)
+
+
+# Below this increment (rad) sin/cos of a stage's angle come from the step's start by the
+# addition formulas with short series (truncation < 1e-16 relative); above it, from libm.
+_SMALL_ANGLE_RAD = 0.05
+
+
+@inline_kernel
+def _sin_cos_shifted(s0, c0, a, delta):  # type: ignore[no-untyped-def]
+    """(sin(a), cos(a)) for a = a0 + delta, given s0 = sin(a0) and c0 = cos(a0).
+
+    The RK4 stages move each angle by a fraction of a milliradian, so this replaces 18 of
+    the step's 24 calls to sin/cos (the kernel's main cost) by a few multiplications."""
+    if abs(delta) > _SMALL_ANGLE_RAD:
+        return math.sin(a), math.cos(a)
+    d2 = delta * delta
+    sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
+    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+
+
+@inline_kernel
+def _stage(x, xs, delta0, delta1, delta2, trig, lag, omega_cmd, rotor, dist, dscale, p,  # type: ignore[no-untyped-def]
+           dx):
+    """Derivatives at the RK4 stage state ``xs`` whose angles are x[0:3] + delta."""
+    sphi, cphi = _sin_cos_shifted(trig[0], trig[1], xs[0], delta0)
+    sth, cth = _sin_cos_shifted(trig[2], trig[3], xs[1], delta1)
+    spsi, cpsi = _sin_cos_shifted(trig[4], trig[5], xs[2], delta2)
+    if lag:
+        u1, u2, u3, u4, omega_r = _rotor_inputs(xs, omega_cmd, p, dx)
+    else:
+        u1, u2, u3, u4, omega_r = rotor
+        for i in range(12, 16):
+            dx[i] = 0.0
+    _rigid_body(xs, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, dist, D_AMP0,
+                dscale, p, dx)
 
 
 @inline_kernel
@@ -162,11 +210,11 @@ def _ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
             x[i] = 0.0
 
 
-@kernel
+@noalloc_kernel
 def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
     """Advance ``x`` in place by one fixed RK4 step of ``dt_s`` with the command held.
 
-    ``work`` is scratch of shape (6, 16) (k1..k4, the stage state, disturbances), so a step
+    ``work`` is scratch of shape (6, 16) (k1..k4 and the stage state; row 5 is spare), so a step
     allocates nothing. Rotor speeds are clipped before forces are formed; without motor lag the
     stored rotor speeds are the applied (clipped) ones.
     """
@@ -175,22 +223,32 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
     k3 = work[2]
     k4 = work[3]
     xs = work[4]
-    d6 = work[5]
     n = N_STATE
     h = dt_s
-    disturbance(t_s, dist, d6)
-    derivatives(x, omega_cmd, d6, p, k1)
+    lag = p[P_TAU_MOTOR] > 0.0
+    # Without motor lag the rotor inputs are the same at every stage: formed once.
+    rotor = _rotor_inputs(x, omega_cmd, p, k1)
+    s0, c0 = math.sin(x[0]), math.cos(x[0])
+    s1, c1 = math.sin(x[1]), math.cos(x[1])
+    s2, c2 = math.sin(x[2]), math.cos(x[2])
+    trig = (s0, c0, s1, c1, s2, c2)
+    d_start = disturbance_scale(t_s, dist)
+    d_mid = disturbance_scale(t_s + 0.5 * h, dist)
+    d_end = disturbance_scale(t_s + h, dist)
+    _rigid_body(x, rotor[0], rotor[1], rotor[2], rotor[3], rotor[4], s0, c0, s1, c1, s2, c2,
+                dist, D_AMP0, d_start, p, k1)
     for i in range(n):
         xs[i] = x[i] + 0.5 * h * k1[i]
-    disturbance(t_s + 0.5 * h, dist, d6)
-    derivatives(xs, omega_cmd, d6, p, k2)
+    _stage(x, xs, 0.5 * h * k1[0], 0.5 * h * k1[1], 0.5 * h * k1[2], trig, lag, omega_cmd,
+           rotor, dist, d_mid, p, k2)
     for i in range(n):
         xs[i] = x[i] + 0.5 * h * k2[i]
-    derivatives(xs, omega_cmd, d6, p, k3)
+    _stage(x, xs, 0.5 * h * k2[0], 0.5 * h * k2[1], 0.5 * h * k2[2], trig, lag, omega_cmd,
+           rotor, dist, d_mid, p, k3)
     for i in range(n):
         xs[i] = x[i] + h * k3[i]
-    disturbance(t_s + h, dist, d6)
-    derivatives(xs, omega_cmd, d6, p, k4)
+    _stage(x, xs, h * k3[0], h * k3[1], h * k3[2], trig, lag, omega_cmd, rotor, dist, d_end, p,
+           k4)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if p[P_TAU_MOTOR] <= 0.0:

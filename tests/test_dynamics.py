@@ -135,3 +135,46 @@ def test_bad_parameters_are_refused() -> None:
         QuadParams(ix_kgm2=float("nan"))
     with pytest.raises(ValueError, match="disturbance kind"):
         Disturbance("gusty")
+
+
+def _reference_rk4(x: np.ndarray, omega: np.ndarray, t: float, h: float, p: np.ndarray,
+                   dist: np.ndarray) -> np.ndarray:
+    """Textbook RK4 over :func:`derivatives` (sin/cos from libm at every stage)."""
+    from sim_plant.dynamics import disturbance
+
+    def f(xx: np.ndarray, tt: float) -> np.ndarray:
+        d6, dx = np.zeros(6), np.zeros(16)
+        disturbance(tt, dist, d6)
+        derivatives(xx, omega, d6, p, dx)
+        return dx
+
+    k1 = f(x, t)
+    k2 = f(x + 0.5 * h * k1, t + 0.5 * h)
+    k3 = f(x + 0.5 * h * k2, t + 0.5 * h)
+    k4 = f(x + h * k3, t + h)
+    return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1.4, 1.4), min_size=3, max_size=3),
+       st.lists(st.floats(-30.0, 30.0), min_size=3, max_size=3),
+       st.floats(0.0, 50.0), st.booleans(), st.booleans())
+def test_rk4_step_equals_textbook_rk4(angles: list[float], rates: list[float], t: float,
+                                      sine: bool, lag: bool) -> None:
+    """The step's shortcuts (rotor inputs formed once, stage sines and cosines by the
+    addition formulas, scalar disturbance factors) change nothing beyond rounding, for
+    slow and fast rotation (the fast case takes the libm path)."""
+    p = (P if not lag else QuadParams(tau_motor_s=0.02)).as_array()
+    dist = Disturbance("paper", (0.3, -0.2, 0.1, 0.5, -0.4, 0.2)).as_array() if sine \
+        else NO_DIST
+    x = initial_state((1.0, -2.0, 3.0))
+    x[0:3], x[6:9] = angles, rates
+    x[9:12] = (0.5, -1.0, 0.2)
+    x[12:16] = (390.0, 399.0, 385.0, 395.0)
+    omega = np.array([380.0, 398.0, 392.0, 399.5])
+    want = _reference_rk4(x.copy(), omega, t, 1e-3, p, dist)
+    got = x.copy()
+    rk4_step(got, omega, t, 1e-3, p, dist, new_work())
+    if not lag:
+        want[12:16] = omega  # without lag the stored rotor speeds are the applied ones
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
