@@ -203,6 +203,44 @@ def cmd_mission_upload(s: Session) -> int:
     missions.validate_mission(mission)
     s.client().mission_upload(mission, **s.tries(1.5))
     print(f"mission: uploaded {len(mission)} items from {s.args.file} to system {s.args.sysid}")
+    if Path(s.args.file).suffix.lower() in missions.PLAN_SUFFIXES and \
+            not missions.read_plan_file(s.args.file).fence.empty:
+        print(f"mission: {s.args.file} also holds a geofence, not sent; use "
+              "`quad-gcs fence upload`")
+    return EXIT_OK
+
+
+def cmd_fence_upload(s: Session) -> int:
+    _check_suffix(s.args.file, missions.PLAN_SUFFIXES)
+    fence, _home = missions.read_plan_fence(s.args.file)  # refused here: nothing is sent
+    if fence.empty:
+        raise UsageError(f"{s.args.file}: geoFence has no polygons or circles; to remove the "
+                         "vehicle's fence use `quad-gcs fence clear`")
+    s.client().fence_upload(fence, **s.tries(1.5))
+    print(f"fence: uploaded {len(fence.polygons)} polygons and {len(fence.circles)} circles "
+          f"({len(missions.fence_to_items(fence))} items) from {s.args.file} to system "
+          f"{s.args.sysid}")
+    return EXIT_OK
+
+
+def cmd_fence_download(s: Session) -> int:
+    _check_suffix(s.args.file, missions.PLAN_SUFFIXES)
+    c = s.client()
+    fence = c.fence_download(**s.tries(1.5))
+    if fence.empty:
+        print(f"fence: system {s.args.sysid} holds no fence; {s.args.file} not written")
+        return EXIT_OK
+    hp = _request_home(c, time.monotonic() + min(1.0, s.timeout))
+    home = None if hp is None else (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
+    missions.write_plan(s.args.file, (), home, fence)
+    print(f"fence: downloaded {len(fence.polygons)} polygons and {len(fence.circles)} circles "
+          f"to {s.args.file}" + ("" if home else " (no HOME_POSITION: home not written)"))
+    return EXIT_OK
+
+
+def cmd_fence_clear(s: Session) -> int:
+    s.client().fence_clear(**s.tries(1.5))
+    print(f"fence: cleared on system {s.args.sysid}")
     return EXIT_OK
 
 
@@ -494,10 +532,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
     p.add_argument("--signing-key", help="sign with this MAVLink 2 key file (as the FC's)")
     top = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-    mis, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
-                                                          metavar="ACTION")
-                for g, h in (("mission", "upload, download, clear, start"),
-                             ("params", "load, save, set, get")))
+    mis, fen, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
+                                                               metavar="ACTION")
+                     for g, h in (("mission", "upload, download, clear, start"),
+                                  ("fence", "upload, download, clear (geofence, .plan files)"),
+                                  ("params", "load, save, set, get")))
     real: dict[str, Any] = {"type": float}
     force = ("--force", {"action": "store_true", "help": "skip the vehicle's checks"})
     _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file")
@@ -505,6 +544,9 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(mis, "clear", cmd_mission_clear, "clear the vehicle's mission")
     _leaf(mis, "start", _simple("mission start", lambda c, a: c.mission_start()),
           "MAV_CMD_MISSION_START")
+    _leaf(fen, "upload", cmd_fence_upload, "upload the geoFence of a .plan file", "file")
+    _leaf(fen, "download", cmd_fence_download, "download the fence to a .plan file", "file")
+    _leaf(fen, "clear", cmd_fence_clear, "clear the vehicle's geofence")
     _leaf(par, "load", cmd_params_load, "set every value of a .parm, read each back", "file")
     _leaf(par, "save", cmd_params_save, "write all parameters to a .parm file", "file")
     _leaf(par, "set", cmd_params_set, "set one parameter", "name", ("value", real))

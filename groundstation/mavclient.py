@@ -18,7 +18,8 @@ from collections.abc import Callable
 from common import link as ml
 from common.errors import CommandRefused, GcsTimeout, MissionRefused, ParamRefused
 from common.link import Link, MavMessage
-from missions.model import Mission, MissionItem
+from missions.fence import fence_from_items, fence_to_items
+from missions.model import Fence, Mission, MissionItem
 
 Predicate = Callable[[MavMessage], bool]
 
@@ -223,77 +224,112 @@ class MavClient:
 
     # --- missions --------------------------------------------------------------------------
 
-    def _mission_ack(self, m: MavMessage) -> None:
+    def _mission_ack(self, m: MavMessage, what: str = "mission") -> None:
         if int(m.type) != ml.MAV_MISSION_ACCEPTED:
             why = self.statustexts[-1] if self.statustexts else ""
-            raise MissionRefused(int(m.type), f"mission refused: MAV_MISSION_RESULT {m.type}"
+            raise MissionRefused(int(m.type), f"{what} refused: MAV_MISSION_RESULT {m.type}"
                                  + (f" ({why})" if why else ""))
 
-    def mission_upload(self, mission: Mission, timeout_s: float = 1.5, retries: int = 5) -> None:
-        """Upload ``mission``; answers MISSION_REQUEST_INT and MISSION_REQUEST."""
+    def mission_upload(self, mission: Mission, timeout_s: float = 1.5, retries: int = 5,
+                       mission_type: int = ml.MAV_MISSION_TYPE_MISSION) -> None:
+        """Upload ``mission`` (items of ``mission_type``); answers MISSION_REQUEST_INT and
+        MISSION_REQUEST."""
         from fc.svc_mission import item_to_wire  # one conversion for both sides
 
+        mt = mission_type
+        what = "fence" if mt == ml.MAV_MISSION_TYPE_FENCE else "mission"
         want = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
-        self.link.send(ml.mission_count(self.ts, self.tc, len(mission)))
+
+        def ours(m: MavMessage) -> bool:
+            return m.get_type() in want and int(m.mission_type) == mt
+
+        self.link.send(ml.mission_count(self.ts, self.tc, len(mission), mt))
         tries = 0
         while True:
             try:
-                m = self.wait_for(lambda m: m.get_type() in want, timeout_s, "mission request")
+                m = self.wait_for(ours, timeout_s, f"{what} request")
             except GcsTimeout:
                 tries += 1
                 if tries > retries:
                     raise
-                self.link.send(ml.mission_count(self.ts, self.tc, len(mission)))
+                self.link.send(ml.mission_count(self.ts, self.tc, len(mission), mt))
                 continue
             if m.get_type() == "MISSION_ACK":
-                self._mission_ack(m)
+                self._mission_ack(m, what)
                 return
             seq = int(m.seq)
             if not (0 <= seq < len(mission)):
-                self.link.send(ml.mission_ack(self.ts, self.tc, ml.MAV_MISSION_INVALID_SEQUENCE))
+                self.link.send(ml.mission_ack(self.ts, self.tc, ml.MAV_MISSION_INVALID_SEQUENCE,
+                                              mt))
                 raise MissionRefused(ml.MAV_MISSION_INVALID_SEQUENCE,
                                      f"vehicle asked for item {seq} of {len(mission)}")
             tries = 0
-            self.link.send(item_to_wire(mission[seq], seq, self.ts, self.tc, current=seq == 0))
+            self.link.send(item_to_wire(mission[seq], seq, self.ts, self.tc,
+                                        current=seq == 0 and what == "mission",
+                                        mission_type=mt))
 
-    def mission_download(self, timeout_s: float = 1.5, retries: int = 5) -> Mission:
+    def mission_download(self, timeout_s: float = 1.5, retries: int = 5,
+                         mission_type: int = ml.MAV_MISSION_TYPE_MISSION) -> Mission:
+        """The vehicle's items of ``mission_type`` (the mission by default)."""
         from fc.svc_mission import item_from_wire
 
-        def ask(make: Callable[[], MavMessage], pred: Predicate, what: str) -> MavMessage:
+        mt = mission_type
+        what = "fence" if mt == ml.MAV_MISSION_TYPE_FENCE else "mission"
+
+        def ask(make: Callable[[], MavMessage], pred: Predicate, that: str) -> MavMessage:
             for _ in range(retries + 1):
                 self.link.send(make())
                 try:
-                    return self.wait_for(pred, timeout_s, what)
+                    return self.wait_for(pred, timeout_s, that)
                 except GcsTimeout:
                     continue
-            raise GcsTimeout(f"mission download: no {what} after {retries + 1} tries")
+            raise GcsTimeout(f"{what} download: no {that} after {retries + 1} tries")
 
-        cnt = ask(lambda: ml.mission_request_list(self.ts, self.tc),
-                  lambda m: m.get_type() == "MISSION_COUNT", "MISSION_COUNT")
+        cnt = ask(lambda: ml.mission_request_list(self.ts, self.tc, mt),
+                  lambda m: m.get_type() == "MISSION_COUNT" and int(m.mission_type) == mt,
+                  "MISSION_COUNT")
         items: list[MissionItem] = []
         for seq in range(int(cnt.count)):
             def make(s: int = seq) -> MavMessage:
-                return ml.mission_request_int(self.ts, self.tc, s)
+                return ml.mission_request_int(self.ts, self.tc, s, mt)
 
             def is_item(m: MavMessage, s: int = seq) -> bool:
-                return bool((m.get_type() == "MISSION_ITEM_INT" and m.seq == s)
-                            or m.get_type() == "MISSION_ACK")
+                return bool(((m.get_type() == "MISSION_ITEM_INT" and m.seq == s)
+                             or m.get_type() == "MISSION_ACK") and int(m.mission_type) == mt)
             m = ask(make, is_item, f"item {seq}")
             if m.get_type() == "MISSION_ACK":
-                self._mission_ack(m)
+                self._mission_ack(m, what)
                 raise MissionRefused(int(m.type), "download ended by the vehicle")
             items.append(item_from_wire(m))
-        self.link.send(ml.mission_ack(self.ts, self.tc, ml.MAV_MISSION_ACCEPTED))
+        self.link.send(ml.mission_ack(self.ts, self.tc, ml.MAV_MISSION_ACCEPTED, mt))
         return tuple(items)
 
-    def mission_clear(self, timeout_s: float = 1.5, retries: int = 3) -> None:
+    def mission_clear(self, timeout_s: float = 1.5, retries: int = 3,
+                      mission_type: int = ml.MAV_MISSION_TYPE_MISSION) -> None:
+        mt = mission_type
+        what = "fence" if mt == ml.MAV_MISSION_TYPE_FENCE else "mission"
         for _ in range(retries + 1):
-            self.link.send(ml.mission_clear_all(self.ts, self.tc))
+            self.link.send(ml.mission_clear_all(self.ts, self.tc, mt))
             try:
-                m = self.wait_for(lambda m: m.get_type() == "MISSION_ACK", timeout_s,
-                                  "MISSION_ACK")
+                m = self.wait_for(lambda m: m.get_type() == "MISSION_ACK"
+                                  and int(m.mission_type) == mt, timeout_s, "MISSION_ACK")
             except GcsTimeout:
                 continue
-            self._mission_ack(m)
+            self._mission_ack(m, what)
             return
-        raise GcsTimeout("mission clear: no MISSION_ACK")
+        raise GcsTimeout(f"{what} clear: no MISSION_ACK")
+
+    # --- geofence (mission_type FENCE) -------------------------------------------------------
+
+    def fence_upload(self, fence: Fence, timeout_s: float = 1.5, retries: int = 5) -> None:
+        """Upload ``fence`` (replacing the vehicle's; an empty one clears it)."""
+        self.mission_upload(fence_to_items(fence), timeout_s, retries,
+                            ml.MAV_MISSION_TYPE_FENCE)
+
+    def fence_download(self, timeout_s: float = 1.5, retries: int = 5) -> Fence:
+        """The vehicle's fence; MissionError (missions.fence.FenceError) if it makes none."""
+        return fence_from_items(self.mission_download(timeout_s, retries,
+                                                      ml.MAV_MISSION_TYPE_FENCE))
+
+    def fence_clear(self, timeout_s: float = 1.5, retries: int = 3) -> None:
+        self.mission_clear(timeout_s, retries, ml.MAV_MISSION_TYPE_FENCE)

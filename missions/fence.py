@@ -217,7 +217,7 @@ def fence_from_items(items: tuple[MissionItem, ...] | list[MissionItem]) -> Fenc
                                        (item.lat_deg, item.lon_deg), item.param1))
         else:
             if ret is not None:
-                raise FenceError(f"item {i}: a second return point", i, "command")
+                raise FenceError(f"item {i}: a second return point", i)
             ret = (item.lat_deg, item.lon_deg, item.alt_m)
         i += 1
     return Fence(tuple(polygons), tuple(circles), ret)

@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 
 from common.frames import Home, enu_to_geodetic
 from fc.failsafe import (
-    ACT_RTL,
     Failsafes,
     Geofence,
     Zone,
@@ -123,7 +122,8 @@ def test_breach_semantics_inclusion_exclusion_and_the_cylinder() -> None:
     assert "ceiling 3 m" in (f.breach((1.0, 0.0, 4.0)) or "")  # the parameter limits stand
 
 
-def _flight_and_failsafes(fence: Fence, action: float = 3.0) -> tuple[Flight, Failsafes, FenceStore]:
+def _flight_and_failsafes(fence: Fence, action: float = 3.0
+                          ) -> tuple[Flight, Failsafes, FenceStore]:
     reg = ParamRegistry(None)
     reg.set("GF_ACTION", action)
     flight = Flight(reg, HOME)
