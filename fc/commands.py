@@ -103,7 +103,8 @@ def handlers(p: FcProcess) -> dict[int, Any]:
                    else ml.MAV_RESULT_DENIED)
 
     def get_interval(cmd: int, a: Params, s: Any) -> int:
-        msg_id = whole(a[0], 0, MAX_MSG_ID)
+        # MESSAGE_INTERVAL.message_id is a uint16: a larger id cannot be answered.
+        msg_id = whole(a[0], 0, ml.UINT16_MAX)
         name = None if msg_id is None else stream_name(msg_id)
         if msg_id is None:
             return int(ml.MAV_RESULT_DENIED)

@@ -1,0 +1,159 @@
+"""Fuzz target "hil": plant -> FC state decoding (common.hil exact_state,
+state_from_messages and rotor_commands) on messages parsed from bytes by common.link.
+
+The messages reach a copy of the FC shell's pairing (fc.__main__.FcProcess.on_plant): a
+LOCAL_POSITION_NED and a STATE64 DEBUG_FLOAT_ARRAY are kept and used by the next
+HIL_STATE_QUATERNION of the same time stamp. Each decode must return 12 finite float64
+states or raise the ValueError/ZeroDivisionError that on_plant catches, nothing else; the
+decoders are also called on every message alone (any DEBUG_FLOAT_ARRAY, a HIL state without
+its position), and rotor_commands must give four finite speeds in [0, omega_max].
+
+Input: byte 0 chooses the mode (0/3 structured through a FuzzedDataProvider, 1 raw
+MAVLink bytes, 2 raw with every frame's CRC recomputed) and the home; the rest is the body.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import atheris
+
+from fuzz._support import F32_MAX, fix_crcs, hostile_float, hostile_int, instrumented
+
+with instrumented(__name__ == "__main__"):
+    import numpy as np
+
+    from common import link as ml
+    from common.frames import Home
+    from common.hil import STATE64_NAME, exact_state, rotor_commands, state_from_messages
+
+HOMES = (Home(47.397742, 8.545594, 488.0), Home(90.0, 180.0, -1000.0), Home(-90.0, 0.0, 0.0),
+         Home(0.0, -180.0, 1e6))
+OMEGA_MAX = 400.0
+MAX_MESSAGES = 32
+DECODE_ERRORS = (ValueError, ZeroDivisionError)  # what FcProcess.on_plant catches
+
+
+def _decode(fn: Any, *args: Any) -> bool:
+    """Call a decoder; True with a finite state, False with a documented refusal."""
+    try:
+        x = fn(*args)
+    except DECODE_ERRORS:
+        return False
+    if not (isinstance(x, np.ndarray) and x.shape == (12,) and x.dtype == np.float64
+            and np.isfinite(x).all()):
+        shown = [a.to_dict() for a in args if hasattr(a, "to_dict")]
+        raise AssertionError(f"{fn.__name__}{shown} returned {x!r}, not 12 finite floats")
+    return True
+
+
+class OnPlant:
+    """The message pairing of FcProcess.on_plant, with the decoders' contract asserted."""
+
+    def __init__(self, home: Home) -> None:
+        self.home = home
+        self.lpos: Any = None
+        self.state64: Any = None
+        self.states = 0
+        self.refused = 0
+
+    def take(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            w = rotor_commands(msg, OMEGA_MAX)
+            assert w.shape == (4,) and np.isfinite(w).all() and (0 <= w).all() \
+                and (w <= OMEGA_MAX).all(), f"rotor_commands {w} from {msg.to_dict()}"
+            return
+        if kind == "LOCAL_POSITION_NED":
+            self.lpos = msg
+            return
+        if kind == "DEBUG_FLOAT_ARRAY":
+            _decode(exact_state, msg)  # the contract holds whatever the name
+            if msg.name == STATE64_NAME:
+                self.state64 = msg
+            return
+        if kind != "HIL_STATE_QUATERNION":
+            return
+        lpos = self.lpos if (self.lpos is not None
+                             and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
+        exact = self.state64 if (self.state64 is not None
+                                 and self.state64.time_usec == msg.time_usec) else None
+        self.lpos = self.state64 = None
+        _decode(state_from_messages, msg, None, self.home)
+        if lpos is not None:
+            _decode(state_from_messages, msg, lpos, self.home)
+        ok = _decode(exact_state, exact) if exact is not None else \
+            _decode(state_from_messages, msg, lpos, self.home)
+        self.states += ok
+        self.refused += not ok
+
+
+def _floats(fdp: atheris.FuzzedDataProvider, n: int, extra: tuple[float, ...] = ()) -> list[float]:
+    return [hostile_float(fdp, extra) for _ in range(n)]
+
+
+def _message(fdp: atheris.FuzzedDataProvider, t_us: int) -> Any:
+    op = fdp.ConsumeIntInRange(0, 3)
+    if op == 0:
+        # STATE64: hi/lo float32 pairs; a lo that is not small, a hi at the float32 edge
+        data = _floats(fdp, fdp.ConsumeIntInRange(0, 58), (1e-8, -1e-8, F32_MAX / 2))
+        name = STATE64_NAME if fdp.ConsumeBool() else fdp.ConsumeBytes(10)
+        return ml.message("DEBUG_FLOAT_ARRAY", time_usec=t_us, name=name,
+                          array_id=hostile_int(fdp, 0, 65535, (0,)), data=data)
+    if op == 1:
+        x, y, z, vx, vy, vz = _floats(fdp, 6)
+        return ml.message("LOCAL_POSITION_NED", time_boot_ms=(t_us // 1000) % 2**32, x=x, y=y, z=z,
+                          vx=vx, vy=vy, vz=vz)
+    if op == 2:
+        i32, i16 = (-(2**31), 2**31 - 1), (-32768, 32767)
+        q = _floats(fdp, 4, (0.7071067811865476, -0.7071067811865476, 1e-20, 1e20))
+        rates = _floats(fdp, 3)
+        ints = {f: hostile_int(fdp, *i32, (0, 473977420, 85455940, 488000, 900000001))
+                for f in ("lat", "lon", "alt")}
+        ints.update({f: hostile_int(fdp, *i16, (0, 100, -100))
+                     for f in ("vx", "vy", "vz", "xacc", "yacc", "zacc")})
+        return ml.message("HIL_STATE_QUATERNION", time_usec=t_us, attitude_quaternion=q,
+                          rollspeed=rates[0], pitchspeed=rates[1], yawspeed=rates[2],
+                          ind_airspeed=hostile_int(fdp, 0, 65535), true_airspeed=0, **ints)
+    return ml.message("HIL_ACTUATOR_CONTROLS", time_usec=t_us, controls=_floats(fdp, 16),
+                      mode=hostile_int(fdp, 0, 255, (0, 128, 129)),
+                      flags=hostile_int(fdp, 0, 2**64 - 1, (0, 1)))
+
+
+def _crc_extra(msgid: int) -> int | None:
+    cls = ml.mavlink.mavlink_map.get(msgid)
+    return None if cls is None else int(cls.crc_extra)
+
+
+def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
+    if not data:
+        return
+    head, body = data[0], data[1:]
+    fc, plant = ml.MemoryLink.pair(1, 1, 1, 51)
+    fc.name = "fc"
+    side = OnPlant(HOMES[(head >> 2) % len(HOMES)])
+    mode = head & 3
+    if mode in (1, 2):
+        fc.inject(fix_crcs(body, _crc_extra) if mode == 2 else body, "plant")
+    else:
+        fdp = atheris.FuzzedDataProvider(body)
+        t_us = 0
+        for _ in range(MAX_MESSAGES):
+            if fdp.remaining_bytes() == 0:
+                break
+            # mostly the same step (so the messages pair up), sometimes a jump
+            t_us = t_us if fdp.ConsumeIntInRange(0, 3) else hostile_int(
+                fdp, 0, 2**64 - 1, (t_us + 2000, 1000, 999))
+            plant.send(_message(fdp, t_us))
+    for msg, _ in fc.recv(0.0):
+        side.take(msg)
+
+
+def main() -> None:
+    atheris.Setup(sys.argv, TestOneInput)
+    atheris.Fuzz()
+
+
+if __name__ == "__main__":
+    main()
