@@ -52,6 +52,7 @@ from fc.streams import CAPABILITIES, DEFAULT_STREAMS, Streams  # noqa: F401 (re-
 
 COMPID = 1
 LOG_FLUSH_S = 0.5
+LOG_QUEUE = 65_536  # log records held while the disk is busy: ~35 s at 500 Hz, ~10 MB
 GCS_POLL_S = 0.005
 FORCE_DISARM_MAGIC = commands.FORCE_DISARM_MAGIC
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (MAVLink POSITION_TARGET_TYPEMASK)
@@ -177,7 +178,8 @@ class FcProcess:
         self.gcs.observers = self.observers
         self.log_path = Path(a.log_file) if getattr(a, "log_file", None) else \
             state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
-        self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S)
+        self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S,
+                                  max_queued=getattr(a, "log_queue", LOG_QUEUE))
         self.log_error_reported = False
         self.log_drops_reported = 0
         self.log_text_due = 0.0
@@ -530,6 +532,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--state-dir", default="fc-state", help="params, mission and logs")
     ap.add_argument("--log-file", help="the on-board .tlog (default: STATE_DIR/logs/"
                     "fc-TIME-SYSID.tlog)")
+    ap.add_argument("--log-queue", type=int, default=LOG_QUEUE, help="log records held in "
+                    "memory while the disk is busy; more are dropped (counted, reported)")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "

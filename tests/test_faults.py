@@ -4,8 +4,12 @@ injected by a UDP proxy between the FC and the plant; the lockstep flight still 
 from __future__ import annotations
 
 import os
+import re
 import signal
+import threading
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -186,3 +190,236 @@ def test_a_full_log_disk_is_reported_and_the_flight_completes(tmp_path: Path) ->
 
     record("log_disk_full", outcome="completed, reported", log_records_lost=dropped,
            params_mission="intact")
+
+
+RT_SUMMARY = re.compile(r"realtime ticks (\d+) .*\|jitter\| p99 ([\d.]+) ms max ([\d.]+) ms "
+                        r"overruns (\d+)")
+
+
+def realtime_hover(tmp: Path, seconds: float, log_file: Path | None,
+                   fc_args: tuple[str, ...] | list[str] = ()) -> dict[str, Any]:
+    """A real-time FC (500 Hz) hovering at 1.5 m for ``seconds``; its own tick report and
+    the STATUSTEXTs seen."""
+    from groundstation.sitl_cli import Sitl
+
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    extra = (["--log-file", str(log_file)] if log_file is not None else []) + list(fc_args)
+    sitl = Sitl(tmp, ["--realtime"], "off", fc_args=["--realtime", *extra])
+    try:
+        # This measures the log's effect on ticks alone: a host that starves the plant for
+        # a moment (this VM does) must not end the hover through the stale-state failsafe.
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none",
+                             params={"COM_STALE_T": 5.0, "COM_PLNT_LOSS_T": 10.0})
+        c = MavClient(gcs)
+        c.wait_heartbeat(20.0)
+        wait_armable(c)
+        c.arm()
+        c.takeoff(1.5)
+        c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -1.2, 30.0,
+                   "climb through 1.2 m")
+        deadline = time.monotonic() + seconds
+        alt = []
+        while time.monotonic() < deadline:
+            m = c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 2.0, "position")
+            alt.append(-float(m.z))
+        ss = c.wait_for(lambda m: m.get_type() == "SYS_STATUS", 3.0, "SYS_STATUS")
+        assert v["fc"].proc.poll() is None
+    finally:
+        sitl.__exit__(None, None, None)
+        gcs.close()
+    err = (Path(v["dir"]) / "fc1.stderr").read_text()
+    m = RT_SUMMARY.search(err)
+    assert m, err[-1000:]
+    return {"ticks": int(m.group(1)), "p99_ms": float(m.group(2)), "overruns": int(m.group(4)),
+            "texts": list(c.statustexts), "alt_min_m": min(alt), "alt_max_m": max(alt),
+            "log_healthy": bool(ss.onboard_control_sensors_health
+                                & int(ml.MAV_SYS_STATUS_LOGGING)),
+            "log_line": next(ln for ln in err.splitlines() if "records written" in ln)}
+
+
+class SlowReader:
+    """Reads a FIFO at ``bytes_per_s`` (far below the ~250 kB/s the FC logs at 500 Hz)."""
+
+    def __init__(self, fifo: Path, bytes_per_s: int) -> None:
+        self.fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)  # before the FC opens it
+        self.chunk = max(1, bytes_per_s // 20)
+        self.total = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.05):
+            try:
+                self.total += len(os.read(self.fd, self.chunk))
+            except BlockingIOError:
+                pass
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        os.close(self.fd)
+
+
+def test_a_slow_log_disk_does_not_change_the_tick_timing(tmp_path: Path) -> None:
+    # Real-time jitter on this VM has bursts of its own: each condition runs twice,
+    # interleaved, and the better run of each is compared (as the stalled-subscriber test).
+    runs: dict[str, list[dict[str, Any]]] = {"file": [], "slow": []}
+    for i in range(2):
+        runs["file"].append(realtime_hover(tmp_path / f"file{i}", 5.0, None))
+        fifo = tmp_path / f"slow{i}.fifo"
+        os.mkfifo(fifo)
+        reader = SlowReader(fifo, 20_000)
+        try:
+            runs["slow"].append(realtime_hover(tmp_path / f"slow{i}", 6.0, fifo,
+                                               ["--log-queue", "2000"]))
+        finally:
+            reader.close()
+    base = min(runs["file"], key=lambda r: r["p99_ms"])
+    slow = min(runs["slow"], key=lambda r: r["p99_ms"])
+    for r in runs["slow"]:  # the disk really was too slow: records dropped and told
+        assert any("Log: disk too slow" in t for t in r["texts"]), r["texts"]
+        assert not r["log_healthy"] and r["alt_min_m"] > 1.0, r
+    assert base["log_healthy"] and "0 dropped" in base["log_line"], base["log_line"]
+    assert slow["p99_ms"] < max(2.0 * base["p99_ms"], base["p99_ms"] + 0.5), (base, slow)
+    assert slow["overruns"] <= max(base["overruns"] * 1.5, base["overruns"] + 20), (base, slow)
+    dropped = int(slow["log_line"].split(" records written, ")[1].split()[0])
+    from tests.figures import record
+
+    record("log_slow_disk", outcome="flew on, reported", reader_bytes_per_s=20_000,
+           log_line=slow["log_line"], log_records_dropped=dropped,
+           jitter_p99_ms={"file": base["p99_ms"], "slow": slow["p99_ms"]},
+           overruns={"file": base["overruns"], "slow": slow["overruns"]})
+
+
+# --- real time: the plant's state goes stale ------------------------------------------------
+
+class BlackoutProxy(FaultProxy):
+    """The fault proxy, plus a blackout: while ``time.monotonic() < blackout_until`` every
+    datagram from the plant to the FC is dropped (the FC's commands still reach the plant)."""
+
+    def __init__(self, target: tuple[str, int]) -> None:
+        super().__init__(target, Faults())
+        self.blackout_until = 0.0
+        self.blacked_out = 0
+
+    def _route(self, data: bytes, dest: tuple[str, int]) -> None:
+        if dest != self.target and time.monotonic() < self.blackout_until:
+            self.blacked_out += 1
+            return
+        super()._route(data, dest)
+
+
+class HostStarved(Exception):
+    """The state went stale before the blackout: this shared VM starved the plant."""
+
+
+def realtime_through_proxy(tmp: Path, blackout_s: float, alt_m: float,
+                           attempts: int = 3) -> dict[str, Any]:
+    """:func:`_realtime_through_proxy`, again (up to ``attempts``) when the host starved the
+    plant before the blackout (the FC then rightly lands before the test can black it out)."""
+    for i in range(attempts):
+        try:
+            r = _realtime_through_proxy(tmp / f"try{i}", blackout_s, alt_m)
+        except HostStarved:
+            continue
+        r["attempts"] = i + 1
+        return r
+    pytest.fail(f"the plant's state went stale by itself (host too busy) in {attempts} tries")
+
+
+def _realtime_through_proxy(tmp: Path, blackout_s: float, alt_m: float) -> dict[str, Any]:
+    """Real-time plant and FC with a BlackoutProxy between them: take off to ``alt_m``, hold,
+    black the plant->FC direction out for ``blackout_s``, then wait for the disarm."""
+    plant = procs.start("plant", ["sim_plant", "--port", "0", "--realtime"], tmp)
+    proxy = BlackoutProxy(("127.0.0.1", int(plant.ready["port"])))
+    proxy.start()
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    fc = None
+    out: dict[str, Any] = {}
+    try:
+        fc = procs.start("fc", ["fc", "--realtime", "--plant", f"127.0.0.1:{proxy.port}",
+                                "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-target", "none",
+                                "--listen", "none", "--state-dir", str(tmp / "fc")], tmp)
+        c = MavClient(gcs)
+        c.wait_heartbeat(30)
+        wait_armable(c)
+        c.arm()
+        c.takeoff(alt_m)
+        m = c.wait_for(lambda m: m.get_type() == "STATUSTEXT" and (
+            "takeoff complete" in m.text or "State stale" in m.text), 40.0, "take-off")
+        if "State stale" in m.text or any("State stale" in t for t in c.statustexts):
+            raise HostStarved(m.text)
+        c.statustexts.clear()
+        pos = c.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 2.0, "position")
+        out["alt_before_m"] = -float(pos.z)
+        t0 = time.monotonic()
+        proxy.blackout_until = t0 + blackout_s
+        wait_text(c, "State stale", 5.0)
+        out["detect_s"] = time.monotonic() - t0
+        if blackout_s < 0.5:
+            wait_text(c, "State back", 5.0)
+            out["back_s"] = time.monotonic() - t0
+        hb = c.wait_for(lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode
+                        & ml.MAV_MODE_FLAG_SAFETY_ARMED, 60.0, "the vehicle to disarm")
+        out["disarmed_s"] = time.monotonic() - t0
+        out["custom_mode"] = int(hb.custom_mode)
+        time.sleep(0.2)
+        c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 2.0, "heartbeat")  # texts caught up
+        out["texts"] = list(c.statustexts)
+        out["blacked_out"] = proxy.blacked_out
+        assert fc.proc.poll() is None
+        out["log"] = Path(fc.ready["log"])
+    finally:
+        if fc is not None:
+            fc.stop()
+        proxy.stop()
+        plant.stop()
+        gcs.close()
+    return out
+
+
+def test_realtime_stale_state_lands_and_says_why(tmp_path: Path) -> None:
+    r = realtime_through_proxy(tmp_path, 0.3, 2.0)
+    texts = r["texts"]
+    stale = next(t for t in texts if "State stale" in t)
+    assert stale.endswith(": landing"), texts
+    assert any("State back" in t and "landing" in t for t in texts), texts
+    assert any("Landing detected: disarmed" in t for t in texts), texts
+    assert not any("Plant link lost" in t for t in texts), texts  # 0.3 s < COM_PLNT_LOSS_T
+    assert r["blacked_out"] > 50  # 0.3 s of 500 Hz state really was dropped
+    assert r["detect_s"] < 1.0, r  # 0.1 s nominal; bounded loosely for this shared VM
+    # The FC's log: the blind spell is a gap in it; after it the landing is closed-loop and
+    # soft, and the vehicle comes to rest on the ground.
+    log = read_flight_log(r["log"])
+    t = log.t_s
+    gap = int(np.argmax(np.diff(t)))
+    assert np.diff(t)[gap] > 0.25, "no blackout gap in the FC's log"
+    x = log.column("x")
+    mode = log.column("sub_mode")[:, 0]
+    armed = log.column("armed")[:, 0] > 0.5
+    after = slice(gap + 1, None)
+    assert np.all(mode[after][armed[after]] == 6), "not in LAND after the blackout"
+    sank_m = float(x[gap, 5] - x[gap + 1, 5])
+    assert -0.05 < sank_m < 0.5, sank_m  # the blind descent sank a little, no fall
+    assert float(np.abs(x[after, 11]).max()) < 1.5  # vertical speed after, m/s
+    assert not armed[-1] and float(x[-1, 5]) < 0.1
+    from tests.figures import record
+
+    record("plant_state_stale_realtime", blackout_s=0.3, outcome="landed, disarmed",
+           detect_s=round(r["detect_s"], 3), fc_text=stale, state_back_text=next(
+               t for t in texts if "State back" in t), sank_during_blackout_m=round(sank_m, 3),
+           disarmed_after_s=round(r["disarmed_s"], 1), log_gap_s=round(float(np.diff(t)[gap]), 3))
+
+
+def test_realtime_state_lost_for_good_disarms_as_the_last_resort(tmp_path: Path) -> None:
+    r = realtime_through_proxy(tmp_path, 1.5, 1.0)
+    texts = r["texts"]
+    i_stale = next(i for i, t in enumerate(texts) if "State stale" in t)
+    i_lost = next(i for i, t in enumerate(texts) if "Plant link lost" in t)
+    assert i_stale < i_lost, texts  # first the landing, then the disarm
+    assert r["detect_s"] < 1.0 and r["disarmed_s"] < 3.0, r
+    from tests.figures import record
+
+    record("plant_state_lost_realtime", blackout_s=1.5, outcome="stale: land; then disarmed",
+           detect_s=round(r["detect_s"], 3), disarmed_after_s=round(r["disarmed_s"], 3))
