@@ -116,8 +116,59 @@ def signing_timestamp_now() -> int:
     return int((time.time() - 1420070400.0) * 1e5)
 
 
+class _FastLayout:
+    """What the fast path needs of one message type, read once from pymavlink's class."""
+
+    __slots__ = ("cls", "msgid", "crc_extra", "unpacker", "wire", "by_field", "ctor_order")
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+        self.msgid = int(cls.id)
+        self.crc_extra = int(cls.crc_extra)
+        self.unpacker = cls.unpacker
+        types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+        # Wire order, each field with its array length (0: a scalar or a char string).
+        self.wire = [(name, 0 if types[name] == "char" else n)
+                     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)]
+        # Where each wire field starts in the flat unpacked tuple.
+        self.by_field: dict[str, tuple[int, int]] = {}
+        at = 0
+        for name, n in self.wire:
+            self.by_field[name] = (at, n)
+            at += max(n, 1)
+        self.ctor_order = list(cls.fieldnames)
+
+
+# The per-tick plant <-> FC messages (common.hil): packed and parsed by precompiled structs,
+# because pymavlink's generic framing costs several times the numbers' own work there.
+_FAST_TYPES = ("HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "DEBUG_FLOAT_ARRAY",
+               "HIL_ACTUATOR_CONTROLS")
+_FAST_BY_NAME = {name: _FastLayout(mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")])
+                 for name in _FAST_TYPES}
+_FAST_BY_ID = {lay.msgid: lay for lay in _FAST_BY_NAME.values()}
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _crc16_pymavlink(buf: bytes, crc: int) -> int:
+    c = mavlink.x25crc()
+    c.crc = crc
+    c.accumulate(buf)
+    return int(c.crc)
+
+
+# CRC-16/MCRF4XX: fastcrc's C function where pymavlink found it, else pymavlink's own.
+_CRC16: Callable[[bytes, int], int] = getattr(mavlink, "mcrf4xx", None) or _crc16_pymavlink
+
+
 class _Codec:
-    """One pymavlink packer/parser; every failure is counted, none escapes."""
+    """One pymavlink packer/parser; every failure is counted, none escapes.
+
+    Unsigned MAVLink 2 packets of the per-tick types (``_FAST_TYPES``) take a fast path that
+    produces and accepts the same bytes as pymavlink (tests/test_link.py compares them); a
+    datagram holding anything else, or anything the fast path does not accept, goes through
+    pymavlink whole, so garbage is handled and counted in one place.
+    """
 
     def __init__(self, sysid: int, compid: int, stats: LinkStats) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
@@ -125,14 +176,88 @@ class _Codec:
         self.stats = stats
         self._lock = threading.Lock()
 
+    def _fast(self) -> bool:
+        return self.mav.signing.secret_key is None
+
     def pack(self, msg: MavMessage) -> bytes:
+        lay = _FAST_BY_NAME.get(msg.get_type())
         with self._lock:
-            buf: bytes = msg.pack(self.mav)
+            if lay is not None and self._fast():
+                buf = self._fast_pack(msg, lay)
+            else:
+                buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
+    def _fast_pack(self, msg: MavMessage, lay: _FastLayout) -> bytes:
+        """pymavlink's MAVLink 2 framing of ``msg``, byte for byte (trailing zeros of the
+        payload trimmed, CRC with crc_extra), and the same ``_msgbuf`` left on the message."""
+        vals: list[Any] = []
+        for name, n in lay.wire:
+            v = getattr(msg, name)
+            if n:
+                vals.extend(v[:n])
+            else:
+                vals.append(v.encode() if isinstance(v, str) else v)
+        payload = lay.unpacker.pack(*vals).rstrip(b"\0") or b"\0"
+        mav = self.mav
+        head = _HEADER_V2.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem,
+                               mav.srcComponent, lay.msgid & 0xFFFF, lay.msgid >> 16)
+        body = head + payload
+        crc = _CRC16(bytes((lay.crc_extra,)), _CRC16(body[1:], 0xFFFF))
+        buf = body + _CRC.pack(crc)
+        msg._msgbuf = bytearray(buf)
+        msg._crc = crc
+        return buf
+
+    def _fast_parse(self, data: bytes) -> list[MavMessage] | None:
+        """The messages of a datagram of unsigned per-tick packets; None for anything else
+        (pymavlink then parses the datagram)."""
+        out: list[MavMessage] = []
+        at, end = 0, len(data)
+        while at < end:
+            if end - at < 12 or data[at] != 253 or data[at + 2] != 0:
+                return None
+            plen = data[at + 1]
+            msgid = data[at + 7] | (data[at + 8] << 8) | (data[at + 9] << 16)
+            lay = _FAST_BY_ID.get(msgid)
+            stop = at + 10 + plen + 2
+            if lay is None or stop > end:
+                return None
+            crc = _CRC16(bytes((lay.crc_extra,)),
+                         _CRC16(data[at + 1:stop - 2], 0xFFFF))
+            if crc != data[stop - 2] | (data[stop - 1] << 8):
+                return None
+            payload = data[at + 10:stop - 2]
+            size = lay.unpacker.size
+            if plen > size:
+                return None
+            flat = lay.unpacker.unpack(payload + bytes(size - plen))
+            args: list[Any] = []
+            for name in lay.ctor_order:
+                i, n = lay.by_field[name]
+                v = flat[i]
+                if n:
+                    args.append(list(flat[i:i + n]))
+                else:
+                    args.append(v.rstrip(b"\0") if isinstance(v, bytes) else v)
+            m = lay.cls(*args)
+            m._msgbuf = bytearray(data[at:stop])
+            m._payload = payload
+            m._crc = crc
+            m._header = mavlink.MAVLink_header(msgid, 0, data[at + 3], plen, data[at + 4],
+                                               data[at + 5], data[at + 6])
+            out.append(m)
+            at = stop
+        return out
+
     def parse_datagram(self, data: bytes) -> list[MavMessage]:
         """Parse one datagram; a packet never spans datagrams, so leftovers are garbage."""
+        fast = self._fast_parse(data) if self._fast() else None
+        if fast is not None:
+            self.stats.packets_in += len(fast)
+            self.stats.bytes_in += len(data)
+            return fast
         out: list[MavMessage] = []
         try:
             msgs = self.mav.parse_buffer(data) or []

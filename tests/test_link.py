@@ -4,6 +4,8 @@ import math
 import socket
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from common import link as ml
 from common.clock import Deadline, FixedRateClock
@@ -122,3 +124,80 @@ def test_fixed_rate_clock_counts_overruns():
     assert clock.overruns == 1 and clock.jitter.max_s > 0.03
     with pytest.raises(ValueError):
         FixedRateClock(0.0)
+
+
+# --- the fast path of the per-tick messages (common.link._Codec) ------------------------
+
+_f32 = st.floats(-1e6, 1e6, width=32)
+_hot_messages = st.one_of(
+    st.builds(lambda t, q, r, ll, v: ml.hil_state_quaternion(t, q, r, ll[0], ll[1], ll[2], v),
+              st.integers(0, 2**63), st.lists(_f32, min_size=4, max_size=4),
+              st.lists(_f32, min_size=3, max_size=3),
+              st.tuples(st.floats(-90, 90), st.floats(-180, 180), st.floats(-400, 9000)),
+              st.lists(st.floats(-300, 300), min_size=3, max_size=3)),
+    st.builds(ml.local_position_ned, st.integers(0, 2**32 - 1),
+              st.lists(_f32, min_size=3, max_size=3), st.lists(_f32, min_size=3, max_size=3)),
+    st.builds(ml.debug_float_array, st.integers(0, 2**63),
+              st.text("ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_", min_size=0, max_size=10),
+              st.integers(0, 65535), st.lists(_f32, max_size=58)),
+    st.builds(ml.hil_actuator_controls, st.integers(0, 2**63),
+              st.lists(_f32, max_size=16), st.integers(0, 255), st.integers(0, 2**63)),
+)
+
+
+def _pymavlink_codec():
+    from pymavlink.dialects.v20 import common as mavlink
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    mav.robust_parsing = True
+    return mav
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(_hot_messages, min_size=1, max_size=4), st.integers(0, 255))
+def test_fast_path_is_pymavlink_byte_for_byte(msgs, seq0):
+    """The per-tick messages are packed and parsed without pymavlink's generic framing;
+    the bytes and the decoded fields must be exactly pymavlink's."""
+    fast = ml._Codec(7, 1, ml.LinkStats())
+    ref = _pymavlink_codec()
+    fast.mav.seq = ref.seq = seq0
+    bufs = []
+    for m in msgs:
+        a = fast.pack(m)
+        b = m.pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+        assert a == b, m.get_type()
+        assert bytes(m.get_msgbuf()) == a
+        bufs.append(a)
+    got = fast.parse_datagram(b"".join(bufs))
+    want = ref.parse_buffer(b"".join(bufs))
+    assert [g.to_dict() for g in got] == [w.to_dict() for w in want]
+    assert [bytes(g.get_msgbuf()) for g in got] == bufs
+    assert [(g.get_srcSystem(), g.get_srcComponent(), g.get_seq()) for g in got] == \
+        [(w.get_srcSystem(), w.get_srcComponent(), w.get_seq()) for w in want]
+
+
+def test_fast_path_hands_anything_else_to_pymavlink():
+    codec = ml._Codec(7, 1, ml.LinkStats())
+    hil = codec.pack(ml.hil_actuator_controls(5, [0.5] * 4, 128, 1))
+    hb = codec.pack(ml.heartbeat(2, 12, 4))
+    # A datagram mixing a per-tick and another message: both parsed (by pymavlink).
+    assert [m.get_type() for m in codec.parse_datagram(hil + hb)] == \
+        ["HIL_ACTUATOR_CONTROLS", "HEARTBEAT"]
+    # A corrupted CRC: refused by both paths and counted.
+    bad = hil[:-1] + bytes([hil[-1] ^ 0xFF])
+    before = codec.stats.bad_packets
+    assert codec.parse_datagram(bad) == []
+    assert codec.stats.bad_packets > before
+    # Truncated: garbage, counted, nothing raised.
+    assert codec.parse_datagram(hil[:20]) == []
+    # With signing on, every packet is signed (pymavlink's packer) and checked.
+    codec.enable_signing(bytes(range(32)), 0, None)
+    signed = codec.pack(ml.hil_actuator_controls(6, [0.5] * 4, 128, 1))
+    assert signed[2] & 1 and len(signed) == len(hil) + 13
+    assert [m.get_type() for m in codec.parse_datagram(signed)] == ["HIL_ACTUATOR_CONTROLS"]
+    assert codec.parse_datagram(hil) == []  # unsigned refused once a key is set
+
+
+@given(st.binary(max_size=300), st.integers(0, 0xFFFF))
+def test_crc_fallback_equals_fastcrc(buf, crc):
+    assert ml._crc16_pymavlink(buf, crc) == ml._CRC16(buf, crc)
