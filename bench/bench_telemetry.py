@@ -6,15 +6,26 @@ processes (``python -m groundstation.record``), peer to peer (each recorder conn
 FC's listen endpoint) or through a router (FC and recorders clients of one
 ``groundstation.zenoh_router``). After --seconds the recorders are stopped and their files
 read: samples lost (ticks missing between each recorder's first and last sample, summed
-over streams and recorders), one-way latency (arrival - publish, time.time_ns on this
-machine) p50/p99/max over every per-tick sample, and the FC's own tick timing.
+over streams and recorders; and the recorders' own count of tick-sample seq gaps), one-way
+latency (arrival - publish, time.time_ns on this machine) p50/p99/max over every per-tick
+sample, and the FC's own tick timing.
+
+Variants (``--variants``, run interleaved, ``--repeat`` times): ``tick`` (the FC's default
+layout, one sample per tick), ``streams`` (one sample per stream per tick, the layout before
+issue 6's fan-out work), ``tick+express`` (zenoh express: no batching).
+
+The machine is shared: each row also gives the CPU used by everything else on the machine
+during the run (``others %``, of all cores: /proc/stat busy time minus this run's own
+processes) and the load average at its end, so noisy figures can be told apart.
 
     PYTHONPATH=. python bench/bench_telemetry.py [--seconds 10] [--subscribers 1,3,10]
+        [--topologies peer,router] [--variants tick,streams] [--repeat 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import tempfile
@@ -31,13 +42,36 @@ from groundstation import procs  # noqa: E402
 from groundstation import telemetry_report as trp  # noqa: E402
 from tests.telemetry_helpers import Proc, free_endpoint, recorder  # noqa: E402
 
+VARIANTS = {"tick": ["--telem-layout", "tick"], "streams": ["--telem-layout", "streams"],
+            "tick+express": ["--telem-layout", "tick", "--telem-express"],
+            "streams+express": ["--telem-layout", "streams", "--telem-express"]}
+TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 
-def run(tmp: Path, n_subs: int, topology: str, seconds: float) -> dict[str, object]:
+
+def cpu_busy_s() -> float:
+    """Busy CPU time of the whole machine (s, every core), from /proc/stat."""
+    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    idle = f[3] + f[4]
+    return (sum(f[:8]) - idle) / TICKS_PER_S
+
+
+def proc_cpu_s(pid: int) -> float:
+    """CPU time (s) of a live process, user + system, its threads included."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(f[11]) + int(f[12])) / TICKS_PER_S
+
+
+def run(tmp: Path, n_subs: int, topology: str, seconds: float,
+        fc_extra: list[str]) -> dict[str, object]:
     tmp.mkdir(parents=True, exist_ok=True)
     children: list[procs.Child] = []
     router = None
     recs: list[Proc] = []
     ep = free_endpoint()
+    own_cpu = 0.0
     try:
         if topology == "router":
             router = Proc("groundstation.zenoh_router", "--listen", ep)
@@ -50,21 +84,29 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float) -> dict[str, obje
         fc = procs.start("fc", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
                                 "--realtime", "--gcs-target", "none", "--api-target", "none",
                                 "--listen", "none", "--state-dir", str(tmp / "fc"),
-                                "--telemetry", "zenoh", *zfc], tmp)
+                                "--telemetry", "zenoh", *zfc, *fc_extra], tmp)
         children.append(fc)
         mode = ["--zenoh-mode", "client"] if topology == "router" else []
         recs = [recorder(tmp / f"rec{i}.parquet", ep, *mode) for i in range(n_subs)]
         for r in recs:
             r.wait_line("vehicle 1 up", 30.0)
+        pids = [c.pid for c in children] + [r.pid for r in recs] + \
+            ([router.pid] if router else [])
+        own0, busy0, t0 = sum(map(proc_cpu_s, pids)), cpu_busy_s(), time.monotonic()
         time.sleep(seconds)
-        for r in recs:
-            r.stop()
+        own_cpu = sum(map(proc_cpu_s, pids)) - own0
+        busy = cpu_busy_s() - busy0
+        wall = time.monotonic() - t0
+        outs = [r.stop()[1] for r in recs]
     finally:
         for r in recs:
             r.stop()
         procs.stop_all(children)
         if router is not None:
             router.stop()
+    ncpu = os.cpu_count() or 1
+    seq_lost = sum(int(m.group(1)) for o in outs
+                   for m in [re.search(r"lost (\d+) tick samples", o)] if m)
     lost, total = 0, 0
     lat: list[np.ndarray] = []
     for i in range(n_subs):
@@ -79,9 +121,13 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float) -> dict[str, obje
     text = (tmp / "fc.stderr").read_text()
     m = re.search(r"\|jitter\| p99 ([\d.]+) ms max ([\d.]+) ms overruns (\d+)", text)
     return {"topology": topology, "subs": n_subs, "samples": total, "lost": lost,
+            "seq_lost": seq_lost,
             "p50": float(np.percentile(all_lat, 50)), "p99": float(np.percentile(all_lat, 99)),
             "max": float(all_lat.max()),
-            "fc_jitter_p99": m.group(1) if m else "?", "overruns": m.group(3) if m else "?"}
+            "fc_jitter_p99": m.group(1) if m else "?", "overruns": m.group(3) if m else "?",
+            "ours": 100 * own_cpu / wall / ncpu,
+            "others": max(0.0, 100 * (busy - own_cpu) / wall / ncpu),
+            "load": Path("/proc/loadavg").read_text().split()[0]}
 
 
 def main() -> None:
@@ -89,17 +135,29 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--subscribers", default="1,3,10")
     ap.add_argument("--topologies", default="peer,router")
+    ap.add_argument("--variants", default="tick", help=f"comma-separated: {', '.join(VARIANTS)}")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds, variants interleaved")
     a = ap.parse_args()
-    print("| topology | subscribers | samples received | lost | latency p50 ms | p99 ms | "
-          "max ms | FC abs(jitter) p99 ms | FC overruns |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    variants = a.variants.split(",")
+    for v in variants:
+        if v not in VARIANTS:
+            ap.error(f"--variants {v!r}: choose from {', '.join(VARIANTS)}")
+    print("| topology | subscribers | variant | samples received | lost (gaps; seq) | "
+          "latency p50 ms | p99 ms | max ms | FC abs(jitter) p99 ms | FC overruns | "
+          "CPU ours % | others % | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as d:
-        for topo in a.topologies.split(","):
-            for n in (int(x) for x in a.subscribers.split(",")):
-                r = run(Path(d) / f"{topo}{n}", n, topo, a.seconds)
-                print(f"| {r['topology']} | {r['subs']} | {r['samples']} | {r['lost']} | "
-                      f"{r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | "
-                      f"{r['fc_jitter_p99']} | {r['overruns']} |", flush=True)
+        for rep in range(a.repeat):
+            for topo in a.topologies.split(","):
+                for n in (int(x) for x in a.subscribers.split(",")):
+                    for v in variants:
+                        r = run(Path(d) / f"{topo}{n}{v}{rep}", n, topo, a.seconds,
+                                VARIANTS[v])
+                        print(f"| {r['topology']} | {r['subs']} | {v} | {r['samples']} | "
+                              f"{r['lost']}; {r['seq_lost']} | "
+                              f"{r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | "
+                              f"{r['fc_jitter_p99']} | {r['overruns']} | {r['ours']:.0f} | "
+                              f"{r['others']:.0f} | {r['load']} |", flush=True)
 
 
 if __name__ == "__main__":

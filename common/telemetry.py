@@ -44,6 +44,9 @@ DEFAULT_LEASE_MS = 1000
 # A put that meets a full transmit queue waits this long (us) before it is dropped (zenoh's
 # default is 1000 us; the publisher thread should not sit on a stalled link that long).
 WAIT_BEFORE_DROP_US = 100
+# Subscriber processes: the thread that takes samples from zenoh must get the GIL back soon
+# when another thread is busy (CPython's default switch interval is 5 ms).
+SUBSCRIBER_SWITCH_INTERVAL_S = 0.0005
 
 
 class TelemetryConfigError(ValueError):
@@ -183,6 +186,27 @@ class Text(Header, frozen=True):
     text: str
 
 
+class Tick(msgspec.Struct, array_like=True, frozen=True):
+    """Every per-tick stream of one control tick in one sample (``uav/<sysid>/telem/tick``,
+    the FC's default layout): one put and one delivery per tick instead of one per stream.
+    After the header, ``seq`` counts the vehicle's tick samples (1, 2, ... from the FC's
+    start; a gap is a sample lost on the way), then the fields of each stream after its
+    header, in :data:`TICK_STREAMS` order; nil for a stream decimated away on this tick."""
+
+    tick: int
+    t_us: int
+    pub_ns: int
+    seq: int
+    attitude: tuple[float, ...] | None
+    position: tuple[float, ...] | None
+    reference: tuple[float, ...] | None
+    smc_error: tuple[float, ...] | None
+    smc_surface: tuple[float, ...] | None
+    smc_terms: tuple[float, ...] | None
+    rotor_cmd: tuple[float, ...] | None
+    mode: tuple[bool, int, int] | None
+
+
 SCHEMA_VERSION = 1
 
 
@@ -216,8 +240,14 @@ STREAMS: dict[str, Stream] = {s.name: s for s in (
 )}
 TICK_STREAMS = ("attitude", "position", "reference", "smc_error", "smc_surface", "smc_terms",
                 "rotor_cmd", "mode")  # one sample per (decimated) control tick
-_BY_SUFFIX = {s.suffix: s for s in STREAMS.values()}
-_DECODERS = {s.name: msgspec.msgpack.Decoder(s.schema) for s in STREAMS.values() if s.schema}
+# The carrier of the "tick" layout: not a stream of its own, its content is split back into
+# the per-tick streams above on reception (consumers see the same samples either way).
+TICK = Stream("tick", "telem/tick", Tick)
+LAYOUTS = ("tick", "streams", "both")  # FC --telem-layout: one sample per tick, per stream
+_BY_SUFFIX = {s.suffix: s for s in (*STREAMS.values(), TICK)}
+_DECODERS = {s.name: msgspec.msgpack.Decoder(s.schema)
+             for s in (*STREAMS.values(), TICK) if s.schema}
+_TICK_SCHEMAS = tuple((name, STREAMS[name].schema) for name in TICK_STREAMS)
 
 
 def key(sysid: int | str, suffix: str) -> str:
@@ -319,6 +349,22 @@ def split_endpoints(text: str) -> tuple[str, ...]:
     return tuple(e.strip() for e in text.split(",") if e.strip() and e.strip() != "none")
 
 
+def offset_endpoints(text: str, n: int) -> str:
+    """Comma-separated endpoints with every fixed port moved up by ``n`` (port 0, any free
+    port, stays 0): vehicle i of several listens on PORT + i - 1."""
+    out = []
+    for ep in split_endpoints(text):
+        m = _ENDPOINT.match(ep)
+        if m is None or int(m.group(3)) == 0 or n == 0:
+            out.append(ep)
+            continue
+        port = int(m.group(3)) + n
+        if port > 65535:
+            raise TelemetryConfigError(f"zenoh endpoint {ep!r} + {n}: port above 65535")
+        out.append(f"{m.group(1)}/{m.group(2)}:{port}")
+    return ",".join(out) or "none"
+
+
 def add_arguments(ap: Any, connect: str = DEFAULT_HUB, listen: str = "tcp/127.0.0.1:0",
                   lease_ms: int = 10_000) -> None:
     """``--zenoh-mode``, ``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-lease-ms``."""
@@ -406,7 +452,7 @@ class VehiclePublisher:
         self._pubs: dict[str, Any] = {}
         self._queryables: list[Any] = []
         try:
-            for s in STREAMS.values():
+            for s in (*STREAMS.values(), TICK):
                 self._pubs[s.name] = self.session.declare_publisher(
                     key(sysid, s.suffix), encoding=zenoh.Encoding(s.encoding),
                     congestion_control=zenoh.CongestionControl.DROP,
@@ -455,12 +501,14 @@ def encode_json(doc: Any) -> bytes:
 @dataclass
 class Received:
     """A decoded sample: vehicle, stream name, value (schema struct; bytes for raw frames),
-    arrival wall time (ns, time.time_ns)."""
+    arrival wall time (ns, time.time_ns, taken when the reader thread took it from zenoh),
+    ``seq`` of the tick sample it came in (0: sent on its own key)."""
 
     sysid: int
     stream: str
     value: Any
     recv_ns: int
+    seq: int = 0
 
 
 @dataclass
@@ -468,16 +516,30 @@ class SubscriberCounters:
     received: int = 0
     unknown: int = 0  # a key or schema this build does not know
     errors: int = 0  # the callback raised
+    lost: int = 0  # tick samples missing (gaps in their seq), every vehicle
     per_stream: dict[str, int] = field(default_factory=dict)
+    lost_per_vehicle: dict[int, int] = field(default_factory=dict)
+
+
+# Samples held between zenoh and the reader thread. Full (the reader starved of CPU for
+# seconds): the oldest go, and the gap shows in the tick seq (counters.lost), never silent
+# for the per-tick streams. A ring rather than a blocking FIFO: a FIFO would stop zenoh's
+# receive task, and with it the keep-alives, so a slow reader would see vehicles "lost".
+READER_CAPACITY = 16384
+READER_BATCH = 512
 
 
 class TelemetrySubscriber:
     """Subscribes to the telemetry of one vehicle (``sysid``) or all (None).
 
-    ``on_sample(Received)`` runs on a zenoh thread for every sample; ``on_alive(sysid, up)``
-    when a vehicle's liveliness token appears (also for tokens already there) or goes.
-    Late joiners: after subscribing, the last mission progress of each vehicle is asked for.
-    Use as a context manager (the session must be closed before exit)."""
+    Zenoh's receive task only puts samples into a ring (no Python, no GIL on zenoh's side);
+    one reader thread of this object takes them out in batches, decodes them, splits tick
+    samples back into their per-tick streams, counts seq gaps as lost, and calls
+    ``on_sample(Received)`` for each (on that reader thread: keep it short). ``on_alive
+    (sysid, up)`` when a vehicle's liveliness token appears (also for tokens already there)
+    or goes (on a zenoh thread). Late joiners: after subscribing, the last mission progress
+    of each vehicle is asked for. Use as a context manager (the session must be closed
+    before exit)."""
 
     def __init__(self, settings: ZenohSettings, sysid: int | None,
                  on_sample: Callable[[Received], None],
@@ -492,18 +554,22 @@ class TelemetrySubscriber:
         if unknown:
             raise TelemetryConfigError(f"streams {sorted(unknown)}: not known; choose from "
                                        f"{', '.join(STREAMS)}")
+        self._wanted = frozenset(wanted)
+        self._last_seq: dict[int, int] = {}
+        self._handle_lock = threading.Lock()  # the reader thread and query replies
+        self._by_key: dict[str, tuple[int, Stream] | None] = {}
+        self._up: set[int] = set()
+        self._up_lock = threading.Lock()
         self.session = open_session(settings)
         self._subs: list[Any] = []
+        self._reader: threading.Thread | None = None
         try:
-            if wanted == set(STREAMS):
-                self._subs.append(self.session.declare_subscriber(key(self._vid, "**"),
-                                                                  self._on_zsample))
-            else:
-                for name in sorted(wanted):
-                    self._subs.append(self.session.declare_subscriber(
-                        key(self._vid, STREAMS[name].suffix), self._on_zsample))
-            self._up: set[int] = set()
-            self._up_lock = threading.Lock()
+            sub = self.session.declare_subscriber(key(self._vid, "**"),
+                                                  zenoh.handlers.RingChannel(READER_CAPACITY))
+            self._subs.append(sub)
+            self._reader = threading.Thread(target=self._read, args=(sub.handler,),
+                                            name="telemetry-reader", daemon=True)
+            self._reader.start()
             if on_alive is not None:
                 self._subs.append(self.session.liveliness().declare_subscriber(
                     key(self._vid, "alive"), self._on_token, history=True))
@@ -512,12 +578,12 @@ class TelemetrySubscriber:
                 self.session.get(key(self._vid, STREAMS["mission_progress"].suffix),
                                  self._on_reply, timeout=2.0)
         except Exception:
-            close_session(self.session)
+            self.close()
             raise
 
     def _on_reply(self, reply: Any) -> None:
         if reply.ok is not None:
-            self._on_zsample(reply.ok)
+            self._handle([reply.ok], time.time_ns())
 
     def _on_token(self, sample: Any) -> None:
         parsed = parse_key(str(sample.key_expr))
@@ -549,26 +615,82 @@ class TelemetrySubscriber:
         except zenoh.ZError:
             pass
 
-    def _on_zsample(self, sample: Any) -> None:
-        now = time.time_ns()
-        parsed = parse_key(str(sample.key_expr))
-        stream = _BY_SUFFIX.get(parsed[1]) if parsed else None
-        if parsed is None or stream is None or str(sample.encoding) != stream.encoding:
-            self.counters.unknown += 1
-            return
-        raw = sample.payload.to_bytes()
-        try:
-            value = raw if stream.schema is None else _DECODERS[stream.name].decode(raw)
-        except msgspec.DecodeError:
-            self.counters.unknown += 1
-            return
+    def links(self) -> str:
+        """This session's links, for a diagnostic line: ``routers=N peers=M samples=K``."""
+        info = self.session.info
+        return (f"routers={len(list(info.routers_zid()))} peers={len(list(info.peers_zid()))} "
+                f"samples={self.counters.received}")
+
+    def _read(self, handler: Any) -> None:
+        """The reader thread: block for a sample, take whatever else is there, handle all."""
+        recv, try_recv = handler.recv, handler.try_recv
+        while True:
+            try:
+                batch = [recv()]
+                while len(batch) < READER_BATCH:
+                    s = try_recv()
+                    if s is None:
+                        break
+                    batch.append(s)
+            except zenoh.ZError:
+                return  # undeclared: the channel is closed
+            self._handle(batch, time.time_ns())
+
+    def _stream_of(self, k: str) -> tuple[int, Stream] | None:
+        hit = self._by_key.get(k, False)
+        if hit is False:
+            parsed = parse_key(k)
+            stream = _BY_SUFFIX.get(parsed[1]) if parsed else None
+            hit = (parsed[0], stream) if parsed and stream else None
+            if len(self._by_key) < 4096:
+                self._by_key[k] = hit
+        return hit  # type: ignore[return-value]
+
+    def _handle(self, batch: list[Any], now: int) -> None:
         c = self.counters
-        c.received += 1
-        c.per_stream[stream.name] = c.per_stream.get(stream.name, 0) + 1
-        try:
-            self._on_sample(Received(parsed[0], stream.name, value, now))
-        except Exception:  # noqa: BLE001 (never raise into zenoh's thread)
-            c.errors += 1
+        wanted = self._wanted
+        emit = self._on_sample
+        with self._handle_lock:
+            for sample in batch:
+                hit = self._stream_of(str(sample.key_expr))
+                if hit is None or str(sample.encoding) != hit[1].encoding:
+                    c.unknown += 1
+                    continue
+                sysid, stream = hit
+                raw = sample.payload.to_bytes()
+                try:
+                    value: Any = (raw if stream.schema is None
+                                  else _DECODERS[stream.name].decode(raw))
+                    out = (self._split(sysid, value, now) if stream is TICK
+                           else [Received(sysid, stream.name, value, now)]
+                           if stream.name in wanted else [])
+                except (msgspec.DecodeError, TypeError):
+                    c.unknown += 1
+                    continue
+                for r in out:
+                    c.received += 1
+                    c.per_stream[r.stream] = c.per_stream.get(r.stream, 0) + 1
+                    try:
+                        emit(r)
+                    except Exception:  # noqa: BLE001 (a consumer's bug, counted)
+                        c.errors += 1
+
+    def _split(self, sysid: int, t: Tick, now: int) -> list[Received]:
+        last = self._last_seq.get(sysid)
+        if last is not None and t.seq > last + 1:
+            gap = t.seq - last - 1
+            self.counters.lost += gap
+            self.counters.lost_per_vehicle[sysid] = \
+                self.counters.lost_per_vehicle.get(sysid, 0) + gap
+        self._last_seq[sysid] = t.seq  # (a lower seq: the FC restarted, counting anew)
+        out = []
+        for name, schema in _TICK_SCHEMAS:
+            body = getattr(t, name)
+            if body is not None and name in self._wanted:
+                assert schema is not None
+                out.append(Received(sysid, name, schema(t.tick, t.t_us, t.pub_ns, *body), now,
+                                    t.seq))
+        return out
 
     def query(self, sysid: int | str, what: str, timeout_s: float = 2.0) -> dict[int, Any]:
         """Ask ``status`` or ``gains`` (JSON) of one vehicle or ``*``: {sysid: document}."""
@@ -587,7 +709,10 @@ class TelemetrySubscriber:
                 s.undeclare()
             except Exception:  # noqa: BLE001 (closing anyway)
                 pass
+        self._subs = []
         close_session(self.session)
+        if self._reader is not None:
+            self._reader.join(2.0)  # ends on the closed channel
 
     def __enter__(self) -> TelemetrySubscriber:
         return self

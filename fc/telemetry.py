@@ -10,6 +10,11 @@ dropped and counted (``drops`` in the status queryable). A background thread enc
 publishes (CongestionControl.DROP, so a stalled subscriber fills a zenoh queue that drops
 rather than blocking that thread for long). Rates: every per-tick stream at the control
 rate, or one tick in N with ``--telem-decimate NAME=N,...`` (command line, read at start).
+Layout (``--telem-layout``): by default every stream due on a tick goes out in one sample
+on ``uav/<sysid>/telem/tick`` (common.telemetry.Tick, with a seq that shows losses): one
+encode and one put per tick instead of eight, which is what lets the fan-out keep up at
+500 Hz on two cores (bench/RESULTS.md); ``streams`` keeps one key per stream (DESIGN 10's
+``uav/<sysid>/telem/attitude`` ...), ``both`` sends both.
 """
 
 from __future__ import annotations
@@ -44,8 +49,35 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--telem-queue", type=int, default=8192,
                    help="items held for the publisher thread before dropping (default "
                         "%(default)s)")
+    g.add_argument("--telem-layout", default="tick", choices=tm.LAYOUTS,
+                   help="per-tick streams as one sample per tick on uav/<sysid>/telem/tick "
+                        "(default), one sample per stream on its own key (streams), or both")
     g.add_argument("--telem-express", action="store_true",
                    help="send each sample at once instead of batching (zenoh express)")
+
+
+def forward_argv(a: argparse.Namespace, instance: int = 0) -> list[str]:
+    """These options, as parsed by a launcher that also called ``add_arguments`` (quad-sitl
+    up), back into FC command-line arguments; vehicle ``instance`` (0-based) listens on the
+    given ports + instance. Empty with telemetry off."""
+    from common import telemetry as tm
+
+    if a.telemetry == "off":
+        return []
+    ap = argparse.ArgumentParser(add_help=False)
+    add_arguments(ap)
+    out: list[str] = []
+    for act in ap._actions:
+        if not act.option_strings:
+            continue
+        value = getattr(a, act.dest)
+        if act.nargs == 0:  # a flag
+            out += [act.option_strings[0]] if value else []
+            continue
+        if act.dest == "zenoh_listen":
+            value = tm.offset_endpoints(value, instance)
+        out += [act.option_strings[0], str(value)]
+    return out
 
 
 def observers(args: argparse.Namespace, proc: Any) -> list[Any]:
@@ -77,10 +109,12 @@ class ZenohTelemetry:
         self.sysid = int(proc.sysid)
         self.q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=a.telem_queue)
         self.drops = {"tick": 0, "frame": 0, "text": 0}
-        self.published: dict[str, int] = dict.fromkeys(tm.STREAMS, 0)
+        self.published: dict[str, int] = dict.fromkeys((*tm.STREAMS, tm.TICK.name), 0)
         self.put_errors = 0
         self.last: tuple[Any, ...] | None = None
         self.progress: bytes | None = None
+        self.layout = a.telem_layout
+        self.seq = 0  # tick samples published (the Tick schema's seq)
         self._mission = (-1, -1)
         self.pub = tm.VehiclePublisher(settings, self.sysid, express=a.telem_express)
         self.pub.answer("status", self._status)
@@ -178,34 +212,43 @@ class ZenohTelemetry:
         d = self.decimation
         xs = x.tolist()
         o = out.tolist()
-
-        def want(name: str) -> bool:
+        body: dict[str, Any] = {}
+        for name in self.tm.TICK_STREAMS:
             n = d[name]
-            return n > 0 and tick % n == 0
-
-        if want("attitude"):
-            self._put("attitude", enc(head + xs[0:3] + xs[6:9]))
-        if want("position"):
-            self._put("position", enc(head + xs[3:6] + xs[9:12]))
-        if want("reference"):
-            self._put("reference", enc(head + ref.tolist()))
-        if want("smc_error"):
-            self._put("smc_error", enc(head + o[4:10]))
-        if want("smc_surface"):
-            self._put("smc_surface", enc(head + o[10:16]))
-        if want("smc_terms"):
+            if n > 0 and tick % n == 0:
+                body[name] = None
+        if "attitude" in body:
+            body["attitude"] = xs[0:3] + xs[6:9]
+        if "position" in body:
+            body["position"] = xs[3:6] + xs[9:12]
+        if "reference" in body:
+            body["reference"] = ref.tolist()
+        if "smc_error" in body:
+            body["smc_error"] = o[4:10]
+        if "smc_surface" in body:
+            body["smc_surface"] = o[10:16]
+        if "smc_terms" in body:
             # u_eq (6), u_sw (6), U1..U4, phi_d, theta_d, saturation: out[16:35]
-            self._put("smc_terms", enc(head + o[O_UEQ:O_UEQ + 19]))
-        if want("rotor_cmd"):
+            body["smc_terms"] = o[O_UEQ:O_UEQ + 19]
+        if "rotor_cmd" in body:
             cfg = self.proc.flight.cfg
             b, dd = float(cfg[C_B]), float(cfg[C_D])
             u1, u2, u3, u4 = o[O_U:O_U + 4]
             base, roll, pitch, yaw = u1 / (4 * b), u2 / (2 * b), u3 / (2 * b), u4 / (4 * dd)
-            cmd = [_signed_sqrt(base - pitch + yaw), _signed_sqrt(base - roll - yaw),
-                   _signed_sqrt(base + pitch + yaw), _signed_sqrt(base + roll - yaw)]
-            self._put("rotor_cmd", enc(head + cmd + o[O_OMEGA:O_OMEGA + 4]))
-        if want("mode"):
-            self._put("mode", enc((*head, bool(armed), int(mode[0]), int(mode[1]))))
+            body["rotor_cmd"] = [_signed_sqrt(base - pitch + yaw), _signed_sqrt(base - roll - yaw),
+                                 _signed_sqrt(base + pitch + yaw), _signed_sqrt(base + roll - yaw),
+                                 *o[O_OMEGA:O_OMEGA + 4]]
+        if "mode" in body:
+            body["mode"] = [bool(armed), int(mode[0]), int(mode[1])]
+        if not body:
+            return
+        if self.layout != "streams":
+            self.seq += 1
+            self._put(self.tm.TICK.name, enc([*head, self.seq,
+                                              *(body.get(n) for n in self.tm.TICK_STREAMS)]))
+        if self.layout != "tick":
+            for name, values in body.items():
+                self._put(name, enc(head + values))
 
     # --- queryables (zenoh threads: read only) -------------------------------------------------
     def _status(self) -> tuple[bytes, str]:
@@ -214,6 +257,7 @@ class ZenohTelemetry:
                "sysid": self.sysid, "tick": None, "t_us": None, "armed": None, "mode": None,
                "drops": dict(self.drops), "published": dict(self.published),
                "put_errors": self.put_errors, "queue": self.q.qsize(),
+               "layout": self.layout, "tick_seq": self.seq,
                "queue_max": self.q.maxsize, "decimation": self.decimation,
                "mission": {"current_seq": self._mission[0], "count": self._mission[1]}}
         if last is not None:

@@ -2,7 +2,8 @@
 of every vehicle (or one) on the Zenoh network, written to a Parquet file (pyarrow).
 
 One row per sample, long format: ``sysid``, ``stream``, ``recv_ns`` (arrival, time.time_ns),
-``tick``, ``t_us``, ``pub_ns`` (from the sample), then the fields of every schema as
+``tick``, ``t_us``, ``pub_ns`` (from the sample), ``seq`` (of the tick sample a per-tick
+stream came in, null otherwise: a gap is a lost sample), then the fields of every schema as
 ``<stream>.<field>`` columns (null in the rows of other streams), ``frame`` (bytes of a raw
 MAVLink frame). In pandas: ``df = pandas.read_parquet(FILE); df[df.stream == "attitude"]``.
 Rows are written in row groups every ``FLUSH_S``, so a killed recorder loses at most that.
@@ -14,6 +15,7 @@ Prints ``READY subscribed=...`` once subscribed; stops on SIGINT/SIGTERM, after
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import signal
 import sys
 import threading
@@ -33,6 +35,7 @@ def say(line: str) -> None:
         sys.stdout.write(line + "\n")
         sys.stdout.flush()
 LOST_GRACE_S = 0.3  # after the last vehicle went: samples still in flight
+NO_VEHICLE_NOTE_S = 5.0  # says so, with its links, while no vehicle has been seen
 
 
 def _arrow_type(pa: Any, t: type) -> Any:
@@ -44,7 +47,8 @@ def arrow_schema() -> Any:
 
     cols = [pa.field("sysid", pa.int32()), pa.field("stream", pa.string()),
             pa.field("recv_ns", pa.int64()), pa.field("tick", pa.int64()),
-            pa.field("t_us", pa.int64()), pa.field("pub_ns", pa.int64())]
+            pa.field("t_us", pa.int64()), pa.field("pub_ns", pa.int64()),
+            pa.field("seq", pa.int64())]
     for name in tm.STREAMS:
         for fname, ftype in tm.schema_types(name)[3:]:
             cols.append(pa.field(f"{name}.{fname}", _arrow_type(pa, ftype)))
@@ -91,7 +95,7 @@ class Recorder:
             n = len(rs)
             cols: dict[str, Any] = {
                 "sysid": [r.sysid for r in rs], "stream": [stream] * n,
-                "recv_ns": [r.recv_ns for r in rs]}
+                "recv_ns": [r.recv_ns for r in rs], "seq": [r.seq or None for r in rs]}
             if stream == "mavlink_out":
                 cols["frame"] = [r.value for r in rs]
             else:
@@ -129,21 +133,29 @@ def record(a: argparse.Namespace) -> int:
     settings = tm.settings_from_args(a)
     sysid = vehicle_arg(a.vehicle)
     stop = threading.Event()
+    # The reader thread stamps arrival times: it must get the GIL back within a fraction of
+    # a millisecond while the main thread builds Arrow batches, not CPython's 5 ms.
+    sys.setswitchinterval(tm.SUBSCRIBER_SWITCH_INTERVAL_S)
 
     def on_signal(signum: int, frame: object) -> None:
         stop.set()
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    faulthandler.register(signal.SIGUSR1)  # kill -USR1 PID: every thread's stack to stderr
     rec = Recorder(Path(a.file))
     t_end = time.monotonic() + a.duration if a.duration else None
     try:
         with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive) as sub:
             say(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}")
+            next_note = time.monotonic() + NO_VEHICLE_NOTE_S
             while not stop.wait(FLUSH_S):
                 rec.flush()
-                sub.poll_alive(0.2)
+                sub.poll_alive(0.5)
                 now = time.monotonic()
+                if not rec.alive and now >= next_note:
+                    next_note = now + NO_VEHICLE_NOTE_S
+                    say(f"waiting: no vehicle seen yet; {sub.links()}")
                 if t_end is not None and now >= t_end:
                     break
                 if a.until_lost and rec.lost_at is not None and \
@@ -152,7 +164,9 @@ def record(a: argparse.Namespace) -> int:
             counters = sub.counters
     finally:
         rec.close()
+    lost = ", ".join(f"vehicle {k} {v}" for k, v in sorted(counters.lost_per_vehicle.items()))
     print(f"record: {rec.rows} samples written to {a.file} (received {counters.received}, "
+          f"lost {counters.lost} tick samples (seq gaps{': ' + lost if lost else ''}), "
           f"unknown schema {counters.unknown}, callback errors {counters.errors})", flush=True)
     return 0
 

@@ -2,6 +2,7 @@
 
     quad-sitl up [--speed F | --unpaced] [--gains FILE.parm] [--vehicles N]
                  [--gcs-target H:P] [--api-base PORT] [--listen-base PORT]
+                 [--telemetry zenoh [--zenoh-listen tcp/127.0.0.1:PORT] [FC telemetry options]]
     quad-sitl fly hover|circle_land|FILE.plan --gains FILE.parm [--disturbance paper]
                   [--report DIR]
 
@@ -28,6 +29,7 @@ from rich.console import Console
 
 from common import link as ml
 from common.errors import QuadError
+from fc import telemetry as fc_telemetry
 from fc.params import ParamRegistry
 from groundstation import procs
 from groundstation.mavclient import MavClient
@@ -111,12 +113,13 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
             # the API port and the listen port offset by the instance number.
             listen = a.listen_base + i - 1 if a.listen_base else 0
             v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
-                                 listen=listen)
+                                 listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1))
             # Plain print, one line per vehicle: scripts read these lines.
             print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
                   f"udpin:{v['gcs']}) and API {v['api']}; listens on "
                   f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; "
-                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}", flush=True)
+                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}{zenoh_note(a, i - 1)}",
+                  flush=True)
         print("SITL up; Ctrl-C stops every process", flush=True)
         while not stop["flag"]:
             for c in sitl.children:
@@ -126,6 +129,18 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
                     return 1
             time.sleep(0.2)
     return 0
+
+
+def zenoh_note(a: argparse.Namespace, instance: int) -> str:
+    """The vehicle line's telemetry part: where a Zenoh subscriber finds this FC."""
+    if a.telemetry == "off":
+        return ""
+    from common import telemetry as tm
+
+    listen = tm.offset_endpoints(a.zenoh_listen, instance)
+    reach = a.zenoh_connect if listen == "none" or listen.endswith(":0") else listen
+    return (f"; zenoh {a.zenoh_mode} listen={listen} connect={a.zenoh_connect} "
+            f"(quad-gcs watch --zenoh-connect {reach})")
 
 
 # --- fly --------------------------------------------------------------------------------------
@@ -293,6 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--listen-base", type=int, default=0,
                     help="client listen port of vehicle 1 (vehicle i: +i-1); 0 = any free port")
     up.add_argument("--state-dir", default="sitl-state")
+    # The FC's own telemetry options, passed through to every FC (a fixed listen port is
+    # offset per vehicle like --listen-base: vehicle i listens on PORT + i - 1).
+    fc_telemetry.add_arguments(up)
     up.set_defaults(func=cmd_up)
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")

@@ -109,6 +109,22 @@ def stream_stats(df: Any, sysid: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def seq_lost(df: Any, sysid: int) -> dict[str, int] | None:
+    """Tick samples (``--telem-layout tick``) received and lost inside the received span,
+    from their seq; None if the recording has none (per-stream layout, older files)."""
+    if "seq" not in df.columns:
+        return None
+    sub = df[(df.sysid == sysid) & df.seq.notna()].sort_values(["recv_ns", "seq"])
+    seq = sub.seq.to_numpy(dtype=np.int64)  # arrival order (rows are written by stream)
+    if seq.size == 0:
+        return None
+    # One run of seq per FC start: a restarted FC counts from 1 again (a drop in seq).
+    runs = np.split(seq, np.nonzero(np.diff(seq) < 0)[0] + 1)
+    got = sum(int(np.unique(r).size) for r in runs)
+    span = sum(int(r.max() - r.min()) + 1 for r in runs)
+    return {"received": got, "lost": span - got}
+
+
 # --- the FC's log -> per-tick rows ----------------------------------------------------------
 
 def tlog_rows(path: str | Path) -> TickRows:
@@ -155,6 +171,7 @@ def report(path: Path) -> dict[int, dict[str, Any]]:
     for sysid in sorted(int(s) for s in df.sysid.unique()):
         doc = summary(tick_rows(df, sysid))
         doc["streams"] = stream_stats(df, sysid)
+        doc["tick_samples"] = seq_lost(df, sysid)
         out[sysid] = doc
     return out
 
@@ -183,6 +200,10 @@ def print_report(docs: dict[int, dict[str, Any]], path: Path) -> None:
                           f"{st['latency_p50_ms']:.3f}" if "latency_p50_ms" in st else "-",
                           f"{st['latency_p99_ms']:.3f}" if "latency_p99_ms" in st else "-")
             console.print(s)
+        if d.get("tick_samples"):
+            ts = d["tick_samples"]
+            console.print(f"tick samples: {ts['received']} received, {ts['lost']} lost "
+                          "(seq gaps)")
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:

@@ -143,6 +143,7 @@ def watch(a: argparse.Namespace) -> int:
     settings = tm.settings_from_args(a)
     sysid = vehicle_arg(a.vehicle)
     plain = a.plain or not sys.stdout.isatty()
+    sys.setswitchinterval(tm.SUBSCRIBER_SWITCH_INTERVAL_S)
     w = Watcher(plain)
     stop = threading.Event()
 

@@ -100,16 +100,19 @@ def test_on_tick_stays_fast_and_counts_drops_when_the_publisher_is_stuck() -> No
 
     obs.pub.put = stuck_put  # type: ignore[method-assign]
     try:
-        worst = 0.0
+        took = []
         for _ in range(5000):
             proc.tick()
             t0 = time.perf_counter()
             obs.on_tick(proc)
             obs.on_mavlink_out(b"\xfd" * 20)
-            worst = max(worst, time.perf_counter() - t0)
+            took.append(time.perf_counter() - t0)
         # The queue holds 100 items; the thread holds one in hand: the rest were dropped.
         assert obs.drops["tick"] + obs.drops["frame"] >= 2 * 5000 - 102
-        assert worst < 0.005, worst  # s; typically a few microseconds
+        # Typically a few microseconds; a call that waited for the stuck put would take 10 s.
+        # Allowed: a few descheduling hiccups of this shared VM (one of 5.4 ms was seen).
+        took.sort()
+        assert took[-10] < 0.001 and took[-1] < 0.05, took[-10:]
     finally:
         release.set()
         obs.close()

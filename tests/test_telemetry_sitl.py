@@ -226,3 +226,69 @@ def test_a_stalled_subscriber_does_not_change_the_fc_tick_timing(tmp_path: Path)
     # ... and ticked as on time as with a live subscriber (2 ms period).
     assert p99 < max(2.0 * base_p99, base_p99 + 0.3), (base_p99, p99)
     assert over <= base_over + 10, (base_over, over)
+
+
+def free_port_pair() -> int:
+    """A TCP port P on 127.0.0.1 with P + 1 free too (two vehicles listen on P, P + 1)."""
+    import socket
+
+    for _ in range(50):
+        a, b = socket.socket(), socket.socket()
+        try:
+            a.bind(("127.0.0.1", 0))
+            port = a.getsockname()[1]
+            if port < 65535:
+                b.bind(("127.0.0.1", port + 1))
+                return int(port)
+        except OSError:
+            continue
+        finally:
+            a.close()
+            b.close()
+    raise AssertionError("no two consecutive free ports")
+
+
+def test_quad_sitl_up_passes_the_telemetry_options_to_every_fc(tmp_path: Path) -> None:
+    port = free_port_pair()
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    api = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    up = Proc("groundstation.sitl_cli", "up", "--vehicles", "2", "--speed", "1.0",
+              "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base", str(api.port),
+              "--state-dir", str(tmp_path / "up"), "--telemetry", "zenoh",
+              "--zenoh-listen", f"tcp/127.0.0.1:{port}", "--zenoh-connect", "none",
+              "--telem-decimate", "all=2,mode=0")
+    pids: list[int] = []
+    try:
+        for i in (1, 2):
+            line, _ = up.wait_line(f"vehicle {i}:", 60.0)
+            assert f"listen=tcp/127.0.0.1:{port + i - 1}" in line, line
+            pids += [int(x) for x in re.findall(r"(?:plant|fc)=(\d+)", line)]
+        up.wait_line("SITL up", 10.0)
+        from common.telemetry import TelemetrySubscriber, ZenohSettings
+
+        got: dict[int, list[int]] = {1: [], 2: []}
+        alive: set[int] = set()
+        eps = (f"tcp/127.0.0.1:{port}", f"tcp/127.0.0.1:{port + 1}")
+        with TelemetrySubscriber(ZenohSettings(connect=eps, listen=()), None,
+                                 lambda r: got[r.sysid].append(r.value.tick)
+                                 if r.stream == "attitude" else None,
+                                 lambda s, u: alive.add(s) if u else alive.discard(s)) as sub:
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and not (alive == {1, 2} and
+                                                       min(map(len, got.values())) >= 50):
+                time.sleep(0.05)
+            status = sub.query("*", "status")
+        assert alive == {1, 2}, (alive, {k: len(v) for k, v in got.items()})
+        for sysid in (1, 2):
+            ticks = got[sysid]
+            assert len(ticks) >= 50 and all(t % 2 == 0 for t in ticks), ticks[:10]
+            assert status[sysid]["decimation"]["attitude"] == 2, status
+            assert status[sysid]["decimation"]["mode"] == 0, status
+    finally:
+        code, out = up.stop()
+        gcs.close()
+        api.close()
+    assert code == 0, out[-2000:]
+    for pid in pids:  # every plant and FC ended with it
+        assert not Path(f"/proc/{pid}").exists() or \
+            Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z", pid
