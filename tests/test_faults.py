@@ -266,7 +266,7 @@ def test_a_slow_log_disk_does_not_change_the_tick_timing(tmp_path: Path) -> None
     # interleaved, and the better run of each is compared (as the stalled-subscriber test).
     runs: dict[str, list[dict[str, Any]]] = {"file": [], "slow": []}
     for i in range(2):
-        runs["file"].append(realtime_hover(tmp_path / f"file{i}", 5.0, None))
+        runs["file"].append(realtime_hover(tmp_path / f"file{i}", 6.0, None))
         fifo = tmp_path / f"slow{i}.fifo"
         os.mkfifo(fifo)
         reader = SlowReader(fifo, 20_000)
@@ -282,14 +282,16 @@ def test_a_slow_log_disk_does_not_change_the_tick_timing(tmp_path: Path) -> None
         assert not r["log_healthy"] and r["alt_min_m"] > 1.0, r
     assert base["log_healthy"] and "0 dropped" in base["log_line"], base["log_line"]
     assert slow["p99_ms"] < max(2.0 * base["p99_ms"], base["p99_ms"] + 0.5), (base, slow)
-    assert slow["overruns"] <= max(base["overruns"] * 1.5, base["overruns"] + 20), (base, slow)
+    rate = {k: r["overruns"] / r["ticks"] for k, r in (("file", base), ("slow", slow))}
+    assert rate["slow"] <= max(1.5 * rate["file"], rate["file"] + 0.01), (base, slow)
     dropped = int(slow["log_line"].split(" records written, ")[1].split()[0])
     from tests.figures import record
 
     record("log_slow_disk", outcome="flew on, reported", reader_bytes_per_s=20_000,
            log_line=slow["log_line"], log_records_dropped=dropped,
            jitter_p99_ms={"file": base["p99_ms"], "slow": slow["p99_ms"]},
-           overruns={"file": base["overruns"], "slow": slow["overruns"]})
+           overruns={"file": base["overruns"], "slow": slow["overruns"]},
+           ticks={"file": base["ticks"], "slow": slow["ticks"]})
 
 
 # --- real time: the plant's state goes stale ------------------------------------------------
