@@ -20,6 +20,7 @@ Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -64,14 +65,23 @@ def state_messages(x: FloatArray, t_us: int, plane: LocalTangentPlane,
 STATE64_NAME = "STATE64"
 
 
+_FLOAT32_X12 = struct.Struct("<12f")
+
+
 def exact_state_message(x: FloatArray, t_us: int) -> Any:
-    """DEBUG_FLOAT_ARRAY "STATE64": the 12 rigid-body states as float32 (hi, lo) pairs."""
-    hi = x[:12].astype(np.float32)
-    lo = (x[:12] - hi.astype(np.float64)).astype(np.float32)
-    data = np.empty(24, dtype=np.float32)
+    """DEBUG_FLOAT_ARRAY "STATE64": the 12 rigid-body states as float32 (hi, lo) pairs.
+
+    hi is the state rounded to float32, lo the remainder (rounded to float32 when packed)."""
+    xs = x[:12].tolist()
+    try:
+        hi = _FLOAT32_X12.unpack(_FLOAT32_X12.pack(*xs))
+    except OverflowError:  # beyond float32: what numpy's cast gives (inf), remainder nan
+        with np.errstate(over="ignore"):
+            hi = tuple(np.asarray(xs).astype(np.float32).tolist())
+    data = [0.0] * 24
     data[0::2] = hi
-    data[1::2] = lo
-    return link.debug_float_array(t_us, STATE64_NAME, 0, data.tolist())
+    data[1::2] = [a - b for a, b in zip(xs, hi, strict=True)]
+    return link.debug_float_array(t_us, STATE64_NAME, 0, data)
 
 
 def exact_state(msg: Any) -> FloatArray:

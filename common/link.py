@@ -116,27 +116,45 @@ def signing_timestamp_now() -> int:
     return int((time.time() - 1420070400.0) * 1e5)
 
 
-class _FastLayout:
-    """What the fast path needs of one message type, read once from pymavlink's class."""
+def _as_bytes(v: Any) -> Any:
+    return v.encode() if isinstance(v, str) else v
 
-    __slots__ = ("cls", "msgid", "crc_extra", "unpacker", "wire", "by_field", "ctor_order")
+
+class _FastLayout:
+    """What the fast path needs of one message type, read once from pymavlink's class:
+    two small functions generated from its field layout, one giving the flat values in wire
+    order (what its struct packs), one building the message from the unpacked tuple (what
+    pymavlink's decode does: arrays as lists, strings with their NULs stripped)."""
+
+    __slots__ = ("cls", "msgid", "crc_extra", "unpacker", "values", "build")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
         self.msgid = int(cls.id)
-        self.crc_extra = int(cls.crc_extra)
+        self.crc_extra = bytes((int(cls.crc_extra),))  # fed to the CRC after the payload
         self.unpacker = cls.unpacker
         types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
-        # Wire order, each field with its array length (0: a scalar or a char string).
-        self.wire = [(name, 0 if types[name] == "char" else n)
-                     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)]
-        # Where each wire field starts in the flat unpacked tuple.
-        self.by_field: dict[str, tuple[int, int]] = {}
-        at = 0
-        for name, n in self.wire:
-            self.by_field[name] = (at, n)
-            at += max(n, 1)
-        self.ctor_order = list(cls.fieldnames)
+        wire, where, at = [], {}, 0
+        for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+            if types[name] == "char":  # one struct item ("10s")
+                wire.append(f"_as_bytes(m.{name})")
+                where[name] = f"flat[{at}].rstrip(b'\\0')"
+                at += 1
+            elif n:
+                wire.append(f"*m.{name}[:{n}]")
+                where[name] = f"list(flat[{at}:{at + n}])"
+                at += n
+            else:
+                wire.append(f"m.{name}")
+                where[name] = f"flat[{at}]"
+                at += 1
+        ctor = ", ".join(where[f] for f in cls.fieldnames)
+        code = (f"def values(m):\n    return ({', '.join(wire)},)\n"
+                f"def build(flat):\n    return cls({ctor})\n")
+        env: dict[str, Any] = {"cls": cls, "_as_bytes": _as_bytes}
+        exec(compile(code, f"<fast layout {cls.msgname}>", "exec"), env)  # noqa: S102
+        self.values = env["values"]
+        self.build = env["build"]
 
 
 # The per-tick plant <-> FC messages (common.hil): packed and parsed by precompiled structs,
@@ -192,19 +210,12 @@ class _Codec:
     def _fast_pack(self, msg: MavMessage, lay: _FastLayout) -> bytes:
         """pymavlink's MAVLink 2 framing of ``msg``, byte for byte (trailing zeros of the
         payload trimmed, CRC with crc_extra), and the same ``_msgbuf`` left on the message."""
-        vals: list[Any] = []
-        for name, n in lay.wire:
-            v = getattr(msg, name)
-            if n:
-                vals.extend(v[:n])
-            else:
-                vals.append(v.encode() if isinstance(v, str) else v)
-        payload = lay.unpacker.pack(*vals).rstrip(b"\0") or b"\0"
+        payload = lay.unpacker.pack(*lay.values(msg)).rstrip(b"\0") or b"\0"
         mav = self.mav
         head = _HEADER_V2.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem,
                                mav.srcComponent, lay.msgid & 0xFFFF, lay.msgid >> 16)
         body = head + payload
-        crc = _CRC16(bytes((lay.crc_extra,)), _CRC16(body[1:], 0xFFFF))
+        crc = _CRC16(lay.crc_extra, _CRC16(body[1:], 0xFFFF))
         buf = body + _CRC.pack(crc)
         msg._msgbuf = bytearray(buf)
         msg._crc = crc
@@ -224,24 +235,14 @@ class _Codec:
             stop = at + 10 + plen + 2
             if lay is None or stop > end:
                 return None
-            crc = _CRC16(bytes((lay.crc_extra,)),
-                         _CRC16(data[at + 1:stop - 2], 0xFFFF))
+            crc = _CRC16(lay.crc_extra, _CRC16(data[at + 1:stop - 2], 0xFFFF))
             if crc != data[stop - 2] | (data[stop - 1] << 8):
                 return None
             payload = data[at + 10:stop - 2]
             size = lay.unpacker.size
             if plen > size:
                 return None
-            flat = lay.unpacker.unpack(payload + bytes(size - plen))
-            args: list[Any] = []
-            for name in lay.ctor_order:
-                i, n = lay.by_field[name]
-                v = flat[i]
-                if n:
-                    args.append(list(flat[i:i + n]))
-                else:
-                    args.append(v.rstrip(b"\0") if isinstance(v, bytes) else v)
-            m = lay.cls(*args)
+            m = lay.build(lay.unpacker.unpack(payload + bytes(size - plen)))
             m._msgbuf = bytearray(data[at:stop])
             m._payload = payload
             m._crc = crc
@@ -753,6 +754,9 @@ def message(msg_name: str, /, **fields: Any) -> MavMessage:
     return cls(*args)
 
 
+_ZEROS = [0.0] * 58  # padding of the fixed-size float arrays
+
+
 def _i(x: float) -> int:
     return int(round(x))
 
@@ -1044,34 +1048,38 @@ def hil_state_quaternion(time_usec: int, q_wxyz: Sequence[float],
                          rates_frd_radps: Sequence[float], lat_deg: float, lon_deg: float,
                          alt_amsl_m: float, vel_ned_mps: Sequence[float],
                          acc_frd_mps2: Sequence[float] = (0.0, 0.0, -9.80665)) -> MavMessage:
-    """HIL_STATE_QUATERNION from SI values (the wire units are 1e-7 deg, mm, cm/s and mG)."""
-    p, q, r = (float(c) for c in rates_frd_radps)
-    vx, vy, vz = (_i(c * 100) for c in vel_ned_mps)
-    ax, ay, az = (_i(c / 9.80665 * 1000) for c in acc_frd_mps2)
-    speed = _i(math.sqrt(sum(c * c for c in vel_ned_mps)) * 100)
+    """HIL_STATE_QUATERNION from SI values (the wire units are 1e-7 deg, mm, cm/s and mG).
+    Written out by hand: the plant builds one per step."""
+    p, q, r = rates_frd_radps
+    vn, ve, vd = vel_ned_mps
+    ax, ay, az = acc_frd_mps2
+    speed = round(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
+    mg = 1000.0 / 9.80665
     return mavlink.MAVLink_hil_state_quaternion_message(
-        time_usec, [float(c) for c in q_wxyz], p, q, r, _i(lat_deg * 1e7), _i(lon_deg * 1e7),
-        _i(alt_amsl_m * 1000), vx, vy, vz, speed, speed, ax, ay, az)
+        time_usec, [float(c) for c in q_wxyz], float(p), float(q), float(r),
+        round(lat_deg * 1e7), round(lon_deg * 1e7), round(alt_amsl_m * 1000.0),
+        round(vn * 100.0), round(ve * 100.0), round(vd * 100.0), speed, speed,
+        round(ax * mg), round(ay * mg), round(az * mg))
 
 
 def hil_actuator_controls(time_usec: int, controls: Sequence[float], mode: int,
                           flags: int = 0) -> MavMessage:
     """HIL_ACTUATOR_CONTROLS; ``controls`` (at most 16, normalised) are zero-padded."""
-    c = [float(v) for v in controls]
+    c = list(map(float, controls))
     if len(c) > 16:
         raise ValueError(f"at most 16 controls, got {len(c)}")
-    return mavlink.MAVLink_hil_actuator_controls_message(time_usec, c + [0.0] * (16 - len(c)),
-                                                         mode, flags)
+    c += _ZEROS[:16 - len(c)]
+    return mavlink.MAVLink_hil_actuator_controls_message(time_usec, c, mode, flags)
 
 
 def debug_float_array(time_usec: int, name: str, array_id: int,
                       data: Sequence[float]) -> MavMessage:
     """DEBUG_FLOAT_ARRAY (up to 58 floats): the FC's per-tick controller record."""
-    d = [float(v) for v in data]
+    d = list(map(float, data))
     if len(d) > 58:
         raise ValueError(f"DEBUG_FLOAT_ARRAY holds 58 floats, got {len(d)}")
-    return mavlink.MAVLink_debug_float_array_message(time_usec, name.encode("ascii"), array_id,
-                                                     d + [0.0] * (58 - len(d)))
+    d += _ZEROS[:58 - len(d)]
+    return mavlink.MAVLink_debug_float_array_message(time_usec, name.encode("ascii"), array_id, d)
 
 
 def named_value_float(time_boot_ms: int, name: str, value: float) -> MavMessage:
