@@ -89,7 +89,8 @@ class ParamRegistry:
             values = doc["params"]
             if not isinstance(values, dict):
                 raise ValueError("'params' is not an object")
-        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError,
+                RecursionError) as exc:  # RecursionError: JSON nested too deeply
             try:
                 bad = quarantine(path)
                 where = f"kept as {bad}"

@@ -134,8 +134,8 @@ def _load_items(path: Path, what: str, warnings: list[str]) -> tuple[MissionItem
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
         return tuple(_from_json(d) for d in doc["items"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        bad = quarantine(path)
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+        bad = quarantine(path)  # RecursionError: JSON nested too deeply
         text = f"{what} file {path} unreadable ({exc}); kept as {bad}, {what} empty"
         log.warning("%s", text)
         warnings.append(text)
@@ -166,7 +166,7 @@ class FenceStore:
             try:
                 self._fence = fence_from_items(items)
                 self._items = fence_to_items(self._fence)
-            except MissionError as exc:  # hand-edited or from a newer FC: moved aside
+            except (ValueError, TypeError) as exc:  # hand-edited or from a newer FC: set aside
                 assert self.path is not None
                 bad = quarantine(self.path)
                 text = f"fence file {self.path} invalid ({exc}); kept as {bad}, no fence"
@@ -214,6 +214,16 @@ class MissionStore:
         self.warnings: list[str] = []
         if self.path is not None:
             self._mission = _load_items(self.path, "mission", self.warnings) or ()
+            try:  # a hand-edited file must not give the FC a mission it cannot fly
+                from missions.validate import validate_mission
+                if self._mission:
+                    validate_mission(self._mission)
+            except (ValueError, TypeError) as exc:  # MissionError, or a field of a wrong type
+                bad = quarantine(self.path)
+                text = f"mission file {self.path} invalid ({exc}); kept as {bad}, mission empty"
+                log.warning("%s", text)
+                self.warnings.append(text)
+                self._mission = ()
         self.fence = shared_fence_store(self.path.with_name(FENCE_FILE)) \
             if self.path is not None else FenceStore(None)
         self.warnings.extend(self.fence.warnings)

@@ -8,6 +8,11 @@ states or raise the ValueError/ZeroDivisionError that on_plant catches, nothing 
 decoders are also called on every message alone (any DEBUG_FLOAT_ARRAY, a HIL state without
 its position), and rotor_commands must give four finite speeds in [0, omega_max].
 
+The bytes are also a differential test of common.link's fast path for these per-tick
+messages against pymavlink: every datagram must parse to the same messages (type and
+fields) as pymavlink alone gives, and in structured mode every message must pack to the
+same bytes as pymavlink's own packing.
+
 Input: byte 0 chooses the mode (0/3 structured through a FuzzedDataProvider, 1 raw
 MAVLink bytes, 2 raw with every frame's CRC recomputed) and the home; the rest is the body.
 """
@@ -121,6 +126,55 @@ def _message(fdp: atheris.FuzzedDataProvider, t_us: int) -> Any:
                       flags=hostile_int(fdp, 0, 2**64 - 1, (0, 1)))
 
 
+def _signature(msgs: list[Any]) -> list[str]:
+    """Type and fields of each message, NaN-safe (compared through repr)."""
+    return [f"{m.get_type()} {sorted(m.to_dict().items())!r}" for m in msgs]
+
+
+def _pymavlink_alone(data: bytes) -> list[Any] | None:
+    """What pymavlink's own parser makes of ``data`` (None if it raises)."""
+    mav = ml.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.robust_parsing = True
+    try:
+        msgs = mav.parse_buffer(data) or []
+    except Exception:  # pymavlink's own trouble; common.link counts it as a bad packet
+        return None
+    bad = (ml.mavlink.MAVLink_bad_data, ml.mavlink.MAVLink_unknown)
+    return [m for m in msgs if not isinstance(m, bad)]
+
+
+class _Packer:
+    """Packs as the plant's link does (common.link) and checks it against pymavlink."""
+
+    def __init__(self) -> None:
+        self.link = ml.MemoryLink(1, 51, name="plant")
+        self.sink = ml.MemoryLink(1, 1, name="sink")
+        self.link.connect(self.sink)
+        self.reference = ml.mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
+        self.bufs: list[bytes] = []
+
+    def pack(self, msg: Any) -> bytes:
+        self.sink.send_filter = None
+        self.link.send_filter = None
+        self.link.send(msg)
+        buf = bytes(msg.get_msgbuf())
+        self.sink.recv(0.0)
+        self.reference.seq = buf[4] if buf[0] == 0xFD else buf[2]
+        want = bytes(msg.pack(self.reference))
+        if _plain_name(msg):
+            assert buf == want, f"{msg.get_type()} packs to {buf.hex()}, pymavlink {want.hex()}"
+        return buf
+
+
+def _plain_name(msg: Any) -> bool:
+    """False for a char field that is not plain ASCII without NULs: common.link's fast path
+    packs the decoded text (``msg.name``), pymavlink the raw bytes (``msg._name_raw``), and
+    they differ there (found by this harness; reported, common/link.py is not ours). The
+    project itself only sends ASCII names, so the comparison is kept for those."""
+    raw = getattr(msg, "_name_raw", None)
+    return raw is None or (raw.isascii() and b"\0" not in raw)
+
+
 def _crc_extra(msgid: int) -> int | None:
     cls = ml.mavlink.mavlink_map.get(msgid)
     return None if cls is None else int(cls.crc_extra)
@@ -130,23 +184,30 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     if not data:
         return
     head, body = data[0], data[1:]
-    fc, plant = ml.MemoryLink.pair(1, 1, 1, 51)
-    fc.name = "fc"
+    fc = ml.MemoryLink(1, 1, name="fc")
     side = OnPlant(HOMES[(head >> 2) % len(HOMES)])
     mode = head & 3
     if mode in (1, 2):
-        fc.inject(fix_crcs(body, _crc_extra) if mode == 2 else body, "plant")
+        datagram = fix_crcs(body, _crc_extra) if mode == 2 else body
     else:
+        packer = _Packer()
         fdp = atheris.FuzzedDataProvider(body)
-        t_us = 0
+        t_us, bufs = 0, []
         for _ in range(MAX_MESSAGES):
             if fdp.remaining_bytes() == 0:
                 break
             # mostly the same step (so the messages pair up), sometimes a jump
             t_us = t_us if fdp.ConsumeIntInRange(0, 3) else hostile_int(
                 fdp, 0, 2**64 - 1, (t_us + 2000, 1000, 999))
-            plant.send(_message(fdp, t_us))
-    for msg, _ in fc.recv(0.0):
+            bufs.append(packer.pack(_message(fdp, t_us)))
+        datagram = b"".join(bufs)
+    fc.inject(datagram, "plant")
+    msgs = [m for m, _ in fc.recv(0.0)]
+    alone = _pymavlink_alone(datagram)
+    if alone is not None:
+        assert _signature(msgs) == _signature(alone), \
+            f"common.link parsed {_signature(msgs)}, pymavlink {_signature(alone)}"
+    for msg in msgs:
         side.take(msg)
 
 

@@ -6,7 +6,7 @@ Input: byte 0 chooses the mode and the vehicle's starting state, the rest is the
 
 * mode 0/3, structured: an atheris.FuzzedDataProvider builds well-formed but hostile
   messages (NaN/inf floats, huge counts, out-of-range seq, unknown command and parameter
-  ids, whole mission uploads with one field spoilt), packed by a ground-station link so
+  ids, whole mission and geofence uploads with one field spoilt), packed by a ground-station link so
   they pass the CRC, interleaved with clock jumps that drive upload retries and timeouts;
 * mode 1, raw: the body is injected as one datagram and parsed by pymavlink;
 * mode 2, raw with repaired checksums: as 1, after every frame's CRC is recomputed, so
@@ -18,8 +18,9 @@ stay 0, so does the registry's listener counter); a parameter changes only throu
 accepted PARAM_SET of that id, REAL32, to the value asked (or the bound float32 rounds it
 to), and every PARAM_SET of a known id is echoed with the value now held; every parameter
 stays finite and within its declaration (common.parameters); the stored mission changes
-only when a MISSION_ACK ACCEPTED goes back to the sender of the message, an upload's last
-item, a MISSION_COUNT 0 or a MISSION_CLEAR_ALL, and what is stored validates; every command
+only when a MISSION_ACK ACCEPTED of its mission_type goes back to the sender of the
+message, an upload's last item, a MISSION_COUNT 0 or a MISSION_CLEAR_ALL, and what is
+stored validates; the same holds for the stored geofence (mission_type FENCE); every command
 addressed to the FC gets exactly one COMMAND_ACK, to its sender, others none.
 """
 
@@ -46,7 +47,14 @@ with instrumented(__name__ == "__main__"):
     from fc.params import ParamRegistry
     from fc.streams import Streams
     from fc.svc_params import f32, param_id_str
-    from missions.model import MissionError, MissionItem
+    from missions.fence import fence_item_error, fence_to_items, validate_fence
+    from missions.model import (
+        Fence,
+        FenceCircle,
+        FencePolygon,
+        MissionError,
+        MissionItem,
+    )
     from missions.validate import validate_mission
 
 HOME = Home(47.397742, 8.545594, 488.0)
@@ -63,6 +71,11 @@ GOOD_MISSION = (
     MissionItem(20),
     MissionItem(21, alt_m=0.0),
 )
+GOOD_FENCE = Fence(
+    (FencePolygon(True, ((LAT - 1e-3, LON - 1e-3), (LAT - 1e-3, LON + 1e-3),
+                         (LAT + 1e-3, LON + 1e-3), (LAT + 1e-3, LON - 1e-3))),),
+    (FenceCircle(False, (LAT + 2e-4, LON), 5.0),), (LAT, LON, 10.0))
+MISSION, FENCE = 0, 1  # MAV_MISSION_TYPE
 PARAM_NAMES = [s.name for s in PARAMS]
 COMMAND_IDS = (400, 22, 21, 20, 176, 300, 512, 511, 510, 410, 520, 0, 183, 185, 246, 65535)
 MSG_IDS = (0.0, 1.0, 24.0, 30.0, 31.0, 32.0, 33.0, 147.0, 148.0, 242.0, 245.0, 16777215.0,
@@ -88,10 +101,6 @@ class _LogTrap(logging.Handler):
 
 _TRAP = _LogTrap()
 _TRAP.setFormatter(logging.Formatter("%(name)s: %(message)s"))
-for _name in ("fc", "common"):
-    _logger = logging.getLogger(_name)
-    _logger.addHandler(_TRAP)
-    _logger.propagate = False  # the fuzzer's own output stays readable
 
 
 def _same_value(a: float, b: float) -> bool:
@@ -127,6 +136,8 @@ class FakeFc:
         self.store = MissionStore(None)
         if flags & 16:
             self.store.set(GOOD_MISSION)
+        if flags & 64:
+            self.store.fence.set(GOOD_FENCE)
         self.flight = Flight(self.registry, HOME)
         self.registry.add_listener(lambda name, value: self.flight.reload_params())
         self.link = ml.MemoryLink(FC_SYS, FC_COMP, name="fc")
@@ -185,6 +196,7 @@ class FakeFc:
     def dispatch(self, msg: Any, addr: Any) -> None:
         svc = self.services
         params0, mission0 = self.registry.values(), self.store.get()
+        fence0 = self.store.fence.items()
         errors0, ignored0 = self.counters(), svc.ignored_other_target
         self.sent.clear()
         _TRAP.records.clear()
@@ -193,11 +205,13 @@ class FakeFc:
         where = _Where(msg)
         assert self.counters() == errors0, f"exception in a handler on {where}: {_TRAP.records}"
         if not routed:
-            assert self.registry.values() == params0 and self.store.get() == mission0, where
+            assert self.registry.values() == params0 and self.store.get() is mission0 \
+                and self.store.fence.items() is fence0, where
             return
         for_us = svc.ignored_other_target == ignored0
         self.check_params(msg, params0, for_us, where)
         self.check_mission(msg, mission0, where)
+        self.check_fence(msg, fence0, where)
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             acks = [m for m in self.sent if m.get_type() == "COMMAND_ACK"]
             if not for_us:
@@ -237,14 +251,7 @@ class FakeFc:
         after = self.store.get()
         if after is before or [nan_key(i) for i in after] == [nan_key(i) for i in before]:
             return
-        kind = msg.get_type()
-        assert kind in ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_COUNT",
-                        "MISSION_CLEAR_ALL"), f"mission changed by {where}"
-        acks = [m for m in self.sent if m.get_type() == "MISSION_ACK"]
-        assert len(acks) == 1 and acks[0].type == ml.MAV_MISSION_ACCEPTED, \
-            f"mission changed without an ACCEPTED ack ({acks}): {where}"
-        assert (acks[0].target_system, acks[0].target_component) == \
-            (msg.get_srcSystem(), msg.get_srcComponent()), f"mission ACK misaddressed: {where}"
+        kind = self.check_accepted(msg, MISSION, "mission", where)
         if not after:
             assert kind == "MISSION_CLEAR_ALL" or (kind == "MISSION_COUNT" and msg.count == 0), \
                 f"mission emptied by {where}"
@@ -259,13 +266,47 @@ class FakeFc:
         item = nan_key(item_from_wire(msg, HOME.alt_m))
         assert item in [nan_key(i) for i in after], f"the last item is not stored: {where}"
 
+    def check_accepted(self, msg: Any, mission_type: int, what: str, where: _Where) -> str:
+        """A change of the stored mission (or fence): by a message that may make it, acked
+        ACCEPTED, with its mission_type, to the message's sender. Returns the message type."""
+        kind = msg.get_type()
+        assert kind in ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_COUNT",
+                        "MISSION_CLEAR_ALL"), f"{what} changed by {where}"
+        assert int(msg.mission_type) == mission_type, f"{what} changed by {where}"
+        acks = [m for m in self.sent if m.get_type() == "MISSION_ACK"]
+        assert len(acks) == 1 and acks[0].type == ml.MAV_MISSION_ACCEPTED \
+            and acks[0].mission_type == mission_type, \
+            f"{what} changed without an ACCEPTED ack ({acks}): {where}"
+        assert (acks[0].target_system, acks[0].target_component) == \
+            (msg.get_srcSystem(), msg.get_srcComponent()), f"{what} ACK misaddressed: {where}"
+        return str(kind)
+
+    def check_fence(self, msg: Any, before: tuple[MissionItem, ...], where: _Where) -> None:
+        after = self.store.fence.items()
+        if after is before or [nan_key(i) for i in after] == [nan_key(i) for i in before]:
+            return
+        kind = self.check_accepted(msg, FENCE, "fence", where)
+        if not after:
+            assert kind == "MISSION_CLEAR_ALL" or (kind == "MISSION_COUNT" and msg.count == 0), \
+                f"fence emptied by {where}"
+            return
+        try:
+            validate_fence(self.store.fence.get())
+        except MissionError as exc:
+            raise AssertionError(f"stored fence does not validate ({exc}) after {where}"
+                                 ) from None
+        assert kind.startswith("MISSION_ITEM"), where
+        assert fence_item_error(item_from_wire(msg)) is None, f"bad fence item stored: {where}"
+
     def tick(self, dt_s: float) -> None:
         params0, mission0, errors0 = self.registry.values(), self.store.get(), self.counters()
+        fence0 = self.store.fence.items()
         self.now += dt_s
         self.services.tick(self.now)
         assert self.counters() == errors0, f"exception in mission tick: {_TRAP.records}"
         assert self.registry.values() == params0, "parameters changed by a tick"
-        assert self.store.get() == mission0, "mission changed by a tick"
+        assert self.store.get() is mission0, "mission changed by a tick"
+        assert self.store.fence.items() is fence0, "fence changed by a tick"
         for c in self.clients:
             c.recv(0.0)
 
@@ -307,7 +348,8 @@ def _item(fdp: atheris.FuzzedDataProvider, fc: FakeFc, name: str) -> Any:
     fields: dict[str, Any] = _target(fdp)
     for fname, kind in ITEM_FIELDS:
         likely = {"seq": (fc.last_requested_seq, 0, 1), "frame": (3, 6, 2, 0, 5),
-                  "command": (16, 18, 20, 21, 22, 115, 178), "autocontinue": (0, 1),
+                  "command": (16, 18, 20, 21, 22, 115, 178, 5000, 5001, 5002, 5003, 5004),
+                  "autocontinue": (0, 1),
                   "mission_type": (0, 0, 1), "x": _LATLON_INTS, "y": _LATLON_INTS}
         fields[fname] = _field(fdp, kind, likely.get(fname, ()))
     if name == "MISSION_ITEM":  # the float variant: x, y are degrees
@@ -316,15 +358,18 @@ def _item(fdp: atheris.FuzzedDataProvider, fc: FakeFc, name: str) -> Any:
     return ml.message(name, **fields)
 
 
-def _upload(fdp: atheris.FuzzedDataProvider, fc: FakeFc, client: ml.MemoryLink) -> None:
-    """A whole upload of a flyable mission, now and then with one field of an item spoilt."""
-    n = fdp.ConsumeIntInRange(1, len(GOOD_MISSION))
-    start = fdp.ConsumeIntInRange(0, len(GOOD_MISSION) - 1)
-    items = [GOOD_MISSION[(start + i) % len(GOOD_MISSION)] for i in range(n)]
-    client.send(ml.mission_count(FC_SYS, FC_COMP, n))
+def _upload(fdp: atheris.FuzzedDataProvider, fc: FakeFc, client: ml.MemoryLink,
+            mission_type: int) -> None:
+    """A whole upload of a flyable mission (or a usable fence), now and then with one field
+    of an item spoilt."""
+    good = GOOD_MISSION if mission_type == MISSION else fence_to_items(GOOD_FENCE)
+    n = fdp.ConsumeIntInRange(1, len(good))
+    start = fdp.ConsumeIntInRange(0, len(good) - 1)
+    items = [good[(start + i) % len(good)] for i in range(n)]
+    client.send(ml.mission_count(FC_SYS, FC_COMP, n, mission_type))
     fc.deliver()
     for seq, item in enumerate(items):
-        msg = item_to_wire(item, seq, FC_SYS, FC_COMP)
+        msg = item_to_wire(item, seq, FC_SYS, FC_COMP, mission_type=mission_type)
         if fdp.ConsumeIntInRange(0, 7) == 0:
             fname, kind = fdp.PickValueInList(list(ITEM_FIELDS))
             setattr(msg, fname, _field(fdp, kind))
@@ -385,13 +430,13 @@ def _structured(fc: FakeFc, body: bytes) -> None:
     for _ in range(MAX_MESSAGES):
         if fdp.remaining_bytes() == 0:
             break
-        op = fdp.ConsumeIntInRange(0, 18)
+        op = fdp.ConsumeIntInRange(0, 19)
         client = fc.clients[fdp.ConsumeIntInRange(0, 1)]
         if op == 16:
             fc.tick(fdp.PickValueInList([0.0, 0.5, 1.6, 5.0, 100.0]))
-        elif op == 17:
-            _upload(fdp, fc, client)
-        elif op == 18:
+        elif op in (17, 18):
+            _upload(fdp, fc, client, MISSION if op == 17 else FENCE)
+        elif op == 19:
             fc.alive = not fc.alive
         else:
             client.send(_message(fdp, fc, op))
@@ -421,6 +466,10 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
 
 
 def main() -> None:
+    for name in ("fc", "common"):  # swallowed exceptions go to the crash report, not stderr
+        logger = logging.getLogger(name)
+        logger.addHandler(_TRAP)
+        logger.propagate = False
     atheris.Setup(sys.argv, TestOneInput)
     atheris.Fuzz()
 

@@ -17,7 +17,6 @@ with instrumented(__name__ == "__main__"):
     from common import link as ml
 
 SCRATCH = Scratch()
-logging.getLogger("common.link").disabled = True  # "corrupt record" warnings on every input
 MIN_RECORD = 8 + 12  # time stamp + the smallest MAVLink 1 packet
 
 
@@ -32,6 +31,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
 
 
 def main() -> None:
+    logging.getLogger("common.link").disabled = True  # a "corrupt record" warning per input
     atheris.Setup(sys.argv, TestOneInput)
     atheris.Fuzz()
 

@@ -4,7 +4,8 @@
 
 Seeds are small real inputs: the shipped and some broken mission and gain files, a short
 telemetry log, the plant's state messages and a ground station's upload as MAVLink bytes
-(prefixed with the harness's mode byte), and a few structured-mode byte strings.
+(prefixed with the harness's mode byte), the FC's saved state files, and a few
+structured-mode byte strings.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import math
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +22,10 @@ from common import link as ml
 from common.frames import LocalTangentPlane
 from common.hil import actuator_message, state_messages
 from fc.mavlink_services import item_to_wire
-from fuzz.fuzz_mavlink import GOOD_MISSION
+from fc.params import ParamRegistry
+from fc.svc_mission import FenceStore, MissionStore
+from fuzz.fuzz_mavlink import GOOD_FENCE, GOOD_MISSION
+from missions.fence import fence_to_items
 
 ROOT = Path(__file__).resolve().parents[1]
 CORPUS = ROOT / "fuzz" / "corpus"
@@ -33,8 +38,9 @@ BROKEN_SEEDS = {
     "parm": ("duplicate-name.parm", "inf-value.parm", "missing-gain.parm",
              "non-integer-mode.parm", "not-utf8.parm", "too-many-fields.parm"),
 }
-# fuzz_mavlink's byte 0: mode in bits 0-1, then state, armed, stored mission, plant alive
-RAW, RAW_CRC, STATE, ARMED, STORED, ALIVE = 1, 2, 4, 8, 16, 32
+# fuzz_mavlink's byte 0: mode in bits 0-1, then state, armed, stored mission, plant alive,
+# stored fence
+RAW, RAW_CRC, STATE, ARMED, STORED, ALIVE, FENCED = 1, 2, 4, 8, 16, 32, 64
 
 
 def _pack(link: ml.UdpLink, msgs: list[object]) -> bytes:
@@ -46,6 +52,11 @@ def _mavlink_seeds() -> dict[str, bytes]:
     try:
         upload = [ml.mission_count(1, 1, len(GOOD_MISSION))] + [
             item_to_wire(item, seq, 1, 1) for seq, item in enumerate(GOOD_MISSION)]
+        fence = fence_to_items(GOOD_FENCE)
+        fence_upload = [ml.mission_count(1, 1, len(fence), 1)] + [
+            item_to_wire(item, seq, 1, 1, mission_type=1) for seq, item in enumerate(fence)]
+        fence_download = [ml.mission_request_list(1, 1, 1), ml.mission_request_int(1, 1, 0, 1),
+                          ml.mission_clear_all(1, 1, 1)]
         params = [ml.param_request_list(1, 1), ml.param_set(1, 1, "SMC_K_Z", 0.5),
                   ml.param_set(1, 1, "NAV_DLL_ACT", 2.5), ml.param_set(1, 1, "NOPE", 1.0),
                   ml.param_request_read(1, 1, "MOT_OMEGA_MAX"), ml.param_request_read(1, 1, "", 3)]
@@ -71,12 +82,14 @@ def _mavlink_seeds() -> dict[str, bytes]:
             "raw-commands": bytes([RAW | STATE | ALIVE | STORED]) + _pack(gcs, commands),
             "raw-download": bytes([RAW | STORED]) + _pack(gcs, download),
             "crc-upload": bytes([RAW_CRC | STATE | ALIVE]) + _pack(gcs, upload),
+            "raw-fence": bytes([RAW | FENCED]) + _pack(gcs, fence_download + fence_upload),
+            "crc-fence": bytes([RAW_CRC]) + _pack(gcs, fence_upload),
             "crc-commands": bytes([RAW_CRC | STATE | ARMED | ALIVE | STORED])
             + _pack(gcs, commands),
         }
     finally:
         gcs.close()
-    for i, flags in enumerate((0, STATE | ALIVE, STATE | ARMED | ALIVE | STORED, 3 | STORED)):
+    for i, flags in enumerate((0, STATE | ALIVE, STATE | ARMED | ALIVE | STORED, 3 | FENCED)):
         seeds[f"structured-{i}"] = bytes([flags]) + bytes(range(i * 7, 256, 3))
     return seeds
 
@@ -116,6 +129,24 @@ def _tlog_seeds() -> dict[str, bytes]:
     return {"log": log, "truncated": log[:-7], "garbage-tail": log + b"\x00" * 11}
 
 
+def _state_seeds() -> dict[str, bytes]:
+    """The FC's own state files as it saves them (fuzz_state's byte 0 names the file)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        reg = ParamRegistry(d / "params.json")
+        reg.set("SMC_K_Z", 0.5)
+        reg.set("NAV_DLL_ACT", 2)
+        MissionStore(d / "mission.json").set(GOOD_MISSION)
+        FenceStore(d / "fence.json").set(GOOD_FENCE)
+        files = [(d / n).read_bytes() for n in ("params.json", "mission.json", "fence.json")]
+    seeds = {}
+    for kind, (name, data) in enumerate(zip(("params", "mission", "fence"), files,
+                                            strict=True)):
+        seeds[name] = bytes([kind]) + data
+        seeds[f"{name}-truncated"] = bytes([kind]) + data[:len(data) // 2]
+    return seeds
+
+
 def _files(target: str) -> dict[str, bytes]:
     shipped = {"plan": ["missions/hover.plan", "missions/circle_land.plan"],
                "wpl": ["missions/circle_land.waypoints"],
@@ -127,7 +158,8 @@ def _files(target: str) -> dict[str, bytes]:
 
 def main() -> None:
     corpora = {"mavlink": _mavlink_seeds(), "hil": _hil_seeds(), "tlog": _tlog_seeds(),
-               "plan": _files("plan"), "wpl": _files("wpl"), "parm": _files("parm"),
+               "state": _state_seeds(), "plan": _files("plan"), "wpl": _files("wpl"),
+               "parm": _files("parm"),
                "validate": {f"bytes-{i}": hashlib.sha256(bytes([i])).digest() * (i + 1)
                             for i in range(4)}}
     for target, seeds in corpora.items():

@@ -156,6 +156,9 @@ def _decode(path: str | os.PathLike[str]) -> Any:
                            ) from None
     except _DuplicateKey as exc:
         raise MissionError(f"{name}:{exc}") from None
+    except RecursionError:  # the pure-Python scanner recurses once per nesting level
+        raise MissionError(f"{name}: invalid JSON: arrays or objects nested too deeply"
+                           ) from None
 
 
 def _read_item(r: _Reader, place: str, index: int, raw: Any) -> MissionItem:
