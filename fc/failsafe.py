@@ -226,6 +226,18 @@ class Failsafes:
         pos = self.flight.x
         return (float(pos[3]), float(pos[4]), float(pos[5]))
 
+    def fence_status(self) -> tuple[bool, bool]:
+        """(a fence acts: GF_ACTION set and a limit or zone, the vehicle is inside it) for
+        SYS_STATUS. Outside means: the last check found a breach, or, disarmed (not
+        checked then), the vehicle stands outside."""
+        self._sync_zones()
+        f = self.fence
+        acts = f.action != ACT_NONE and bool(f.zones or f.max_hor_m > 0 or f.max_ver_m > 0)
+        if not acts:
+            return False, True
+        inside = not f.breached if self.flight.armed else f.violation(self._pos()) is None
+        return True, inside
+
     def arm_problem(self) -> str | None:
         """Why arming is refused by the fence (GF_ACTION set, vehicle outside it), or None."""
         if self.fence.action == ACT_NONE:

@@ -8,9 +8,11 @@ MAVLink frames (NED/FRD) through common.link's factories.
 SYS_STATUS bits, honestly: gyro, accelerometer and GPS are present and enabled (the plant
 gives the FC ground-truth attitude, rates and position in their place) and healthy while
 plant state flows; the pre-arm check is healthy when arming would be accepted; the battery
-(fc.flight.Battery, a model) is present. There is no magnetometer and no geofence: their
-present/enabled bits are clear. The geofence health bit is set (no breach), because
-ground stations read a clear geofence health bit as "fence breached". The on-board log
+(fc.flight.Battery, a model) is present. There is no magnetometer: its bits are clear. The
+geofence is present and enabled while one acts (GF_ACTION set and a parameter limit or an
+uploaded fence zone, fc.failsafe.Failsafes.fence_status); its health bit is set unless the
+vehicle is out of the fence, also when there is none, because ground stations read a clear
+geofence health bit as "fence breached". The on-board log
 (MAV_SYS_STATUS_LOGGING) is present and enabled, healthy unless its disk failed (full, I/O
 error: logging stopped) or records were dropped in the last 5 s (a disk too slow).
 """
@@ -98,10 +100,13 @@ class Streams:
             return ml.heartbeat(p.base_mode(), ml.px4_custom_mode(*f.mode), status)
         if name == "SYS_STATUS":
             ok = p.plant_alive()
-            armable = ok and f.gains_problem() is None
+            fence_on, fence_ok = p.failsafes.fence_status()
+            armable = ok and f.gains_problem() is None and p.failsafes.arm_problem() is None
             b = f.battery
-            present = SENSORS | PREARM_BIT | BATTERY_BIT | LOGGING_BIT
-            health = (SENSORS if ok else 0) | (PREARM_BIT if armable else 0) | GEOFENCE_BIT | (
+            present = SENSORS | PREARM_BIT | BATTERY_BIT | LOGGING_BIT | (
+                GEOFENCE_BIT if fence_on else 0)
+            health = (SENSORS if ok else 0) | (PREARM_BIT if armable else 0) | (
+                GEOFENCE_BIT if fence_ok else 0) | (
                 BATTERY_BIT if b.remaining_frac > 0.1 else 0) | (
                 LOGGING_BIT if p.tlog.healthy() else 0)
             return ml.sys_status(present, present, health, load_permille=p.load_permille(),

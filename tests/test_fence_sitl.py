@@ -55,6 +55,10 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 20, "heartbeat of the new FC")
         wait_armable(c)
         assert len(c.mission_download(mission_type=ml.MAV_MISSION_TYPE_FENCE)) == 6
+        st = c.wait_for(lambda m: m.get_type() == "SYS_STATUS", 5, "SYS_STATUS")
+        fence_bit = ml.MAV_SYS_STATUS_GEOFENCE
+        assert st.onboard_control_sensors_present & fence_bit  # a fence acts now
+        assert st.onboard_control_sensors_health & fence_bit  # and the vehicle is inside
 
         c.arm()
         c.takeoff(2.0)

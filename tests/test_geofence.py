@@ -142,6 +142,7 @@ def test_arming_outside_the_fence_is_refused_with_the_reason() -> None:
     fence = _fence_from_enu([(True, [(-3, -3), (3, -3), (3, 3), (-3, 3)])])
     flight, fs, store = _flight_and_failsafes(fence)
     _put(flight, 5.0, 0.0, 0.0, 0.0)
+    assert fs.fence_status() == (True, False)  # standing outside: not healthy
     why = flight.arm(plant_alive=True)
     assert why is not None and why.startswith("Arming denied: outside the geofence: outside "
                                               "inclusion polygon 1 (2.0 m beyond its edge)")
@@ -155,6 +156,7 @@ def test_arming_is_not_checked_without_a_fence_action() -> None:
     flight, fs, _ = _flight_and_failsafes(fence, action=0.0)
     _put(flight, 5.0, 0.0, 0.0, 0.0)
     assert flight.arm(plant_alive=True) is None
+    assert fs.fence_status() == (False, True)  # no action: no fence in SYS_STATUS
 
 
 def test_breach_in_flight_takes_the_action_once_and_rearms() -> None:
@@ -170,8 +172,10 @@ def test_breach_in_flight_takes_the_action_once_and_rearms() -> None:
         and text.endswith(": rtl")
     assert flight.mode == (MAIN_AUTO, SUB_RTL)
     assert fs.check_fence() == []  # reported once
+    assert fs.fence_status() == (True, False)  # SYS_STATUS: a fence, breached
     _put(flight, 0.0, 0.0, 2.0, 0.02)
     assert fs.check_fence() == []
+    assert fs.fence_status() == (True, True)
     _put(flight, -2.0, -2.1, 2.0, 0.03)  # re-armed: the exclusion circle fires
     ((_, text),) = fs.check_fence()
     assert "inside exclusion circle 1" in text
