@@ -437,13 +437,15 @@ class UdpLink:
 
     def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]:
         """Every message that arrives within ``timeout_s`` (returns as soon as any has)."""
-        deadline = time.monotonic() + max(0.0, timeout_s)
+        if timeout_s <= 0:
+            return self._drain()
+        deadline = time.monotonic() + timeout_s
         while True:
+            # Wait first: a read that finds nothing costs an exception (BlockingIOError).
+            select.select([self._sock], [], [], max(0.0, deadline - time.monotonic()))
             out = self._drain()
-            left = deadline - time.monotonic()
-            if out or left <= 0:
+            if out or time.monotonic() >= deadline:
                 return out
-            select.select([self._sock], [], [], left)
 
     def close(self) -> None:
         self._sock.close()

@@ -25,7 +25,7 @@ import numpy as np
 from common import link
 from common.frames import Home, LocalTangentPlane
 from common.hil import rotor_commands, state_messages
-from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.dynamics import new_work, rk4_advance
 from sim_plant.params import Disturbance, QuadParams, initial_state
 
 PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
@@ -67,7 +67,7 @@ class Plant:
         """Load (or compile) the kernels now, so READY means ready: a first-call JIT pause
         in the loop would look like a dead plant to the FC."""
         x = self.x.copy()
-        rk4_step(x, self.omega, 0.0, self.dt, self.p, self.dist, self.work)
+        rk4_advance(x, self.omega, 0.0, self.steps, self.dt, self.p, self.dist, self.work)
         self.messages()
 
     @property
@@ -76,10 +76,10 @@ class Plant:
 
     def advance(self) -> None:
         """One state period: ``steps`` physics steps with the command held."""
-        for _ in range(self.steps):
-            rk4_step(self.x, self.omega, self.k * self.dt, self.dt, self.p, self.dist, self.work)
-            self.k += 1
-        if not np.isfinite(self.x).all():
+        ok = rk4_advance(self.x, self.omega, self.k * self.dt, self.steps, self.dt, self.p,
+                         self.dist, self.work)
+        self.k += self.steps
+        if not ok:
             raise FloatingPointError(f"plant state became non-finite at t={self.t_us} us")
 
     def messages(self) -> tuple[object, ...]:

@@ -261,3 +261,16 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
 def new_work() -> np.ndarray:
     """Scratch space for :func:`rk4_step`."""
     return np.zeros((6, N_STATE), dtype=np.float64)
+
+
+@noalloc_kernel
+def rk4_advance(x, omega_cmd, t0_s, n, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
+    """``n`` RK4 steps of ``dt_s`` from time ``t0_s`` with the command held (one call from
+    Python per control period instead of one per step); False if the state is no longer
+    finite."""
+    for j in range(n):
+        rk4_step(x, omega_cmd, t0_s + j * dt_s, dt_s, p, dist, work)
+    for i in range(N_STATE):
+        if not math.isfinite(x[i]):
+            return False
+    return True

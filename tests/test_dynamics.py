@@ -178,3 +178,20 @@ def test_rk4_step_equals_textbook_rk4(angles: list[float], rates: list[float], t
     if not lag:
         want[12:16] = omega  # without lag the stored rotor speeds are the applied ones
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_rk4_advance_is_n_steps_and_flags_a_non_finite_state() -> None:
+    from sim_plant.dynamics import rk4_advance
+
+    dist = Disturbance("paper").as_array()
+    x0 = initial_state((0.0, 0.0, 2.0))
+    x0[6] = 0.3
+    omega = np.array([230.0, 228.0, 231.0, 229.0])
+    a, b = x0.copy(), x0.copy()
+    w = new_work()
+    assert rk4_advance(a, omega, 0.004, 2, 1e-3, PA, dist, w)
+    rk4_step(b, omega, 0.004, 1e-3, PA, dist, w)
+    rk4_step(b, omega, 0.005, 1e-3, PA, dist, w)
+    np.testing.assert_array_equal(a, b)
+    a[7] = math.nan
+    assert not rk4_advance(a, omega, 0.0, 2, 1e-3, PA, dist, w)
