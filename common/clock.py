@@ -107,3 +107,34 @@ class Deadline:
 
     def expired(self) -> bool:
         return self._now() >= self.at_s
+
+
+def prepare_realtime(priority: int) -> str:
+    """Make this process a better real-time loop, as PX4 SITL does on Linux; returns what
+    was done, for the process's log.
+
+    - ``priority`` > 0: SCHED_FIFO at that priority (1..99), so no ordinary process on the
+      machine preempts the loop; refused without CAP_SYS_NICE, which is reported, not fatal.
+      The kernel's RT throttling (sched_rt_runtime_us) still leaves 5 % to everyone else,
+      so a runaway loop cannot lock the machine.
+    - Always: the objects that exist after start-up are moved out of the garbage
+      collector's sight (``gc.freeze``), so a full collection in flight scans only what the
+      loop itself allocates: over the FC's ~120 000 start-up objects one took 35-41 ms on
+      this machine (busy at the time), some twenty ticks missed at 500 Hz; after the
+      freeze, under 0.01 ms.
+    """
+    import gc
+    import os
+
+    if not 0 <= priority <= 99:
+        raise ValueError(f"real-time priority {priority}: expected 1..99 (0 = off)")
+    gc.collect()
+    gc.freeze()
+    done = ["gc frozen"]
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            done.append(f"SCHED_FIFO priority {priority}")
+        except (PermissionError, OSError, AttributeError) as exc:
+            done.append(f"SCHED_FIFO {priority} refused ({exc}); normal priority")
+    return ", ".join(done)

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from common import link
+from common.clock import prepare_realtime
 from common.frames import Home, LocalTangentPlane
 from common.hil import rotor_commands, state_messages
 from sim_plant.dynamics import new_work, rk4_advance
@@ -108,6 +109,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--float32-state", action="store_true",
                     help="send only the standard float32 HIL messages, not STATE64")
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)")
     return ap.parse_args(argv)
 
 
@@ -121,6 +124,7 @@ def run(argv: list[str] | None = None) -> int:
     plant = Plant(params, dist, a.phys_rate_hz, a.state_rate_hz, Home(lat, lon, alt),
                   exact=not a.float32_state)
     plant.warm_up()
+    print(f"plant: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)
     plant.paused = a.start_paused
     stop = {"flag": False}
 

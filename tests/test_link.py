@@ -201,3 +201,14 @@ def test_fast_path_hands_anything_else_to_pymavlink():
 @given(st.binary(max_size=300), st.integers(0, 0xFFFF))
 def test_crc_fallback_equals_fastcrc(buf, crc):
     assert ml._crc16_pymavlink(buf, crc) == ml._CRC16(buf, crc)
+
+
+def test_prepare_realtime_freezes_gc_and_checks_the_priority():
+    import gc
+
+    from common.clock import prepare_realtime
+    with pytest.raises(ValueError, match="1..99"):
+        prepare_realtime(100)
+    text = prepare_realtime(0)
+    assert "gc frozen" in text and gc.get_freeze_count() > 0
+    gc.unfreeze()
