@@ -535,7 +535,9 @@ class TelemetrySubscriber:
     Zenoh's receive task only puts samples into a ring (no Python, no GIL on zenoh's side);
     one reader thread of this object takes them out in batches, decodes them, splits tick
     samples back into their per-tick streams, counts seq gaps as lost, and calls
-    ``on_sample(Received)`` for each (on that reader thread: keep it short). ``on_alive
+    ``on_sample(Received)`` for each (on that reader thread: keep it short). With
+    ``on_tick(sysid, Tick, recv_ns)`` tick samples go there whole instead (seq gaps still
+    counted), for consumers that handle a tick at once (the recorder, the watch). ``on_alive
     (sysid, up)`` when a vehicle's liveliness token appears (also for tokens already there)
     or goes (on a zenoh thread). Late joiners: after subscribing, the last mission progress
     of each vehicle is asked for. Use as a context manager (the session must be closed
@@ -544,9 +546,11 @@ class TelemetrySubscriber:
     def __init__(self, settings: ZenohSettings, sysid: int | None,
                  on_sample: Callable[[Received], None],
                  on_alive: Callable[[int, bool], None] | None = None,
-                 streams: Iterable[str] | None = None) -> None:
+                 streams: Iterable[str] | None = None,
+                 on_tick: Callable[[int, Tick, int], None] | None = None) -> None:
         self.counters = SubscriberCounters()
         self._on_sample = on_sample
+        self._on_tick = on_tick
         self._on_alive = on_alive
         self._vid = "*" if sysid is None else str(sysid)
         wanted = set(streams) if streams is not None else set(STREAMS)
@@ -661,6 +665,15 @@ class TelemetrySubscriber:
                 try:
                     value: Any = (raw if stream.schema is None
                                   else _DECODERS[stream.name].decode(raw))
+                    if stream is TICK and self._on_tick is not None:
+                        self._count_seq(sysid, value.seq)
+                        c.received += 1
+                        c.per_stream["tick"] = c.per_stream.get("tick", 0) + 1
+                        try:
+                            self._on_tick(sysid, value, now)
+                        except Exception:  # noqa: BLE001 (a consumer's bug, counted)
+                            c.errors += 1
+                        continue
                     out = (self._split(sysid, value, now) if stream is TICK
                            else [Received(sysid, stream.name, value, now)]
                            if stream.name in wanted else [])
@@ -675,22 +688,19 @@ class TelemetrySubscriber:
                     except Exception:  # noqa: BLE001 (a consumer's bug, counted)
                         c.errors += 1
 
-    def _split(self, sysid: int, t: Tick, now: int) -> list[Received]:
+    def _count_seq(self, sysid: int, seq: int) -> None:
         last = self._last_seq.get(sysid)
-        if last is not None and t.seq > last + 1:
-            gap = t.seq - last - 1
+        if last is not None and seq > last + 1:
+            gap = seq - last - 1
             self.counters.lost += gap
             self.counters.lost_per_vehicle[sysid] = \
                 self.counters.lost_per_vehicle.get(sysid, 0) + gap
-        self._last_seq[sysid] = t.seq  # (a lower seq: the FC restarted, counting anew)
-        out = []
-        for name, schema in _TICK_SCHEMAS:
-            body = getattr(t, name)
-            if body is not None and name in self._wanted:
-                assert schema is not None
-                out.append(Received(sysid, name, schema(t.tick, t.t_us, t.pub_ns, *body), now,
-                                    t.seq))
-        return out
+        self._last_seq[sysid] = seq  # (a lower seq: the FC restarted, counting anew)
+
+    def _split(self, sysid: int, t: Tick, now: int) -> list[Received]:
+        self._count_seq(sysid, t.seq)
+        return [Received(sysid, name, value, now, t.seq)
+                for name, value in split_tick(t).items() if name in self._wanted]
 
     def query(self, sysid: int | str, what: str, timeout_s: float = 2.0) -> dict[int, Any]:
         """Ask ``status`` or ``gains`` (JSON) of one vehicle or ``*``: {sysid: document}."""
@@ -719,6 +729,18 @@ class TelemetrySubscriber:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def split_tick(t: Tick) -> dict[str, Any]:
+    """The per-tick streams a tick sample carries: {stream: schema struct}. Raises TypeError
+    for a body of the wrong length."""
+    out: dict[str, Any] = {}
+    for name, schema in _TICK_SCHEMAS:
+        body = getattr(t, name)
+        if body is not None:
+            assert schema is not None
+            out[name] = schema(t.tick, t.t_us, t.pub_ns, *body)
+    return out
 
 
 def decode(stream: str, raw: bytes) -> Any:

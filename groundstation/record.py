@@ -57,7 +57,9 @@ def arrow_schema() -> Any:
 
 
 class Recorder:
-    """Collects samples from the zenoh thread; ``flush`` writes them from the caller's."""
+    """Collects samples from the subscriber's reader thread; ``flush`` writes them from the
+    caller's. Tick samples are kept whole until the flush, then turned into the per-stream
+    rows column by column (one row group per flush)."""
 
     def __init__(self, path: Path) -> None:
         import pyarrow.parquet as pq
@@ -66,8 +68,10 @@ class Recorder:
         self.path = path
         self.writer = pq.ParquetWriter(str(path), self.schema, compression="zstd")
         self.pending: list[tm.Received] = []
+        self.pending_ticks: list[tuple[int, int, tm.Tick]] = []
         self.lock = threading.Lock()
         self.rows = 0
+        self.bad_ticks = 0  # a stream body of the wrong length (not this build's schema)
         self.alive: dict[int, bool] = {}
         self.lost_at: float | None = None
 
@@ -75,19 +79,53 @@ class Recorder:
         with self.lock:
             self.pending.append(r)
 
+    def on_tick(self, sysid: int, t: tm.Tick, recv_ns: int) -> None:
+        with self.lock:
+            self.pending_ticks.append((sysid, recv_ns, t))
+
     def on_alive(self, sysid: int, up: bool) -> None:
         self.alive[sysid] = up
         say(f"vehicle {sysid} {'up' if up else 'LOST'}")
         if not up and not any(self.alive.values()):
             self.lost_at = time.monotonic()
 
+    def _batch(self, cols: dict[str, Any], n: int) -> Any:
+        import pyarrow as pa
+
+        arrays = [pa.array(cols[f.name], f.type) if f.name in cols else pa.nulls(n, f.type)
+                  for f in self.schema]
+        return pa.RecordBatch.from_arrays(arrays, schema=self.schema)
+
+    def _tick_batches(self, ticks: list[tuple[int, int, tm.Tick]]) -> list[Any]:
+        out = []
+        for stream in tm.TICK_STREAMS:
+            fields = [f for f, _ in tm.schema_types(stream)[3:]]
+            k = len(fields)
+            rows = [(sysid, recv, t, body) for sysid, recv, t in ticks
+                    if (body := getattr(t, stream)) is not None]
+            good = [r for r in rows if len(r[3]) == k]
+            self.bad_ticks += len(rows) - len(good)
+            if not good:
+                continue
+            n = len(good)
+            cols: dict[str, Any] = {
+                "sysid": [r[0] for r in good], "stream": [stream] * n,
+                "recv_ns": [r[1] for r in good], "tick": [r[2].tick for r in good],
+                "t_us": [r[2].t_us for r in good], "pub_ns": [r[2].pub_ns for r in good],
+                "seq": [r[2].seq for r in good]}
+            for fname, col in zip(fields, zip(*(r[3] for r in good), strict=True),
+                                  strict=True):
+                cols[f"{stream}.{fname}"] = col
+            out.append(self._batch(cols, n))
+        return out
+
     def flush(self) -> None:
         import pyarrow as pa
 
         with self.lock:
             batch, self.pending = self.pending, []
-        if not batch:
-            return
+            ticks, self.pending_ticks = self.pending_ticks, []
+        batches = self._tick_batches(ticks) if ticks else []
         by_stream: dict[str, list[tm.Received]] = {}
         for r in batch:
             by_stream.setdefault(r.stream, []).append(r)
@@ -102,10 +140,12 @@ class Recorder:
                 for fname, _ in tm.schema_types(stream):
                     col = fname if fname in ("tick", "t_us", "pub_ns") else f"{stream}.{fname}"
                     cols[col] = [getattr(r.value, fname) for r in rs]
-            arrays = [pa.array(cols[f.name], f.type) if f.name in cols else pa.nulls(n, f.type)
-                      for f in self.schema]
-            self.writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
-            self.rows += n
+            batches.append(self._batch(cols, n))
+        if not batches:
+            return
+        table = pa.Table.from_batches(batches, schema=self.schema)
+        self.writer.write_table(table, row_group_size=max(1, table.num_rows))
+        self.rows += table.num_rows
 
     def close(self) -> None:
         self.flush()
@@ -146,7 +186,8 @@ def record(a: argparse.Namespace) -> int:
     rec = Recorder(Path(a.file))
     t_end = time.monotonic() + a.duration if a.duration else None
     try:
-        with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive) as sub:
+        with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive,
+                                    on_tick=rec.on_tick) as sub:
             say(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}")
             next_note = time.monotonic() + NO_VEHICLE_NOTE_S
             while not stop.wait(FLUSH_S):
@@ -167,7 +208,8 @@ def record(a: argparse.Namespace) -> int:
     lost = ", ".join(f"vehicle {k} {v}" for k, v in sorted(counters.lost_per_vehicle.items()))
     print(f"record: {rec.rows} samples written to {a.file} (received {counters.received}, "
           f"lost {counters.lost} tick samples (seq gaps{': ' + lost if lost else ''}), "
-          f"unknown schema {counters.unknown}, callback errors {counters.errors})", flush=True)
+          f"unknown schema {counters.unknown + rec.bad_ticks}, callback errors "
+          f"{counters.errors})", flush=True)
     return 0
 
 

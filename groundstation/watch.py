@@ -36,6 +36,7 @@ class VehicleView:
     last_rx: float = 0.0
     samples: int = 0
     latest: dict[str, Any] = field(default_factory=dict)
+    tick: tm.Tick | None = None  # the last tick sample, not yet split into ``latest``
     latency_ms: float = 0.0
     rate_hz: float = 0.0
     _rate_n: int = 0
@@ -78,11 +79,27 @@ class Watcher:
             v.samples += 1
             v.latest[r.stream] = r.value
             if r.stream == "attitude":
-                v.latency_ms = 0.9 * v.latency_ms + 0.1 * (r.recv_ns - r.value.pub_ns) * 1e-6
-                v._rate_n += 1
-                if now - v._rate_t >= 1.0:
-                    v.rate_hz = v._rate_n / (now - v._rate_t) if v._rate_t else 0.0
-                    v._rate_n, v._rate_t = 0, now
+                self._timing(v, now, r.recv_ns, r.value.pub_ns)
+
+    def on_tick(self, sysid: int, t: tm.Tick, recv_ns: int) -> None:
+        """A whole tick: kept as it came, split into streams only when shown (4 Hz, not
+        500 Hz)."""
+        now = time.monotonic()
+        with self.lock:
+            v = self._view(sysid)
+            v.last_rx = now
+            v.samples += 1
+            v.tick = t
+            if t.attitude is not None:
+                self._timing(v, now, recv_ns, t.pub_ns)
+
+    @staticmethod
+    def _timing(v: VehicleView, now: float, recv_ns: int, pub_ns: int) -> None:
+        v.latency_ms = 0.9 * v.latency_ms + 0.1 * (recv_ns - pub_ns) * 1e-6
+        v._rate_n += 1
+        if now - v._rate_t >= 1.0:
+            v.rate_hz = v._rate_n / (now - v._rate_t) if v._rate_t else 0.0
+            v._rate_n, v._rate_t = 0, now
 
     def rows(self) -> list[dict[str, str]]:
         now = time.monotonic()
@@ -90,6 +107,12 @@ class Watcher:
         with self.lock:
             for sysid in sorted(self.vehicles):
                 v = self.vehicles[sysid]
+                if v.tick is not None:
+                    try:
+                        v.latest.update(tm.split_tick(v.tick))
+                    except TypeError:
+                        pass  # a body of another length: not this build's schema
+                    v.tick = None
                 m, p = v.latest.get("mode"), v.latest.get("position")
                 e, r = v.latest.get("smc_error"), v.latest.get("rotor_cmd")
                 prog = v.latest.get("mission_progress")
@@ -112,18 +135,68 @@ class Watcher:
         return out
 
 
+TITLE = "Zenoh telemetry (uav/*)"
+COLUMNS = ("vehicle", "link", "mode", "t_s", "pos_enu_m", "err_xyz_m", "err_rpy_rad",
+           "omega_radps", "mission", "rate_hz", "age_s", "latency_ms")
+LINK_STYLE = {"up": "green", "silent": "yellow", "LOST": "bold red"}
+CARD_LINES = (("mode", "mode"), ("t s", "t_s"), ("pos ENU m", "pos_enu_m"),
+              ("err xyz m", "err_xyz_m"), ("err rpy rad", "err_rpy_rad"),
+              ("omega rad/s", "omega_radps"), ("mission", "mission"), ("rate Hz", "rate_hz"),
+              ("age s", "age_s"), ("latency ms", "latency_ms"))
+
+
 def _table(rows: list[dict[str, str]]) -> Any:
+    """One line per vehicle (needs about 180 columns)."""
     from rich.table import Table
 
-    t = Table(title="Zenoh telemetry (uav/*)", expand=False)
-    cols = ("vehicle", "link", "mode", "t_s", "pos_enu_m", "err_xyz_m", "err_rpy_rad",
-            "omega_radps", "mission", "rate_hz", "age_s", "latency_ms")
-    for c in cols:
-        t.add_column(c)
-    style = {"up": "green", "silent": "yellow", "LOST": "bold red"}
+    t = Table(title=TITLE, expand=False)
+    for c in COLUMNS:
+        t.add_column(c, no_wrap=True)
     for r in rows:
-        t.add_row(*(f"[{style[r['link']]}]{r[c]}[/]" if c == "link" else r[c] for c in cols))
+        t.add_row(*(f"[{LINK_STYLE[r['link']]}]{r[c]}[/]" if c == "link" else r[c]
+                    for c in COLUMNS))
     return t
+
+
+def _cards(rows: list[dict[str, str]]) -> Any:
+    """One small panel per vehicle, side by side as the width allows (narrow terminals:
+    the table squeezed into 80 columns wrapped every number over several lines)."""
+    from rich.columns import Columns
+    from rich.console import Group
+    from rich.panel import Panel
+    from rich.table import Table
+    from rich.text import Text
+
+    panels = []
+    for r in rows:
+        g = Table.grid(padding=(0, 1))
+        g.add_column(style="bold", no_wrap=True)
+        g.add_column(no_wrap=True)
+        for label, k in CARD_LINES:
+            g.add_row(label, r[k])
+        panels.append(Panel(g, expand=False, title=f"vehicle {r['vehicle']} "
+                            f"[{LINK_STYLE[r['link']]}]{r['link']}[/]"))
+    return Group(Text(TITLE, style="bold"), Columns(panels) if panels else Text("-"))
+
+
+class View:
+    """What the live display shows: the table if the terminal is wide enough for it, else
+    a panel per vehicle; and a line while no vehicle has been seen."""
+
+    def __init__(self, rows: list[dict[str, str]]) -> None:
+        self.rows = rows
+
+    def __rich_console__(self, console: Any, options: Any) -> Any:
+        from rich.text import Text
+
+        table = _table(self.rows)
+        natural = console.measure(table, options=options.update_width(100_000)).maximum
+        if natural <= options.max_width:
+            yield table
+        else:
+            yield _cards(self.rows)
+        if not self.rows:
+            yield Text("no vehicle seen yet (liveliness uav/*/alive)", style="yellow")
 
 
 def _poll(sub: tm.TelemetrySubscriber, stop: threading.Event) -> None:
@@ -154,7 +227,8 @@ def watch(a: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     t_end = time.monotonic() + a.duration if a.duration else None
     streams = [s for s in tm.STREAMS if s != "mavlink_out"]
-    with tm.TelemetrySubscriber(settings, sysid, w.on_sample, w.on_alive, streams) as sub:
+    with tm.TelemetrySubscriber(settings, sysid, w.on_sample, w.on_alive, streams,
+                                on_tick=w.on_tick) as sub:
         threading.Thread(target=_poll, args=(sub, stop), daemon=True).start()
         say(f"READY watching={tm.key(sysid or '*', '**')}")
         if plain:
@@ -165,10 +239,11 @@ def watch(a: argparse.Namespace) -> int:
         else:
             from rich.live import Live
 
-            with Live(_table(w.rows()), refresh_per_second=max(1, int(1 / a.interval))) as live:
+            with Live(View(w.rows()), auto_refresh=False) as live:
+                live.refresh()
                 while not stop.wait(a.interval) and (t_end is None or
                                                      time.monotonic() < t_end):
-                    live.update(_table(w.rows()))
+                    live.update(View(w.rows()), refresh=True)
         stop.set()  # ends the liveliness poller before the session closes
     return 0
 
