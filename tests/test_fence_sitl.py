@@ -39,6 +39,9 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         up = quad_gcs("--connect", veh.listen, "fence", "upload", str(EXAMPLE))
         assert up.returncode == 0, up.stderr
         c.param_set("GF_ACTION", 3.0)  # RTL
+        # Not the failsafe under test: a loaded 2-core machine can stall a lockstep pair for
+        # half a second, which the default plant-loss timeout (0.5 s) would end in a disarm.
+        c.param_set("COM_PLNT_LOSS_T", 3.0)
         # The FC stops and starts again on the same state directory: the fence is kept.
         fc = veh.v["fc"]
         os.kill(fc.pid, signal.SIGTERM)
@@ -50,7 +53,7 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         fc2 = procs.start("fc-restarted", [
             "fc", "--plant", f"127.0.0.1:{veh.v['plant_port']}", "--gcs-target",
             f"127.0.0.1:{veh.gcs.port}", "--api-target", "none", "--listen", "none",
-            "--state-dir", str(veh.v["dir"])], tmp_path)
+            "--state-dir", str(veh.v["dir"])], tmp_path, cpu=0)  # with its plant, as Sitl does
         veh.sitl.children.append(fc2)
         c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 20, "heartbeat of the new FC")
         wait_armable(c)
