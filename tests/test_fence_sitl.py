@@ -23,11 +23,13 @@ from fc.svc_mission import FenceStore
 from groundstation import procs
 from groundstation.sitl_cli import wait_armable
 from groundstation.sitl_report import read_flight_log
-from missions import read_plan_fence
+from missions import read_plan_fence, write_plan
+from missions.model import Fence, FenceCircle
 from tests.sitl_helpers import ROOT, Vehicle, quad_gcs
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]
 EXAMPLE = ROOT / "missions" / "fence_example.plan"
+LAT, LON = Home().lat_deg, Home().lon_deg
 
 
 def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
@@ -52,7 +54,8 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         c._pending.clear()
         fc2 = procs.start("fc-restarted", [
             "fc", "--plant", f"127.0.0.1:{veh.v['plant_port']}", "--gcs-target",
-            f"127.0.0.1:{veh.gcs.port}", "--api-target", "none", "--listen", "none",
+            f"127.0.0.1:{veh.gcs.port}", "--api-target", "none", "--listen",
+            str(veh.v["listen"]),  # the same client port again, for quad-gcs
             "--state-dir", str(veh.v["dir"])], tmp_path, cpu=0)  # with its plant, as Sitl does
         veh.sitl.children.append(fc2)
         c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 20, "heartbeat of the new FC")
@@ -105,6 +108,16 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         assert home.time_boot_ms > after_text_ms
         c.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "Landing detected" in m.text, 60,
                    "landing at home")
+        # On the ground at home, now inside an exclusion circle: arming is refused, saying why.
+        no_home = tmp_path / "no-home.plan"
+        write_plan(no_home, (), None, Fence(circles=(FenceCircle(False, (LAT, LON), 2.0),)))
+        assert quad_gcs("--connect", veh.listen, "fence", "upload", str(no_home)).returncode == 0
+        refused = quad_gcs("--connect", veh.listen, "arm")
+        assert refused.returncode == 1, refused
+        assert "Arming denied: outside the geofence: inside exclusion circle 1" in refused.stderr
+        down = tmp_path / "down.plan"
+        assert quad_gcs("--connect", veh.listen, "fence", "download", str(down)).returncode == 0
+        assert read_plan_fence(down)[0].circles[0].radius_m == 2.0
     # The restarted FC's log (complete once it has stopped): every control tick's state and
     # every STATUSTEXT stamped with the tick's sim time. Detection = text time - first tick
     # whose position is outside the fence.
