@@ -42,6 +42,7 @@ with instrumented(__name__ == "__main__"):
     from common.frames import Home
     from common.parameters import PARAMS, SPEC_BY_NAME
     from fc import commands
+    from fc.failsafe import Failsafes
     from fc.flight import Flight
     from fc.mavlink_services import FcMavlinkServices, MissionStore, item_from_wire, item_to_wire
     from fc.params import ParamRegistry
@@ -126,7 +127,8 @@ class _Tlog:
 
 class FakeFc:
     """What fc.commands and fc.streams need of fc.__main__.FcProcess, without sockets: the
-    registry, the store, a real Flight, and a MemoryLink to two ground stations."""
+    registry, the store, a real Flight and Failsafes, and a MemoryLink to two ground
+    stations."""
 
     def __init__(self, flags: int) -> None:
         self.sysid = FC_SYS
@@ -140,6 +142,8 @@ class FakeFc:
             self.store.fence.set(GOOD_FENCE)
         self.flight = Flight(self.registry, HOME)
         self.registry.add_listener(lambda name, value: self.flight.reload_params())
+        self.failsafes = Failsafes(self.registry, self.flight, self.store.fence)
+        self.registry.add_listener(lambda name, value: self.failsafes.reload())
         self.link = ml.MemoryLink(FC_SYS, FC_COMP, name="fc")
         self.gcs = self.link
         self.tlog = _Tlog()
