@@ -201,3 +201,23 @@ def test_close_is_idempotent(tmp_path: Path, n: int) -> None:
     for _ in range(n):
         w.close()
     assert w.packets == 1
+
+
+def test_an_io_error_on_fsync_stops_logging_and_is_counted(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    def failing_fsync(fd: int) -> None:
+        raise OSError(errno.EIO, "Input/output error")
+
+    path = tmp_path / "eio.tlog"
+    w = ml.TlogWriter(path, flush_interval_s=0.0, drain_interval_s=0.01)
+    monkeypatch.setattr(ml.os, "fsync", failing_fsync)
+    for i in range(10):
+        w.write_packet(packet(i), t_us=i)
+    deadline = time.monotonic() + 5.0
+    while w.error is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    w.write_packet(packet(0), t_us=99)
+    w.close()
+    assert w.error is not None and w.error.errno == errno.EIO and w.write_errors >= 1
+    # What reached the kernel before the failed fsync is there and counted as written.
+    assert len(list(ml.read_tlog(path))) == w.packets and w.packets + w.dropped == 11
