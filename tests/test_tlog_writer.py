@@ -210,7 +210,7 @@ def test_an_io_error_on_fsync_stops_logging_and_is_counted(tmp_path: Path,
 
     path = tmp_path / "eio.tlog"
     w = ml.TlogWriter(path, flush_interval_s=0.0, drain_interval_s=0.01)
-    monkeypatch.setattr(ml.os, "fsync", failing_fsync)
+    monkeypatch.setattr(os, "fsync", failing_fsync)  # as common.link calls it
     for i in range(10):
         w.write_packet(packet(i), t_us=i)
     deadline = time.monotonic() + 5.0
