@@ -64,6 +64,20 @@ def proc_cpu_s(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / TICKS_PER_S
 
 
+def wait_quiet(max_wait_s: float, others_max: float) -> float:
+    """Wait (bounded) for a second in which the rest of the machine uses at most
+    ``others_max`` % of the CPUs (nothing of this benchmark runs then); returns the last
+    second's figure, whatever it was."""
+    ncpu = os.cpu_count() or 1
+    deadline = time.monotonic() + max_wait_s
+    while True:
+        b0, t0 = cpu_busy_s(), time.monotonic()
+        time.sleep(1.0)
+        pct = 100 * (cpu_busy_s() - b0) / (time.monotonic() - t0) / ncpu
+        if pct <= others_max or time.monotonic() >= deadline:
+            return pct
+
+
 def run(tmp: Path, n_subs: int, topology: str, seconds: float,
         fc_extra: list[str]) -> dict[str, object]:
     tmp.mkdir(parents=True, exist_ok=True)
@@ -137,6 +151,10 @@ def main() -> None:
     ap.add_argument("--topologies", default="peer,router")
     ap.add_argument("--variants", default="tick", help=f"comma-separated: {', '.join(VARIANTS)}")
     ap.add_argument("--repeat", type=int, default=1, help="rounds, variants interleaved")
+    ap.add_argument("--quiet-wait", type=float, default=0.0,
+                    help="before each run wait up to S s for the others' CPU use to fall "
+                         "to --quiet-below (the figure before the run is printed)")
+    ap.add_argument("--quiet-below", type=float, default=10.0, help="%% of all CPUs")
     a = ap.parse_args()
     variants = a.variants.split(",")
     for v in variants:
@@ -144,20 +162,23 @@ def main() -> None:
             ap.error(f"--variants {v!r}: choose from {', '.join(VARIANTS)}")
     print("| topology | subscribers | variant | samples received | lost (gaps; seq) | "
           "latency p50 ms | p99 ms | max ms | FC abs(jitter) p99 ms | FC overruns | "
-          "CPU ours % | others % | load |")
+          "CPU ours % | others % (before) | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as d:
         for rep in range(a.repeat):
             for topo in a.topologies.split(","):
                 for n in (int(x) for x in a.subscribers.split(",")):
                     for v in variants:
+                        before = wait_quiet(a.quiet_wait, a.quiet_below) \
+                            if a.quiet_wait > 0 else float("nan")
                         r = run(Path(d) / f"{topo}{n}{v}{rep}", n, topo, a.seconds,
                                 VARIANTS[v])
                         print(f"| {r['topology']} | {r['subs']} | {v} | {r['samples']} | "
                               f"{r['lost']}; {r['seq_lost']} | "
                               f"{r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | "
                               f"{r['fc_jitter_p99']} | {r['overruns']} | {r['ours']:.0f} | "
-                              f"{r['others']:.0f} | {r['load']} |", flush=True)
+                              f"{r['others']:.0f} ({before:.0f}) | {r['load']} |",
+                              flush=True)
 
 
 if __name__ == "__main__":

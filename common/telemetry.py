@@ -5,7 +5,10 @@
   to a router) and router mode (:func:`run_router`) for several machines. A listen endpoint
   on an unspecified address (0.0.0.0, [::]) is refused: bind a real interface.
 - Keys: ``uav/<sysid>/<suffix>``, suffixes in :data:`STREAMS` (published), ``status`` and
-  ``gains`` (queryables, JSON), ``alive`` (liveliness token).
+  ``gains`` (queryables, JSON), ``alive`` (liveliness token). The per-tick streams travel
+  by default together, one :class:`Tick` sample per control tick on ``telem/tick`` (with a
+  seq that makes losses visible), or each on its own key (FC ``--telem-layout streams``);
+  a subscriber hands out the same per-stream samples either way.
 - Payloads: msgspec MessagePack, positional (``array_like``) for the high-rate streams; the
   schema name and version travel in the encoding (``application/msgpack;Attitude/1``), a
   receiver skips (and counts) a schema it does not know. Every sample carries the FC tick
@@ -13,7 +16,8 @@
   wall-clock publish time ``pub_ns`` (time.time_ns, for one-way latency on one machine).
 - :class:`VehiclePublisher` (the FC side: publishers with CongestionControl.DROP, the
   liveliness token, queryables) and :class:`TelemetrySubscriber` (any number of them:
-  decoded samples and vehicle up/lost events to callbacks).
+  zenoh fills a ring channel, a reader thread of the subscriber decodes in batches and
+  hands decoded samples and vehicle up/lost events to callbacks).
 
 Known traps handled here: every session is closed in ``close`` (and at exit, through
 atexit), since a process whose callback subscribers outlive the interpreter hangs at exit;

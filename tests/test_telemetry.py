@@ -175,3 +175,44 @@ def test_a_late_joiner_gets_the_last_mission_progress() -> None:
     finally:
         obs.close()
     assert got and got[0].sysid == 7 and got[0].value.current_seq == 2
+
+
+def test_a_gap_in_the_tick_seq_is_counted_lost_and_the_report_sees_it() -> None:
+    ep = free_endpoint()
+    proc = FakeProc()
+    obs = fct.ZenohTelemetry(fc_args(ep), proc)
+    ticks: list[tm.Tick] = []
+    try:
+        with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
+                                    lambda r: None,
+                                    on_tick=lambda s, t, ns: ticks.append(t)) as sub:
+            time.sleep(0.3)  # the subscription reaches the publisher
+            for i in range(20):
+                if i == 10:
+                    deadline = time.monotonic() + 10
+                    while time.monotonic() < deadline and len(ticks) < 10:
+                        time.sleep(0.01)  # the first ten are out (the publisher's thread)
+                    obs.seq += 3  # as if three tick samples had been dropped on the way
+                proc.tick()
+                obs.on_tick(proc)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and len(ticks) < 20:
+                time.sleep(0.02)
+            counters = sub.counters
+    finally:
+        obs.close()
+    assert [t.tick for t in ticks] == list(range(1, 21)), [t.seq for t in ticks]
+    assert [t.seq for t in ticks][9:11] == [10, 14], [t.seq for t in ticks]
+    assert counters.lost == 3 and counters.lost_per_vehicle == {7: 3}
+    parts = tm.split_tick(ticks[0])
+    assert set(parts) == set(tm.TICK_STREAMS) and parts["attitude"].dphi_radps == 6.0
+    # The report's count from a recording's seq column: two FC runs (the second restarted
+    # at 1), rows of a tick repeated per stream and written stream by stream.
+    import pandas as pd
+
+    from groundstation.telemetry_report import seq_lost
+
+    seq = [1, 2, 4, 5] * 2 + [1, 2, 3] * 2
+    recv = [10, 20, 30, 40] * 2 + [50, 60, 70] * 2
+    df = pd.DataFrame({"sysid": 1, "seq": seq, "recv_ns": recv})
+    assert seq_lost(df, 1) == {"received": 7, "lost": 1}
