@@ -554,7 +554,7 @@ class TlogWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str], flush_interval_s: float = 1.0,
-                 max_queued: int = 65_536, drain_interval_s: float = 0.05,
+                 max_queued: int = 65_536, drain_interval_s: float = 0.02,
                  open_fn: Callable[[Path], Any] | None = None) -> None:
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s

@@ -18,7 +18,7 @@ send rotor commands, answer ground stations (fc.mavlink_services), stream teleme
   log is written by a thread (common.link.TlogWriter): the control loop only queues; a slow
   disk drops records (counted, reported), a full or failing disk stops logging with a
   STATUSTEXT and the SYS_STATUS logging-health bit cleared, and the vehicle flies on. A
-  killed FC loses at most the last 0.05 s queued; records are fsynced every 0.5 s.
+  killed FC loses at most the last 0.02 s (wall) queued; records are fsynced every 0.5 s.
 
 Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 """
