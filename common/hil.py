@@ -43,45 +43,76 @@ ARMED_MODE_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1
 
 
-def state_messages(x: FloatArray, t_us: int, plane: LocalTangentPlane,
-                   exact: bool = True) -> tuple[Any, ...]:
-    """The messages of one state step for core state ``x`` at sim time ``t_us``: STATE64 (if
-    ``exact``), LOCAL_POSITION_NED, HIL_STATE_QUATERNION (which closes the step); WGS84
-    positions come from ``plane`` (exact near home, and cheap)."""
+_MG_PER_MPS2 = 1000.0 / 9.80665
+_GRAVITY_FRD_MG = (0, 0, round(-9.80665 * _MG_PER_MPS2))  # at rest: -1 g on the z axis
+
+
+def state_fields(x: FloatArray, t_us: int, plane: LocalTangentPlane,
+                 exact: bool = True) -> list[tuple[str, tuple[Any, ...]]]:
+    """The messages of one state step for core state ``x`` at sim time ``t_us``, as (name,
+    field values in wire order): STATE64 (if ``exact``), LOCAL_POSITION_NED,
+    HIL_STATE_QUATERNION (which closes the step). WGS84 positions come from ``plane``
+    (exact near home, and cheap). Units on the wire: 1e-7 deg, mm, cm/s, mG."""
     phi, theta, psi = float(x[0]), float(x[1]), float(x[2])
-    q = euler_enu_to_quat_ned(phi, theta, psi)
-    rates = body_rates_flu_to_frd(*euler_rates_to_body_rates(phi, theta, float(x[6]),
-                                                             float(x[7]), float(x[8])))
+    q = euler_enu_to_quat_ned(phi, theta, psi).tolist()
+    p, qr, r = body_rates_flu_to_frd(*euler_rates_to_body_rates(phi, theta, float(x[6]),
+                                                                float(x[7]), float(x[8])))
     e, n, u = float(x[3]), float(x[4]), float(x[5])
     ve, vn, vu = float(x[9]), float(x[10]), float(x[11])
     lat, lon, alt = plane.to_geodetic(e, n, u)
-    lpos = link.local_position_ned(t_us // 1000, (n, e, -u), (vn, ve, -vu))
-    hil = link.hil_state_quaternion(t_us, q.tolist(), rates, lat, lon, alt, (vn, ve, -vu))
+    vd = -vu
+    speed = round(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
+    lpos = (t_us // 1000, n, e, -u, vn, ve, vd)
+    hil = (t_us, *q, float(p), float(qr), float(r), round(lat * 1e7), round(lon * 1e7),
+           round(alt * 1000.0), round(vn * 100.0), round(ve * 100.0), round(vd * 100.0), speed,
+           speed, *_GRAVITY_FRD_MG)
+    out = [("LOCAL_POSITION_NED", lpos), ("HIL_STATE_QUATERNION", hil)]
     if exact:
-        return exact_state_message(x, t_us), lpos, hil
-    return lpos, hil
+        out.insert(0, ("DEBUG_FLOAT_ARRAY", (t_us, 0, _STATE64_BYTES, *_state64_data(x))))
+    return out
+
+
+def state_messages(x: FloatArray, t_us: int, plane: LocalTangentPlane,
+                   exact: bool = True) -> tuple[Any, ...]:
+    """:func:`state_fields` as message objects."""
+    return tuple(link.message_from_fields(name, flat)
+                 for name, flat in state_fields(x, t_us, plane, exact))
+
+
+def state_packets(sock: Any, x: FloatArray, t_us: int, plane: LocalTangentPlane,
+                  exact: bool = True) -> bytes:
+    """:func:`state_fields` packed by ``sock`` (a UdpLink) into one datagram: what the plant
+    sends each step, without building message objects."""
+    return b"".join(sock.pack_fields(name, flat)
+                    for name, flat in state_fields(x, t_us, plane, exact))
 
 
 STATE64_NAME = "STATE64"
+_STATE64_BYTES = STATE64_NAME.encode("ascii")
 
 
 _FLOAT32_X12 = struct.Struct("<12f")
 
 
-def exact_state_message(x: FloatArray, t_us: int) -> Any:
-    """DEBUG_FLOAT_ARRAY "STATE64": the 12 rigid-body states as float32 (hi, lo) pairs.
-
-    hi is the state rounded to float32, lo the remainder (rounded to float32 when packed)."""
+def _state64_data(x: FloatArray) -> list[float]:
+    """The 58 floats of STATE64: hi (the state rounded to float32) and lo (the remainder,
+    rounded to float32 when packed) for each of the 12 states, then zeros."""
     xs = x[:12].tolist()
     try:
         hi = _FLOAT32_X12.unpack(_FLOAT32_X12.pack(*xs))
     except OverflowError:  # beyond float32: what numpy's cast gives (inf), remainder nan
         with np.errstate(over="ignore"):
             hi = tuple(np.asarray(xs).astype(np.float32).tolist())
-    data = [0.0] * 24
-    data[0::2] = hi
-    data[1::2] = [a - b for a, b in zip(xs, hi, strict=True)]
-    return link.debug_float_array(t_us, STATE64_NAME, 0, data)
+    data = [0.0] * 58
+    data[0:24:2] = hi
+    data[1:24:2] = [a - b for a, b in zip(xs, hi, strict=True)]
+    return data
+
+
+def exact_state_message(x: FloatArray, t_us: int) -> Any:
+    """DEBUG_FLOAT_ARRAY "STATE64": the 12 rigid-body states as float32 (hi, lo) pairs."""
+    return link.message_from_fields("DEBUG_FLOAT_ARRAY", (t_us, 0, _STATE64_BYTES,
+                                                          *_state64_data(x)))
 
 
 def exact_state(msg: Any) -> FloatArray:
@@ -123,11 +154,23 @@ def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:
     return x
 
 
+def actuator_fields(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,
+                    armed: bool, lockstep: bool) -> tuple[Any, ...]:
+    """HIL_ACTUATOR_CONTROLS field values in wire order (time_usec, flags, controls[16],
+    mode): rotor commands normalised to omega / omega_max in controls[0..3]."""
+    controls = (omega_cmd_radps / omega_max_radps).tolist() if armed else [0.0] * 4
+    return (t_us, LOCKSTEP_FLAG if lockstep else 0, *controls, *_ZERO_CONTROLS,
+            ARMED_MODE_FLAG if armed else 0)
+
+
+_ZERO_CONTROLS = (0.0,) * 12
+
+
 def actuator_message(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,
                      armed: bool, lockstep: bool) -> Any:
-    controls = [float(w) / omega_max_radps for w in omega_cmd_radps] if armed else [0.0] * 4
-    return link.hil_actuator_controls(t_us, controls, ARMED_MODE_FLAG if armed else 0,
-                                      LOCKSTEP_FLAG if lockstep else 0)
+    """:func:`actuator_fields` as a message object."""
+    return link.message_from_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(
+        t_us, np.asarray(omega_cmd_radps, dtype=np.float64), omega_max_radps, armed, lockstep))
 
 
 def rotor_commands(msg: Any, omega_max_radps: float) -> FloatArray:

@@ -179,6 +179,12 @@ def _crc16_pymavlink(buf: bytes, crc: int) -> int:
 _CRC16: Callable[[bytes, int], int] = getattr(mavlink, "mcrf4xx", None) or _crc16_pymavlink
 
 
+def message_from_fields(name: str, flat: Sequence[Any]) -> MavMessage:
+    """A per-tick message (``_FAST_TYPES``) from its field values in wire order, flattened
+    (the inverse of what :meth:`UdpLink.pack_fields` packs)."""
+    return _FAST_BY_NAME[name].build(flat)
+
+
 class _Codec:
     """One pymavlink packer/parser; every failure is counted, none escapes.
 
@@ -207,18 +213,32 @@ class _Codec:
             self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
+    def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
+        """The packet of a per-tick message (``_FAST_TYPES``) from its field values in wire
+        order, flattened as its struct packs them: no message object is built (the plant's
+        state step). The same bytes as packing the message; signed links build it."""
+        lay = _FAST_BY_NAME[name]
+        with self._lock:
+            if self._fast():
+                buf = self._frame(lay, lay.unpacker.pack(*flat))
+            else:
+                buf = lay.build(flat).pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def _frame(self, lay: _FastLayout, payload: bytes) -> bytes:
+        payload = payload.rstrip(b"\0") or b"\0"
+        mav = self.mav
+        body = _HEADER_V2.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem,
+                               mav.srcComponent, lay.msgid & 0xFFFF, lay.msgid >> 16) + payload
+        return body + _CRC.pack(_CRC16(lay.crc_extra, _CRC16(body[1:], 0xFFFF)))
+
     def _fast_pack(self, msg: MavMessage, lay: _FastLayout) -> bytes:
         """pymavlink's MAVLink 2 framing of ``msg``, byte for byte (trailing zeros of the
         payload trimmed, CRC with crc_extra), and the same ``_msgbuf`` left on the message."""
-        payload = lay.unpacker.pack(*lay.values(msg)).rstrip(b"\0") or b"\0"
-        mav = self.mav
-        head = _HEADER_V2.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem,
-                               mav.srcComponent, lay.msgid & 0xFFFF, lay.msgid >> 16)
-        body = head + payload
-        crc = _CRC16(lay.crc_extra, _CRC16(body[1:], 0xFFFF))
-        buf = body + _CRC.pack(crc)
+        buf = self._frame(lay, lay.unpacker.pack(*lay.values(msg)))
         msg._msgbuf = bytearray(buf)
-        msg._crc = crc
+        msg._crc = buf[-2] | (buf[-1] << 8)
         return buf
 
     def _fast_parse(self, data: bytes) -> list[MavMessage] | None:
@@ -395,6 +415,27 @@ class UdpLink:
             self.tlog.write_packet(buf)
         for addr in targets:
             self._sendto(buf, addr)
+
+    def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
+        """See :meth:`_Codec.pack_fields`."""
+        return self._codec.pack_fields(name, flat)
+
+    def send_packets(self, buf: bytes) -> None:
+        """Send packed packets (one datagram) to the remote and every known peer."""
+        targets = list(self.peers)
+        if self.remote is not None and self.remote not in self.peers:
+            targets.insert(0, self.remote)
+        if not targets:
+            self.stats.dropped_no_peer += 1
+            return
+        if self.tlog is not None:
+            self.tlog.write_packet(buf)
+        for addr in targets:
+            self._sendto(buf, addr)
+
+    def send_packets_to(self, buf: bytes, addr: tuple[str, int]) -> None:
+        """Send packed packets (one datagram) to one loopback address."""
+        self._sendto(buf, _check_loopback(addr))
 
     def send_many_to(self, msgs: Sequence[MavMessage], addr: tuple[str, int]) -> None:
         """Several messages in one datagram (one wake-up of the receiver, not several)."""
@@ -594,6 +635,17 @@ class TlogWriter:
                     self._queue.append(rec)
                 return
             self.dropped += 1
+            self.last_drop_s = time.monotonic()
+
+    def write_packets(self, bufs: Sequence[bytes | bytearray], t_us: int) -> None:
+        """Queue several packets with one time stamp (one lock for a control tick's)."""
+        stamp = self._pack(int(t_us))
+        with self._lock:
+            if len(self._queue) + len(bufs) <= self.max_queued and self.error is None:
+                if not self._closed:
+                    self._queue.extend([stamp + bytes(b) for b in bufs])
+                return
+            self.dropped += len(bufs)
             self.last_drop_s = time.monotonic()
 
     def write(self, msg: MavMessage, t_us: int | None = None) -> None:

@@ -40,7 +40,7 @@ import numpy as np
 from common import link as ml
 from common.clock import FixedRateClock
 from common.frames import Home, yaw_ned_to_enu
-from common.hil import STATE64_NAME, actuator_message, exact_state, state_from_messages
+from common.hil import STATE64_NAME, actuator_fields, exact_state, state_from_messages
 from fc import commands, flightlog, telemetry
 from fc.control import O_OMEGA
 from fc.failsafe import Failsafes
@@ -54,6 +54,9 @@ COMPID = 1
 LOG_FLUSH_S = 0.5
 LOG_QUEUE = 65_536  # log records held while the disk is busy: ~35 s at 500 Hz, ~10 MB
 GCS_POLL_S = 0.005
+# The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
+_RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
+_RECORD_PAD = (0.0,) * (58 - flightlog.WIDTH)
 FORCE_DISARM_MAGIC = commands.FORCE_DISARM_MAGIC
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (MAVLink POSITION_TARGET_TYPEMASK)
 _POS_IGNORE, _VEL_IGNORE, _ACC_IGNORE = 0b111, 0b111 << 3, 0b111 << 6
@@ -250,7 +253,7 @@ class FcProcess:
         if self.ticks and msg.time_usec == self.state_t_us:
             # The same state again (a resend, or a paused plant): answer as before, do not
             # tick twice, so the flight does not depend on how often it was resent.
-            self.plant.send(self.last_actuator)
+            self.plant.send_packets(self.last_actuator)
             self.lpos = self.state64 = None
             self.last_state_wall = time.monotonic()  # the plant is alive, only paused
             return False
@@ -313,9 +316,9 @@ class FcProcess:
 
     def send_actuator(self, lockstep: bool) -> None:
         f = self.flight
-        self.last_actuator = actuator_message(self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4],
-                                              f.omega_max, f.armed, lockstep)
-        self.plant.send(self.last_actuator)
+        self.last_actuator = self.plant.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(
+            self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4], f.omega_max, f.armed, lockstep))
+        self.plant.send_packets(self.last_actuator)
 
     def control_tick(self) -> None:
         f = self.flight
@@ -332,12 +335,11 @@ class FcProcess:
     def log_tick(self) -> None:
         f = self.flight
         t_us = self.state_t_us  # exact: the plant counts time in whole microseconds
-        for m in self.state_bufs:
-            if m is not None:
-                self.tlog.write_packet(m.get_msgbuf(), t_us)
-        msg = ml.debug_float_array(t_us, flightlog.RECORD_NAME, 0,
-                                   flightlog.record(f.armed, f.mode, f.x, f.ref, f.out))
-        self.tlog.write_packet(self.plant.pack(msg), t_us)
+        bufs = [m.get_msgbuf() for m in self.state_bufs if m is not None]
+        bufs.append(self.plant.pack_fields("DEBUG_FLOAT_ARRAY", (
+            t_us, 0, _RECORD_NAME, *flightlog.record(f.armed, f.mode, f.x, f.ref, f.out),
+            *_RECORD_PAD)))
+        self.tlog.write_packets(bufs, t_us)
 
     def report(self, ev: Events) -> None:
         for sev, text in ev.texts:

@@ -25,7 +25,7 @@ import numpy as np
 from common import link
 from common.clock import prepare_realtime
 from common.frames import Home, LocalTangentPlane
-from common.hil import rotor_commands, state_messages
+from common.hil import rotor_commands, state_fields, state_packets
 from sim_plant.dynamics import new_work, rk4_advance
 from sim_plant.params import Disturbance, QuadParams, initial_state
 
@@ -69,7 +69,7 @@ class Plant:
         in the loop would look like a dead plant to the FC."""
         x = self.x.copy()
         rk4_advance(x, self.omega, 0.0, self.steps, self.dt, self.p, self.dist, self.work)
-        self.messages()
+        state_fields(x, 0, self.plane, self.exact)
 
     @property
     def t_us(self) -> int:
@@ -83,8 +83,9 @@ class Plant:
         if not ok:
             raise FloatingPointError(f"plant state became non-finite at t={self.t_us} us")
 
-    def messages(self) -> tuple[object, ...]:
-        return state_messages(self.x, self.t_us, self.plane, self.exact)
+    def packets(self, sock: link.UdpLink) -> bytes:
+        """This step's state messages, packed by ``sock`` into one datagram."""
+        return state_packets(sock, self.x, self.t_us, self.plane, self.exact)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -156,7 +157,7 @@ def _udp(addr: object) -> tuple[str, int]:
 
 
 def _send_state(plant: Plant, sock: link.UdpLink, addr: tuple[str, int]) -> None:
-    sock.send_many_to(plant.messages(), addr)
+    sock.send_packets_to(plant.packets(sock), addr)
 
 
 def _control_message(plant: Plant, sock: link.UdpLink, msg: object, addr: tuple[str, int]) -> bool:

@@ -212,3 +212,75 @@ def test_prepare_realtime_freezes_gc_and_checks_the_priority():
     text = prepare_realtime(0)
     assert "gc frozen" in text and gc.get_freeze_count() > 0
     gc.unfreeze()
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+       st.lists(st.floats(-500.0, 500.0), min_size=3, max_size=3),
+       st.lists(st.floats(-20.0, 20.0), min_size=6, max_size=6),
+       st.integers(0, 2**40), st.booleans())
+def test_plant_state_packets_are_the_factories_messages(angles, pos, rates, t_us, exact):
+    """The plant packs its state step from field values (common.hil.state_packets); the
+    bytes must be those of the messages the link's factories build from the same state, and
+    the FC must read the state back (float64 to 2^-46 through STATE64)."""
+    import numpy as np
+
+    from common.frames import (
+        Home,
+        LocalTangentPlane,
+        body_rates_flu_to_frd,
+        euler_enu_to_quat_ned,
+        euler_rates_to_body_rates,
+    )
+    from common.hil import STATE64_NAME, exact_state, state_packets
+    x = np.zeros(16)
+    x[0:3], x[3:6], x[6:12] = angles, pos, rates
+    plane = LocalTangentPlane(Home())
+    sock = ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=51)
+    try:
+        sock._codec.mav.seq = 17
+        got = state_packets(sock, x, t_us, plane, exact)
+    finally:
+        sock.close()
+    e, n, u = pos
+    ve, vn, vu = rates[3:6]
+    q = euler_enu_to_quat_ned(*angles)
+    p, qq, r = body_rates_flu_to_frd(*euler_rates_to_body_rates(*angles[:2], *rates[:3]))
+    lat, lon, alt = plane.to_geodetic(e, n, u)
+    want_msgs = [ml.local_position_ned(t_us // 1000, (n, e, -u), (vn, ve, -vu)),
+                 ml.hil_state_quaternion(t_us, q.tolist(), (p, qq, r), lat, lon, alt,
+                                         (vn, ve, -vu))]
+    if exact:
+        hi = x[:12].astype(np.float32)
+        lo = (x[:12] - hi.astype(np.float64)).astype(np.float32)
+        data = np.empty(24, dtype=np.float32)
+        data[0::2], data[1::2] = hi, lo
+        want_msgs.insert(0, ml.debug_float_array(t_us, STATE64_NAME, 0, data.tolist()))
+    ref = ml._Codec(1, 51, ml.LinkStats())
+    ref.mav.seq = 17
+    assert got == b"".join(ref.pack(m) for m in want_msgs)
+    msgs = ml._Codec(9, 9, ml.LinkStats()).parse_datagram(got)
+    assert [m.get_type() for m in msgs][-1] == "HIL_STATE_QUATERNION"
+    if exact:
+        assert msgs[0].name == STATE64_NAME
+        np.testing.assert_allclose(exact_state(msgs[0]), x[:12], rtol=2**-46, atol=1e-35)
+
+
+@given(st.lists(st.floats(0.0, 500.0), min_size=4, max_size=4), st.booleans(), st.booleans(),
+       st.integers(0, 2**50))
+def test_fc_actuator_fields_are_the_factory_message(omega, armed, lockstep, t_us):
+    import numpy as np
+
+    from common.hil import actuator_fields, rotor_commands
+    w = np.array(omega)
+    a, b = ml._Codec(1, 1, ml.LinkStats()), ml._Codec(1, 1, ml.LinkStats())
+    got = a.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(t_us, w, 400.0, armed,
+                                                                  lockstep))
+    controls = [v / 400.0 for v in omega] if armed else [0.0] * 4
+    want = b.pack(ml.hil_actuator_controls(t_us, controls, 128 if armed else 0,
+                                           1 if lockstep else 0))
+    assert got == want
+    (m,) = ml._Codec(2, 1, ml.LinkStats()).parse_datagram(got)
+    back = rotor_commands(m, 400.0)
+    expect = np.clip(w, 0.0, 400.0) if armed else np.zeros(4)
+    np.testing.assert_allclose(back, expect, rtol=1e-6, atol=1e-4)
