@@ -5,9 +5,10 @@
 2. Where the time of one tick goes: each piece of the plant's and the FC's per-tick work,
    timed on its own in this process.
 3. Real-time mode at 500 Hz for --seconds (default 60): tick period p50/p99, |jitter| p99
-   and overruns, from the FC's own report.
+   and overruns, from the FC's own report; once with normal scheduling, once with plant
+   and FC at SCHED_FIFO --rt-priority.
 
-    PYTHONPATH=. python bench/bench_sitl.py [--seconds 60]
+    PYTHONPATH=. python bench/bench_sitl.py [--seconds 60] [--rt-priority 50]
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from common import link as ml
 from common.frames import Home, LocalTangentPlane
-from common.hil import actuator_message, exact_state, state_messages
+from common.hil import actuator_fields, exact_state, state_packets
 from fc import flightlog
 from fc.flight import Flight
 from fc.params import ParamRegistry
@@ -32,7 +33,7 @@ from groundstation.mavclient import MavClient
 from groundstation.sitl_cli import Sitl, _fly_mission, resume_plant
 from groundstation.sitl_report import read_flight_log
 from missions import mission_path, read_gains
-from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.dynamics import new_work, rk4_advance
 from sim_plant.params import Disturbance, QuadParams, initial_state
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,49 +63,54 @@ def lockstep_speed(tmp: Path) -> tuple[float, float, float]:
 
 
 def per_tick_costs() -> list[tuple[str, float]]:
-    """Microseconds of each piece of one lockstep tick, measured alone."""
+    """Microseconds of CPU of each piece of one lockstep tick, measured alone (best of 5)."""
     n = 3000
     x = initial_state((0.3, 0.2, 2.0))
     plane = LocalTangentPlane(Home())
     p, d, work = QuadParams().as_array(), Disturbance("paper").as_array(), new_work()
     w = np.full(4, 231.0)
-    codec = ml.UdpLink(bind=("127.0.0.1", 0))
-    msgs = state_messages(x, 2000, plane)
-    bufs = b"".join(codec.pack(m) for m in msgs)
+    sock = ml.UdpLink(bind=("127.0.0.1", 0))
+    bufs = state_packets(sock, x, 2000, plane)
     reg = ParamRegistry(None)
     fl = Flight(reg, Home())
     fl.set_state(x[:12], 0.0)
     fl.armed = True
     fl.warm_up()
-    act = actuator_message(2000, w, 400.0, True, True)
-    act_buf = codec.pack(act)
+    act_buf = sock.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(2000, w, 400.0, True,
+                                                                         True))
     parser = ml.UdpLink(bind=("127.0.0.1", 0))
+    msgs = parser._codec.parse_datagram(bufs)
+    name = flightlog.RECORD_NAME.encode()
+    pad = (0.0,) * (58 - flightlog.WIDTH)
     rows: list[tuple[str, float]] = []
 
-    def t(name: str, fn: object) -> None:
-        rows.append((name, timeit.timeit(fn, number=n) / n * 1e6))  # type: ignore[arg-type]
+    def t(label: str, fn: object) -> None:
+        timer = timeit.Timer(fn, timer=time.process_time)  # type: ignore[arg-type]
+        rows.append((label, min(timer.repeat(number=n, repeat=5)) / n * 1e6))
 
-    t("plant: 2 RK4 physics steps (numba, from Python)",
-      lambda: (rk4_step(x, w, 0.0, 1e-3, p, d, work), rk4_step(x, w, 0.0, 1e-3, p, d, work)))
-    t("plant: build the 3 state messages", lambda: state_messages(x, 2000, plane))
-    t("plant: pack them (pymavlink)", lambda: [codec.pack(m) for m in msgs])
+    t("plant: 2 RK4 physics steps (one numba call from Python)",
+      lambda: rk4_advance(x, w, 0.0, 2, 1e-3, p, d, work))
+    t("plant: the 3 state messages packed from field values", lambda: state_packets(
+        sock, x, 2000, plane))
     t("plant: parse HIL_ACTUATOR_CONTROLS", lambda: parser._codec.parse_datagram(act_buf))
     t("fc: parse the 3 state messages", lambda: parser._codec.parse_datagram(bufs))
     t("fc: STATE64 -> state", lambda: exact_state(msgs[0]))
     t("fc: flight tick (reference + SMC kernel + mode logic)", lambda: fl.tick(0.0))
-    t("fc: build + pack HIL_ACTUATOR_CONTROLS",
-      lambda: codec.pack(actuator_message(2000, w, 400.0, True, True)))
-    t("fc: log record + pack DEBUG_FLOAT_ARRAY",
-      lambda: codec.pack(ml.debug_float_array(0, "SMC", 0, flightlog.record(
-          True, (4, 4), fl.x, fl.ref, fl.out))))
-    codec.close()
+    t("fc: HIL_ACTUATOR_CONTROLS packed from field values", lambda: sock.pack_fields(
+        "HIL_ACTUATOR_CONTROLS", actuator_fields(2000, w, 400.0, True, True)))
+    t("fc: log record packed (DEBUG_FLOAT_ARRAY)", lambda: sock.pack_fields(
+        "DEBUG_FLOAT_ARRAY", (0, 0, name, *flightlog.record(True, (4, 4), fl.x, fl.ref,
+                                                           fl.out), *pad)))
+    sock.close()
     parser.close()
     return rows
 
 
-def realtime(seconds: float, tmp: Path) -> str:
-    plant = procs.start("plant-rt", ["sim_plant", "--port", "0", "--realtime"], tmp)
-    fc = procs.start("fc-rt", ["fc", "--realtime", "--plant", f"127.0.0.1:{plant.ready['port']}",
+def realtime(seconds: float, tmp: Path, rt_priority: int = 0) -> str:
+    prio = ["--rt-priority", str(rt_priority)]
+    plant = procs.start("plant-rt", ["sim_plant", "--port", "0", "--realtime", *prio], tmp)
+    fc = procs.start("fc-rt", ["fc", "--realtime", *prio,
+                               "--plant", f"127.0.0.1:{plant.ready['port']}",
                                "--gcs-target", "none", "--api-target", "none", "--listen", "none",
                                "--state-dir", str(tmp / "fc")], tmp)
     try:
@@ -120,6 +126,8 @@ def realtime(seconds: float, tmp: Path) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--rt-priority", type=int, default=50,
+                    help="the second real-time run's SCHED_FIFO priority")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         sim, wall, speed = lockstep_speed(Path(d) / "lockstep")
@@ -130,7 +138,9 @@ def main() -> None:
             total += us
             print(f"  {us:7.1f} us  {name}")
         print(f"  {total:7.1f} us  sum of the pieces (the rest: sockets, select, wake-ups)")
-        print(realtime(a.seconds, Path(d) / "rt"))
+        for prio in (0, a.rt_priority):
+            print(f"real time, --rt-priority {prio}: "
+                  + realtime(a.seconds, Path(d) / f"rt{prio}", prio))
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from common import link as ml
-from common.clock import FixedRateClock
+from common.clock import FixedRateClock, prepare_realtime
 from common.frames import Home, yaw_ned_to_enu
 from common.hil import STATE64_NAME, actuator_fields, exact_state, state_from_messages
 from fc import commands, flightlog, telemetry
@@ -538,16 +538,22 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "memory while the disk is busy; more are dropped (counted, reported)")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="SCHED_FIFO priority 1..99 for the control loop (0 = normal)")
     ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "
                     "or 'passphrase:TEXT'): then only signed packets may change anything")
     telemetry.add_arguments(ap)
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    if not 0 <= a.rt_priority <= 99:
+        ap.error(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal scheduling)")
+    return a
 
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     proc = FcProcess(a)
     proc.flight.warm_up()
+    print(f"fc: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)
 
     def on_signal(signum: int, frame: object) -> None:
         proc.stop = True

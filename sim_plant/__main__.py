@@ -112,7 +112,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)")
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    if not 0 <= a.rt_priority <= 99:
+        ap.error(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal scheduling)")
+    return a
 
 
 def run(argv: list[str] | None = None) -> int:
