@@ -573,11 +573,35 @@ class MissionService:
             self.upload = None
             self._commit_fence(sender, ())
             return
+        if mtype == ml.MAV_MISSION_TYPE_ALL:
+            self.upload = None
+            self._clear_everything(sender)
+            return
         if mtype != ml.MAV_MISSION_TYPE_MISSION:
             self._ack(sender, ml.MAV_MISSION_ACCEPTED, mtype)  # nothing of that type is held
             return
         self.upload = None
         self._commit(sender, ())
+
+    def _clear_everything(self, sender: Sender) -> None:
+        """MISSION_CLEAR_ALL with MAV_MISSION_TYPE_ALL: mission and fence (rally points are
+        not kept), one ACK of type ALL, as the mission protocol says."""
+        everything = ml.MAV_MISSION_TYPE_ALL
+        try:
+            self.store.set(())
+            self.fences.set(Fence())
+        except OSError as exc:
+            self.counters["rejected"] += 1
+            self._ack(sender, ml.MAV_MISSION_ERROR, everything)
+            self.status.send(ml.MAV_SEVERITY_ERROR, f"clear all: not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self.current_seq = 0
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED, everything)
+        self.status.send(ml.MAV_SEVERITY_INFO, "Mission and geofence cleared")
+        if self.on_changed is not None:
+            self.on_changed(())
+        self.send_current()
 
     def handle_set_current(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         seq = int(msg.seq)

@@ -159,7 +159,7 @@ def test_hostile_messages_never_raise():
         ml.mission_item_int(1, 1, 65535, 3, 16, (math.nan,) * 4, -(2**31), 2**31 - 1, math.nan),
         ml.mission_request_int(1, 1, 65535), ml.mission_request(1, 1, 9),
         ml.mission_set_current(1, 1, 65535), ml.mission_ack(1, 1, 255),
-        ml.mission_clear_all(1, 1, 255), ml.mission_request_list(1, 1, 255),
+        ml.mission_clear_all(1, 1, 254), ml.mission_request_list(1, 1, 255),
         ml.param_set(1, 1, "", math.nan), ml.param_set(1, 1, "A" * 16, 1.0),
         ml.message("PARAM_SET", target_system=1, param_id=b"\xff\xfe", param_value=math.inf,
                    param_type=9),
@@ -190,3 +190,19 @@ def _from(link, msg):
     link.peers.remove(peer)
     ((m, _),) = peer.recv(0.1)
     return m
+
+
+def test_clear_all_of_type_all_clears_mission_and_fence():
+    """MAV_MISSION_TYPE_ALL (255) clears every type the FC keeps, with one ACK of type ALL;
+    an unknown type (254) clears nothing (test_hostile_messages_never_raise)."""
+    from missions.model import Fence, FenceCircle
+    svc, gcs, store = _direct()
+    store.set(MISSION)
+    fences = svc.mission.fences
+    fences.set(Fence(circles=(FenceCircle(True, (47.3977, 8.5456), 50.0),)))
+    assert fences.get() != Fence()
+    svc.handle(_from(gcs, ml.mission_clear_all(1, 1, ml.MAV_MISSION_TYPE_ALL)), "gcs", 0.0)
+    acks = [m for m in _types(gcs) if m.get_type() == "MISSION_ACK"]
+    assert [(a.type, a.mission_type) for a in acks] == \
+        [(ml.MAV_MISSION_ACCEPTED, ml.MAV_MISSION_TYPE_ALL)]
+    assert store.get() == () and fences.get() == Fence()
