@@ -44,7 +44,7 @@ from common.hil import STATE64_NAME, actuator_fields, exact_state, state_from_me
 from fc import commands, flightlog, telemetry
 from fc.control import O_OMEGA
 from fc.failsafe import Failsafes
-from fc.flight import MAIN_AUTO, SUB_LAND, Events, Flight
+from fc.flight import MAIN_AUTO, SUB_LAND, SUB_MISSION, Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
 from fc.security import Signing
@@ -177,6 +177,7 @@ class FcProcess:
         self.gcs = MultiLink(gcs_links)
         self.services = FcMavlinkServices(self.gcs, self.registry, self.store, a.sysid, COMPID,
                                           self._handlers(), home_alt_m=self.home.alt_m)
+        self.services.mission.on_set_current = self.set_current
         self.observers: list[Observer] = telemetry.observers(a, self)
         self.gcs.observers = self.observers
         self.log_path = Path(a.log_file) if getattr(a, "log_file", None) else \
@@ -207,8 +208,23 @@ class FcProcess:
     def _handlers(self) -> dict[int, Any]:
         return commands.handlers(self)
 
-    def mission_start(self) -> str | None:
-        return self.flight.start_mission(self.store.get())
+    def mission_start(self, first: int | None = None) -> str | None:
+        """Fly the stored mission from item ``first``, by default from the current item
+        (0, or what MISSION_SET_CURRENT chose)."""
+        if first is None:
+            first = self.services.mission.current_seq
+        return self.flight.start_mission(self.store.get(), first)
+
+    def set_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT: flying the mission, go to item ``seq`` now; otherwise it is
+        where the next start begins. False (refused) if the jump cannot be flown."""
+        f = self.flight
+        if f.armed and f.mode == (MAIN_AUTO, SUB_MISSION):
+            why = f.start_mission(self.store.get(), seq)
+            if why is not None:
+                self.text(4, why)
+                return False
+        return True
 
     def text(self, severity: int, text: str) -> None:
         print(f"fc: {text}", file=sys.stderr, flush=True)
@@ -416,6 +432,12 @@ class FcProcess:
         if state != self.reported_state:
             # A mode or arming change is told at once, not at the next 1 Hz heartbeat: a
             # take-off paced at 3x can be over before then, and clients show the mode.
+            mission = self.services.mission
+            if self.reported_state is not None and self.reported_state[0] and not state[0] \
+                    and mission.current_seq >= len(self.store.get()) - 1:
+                # Disarmed after the last item: the next start is from the beginning (PX4).
+                mission.current_seq = 0
+                mission.send_current()
             self.reported_state = state
             self.streams.next_due["HEARTBEAT"] = 0.0
         self.streams.tick(now)

@@ -86,6 +86,15 @@ def handlers(p: FcProcess) -> dict[int, Any]:
         p.text(4, f"Mode main {main} sub {sub} not supported")
         return int(ml.MAV_RESULT_UNSUPPORTED)
 
+    def mission_start(cmd: int, a: Params, s: Any) -> int:
+        # param1 first_item (0: from the start, as the spec's default); a MISSION_SET_CURRENT
+        # chooses the item a mode change to mission resumes from.
+        first = whole(a[0], 0, 65535) if math.isfinite(a[0]) else 0
+        if first is None:
+            p.text(4, f"Mission start: first item {a[0]!r} is not an item number")
+            return int(ml.MAV_RESULT_DENIED)
+        return result(p.mission_start(first))
+
     def request_message(cmd: int, a: Params, s: Any) -> int:
         msg_id = whole(a[0], 0, MAX_MSG_ID)
         name = None if msg_id is None else stream_name(msg_id)
@@ -126,7 +135,7 @@ def handlers(p: FcProcess) -> dict[int, Any]:
         ml.MAV_CMD_NAV_LAND: lambda c, a, s: result(f.land()),
         ml.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda c, a, s: result(f.rtl()),
         ml.MAV_CMD_DO_SET_MODE: set_mode,
-        ml.MAV_CMD_MISSION_START: lambda c, a, s: result(p.mission_start()),
+        ml.MAV_CMD_MISSION_START: mission_start,
         ml.MAV_CMD_REQUEST_MESSAGE: request_message,
         ml.MAV_CMD_SET_MESSAGE_INTERVAL: set_interval,
         ml.MAV_CMD_GET_MESSAGE_INTERVAL: get_interval,

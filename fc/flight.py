@@ -6,6 +6,7 @@ Modes use PX4's custom-mode encoding (DESIGN section 9) so MAVSDK and QGC read t
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,6 +31,8 @@ from fc.guidance import (
     NAV_LAND,
     NAV_RTL,
     NAV_TAKEOFF,
+    SET_SPEED,
+    SET_YAW,
     T_T0,
     GuidanceConfig,
     NavItem,
@@ -238,15 +241,29 @@ class Flight:
         self._fly([NavItem(NAV_RTL)])
         return None
 
-    def start_mission(self, mission: Mission) -> str | None:
+    def start_mission(self, mission: Mission, first: int = 0) -> str | None:
+        """Fly ``mission`` from item ``first`` (MISSION_START's first_item, or the current
+        item a MISSION_SET_CURRENT chose). Items before it are skipped, except the speed and
+        yaw settings among them, which still apply; started on the ground at a later item
+        that is not a take-off, the vehicle takes off to MIS_TAKEOFF_ALT first (as PX4)."""
         if not mission:
             return "Mission denied: no mission uploaded"
         if not self.armed:
             return "Mission denied: not armed"
+        if not 0 <= first < len(mission):
+            return f"Mission denied: no item {first} (the mission has {len(mission)})"
         try:
             items = nav_items(mission, self.home)
         except ValueError as exc:
             return f"Mission denied: {exc}"
+        if first > 0:
+            # Settings carried over are not reported as reached (seq -1).
+            items = [it if it.seq >= first else dataclasses.replace(it, seq=-1)
+                     for it in items if it.seq >= first or it.kind in (SET_SPEED, SET_YAW)]
+            starts = next((it for it in items if it.seq >= first), None)
+            if self.on_ground and (starts is None or starts.kind != NAV_TAKEOFF):
+                items.insert(0, NavItem(NAV_TAKEOFF, (math.nan, math.nan,
+                                                      self.registry.get("MIS_TAKEOFF_ALT"))))
         self.mode = (MAIN_AUTO, SUB_MISSION)
         self.mission = mission
         self._fly(items)
