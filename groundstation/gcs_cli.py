@@ -542,8 +542,9 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file")
     _leaf(mis, "download", cmd_mission_download, "download to a .plan or .waypoints", "file")
     _leaf(mis, "clear", cmd_mission_clear, "clear the vehicle's mission")
-    _leaf(mis, "start", _simple("mission start", lambda c, a: c.mission_start()),
-          "MAV_CMD_MISSION_START")
+    _leaf(mis, "start", _simple("mission start", lambda c, a: c.mission_start(a.first)),
+          "MAV_CMD_MISSION_START (from item FIRST, default 0)",
+          ("first", {"type": int, "nargs": "?", "default": 0}))
     _leaf(fen, "upload", cmd_fence_upload, "upload the geoFence of a .plan file", "file")
     _leaf(fen, "download", cmd_fence_download, "download the fence to a .plan file", "file")
     _leaf(fen, "clear", cmd_fence_clear, "clear the vehicle's geofence")

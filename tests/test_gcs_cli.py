@@ -259,6 +259,8 @@ def test_commands_map_to_mav_cmd_and_params(sim, gcs):
     assert gcs("land") == 0 and sim.calls[-1][0] == ml.MAV_CMD_NAV_LAND
     assert gcs("rtl") == 0 and sim.calls[-1][0] == ml.MAV_CMD_NAV_RETURN_TO_LAUNCH
     assert gcs("mission", "start") == 0 and sim.calls[-1][0] == ml.MAV_CMD_MISSION_START
+    assert sim.calls[-1][1][0] == 0.0
+    assert gcs("mission", "start", "3") == 0 and sim.calls[-1][1][0] == 3.0
     n = len(sim.calls)
     assert gcs("takeoff", "-1") == 2 and gcs("mode", "acro") == 2 and gcs("takeoff", "x") == 2
     assert len(sim.calls) == n
