@@ -118,10 +118,14 @@ def test_on_tick_stays_fast_and_counts_drops_when_the_publisher_is_stuck() -> No
         obs.close()
 
 
-def test_decimated_streams_and_queryables_over_a_real_session() -> None:
+@pytest.mark.parametrize("layout", ["tick", "streams"])
+def test_decimated_streams_and_queryables_over_a_real_session(layout: str) -> None:
+    """The same samples reach a subscriber in either layout (one tick sample split back
+    into its streams, or one sample per stream on its own key)."""
     ep = free_endpoint()
     proc = FakeProc()
-    obs = fct.ZenohTelemetry(fc_args(ep, "--telem-decimate", "all=1,rotor_cmd=5,mode=0"), proc)
+    obs = fct.ZenohTelemetry(fc_args(ep, "--telem-decimate", "all=1,rotor_cmd=5,mode=0",
+                                     "--telem-layout", layout), proc)
     got: list[tm.Received] = []
     alive: list[tuple[int, bool]] = []
     try:
@@ -152,6 +156,10 @@ def test_decimated_streams_and_queryables_over_a_real_session() -> None:
     prog = [r.value for r in got if r.stream == "mission_progress"]
     assert prog and (prog[-1].current_seq, prog[-1].count) == (0, 3)
     assert status["sysid"] == 7 and status["tick"] == 100 and status["decimation"]["mode"] == 0
+    assert status["layout"] == layout
+    assert status["tick_seq"] == (100 if layout == "tick" else 0)
+    assert (status["published"]["tick"] > 0) == (layout == "tick")
+    assert (status["published"]["attitude"] > 0) == (layout == "streams")
     assert gains == {"SMC_K_Z": 1.5, "CTRL_RATE_HZ": 500.0}
 
 
