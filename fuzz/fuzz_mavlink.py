@@ -43,7 +43,7 @@ with instrumented(__name__ == "__main__"):
     from common.parameters import PARAMS, SPEC_BY_NAME
     from fc import commands
     from fc.failsafe import Failsafes
-    from fc.flight import Flight
+    from fc.flight import MAIN_AUTO, SUB_MISSION, Flight
     from fc.mavlink_services import FcMavlinkServices, MissionStore, item_from_wire, item_to_wire
     from fc.params import ParamRegistry
     from fc.streams import Streams
@@ -127,8 +127,8 @@ class _Tlog:
 
 class FakeFc:
     """What fc.commands and fc.streams need of fc.__main__.FcProcess, without sockets: the
-    registry, the store, a real Flight and Failsafes, and a MemoryLink to two ground
-    stations."""
+    registry, the store, a real Flight and Failsafes, a MemoryLink to two ground stations,
+    and FcProcess's mission_start / set_current (copied: FcProcess opens sockets)."""
 
     def __init__(self, flags: int) -> None:
         self.sysid = FC_SYS
@@ -154,6 +154,7 @@ class FakeFc:
             self.link.connect(c)
         self.services = FcMavlinkServices(self.link, self.registry, self.store, FC_SYS, FC_COMP,
                                           commands.handlers(self), home_alt_m=HOME.alt_m)
+        self.services.mission.on_set_current = self.set_current
         self.streams = Streams(self)
         if flags & 4:
             self.flight.set_state(np.zeros(12), 0.0)
@@ -175,8 +176,19 @@ class FakeFc:
     def plant_alive(self) -> bool:
         return self.alive
 
-    def mission_start(self) -> str | None:
-        return self.flight.start_mission(self.store.get())
+    def mission_start(self, first: int | None = None) -> str | None:
+        if first is None:
+            first = self.services.mission.current_seq
+        return self.flight.start_mission(self.store.get(), first)
+
+    def set_current(self, seq: int) -> bool:
+        f = self.flight
+        if f.armed and f.mode == (MAIN_AUTO, SUB_MISSION):
+            why = f.start_mission(self.store.get(), seq)
+            if why is not None:
+                self.text(4, why)
+                return False
+        return True
 
     def base_mode(self) -> int:
         return int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)

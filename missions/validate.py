@@ -170,6 +170,10 @@ def item_error(item: MissionItem) -> str | None:
     if item.frame != MAV_FRAME_MISSION:
         return (f"frame {item.frame} not supported; {item.name} needs "
                 f"{MAV_FRAME_MISSION} (MISSION)")
+    for label, value in (("latitude", item.lat_deg), ("longitude", item.lon_deg),
+                         ("altitude", item.alt_m)):
+        if math.isinf(value):  # unused, but written to files: NaN or a number
+            return f"{label} {value} must be NaN (unused by {item.name}) or finite"
     return _do_params_error(item)
 
 

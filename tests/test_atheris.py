@@ -250,6 +250,20 @@ def test_deeply_nested_plan_is_a_mission_error(tmp_path: Path) -> None:
         read_plan(path)
 
 
+def test_unused_position_of_a_do_item_must_not_be_infinite() -> None:
+    # Regression (fuzz_validate): validate_mission took a DO_CHANGE_SPEED built in code with
+    # latitude inf, and write_plan then failed in json.dumps with a bare ValueError.
+    from missions import MissionError, MissionItem, validate_mission
+    from missions.plan import plan_text
+    mission = (MissionItem(22, alt_m=2.0),
+               MissionItem(178, frame=2, param1=1.0, param2=2.0, param3=-1.0, lat_deg=math.inf))
+    with pytest.raises(MissionError, match="latitude inf"):
+        validate_mission(mission)
+    with pytest.raises(MissionError):
+        plan_text(mission, None)
+    fuzz_validate.TestOneInput((FUZZ / "regressions/validate/do-item-inf-latitude").read_bytes())
+
+
 @pytest.mark.parametrize("data", [b"", b"\x00", b"QGC WPL 110\n", b"\xff" * 40,
                                   b"SMC_K_Z 1e999\n", b"{" * 64, bytes(range(256))])
 def test_file_harnesses_on_crafted_bytes(data: bytes) -> None:
@@ -257,7 +271,8 @@ def test_file_harnesses_on_crafted_bytes(data: bytes) -> None:
         harness.TestOneInput(data)
 
 
-@pytest.mark.parametrize("path", seeds("validate") + seeds("tlog"), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", seeds("validate") + regressions("validate") + seeds("tlog"),
+                         ids=lambda p: p.name)
 def test_validate_and_tlog_seed(path: Path) -> None:
     (fuzz_validate if path.parent.name == "validate" else fuzz_tlog).TestOneInput(
         path.read_bytes())
