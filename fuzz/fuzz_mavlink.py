@@ -76,7 +76,7 @@ GOOD_FENCE = Fence(
     (FencePolygon(True, ((LAT - 1e-3, LON - 1e-3), (LAT - 1e-3, LON + 1e-3),
                          (LAT + 1e-3, LON + 1e-3), (LAT + 1e-3, LON - 1e-3))),),
     (FenceCircle(False, (LAT + 2e-4, LON), 5.0),), (LAT, LON, 10.0))
-MISSION, FENCE = 0, 1  # MAV_MISSION_TYPE
+MISSION, FENCE, ALL_TYPES = 0, 1, 255  # MAV_MISSION_TYPE
 PARAM_NAMES = [s.name for s in PARAMS]
 COMMAND_IDS = (400, 22, 21, 20, 176, 300, 512, 511, 510, 410, 520, 0, 183, 185, 246, 65535)
 MSG_IDS = (0.0, 1.0, 24.0, 30.0, 31.0, 32.0, 33.0, 147.0, 148.0, 242.0, 245.0, 16777215.0,
@@ -288,10 +288,12 @@ class FakeFc:
         kind = msg.get_type()
         assert kind in ("MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_COUNT",
                         "MISSION_CLEAR_ALL"), f"{what} changed by {where}"
-        assert int(msg.mission_type) == mission_type, f"{what} changed by {where}"
+        # MISSION_CLEAR_ALL of MAV_MISSION_TYPE_ALL clears every type, with one ACK of ALL
+        everything = kind == "MISSION_CLEAR_ALL" and int(msg.mission_type) == ALL_TYPES
+        assert int(msg.mission_type) == mission_type or everything, f"{what} changed by {where}"
         acks = [m for m in self.sent if m.get_type() == "MISSION_ACK"]
         assert len(acks) == 1 and acks[0].type == ml.MAV_MISSION_ACCEPTED \
-            and acks[0].mission_type == mission_type, \
+            and acks[0].mission_type == int(msg.mission_type), \
             f"{what} changed without an ACCEPTED ack ({acks}): {where}"
         assert (acks[0].target_system, acks[0].target_component) == \
             (msg.get_srcSystem(), msg.get_srcComponent()), f"{what} ACK misaddressed: {where}"
