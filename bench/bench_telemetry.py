@@ -8,7 +8,10 @@ FC's listen endpoint) or through a router (FC and recorders clients of one
 read: samples lost (ticks missing between each recorder's first and last sample, summed
 over streams and recorders; and the recorders' own count of tick-sample seq gaps), one-way
 latency (arrival - publish, time.time_ns on this machine) p50/p99/max over every per-tick
-sample, and the FC's own tick timing.
+sample, and the FC's own tick timing. Only samples published inside the measurement
+window count (it opens SETTLE_S after the last recorder saw the vehicle: until then the
+other recorders are still starting, and the first version of this benchmark counted that).
+The recorders' seq-gap count covers their whole recording.
 
 Variants (``--variants``, run interleaved, ``--repeat`` times): ``tick`` (the FC's default
 layout, one sample per tick), ``streams`` (one sample per stream per tick, the layout before
@@ -46,6 +49,7 @@ VARIANTS = {"tick": ["--telem-layout", "tick"], "streams": ["--telem-layout", "s
             "tick+express": ["--telem-layout", "tick", "--telem-express"],
             "streams+express": ["--telem-layout", "streams", "--telem-express"]}
 TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+SETTLE_S = 1.0  # after every recorder saw the vehicle, before the measurement window
 
 
 def cpu_busy_s() -> float:
@@ -106,8 +110,11 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float,
             r.wait_line("vehicle 1 up", 30.0)
         pids = [c.pid for c in children] + [r.pid for r in recs] + \
             ([router.pid] if router else [])
+        time.sleep(SETTLE_S)
         own0, busy0, t0 = sum(map(proc_cpu_s, pids)), cpu_busy_s(), time.monotonic()
+        win0 = time.time_ns()
         time.sleep(seconds)
+        win1 = time.time_ns()
         own_cpu = sum(map(proc_cpu_s, pids)) - own0
         busy = cpu_busy_s() - busy0
         wall = time.monotonic() - t0
@@ -125,6 +132,9 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float,
     lat: list[np.ndarray] = []
     for i in range(n_subs):
         df = trp.read_recording(tmp / f"rec{i}.parquet")
+        # Only the measurement window: not the start-up, when the other recorders are
+        # still starting (imports at full CPU), nor the stop.
+        df = df[(df.pub_ns >= win0) & (df.pub_ns < win1)]
         st = trp.stream_stats(df, 1)
         for s in tm.TICK_STREAMS:
             lost += int(st[s]["missing"])

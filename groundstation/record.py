@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from common import telemetry as tm
+from common.clock import prepare_realtime
 
 FLUSH_S = 0.5
 _SAY = threading.Lock()
@@ -188,6 +189,9 @@ def record(a: argparse.Namespace) -> int:
     try:
         with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive,
                                     on_tick=rec.on_tick) as sub:
+            # Start-up objects (pyarrow, pandas, zenoh) out of the collector's sight: a full
+            # collection over them stalls the reader thread for tens of ms (common.clock).
+            prepare_realtime(0)
             say(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}")
             next_note = time.monotonic() + NO_VEHICLE_NOTE_S
             while not stop.wait(FLUSH_S):

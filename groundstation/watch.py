@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from common import telemetry as tm
+from common.clock import prepare_realtime
 from groundstation.record import say, vehicle_arg
 
 SILENT_S = 1.0
@@ -230,6 +231,9 @@ def watch(a: argparse.Namespace) -> int:
     with tm.TelemetrySubscriber(settings, sysid, w.on_sample, w.on_alive, streams,
                                 on_tick=w.on_tick) as sub:
         threading.Thread(target=_poll, args=(sub, stop), daemon=True).start()
+        if not plain:
+            import rich.live  # noqa: F401 (imported before the freeze below)
+        prepare_realtime(0)  # start-up objects out of the collector's sight (common.clock)
         say(f"READY watching={tm.key(sysid or '*', '**')}")
         if plain:
             while not stop.wait(a.interval) and (t_end is None or time.monotonic() < t_end):
