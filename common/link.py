@@ -313,6 +313,12 @@ class _Codec:
         s.allow_unsigned_callback = (
             None if allow_unsigned is None else (lambda _mav, msg_id: bool(allow_unsigned(msg_id))))
 
+    def disable_signing(self) -> None:
+        s = self.mav.signing
+        s.secret_key = None
+        s.sign_outgoing = False
+        s.allow_unsigned_callback = None
+
 
 def _check_loopback(addr: tuple[str, int]) -> tuple[str, int]:
     host, port = addr
@@ -376,6 +382,10 @@ class UdpLink:
         """Sign outgoing packets; drop (and count) incoming ones without a valid signature
         unless ``allow_unsigned(msg_id)`` says that message may come unsigned."""
         self._codec.enable_signing(key, link_id, allow_unsigned)
+
+    def disable_signing(self) -> None:
+        """Stop signing and accept unsigned packets again."""
+        self._codec.disable_signing()
 
     @property
     def signing_timestamp(self) -> int:
@@ -1091,6 +1101,16 @@ def set_position_target_local_ned(time_boot_ms: int, target_system: int, target_
     return mavlink.MAVLink_set_position_target_local_ned_message(
         time_boot_ms, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED, type_mask,
         x, y, z, vx, vy, vz, ax, ay, az, yaw_ned_rad, yaw_rate_radps)
+
+
+def setup_signing(target_system: int, target_component: int, key: bytes,
+                  initial_timestamp: int) -> MavMessage:
+    """SETUP_SIGNING: hand a vehicle its 32-byte key (all zeros and timestamp 0: signing
+    off). Send it only on a link the vehicle trusts: the key travels in clear."""
+    if len(key) != 32:
+        raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+    return mavlink.MAVLink_setup_signing_message(target_system, target_component, list(key),
+                                                 int(initial_timestamp))
 
 
 def set_mode(target_system: int, base_mode: int, custom_mode: int) -> MavMessage:

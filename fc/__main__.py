@@ -13,8 +13,12 @@ send rotor commands, answer ground stations (fc.mavlink_services), stream teleme
   (0.5 s): disarmed, motors stopped, the last resort.
 - Ground stations, as PX4 SITL: sends to 127.0.0.1:14550 (GCS) and 127.0.0.1:14540 (API)
   from its own sockets and answers there, and serves clients on ``--listen`` (0 = any port).
-- State kept in ``--state-dir``: params.json and mission.json (atomic writes, only on
-  requests) and logs/fc-<time>-<sysid>.tlog (or ``--log-file``), every control tick. The
+- Signing (MAVLink 2, fc.security): a key from ``--signing-key FILE``, or handed over by
+  the launcher in SETUP_SIGNING on ``--setup-port`` (its own loopback link, learnt from the
+  READY line; the key is kept owner-only in the state dir for the next start, never logged
+  or forwarded; an all-zero key switches signing off).
+- State kept in ``--state-dir``: params.json, mission.json and fence.json (atomic writes,
+  only on requests), signing.json and signing-key.bin, and logs/fc-<time>-<sysid>.tlog (or ``--log-file``), every control tick. The
   log is written by a thread (common.link.TlogWriter): the control loop only queues; a slow
   disk drops records (counted, reported), a full or failing disk stops logging with a
   STATUSTEXT and the SYS_STATUS logging-health bit cleared, and the vehicle flies on. A
@@ -47,13 +51,14 @@ from fc.failsafe import Failsafes
 from fc.flight import MAIN_AUTO, SUB_LAND, SUB_MISSION, Events, Flight
 from fc.mavlink_services import FcMavlinkServices, MissionStore
 from fc.params import ParamRegistry
-from fc.security import Signing
+from fc.security import Signing, key_from_file, save_key
 from fc.streams import CAPABILITIES, DEFAULT_STREAMS, Streams  # noqa: F401 (re-exported)
 
 COMPID = 1
 LOG_FLUSH_S = 0.5
 LOG_QUEUE = 65_536  # log records held while the disk is busy: ~35 s at 500 Hz, ~10 MB
 GCS_POLL_S = 0.005
+SET_KEY_FILE = "signing-key.bin"  # a key SETUP_SIGNING set, kept for the next start
 # The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
 _RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
 _RECORD_PAD = (0.0,) * (58 - flightlog.WIDTH)
@@ -171,9 +176,21 @@ class FcProcess:
             self.listen = ml.UdpLink(bind=("127.0.0.1", int(a.listen)), sysid=a.sysid,
                                      compid=COMPID)
             gcs_links.append(self.listen)
-        self.signing = None
+        self.state_dir = state
+        self.gcs_links = gcs_links
+        self.signing: Signing | None = None
         if getattr(a, "signing_key", None):
-            self.signing = Signing(a.signing_key, state / "signing.json", gcs_links)
+            self.signing = Signing.from_file(a.signing_key, state / "signing.json", gcs_links)
+        elif (state / SET_KEY_FILE).exists():  # set by a launcher's SETUP_SIGNING before
+            self.signing = Signing(key_from_file(state / SET_KEY_FILE), state / "signing.json",
+                                   gcs_links)
+        # The launcher's own link (SETUP_SIGNING only): a loopback port it learns from our
+        # READY line; nothing it carries is logged, forwarded or answered on the GCS links.
+        self.setup = None
+        if getattr(a, "setup_port", "none") != "none":
+            self.setup = ml.UdpLink(bind=("127.0.0.1", int(a.setup_port)), sysid=a.sysid,
+                                    compid=COMPID)
+        self.setup_refused = 0
         self.gcs = MultiLink(gcs_links)
         self.services = FcMavlinkServices(self.gcs, self.registry, self.store, a.sysid, COMPID,
                                           self._handlers(), home_alt_m=self.home.alt_m)
@@ -366,6 +383,34 @@ class FcProcess:
             self.services.mission.current_seq = ev.current
             self.services.mission.send_current()
 
+    # --- the launcher's link -----------------------------------------------------------------
+    def on_setup(self, msg: Any, addr: Any) -> None:
+        """SETUP_SIGNING from the launcher: a key switches signing on (or to the new key) on
+        every GCS link and is kept for the next start; an all-zero key and timestamp 0
+        switch it off. The key is never logged; the answer (a STATUSTEXT) goes back to the
+        launcher only."""
+        if msg.get_type() != "SETUP_SIGNING" or msg.target_system not in (0, self.sysid):
+            self.setup_refused += 1
+            return
+        key = bytes(msg.secret_key)
+        try:
+            if self.signing is not None:
+                self.signing.disable()
+                self.signing = None
+            if not any(key) and msg.initial_timestamp == 0:
+                (self.state_dir / SET_KEY_FILE).unlink(missing_ok=True)
+                answer = "Signing: off (set by the launcher)"
+            else:
+                self.signing = Signing(key, self.state_dir / "signing.json", self.gcs_links,
+                                       initial_timestamp=int(msg.initial_timestamp))
+                save_key(self.state_dir / SET_KEY_FILE, key)
+                answer = "Signing: key set by the launcher"
+        except (OSError, ValueError) as exc:
+            answer = f"Signing: setup failed: {exc}"
+        print(f"fc: {answer}", file=sys.stderr, flush=True)
+        assert self.setup is not None
+        self.setup.send_to(ml.statustext(6, answer), addr)
+
     # --- GCS -----------------------------------------------------------------------------
     def on_gcs(self, msg: Any, addr: Any, now: float) -> None:
         try:
@@ -427,6 +472,13 @@ class FcProcess:
     def poll_gcs(self, now: float) -> None:
         for msg, addr in self.gcs.recv(0.0):
             self.on_gcs(msg, addr, now)
+        if self.setup is not None:
+            for msg, addr in self.setup.recv(0.0):
+                try:
+                    self.on_setup(msg, addr)
+                except Exception as exc:  # nothing from a socket may stop the FC
+                    print(f"fc: error handling {msg.get_type()} on the setup link: {exc!r}",
+                          file=sys.stderr, flush=True)
         self.services.tick(now)
         state = (self.flight.armed, self.flight.mode)
         if state != self.reported_state:
@@ -542,6 +594,8 @@ class FcProcess:
               file=sys.stderr, flush=True)
         self.plant.close()
         self.gcs.close()
+        if self.setup is not None:
+            self.setup.close()
         return 0
 
 
@@ -562,6 +616,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="SCHED_FIFO priority 1..99 for the control loop (0 = normal)")
+    ap.add_argument("--setup-port", default="none",
+                    help="loopback port for the launcher's SETUP_SIGNING (0 = any free; "
+                    "none = off)")
     ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "
                     "or 'passphrase:TEXT'): then only signed packets may change anything")
     telemetry.add_arguments(ap)
@@ -583,8 +640,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     listen = proc.listen.port if proc.listen is not None else "none"
+    setup = proc.setup.port if proc.setup is not None else "none"
     print(f"READY sysid={a.sysid} listen={listen} gcs={a.gcs_target} api={a.api_target} "
-          f"log={proc.log_path}", flush=True)
+          f"setup={setup} log={proc.log_path}", flush=True)
     return proc.run()
 
 

@@ -96,25 +96,50 @@ class TimestampStore:
             raise
 
 
+def save_key(path: Path, key: bytes) -> None:
+    """Keep a key the launcher set (SETUP_SIGNING) for the next start, as PX4 keeps it on its
+    SD card: owner-only permissions, written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".key-")
+    try:
+        os.fchmod(fd, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(key)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 class Signing:
     """Signing on the FC's ground-station links: key, policy, timestamp kept across restarts,
     and a report of what was dropped."""
 
     SAVE_EVERY_S = 2.0
 
-    def __init__(self, key_file: str, store_path: Path, links: list[Any]) -> None:
+    def __init__(self, key: bytes, store_path: Path, links: list[Any],
+                 initial_timestamp: int = 0) -> None:
         from common import link as ml  # the FC process shell's links; the policy is above
 
-        self.key = key_from_file(key_file)
+        if len(key) != KEY_BYTES:
+            raise SigningKeyError(f"a signing key is {KEY_BYTES} bytes, got {len(key)}")
+        self.key = bytes(key)
         self.links = links
         self.store = TimestampStore(store_path)
-        start = self.store.start(ml.signing_timestamp_now())
+        start = self.store.start(max(ml.signing_timestamp_now(), int(initial_timestamp)))
         ids = {ml.message_id(name) for name in READ_ONLY_MESSAGES}
         for i, lk in enumerate(links):
             lk.enable_signing(self.key, link_id=i, allow_unsigned=lambda msg_id: msg_id in ids)
             lk.signing_timestamp = start
         self.next_save_s = 0.0
         self.reported = 0
+
+    @classmethod
+    def from_file(cls, key_file: str | os.PathLike[str], store_path: Path,
+                  links: list[Any]) -> Signing:
+        return cls(key_from_file(key_file), store_path, links)
 
     def dropped(self) -> int:
         """Packets refused for their signature (unsigned, wrong key or replayed)."""
@@ -133,3 +158,9 @@ class Signing:
 
     def close(self) -> None:
         self.store.save(max(lk.signing_timestamp for lk in self.links))
+
+    def disable(self) -> None:
+        """Signing off (SETUP_SIGNING with a zero key): the timestamp is kept."""
+        self.close()
+        for lk in self.links:
+            lk.disable_signing()

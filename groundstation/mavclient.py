@@ -28,6 +28,9 @@ def _f32(x: float) -> float:
     return float(struct.unpack("<f", struct.pack("<f", x))[0])
 
 
+REFUSAL_GRACE_S = 0.3  # after a PARAM_VALUE that is not the value set, wait this for one
+
+
 class MavClient:
     """A MAVLink client of one vehicle (``target_sysid``, ``target_compid``) over a Link."""
 
@@ -180,18 +183,28 @@ class MavClient:
     def param_set(self, name: str, value: float, timeout_s: float = 1.0,
                   retries: int = 2) -> float:
         """Set and read back; ParamRefused when the echoed value is not what was asked."""
+        want = _f32(value)
         for _ in range(retries + 1):
             self._forget_param_values(name)
             self.link.send(ml.param_set(self.ts, self.tc, name, value))
             try:
                 echo = float(self._param_value(name, timeout_s).param_value)
+                # Another value may be a late answer to an earlier request still on its way:
+                # a refusal is only believed if no matching echo follows shortly.
+                grace = time.monotonic() + REFUSAL_GRACE_S
+                while echo != want and not (math.isnan(echo) and math.isnan(value)):
+                    left = grace - time.monotonic()
+                    if left <= 0:
+                        why = self.statustexts[-1] if self.statustexts else ""
+                        raise ParamRefused(name, value, echo, f"parameter {name}: asked "
+                                           f"{value!r}, vehicle kept {echo!r}"
+                                           + (f" ({why})" if why else ""))
+                    try:
+                        echo = float(self._param_value(name, left).param_value)
+                    except GcsTimeout:
+                        continue
             except GcsTimeout:
                 continue
-            if echo != _f32(value) and not (math.isnan(echo) and math.isnan(value)):
-                why = self.statustexts[-1] if self.statustexts else ""
-                raise ParamRefused(name, value, echo,
-                                   f"parameter {name}: asked {value!r}, vehicle kept {echo!r}"
-                                   + (f" ({why})" if why else ""))
             return echo
         raise GcsTimeout(f"parameter {name}: no PARAM_VALUE after PARAM_SET (unknown id?)")
 

@@ -80,3 +80,63 @@ def test_signed_gcs_flies_others_change_nothing_and_replays_are_refused(tmp_path
         assert stamp > 0
         texts = list(veh.client.statustexts)
     assert any("Signing:" in t and "dropped" in t for t in texts), texts
+
+
+def _setup(port: int, key: bytes, timestamp: int) -> str:
+    """Send SETUP_SIGNING on the FC's setup link, as the launcher does; its answer."""
+    lk = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    try:
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            lk.send_to(ml.setup_signing(1, 1, key, timestamp), ("127.0.0.1", port))
+            for m, _ in lk.recv(0.3):
+                if m.get_type() == "STATUSTEXT":
+                    return str(m.text)
+        raise AssertionError("no answer to SETUP_SIGNING")
+    finally:
+        lk.close()
+
+
+def test_setup_signing_on_the_launchers_link_only_kept_never_logged(tmp_path: Path) -> None:
+    key = key_from_passphrase("handed over by the launcher")
+    logs = []
+    with Vehicle(tmp_path / "v", paused=False, fc_args=["--setup-port", "0"]) as veh:
+        port = int(veh.v["listen"])
+        setup_port = int(veh.v["fc"].ready["setup"])
+        # On a GCS link SETUP_SIGNING is not trusted: nothing changes.
+        veh.gcs.send(ml.setup_signing(1, 1, key, 0))
+        lk, c = client(port, None, 201)
+        c.param_set("SMC_K_Z", 0.95)  # unsigned still works
+        lk.close()
+        # From the launcher's link: signing on, unsigned writes refused, signed ones taken.
+        assert _setup(setup_port, key, 0) == "Signing: key set by the launcher"
+        lk, c = client(port, None, 202)
+        with pytest.raises((LinkTimeout, QuadError)):
+            c.param_set("SMC_K_Z", 0.9, timeout_s=0.5, retries=1)
+        lk.close()
+        lk, c = client(port, key, 203)
+        c.param_set("SMC_K_Z", 0.8)
+        lk.close()
+        key_file = veh.v["dir"] / "signing-key.bin"
+        assert key_file.read_bytes() == key and (key_file.stat().st_mode & 0o077) == 0
+        logs.append(Path(veh.v["log"]))
+    # Restarted on the same state: the key is kept, signing is on from the start.
+    with Vehicle(tmp_path / "v", paused=False, fc_args=["--setup-port", "0"]) as veh:
+        port = int(veh.v["listen"])
+        lk, c = client(port, None, 204)
+        with pytest.raises((LinkTimeout, QuadError)):
+            c.param_set("SMC_K_Z", 0.9, timeout_s=0.5, retries=1)
+        lk.close()
+        # An all-zero key switches it off again and forgets the kept key.
+        assert _setup(int(veh.v["fc"].ready["setup"]), bytes(32), 0) == \
+            "Signing: off (set by the launcher)"
+        lk, c = client(port, None, 205)
+        c.param_set("SMC_K_Z", 0.85)
+        lk.close()
+        assert not key_file.exists()
+        logs.append(Path(veh.v["log"]))
+        state = veh.v["dir"]
+    # The key appears nowhere in the FC's logs or its state files.
+    for f in [*logs, *state.rglob("*")]:
+        if f.is_file():
+            assert key not in f.read_bytes(), f
