@@ -136,8 +136,8 @@ class _FastLayout:
         types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
         wire, where, at = [], {}, 0
         for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
-            if types[name] == "char":  # one struct item ("10s")
-                wire.append(f"_as_bytes(m.{name})")
+            if types[name] == "char":  # one struct item ("10s"); pymavlink packs the raw bytes
+                wire.append(f"_as_bytes(getattr(m, '_{name}_raw', m.{name}))")
                 where[name] = f"flat[{at}].rstrip(b'\\0')"
                 at += 1
             elif n:

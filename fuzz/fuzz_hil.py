@@ -161,18 +161,10 @@ class _Packer:
         self.sink.recv(0.0)
         self.reference.seq = buf[4] if buf[0] == 0xFD else buf[2]
         want = bytes(msg.pack(self.reference))
-        if _plain_name(msg):
-            assert buf == want, f"{msg.get_type()} packs to {buf.hex()}, pymavlink {want.hex()}"
+        # The fast path packs char fields from their raw bytes, as pymavlink does (it once
+        # packed the decoded text: names with NULs or non-ASCII bytes differed; found here).
+        assert buf == want, f"{msg.get_type()} packs to {buf.hex()}, pymavlink {want.hex()}"
         return buf
-
-
-def _plain_name(msg: Any) -> bool:
-    """False for a char field that is not plain ASCII without NULs: common.link's fast path
-    packs the decoded text (``msg.name``), pymavlink the raw bytes (``msg._name_raw``), and
-    they differ there (found by this harness; reported, common/link.py is not ours). The
-    project itself only sends ASCII names, so the comparison is kept for those."""
-    raw = getattr(msg, "_name_raw", None)
-    return raw is None or (raw.isascii() and b"\0" not in raw)
 
 
 def _crc_extra(msgid: int) -> int | None:

@@ -284,3 +284,12 @@ def test_fc_actuator_fields_are_the_factory_message(omega, armed, lockstep, t_us
     back = rotor_commands(m, 400.0)
     expect = np.clip(w, 0.0, 400.0) if armed else np.zeros(4)
     np.testing.assert_allclose(back, expect, rtol=1e-6, atol=1e-4)
+
+
+def test_fast_path_packs_a_name_from_its_raw_bytes():
+    """A received name with a NUL or a non-ASCII byte is re-packed as pymavlink does (from
+    its raw bytes, not the decoded text); found by fuzz/fuzz_hil.py."""
+    from pymavlink.dialects.v20 import common as mavlink
+    msg = mavlink.MAVLink_debug_float_array_message(5, b"\xffab\x00c", 1, [0.5] * 58)
+    ref = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    assert ml._Codec(1, 1, ml.LinkStats()).pack(msg) == msg.pack(ref)
