@@ -31,6 +31,7 @@ from common import link as ml
 from common.errors import QuadError
 from fc import telemetry as fc_telemetry
 from fc.params import ParamRegistry
+from fc.security import key_from_file
 from groundstation import procs
 from groundstation.mavclient import MavClient
 from groundstation.report import divergence_message, record, table3
@@ -106,14 +107,19 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    signing = ["--signing-key", str(Path(a.signing_key).resolve())] if a.signing_key else []
-    with Sitl(workdir, pacing, a.disturbance, fc_args=signing) as sitl:
+    key = key_from_file(a.signing_key) if a.signing_key else None
+    # With a key, each FC gets it in SETUP_SIGNING on its own setup port (not on a command
+    # line that every process on the machine can read).
+    setup = ["--setup-port", "0"] if key is not None else []
+    with Sitl(workdir, pacing, a.disturbance, fc_args=setup) as sitl:
         for i in range(1, a.vehicles + 1):
             # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
             # the API port and the listen port offset by the instance number.
             listen = a.listen_base + i - 1 if a.listen_base else 0
             v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
                                  listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1))
+            if key is not None:
+                hand_over_key(int(v["fc"].ready["setup"]), i, key)
             # Plain print, one line per vehicle: scripts read these lines.
             print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
                   f"udpin:{v['gcs']}) and API {v['api']}; listens on "
@@ -129,6 +135,20 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
                     return 1
             time.sleep(0.2)
     return 0
+
+
+def hand_over_key(setup_port: int, sysid: int, key: bytes, timeout_s: float = 5.0) -> None:
+    """SETUP_SIGNING to one FC on its setup link (resent until it answers)."""
+    with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as lk:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            lk.send_to(ml.setup_signing(sysid, 1, key, 0), ("127.0.0.1", setup_port))
+            for m, _ in lk.recv(0.3):
+                if m.get_type() == "STATUSTEXT":
+                    if "key set" not in str(m.text):
+                        raise QuadError(f"vehicle {sysid}: {m.text}")
+                    return
+    raise QuadError(f"vehicle {sysid}: no answer to SETUP_SIGNING within {timeout_s:g} s")
 
 
 def zenoh_note(a: argparse.Namespace, instance: int) -> str:

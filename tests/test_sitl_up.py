@@ -78,3 +78,57 @@ def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> Non
     assert proc.returncode == 0
     time.sleep(0.2)
     assert pids and not any(alive(p) for p in pids)
+
+
+def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
+    """`up --signing-key`: the key reaches each FC in SETUP_SIGNING on its setup port (not
+    on its command line); unsigned writes are then refused, signed ones taken."""
+    from common.errors import LinkTimeout, QuadError
+    from fc.security import key_from_passphrase
+    from groundstation.mavclient import MavClient
+
+    keyfile = tmp_path / "key"
+    keyfile.write_text("passphrase:up and signed\n")
+    key = key_from_passphrase("up and signed")
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    api = ml.UdpLink(bind=("127.0.0.1", 0))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.sitl_cli", "up", "--gcs-target",
+         f"127.0.0.1:{gcs.port}", "--api-base", str(api.port),
+         "--state-dir", str(tmp_path / "s"), "--signing-key", str(keyfile)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 90
+        lines, listen, fc_pid = [], None, None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if m := re.search(r"listens on udpout:127\.0\.0\.1:(\d+).*fc=(\d+)", line):
+                listen, fc_pid = int(m.group(1)), int(m.group(2))
+            if line.startswith("SITL up"):
+                break
+        assert listen is not None and fc_pid is not None, "".join(lines)
+        cmdline = Path(f"/proc/{fc_pid}/cmdline").read_bytes()
+        assert b"--signing-key" not in cmdline and str(keyfile).encode() not in cmdline
+        for signed, value in ((False, 0.9), (True, 0.8)):
+            lk = ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", listen), sysid=201,
+                            compid=190)
+            if signed:
+                lk.enable_signing(key)
+            c = MavClient(lk)
+            lk.send(ml.gcs_heartbeat())
+            if signed:
+                assert c.param_set("SMC_K_Z", value) == pytest.approx(value)
+            else:
+                with pytest.raises((LinkTimeout, QuadError)):
+                    c.param_set("SMC_K_Z", value, timeout_s=0.5, retries=1)
+            lk.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+        gcs.close()
+        api.close()
+    assert proc.returncode == 0
