@@ -461,9 +461,13 @@ class UdpLink:
             self.tlog.write_packet(buf)
         self._sendto(buf, _check_loopback(addr))
 
-    def _drain(self) -> list[tuple[MavMessage, Addr]]:
+    def _drain(self, limit: int = 0) -> list[tuple[MavMessage, Addr]]:
+        """Read what is waiting: every datagram, or at most ``limit`` of them (a caller that
+        knows one is there saves the read that would find none)."""
         out: list[tuple[MavMessage, Addr]] = []
-        while True:
+        n = 0
+        while not limit or n < limit:
+            n += 1
             try:
                 data, addr = self._sock.recvfrom(65535)
             except BlockingIOError:
@@ -479,6 +483,7 @@ class UdpLink:
                 if self.tlog is not None:
                     self.tlog.write_packet(bytes(m.get_msgbuf()))
                 out.append((m, addr))
+        return out
 
     def _remember(self, addr: tuple[str, int]) -> None:
         self.peers[addr] = time.monotonic()
@@ -486,15 +491,18 @@ class UdpLink:
         while len(self.peers) > self.max_peers:
             self.peers.popitem(last=False)
 
-    def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]:
-        """Every message that arrives within ``timeout_s`` (returns as soon as any has)."""
+    def recv(self, timeout_s: float, limit: int = 0) -> list[tuple[MavMessage, Addr]]:
+        """Every message that arrives within ``timeout_s`` (returns as soon as any has);
+        ``limit`` > 0: from at most that many datagrams (the rest wait for the next call).
+        A lockstep loop that gets one datagram a tick asks for one: a read that finds
+        nothing costs a system call and an exception (BlockingIOError)."""
         if timeout_s <= 0:
-            return self._drain()
+            return self._drain(limit)
         deadline = time.monotonic() + timeout_s
         while True:
-            # Wait first: a read that finds nothing costs an exception (BlockingIOError).
+            # Wait first, then read: the read then finds something.
             select.select([self._sock], [], [], max(0.0, deadline - time.monotonic()))
-            out = self._drain()
+            out = self._drain(limit)
             if out or time.monotonic() >= deadline:
                 return out
 

@@ -18,11 +18,12 @@ send rotor commands, answer ground stations (fc.mavlink_services), stream teleme
   READY line; the key is kept owner-only in the state dir for the next start, never logged
   or forwarded; an all-zero key switches signing off).
 - State kept in ``--state-dir``: params.json, mission.json and fence.json (atomic writes,
-  only on requests), signing.json and signing-key.bin, and logs/fc-<time>-<sysid>.tlog (or ``--log-file``), every control tick. The
-  log is written by a thread (common.link.TlogWriter): the control loop only queues; a slow
-  disk drops records (counted, reported), a full or failing disk stops logging with a
-  STATUSTEXT and the SYS_STATUS logging-health bit cleared, and the vehicle flies on. A
-  killed FC loses at most the last 0.02 s (wall) queued; records are fsynced every 0.5 s.
+  only on requests), signing.json and signing-key.bin, and logs/fc-<time>-<sysid>.tlog (or
+  ``--log-file``), every control tick. The log is written by a thread
+  (common.link.TlogWriter): the control loop only queues; a slow disk drops records
+  (counted, reported), a full or failing disk stops logging with a STATUSTEXT and the
+  SYS_STATUS logging-health bit cleared, and the vehicle flies on. A killed FC loses at
+  most the last 0.02 s (wall) queued; records are fsynced every 0.5 s.
 
 Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 """
@@ -550,7 +551,8 @@ class FcProcess:
                 ready, _, _ = select.select(self.fds, [], [], max(0.0, next_poll - now))
                 idle_s += time.monotonic() - now
                 if self.plant_fd in ready:
-                    for msg, _ in self.plant.recv(0.0):
+                    # One datagram (the plant's state step); more wait for the next select.
+                    for msg, _ in self.plant.recv(0.0, limit=1):
                         if self.on_plant(msg):
                             self.control_tick()
                 if len(ready) > (self.plant_fd in ready):

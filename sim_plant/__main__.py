@@ -194,7 +194,8 @@ def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
             # Block in select until the answer comes: on this machine a blocking wait costs
             # far less than spinning on a non-blocking socket (bench/RESULTS.md). Paused,
             # the same state is resent now and then so the FC knows the plant is alive.
-            for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S):
+            for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S,
+                                       limit=1):
                 addr = _udp(addr)
                 if _control_message(plant, sock, msg, addr):
                     continue
