@@ -425,3 +425,39 @@ def test_realtime_state_lost_for_good_disarms_as_the_last_resort(tmp_path: Path)
 
     record("plant_state_lost_realtime", blackout_s=1.5, outcome="stale: land; then disarmed",
            detect_s=round(r["detect_s"], 3), disarmed_after_s=round(r["disarmed_s"], 3))
+
+
+def test_a_client_that_never_reads_does_not_stop_the_control_loop(tmp_path: Path) -> None:
+    """A ground station that asks for every stream at 500 Hz and then never reads (a tiny
+    receive buffer, full at once): the FC's sends to it fail or are dropped by the kernel,
+    never block; the lockstep flight is logged tick for tick and another client is served."""
+    import socket
+
+    from missions import read_gains
+    from tests.sitl_helpers import PSO, Vehicle
+    with Vehicle(tmp_path) as veh:
+        port = int(veh.v["listen"])
+        sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
+        sink.bind(("127.0.0.1", 0))
+        codec = ml.UdpLink(bind=("127.0.0.1", 0), sysid=250, compid=190)
+        try:
+            for name in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+                         "HIGHRES_IMU", "SYS_STATUS"):
+                msg_id = ml.message_id(name)
+                for pkt in (codec.pack(ml.gcs_heartbeat()),
+                            codec.pack(ml.set_message_interval(1, 1, msg_id, 2000))):
+                    sink.sendto(pkt, ("127.0.0.1", port))
+            for name, value in read_gains(PSO).to_params().items():
+                veh.client.param_set(name, value)
+            _fly_mission(veh.client, mission_path("circle_land"), 120.0, veh.resume)
+            assert veh.client.param_get("SMC_K_Z") == pytest.approx(
+                read_gains(PSO).to_params()["SMC_K_Z"], rel=1e-6)
+            sink.setblocking(False)
+            assert sink.recv(65535)  # the FC did send to it: its buffer held what fitted
+        finally:
+            sink.close()
+            codec.close()
+        log = read_flight_log(Path(veh.v["log"]))
+    dt = np.diff(log.t_s)
+    assert len(log.t_s) > 9000 and np.allclose(dt, 0.002, atol=1e-9)  # no tick lost or doubled
