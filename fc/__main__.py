@@ -266,6 +266,30 @@ class FcProcess:
     def plant_alive(self) -> bool:
         return time.monotonic() - self.last_state_wall < self.registry.get("COM_PLNT_LOSS_T")
 
+    def comm_dropped(self) -> int:
+        """Packets from ground stations dropped on reception: garbage and bad CRCs, refused
+        signatures (unsigned, wrong key, replayed), and messages whose handler failed
+        (SYS_STATUS.errors_comm, and the telemetry status)."""
+        bad = sum(lk.stats.bad_packets for lk in self.gcs_links)
+        refused = self.signing.dropped() if self.signing is not None else 0
+        return bad + refused + self.services.errors
+
+    def link_status(self) -> dict[str, Any]:
+        """Link, signing and log counters for the telemetry status queryable."""
+        counts = [lk.signing_counts() for lk in self.gcs_links]
+        return {
+            "gcs": {"packets_in": sum(lk.stats.packets_in for lk in self.gcs_links),
+                    "bad_packets": sum(lk.stats.bad_packets for lk in self.gcs_links),
+                    "handler_errors": self.services.errors},
+            "signing": {"on": self.signing is not None,
+                        **{k: sum(c[k] for c in counts) for k in ("good", "bad", "unsigned",
+                                                                   "rejected")}},
+            "log": {"written": self.tlog.packets, "dropped": self.tlog.dropped,
+                    "error": None if self.tlog.error is None else str(self.tlog.error)},
+            "plant": {"bad_states": self.bad_states, "stale_states": self.stale_states,
+                      "stale_spells": self.stale_events},
+        }
+
     def base_mode(self) -> int:
         mode = int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         if self.flight.armed:

@@ -113,7 +113,7 @@ class Streams:
                                  voltage_mv=int(b.voltage_v * 1000),
                                  current_ca=int(b.current_a * 100),
                                  battery_remaining_pct=b.remaining_pct,
-                                 errors_comm=p.services.errors)
+                                 errors_comm=min(0xFFFF, p.comm_dropped()))
         if name == "EXTENDED_SYS_STATE":
             return ml.extended_sys_state(ml.MAV_LANDED_STATE_ON_GROUND if f.on_ground
                                          else ml.MAV_LANDED_STATE_IN_AIR)

@@ -260,6 +260,9 @@ class ZenohTelemetry:
                "layout": self.layout, "tick_seq": self.seq,
                "queue_max": self.q.maxsize, "decimation": self.decimation,
                "mission": {"current_seq": self._mission[0], "count": self._mission[1]}}
+        link_status = getattr(self.proc, "link_status", None)
+        if link_status is not None:
+            doc["links"] = link_status()
         if last is not None:
             doc.update(tick=last[0], t_us=last[1], armed=bool(last[2]), mode=list(last[3]))
         return json.dumps(doc).encode(), self.tm.JSON_ENCODING

@@ -75,6 +75,7 @@ COMMANDS = _names("MAV_CMD_", "COMPONENT_ARM_DISARM DO_SET_MODE NAV_TAKEOFF NAV_
 SENSORS = tuple((label, getattr(ml, name, bit)) for label, name, bit in (
     ("gyro", "MAV_SYS_STATUS_SENSOR_3D_GYRO", 1), ("accel", "MAV_SYS_STATUS_SENSOR_3D_ACCEL", 2),
     ("gps", "MAV_SYS_STATUS_SENSOR_GPS", 32), ("geofence", "MAV_SYS_STATUS_GEOFENCE", 1 << 20),
+    ("log", "MAV_SYS_STATUS_LOGGING", 1 << 24),
     ("prearm", "MAV_SYS_STATUS_PREARM_CHECK", 1 << 28)))
 
 
@@ -442,7 +443,7 @@ def _status_lines(got: dict[str, MavMessage]) -> list[str]:
         batt = ("unknown" if ss.voltage_battery == 0xFFFF
                 else f"{ss.voltage_battery / 1000:.2f} V")
         out.append(f"sys_status: {', '.join(parts) or 'no sensors'}; load {ss.load / 10:.1f} %, "
-                   f"battery {batt}")
+                   f"battery {batt}; packets dropped on reception {ss.errors_comm}")
     if (es := got.get("EXTENDED_SYS_STATE")) is not None:
         out.append(f"landed: {LANDED.get(es.landed_state, str(es.landed_state))}")
     if (lp := got.get("LOCAL_POSITION_NED")) is not None:

@@ -50,6 +50,9 @@ def test_signed_gcs_flies_others_change_nothing_and_replays_are_refused(tmp_path
                                retries=1)
             lk.close()
         assert veh.client.param_get("SMC_K_Z") == before
+        # The refused packets are counted where a ground station sees them.
+        veh.client.wait_for(lambda m: m.get_type() == "SYS_STATUS" and m.errors_comm >= 4, 5,
+                            "SYS_STATUS counting the refused packets")
         hb = veh.client.wait_for(lambda m: m.get_type() == "HEARTBEAT", 3, "heartbeat")
         assert not hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
         # A signed client changes things; capture one of its signed packets.

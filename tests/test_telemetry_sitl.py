@@ -284,6 +284,9 @@ def test_quad_sitl_up_passes_the_telemetry_options_to_every_fc(tmp_path: Path) -
             assert len(ticks) >= 50 and all(t % 2 == 0 for t in ticks), ticks[:10]
             assert status[sysid]["decimation"]["attitude"] == 2, status
             assert status[sysid]["decimation"]["mode"] == 0, status
+            links = status[sysid]["links"]  # link, signing and log counters
+            assert links["signing"]["on"] is False and links["log"]["error"] is None, links
+            assert links["log"]["written"] > 0 and links["gcs"]["packets_in"] >= 0, links
     finally:
         code, out = up.stop()
         gcs.close()
