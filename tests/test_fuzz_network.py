@@ -24,7 +24,9 @@ RESULTS = Path(__file__).resolve().parent / "out" / "fuzz_network.json"
 
 
 def test_fuzzing_both_ports_of_a_flying_vehicle_changes_nothing(tmp_path: Path) -> None:
-    with Vehicle(tmp_path) as veh:
+    # Lockstep paced at 6 x real time: the flight lasts ~3 s of wall time however fast the
+    # machine flies it unpaced, so the fuzzers get to send their share during it.
+    with Vehicle(tmp_path, pacing=["--speed", "6.0"]) as veh:
         c = veh.client
         params_before = c.param_list()
         mission = mission_path("circle_land")
