@@ -113,9 +113,14 @@ def rot_zyx(roll: float, pitch: float, yaw: float) -> FloatArray:
 
 
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> FloatArray:
-    """Euler ZYX (rad) -> unit quaternion (w, x, y, z) of the same rotation, w >= 0.
+    """Euler ZYX (rad) -> unit quaternion (w, x, y, z) of the same rotation, w >= 0."""
+    return np.array(euler_to_quat_tuple(roll, pitch, yaw))
 
-    Plain math rather than numpy on four numbers: the plant calls this every state step."""
+
+def euler_to_quat_tuple(roll: float, pitch: float,
+                        yaw: float) -> tuple[float, float, float, float]:
+    """:func:`euler_to_quat` as a tuple of floats: plain math rather than numpy on four
+    numbers, since the plant calls this every state step."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -126,7 +131,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> FloatArray:
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if w < 0:
         n = -n
-    return np.array((w / n, x / n, y / n, z / n))
+    return (w / n, x / n, y / n, z / n)
 
 
 def quat_to_euler(q_wxyz: npt.ArrayLike) -> tuple[float, float, float]:

@@ -33,8 +33,9 @@ from common.frames import (
     body_rates_flu_to_frd,
     body_rates_frd_to_flu,
     body_rates_to_euler_rates,
-    euler_enu_to_quat_ned,
+    euler_enu_to_euler_ned,
     euler_rates_to_body_rates,
+    euler_to_quat_tuple,
     quat_ned_to_euler_enu,
 )
 
@@ -54,7 +55,7 @@ def state_fields(x: FloatArray, t_us: int, plane: LocalTangentPlane,
     HIL_STATE_QUATERNION (which closes the step). WGS84 positions come from ``plane``
     (exact near home, and cheap). Units on the wire: 1e-7 deg, mm, cm/s, mG."""
     phi, theta, psi = float(x[0]), float(x[1]), float(x[2])
-    q = euler_enu_to_quat_ned(phi, theta, psi).tolist()
+    q = euler_to_quat_tuple(*euler_enu_to_euler_ned(phi, theta, psi))
     p, qr, r = body_rates_flu_to_frd(*euler_rates_to_body_rates(phi, theta, float(x[6]),
                                                                 float(x[7]), float(x[8])))
     e, n, u = float(x[3]), float(x[4]), float(x[5])
@@ -175,10 +176,7 @@ def actuator_message(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: fl
 
 def rotor_commands(msg: Any, omega_max_radps: float) -> FloatArray:
     """Rotor speed commands (rad/s) from HIL_ACTUATOR_CONTROLS; disarmed or non-finite: 0."""
-    w = np.zeros(4)
     if not (msg.mode & ARMED_MODE_FLAG):
-        return w
-    for i in range(4):
-        c = float(msg.controls[i])
-        w[i] = min(max(c, 0.0), 1.0) * omega_max_radps if math.isfinite(c) else 0.0
-    return w
+        return np.zeros(4)
+    return np.array([min(max(c, 0.0), 1.0) * omega_max_radps if math.isfinite(c) else 0.0
+                     for c in msg.controls[:4]])
