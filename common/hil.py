@@ -67,7 +67,8 @@ def state_fields(x: FloatArray, t_us: int, plane: LocalTangentPlane,
     hil = (t_us, *q, float(p), float(qr), float(r), round(lat * 1e7), round(lon * 1e7),
            round(alt * 1000.0), round(vn * 100.0), round(ve * 100.0), round(vd * 100.0), speed,
            speed, *_GRAVITY_FRD_MG)
-    out = [("LOCAL_POSITION_NED", lpos), ("HIL_STATE_QUATERNION", hil)]
+    out: list[tuple[str, tuple[Any, ...]]] = [("LOCAL_POSITION_NED", lpos),
+                                              ("HIL_STATE_QUATERNION", hil)]
     if exact:
         out.insert(0, ("DEBUG_FLOAT_ARRAY", (t_us, 0, _STATE64_BYTES, *_state64_data(x))))
     return out
