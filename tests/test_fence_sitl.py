@@ -36,7 +36,10 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         tmp_path: Path) -> None:
     fence, _ = read_plan_fence(EXAMPLE)
     zones = local_zones(fence, Home())
-    with Vehicle(tmp_path, paused=False) as veh:
+    # Lockstep paced at 3 x real time: the client must see positions inside the fence
+    # before the breach, and ground-station streams run on wall time (unpaced, the flight
+    # to the edge can be over between two of them).
+    with Vehicle(tmp_path, pacing=["--speed", "3.0"], paused=False) as veh:
         c = veh.client
         up = quad_gcs("--connect", veh.listen, "fence", "upload", str(EXAMPLE))
         assert up.returncode == 0, up.stderr
