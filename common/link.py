@@ -414,17 +414,7 @@ class UdpLink:
 
     def send(self, msg: MavMessage) -> None:
         """Send to the remote and every known peer."""
-        targets = list(self.peers)
-        if self.remote is not None and self.remote not in self.peers:
-            targets.insert(0, self.remote)
-        if not targets:
-            self.stats.dropped_no_peer += 1
-            return
-        buf = self._codec.pack(msg)
-        if self.tlog is not None:
-            self.tlog.write_packet(buf)
-        for addr in targets:
-            self._sendto(buf, addr)
+        self._send_all(lambda: self._codec.pack(msg))
 
     def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
         """See :meth:`_Codec.pack_fields`."""
@@ -432,12 +422,18 @@ class UdpLink:
 
     def send_packets(self, buf: bytes) -> None:
         """Send packed packets (one datagram) to the remote and every known peer."""
+        self._send_all(lambda: buf)
+
+    def _send_all(self, packed: Callable[[], bytes]) -> None:
+        """One datagram to the remote and every known peer; packed only if someone is
+        there (a message nobody gets does not use up a sequence number)."""
         targets = list(self.peers)
         if self.remote is not None and self.remote not in self.peers:
             targets.insert(0, self.remote)
         if not targets:
             self.stats.dropped_no_peer += 1
             return
+        buf = packed()
         if self.tlog is not None:
             self.tlog.write_packet(buf)
         for addr in targets:

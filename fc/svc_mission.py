@@ -422,12 +422,8 @@ class MissionService:
         if bad is not None:
             self._fail(up, bad[0], f"item {seq} ({item.name}): {bad[1]}")
             return
-        up.items.append(item)
-        up.retries = 0
-        if len(up.items) < up.count:
-            self._request(up, now_s)
+        if not self._took_last(up, item, now_s):
             return
-        self.upload = None
         if up.partial:
             old = self.store.get()
             new = (*old[:up.start], *up.items, *old[up.start + up.count:])
@@ -473,13 +469,19 @@ class MissionService:
             self._fail(up, _FENCE_RESULTS.get(bad[0], ml.MAV_MISSION_INVALID),
                        f"item {seq}: {bad[1]}")
             return
+        if self._took_last(up, item, now_s):
+            self._commit_fence(sender, tuple(up.items))
+
+    def _took_last(self, up: _Upload, item: MissionItem, now_s: float) -> bool:
+        """Keep an accepted item of an upload and ask for the next; True once it was the
+        last (the upload is then over, for the caller to commit)."""
         up.items.append(item)
         up.retries = 0
         if len(up.items) < up.count:
             self._request(up, now_s)
-            return
+            return False
         self.upload = None
-        self._commit_fence(sender, tuple(up.items))
+        return True
 
     def _commit_fence(self, sender: Sender, items: tuple[MissionItem, ...]) -> None:
         fence_type = ml.MAV_MISSION_TYPE_FENCE
