@@ -179,6 +179,12 @@ def _crc16_pymavlink(buf: bytes, crc: int) -> int:
 _CRC16: Callable[[bytes, int], int] = getattr(mavlink, "mcrf4xx", None) or _crc16_pymavlink
 
 
+def crc_extra(msg_id: int) -> int | None:
+    """The CRC_EXTRA byte of a message id of the dialect, None if it does not know it."""
+    cls = mavlink.mavlink_map.get(msg_id)
+    return None if cls is None else int(cls.crc_extra)
+
+
 def message_from_fields(name: str, flat: Sequence[Any]) -> MavMessage:
     """A per-tick message (``_FAST_TYPES``) from its field values in wire order, flattened
     (the inverse of what :meth:`UdpLink.pack_fields` packs)."""

@@ -120,3 +120,27 @@ def nan_key(item: Any) -> tuple[object, ...]:
 def same_mission(a: Sequence[Any], b: Sequence[Any]) -> bool:
     """Item-by-item equality of two missions, NaN equal to NaN (keep / here / no position)."""
     return [nan_key(i) for i in a] == [nan_key(i) for i in b]
+
+
+def mission_file_round_trip(scratch: Scratch, data: bytes, suffix: str,
+                            text_of: Callable[[Any, Any], str]) -> None:
+    """The check of the mission-file targets ("plan", "wpl"): ``data`` as a file with
+    ``suffix`` either parses to a mission that validates with a usable home, which written
+    back by ``text_of(mission, home)`` and read again is the same; or the reader raises
+    MissionError. The missions modules are imported here, late: the harness has imported
+    (and instrumented) them already."""
+    from missions import read_mission_file
+    from missions.model import MissionError
+    from missions.validate import home_error, validate_mission
+
+    path = scratch.write("input" + suffix, data)
+    try:
+        mission, home = read_mission_file(path)
+    except MissionError:
+        return
+    validate_mission(mission)  # raises (a crash) if the reader let a bad mission through
+    assert home is None or home_error(home) is None, f"home {home} accepted"
+    again = scratch.write("again" + suffix, text_of(mission, home).encode())
+    mission2, home2 = read_mission_file(again)
+    assert same_mission(mission, mission2), f"round trip changed {mission} to {mission2}"
+    assert home2 == home, f"round trip changed home {home} to {home2}"

@@ -167,11 +167,6 @@ class _Packer:
         return buf
 
 
-def _crc_extra(msgid: int) -> int | None:
-    cls = ml.mavlink.mavlink_map.get(msgid)
-    return None if cls is None else int(cls.crc_extra)
-
-
 def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     if not data:
         return
@@ -180,7 +175,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     side = OnPlant(HOMES[(head >> 2) % len(HOMES)])
     mode = head & 3
     if mode in (1, 2):
-        datagram = fix_crcs(body, _crc_extra) if mode == 2 else body
+        datagram = fix_crcs(body, ml.crc_extra) if mode == 2 else body
     else:
         packer = _Packer()
         fdp = atheris.FuzzedDataProvider(body)

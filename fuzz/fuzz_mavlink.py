@@ -42,8 +42,9 @@ with instrumented(__name__ == "__main__"):
     from common.frames import Home
     from common.parameters import PARAMS, SPEC_BY_NAME
     from fc import commands
+    from fc.__main__ import FcProcess
     from fc.failsafe import Failsafes
-    from fc.flight import MAIN_AUTO, SUB_MISSION, Flight
+    from fc.flight import Flight
     from fc.mavlink_services import FcMavlinkServices, MissionStore, item_from_wire, item_to_wire
     from fc.params import ParamRegistry
     from fc.streams import Streams
@@ -128,7 +129,7 @@ class _Tlog:
 class FakeFc:
     """What fc.commands and fc.streams need of fc.__main__.FcProcess, without sockets: the
     registry, the store, a real Flight and Failsafes, a MemoryLink to two ground stations,
-    and FcProcess's mission_start / set_current (copied: FcProcess opens sockets)."""
+    and FcProcess's mission_start / set_current (FcProcess itself opens sockets)."""
 
     def __init__(self, flags: int) -> None:
         self.sysid = FC_SYS
@@ -176,19 +177,9 @@ class FakeFc:
     def plant_alive(self) -> bool:
         return self.alive
 
-    def mission_start(self, first: int | None = None) -> str | None:
-        if first is None:
-            first = self.services.mission.current_seq
-        return self.flight.start_mission(self.store.get(), first)
-
-    def set_current(self, seq: int) -> bool:
-        f = self.flight
-        if f.armed and f.mode == (MAIN_AUTO, SUB_MISSION):
-            why = f.start_mission(self.store.get(), seq)
-            if why is not None:
-                self.text(4, why)
-                return False
-        return True
+    # FcProcess's own (they use only services, store, flight and text).
+    mission_start = FcProcess.mission_start
+    set_current = FcProcess.set_current
 
     def base_mode(self) -> int:
         return int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
@@ -461,11 +452,6 @@ def _structured(fc: FakeFc, body: bytes) -> None:
             fc.deliver()
 
 
-def _crc_extra(msgid: int) -> int | None:
-    cls = ml.mavlink.mavlink_map.get(msgid)
-    return None if cls is None else int(cls.crc_extra)
-
-
 def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     if not data:
         return
@@ -473,7 +459,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     fc = FakeFc(flags)
     mode = flags & 3
     if mode in (1, 2):
-        fc.link.inject(fix_crcs(body, _crc_extra) if mode == 2 else body, "gcs255")
+        fc.link.inject(fix_crcs(body, ml.crc_extra) if mode == 2 else body, "gcs255")
         fc.deliver()
         fc.tick(2.0)
     else:

@@ -12,29 +12,18 @@ import sys
 
 import atheris
 
-from fuzz._support import Scratch, instrumented, same_mission
+from fuzz._support import Scratch, instrumented, mission_file_round_trip
 
 with instrumented(__name__ == "__main__"):
-    from missions import read_mission_file
-    from missions.model import MissionError
-    from missions.validate import home_error, validate_mission
+    import missions.validate  # noqa: F401 (instrumented: the check calls it)
+    from missions import read_mission_file  # noqa: F401 (instrumented: the check calls it)
     from missions.wpl import wpl_text
 
 SCRATCH = Scratch()
 
 
 def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
-    path = SCRATCH.write("input.waypoints", data)
-    try:
-        mission, home = read_mission_file(path)
-    except MissionError:
-        return
-    validate_mission(mission)  # raises (a crash) if the reader let a bad mission through
-    assert home is None or home_error(home) is None, f"home {home} accepted"
-    again = SCRATCH.write("again.waypoints", wpl_text(mission, home).encode())
-    mission2, home2 = read_mission_file(again)
-    assert same_mission(mission, mission2), f"round trip changed {mission} to {mission2}"
-    assert home2 == home, f"round trip changed home {home} to {home2}"
+    mission_file_round_trip(SCRATCH, data, ".waypoints", wpl_text)
 
 
 def main() -> None:
