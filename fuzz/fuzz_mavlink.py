@@ -147,6 +147,8 @@ class FakeFc:
         self.registry.add_listener(lambda name, value: self.failsafes.reload())
         self.link = ml.MemoryLink(FC_SYS, FC_COMP, name="fc")
         self.gcs = self.link
+        self.gcs_links = [self.link]
+        self.signing = None
         self.tlog = _Tlog()
         self.sent: list[Any] = []
         self.link.send_filter = self._record
@@ -177,9 +179,10 @@ class FakeFc:
     def plant_alive(self) -> bool:
         return self.alive
 
-    # FcProcess's own (they use only services, store, flight and text).
+    # FcProcess's own (they use only services, store, flight, text and the links' counters).
     mission_start = FcProcess.mission_start
     set_current = FcProcess.set_current
+    comm_dropped = FcProcess.comm_dropped
 
     def base_mode(self) -> int:
         return int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
