@@ -75,13 +75,19 @@ def _reached_until_disarmed(client, timeout_s: float) -> list[int]:
     raise AssertionError(f"not disarmed within {timeout_s} s; reached {reached}")
 
 
+def _armed_with_the_mission(veh: Vehicle):
+    """The paper's PSO gains, circle_land uploaded, armed: the client."""
+    c = veh.client
+    for name, value in read_gains(PSO).to_params().items():
+        c.param_set(name, value)
+    c.mission_upload(MISSION)
+    c.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+    return c
+
+
 def test_mission_start_first_item_flies_from_there(tmp_path: Path) -> None:
     with Vehicle(tmp_path) as veh:
-        c = veh.client
-        for name, value in read_gains(PSO).to_params().items():
-            c.param_set(name, value)
-        c.mission_upload(MISSION)
-        c.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+        c = _armed_with_the_mission(veh)
         # An item that is not one is refused.
         assert c.command_long(ml.MAV_CMD_MISSION_START, (2.5, 0.0),
                               require_accepted=False) == ml.MAV_RESULT_DENIED
@@ -96,11 +102,7 @@ def test_mission_start_first_item_flies_from_there(tmp_path: Path) -> None:
 
 def test_set_current_in_flight_jumps_to_that_item(tmp_path: Path) -> None:
     with Vehicle(tmp_path) as veh:
-        c = veh.client
-        for name, value in read_gains(PSO).to_params().items():
-            c.param_set(name, value)
-        c.mission_upload(MISSION)
-        c.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+        c = _armed_with_the_mission(veh)
         c.command_long(ml.MAV_CMD_MISSION_START, (0.0, 0.0), require_accepted=True)
         veh.resume()
         c.wait_for(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 0, 60.0,
