@@ -1,14 +1,16 @@
 """Benchmarks of the SITL slice (issue 4).
 
 1. Lockstep speed of the circle_land flight (unpaced): simulated seconds per wall second
-   at 500 Hz, from the plant's resume to the FC's auto-disarm.
+   at 500 Hz, from the plant's resume to the FC's auto-disarm; best of --repeat runs for
+   each way of waiting (spin: a CPU each, polling, what quad-sitl fly does on two CPUs;
+   block: both on one CPU, sleeping).
 2. Where the time of one tick goes: each piece of the plant's and the FC's per-tick work,
    timed on its own in this process.
 3. Real-time mode at 500 Hz for --seconds (default 60): tick period p50/p99, |jitter| p99
    and overruns, from the FC's own report; once with normal scheduling, once with plant
    and FC at SCHED_FIFO --rt-priority.
 
-    PYTHONPATH=. python bench/bench_sitl.py [--seconds 60] [--rt-priority 50]
+    PYTHONPATH=. python bench/bench_sitl.py [--seconds 60] [--rt-priority 50] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -39,9 +41,9 @@ from sim_plant.params import Disturbance, QuadParams, initial_state
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def lockstep_speed(tmp: Path) -> tuple[float, float, float]:
+def lockstep_speed(tmp: Path, wait: str = "auto") -> tuple[float, float, float]:
     gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
-    with Sitl(tmp, ["--unpaced"], "paper", start_paused=True) as sitl:
+    with Sitl(tmp, ["--unpaced"], "paper", start_paused=True, wait=wait) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
         c = MavClient(gcs)
         c.wait_heartbeat(30)
@@ -128,11 +130,15 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rt-priority", type=int, default=50,
                     help="the second real-time run's SCHED_FIFO priority")
+    ap.add_argument("--repeat", type=int, default=3, help="lockstep runs per way of waiting")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        sim, wall, speed = lockstep_speed(Path(d) / "lockstep")
-        print(f"lockstep circle_land (unpaced, paper disturbance): {sim:.2f} s simulated in "
-              f"{wall:.2f} s wall = {speed:.1f} x real time = {speed * 500:.0f} control ticks/s")
+        for i in range(a.repeat):  # interleaved: the machine's state changes over minutes
+            for wait in ("spin", "block"):
+                sim, wall, speed = lockstep_speed(Path(d) / f"lockstep-{wait}-{i}", wait)
+                print(f"lockstep circle_land (unpaced, paper disturbance, {wait}): {sim:.2f} s "
+                      f"simulated in {wall:.3f} s wall = {speed:.1f} x real time = "
+                      f"{speed * 500:.0f} control ticks/s", flush=True)
         total = 0.0
         for name, us in per_tick_costs():
             total += us

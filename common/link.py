@@ -493,14 +493,29 @@ class UdpLink:
         while len(self.peers) > self.max_peers:
             self.peers.popitem(last=False)
 
-    def recv(self, timeout_s: float, limit: int = 0) -> list[tuple[MavMessage, Addr]]:
+    def recv(self, timeout_s: float, limit: int = 0,
+             spin_s: float = 0.0) -> list[tuple[MavMessage, Addr]]:
         """Every message that arrives within ``timeout_s`` (returns as soon as any has);
         ``limit`` > 0: from at most that many datagrams (the rest wait for the next call).
         A lockstep loop that gets one datagram a tick asks for one: a read that finds
-        nothing costs a system call and an exception (BlockingIOError)."""
+        nothing costs a system call and an exception (BlockingIOError).
+
+        ``spin_s`` > 0: first poll the socket without sleeping for up to that long (of
+        ``timeout_s``), then wait in ``select``. A lockstep peer on its own CPU answers in
+        tens of microseconds; a process that never sleeps keeps its caches and is not
+        woken across CPUs (bench/RESULTS.md)."""
         if timeout_s <= 0:
             return self._drain(limit)
-        deadline = time.monotonic() + timeout_s
+        now = time.monotonic()
+        deadline = now + timeout_s
+        if spin_s > 0:
+            spin_until = now + min(spin_s, timeout_s)
+            while True:
+                out = self._drain(limit)
+                if out or time.monotonic() >= spin_until:
+                    if out or spin_until >= deadline:
+                        return out
+                    break
         while True:
             # Wait first, then read: the read then finds something.
             select.select([self._sock], [], [], max(0.0, deadline - time.monotonic()))

@@ -562,6 +562,7 @@ class FcProcess:
         if clock is not None:
             clock.start()
         have_new = False
+        spin_s = self.a.spin_us * 1e-6
         load_due, idle_s = time.monotonic() + 1.0, 0.0
         rt_times = np.empty(REALTIME_RECORD_TICKS if clock is not None else 0)
         n_rt = 0
@@ -571,9 +572,21 @@ class FcProcess:
                 self.plant.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))  # tell the plant we exist
                 hello_due = now + 0.2
             if clock is None:
-                # Lockstep: sleep in select until the plant or a ground station speaks.
-                ready, _, _ = select.select(self.fds, [], [], max(0.0, next_poll - now))
-                idle_s += time.monotonic() - now
+                # Lockstep: poll the plant first if asked (an FC with a CPU of its own), then
+                # sleep in select until the plant or a ground station speaks. Ground
+                # stations are served at least every GCS_POLL_S either way.
+                ready: list[Any] = []
+                polled = self.plant.recv(min(spin_s, next_poll - now), limit=1,
+                                         spin_s=spin_s) if spin_s > 0 and now < next_poll else []
+                if polled:
+                    idle_s += time.monotonic() - now
+                    for msg, _ in polled:
+                        if self.on_plant(msg):
+                            self.control_tick()
+                else:
+                    ready, _, _ = select.select(self.fds, [], [], max(0.0, next_poll
+                                                                      - time.monotonic()))
+                    idle_s += time.monotonic() - now
                 if self.plant_fd in ready:
                     # One datagram (the plant's state step); more wait for the next select.
                     for msg, _ in self.plant.recv(0.0, limit=1):
@@ -642,6 +655,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="SCHED_FIFO priority 1..99 for the control loop (0 = normal)")
+    ap.add_argument("--spin-us", type=float, default=0.0,
+                    help="lockstep: poll for the plant's next state this long before "
+                         "sleeping (0..10000 us; for an FC with a CPU of its own, default 0)")
     ap.add_argument("--setup-port", default="none",
                     help="loopback port for the launcher's SETUP_SIGNING (0 = any free; "
                     "none = off)")
@@ -651,6 +667,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if not 0 <= a.rt_priority <= 99:
         ap.error(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal scheduling)")
+    if not 0 <= a.spin_us <= 10_000:
+        ap.error(f"--spin-us {a.spin_us}: expected 0..10000")
     return a
 
 

@@ -57,9 +57,10 @@ def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TI
           env: dict[str, str] | None = None, cpu: int | None = None) -> Child:
     """Start ``python -m <args>`` and wait for its READY line (fields key=value).
 
-    ``cpu``: pin the child to that CPU. A lockstep plant and its FC take turns, never run
-    at once, so putting both on one CPU costs no parallelism and saves the cross-CPU
-    wake-up of every tick (bench/RESULTS.md)."""
+    ``cpu``: pin the child to that CPU (modulo the CPUs this process may use). A lockstep
+    plant and its FC take turns, never run at once: when they sleep between turns, one CPU
+    for both costs no parallelism and saves the cross-CPU wake-up of every tick; when they
+    poll (``--spin-us``), a CPU each (groundstation.sitl_cli, bench/RESULTS.md)."""
     log_dir.mkdir(parents=True, exist_ok=True)
     err_path = log_dir / f"{name}.stderr"
     err = open(err_path, "w")  # noqa: SIM115 (the child owns it; closed by the OS at exit)

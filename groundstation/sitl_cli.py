@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import tempfile
@@ -45,17 +46,40 @@ ISE_AGREEMENT = 0.05
 MAIN_AUTO, SUB_MISSION, MAIN_OFFBOARD = 4, 4, 6
 
 
+# How a lockstep plant and its FC wait for each other (bench/RESULTS.md, SITL slice):
+# "block": both on one CPU, sleeping in select (a same-CPU wake-up is cheap; cores left
+# free for other work); "spin": each on a CPU of its own, polling for up to SPIN_US before
+# sleeping (no wake-ups and warm caches: ~1.7 x faster unpaced, but two busy cores).
+# "auto": spin when unpaced and the machine has two CPUs per vehicle, else block.
+LOCKSTEP_WAITS = ("auto", "spin", "block")
+SPIN_US = 1000
+
+
+def lockstep_wait(wanted: str, pacing: list[str], vehicles: int) -> str:
+    """The wait "auto" stands for here; "block" in real time (no lockstep to wait in)."""
+    if wanted not in LOCKSTEP_WAITS:
+        raise QuadError(f"lockstep wait {wanted!r}: choose {', '.join(LOCKSTEP_WAITS)}")
+    if "--realtime" in pacing:
+        return "block"
+    if wanted != "auto":
+        return wanted
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    return "spin" if "--unpaced" in pacing and cpus >= 2 * vehicles else "block"
+
+
 class Sitl:
     """Plant and FC pairs as child processes; ended by PID on exit."""
 
     def __init__(self, workdir: Path, pacing: list[str], disturbance: str = "off",
-                 start_paused: bool = False, fc_args: list[str] | None = None) -> None:
+                 start_paused: bool = False, fc_args: list[str] | None = None,
+                 wait: str = "auto", vehicles: int = 1) -> None:
         self.workdir = workdir
         self.fc_args = list(fc_args or [])  # extra FC options for every vehicle
         self.pacing = pacing
         self.disturbance = disturbance
         self.start_paused = start_paused
         self.realtime = "--realtime" in pacing
+        self.wait = lockstep_wait(wait, pacing, vehicles)
         self.children: list[procs.Child] = []
         self.vehicles: list[dict[str, Any]] = []
 
@@ -71,15 +95,23 @@ class Sitl:
                 if not ok:
                     raise QuadError(why)
         paused = ["--start-paused"] if self.start_paused else []
-        cpu = None if self.realtime else sysid - 1  # a lockstep pair shares one CPU
+        spin: list[str] = []
+        if self.realtime:
+            plant_cpu = fc_cpu = None
+        elif self.wait == "spin":  # a CPU each
+            plant_cpu, fc_cpu = 2 * (sysid - 1), 2 * (sysid - 1) + 1
+            spin = ["--spin-us", str(SPIN_US)]
+        else:  # a lockstep pair shares one CPU
+            plant_cpu = fc_cpu = sysid - 1
         plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
-                                              "--disturbance", self.disturbance], vdir, cpu=cpu)
+                                              "--disturbance", self.disturbance, *spin], vdir,
+                            cpu=plant_cpu)
         self.children.append(plant)
         fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
                                         "--sysid", str(sysid), "--gcs-target", gcs_target,
                                         "--api-target", api_target, "--listen", str(listen),
-                                        "--state-dir", str(vdir), *self.fc_args,
-                                        *(fc_args or [])], vdir, cpu=cpu)
+                                        "--state-dir", str(vdir), *spin, *self.fc_args,
+                                        *(fc_args or [])], vdir, cpu=fc_cpu)
         self.children.append(fc)
         v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc,
              "dir": vdir, "log": fc.ready["log"],
@@ -111,7 +143,8 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     # With a key, each FC gets it in SETUP_SIGNING on its own setup port (not on a command
     # line that every process on the machine can read).
     setup = ["--setup-port", "0"] if key is not None else []
-    with Sitl(workdir, pacing, a.disturbance, fc_args=setup) as sitl:
+    with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
+              vehicles=a.vehicles) as sitl:
         for i in range(1, a.vehicles + 1):
             # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
             # the API port and the listen port offset by the instance number.
@@ -243,7 +276,8 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
         shutil.rmtree(workdir)
     t_wall = time.monotonic()
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
-            Sitl(workdir, ["--unpaced"], a.disturbance, start_paused=True) as sitl:
+            Sitl(workdir, ["--unpaced"], a.disturbance, start_paused=True,
+                 wait=a.lockstep_wait) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none")
 
         def resume() -> None:
@@ -328,6 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--listen-base", type=int, default=0,
                     help="client listen port of vehicle 1 (vehicle i: +i-1); 0 = any free port")
     up.add_argument("--state-dir", default="sitl-state")
+    up.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
+                    help="block: plant and FC share a CPU and sleep; spin: a CPU each, "
+                         "polling (faster, two busy cores); auto (default): spin when "
+                         "unpaced with two CPUs per vehicle")
     # The FC's own telemetry options, passed through to every FC (a fixed listen port is
     # offset per vehicle like --listen-base: vehicle i listens on PORT + i - 1).
     fc_telemetry.add_arguments(up)
@@ -338,6 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
     fly.add_argument("--report", help="directory for the report (default: a temp dir)")
     fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")
+    fly.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
+                     help="as for up (default auto: spin on a machine with two CPUs)")
     fly.set_defaults(func=cmd_fly)
     return ap
 

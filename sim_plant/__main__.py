@@ -112,7 +112,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)")
+    ap.add_argument("--spin-us", type=float, default=0.0,
+                    help="lockstep: poll for the FC's answer this long before sleeping "
+                         "(0..10000 us; for a plant with a CPU of its own, default 0)")
     a = ap.parse_args(argv)
+    if not 0 <= a.spin_us <= 10_000:
+        ap.error(f"--spin-us {a.spin_us}: expected 0..10000")
     if not 0 <= a.rt_priority <= 99:
         ap.error(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal scheduling)")
     return a
@@ -150,7 +155,7 @@ def run(argv: list[str] | None = None) -> int:
         if a.realtime:
             return _realtime(plant, sock, fc_addr, stop, a.max_sim_s)
         return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s,
-                         None if a.unpaced else a.speed)
+                         None if a.unpaced else a.speed, a.spin_us * 1e-6)
 
 
 def _udp(addr: object) -> tuple[str, int]:
@@ -181,7 +186,7 @@ def _control_message(plant: Plant, sock: link.UdpLink, msg: object, addr: tuple[
 
 
 def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
-              max_sim_s: float, speed: float | None) -> int:
+              max_sim_s: float, speed: float | None, spin_s: float = 0.0) -> int:
     wall0 = time.monotonic()
     sim0 = 0.0
     last_answer = wall0
@@ -191,11 +196,11 @@ def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
         sent = time.monotonic()
         answered = False
         while not (answered and not plant.paused) and not stop["flag"]:
-            # Block in select until the answer comes: on this machine a blocking wait costs
-            # far less than spinning on a non-blocking socket (bench/RESULTS.md). Paused,
-            # the same state is resent now and then so the FC knows the plant is alive.
+            # Wait for the answer: poll first if asked (a plant and FC on CPUs of their
+            # own), then block in select (bench/RESULTS.md). Paused, the same state is
+            # resent now and then so the FC knows the plant is alive.
             for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S,
-                                       limit=1):
+                                       limit=1, spin_s=0.0 if plant.paused else spin_s):
                 addr = _udp(addr)
                 if _control_message(plant, sock, msg, addr):
                     continue

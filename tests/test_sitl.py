@@ -23,9 +23,10 @@ from tests.sitl_helpers import PSO, ROOT, Vehicle
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
 
 
-def fly_circle(tmp: Path) -> Path:
-    veh = Vehicle(tmp)
+def fly_circle(tmp: Path, wait: str = "auto") -> Path:
+    veh = Vehicle(tmp, wait=wait)
     try:
+        assert veh.sitl.wait == wait
         for name, value in read_gains(PSO).to_params().items():
             veh.client.param_set(name, value)
         _fly_mission(veh.client, mission_path("circle_land"), 120.0, veh.resume)
@@ -36,8 +37,10 @@ def fly_circle(tmp: Path) -> Path:
 
 
 def test_circle_land_flight_is_tracked_lands_disarms_and_repeats(tmp_path: Path) -> None:
-    log_a = read_flight_log(fly_circle(tmp_path / "a"))
-    log_b = read_flight_log(fly_circle(tmp_path / "b"))
+    # Once with plant and FC polling on a CPU each, once sleeping on one CPU: how they wait
+    # for each other must not change the flight.
+    log_a = read_flight_log(fly_circle(tmp_path / "a", "spin"))
+    log_b = read_flight_log(fly_circle(tmp_path / "b", "block"))
     # The scenario was flown: mission mode, then disarmed on the ground.
     start = log_a.first_tick(4, 4)
     assert start is not None
@@ -48,7 +51,8 @@ def test_circle_land_flight_is_tracked_lands_disarms_and_repeats(tmp_path: Path)
     err = np.linalg.norm(x[flown, 3:6] - ref[flown, 0:3], axis=1)
     assert err.max() < 0.05  # metres: stated tracking bound without disturbance
     assert x[-1, 5] < 0.05  # on the ground
-    # Lockstep, started at a known instant: two runs log the same flight, tick for tick.
+    # Lockstep, started at a known instant: two runs log the same flight, tick for tick,
+    # whether the processes spin or sleep while waiting for each other.
     n = min(len(log_a.t_s), len(log_b.t_s))
     assert n > 9000
     np.testing.assert_array_equal(log_a.rows[:n], log_b.rows[:n])
