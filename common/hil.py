@@ -119,11 +119,11 @@ def exact_state_message(x: FloatArray, t_us: int) -> Any:
 
 def exact_state(msg: Any) -> FloatArray:
     """The float64 state of a STATE64 record; ValueError if a value is not finite."""
-    d = np.asarray(msg.data[:24], dtype=np.float64)
-    x = d[0::2] + d[1::2]
-    if not np.isfinite(x).all():
+    d = msg.data
+    xs = [d[i] + d[i + 1] for i in range(0, 24, 2)]  # Python floats: no numpy per element
+    if not all(map(math.isfinite, xs)):
         raise ValueError("STATE64 with a non-finite value")
-    return x
+    return np.array(xs)
 
 
 def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:

@@ -82,8 +82,9 @@ class Battery:
     consumed_mah: float = 0.0
     current_a: float = 0.4
 
-    def update(self, dt_s: float, omega_frac: FloatArray) -> None:
-        self.current_a = self.idle_a + self.load_a * float(np.dot(omega_frac, omega_frac))
+    def update(self, dt_s: float, omega_radps: FloatArray, omega_max_radps: float) -> None:
+        load = sum(w * w for w in omega_radps.tolist()) / (omega_max_radps * omega_max_radps)
+        self.current_a = self.idle_a + self.load_a * load
         self.consumed_mah += self.current_a * dt_s / 3.6
 
     @property
@@ -387,7 +388,7 @@ class Flight:
         else:
             reference_at(self.table, self.t_s, self.ref)
         controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
-        self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4] / self.omega_max)
+        self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4], self.omega_max)
         while self.plan_items_left and self.t_s >= self.plan_items_left[0][1]:
             seq, _ = self.plan_items_left.pop(0)
             if self.mode == (MAIN_AUTO, SUB_MISSION) and seq >= 0:
