@@ -15,7 +15,9 @@ The recorders' seq-gap count covers their whole recording.
 
 Variants (``--variants``, run interleaved, ``--repeat`` times): ``tick`` (the FC's default
 layout, one sample per tick), ``streams`` (one sample per stream per tick, the layout before
-issue 6's fan-out work), ``tick+express`` (zenoh express: no batching).
+issue 6's fan-out work), ``tick+express`` (zenoh express: no batching), ``tick+fc-rt`` (the
+FC at ``--rt-priority 50``: its loop at SCHED_FIFO 50, its other threads, zenoh's included,
+at 49), ``tick+rt`` (that, and the recorders' receiving threads at ``--rt-priority 40``).
 
 The machine is shared: each row also gives the CPU used by everything else on the machine
 during the run (``others %``, of all cores: /proc/stat busy time minus this run's own
@@ -45,9 +47,14 @@ from groundstation import procs  # noqa: E402
 from groundstation import telemetry_report as trp  # noqa: E402
 from tests.telemetry_helpers import Proc, free_endpoint, recorder  # noqa: E402
 
-VARIANTS = {"tick": ["--telem-layout", "tick"], "streams": ["--telem-layout", "streams"],
-            "tick+express": ["--telem-layout", "tick", "--telem-express"],
-            "streams+express": ["--telem-layout", "streams", "--telem-express"]}
+# variant: (FC options, recorder options)
+VARIANTS: dict[str, tuple[list[str], list[str]]] = {
+    "tick": (["--telem-layout", "tick"], []),
+    "streams": (["--telem-layout", "streams"], []),
+    "tick+express": (["--telem-layout", "tick", "--telem-express"], []),
+    "streams+express": (["--telem-layout", "streams", "--telem-express"], []),
+    "tick+fc-rt": (["--telem-layout", "tick", "--rt-priority", "50"], []),
+    "tick+rt": (["--telem-layout", "tick", "--rt-priority", "50"], ["--rt-priority", "40"])}
 TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 SETTLE_S = 1.0  # after every recorder saw the vehicle, before the measurement window
 
@@ -83,7 +90,7 @@ def wait_quiet(max_wait_s: float, others_max: float) -> float:
 
 
 def run(tmp: Path, n_subs: int, topology: str, seconds: float,
-        fc_extra: list[str]) -> dict[str, object]:
+        fc_extra: list[str], rec_extra: list[str] | None = None) -> dict[str, object]:
     tmp.mkdir(parents=True, exist_ok=True)
     children: list[procs.Child] = []
     router = None
@@ -105,7 +112,8 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float,
                                 "--telemetry", "zenoh", *zfc, *fc_extra], tmp)
         children.append(fc)
         mode = ["--zenoh-mode", "client"] if topology == "router" else []
-        recs = [recorder(tmp / f"rec{i}.parquet", ep, *mode) for i in range(n_subs)]
+        recs = [recorder(tmp / f"rec{i}.parquet", ep, *mode, *(rec_extra or []))
+                for i in range(n_subs)]
         for r in recs:
             r.wait_line("vehicle 1 up", 30.0)
         pids = [c.pid for c in children] + [r.pid for r in recs] + \
@@ -182,7 +190,7 @@ def main() -> None:
                         before = wait_quiet(a.quiet_wait, a.quiet_below) \
                             if a.quiet_wait > 0 else float("nan")
                         r = run(Path(d) / f"{topo}{n}{v}{rep}", n, topo, a.seconds,
-                                VARIANTS[v])
+                                *VARIANTS[v])
                         print(f"| {r['topology']} | {r['subs']} | {v} | {r['samples']} | "
                               f"{r['lost']}; {r['seq_lost']} | "
                               f"{r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | "

@@ -109,14 +109,20 @@ class Deadline:
         return self._now() >= self.at_s
 
 
-def prepare_realtime(priority: int) -> str:
+def prepare_realtime(priority: int, others: int = 0) -> str:
     """Make this process a better real-time loop, as PX4 SITL does on Linux; returns what
     was done, for the process's log.
 
-    - ``priority`` > 0: SCHED_FIFO at that priority (1..99), so no ordinary process on the
-      machine preempts the loop; refused without CAP_SYS_NICE, which is reported, not fatal.
-      The kernel's RT throttling (sched_rt_runtime_us) still leaves 5 % to everyone else,
-      so a runaway loop cannot lock the machine.
+    - ``priority`` > 0: SCHED_FIFO at that priority (1..99) for the calling thread (the
+      loop), so no ordinary process on the machine preempts it; refused without
+      CAP_SYS_NICE, which is reported, not fatal. The kernel's RT throttling
+      (sched_rt_runtime_us) still leaves 5 % to everyone else, so a runaway loop cannot
+      lock the machine.
+    - ``others`` > 0: every other thread of the process at SCHED_FIFO ``others`` (the log
+      writer, the telemetry publisher, zenoh's own threads; threads they start later
+      inherit it). Telemetry latency is scheduling: 3 subscribers at 500 Hz on this 2-core
+      machine, p99 2.1-2.3 ms with ordinary threads, 1.6-1.9 ms with the FC's at FIFO,
+      0.7 ms with the subscribers' too (bench/RESULTS.md).
     - Always: the objects that exist after start-up are moved out of the garbage
       collector's sight (``gc.freeze``), so a full collection in flight scans only what the
       loop itself allocates: over the FC's ~120 000 start-up objects one took 35-41 ms on
@@ -125,16 +131,37 @@ def prepare_realtime(priority: int) -> str:
     """
     import gc
     import os
+    import threading
 
-    if not 0 <= priority <= 99:
-        raise ValueError(f"real-time priority {priority}: expected 1..99 (0 = off)")
+    for p in (priority, others):
+        if not 0 <= p <= 99:
+            raise ValueError(f"real-time priority {p}: expected 1..99 (0 = off)")
     gc.collect()
     gc.freeze()
     done = ["gc frozen"]
+    me = threading.get_native_id()
     if priority > 0:
+        done.append(_fifo(me, priority, "SCHED_FIFO priority"))
+    if others > 0:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            done.append(f"SCHED_FIFO priority {priority}")
-        except (PermissionError, OSError, AttributeError) as exc:
-            done.append(f"SCHED_FIFO {priority} refused ({exc}); normal priority")
+            tids = [int(t) for t in os.listdir("/proc/self/task") if int(t) != me]
+        except OSError as exc:
+            done.append(f"other threads left at normal priority ({exc})")
+        else:
+            told = [_fifo(t, others, "") for t in tids]
+            refused = [t for t in told if "refused" in t]
+            done.append(f"{len(tids) - len(refused)} other threads at SCHED_FIFO {others}"
+                        + (f" ({len(refused)} refused: {refused[0]})" if refused else ""))
     return ", ".join(done)
+
+
+def _fifo(tid: int, priority: int, label: str) -> str:
+    import os
+
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        return f"{label} {priority}".strip()
+    except ProcessLookupError:
+        return f"{label} {priority} (thread gone)".strip()
+    except (PermissionError, OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {priority} refused ({exc}); normal priority"

@@ -654,7 +654,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     ap.add_argument("--rt-priority", type=int, default=0,
-                    help="SCHED_FIFO priority 1..99 for the control loop (0 = normal)")
+                    help="SCHED_FIFO priority 1..99 for the control loop, its other threads "
+                         "(log, telemetry, zenoh) one below (0 = normal)")
     ap.add_argument("--spin-us", type=float, default=0.0,
                     help="lockstep: poll for the plant's next state this long before "
                          "sleeping (0..10000 us; for an FC with a CPU of its own, default 0)")
@@ -676,7 +677,10 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     proc = FcProcess(a)
     proc.flight.warm_up()
-    print(f"fc: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)
+    # --rt-priority N: the control loop at N, the FC's other threads (log writer, telemetry
+    # publisher, zenoh's) at N - 1: above ordinary work, below the loop.
+    others = max(1, a.rt_priority - 1) if a.rt_priority else 0
+    print(f"fc: {prepare_realtime(a.rt_priority, others)}", file=sys.stderr, flush=True)
 
     def on_signal(signum: int, frame: object) -> None:
         proc.stop = True

@@ -159,6 +159,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     ap.add_argument("--until-lost", action="store_true",
                     help="stop once every vehicle seen has gone (liveliness)")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="SCHED_FIFO priority 1..99 for the receiving threads (zenoh's and "
+                         "the reader that stamps arrivals; the writing stays at normal "
+                         "priority); 0 = normal scheduling")
     tm.add_arguments(ap)
 
 
@@ -171,6 +175,8 @@ def vehicle_arg(text: str) -> int | None:
 
 
 def record(a: argparse.Namespace) -> int:
+    if not 0 <= a.rt_priority <= 99:
+        raise ValueError(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal)")
     settings = tm.settings_from_args(a)
     sysid = vehicle_arg(a.vehicle)
     stop = threading.Event()
@@ -191,7 +197,10 @@ def record(a: argparse.Namespace) -> int:
                                     on_tick=rec.on_tick) as sub:
             # Start-up objects (pyarrow, pandas, zenoh) out of the collector's sight: a full
             # collection over them stalls the reader thread for tens of ms (common.clock).
-            prepare_realtime(0)
+            # --rt-priority: the receiving threads above ordinary work (arrival times are
+            # scheduling on a busy machine), the writer not, so it never delays anyone.
+            print(f"record: {prepare_realtime(0, others=a.rt_priority)}", file=sys.stderr,
+                  flush=True)
             say(f"READY subscribed={tm.key(sysid or '*', '**')} file={a.file}")
             next_note = time.monotonic() + NO_VEHICLE_NOTE_S
             while not stop.wait(FLUSH_S):

@@ -238,6 +238,8 @@ def test_prepare_realtime_freezes_gc_and_checks_the_priority():
     from common.clock import prepare_realtime
     with pytest.raises(ValueError, match="1..99"):
         prepare_realtime(100)
+    with pytest.raises(ValueError, match="priority -1"):
+        prepare_realtime(0, others=-1)
     text = prepare_realtime(0)
     assert "gc frozen" in text and gc.get_freeze_count() > 0
     gc.unfreeze()

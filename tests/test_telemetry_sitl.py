@@ -295,3 +295,51 @@ def test_quad_sitl_up_passes_the_telemetry_options_to_every_fc(tmp_path: Path) -
     for pid in pids:  # every plant and FC ended with it
         assert not Path(f"/proc/{pid}").exists() or \
             Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z", pid
+
+
+def _thread_policies(pid: int) -> dict[int, tuple[int, int]]:
+    """tid -> (scheduling policy, real-time priority) of every thread of ``pid``
+    (/proc/PID/task/TID/stat fields 41 and 40; policy 1 = SCHED_FIFO, 0 = normal)."""
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            f = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # a thread that ended meanwhile
+        out[int(tid)] = (int(f[38]), int(f[37]))
+    return out
+
+
+def test_rt_priority_puts_the_fc_telemetry_and_the_receiving_threads_above_ordinary_work(
+        tmp_path: Path) -> None:
+    # Telemetry latency on a busy machine is scheduling (bench/RESULTS.md): with
+    # --rt-priority the FC's loop runs at that SCHED_FIFO priority and every other FC
+    # thread (log writer, publisher, zenoh's) one below; a recorder's receiving threads at
+    # its own, its writing at normal priority.
+    ep = free_endpoint()
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    sitl = Sitl(tmp_path, ["--realtime"], "off",
+                fc_args=fc_zenoh_args(listen=ep) + ["--realtime", "--rt-priority", "20"])
+    rec = None
+    try:
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
+        rec = recorder(tmp_path / "rec.parquet", ep, "--rt-priority", "10")
+        rec.wait_line("READY", 20.0)  # said once its threads are set
+        rec.wait_line("vehicle 1 up", 20.0)
+        fc_pid = v["fc"].pid
+        fc = _thread_policies(fc_pid)
+        assert fc.pop(fc_pid) == (1, 20)  # the control loop
+        assert len(fc) >= 3 and set(fc.values()) == {(1, 19)}, fc  # writer, publisher, zenoh
+        got = _thread_policies(rec.pid)
+        assert got.pop(rec.pid) == (0, 0)  # writing the file: ordinary
+        assert len(got) >= 2 and set(got.values()) == {(1, 10)}, got  # reader and zenoh's
+    finally:
+        if rec is not None:
+            rec.stop()
+        sitl.__exit__(None, None, None)
+        gcs.close()
+    bad = Proc("groundstation.record", str(tmp_path / "x.parquet"), "--rt-priority", "100",
+               "--zenoh-connect", ep, "--zenoh-listen", "none")
+    code, out = bad.finish(10.0)  # exits by itself: refused before subscribing
+    assert code == 2 and "--rt-priority 100" in out, (code, out)
+    assert not (tmp_path / "x.parquet").exists()
