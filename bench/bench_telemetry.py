@@ -17,7 +17,8 @@ Variants (``--variants``, run interleaved, ``--repeat`` times): ``tick`` (the FC
 layout, one sample per tick), ``streams`` (one sample per stream per tick, the layout before
 issue 6's fan-out work), ``tick+express`` (zenoh express: no batching), ``tick+fc-rt`` (the
 FC at ``--rt-priority 50``: its loop at SCHED_FIFO 50, its other threads, zenoh's included,
-at 49), ``tick+rt`` (that, and the recorders' receiving threads at ``--rt-priority 40``).
+at 49; a router's threads at 45), ``tick+rt`` (that, and the recorders' receiving threads
+at ``--rt-priority 40``).
 
 The machine is shared: each row also gives the CPU used by everything else on the machine
 during the run (``others %``, of all cores: /proc/stat busy time minus this run's own
@@ -99,7 +100,8 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float,
     own_cpu = 0.0
     try:
         if topology == "router":
-            router = Proc("groundstation.zenoh_router", "--listen", ep)
+            router = Proc("groundstation.zenoh_router", "--listen", ep,
+                          *(["--rt-priority", "45"] if "--rt-priority" in fc_extra else []))
             router.wait_line("READY", 20.0)
             zfc = ["--zenoh-mode", "client", "--zenoh-connect", ep, "--zenoh-listen", "none"]
         else:

@@ -2,6 +2,7 @@
 machines (no standalone zenohd is packaged here; this is a session opened in router mode).
 
     python -m groundstation.zenoh_router [--listen tcp/127.0.0.1:7447] [--connect EP,...]
+        [--rt-priority N]
 
 Vehicles and subscribers attach as clients (``--zenoh-mode client --zenoh-connect EP``) or
 as peers; routers chain with ``--connect``. Prints ``READY listen=...`` and runs until
@@ -17,6 +18,7 @@ import sys
 import threading
 
 from common import telemetry as tm
+from common.clock import prepare_realtime
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +27,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--listen", default=tm.DEFAULT_HUB, help="endpoints (default %(default)s)")
     ap.add_argument("--connect", default="none", help="other routers (default none)")
     ap.add_argument("--lease-ms", type=int, default=10_000)
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="SCHED_FIFO priority 1..99 for the router's threads (0 = normal)")
     a = ap.parse_args(argv)
+    if not 0 <= a.rt_priority <= 99:
+        print(f"zenoh_router: --rt-priority {a.rt_priority}: expected 1..99 (0 = normal)",
+              file=sys.stderr)
+        return 2
     try:
         settings = tm.ZenohSettings("router", tm.split_endpoints(a.connect),
                                     tm.split_endpoints(a.listen), a.lease_ms)
@@ -41,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
 
     def on_ready() -> None:
+        # Forwarding is zenoh's threads' work: with --rt-priority they run above ordinary
+        # work (latency through a router on a busy machine is scheduling, bench/RESULTS.md).
+        print(f"zenoh_router: {prepare_realtime(0, others=a.rt_priority)}", file=sys.stderr,
+              flush=True)
         print(f"READY listen={','.join(settings.listen)} connect={','.join(settings.connect)}",
               flush=True)
 

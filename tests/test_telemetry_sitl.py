@@ -338,6 +338,15 @@ def test_rt_priority_puts_the_fc_telemetry_and_the_receiving_threads_above_ordin
             rec.stop()
         sitl.__exit__(None, None, None)
         gcs.close()
+    router = Proc("groundstation.zenoh_router", "--listen", free_endpoint(),
+                  "--rt-priority", "15")
+    try:
+        router.wait_line("READY", 20.0)
+        got = _thread_policies(router.pid)
+        assert got.pop(router.pid) == (0, 0)  # waits for a signal only
+        assert len(got) >= 2 and set(got.values()) == {(1, 15)}, got  # zenoh's: forwarding
+    finally:
+        router.stop()
     bad = Proc("groundstation.record", str(tmp_path / "x.parquet"), "--rt-priority", "100",
                "--zenoh-connect", ep, "--zenoh-listen", "none")
     code, out = bad.finish(10.0)  # exits by itself: refused before subscribing
