@@ -3,10 +3,12 @@ two Python processes bouncing a 300-byte UDP datagram on loopback.
 
     PYTHONPATH=. python bench/bench_pingpong.py [--round-trips 50000]
 
-Three placements: both on one CPU sleeping in select ("block, one CPU": the scheduler
+Four placements: both on one CPU sleeping in select ("block, one CPU": the scheduler
 switches between them), a CPU each sleeping in select ("block, a CPU each": every hand-over
-wakes the other CPU), a CPU each polling a non-blocking socket ("spin, a CPU each"). This is
-why groundstation.sitl_cli pins a sleeping pair to one CPU and a polling pair to two.
+wakes the other CPU), a CPU each polling a non-blocking socket ("spin, a CPU each"), both
+polling on one CPU ("spin, one CPU": each polls until the scheduler takes its CPU away;
+fewer round trips, it is slow). This is why groundstation.sitl_cli pins a sleeping pair to
+one CPU and a polling pair to two.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ def round_trip_us(n: int, spin: bool, cpus: tuple[int, int], timeout_s: float = 
     a.bind(("127.0.0.1", 0))
     b.bind(("127.0.0.1", 0))
     deadline = time.monotonic() + timeout_s
+    saved = os.sched_getaffinity(0)
     pid = os.fork()
     if pid == 0:  # the peer: bounces n datagrams back, then exits
         code = 0
@@ -64,7 +67,7 @@ def round_trip_us(n: int, spin: bool, cpus: tuple[int, int], timeout_s: float = 
         if os.waitpid(pid, os.WNOHANG) == (0, 0):  # still there (this side failed)
             os.kill(pid, signal.SIGKILL)
             os.waitpid(pid, 0)
-        os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+        os.sched_setaffinity(0, saved)
         a.close()
         b.close()
     return dt / n * 1e6
@@ -75,11 +78,14 @@ def main() -> None:
     ap.add_argument("--round-trips", type=int, default=50_000)
     a = ap.parse_args()
     cpus = sorted(os.sched_getaffinity(0))
-    other = cpus[1] if len(cpus) > 1 else cpus[0]
-    for label, spin, pair in (("block, one CPU", False, (cpus[0], cpus[0])),
-                              ("block, a CPU each", False, (cpus[0], other)),
-                              ("spin, a CPU each", True, (cpus[0], other))):
-        us = round_trip_us(a.round_trips, spin, pair)
+    if len(cpus) < 2:
+        ap.error("needs two CPUs (the placements compare one CPU with two)")
+    one, two = (cpus[0], cpus[0]), (cpus[0], cpus[1])
+    for label, spin, pair, n in (("block, one CPU", False, one, a.round_trips),
+                                 ("block, a CPU each", False, two, a.round_trips),
+                                 ("spin, a CPU each", True, two, a.round_trips),
+                                 ("spin, one CPU", True, one, max(1, a.round_trips // 100))):
+        us = round_trip_us(n, spin, pair)
         print(f"{label:18s} {us:6.1f} us a round trip ({1e6 / us:8.0f} /s)", flush=True)
 
 

@@ -1,9 +1,9 @@
 """Benchmarks of the SITL slice (issue 4).
 
 1. Lockstep speed of the circle_land flight (unpaced): simulated seconds per wall second
-   at 500 Hz, from the plant's resume to the FC's auto-disarm; best of --repeat runs for
-   each way of waiting (spin: a CPU each, polling, what quad-sitl fly does on two CPUs;
-   block: both on one CPU, sleeping).
+   at 500 Hz, from the plant's resume to the FC's auto-disarm; --repeat runs for each
+   way of waiting, interleaved, each printed (spin: a CPU each, polling, what quad-sitl
+   fly does on two CPUs; block: both on one CPU, sleeping).
 2. Where the time of one tick goes: each piece of the plant's and the FC's per-tick work,
    timed on its own in this process.
 3. Real-time mode at 500 Hz for --seconds (default 60): tick period p50/p99, |jitter| p99

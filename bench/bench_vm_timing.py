@@ -9,8 +9,9 @@ control work at all), pinned to one CPU, for --seconds:
 - each again at SCHED_FIFO --rt-priority (nothing of the guest's ordinary work can preempt).
 
 For every overrun (a tick more than one period late) it reads the run-queue wait the guest
-kernel accounted to the thread over that tick (/proc/thread-self/schedstat). A late tick
-with no run-queue wait was not the guest's scheduler giving the CPU to someone else: the
+kernel accounted to the thread over that tick (/proc/thread-self/schedstat) and the steal
+time of the machine (/proc/stat, 10 ms resolution). A late tick with (almost) no run-queue
+wait, under RUNQ_NONE_MS, was not the guest's scheduler giving the CPU to someone else: the
 thread was runnable (spin) or its timer was due (sleep) and the virtual CPU did not run.
 
     PYTHONPATH=. python bench/bench_vm_timing.py [--seconds 60] [--cpu 1] [--rt-priority 50]
@@ -25,11 +26,18 @@ import sys
 import time
 
 PERIOD_S = 0.002
+RUNQ_NONE_MS = 0.1  # an overrun with less run-queue wait than this: not the guest's doing
 
 
 def _run_delay_ns(f) -> int:  # type: ignore[no-untyped-def]
     f.seek(0)
     return int(f.read().split()[1])
+
+
+def _steal_ticks() -> int:
+    """Steal time of every CPU (clock ticks): the hypervisor running something else."""
+    with open("/proc/stat") as f:
+        return int(f.readline().split()[8])
 
 
 def loop(seconds: float, spin: bool) -> str:
@@ -38,6 +46,7 @@ def loop(seconds: float, spin: bool) -> str:
     mono = time.monotonic
     lateness = []
     late_runq: list[tuple[float, float]] = []  # (lateness ms, run-queue wait ms) per overrun
+    steal0 = _steal_ticks()
     with open("/proc/thread-self/schedstat") as f:
         r0 = _run_delay_ns(f)
         nxt = mono() + PERIOD_S
@@ -60,11 +69,13 @@ def loop(seconds: float, spin: bool) -> str:
                 nxt += PERIOD_S
             r0 = r
     lateness.sort()
-    unexplained = [lt for lt, rq in late_runq if rq < 0.5 * lt]
+    unexplained = [lt for lt, rq in late_runq if rq < RUNQ_NONE_MS]
+    steal_ms = (_steal_ticks() - steal0) * 1e3 / os.sysconf("SC_CLK_TCK")
     return (f"{len(late_runq)} overruns in {n} ticks; lateness p50 {lateness[n // 2] * 1e3:.3f} "
             f"p99 {lateness[int(n * 0.99)] * 1e3:.3f} max {lateness[-1] * 1e3:.1f} ms; "
-            f"{len(unexplained)} overruns with no run-queue wait (late "
-            f"{min(unexplained, default=0):.1f}-{max(unexplained, default=0):.1f} ms)")
+            f"{len(unexplained)} overruns with run-queue wait under {RUNQ_NONE_MS} ms (late "
+            f"{min(unexplained, default=0):.1f}-{max(unexplained, default=0):.1f} ms); "
+            f"steal time {steal_ms:.0f} ms")
 
 
 def main() -> None:

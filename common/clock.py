@@ -118,11 +118,11 @@ def prepare_realtime(priority: int, others: int = 0) -> str:
       CAP_SYS_NICE, which is reported, not fatal. The kernel's RT throttling
       (sched_rt_runtime_us) still leaves 5 % to everyone else, so a runaway loop cannot
       lock the machine.
-    - ``others`` > 0: every other thread of the process at SCHED_FIFO ``others`` (the log
-      writer, the telemetry publisher, zenoh's own threads; threads they start later
-      inherit it). Telemetry latency is scheduling: 3 subscribers at 500 Hz on this 2-core
-      machine, p99 2.1-2.3 ms with ordinary threads, 1.6-1.9 ms with the FC's at FIFO,
-      0.7 ms with the subscribers' too (bench/RESULTS.md).
+    - ``others`` > 0: every other thread there now at SCHED_FIFO ``others`` (the log
+      writer, the telemetry publisher, zenoh's own threads). A thread started later takes
+      the policy of the thread that starts it: zenoh's own, that of zenoh's threads; one
+      started by the calling thread, the caller's. Telemetry latency on a busy machine is
+      scheduling, and this is what moves it (bench/RESULTS.md, telemetry fan-out).
     - Always: the objects that exist after start-up are moved out of the garbage
       collector's sight (``gc.freeze``), so a full collection in flight scans only what the
       loop itself allocates: over the FC's ~120 000 start-up objects one took 35-41 ms on

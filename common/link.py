@@ -504,6 +504,8 @@ class UdpLink:
         ``timeout_s``), then wait in ``select``. A lockstep peer on its own CPU answers in
         tens of microseconds; a process that never sleeps keeps its caches and is not
         woken across CPUs (bench/RESULTS.md)."""
+        if not (math.isfinite(timeout_s) and math.isfinite(spin_s)):
+            raise ValueError(f"recv: timeout {timeout_s!r} s, spin {spin_s!r} s: not finite")
         if timeout_s <= 0:
             return self._drain(limit)
         now = time.monotonic()
@@ -512,10 +514,12 @@ class UdpLink:
             spin_until = now + min(spin_s, timeout_s)
             while True:
                 out = self._drain(limit)
-                if out or time.monotonic() >= spin_until:
-                    if out or spin_until >= deadline:
-                        return out
+                if out:
+                    return out
+                if time.monotonic() >= spin_until:
                     break
+            if spin_until >= deadline:
+                return []  # polled the whole timeout
         while True:
             # Wait first, then read: the read then finds something.
             select.select([self._sock], [], [], max(0.0, deadline - time.monotonic()))

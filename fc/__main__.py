@@ -59,6 +59,7 @@ COMPID = 1
 LOG_FLUSH_S = 0.5
 LOG_QUEUE = 65_536  # log records held while the disk is busy: ~35 s at 500 Hz, ~10 MB
 GCS_POLL_S = 0.005
+SPIN_RECENT_S = 0.01  # --spin-us: poll only if the last state came within this (wall, s)
 SET_KEY_FILE = "signing-key.bin"  # a key SETUP_SIGNING set, kept for the next start
 # The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
 _RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
@@ -576,8 +577,13 @@ class FcProcess:
                 # sleep in select until the plant or a ground station speaks. Ground
                 # stations are served at least every GCS_POLL_S either way.
                 ready: list[Any] = []
-                polled = self.plant.recv(min(spin_s, next_poll - now), limit=1,
-                                         spin_s=spin_s) if spin_s > 0 and now < next_poll else []
+                polled: list[Any] = []
+                if spin_s > 0 and now < next_poll and \
+                        now - self.last_state_wall < SPIN_RECENT_S:
+                    # Poll only while the plant is answering: a paused or silent one is
+                    # waited for in select, not at the cost of a busy CPU.
+                    polled = self.plant.recv(min(spin_s, next_poll - now), limit=1,
+                                             spin_s=spin_s)
                 if polled:
                     idle_s += time.monotonic() - now
                     for msg, _ in polled:
@@ -654,8 +660,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     ap.add_argument("--rt-priority", type=int, default=0,
-                    help="SCHED_FIFO priority 1..99 for the control loop, its other threads "
-                         "(log, telemetry, zenoh) one below (0 = normal)")
+                    help="SCHED_FIFO priority 1..99 for the control loop; in real time its "
+                         "other threads (log, telemetry, zenoh) one below, at 1 also at 1 "
+                         "(0 = normal)")
     ap.add_argument("--spin-us", type=float, default=0.0,
                     help="lockstep: poll for the plant's next state this long before "
                          "sleeping (0..10000 us; for an FC with a CPU of its own, default 0)")
@@ -678,8 +685,11 @@ def main(argv: list[str] | None = None) -> int:
     proc = FcProcess(a)
     proc.flight.warm_up()
     # --rt-priority N: the control loop at N, the FC's other threads (log writer, telemetry
-    # publisher, zenoh's) at N - 1: above ordinary work, below the loop.
-    others = max(1, a.rt_priority - 1) if a.rt_priority else 0
+    # publisher, zenoh's) at N - 1: above ordinary work, below the loop. Only in real time,
+    # where the loop sleeps to its clock: a lockstep loop hardly sleeps, and real-time
+    # threads below it on its CPU would never run (ordinary ones still get the 5 % the
+    # kernel keeps from real-time work).
+    others = max(1, a.rt_priority - 1) if a.rt_priority and a.realtime else 0
     print(f"fc: {prepare_realtime(a.rt_priority, others)}", file=sys.stderr, flush=True)
 
     def on_signal(signum: int, frame: object) -> None:

@@ -49,8 +49,9 @@ MAIN_AUTO, SUB_MISSION, MAIN_OFFBOARD = 4, 4, 6
 # How a lockstep plant and its FC wait for each other (bench/RESULTS.md, SITL slice):
 # "block": both on one CPU, sleeping in select (a same-CPU wake-up is cheap; cores left
 # free for other work); "spin": each on a CPU of its own, polling for up to SPIN_US before
-# sleeping (no wake-ups and warm caches: ~1.7 x faster unpaced, but two busy cores).
-# "auto": spin when unpaced and the machine has two CPUs per vehicle, else block.
+# sleeping (no wake-ups and warm caches: 1.4-1.8 x faster unpaced, but two busy cores).
+# "auto": spin when unpaced and the machine has two CPUs per vehicle, else block. Asked
+# for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
 LOCKSTEP_WAITS = ("auto", "spin", "block")
 SPIN_US = 1000
 
@@ -61,9 +62,12 @@ def lockstep_wait(wanted: str, pacing: list[str], vehicles: int) -> str:
         raise QuadError(f"lockstep wait {wanted!r}: choose {', '.join(LOCKSTEP_WAITS)}")
     if "--realtime" in pacing:
         return "block"
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if wanted == "spin" and cpus < 2 * vehicles:
+        raise QuadError(f"lockstep wait spin: {vehicles} vehicle(s) need {2 * vehicles} CPUs, "
+                        f"this process may use {cpus}; use block")
     if wanted != "auto":
         return wanted
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     return "spin" if "--unpaced" in pacing and cpus >= 2 * vehicles else "block"
 
 

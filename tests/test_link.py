@@ -33,17 +33,26 @@ def test_udp_heartbeat_exchange_and_peer_reply():
         assert m.get_srcSystem() == 1 and ml.px4_decode_custom_mode(m.custom_mode) == (4, 4)
 
 
-def test_recv_with_spin_polls_then_sleeps_until_the_deadline():
+def test_recv_with_spin_polls_then_sleeps_until_the_deadline(monkeypatch):
     import threading
     import time
 
+    real_select = ml.select.select
+    selects = []
+
+    def counted_select(*args):
+        selects.append(args[-1])
+        return real_select(*args)
+
+    monkeypatch.setattr(ml.select, "select", counted_select)
     with ml.UdpLink(sysid=1, compid=1) as a, ml.UdpLink(sysid=255, compid=190) as b:
-        # Waiting already: taken in the polling part, one datagram of the two.
+        # Waiting already: taken in the polling part (no select), one datagram of the two.
         for _ in range(2):
             b.send_to(ml.gcs_heartbeat(), ("127.0.0.1", a.port))
         time.sleep(0.05)
         assert len(a.recv(0.5, limit=1, spin_s=0.01)) == 1
         assert len(a.recv(0.5, limit=1, spin_s=0.01)) == 1
+        assert selects == []
         # Arrives after the polling part (1 ms) but before the deadline: select takes it.
         timer = threading.Timer(0.05, b.send_to, (ml.gcs_heartbeat(), ("127.0.0.1", a.port)))
         timer.start()
@@ -51,15 +60,19 @@ def test_recv_with_spin_polls_then_sleeps_until_the_deadline():
         got = a.recv(2.0, spin_s=0.001)
         timer.join()
         assert [m.get_type() for m, _ in got] == ["HEARTBEAT"]
-        assert 0.04 < time.monotonic() - t0 < 1.5
+        assert 0.04 < time.monotonic() - t0 < 1.5 and selects  # taken by select, not polling
         # Nothing comes: empty after the whole timeout, polling included.
         t0 = time.monotonic()
         assert a.recv(0.03, spin_s=0.01) == []
         assert time.monotonic() - t0 >= 0.03
         # A poll as long as the timeout never sleeps and ends at it.
+        selects.clear()
         t0 = time.monotonic()
         assert a.recv(0.005, spin_s=0.005) == []
-        assert time.monotonic() - t0 >= 0.005
+        assert time.monotonic() - t0 >= 0.005 and selects == []
+        # A timeout that is not a number is refused, not waited for forever.
+        with pytest.raises(ValueError, match="not finite"):
+            a.recv(float("nan"), spin_s=0.001)
 
 
 def test_udp_garbage_never_raises_and_is_counted():

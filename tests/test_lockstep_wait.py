@@ -20,13 +20,17 @@ CPUS = len(os.sched_getaffinity(0))
 
 def test_auto_spins_only_unpaced_with_two_cpus_per_vehicle() -> None:
     assert lockstep_wait("auto", ["--unpaced"], 1) == ("spin" if CPUS >= 2 else "block")
-    assert lockstep_wait("auto", ["--unpaced"], CPUS) == ("spin" if CPUS >= 2 * CPUS
-                                                          else "block")
+    assert lockstep_wait("auto", ["--unpaced"], CPUS) == "block"  # fewer than 2 a vehicle
     assert lockstep_wait("auto", ["--speed", "1.0"], 1) == "block"  # paced: mostly asleep
-    assert lockstep_wait("spin", ["--speed", "1.0"], 1) == "spin"  # asked for
-    assert lockstep_wait("spin", ["--realtime"], 1) == "block"  # no lockstep to wait in
+    assert lockstep_wait("block", ["--unpaced"], CPUS) == "block"
+    assert lockstep_wait("spin", ["--realtime"], CPUS) == "block"  # no lockstep to wait in
     with pytest.raises(QuadError, match="lockstep wait 'poll'"):
         lockstep_wait("poll", ["--unpaced"], 1)
+    # Asked for without two CPUs a vehicle: refused, not two pollers on one CPU.
+    with pytest.raises(QuadError, match=f"need {2 * CPUS} CPUs"):
+        lockstep_wait("spin", ["--unpaced"], CPUS)
+    if CPUS >= 2:
+        assert lockstep_wait("spin", ["--speed", "1.0"], 1) == "spin"  # asked for
 
 
 @pytest.mark.parametrize("parse", [fc_args, plant_args])

@@ -297,17 +297,31 @@ def test_quad_sitl_up_passes_the_telemetry_options_to_every_fc(tmp_path: Path) -
             Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z", pid
 
 
-def _thread_policies(pid: int) -> dict[int, tuple[int, int]]:
-    """tid -> (scheduling policy, real-time priority) of every thread of ``pid``
-    (/proc/PID/task/TID/stat fields 41 and 40; policy 1 = SCHED_FIFO, 0 = normal)."""
+def _thread_policies(pid: int) -> dict[int, tuple[str, int, int]]:
+    """tid -> (thread name, scheduling policy, real-time priority) of every thread of
+    ``pid`` (/proc/PID/task/TID/comm, stat fields 41 and 40; policy 1 = SCHED_FIFO)."""
     out = {}
     for tid in os.listdir(f"/proc/{pid}/task"):
         try:
+            name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
             f = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue  # a thread that ended meanwhile
-        out[int(tid)] = (int(f[38]), int(f[37]))
+        out[int(tid)] = (name, int(f[38]), int(f[37]))
     return out
+
+
+def _assert_raised(pid: int, stderr: str, main: tuple[int, int], others: int) -> None:
+    """The process's main thread has ``main`` (policy, priority); zenoh's runtime threads
+    and at least as many threads as the process said it raised are at FIFO ``others``
+    (threads started later by the main thread, e.g. a library's pool, may be ordinary)."""
+    m = re.search(r"(\d+) other threads at SCHED_FIFO (\d+)", stderr)
+    assert m is not None and int(m.group(2)) == others, stderr
+    got = _thread_policies(pid)
+    assert got.pop(pid)[1:] == main
+    zenoh = [v for v in got.values() if re.match(r"(app|net|acc|rx|tx)-\d+$", v[0])]
+    assert len(zenoh) >= 2 and all(v[1:] == (1, others) for v in zenoh), got
+    assert sum(v[1:] == (1, others) for v in got.values()) >= int(m.group(1)) >= 2, got
 
 
 def test_rt_priority_puts_the_fc_telemetry_and_the_receiving_threads_above_ordinary_work(
@@ -326,13 +340,11 @@ def test_rt_priority_puts_the_fc_telemetry_and_the_receiving_threads_above_ordin
         rec = recorder(tmp_path / "rec.parquet", ep, "--rt-priority", "10")
         rec.wait_line("READY", 20.0)  # said once its threads are set
         rec.wait_line("vehicle 1 up", 20.0)
-        fc_pid = v["fc"].pid
-        fc = _thread_policies(fc_pid)
-        assert fc.pop(fc_pid) == (1, 20)  # the control loop
-        assert len(fc) >= 3 and set(fc.values()) == {(1, 19)}, fc  # writer, publisher, zenoh
-        got = _thread_policies(rec.pid)
-        assert got.pop(rec.pid) == (0, 0)  # writing the file: ordinary
-        assert len(got) >= 2 and set(got.values()) == {(1, 10)}, got  # reader and zenoh's
+        fc = v["fc"]
+        # The loop at 20; log writer, publisher and zenoh's threads at 19.
+        _assert_raised(fc.pid, fc.stderr_tail(200), (1, 20), 19)
+        # Writing the file ordinary; the reader thread and zenoh's at 10.
+        _assert_raised(rec.pid, rec.stderr_now(), (0, 0), 10)
     finally:
         if rec is not None:
             rec.stop()
@@ -342,9 +354,7 @@ def test_rt_priority_puts_the_fc_telemetry_and_the_receiving_threads_above_ordin
                   "--rt-priority", "15")
     try:
         router.wait_line("READY", 20.0)
-        got = _thread_policies(router.pid)
-        assert got.pop(router.pid) == (0, 0)  # waits for a signal only
-        assert len(got) >= 2 and set(got.values()) == {(1, 15)}, got  # zenoh's: forwarding
+        _assert_raised(router.pid, router.stderr_now(), (0, 0), 15)  # zenoh's: forwarding
     finally:
         router.stop()
     bad = Proc("groundstation.record", str(tmp_path / "x.parquet"), "--rt-priority", "100",
