@@ -49,7 +49,7 @@ MAIN_AUTO, SUB_MISSION, MAIN_OFFBOARD = 4, 4, 6
 # How a lockstep plant and its FC wait for each other (bench/RESULTS.md, SITL slice):
 # "block": both on one CPU, sleeping in select (a same-CPU wake-up is cheap; cores left
 # free for other work); "spin": each on a CPU of its own, polling for up to SPIN_US before
-# sleeping (no wake-ups and warm caches: 1.4-1.8 x faster unpaced, but two busy cores).
+# sleeping (no wake-ups and warm caches: 1.4-2.1 x faster unpaced, but two busy cores).
 # "auto": spin when unpaced and the machine has two CPUs per vehicle, else block. Asked
 # for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
 LOCKSTEP_WAITS = ("auto", "spin", "block")
