@@ -284,10 +284,13 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
                  wait=a.lockstep_wait) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none")
 
+        resumed_wall: list[float] = []
+
         def resume() -> None:
             # Sim time was held at 0 while the flight was set up: it starts now, at t = 0,
             # so the flight is reproducible and meets the offline run's disturbance.
             resume_plant(gcs_link, v["plant_port"])
+            resumed_wall.append(time.monotonic())
 
         client = MavClient(gcs_link)
         client.wait_heartbeat(30.0)
@@ -301,6 +304,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
             path = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
                 else mission_path(a.scenario)
             _fly_mission(client, path, a.timeout, resume)
+        flight_wall = time.monotonic() - resumed_wall[0]  # sim time 0 to seen disarmed
         texts = list(getattr(client, "statustexts", []))
     wall = time.monotonic() - t_wall
     log = read_flight_log(v["log"])
@@ -337,12 +341,17 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     files = plot_flight(trace, report / f"{scn.name}-sitl.png",
                         f"SITL {scn.name}, gains {Path(a.gains).stem}, disturbance {a.disturbance}")
     doc = {"scenario": scn.name, "gains": str(a.gains), "disturbance": a.disturbance,
-           "wall_s": wall, "sim_s": float(log.t_s[-1]), "log": str(v["log"]),
+           "wall_s": wall, "flight_wall_s": flight_wall, "lockstep_wait": sitl.wait,
+           "sim_s": float(log.t_s[-1]), "log": str(v["log"]),
            "sitl": record(sitl_m), "offline": record(offline.metrics),
            "ise_rel_diff": {name: rel for name, _, _, rel in agree}, "verdict": verdict,
            "statustexts": texts, "diverged": divergence_message(sitl_m)}
     (report / "report.json").write_text(json.dumps(doc, indent=2))
-    console.print(f"flight: {log.t_s[-1]:.1f} s simulated in {wall:.1f} s wall; compared over "
+    armed_ticks = np.nonzero(log.column("armed")[:, 0] > 0.5)[0]
+    sim_flown_s = float(log.t_s[armed_ticks[-1]]) if armed_ticks.size else 0.0  # at disarm
+    console.print(f"flight: {sim_flown_s:.1f} s simulated to the disarm in {flight_wall:.2f} s "
+                  f"wall ({sim_flown_s / flight_wall:.1f} x real time, lockstep {sitl.wait}; "
+                  f"{wall:.1f} s with start-up and set-up); compared over "
                   f"{window_s:.2f} s from t = {t0:.3f} s; log {v['log']}")
     console.print(f"report: {report.resolve()} (report.json, " +
                   ", ".join(f.name for f in files) + ")")

@@ -115,3 +115,8 @@ def test_metrics_of_sitl_equal_offline_within_5_percent_with_disturbance(tmp_pat
     doc = json.loads((rep / "report.json").read_text())
     assert max(doc["ise_rel_diff"].values()) < 0.05
     assert doc["sitl"]["x"]["ise"] > 0.05  # the disturbance was really applied
+    # The report tells the flight's own wall time (sim time 0 to the disarm) apart from
+    # the run's, start-up and set-up included, and how the processes waited.
+    assert 0 < doc["flight_wall_s"] < doc["wall_s"]
+    assert doc["lockstep_wait"] == ("spin" if len(os.sched_getaffinity(0)) >= 2 else "block")
+    assert f"lockstep {doc['lockstep_wait']}" in fly.stdout
