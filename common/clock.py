@@ -11,6 +11,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(slots=True)
@@ -109,6 +110,33 @@ class Deadline:
         return self._now() >= self.at_s
 
 
+RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities are 1..99; 0 = ordinary scheduling
+SPIN_US_MAX = 10_000.0  # a lockstep poll longer than this is a busy CPU, not a wait
+
+
+def rt_priority_problem(priority: int, what: str = "--rt-priority") -> str | None:
+    """Why ``priority`` is not a real-time priority this project takes; None if it is."""
+    if 0 <= priority <= RT_PRIORITY_MAX:
+        return None
+    return f"{what} {priority}: expected 1..{RT_PRIORITY_MAX} (0 = normal scheduling)"
+
+
+def add_loop_arguments(ap: Any, rt_help: str, spin_help: str) -> None:
+    """``--rt-priority`` and ``--spin-us`` of a process with a loop (the plant, the FC);
+    :func:`check_loop_arguments` checks them after parsing."""
+    ap.add_argument("--rt-priority", type=int, default=0, help=rt_help)
+    ap.add_argument("--spin-us", type=float, default=0.0,
+                    help=f"{spin_help} (0..{SPIN_US_MAX:g} us; default 0)")
+
+
+def check_loop_arguments(ap: Any, a: Any) -> None:
+    why = rt_priority_problem(a.rt_priority)
+    if why is not None:
+        ap.error(why)
+    if not 0 <= a.spin_us <= SPIN_US_MAX:
+        ap.error(f"--spin-us {a.spin_us}: expected 0..{SPIN_US_MAX:g}")
+
+
 def prepare_realtime(priority: int, others: int = 0) -> str:
     """Make this process a better real-time loop, as PX4 SITL does on Linux; returns what
     was done, for the process's log.
@@ -134,8 +162,9 @@ def prepare_realtime(priority: int, others: int = 0) -> str:
     import threading
 
     for p in (priority, others):
-        if not 0 <= p <= 99:
-            raise ValueError(f"real-time priority {p}: expected 1..99 (0 = off)")
+        why = rt_priority_problem(p, "real-time priority")
+        if why is not None:
+            raise ValueError(why)
     gc.collect()
     gc.freeze()
     done = ["gc frozen"]

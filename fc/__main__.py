@@ -43,7 +43,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from common import link as ml
-from common.clock import FixedRateClock, prepare_realtime
+from common.clock import (
+    FixedRateClock,
+    add_loop_arguments,
+    check_loop_arguments,
+    prepare_realtime,
+)
 from common.frames import Home, yaw_ned_to_enu
 from common.hil import STATE64_NAME, actuator_fields, exact_state, state_from_messages
 from fc import commands, flightlog, telemetry
@@ -659,13 +664,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "memory while the disk is busy; more are dropped (counted, reported)")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
-    ap.add_argument("--rt-priority", type=int, default=0,
-                    help="SCHED_FIFO priority 1..99 for the control loop; in real time its "
-                         "other threads (log, telemetry, zenoh) one below, at 1 also at 1 "
-                         "(0 = normal)")
-    ap.add_argument("--spin-us", type=float, default=0.0,
-                    help="lockstep: poll for the plant's next state this long before "
-                         "sleeping (0..10000 us; for an FC with a CPU of its own, default 0)")
+    add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the control loop; in real time its "
+                           "other threads (log, telemetry, zenoh) one below, at 1 also at 1 "
+                           "(0 = normal)",
+                       "lockstep: poll for the plant's next state this long before sleeping, "
+                       "for an FC with a CPU of its own")
     ap.add_argument("--setup-port", default="none",
                     help="loopback port for the launcher's SETUP_SIGNING (0 = any free; "
                     "none = off)")
@@ -673,10 +676,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "or 'passphrase:TEXT'): then only signed packets may change anything")
     telemetry.add_arguments(ap)
     a = ap.parse_args(argv)
-    if not 0 <= a.rt_priority <= 99:
-        ap.error(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal scheduling)")
-    if not 0 <= a.spin_us <= 10_000:
-        ap.error(f"--spin-us {a.spin_us}: expected 0..10000")
+    check_loop_arguments(ap, a)
     return a
 
 

@@ -318,11 +318,15 @@ class MissionService:
                                                       up.mission_type))
         up.last_sent_s = now_s
 
+    def _refuse(self, sender: Sender, result: int, mission_type: int, text: str) -> None:
+        """A request refused: counted, answered with ``result``, told in a STATUSTEXT."""
+        self.counters["rejected"] += 1
+        self._ack(sender, result, mission_type)
+        self.status.send(ml.MAV_SEVERITY_ERROR, text)
+
     def _fail(self, up: _Upload, result: int, why: str) -> None:
         self.upload = None
-        self.counters["rejected"] += 1
-        self._ack(up.sender, result, up.mission_type)
-        self.status.send(ml.MAV_SEVERITY_ERROR, f"{up.what} upload refused: {why}")
+        self._refuse(up.sender, result, up.mission_type, f"{up.what} upload refused: {why}")
 
     def send_current(self, mission_state: int = 0) -> None:
         """Broadcast MISSION_CURRENT (seq, total items)."""
@@ -349,10 +353,9 @@ class MissionService:
                       ml.MAV_MISSION_UNSUPPORTED, mtype)
             return
         if count > self.max_items:
-            self.counters["rejected"] += 1
-            self._ack(sender, ml.MAV_MISSION_NO_SPACE, mtype)
-            self.status.send(ml.MAV_SEVERITY_ERROR, f"{'fence' if fence else 'mission'} of "
-                             f"{count} items refused: at most {self.max_items}")
+            self._refuse(sender, ml.MAV_MISSION_NO_SPACE, mtype,
+                         f"{'fence' if fence else 'mission'} of {count} items refused: "
+                         f"at most {self.max_items}")
             return
         if count == 0:
             if fence:
@@ -380,10 +383,9 @@ class MissionService:
         n = len(self.store.get())
         end = start if end < 0 else end
         if not (0 <= start <= end < n):
-            self.counters["rejected"] += 1
-            self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE)
-            self.status.send(ml.MAV_SEVERITY_ERROR, f"partial upload {start}..{end} refused: "
-                             f"the mission has items 0..{n - 1}")
+            self._refuse(sender, ml.MAV_MISSION_INVALID_SEQUENCE, 0,
+                         f"partial upload {start}..{end} refused: "
+                         f"the mission has items 0..{n - 1}")
             return
         self.upload = _Upload(_client(sender), sender, end - start + 1, start=start,
                               partial=True)
@@ -441,16 +443,12 @@ class MissionService:
                 try:
                     validate_mission(mission)
                 except MissionError as exc:
-                    self.counters["rejected"] += 1
-                    self._ack(sender, ml.MAV_MISSION_INVALID)
-                    self.status.send(ml.MAV_SEVERITY_ERROR, f"mission refused: {exc}")
+                    self._refuse(sender, ml.MAV_MISSION_INVALID, 0, f"mission refused: {exc}")
                     return
         try:
             self.store.set(mission)
         except OSError as exc:
-            self.counters["rejected"] += 1
-            self._ack(sender, ml.MAV_MISSION_ERROR)
-            self.status.send(ml.MAV_SEVERITY_ERROR, f"mission not saved: {exc}")
+            self._refuse(sender, ml.MAV_MISSION_ERROR, 0, f"mission not saved: {exc}")
             return
         self.counters["accepted"] += 1
         self._last_done = (_client(sender), len(mission) - 1, ml.MAV_MISSION_TYPE_MISSION)
@@ -488,16 +486,13 @@ class MissionService:
         try:
             fence = fence_from_items(items) if items else Fence()
         except FenceError as exc:
-            self.counters["rejected"] += 1
-            self._ack(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID), fence_type)
-            self.status.send(ml.MAV_SEVERITY_ERROR, f"fence refused: {exc}")
+            self._refuse(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID),
+                         fence_type, f"fence refused: {exc}")
             return
         try:
             self.fences.set(fence)
         except OSError as exc:
-            self.counters["rejected"] += 1
-            self._ack(sender, ml.MAV_MISSION_ERROR, fence_type)
-            self.status.send(ml.MAV_SEVERITY_ERROR, f"fence not saved: {exc}")
+            self._refuse(sender, ml.MAV_MISSION_ERROR, fence_type, f"fence not saved: {exc}")
             return
         self.counters["accepted"] += 1
         self._last_done = (_client(sender), len(items) - 1, fence_type)
@@ -593,9 +588,8 @@ class MissionService:
             self.store.set(())
             self.fences.set(Fence())
         except OSError as exc:
-            self.counters["rejected"] += 1
-            self._ack(sender, ml.MAV_MISSION_ERROR, everything)
-            self.status.send(ml.MAV_SEVERITY_ERROR, f"clear all: not saved: {exc}")
+            self._refuse(sender, ml.MAV_MISSION_ERROR, everything,
+                         f"clear all: not saved: {exc}")
             return
         self.counters["accepted"] += 1
         self.current_seq = 0

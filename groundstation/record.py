@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from common import telemetry as tm
-from common.clock import prepare_realtime
+from common.clock import prepare_realtime, rt_priority_problem
 
 FLUSH_S = 0.5
 _SAY = threading.Lock()
@@ -175,8 +175,9 @@ def vehicle_arg(text: str) -> int | None:
 
 
 def record(a: argparse.Namespace) -> int:
-    if not 0 <= a.rt_priority <= 99:
-        raise ValueError(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal)")
+    why = rt_priority_problem(a.rt_priority)
+    if why is not None:
+        raise ValueError(why)
     settings = tm.settings_from_args(a)
     sysid = vehicle_arg(a.vehicle)
     stop = threading.Event()

@@ -18,7 +18,7 @@ import sys
 import threading
 
 from common import telemetry as tm
-from common.clock import prepare_realtime
+from common.clock import prepare_realtime, rt_priority_problem
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,9 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="SCHED_FIFO priority 1..99 for the router's threads (0 = normal)")
     a = ap.parse_args(argv)
-    if not 0 <= a.rt_priority <= 99:
-        print(f"zenoh_router: --rt-priority {a.rt_priority}: expected 1..99 (0 = normal)",
-              file=sys.stderr)
+    why = rt_priority_problem(a.rt_priority)
+    if why is not None:
+        print(f"zenoh_router: {why}", file=sys.stderr)
         return 2
     try:
         settings = tm.ZenohSettings("router", tm.split_endpoints(a.connect),

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from common import link
-from common.clock import prepare_realtime
+from common.clock import add_loop_arguments, check_loop_arguments, prepare_realtime
 from common.frames import Home, LocalTangentPlane
 from common.hil import rotor_commands, state_fields, state_packets
 from sim_plant.dynamics import new_work, rk4_advance
@@ -110,16 +110,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--float32-state", action="store_true",
                     help="send only the standard float32 HIL messages, not STATE64")
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
-    ap.add_argument("--rt-priority", type=int, default=0,
-                    help="SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)")
-    ap.add_argument("--spin-us", type=float, default=0.0,
-                    help="lockstep: poll for the FC's answer this long before sleeping "
-                         "(0..10000 us; for a plant with a CPU of its own, default 0)")
+    add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)",
+                       "lockstep: poll for the FC's answer this long before sleeping, for a "
+                       "plant with a CPU of its own")
     a = ap.parse_args(argv)
-    if not 0 <= a.spin_us <= 10_000:
-        ap.error(f"--spin-us {a.spin_us}: expected 0..10000")
-    if not 0 <= a.rt_priority <= 99:
-        ap.error(f"--rt-priority {a.rt_priority}: expected 1..99 (0 = normal scheduling)")
+    check_loop_arguments(ap, a)
     return a
 
 

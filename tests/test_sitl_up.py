@@ -29,27 +29,43 @@ def alive(pid: int) -> bool:
     return stat.exists() and stat.read_text().split()[2] != "Z"
 
 
-def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> None:
-    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
-    api = ml.UdpLink(bind=("127.0.0.1", 0))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.sitl_cli", "up", "--vehicles", "2",
-         "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base", str(api.port - 1),
-         "--state-dir", str(tmp_path), "--gains", str(ROOT / "missions/gains/paper-pso.parm")],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
-    pids: list[int] = []
+def start_up(*args: str) -> tuple[subprocess.Popen[str], list[str]]:
+    """`quad-sitl up ARGS`, and what it printed up to its "SITL up" line (at most 90 s)."""
+    proc = subprocess.Popen([sys.executable, "-m", "groundstation.sitl_cli", "up", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=ROOT)
+    lines: list[str] = []
     try:
         assert proc.stdout is not None
         deadline = time.monotonic() + 90
-        lines = []
         while time.monotonic() < deadline:
             line = proc.stdout.readline()
             if not line:
                 break
             lines.append(line)
-            pids += [int(p) for p in re.findall(r"(?:plant|fc)=(\d+)", line)]
             if line.startswith("SITL up"):
                 break
+    except BaseException:
+        stop_up(proc)
+        raise
+    return proc, lines
+
+
+def stop_up(proc: subprocess.Popen[str]) -> None:
+    """SIGTERM to the launcher by its PID; it ends its children by theirs."""
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(30)
+
+
+def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> None:
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    api = ml.UdpLink(bind=("127.0.0.1", 0))
+    proc, lines = start_up(
+        "--vehicles", "2", "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base",
+        str(api.port - 1), "--state-dir", str(tmp_path), "--gains",
+        str(ROOT / "missions/gains/paper-pso.parm"))
+    pids = [int(p) for line in lines for p in re.findall(r"(?:plant|fc)=(\d+)", line)]
+    try:
         assert len(pids) == 4, "".join(lines)
         # Both vehicles reach the GCS port, told apart by sysid; vehicle 2 also reaches its
         # API port (api-base + 1 = our second socket).
@@ -71,8 +87,7 @@ def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> Non
         rate = (latest - t0_sim) / 1000 / (time.monotonic() - t0_wall)
         assert 0.7 < rate < 1.3, rate
     finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(30)
+        stop_up(proc)
         gcs.close()
         api.close()
     assert proc.returncode == 0
@@ -92,24 +107,14 @@ def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
     key = key_from_passphrase("up and signed")
     gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
     api = ml.UdpLink(bind=("127.0.0.1", 0))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "groundstation.sitl_cli", "up", "--gcs-target",
-         f"127.0.0.1:{gcs.port}", "--api-base", str(api.port),
-         "--state-dir", str(tmp_path / "s"), "--signing-key", str(keyfile)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    proc, lines = start_up("--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base",
+                           str(api.port), "--state-dir", str(tmp_path / "s"),
+                           "--signing-key", str(keyfile))
+    listen, fc_pid = None, None
+    for line in lines:
+        if m := re.search(r"listens on udpout:127\.0\.0\.1:(\d+).*fc=(\d+)", line):
+            listen, fc_pid = int(m.group(1)), int(m.group(2))
     try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 90
-        lines, listen, fc_pid = [], None, None
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if m := re.search(r"listens on udpout:127\.0\.0\.1:(\d+).*fc=(\d+)", line):
-                listen, fc_pid = int(m.group(1)), int(m.group(2))
-            if line.startswith("SITL up"):
-                break
         assert listen is not None and fc_pid is not None, "".join(lines)
         cmdline = Path(f"/proc/{fc_pid}/cmdline").read_bytes()
         assert b"--signing-key" not in cmdline and str(keyfile).encode() not in cmdline
@@ -127,8 +132,7 @@ def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
                     c.param_set("SMC_K_Z", value, timeout_s=0.5, retries=1)
             lk.close()
     finally:
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(30)
+        stop_up(proc)
         gcs.close()
         api.close()
     assert proc.returncode == 0
