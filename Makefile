@@ -18,7 +18,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)
-	$(BIN)/python -m groundstation.demo
+	$(BIN)/python -m groundstation.sitl.demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

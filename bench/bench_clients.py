@@ -18,10 +18,10 @@ import threading
 import time
 from pathlib import Path
 
-from common import link as ml
-from groundstation import procs
-from groundstation.mavclient import MavClient
-from groundstation.sitl_cli import Sitl, _fly_mission, resume_plant, wait_armable
+from common import mavlink as ml
+from groundstation.gcs.client import MavClient
+from groundstation.sitl import runner as procs
+from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant, wait_armable
 from missions import mission_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -21,9 +21,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
-from fc.control import N_CSTATE, N_OUT, ControllerConfig, controller_update, gains_array
-from groundstation.scenarios import hover
-from groundstation.sim import evaluate_batch
+from fc.core.control import N_CSTATE, N_OUT, ControllerConfig, controller_update, gains_array
+from groundstation.tuning.scenarios import hover
+from groundstation.tuning.sim import evaluate_batch
 from sim_plant.dynamics import new_work, rk4_step
 from sim_plant.params import Disturbance, QuadParams, initial_state
 

@@ -7,7 +7,7 @@ Four placements: both on one CPU sleeping in select ("block, one CPU": the sched
 switches between them), a CPU each sleeping in select ("block, a CPU each": every hand-over
 wakes the other CPU), a CPU each polling a non-blocking socket ("spin, a CPU each"), both
 polling on one CPU ("spin, one CPU": each polls until the scheduler takes its CPU away;
-fewer round trips, it is slow). This is why groundstation.sitl_cli pins a sleeping pair to
+fewer round trips, it is slow). This is why groundstation.sitl.launcher pins a sleeping pair to
 one CPU and a polling pair to two.
 """
 

@@ -24,16 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from common import link as ml
+from common import mavlink as ml
 from common.frames import Home, LocalTangentPlane
 from common.hil import actuator_fields, exact_state, state_packets
-from fc import flightlog
-from fc.flight import Flight
-from fc.params import ParamRegistry
-from groundstation import procs
-from groundstation.mavclient import MavClient
-from groundstation.sitl_cli import Sitl, _fly_mission, resume_plant
-from groundstation.sitl_report import read_flight_log
+from fc.core import flightlog
+from fc.vehicle.flight import Flight
+from fc.vehicle.params import ParamRegistry
+from groundstation.gcs.client import MavClient
+from groundstation.sitl import runner as procs
+from groundstation.sitl.compare import read_flight_log
+from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant
 from missions import mission_path, read_gains
 from sim_plant.dynamics import new_work, rk4_advance
 from sim_plant.params import Disturbance, QuadParams, initial_state

@@ -2,9 +2,9 @@
 
 A real-time FC at 500 Hz (plant --realtime, FC --realtime, every per-tick stream at the
 control rate: 8 streams, 4000 samples/s, plus its MAVLink frames) publishes to N recorder
-processes (``python -m groundstation.record``), peer to peer (each recorder connects to the
+processes (``python -m groundstation.telemetry.record``), peer to peer (each recorder connects to the
 FC's listen endpoint) or through a router (FC and recorders clients of one
-``groundstation.zenoh_router``). After --seconds the recorders are stopped and their files
+``groundstation.telemetry.router``). After --seconds the recorders are stopped and their files
 read: samples lost (ticks missing between each recorder's first and last sample, summed
 over streams and recorders; and the recorders' own count of tick-sample seq gaps), one-way
 latency (arrival - publish, time.time_ns on this machine) p50/p99/max over every per-tick
@@ -44,8 +44,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common import telemetry as tm  # noqa: E402
-from groundstation import procs  # noqa: E402
-from groundstation import telemetry_report as trp  # noqa: E402
+from groundstation.sitl import runner as procs  # noqa: E402
+from groundstation.telemetry import report as trp  # noqa: E402
 from tests.telemetry_helpers import Proc, free_endpoint, recorder  # noqa: E402
 
 # variant: (FC options, recorder options)
@@ -100,7 +100,7 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float,
     own_cpu = 0.0
     try:
         if topology == "router":
-            router = Proc("groundstation.zenoh_router", "--listen", ep,
+            router = Proc("groundstation.telemetry.router", "--listen", ep,
                           *(["--rt-priority", "45"] if "--rt-priority" in fc_extra else []))
             router.wait_line("READY", 20.0)
             zfc = ["--zenoh-mode", "client", "--zenoh-connect", ep, "--zenoh-listen", "none"]

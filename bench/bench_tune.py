@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.fitness import BatchFitness, FitnessSpec
-from groundstation.metrics import M_DIVERGED, M_DURATION
-from groundstation.optim import Box, make_optimizer, minimize
+from groundstation.tuning.fitness import BatchFitness, FitnessSpec
+from groundstation.tuning.metrics import M_DIVERGED, M_DURATION
+from groundstation.tuning.optim import Box, make_optimizer, minimize
 
 ROOT = Path(__file__).resolve().parent.parent
 BOXES = {"paper": (0.0, 50.0, False), "wide-log": (-3.0, 3.0, True)}
@@ -97,7 +97,7 @@ def dask_run() -> None:
     from distributed import LocalCluster
     from rich.console import Console
 
-    from groundstation.tune_cli import build_parser
+    from groundstation.tuning.cli import build_parser
 
     res = {}
     with tempfile.TemporaryDirectory() as tmp, \

@@ -30,8 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.fitness import BatchFitness, FitnessSpec
-from groundstation.optim import Box, make_optimizer, minimize
+from groundstation.tuning.fitness import BatchFitness, FitnessSpec
+from groundstation.tuning.optim import Box, make_optimizer, minimize
 
 ROOT = Path(__file__).resolve().parent.parent
 DIM, LO, HI, POP = 12, -3.0, 3.0, 200

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from rich.console import Console
 
-from groundstation.fitness import BatchFitness, FitnessSpec
-from groundstation.tune_cli import build_parser
+from groundstation.tuning.cli import build_parser
+from groundstation.tuning.fitness import BatchFitness, FitnessSpec
 from missions import PAPER_CS, PAPER_PSO
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from common import link
+from common import mavlink as link
 from common.frames import (
     Home,
     LocalTangentPlane,

@@ -1,7 +1,7 @@
 """Telemetry observers of the FC process (issue 6: Zenoh fan-out, DESIGN section 10).
 
 ``add_arguments`` adds the command-line options; ``observers`` builds the observers the
-options ask for (fc.__main__.Observer protocol). With ``--telemetry off`` (the default) there
+options ask for (fc.process.Observer protocol). With ``--telemetry off`` (the default) there
 are none and no session is opened.
 
 Off the control path: ``on_tick``, ``on_text`` and ``on_mavlink_out`` copy what they need
@@ -197,7 +197,7 @@ class ZenohTelemetry:
         self.published[stream] += 1
 
     def _publish_tick(self, item: tuple[Any, ...]) -> None:
-        from fc.control import C_B, C_D, O_OMEGA, O_U, O_UEQ
+        from fc.core.control import C_B, C_D, O_OMEGA, O_U, O_UEQ
 
         _, tick, t_us, armed, mode, x, ref, out, mstate, due = item
         self.last = (tick, t_us, armed, mode)

@@ -1,6 +1,6 @@
 """Helpers shared by the harnesses: hostile numbers, MAVLink CRC repair, instrumentation.
 
-No pymavlink import here: the dialect's CRC_EXTRA table is read through common.link, the
+No pymavlink import here: the dialect's CRC_EXTRA table is read through common.mavlink, the
 project's one MAVLink seam.
 """
 

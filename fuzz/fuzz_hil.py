@@ -1,14 +1,14 @@
 """Fuzz target "hil": plant -> FC state decoding (common.hil exact_state,
-state_from_messages and rotor_commands) on messages parsed from bytes by common.link.
+state_from_messages and rotor_commands) on messages parsed from bytes by common.mavlink.
 
-The messages reach a copy of the FC shell's pairing (fc.__main__.FcProcess.on_plant): a
+The messages reach a copy of the FC shell's pairing (fc.process.FcProcess.on_plant): a
 LOCAL_POSITION_NED and a STATE64 DEBUG_FLOAT_ARRAY are kept and used by the next
 HIL_STATE_QUATERNION of the same time stamp. Each decode must return 12 finite float64
 states or raise the ValueError/ZeroDivisionError that on_plant catches, nothing else; the
 decoders are also called on every message alone (any DEBUG_FLOAT_ARRAY, a HIL state without
 its position), and rotor_commands must give four finite speeds in [0, omega_max].
 
-The bytes are also a differential test of common.link's fast path for these per-tick
+The bytes are also a differential test of common.mavlink's fast path for these per-tick
 messages against pymavlink: every datagram must parse to the same messages (type and
 fields) as pymavlink alone gives, and in structured mode every message must pack to the
 same bytes as pymavlink's own packing.
@@ -29,7 +29,7 @@ from fuzz._support import F32_MAX, fix_crcs, hostile_float, hostile_int, instrum
 with instrumented(__name__ == "__main__"):
     import numpy as np
 
-    from common import link as ml
+    from common import mavlink as ml
     from common.frames import Home
     from common.hil import STATE64_NAME, exact_state, rotor_commands, state_from_messages
 
@@ -137,14 +137,14 @@ def _pymavlink_alone(data: bytes) -> list[Any] | None:
     mav.robust_parsing = True
     try:
         msgs = mav.parse_buffer(data) or []
-    except Exception:  # pymavlink's own trouble; common.link counts it as a bad packet
+    except Exception:  # pymavlink's own trouble; common.mavlink counts it as a bad packet
         return None
     bad = (ml.mavlink.MAVLink_bad_data, ml.mavlink.MAVLink_unknown)
     return [m for m in msgs if not isinstance(m, bad)]
 
 
 class _Packer:
-    """Packs as the plant's link does (common.link) and checks it against pymavlink."""
+    """Packs as the plant's link does (common.mavlink) and checks it against pymavlink."""
 
     def __init__(self) -> None:
         self.link = ml.MemoryLink(1, 51, name="plant")
@@ -193,7 +193,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     alone = _pymavlink_alone(datagram)
     if alone is not None:
         assert _signature(msgs) == _signature(alone), \
-            f"common.link parsed {_signature(msgs)}, pymavlink {_signature(alone)}"
+            f"common.mavlink parsed {_signature(msgs)}, pymavlink {_signature(alone)}"
     for msg in msgs:
         side.take(msg)
 

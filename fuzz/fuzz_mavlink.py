@@ -1,6 +1,6 @@
 """Fuzz target "mavlink": bytes -> MAVLink byte stream -> the FC's parameter, mission and
-command services (fc.mavlink_services over a common.link.MemoryLink, with the real command
-handlers of fc.commands on a real fc.flight.Flight).
+command services (fc.vehicle.services over a common.mavlink.MemoryLink, with the real command
+handlers of fc.vehicle.commands on a real fc.vehicle.flight.Flight).
 
 Input: byte 0 chooses the mode and the vehicle's starting state, the rest is the body.
 
@@ -38,17 +38,17 @@ from fuzz._support import fix_crcs, hostile_float, hostile_int, instrumented, na
 with instrumented(__name__ == "__main__"):
     import numpy as np
 
-    from common import link as ml
+    from common import mavlink as ml
     from common.frames import Home
     from common.parameters import PARAMS, SPEC_BY_NAME
-    from fc import commands
-    from fc.__main__ import FcProcess
-    from fc.failsafe import Failsafes
-    from fc.flight import Flight
-    from fc.mavlink_services import FcMavlinkServices, MissionStore, item_from_wire, item_to_wire
-    from fc.params import ParamRegistry
-    from fc.streams import Streams
-    from fc.svc_params import f32, param_id_str
+    from fc.process import FcProcess
+    from fc.vehicle import commands
+    from fc.vehicle.failsafes import Failsafes
+    from fc.vehicle.flight import Flight
+    from fc.vehicle.params import ParamRegistry
+    from fc.vehicle.services import FcMavlinkServices, MissionStore, item_from_wire, item_to_wire
+    from fc.vehicle.services.params import f32, param_id_str
+    from fc.vehicle.streams import Streams
     from missions.fence import fence_item_error, fence_to_items, validate_fence
     from missions.model import (
         Fence,
@@ -120,14 +120,14 @@ class _Where:
 
 
 class _Tlog:
-    """The FC's telemetry log, as fc.streams asks after it (never unhealthy here)."""
+    """The FC's telemetry log, as fc.vehicle.streams asks after it (never unhealthy here)."""
 
     def healthy(self) -> bool:
         return True
 
 
 class FakeFc:
-    """What fc.commands and fc.streams need of fc.__main__.FcProcess, without sockets: the
+    """What fc.vehicle.commands and fc.vehicle.streams need of fc.process.FcProcess, without sockets: the
     registry, the store, a real Flight and Failsafes, a MemoryLink to two ground stations,
     and FcProcess's mission_start / set_current (FcProcess itself opens sockets)."""
 
@@ -166,7 +166,7 @@ class FakeFc:
         self.now = 0.0
         self.last_requested_seq = 0
 
-    # --- what fc.commands / fc.streams call -------------------------------------------------
+    # --- what fc.vehicle.commands / fc.vehicle.streams call -------------------------------------------------
     def _record(self, msg: Any) -> bool:
         self.sent.append(msg)
         if msg.get_type() == "MISSION_REQUEST_INT":

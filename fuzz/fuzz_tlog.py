@@ -1,4 +1,4 @@
-"""Fuzz target "tlog": arbitrary bytes as a telemetry log, read by common.link.read_tlog.
+"""Fuzz target "tlog": arbitrary bytes as a telemetry log, read by common.mavlink.read_tlog.
 
 The reader must stop cleanly: yield (time stamp, parsed message) pairs, at most one per
 record it can frame, and end without an exception, whatever the file holds.
@@ -14,7 +14,7 @@ import atheris
 from fuzz._support import Scratch, instrumented
 
 with instrumented(__name__ == "__main__"):
-    from common import link as ml
+    from common import mavlink as ml
 
 SCRATCH = Scratch()
 MIN_RECORD = 8 + 12  # time stamp + the smallest MAVLink 1 packet
@@ -31,7 +31,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
 
 
 def main() -> None:
-    logging.getLogger("common.link").disabled = True  # a "corrupt record" warning per input
+    logging.getLogger("common.mavlink").disabled = True  # a "corrupt record" warning per input
     atheris.Setup(sys.argv, TestOneInput)
     atheris.Fuzz()
 

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from common import link as ml
+from common import mavlink as ml
 from common.frames import LocalTangentPlane
 from common.hil import actuator_message, state_messages
-from fc.mavlink_services import item_to_wire
-from fc.params import ParamRegistry
-from fc.svc_mission import FenceStore, MissionStore
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.services import item_to_wire
+from fc.vehicle.services.mission import FenceStore, MissionStore
 from fuzz.fuzz_mavlink import GOOD_FENCE, GOOD_MISSION
 from missions.fence import fence_to_items
 

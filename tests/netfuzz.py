@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from common import link as ml
+from common import mavlink as ml
 
 NAN, INF = math.nan, math.inf
 

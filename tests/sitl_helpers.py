@@ -1,6 +1,6 @@
 """A plant+FC pair started for a test, with a GCS client on a private loopback port.
 
-Children are started by groundstation.procs (READY line with a deadline) and ended by their
+Children are started by groundstation.sitl.runner (READY line with a deadline) and ended by their
 PIDs in ``close``; use it as a context manager."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from common import link as ml
-from groundstation.mavclient import MavClient
-from groundstation.sitl_cli import Sitl, resume_plant, wait_armable
+from common import mavlink as ml
+from groundstation.gcs.client import MavClient
+from groundstation.sitl.launcher import Sitl, resume_plant, wait_armable
 
 ROOT = Path(__file__).resolve().parents[1]
 PSO = ROOT / "missions/gains/paper-pso.parm"
@@ -56,5 +56,5 @@ class Vehicle:
 
 def quad_gcs(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """Run the real `quad-gcs` command in a subprocess."""
-    return subprocess.run([sys.executable, "-m", "groundstation.gcs_cli", *args],
+    return subprocess.run([sys.executable, "-m", "groundstation.gcs.cli", *args],
                           capture_output=True, text=True, timeout=timeout, cwd=ROOT)

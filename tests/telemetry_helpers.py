@@ -126,5 +126,5 @@ class Proc:
 
 
 def recorder(path: Path, connect: str, *extra: str) -> Proc:
-    return Proc("groundstation.record", str(path), "--zenoh-connect", connect,
+    return Proc("groundstation.telemetry.record", str(path), "--zenoh-connect", connect,
                 "--zenoh-listen", "none", *extra)

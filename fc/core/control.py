@@ -1,0 +1,217 @@
+"""One controller update: position loop, desired attitude, attitude loop, mixer.
+
+This is the function the FC process calls every tick and the tuner's rollout calls per
+candidate; it is written once, as a numba kernel on flat arrays whose layouts are the
+module constants below (and ``ControllerConfig.as_array`` builds the config array).
+
+Frames: ENU world, Euler ZYX, SI units. Errors are e = X - X_d (eq 31).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from common.jit import inline_kernel, noalloc_kernel
+from fc.core.mixer import mix
+from fc.core.pid import pid_axis
+from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis
+from sim_plant.params import QuadParams
+
+FloatArray = npt.NDArray[np.float64]
+
+KIND_SMC, KIND_PID = 0, 1
+
+# Gains array (18): SMC uses lambda_1..6 then k_1..6; PID uses kp_1..6, ki_1..6, kd_1..6.
+N_GAINS = 18
+
+# Controller configuration array.
+C_KIND, C_SW_MODE, C_BL_PHI, C_ADAPT = 0, 1, 2, 3
+C_AD_GAMMA, C_AD_EPS, C_AD_SIGMA, C_AD_KMAX = 4, 5, 6, 7
+C_TILT_MAX, C_DT = 8, 9
+C_IX, C_IY, C_IZ, C_M, C_L, C_B, C_D, C_G, C_OMEGA_MAX = 10, 11, 12, 13, 14, 15, 16, 17, 18
+N_CONFIG = 19
+
+# Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
+R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
+N_REF = 12
+
+# Controller state (13): adapted k per axis, PID integrals per axis, "started" flag.
+S_K, S_INT, S_STARTED = 0, 6, 12
+N_CSTATE = 13
+
+# Output array (41).
+O_OMEGA = 0  # 4 commanded rotor speeds after the clip, rad/s
+O_ERR = 4  # 6 tracking errors e (rad, m)
+O_SURF = 10  # 6 sliding surfaces s (SMC) or error rates de (PID)
+O_UEQ = 16  # 6 equivalent-control parts (U2, U3, U4, Ux, Uy, Uz)
+O_USW = 22  # 6 switching parts
+O_U = 28  # U1..U4 demanded (N, N m)
+O_PHI_D, O_THETA_D = 32, 33
+O_SAT = 34  # 1 if the mixer clipped a rotor
+O_KCUR = 35  # 6 switching gains in use (adapted or tuned)
+N_OUT = 41
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """Controller switches and the nominal model it is derived from.
+
+    ``switching``: "sign" (the paper), "sat" or "tanh" with boundary layer ``bl_phi``.
+    ``adaptive``: the section III.B law, k <- clip(k + dt gamma max(|s|-eps,0)
+    - dt sigma (k - k0), 0, max(kmax, k0)); on this plant it needs the boundary layer (with
+    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad`` 0 disables
+    the tilt limit.
+    ``model``: what the controller believes about the vehicle (robust tuning varies the
+    plant, not this).
+    """
+
+    kind: str = "smc"
+    switching: str = "sign"
+    bl_phi: float = 0.05
+    adaptive: bool = False
+    ad_gamma: float = 0.5
+    ad_eps: float = 0.02
+    ad_sigma: float = 0.02
+    ad_kmax: float = 3.0
+    tilt_max_rad: float = 0.0
+    rate_hz: float = 500.0
+    model: QuadParams = QuadParams()
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("smc", "pid"):
+            raise ValueError(f"controller kind {self.kind!r}: expected smc or pid")
+        if self.switching not in ("sign", "sat", "tanh"):
+            raise ValueError(f"switching {self.switching!r}: expected sign, sat or tanh")
+        if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
+            raise ValueError(f"rate_hz {self.rate_hz!r} must be > 0")
+        if self.switching != "sign" and not self.bl_phi > 0:
+            raise ValueError("bl_phi must be > 0 with a boundary layer")
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def as_array(self) -> FloatArray:
+        c = np.zeros(N_CONFIG, dtype=np.float64)
+        c[C_KIND] = KIND_SMC if self.kind == "smc" else KIND_PID
+        c[C_SW_MODE] = {"sign": SW_SIGN, "sat": SW_SAT, "tanh": SW_TANH}[self.switching]
+        c[C_BL_PHI] = self.bl_phi
+        c[C_ADAPT] = 1.0 if self.adaptive else 0.0
+        c[C_AD_GAMMA], c[C_AD_EPS] = self.ad_gamma, self.ad_eps
+        c[C_AD_SIGMA], c[C_AD_KMAX] = self.ad_sigma, self.ad_kmax
+        c[C_TILT_MAX], c[C_DT] = self.tilt_max_rad, self.dt_s
+        m = self.model
+        c[C_IX], c[C_IY], c[C_IZ] = m.ix_kgm2, m.iy_kgm2, m.iz_kgm2
+        c[C_M], c[C_L], c[C_B], c[C_D] = m.mass_kg, m.arm_m, m.b_ns2, m.d_nms2
+        c[C_G], c[C_OMEGA_MAX] = m.g_mps2, m.omega_max_radps
+        return c
+
+
+def gains_array(lam: npt.ArrayLike, k: npt.ArrayLike) -> FloatArray:
+    """The 18-entry gains array of an SMC from its six lambdas and six k."""
+    g = np.zeros(N_GAINS, dtype=np.float64)
+    g[0:6] = lam
+    g[6:12] = k
+    return g
+
+
+def new_controller_state() -> FloatArray:
+    return np.zeros(N_CSTATE, dtype=np.float64)
+
+
+@inline_kernel
+def wrap_pi(a):  # type: ignore[no-untyped-def]
+    """Angle wrapped to [-pi, pi)."""
+    if -math.pi <= a < math.pi:  # the usual case, without the cost of a float modulo
+        return a
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@inline_kernel
+def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
+    """Control u_i of axis i (0..5) by the configured law; fills the diagnostics of out."""
+    dt = cfg[C_DT]
+    if int(cfg[C_KIND]) == KIND_PID:
+        u, cstate[S_INT + i] = pid_axis(e, de, cstate[S_INT + i], xdd_d, f, inv_b,
+                                        gains[i], gains[6 + i], gains[12 + i], dt)
+        out[O_ERR + i] = e
+        out[O_SURF + i] = de
+        out[O_UEQ + i] = u
+        out[O_USW + i] = 0.0
+        out[O_KCUR + i] = 0.0
+        return u
+    lam = gains[i]
+    k0 = gains[6 + i]
+    k = cstate[S_K + i] if cfg[C_ADAPT] > 0.5 else k0
+    s, u_eq, u_sw = smc_axis(e, de, xdd_d, f, inv_b, lam, k, int(cfg[C_SW_MODE]), cfg[C_BL_PHI])
+    if cfg[C_ADAPT] > 0.5:
+        cstate[S_K + i] = adapt_gain(k, k0, s, dt, cfg[C_AD_GAMMA], cfg[C_AD_EPS],
+                                     cfg[C_AD_SIGMA], cfg[C_AD_KMAX])
+    out[O_ERR + i] = e
+    out[O_SURF + i] = s
+    out[O_UEQ + i] = u_eq
+    out[O_USW + i] = u_sw
+    out[O_KCUR + i] = k
+    return u_eq + u_sw
+
+
+@noalloc_kernel
+def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyped-def]
+    """One update of the full controller for state ``x`` (16, ENU) and reference ``ref`` (12).
+
+    Position loop (eq 38 on x, y, z) gives the virtual controls Ux, Uy, Uz; eqs (23)-(24) give
+    U1 and the desired roll and pitch (their derivatives taken as zero, as the paper is
+    silent); the attitude loop gives U2, U3, U4 (eq 38 with f and b of eqs 29-30, l in
+    b1 and b2); the mixer gives rotor speeds. Writes ``out`` (N_OUT), updates ``cstate``.
+    """
+    if cstate[S_STARTED] < 0.5:
+        for i in range(6):
+            cstate[S_K + i] = gains[6 + i]
+            cstate[S_INT + i] = 0.0
+        cstate[S_STARTED] = 1.0
+    ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
+    m, l, g = cfg[C_M], cfg[C_L], cfg[C_G]
+
+    # Position loop: f4 = f5 = 0, f6 = -g, b4..6 = 1/m.
+    ux = _axis_law(3, x[3] - ref[0], x[9] - ref[3], ref[6], 0.0, m, gains, cfg, cstate, out)
+    uy = _axis_law(4, x[4] - ref[1], x[10] - ref[4], ref[7], 0.0, m, gains, cfg, cstate, out)
+    uz = _axis_law(5, x[5] - ref[2], x[11] - ref[5], ref[8], -g, m, gains, cfg, cstate, out)
+
+    psi_d = ref[R_YAW]
+    u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if u1 < 1e-9:
+        phi_d = 0.0
+        theta_d = 0.0
+    else:
+        sp, cp = math.sin(psi_d), math.cos(psi_d)
+        arg = (ux * sp - uy * cp) / u1
+        arg = -1.0 if arg < -1.0 else (1.0 if arg > 1.0 else arg)
+        phi_d = math.asin(arg)  # eq (24)
+        theta_d = math.atan2(ux * cp + uy * sp, uz)
+    tilt = cfg[C_TILT_MAX]
+    if tilt > 0.0:
+        phi_d = -tilt if phi_d < -tilt else (tilt if phi_d > tilt else phi_d)
+        theta_d = -tilt if theta_d < -tilt else (tilt if theta_d > tilt else theta_d)
+
+    # Attitude loop: f1 = dpsi dtheta a1, f2 = dphi dpsi a2, f3 = dtheta dphi a3 (eq 29).
+    dphi, dtheta, dpsi = x[6], x[7], x[8]
+    f1 = dpsi * dtheta * (iy - iz) / ix
+    f2 = dphi * dpsi * (iz - ix) / iy
+    f3 = dtheta * dphi * (ix - iy) / iz
+    u2 = _axis_law(0, x[0] - phi_d, dphi, 0.0, f1, ix / l, gains, cfg, cstate, out)
+    u3 = _axis_law(1, x[1] - theta_d, dtheta, 0.0, f2, iy / l, gains, cfg, cstate, out)
+    u4 = _axis_law(2, wrap_pi(x[2] - psi_d), dpsi - ref[R_YAW_RATE], ref[R_YAW_ACC], f3, iz,
+                   gains, cfg, cstate, out)
+
+    out[O_U] = u1
+    out[O_U + 1] = u2
+    out[O_U + 2] = u3
+    out[O_U + 3] = u4
+    out[O_PHI_D] = phi_d
+    out[O_THETA_D] = theta_d
+    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA)
+    out[O_SAT] = 1.0 if clipped else 0.0

@@ -1,0 +1,295 @@
+"""Failsafe decisions (issue 7): GCS link loss and geofence, as small pure state machines.
+
+The FC process feeds them times and positions and carries out the action they return; they
+read no clock and do no I/O. Actions are PX4's numbering where PX4 has one:
+
+- GCS link loss (``NAV_DLL_ACT``, after ``COM_DL_LOSS_T`` s without a GCS heartbeat, wall
+  time since the GCS lives in wall time): 0 none, 1 hold, 2 land, 3 RTL, 4 disarm. The
+  default is 0, as in PX4 and ArduPilot (FS_GCS_ENABLE 0): a failsafe is the operator's
+  choice.
+- Geofence (``GF_ACTION`` when the vehicle is farther than ``GF_MAX_HOR_DIST`` m from home
+  horizontally or higher than ``GF_MAX_VER_DIST`` m; 0 = that limit off; or when it breaks
+  a zone of the uploaded fence, mission_type FENCE): 0 none, 1 warn, 2 hold, 3 RTL, 5 land
+  (PX4's GF_ACTION values; 4, terminate, is not offered). With GF_ACTION set, arming
+  outside the fence is refused.
+
+Fence zones are polygons and circles, inclusion (stay inside) or exclusion (stay outside),
+converted once to local ENU metres about home (common.frames). A breach is being outside
+*any* inclusion zone or inside any exclusion zone: with several inclusion zones the
+vehicle must be inside all of them, as PX4's navigator does (geofence.cpp
+``isInsidePolygonOrCircle`` ANDs every zone's check) and ArduPilot's AC_Fence. Inside a
+polygon is decided by the crossing-number test (W. R. Franklin's PNPOLY, which PX4 uses).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from common.frames import Home, geodetic_to_enu
+from missions.model import Fence
+
+if TYPE_CHECKING:
+    from fc.vehicle.services.mission import FenceStore
+
+ACT_NONE, ACT_HOLD, ACT_LAND, ACT_RTL, ACT_DISARM, ACT_WARN = "none", "hold", "land", "rtl", \
+    "disarm", "warn"
+DLL_ACTIONS = {0: ACT_NONE, 1: ACT_HOLD, 2: ACT_LAND, 3: ACT_RTL, 4: ACT_DISARM}
+GF_ACTIONS = {0: ACT_NONE, 1: ACT_WARN, 2: ACT_HOLD, 3: ACT_RTL, 5: ACT_LAND}
+
+
+@dataclass
+class GcsLinkMonitor:
+    """Fires once when no GCS heartbeat came for ``timeout_s``; re-arms when one comes back."""
+
+    timeout_s: float
+    action: str = ACT_NONE
+    last_heartbeat_s: float = -math.inf
+    lost: bool = False
+
+    def heartbeat(self, now_s: float) -> bool:
+        """Record a GCS heartbeat; True if this one ends a loss (the link is back)."""
+        back = self.lost
+        self.last_heartbeat_s = now_s
+        self.lost = False
+        return back
+
+    def check(self, now_s: float, armed: bool) -> str | None:
+        """The action to take now (once per loss), or None. A link never seen is not lost:
+        a vehicle nobody attached to flies its mission."""
+        if self.lost or not math.isfinite(self.last_heartbeat_s):
+            return None
+        if now_s - self.last_heartbeat_s > self.timeout_s:
+            self.lost = True
+            return self.action if armed and self.action != ACT_NONE else None
+        return None
+
+
+# --- fence geometry (pure, local ENU metres) -------------------------------------------------
+
+XY = tuple[float, float]
+"""(east m, north m) about home."""
+
+
+@dataclass(frozen=True, slots=True)
+class Zone:
+    """One fence zone in local ENU metres: a polygon (``vertices_m``) or, when that is
+    empty, a circle of ``radius_m`` about ``center_m``. ``name`` is how texts call it."""
+
+    name: str
+    inclusion: bool
+    vertices_m: tuple[XY, ...] = ()
+    center_m: XY = (0.0, 0.0)
+    radius_m: float = 0.0
+
+
+def point_in_polygon(x: float, y: float, vertices: Sequence[XY]) -> bool:
+    """Crossing-number test (PNPOLY): is (x, y) inside the simple polygon ``vertices``?
+
+    A ray from the point towards +x crosses the boundary an odd number of times iff the
+    point is inside. Points exactly on an edge may go either way (measure zero)."""
+    inside = False
+    n = len(vertices)
+    xj, yj = vertices[n - 1]
+    for i in range(n):
+        xi, yi = vertices[i]
+        if (yi > y) != (yj > y) and x < (xj - xi) * (y - yi) / (yj - yi) + xi:
+            inside = not inside
+        xj, yj = xi, yi
+    return inside
+
+
+def distance_to_boundary(x: float, y: float, vertices: Sequence[XY]) -> float:
+    """Distance (m) from (x, y) to the nearest edge of the polygon ``vertices``."""
+    best = math.inf
+    n = len(vertices)
+    for i in range(n):
+        (ax, ay), (bx, by) = vertices[i], vertices[(i + 1) % n]
+        dx, dy = bx - ax, by - ay
+        seg2 = dx * dx + dy * dy
+        t = 0.0 if seg2 == 0.0 else max(0.0, min(1.0, ((x - ax) * dx + (y - ay) * dy) / seg2))
+        best = min(best, math.hypot(x - ax - t * dx, y - ay - t * dy))
+    return best
+
+
+def zone_contains(zone: Zone, x: float, y: float) -> bool:
+    if zone.vertices_m:
+        return point_in_polygon(x, y, zone.vertices_m)
+    return math.hypot(x - zone.center_m[0], y - zone.center_m[1]) < zone.radius_m
+
+
+def zone_edge_distance(zone: Zone, x: float, y: float) -> float:
+    """Distance (m) from (x, y) to the zone's boundary, inside or out."""
+    if zone.vertices_m:
+        return distance_to_boundary(x, y, zone.vertices_m)
+    return abs(math.hypot(x - zone.center_m[0], y - zone.center_m[1]) - zone.radius_m)
+
+
+def local_zones(fence: Fence, home: Home) -> tuple[Zone, ...]:
+    """The zones of ``fence`` (WGS84) in ENU metres about ``home``; named as
+    Fence.zone_names() names them."""
+    def enu(lat: float, lon: float) -> XY:
+        e, n, _ = geodetic_to_enu(lat, lon, home.alt_m, home)
+        return (e, n)
+
+    names = iter(fence.zone_names())
+    zones = [Zone(next(names), p.inclusion, tuple(enu(*v) for v in p.vertices))
+             for p in fence.polygons]
+    zones += [Zone(next(names), c.inclusion, (), enu(*c.center), c.radius_m)
+              for c in fence.circles]
+    return tuple(zones)
+
+
+def zone_violation(zones: Sequence[Zone], x: float, y: float) -> str | None:
+    """Why (x, y) m ENU breaks the fence ``zones`` (the first zone broken), or None."""
+    for z in zones:
+        inside = zone_contains(z, x, y)
+        if z.inclusion != inside:
+            d = zone_edge_distance(z, x, y)
+            where = "outside" if z.inclusion else "inside"
+            return f"{where} {z.name} ({d:.1f} m {'beyond' if z.inclusion else 'within'} " \
+                   "its edge)"
+    return None
+
+
+@dataclass
+class Geofence:
+    """A cylinder about home: horizontal radius and ceiling (m, ENU), 0 disables a limit;
+    and the zones of an uploaded fence (ENU m about home)."""
+
+    max_hor_m: float = 0.0
+    max_ver_m: float = 0.0
+    action: str = ACT_NONE
+    breached: bool = False
+    zones: tuple[Zone, ...] = ()
+
+    def violation(self, pos_enu_m: tuple[float, float, float],
+                  home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> str | None:
+        """Why the vehicle at ``pos_enu_m`` is outside the fence now, or None (no state)."""
+        dx, dy = pos_enu_m[0] - home_enu_m[0], pos_enu_m[1] - home_enu_m[1]
+        up = pos_enu_m[2] - home_enu_m[2]
+        if self.max_hor_m > 0 and math.hypot(dx, dy) > self.max_hor_m:
+            return f"{math.hypot(dx, dy):.1f} m out, radius {self.max_hor_m:g} m"
+        if self.max_ver_m > 0 and up > self.max_ver_m:
+            return f"{up:.1f} m up, ceiling {self.max_ver_m:g} m"
+        return zone_violation(self.zones, dx, dy) if self.zones else None
+
+    def breach(self, pos_enu_m: tuple[float, float, float],
+               home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> str | None:
+        """Why the vehicle is outside the fence, or None. Fires once per excursion: again
+        only after the vehicle has been back inside."""
+        why = self.violation(pos_enu_m, home_enu_m)
+        if why is None:
+            self.breached = False
+            return None
+        if self.breached:
+            return None
+        self.breached = True
+        return why
+
+
+class Failsafes:
+    """The failsafes of one vehicle, configured from its parameters, acting on its flight.
+
+    The process shell calls ``gcs_heartbeat`` for every GCS heartbeat, ``check_link`` from its
+    GCS poll (wall time) and ``check_fence`` after each control tick; each returns the
+    (MAV_SEVERITY, text) lines to report.
+
+    ``fences`` is the FC's fence store (fc.vehicle.services.mission.FenceStore, the mission store's
+    ``fence``). Not given, it is the shared store of ``fence.json`` next to the registry's
+    file (fc.vehicle.services.mission.shared_fence_store: the one the mission store of the same state
+    dir uses), or none for a registry without a file. Arming is refused outside the fence
+    through ``flight.arm_checks``."""
+
+    def __init__(self, registry: Any, flight: Any, fences: FenceStore | None = None) -> None:
+        self.registry = registry
+        self.flight = flight
+        self.link = GcsLinkMonitor(1.0)
+        self.fence = Geofence()
+        self.fences = fences if fences is not None else _default_fences(registry)
+        self._fence_version = -1
+        self.reload()
+        checks = getattr(flight, "arm_checks", None)
+        if checks is not None:
+            checks.append(self.arm_problem)
+
+    def _sync_zones(self) -> None:
+        """Take up a newly uploaded fence (the store counts its changes)."""
+        if self.fences.version != self._fence_version:
+            self._fence_version = self.fences.version
+            self.fence.zones = local_zones(self.fences.get(), self.flight.home)
+
+    def _pos(self) -> tuple[float, float, float]:
+        pos = self.flight.x
+        return (float(pos[3]), float(pos[4]), float(pos[5]))
+
+    def fence_status(self) -> tuple[bool, bool]:
+        """(a fence acts: GF_ACTION set and a limit or zone, the vehicle is inside it) for
+        SYS_STATUS. Outside means: the last check found a breach, or, disarmed (not
+        checked then), the vehicle stands outside."""
+        self._sync_zones()
+        f = self.fence
+        acts = f.action != ACT_NONE and bool(f.zones or f.max_hor_m > 0 or f.max_ver_m > 0)
+        if not acts:
+            return False, True
+        inside = not f.breached if self.flight.armed else f.violation(self._pos()) is None
+        return True, inside
+
+    def arm_problem(self) -> str | None:
+        """Why arming is refused by the fence (GF_ACTION set, vehicle outside it), or None."""
+        if self.fence.action == ACT_NONE:
+            return None
+        self._sync_zones()
+        why = self.fence.violation(self._pos())
+        return None if why is None else f"outside the geofence: {why}"
+
+    def reload(self) -> None:
+        r = self.registry
+        self.link.timeout_s = r.get("COM_DL_LOSS_T")
+        self.link.action = DLL_ACTIONS[int(r.get("NAV_DLL_ACT"))]
+        self.fence.max_hor_m = r.get("GF_MAX_HOR_DIST")
+        self.fence.max_ver_m = r.get("GF_MAX_VER_DIST")
+        self.fence.action = GF_ACTIONS.get(int(r.get("GF_ACTION")), ACT_NONE)
+
+    def _apply(self, action: str) -> str:
+        f = self.flight
+        outcome = {ACT_HOLD: f.hold, ACT_LAND: f.land, ACT_RTL: f.rtl,
+                   ACT_DISARM: lambda: f.disarm(force=True)}.get(action)
+        if outcome is None:
+            return "no action"
+        why = outcome()
+        return action if why is None else f"{action} refused: {why}"
+
+    def gcs_heartbeat(self, now_s: float) -> list[tuple[int, str]]:
+        if self.link.heartbeat(now_s):
+            return [(6, "GCS link regained")]
+        return []
+
+    def check_link(self, now_s: float) -> list[tuple[int, str]]:
+        action = self.link.check(now_s, self.flight.armed)
+        if action is None:
+            return []
+        done = self._apply(action)
+        return [(2, f"GCS link lost {self.link.timeout_s:g} s: {done}")]
+
+    def check_fence(self) -> list[tuple[int, str]]:
+        if not self.flight.armed or self.fence.action == ACT_NONE:
+            return []
+        self._sync_zones()
+        why = self.fence.breach(self._pos())
+        if why is None:
+            return []
+        if self.fence.action == ACT_WARN:
+            return [(4, f"Geofence: {why}")]
+        return [(2, f"Geofence: {why}: {self._apply(self.fence.action)}")]
+
+
+def _default_fences(registry: Any) -> FenceStore:
+    from fc.vehicle.services.mission import FENCE_FILE, FenceStore, shared_fence_store
+
+    path = getattr(registry, "path", None)
+    return shared_fence_store(Path(path).with_name(FENCE_FILE)) if path is not None \
+        else FenceStore(None)

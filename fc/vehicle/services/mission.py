@@ -1,0 +1,611 @@
+"""MAVLink mission protocol, FC side (MISSION_ITEM_INT), and the persisted mission store.
+
+Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) per item (re-sent after
+``item_timeout_s``, up to ``max_retries`` times) -> MISSION_ACK. The stored mission changes
+only when a whole, valid upload ends; every error or cancellation leaves it as it was.
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT/MISSION_REQUEST ->
+MISSION_ITEM_INT; the client's final MISSION_ACK ends it. Time comes in as ``now_s``.
+mission_type FENCE (the geofence, missions.fence) runs the same transfers on its own store,
+independent of the mission: uploading, clearing or downloading one never touches the other.
+A fence upload is checked item by item as it arrives (unknown command UNSUPPORTED, frame
+UNSUPPORTED_FRAME, vertex count or radius INVALID_PARAM1, latitude INVALID_PARAM5_X,
+longitude INVALID_PARAM6_Y) and as a whole at the end (polygon vertex counts, a polygon
+crossing itself: INVALID); a refused upload leaves the stored fence as it was. Rally points
+are not stored: a rally download is answered with an empty list (honest: there is none) and
+a non-empty rally upload with MAV_MISSION_UNSUPPORTED.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common import mavlink as ml
+from common.mavlink import Link, MavMessage
+from fc.vehicle.params import atomic_write_text, quarantine
+from fc.vehicle.services.params import Sender, StatusSender
+from missions.fence import FenceError, fence_from_items, fence_item_error, fence_to_items
+from missions.model import (
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_MISSION,
+    SUPPORTED_COMMANDS,
+    Fence,
+    Mission,
+    MissionError,
+    MissionItem,
+)
+
+log = logging.getLogger(__name__)
+
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_GLOBAL_INT = 5
+# GLOBAL / GLOBAL_INT (altitude above mean sea level) are taken when the service knows the
+# home altitude, and stored as GLOBAL_RELATIVE_ALT (alt - home alt): this is how item 0 of a
+# WPL 110 file (ArduPilot's home slot, frame 0) arrives from MAVProxy's `wp load`.
+AMSL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
+ACCEPTED_FRAMES = (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                   MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
+FENCE_FILE = "fence.json"
+
+
+# --- item conversion -----------------------------------------------------------------------
+
+def item_to_wire(item: MissionItem, seq: int, target_system: int, target_component: int,
+                 current: bool = False, mission_type: int = 0) -> MavMessage:
+    """MissionItem -> MISSION_ITEM_INT; NaN lat/lon ("no position" / "here") travel as 0."""
+    x = 0 if math.isnan(item.lat_deg) else int(round(item.lat_deg * 1e7))
+    y = 0 if math.isnan(item.lon_deg) else int(round(item.lon_deg * 1e7))
+    return ml.mission_item_int(target_system, target_component, seq, item.frame, item.command,
+                               (item.param1, item.param2, item.param3, item.param4), x, y,
+                               item.alt_m, current=int(current),
+                               autocontinue=int(item.autocontinue), mission_type=mission_type)
+
+
+def item_from_wire(msg: MavMessage, home_alt_m: float | None = None) -> MissionItem:
+    """MISSION_ITEM_INT (or float MISSION_ITEM) -> MissionItem, frame 6 normalised to 3.
+
+    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN. With ``home_alt_m``,
+    frames GLOBAL and GLOBAL_INT (AMSL) become GLOBAL_RELATIVE_ALT (z - home_alt_m).
+    """
+    frame = int(msg.frame)
+    z = float(msg.z)
+    if frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+        frame = MAV_FRAME_GLOBAL_RELATIVE_ALT
+    elif frame in AMSL_FRAMES and home_alt_m is not None:
+        frame, z = MAV_FRAME_GLOBAL_RELATIVE_ALT, z - home_alt_m
+    if msg.get_type() == "MISSION_ITEM":
+        lat, lon = float(msg.x), float(msg.y)
+        unset = lat == 0.0 and lon == 0.0
+    else:
+        unset = (msg.x == 0 and msg.y == 0) or ml.INT32_MAX in (msg.x, msg.y)
+        lat, lon = msg.x / 1e7, msg.y / 1e7
+    if frame == MAV_FRAME_MISSION or unset:
+        lat = lon = math.nan
+    alt = math.nan if frame == MAV_FRAME_MISSION else z
+    item = MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1),
+                       param2=float(msg.param2), param3=float(msg.param3),
+                       param4=float(msg.param4), lat_deg=lat, lon_deg=lon, alt_m=alt,
+                       autocontinue=bool(msg.autocontinue))
+    try:
+        from missions.validate import normalise_item
+    except ImportError:  # validator not installed: keep the item as received
+        return item
+    return normalise_item(item)
+
+
+def item_result(item: MissionItem) -> tuple[int, str] | None:
+    """(MAV_MISSION_RESULT, why) if ``item`` cannot be stored, else None."""
+    if item.command not in SUPPORTED_COMMANDS:
+        return ml.MAV_MISSION_UNSUPPORTED, f"command {item.command} not supported"
+    if item.frame not in (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT):
+        return ml.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} not supported"
+    try:
+        from missions.validate import item_error
+    except ImportError:
+        return None
+    problem = item_error(item)
+    return None if problem is None else (ml.MAV_MISSION_INVALID, problem)
+
+
+# --- store ---------------------------------------------------------------------------------
+
+def _to_json(item: MissionItem) -> dict[str, object]:
+    d = dataclasses.asdict(item)
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def _from_json(d: dict[str, object]) -> MissionItem:
+    kw = {k: (math.nan if d.get(k, 0) is None else d[k]) for k in _FIELDS if k in d}
+    return MissionItem(**kw)  # type: ignore[arg-type]
+
+
+def _load_items(path: Path, what: str, warnings: list[str]) -> tuple[MissionItem, ...] | None:
+    """The items saved at ``path`` (None if there is no file). A file that cannot be read is
+    moved aside (fc.vehicle.params.quarantine) and reported in ``warnings``; then ()."""
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        return tuple(_from_json(d) for d in doc["items"])
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+        bad = quarantine(path)  # RecursionError: JSON nested too deeply
+        text = f"{what} file {path} unreadable ({exc}); kept as {bad}, {what} empty"
+        log.warning("%s", text)
+        warnings.append(text)
+        return ()
+
+
+def _save_items(path: Path, items: tuple[MissionItem, ...]) -> None:
+    """Atomically (fc.vehicle.params.atomic_write_text: temp file, fsync, rename); OSError on failure."""
+    doc = {"version": 1, "items": [_to_json(i) for i in items]}
+    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
+
+
+class FenceStore:
+    """The current geofence (mission_type FENCE), persisted as its wire items in the same
+    JSON form and by the same atomic write as the mission, when ``path`` is given.
+
+    ``version`` counts changes, so readers (fc.vehicle.failsafes) can cache what they derive."""
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self._fence = Fence()
+        self._items: tuple[MissionItem, ...] = ()
+        self.version = 0
+        self.warnings: list[str] = []
+        items = _load_items(self.path, "fence", self.warnings) if self.path is not None \
+            else None
+        if items:
+            try:
+                self._fence = fence_from_items(items)
+                self._items = fence_to_items(self._fence)
+            except (ValueError, TypeError) as exc:  # hand-edited or from a newer FC: set aside
+                assert self.path is not None
+                bad = quarantine(self.path)
+                text = f"fence file {self.path} invalid ({exc}); kept as {bad}, no fence"
+                log.warning("%s", text)
+                self.warnings.append(text)
+
+    def get(self) -> Fence:
+        return self._fence
+
+    def items(self) -> tuple[MissionItem, ...]:
+        """The fence as FENCE mission items (what a download sends)."""
+        return self._items
+
+    def set(self, fence: Fence) -> None:
+        """Replace the fence; raises OSError if it cannot be saved (then nothing changes)."""
+        items = fence_to_items(fence)
+        if self.path is not None:
+            _save_items(self.path, items)
+        self._fence, self._items = fence, items
+        self.version += 1
+
+
+_SHARED_FENCES: dict[Path, FenceStore] = {}
+
+
+def shared_fence_store(path: Path) -> FenceStore:
+    """The one FenceStore of the fence file ``path`` in this process (made on first use).
+
+    The mission service and the failsafes of one FC reach the same fence through it when
+    the process shell does not hand the store around (fc.vehicle.failsafes.Failsafes)."""
+    key = Path(path).resolve()
+    store = _SHARED_FENCES.get(key)
+    if store is None:
+        store = _SHARED_FENCES[key] = FenceStore(key)
+    return store
+
+
+class MissionStore:
+    """The current mission, persisted as JSON atomically when ``path`` is given; and the
+    geofence (``fence``), independent of it, in ``fence.json`` next to it."""
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self._mission: Mission = ()
+        self.warnings: list[str] = []
+        if self.path is not None:
+            self._mission = _load_items(self.path, "mission", self.warnings) or ()
+            try:  # a hand-edited file must not give the FC a mission it cannot fly
+                from missions.validate import validate_mission
+                if self._mission:
+                    validate_mission(self._mission)
+            except (ValueError, TypeError) as exc:  # MissionError, or a field of a wrong type
+                bad = quarantine(self.path)
+                text = f"mission file {self.path} invalid ({exc}); kept as {bad}, mission empty"
+                log.warning("%s", text)
+                self.warnings.append(text)
+                self._mission = ()
+        self.fence = shared_fence_store(self.path.with_name(FENCE_FILE)) \
+            if self.path is not None else FenceStore(None)
+        self.warnings.extend(self.fence.warnings)
+
+    def get(self) -> Mission:
+        return self._mission
+
+    def set(self, mission: Mission) -> None:
+        """Replace the mission; raises OSError if it cannot be saved (then nothing changes)."""
+        mission = tuple(mission)
+        if self.path is not None:
+            _save_items(self.path, mission)
+        self._mission = mission
+
+
+# --- protocol ------------------------------------------------------------------------------
+
+Client = tuple[int, int, object]
+"""Who runs a transfer: (sysid, compid, link address). Two ground stations often share the
+ids 255/190 (quad-gcs, MAVProxy); the address tells them apart."""
+
+
+def _client(sender: Sender) -> Client:
+    return (sender.sysid, sender.compid, sender.addr)
+
+
+@dataclass
+class _Upload:
+    client: Client
+    sender: Sender
+    count: int
+    items: list[MissionItem] = field(default_factory=list)
+    last_sent_s: float = 0.0
+    retries: int = 0
+    start: int = 0  # a partial upload (MISSION_WRITE_PARTIAL_LIST) replaces start..start+count-1
+    partial: bool = False
+    mission_type: int = ml.MAV_MISSION_TYPE_MISSION
+
+    @property
+    def what(self) -> str:
+        return "fence" if self.mission_type == ml.MAV_MISSION_TYPE_FENCE else "mission"
+
+
+# A refused fence item's field (missions.fence.FenceError.field) -> MAV_MISSION_RESULT.
+_FENCE_RESULTS = {"command": ml.MAV_MISSION_UNSUPPORTED, "frame": ml.MAV_MISSION_UNSUPPORTED_FRAME,
+                  "param1": ml.MAV_MISSION_INVALID_PARAM1, "x": ml.MAV_MISSION_INVALID_PARAM5_X,
+                  "y": ml.MAV_MISSION_INVALID_PARAM6_Y, "z": ml.MAV_MISSION_INVALID_PARAM7}
+
+
+class MissionService:
+    """The mission protocol server over a store with ``get()``/``set(mission)``."""
+
+    def __init__(self, store: MissionStore, link: Link, status: StatusSender | None = None,
+                 item_timeout_s: float = 1.5, max_retries: int = 5, max_items: int = 1000,
+                 on_changed: Callable[[Mission], None] | None = None,
+                 on_set_current: Callable[[int], bool] | None = None,
+                 home_alt_m: float | None = None) -> None:
+        self.store = store
+        # The geofence: the store's own (MissionStore.fence), or one kept here for a store
+        # that has none (a bare get()/set() store in tests).
+        self.fences: FenceStore = getattr(store, "fence", None) or FenceStore(None)
+        self.link = link
+        self.status = status or StatusSender(link)
+        self.item_timeout_s = item_timeout_s
+        self.max_retries = max_retries
+        self.max_items = max_items
+        self.on_changed = on_changed
+        self.on_set_current = on_set_current
+        self.home_alt_m = home_alt_m
+        self.upload: _Upload | None = None
+        self.current_seq = 0
+        self.counters = {"denied": 0, "cancelled": 0, "timeouts": 0, "retries": 0,
+                         "ignored": 0, "rejected": 0, "accepted": 0}
+        self._last_done: tuple[Client, int, int] | None = None  # client, last seq, type
+
+    # replies -------------------------------------------------------------------------------
+
+    def _reply(self, sender: Sender, msg: MavMessage) -> None:
+        """To the sender only when the link can address it (two clients may share ids)."""
+        send_to = getattr(self.link, "send_to", None)
+        if sender.addr is not None and send_to is not None:
+            send_to(msg, sender.addr)
+        else:
+            self.link.send(msg)
+
+    def _ack(self, sender: Sender, result: int, mission_type: int = 0) -> None:
+        self._reply(sender, ml.mission_ack(sender.sysid, sender.compid, result, mission_type))
+
+    def _request(self, up: _Upload, now_s: float) -> None:
+        seq = up.start + len(up.items)
+        self._reply(up.sender, ml.mission_request_int(up.sender.sysid, up.sender.compid, seq,
+                                                      up.mission_type))
+        up.last_sent_s = now_s
+
+    def _refuse(self, sender: Sender, result: int, mission_type: int, text: str) -> None:
+        """A request refused: counted, answered with ``result``, told in a STATUSTEXT."""
+        self.counters["rejected"] += 1
+        self._ack(sender, result, mission_type)
+        self.status.send(ml.MAV_SEVERITY_ERROR, text)
+
+    def _fail(self, up: _Upload, result: int, why: str) -> None:
+        self.upload = None
+        self._refuse(up.sender, result, up.mission_type, f"{up.what} upload refused: {why}")
+
+    def send_current(self, mission_state: int = 0) -> None:
+        """Broadcast MISSION_CURRENT (seq, total items)."""
+        self.link.send(ml.mission_current(self.current_seq, len(self.store.get()), mission_state))
+
+    def send_item_reached(self, seq: int) -> None:
+        self.link.send(ml.mission_item_reached(seq))
+
+    # upload --------------------------------------------------------------------------------
+
+    def _busy_for(self, sender: Sender) -> bool:
+        return self.upload is not None and self.upload.client != _client(sender)
+
+    def handle_count(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        count, mtype = int(msg.count), int(msg.mission_type)
+        if self._busy_for(sender):
+            self.counters["denied"] += 1
+            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        self.upload = None  # the same client starting again restarts the transfer
+        fence = mtype == ml.MAV_MISSION_TYPE_FENCE
+        if mtype != ml.MAV_MISSION_TYPE_MISSION and not fence:
+            self._ack(sender, ml.MAV_MISSION_ACCEPTED if count == 0 else
+                      ml.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if count > self.max_items:
+            self._refuse(sender, ml.MAV_MISSION_NO_SPACE, mtype,
+                         f"{'fence' if fence else 'mission'} of {count} items refused: "
+                         f"at most {self.max_items}")
+            return
+        if count == 0:
+            if fence:
+                self._commit_fence(sender, ())
+            else:
+                self._commit(sender, ())
+            return
+        self.upload = _Upload(_client(sender), sender, count, mission_type=mtype)
+        self._request(self.upload, now_s)
+
+    def handle_write_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """Replace items start..end of the stored mission (end -1 or = start: one item).
+
+        The spec's partial write; the new items are asked for one by one as in a full
+        upload and stored only once all have arrived and the whole mission validates."""
+        start, end, mtype = int(msg.start_index), int(msg.end_index), int(msg.mission_type)
+        if self._busy_for(sender):
+            self.counters["denied"] += 1
+            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        self.upload = None
+        if mtype != ml.MAV_MISSION_TYPE_MISSION:
+            self._ack(sender, ml.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        n = len(self.store.get())
+        end = start if end < 0 else end
+        if not (0 <= start <= end < n):
+            self._refuse(sender, ml.MAV_MISSION_INVALID_SEQUENCE, 0,
+                         f"partial upload {start}..{end} refused: "
+                         f"the mission has items 0..{n - 1}")
+            return
+        self.upload = _Upload(_client(sender), sender, end - start + 1, start=start,
+                              partial=True)
+        self._request(self.upload, now_s)
+
+    def handle_item(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        up = self.upload
+        client = _client(sender)
+        if up is None or up.client != client:
+            # A repeat of the last item after our ACK got lost: ACK again.
+            if self._last_done == (client, int(msg.seq), int(msg.mission_type)):
+                self._ack(sender, ml.MAV_MISSION_ACCEPTED, int(msg.mission_type))
+            else:
+                self.counters["ignored"] += 1
+            return
+        seq, expected = int(msg.seq), up.start + len(up.items)
+        if int(msg.mission_type) != up.mission_type:
+            self._fail(up, ml.MAV_MISSION_UNSUPPORTED, f"mission_type {msg.mission_type}")
+            return
+        if seq < expected:  # duplicate of an item we have: ask again for the one we need
+            self._request(up, now_s)
+            return
+        if seq > expected or seq >= up.start + up.count:
+            self._fail(up, ml.MAV_MISSION_INVALID_SEQUENCE, f"item {seq}, expected {expected}")
+            return
+        if up.mission_type == ml.MAV_MISSION_TYPE_FENCE:
+            self._fence_item(up, msg, sender, now_s)
+            return
+        frame = int(msg.frame)
+        if frame not in ACCEPTED_FRAMES and not (frame in AMSL_FRAMES and
+                                                 self.home_alt_m is not None):
+            self._fail(up, ml.MAV_MISSION_UNSUPPORTED_FRAME, f"item {seq}: frame {frame}")
+            return
+        item = item_from_wire(msg, self.home_alt_m)
+        bad = item_result(item)
+        if bad is not None:
+            self._fail(up, bad[0], f"item {seq} ({item.name}): {bad[1]}")
+            return
+        if not self._took_last(up, item, now_s):
+            return
+        if up.partial:
+            old = self.store.get()
+            new = (*old[:up.start], *up.items, *old[up.start + up.count:])
+            self._commit(sender, tuple(new), keep_current=True)
+            return
+        self._commit(sender, tuple(up.items))
+
+    def _commit(self, sender: Sender, mission: Mission, keep_current: bool = False) -> None:
+        if mission:
+            try:
+                from missions.validate import validate_mission
+            except ImportError:  # validator not installed: the per-item checks stand
+                pass
+            else:
+                try:
+                    validate_mission(mission)
+                except MissionError as exc:
+                    self._refuse(sender, ml.MAV_MISSION_INVALID, 0, f"mission refused: {exc}")
+                    return
+        try:
+            self.store.set(mission)
+        except OSError as exc:
+            self._refuse(sender, ml.MAV_MISSION_ERROR, 0, f"mission not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self._last_done = (_client(sender), len(mission) - 1, ml.MAV_MISSION_TYPE_MISSION)
+        if not keep_current or self.current_seq >= len(mission):
+            self.current_seq = 0
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED)
+        if self.on_changed is not None:
+            self.on_changed(mission)
+        self.send_current()
+
+    def _fence_item(self, up: _Upload, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        seq = int(msg.seq)
+        item = item_from_wire(msg)  # no home altitude: a fence item's altitude is not used
+        bad = fence_item_error(item)
+        if bad is not None:
+            self._fail(up, _FENCE_RESULTS.get(bad[0], ml.MAV_MISSION_INVALID),
+                       f"item {seq}: {bad[1]}")
+            return
+        if self._took_last(up, item, now_s):
+            self._commit_fence(sender, tuple(up.items))
+
+    def _took_last(self, up: _Upload, item: MissionItem, now_s: float) -> bool:
+        """Keep an accepted item of an upload and ask for the next; True once it was the
+        last (the upload is then over, for the caller to commit)."""
+        up.items.append(item)
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request(up, now_s)
+            return False
+        self.upload = None
+        return True
+
+    def _commit_fence(self, sender: Sender, items: tuple[MissionItem, ...]) -> None:
+        fence_type = ml.MAV_MISSION_TYPE_FENCE
+        try:
+            fence = fence_from_items(items) if items else Fence()
+        except FenceError as exc:
+            self._refuse(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID),
+                         fence_type, f"fence refused: {exc}")
+            return
+        try:
+            self.fences.set(fence)
+        except OSError as exc:
+            self._refuse(sender, ml.MAV_MISSION_ERROR, fence_type, f"fence not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self._last_done = (_client(sender), len(items) - 1, fence_type)
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED, fence_type)
+        zones = fence.zone_names()
+        self.status.send(ml.MAV_SEVERITY_INFO, f"Geofence: {len(zones)} zones stored"
+                         if zones else "Geofence: cleared (no zones)")
+
+    def handle_ack(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """A client's MISSION_ACK: ends a download, or cancels its own upload."""
+        up = self.upload
+        if up is not None and up.client == _client(sender):
+            self.upload = None
+            self.counters["cancelled"] += 1
+            self.status.send(ml.MAV_SEVERITY_WARNING,
+                             f"{up.what} upload cancelled by client (result {msg.type})")
+
+    def tick(self, now_s: float) -> None:
+        """Re-request a missing item after a timeout; give up after max_retries."""
+        up = self.upload
+        if up is None or now_s - up.last_sent_s < self.item_timeout_s:
+            return
+        if up.retries >= self.max_retries:
+            self.counters["timeouts"] += 1
+            self._fail(up, ml.MAV_MISSION_OPERATION_CANCELLED,
+                       f"no item {len(up.items)} after {up.retries} retries")
+            return
+        up.retries += 1
+        self.counters["retries"] += 1
+        self._request(up, now_s)
+
+    # download, clear, current --------------------------------------------------------------
+
+    def handle_request_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        mtype = int(msg.mission_type)
+        n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else \
+            len(self.fences.items()) if mtype == ml.MAV_MISSION_TYPE_FENCE else 0
+        self._reply(sender, ml.mission_count(sender.sysid, sender.compid, n, mtype))
+
+    def handle_request_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """MISSION_REQUEST_PARTIAL_LIST: the items are then asked for one by one, as after a
+        MISSION_REQUEST_LIST; the answer is the MISSION_COUNT of the whole mission (PX4 and
+        ArduPilot do the same), out-of-range indices are refused."""
+        n = len(self.store.get())
+        start, end = int(msg.start_index), int(msg.end_index)
+        end = n - 1 if end < 0 else end
+        if int(msg.mission_type) != ml.MAV_MISSION_TYPE_MISSION or not (0 <= start <= end < n):
+            self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, int(msg.mission_type))
+            return
+        self._reply(sender, ml.mission_count(sender.sysid, sender.compid, n))
+
+    def handle_request(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        """MISSION_REQUEST_INT or MISSION_REQUEST: answered with MISSION_ITEM_INT."""
+        mission, seq, mtype = self.store.get(), int(msg.seq), int(msg.mission_type)
+        if mtype == ml.MAV_MISSION_TYPE_FENCE:
+            items = self.fences.items()
+            if not (0 <= seq < len(items)):
+                self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
+                return
+            self._reply(sender, item_to_wire(items[seq], seq, sender.sysid, sender.compid,
+                                             mission_type=mtype))
+            return
+        if mtype != ml.MAV_MISSION_TYPE_MISSION or not (0 <= seq < len(mission)):
+            self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        self._reply(sender, item_to_wire(mission[seq], seq, sender.sysid, sender.compid,
+                                         current=seq == self.current_seq))
+
+    def handle_clear_all(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        mtype = int(msg.mission_type)
+        if self._busy_for(sender):
+            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
+            return
+        if mtype == ml.MAV_MISSION_TYPE_FENCE:
+            self.upload = None
+            self._commit_fence(sender, ())
+            return
+        if mtype == ml.MAV_MISSION_TYPE_ALL:
+            self.upload = None
+            self._clear_everything(sender)
+            return
+        if mtype != ml.MAV_MISSION_TYPE_MISSION:
+            self._ack(sender, ml.MAV_MISSION_ACCEPTED, mtype)  # nothing of that type is held
+            return
+        self.upload = None
+        self._commit(sender, ())
+
+    def _clear_everything(self, sender: Sender) -> None:
+        """MISSION_CLEAR_ALL with MAV_MISSION_TYPE_ALL: mission and fence (rally points are
+        not kept), one ACK of type ALL, as the mission protocol says."""
+        everything = ml.MAV_MISSION_TYPE_ALL
+        try:
+            self.store.set(())
+            self.fences.set(Fence())
+        except OSError as exc:
+            self._refuse(sender, ml.MAV_MISSION_ERROR, everything,
+                         f"clear all: not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self.current_seq = 0
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED, everything)
+        self.status.send(ml.MAV_SEVERITY_INFO, "Mission and geofence cleared")
+        if self.on_changed is not None:
+            self.on_changed(())
+        self.send_current()
+
+    def handle_set_current(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        seq = int(msg.seq)
+        if not (0 <= seq < len(self.store.get())):
+            self.status.send(ml.MAV_SEVERITY_WARNING, f"set current: no mission item {seq}")
+            return
+        if self.on_set_current is not None and not self.on_set_current(seq):
+            self.status.send(ml.MAV_SEVERITY_WARNING, f"set current {seq} refused now")
+            return
+        self.current_seq = seq
+        self.send_current()

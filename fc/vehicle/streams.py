@@ -1,0 +1,145 @@
+"""The FC's telemetry streams to ground stations: what each message says and how often.
+
+Every stream has a default interval (wall seconds: ground stations live in wall time) that
+SET_MESSAGE_INTERVAL changes (interval_us > 0), resets (0) or stops (-1); REQUEST_MESSAGE
+sends one now. Values come from the flight state (fc.vehicle.flight, ENU inside) and leave in the
+MAVLink frames (NED/FRD) through common.mavlink's factories.
+
+SYS_STATUS bits, honestly: gyro, accelerometer and GPS are present and enabled (the plant
+gives the FC ground-truth attitude, rates and position in their place) and healthy while
+plant state flows; the pre-arm check is healthy when arming would be accepted; the battery
+(fc.vehicle.flight.Battery, a model) is present. There is no magnetometer: its bits are clear. The
+geofence is present and enabled while one acts (GF_ACTION set and a parameter limit or an
+uploaded fence zone, fc.vehicle.failsafes.Failsafes.fence_status); its health bit is set unless the
+vehicle is out of the fence, also when there is none, because ground stations read a clear
+geofence health bit as "fence breached". The on-board log
+(MAV_SYS_STATUS_LOGGING) is present and enabled, healthy unless its disk failed (full, I/O
+error: logging stopped) or records were dropped in the last 5 s (a disk too slow).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from common import mavlink as ml
+from common.frames import enu_to_geodetic, euler_enu_to_euler_ned, euler_enu_to_quat_ned
+
+if TYPE_CHECKING:
+    from fc.process import FcProcess
+
+# Default stream intervals, s. Position and attitude at 10 Hz as PX4 sends them to a GCS.
+DEFAULT_STREAMS: dict[str, float] = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 0.1,
+    "ATTITUDE_QUATERNION": 0.1, "LOCAL_POSITION_NED": 0.1, "GLOBAL_POSITION_INT": 0.2,
+    "GPS_RAW_INT": 1.0, "HOME_POSITION": 2.0, "BATTERY_STATUS": 1.0, "MISSION_CURRENT": 1.0,
+}
+# Sent on request only (REQUEST_MESSAGE), not streamed.
+ON_REQUEST = ("AUTOPILOT_VERSION",)
+
+SENSORS = (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | ml.MAV_SYS_STATUS_SENSOR_GPS)
+BATTERY_BIT = ml.MAV_SYS_STATUS_SENSOR_BATTERY
+PREARM_BIT = ml.MAV_SYS_STATUS_PREARM_CHECK
+GEOFENCE_BIT = ml.MAV_SYS_STATUS_GEOFENCE
+LOGGING_BIT = ml.MAV_SYS_STATUS_LOGGING
+CAPABILITIES = (ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | ml.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+_IDS = {ml.message_id(n): n for n in (*DEFAULT_STREAMS, *ON_REQUEST)}
+
+
+def stream_name(msg_id: int) -> str | None:
+    """The stream (or on-request message) of a MAVLink message id, None if we have none."""
+    return _IDS.get(int(msg_id))
+
+
+class Streams:
+    """Stream intervals and due times of one FC, and the messages they send."""
+
+    def __init__(self, proc: FcProcess) -> None:
+        self.proc = proc
+        self.intervals = dict(DEFAULT_STREAMS)
+        self.next_due = {k: 0.0 for k in self.intervals}
+
+    def set_interval(self, name: str, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics; False if ``name`` is not a stream."""
+        if name not in self.intervals or not math.isfinite(interval_us):
+            return False
+        self.intervals[name] = math.inf if interval_us < 0 else (
+            DEFAULT_STREAMS[name] if interval_us == 0 else interval_us * 1e-6)
+        self.next_due[name] = 0.0
+        return True
+
+    def interval_us(self, name: str) -> float:
+        """MESSAGE_INTERVAL's value: us, -1 when stopped."""
+        iv = self.intervals[name]
+        return -1.0 if not math.isfinite(iv) else float(round(iv * 1e6))
+
+    def tick(self, now: float) -> None:
+        for name, interval in self.intervals.items():
+            if now >= self.next_due[name] and math.isfinite(interval):
+                self.next_due[name] = now + interval
+                self.send(name)
+
+    def send(self, name: str) -> None:
+        p = self.proc
+        if name == "MISSION_CURRENT":
+            p.services.mission.send_current()
+            return
+        msg = self.build(name)
+        if msg is not None:
+            p.gcs.send(msg)
+
+    def build(self, name: str) -> Any:
+        p = self.proc
+        f, x = p.flight, p.flight.x
+        t_ms = int(f.t_s * 1000)
+        if name == "HEARTBEAT":
+            status = ml.MAV_STATE_ACTIVE if f.armed else ml.MAV_STATE_STANDBY
+            return ml.heartbeat(p.base_mode(), ml.px4_custom_mode(*f.mode), status)
+        if name == "SYS_STATUS":
+            ok = p.plant_alive()
+            fence_on, fence_ok = p.failsafes.fence_status()
+            armable = ok and f.gains_problem() is None and p.failsafes.arm_problem() is None
+            b = f.battery
+            present = SENSORS | PREARM_BIT | BATTERY_BIT | LOGGING_BIT | (
+                GEOFENCE_BIT if fence_on else 0)
+            health = (SENSORS if ok else 0) | (PREARM_BIT if armable else 0) | (
+                GEOFENCE_BIT if fence_ok else 0) | (
+                BATTERY_BIT if b.remaining_frac > 0.1 else 0) | (
+                LOGGING_BIT if p.tlog.healthy() else 0)
+            return ml.sys_status(present, present, health, load_permille=p.load_permille(),
+                                 voltage_mv=int(b.voltage_v * 1000),
+                                 current_ca=int(b.current_a * 100),
+                                 battery_remaining_pct=b.remaining_pct,
+                                 errors_comm=min(0xFFFF, p.comm_dropped()))
+        if name == "EXTENDED_SYS_STATE":
+            return ml.extended_sys_state(ml.MAV_LANDED_STATE_ON_GROUND if f.on_ground
+                                         else ml.MAV_LANDED_STATE_IN_AIR)
+        if name == "ATTITUDE":
+            roll, pitch, yaw = euler_enu_to_euler_ned(float(x[0]), float(x[1]), float(x[2]))
+            return ml.attitude(t_ms, roll, pitch, yaw, float(x[6]), -float(x[7]), -float(x[8]))
+        if name == "ATTITUDE_QUATERNION":
+            q = euler_enu_to_quat_ned(float(x[0]), float(x[1]), float(x[2]))
+            return ml.attitude_quaternion(t_ms, q.tolist(),
+                                          (float(x[6]), -float(x[7]), -float(x[8])))
+        if name == "LOCAL_POSITION_NED":
+            return ml.local_position_ned(t_ms, (x[4], x[3], -x[5]), (x[10], x[9], -x[11]))
+        if name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT"):
+            lat, lon, alt = enu_to_geodetic(float(x[3]), float(x[4]), float(x[5]), p.home)
+            if name == "GLOBAL_POSITION_INT":
+                return ml.global_position_int(t_ms, lat, lon, alt, float(x[5]),
+                                              (float(x[10]), float(x[9]), -float(x[11])),
+                                              math.degrees(math.pi / 2 - float(x[2])))
+            speed = math.hypot(float(x[9]), float(x[10]))
+            return ml.gps_raw_int(int(f.t_s * 1e6), lat, lon, alt, ground_speed_mps=speed)
+        if name == "HOME_POSITION":
+            return ml.home_position(p.home.lat_deg, p.home.lon_deg, p.home.alt_m,
+                                    time_usec=int(f.t_s * 1e6))
+        if name == "BATTERY_STATUS":
+            b = f.battery
+            return ml.battery_status(b.voltage_v, b.current_a, b.consumed_mah, b.remaining_pct)
+        if name == "AUTOPILOT_VERSION":
+            return ml.autopilot_version(CAPABILITIES, uid=p.sysid)
+        return None

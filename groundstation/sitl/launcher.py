@@ -1,0 +1,412 @@
+"""`quad-sitl`: start plant and FC processes, and fly the paper's scenarios end to end.
+
+    quad-sitl up [--speed F | --unpaced] [--gains FILE.parm] [--vehicles N]
+                 [--gcs-target H:P] [--api-base PORT] [--listen-base PORT]
+                 [--telemetry zenoh [--zenoh-listen tcp/127.0.0.1:PORT] [FC telemetry options]]
+    quad-sitl fly hover|circle_land|FILE.plan --gains FILE.parm [--disturbance paper]
+                  [--report DIR]
+
+``up`` runs lockstep paced to wall time (``--speed``, as PX4_SIM_SPEED_FACTOR) so people and
+ground stations can attach; ``fly`` runs unpaced, flies the scenario through a real MAVLink
+client, and compares the metrics of the FC's own log with the offline rollout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+
+from common import mavlink as ml
+from common.errors import QuadError
+from fc import telemetry as fc_telemetry
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.security import key_from_file
+from groundstation.gcs.client import MavClient
+from groundstation.report.table3 import divergence_message, record, table3
+from groundstation.sitl import runner as procs
+from groundstation.sitl.compare import ise_agreement, read_flight_log, to_trace, trace_metrics
+from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
+from groundstation.tuning.sim import simulate
+from missions import GainFileError, MissionError, mission_path, read_gains, read_mission_file
+from sim_plant.params import Disturbance
+
+ISE_AGREEMENT = 0.05
+MAIN_AUTO, SUB_MISSION, MAIN_OFFBOARD = 4, 4, 6
+
+
+# How a lockstep plant and its FC wait for each other (bench/RESULTS.md, SITL slice):
+# "block": both on one CPU, sleeping in select (a same-CPU wake-up is cheap; cores left
+# free for other work); "spin": each on a CPU of its own, polling for up to SPIN_US before
+# sleeping (no wake-ups and warm caches: 1.4-2.1 x faster unpaced, but two busy cores).
+# "auto": spin when unpaced and the machine has two CPUs per vehicle, else block. Asked
+# for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
+LOCKSTEP_WAITS = ("auto", "spin", "block")
+SPIN_US = 1000
+
+
+def lockstep_wait(wanted: str, pacing: list[str], vehicles: int) -> str:
+    """The wait "auto" stands for here; "block" in real time (no lockstep to wait in)."""
+    if wanted not in LOCKSTEP_WAITS:
+        raise QuadError(f"lockstep wait {wanted!r}: choose {', '.join(LOCKSTEP_WAITS)}")
+    if "--realtime" in pacing:
+        return "block"
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if wanted == "spin" and cpus < 2 * vehicles:
+        raise QuadError(f"lockstep wait spin: {vehicles} vehicle(s) need {2 * vehicles} CPUs, "
+                        f"this process may use {cpus}; use block")
+    if wanted != "auto":
+        return wanted
+    return "spin" if "--unpaced" in pacing and cpus >= 2 * vehicles else "block"
+
+
+class Sitl:
+    """Plant and FC pairs as child processes; ended by PID on exit."""
+
+    def __init__(self, workdir: Path, pacing: list[str], disturbance: str = "off",
+                 start_paused: bool = False, fc_args: list[str] | None = None,
+                 wait: str = "auto", vehicles: int = 1) -> None:
+        self.workdir = workdir
+        self.fc_args = list(fc_args or [])  # extra FC options for every vehicle
+        self.pacing = pacing
+        self.disturbance = disturbance
+        self.start_paused = start_paused
+        self.realtime = "--realtime" in pacing
+        self.wait = lockstep_wait(wait, pacing, vehicles)
+        self.children: list[procs.Child] = []
+        self.vehicles: list[dict[str, Any]] = []
+
+    def add_vehicle(self, sysid: int, gcs_target: str, api_target: str,
+                    params: dict[str, float] | None = None,
+                    fc_args: list[str] | None = None, listen: int = 0) -> dict[str, Any]:
+        vdir = self.workdir / f"vehicle{sysid}"
+        vdir.mkdir(parents=True, exist_ok=True)
+        if params:
+            reg = ParamRegistry(vdir / "params.json")
+            for name, value in params.items():
+                ok, why = reg.set(name, value)
+                if not ok:
+                    raise QuadError(why)
+        paused = ["--start-paused"] if self.start_paused else []
+        spin: list[str] = []
+        if self.realtime:
+            plant_cpu = fc_cpu = None
+        elif self.wait == "spin":  # a CPU each
+            plant_cpu, fc_cpu = 2 * (sysid - 1), 2 * (sysid - 1) + 1
+            spin = ["--spin-us", str(SPIN_US)]
+        else:  # a lockstep pair shares one CPU
+            plant_cpu = fc_cpu = sysid - 1
+        plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
+                                              "--disturbance", self.disturbance, *spin], vdir,
+                            cpu=plant_cpu)
+        self.children.append(plant)
+        fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
+                                        "--sysid", str(sysid), "--gcs-target", gcs_target,
+                                        "--api-target", api_target, "--listen", str(listen),
+                                        "--state-dir", str(vdir), *spin, *self.fc_args,
+                                        *(fc_args or [])], vdir, cpu=fc_cpu)
+        self.children.append(fc)
+        v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc,
+             "dir": vdir, "log": fc.ready["log"],
+             "listen": fc.ready["listen"], "gcs": gcs_target, "api": api_target}
+        self.vehicles.append(v)
+        return v
+
+    def __enter__(self) -> Sitl:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        procs.stop_all(self.children)
+
+
+# --- up ---------------------------------------------------------------------------------------
+
+def cmd_up(a: argparse.Namespace, console: Console) -> int:
+    pacing = ["--unpaced"] if a.unpaced else ["--speed", str(a.speed)]
+    params = dict(read_gains(a.gains).to_params()) if a.gains else None
+    workdir = Path(a.state_dir)
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    key = key_from_file(a.signing_key) if a.signing_key else None
+    # With a key, each FC gets it in SETUP_SIGNING on its own setup port (not on a command
+    # line that every process on the machine can read).
+    setup = ["--setup-port", "0"] if key is not None else []
+    with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
+              vehicles=a.vehicles) as sitl:
+        for i in range(1, a.vehicles + 1):
+            # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
+            # the API port and the listen port offset by the instance number.
+            listen = a.listen_base + i - 1 if a.listen_base else 0
+            v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
+                                 listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1))
+            if key is not None:
+                hand_over_key(int(v["fc"].ready["setup"]), i, key)
+            # Plain print, one line per vehicle: scripts read these lines.
+            print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
+                  f"udpin:{v['gcs']}) and API {v['api']}; listens on "
+                  f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; "
+                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}{zenoh_note(a, i - 1)}",
+                  flush=True)
+        print("SITL up; Ctrl-C stops every process", flush=True)
+        while not stop["flag"]:
+            for c in sitl.children:
+                if c.proc.poll() is not None:
+                    console.print(f"[red]{c.name} exited ({c.proc.returncode})[/]\n"
+                                  f"{c.stderr_tail()}")
+                    return 1
+            time.sleep(0.2)
+    return 0
+
+
+def hand_over_key(setup_port: int, sysid: int, key: bytes, timeout_s: float = 5.0) -> None:
+    """SETUP_SIGNING to one FC on its setup link (resent until it answers)."""
+    with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as lk:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            lk.send_to(ml.setup_signing(sysid, 1, key, 0), ("127.0.0.1", setup_port))
+            for m, _ in lk.recv(0.3):
+                if m.get_type() == "STATUSTEXT":
+                    if "key set" not in str(m.text):
+                        raise QuadError(f"vehicle {sysid}: {m.text}")
+                    return
+    raise QuadError(f"vehicle {sysid}: no answer to SETUP_SIGNING within {timeout_s:g} s")
+
+
+def zenoh_note(a: argparse.Namespace, instance: int) -> str:
+    """The vehicle line's telemetry part: where a Zenoh subscriber finds this FC."""
+    if a.telemetry == "off":
+        return ""
+    from common import telemetry as tm
+
+    listen = tm.offset_endpoints(a.zenoh_listen, instance)
+    reach = a.zenoh_connect if listen == "none" or listen.endswith(":0") else listen
+    return (f"; zenoh {a.zenoh_mode} listen={listen} connect={a.zenoh_connect} "
+            f"(quad-gcs watch --zenoh-connect {reach})")
+
+
+# --- fly --------------------------------------------------------------------------------------
+
+def wait_armable(client: MavClient, timeout_s: float = 30.0) -> None:
+    """Wait until SYS_STATUS reports the pre-arm check healthy (plant state flowing)."""
+    bit = int(ml.MAV_SYS_STATUS_PREARM_CHECK)
+    client.wait_for(lambda m: m.get_type() == "SYS_STATUS" and bool(
+        m.onboard_control_sensors_health & bit), timeout_s, "pre-arm checks to pass")
+
+
+def _wait_disarmed(client: MavClient, timeout_s: float) -> None:
+    client.wait_for(lambda m: m.get_type() == "HEARTBEAT" and not (m.base_mode & 128),
+                    timeout_s, "the vehicle to land and disarm")
+
+
+def resume_plant(link: ml.UdpLink, port: int, timeout_s: float = 5.0) -> None:
+    """Start the clock of a plant started paused (MAV_CMD_DO_PAUSE_CONTINUE, continue)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        link.send_to(ml.command_long(1, 0, ml.MAV_CMD_DO_PAUSE_CONTINUE, (1.0,)),
+                     ("127.0.0.1", port))
+        for m, addr in link.recv(0.2):
+            if addr == ("127.0.0.1", port) and m.get_type() == "COMMAND_ACK" and \
+                    m.command == ml.MAV_CMD_DO_PAUSE_CONTINUE:
+                return
+    raise QuadError(f"the plant on port {port} did not resume within {timeout_s:g} s")
+
+
+def _fly_mission(client: MavClient, plan_path: Path, timeout_s: float,
+                 resume: Any = None) -> None:
+    mission, _home = read_mission_file(plan_path)
+    client.mission_upload(mission)
+    client.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+    client.command_long(ml.MAV_CMD_MISSION_START, (0.0, 0.0), require_accepted=True)
+    if resume is not None:
+        resume()
+    _wait_disarmed(client, timeout_s)
+
+
+def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
+               resume: Any = None) -> None:
+    e, n, u = HOVER_TARGET_ENU_M
+    target_ned = (n, e, -u)
+    yaw_ned = math.pi / 2 - HOVER_YAW_RAD
+    client.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
+    for _ in range(5):
+        client.goto_local_ned(target_ned, yaw_ned)
+        time.sleep(0.02)
+    client.set_mode(MAIN_OFFBOARD)
+    if resume is not None:
+        resume()
+    t_switch = None
+    deadline = time.monotonic() + timeout_s
+    sim_t = 0.0
+    while time.monotonic() < deadline:
+        client.goto_local_ned(target_ned, yaw_ned)
+        m = client.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 2.0,
+                            "local position")
+        sim_t = m.time_boot_ms * 1e-3
+        t_switch = sim_t if t_switch is None else t_switch
+        if sim_t >= t_switch + duration_s + 1.0:
+            break
+        time.sleep(0.02)
+    else:
+        raise QuadError(f"hover not finished within {timeout_s:g} s wall (sim t {sim_t:.1f} s)")
+    client.command_long(ml.MAV_CMD_NAV_LAND, (), require_accepted=True)
+    _wait_disarmed(client, timeout_s)
+
+
+def cmd_fly(a: argparse.Namespace, console: Console) -> int:
+    scn = scenario_named(a.scenario, a.disturbance)
+    gains = read_gains(a.gains)
+    report = Path(a.report) if a.report else Path(tempfile.mkdtemp(prefix="quad-sitl-"))
+    report.mkdir(parents=True, exist_ok=True)
+    workdir = report / "sitl"
+    if workdir.exists():
+        import shutil
+
+        shutil.rmtree(workdir)
+    t_wall = time.monotonic()
+    with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
+            Sitl(workdir, ["--unpaced"], a.disturbance, start_paused=True,
+                 wait=a.lockstep_wait) as sitl:
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none")
+
+        resumed_wall: list[float] = []
+
+        def resume() -> None:
+            # Sim time was held at 0 while the flight was set up: it starts now, at t = 0,
+            # so the flight is reproducible and meets the offline run's disturbance.
+            resume_plant(gcs_link, v["plant_port"])
+            resumed_wall.append(time.monotonic())
+
+        client = MavClient(gcs_link)
+        client.wait_heartbeat(30.0)
+        wait_armable(client)
+        for name, value in gains.to_params().items():
+            client.param_set(name, value)
+        console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
+        if scn.name == "hover":
+            _fly_hover(client, scn.duration_s, a.timeout, resume)
+        else:
+            path = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
+                else mission_path(a.scenario)
+            _fly_mission(client, path, a.timeout, resume)
+        flight_wall = time.monotonic() - resumed_wall[0]  # sim time 0 to seen disarmed
+        texts = list(getattr(client, "statustexts", []))
+    wall = time.monotonic() - t_wall
+    log = read_flight_log(v["log"])
+    start = log.first_tick(*((MAIN_OFFBOARD, 0) if scn.name == "hover" else
+                             (MAIN_AUTO, SUB_MISSION)))
+    if start is None:
+        raise QuadError(f"{v['log']}: the flight never entered its scenario mode")
+    dt = 1.0 / 500.0
+    # The comparison window: from the scenario's start for its duration, or to the disarm
+    # after the landing if that comes first; the offline run is scored on the same window.
+    armed = log.column("armed")[start:, 0] > 0.5
+    flown = int(np.argmin(armed)) if not armed.all() else armed.size
+    n = min(int(round(scn.duration_s / dt)), flown)
+    trace = to_trace(log, start, n)
+    window_s = n * dt
+    sitl_m = trace_metrics(trace, scn.step, window_s, dt)
+    # Offline, with the disturbance the plant applied (its clock had run t0 before the start).
+    t0 = float(log.t_s[start])
+    dist = scn.disturbance
+    offline_scn = replace(scn, duration_s=window_s,
+                          disturbance=Disturbance(dist.kind, dist.amplitude, dist.freq_radps, t0))
+    offline = simulate(offline_scn, gains.as_array())
+    table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
+    agree = ise_agreement(sitl_m, offline.metrics)
+    worst = max(rel for *_, rel in agree)
+    for name, s_ise, o_ise, rel in agree:
+        console.print(f"  ISE {name:5s} SITL {s_ise:.6g}  offline {o_ise:.6g}  "
+                      f"difference {100 * rel:.2f} %")
+    verdict = "agree" if worst <= ISE_AGREEMENT else "DISAGREE"
+    console.print(f"SITL and offline ISE {verdict}: worst axis {100 * worst:.2f} % "
+                  f"(bound {100 * ISE_AGREEMENT:.0f} %)", style="bold")
+    from groundstation.report.plots import plot_flight
+
+    files = plot_flight(trace, report / f"{scn.name}-sitl.png",
+                        f"SITL {scn.name}, gains {Path(a.gains).stem}, disturbance {a.disturbance}")
+    doc = {"scenario": scn.name, "gains": str(a.gains), "disturbance": a.disturbance,
+           "wall_s": wall, "flight_wall_s": flight_wall, "lockstep_wait": sitl.wait,
+           "sim_s": float(log.t_s[-1]), "log": str(v["log"]),
+           "sitl": record(sitl_m), "offline": record(offline.metrics),
+           "ise_rel_diff": {name: rel for name, _, _, rel in agree}, "verdict": verdict,
+           "statustexts": texts, "diverged": divergence_message(sitl_m)}
+    (report / "report.json").write_text(json.dumps(doc, indent=2))
+    armed_ticks = np.nonzero(log.column("armed")[:, 0] > 0.5)[0]
+    sim_flown_s = float(log.t_s[armed_ticks[-1]]) if armed_ticks.size else 0.0  # at disarm
+    console.print(f"flight: {sim_flown_s:.1f} s simulated to the disarm in {flight_wall:.2f} s "
+                  f"wall ({sim_flown_s / flight_wall:.1f} x real time, lockstep {sitl.wait}; "
+                  f"{wall:.1f} s with start-up and set-up); compared over "
+                  f"{window_s:.2f} s from t = {t0:.3f} s; log {v['log']}")
+    console.print(f"report: {report.resolve()} (report.json, " +
+                  ", ".join(f.name for f in files) + ")")
+    return 0 if verdict == "agree" else 4
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="quad-sitl", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    up = sub.add_parser("up", help="start plant+FC pairs for ground stations to attach")
+    pace = up.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
+    pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
+    up.add_argument("--gains", help=".parm gain set for every vehicle")
+    up.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
+    up.add_argument("--vehicles", type=int, default=1)
+    up.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    up.add_argument("--gcs-target", default="127.0.0.1:14550")
+    up.add_argument("--api-base", type=int, default=14540, help="API port of vehicle 1")
+    up.add_argument("--listen-base", type=int, default=0,
+                    help="client listen port of vehicle 1 (vehicle i: +i-1); 0 = any free port")
+    up.add_argument("--state-dir", default="sitl-state")
+    up.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
+                    help="block: plant and FC share a CPU and sleep; spin: a CPU each, "
+                         "polling (faster, two busy cores); auto (default): spin when "
+                         "unpaced with two CPUs per vehicle")
+    # The FC's own telemetry options, passed through to every FC (a fixed listen port is
+    # offset per vehicle like --listen-base: vehicle i listens on PORT + i - 1).
+    fc_telemetry.add_arguments(up)
+    up.set_defaults(func=cmd_up)
+    fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
+    fly.add_argument("scenario", help="hover, circle_land or a mission file")
+    fly.add_argument("--gains", required=True)
+    fly.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    fly.add_argument("--report", help="directory for the report (default: a temp dir)")
+    fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")
+    fly.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
+                     help="as for up (default auto: spin on a machine with two CPUs)")
+    fly.set_defaults(func=cmd_fly)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    console = Console()
+    try:
+        return int(a.func(a, console))
+    except (GainFileError, MissionError, ValueError, OSError) as exc:
+        console.print(f"[bold red]error:[/] {exc}")
+        return 2
+    except QuadError as exc:
+        console.print(f"[bold red]failed:[/] {exc}")
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

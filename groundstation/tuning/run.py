@@ -1,0 +1,254 @@
+"""`quad-tune run`: offline gain tuning by PSO or cuckoo search over the batched simulator.
+
+    quad-tune run --algo pso|cs --scenario hover|circle_land [--disturbance paper]
+                  [--also circle_land:paper ...] [--particles 200] [--iterations 20]
+                  [--seed S] [--bounds paper|wide-log] [--bound-mode clip|reflect]
+                  [--tv-weight W] [--robust K --robust-agg mean|worst]
+                  [--dask tcp://HOST:PORT] [--plot PNG] -o FILE.parm
+
+Writes FILE.parm (the best gains) and FILE.json (the run's record) beside it. ``--iterations
+G`` is G batched evaluations of the whole population (N x G fitness evaluations for either
+algorithm; CS spends two per generation). ``--bounds paper`` searches the gains in
+[0, 50]^12; ``wide-log`` searches log10 of the gains in [-3, 3]^12 (gains 1e-3 .. 1e3).
+Ctrl-C stops after the current batch is abandoned and still writes the best found so far
+(the record says ``"interrupted": true``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+
+from groundstation.tuning.cli import add_model_options, configs
+from groundstation.tuning.fitness import (
+    AGGREGATES,
+    BatchFitness,
+    Case,
+    FitnessSpec,
+    sample_variations,
+)
+from groundstation.tuning.metrics import AXIS_NAMES, metrics_dict
+from groundstation.tuning.optim import (
+    ALGORITHMS,
+    BOUND_MODES,
+    Box,
+    CSConfig,
+    MinimizeResult,
+    PSOConfig,
+    make_optimizer,
+)
+from groundstation.tuning.optim import minimize as run_optimizer
+from missions import GainSet, write_gains
+from missions.gains import write_text_atomic
+
+N_GAINS = 12
+BOUNDS = {"paper": (0.0, 50.0), "wide-log": (-3.0, 3.0)}
+"""Search boxes: the paper's [0, 50]^12 on the gains, or [-3, 3]^12 on log10 of the gains."""
+
+_VERSIONED = ("numpy", "numba", "scipy", "rich", "dask", "distributed")
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in _VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return out
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("run", help="tune the 12 SMC gains by PSO or cuckoo search",
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", required=True, choices=ALGORITHMS)
+    add_model_options(p)
+    p.add_argument("--also", action="append", default=[], metavar="SCENARIO[:DIST]",
+                   help="another flight in the fitness, e.g. circle_land:paper (repeat)")
+    p.add_argument("--particles", type=int, default=200, help="population (particles/nests)")
+    p.add_argument("--iterations", type=int, default=20,
+                   help="batched evaluations of the population (budget = particles x this)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bounds", default="paper", choices=tuple(BOUNDS))
+    p.add_argument("--bound-mode", default="clip", choices=BOUND_MODES)
+    p.add_argument("--tv-weight", type=float, default=0.0,
+                   help="weight on the control total variation (rad/s) added to F")
+    p.add_argument("--robust", type=int, default=0, metavar="K",
+                   help="fly each candidate over K sampled plant variations")
+    p.add_argument("--robust-agg", default="mean", choices=AGGREGATES)
+    p.add_argument("--robust-spread", type=float, default=0.2,
+                   help="mass and inertia factors uniform in 1 +- this")
+    p.add_argument("--robust-amp", default="0.5:1.5", metavar="LO:HI",
+                   help="disturbance amplitude factor range")
+    p.add_argument("--robust-seed", type=int, default=None, help="default: --seed")
+    p.add_argument("--dask", metavar="tcp://HOST:PORT", help="Dask scheduler to spread over")
+    p.add_argument("--chunks", type=int, default=None, help="pieces per batch (default workers)")
+    p.add_argument("--plot", help="PNG of best F against evaluations")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("-o", "--output", required=True, help="FILE.parm (FILE.json beside it)")
+    p.set_defaults(func=cmd_run)
+
+
+def build_spec(args: argparse.Namespace) -> FitnessSpec:
+    ctrl, plant = configs(args)
+    cases = (Case(args.scenario, args.disturbance),) + tuple(Case.parse(a) for a in args.also)
+    variations: tuple[Any, ...] = ()
+    if args.robust:
+        lo, _, hi = args.robust_amp.partition(":")
+        try:
+            amp = (float(lo), float(hi or lo))
+        except ValueError:
+            raise ValueError(f"--robust-amp {args.robust_amp!r}: expected LO:HI") from None
+        seed = args.seed if args.robust_seed is None else args.robust_seed
+        variations = sample_variations(np.random.default_rng([seed, 1]), args.robust,
+                                       args.robust_spread, amp)
+    return FitnessSpec(cases=cases, ctrl=ctrl, plant=plant, tv_weight=args.tv_weight,
+                       variations=variations, aggregate=args.robust_agg,
+                       log10=args.bounds == "wide-log")
+
+
+def tune(args: argparse.Namespace, fitness: BatchFitness, console: Console | None = None
+         ) -> tuple[MinimizeResult, float]:
+    """Run the optimiser; returns the result and the wall time (s)."""
+    if args.particles < 3 or args.iterations < 1:
+        raise ValueError(f"--particles {args.particles} (>= 3) and --iterations "
+                         f"{args.iterations} (>= 1)")
+    lo, hi = BOUNDS[args.bounds]
+    box = Box.uniform(lo, hi, N_GAINS)
+    opt = make_optimizer(args.algo, box, np.random.default_rng(args.seed), args.particles,
+                         args.bound_mode)
+    t0 = time.monotonic()
+    if console is None or args.no_progress:
+        res = run_optimizer(opt, fitness, args.iterations)
+        return res, time.monotonic() - t0
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("best F {task.fields[best]}"), TimeElapsedColumn(),
+                  console=console, transient=False) as bar:
+        task = bar.add_task(f"{args.algo} x{args.particles}", total=args.iterations, best="-")
+
+        def step(i: int, r: MinimizeResult) -> None:
+            bar.update(task, advance=1, best=f"{r.f:.6g}")
+
+        res = run_optimizer(opt, fitness, args.iterations, callback=step)
+    return res, time.monotonic() - t0
+
+
+def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
+           gains: GainSet, wall_s: float) -> dict[str, Any]:
+    """The JSON record of a run (floats as Python repr: exact round trip)."""
+    n_rollouts = fitness.n_rollouts
+    m = fitness.metrics(res.x)[:, :, 0, :]  # (cases, variations, metrics) of the best
+    delta = fitness.disturbance_bound()
+    k = gains.k
+    cfg = (PSOConfig(n_particles=args.particles, bound_mode=args.bound_mode)
+           if args.algo == "pso" else
+           CSConfig(n_nests=args.particles, bound_mode=args.bound_mode))
+    algo_settings = dataclasses.asdict(cfg)
+    return {
+        "algorithm": args.algo,
+        "settings": {"population": args.particles, "iterations": args.iterations,
+                     "bounds": args.bounds, "box": list(BOUNDS[args.bounds]),
+                     "search_log10": args.bounds == "wide-log", **algo_settings},
+        "seed": args.seed,
+        "fitness": fitness.spec.describe(),
+        "controller": {"rate_hz": args.rate_hz, "switching": args.switching,
+                       "bl_phi": args.bl_phi, "adaptive": args.adaptive,
+                       "omega_max_radps": args.omega_max, "motor_tau_s": args.motor_tau},
+        "best_F": res.f,
+        "best_gains": {"lam": list(gains.lam), "k": list(gains.k)},
+        "history": {"evaluations": res.history_evals, "best_F": res.history_best_f},
+        "n_evaluations": res.n_evals,
+        "n_rollouts": n_rollouts,
+        "wall_time_s": wall_s,
+        "interrupted": res.interrupted,
+        "dask": args.dask,
+        "best_metrics": {c.label: [metrics_dict(row) for row in m[i]]
+                         for i, c in enumerate(fitness.spec.cases)},
+        "k_vs_delta": {ax: {"k": k[i], "delta": float(delta[i]),
+                            "k_ge_delta": bool(k[i] >= delta[i])}
+                       for i, ax in enumerate(AXIS_NAMES)},
+        "versions": package_versions(),
+        "command": " ".join(sys.argv),
+    }
+
+
+def _finite(o: Any) -> Any:
+    """NaN/inf (metrics not defined, e.g. never settled) as null: strict JSON."""
+    if isinstance(o, float):
+        return o if np.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    return o
+
+
+def plot_history(doc: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.semilogy(doc["history"]["evaluations"], doc["history"]["best_F"], marker=".")
+    ax.set_xlabel("fitness evaluations")
+    ax.set_ylabel("best F")
+    ax.set_title(f"{doc['algorithm']} seed {doc['seed']}, {', '.join(doc['fitness']['cases'])}")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def cmd_run(args: argparse.Namespace, console: Console) -> int:
+    out = Path(args.output)
+    if out.suffix != ".parm":
+        raise ValueError(f"-o {out}: the output must be a .parm file")
+    spec = build_spec(args)
+    client = None
+    if args.dask:
+        from distributed import Client
+
+        client = Client(args.dask, timeout=30)  # type: ignore[no-untyped-call]
+    try:
+        fitness = BatchFitness(spec, client=client, n_chunks=args.chunks)
+        res, wall = tune(args, fitness, console)
+        if res.x.size == 0:
+            console.print("[bold red]interrupted before any evaluation: nothing written[/]")
+            return 130
+        gains = GainSet.from_array(fitness.gains(res.x)[0])
+        doc = record(args, fitness, res, gains, wall)
+    finally:
+        if client is not None:
+            client.close()  # type: ignore[no-untyped-call]
+    header = (f"SMC gains tuned by {args.algo.upper()} (quad-tune run), seed {args.seed}, "
+              f"{args.particles} x {args.iterations}, bounds {args.bounds}\n"
+              f"fitness {' + '.join(doc['fitness']['cases'])}: best F = {res.f!r}"
+              + (" (INTERRUPTED)" if res.interrupted else ""))
+    write_gains(out, gains, header)
+    js = out.with_suffix(".json")
+    write_text_atomic(js, json.dumps(_finite(doc), indent=2, allow_nan=False) + "\n")
+    console.print(f"best F = {res.f:.6g} after {res.n_evals} evaluations, {wall:.1f} s"
+                  + (" [yellow](interrupted)[/]" if res.interrupted else ""))
+    for ax, kd in doc["k_vs_delta"].items():
+        if kd["delta"] > 0:
+            console.print(f"  {ax}: k = {kd['k']:.4g}, delta = {kd['delta']:.4g}, "
+                          f"k >= delta: {kd['k_ge_delta']}")
+    console.print(f"gains: {out}\nrecord: {js}")
+    if args.plot:
+        plot_history(doc, Path(args.plot))
+        console.print(f"plot: {args.plot}")
+    return 130 if res.interrupted else 0

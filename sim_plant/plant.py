@@ -1,0 +1,260 @@
+"""`quad-plant` / `python -m sim_plant`: the simulated quadrotor as a MAVLink process.
+
+Binds UDP (default 127.0.0.1:4560), prints one ``READY port=N`` line, then waits for the
+FC's first packet to learn its address. Each state step it sends LOCAL_POSITION_NED +
+HIL_STATE_QUATERNION (common.hil) and takes HIL_ACTUATOR_CONTROLS.
+
+- Lockstep (default): the plant advances only when the actuator message for its last
+  state has arrived, so a flight is deterministic. ``--speed F`` paces it to F x wall time;
+  ``--unpaced`` runs as fast as the two processes can go.
+- ``--realtime``: physics steps on the wall clock; the latest command is held.
+
+Ends cleanly on SIGTERM or SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+
+import numpy as np
+
+from common import mavlink as link
+from common.clock import add_loop_arguments, check_loop_arguments, prepare_realtime
+from common.frames import Home, LocalTangentPlane
+from common.hil import rotor_commands, state_fields, state_packets
+from sim_plant.dynamics import new_work, rk4_advance
+from sim_plant.params import Disturbance, QuadParams, initial_state
+
+PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
+RESEND_S = 0.005
+"""Lockstep: resend the last state after this long without its answer. The FC answers in
+well under a millisecond; a lost datagram (either way) costs this much, and a resend the FC
+has already answered is answered again without a second tick."""
+PAUSED_RESEND_S = 0.05
+FC_SILENT_S = 0.5
+"""A hello from another address is taken only after the FC has been silent this long."""
+
+
+class Plant:
+    """The simulation state and its stepping; the socket loop is in :func:`run`."""
+
+    def __init__(self, params: QuadParams, dist: Disturbance, phys_rate_hz: float,
+                 state_rate_hz: float, home: Home, exact: bool = True) -> None:
+        self.p = params.as_array()
+        self.dist = dist.as_array()
+        self.dt_us = int(round(1e6 / phys_rate_hz))
+        if abs(self.dt_us - 1e6 / phys_rate_hz) > 1e-9:
+            raise ValueError(f"physics rate {phys_rate_hz} Hz is not a whole number of us")
+        self.dt = self.dt_us * 1e-6
+        ratio = phys_rate_hz / state_rate_hz
+        self.steps = int(round(ratio))
+        if self.steps < 1 or abs(ratio - self.steps) > 1e-9:
+            raise ValueError(f"physics rate {phys_rate_hz} Hz is not a multiple of the state "
+                             f"rate {state_rate_hz} Hz")
+        self.x = initial_state()
+        self.work = new_work()
+        self.omega = np.zeros(4)
+        self.k = 0  # physics steps done
+        self.plane = LocalTangentPlane(home)
+        self.exact = exact
+        self.omega_max = params.omega_max_radps
+        self.paused = False
+
+    def warm_up(self) -> None:
+        """Load (or compile) the kernels now, so READY means ready: a first-call JIT pause
+        in the loop would look like a dead plant to the FC."""
+        x = self.x.copy()
+        rk4_advance(x, self.omega, 0.0, self.steps, self.dt, self.p, self.dist, self.work)
+        state_fields(x, 0, self.plane, self.exact)
+
+    @property
+    def t_us(self) -> int:
+        return self.k * self.dt_us  # exact: sim time is counted in whole microseconds
+
+    def advance(self) -> None:
+        """One state period: ``steps`` physics steps with the command held."""
+        ok = rk4_advance(self.x, self.omega, self.k * self.dt, self.steps, self.dt, self.p,
+                         self.dist, self.work)
+        self.k += self.steps
+        if not ok:
+            raise FloatingPointError(f"plant state became non-finite at t={self.t_us} us")
+
+    def packets(self, sock: link.UdpLink) -> bytes:
+        """This step's state messages, packed by ``sock`` into one datagram."""
+        return state_packets(sock, self.x, self.t_us, self.plane, self.exact)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="quad-plant", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=4560, help="UDP port; 0 = any free port")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--realtime", action="store_true", help="step on the wall clock")
+    mode.add_argument("--unpaced", action="store_true", help="lockstep as fast as possible")
+    ap.add_argument("--speed", type=float, default=1.0, help="lockstep pacing factor")
+    ap.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    ap.add_argument("--dist-amp", type=float, default=1.0, help="disturbance amplitude A")
+    ap.add_argument("--omega-max", type=float, default=400.0, help="rotor limit, rad/s")
+    ap.add_argument("--motor-tau", type=float, default=0.0, help="motor lag, s (0 = none)")
+    ap.add_argument("--mass-scale", type=float, default=1.0, help="mass multiplier")
+    ap.add_argument("--phys-rate-hz", type=float, default=1000.0)
+    ap.add_argument("--state-rate-hz", type=float, default=500.0)
+    ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
+    ap.add_argument("--start-paused", action="store_true",
+                    help="lockstep: hold sim time at 0 until MAV_CMD_DO_PAUSE_CONTINUE")
+    ap.add_argument("--float32-state", action="store_true",
+                    help="send only the standard float32 HIL messages, not STATE64")
+    ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
+    add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)",
+                       "lockstep: poll for the FC's answer this long before sleeping, for a "
+                       "plant with a CPU of its own")
+    a = ap.parse_args(argv)
+    check_loop_arguments(ap, a)
+    return a
+
+
+def run(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    lat, lon, alt = (float(v) for v in a.home.split(","))
+    params = QuadParams(omega_max_radps=a.omega_max, tau_motor_s=a.motor_tau).scaled(
+        mass=a.mass_scale)
+    dist = Disturbance(a.disturbance if a.disturbance != "paper" else "paper",
+                       (a.dist_amp,) * 6)
+    plant = Plant(params, dist, a.phys_rate_hz, a.state_rate_hz, Home(lat, lon, alt),
+                  exact=not a.float32_state)
+    plant.warm_up()
+    print(f"plant: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)
+    plant.paused = a.start_paused
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    with link.UdpLink(bind=(a.host, a.port), sysid=1, compid=PLANT_COMPID) as sock:
+        print(f"READY port={sock.port}", flush=True)
+        fc_addr: tuple[str, int] | None = None
+        # Wait for the FC to say hello (any packet).
+        while fc_addr is None and not stop["flag"]:
+            for _msg, addr in sock.recv(0.2):
+                fc_addr = _udp(addr)
+        if stop["flag"] or fc_addr is None:
+            return 0
+        print(f"plant: FC at {fc_addr[0]}:{fc_addr[1]}", file=sys.stderr, flush=True)
+        if a.realtime:
+            return _realtime(plant, sock, fc_addr, stop, a.max_sim_s)
+        return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s,
+                         None if a.unpaced else a.speed, a.spin_us * 1e-6)
+
+
+def _udp(addr: object) -> tuple[str, int]:
+    """A UDP peer address (UdpLink reports them as (host, port))."""
+    assert isinstance(addr, tuple)
+    return (str(addr[0]), int(addr[1]))
+
+
+def _send_state(plant: Plant, sock: link.UdpLink, addr: tuple[str, int]) -> None:
+    sock.send_packets_to(plant.packets(sock), addr)
+
+
+def _control_message(plant: Plant, sock: link.UdpLink, msg: object, addr: tuple[str, int]) -> bool:
+    """Handle MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) from a peer; True if
+    it was one. Pausing freezes sim time in lockstep, so a launcher can set a flight up
+    and start it at a known instant: the flight is then reproducible to the bit."""
+    if getattr(msg, "get_type", lambda: "")() != "COMMAND_LONG" or \
+            msg.command != link.MAV_CMD_DO_PAUSE_CONTINUE:  # type: ignore[attr-defined]
+        return False
+    p1 = msg.param1  # type: ignore[attr-defined]
+    ok = p1 in (0.0, 1.0)
+    if ok:
+        plant.paused = p1 == 0.0
+    sock.send_to(link.command_ack(link.MAV_CMD_DO_PAUSE_CONTINUE,
+                                  link.MAV_RESULT_ACCEPTED if ok else link.MAV_RESULT_DENIED,
+                                  msg.get_srcSystem(), msg.get_srcComponent()), addr)  # type: ignore[attr-defined]
+    return True
+
+
+def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
+              max_sim_s: float, speed: float | None, spin_s: float = 0.0) -> int:
+    wall0 = time.monotonic()
+    sim0 = 0.0
+    last_answer = wall0
+    while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
+        t_us = plant.t_us
+        _send_state(plant, sock, fc_addr)
+        sent = time.monotonic()
+        answered = False
+        while not (answered and not plant.paused) and not stop["flag"]:
+            # Wait for the answer: poll first if asked (a plant and FC on CPUs of their
+            # own), then block in select (bench/RESULTS.md). Paused, the same state is
+            # resent now and then so the FC knows the plant is alive.
+            for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S,
+                                       limit=1, spin_s=0.0 if plant.paused else spin_s):
+                addr = _udp(addr)
+                if _control_message(plant, sock, msg, addr):
+                    continue
+                if msg.get_type() == "HEARTBEAT" and addr != fc_addr and \
+                        time.monotonic() - last_answer > FC_SILENT_S:
+                    # The FC went silent and one (re)started on a new port says hello:
+                    # state goes there now. While the FC answers, a hello is ignored.
+                    fc_addr = addr
+                    _send_state(plant, sock, fc_addr)
+                    sent = time.monotonic()
+                elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == t_us:
+                    # Only an answer to the state just sent moves the FC's address (an FC
+                    # restarted on a new port); any other actuator message is ignored, so a
+                    # stray or hostile sender cannot take the link over.
+                    fc_addr = addr
+                    plant.omega = rotor_commands(msg, plant.omega_max)
+                    answered = True
+                    last_answer = time.monotonic()
+            wait = PAUSED_RESEND_S if plant.paused else RESEND_S
+            if (not answered or plant.paused) and time.monotonic() - sent > wait:
+                _send_state(plant, sock, fc_addr)
+                sent = time.monotonic()
+            if plant.paused:
+                wall0, sim0 = time.monotonic(), plant.k * plant.dt
+        if not answered:
+            break
+        plant.advance()
+        if speed is not None:
+            ahead = (plant.k * plant.dt - sim0) / speed - (time.monotonic() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+    return 0
+
+
+def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
+              max_sim_s: float) -> int:
+    from common.clock import FixedRateClock
+
+    clock = FixedRateClock(plant.dt * plant.steps)
+    clock.start()
+    last_answer = time.monotonic()
+    while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
+        _send_state(plant, sock, fc_addr)
+        clock.wait()
+        for msg, addr in sock.recv(0.0):
+            udp = _udp(addr)
+            if msg.get_type() == "HEARTBEAT" and time.monotonic() - last_answer > FC_SILENT_S:
+                fc_addr = udp  # the FC went silent; one (re)started on a new port says hello
+            elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and udp == fc_addr:
+                plant.omega = rotor_commands(msg, plant.omega_max)
+                last_answer = time.monotonic()
+        plant.advance()
+    print(f"plant: realtime overruns {clock.overruns}", file=sys.stderr, flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

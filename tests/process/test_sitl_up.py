@@ -1,0 +1,138 @@
+"""`quad-sitl up`: several vehicles side by side, paced to wall time, told apart by sysid,
+every child ended by its PID when the launcher gets SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from common import mavlink as ml
+from tests.sitl_helpers import ROOT
+
+pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie still answers kill(0): look at its state.
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().split()[2] != "Z"
+
+
+def start_up(*args: str) -> tuple[subprocess.Popen[str], list[str]]:
+    """`quad-sitl up ARGS`, and what it printed up to its "SITL up" line (at most 90 s)."""
+    proc = subprocess.Popen([sys.executable, "-m", "groundstation.sitl.launcher", "up", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            cwd=ROOT)
+    lines: list[str] = []
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith("SITL up"):
+                break
+    except BaseException:
+        stop_up(proc)
+        raise
+    return proc, lines
+
+
+def stop_up(proc: subprocess.Popen[str]) -> None:
+    """SIGTERM to the launcher by its PID; it ends its children by theirs."""
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(30)
+
+
+def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> None:
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    api = ml.UdpLink(bind=("127.0.0.1", 0))
+    proc, lines = start_up(
+        "--vehicles", "2", "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base",
+        str(api.port - 1), "--state-dir", str(tmp_path), "--gains",
+        str(ROOT / "missions/gains/paper-pso.parm"))
+    pids = [int(p) for line in lines for p in re.findall(r"(?:plant|fc)=(\d+)", line)]
+    try:
+        assert len(pids) == 4, "".join(lines)
+        # Both vehicles reach the GCS port, told apart by sysid; vehicle 2 also reaches its
+        # API port (api-base + 1 = our second socket).
+        seen: dict[int, list[int]] = {1: [], 2: []}
+        t_end = time.monotonic() + 15
+        while time.monotonic() < t_end and not (len(seen[1]) > 3 and len(seen[2]) > 3):
+            for m, _ in gcs.recv(0.2):
+                if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() in seen:
+                    seen[m.get_srcSystem()].append(m.time_boot_ms)
+        assert len(seen[1]) > 3 and len(seen[2]) > 3
+        assert any(m.get_srcSystem() == 2 for m, _ in api.recv(3.0))
+        # Paced lockstep (speed 1): sim time follows wall time.
+        t0_sim, t0_wall = seen[1][-1], time.monotonic()
+        time.sleep(2.0)
+        latest = t0_sim
+        for m, _ in gcs.recv(0.5):
+            if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
+                latest = max(latest, m.time_boot_ms)
+        rate = (latest - t0_sim) / 1000 / (time.monotonic() - t0_wall)
+        assert 0.7 < rate < 1.3, rate
+    finally:
+        stop_up(proc)
+        gcs.close()
+        api.close()
+    assert proc.returncode == 0
+    time.sleep(0.2)
+    assert pids and not any(alive(p) for p in pids)
+
+
+def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
+    """`up --signing-key`: the key reaches each FC in SETUP_SIGNING on its setup port (not
+    on its command line); unsigned writes are then refused, signed ones taken."""
+    from common.errors import LinkTimeout, QuadError
+    from fc.vehicle.security import key_from_passphrase
+    from groundstation.gcs.client import MavClient
+
+    keyfile = tmp_path / "key"
+    keyfile.write_text("passphrase:up and signed\n")
+    key = key_from_passphrase("up and signed")
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    api = ml.UdpLink(bind=("127.0.0.1", 0))
+    proc, lines = start_up("--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base",
+                           str(api.port), "--state-dir", str(tmp_path / "s"),
+                           "--signing-key", str(keyfile))
+    listen, fc_pid = None, None
+    for line in lines:
+        if m := re.search(r"listens on udpout:127\.0\.0\.1:(\d+).*fc=(\d+)", line):
+            listen, fc_pid = int(m.group(1)), int(m.group(2))
+    try:
+        assert listen is not None and fc_pid is not None, "".join(lines)
+        cmdline = Path(f"/proc/{fc_pid}/cmdline").read_bytes()
+        assert b"--signing-key" not in cmdline and str(keyfile).encode() not in cmdline
+        for signed, value in ((False, 0.9), (True, 0.8)):
+            lk = ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", listen), sysid=201,
+                            compid=190)
+            if signed:
+                lk.enable_signing(key)
+            c = MavClient(lk)
+            lk.send(ml.gcs_heartbeat())
+            if signed:
+                assert c.param_set("SMC_K_Z", value) == pytest.approx(value)
+            else:
+                with pytest.raises((LinkTimeout, QuadError)):
+                    c.param_set("SMC_K_Z", value, timeout_s=0.5, retries=1)
+            lk.close()
+    finally:
+        stop_up(proc)
+        gcs.close()
+        api.close()
+    assert proc.returncode == 0

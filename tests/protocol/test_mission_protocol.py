@@ -1,0 +1,208 @@
+"""Mission protocol: MavClient against FcMavlinkServices over MemoryLinks, and hostile input."""
+
+import math
+
+import pytest
+
+from common import mavlink as ml
+from common.errors import MissionRefused
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.services import FcMavlinkServices, MissionStore
+from missions.model import MissionItem
+from tests.protocol.test_fc_params import Vehicle
+
+LAT, LON = 47.397742, 8.545594
+MISSION = (
+    MissionItem(22, alt_m=2.0),
+    MissionItem(16, lat_deg=LAT + 1e-5, lon_deg=LON, alt_m=2.0),
+    MissionItem(18, param1=1.0, param3=1.0, lat_deg=LAT, lon_deg=LON, alt_m=2.0),
+    MissionItem(115, frame=2, param1=5.0, param2=0.0, param3=0.0, param4=0.0),
+    MissionItem(21, alt_m=0.0),
+)
+
+
+def _same(a, b):
+    def eq(x, y):
+        return (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, abs=2e-7)
+    return all(a.command == b.command and a.frame == b.frame and a.autocontinue == b.autocontinue
+               and all(eq(getattr(a, f), getattr(b, f)) for f in
+                       ("param1", "param2", "param3", "param4", "lat_deg", "lon_deg", "alt_m"))
+               for a, b in zip(a, b, strict=True))
+
+
+def test_upload_download_clear_round_trip(tmp_path):
+    store = MissionStore(tmp_path / "mission.json")
+    with Vehicle(store=store) as v:
+        c = v.client()
+        c.mission_upload(MISSION)
+        assert _same(store.get(), MISSION)
+        assert _same(MissionStore(tmp_path / "mission.json").get(), MISSION)  # persisted
+        assert _same(c.mission_download(), MISSION)
+        c.mission_clear()
+        assert store.get() == () and c.mission_download() == ()
+
+
+def test_lost_request_is_retried():
+    with Vehicle(item_timeout_s=0.1) as v:
+        dropped = []
+
+        def lose_first_request_of_item_1(msg):
+            if msg.get_type() == "MISSION_REQUEST_INT" and msg.seq == 1 and not dropped:
+                dropped.append(msg)
+                return False
+            return True
+        v.link.send_filter = lose_first_request_of_item_1
+        c = v.client()
+        c.mission_upload(MISSION, timeout_s=1.0)
+        assert dropped and v.svc.mission.counters["retries"] >= 1
+        assert _same(v.store.get(), MISSION)
+
+
+def test_second_client_denied_while_first_completes():
+    with Vehicle(item_timeout_s=1.0) as v:
+        first, second = v.client(255, 190), v.client(254, 190)
+        # The first client drives its upload by hand, so it can pause mid-transfer.
+        first.link.send(ml.mission_count(1, 1, len(MISSION)))
+        for seq in range(len(MISSION)):
+            req = first.wait_for(lambda m: m.get_type() == "MISSION_REQUEST_INT", 1.0, "req")
+            assert req.seq == seq
+            if seq == 1:  # mid-transfer: a second client is refused, the first unaffected
+                with pytest.raises(MissionRefused) as err:
+                    second.mission_upload(MISSION[:1], timeout_s=0.5)
+                assert err.value.result == ml.MAV_MISSION_DENIED
+            first.link.send(_wire(MISSION[seq], seq))
+        ack = first.wait_for(lambda m: m.get_type() == "MISSION_ACK", 1.0, "ack")
+        assert ack.type == ml.MAV_MISSION_ACCEPTED and _same(v.store.get(), MISSION)
+        assert v.svc.mission.counters["denied"] == 1
+
+
+def test_failed_uploads_leave_mission_unchanged():
+    with Vehicle() as v:
+        c = v.client()
+        c.mission_upload(MISSION)
+        bad_cmd = MISSION[:2] + (MissionItem(200, frame=2),)
+        bad_frame = (MissionItem(16, frame=1, lat_deg=LAT, lon_deg=LON, alt_m=2.0),)
+        bad_value = (MissionItem(16, lat_deg=LAT, lon_deg=LON, alt_m=math.inf),)
+        for mission, result in ((bad_cmd, ml.MAV_MISSION_UNSUPPORTED),
+                                (bad_frame, ml.MAV_MISSION_UNSUPPORTED_FRAME),
+                                (bad_value, ml.MAV_MISSION_INVALID)):
+            with pytest.raises(MissionRefused) as err:
+                c.mission_upload(mission)
+            assert err.value.result == result
+            assert _same(v.store.get(), MISSION)
+        with pytest.raises(MissionRefused) as err:
+            c.mission_upload((MissionItem(22, alt_m=2.0),) * 1001)
+        assert err.value.result == ml.MAV_MISSION_NO_SPACE and _same(v.store.get(), MISSION)
+
+
+def _direct():
+    fc, gcs = ml.MemoryLink.pair(1, 1, 255, 190)
+    store = MissionStore(None)
+    return FcMavlinkServices(fc, ParamRegistry(None), store, item_timeout_s=1.0,
+                             max_retries=2), gcs, store
+
+
+def _types(gcs):
+    return [m for m, _ in gcs.recv(0.05)]
+
+
+def test_partial_upload_cancel_timeout_and_sequence_errors():
+    svc, gcs, store = _direct()
+    store.set(MISSION)
+    addr = "gcs"
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 3)), addr, 0.0)
+    assert [m.get_type() for m in _types(gcs)] == ["MISSION_REQUEST_INT"]
+    # Out-of-range / future seq: INVALID_SEQUENCE, nothing stored.
+    item = _wire(MISSION[1], 2)
+    svc.handle(_from(gcs, item), addr, 0.1)
+    acks = [m for m in _types(gcs) if m.get_type() == "MISSION_ACK"]
+    assert acks[0].type == ml.MAV_MISSION_INVALID_SEQUENCE and _same(store.get(), MISSION)
+    # Client cancels mid-transfer.
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 3)), addr, 1.0)
+    svc.handle(_from(gcs, _wire(MISSION[0], 0)), addr, 1.1)
+    svc.handle(_from(gcs, ml.mission_ack(1, 1, ml.MAV_MISSION_OPERATION_CANCELLED)), addr, 1.2)
+    assert svc.mission.upload is None and _same(store.get(), MISSION)
+    # A silent client: retried, then given up.
+    _types(gcs)
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 2)), addr, 10.0)
+    for t in (11.1, 12.2, 13.3):
+        svc.tick(t)
+    out = _types(gcs)
+    assert sum(m.get_type() == "MISSION_REQUEST_INT" for m in out) == 3
+    assert out[-2].get_type() == "MISSION_ACK" or out[-1].get_type() == "STATUSTEXT"
+    assert svc.mission.upload is None and _same(store.get(), MISSION)
+    # Rally upload unsupported; rally download empty (the fence: tests/protocol/test_fence_protocol.py).
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 2, ml.MAV_MISSION_TYPE_RALLY)), addr, 20.0)
+    (ack,) = _types(gcs)
+    assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == 2
+    svc.handle(_from(gcs, ml.mission_request_list(1, 1, ml.MAV_MISSION_TYPE_RALLY)), addr, 20.0)
+    assert _types(gcs)[0].count == 0
+
+
+def test_set_current_and_hooks():
+    svc, gcs, store = _direct()
+    store.set(MISSION)
+    svc.handle(_from(gcs, ml.mission_set_current(1, 1, 2)), "gcs", 0.0)
+    (m,) = _types(gcs)
+    assert m.get_type() == "MISSION_CURRENT" and m.seq == 2 and m.total == len(MISSION)
+    svc.handle(_from(gcs, ml.mission_set_current(1, 1, 99)), "gcs", 0.0)
+    assert _types(gcs)[0].get_type() == "STATUSTEXT" and svc.mission.current_seq == 2
+    svc.mission.send_item_reached(1)
+    assert _types(gcs)[0].seq == 1
+
+
+def test_hostile_messages_never_raise():
+    svc, gcs, store = _direct()
+    store.set(MISSION)
+    hostile = [
+        ml.mission_count(1, 1, 2**16 - 1), ml.mission_count(9, 0, 0),
+        ml.mission_item_int(1, 1, 65535, 3, 16, (math.nan,) * 4, -(2**31), 2**31 - 1, math.nan),
+        ml.mission_request_int(1, 1, 65535), ml.mission_request(1, 1, 9),
+        ml.mission_set_current(1, 1, 65535), ml.mission_ack(1, 1, 255),
+        ml.mission_clear_all(1, 1, 254), ml.mission_request_list(1, 1, 255),
+        ml.param_set(1, 1, "", math.nan), ml.param_set(1, 1, "A" * 16, 1.0),
+        ml.message("PARAM_SET", target_system=1, param_id=b"\xff\xfe", param_value=math.inf,
+                   param_type=9),
+        ml.param_request_read(1, 1, "SMC_K_X", 32767), ml.param_request_read(1, 1, "", -1),
+        ml.command_long(1, 1, 65535, (math.nan,) * 7, 255),
+        ml.command_int(1, 1, 0, 255, (math.inf,) * 4, -(2**31), 2**31 - 1, math.nan),
+        ml.gcs_heartbeat(),
+    ]
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 2)), "gcs", 0.0)
+    for msg in hostile:
+        m = _from(gcs, msg)
+        svc.handle(m, "gcs", 0.0)
+        svc.handle(m, None, math.nan)
+        svc.tick(math.inf)
+    assert svc.errors == 0 and _same(store.get(), MISSION)
+
+
+def _wire(item, seq):
+    from fc.vehicle.services import item_to_wire
+    return item_to_wire(item, seq, 1, 1)
+
+
+def _from(link, msg):
+    """Pack ``msg`` as ``link`` would and parse it back (a received message object)."""
+    peer = ml.MemoryLink(1, 1)
+    link.connect(peer)
+    link.send_to(msg, peer.name)
+    link.peers.remove(peer)
+    ((m, _),) = peer.recv(0.1)
+    return m
+
+
+def test_clear_all_of_type_all_clears_mission_and_fence():
+    """MAV_MISSION_TYPE_ALL (255) clears every type the FC keeps, with one ACK of type ALL;
+    an unknown type (254) clears nothing (test_hostile_messages_never_raise)."""
+    from missions.model import Fence, FenceCircle
+    svc, gcs, store = _direct()
+    store.set(MISSION)
+    fences = svc.mission.fences
+    fences.set(Fence(circles=(FenceCircle(True, (47.3977, 8.5456), 50.0),)))
+    assert fences.get() != Fence()
+    svc.handle(_from(gcs, ml.mission_clear_all(1, 1, ml.MAV_MISSION_TYPE_ALL)), "gcs", 0.0)
+    acks = [m for m in _types(gcs) if m.get_type() == "MISSION_ACK"]
+    assert [(a.type, a.mission_type) for a in acks] == \
+        [(ml.MAV_MISSION_ACCEPTED, ml.MAV_MISSION_TYPE_ALL)]
+    assert store.get() == () and fences.get() == Fence()

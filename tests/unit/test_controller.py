@@ -1,0 +1,145 @@
+"""The controller kernel (DESIGN section 5): eq (38), desired angles, mixer, variants."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
+from fc.core.control import (
+    N_CSTATE,
+    N_OUT,
+    O_OMEGA,
+    O_PHI_D,
+    O_SURF,
+    O_THETA_D,
+    O_U,
+    O_UEQ,
+    O_USW,
+    ControllerConfig,
+    controller_update,
+    gains_array,
+)
+from fc.core.mixer import mix
+from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis, switching
+from sim_plant.params import QuadParams, initial_state
+
+P = QuadParams()
+
+
+@given(u1=st.floats(2.0, 15.0), u2=st.floats(-0.3, 0.3), u3=st.floats(-0.3, 0.3),
+       u4=st.floats(-0.01, 0.01))
+@settings(max_examples=100, deadline=None)
+def test_mixer_inverts_eq16(u1: float, u2: float, u3: float, u4: float) -> None:
+    w = np.zeros(4)
+    clipped = mix(u1, u2, u3, u4, P.b_ns2, P.d_nms2, 1e4, w)
+    s = w**2
+    if clipped:
+        return
+    b, d = P.b_ns2, P.d_nms2
+    assert b * s.sum() == pytest.approx(u1, rel=1e-9)
+    assert b * (s[3] - s[1]) == pytest.approx(u2, abs=1e-9)
+    assert b * (s[2] - s[0]) == pytest.approx(u3, abs=1e-9)
+    assert d * (s[0] - s[1] + s[2] - s[3]) == pytest.approx(u4, abs=1e-11)
+
+
+def test_mixer_clips_to_rotor_limits() -> None:
+    w = np.zeros(4)
+    assert mix(100.0, 0.0, 0.0, 0.0, P.b_ns2, P.d_nms2, 400.0, w)
+    np.testing.assert_array_equal(w, 400.0)
+    assert mix(1.0, 5.0, 0.0, 0.0, P.b_ns2, P.d_nms2, 400.0, w)
+    assert w[1] == 0.0
+
+
+def test_smc_axis_is_eq38() -> None:
+    e, de, xdd, f, inv_b, lam, k = 0.2, -0.1, 0.5, 0.3, 2.0, 3.0, 0.7
+    s, ueq, usw = smc_axis(e, de, xdd, f, inv_b, lam, k, SW_SIGN, 0.1)
+    assert s == pytest.approx(de + lam * e)
+    assert ueq + usw == pytest.approx(inv_b * (-f + xdd - k * 1.0 - 2 * lam * de - lam**2 * e))
+    # With the model X'' = f + b u exactly, s' = -lam s - k sgn(s): the reaching law (36).
+    sdot = (f + (ueq + usw) / inv_b - xdd) + lam * de
+    assert sdot == pytest.approx(-lam * s - k * np.sign(s))
+
+
+def test_switching_functions() -> None:
+    assert switching(0.3, SW_SIGN, 0.1) == 1.0 and switching(-1e-9, SW_SIGN, 0.1) == -1.0
+    assert switching(0.05, SW_SAT, 0.1) == pytest.approx(0.5)
+    assert switching(5.0, SW_SAT, 0.1) == 1.0
+    assert switching(0.05, SW_TANH, 0.1) == pytest.approx(math.tanh(0.5))
+
+
+@given(s=st.floats(-5, 5), k=st.floats(0, 50))
+@settings(max_examples=50, deadline=None)
+def test_adaptive_gain_stays_in_bounds(s: float, k: float) -> None:
+    k_new = adapt_gain(k, 1.0, s, 0.002, 100.0, 0.01, 0.1, 20.0)
+    assert 0.0 <= k_new <= 20.0
+
+
+def test_adaptive_gain_dead_zone_and_leakage() -> None:
+    assert adapt_gain(1.0, 1.0, 0.005, 0.01, 10.0, 0.01, 0.0, 5.0) == 1.0  # inside dead zone
+    assert adapt_gain(2.0, 1.0, 0.0, 0.01, 10.0, 0.01, 1.0, 5.0) == pytest.approx(1.99)
+
+
+def update(x: np.ndarray, ref: np.ndarray, cfg: ControllerConfig | None = None) -> np.ndarray:
+    g = gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K)
+    out = np.zeros(N_OUT)
+    controller_update(g, (cfg or ControllerConfig()).as_array(), ref, x, np.zeros(N_CSTATE), out)
+    return out
+
+
+def test_hover_at_the_reference_commands_hover_speed() -> None:
+    x = initial_state((1.0, 2.0, 3.0), 0.4)
+    ref = np.zeros(12)
+    ref[0:3] = (1.0, 2.0, 3.0)
+    ref[9] = 0.4
+    out = update(x, ref)
+    assert out[O_U] == pytest.approx(P.mass_kg * P.g_mps2, rel=1e-6)
+    assert out[O_PHI_D] == pytest.approx(0.0, abs=1e-9)
+    # At zero error the switching term is zero (sgn(0) = 0) and the rotors are at hover.
+    np.testing.assert_allclose(out[O_OMEGA:O_OMEGA + 4], P.hover_omega_radps, rtol=1e-6)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.0])
+def test_desired_angles_point_the_thrust_along_the_virtual_control(yaw: float) -> None:
+    x = initial_state((0.0, 0.0, 2.0), yaw)
+    ref = np.zeros(12)
+    ref[0:3] = (0.3, -0.2, 2.0)
+    ref[9] = yaw
+    out = update(x, ref)
+    phi, th = out[O_PHI_D], out[O_THETA_D]
+    u = out[O_U]
+    # Eq (23) with the desired angles must give back (Ux, Uy, Uz).
+    ux = (math.cos(yaw) * math.sin(th) * math.cos(phi) + math.sin(yaw) * math.sin(phi)) * u
+    uy = (math.sin(yaw) * math.sin(th) * math.cos(phi) - math.cos(yaw) * math.sin(phi)) * u
+    uz = math.cos(th) * math.cos(phi) * u
+    np.testing.assert_allclose([ux, uy, uz], out[O_UEQ + 3:O_UEQ + 6] + out[O_USW + 3:O_USW + 6],
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_tilt_limit() -> None:
+    x = initial_state((0.0, 0.0, 2.0))
+    ref = np.zeros(12)
+    ref[0:3] = (30.0, 0.0, 2.0)
+    assert abs(update(x, ref)[O_THETA_D]) > 0.3
+    lim = update(x, ref, ControllerConfig(tilt_max_rad=0.2))
+    assert abs(lim[O_THETA_D]) == pytest.approx(0.2)
+
+
+def test_surfaces_are_reported() -> None:
+    x = initial_state((0.0, 0.0, 2.0))
+    x[9] = 0.5
+    ref = np.zeros(12)
+    ref[2] = 2.0
+    out = update(x, ref)
+    assert out[O_SURF + 3] == pytest.approx(0.5)  # s = de + lambda e with e = 0
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ValueError, match="switching"):
+        ControllerConfig(switching="smooth")
+    with pytest.raises(ValueError, match="rate_hz"):
+        ControllerConfig(rate_hz=0.0)

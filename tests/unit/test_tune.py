@@ -1,0 +1,189 @@
+"""`quad-tune run` on the quadrotor: small swarms, short budgets, real properties."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from groundstation.tuning.cli import build_parser
+from groundstation.tuning.fitness import BatchFitness, Case, FitnessSpec, sample_variations
+from groundstation.tuning.metrics import M_DIVERGED, M_F, M_TV
+from groundstation.tuning.optim import Box, make_optimizer, minimize
+from groundstation.tuning.scenarios import scenario_named
+from groundstation.tuning.sim import evaluate_batch
+from missions import PAPER_CS, PAPER_PSO, read_gains
+
+pytestmark = pytest.mark.timeout(180)
+
+SMALL = ["--particles", "20", "--iterations", "3", "--no-progress"]
+
+
+def tune(tmp: Path, *extra: str, name: str = "t.parm") -> tuple[int, dict, Path]:
+    out = tmp / name
+    args = build_parser().parse_args(["run", *SMALL, *extra, "-o", str(out)])
+    rc = args.func(args, Console(quiet=True))
+    return rc, json.loads(out.with_suffix(".json").read_text()), out
+
+
+@pytest.mark.parametrize("bounds", ["paper", "wide-log"])
+def test_run_writes_parm_whose_recomputed_f_is_the_recorded_best(tmp_path: Path,
+                                                                 bounds: str) -> None:
+    rc, doc, out = tune(tmp_path, "--algo", "pso", "--bounds", bounds, "--seed", "1")
+    assert rc == 0 and not doc["interrupted"]
+    gains = read_gains(out)
+    row = evaluate_batch(scenario_named("hover"), gains.as_array()[None, :])[0]
+    assert row[M_F] == doc["best_F"]
+    assert doc["best_F"] == min(doc["history"]["best_F"])
+    assert doc["history"]["evaluations"] == [20, 40, 60]
+    assert doc["n_evaluations"] == 60
+    lo, hi = (0.0, 50.0) if bounds == "paper" else (1e-3, 1e3)
+    g = gains.as_array()
+    assert np.all(g >= lo) and np.all(g <= hi)
+    assert {"numpy", "numba", "python"} <= set(doc["versions"])
+
+
+def test_same_seed_bit_identical_different_seed_differs(tmp_path: Path) -> None:
+    for algo in ("pso", "cs"):
+        _, a, pa = tune(tmp_path, "--algo", algo, "--bounds", "wide-log", "--seed", "5",
+                        name=f"a-{algo}.parm")
+        _, b, pb = tune(tmp_path, "--algo", algo, "--bounds", "wide-log", "--seed", "5",
+                        name=f"b-{algo}.parm")
+        _, c, _ = tune(tmp_path, "--algo", algo, "--bounds", "wide-log", "--seed", "6",
+                       name=f"c-{algo}.parm")
+        assert a["best_F"] == b["best_F"] and a["history"] == b["history"]
+        assert a["best_gains"] == b["best_gains"]
+        assert pa.read_text().splitlines()[2:] == pb.read_text().splitlines()[2:]
+        assert a["best_gains"] != c["best_gains"]
+
+
+def test_divergent_candidates_get_the_graded_penalty_not_nan() -> None:
+    fit = BatchFitness(FitnessSpec())
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 50, (40, 12))  # almost all of [0, 50]^12 is unstable
+    m = fit.metrics(x)[0, 0]
+    f = fit(x)
+    assert np.all(np.isfinite(f))
+    div = m[:, M_DIVERGED] > 0.5
+    assert div.sum() >= 30
+    assert np.all((f[div] >= 1000.0) & (f[div] <= 2000.0 + 100.0))
+    assert len(np.unique(np.round(f[div], 6))) > 5  # graded: not one flat value
+    assert fit(PAPER_PSO.as_array())[0] < 10.0
+    assert fit(PAPER_CS.as_array())[0] > 1000.0  # the CS gains of Table II diverge here
+
+
+def test_several_cases_tv_weight_and_robust_worst_case() -> None:
+    g = np.stack([PAPER_PSO.as_array(), PAPER_PSO.as_array() * 1.1])
+    cases = (Case("hover"), Case("circle_land", "paper"))
+    base = BatchFitness(FitnessSpec(cases=cases))
+    m = base.metrics(g)
+    assert m.shape[:3] == (2, 1, 2)
+    assert np.array_equal(base(g), m[0, 0, :, M_F] + m[1, 0, :, M_F])
+    w = 1e-5
+    tv = BatchFitness(FitnessSpec(cases=cases, tv_weight=w))
+    assert np.allclose(tv(g), base(g) + w * (m[0, 0, :, M_TV] + m[1, 0, :, M_TV]), rtol=0,
+                       atol=1e-12)
+    var = sample_variations(np.random.default_rng(0), 3)
+    mean = BatchFitness(FitnessSpec(cases=cases, variations=var, aggregate="mean"))
+    worst = BatchFitness(FitnessSpec(cases=cases, variations=var, aggregate="worst"))
+    mm = mean.metrics(g)
+    assert mm.shape[:3] == (2, 3, 2)
+    per_var = mm[..., M_F].sum(axis=0)
+    assert np.array_equal(worst(g), per_var.max(axis=0))
+    assert np.allclose(mean(g), per_var.mean(axis=0))
+    assert np.all(worst(g) >= mean(g))
+    # The variations differ from the nominal plant and from each other.
+    assert len({(v.mass, v.inertia, v.amplitude) for v in var}) == 3
+    assert all(0.8 <= v.mass <= 1.2 and 0.8 <= v.inertia <= 1.2 for v in var)
+    assert np.all(worst.disturbance_bound() == pytest.approx(max(v.amplitude for v in var)))
+
+
+def test_robust_cli_reports_k_against_delta(tmp_path: Path) -> None:
+    rc, doc, _ = tune(tmp_path, "--algo", "cs", "--bounds", "wide-log", "--disturbance",
+                      "paper", "--robust", "2", "--robust-agg", "worst", "--particles", "6")
+    assert rc == 0
+    assert len(doc["fitness"]["variations"]) == 2
+    kd = doc["k_vs_delta"]
+    assert set(kd) == {"roll", "pitch", "yaw", "x", "y", "z"}
+    assert all(v["delta"] > 0 and v["k_ge_delta"] == (v["k"] >= v["delta"]) for v in kd.values())
+
+
+def test_ctrl_c_writes_the_best_so_far_and_marks_the_record(tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    calls = {"n": 0}
+    real = BatchFitness.__call__
+
+    def interrupted(self, x):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(self, x)
+
+    monkeypatch.setattr(BatchFitness, "__call__", interrupted)
+    out = tmp_path / "i.parm"
+    args = build_parser().parse_args(["run", "--algo", "pso", "--particles", "10",
+                                      "--iterations", "50", "--bounds", "wide-log",
+                                      "--no-progress", "-o", str(out)])
+    rc = args.func(args, Console(quiet=True))
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert rc == 130 and doc["interrupted"] is True
+    assert doc["n_evaluations"] == 20
+    assert read_gains(out).as_array().shape == (12,)
+    assert "INTERRUPTED" in out.read_text()
+
+
+def test_plot_of_best_f_against_evaluations(tmp_path: Path) -> None:
+    png = tmp_path / "conv.png"
+    rc, _, _ = tune(tmp_path, "--algo", "pso", "--plot", str(png))
+    assert rc == 0 and png.stat().st_size > 1000
+
+
+def test_bad_output_suffix_is_refused(tmp_path: Path) -> None:
+    from groundstation.tuning.cli import main
+
+    assert main(["run", "--algo", "pso", *SMALL, "-o", str(tmp_path / "x.txt")]) == 2
+
+
+def test_optimizer_on_the_quadrotor_fitness_is_the_same_code() -> None:
+    fit = BatchFitness(FitnessSpec(log10=True))
+    opt = make_optimizer("pso", Box.uniform(-3, 3, 12), np.random.default_rng(2), 12)
+    r = minimize(opt, fit, 3)
+    assert r.f == opt.best_f and r.n_evals == 36 and np.isfinite(r.f)
+
+
+def test_dask_localcluster_result_equals_local(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None)
+    try:
+        with distributed.Client(cluster, timeout=60) as client:
+            g = np.stack([PAPER_PSO.as_array(), PAPER_CS.as_array()] * 3)
+            spec = FitnessSpec(cases=(Case("hover"), Case("circle_land", "paper")),
+                               variations=sample_variations(np.random.default_rng(0), 2))
+            remote = BatchFitness(spec, client=client, n_chunks=3).metrics(g)
+            local = BatchFitness(spec).metrics(g)
+            assert np.array_equal(remote, local, equal_nan=True)
+            addr = cluster.scheduler_address
+            assert addr.startswith("tcp://127.0.0.1:")
+            _, rd, _ = tune(tmp_path, "--algo", "pso", "--bounds", "wide-log", "--seed", "3",
+                            "--dask", addr, name="remote.parm")
+        _, ld, _ = tune(tmp_path, "--algo", "pso", "--bounds", "wide-log", "--seed", "3",
+                        name="local.parm")
+        assert rd["best_F"] == ld["best_F"] and rd["history"] == ld["history"]
+        assert rd["best_gains"] == ld["best_gains"] and rd["dask"] == addr
+    finally:
+        cluster.close()
+
+
+def test_also_adds_flights_and_reflect_mode_is_recorded(tmp_path: Path) -> None:
+    rc, doc, out = tune(tmp_path, "--algo", "cs", "--bounds", "wide-log", "--bound-mode",
+                        "reflect", "--also", "circle_land:paper", "--particles", "6")
+    assert rc == 0
+    assert doc["fitness"]["cases"] == ["hover:off", "circle_land:paper"]
+    assert doc["settings"]["bound_mode"] == "reflect"
+    fit = BatchFitness(FitnessSpec(cases=(Case("hover"), Case.parse("circle_land:paper"))))
+    assert fit(read_gains(out).as_array())[0] == doc["best_F"]
