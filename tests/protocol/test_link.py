@@ -10,6 +10,8 @@ from hypothesis import strategies as st
 from common import mavlink as ml
 from common.clock import Deadline, FixedRateClock
 from common.errors import LinkError
+from common.mavlink import codec as mlcodec
+from common.mavlink import transport
 
 
 def _recv_until(link, pred, timeout_s=2.0):
@@ -37,14 +39,14 @@ def test_recv_with_spin_polls_then_sleeps_until_the_deadline(monkeypatch):
     import threading
     import time
 
-    real_select = ml.select.select
+    real_select = transport.select.select
     selects = []
 
     def counted_select(*args):
         selects.append(args[-1])
         return real_select(*args)
 
-    monkeypatch.setattr(ml.select, "select", counted_select)
+    monkeypatch.setattr(transport.select, "select", counted_select)
     with ml.UdpLink(sysid=1, compid=1) as a, ml.UdpLink(sysid=255, compid=190) as b:
         # Waiting already: taken in the polling part (no select), one datagram of the two.
         for _ in range(2):
@@ -168,7 +170,7 @@ def test_fixed_rate_clock_counts_overruns():
         FixedRateClock(0.0)
 
 
-# --- the fast path of the per-tick messages (common.mavlink._Codec) ------------------------
+# --- the fast path of the per-tick messages (common.mavlink.codec.Codec) ------------------
 
 _f32 = st.floats(-1e6, 1e6, width=32)
 _hot_messages = st.one_of(
@@ -199,7 +201,7 @@ def _pymavlink_codec():
 def test_fast_path_is_pymavlink_byte_for_byte(msgs, seq0):
     """The per-tick messages are packed and parsed without pymavlink's generic framing;
     the bytes and the decoded fields must be exactly pymavlink's."""
-    fast = ml._Codec(7, 1, ml.LinkStats())
+    fast = mlcodec.Codec(7, 1, ml.LinkStats())
     ref = _pymavlink_codec()
     fast.mav.seq = ref.seq = seq0
     bufs = []
@@ -219,7 +221,7 @@ def test_fast_path_is_pymavlink_byte_for_byte(msgs, seq0):
 
 
 def test_fast_path_hands_anything_else_to_pymavlink():
-    codec = ml._Codec(7, 1, ml.LinkStats())
+    codec = mlcodec.Codec(7, 1, ml.LinkStats())
     hil = codec.pack(ml.hil_actuator_controls(5, [0.5] * 4, 128, 1))
     hb = codec.pack(ml.heartbeat(2, 12, 4))
     # A datagram mixing a per-tick and another message: both parsed (by pymavlink).
@@ -242,7 +244,7 @@ def test_fast_path_hands_anything_else_to_pymavlink():
 
 @given(st.binary(max_size=300), st.integers(0, 0xFFFF))
 def test_crc_fallback_equals_fastcrc(buf, crc):
-    assert ml._crc16_pymavlink(buf, crc) == ml._CRC16(buf, crc)
+    assert mlcodec._crc16_pymavlink(buf, crc) == mlcodec._CRC16(buf, crc)
 
 
 def test_prepare_realtime_freezes_gc_and_checks_the_priority():
@@ -300,10 +302,10 @@ def test_plant_state_packets_are_the_factories_messages(angles, pos, rates, t_us
         data = np.empty(24, dtype=np.float32)
         data[0::2], data[1::2] = hi, lo
         want_msgs.insert(0, ml.debug_float_array(t_us, STATE64_NAME, 0, data.tolist()))
-    ref = ml._Codec(1, 51, ml.LinkStats())
+    ref = mlcodec.Codec(1, 51, ml.LinkStats())
     ref.mav.seq = 17
     assert got == b"".join(ref.pack(m) for m in want_msgs)
-    msgs = ml._Codec(9, 9, ml.LinkStats()).parse_datagram(got)
+    msgs = mlcodec.Codec(9, 9, ml.LinkStats()).parse_datagram(got)
     assert [m.get_type() for m in msgs][-1] == "HIL_STATE_QUATERNION"
     if exact:
         assert msgs[0].name == STATE64_NAME
@@ -317,14 +319,14 @@ def test_fc_actuator_fields_are_the_factory_message(omega, armed, lockstep, t_us
 
     from common.hil import actuator_fields, rotor_commands
     w = np.array(omega)
-    a, b = ml._Codec(1, 1, ml.LinkStats()), ml._Codec(1, 1, ml.LinkStats())
+    a, b = mlcodec.Codec(1, 1, ml.LinkStats()), mlcodec.Codec(1, 1, ml.LinkStats())
     got = a.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(t_us, w, 400.0, armed,
                                                                   lockstep))
     controls = [v / 400.0 for v in omega] if armed else [0.0] * 4
     want = b.pack(ml.hil_actuator_controls(t_us, controls, 128 if armed else 0,
                                            1 if lockstep else 0))
     assert got == want
-    (m,) = ml._Codec(2, 1, ml.LinkStats()).parse_datagram(got)
+    (m,) = mlcodec.Codec(2, 1, ml.LinkStats()).parse_datagram(got)
     back = rotor_commands(m, 400.0)
     expect = np.clip(w, 0.0, 400.0) if armed else np.zeros(4)
     np.testing.assert_allclose(back, expect, rtol=1e-6, atol=1e-4)
@@ -336,4 +338,4 @@ def test_fast_path_packs_a_name_from_its_raw_bytes():
     from pymavlink.dialects.v20 import common as mavlink
     msg = mavlink.MAVLink_debug_float_array_message(5, b"\xffab\x00c", 1, [0.5] * 58)
     ref = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    assert ml._Codec(1, 1, ml.LinkStats()).pack(msg) == msg.pack(ref)
+    assert mlcodec.Codec(1, 1, ml.LinkStats()).pack(msg) == msg.pack(ref)

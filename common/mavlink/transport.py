@@ -1,0 +1,326 @@
+"""MAVLink transports: the :class:`Link` seam, :class:`UdpLink` (non-blocking UDP on loopback
+only) and :class:`MemoryLink` (an in-memory twin that still packs and parses real bytes, so
+unit tests exercise the wire format). Received messages are pymavlink objects: read fields
+as attributes, ``msg.get_type()`` for the name and ``msg.get_srcSystem()`` /
+``get_srcComponent()`` for the sender.
+"""
+
+from __future__ import annotations
+
+import collections
+import ipaddress
+import logging
+import math
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+from common.errors import LinkError
+from common.mavlink.codec import Codec, LinkStats, MavMessage
+from common.mavlink.tlog import TlogWriter
+
+log = logging.getLogger("common.mavlink")  # one logger for the package (codec.py)
+
+Addr = tuple[str, int] | str
+"""A peer address: (host, port) for UDP, a link name for MemoryLink."""
+
+
+class Link(Protocol):
+    """What protocol code needs from a transport."""
+
+    src_system: int
+    src_component: int
+
+    def send(self, msg: MavMessage) -> None: ...
+
+    def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]: ...
+
+    def close(self) -> None: ...
+
+
+
+def _check_loopback(addr: tuple[str, int]) -> tuple[str, int]:
+    host, port = addr
+    if (host, port) in _LOOPBACK_OK:
+        return (host, port)
+    try:
+        ok = ipaddress.ip_address(host) in ipaddress.ip_network("127.0.0.0/8")
+    except ValueError:
+        ok = False
+    if not ok:
+        raise LinkError(f"address {host}:{port} refused: only 127.0.0.0/8 (loopback) is allowed")
+    if not (0 <= int(port) <= 65535):
+        raise LinkError(f"port {port} out of range 0..65535")
+    if len(_LOOPBACK_OK) < 4096:  # checked once per address: parsing costs more than a send
+        _LOOPBACK_OK.add((host, int(port)))
+    return (host, int(port))
+
+
+_LOOPBACK_OK: set[tuple[str, int]] = set()
+
+
+class UdpLink:
+    """MAVLink over a non-blocking UDP socket bound on loopback.
+
+    Sends to a fixed ``remote`` (if any) plus every peer that has sent a valid packet to
+    us (up to ``max_peers``, oldest forgotten first), which is how a listen port answers
+    clients. ``port`` is the bound port (bind port 0 picks a free one).
+    """
+
+    def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 0),
+                 remote: tuple[str, int] | None = None, sysid: int = 255, compid: int = 190,
+                 tlog: TlogWriter | None = None, max_peers: int = 16) -> None:
+        self.stats = LinkStats()
+        self.src_system = sysid
+        self.src_component = compid
+        self._codec = Codec(sysid, compid, self.stats)
+        self.remote = _check_loopback(remote) if remote is not None else None
+        self.peers: collections.OrderedDict[tuple[str, int], float] = collections.OrderedDict()
+        self.max_peers = max_peers
+        self.tlog = tlog
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind(_check_loopback(bind))
+        except Exception:
+            self._sock.close()
+            raise
+        self._sock.setblocking(False)
+        self.port: int = self._sock.getsockname()[1]
+
+    def pack(self, msg: MavMessage) -> bytes:
+        """The wire bytes of ``msg`` from this link's identity (for logs), without sending."""
+        return self._codec.pack(msg)
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def enable_signing(self, key: bytes, link_id: int = 0,
+                       allow_unsigned: Callable[[int], bool] | None = None) -> None:
+        """Sign outgoing packets; drop (and count) incoming ones without a valid signature
+        unless ``allow_unsigned(msg_id)`` says that message may come unsigned."""
+        self._codec.enable_signing(key, link_id, allow_unsigned)
+
+    def disable_signing(self) -> None:
+        """Stop signing and accept unsigned packets again."""
+        self._codec.disable_signing()
+
+    @property
+    def signing_timestamp(self) -> int:
+        """The signing timestamp (10 us since 2015) the next signed packet will carry."""
+        return int(self._codec.mav.signing.timestamp)
+
+    @signing_timestamp.setter
+    def signing_timestamp(self, value: int) -> None:
+        s = self._codec.mav.signing
+        s.timestamp = max(int(s.timestamp), int(value))
+
+    def signing_counts(self) -> dict[str, int]:
+        """Incoming packets by signature: good, bad (wrong key or replayed), unsigned."""
+        s = self._codec.mav.signing
+        return {"good": int(s.goodsig_count), "bad": int(s.badsig_count),
+                "unsigned": int(s.unsigned_count), "rejected": int(s.reject_count)}
+
+    def _sendto(self, buf: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self._sock.sendto(buf, addr)
+            self.stats.packets_out += 1
+            self.stats.bytes_out += len(buf)
+        except OSError as exc:  # e.g. ECONNREFUSED from an earlier ICMP unreachable
+            self.stats.send_errors += 1
+            log.debug("send to %s failed: %s", addr, exc)
+
+    def send(self, msg: MavMessage) -> None:
+        """Send to the remote and every known peer."""
+        self._send_all(lambda: self._codec.pack(msg))
+
+    def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
+        """See :meth:`_Codec.pack_fields`."""
+        return self._codec.pack_fields(name, flat)
+
+    def send_packets(self, buf: bytes) -> None:
+        """Send packed packets (one datagram) to the remote and every known peer."""
+        self._send_all(lambda: buf)
+
+    def _send_all(self, packed: Callable[[], bytes]) -> None:
+        """One datagram to the remote and every known peer; packed only if someone is
+        there (a message nobody gets does not use up a sequence number)."""
+        targets = list(self.peers)
+        if self.remote is not None and self.remote not in self.peers:
+            targets.insert(0, self.remote)
+        if not targets:
+            self.stats.dropped_no_peer += 1
+            return
+        buf = packed()
+        if self.tlog is not None:
+            self.tlog.write_packet(buf)
+        for addr in targets:
+            self._sendto(buf, addr)
+
+    def send_packets_to(self, buf: bytes, addr: tuple[str, int]) -> None:
+        """Send packed packets (one datagram) to one loopback address."""
+        self._sendto(buf, _check_loopback(addr))
+
+    def send_many_to(self, msgs: Sequence[MavMessage], addr: tuple[str, int]) -> None:
+        """Several messages in one datagram (one wake-up of the receiver, not several)."""
+        self._sendto(b"".join(self._codec.pack(m) for m in msgs), _check_loopback(addr))
+
+    def send_to(self, msg: MavMessage, addr: Addr) -> None:
+        """Send to one loopback address only."""
+        if not isinstance(addr, tuple):
+            raise LinkError(f"UdpLink cannot send to {addr!r}: not a (host, port) address")
+        buf = self._codec.pack(msg)
+        if self.tlog is not None:
+            self.tlog.write_packet(buf)
+        self._sendto(buf, _check_loopback(addr))
+
+    def _drain(self, limit: int = 0) -> list[tuple[MavMessage, Addr]]:
+        """Read what is waiting: every datagram, or at most ``limit`` of them (a caller that
+        knows one is there saves the read that would find none)."""
+        out: list[tuple[MavMessage, Addr]] = []
+        n = 0
+        while not limit or n < limit:
+            n += 1
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except BlockingIOError:
+                return out
+            except OSError as exc:  # ICMP errors surface here on Linux; keep reading
+                self.stats.socket_errors += 1
+                log.debug("recvfrom: %s", exc)
+                continue
+            msgs = self._codec.parse_datagram(data)
+            if msgs:
+                self._remember(addr)
+            for m in msgs:
+                if self.tlog is not None:
+                    self.tlog.write_packet(bytes(m.get_msgbuf()))
+                out.append((m, addr))
+        return out
+
+    def _remember(self, addr: tuple[str, int]) -> None:
+        self.peers[addr] = time.monotonic()
+        self.peers.move_to_end(addr)
+        while len(self.peers) > self.max_peers:
+            self.peers.popitem(last=False)
+
+    def recv(self, timeout_s: float, limit: int = 0,
+             spin_s: float = 0.0) -> list[tuple[MavMessage, Addr]]:
+        """Every message that arrives within ``timeout_s`` (returns as soon as any has);
+        ``limit`` > 0: from at most that many datagrams (the rest wait for the next call).
+        A lockstep loop that gets one datagram a tick asks for one: a read that finds
+        nothing costs a system call and an exception (BlockingIOError).
+
+        ``spin_s`` > 0: first poll the socket without sleeping for up to that long (of
+        ``timeout_s``), then wait in ``select``. A lockstep peer on its own CPU answers in
+        tens of microseconds; a process that never sleeps keeps its caches and is not
+        woken across CPUs (bench/RESULTS.md)."""
+        if not (math.isfinite(timeout_s) and math.isfinite(spin_s)):
+            raise ValueError(f"recv: timeout {timeout_s!r} s, spin {spin_s!r} s: not finite")
+        if timeout_s <= 0:
+            return self._drain(limit)
+        now = time.monotonic()
+        deadline = now + timeout_s
+        if spin_s > 0:
+            spin_until = now + min(spin_s, timeout_s)
+            while True:
+                out = self._drain(limit)
+                if out:
+                    return out
+                if time.monotonic() >= spin_until:
+                    break
+            if spin_until >= deadline:
+                return []  # polled the whole timeout
+        while True:
+            # Wait first, then read: the read then finds something.
+            select.select([self._sock], [], [], max(0.0, deadline - time.monotonic()))
+            out = self._drain(limit)
+            if out or time.monotonic() >= deadline:
+                return out
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> UdpLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class MemoryLink:
+    """An in-memory link for tests: packs to bytes, delivers to connected peers, parses.
+
+    ``send_filter(msg) -> bool`` (False drops the message) injects losses. Thread-safe
+    enough for one reader thread per link.
+    """
+
+    def __init__(self, sysid: int, compid: int, name: str | None = None) -> None:
+        self.stats = LinkStats()
+        self.src_system = sysid
+        self.src_component = compid
+        self.name = name or f"mem:{sysid}:{compid}:{id(self):x}"
+        self._codec = Codec(sysid, compid, self.stats)
+        self._inbox: collections.deque[tuple[bytes, str]] = collections.deque()
+        self._cond = threading.Condition()
+        self.peers: list[MemoryLink] = []
+        self.send_filter: Callable[[MavMessage], bool] | None = None
+        self.closed = False
+
+    @classmethod
+    def pair(cls, sysid_a: int, compid_a: int, sysid_b: int,
+             compid_b: int) -> tuple[MemoryLink, MemoryLink]:
+        a, b = cls(sysid_a, compid_a), cls(sysid_b, compid_b)
+        a.connect(b)
+        return a, b
+
+    def connect(self, other: MemoryLink) -> None:
+        """Link both ways (a vehicle link may have several clients)."""
+        self.peers.append(other)
+        other.peers.append(self)
+
+    def inject(self, data: bytes, addr: str = "mem:hostile") -> None:
+        """Deliver raw bytes as if a peer had sent them (for hostile-input tests)."""
+        with self._cond:
+            self._inbox.append((bytes(data), addr))
+            self._cond.notify_all()
+
+    def _emit(self, msg: MavMessage, targets: Sequence[MemoryLink]) -> None:
+        if self.send_filter is not None and not self.send_filter(msg):
+            self.stats.dropped_by_filter += 1
+            return
+        if not targets:
+            self.stats.dropped_no_peer += 1
+            return
+        buf = self._codec.pack(msg)
+        for peer in targets:
+            peer.inject(buf, self.name)
+            self.stats.packets_out += 1
+            self.stats.bytes_out += len(buf)
+
+    def send(self, msg: MavMessage) -> None:
+        self._emit(msg, self.peers)
+
+    def send_to(self, msg: MavMessage, addr: Addr) -> None:
+        """To the peer called ``addr``; to every peer when none is (an address this link
+        has not met, as the FC's MultiLink does)."""
+        named = [p for p in self.peers if p.name == addr]
+        self._emit(msg, named or self.peers)
+
+    def recv(self, timeout_s: float) -> list[tuple[MavMessage, Addr]]:
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        with self._cond:
+            while not self._inbox:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return []
+                self._cond.wait(left)
+            items = list(self._inbox)
+            self._inbox.clear()
+        return [(m, addr) for data, addr in items for m in self._codec.parse_datagram(data)]
+
+    def close(self) -> None:
+        self.closed = True
+
