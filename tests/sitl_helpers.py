@@ -6,14 +6,14 @@ PIDs in ``close``; use it as a context manager."""
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
+from groundstation.sitl import runner
 from groundstation.sitl.launcher import Sitl, resume_plant, wait_armable
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = runner.ROOT
 PSO = ROOT / "missions/gains/paper-pso.parm"
 TUNED = ROOT / "missions/gains/tuned-pso.parm"
 
@@ -56,5 +56,4 @@ class Vehicle:
 
 def quad_gcs(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """Run the real `quad-gcs` command in a subprocess."""
-    return subprocess.run([sys.executable, "-m", "groundstation.gcs.cli", *args],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return runner.run(["groundstation.gcs.cli", *args], timeout)

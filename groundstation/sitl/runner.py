@@ -1,72 +1,248 @@
-"""Starting and stopping the SITL processes: each child is started here, waited for on its
-``READY`` line with a deadline, and ended by its own PID (terminate, wait, kill)."""
+"""The one way the project starts a child process (the launcher, the tests and the benches).
+
+A child is ``python -m <module> ...`` (or ``python <script> ...``) run in the repository root
+with the root on PYTHONPATH, so it imports this checkout whatever the caller's directory.
+Relative paths in its arguments are therefore relative to the root: pass absolute ones.
+
+Its stdout is read by a thread with ``os.read`` on the raw pipe, split into lines here and
+handed out by :meth:`Child.wait_line` under a deadline. (A buffered ``readline`` after
+``select`` is a trap: the buffer pulls in several lines at once, ``select`` no longer sees
+them, and the wait for the next one hangs.) The reader also keeps the pipe drained, so a
+chatty child never blocks on a full pipe. stderr goes to a file (or into stdout), kept for
+error messages. A child is ended by its own PID: SIGTERM, a bounded wait, SIGKILL, a bounded
+wait; :class:`Child` is a context manager that does so on exit."""
 
 from __future__ import annotations
 
+import collections
 import os
-import selectors
+import signal
 import subprocess
 import sys
+import tempfile
+import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 from common.errors import QuadError
 
+ROOT = Path(__file__).resolve().parents[2]
 READY_TIMEOUT_S = 60.0  # the first start compiles the numba kernels (cached afterwards)
 STOP_TIMEOUT_S = 5.0
+_JOIN_TIMEOUT_S = 5.0  # a grandchild may hold the pipe open after the child is gone
+_CHUNK_BYTES = 65536
 
 
 class ProcessFailed(QuadError):
-    """A child exited or did not say READY in time; carries what it printed."""
+    """A child exited or did not print the awaited line in time; carries what it printed."""
 
 
-@dataclass
+def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The caller's environment, the repository root first on PYTHONPATH, unbuffered output,
+    then ``env`` on top."""
+    full = dict(os.environ)
+    path = full.get("PYTHONPATH")
+    full["PYTHONPATH"] = str(ROOT) + (os.pathsep + path if path else "")
+    full.setdefault("PYTHONUNBUFFERED", "1")
+    full.update(env or {})
+    return full
+
+
 class Child:
-    """One child process and the fields of its READY line."""
+    """One running child: its stdout lines, its stderr, its READY fields; ended by PID.
 
-    name: str
-    proc: subprocess.Popen[str]
-    ready: dict[str, str] = field(default_factory=dict)
-    stderr_path: Path | None = None
+    Made by :func:`spawn` (or :func:`start`, which also waits for READY)."""
+
+    def __init__(self, name: str, proc: subprocess.Popen[bytes], stderr: IO[bytes] | None,
+                 stderr_path: Path | None) -> None:
+        self.name = name
+        self.proc = proc
+        self.ready: dict[str, str] = {}
+        self.stderr_path = stderr_path
+        self._stderr = stderr  # our handle on the child's stderr file (None: merged)
+        self._stderr_final: str | None = None
+        self._cond = threading.Condition()
+        self._pending: collections.deque[str] = collections.deque()  # not yet asked for
+        self._seen: list[str] = []  # every line, in order
+        self._eof = False
+        self._stopped = False
+        assert proc.stdout is not None
+        self._reader = threading.Thread(target=self._read, args=(proc.stdout.fileno(),),
+                                        name=f"runner-{name}", daemon=True)
+        self._reader.start()
 
     @property
     def pid(self) -> int:
         return self.proc.pid
 
-    def stop(self) -> int | None:
-        """End the child by its PID: SIGTERM, a bounded wait, then SIGKILL."""
+    def _read(self, fd: int) -> None:
+        buf = b""
+        while True:
+            try:
+                chunk = os.read(fd, _CHUNK_BYTES)
+            except OSError:  # the pipe was closed under us
+                chunk = b""
+            *done, buf = (buf + chunk).split(b"\n")
+            with self._cond:
+                for raw in done:
+                    self._add(raw)
+                if not chunk:
+                    if buf:
+                        self._add(buf)
+                    self._eof = True
+                self._cond.notify_all()
+            if not chunk:
+                return
+
+    def _add(self, raw: bytes) -> None:
+        line = raw.decode(errors="replace").rstrip("\r")
+        self._pending.append(line)
+        self._seen.append(line)
+
+    # --- output -----------------------------------------------------------------------------
+
+    def wait_line(self, prefix: str, timeout_s: float) -> tuple[str, float]:
+        """The first line not yet asked for (already read, or read from now on) that starts
+        with ``prefix``, stripped, and when it was read (monotonic); ProcessFailed, with the
+        child's output, if none came within ``timeout_s`` or the child closed its stdout."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for line in self._pending:
+                    if line.strip().startswith(prefix):
+                        self._pending.remove(line)
+                        return line.strip(), time.monotonic()
+                left = deadline - time.monotonic()
+                if self._eof or left <= 0:
+                    break
+                self._cond.wait(left)
+        why = "closed its output" if self._eof else f"printed none within {timeout_s:g} s"
+        raise ProcessFailed(f"{self.name}: no line {prefix!r}: it {why}\n{self.tail()}")
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> dict[str, str]:
+        """Wait for the ``READY key=value ...`` line; its fields (also kept in ``ready``)."""
+        try:
+            line, _ = self.wait_line("READY", timeout_s)
+        except ProcessFailed as exc:
+            exited = self._eof
+            code = self.stop()
+            why = f"exited ({code}) before READY" if exited \
+                else f"did not say READY within {timeout_s:g} s"
+            raise ProcessFailed(f"{self.name} {why}\n{self.tail()}") from exc
+        self.ready = dict(f.split("=", 1) for f in line.split()[1:] if "=" in f)
+        return self.ready
+
+    def lines(self) -> list[str]:
+        """Every stdout line read so far, asked for or not."""
+        with self._cond:
+            return list(self._seen)
+
+    def take_pending(self) -> list[str]:
+        """The lines not yet asked for; they are handed out once."""
+        with self._cond:
+            out = list(self._pending)
+            self._pending.clear()
+            return out
+
+    def stderr_now(self) -> str:
+        """What it wrote to stderr so far ("" when stderr is merged into stdout)."""
+        if self._stderr_final is not None:
+            return self._stderr_final
+        if self._stderr is not None and not self._stderr.closed:
+            fd = self._stderr.fileno()
+            return os.pread(fd, os.fstat(fd).st_size, 0).decode(errors="replace")
+        if self.stderr_path is not None and self.stderr_path.exists():
+            return self.stderr_path.read_text(errors="replace")
+        return ""
+
+    def stderr_tail(self, lines: int = 20) -> str:
+        return "\n".join(self.stderr_now().splitlines()[-lines:])
+
+    def tail(self, lines: int = 20) -> str:
+        """The last lines of its stdout and of its stderr, for an error message."""
+        with self._cond:
+            out = self._seen[-lines:]
+        return ("--- stdout ---\n" + "\n".join(out) + "\n--- stderr ---\n"
+                + self.stderr_tail(lines))
+
+    # --- input ------------------------------------------------------------------------------
+
+    def send_line(self, text: str) -> None:
+        """Write one line to its stdin (spawned with ``stdin=True``)."""
+        assert self.proc.stdin is not None, f"{self.name} was started without a stdin pipe"
+        self.proc.stdin.write(text.encode() + b"\n")
+        self.proc.stdin.flush()
+
+    # --- ending -----------------------------------------------------------------------------
+
+    def wait_exit(self, timeout_s: float) -> int | None:
+        """Its exit code once it ends by itself within ``timeout_s``, else None."""
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int | None:
+        """End it by its PID (stdin closed, SIGTERM, a bounded wait, SIGKILL, a bounded
+        wait), collect the rest of its output; its exit code. Safe to call twice."""
+        if self.proc.stdin is not None and not self.proc.stdin.closed:
+            try:
+                self.proc.stdin.close()  # EOF first: an interactive child may end on it
+            except OSError:
+                pass
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
-                self.proc.wait(STOP_TIMEOUT_S)
+                os.kill(self.proc.pid, signal.SIGCONT)  # a stopped child cannot act on it
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
-                self.proc.wait(STOP_TIMEOUT_S)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
+                self.proc.wait(timeout_s)
+        if not self._stopped:
+            self._stopped = True
+            self._reader.join(_JOIN_TIMEOUT_S)
+            if not self._reader.is_alive() and self.proc.stdout is not None:
+                self.proc.stdout.close()
+            if self._stderr is not None:
+                self._stderr_final = self.stderr_now()
+                self._stderr.close()
         return self.proc.returncode
 
-    def stderr_tail(self, lines: int = 20) -> str:
-        if self.stderr_path is None or not self.stderr_path.exists():
-            return ""
-        return "\n".join(self.stderr_path.read_text(errors="replace").splitlines()[-lines:])
+    def finish(self, timeout_s: float) -> int | None:
+        """Let it end by itself within ``timeout_s``, else :meth:`stop` it; its exit code."""
+        self.wait_exit(timeout_s)
+        return self.stop()
+
+    def __enter__(self) -> Child:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
 
-def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TIMEOUT_S,
-          env: dict[str, str] | None = None, cpu: int | None = None) -> Child:
-    """Start ``python -m <args>`` and wait for its READY line (fields key=value).
+def spawn(name: str, args: list[str], *, script: Path | None = None,
+          stderr_path: Path | None = None, merge_stderr: bool = False, stdin: bool = False,
+          cwd: Path = ROOT, env: dict[str, str] | None = None, cpu: int | None = None,
+          new_session: bool = False) -> Child:
+    """Start ``python -m <args>`` (or ``python <script> <args>``) and return at once.
 
+    stderr goes to ``stderr_path``, or to a temporary file, or (``merge_stderr``) into stdout.
+    ``stdin``: a pipe for :meth:`Child.send_line` (otherwise the child's stdin is /dev/null).
     ``cpu``: pin the child to that CPU (modulo the CPUs this process may use). A lockstep
     plant and its FC take turns, never run at once: when they sleep between turns, one CPU
     for both costs no parallelism and saves the cross-CPU wake-up of every tick; when they
     poll (``--spin-us``), a CPU each (groundstation.sitl.launcher, bench/RESULTS.md)."""
-    log_dir.mkdir(parents=True, exist_ok=True)
-    err_path = log_dir / f"{name}.stderr"
-    err = open(err_path, "w")  # noqa: SIM115 (the child owns it; closed by the OS at exit)
-    full_env = dict(os.environ)
-    full_env.update(env or {})
-    full_env.setdefault("PYTHONUNBUFFERED", "1")
+    err: IO[bytes] | None = None
+    if not merge_stderr:
+        if stderr_path is not None:
+            stderr_path.parent.mkdir(parents=True, exist_ok=True)
+            err = open(stderr_path, "w+b")  # noqa: SIM115 (closed in Child.stop)
+        else:
+            err = tempfile.TemporaryFile()  # noqa: SIM115 (closed in Child.stop)
     pin = None
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         cpus = sorted(os.sched_getaffinity(0))
@@ -75,33 +251,38 @@ def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TI
         def pin() -> None:
             os.sched_setaffinity(0, target)
 
-    proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=err,
-                            text=True, env=full_env, preexec_fn=pin)
-    err.close()
-    child = Child(name, proc, stderr_path=err_path)
-    assert proc.stdout is not None
-    sel = selectors.DefaultSelector()
-    sel.register(proc.stdout, selectors.EVENT_READ)
-    deadline = time.monotonic() + timeout_s
+    argv = [sys.executable, str(script), *args] if script is not None \
+        else [sys.executable, "-m", *args]
     try:
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                child.stop()
-                raise ProcessFailed(f"{name} did not say READY within {timeout_s:g} s\n"
-                                    f"{child.stderr_tail()}")
-            if not sel.select(left):
-                continue
-            line = proc.stdout.readline()
-            if not line:
-                code = child.stop()
-                raise ProcessFailed(f"{name} exited ({code}) before READY\n"
-                                    f"{child.stderr_tail()}")
-            if line.startswith("READY"):
-                child.ready = dict(f.split("=", 1) for f in line.split()[1:] if "=" in f)
-                return child
-    finally:
-        sel.close()
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT if merge_stderr else err,
+                                stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
+                                cwd=cwd, env=child_env(env), bufsize=0, preexec_fn=pin,
+                                start_new_session=new_session)
+    except BaseException:
+        if err is not None:
+            err.close()
+        raise
+    return Child(name, proc, err, stderr_path)
+
+
+def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TIMEOUT_S,
+          env: dict[str, str] | None = None, cpu: int | None = None) -> Child:
+    """Start ``python -m <args>`` (stderr to ``log_dir/<name>.stderr``) and wait for its
+    READY line (fields key=value, in ``Child.ready``); stopped and ProcessFailed if none."""
+    log_dir = log_dir.resolve()
+    log_dir.mkdir(parents=True, exist_ok=True)
+    child = spawn(name, args, stderr_path=log_dir / f"{name}.stderr", env=env, cpu=cpu)
+    child.wait_ready(timeout_s)
+    return child
+
+
+def run(args: list[str], timeout_s: float, env: dict[str, str] | None = None,
+        cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m <args>`` to its end (killed after ``timeout_s``); output captured."""
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          timeout=timeout_s, cwd=cwd, env=child_env(env),
+                          stdin=subprocess.DEVNULL)
 
 
 def stop_all(children: list[Child]) -> None:

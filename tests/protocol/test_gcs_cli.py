@@ -1,10 +1,7 @@
 """quad-gcs: the CLI against an in-process vehicle (MemoryLink), and the real command over UDP."""
 
 import math
-import os
 import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -17,6 +14,7 @@ from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import FcMavlinkServices, MissionStore
 from fc.vehicle.services.params import f32
 from groundstation.gcs import cli as gcs_cli
+from groundstation.sitl import runner
 from missions import gains_path, mission_path, read_mission_file, read_parm
 from tests.protocol.test_fc_params import Vehicle
 from tests.protocol.test_mission_protocol import _same
@@ -388,9 +386,7 @@ class UdpVehicle:
 
 
 def _cli(*argv, timeout=20):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "groundstation.gcs.cli", *argv], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=timeout)
+    return runner.run(["groundstation.gcs.cli", *argv], timeout)
 
 
 @pytest.mark.process
@@ -432,34 +428,19 @@ def test_udpin_waits_for_the_vehicle_to_send_to_us(capsys):
 
 
 def _start(argv, tmp_path, name):
-    """A child process; returns (proc, its READY line), waiting at most 20 s for READY."""
-    out = open(tmp_path / f"{name}.out", "w+")  # closed by _stop
-    proc = subprocess.Popen([sys.executable, "-m", *argv], cwd=ROOT, stdout=out,
-                            stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and proc.poll() is None:
-        out.seek(0)
-        ready = [line for line in out.read().splitlines() if line.startswith("READY")]
-        if ready:
-            proc.log = out
-            return proc, ready[0]
-        time.sleep(0.05)
-    proc.kill()
-    proc.wait(5)
-    out.seek(0)
-    text = out.read()[-2000:]
-    out.close()
-    pytest.fail(f"{name} gave no READY line: {text}")
-
-
-def _stop(proc):
-    proc.terminate()
+    """A child process (groundstation.sitl.runner); returns (child, its READY line), waiting
+    at most 20 s for READY."""
+    child = runner.spawn(name, argv, stderr_path=tmp_path / f"{name}.stderr")
     try:
-        proc.wait(5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(5)
-    proc.log.close()
+        line, _ = child.wait_line("READY", 20)
+    except runner.ProcessFailed as exc:
+        child.stop()
+        pytest.fail(f"{name} gave no READY line: {exc}")
+    return child, line
+
+
+def _stop(child):
+    child.stop()
 
 
 @pytest.mark.process
