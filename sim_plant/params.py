@@ -7,10 +7,13 @@ contract between this dataclass and the kernels (`QuadParams.as_array`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import numpy.typing as npt
+
+from common.parameters import SPEC_BY_NAME
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -85,6 +88,27 @@ class QuadParams:
         a[P_OMEGA_MAX], a[P_TAU_MOTOR] = self.omega_max_radps, self.tau_motor_s
         a[P_FRICTION_LITERAL] = 1.0 if self.friction_literal else 0.0
         return a
+
+
+PLANT_PARAM_IDS = ("MOT_OMEGA_MAX",)
+"""The vehicle parameters (common.parameters) that describe the plant itself."""
+
+
+def plant_from_params(values: Mapping[str, float], base: QuadParams = QuadParams()) -> QuadParams:
+    """``base`` with what a parameter set declares about the vehicle (``PLANT_PARAM_IDS``).
+
+    The plant's part of ``fc.core.config.configs_from_params``, written here so that the plant
+    process (which may import only ``common``) and the FC's model read a parameter set the same
+    way. A whole vehicle's set may be passed: the ids the plant does not read are left to the
+    FC. A missing id takes its declared default; a value outside its declaration raises
+    ValueError naming the id, the value and the allowed range.
+    """
+    spec = SPEC_BY_NAME["MOT_OMEGA_MAX"]
+    omega_max = float(values.get(spec.name, spec.default))
+    problem = spec.check(omega_max)
+    if problem is not None:
+        raise ValueError(problem)
+    return replace(base, omega_max_radps=omega_max)
 
 
 # Disturbance model array: kind, six amplitudes (SI units of each acceleration), frequency.

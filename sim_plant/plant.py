@@ -9,12 +9,18 @@ HIL_STATE_QUATERNION (common.hil) and takes HIL_ACTUATOR_CONTROLS.
   ``--unpaced`` runs as fast as the two processes can go.
 - ``--realtime``: physics steps on the wall clock; the latest command is held.
 
+The vehicle's parameters (``--param ID=VALUE``, one per parameter of the FC's set, as a
+launcher passes them) give the rotor limit through ``sim_plant.params.plant_from_params``,
+the same mapping the FC's model uses, and the state rate (CTRL_RATE_HZ: in lockstep the FC
+runs its controller once per state).
+
 Ends cleanly on SIGTERM or SIGINT.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import signal
 import sys
@@ -26,8 +32,9 @@ from common import mavlink as link
 from common.clock import add_loop_arguments, check_loop_arguments, prepare_realtime
 from common.frames import Home, LocalTangentPlane
 from common.hil import rotor_commands, state_fields, state_packets
+from common.parameters import SPEC_BY_NAME
 from sim_plant.dynamics import new_work, rk4_advance
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, QuadParams, initial_state, plant_from_params
 
 PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
 RESEND_S = 0.005
@@ -99,11 +106,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--speed", type=float, default=1.0, help="lockstep pacing factor")
     ap.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
     ap.add_argument("--dist-amp", type=float, default=1.0, help="disturbance amplitude A")
-    ap.add_argument("--omega-max", type=float, default=400.0, help="rotor limit, rad/s")
+    ap.add_argument("--param", action="append", default=[], metavar="ID=VALUE",
+                    help="a vehicle parameter (common.parameters; repeat): the plant reads "
+                         "MOT_OMEGA_MAX (rotor limit) and CTRL_RATE_HZ (state rate)")
     ap.add_argument("--motor-tau", type=float, default=0.0, help="motor lag, s (0 = none)")
     ap.add_argument("--mass-scale", type=float, default=1.0, help="mass multiplier")
     ap.add_argument("--phys-rate-hz", type=float, default=1000.0)
-    ap.add_argument("--state-rate-hz", type=float, default=500.0)
+    ap.add_argument("--state-rate-hz", type=float, default=None,
+                    help="default: CTRL_RATE_HZ of the parameters")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--start-paused", action="store_true",
                     help="lockstep: hold sim time at 0 until MAV_CMD_DO_PAUSE_CONTINUE")
@@ -115,17 +125,43 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                        "plant with a CPU of its own")
     a = ap.parse_args(argv)
     check_loop_arguments(ap, a)
+    try:
+        a.params = parse_params(a.param)
+    except ValueError as exc:
+        ap.error(str(exc))
     return a
+
+
+def parse_params(items: list[str]) -> dict[str, float]:
+    """``ID=VALUE`` items as a parameter set, each id declared and each value in range."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        spec = SPEC_BY_NAME.get(name)
+        if not sep or spec is None:
+            raise ValueError(f"--param {item!r}: expected ID=VALUE with an id declared in "
+                             "common/parameters.py")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"--param {item!r}: {text!r} is not a number") from None
+        problem = spec.check(value)
+        if problem is not None:
+            raise ValueError(f"--param {problem}")
+        out[name] = value
+    return out
 
 
 def run(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     lat, lon, alt = (float(v) for v in a.home.split(","))
-    params = QuadParams(omega_max_radps=a.omega_max, tau_motor_s=a.motor_tau).scaled(
-        mass=a.mass_scale)
+    params = plant_from_params(a.params)
+    params = dataclasses.replace(params, tau_motor_s=a.motor_tau).scaled(mass=a.mass_scale)
+    rate = SPEC_BY_NAME["CTRL_RATE_HZ"]
+    state_rate_hz = a.state_rate_hz or a.params.get(rate.name, float(rate.default))
     dist = Disturbance(a.disturbance if a.disturbance != "paper" else "paper",
                        (a.dist_amp,) * 6)
-    plant = Plant(params, dist, a.phys_rate_hz, a.state_rate_hz, Home(lat, lon, alt),
+    plant = Plant(params, dist, a.phys_rate_hz, state_rate_hz, Home(lat, lon, alt),
                   exact=not a.float32_state)
     plant.warm_up()
     print(f"plant: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)

@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 PROJECT = ("common", "fc", "sim_plant", "groundstation", "missions")
 PURE = ["sim_plant.params", "sim_plant.dynamics", "fc.core.smc", "fc.core.pid", "fc.core.mixer", "fc.core.control",
-        "fc.core.guidance", "groundstation.tuning.metrics", "groundstation.tuning.rollout"]
+        "fc.core.guidance", "fc.core.config", "groundstation.tuning.metrics", "groundstation.tuning.rollout"]
 FORBIDDEN = ("common.mavlink", "common.telemetry", "socket", "zenoh", "pymavlink", "selectors",
              "time", "random", "subprocess", "asyncio")
 

@@ -1,0 +1,77 @@
+"""The one mapping from a parameter set (ids of :mod:`common.parameters`) to the controller,
+the plant and the planner: the FC (``Flight.reload_params``), the offline tuner and
+``quad-sitl`` all call :func:`configs_from_params`, so a `.parm` flies the same everywhere.
+
+Pure: no I/O, no clock. The plant's part (rotor limit) is ``sim_plant.params.plant_from_params``,
+which the plant process calls on the same parameter set.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from common.parameters import AXES, SPEC_BY_NAME, defaults
+from fc.core.control import ControllerConfig, gains_array
+from fc.core.guidance import GuidanceConfig
+from sim_plant.params import QuadParams, plant_from_params
+
+FloatArray = npt.NDArray[np.float64]
+
+SWITCHING_MODES = ("sign", "sat", "tanh")
+"""SMC_SW_MODE 0, 1, 2."""
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """What a parameter set means: the controller's gains (18, ``fc.core.control`` layout) and
+    switches, the plant it flies (and the controller's model of it), the planner's speeds."""
+
+    gains: FloatArray
+    ctrl: ControllerConfig
+    plant: QuadParams
+    guidance: GuidanceConfig
+    values: Mapping[str, float]
+    """Every declared id with the value used (the set's own or the declared default)."""
+
+
+def checked_params(values: Mapping[str, float]) -> dict[str, float]:
+    """Every declared parameter: ``values`` over the declared defaults, each checked.
+
+    Raises ValueError naming the id, the value and its allowed range for a value outside its
+    declaration, and naming the id for one that is not declared."""
+    out = defaults()
+    for name, value in values.items():
+        spec = SPEC_BY_NAME.get(name)
+        if spec is None:
+            raise ValueError(f"unknown parameter {name!r} (ids are declared in "
+                             "common/parameters.py)")
+        problem = spec.check(value)
+        if problem is not None:
+            raise ValueError(problem)
+        out[name] = float(value)
+    return out
+
+
+def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
+    """The controller, plant and guidance configuration a parameter set declares.
+
+    ``values`` maps parameter ids to values (a `.parm` file's, the FC registry's); a missing id
+    takes its declared default. Ids that configure the vehicle's services (failsafes, geofence,
+    link timeouts) are checked here and read by those services."""
+    v = checked_params(values)
+    plant = plant_from_params(v)
+    ctrl = ControllerConfig(
+        switching=SWITCHING_MODES[int(v["SMC_SW_MODE"])], bl_phi=v["SMC_BL_PHI"],
+        adaptive=v["SMC_ADAPT"] > 0.5, ad_gamma=v["SMC_AD_GAMMA"], ad_eps=v["SMC_AD_EPS"],
+        ad_sigma=v["SMC_AD_SIGMA"], ad_kmax=v["SMC_AD_KMAX"], tilt_max_rad=v["SMC_TILT_MAX"],
+        rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
+    guidance = GuidanceConfig(
+        takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],
+        cruise_speed_mps=v["NAV_CRUISE_SPD"], settle_s=v["NAV_SETTLE_S"],
+        rtl_alt_m=v["RTL_RETURN_ALT"])
+    gains = gains_array([v[f"SMC_LAM_{a}"] for a in AXES], [v[f"SMC_K_{a}"] for a in AXES])
+    return VehicleConfig(gains, ctrl, plant, guidance, v)
