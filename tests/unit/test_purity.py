@@ -4,31 +4,25 @@ project module it imports in turn (numba itself imports socket; that is not ours
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-PROJECT = ("common", "fc", "sim_plant", "groundstation", "missions")
-PURE = ["sim_plant.params", "sim_plant.dynamics", "fc.core.smc", "fc.core.pid", "fc.core.mixer", "fc.core.control",
-        "fc.core.guidance", "fc.core.config", "groundstation.tuning.metrics", "groundstation.tuning.rollout"]
+from tests.unit.test_layering import PROJECT, imports_in, project_modules
+
+PURE = ["sim_plant.params", "sim_plant.dynamics", "fc.core.smc", "fc.core.pid", "fc.core.mixer",
+        "fc.core.control", "fc.core.guidance", "fc.core.config", "groundstation.tuning.metrics",
+        "groundstation.tuning.rollout"]
 FORBIDDEN = ("common.mavlink", "common.telemetry", "socket", "zenoh", "pymavlink", "selectors",
              "time", "random", "subprocess", "asyncio")
 
 
+_MODULES = project_modules()
+
+
 def imports_of(module: str) -> set[str]:
-    path = ROOT / (module.replace(".", "/") + ".py")
-    if not path.exists():
-        path = ROOT / module.replace(".", "/") / "__init__.py"
-    tree = ast.parse(path.read_text())
-    found: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-    return found
+    """What ``module`` imports, relative imports resolved (tests.unit.test_layering)."""
+    path = _MODULES[module]
+    return {i.name for i in imports_in(path.read_text(), module, path.name == "__init__.py",
+                                       _MODULES)}
 
 
 def closure(module: str) -> set[str]:
@@ -55,6 +49,6 @@ def test_pure_module_imports_no_io(module: str) -> None:
 
 
 def test_the_walk_sees_a_forbidden_import() -> None:
-    # The checker must be able to fail: common.mavlink imports pymavlink.
-    if (ROOT / "common/link.py").exists():
-        assert any(m.startswith("pymavlink") for m in closure("common.mavlink"))
+    # The checker must be able to fail: common.mavlink imports pymavlink (through its
+    # submodules), and the pure core's walk reaches it when a pure module imports it.
+    assert any(m.startswith("pymavlink") for m in closure("common.mavlink"))
