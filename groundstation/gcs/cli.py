@@ -22,6 +22,8 @@ import missions
 from common import mavlink as ml
 from common.errors import CommandRefused, LinkError, LinkTimeout, MissionRefused, ParamRefused
 from common.mavlink import Addr, Link, MavMessage, UdpLink
+from common.mavlink.modes import USER_MODES, px4_decode_custom_mode
+from common.mavlink.modes import mode_name as display_name
 from groundstation.gcs.client import MavClient
 from missions import GainFileError, MissionError
 
@@ -31,18 +33,6 @@ LinkFactory = Callable[[str, int, int], Link]
 
 SETPOINT_PERIOD_S = 0.05  # offboard setpoints at 20 Hz (PX4 wants > 2 Hz before and after)
 PRESTREAM_S = 0.5  # setpoints sent before asking for OFFBOARD, as PX4 requires
-
-# mode name -> PX4 (main, sub) mode (DESIGN 9)
-MODES: dict[str, tuple[int, int]] = {
-    "hold": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_LOITER),
-    "loiter": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_LOITER),
-    "mission": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_MISSION),
-    "takeoff": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_TAKEOFF),
-    "land": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_LAND),
-    "rtl": (ml.PX4_MAIN_AUTO, ml.PX4_AUTO_RTL),
-    "offboard": (ml.PX4_MAIN_OFFBOARD, 0),
-    "posctl": (ml.PX4_MAIN_POSCTL, 0),
-}
 
 
 class UsageError(Exception):
@@ -81,9 +71,8 @@ SENSORS = tuple((label, getattr(ml, name, bit)) for label, name, bit in (
 
 def mode_name(custom_mode: int) -> str:
     """A PX4 custom_mode word as the name `mode` takes ('hold', ...) or 'main M sub S'."""
-    main, sub = ml.px4_decode_custom_mode(custom_mode)
-    sub = sub if main == ml.PX4_MAIN_AUTO else 0
-    return next((n for n, mode in MODES.items() if mode == (main, sub)), f"main {main} sub {sub}")
+    # The user names are PX4's display names in lower case (USER_MODES adds aliases only).
+    return display_name(px4_decode_custom_mode(custom_mode)).lower()
 
 
 def fmt32(x: float) -> str:
@@ -357,7 +346,7 @@ def cmd_takeoff(s: Session) -> int:
 
 
 def cmd_mode(s: Session) -> int:
-    main, sub = MODES[s.args.name]
+    main, sub = USER_MODES[s.args.name]
     return _command(s, f"mode {s.args.name}", lambda c: c.set_mode(main, sub))
 
 
@@ -559,7 +548,7 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(top, "land", _simple("land", lambda c, a: c.land()), "NAV_LAND here")
     _leaf(top, "rtl", _simple("rtl", lambda c, a: c.rtl()), "NAV_RETURN_TO_LAUNCH")
     _leaf(top, "mode", cmd_mode, "DO_SET_MODE in PX4's modes",
-          ("name", {"choices": sorted(MODES)}))
+          ("name", {"choices": sorted(USER_MODES)}))
     _leaf(top, "goto", cmd_goto, "offboard step to local NED X Y Z (m)",
           *((axis, {**real, "metavar": axis.upper()}) for axis in "xyz"),
           ("--yaw", {**real, "help": "heading, deg from north (default: not set)"}),

@@ -22,11 +22,10 @@ from typing import Any
 
 from common import telemetry as tm
 from common.clock import prepare_realtime
+from common.mavlink.modes import mode_name
 from groundstation.telemetry.record import say, vehicle_arg
 
 SILENT_S = 1.0
-MODE_NAMES = {(4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL",
-              (4, 6): "LAND", (6, 0): "OFFBOARD", (3, 0): "POSCTL"}
 
 
 @dataclass
@@ -117,8 +116,7 @@ class Watcher:
                 m, p = v.latest.get("mode"), v.latest.get("position")
                 e, r = v.latest.get("smc_error"), v.latest.get("rotor_cmd")
                 prog = v.latest.get("mission_progress")
-                mode = MODE_NAMES.get((m.main_mode, m.sub_mode), f"{m.main_mode}/{m.sub_mode}") \
-                    if m else "-"
+                mode = mode_name((m.main_mode, m.sub_mode)) if m else "-"
                 out.append({
                     "vehicle": str(sysid), "link": v.link(now),
                     "mode": mode + (" armed" if m and m.armed else " disarmed" if m else ""),
