@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fc.core.control import ControllerConfig
+from fc.core.guidance import GuidanceConfig
 from groundstation.tuning.metrics import M_F, M_TV, N_METRICS
 from groundstation.tuning.scenarios import Scenario, scenario_named
 from groundstation.tuning.sim import evaluate_batch
@@ -91,6 +92,8 @@ class FitnessSpec:
     cases: tuple[Case, ...] = (Case(),)
     ctrl: ControllerConfig = field(default_factory=ControllerConfig)
     plant: QuadParams = field(default_factory=QuadParams)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    """The planner's speeds, for the missions among the cases."""
     tv_weight: float = 0.0
     variations: tuple[Variation, ...] = ()
     aggregate: str = "mean"
@@ -132,7 +135,8 @@ class BatchFitness:
     def __init__(self, spec: FitnessSpec, client: Any = None, n_chunks: int | None = None):
         self.spec = spec
         self.client = client
-        self.scenarios = [scenario_named(c.scenario, c.disturbance) for c in spec.cases]
+        self.scenarios = [scenario_named(c.scenario, c.disturbance, spec.guidance)
+                          for c in spec.cases]
         self.n_chunks = n_chunks
         self.n_calls = 0
         self.n_rollouts = 0

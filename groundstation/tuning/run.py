@@ -1,6 +1,7 @@
 """`quad-tune run`: offline gain tuning by PSO or cuckoo search over the batched simulator.
 
     quad-tune run --algo pso|cs --scenario hover|circle_land [--disturbance paper]
+                  [--base FILE.parm]
                   [--also circle_land:paper ...] [--particles 200] [--iterations 20]
                   [--seed S] [--bounds paper|wide-log] [--bound-mode clip|reflect]
                   [--tv-weight W] [--robust K --robust-agg mean|worst]
@@ -10,6 +11,10 @@ Writes FILE.parm (the best gains) and FILE.json (the run's record) beside it. ``
 G`` is G batched evaluations of the whole population (N x G fitness evaluations for either
 algorithm; CS spends two per generation). ``--bounds paper`` searches the gains in
 [0, 50]^12; ``wide-log`` searches log10 of the gains in [-3, 3]^12 (gains 1e-3 .. 1e3).
+``--base FILE.parm`` flies every candidate with that file's other parameters (switching
+function, boundary layer, adaptive law, rate, rotor limit, planner speeds; its gains are
+ignored), as the FC would read them; the options under "overrides" replace single ones. The
+written FILE.parm carries those parameters beside the tuned gains, so it flies as it was tuned.
 Ctrl-C stops after the current batch is abandoned and still writes the best found so far
 (the record says ``"interrupted": true``).
 """
@@ -29,7 +34,6 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
-from groundstation.tuning.cli import add_model_options, configs
 from groundstation.tuning.fitness import (
     AGGREGATES,
     BatchFitness,
@@ -48,7 +52,8 @@ from groundstation.tuning.optim import (
     make_optimizer,
 )
 from groundstation.tuning.optim import minimize as run_optimizer
-from missions import GainSet, write_gains
+from groundstation.tuning.options import ModelSetup, add_model_options, model_setup
+from missions import GainSet, read_parm, write_parm
 from missions.gains import write_text_atomic
 
 N_GAINS = 12
@@ -74,6 +79,8 @@ def add_parser(subparsers: Any) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", required=True, choices=ALGORITHMS)
     add_model_options(p)
+    p.add_argument("--base", metavar="FILE.parm",
+                   help="fly with this file's parameters other than the gains")
     p.add_argument("--also", action="append", default=[], metavar="SCENARIO[:DIST]",
                    help="another flight in the fitness, e.g. circle_land:paper (repeat)")
     p.add_argument("--particles", type=int, default=200, help="population (particles/nests)")
@@ -100,8 +107,17 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(func=cmd_run)
 
 
-def build_spec(args: argparse.Namespace) -> FitnessSpec:
-    ctrl, plant = configs(args)
+def base_setup(args: argparse.Namespace) -> ModelSetup:
+    """The vehicle every candidate flies: the ``--base`` file's parameters (not its gains) and
+    the command line's overrides."""
+    base = read_parm(args.base) if args.base else {}
+    keep = {n: v for n, v in base.items() if not n.startswith(("SMC_LAM_", "SMC_K_"))}
+    return model_setup(args, keep, origin=f"--base {Path(args.base).name}" if args.base else "")
+
+
+def build_spec(args: argparse.Namespace, setup: ModelSetup | None = None) -> FitnessSpec:
+    setup = setup or base_setup(args)
+    ctrl, plant = setup.vehicle.ctrl, setup.plant
     cases = (Case(args.scenario, args.disturbance),) + tuple(Case.parse(a) for a in args.also)
     variations: tuple[Any, ...] = ()
     if args.robust:
@@ -113,7 +129,8 @@ def build_spec(args: argparse.Namespace) -> FitnessSpec:
         seed = args.seed if args.robust_seed is None else args.robust_seed
         variations = sample_variations(np.random.default_rng([seed, 1]), args.robust,
                                        args.robust_spread, amp)
-    return FitnessSpec(cases=cases, ctrl=ctrl, plant=plant, tv_weight=args.tv_weight,
+    return FitnessSpec(cases=cases, ctrl=ctrl, plant=plant, guidance=setup.vehicle.guidance,
+                       tv_weight=args.tv_weight,
                        variations=variations, aggregate=args.robust_agg,
                        log10=args.bounds == "wide-log")
 
@@ -147,7 +164,7 @@ def tune(args: argparse.Namespace, fitness: BatchFitness, console: Console | Non
 
 
 def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
-           gains: GainSet, wall_s: float) -> dict[str, Any]:
+           gains: GainSet, wall_s: float, setup: ModelSetup) -> dict[str, Any]:
     """The JSON record of a run (floats as Python repr: exact round trip)."""
     n_rollouts = fitness.n_rollouts
     m = fitness.metrics(res.x)[:, :, 0, :]  # (cases, variations, metrics) of the best
@@ -157,6 +174,7 @@ def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
            if args.algo == "pso" else
            CSConfig(n_nests=args.particles, bound_mode=args.bound_mode))
     algo_settings = dataclasses.asdict(cfg)
+    ctrl = setup.vehicle.ctrl
     return {
         "algorithm": args.algo,
         "settings": {"population": args.particles, "iterations": args.iterations,
@@ -164,9 +182,11 @@ def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
                      "search_log10": args.bounds == "wide-log", **algo_settings},
         "seed": args.seed,
         "fitness": fitness.spec.describe(),
-        "controller": {"rate_hz": args.rate_hz, "switching": args.switching,
-                       "bl_phi": args.bl_phi, "adaptive": args.adaptive,
-                       "omega_max_radps": args.omega_max, "motor_tau_s": args.motor_tau},
+        "controller": {"rate_hz": ctrl.rate_hz, "switching": ctrl.switching,
+                       "bl_phi": ctrl.bl_phi, "adaptive": ctrl.adaptive,
+                       "omega_max_radps": setup.plant.omega_max_radps,
+                       "motor_tau_s": setup.plant.tau_motor_s},
+        "base": args.base, "params": setup.sources,
         "best_F": res.f,
         "best_gains": {"lam": list(gains.lam), "k": list(gains.k)},
         "history": {"evaluations": res.history_evals, "best_F": res.history_best_f},
@@ -217,7 +237,9 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
     out = Path(args.output)
     if out.suffix != ".parm":
         raise ValueError(f"-o {out}: the output must be a .parm file")
-    spec = build_spec(args)
+    setup = base_setup(args)
+    console.print(f"vehicle: {setup.describe()}")
+    spec = build_spec(args, setup)
     client = None
     if args.dask:
         from distributed import Client
@@ -230,7 +252,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
             console.print("[bold red]interrupted before any evaluation: nothing written[/]")
             return 130
         gains = GainSet.from_array(fitness.gains(res.x)[0])
-        doc = record(args, fitness, res, gains, wall)
+        doc = record(args, fitness, res, gains, wall, setup)
     finally:
         if client is not None:
             client.close()  # type: ignore[no-untyped-call]
@@ -238,7 +260,9 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
               f"{args.particles} x {args.iterations}, bounds {args.bounds}\n"
               f"fitness {' + '.join(doc['fitness']['cases'])}: best F = {res.f!r}"
               + (" (INTERRUPTED)" if res.interrupted else ""))
-    write_gains(out, gains, header)
+    # The parameters it was tuned with beside the gains, so the file flies as it was tuned.
+    carried = {n: setup.vehicle.values[n] for n in setup.sources}
+    write_parm(out, {**gains.to_params(), **carried}, header)
     js = out.with_suffix(".json")
     write_text_atomic(js, json.dumps(_finite(doc), indent=2, allow_nan=False) + "\n")
     console.print(f"best F = {res.f:.6g} after {res.n_evals} evaluations, {wall:.1f} s"

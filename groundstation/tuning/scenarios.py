@@ -89,13 +89,16 @@ def circle_land(disturbance: Disturbance | None = None, path: str | Path | None 
                     disturbance or Disturbance("off"), plan)
 
 
-def scenario_named(name: str, disturbance: str = "off") -> Scenario:
+def scenario_named(name: str, disturbance: str = "off",
+                   guidance: GuidanceConfig | None = None) -> Scenario:
+    """A scenario by name; a mission is planned with ``guidance`` (the vehicle's planner
+    speeds, ``fc.core.config``; default: the declared defaults)."""
     dist = disturbance_named(disturbance)
     if name == "hover":
         return hover(dist)
     if name == "circle_land":
-        return circle_land(dist)
+        return circle_land(dist, guidance=guidance)
     if name.endswith((".plan", ".waypoints", ".txt")):
-        s = circle_land(dist, path=name)
+        s = circle_land(dist, path=name, guidance=guidance)
         return Scenario(Path(name).stem, s.table, s.x0, s.duration_s, s.step, dist, s.plan)
     raise ValueError(f"scenario {name!r}: expected one of {', '.join(SCENARIOS)} or a mission file")

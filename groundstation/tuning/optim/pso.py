@@ -8,8 +8,8 @@
 Paper settings: w = 0.8, c1 = 0.8, c2 = 1.2, N = 200, G = 20, box [0, 50]^12. Initial
 positions uniform in the box, initial velocities uniform in +-``v0_frac`` of the box width
 ("randomly dispersed"; the paper gives no range). No velocity clamp unless ``v_max_frac``.
-Bounds: see :mod:`groundstation.tuning.optim.base` (clip and zero that velocity component, or reflect
-and reverse it).
+Bounds: see :mod:`groundstation.tuning.optim.base` (clip and zero that velocity component,
+or reflect and reverse it).
 
 One ask returns the whole swarm, so G iterations cost N x G evaluations: iteration 1 is the
 initial swarm, each later one follows an update (46)-(47).

@@ -1,0 +1,94 @@
+"""The command-line options of every `quad-tune` command that flies the model offline, and the
+configuration they give: a parameter set (a `.parm`) through ``fc.core.config`` as the FC reads
+it, with the options given on the command line overriding the set's values."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from common.parameters import SPEC_BY_NAME
+from fc.core.config import SWITCHING_MODES, VehicleConfig, configs_from_params
+from sim_plant.params import QuadParams
+
+OVERRIDES = (
+    ("rate_hz", "--rate-hz", "CTRL_RATE_HZ"),
+    ("omega_max", "--omega-max", "MOT_OMEGA_MAX"),
+    ("switching", "--switching", "SMC_SW_MODE"),
+    ("bl_phi", "--bl-phi", "SMC_BL_PHI"),
+    ("adaptive", "--adaptive", "SMC_ADAPT"),
+)
+"""(argparse dest, option, parameter id): the options that override a parameter set."""
+
+
+def add_model_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by every command that flies the model offline."""
+    p.add_argument("--scenario", default="hover",
+                   help="hover, circle_land, or a mission file (.plan/.waypoints)")
+    p.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
+    g = p.add_argument_group(
+        "overrides", "Each of these replaces one parameter of the gain file (or the declared "
+        "default); what was overridden is printed.")
+    g.add_argument("--rate-hz", type=float, help="control rate, Hz (CTRL_RATE_HZ)")
+    g.add_argument("--omega-max", type=float, help="rotor limit, rad/s (MOT_OMEGA_MAX)")
+    g.add_argument("--switching", choices=SWITCHING_MODES,
+                   help="switching function (SMC_SW_MODE 0 sign, 1 sat, 2 tanh)")
+    g.add_argument("--bl-phi", type=float, help="boundary-layer width (SMC_BL_PHI)")
+    g.add_argument("--adaptive", action=argparse.BooleanOptionalAction,
+                   help="adaptive k, paper III.B (SMC_ADAPT 1; --no-adaptive: 0)")
+    p.add_argument("--motor-tau", type=float, default=0.0,
+                   help="plant motor lag, s; 0 = none (a property of the simulated vehicle "
+                        "only, not a parameter of the FC)")
+
+
+def overrides(args: argparse.Namespace) -> dict[str, float]:
+    """The parameter values the command line sets (parameter id -> value)."""
+    out: dict[str, float] = {}
+    for dest, _option, name in OVERRIDES:
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if dest == "switching":
+            value = SWITCHING_MODES.index(value)
+        elif dest == "adaptive":
+            value = 1.0 if value else 0.0
+        out[name] = float(value)
+    return out
+
+
+@dataclass(frozen=True)
+class ModelSetup:
+    """What an offline flight uses: the vehicle's configuration, the plant flown (the
+    configuration's with the plant-only options), and where each non-default value came from."""
+
+    vehicle: VehicleConfig
+    plant: QuadParams
+    sources: dict[str, str]
+
+    def describe(self) -> str:
+        """``ID value (source)`` for each value that is not its declared default."""
+        parts = [f"{name} {self.vehicle.values[name]:g} ({src})"
+                 for name, src in self.sources.items()]
+        if self.plant.tau_motor_s:
+            parts.append(f"motor lag {self.plant.tau_motor_s:g} s (--motor-tau)")
+        return ", ".join(parts) or "declared defaults"
+
+
+def model_setup(args: argparse.Namespace, params: Mapping[str, float],
+                origin: str = "file") -> ModelSetup:
+    """``params`` (a `.parm` file's) with the command line's overrides, through the one
+    mapping the FC uses; ``origin`` names where ``params`` came from in the description."""
+    over = overrides(args)
+    option_of = {name: option for _dest, option, name in OVERRIDES}
+    vc = configs_from_params({**params, **over})
+    sources: dict[str, str] = {}
+    for name, value in vc.values.items():
+        if name in over:
+            sources[name] = option_of[name]
+        elif name in params and value != float(SPEC_BY_NAME[name].default) and \
+                not name.startswith(("SMC_LAM_", "SMC_K_")):
+            sources[name] = origin
+    plant = dataclasses.replace(vc.plant, tau_motor_s=args.motor_tau)
+    return ModelSetup(vc, plant, sources)
