@@ -20,7 +20,7 @@ Everything here is pure (numpy, math, pymap3d).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -180,23 +180,31 @@ def quat_ned_to_euler_enu(q_wxyz: npt.ArrayLike) -> tuple[float, float, float]:
 
 # --- geodesy -------------------------------------------------------------------------------
 
-@dataclass(frozen=True, slots=True)
-class Home:
-    """The local origin: WGS84 latitude/longitude (deg) and altitude (m).
+class _HomeFields(NamedTuple):
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
 
-    The altitude is used as pymap3d's height; the FC reports the same number as AMSL
-    (the geoid offset is ignored consistently on both sides).
+
+class Home(_HomeFields):
+    """The local origin: WGS84 latitude/longitude (deg) and altitude (m), the project's one
+    home type (the FC's origin and a mission file's home alike).
+
+    The altitude is used as pymap3d's height; the FC reports the same number as AMSL, and a
+    mission file's home altitude is AMSL (the geoid offset is ignored consistently on both
+    sides). A tuple (lat, lon, alt) underneath, so it unpacks and compares as the mission
+    files' homes always did; immutable, checked at construction.
     """
 
-    lat_deg: float = 47.397742
-    lon_deg: float = 8.545594
-    alt_m: float = 488.0
+    __slots__ = ()
 
-    def __post_init__(self) -> None:
-        if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0
-                and math.isfinite(self.alt_m)):
-            raise ValueError(f"home ({self.lat_deg}, {self.lon_deg}, {self.alt_m}) is not a place: "
+    def __new__(cls, lat_deg: float = 47.397742, lon_deg: float = 8.545594,
+                alt_m: float = 488.0) -> Home:
+        if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0
+                and math.isfinite(alt_m)):
+            raise ValueError(f"home ({lat_deg}, {lon_deg}, {alt_m}) is not a place: "
                              "lat in [-90, 90], lon in [-180, 180] deg, finite alt")
+        return super().__new__(cls, lat_deg, lon_deg, alt_m)
 
 
 def enu_to_geodetic(e_m: float, n_m: float, u_m: float,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from common.frames import Home
 from missions.fence import FenceError, fence_from_items, fence_to_items, validate_fence
 from missions.gains import (
     PAPER_CS,
@@ -22,7 +23,7 @@ from missions.gains import (
     write_parm,
 )
 from missions.model import Fence, FenceCircle, FencePolygon, Mission, MissionError, MissionItem
-from missions.plan import Home, read_plan, read_plan_fence, read_plan_file, write_plan
+from missions.plan import read_plan, read_plan_fence, read_plan_file, write_plan
 from missions.scenarios import gains_path, mission_path
 from missions.validate import validate_mission
 from missions.wpl import read_wpl, write_wpl

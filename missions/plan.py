@@ -22,6 +22,7 @@ import math
 import os
 from typing import Any, NamedTuple
 
+from common.frames import Home
 from common.parameters import SPEC_BY_NAME
 from missions.fence import FenceError, circle_error, latlon_error, polygon_error, validate_fence
 from missions.gains import TextDecodeError, read_text, write_text_atomic
@@ -42,9 +43,6 @@ from missions.validate import (
     normalise_item,
     validate_mission,
 )
-
-Home = tuple[float, float, float]
-"""(latitude deg, longitude deg, altitude m AMSL)."""
 
 PLAN_VERSION = 1
 MISSION_VERSION = 2
@@ -200,7 +198,7 @@ def _read_home(r: _Reader, mission: dict[str, Any]) -> Home | None:
     problem = home_error((lat, lon, alt))
     if problem is not None:
         raise r.fail(place, problem)
-    return (lat, lon, alt)
+    return Home(lat, lon, alt)
 
 
 def _refuse_nonempty(r: _Reader, doc: dict[str, Any], key: str, lists: tuple[str, ...]) -> None:

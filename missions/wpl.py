@@ -12,9 +12,9 @@ from __future__ import annotations
 import math
 import os
 
+from common.frames import Home
 from missions.gains import TextDecodeError, format_value, read_text, write_text_atomic
 from missions.model import MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, MissionError, MissionItem
-from missions.plan import Home
 from missions.validate import (
     describe,
     home_error,
@@ -77,7 +77,7 @@ def _home_of(fail: _Fail, raw: MissionItem) -> Home | None:
     problem = home_error(home)
     if problem is not None:
         raise fail(problem)
-    return home
+    return Home(*home)
 
 
 def read_wpl(path: str | os.PathLike[str]) -> tuple[tuple[MissionItem, ...], Home | None]:

@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.frames import Home
 from missions import (
     MissionError,
     MissionItem,
@@ -161,6 +162,7 @@ def test_shipped_missions_load_validate_and_match_their_derivation(
     mission, home = read_mission_file(path)
     validate_mission(mission)
     assert home == HOME
+    assert isinstance(home, Home)  # the one home type, from .plan and WPL alike
     assert same(mission, expected())
     # The shipped bytes are exactly what the writer produces: regenerable, no hand edits.
     out = tmp_path / path.name
