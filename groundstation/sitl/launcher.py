@@ -9,6 +9,11 @@
 ``up`` runs lockstep paced to wall time (``--speed``, as PX4_SIM_SPEED_FACTOR) so people and
 ground stations can attach; ``fly`` runs unpaced, flies the scenario through a real MAVLink
 client, and compares the metrics of the FC's own log with the offline rollout.
+
+``--gains FILE.parm`` is loaded the way ``quad-gcs params load`` loads it: every parameter of
+the file set over MAVLink (PARAM_SET, each read back) once the FC is up, before anything arms.
+The plant is started with the same parameters (``--param``: its rotor limit and state rate),
+and the offline run of ``fly`` flies them through the same mapping (fc.core.config).
 """
 
 from __future__ import annotations
@@ -18,9 +23,11 @@ import json
 import math
 import os
 import signal
+import struct
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -30,8 +37,9 @@ from rich.console import Console
 
 from common import mavlink as ml
 from common.errors import QuadError
+from common.mavlink.modes import MISSION, OFFBOARD
 from fc import telemetry as fc_telemetry
-from fc.vehicle.params import ParamRegistry
+from fc.core.config import configs_from_params
 from fc.vehicle.security import key_from_file
 from groundstation.gcs.client import MavClient
 from groundstation.report.table3 import divergence_message, record, table3
@@ -40,16 +48,16 @@ from groundstation.sitl.compare import ise_agreement, read_flight_log, to_trace,
 from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
 from groundstation.tuning.sim import simulate
 from missions import GainFileError, MissionError, mission_path, read_gains, read_mission_file
+from missions.gains import read_parm
 from sim_plant.params import Disturbance
 
 ISE_AGREEMENT = 0.05
-MAIN_AUTO, SUB_MISSION, MAIN_OFFBOARD = 4, 4, 6
 
 
 # How a lockstep plant and its FC wait for each other (bench/RESULTS.md, SITL slice):
 # "block": both on one CPU, sleeping in select (a same-CPU wake-up is cheap; cores left
 # free for other work); "spin": each on a CPU of its own, polling for up to SPIN_US before
-# sleeping (no wake-ups and warm caches: 1.4-2.1 x faster unpaced, but two busy cores).
+# sleeping (no wake-ups and warm caches: faster unpaced, but two busy cores).
 # "auto": spin when unpaced and the machine has two CPUs per vehicle, else block. Asked
 # for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
 LOCKSTEP_WAITS = ("auto", "spin", "block")
@@ -77,7 +85,7 @@ class Sitl:
     def __init__(self, workdir: Path, pacing: list[str], disturbance: str = "off",
                  start_paused: bool = False, fc_args: list[str] | None = None,
                  wait: str = "auto", vehicles: int = 1) -> None:
-        self.workdir = workdir
+        self.workdir = workdir.resolve()  # the children run in the repository root
         self.fc_args = list(fc_args or [])  # extra FC options for every vehicle
         self.pacing = pacing
         self.disturbance = disturbance
@@ -90,14 +98,11 @@ class Sitl:
     def add_vehicle(self, sysid: int, gcs_target: str, api_target: str,
                     params: dict[str, float] | None = None,
                     fc_args: list[str] | None = None, listen: int = 0) -> dict[str, Any]:
+        """Start one plant+FC pair. ``params`` (a `.parm` file's) go to the plant here; the
+        caller loads them into the FC over MAVLink (:func:`load_params`) once it is up."""
         vdir = self.workdir / f"vehicle{sysid}"
         vdir.mkdir(parents=True, exist_ok=True)
-        if params:
-            reg = ParamRegistry(vdir / "params.json")
-            for name, value in params.items():
-                ok, why = reg.set(name, value)
-                if not ok:
-                    raise QuadError(why)
+        plant_params = [f"--param={name}={value!r}" for name, value in (params or {}).items()]
         paused = ["--start-paused"] if self.start_paused else []
         spin: list[str] = []
         if self.realtime:
@@ -108,7 +113,8 @@ class Sitl:
         else:  # a lockstep pair shares one CPU
             plant_cpu = fc_cpu = sysid - 1
         plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
-                                              "--disturbance", self.disturbance, *spin], vdir,
+                                              "--disturbance", self.disturbance, *spin,
+                                              *plant_params], vdir,
                             cpu=plant_cpu)
         self.children.append(plant)
         fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
@@ -134,7 +140,7 @@ class Sitl:
 
 def cmd_up(a: argparse.Namespace, console: Console) -> int:
     pacing = ["--unpaced"] if a.unpaced else ["--speed", str(a.speed)]
-    params = dict(read_gains(a.gains).to_params()) if a.gains else None
+    params = gain_file(a.gains) if a.gains else None
     workdir = Path(a.state_dir)
     stop = {"flag": False}
 
@@ -157,11 +163,20 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
                                  listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1))
             if key is not None:
                 hand_over_key(int(v["fc"].ready["setup"]), i, key)
+            if params is not None:
+                with ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", int(v["listen"])),
+                                sysid=255, compid=190) as lk:
+                    if key is not None:
+                        lk.enable_signing(key)
+                    client = MavClient(lk, i)
+                    client.wait_heartbeat(30.0)
+                    load_params(client, params)
             # Plain print, one line per vehicle: scripts read these lines.
             print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
                   f"udpin:{v['gcs']}) and API {v['api']}; listens on "
                   f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; "
-                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}{zenoh_note(a, i - 1)}",
+                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}{zenoh_note(a, i - 1)}"
+                  + (f"; {len(params)} parameters of {a.gains} loaded" if params else ""),
                   flush=True)
         print("SITL up; Ctrl-C stops every process", flush=True)
         while not stop["flag"]:
@@ -172,6 +187,26 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
                     return 1
             time.sleep(0.2)
     return 0
+
+
+def gain_file(path: str) -> dict[str, float]:
+    """Every parameter of a `.parm` gain file (all twelve gains required), checked as the FC
+    and the offline run will read them."""
+    read_gains(path)
+    values = read_parm(path)
+    configs_from_params(values)
+    return values
+
+
+def load_params(client: MavClient, values: Mapping[str, float]) -> None:
+    """Load a parameter set into the vehicle as `quad-gcs params load` does: PARAM_SET each
+    one (ParamRefused unless the echo is the value asked), then read every one back."""
+    for name, value in values.items():
+        client.param_set(name, value)
+    for name, value in values.items():
+        got = client.param_get(name)
+        if struct.pack("<f", got) != struct.pack("<f", value):
+            raise QuadError(f"parameter {name}: asked {value!r}, read back {got!r}")
 
 
 def hand_over_key(setup_port: int, sysid: int, key: bytes, timeout_s: float = 5.0) -> None:
@@ -247,7 +282,7 @@ def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
     for _ in range(5):
         client.goto_local_ned(target_ned, yaw_ned)
         time.sleep(0.02)
-    client.set_mode(MAIN_OFFBOARD)
+    client.set_mode(*OFFBOARD)
     if resume is not None:
         resume()
     t_switch = None
@@ -269,8 +304,9 @@ def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
 
 
 def cmd_fly(a: argparse.Namespace, console: Console) -> int:
-    scn = scenario_named(a.scenario, a.disturbance)
-    gains = read_gains(a.gains)
+    params = gain_file(a.gains)
+    vc = configs_from_params(params)
+    scn = scenario_named(a.scenario, a.disturbance, vc.guidance)
     report = Path(a.report) if a.report else Path(tempfile.mkdtemp(prefix="quad-sitl-"))
     report.mkdir(parents=True, exist_ok=True)
     workdir = report / "sitl"
@@ -282,7 +318,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
             Sitl(workdir, ["--unpaced"], a.disturbance, start_paused=True,
                  wait=a.lockstep_wait) as sitl:
-        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none")
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none", params)
 
         resumed_wall: list[float] = []
 
@@ -295,8 +331,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
         client = MavClient(gcs_link)
         client.wait_heartbeat(30.0)
         wait_armable(client)
-        for name, value in gains.to_params().items():
-            client.param_set(name, value)
+        load_params(client, params)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
         if scn.name == "hover":
             _fly_hover(client, scn.duration_s, a.timeout, resume)
@@ -308,11 +343,10 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
         texts = list(getattr(client, "statustexts", []))
     wall = time.monotonic() - t_wall
     log = read_flight_log(v["log"])
-    start = log.first_tick(*((MAIN_OFFBOARD, 0) if scn.name == "hover" else
-                             (MAIN_AUTO, SUB_MISSION)))
+    start = log.first_tick(*(OFFBOARD if scn.name == "hover" else MISSION))
     if start is None:
         raise QuadError(f"{v['log']}: the flight never entered its scenario mode")
-    dt = 1.0 / 500.0
+    dt = vc.ctrl.dt_s
     # The comparison window: from the scenario's start for its duration, or to the disarm
     # after the landing if that comes first; the offline run is scored on the same window.
     armed = log.column("armed")[start:, 0] > 0.5
@@ -326,7 +360,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     dist = scn.disturbance
     offline_scn = replace(scn, duration_s=window_s,
                           disturbance=Disturbance(dist.kind, dist.amplitude, dist.freq_radps, t0))
-    offline = simulate(offline_scn, gains.as_array())
+    offline = simulate(offline_scn, vc.gains, vc.ctrl, vc.plant)
     table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
     agree = ise_agreement(sitl_m, offline.metrics)
     worst = max(rel for *_, rel in agree)
