@@ -153,9 +153,8 @@ def prepare_realtime(priority: int, others: int = 0) -> str:
       scheduling, and this is what moves it (bench/RESULTS.md, telemetry fan-out).
     - Always: the objects that exist after start-up are moved out of the garbage
       collector's sight (``gc.freeze``), so a full collection in flight scans only what the
-      loop itself allocates: over the FC's ~120 000 start-up objects one took 35-41 ms on
-      this machine (busy at the time), some twenty ticks missed at 500 Hz; after the
-      freeze, under 0.01 ms.
+      loop itself allocates, not every start-up object: one over the FC's start-up objects
+      missed many ticks (bench/RESULTS.md has the figures).
     """
     import gc
     import os

@@ -27,9 +27,9 @@ def noalloc_kernel(fn: Any) -> Any:
     """Compile ``fn``, which allocates no array, without numba's reference counting (NRT).
 
     In a hot loop the counting costs more than the arithmetic: every array view, even one
-    taken once per call (``work[0]``), is an atomic increment and decrement, which made an
-    RK4 step 2.6 times slower (320 ns instead of 122 ns, bench/RESULTS.md). Such a kernel
-    fails to compile if it ever allocates, so the rule is checked."""
+    taken once per call (``work[0]``), is an atomic increment and decrement (bench/RESULTS.md
+    has the figures). Such a kernel fails to compile if it ever allocates, so the rule is
+    checked."""
     flags: dict[str, Any] = {"_nrt": False, **_FLAGS}  # numba option without a type stub
     return njit(**flags)(fn)
 

@@ -95,7 +95,7 @@ class _FastLayout:
 
 
 # The per-tick plant <-> FC messages (common.hil): packed and parsed by precompiled structs,
-# because pymavlink's generic framing costs several times the numbers' own work there.
+# because pymavlink's generic framing costs more than the numbers' own work there.
 _FAST_TYPES = ("HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "DEBUG_FLOAT_ARRAY",
                "HIL_ACTUATOR_CONTROLS")
 _FAST_BY_NAME = {name: _FastLayout(mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")])

@@ -214,9 +214,9 @@ class UdpLink:
         nothing costs a system call and an exception (BlockingIOError).
 
         ``spin_s`` > 0: first poll the socket without sleeping for up to that long (of
-        ``timeout_s``), then wait in ``select``. A lockstep peer on its own CPU answers in
-        tens of microseconds; a process that never sleeps keeps its caches and is not
-        woken across CPUs (bench/RESULTS.md)."""
+        ``timeout_s``), then wait in ``select``. A lockstep peer on its own CPU answers sooner
+        than a sleeping process wakes up; a process that never sleeps keeps its caches and
+        is not woken across CPUs (bench/RESULTS.md)."""
         if not (math.isfinite(timeout_s) and math.isfinite(spin_s)):
             raise ValueError(f"recv: timeout {timeout_s!r} s, spin {spin_s!r} s: not finite")
         if timeout_s <= 0:

@@ -1,5 +1,6 @@
-"""``quad-gcs record FILE`` / ``python -m groundstation.telemetry.record FILE``: every telemetry sample
-of every vehicle (or one) on the Zenoh network, written to a Parquet file (pyarrow).
+"""``quad-gcs record FILE`` / ``python -m groundstation.telemetry.record FILE``: every
+telemetry sample of every vehicle (or one) on the Zenoh network, written to a Parquet file
+(pyarrow).
 
 One row per sample, long format: ``sysid``, ``stream``, ``recv_ns`` (arrival, time.time_ns),
 ``tick``, ``t_us``, ``pub_ns`` (from the sample), ``seq`` (of the tick sample a per-tick
@@ -181,8 +182,8 @@ def record(a: argparse.Namespace) -> int:
     settings = tm.settings_from_args(a)
     sysid = vehicle_arg(a.vehicle)
     stop = threading.Event()
-    # The reader thread stamps arrival times: it must get the GIL back within a fraction of
-    # a millisecond while the main thread builds Arrow batches, not CPython's 5 ms.
+    # The reader thread stamps arrival times: it must get the GIL back soon while the main
+    # thread builds Arrow batches, not after CPython's default switch interval (5 ms).
     sys.setswitchinterval(tm.SUBSCRIBER_SWITCH_INTERVAL_S)
 
     def on_signal(signum: int, frame: object) -> None:
@@ -197,7 +198,7 @@ def record(a: argparse.Namespace) -> int:
         with tm.TelemetrySubscriber(settings, sysid, rec.on_sample, rec.on_alive,
                                     on_tick=rec.on_tick) as sub:
             # Start-up objects (pyarrow, pandas, zenoh) out of the collector's sight: a full
-            # collection over them stalls the reader thread for tens of ms (common.clock).
+            # collection over them stalls the reader thread (common.clock).
             # --rt-priority: the receiving threads above ordinary work (arrival times are
             # scheduling on a busy machine), the writer not, so it never delays anyone.
             print(f"record: {prepare_realtime(0, others=a.rt_priority)}", file=sys.stderr,

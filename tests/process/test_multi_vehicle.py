@@ -20,9 +20,9 @@ from common.errors import MissionRefused
 from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import Sitl
 from missions import mission_path, read_mission_file
-from tests.sitl_helpers import quad_gcs
 from tests.process.test_mavproxy import fly_with_mavproxy
 from tests.process.test_mavsdk import MavsdkClient, fly_with_mavsdk, free_port
+from tests.sitl_helpers import quad_gcs
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
 

@@ -357,8 +357,8 @@ def test_rt_priority_puts_the_fc_telemetry_and_the_receiving_threads_above_ordin
         _assert_raised(router.pid, router.stderr_now(), (0, 0), 15)  # zenoh's: forwarding
     finally:
         router.stop()
-    bad = Proc("groundstation.telemetry.record", str(tmp_path / "x.parquet"), "--rt-priority", "100",
-               "--zenoh-connect", ep, "--zenoh-listen", "none")
+    bad = Proc("groundstation.telemetry.record", str(tmp_path / "x.parquet"),
+               "--rt-priority", "100", "--zenoh-connect", ep, "--zenoh-listen", "none")
     code, out = bad.finish(10.0)  # exits by itself: refused before subscribing
     assert code == 2 and "--rt-priority 100" in out, (code, out)
     assert not (tmp_path / "x.parquet").exists()
