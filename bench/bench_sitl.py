@@ -97,7 +97,7 @@ def per_tick_costs() -> list[tuple[str, float]]:
     t("plant: parse HIL_ACTUATOR_CONTROLS", lambda: parser._codec.parse_datagram(act_buf))
     t("fc: parse the 3 state messages", lambda: parser._codec.parse_datagram(bufs))
     t("fc: STATE64 -> state", lambda: exact_state(msgs[0]))
-    t("fc: flight tick (reference + SMC kernel + mode logic)", lambda: fl.tick(0.0))
+    t("fc: flight tick (reference + SMC kernel + mode logic)", lambda: fl.tick())
     t("fc: HIL_ACTUATOR_CONTROLS packed from field values", lambda: sock.pack_fields(
         "HIL_ACTUATOR_CONTROLS", actuator_fields(2000, w, 400.0, True, True)))
     t("fc: log record packed (DEBUG_FLOAT_ARRAY)", lambda: sock.pack_fields(

@@ -1,6 +1,6 @@
 """Telemetry observers of the FC process (issue 6: Zenoh fan-out, DESIGN section 10).
 
-``add_arguments`` adds the command-line options; ``observers`` builds the observers the
+``observers`` builds the observers the
 options ask for (fc.process.Observer protocol). With ``--telemetry off`` (the default) there
 are none and no session is opened.
 
@@ -13,7 +13,7 @@ rate, or one tick in N with ``--telem-decimate NAME=N,...`` (command line, read 
 Layout (``--telem-layout``): by default every stream due on a tick goes out in one sample
 on ``uav/<sysid>/telem/tick`` (common.telemetry.Tick, with a seq that shows losses): one
 encode and one put per tick instead of eight, which is what lets the fan-out keep up at
-500 Hz on two cores (bench/RESULTS.md); ``streams`` keeps one key per stream (DESIGN 10's
+the control rate (bench/RESULTS.md); ``streams`` keeps one key per stream (DESIGN 10's
 ``uav/<sysid>/telem/attitude`` ...), ``both`` sends both.
 """
 
@@ -33,51 +33,6 @@ CLOSE_TIMEOUT_S = 3.0
 # The publisher thread runs Python code between puts; when the control loop wakes it must
 # get the GIL back soon, not after CPython's default 5 ms switch interval.
 SWITCH_INTERVAL_S = 0.0005
-
-
-def add_arguments(ap: argparse.ArgumentParser) -> None:
-    from common import telemetry as tm
-
-    g = ap.add_argument_group("telemetry (Zenoh fan-out)")
-    g.add_argument("--telemetry", default="off", choices=("off", "zenoh"),
-                   help="telemetry fan-out (default off)")
-    tm.add_arguments(g, lease_ms=1000)
-    g.add_argument("--telem-decimate", default="",
-                   help="per-tick stream rates, NAME=N publishes one tick in N (0 = off), "
-                        "e.g. all=1,rotor_cmd=5; streams: attitude position reference "
-                        "smc_error smc_surface smc_terms rotor_cmd mode")
-    g.add_argument("--telem-queue", type=int, default=8192,
-                   help="items held for the publisher thread before dropping (default "
-                        "%(default)s)")
-    g.add_argument("--telem-layout", default="tick", choices=tm.LAYOUTS,
-                   help="per-tick streams as one sample per tick on uav/<sysid>/telem/tick "
-                        "(default), one sample per stream on its own key (streams), or both")
-    g.add_argument("--telem-express", action="store_true",
-                   help="send each sample at once instead of batching (zenoh express)")
-
-
-def forward_argv(a: argparse.Namespace, instance: int = 0) -> list[str]:
-    """These options, as parsed by a launcher that also called ``add_arguments`` (quad-sitl
-    up), back into FC command-line arguments; vehicle ``instance`` (0-based) listens on the
-    given ports + instance. Empty with telemetry off."""
-    from common import telemetry as tm
-
-    if a.telemetry == "off":
-        return []
-    ap = argparse.ArgumentParser(add_help=False)
-    add_arguments(ap)
-    out: list[str] = []
-    for act in ap._actions:
-        if not act.option_strings:
-            continue
-        value = getattr(a, act.dest)
-        if act.nargs == 0:  # a flag
-            out += [act.option_strings[0]] if value else []
-            continue
-        if act.dest == "zenoh_listen":
-            value = tm.offset_endpoints(value, instance)
-        out += [act.option_strings[0], str(value)]
-    return out
 
 
 def observers(args: argparse.Namespace, proc: Any) -> list[Any]:

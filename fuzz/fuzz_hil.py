@@ -1,12 +1,14 @@
 """Fuzz target "hil": plant -> FC state decoding (common.hil exact_state,
 state_from_messages and rotor_commands) on messages parsed from bytes by common.mavlink.
 
-The messages reach a copy of the FC shell's pairing (fc.process.FcProcess.on_plant): a
-LOCAL_POSITION_NED and a STATE64 DEBUG_FLOAT_ARRAY are kept and used by the next
-HIL_STATE_QUATERNION of the same time stamp. Each decode must return 12 finite float64
-states or raise the ValueError/ZeroDivisionError that on_plant catches, nothing else; the
-decoders are also called on every message alone (any DEBUG_FLOAT_ARRAY, a HIL state without
-its position), and rotor_commands must give four finite speeds in [0, omega_max].
+The messages reach the FC's own vehicle (fc.vehicle.vehicle.build_vehicle, the process's
+wiring), whose on_plant pairs them: a LOCAL_POSITION_NED and a STATE64 DEBUG_FLOAT_ARRAY
+are kept and used by the next HIL_STATE_QUATERNION of the same time stamp. A state it takes
+must be 12 finite floats, and every refusal is counted (bad_states) and leaves the flight
+state as it was. The decoders are also called on every message alone (any
+DEBUG_FLOAT_ARRAY, a HIL state with and without its position): each must return 12 finite
+float64 states or raise what the vehicle catches (DECODE_ERRORS), nothing else; and
+rotor_commands must give four finite speeds in [0, omega_max].
 
 The bytes are also a differential test of common.mavlink's fast path for these per-tick
 messages against pymavlink: every datagram must parse to the same messages (type and
@@ -32,12 +34,14 @@ with instrumented(__name__ == "__main__"):
     from common import mavlink as ml
     from common.frames import Home
     from common.hil import STATE64_NAME, exact_state, rotor_commands, state_from_messages
+    from fc.vehicle.params import ParamRegistry
+    from fc.vehicle.stores import MissionStore
+    from fc.vehicle.vehicle import DECODE_ERRORS, build_vehicle
 
 HOMES = (Home(47.397742, 8.545594, 488.0), Home(90.0, 180.0, -1000.0), Home(-90.0, 0.0, 0.0),
          Home(0.0, -180.0, 1e6))
 OMEGA_MAX = 400.0
 MAX_MESSAGES = 32
-DECODE_ERRORS = (ValueError, ZeroDivisionError)  # what FcProcess.on_plant catches
 
 
 def _decode(fn: Any, *args: Any) -> bool:
@@ -54,14 +58,14 @@ def _decode(fn: Any, *args: Any) -> bool:
 
 
 class OnPlant:
-    """The message pairing of FcProcess.on_plant, with the decoders' contract asserted."""
+    """The vehicle's plant side, with the decoders' contract asserted around it."""
 
     def __init__(self, home: Home) -> None:
         self.home = home
-        self.lpos: Any = None
-        self.state64: Any = None
+        self.vehicle = build_vehicle(ParamRegistry(None), MissionStore(None), home, 1,
+                                     ml.MemoryLink(1, 1, name="gcs"))
         self.states = 0
-        self.refused = 0
+        self.wall_s = 0.0
 
     def take(self, msg: Any) -> None:
         kind = msg.get_type()
@@ -70,28 +74,24 @@ class OnPlant:
             assert w.shape == (4,) and np.isfinite(w).all() and (0 <= w).all() \
                 and (w <= OMEGA_MAX).all(), f"rotor_commands {w} from {msg.to_dict()}"
             return
-        if kind == "LOCAL_POSITION_NED":
-            self.lpos = msg
-            return
         if kind == "DEBUG_FLOAT_ARRAY":
             _decode(exact_state, msg)  # the contract holds whatever the name
-            if msg.name == STATE64_NAME:
-                self.state64 = msg
-            return
-        if kind != "HIL_STATE_QUATERNION":
-            return
-        lpos = self.lpos if (self.lpos is not None
-                             and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
-        exact = self.state64 if (self.state64 is not None
-                                 and self.state64.time_usec == msg.time_usec) else None
-        self.lpos = self.state64 = None
-        _decode(state_from_messages, msg, None, self.home)
-        if lpos is not None:
-            _decode(state_from_messages, msg, lpos, self.home)
-        ok = _decode(exact_state, exact) if exact is not None else \
-            _decode(state_from_messages, msg, lpos, self.home)
-        self.states += ok
-        self.refused += not ok
+        elif kind == "HIL_STATE_QUATERNION":
+            _decode(state_from_messages, msg, None, self.home)
+            v = self.vehicle
+            if v.lpos is not None and v.lpos.time_boot_ms == msg.time_usec // 1000:
+                _decode(state_from_messages, msg, v.lpos, self.home)
+        v = self.vehicle
+        x0, bad0 = v.flight.x.copy(), v.bad_states
+        self.wall_s += 0.002
+        if v.on_plant(msg, self.wall_s):
+            self.states += 1
+            x = v.flight.x[:12]
+            assert x.dtype == np.float64 and np.isfinite(x).all(), \
+                f"state {x!r} taken from {msg.to_dict()}"
+            v.control_tick(self.wall_s)  # the tick a state causes must not raise
+        elif v.bad_states != bad0:
+            assert np.array_equal(v.flight.x, x0), "a refused state changed the flight state"
 
 
 def _floats(fdp: atheris.FuzzedDataProvider, n: int, extra: tuple[float, ...] = ()) -> list[float]:

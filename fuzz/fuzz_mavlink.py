@@ -1,6 +1,6 @@
 """Fuzz target "mavlink": bytes -> MAVLink byte stream -> the FC's parameter, mission and
-command services (fc.vehicle.services over a common.mavlink.MemoryLink, with the real command
-handlers of fc.vehicle.commands on a real fc.vehicle.flight.Flight).
+command services: the vehicle the FC process flies (fc.vehicle.vehicle.build_vehicle, the
+same wiring) over a common.mavlink.MemoryLink to two ground stations.
 
 Input: byte 0 chooses the mode and the vehicle's starting state, the rest is the body.
 
@@ -41,14 +41,10 @@ with instrumented(__name__ == "__main__"):
     from common import mavlink as ml
     from common.frames import Home
     from common.parameters import PARAMS, SPEC_BY_NAME
-    from fc.process import FcProcess
-    from fc.vehicle import commands
-    from fc.vehicle.failsafes import Failsafes
-    from fc.vehicle.flight import Flight
     from fc.vehicle.params import ParamRegistry
-    from fc.vehicle.services import FcMavlinkServices, MissionStore, item_from_wire, item_to_wire
+    from fc.vehicle.services import MissionStore, item_from_wire, item_to_wire
     from fc.vehicle.services.params import f32, param_id_str
-    from fc.vehicle.streams import Streams
+    from fc.vehicle.vehicle import build_vehicle
     from missions.fence import fence_item_error, fence_to_items, validate_fence
     from missions.model import (
         Fence,
@@ -119,21 +115,11 @@ class _Where:
         return f"{self.msg.get_type()} {self.msg.to_dict()}"
 
 
-class _Tlog:
-    """The FC's telemetry log, as fc.vehicle.streams asks after it (never unhealthy here)."""
-
-    def healthy(self) -> bool:
-        return True
-
-
 class FakeFc:
-    """What fc.vehicle.commands and fc.vehicle.streams need of fc.process.FcProcess, without sockets: the
-    registry, the store, a real Flight and Failsafes, a MemoryLink to two ground stations,
-    and FcProcess's mission_start / set_current (FcProcess itself opens sockets)."""
+    """The FC's vehicle (fc.vehicle.vehicle.build_vehicle, as the process builds it) on a
+    MemoryLink to two ground stations, with the harness's clock and plant switch."""
 
     def __init__(self, flags: int) -> None:
-        self.sysid = FC_SYS
-        self.home = HOME
         self.alive = bool(flags & 32)
         self.registry = ParamRegistry(None)
         self.store = MissionStore(None)
@@ -141,54 +127,35 @@ class FakeFc:
             self.store.set(GOOD_MISSION)
         if flags & 64:
             self.store.fence.set(GOOD_FENCE)
-        self.flight = Flight(self.registry, HOME)
-        self.registry.add_listener(lambda name, value: self.flight.reload_params())
-        self.failsafes = Failsafes(self.registry, self.flight, self.store.fence)
-        self.registry.add_listener(lambda name, value: self.failsafes.reload())
         self.link = ml.MemoryLink(FC_SYS, FC_COMP, name="fc")
-        self.gcs = self.link
-        self.gcs_links = [self.link]
-        self.signing = None
-        self.tlog = _Tlog()
         self.sent: list[Any] = []
         self.link.send_filter = self._record
         self.clients = [ml.MemoryLink(s, c, name=f"gcs{s}") for s, c in CLIENTS]
         for c in self.clients:
             self.link.connect(c)
-        self.services = FcMavlinkServices(self.link, self.registry, self.store, FC_SYS, FC_COMP,
-                                          commands.handlers(self), home_alt_m=HOME.alt_m)
-        self.services.mission.on_set_current = self.set_current
-        self.streams = Streams(self)
+        self.vehicle = build_vehicle(self.registry, self.store, HOME, FC_SYS, self.link,
+                                     link_errors=lambda: self.link.stats.bad_packets)
+        self.services = self.vehicle.services
+        self.flight = self.vehicle.flight
+        self.now = 0.0
+        self._clock()
         if flags & 4:
             self.flight.set_state(np.zeros(12), 0.0)
             if flags & 8:
                 self.flight.arm(True)
-        self.now = 0.0
         self.last_requested_seq = 0
 
-    # --- what fc.vehicle.commands / fc.vehicle.streams call -------------------------------------------------
     def _record(self, msg: Any) -> bool:
         self.sent.append(msg)
         if msg.get_type() == "MISSION_REQUEST_INT":
             self.last_requested_seq = int(msg.seq)
         return True
 
-    def text(self, severity: int, text: str) -> None:
-        self.link.send(ml.statustext(severity, text))
-
-    def plant_alive(self) -> bool:
-        return self.alive
-
-    # FcProcess's own (they use only services, store, flight, text and the links' counters).
-    mission_start = FcProcess.mission_start
-    set_current = FcProcess.set_current
-    comm_dropped = FcProcess.comm_dropped
-
-    def base_mode(self) -> int:
-        return int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-
-    def load_permille(self) -> int:
-        return 0
+    def _clock(self) -> None:
+        """The vehicle's wall time, and the plant alive (state just now) or silent."""
+        v = self.vehicle
+        v.wall_s = self.now
+        v.failsafes.plant.last_state_wall_s = self.now if self.alive else -math.inf
 
     # --- delivery and the invariants --------------------------------------------------------
     def deliver(self) -> None:
@@ -210,6 +177,7 @@ class FakeFc:
         errors0, ignored0 = self.counters(), svc.ignored_other_target
         self.sent.clear()
         _TRAP.records.clear()
+        self._clock()
         routed = svc.handle(msg, addr, self.now)
         kind = msg.get_type()
         where = _Where(msg)
@@ -314,6 +282,7 @@ class FakeFc:
         params0, mission0, errors0 = self.registry.values(), self.store.get(), self.counters()
         fence0 = self.store.fence.items()
         self.now += dt_s
+        self._clock()
         self.services.tick(self.now)
         assert self.counters() == errors0, f"exception in mission tick: {_TRAP.records}"
         assert self.registry.values() == params0, "parameters changed by a tick"

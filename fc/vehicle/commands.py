@@ -2,30 +2,31 @@
 fc.vehicle.services.command.CommandService, which acks every command and UNSUPPORTED for the rest.
 
 Modes follow PX4's DO_SET_MODE encoding: param1 base_mode with CUSTOM_MODE_ENABLED,
-param2 main mode, param3 AUTO sub-mode (fc.vehicle.flight MAIN_*/SUB_*). A refusal is DENIED with
+param2 main mode, param3 AUTO sub-mode (common.mavlink.modes). A refusal is DENIED with
 the reason as a STATUSTEXT just before the ACK.
+
+The handlers see the vehicle through :class:`CommandContext`: what they read and what
+they may change, nothing of the process.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from common import mavlink as ml
-from fc.vehicle.flight import (
-    MAIN_AUTO,
-    MAIN_OFFBOARD,
-    SUB_LAND,
-    SUB_LOITER,
-    SUB_MISSION,
-    SUB_RTL,
-    SUB_TAKEOFF,
+from common.mavlink.modes import (
+    HOLD,
+    LAND,
+    MISSION,
+    PX4_MAIN_AUTO,
+    PX4_MAIN_OFFBOARD,
+    RTL,
+    TAKEOFF,
 )
-from fc.vehicle.streams import stream_name
-
-if TYPE_CHECKING:
-    from fc.process import FcProcess
+from fc.vehicle.flight import Flight
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.streams import Streams, stream_name
 
 FORCE_DISARM_MAGIC = 21196.0
 Params = tuple[float, ...]
@@ -40,8 +41,25 @@ def whole(v: float, lo: int, hi: int) -> int | None:
     return int(v)
 
 
-def handlers(p: FcProcess) -> dict[int, Any]:
-    """command id -> handler(command, params, sender) for FC ``p``."""
+class CommandContext(Protocol):
+    """What the command handlers read and may change of a vehicle (fc.vehicle.vehicle)."""
+
+    flight: Flight
+    registry: ParamRegistry
+    streams: Streams
+    wall_s: float  # wall time of the message being handled (offboard setpoints' clock)
+
+    def text(self, severity: int, text: str) -> None: ...
+
+    def send(self, msg: Any) -> None: ...
+
+    def plant_alive(self) -> bool: ...
+
+    def mission_start(self, first: int | None = None) -> str | None: ...
+
+
+def handlers(p: CommandContext) -> dict[int, Any]:
+    """command id -> handler(command, params, sender) for vehicle ``p``."""
     f = p.flight
 
     def result(reason: str | None) -> int:
@@ -76,11 +94,11 @@ def handlers(p: FcProcess) -> dict[int, Any]:
         if not base & int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             p.text(4, f"Mode: base_mode {base} without CUSTOM_MODE_ENABLED not supported")
             return int(ml.MAV_RESULT_UNSUPPORTED)
-        if main == MAIN_OFFBOARD:
-            return result(f.offboard(time.monotonic()))
-        if main == MAIN_AUTO:
-            actions = {SUB_LOITER: f.hold, SUB_TAKEOFF: f.takeoff, SUB_MISSION: p.mission_start,
-                       SUB_RTL: f.rtl, SUB_LAND: f.land}
+        if main == PX4_MAIN_OFFBOARD:
+            return result(f.offboard(p.wall_s))
+        if main == PX4_MAIN_AUTO:
+            actions = {HOLD[1]: f.hold, TAKEOFF[1]: f.takeoff, MISSION[1]: p.mission_start,
+                       RTL[1]: f.rtl, LAND[1]: f.land}
             if sub in actions:
                 return result(actions[sub]())
         p.text(4, f"Mode main {main} sub {sub} not supported")
@@ -118,9 +136,9 @@ def handlers(p: FcProcess) -> dict[int, Any]:
         if msg_id is None:
             return int(ml.MAV_RESULT_DENIED)
         if name is None or name not in p.streams.intervals:
-            p.gcs.send(ml.message_interval(msg_id, 0))  # 0: not available
+            p.send(ml.message_interval(msg_id, 0))  # 0: not available
             return int(ml.MAV_RESULT_ACCEPTED)
-        p.gcs.send(ml.message_interval(msg_id, p.streams.interval_us(name)))
+        p.send(ml.message_interval(msg_id, p.streams.interval_us(name)))
         return int(ml.MAV_RESULT_ACCEPTED)
 
     def send(name: str) -> Any:

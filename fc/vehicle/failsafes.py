@@ -1,7 +1,7 @@
-"""Failsafe decisions (issue 7): GCS link loss and geofence, as small pure state machines.
-
-The FC process feeds them times and positions and carries out the action they return; they
-read no clock and do no I/O. Actions are PX4's numbering where PX4 has one:
+"""Every failsafe decision of the FC, in one place, as small state machines fed by the vehicle
+(fc.vehicle.vehicle) with times and positions; they read no clock and do no I/O, and act on
+the flight (fc.vehicle.flight) or return the texts to report. Actions are PX4's numbering
+where PX4 has one:
 
 - GCS link loss (``NAV_DLL_ACT``, after ``COM_DL_LOSS_T`` s without a GCS heartbeat, wall
   time since the GCS lives in wall time): 0 none, 1 hold, 2 land, 3 RTL, 4 disarm. The
@@ -12,6 +12,13 @@ read no clock and do no I/O. Actions are PX4's numbering where PX4 has one:
   a zone of the uploaded fence, mission_type FENCE): 0 none, 1 warn, 2 hold, 3 RTL, 5 land
   (PX4's GF_ACTION values; 4, terminate, is not offered). With GF_ACTION set, arming
   outside the fence is refused.
+- Offboard loss (``COM_OF_LOSS_T`` s, wall time, without a setpoint while in OFFBOARD): hold.
+- Plant state stale (real time, armed, state older than ``COM_STALE_T``): report, LAND,
+  and a blind descent every tick without state (fc.vehicle.flight.Flight.blind_descent);
+  fresh state again continues the landing closed-loop. No state for ``COM_PLNT_LOSS_T``:
+  disarm, motors stopped. In lockstep a silent plant is paused, never stale.
+- On-board log health: a failing disk (logging stopped) is told once, a slow one (records
+  dropped) at most every ``LOG_TEXT_EVERY_S``.
 
 Fence zones are polygons and circles, inclusion (stay inside) or exclusion (stay outside),
 converted once to local ENU metres about home (common.frames). A breach is being outside
@@ -23,20 +30,21 @@ polygon is decided by the crossing-number test (W. R. Franklin's PNPOLY, which P
 
 from __future__ import annotations
 
+import errno
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from common.frames import Home, geodetic_to_enu
+from common.mavlink.modes import LAND
+from fc.vehicle.flight import Flight
+from fc.vehicle.stores import FenceStore
 from missions.model import Fence
-
-if TYPE_CHECKING:
-    from fc.vehicle.services.mission import FenceStore
 
 ACT_NONE, ACT_HOLD, ACT_LAND, ACT_RTL, ACT_DISARM, ACT_WARN = "none", "hold", "land", "rtl", \
     "disarm", "warn"
+LOG_TEXT_EVERY_S = 10.0
 DLL_ACTIONS = {0: ACT_NONE, 1: ACT_HOLD, 2: ACT_LAND, 3: ACT_RTL, 4: ACT_DISARM}
 GF_ACTIONS = {0: ACT_NONE, 1: ACT_WARN, 2: ACT_HOLD, 3: ACT_RTL, 5: ACT_LAND}
 
@@ -191,25 +199,46 @@ class Geofence:
         return why
 
 
+@dataclass
+class PlantMonitor:
+    """When plant state last came (wall s) and the stale / lost spells it caused."""
+
+    last_state_wall_s: float = -math.inf
+    stale_since_wall_s: float | None = None  # real time: stale since (the last state)
+    stale_spells: int = 0
+    lost_reported: bool = False
+
+
+@dataclass
+class LogHealth:
+    """What the operator has been told about the on-board log."""
+
+    error_reported: bool = False
+    drops_reported: int = 0
+    text_due_s: float = 0.0
+
+
 class Failsafes:
     """The failsafes of one vehicle, configured from its parameters, acting on its flight.
 
-    The process shell calls ``gcs_heartbeat`` for every GCS heartbeat, ``check_link`` from its
-    GCS poll (wall time) and ``check_fence`` after each control tick; each returns the
+    The vehicle calls ``gcs_heartbeat`` for every GCS heartbeat, ``check_link`` from its
+    GCS poll (wall time), ``check_offboard`` before and ``check_fence`` after each control
+    tick, the plant methods (``state_arrived``, ``stale_tick``, ``check_plant_lost``) as
+    state comes or does not, and ``check_log`` with the log's health; each returns the
     (MAV_SEVERITY, text) lines to report.
 
-    ``fences`` is the FC's fence store (fc.vehicle.services.mission.FenceStore, the mission store's
-    ``fence``). Not given, it is the shared store of ``fence.json`` next to the registry's
-    file (fc.vehicle.services.mission.shared_fence_store: the one the mission store of the same state
-    dir uses), or none for a registry without a file. Arming is refused outside the fence
-    through ``flight.arm_checks``."""
+    ``fences`` is the FC's fence store (fc.vehicle.stores.FenceStore, the mission store's
+    ``fence``), handed in. Arming is refused outside the fence through
+    ``flight.arm_checks``."""
 
-    def __init__(self, registry: Any, flight: Any, fences: FenceStore | None = None) -> None:
+    def __init__(self, registry: Any, flight: Flight, fences: FenceStore) -> None:
         self.registry = registry
         self.flight = flight
         self.link = GcsLinkMonitor(1.0)
         self.fence = Geofence()
-        self.fences = fences if fences is not None else _default_fences(registry)
+        self.fences = fences
+        self.plant = PlantMonitor()
+        self.log = LogHealth()
         self._fence_version = -1
         self.reload()
         checks = getattr(flight, "arm_checks", None)
@@ -256,8 +285,10 @@ class Failsafes:
 
     def _apply(self, action: str) -> str:
         f = self.flight
-        outcome = {ACT_HOLD: f.hold, ACT_LAND: f.land, ACT_RTL: f.rtl,
-                   ACT_DISARM: lambda: f.disarm(force=True)}.get(action)
+        actions: dict[str, Callable[[], str | None]] = {
+            ACT_HOLD: f.hold, ACT_LAND: f.land, ACT_RTL: f.rtl,
+            ACT_DISARM: lambda: f.disarm(force=True)}
+        outcome = actions.get(action)
         if outcome is None:
             return "no action"
         why = outcome()
@@ -275,6 +306,86 @@ class Failsafes:
         done = self._apply(action)
         return [(2, f"GCS link lost {self.link.timeout_s:g} s: {done}")]
 
+    def check_offboard(self, now_wall_s: float) -> list[tuple[int, str]]:
+        """Before a control tick: OFFBOARD without a setpoint for COM_OF_LOSS_T: hold."""
+        f = self.flight
+        if not f.armed or not f.offboard_lost(now_wall_s):
+            return []
+        f.hold()
+        return [(4, "Offboard setpoints lost: holding")]
+
+    # --- the plant's state ---------------------------------------------------------------
+    def plant_alive(self, now_wall_s: float) -> bool:
+        loss_s = float(self.registry.get("COM_PLNT_LOSS_T"))
+        return now_wall_s - self.plant.last_state_wall_s < loss_s
+
+    def state_arrived(self, now_wall_s: float) -> list[tuple[int, str]]:
+        """A fresh state sample. After a stale spell the landing goes on closed-loop,
+        re-planned from where the vehicle is now (it sank during the blind descent)."""
+        pm = self.plant
+        out: list[tuple[int, str]] = []
+        if pm.stale_since_wall_s is not None:
+            gap_ms = (now_wall_s - pm.stale_since_wall_s) * 1e3
+            pm.stale_since_wall_s = None
+            f = self.flight
+            landing = f.armed and f.mode == LAND
+            if landing:
+                f.land()
+            out.append((4, f"State back after {gap_ms:.0f} ms" + (": landing" if landing
+                                                                   else "")))
+        pm.last_state_wall_s = now_wall_s
+        pm.lost_reported = False
+        return out
+
+    def stale_tick(self, now_wall_s: float) -> tuple[bool, list[tuple[int, str]]]:
+        """Real time, armed, a clock tick without new state: past COM_STALE_T the state is
+        stale. The first such tick reports it and switches to LAND (PX4's answer to an
+        estimator failure: descend, do not wait for it); every stale tick commands the
+        blind descent. (True: send the rotor commands now, the plant holds the last ones.)"""
+        pm = self.plant
+        age_s = now_wall_s - pm.last_state_wall_s
+        if age_s < self.registry.get("COM_STALE_T"):
+            return False, []
+        out: list[tuple[int, str]] = []
+        if pm.stale_since_wall_s is None:
+            pm.stale_since_wall_s = pm.last_state_wall_s
+            pm.stale_spells += 1
+            why = self.flight.land()
+            out.append((2, f"State stale for {age_s * 1e3:.0f} ms: "
+                           + ("landing" if why is None else why)))
+        self.flight.blind_descent()
+        return True, out
+
+    def check_plant_lost(self, now_wall_s: float) -> list[tuple[int, str]]:
+        """Armed with no state for COM_PLNT_LOSS_T: disarmed (forced), told once. The
+        caller stops the motors (real time: the plant holds the last command)."""
+        if not self.flight.armed or self.plant_alive(now_wall_s) or self.plant.lost_reported:
+            return []
+        self.plant.lost_reported = True
+        self.flight.disarm(force=True)
+        return [(2, f"Plant link lost: no state for {self.registry.get('COM_PLNT_LOSS_T'):g}"
+                    " s; motors stopped")]
+
+    def check_log(self, error: OSError | None, dropped: int,
+                  now_wall_s: float) -> list[tuple[int, str]]:
+        """Tell the operator once when the on-board log stops (disk full or failing), and
+        at most every LOG_TEXT_EVERY_S when a slow disk made it drop records."""
+        lh = self.log
+        if error is not None:
+            if lh.error_reported:
+                return []
+            lh.error_reported = True
+            what = "disk full" if error.errno == errno.ENOSPC else \
+                f"disk error ({error.strerror or error})"
+            return [(2, f"Log: {what}, logging stopped ({dropped} records lost)")]
+        if dropped > lh.drops_reported and now_wall_s >= lh.text_due_s:
+            out = [(4, f"Log: disk too slow, {dropped - lh.drops_reported} "
+                       f"records dropped ({dropped} in all)")]
+            lh.drops_reported = dropped
+            lh.text_due_s = now_wall_s + LOG_TEXT_EVERY_S
+            return out
+        return []
+
     def check_fence(self) -> list[tuple[int, str]]:
         if not self.flight.armed or self.fence.action == ACT_NONE:
             return []
@@ -285,11 +396,3 @@ class Failsafes:
         if self.fence.action == ACT_WARN:
             return [(4, f"Geofence: {why}")]
         return [(2, f"Geofence: {why}: {self._apply(self.fence.action)}")]
-
-
-def _default_fences(registry: Any) -> FenceStore:
-    from fc.vehicle.services.mission import FENCE_FILE, FenceStore, shared_fence_store
-
-    path = getattr(registry, "path", None)
-    return shared_fence_store(Path(path).with_name(FENCE_FILE)) if path is not None \
-        else FenceStore(None)

@@ -1,7 +1,7 @@
 """Flight logic of the FC: arming, modes, the reference each mode flies, landing detection.
 
 No sockets and no clock: times are sim seconds passed in by the process shell (fc.process).
-Modes use PX4's custom-mode encoding (DESIGN section 9) so MAVSDK and QGC read them.
+Modes are PX4's (common.mavlink.modes, DESIGN section 9) so MAVSDK and QGC read them.
 """
 
 from __future__ import annotations
@@ -15,16 +15,16 @@ import numpy as np
 import numpy.typing as npt
 
 from common.frames import Home
+from common.mavlink.modes import HOLD, LAND, MISSION, OFFBOARD, RTL, TAKEOFF, Mode, mode_name
 from common.parameters import AXES
+from fc.core.config import configs_from_params
 from fc.core.control import (
     N_OUT,
     N_REF,
     O_OMEGA,
     R_VEL,
     R_YAW,
-    ControllerConfig,
     controller_update,
-    gains_array,
     new_controller_state,
 )
 from fc.core.guidance import (
@@ -34,7 +34,6 @@ from fc.core.guidance import (
     SET_SPEED,
     SET_YAW,
     T_T0,
-    GuidanceConfig,
     NavItem,
     Plan,
     hold_table,
@@ -44,20 +43,9 @@ from fc.core.guidance import (
 from fc.core.mission_nav import nav_items
 from fc.vehicle.params import ParamRegistry
 from missions.model import Mission
-from sim_plant.params import N_STATE, QuadParams
+from sim_plant.params import N_STATE
 
 FloatArray = npt.NDArray[np.float64]
-
-# PX4 main modes and AUTO sub-modes.
-MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 3, 4, 6
-SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 2, 3, 4, 5, 6
-
-MODE_NAMES = {
-    (MAIN_AUTO, SUB_LOITER): "HOLD", (MAIN_AUTO, SUB_TAKEOFF): "TAKEOFF",
-    (MAIN_AUTO, SUB_MISSION): "MISSION", (MAIN_AUTO, SUB_RTL): "RTL",
-    (MAIN_AUTO, SUB_LAND): "LAND", (MAIN_OFFBOARD, 0): "OFFBOARD",
-    (MAIN_POSCTL, 0): "POSCTL",
-}
 
 LANDED_Z_M = 0.05
 LANDED_VZ_MPS = 0.15
@@ -116,7 +104,7 @@ class Flight:
         self.registry = registry
         self.home = home
         self.armed = False
-        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.mode: Mode = HOLD
         self.x = np.zeros(N_STATE)
         self.t_s = 0.0
         self.have_state = False
@@ -145,24 +133,12 @@ class Flight:
 
     # --- parameters ---------------------------------------------------------------------
     def reload_params(self) -> None:
-        r = self.registry
-        lam = [r.get(f"SMC_LAM_{a}") for a in AXES]
-        k = [r.get(f"SMC_K_{a}") for a in AXES]
-        self.gains = gains_array(lam, k)
-        omega_max = r.get("MOT_OMEGA_MAX")
-        self.ctrl = ControllerConfig(
-            switching=("sign", "sat", "tanh")[int(r.get("SMC_SW_MODE"))],
-            bl_phi=r.get("SMC_BL_PHI"), adaptive=r.get("SMC_ADAPT") > 0.5,
-            ad_gamma=r.get("SMC_AD_GAMMA"), ad_eps=r.get("SMC_AD_EPS"),
-            ad_sigma=r.get("SMC_AD_SIGMA"), ad_kmax=r.get("SMC_AD_KMAX"),
-            tilt_max_rad=r.get("SMC_TILT_MAX"), rate_hz=r.get("CTRL_RATE_HZ"),
-            model=QuadParams(omega_max_radps=omega_max))
+        vc = configs_from_params(self.registry.values())
+        self.gains = vc.gains
+        self.ctrl = vc.ctrl
         self.cfg = self.ctrl.as_array()
-        self.omega_max = omega_max
-        self.guidance = GuidanceConfig(
-            takeoff_speed_mps=r.get("NAV_TKO_SPD"), land_speed_mps=r.get("NAV_LND_SPD"),
-            cruise_speed_mps=r.get("NAV_CRUISE_SPD"), settle_s=r.get("NAV_SETTLE_S"),
-            rtl_alt_m=r.get("RTL_RETURN_ALT"))
+        self.omega_max = vc.ctrl.model.omega_max_radps
+        self.guidance = vc.guidance
 
     def gains_problem(self) -> str | None:
         for i, a in enumerate(AXES):
@@ -206,7 +182,7 @@ class Flight:
             return "Arming denied: " + why
         self.armed = True
         self.cstate = new_controller_state()
-        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.mode = HOLD
         self.hold_here()
         self.landed_since = None
         return None
@@ -216,7 +192,7 @@ class Flight:
             return "Disarm denied: in the air (use force)"
         self.armed = False
         self.landing = False
-        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.mode = HOLD
         return None
 
     def takeoff(self, alt_m: float | None = None) -> str | None:
@@ -224,21 +200,21 @@ class Flight:
             return "Takeoff denied: not armed"
         alt = alt_m if alt_m is not None and math.isfinite(alt_m) and alt_m > 0 \
             else self.registry.get("MIS_TAKEOFF_ALT")
-        self.mode = (MAIN_AUTO, SUB_TAKEOFF)
+        self.mode = TAKEOFF
         self._fly([NavItem(NAV_TAKEOFF, (math.nan, math.nan, alt))])
         return None
 
     def land(self) -> str | None:
         if not self.armed:
             return "Land denied: not armed"
-        self.mode = (MAIN_AUTO, SUB_LAND)
+        self.mode = LAND
         self._fly([NavItem(NAV_LAND)])
         return None
 
     def rtl(self) -> str | None:
         if not self.armed:
             return "RTL denied: not armed"
-        self.mode = (MAIN_AUTO, SUB_RTL)
+        self.mode = RTL
         self._fly([NavItem(NAV_RTL)])
         return None
 
@@ -265,13 +241,13 @@ class Flight:
             if self.on_ground and (starts is None or starts.kind != NAV_TAKEOFF):
                 items.insert(0, NavItem(NAV_TAKEOFF, (math.nan, math.nan,
                                                       self.registry.get("MIS_TAKEOFF_ALT"))))
-        self.mode = (MAIN_AUTO, SUB_MISSION)
+        self.mode = MISSION
         self.mission = mission
         self._fly(items)
         return None
 
     def hold(self) -> str | None:
-        self.mode = (MAIN_AUTO, SUB_LOITER)
+        self.mode = HOLD
         if self.armed:
             self.hold_here()
         return None
@@ -280,7 +256,7 @@ class Flight:
         if self.offboard_target is None or now_s - self.offboard_last_s > \
                 self.registry.get("COM_OF_LOSS_T"):
             return "Offboard denied: no recent setpoint"
-        self.mode = (MAIN_OFFBOARD, 0)
+        self.mode = OFFBOARD
         self._apply_offboard()
         return None
 
@@ -293,7 +269,7 @@ class Flight:
         if pos_enu_m is None:
             vel = np.asarray(vel_enu_mps if vel_enu_mps is not None else np.zeros(3), float)
             flying_velocity = self.offboard_vel is not None and self.offboard_target is not None \
-                and self.mode == (MAIN_OFFBOARD, 0)
+                and self.mode == OFFBOARD
             pos = self.offboard_target[0] if flying_velocity and self.offboard_target is not None \
                 else self.pos.copy()
             yaw = yaw_rad if math.isfinite(yaw_rad) else (
@@ -306,14 +282,14 @@ class Flight:
             self.offboard_target = (np.asarray(pos_enu_m, dtype=np.float64), yaw_rad)
             self.offboard_vel = None
         self.offboard_last_s = now_s
-        if self.mode == (MAIN_OFFBOARD, 0) and self.offboard_vel is None:
+        if self.mode == OFFBOARD and self.offboard_vel is None:
             self._apply_offboard()
 
     def _apply_offboard(self) -> None:
         assert self.offboard_target is not None
         pos, yaw = self.offboard_target
         if not math.isfinite(yaw):
-            yaw = float(self.ref[R_YAW]) if self.mode == (MAIN_OFFBOARD, 0) else self.yaw
+            yaw = float(self.ref[R_YAW]) if self.mode == OFFBOARD else self.yaw
             self.offboard_target = (pos, yaw)
         if self.offboard_vel is not None:
             return  # velocity: the reference moves in tick()
@@ -369,7 +345,13 @@ class Flight:
             self.ctrl.model.hover_omega_radps * math.sqrt(STALE_THRUST_FRAC)
         self.out[O_OMEGA:O_OMEGA + 4] = min(w, self.omega_max)
 
-    def tick(self, now_wall_s: float) -> Events:
+    def offboard_lost(self, now_wall_s: float) -> bool:
+        """Flying OFFBOARD with no setpoint for COM_OF_LOSS_T (wall s): the failsafe's
+        question (fc.vehicle.failsafes decides what to do)."""
+        return self.mode == OFFBOARD and \
+            now_wall_s - self.offboard_last_s > self.registry.get("COM_OF_LOSS_T")
+
+    def tick(self) -> Events:
         """Run the controller on the latest state; returns what to report."""
         ev = Events()
         z, vz = float(self.x[5]), float(self.x[11])
@@ -378,12 +360,7 @@ class Flight:
             self.out[:] = 0.0
             reference_at(self.table, self.t_s, self.ref)
             return ev
-        if self.mode == (MAIN_OFFBOARD, 0) and \
-                now_wall_s - self.offboard_last_s > self.registry.get("COM_OF_LOSS_T"):
-            ev.texts.append((4, "Offboard setpoints lost: holding"))
-            self.mode = (MAIN_AUTO, SUB_LOITER)
-            self.hold_here()
-        if self.mode == (MAIN_OFFBOARD, 0) and self.offboard_vel is not None:
+        if self.mode == OFFBOARD and self.offboard_vel is not None:
             self._offboard_velocity_ref()
         else:
             reference_at(self.table, self.t_s, self.ref)
@@ -391,15 +368,15 @@ class Flight:
         self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4], self.omega_max)
         while self.plan_items_left and self.t_s >= self.plan_items_left[0][1]:
             seq, _ = self.plan_items_left.pop(0)
-            if self.mode == (MAIN_AUTO, SUB_MISSION) and seq >= 0:
+            if self.mode == MISSION and seq >= 0:
                 ev.reached.append(seq)
                 nxt = seq + 1
                 ev.current = nxt if nxt < len(self.mission) else seq
         if self.plan is not None and not self.plan_items_left and self.t_s >= self.plan.end_s:
-            if self.mode == (MAIN_AUTO, SUB_TAKEOFF) or (
-                    self.mode == (MAIN_AUTO, SUB_MISSION) and not self.landing):
-                ev.texts.append((6, f"{MODE_NAMES[self.mode].lower()} complete: holding"))
-                self.mode = (MAIN_AUTO, SUB_LOITER)
+            if self.mode == TAKEOFF or (
+                    self.mode == MISSION and not self.landing):
+                ev.texts.append((6, f"{mode_name(self.mode).lower()} complete: holding"))
+                self.mode = HOLD
                 self.plan = None
         # Landing detection: on the ground with the reference at the ground.
         if (self.landing and self.t_s >= self.landing_after_s and self.on_ground
@@ -411,7 +388,7 @@ class Flight:
                 ev.texts.append((6, "Landing detected: disarmed"))
                 self.armed = False
                 self.landing = False
-                self.mode = (MAIN_AUTO, SUB_LOITER)
+                self.mode = HOLD
                 self.out[:] = 0.0
         else:
             self.landed_since = None

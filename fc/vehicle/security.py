@@ -4,19 +4,22 @@ signing timestamp that persists and never goes backwards.
 With a key set every outgoing packet is signed; an incoming packet that is unsigned, signed
 with another key or replayed (an old timestamp) is dropped and counted unless its message is
 one that cannot change anything (a heartbeat, a read request). The link (common.mavlink) does
-the cryptography through pymavlink; this module decides.
+the cryptography through pymavlink; this module decides. Key files and passphrases are
+common.signing (the ground station reads them too).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
-KEY_BYTES = 32
+from common.signing import KEY_BYTES, SigningKeyError, key_from_file, key_from_passphrase
+
+__all__ = ["KEY_BYTES", "READ_ONLY_MESSAGES", "Signing", "SigningKeyError", "TimestampStore",
+           "key_from_file", "key_from_passphrase", "save_key"]
 
 # Messages that only read: a client without the key may still send them. Everything else
 # (commands, PARAM_SET, mission writes, offboard setpoints, SETUP_SIGNING) needs the key.
@@ -24,39 +27,6 @@ READ_ONLY_MESSAGES = frozenset({
     "HEARTBEAT", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
     "MISSION_REQUEST_INT", "MISSION_REQUEST", "TIMESYNC", "SYSTEM_TIME",
 })
-
-
-class SigningKeyError(ValueError):
-    """A key file or passphrase that cannot be used; the message says why."""
-
-
-def key_from_passphrase(passphrase: str) -> bytes:
-    """SHA-256 of the passphrase (the MAVLink convention, as MAVProxy's `signing setup`)."""
-    if not passphrase:
-        raise SigningKeyError("empty passphrase")
-    return hashlib.sha256(passphrase.encode("utf-8")).digest()
-
-
-def key_from_file(path: str | os.PathLike[str]) -> bytes:
-    """A key file: 32 raw bytes, or 64 hexadecimal characters, or ``passphrase:TEXT``."""
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise SigningKeyError(f"{p}: cannot read the signing key: {exc.strerror}") from exc
-    if len(raw) == KEY_BYTES:
-        return raw
-    text = raw.decode("utf-8", errors="replace").strip()
-    if text.startswith("passphrase:"):
-        return key_from_passphrase(text[len("passphrase:"):])
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        key = b""
-    if len(key) != KEY_BYTES:
-        raise SigningKeyError(f"{p}: a signing key is 32 bytes, 64 hex digits or 'passphrase:...' "
-                        f"(got {len(raw)} bytes)")
-    return key
 
 
 class TimestampStore:

@@ -20,13 +20,11 @@ error: logging stopped) or records were dropped in the last 5 s (a disk too slow
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from common import mavlink as ml
-from common.frames import enu_to_geodetic, euler_enu_to_euler_ned, euler_enu_to_quat_ned
-
-if TYPE_CHECKING:
-    from fc.process import FcProcess
+from common.frames import Home, enu_to_geodetic, euler_enu_to_euler_ned, euler_enu_to_quat_ned
+from fc.vehicle.flight import Flight
 
 # Default stream intervals, s. Position and attitude at 10 Hz as PX4 sends them to a GCS.
 DEFAULT_STREAMS: dict[str, float] = {
@@ -54,10 +52,36 @@ def stream_name(msg_id: int) -> str | None:
     return _IDS.get(int(msg_id))
 
 
+class StreamSource(Protocol):
+    """What the streams read of a vehicle (fc.vehicle.vehicle), and their one way out."""
+
+    flight: Flight
+    home: Home
+    sysid: int
+
+    def send(self, msg: Any) -> None: ...
+
+    def send_mission_current(self) -> None: ...
+
+    def base_mode(self) -> int: ...
+
+    def plant_alive(self) -> bool: ...
+
+    def fence_status(self) -> tuple[bool, bool]: ...
+
+    def arm_problem(self) -> str | None: ...
+
+    def log_healthy(self) -> bool: ...
+
+    def load_permille(self) -> int: ...
+
+    def comm_dropped(self) -> int: ...
+
+
 class Streams:
     """Stream intervals and due times of one FC, and the messages they send."""
 
-    def __init__(self, proc: FcProcess) -> None:
+    def __init__(self, proc: StreamSource) -> None:
         self.proc = proc
         self.intervals = dict(DEFAULT_STREAMS)
         self.next_due = {k: 0.0 for k in self.intervals}
@@ -85,11 +109,11 @@ class Streams:
     def send(self, name: str) -> None:
         p = self.proc
         if name == "MISSION_CURRENT":
-            p.services.mission.send_current()
+            p.send_mission_current()
             return
         msg = self.build(name)
         if msg is not None:
-            p.gcs.send(msg)
+            p.send(msg)
 
     def build(self, name: str) -> Any:
         p = self.proc
@@ -100,15 +124,15 @@ class Streams:
             return ml.heartbeat(p.base_mode(), ml.px4_custom_mode(*f.mode), status)
         if name == "SYS_STATUS":
             ok = p.plant_alive()
-            fence_on, fence_ok = p.failsafes.fence_status()
-            armable = ok and f.gains_problem() is None and p.failsafes.arm_problem() is None
+            fence_on, fence_ok = p.fence_status()
+            armable = ok and f.gains_problem() is None and p.arm_problem() is None
             b = f.battery
             present = SENSORS | PREARM_BIT | BATTERY_BIT | LOGGING_BIT | (
                 GEOFENCE_BIT if fence_on else 0)
             health = (SENSORS if ok else 0) | (PREARM_BIT if armable else 0) | (
                 GEOFENCE_BIT if fence_ok else 0) | (
                 BATTERY_BIT if b.remaining_frac > 0.1 else 0) | (
-                LOGGING_BIT if p.tlog.healthy() else 0)
+                LOGGING_BIT if p.log_healthy() else 0)
             return ml.sys_status(present, present, health, load_permille=p.load_permille(),
                                  voltage_mv=int(b.voltage_v * 1000),
                                  current_ca=int(b.current_a * 100),

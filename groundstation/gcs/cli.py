@@ -137,7 +137,7 @@ class Session:
             a = self.args
             raw = self.factory(a.connect, a.gcs_sysid, a.gcs_compid)
             if getattr(a, "signing_key", None):
-                from fc.vehicle.security import key_from_file
+                from common.signing import key_from_file
 
                 raw.enable_signing(key_from_file(a.signing_key))  # type: ignore[attr-defined]
             self.link = _Heard(raw)

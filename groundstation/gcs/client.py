@@ -247,7 +247,7 @@ class MavClient:
                        mission_type: int = ml.MAV_MISSION_TYPE_MISSION) -> None:
         """Upload ``mission`` (items of ``mission_type``); answers MISSION_REQUEST_INT and
         MISSION_REQUEST."""
-        from fc.vehicle.services.mission import item_to_wire  # one conversion for both sides
+        from missions.wire import item_fields  # one conversion for both sides
 
         mt = mission_type
         what = "fence" if mt == ml.MAV_MISSION_TYPE_FENCE else "mission"
@@ -277,14 +277,14 @@ class MavClient:
                 raise MissionRefused(ml.MAV_MISSION_INVALID_SEQUENCE,
                                      f"vehicle asked for item {seq} of {len(mission)}")
             tries = 0
-            self.link.send(item_to_wire(mission[seq], seq, self.ts, self.tc,
-                                        current=seq == 0 and what == "mission",
-                                        mission_type=mt))
+            self.link.send(ml.mission_item_int(self.ts, self.tc, seq,
+                                               current=int(seq == 0 and what == "mission"),
+                                               mission_type=mt, **item_fields(mission[seq])))
 
     def mission_download(self, timeout_s: float = 1.5, retries: int = 5,
                          mission_type: int = ml.MAV_MISSION_TYPE_MISSION) -> Mission:
         """The vehicle's items of ``mission_type`` (the mission by default)."""
-        from fc.vehicle.services.mission import item_from_wire
+        from missions.wire import item_from_wire
 
         mt = mission_type
         what = "fence" if mt == ml.MAV_MISSION_TYPE_FENCE else "mission"

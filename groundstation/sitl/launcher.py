@@ -38,9 +38,9 @@ from rich.console import Console
 from common import mavlink as ml
 from common.errors import QuadError
 from common.mavlink.modes import MISSION, OFFBOARD
-from fc import telemetry as fc_telemetry
+from common.signing import key_from_file
+from common.telemetry import fc_options as fc_telemetry
 from fc.core.config import configs_from_params
-from fc.vehicle.security import key_from_file
 from groundstation.gcs.client import MavClient
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.sitl import runner as procs

@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 
 from common import mavlink as ml
-from fc.vehicle.flight import MAIN_AUTO, SUB_LOITER, SUB_RTL
+from common.mavlink.modes import PX4_AUTO_LOITER as SUB_LOITER
+from common.mavlink.modes import PX4_AUTO_RTL as SUB_RTL
+from common.mavlink.modes import PX4_MAIN_AUTO as MAIN_AUTO
 from tests.sitl_helpers import Vehicle
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]

@@ -18,7 +18,7 @@ import pytest
 
 from common import mavlink as ml
 from common.errors import CommandRefused
-from fc.vehicle.flight import MAIN_OFFBOARD
+from common.mavlink.modes import OFFBOARD
 from groundstation.gcs.client import MavClient
 from groundstation.sitl import runner as procs
 from groundstation.sitl.compare import read_flight_log, to_trace, trace_metrics
@@ -61,7 +61,7 @@ def test_arming_refused_with_a_reason_when_gains_are_invalid(tmp_path: Path) -> 
 
 def hover_ise(log_path: str) -> np.ndarray:
     log = read_flight_log(log_path)
-    start = log.first_tick(MAIN_OFFBOARD, 0)
+    start = log.first_tick(*OFFBOARD)
     assert start is not None
     scn = hover()
     trace = to_trace(log, start, int(scn.duration_s * 500))

@@ -18,7 +18,7 @@ from common import mavlink as ml
 from common.frames import Home
 from fc.core import flightlog
 from fc.vehicle.failsafes import local_zones, zone_violation
-from fc.vehicle.flight import MAIN_AUTO, SUB_RTL
+from common.mavlink.modes import RTL
 from fc.vehicle.services.mission import FenceStore
 from groundstation.sitl import runner as procs
 from groundstation.sitl.compare import read_flight_log
@@ -92,7 +92,7 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
                                                       "HEARTBEAT"), 5, "position or text")
             if m.get_type() == "HEARTBEAT":
                 rtl_seen = rtl_seen or (breach_text is not None and ml.px4_decode_custom_mode(
-                    m.custom_mode) == (MAIN_AUTO, SUB_RTL))
+                    m.custom_mode) == RTL)
             elif m.get_type() == "LOCAL_POSITION_NED":
                 if breach_text is not None:
                     after_text_ms = m.time_boot_ms  # the FC's sim time just after the text

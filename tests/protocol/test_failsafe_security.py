@@ -1,4 +1,4 @@
-"""Failsafe state machines and the signing policy (fc.vehicle.failsafes, fc.vehicle.security), on their own."""
+"""Failsafe state machines and the signing policy (fc.vehicle.failsafes, .security), alone."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ def flight_at(z_m: float, armed: bool) -> Flight:
     x[5] = z_m
     f.set_state(x, 1.0)
     f.armed = armed
-    f.tick(0.0)  # on_ground from the state
+    f.tick()  # on_ground from the state
     return f
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from common import telemetry as tm
+from common.telemetry import fc_options
 from fc import telemetry as fct
 from fc.core.control import C_B, C_D, N_CONFIG, N_OUT, N_REF
 from tests.telemetry_helpers import free_endpoint
@@ -83,7 +84,7 @@ class FakeProc:
 
 def fc_args(listen: str, *extra: str) -> argparse.Namespace:
     ap = argparse.ArgumentParser()
-    fct.add_arguments(ap)
+    fc_options.add_arguments(ap)
     return ap.parse_args(["--telemetry", "zenoh", "--zenoh-listen", listen,
                           "--zenoh-connect", "none", *extra])
 

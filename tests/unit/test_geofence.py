@@ -22,7 +22,8 @@ from fc.vehicle.failsafes import (
     point_in_polygon,
     zone_violation,
 )
-from fc.vehicle.flight import MAIN_AUTO, SUB_RTL, Flight
+from common.mavlink.modes import RTL
+from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services.mission import FenceStore, MissionStore
 from missions import read_plan_file
@@ -170,7 +171,7 @@ def test_breach_in_flight_takes_the_action_once_and_rearms() -> None:
     ((sev, text),) = fs.check_fence()
     assert sev == 2 and text.startswith("Geofence: outside inclusion polygon 1 (0.2 m") \
         and text.endswith(": rtl")
-    assert flight.mode == (MAIN_AUTO, SUB_RTL)
+    assert flight.mode == RTL
     assert fs.check_fence() == []  # reported once
     assert fs.fence_status() == (True, False)  # SYS_STATUS: a fence, breached
     _put(flight, 0.0, 0.0, 2.0, 0.02)
@@ -181,11 +182,14 @@ def test_breach_in_flight_takes_the_action_once_and_rearms() -> None:
     assert "inside exclusion circle 1" in text
 
 
-def test_failsafes_without_a_store_find_the_mission_stores_fence(tmp_path: Path) -> None:
+def test_the_vehicle_hands_the_mission_stores_fence_to_its_failsafes(tmp_path: Path) -> None:
+    from common import mavlink as ml
+    from fc.vehicle.vehicle import build_vehicle
+
     reg = ParamRegistry(tmp_path / "params.json")
     store = MissionStore(tmp_path / "mission.json")
-    fs = Failsafes(reg, Flight(reg, HOME))
-    assert fs.fences is store.fence  # one fence per state dir, whoever asks first
+    v = build_vehicle(reg, store, HOME, 1, ml.MemoryLink(1, 1))
+    assert v.failsafes.fences is store.fence  # one fence per state dir, passed in
 
 
 def test_circle_land_flown_inside_the_example_fence_never_breaches() -> None:

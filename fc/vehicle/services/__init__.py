@@ -14,8 +14,10 @@ from collections.abc import Callable
 from common.mavlink import Addr, Link, MavMessage
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services.command import CommandService, Handler
-from fc.vehicle.services.mission import MissionService, MissionStore, item_from_wire, item_to_wire
-from fc.vehicle.services.params import ParamService, Sender, StatusSender
+from fc.vehicle.services.mission import MissionService, item_from_wire, item_to_wire
+from fc.vehicle.services.params import ParamService, Sender
+from fc.vehicle.services.status import StatusSender
+from fc.vehicle.stores import MissionStore
 
 __all__ = ["CommandService", "FcMavlinkServices", "Handler", "MissionService", "MissionStore",
            "ParamService", "Sender", "StatusSender", "item_from_wire", "item_to_wire"]
@@ -32,11 +34,13 @@ class FcMavlinkServices:
     def __init__(self, link: Link, registry: ParamRegistry, store: MissionStore,
                  sysid: int = 1, compid: int = 1, handlers: dict[int, Handler] | None = None,
                  item_timeout_s: float = 1.5, max_retries: int = 5,
-                 max_items: int = 1000, home_alt_m: float | None = None) -> None:
+                 max_items: int = 1000, home_alt_m: float | None = None,
+                 status: StatusSender | None = None) -> None:
         self.link = link
         self.sysid = sysid
         self.compid = compid
-        self.status = StatusSender(link)
+        # The vehicle's one STATUSTEXT sender (to every link and the log), or one of our own.
+        self.status = status if status is not None else StatusSender(link)
         self.params = ParamService(registry, link, self.status)
         self.mission = MissionService(store, link, self.status, item_timeout_s, max_retries,
                                       max_items, home_alt_m=home_alt_m)

@@ -1,4 +1,5 @@
-"""MAVLink mission protocol, FC side (MISSION_ITEM_INT), and the persisted mission store.
+"""MAVLink mission protocol, FC side (MISSION_ITEM_INT; the wire format is missions.wire,
+the persisted stores fc.vehicle.stores).
 
 Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) per item (re-sent after
 ``item_timeout_s``, up to ``max_retries`` times) -> MISSION_ACK. The stored mission changes
@@ -17,21 +18,17 @@ a non-empty rally upload with MAV_MISSION_UNSUPPORTED.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from common import mavlink as ml
 from common.mavlink import Link, MavMessage
-from fc.vehicle.params import atomic_write_text, quarantine
-from fc.vehicle.services.params import Sender, StatusSender
-from missions.fence import FenceError, fence_from_items, fence_item_error, fence_to_items
+from fc.vehicle.services.params import Sender
+from fc.vehicle.services.status import StatusSender
+from fc.vehicle.stores import FenceStore, MissionStore
+from missions.fence import FenceError, fence_from_items, fence_item_error
 from missions.model import (
-    MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
     SUPPORTED_COMMANDS,
@@ -40,64 +37,22 @@ from missions.model import (
     MissionError,
     MissionItem,
 )
+from missions.validate import item_error
+from missions.wire import ACCEPTED_FRAMES, AMSL_FRAMES, item_fields, item_from_wire
+
+__all__ = ["FenceStore", "MissionService", "MissionStore", "item_from_wire", "item_result",
+           "item_to_wire"]
 
 log = logging.getLogger(__name__)
 
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-MAV_FRAME_GLOBAL_INT = 5
-# GLOBAL / GLOBAL_INT (altitude above mean sea level) are taken when the service knows the
-# home altitude, and stored as GLOBAL_RELATIVE_ALT (alt - home alt): this is how item 0 of a
-# WPL 110 file (ArduPilot's home slot, frame 0) arrives from MAVProxy's `wp load`.
-AMSL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
-ACCEPTED_FRAMES = (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                   MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-_FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
-FENCE_FILE = "fence.json"
 
-
-# --- item conversion -----------------------------------------------------------------------
+# --- item conversion (missions.wire) ---------------------------------------------------
 
 def item_to_wire(item: MissionItem, seq: int, target_system: int, target_component: int,
                  current: bool = False, mission_type: int = 0) -> MavMessage:
-    """MissionItem -> MISSION_ITEM_INT; NaN lat/lon ("no position" / "here") travel as 0."""
-    x = 0 if math.isnan(item.lat_deg) else int(round(item.lat_deg * 1e7))
-    y = 0 if math.isnan(item.lon_deg) else int(round(item.lon_deg * 1e7))
-    return ml.mission_item_int(target_system, target_component, seq, item.frame, item.command,
-                               (item.param1, item.param2, item.param3, item.param4), x, y,
-                               item.alt_m, current=int(current),
-                               autocontinue=int(item.autocontinue), mission_type=mission_type)
-
-
-def item_from_wire(msg: MavMessage, home_alt_m: float | None = None) -> MissionItem:
-    """MISSION_ITEM_INT (or float MISSION_ITEM) -> MissionItem, frame 6 normalised to 3.
-
-    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN. With ``home_alt_m``,
-    frames GLOBAL and GLOBAL_INT (AMSL) become GLOBAL_RELATIVE_ALT (z - home_alt_m).
-    """
-    frame = int(msg.frame)
-    z = float(msg.z)
-    if frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
-        frame = MAV_FRAME_GLOBAL_RELATIVE_ALT
-    elif frame in AMSL_FRAMES and home_alt_m is not None:
-        frame, z = MAV_FRAME_GLOBAL_RELATIVE_ALT, z - home_alt_m
-    if msg.get_type() == "MISSION_ITEM":
-        lat, lon = float(msg.x), float(msg.y)
-        unset = lat == 0.0 and lon == 0.0
-    else:
-        unset = (msg.x == 0 and msg.y == 0) or ml.INT32_MAX in (msg.x, msg.y)
-        lat, lon = msg.x / 1e7, msg.y / 1e7
-    if frame == MAV_FRAME_MISSION or unset:
-        lat = lon = math.nan
-    alt = math.nan if frame == MAV_FRAME_MISSION else z
-    item = MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1),
-                       param2=float(msg.param2), param3=float(msg.param3),
-                       param4=float(msg.param4), lat_deg=lat, lon_deg=lon, alt_m=alt,
-                       autocontinue=bool(msg.autocontinue))
-    try:
-        from missions.validate import normalise_item
-    except ImportError:  # validator not installed: keep the item as received
-        return item
-    return normalise_item(item)
+    """MissionItem -> MISSION_ITEM_INT (missions.wire.item_fields)."""
+    return ml.mission_item_int(target_system, target_component, seq, current=int(current),
+                               mission_type=mission_type, **item_fields(item))
 
 
 def item_result(item: MissionItem) -> tuple[int, str] | None:
@@ -106,137 +61,8 @@ def item_result(item: MissionItem) -> tuple[int, str] | None:
         return ml.MAV_MISSION_UNSUPPORTED, f"command {item.command} not supported"
     if item.frame not in (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT):
         return ml.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} not supported"
-    try:
-        from missions.validate import item_error
-    except ImportError:
-        return None
     problem = item_error(item)
     return None if problem is None else (ml.MAV_MISSION_INVALID, problem)
-
-
-# --- store ---------------------------------------------------------------------------------
-
-def _to_json(item: MissionItem) -> dict[str, object]:
-    d = dataclasses.asdict(item)
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
-
-
-def _from_json(d: dict[str, object]) -> MissionItem:
-    kw = {k: (math.nan if d.get(k, 0) is None else d[k]) for k in _FIELDS if k in d}
-    return MissionItem(**kw)  # type: ignore[arg-type]
-
-
-def _load_items(path: Path, what: str, warnings: list[str]) -> tuple[MissionItem, ...] | None:
-    """The items saved at ``path`` (None if there is no file). A file that cannot be read is
-    moved aside (fc.vehicle.params.quarantine) and reported in ``warnings``; then ()."""
-    if not path.exists():
-        return None
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        return tuple(_from_json(d) for d in doc["items"])
-    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
-        bad = quarantine(path)  # RecursionError: JSON nested too deeply
-        text = f"{what} file {path} unreadable ({exc}); kept as {bad}, {what} empty"
-        log.warning("%s", text)
-        warnings.append(text)
-        return ()
-
-
-def _save_items(path: Path, items: tuple[MissionItem, ...]) -> None:
-    """Atomically (fc.vehicle.params.atomic_write_text: temp file, fsync, rename); OSError on failure."""
-    doc = {"version": 1, "items": [_to_json(i) for i in items]}
-    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
-
-
-class FenceStore:
-    """The current geofence (mission_type FENCE), persisted as its wire items in the same
-    JSON form and by the same atomic write as the mission, when ``path`` is given.
-
-    ``version`` counts changes, so readers (fc.vehicle.failsafes) can cache what they derive."""
-
-    def __init__(self, path: Path | None = None) -> None:
-        self.path = Path(path) if path is not None else None
-        self._fence = Fence()
-        self._items: tuple[MissionItem, ...] = ()
-        self.version = 0
-        self.warnings: list[str] = []
-        items = _load_items(self.path, "fence", self.warnings) if self.path is not None \
-            else None
-        if items:
-            try:
-                self._fence = fence_from_items(items)
-                self._items = fence_to_items(self._fence)
-            except (ValueError, TypeError) as exc:  # hand-edited or from a newer FC: set aside
-                assert self.path is not None
-                bad = quarantine(self.path)
-                text = f"fence file {self.path} invalid ({exc}); kept as {bad}, no fence"
-                log.warning("%s", text)
-                self.warnings.append(text)
-
-    def get(self) -> Fence:
-        return self._fence
-
-    def items(self) -> tuple[MissionItem, ...]:
-        """The fence as FENCE mission items (what a download sends)."""
-        return self._items
-
-    def set(self, fence: Fence) -> None:
-        """Replace the fence; raises OSError if it cannot be saved (then nothing changes)."""
-        items = fence_to_items(fence)
-        if self.path is not None:
-            _save_items(self.path, items)
-        self._fence, self._items = fence, items
-        self.version += 1
-
-
-_SHARED_FENCES: dict[Path, FenceStore] = {}
-
-
-def shared_fence_store(path: Path) -> FenceStore:
-    """The one FenceStore of the fence file ``path`` in this process (made on first use).
-
-    The mission service and the failsafes of one FC reach the same fence through it when
-    the process shell does not hand the store around (fc.vehicle.failsafes.Failsafes)."""
-    key = Path(path).resolve()
-    store = _SHARED_FENCES.get(key)
-    if store is None:
-        store = _SHARED_FENCES[key] = FenceStore(key)
-    return store
-
-
-class MissionStore:
-    """The current mission, persisted as JSON atomically when ``path`` is given; and the
-    geofence (``fence``), independent of it, in ``fence.json`` next to it."""
-
-    def __init__(self, path: Path | None = None) -> None:
-        self.path = Path(path) if path is not None else None
-        self._mission: Mission = ()
-        self.warnings: list[str] = []
-        if self.path is not None:
-            self._mission = _load_items(self.path, "mission", self.warnings) or ()
-            try:  # a hand-edited file must not give the FC a mission it cannot fly
-                from missions.validate import validate_mission
-                if self._mission:
-                    validate_mission(self._mission)
-            except (ValueError, TypeError) as exc:  # MissionError, or a field of a wrong type
-                bad = quarantine(self.path)
-                text = f"mission file {self.path} invalid ({exc}); kept as {bad}, mission empty"
-                log.warning("%s", text)
-                self.warnings.append(text)
-                self._mission = ()
-        self.fence = shared_fence_store(self.path.with_name(FENCE_FILE)) \
-            if self.path is not None else FenceStore(None)
-        self.warnings.extend(self.fence.warnings)
-
-    def get(self) -> Mission:
-        return self._mission
-
-    def set(self, mission: Mission) -> None:
-        """Replace the mission; raises OSError if it cannot be saved (then nothing changes)."""
-        mission = tuple(mission)
-        if self.path is not None:
-            _save_items(self.path, mission)
-        self._mission = mission
 
 
 # --- protocol ------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from common import mavlink as ml
 from common.mavlink import Addr, Link, MavMessage
 from fc.vehicle.params import ParamRegistry
+from fc.vehicle.services.status import StatusSender
 
 log = logging.getLogger(__name__)
 
@@ -40,24 +41,6 @@ def param_id_str(raw: object) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
     return str(raw).split("\x00", 1)[0].strip()
-
-
-class StatusSender:
-    """STATUSTEXT with MAVLink 2 chunking for texts longer than the 50-character field."""
-
-    def __init__(self, link: Link) -> None:
-        self.link = link
-        self._next_id = 1
-
-    def send(self, severity: int, text: str) -> None:
-        if len(text) <= 50:
-            self.link.send(ml.statustext(severity, text))
-            return
-        chunk_id, self._next_id = self._next_id, self._next_id % 65535 + 1
-        for seq, i in enumerate(range(0, len(text), 50)):
-            m = ml.statustext(severity, text[i:i + 50])
-            m.id, m.chunk_seq = chunk_id, seq
-            self.link.send(m)
 
 
 class ParamService:

@@ -1,0 +1,361 @@
+"""The vehicle: everything the FC decides, with no sockets and no clock.
+
+The process shell (fc.process) feeds it plant messages (``on_plant``), ground-station
+messages with their source address (``on_gcs``) and time (wall seconds, monotonic, passed
+in; sim time comes with the plant's state), and it answers through the ports it was given:
+``gcs`` (a common.mavlink Link to every ground station), ``plant`` (:class:`PlantPort`,
+rotor commands) and ``log`` (:class:`FlightLog`, the on-board log). The fuzzers and the
+protocol tests build it with the same function (:func:`build_vehicle`) over a MemoryLink,
+:class:`PlantRecorder` and :class:`NoLog`.
+
+Plant messages pair up as DESIGN section 8 says (common.hil): a LOCAL_POSITION_NED and a
+STATE64 DEBUG_FLOAT_ARRAY are kept and used by the next HIL_STATE_QUATERNION of the same
+time stamp, which closes the step; a state the decoders refuse is counted, never flown.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+from common import mavlink as ml
+from common.frames import Home
+from common.hil import STATE64_NAME, actuator_fields, exact_state, state_from_messages
+from common.mavlink.modes import MISSION
+from fc.core import flightlog
+from fc.core.control import O_OMEGA
+from fc.vehicle import commands
+from fc.vehicle.failsafes import Failsafes
+from fc.vehicle.flight import Events, Flight
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.services import FcMavlinkServices
+from fc.vehicle.services.offboard import decode_setpoint
+from fc.vehicle.services.status import StatusSender
+from fc.vehicle.stores import MissionStore
+from fc.vehicle.streams import Streams
+
+COMPID = 1
+# The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
+_RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
+_RECORD_PAD = (0.0,) * (58 - flightlog.WIDTH)
+DECODE_ERRORS = (ValueError, ZeroDivisionError)
+"""What the state decoders (common.hil) raise for a sample the FC refuses."""
+
+
+class PlantPort(Protocol):
+    """The way to the plant: pack a message from its wire-order fields, send packed bytes
+    (common.mavlink.UdpLink is one)."""
+
+    def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes: ...
+
+    def send_packets(self, buf: bytes) -> None: ...
+
+
+class FlightLog(Protocol):
+    """The on-board log (common.mavlink.TlogWriter is one): writes never block."""
+
+    error: OSError | None
+    dropped: int
+
+    def write(self, msg: Any, t_us: int | None = None) -> None: ...
+
+    def write_packets(self, bufs: Sequence[bytes | bytearray], t_us: int) -> None: ...
+
+    def healthy(self) -> bool: ...
+
+
+class NoLog:
+    """A FlightLog that keeps nothing (fuzzers, protocol tests)."""
+
+    error: OSError | None = None
+    dropped = 0
+
+    def write(self, msg: Any, t_us: int | None = None) -> None:
+        pass
+
+    def write_packets(self, bufs: Sequence[bytes | bytearray], t_us: int) -> None:
+        pass
+
+    def healthy(self) -> bool:
+        return True
+
+
+class PlantRecorder:
+    """A PlantPort without a socket: packs as a link does and keeps the last datagram."""
+
+    def __init__(self, sysid: int = 1) -> None:
+        self.mav = ml.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
+        self.sent: list[bytes] = []
+
+    def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
+        return bytes(ml.message_from_fields(name, flat).pack(self.mav))
+
+    def send_packets(self, buf: bytes) -> None:
+        self.sent = self.sent[-15:] + [buf]
+
+
+class Vehicle:
+    """One vehicle's flight, failsafes, services and streams, wired to its ports."""
+
+    def __init__(self, registry: ParamRegistry, store: MissionStore, home: Home, sysid: int,
+                 gcs: ml.Link, plant: PlantPort, log: FlightLog, realtime: bool = False,
+                 link_errors: Callable[[], int] = lambda: 0) -> None:
+        self.registry = registry
+        self.store = store
+        self.home = home
+        self.sysid = sysid
+        self.gcs = gcs
+        self.plant = plant
+        self.log = log
+        self.realtime = realtime
+        self.link_errors = link_errors  # packets dropped by the links (CRC, signature)
+        self.state_t_us = 0  # sim time of the state last flown (the log's time stamps)
+        self.flight = Flight(registry, home)
+        registry.add_listener(lambda name, value: self.flight.reload_params())
+        self.failsafes = Failsafes(registry, self.flight, store.fence)
+        registry.add_listener(lambda name, value: self.failsafes.reload())
+        self.status = StatusSender(gcs, log=lambda msg: self.log.write(msg, self.state_t_us),
+                                   listeners=[_to_stderr])
+        self.services = FcMavlinkServices(gcs, registry, store, sysid, COMPID,
+                                          commands.handlers(self), home_alt_m=home.alt_m,
+                                          status=self.status)
+        self.services.mission.on_set_current = self.set_current
+        self.streams = Streams(self)
+        self.wall_s = 0.0  # the wall time last passed in (monotonic s)
+        self.busy_frac = 0.0  # the process's busy share of the last second (SYS_STATUS)
+        self.ticks = 0
+        self.bad_states = 0
+        self.stale_states = 0
+        self.state_bufs: tuple[Any, ...] = ()
+        self.last_actuator = b""
+        self.lpos: Any = None
+        self.state64: Any = None
+        self.reported_state: tuple[bool, tuple[int, int]] | None = None
+        self._setpoint_text_due = 0.0
+
+    # --- what the services and streams read (commands.CommandContext, StreamSource) -------
+    def text(self, severity: int, text: str) -> None:
+        self.status.send(severity, text)
+
+    def send(self, msg: Any) -> None:
+        self.gcs.send(msg)
+
+    def send_mission_current(self) -> None:
+        self.services.mission.send_current()
+
+    def plant_alive(self) -> bool:
+        return self.failsafes.plant_alive(self.wall_s)
+
+    def fence_status(self) -> tuple[bool, bool]:
+        return self.failsafes.fence_status()
+
+    def arm_problem(self) -> str | None:
+        return self.failsafes.arm_problem()
+
+    def log_healthy(self) -> bool:
+        return self.log.healthy()
+
+    def load_permille(self) -> int:
+        """Share of wall time spent working (not waiting), 0..1000, over the last second."""
+        return int(min(1000, self.busy_frac * 1000))
+
+    def comm_dropped(self) -> int:
+        """Packets from ground stations dropped on reception: garbage and bad CRCs, refused
+        signatures (the links count those), and messages whose handler failed
+        (SYS_STATUS.errors_comm, and the telemetry status)."""
+        return self.link_errors() + self.services.errors
+
+    def base_mode(self) -> int:
+        mode = int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        if self.flight.armed:
+            mode |= int(ml.MAV_MODE_FLAG_SAFETY_ARMED)
+        return mode
+
+    def mission_start(self, first: int | None = None) -> str | None:
+        """Fly the stored mission from item ``first``, by default from the current item
+        (0, or what MISSION_SET_CURRENT chose)."""
+        if first is None:
+            first = self.services.mission.current_seq
+        return self.flight.start_mission(self.store.get(), first)
+
+    def set_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT: flying the mission, go to item ``seq`` now; otherwise it is
+        where the next start begins. False (refused) if the jump cannot be flown."""
+        f = self.flight
+        if f.armed and f.mode == MISSION:
+            why = f.start_mission(self.store.get(), seq)
+            if why is not None:
+                self.text(4, why)
+                return False
+        return True
+
+    def texts(self, lines: list[tuple[int, str]]) -> None:
+        for sev, text in lines:
+            self.text(sev, text)
+
+    # --- plant -------------------------------------------------------------------------
+    def on_plant(self, msg: Any, now_wall_s: float) -> bool:
+        """Take one plant message; True if it was a state sample (a tick is due)."""
+        kind = msg.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            self.lpos = msg
+            return False
+        if kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
+            self.state64 = msg
+            return False
+        if kind != "HIL_STATE_QUATERNION":
+            return False
+        self.wall_s = now_wall_s
+        pm = self.failsafes.plant
+        if self.ticks and msg.time_usec == self.state_t_us:
+            # The same state again (a resend, or a paused plant): answer as before, do not
+            # tick twice, so the flight does not depend on how often it was resent.
+            self.plant.send_packets(self.last_actuator)
+            self.lpos = self.state64 = None
+            pm.last_state_wall_s = now_wall_s  # the plant is alive, only paused
+            return False
+        if self.ticks and msg.time_usec < self.state_t_us and self.plant_alive():
+            # Older than the state last flown: a delayed or reordered duplicate (lockstep
+            # time never goes back). Dropped and counted. A plant that was lost and comes
+            # back starts again from 0: that one is taken (plant_alive() is then False).
+            self.stale_states += 1
+            self.lpos = self.state64 = None
+            return False
+        lpos = self.lpos if (self.lpos is not None
+                             and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
+        exact = self.state64 if (self.state64 is not None
+                                 and self.state64.time_usec == msg.time_usec) else None
+        self.lpos = None
+        self.state64 = None
+        try:
+            x12 = exact_state(exact) if exact is not None else \
+                state_from_messages(msg, lpos, self.home)
+        except DECODE_ERRORS:
+            self.bad_states += 1
+            return False
+        self.flight.set_state(x12, msg.time_usec * 1e-6)
+        self.state_t_us = int(msg.time_usec)
+        self.texts(self.failsafes.state_arrived(now_wall_s))
+        self.state_bufs = (exact, lpos, msg)
+        return True
+
+    def send_actuator(self, lockstep: bool) -> None:
+        f = self.flight
+        self.last_actuator = self.plant.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(
+            self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4], f.omega_max, f.armed, lockstep))
+        self.plant.send_packets(self.last_actuator)
+
+    def control_tick(self, now_wall_s: float) -> None:
+        """One control tick on the state just taken: failsafes, controller, rotor commands
+        to the plant, the log record, and what the tick has to report."""
+        self.wall_s = now_wall_s
+        texts = self.failsafes.check_offboard(now_wall_s)
+        ev = self.flight.tick()
+        ev.texts[:0] = texts
+        ev.texts.extend(self.failsafes.check_fence())
+        self.send_actuator(not self.realtime)
+        self.ticks += 1
+        self.log_tick()
+        self.report(ev)
+
+    def stale_tick(self, now_wall_s: float) -> None:
+        """Real time, armed, a clock tick without new state (fc.vehicle.failsafes)."""
+        self.wall_s = now_wall_s
+        send, texts = self.failsafes.stale_tick(now_wall_s)
+        self.texts(texts)
+        if send:
+            self.send_actuator(False)
+
+    def log_tick(self) -> None:
+        f = self.flight
+        t_us = self.state_t_us  # exact: the plant counts time in whole microseconds
+        bufs = [m.get_msgbuf() for m in self.state_bufs if m is not None]
+        bufs.append(self.plant.pack_fields("DEBUG_FLOAT_ARRAY", (
+            t_us, 0, _RECORD_NAME, *flightlog.record(f.armed, f.mode, f.x, f.ref, f.out),
+            *_RECORD_PAD)))
+        self.log.write_packets(bufs, t_us)
+
+    def report(self, ev: Events) -> None:
+        self.texts(ev.texts)
+        for seq in ev.reached:
+            self.services.mission.send_item_reached(seq)
+        if ev.current is not None:
+            self.services.mission.current_seq = ev.current
+            self.services.mission.send_current()
+
+    # --- ground stations ---------------------------------------------------------------
+    def on_gcs(self, msg: Any, addr: Any, now_wall_s: float) -> None:
+        self.wall_s = now_wall_s
+        try:
+            if msg.get_type() == "HEARTBEAT" and msg.type == ml.MAV_TYPE_GCS:
+                self.texts(self.failsafes.gcs_heartbeat(now_wall_s))
+            if self.services.handle(msg, addr, now_wall_s):
+                return
+            if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                self.on_setpoint(msg, now_wall_s)
+        except Exception as exc:  # the FC never dies of what arrives from the network
+            self.services.errors += 1
+            print(f"fc: error handling {msg.get_type()}: {exc!r}", file=sys.stderr, flush=True)
+
+    def on_setpoint(self, msg: Any, now_wall_s: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED (fc.vehicle.services.offboard). A setpoint
+        refreshes the loss-of-setpoint timer (COM_OF_LOSS_T) only when it can be flown."""
+        if msg.target_system not in (0, self.sysid):
+            return
+        sp = decode_setpoint(msg, self.flight.yaw)
+        if isinstance(sp, str):
+            if now_wall_s >= self._setpoint_text_due:  # at most one text a second
+                self._setpoint_text_due = now_wall_s + 1.0
+                self.text(4, sp)
+            return
+        if sp is not None:
+            self.flight.set_offboard_target(sp.pos_enu_m, sp.yaw_rad, now_wall_s,
+                                            sp.vel_enu_mps, sp.yaw_rate_radps)
+
+    def poll(self, now_wall_s: float) -> None:
+        """The time-driven work between ground-station messages: upload retries, a mode
+        or arming change told at once, the streams, and the time-driven failsafes."""
+        self.wall_s = now_wall_s
+        self.services.tick(now_wall_s)
+        state = (self.flight.armed, self.flight.mode)
+        if state != self.reported_state:
+            # A mode or arming change is told at once, not at the next 1 Hz heartbeat: a
+            # take-off paced at 3x can be over before then, and clients show the mode.
+            mission = self.services.mission
+            if self.reported_state is not None and self.reported_state[0] and not state[0] \
+                    and mission.current_seq >= len(self.store.get()) - 1:
+                # Disarmed after the last item: the next start is from the beginning (PX4).
+                mission.current_seq = 0
+                mission.send_current()
+            self.reported_state = state
+            self.streams.next_due["HEARTBEAT"] = 0.0
+        self.streams.tick(now_wall_s)
+        self.texts(self.failsafes.check_link(now_wall_s))
+
+    def check_plant(self, now_wall_s: float) -> None:
+        """No state for COM_PLNT_LOSS_T, armed: disarmed; in real time the plant holds the
+        last command, so it is told to stop."""
+        self.wall_s = now_wall_s
+        texts = self.failsafes.check_plant_lost(now_wall_s)
+        if texts and self.realtime:
+            self.flight.out[O_OMEGA:O_OMEGA + 4] = 0.0
+            self.send_actuator(False)
+        self.texts(texts)
+
+    def check_log(self, now_wall_s: float) -> None:
+        self.texts(self.failsafes.check_log(self.log.error, self.log.dropped, now_wall_s))
+
+
+def _to_stderr(severity: int, text: str) -> None:
+    print(f"fc: {text}", file=sys.stderr, flush=True)
+
+
+def build_vehicle(registry: ParamRegistry, store: MissionStore, home: Home, sysid: int,
+                  gcs: ml.Link, plant: PlantPort | None = None, log: FlightLog | None = None,
+                  realtime: bool = False,
+                  link_errors: Callable[[], int] = lambda: 0) -> Vehicle:
+    """The FC's one wiring, used by the process, the fuzzers and the protocol tests."""
+    return Vehicle(registry, store, home, sysid, gcs,
+                   plant if plant is not None else PlantRecorder(sysid),
+                   log if log is not None else NoLog(), realtime, link_errors)
