@@ -48,7 +48,7 @@ def read_mission_file(path: str | os.PathLike[str]) -> tuple[Mission, Home | Non
 
 
 def write_mission_file(path: str | os.PathLike[str], mission: Mission,
-                       home: Home | None) -> None:
+                       home: tuple[float, float, float] | None) -> None:
     """Write ``mission`` in the format the suffix of ``path`` names, atomically."""
     if _kind(path) == "plan":
         write_plan(path, mission, home)

@@ -381,7 +381,7 @@ def _fence_json(fence: Fence) -> dict[str, Any]:
     return out
 
 
-def plan_text(mission: tuple[MissionItem, ...], home: Home | None,
+def plan_text(mission: tuple[MissionItem, ...], home: tuple[float, float, float] | None,
               fence: Fence | None = None) -> str:
     """The `.plan` JSON for ``mission`` and ``fence`` (validated first; MissionError if the
     mission cannot fly or the fence is unusable). The mission may be empty only when a
@@ -413,7 +413,7 @@ def plan_text(mission: tuple[MissionItem, ...], home: Home | None,
 
 
 def write_plan(path: str | os.PathLike[str], mission: tuple[MissionItem, ...],
-               home: Home | None, fence: Fence | None = None) -> None:
+               home: tuple[float, float, float] | None, fence: Fence | None = None) -> None:
     """Write ``mission`` (and ``home``, lat deg, lon deg, alt m AMSL, and ``fence``) as a
     QGC `.plan`, atomically. Validation happens first, so a bad mission or fence never
     touches an existing file."""

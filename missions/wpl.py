@@ -139,7 +139,7 @@ def _line(seq: int, current: int, item: MissionItem) -> str:
     return "\t".join(fields)
 
 
-def wpl_text(mission: tuple[MissionItem, ...], home: Home | None) -> str:
+def wpl_text(mission: tuple[MissionItem, ...], home: tuple[float, float, float] | None) -> str:
     """The WPL 110 text for ``mission`` (validated first; MissionError if it cannot fly)."""
     validate_mission(mission)
     if home is not None:
@@ -154,7 +154,7 @@ def wpl_text(mission: tuple[MissionItem, ...], home: Home | None) -> str:
 
 
 def write_wpl(path: str | os.PathLike[str], mission: tuple[MissionItem, ...],
-              home: Home | None) -> None:
+              home: tuple[float, float, float] | None) -> None:
     """Write ``mission`` and ``home`` (lat deg, lon deg, alt m AMSL; None writes zeros) as
     WPL 110, atomically. Validation happens first, so a bad mission never touches a file."""
     write_text_atomic(path, wpl_text(mission, home))
