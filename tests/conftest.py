@@ -3,7 +3,11 @@ per test session, here, rather than inside whichever test happens to run first."
 
 from __future__ import annotations
 
+import multiprocessing.util
+import os
+import subprocess
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import pytest
@@ -17,6 +21,31 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if Path(item.fspath).parent.name in _PROCESS_DIRS:
             item.add_marker(pytest.mark.process)
+
+
+@pytest.fixture(autouse=True)
+def _children_only_in_process_tests(request: pytest.FixtureRequest,
+                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """A test without the ``process`` marker may not start a child process, so `pytest -m
+    "not process"` stays free of real processes: every way a child is made (subprocess.Popen,
+    which groundstation.sitl.runner and subprocess.run use; os.fork and os.posix_spawn;
+    multiprocessing's spawn and forkserver) fails the test here."""
+    if request.node.get_closest_marker("process") is not None:
+        return
+    node = request.node.nodeid
+
+    def refuse(what: object) -> NoReturn:
+        pytest.fail(f"{node} starts a child process ({what!r}) without @pytest.mark.process "
+                    "(or move it to tests/process)", pytrace=False)
+
+    monkeypatch.setattr(subprocess.Popen, "_execute_child",
+                        lambda self, args, *rest: refuse(args))
+    monkeypatch.setattr(os, "fork", lambda: refuse("os.fork"))
+    for name in ("posix_spawn", "posix_spawnp"):
+        if hasattr(os, name):
+            monkeypatch.setattr(os, name, lambda path, *rest: refuse(path))
+    monkeypatch.setattr(multiprocessing.util, "spawnv_passfds",
+                        lambda path, args, *rest: refuse(args))
 
 
 @pytest.fixture(scope="session")
