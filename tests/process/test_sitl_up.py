@@ -136,3 +136,39 @@ def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
         gcs.close()
         api.close()
     assert proc.returncode == 0
+
+
+def test_up_loads_every_parameter_of_the_gain_file_over_mavlink(tmp_path: Path) -> None:
+    """`up --gains F.parm` sets every parameter of the file in the FC over MAVLink (here on a
+    signed link, as the FC takes only signed writes once it has its key), not just the
+    twelve gains: a ground station reads them back."""
+    from fc.vehicle.security import key_from_passphrase
+    from groundstation.gcs.client import MavClient
+    from missions import PAPER_PSO, write_parm
+
+    keyfile = tmp_path / "key"
+    keyfile.write_text("passphrase:loaded and signed\n")
+    parm = tmp_path / "sat.parm"
+    write_parm(parm, {**PAPER_PSO.to_params(), "SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2,
+                      "NAV_CRUISE_SPD": 1.5})
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    proc, lines = start_up("--gcs-target", f"127.0.0.1:{gcs.port}", "--state-dir",
+                           str(tmp_path / "s"), "--gains", str(parm), "--signing-key",
+                           str(keyfile))
+    try:
+        text = "".join(lines)
+        m = re.search(r"listens on udpout:127\.0\.0\.1:(\d+)", text)
+        assert m is not None and f"15 parameters of {parm} loaded" in text, text
+        lk = ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", int(m.group(1))),
+                        sysid=201, compid=190)
+        lk.enable_signing(key_from_passphrase("loaded and signed"))
+        c = MavClient(lk)
+        assert c.param_get("SMC_SW_MODE") == 1.0
+        assert c.param_get("SMC_BL_PHI") == pytest.approx(0.2, rel=1e-6)
+        assert c.param_get("NAV_CRUISE_SPD") == 1.5
+        assert c.param_get("SMC_K_Z") == pytest.approx(PAPER_PSO.k[5], rel=1e-6)
+        lk.close()
+    finally:
+        stop_up(proc)
+        gcs.close()
+    assert proc.returncode == 0

@@ -143,3 +143,92 @@ def test_config_validation() -> None:
         ControllerConfig(switching="smooth")
     with pytest.raises(ValueError, match="rate_hz"):
         ControllerConfig(rate_hz=0.0)
+
+
+# --- fc.core.config: a parameter set -> the controller, plant and planner -----------------
+
+def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
+    from fc.core.config import configs_from_params
+    from fc.core.guidance import GuidanceConfig
+
+    vc = configs_from_params({})
+    assert vc.ctrl == ControllerConfig()
+    assert vc.plant == QuadParams()
+    assert vc.guidance == GuidanceConfig()
+    assert np.array_equal(vc.gains, gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K))
+
+
+_MAPPED = [  # (id, a non-default value, where configs_from_params puts it)
+    *[(f"SMC_LAM_{a}", 7.5, lambda vc, i=i: vc.gains[i])
+      for i, a in enumerate(("ROLL", "PITCH", "YAW", "X", "Y", "Z"))],
+    *[(f"SMC_K_{a}", 0.25, lambda vc, i=i: vc.gains[6 + i])
+      for i, a in enumerate(("ROLL", "PITCH", "YAW", "X", "Y", "Z"))],
+    ("SMC_SW_MODE", 1.0, lambda vc: {"sat": 1.0}.get(vc.ctrl.switching)),
+    ("SMC_SW_MODE", 2.0, lambda vc: {"tanh": 2.0}.get(vc.ctrl.switching)),
+    ("SMC_BL_PHI", 0.3, lambda vc: vc.ctrl.bl_phi),
+    ("SMC_ADAPT", 1.0, lambda vc: float(vc.ctrl.adaptive)),
+    ("SMC_AD_GAMMA", 2.5, lambda vc: vc.ctrl.ad_gamma),
+    ("SMC_AD_EPS", 0.5, lambda vc: vc.ctrl.ad_eps),
+    ("SMC_AD_SIGMA", 0.5, lambda vc: vc.ctrl.ad_sigma),
+    ("SMC_AD_KMAX", 9.0, lambda vc: vc.ctrl.ad_kmax),
+    ("SMC_TILT_MAX", 0.5, lambda vc: vc.ctrl.tilt_max_rad),
+    ("CTRL_RATE_HZ", 250.0, lambda vc: vc.ctrl.rate_hz),
+    ("MOT_OMEGA_MAX", 450.0, lambda vc: vc.plant.omega_max_radps),
+    ("MOT_OMEGA_MAX", 450.0, lambda vc: vc.ctrl.model.omega_max_radps),
+    ("NAV_TKO_SPD", 1.5, lambda vc: vc.guidance.takeoff_speed_mps),
+    ("NAV_LND_SPD", 1.5, lambda vc: vc.guidance.land_speed_mps),
+    ("NAV_CRUISE_SPD", 2.5, lambda vc: vc.guidance.cruise_speed_mps),
+    ("NAV_SETTLE_S", 2.5, lambda vc: vc.guidance.settle_s),
+    ("RTL_RETURN_ALT", 7.5, lambda vc: vc.guidance.rtl_alt_m),
+]
+
+
+@pytest.mark.parametrize(("name", "value", "where"), _MAPPED,
+                         ids=[f"{n}={v:g}" for n, v, _ in _MAPPED])
+def test_configs_from_params_honours_each_parameter_it_maps(name, value, where) -> None:  # type: ignore[no-untyped-def]
+    from common.parameters import SPEC_BY_NAME
+    from fc.core.config import configs_from_params
+
+    assert value != SPEC_BY_NAME[name].default
+    vc = configs_from_params({name: value})
+    assert where(vc) == value
+    assert where(configs_from_params({})) != value
+    assert vc.values[name] == value
+
+
+@pytest.mark.parametrize(("name", "value", "match"), [
+    ("SMC_BL_PHI", 200.0, r"SMC_BL_PHI: 200 out of range; allowed range \[1e-06, 100\]"),
+    ("MOT_OMEGA_MAX", 10.0, r"MOT_OMEGA_MAX: 10 out of range; allowed range \[50, 2000\] rad/s"),
+    ("SMC_SW_MODE", 1.5, r"SMC_SW_MODE: 1.5 must be an integer in \[0, 2\]"),
+    ("SMC_K_Z", math.nan, r"SMC_K_Z: nan is not finite"),
+    ("SMC_NOPE", 1.0, r"unknown parameter 'SMC_NOPE'"),
+])
+def test_configs_from_params_refuses_a_value_outside_its_declaration(
+        name: str, value: float, match: str) -> None:
+    from fc.core.config import configs_from_params
+    from sim_plant.params import plant_from_params
+
+    with pytest.raises(ValueError, match=match):
+        configs_from_params({name: value})
+    if name == "MOT_OMEGA_MAX":  # the plant's part refuses it on its own too
+        with pytest.raises(ValueError, match=match):
+            plant_from_params({name: value})
+
+
+def test_the_fc_flies_the_configuration_of_its_registry() -> None:
+    from common.frames import Home
+    from fc.core.config import configs_from_params
+    from fc.vehicle.flight import Flight
+    from fc.vehicle.params import ParamRegistry
+
+    reg = ParamRegistry()
+    flight = Flight(reg, Home())
+    for name, value in (("SMC_SW_MODE", 2.0), ("SMC_BL_PHI", 0.1), ("MOT_OMEGA_MAX", 420.0),
+                        ("NAV_CRUISE_SPD", 2.0), ("SMC_LAM_X", 3.5)):
+        assert reg.set(name, value)[0]
+    flight.reload_params()
+    vc = configs_from_params(reg.values())
+    assert flight.ctrl == vc.ctrl and flight.guidance == vc.guidance
+    assert np.array_equal(flight.gains, vc.gains) and np.array_equal(flight.cfg, vc.ctrl.as_array())
+    assert vc.ctrl.switching == "tanh" and vc.ctrl.bl_phi == 0.1 and vc.gains[3] == 3.5
+    assert flight.omega_max == vc.plant.omega_max_radps == 420.0

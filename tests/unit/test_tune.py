@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -155,6 +156,7 @@ def test_optimizer_on_the_quadrotor_fitness_is_the_same_code() -> None:
     assert r.f == opt.best_f and r.n_evals == 36 and np.isfinite(r.f)
 
 
+@pytest.mark.process  # the cluster's workers are child processes
 def test_dask_localcluster_result_equals_local(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -187,3 +189,73 @@ def test_also_adds_flights_and_reflect_mode_is_recorded(tmp_path: Path) -> None:
     assert doc["settings"]["bound_mode"] == "reflect"
     fit = BatchFitness(FitnessSpec(cases=(Case("hover"), Case.parse("circle_land:paper"))))
     assert fit(read_gains(out).as_array())[0] == doc["best_F"]
+
+
+def _eval(tmp: Path, parm: Path, *extra: str) -> tuple[dict, str]:
+    js = tmp / f"{parm.stem}-{len(extra)}.json"
+    args = build_parser().parse_args(["eval", "--gains", str(parm), "--scenario", "hover",
+                                      "--json", str(js), *extra])
+    buf = io.StringIO()
+    assert args.func(args, Console(file=buf, width=200)) == 0
+    return json.loads(js.read_text())["runs"][parm.stem], buf.getvalue()
+
+
+def test_eval_flies_every_parameter_of_the_file_and_options_override_it(tmp_path: Path) -> None:
+    """A `.parm` with SMC_SW_MODE 1 and a rotor limit flies as the FC would read it (not
+    "checked, then ignored"); a command-line option overrides one parameter, and says so."""
+    from fc.core.config import configs_from_params
+    from groundstation.tuning.sim import simulate
+    from missions import write_parm
+
+    sat = tmp_path / "sat.parm"
+    write_parm(sat, {**PAPER_PSO.to_params(), "SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2,
+                     "MOT_OMEGA_MAX": 350.0})
+    plain = tmp_path / "plain.parm"
+    write_parm(plain, PAPER_PSO.to_params())
+    run, text = _eval(tmp_path, sat)
+    vc = configs_from_params({**PAPER_PSO.to_params(), "SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2,
+                              "MOT_OMEGA_MAX": 350.0})
+    want = simulate(scenario_named("hover"), vc.gains, vc.ctrl, vc.plant).metrics
+    assert run["metrics"]["F"] == want[M_F]
+    assert run["params"]["SMC_SW_MODE"] == 1.0 and run["params"]["MOT_OMEGA_MAX"] == 350.0
+    assert "SMC_SW_MODE 1 (sat.parm)" in text and "MOT_OMEGA_MAX 350 (sat.parm)" in text
+    default, _ = _eval(tmp_path, plain)
+    assert default["metrics"]["F"] != run["metrics"]["F"]
+    # The plain file with the same three overrides on the command line flies the same.
+    over, text = _eval(tmp_path, plain, "--switching", "sat", "--bl-phi", "0.2",
+                       "--omega-max", "350")
+    assert over["metrics"]["F"] == run["metrics"]["F"]
+    assert "SMC_SW_MODE 1 (--switching)" in text and "MOT_OMEGA_MAX 350 (--omega-max)" in text
+    # And an override undoes the file's value.
+    back, _ = _eval(tmp_path, sat, "--switching", "sign", "--omega-max", "400")
+    assert back["metrics"]["F"] != run["metrics"]["F"]
+
+
+def test_run_flies_the_base_file_and_writes_its_parameters_beside_the_gains(
+        tmp_path: Path) -> None:
+    from missions import read_parm, write_parm
+
+    base = tmp_path / "base.parm"
+    write_parm(base, {"SMC_SW_MODE": 2.0, "SMC_BL_PHI": 0.1, "MOT_OMEGA_MAX": 380.0})
+    rc, doc, out = tune(tmp_path, "--algo", "pso", "--seed", "1", "--base", str(base))
+    assert rc == 0
+    assert doc["controller"]["switching"] == "tanh" and doc["controller"]["bl_phi"] == 0.1
+    assert doc["controller"]["omega_max_radps"] == 380.0
+    written = read_parm(out)
+    assert written["SMC_SW_MODE"] == 2.0 and written["MOT_OMEGA_MAX"] == 380.0
+    # The written file flies (offline) to the recorded best F: it carries what it was tuned with.
+    run, _ = _eval(tmp_path, out)
+    assert run["metrics"]["F"] == doc["best_F"]
+
+
+def test_quad_tune_run_is_imported_plainly() -> None:
+    import ast
+    import inspect
+
+    from groundstation.tuning import cli
+
+    tree = ast.parse(inspect.getsource(cli))
+    handlers = [ast.unparse(h.type) for n in ast.walk(tree) if isinstance(n, ast.Try)
+                for h in n.handlers if h.type is not None]
+    assert not any("ImportError" in h for h in handlers), handlers
+    assert "run" in build_parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
