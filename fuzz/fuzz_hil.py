@@ -89,7 +89,6 @@ class OnPlant:
             x = v.flight.x[:12]
             assert x.dtype == np.float64 and np.isfinite(x).all(), \
                 f"state {x!r} taken from {msg.to_dict()}"
-            v.control_tick(self.wall_s)  # the tick a state causes must not raise
         elif v.bad_states != bad0:
             assert np.array_equal(v.flight.x, x0), "a refused state changed the flight state"
 

@@ -11,7 +11,9 @@ from common import mavlink as ml
 from common.errors import GcsTimeout, ParamRefused
 from common.parameters import PARAMS
 from fc.vehicle.params import ParamRegistry
+from common.frames import Home
 from fc.vehicle.services import FcMavlinkServices, MissionStore
+from fc.vehicle.vehicle import NoLog, build_vehicle
 from groundstation.gcs.client import MavClient
 
 
@@ -120,3 +122,43 @@ def test_param_index_consistency_and_float32_bounds():
     # Addressed to another system: ignored.
     svc.handle(ml.param_set(7, 1, "SMC_K_X", 0.5), "x", 0.0)
     assert reg.get("SMC_K_X") != 0.5 and svc.ignored_other_target == 1
+
+
+# --- the vehicle's one STATUSTEXT sender (fc.vehicle.vehicle, the process's wiring) --------
+
+class RecordingLog(NoLog):
+    """The on-board log, keeping what the vehicle writes to it."""
+
+    def __init__(self):
+        self.msgs = []
+
+    def write(self, msg, t_us=None):
+        self.msgs.append(msg)
+
+
+def _texts(msgs):
+    return [(m.severity, m.id, m.chunk_seq, str(m.text).rstrip("\x00")) for m in msgs
+            if m.get_type() == "STATUSTEXT"]
+
+
+def test_parameter_mission_and_command_refusals_reach_every_link_and_the_onboard_log():
+    fc, gcs = ml.MemoryLink.pair(1, 1, 255, 190)
+    log = RecordingLog()
+    v = build_vehicle(ParamRegistry(None), MissionStore(None), Home(), 1, fc, log=log)
+    gcs.send(ml.param_set(1, 1, "SMC_K_Z", -5.0))  # out of range
+    gcs.send(ml.param_set(1, 1, "NO_SUCH_PARAM", 1.0))
+    gcs.send(ml.mission_count(1, 1, 5000))  # more items than the FC keeps
+    gcs.send(ml.message("COMMAND_LONG", target_system=1, target_component=1, command=400,
+                        confirmation=0, param1=1.0, param2=0.0, param3=0.0, param4=0.0,
+                        param5=0.0, param6=0.0, param7=0.0))  # arm: no plant state
+    for msg, addr in fc.recv(0.0):
+        v.on_gcs(msg, addr, 1.0)
+    sent = _texts(m for m, _ in gcs.recv(0.0))
+    logged = _texts(log.msgs)
+    assert logged == sent  # the same messages, chunk ids and all, to the links and the log
+    said = " | ".join(t for *_, t in sent)
+    for why in ("SMC_K_Z", "NO_SUCH_PARAM", "5000 items refused", "Arming denied"):
+        assert why in said, (why, said)
+    ids = sorted({s[1] for s in sent if s[1]})  # texts over 50 characters go in chunks
+    assert ids and ids == list(range(1, len(ids) + 1))  # numbered by one counter
+    assert v.services.errors == 0
