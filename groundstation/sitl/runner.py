@@ -15,15 +15,19 @@ wait; :class:`Child` is a context manager that does so on exit."""
 from __future__ import annotations
 
 import collections
+import fcntl
 import os
+import pty
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
+import termios
 import threading
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from common.errors import QuadError
 
@@ -55,7 +59,7 @@ class Child:
     Made by :func:`spawn` (or :func:`start`, which also waits for READY)."""
 
     def __init__(self, name: str, proc: subprocess.Popen[bytes], stderr: IO[bytes] | None,
-                 stderr_path: Path | None) -> None:
+                 stderr_path: Path | None, terminal_fd: int | None = None) -> None:
         self.name = name
         self.proc = proc
         self.ready: dict[str, str] = {}
@@ -67,8 +71,14 @@ class Child:
         self._seen: list[str] = []  # every line, in order
         self._eof = False
         self._stopped = False
-        assert proc.stdout is not None
-        self._reader = threading.Thread(target=self._read, args=(proc.stdout.fileno(),),
+        self._terminal_fd = terminal_fd  # the pty's master side, when it runs on one
+        self._raw = bytearray()  # everything it drew on its terminal
+        if terminal_fd is None:
+            assert proc.stdout is not None
+            fd = proc.stdout.fileno()
+        else:
+            fd = terminal_fd
+        self._reader = threading.Thread(target=self._read, args=(fd,),
                                         name=f"runner-{name}", daemon=True)
         self._reader.start()
 
@@ -76,15 +86,22 @@ class Child:
     def pid(self) -> int:
         return self.proc.pid
 
+    @property
+    def returncode(self) -> int | None:
+        """Its exit code once it has ended (None while it runs)."""
+        return self.proc.poll()
+
     def _read(self, fd: int) -> None:
         buf = b""
         while True:
             try:
                 chunk = os.read(fd, _CHUNK_BYTES)
-            except OSError:  # the pipe was closed under us
+            except OSError:  # EIO: the child closed its terminal
                 chunk = b""
             *done, buf = (buf + chunk).split(b"\n")
             with self._cond:
+                if self._terminal_fd is not None:
+                    self._raw += chunk
                 for raw in done:
                     self._add(raw)
                 if not chunk:
@@ -137,6 +154,12 @@ class Child:
         """Every stdout line read so far, asked for or not."""
         with self._cond:
             return list(self._seen)
+
+    def terminal_output(self) -> bytes:
+        """Everything it wrote to its terminal so far, escape sequences and all (spawned
+        with ``terminal``)."""
+        with self._cond:
+            return bytes(self._raw)
 
     def take_pending(self) -> list[str]:
         """The lines not yet asked for; they are handed out once."""
@@ -205,8 +228,11 @@ class Child:
         if not self._stopped:
             self._stopped = True
             self._reader.join(_JOIN_TIMEOUT_S)
-            if not self._reader.is_alive() and self.proc.stdout is not None:
-                self.proc.stdout.close()
+            if not self._reader.is_alive():
+                if self.proc.stdout is not None:
+                    self.proc.stdout.close()
+                if self._terminal_fd is not None:
+                    os.close(self._terminal_fd)
             if self._stderr is not None:
                 self._stderr_final = self.stderr_now()
                 self._stderr.close()
@@ -227,11 +253,13 @@ class Child:
 def spawn(name: str, args: list[str], *, script: Path | None = None,
           stderr_path: Path | None = None, merge_stderr: bool = False, stdin: bool = False,
           cwd: Path = ROOT, env: dict[str, str] | None = None, cpu: int | None = None,
-          new_session: bool = False) -> Child:
+          new_session: bool = False, terminal: tuple[int, int] | None = None) -> Child:
     """Start ``python -m <args>`` (or ``python <script> <args>``) and return at once.
 
     stderr goes to ``stderr_path``, or to a temporary file, or (``merge_stderr``) into stdout.
     ``stdin``: a pipe for :meth:`Child.send_line` (otherwise the child's stdin is /dev/null).
+    ``terminal``: (columns, rows) of a pseudo-terminal that is its stdin, stdout and stderr,
+    as a person's terminal would be; what it draws is :meth:`Child.terminal_output`.
     ``cpu``: pin the child to that CPU (modulo the CPUs this process may use). A lockstep
     plant and its FC take turns, never run at once: when they sleep between turns, one CPU
     for both costs no parallelism and saves the cross-CPU wake-up of every tick; when they
@@ -253,17 +281,31 @@ def spawn(name: str, args: list[str], *, script: Path | None = None,
 
     argv = [sys.executable, str(script), *args] if script is not None \
         else [sys.executable, "-m", *args]
+    master: int | None = None
+    streams: dict[str, Any] = {
+        "stdout": subprocess.PIPE, "stderr": subprocess.STDOUT if merge_stderr else err,
+        "stdin": subprocess.PIPE if stdin else subprocess.DEVNULL}
+    if terminal is not None:
+        if err is not None:
+            err.close()
+            err = None
+        master, slave = pty.openpty()
+        cols, rows = terminal
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
+        streams = {"stdout": slave, "stderr": slave, "stdin": slave}
     try:
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT if merge_stderr else err,
-                                stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
-                                cwd=cwd, env=child_env(env), bufsize=0, preexec_fn=pin,
-                                start_new_session=new_session)
+        proc = subprocess.Popen(argv, **streams, cwd=cwd, env=child_env(env), bufsize=0,
+                                preexec_fn=pin, start_new_session=new_session)
     except BaseException:
         if err is not None:
             err.close()
+        if master is not None:
+            os.close(master)
         raise
-    return Child(name, proc, err, stderr_path)
+    finally:
+        if terminal is not None:
+            os.close(slave)
+    return Child(name, proc, err, stderr_path, terminal_fd=master)
 
 
 def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TIMEOUT_S,

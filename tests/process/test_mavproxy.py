@@ -9,10 +9,7 @@ with ``long MISSION_START``. MAVProxy is a child process ended by its PID."""
 
 from __future__ import annotations
 
-import os
-import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -21,6 +18,7 @@ import pytest
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
+from groundstation.sitl import runner
 from groundstation.sitl.launcher import Sitl
 
 pytestmark = [pytest.mark.timeout(150), pytest.mark.usefixtures("kernels_warm")]
@@ -38,38 +36,31 @@ WAYPOINTS = """QGC WPL 110
 
 
 class MavProxy:
-    """A MAVProxy child process on ``udpin:127.0.0.1:port``; its output collected."""
+    """A MAVProxy child process on ``udpin:127.0.0.1:port`` (groundstation.sitl.runner); its
+    output collected."""
 
     def __init__(self, port: int, workdir: Path) -> None:
         if not MAVPROXY.exists():
             pytest.fail(f"mavproxy.py not found beside {sys.executable} (test extra)")
         workdir.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ, HOME=str(workdir), PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}",
-             "--state-basedir", str(workdir), "--default-modules",
-             "cmdlong,param,wp,arm,mode,misc"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, env=env, cwd=workdir)
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, daemon=True)
-        self._t.start()
+        self.child = runner.spawn(
+            "mavproxy", [f"--master=udpin:127.0.0.1:{port}", "--state-basedir", str(workdir),
+                         "--default-modules", "cmdlong,param,wp,arm,mode,misc"],
+            script=MAVPROXY, stdin=True, merge_stderr=True, cwd=workdir,
+            env={"HOME": str(workdir)})
 
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
+    @property
+    def lines(self) -> list[str]:
+        return [line.rstrip() for line in self.child.lines()]
 
     def send(self, command: str) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
+        self.child.send_line(command)
 
     def wait_line(self, pred: Callable[[str], bool], timeout_s: float, what: str,
                   start: int = 0) -> str:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for ln in list(self.lines[start:]):
+            for ln in self.lines[start:]:
                 if pred(ln):
                     return ln
             time.sleep(0.1)
@@ -77,19 +68,7 @@ class MavProxy:
                              + "\n".join(self.lines[-40:]))
 
     def stop(self) -> None:
-        if self.proc.stdin is not None and not self.proc.stdin.closed:
-            try:
-                self.proc.stdin.close()  # EOF: MAVProxy's input loop ends
-            except OSError:
-                pass
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self._t.join(5)
+        self.child.stop()  # stdin closed first: MAVProxy's input loop ends on EOF
 
 
 def fly_with_mavproxy(port: int, workdir: Path, observer: MavClient) -> None:

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import os
 import re
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from common import mavlink as ml
+from groundstation.sitl import runner
 from tests.sitl_helpers import ROOT
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]
@@ -29,32 +27,24 @@ def alive(pid: int) -> bool:
     return stat.exists() and stat.read_text().split()[2] != "Z"
 
 
-def start_up(*args: str) -> tuple[subprocess.Popen[str], list[str]]:
-    """`quad-sitl up ARGS`, and what it printed up to its "SITL up" line (at most 90 s)."""
-    proc = subprocess.Popen([sys.executable, "-m", "groundstation.sitl.launcher", "up", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            cwd=ROOT)
-    lines: list[str] = []
+def start_up(*args: str) -> tuple[runner.Child, list[str]]:
+    """`quad-sitl up ARGS` (groundstation.sitl.runner), and what it printed up to its
+    "SITL up" line (at most 90 s)."""
+    proc = runner.spawn("quad-sitl-up", ["groundstation.sitl.launcher", "up", *args],
+                        merge_stderr=True)
     try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if line.startswith("SITL up"):
-                break
+        proc.wait_line("SITL up", 90)
+    except runner.ProcessFailed:
+        pass  # the test's assertions show what it printed
     except BaseException:
         stop_up(proc)
         raise
-    return proc, lines
+    return proc, [line + "\n" for line in proc.lines()]
 
 
-def stop_up(proc: subprocess.Popen[str]) -> None:
+def stop_up(proc: runner.Child) -> None:
     """SIGTERM to the launcher by its PID; it ends its children by theirs."""
-    proc.send_signal(signal.SIGTERM)
-    proc.wait(30)
+    proc.stop(30.0)
 
 
 def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> None:

@@ -5,16 +5,9 @@ position and rotor speeds, and show it LOST within a second of the FC being kill
 
 from __future__ import annotations
 
-import fcntl
 import os
-import pty
 import re
-import select
 import signal
-import struct
-import subprocess
-import sys
-import termios
 import time
 from pathlib import Path
 
@@ -22,9 +15,9 @@ import pytest
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
+from groundstation.sitl import runner
 from groundstation.sitl.launcher import Sitl, wait_armable
 from groundstation.telemetry import watch
-from tests.sitl_helpers import ROOT
 from tests.telemetry_helpers import fc_zenoh_args, free_endpoint
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.usefixtures("kernels_warm")]
@@ -34,35 +27,16 @@ NUM = r"([-+]?\d+\.\d+)"
 
 
 class Terminal:
-    """A child process on a pty of ``cols`` x ``rows``; what it drew, as text."""
+    """A child process on a pty of ``cols`` x ``rows`` (groundstation.sitl.runner); what it
+    drew, as text."""
 
     def __init__(self, args: list[str], cols: int, rows: int) -> None:
-        master, slave = pty.openpty()
-        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
-        env = dict(os.environ, TERM="xterm-256color", COLUMNS=str(cols), LINES=str(rows),
-                   PYTHONUNBUFFERED="1")
-        self.p = subprocess.Popen([sys.executable, "-m", *args], stdin=slave, stdout=slave,
-                                  stderr=slave, cwd=ROOT, env=env, start_new_session=True)
-        os.close(slave)
-        self.master = master
-        self.raw = b""
-
-    def read(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            r, _, _ = select.select([self.master], [], [], max(0.0, deadline - time.monotonic()))
-            if not r:
-                return
-            try:
-                chunk = os.read(self.master, 65536)
-            except OSError:  # EIO: the child closed the terminal
-                return
-            if not chunk:
-                return
-            self.raw += chunk
+        env = {"TERM": "xterm-256color", "COLUMNS": str(cols), "LINES": str(rows)}
+        self.child = runner.spawn(args[0], args, terminal=(cols, rows), env=env,
+                                  new_session=True)
 
     def text(self) -> str:
-        return ANSI.sub(b"", self.raw).decode("utf-8", errors="replace")
+        return ANSI.sub(b"", self.child.terminal_output()).decode("utf-8", errors="replace")
 
     def last_frame(self) -> str:
         """The last complete screen the live view drew (from its title to the bottom of
@@ -76,7 +50,7 @@ class Terminal:
     def wait_frame(self, ok: object, timeout_s: float) -> tuple[str, float]:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            self.read(0.05)
+            time.sleep(0.05)
             f = self.last_frame()
             if f and callable(ok) and ok(f):
                 return f, time.monotonic()
@@ -84,16 +58,8 @@ class Terminal:
                              f"\n--- tail of the output ---\n{self.text()[-1500:]}")
 
     def stop(self) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + 10
-            while self.p.poll() is None and time.monotonic() < deadline:
-                self.read(0.1)
-            if self.p.poll() is None:
-                self.p.kill()
-        code = self.p.wait(5)
-        self.read(0.2)
-        os.close(self.master)
+        code = self.child.stop(10.0)
+        assert code is not None
         return code
 
 
