@@ -1,6 +1,6 @@
 """Fuzz target "state": arbitrary bytes as the FC's saved state files, read at start-up by
-fc.vehicle.params.ParamRegistry (params.json), fc.vehicle.services.mission.MissionStore (mission.json) and
-fc.vehicle.services.mission.FenceStore (fence.json).
+fc.vehicle.params.ParamRegistry (params.json), fc.vehicle.stores.MissionStore (mission.json)
+and fc.vehicle.stores.FenceStore (fence.json).
 
 Loading never raises: a file that cannot be used is moved aside to ``<name>.bad`` with its
 bytes intact (never silently lost) and reported in ``warnings``; what is loaded is usable:
@@ -22,7 +22,7 @@ from fuzz._support import Scratch, instrumented
 with instrumented(__name__ == "__main__"):
     from common.parameters import PARAMS
     from fc.vehicle.params import ParamRegistry
-    from fc.vehicle.services.mission import FenceStore, MissionStore
+    from fc.vehicle.stores import FenceStore, MissionStore
     from missions.fence import validate_fence
     from missions.validate import validate_mission
 
@@ -61,7 +61,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
 
 
 def main() -> None:
-    for name in ("fc.vehicle.params", "fc.vehicle.services.mission"):  # a warning per unreadable file
+    for name in ("fc.vehicle.params", "fc.vehicle.stores"):  # a warning per unreadable file
         logging.getLogger(name).disabled = True
     atheris.Setup(sys.argv, TestOneInput)
     atheris.Fuzz()

@@ -23,7 +23,7 @@ from common.frames import LocalTangentPlane
 from common.hil import actuator_message, state_messages
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import item_to_wire
-from fc.vehicle.services.mission import FenceStore, MissionStore
+from fc.vehicle.stores import FenceStore, MissionStore
 from fuzz.fuzz_mavlink import GOOD_FENCE, GOOD_MISSION
 from missions.fence import fence_to_items
 

@@ -146,7 +146,7 @@ def wait_text(c: MavClient, needle: str, timeout_s: float) -> str:
 def test_a_full_log_disk_is_reported_and_the_flight_completes(tmp_path: Path) -> None:
     from common.errors import MissionRefused, ParamRefused
     from fc.vehicle.params import ParamRegistry
-    from fc.vehicle.services.mission import MissionStore
+    from fc.vehicle.stores import MissionStore
     from missions import read_gains, read_mission_file
     from tests.sitl_helpers import TUNED, Vehicle, quad_gcs
 

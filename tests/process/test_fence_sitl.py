@@ -16,10 +16,10 @@ import pytest
 
 from common import mavlink as ml
 from common.frames import Home
+from common.mavlink.modes import RTL
 from fc.core import flightlog
 from fc.vehicle.failsafes import local_zones, zone_violation
-from common.mavlink.modes import RTL
-from fc.vehicle.services.mission import FenceStore
+from fc.vehicle.stores import FenceStore
 from groundstation.sitl import runner as procs
 from groundstation.sitl.compare import read_flight_log
 from groundstation.sitl.launcher import wait_armable

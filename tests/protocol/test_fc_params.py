@@ -9,9 +9,9 @@ import pytest
 
 from common import mavlink as ml
 from common.errors import GcsTimeout, ParamRefused
+from common.frames import Home
 from common.parameters import PARAMS
 from fc.vehicle.params import ParamRegistry
-from common.frames import Home
 from fc.vehicle.services import FcMavlinkServices, MissionStore
 from fc.vehicle.vehicle import NoLog, build_vehicle
 from groundstation.gcs.client import MavClient

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.frames import Home, enu_to_geodetic
+from common.mavlink.modes import RTL
 from fc.vehicle.failsafes import (
     Failsafes,
     Geofence,
@@ -22,7 +23,6 @@ from fc.vehicle.failsafes import (
     point_in_polygon,
     zone_violation,
 )
-from common.mavlink.modes import RTL
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services.mission import FenceStore, MissionStore
