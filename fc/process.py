@@ -188,7 +188,9 @@ class FcProcess:
                                               self.link_errors)
         self.observers: list[Observer] = telemetry.observers(a, self)
         self.gcs.observers = self.observers
-        self.vehicle.status.listeners.extend(ob.on_text for ob in self.observers)
+        self.vehicle.status.listeners.extend([
+            lambda sev, text: print(f"fc: {text}", file=sys.stderr, flush=True),
+            *(ob.on_text for ob in self.observers)])
         self.stop = False
 
     # --- what the telemetry observers read (fc.telemetry) -------------------------------

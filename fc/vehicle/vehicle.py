@@ -115,8 +115,7 @@ class Vehicle:
         registry.add_listener(lambda name, value: self.flight.reload_params())
         self.failsafes = Failsafes(registry, self.flight, store.fence)
         registry.add_listener(lambda name, value: self.failsafes.reload())
-        self.status = StatusSender(gcs, log=lambda msg: self.log.write(msg, self.state_t_us),
-                                   listeners=[_to_stderr])
+        self.status = StatusSender(gcs, log=lambda msg: self.log.write(msg, self.state_t_us))
         self.services = FcMavlinkServices(gcs, registry, store, sysid, COMPID,
                                           commands.handlers(self), home_alt_m=home.alt_m,
                                           status=self.status)
@@ -345,10 +344,6 @@ class Vehicle:
 
     def check_log(self, now_wall_s: float) -> None:
         self.texts(self.failsafes.check_log(self.log.error, self.log.dropped, now_wall_s))
-
-
-def _to_stderr(severity: int, text: str) -> None:
-    print(f"fc: {text}", file=sys.stderr, flush=True)
 
 
 def build_vehicle(registry: ParamRegistry, store: MissionStore, home: Home, sysid: int,
