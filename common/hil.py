@@ -14,6 +14,11 @@ With it a SITL flight sees the same numbers as the offline rollout, so the two c
 compared to the last digit; without it (``exact=False`` on the plant) the FC flies on the
 float32 fields of the standard messages alone, as it would behind PX4's simulator bridge.
 
+On the FC's side :class:`StateAssembler` pairs the messages of one step: a
+LOCAL_POSITION_NED and a STATE64 are kept and used by the next HIL_STATE_QUATERNION of the
+same time stamp; :func:`step_state` decodes the step (STATE64 if it came, else the standard
+messages) and raises one of ``DECODE_ERRORS`` for a sample the FC must refuse.
+
 Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout).
 """
 
@@ -154,6 +159,51 @@ def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:
         x[3:6] = e, n, u
         x[9], x[10], x[11] = hil.vy * 0.01, hil.vx * 0.01, -hil.vz * 0.01
     return x
+
+
+DECODE_ERRORS = (ValueError, ZeroDivisionError)
+"""What the state decoders raise for a sample the FC refuses."""
+
+
+class StateAssembler:
+    """The messages of one plant state step, paired by time stamp."""
+
+    __slots__ = ("lpos", "state64")
+
+    def __init__(self) -> None:
+        self.lpos: Any = None
+        self.state64: Any = None
+
+    def take(self, msg: Any) -> Any | None:
+        """Keep a step's LOCAL_POSITION_NED or STATE64; return the HIL_STATE_QUATERNION
+        that closes a step (then :meth:`parts`), None for anything else."""
+        kind = msg.get_type()
+        if kind == "HIL_STATE_QUATERNION":
+            return msg
+        if kind == "LOCAL_POSITION_NED":
+            self.lpos = msg
+        elif kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
+            self.state64 = msg
+        return None
+
+    def parts(self, hil: Any) -> tuple[Any | None, Any | None]:
+        """(STATE64, LOCAL_POSITION_NED) kept for the step ``hil`` closes (None: not of
+        its time stamp); both are forgotten."""
+        lpos = self.lpos if (self.lpos is not None
+                             and self.lpos.time_boot_ms == hil.time_usec // 1000) else None
+        exact = self.state64 if (self.state64 is not None
+                                 and self.state64.time_usec == hil.time_usec) else None
+        self.lpos = self.state64 = None
+        return exact, lpos
+
+    def forget(self) -> None:
+        self.lpos = self.state64 = None
+
+
+def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home) -> FloatArray:
+    """The 12 states of one step: STATE64's exact values when it came, else the standard
+    messages'; raises one of DECODE_ERRORS for a sample to refuse."""
+    return exact_state(exact) if exact is not None else state_from_messages(hil, lpos, home)
 
 
 def actuator_fields(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,

@@ -2,8 +2,9 @@
 state_from_messages and rotor_commands) on messages parsed from bytes by common.mavlink.
 
 The messages reach the FC's own vehicle (fc.vehicle.vehicle.build_vehicle, the process's
-wiring), whose on_plant pairs them: a LOCAL_POSITION_NED and a STATE64 DEBUG_FLOAT_ARRAY
-are kept and used by the next HIL_STATE_QUATERNION of the same time stamp. A state it takes
+wiring), whose on_plant pairs them (common.hil.StateAssembler): a LOCAL_POSITION_NED and
+a STATE64 DEBUG_FLOAT_ARRAY are kept and used by the next HIL_STATE_QUATERNION of the same
+time stamp. A state it takes
 must be 12 finite floats, and every refusal is counted (bad_states) and leaves the flight
 state as it was. The decoders are also called on every message alone (any
 DEBUG_FLOAT_ARRAY, a HIL state with and without its position): each must return 12 finite
@@ -33,10 +34,16 @@ with instrumented(__name__ == "__main__"):
 
     from common import mavlink as ml
     from common.frames import Home
-    from common.hil import STATE64_NAME, exact_state, rotor_commands, state_from_messages
+    from common.hil import (
+        DECODE_ERRORS,
+        STATE64_NAME,
+        exact_state,
+        rotor_commands,
+        state_from_messages,
+    )
     from fc.vehicle.params import ParamRegistry
     from fc.vehicle.stores import MissionStore
-    from fc.vehicle.vehicle import DECODE_ERRORS, build_vehicle
+    from fc.vehicle.vehicle import build_vehicle
 
 HOMES = (Home(47.397742, 8.545594, 488.0), Home(90.0, 180.0, -1000.0), Home(-90.0, 0.0, 0.0),
          Home(0.0, -180.0, 1e6))
@@ -79,8 +86,9 @@ class OnPlant:
         elif kind == "HIL_STATE_QUATERNION":
             _decode(state_from_messages, msg, None, self.home)
             v = self.vehicle
-            if v.lpos is not None and v.lpos.time_boot_ms == msg.time_usec // 1000:
-                _decode(state_from_messages, msg, v.lpos, self.home)
+            lpos = v.assembler.lpos
+            if lpos is not None and lpos.time_boot_ms == msg.time_usec // 1000:
+                _decode(state_from_messages, msg, lpos, self.home)
         v = self.vehicle
         x0, bad0 = v.flight.x.copy(), v.bad_states
         self.wall_s += 0.002

@@ -8,9 +8,8 @@ rotor commands) and ``log`` (:class:`FlightLog`, the on-board log). The fuzzers 
 protocol tests build it with the same function (:func:`build_vehicle`) over a MemoryLink,
 :class:`PlantRecorder` and :class:`NoLog`.
 
-Plant messages pair up as DESIGN section 8 says (common.hil): a LOCAL_POSITION_NED and a
-STATE64 DEBUG_FLOAT_ARRAY are kept and used by the next HIL_STATE_QUATERNION of the same
-time stamp, which closes the step; a state the decoders refuse is counted, never flown.
+Plant messages pair up as DESIGN section 8 says (common.hil.StateAssembler); a state the
+decoders refuse is counted, never flown; a resent or reordered one is not flown twice.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from typing import Any, Protocol
 
 from common import mavlink as ml
 from common.frames import Home
-from common.hil import STATE64_NAME, actuator_fields, exact_state, state_from_messages
+from common.hil import DECODE_ERRORS, StateAssembler, actuator_fields, step_state
 from common.mavlink.modes import MISSION
 from fc.core import flightlog
 from fc.core.control import O_OMEGA
@@ -39,8 +38,6 @@ COMPID = 1
 # The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
 _RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
 _RECORD_PAD = (0.0,) * (58 - flightlog.WIDTH)
-DECODE_ERRORS = (ValueError, ZeroDivisionError)
-"""What the state decoders (common.hil) raise for a sample the FC refuses."""
 
 
 class PlantPort(Protocol):
@@ -128,8 +125,7 @@ class Vehicle:
         self.stale_states = 0
         self.state_bufs: tuple[Any, ...] = ()
         self.last_actuator = b""
-        self.lpos: Any = None
-        self.state64: Any = None
+        self.assembler = StateAssembler()
         self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self._setpoint_text_due = 0.0
 
@@ -195,48 +191,36 @@ class Vehicle:
 
     # --- plant -------------------------------------------------------------------------
     def on_plant(self, msg: Any, now_wall_s: float) -> bool:
-        """Take one plant message; True if it was a state sample (a tick is due)."""
-        kind = msg.get_type()
-        if kind == "LOCAL_POSITION_NED":
-            self.lpos = msg
-            return False
-        if kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
-            self.state64 = msg
-            return False
-        if kind != "HIL_STATE_QUATERNION":
+        """Take one plant message; True if it closed a state step (a tick is due)."""
+        hil = self.assembler.take(msg)
+        if hil is None:
             return False
         self.wall_s = now_wall_s
         pm = self.failsafes.plant
-        if self.ticks and msg.time_usec == self.state_t_us:
+        if self.ticks and hil.time_usec == self.state_t_us:
             # The same state again (a resend, or a paused plant): answer as before, do not
             # tick twice, so the flight does not depend on how often it was resent.
             self.plant.send_packets(self.last_actuator)
-            self.lpos = self.state64 = None
+            self.assembler.forget()
             pm.last_state_wall_s = now_wall_s  # the plant is alive, only paused
             return False
-        if self.ticks and msg.time_usec < self.state_t_us and self.plant_alive():
+        if self.ticks and hil.time_usec < self.state_t_us and self.plant_alive():
             # Older than the state last flown: a delayed or reordered duplicate (lockstep
             # time never goes back). Dropped and counted. A plant that was lost and comes
             # back starts again from 0: that one is taken (plant_alive() is then False).
             self.stale_states += 1
-            self.lpos = self.state64 = None
+            self.assembler.forget()
             return False
-        lpos = self.lpos if (self.lpos is not None
-                             and self.lpos.time_boot_ms == msg.time_usec // 1000) else None
-        exact = self.state64 if (self.state64 is not None
-                                 and self.state64.time_usec == msg.time_usec) else None
-        self.lpos = None
-        self.state64 = None
+        exact, lpos = self.assembler.parts(hil)
         try:
-            x12 = exact_state(exact) if exact is not None else \
-                state_from_messages(msg, lpos, self.home)
+            x12 = step_state(hil, exact, lpos, self.home)
         except DECODE_ERRORS:
             self.bad_states += 1
             return False
-        self.flight.set_state(x12, msg.time_usec * 1e-6)
-        self.state_t_us = int(msg.time_usec)
+        self.flight.set_state(x12, hil.time_usec * 1e-6)
+        self.state_t_us = int(hil.time_usec)
         self.texts(self.failsafes.state_arrived(now_wall_s))
-        self.state_bufs = (exact, lpos, msg)
+        self.state_bufs = (exact, lpos, hil)
         return True
 
     def send_actuator(self, lockstep: bool) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 
 from common import mavlink as ml
 from common.frames import Home, LocalTangentPlane
-from common.hil import state_messages
+from common.hil import StateAssembler, state_messages, step_state
 from common.mavlink.modes import HOLD, LAND
 from fc.core.control import O_OMEGA
 from fc.vehicle.flight import STALE_THRUST_FRAC, Flight
@@ -94,3 +94,19 @@ def test_vehicle_stale_state_lands_blind_comes_back_and_plant_loss_disarms() -> 
     assert any("Plant link lost" in t for t in _texts(gcs))
     v.check_plant(10.9)  # told once
     assert _texts(gcs) == []
+
+
+def test_the_assembler_pairs_only_the_messages_of_one_step() -> None:
+    a = StateAssembler()
+    plane = LocalTangentPlane(Home())
+    x = np.arange(12.0) * 0.01
+    s64, lpos, hil = state_messages(x, 4000, plane)
+    hil_later = state_messages(x, 6000, plane)[2]
+    assert a.take(s64) is None and a.take(lpos) is None
+    assert a.take(hil_later) is hil_later
+    assert a.parts(hil_later) == (None, None)  # another step's messages are not used
+    a.take(s64)
+    a.take(lpos)
+    exact, lp = a.parts(a.take(hil))
+    assert exact is s64 and lp is lpos and a.parts(hil) == (None, None)  # used once
+    assert np.allclose(step_state(hil, exact, lp, Home()), x, rtol=0, atol=1e-12)
