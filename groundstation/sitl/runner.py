@@ -319,12 +319,14 @@ def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TI
     return child
 
 
-def run(args: list[str], timeout_s: float, env: dict[str, str] | None = None,
-        cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m <args>`` to its end (killed after ``timeout_s``); output captured."""
-    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
-                          timeout=timeout_s, cwd=cwd, env=child_env(env),
-                          stdin=subprocess.DEVNULL)
+def run(args: list[str], timeout_s: float, *, script: Path | None = None,
+        env: dict[str, str] | None = None, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m <args>`` (or ``python <script> <args>``) to its end, killed after
+    ``timeout_s``; its output captured."""
+    argv = [sys.executable, str(script), *args] if script is not None \
+        else [sys.executable, "-m", *args]
+    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s, cwd=cwd,
+                          env=child_env(env), stdin=subprocess.DEVNULL)
 
 
 def stop_all(children: list[Child]) -> None:

@@ -6,10 +6,8 @@ directly, including the inputs of the bugs it found (fuzz/regressions/)."""
 from __future__ import annotations
 
 import math
-import os
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -27,6 +25,7 @@ from fuzz import (  # noqa: E402
     fuzz_validate,
     fuzz_wpl,
 )
+from groundstation.sitl import runner  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 FUZZ = ROOT / "fuzz"
@@ -53,10 +52,11 @@ def regressions(target: str) -> list[Path]:
 
 
 def libfuzzer(args: list[str], tmp_path: Path, timeout_s: float) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, *args, f"-artifact_prefix={tmp_path}/",
-                           "-print_final_stats=1"], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=timeout_s)
+    """``python -m fuzz.x ...`` or ``python harness.py ...``, with libFuzzer's options."""
+    extra = [f"-artifact_prefix={tmp_path}/", "-print_final_stats=1"]
+    if args[0] == "-m":
+        return runner.run([*args[1:], *extra], timeout_s)
+    return runner.run([*args[1:], *extra], timeout_s, script=Path(args[0]))
 
 
 # ---------------------------------------------------------------- bounded campaigns

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -157,9 +156,8 @@ def test_onboard_log_is_read_by_mavlogdump_and_survives_a_kill(tmp_path: Path) -
     dump = Path(sys.executable).with_name("mavlogdump.py")
     if not dump.exists():
         pytest.fail(f"pymavlink's mavlogdump.py not found beside {sys.executable}")
-    r = subprocess.run([sys.executable, str(dump), "--types",
-                        "DEBUG_FLOAT_ARRAY,HIL_STATE_QUATERNION", str(veh.v["log"])],
-                       capture_output=True, text=True, timeout=120)
+    r = procs.run(["--types", "DEBUG_FLOAT_ARRAY,HIL_STATE_QUATERNION", str(veh.v["log"])],
+                  120, script=dump)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert sum("DEBUG_FLOAT_ARRAY" in ln for ln in lines) > 500

@@ -8,7 +8,6 @@ import json
 import math
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,10 +15,11 @@ import numpy as np
 import pytest
 
 from common import mavlink as ml
+from groundstation.sitl import runner
 from groundstation.sitl.compare import read_flight_log
 from groundstation.sitl.launcher import _fly_mission
 from missions import mission_path, read_gains
-from tests.sitl_helpers import PSO, ROOT, Vehicle
+from tests.sitl_helpers import PSO, Vehicle
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
 
@@ -62,8 +62,7 @@ def test_circle_land_flight_is_tracked_lands_disarms_and_repeats(tmp_path: Path)
 
 
 def run_cli(*args: str, timeout: float = 200) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+    return runner.run(list(args), timeout)
 
 
 def test_offboard_hover_matches_offline_eval(tmp_path: Path) -> None:
