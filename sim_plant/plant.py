@@ -38,9 +38,9 @@ from sim_plant.params import Disturbance, QuadParams, initial_state, plant_from_
 
 PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
 RESEND_S = 0.005
-"""Lockstep: resend the last state after this long without its answer. The FC answers in
-well under a millisecond; a lost datagram (either way) costs this much, and a resend the FC
-has already answered is answered again without a second tick."""
+"""Lockstep: resend the last state after this long without its answer (several times what
+an FC's answer takes, bench/RESULTS.md); a lost datagram (either way) costs this much, and a
+resend the FC has already answered is answered again without a second tick."""
 PAUSED_RESEND_S = 0.05
 FC_SILENT_S = 0.5
 """A hello from another address is taken only after the FC has been silent this long."""
