@@ -121,6 +121,15 @@ def test_message_factory_checks():
         _ = ml.mavutil  # noqa: B018 (the seam does not leak pymavlink modules)
 
 
+def test_facade_re_exports_the_modules_own_objects():
+    """``common.mavlink`` is a facade: every public name resolves, and what the per-tick
+    path calls is the codec's own function, not a wrapper (no extra call per tick)."""
+    for name in ml.__all__:
+        assert getattr(ml, name) is not None, name
+    assert ml.message_from_fields is mlcodec.message_from_fields
+    assert ml.UdpLink is transport.UdpLink and ml.LinkStats is mlcodec.LinkStats
+
+
 def test_px4_modes():
     assert ml.px4_custom_mode(ml.PX4_MAIN_AUTO, ml.PX4_AUTO_MISSION) == (4 << 16) | (4 << 24)
     for main, sub in ((3, 0), (4, 2), (4, 6), (6, 0)):
