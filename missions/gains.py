@@ -192,8 +192,10 @@ def read_parm(path: str | os.PathLike[str]) -> dict[str, float]:
 def read_gains(path: str | os.PathLike[str]) -> GainSet:
     """Read the twelve SMC gains from a `.parm` file.
 
-    Other known parameters may be present (they are checked, then ignored here; use
-    :func:`read_parm` to get them). A missing gain raises GainFileError listing them.
+    Other known parameters may be present and are checked; this returns only the gains. A
+    gain file flies with all of its parameters: read them with :func:`read_parm` and turn
+    them into the vehicle's configuration with ``fc.core.config.configs_from_params`` (as
+    ``quad-tune`` and ``quad-sitl`` do). A missing gain raises GainFileError listing them.
     """
     params = read_parm(path)
     missing = [n for n in GAIN_NAMES if n not in params]
