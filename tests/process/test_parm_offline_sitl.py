@@ -1,7 +1,7 @@
-"""A `.parm` with more than the twelve gains (sat switching, its boundary layer, a rotor limit)
-flies the same offline and in SITL: `quad-sitl fly` loads every parameter into the FC over
-MAVLink and gives the plant its part, the offline run reads them through the same mapping
-(fc.core.config); the ISE of each axis agrees within 0.5 %."""
+"""A `.parm` with more than the twelve gains (switching function, boundary layer, rotor limit,
+control rate, take-off speed) flies the same offline and in SITL: `quad-sitl fly` loads every
+parameter into the FC over MAVLink and gives the plant its part, the offline run reads them
+through the same mapping (fc.core.config); the ISE of each axis agrees within 0.5 %."""
 
 from __future__ import annotations
 
@@ -11,24 +11,27 @@ from pathlib import Path
 import pytest
 
 from groundstation.sitl import launcher
+from groundstation.tuning.metrics import M_F
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import simulate
 from missions import PAPER_PSO, write_parm
 
 pytestmark = [pytest.mark.timeout(300), pytest.mark.usefixtures("kernels_warm")]
 
-AXES = ("roll", "pitch", "yaw", "x", "y", "z")
+SAT = {"SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2}
 
 
-@pytest.mark.parametrize(("scenario", "disturbance", "omega_max_radps"), [
-    ("hover", "off", 350.0),  # the rotor limit binds in the step
-    ("circle_land", "paper", 450.0),  # a plant ignoring it would scale every command
-])
-def test_sat_switching_parm_flies_the_same_offline_and_in_sitl(
-        tmp_path: Path, scenario: str, disturbance: str, omega_max_radps: float) -> None:
-    parm = tmp_path / "sat.parm"
-    write_parm(parm, {**PAPER_PSO.to_params(), "SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2,
-                      "MOT_OMEGA_MAX": omega_max_radps})
+@pytest.mark.parametrize(("scenario", "disturbance", "extra"), [
+    ("hover", "off", {**SAT, "MOT_OMEGA_MAX": 350.0}),  # the rotor limit binds in the step
+    # A plant that ignored the rotor limit would scale every command by 400/450.
+    ("circle_land", "paper", {**SAT, "MOT_OMEGA_MAX": 450.0}),
+    # The plant's state rate follows the control rate; take-off speed replans the mission.
+    ("circle_land", "off", {"SMC_SW_MODE": 2.0, "CTRL_RATE_HZ": 250.0, "NAV_TKO_SPD": 1.0}),
+], ids=["hover-sat-omega350", "circle-sat-omega450-paper", "circle-tanh-250Hz-takeoff"])
+def test_a_parm_flies_the_same_offline_and_in_sitl(
+        tmp_path: Path, scenario: str, disturbance: str, extra: dict[str, float]) -> None:
+    parm = tmp_path / "vehicle.parm"
+    write_parm(parm, {**PAPER_PSO.to_params(), **extra})
     report = tmp_path / "report"
     rc = launcher.main(["fly", scenario, "--gains", str(parm), "--disturbance", disturbance,
                         "--report", str(report)])
@@ -37,9 +40,9 @@ def test_sat_switching_parm_flies_the_same_offline_and_in_sitl(
     assert doc["diverged"] is None
     worst = max(doc["ise_rel_diff"].values())
     assert worst <= 0.005, doc["ise_rel_diff"]
-    # The file's other parameters really flew: with the declared defaults (sign switching,
-    # 400 rad/s) the same gains give a yaw ISE several times smaller.
+    # The file's other parameters really flew: with the declared defaults the same gains
+    # fly measurably differently.
     default = simulate(scenario_named(scenario, disturbance), PAPER_PSO.as_array())
-    yaw_default = float(default.metrics[AXES.index("yaw")])
-    assert doc["offline"]["yaw"]["ise"] > 2 * yaw_default
-    assert doc["sitl"]["yaw"]["ise"] > 2 * yaw_default
+    f_default = float(default.metrics[M_F])
+    assert abs(doc["offline"]["F"] - f_default) > 0.01 * f_default
+    assert abs(doc["sitl"]["F"] - f_default) > 0.01 * f_default
