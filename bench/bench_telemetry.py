@@ -2,8 +2,8 @@
 
 A real-time FC at 500 Hz (plant --realtime, FC --realtime, every per-tick stream at the
 control rate: 8 streams, 4000 samples/s, plus its MAVLink frames) publishes to N recorder
-processes (``python -m groundstation.telemetry.record``), peer to peer (each recorder connects to the
-FC's listen endpoint) or through a router (FC and recorders clients of one
+processes (``python -m groundstation.telemetry.record``), peer to peer (each recorder
+connects to the FC's listen endpoint) or through a router (FC and recorders clients of one
 ``groundstation.telemetry.router``). After --seconds the recorders are stopped and their files
 read: samples lost (ticks missing between each recorder's first and last sample, summed
 over streams and recorders; and the recorders' own count of tick-sample seq gaps), one-way
