@@ -219,7 +219,9 @@ class Vehicle:
             return False
         self.flight.set_state(x12, hil.time_usec * 1e-6)
         self.state_t_us = int(hil.time_usec)
-        self.texts(self.failsafes.state_arrived(now_wall_s))
+        texts = self.failsafes.state_arrived(now_wall_s)
+        if texts:
+            self.texts(texts)
         self.state_bufs = (exact, lpos, hil)
         return True
 
@@ -235,8 +237,11 @@ class Vehicle:
         self.wall_s = now_wall_s
         texts = self.failsafes.check_offboard(now_wall_s)
         ev = self.flight.tick()
-        ev.texts[:0] = texts
-        ev.texts.extend(self.failsafes.check_fence())
+        if texts:
+            ev.texts[:0] = texts
+        fence = self.failsafes.check_fence()
+        if fence:
+            ev.texts.extend(fence)
         self.send_actuator(not self.realtime)
         self.ticks += 1
         self.log_tick()
@@ -260,7 +265,8 @@ class Vehicle:
         self.log.write_packets(bufs, t_us)
 
     def report(self, ev: Events) -> None:
-        self.texts(ev.texts)
+        if ev.texts:
+            self.texts(ev.texts)
         for seq in ev.reached:
             self.services.mission.send_item_reached(seq)
         if ev.current is not None:
