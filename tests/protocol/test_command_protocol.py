@@ -2,12 +2,17 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from common import mavlink as ml
 from common.errors import CommandRefused, GcsTimeout
+from common.frames import Home, LocalTangentPlane
+from common.hil import state_messages
+from common.mavlink.modes import HOLD, OFFBOARD
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import FcMavlinkServices, MissionStore
+from fc.vehicle.vehicle import build_vehicle
 from tests.protocol.test_fc_params import Vehicle
 
 
@@ -93,3 +98,47 @@ def test_client_timeouts_are_typed():
         c.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,), timeout_s=0.05, retries=1)
     hb = [m for m, _ in _b.recv(0.05) if m.get_type() == "HEARTBEAT"]
     assert hb and hb[0].type == ml.MAV_TYPE_GCS
+
+
+# --- the real handlers, on the vehicle the process flies (fc.vehicle.vehicle) --------------
+
+def _step(v, t_us, now_s):
+    x = np.zeros(12)
+    x[5] = 2.0
+    for m in state_messages(x, t_us, LocalTangentPlane(v.home)):
+        if v.on_plant(m, now_s):
+            v.control_tick(now_s)
+
+
+def _acks_and_texts(gcs):
+    got = [m for m, _ in gcs.recv(0.0)]
+    return ([int(m.result) for m in got if m.get_type() == "COMMAND_ACK"],
+            [str(m.text) for m in got if m.get_type() == "STATUSTEXT"])
+
+
+def test_offboard_through_the_vehicle_needs_a_setpoint_and_holds_when_they_stop():
+    fc, gcs = ml.MemoryLink.pair(1, 1, 255, 190)
+    v = build_vehicle(ParamRegistry(None), MissionStore(None), Home(), 1, fc)
+
+    def command(cmd, *params, now_s):
+        gcs.send(ml.command_long(1, 1, cmd, params))
+        for msg, addr in fc.recv(0.0):
+            v.on_gcs(msg, addr, now_s)
+        return _acks_and_texts(gcs)
+
+    _step(v, 2000, 100.0)
+    assert command(ml.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, now_s=100.0)[0] == \
+        [ml.MAV_RESULT_ACCEPTED]
+    base = float(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    acks, texts = command(ml.MAV_CMD_DO_SET_MODE, base, float(OFFBOARD[0]), now_s=100.1)
+    assert acks == [ml.MAV_RESULT_DENIED] and "Offboard denied: no recent setpoint" in texts
+    gcs.send(ml.set_position_target_local_ned(0, 1, 1, (0.0, 0.0, -2.0), 0.0))
+    for msg, addr in fc.recv(0.0):
+        v.on_gcs(msg, addr, 100.2)
+    acks, _ = command(ml.MAV_CMD_DO_SET_MODE, base, float(OFFBOARD[0]), now_s=100.3)
+    assert acks == [ml.MAV_RESULT_ACCEPTED] and v.flight.mode == OFFBOARD
+    _step(v, 4000, 101.1)  # 0.9 s after the setpoint: within COM_OF_LOSS_T (1 s)
+    assert v.flight.mode == OFFBOARD
+    _step(v, 6000, 101.3)
+    assert v.flight.mode == HOLD
+    assert "Offboard setpoints lost: holding" in _acks_and_texts(gcs)[1]
