@@ -8,7 +8,8 @@ Its stdout is read by a thread with ``os.read`` on the raw pipe, split into line
 handed out by :meth:`Child.wait_line` under a deadline. (A buffered ``readline`` after
 ``select`` is a trap: the buffer pulls in several lines at once, ``select`` no longer sees
 them, and the wait for the next one hangs.) The reader also keeps the pipe drained, so a
-chatty child never blocks on a full pipe. stderr goes to a file (or into stdout), kept for
+chatty child never blocks on a full pipe; every line is kept (the children print a few
+lines there, their logs go to files). stderr goes to a file (or into stdout), kept for
 error messages. A child is ended by its own PID: SIGTERM, a bounded wait, SIGKILL, a bounded
 wait; :class:`Child` is a context manager that does so on exit."""
 
