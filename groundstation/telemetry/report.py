@@ -180,7 +180,7 @@ def print_report(docs: dict[int, dict[str, Any]], path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = Console(soft_wrap=True)  # a line piped to a script stays one line
     for sysid, d in docs.items():
         who = f"vehicle {sysid}" if sysid else "vehicle (FC log)"
         span = (f"t {d['t_first_s']:.3f} .. {d['t_last_s']:.3f} s" if d["ticks"] else "empty")

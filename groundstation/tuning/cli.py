@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    console = Console()
+    console = Console(soft_wrap=True)  # a line piped to a script stays one line
     try:
         return int(args.func(args, console))
     except (GainFileError, MissionError, ValueError, OSError) as exc:
