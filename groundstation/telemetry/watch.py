@@ -7,7 +7,8 @@ once; one whose token is there but sends nothing for ``SILENT_S`` is shown silen
 
 On a terminal it is a rich live table; with ``--plain`` (or when stdout is not a terminal)
 it prints one line per event (``vehicle N up``, ``vehicle N LOST``) and a status line per
-vehicle every ``--interval`` s, for scripts and tests.
+vehicle every ``--interval`` s, for scripts and tests (:func:`plain_line`: ``key=value``
+fields, several numbers comma-separated, no empty field; :func:`parse_plain_line` reads it).
 """
 
 from __future__ import annotations
@@ -198,6 +199,40 @@ class View:
             yield Text("no vehicle seen yet (liveliness uav/*/alive)", style="yellow")
 
 
+def plain_line(row: dict[str, str]) -> str:
+    """A status line for scripts: ``status key=value ...``, every value one token with no
+    empty field: several numbers comma-separated (``pos_enu_m=1.00,-2.00,3.00``), the mode
+    name with ``_`` for spaces and the armed state on its own (``mode=AUTO.MISSION
+    armed=yes``), ``-`` for nothing yet."""
+    out = []
+    for k, v in row.items():
+        if k == "mode":
+            name, _, armed = v.rpartition(" ") if v.endswith("armed") else (v, "", "")
+            out.append(f"mode={'_'.join(name.split()) or '-'}")
+            out.append(f"armed={dict(armed='yes', disarmed='no').get(armed, '-')}")
+        else:
+            out.append(f"{k}={','.join(v.split()) or '-'}")
+    return "status " + " ".join(out)
+
+
+def parse_plain_line(line: str) -> dict[str, str | tuple[float, ...]]:
+    """A ``status`` line of :func:`plain_line` back into fields: numbers as tuples of
+    floats (one or more), names as strings. Raises ValueError for a malformed line."""
+    head, *fields = line.split()
+    if head != "status":
+        raise ValueError(f"not a status line: {line!r}")
+    out: dict[str, str | tuple[float, ...]] = {}
+    for f in fields:
+        k, sep, v = f.partition("=")
+        if not sep or not k or not v or "" in v.split(","):
+            raise ValueError(f"status field {f!r}: expected KEY=VALUE, no empty value")
+        try:
+            out[k] = tuple(float(x) for x in v.split(","))
+        except ValueError:
+            out[k] = v
+    return out
+
+
 def _poll(sub: tm.TelemetrySubscriber, stop: threading.Event) -> None:
     while not stop.wait(1.0):
         sub.poll_alive(0.3)
@@ -236,8 +271,7 @@ def watch(a: argparse.Namespace) -> int:
         if plain:
             while not stop.wait(a.interval) and (t_end is None or time.monotonic() < t_end):
                 for r in w.rows():
-                    say("status " + " ".join(f"{k}={v.replace(' ', ',')}"
-                                             for k, v in r.items()))
+                    say(plain_line(r))
         else:
             from rich.live import Live
 
