@@ -8,6 +8,7 @@ which the plant process calls on the same parameter set.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -17,6 +18,7 @@ import numpy.typing as npt
 from common.parameters import AXES, SPEC_BY_NAME, defaults
 from fc.core.control import ControllerConfig, gains_array
 from fc.core.guidance import GuidanceConfig
+from fc.core.shaping import ShapingLimits
 from sim_plant.params import QuadParams, plant_from_params
 
 FloatArray = npt.NDArray[np.float64]
@@ -36,6 +38,10 @@ class VehicleConfig:
     guidance: GuidanceConfig
     values: Mapping[str, float]
     """Every declared id with the value used (the set's own or the declared default)."""
+    shaping: ShapingLimits = ShapingLimits()
+    """The envelope of shaped external targets (offboard, goto): the MPC_* parameters."""
+    shape_offboard: bool = True
+    """OFB_SHAPE: offboard targets shaped (True) or flown as raw steps."""
 
 
 def checked_params(values: Mapping[str, float]) -> dict[str, float]:
@@ -67,11 +73,17 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
     ctrl = ControllerConfig(
         switching=SWITCHING_MODES[int(v["SMC_SW_MODE"])], bl_phi=v["SMC_BL_PHI"],
         adaptive=v["SMC_ADAPT"] > 0.5, ad_gamma=v["SMC_AD_GAMMA"], ad_eps=v["SMC_AD_EPS"],
-        ad_sigma=v["SMC_AD_SIGMA"], ad_kmax=v["SMC_AD_KMAX"], tilt_max_rad=v["SMC_TILT_MAX"],
+        ad_sigma=v["SMC_AD_SIGMA"], ad_kmax=v["SMC_AD_KMAX"],
+        tilt_max_rad=math.radians(v["MPC_TILTMAX_AIR"]),
         rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
     guidance = GuidanceConfig(
         takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],
         cruise_speed_mps=v["NAV_CRUISE_SPD"], settle_s=v["NAV_SETTLE_S"],
         rtl_alt_m=v["RTL_RETURN_ALT"])
     gains = gains_array([v[f"SMC_LAM_{a}"] for a in AXES], [v[f"SMC_K_{a}"] for a in AXES])
-    return VehicleConfig(gains, ctrl, plant, guidance, v)
+    shaping = ShapingLimits(
+        xy_vel_max_mps=v["MPC_XY_VEL_MAX"], z_vel_up_mps=v["MPC_Z_VEL_MAX_UP"],
+        z_vel_dn_mps=v["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=v["MPC_ACC_HOR"],
+        acc_up_mps2=v["MPC_ACC_UP_MAX"], acc_dn_mps2=v["MPC_ACC_DOWN_MAX"],
+        jerk_mps3=v["MPC_JERK_AUTO"], yaw_rate_max_radps=math.radians(v["MPC_YAWRAUTO_MAX"]))
+    return VehicleConfig(gains, ctrl, plant, guidance, v, shaping, v["OFB_SHAPE"] > 0.5)

@@ -63,8 +63,9 @@ class ControllerConfig:
     ``switching``: "sign" (the paper), "sat" or "tanh" with boundary layer ``bl_phi``.
     ``adaptive``: the section III.B law, k <- clip(k + dt gamma max(|s|-eps,0)
     - dt sigma (k - k0), 0, max(kmax, k0)); on this plant it needs the boundary layer (with
-    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad`` 0 disables
-    the tilt limit.
+    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad``: the
+    largest lean of the commanded thrust vector (MPC_TILTMAX_AIR), reached by cutting the
+    horizontal force and keeping the vertical one; 0 disables it.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -77,7 +78,7 @@ class ControllerConfig:
     ad_eps: float = 0.02
     ad_sigma: float = 0.02
     ad_kmax: float = 3.0
-    tilt_max_rad: float = 0.0
+    tilt_max_rad: float = math.radians(45.0)  # MPC_TILTMAX_AIR
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()
 
@@ -182,6 +183,16 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
     uz = _axis_law(5, x[5] - ref[2], x[11] - ref[5], ref[8], -g, m, gains, cfg, cstate, out)
 
     psi_d = ref[R_YAW]
+    tilt = cfg[C_TILT_MAX]
+    if tilt > 0.0:
+        # Tilt limit with vertical thrust first (as PX4's thrust-vector limit): the horizontal
+        # force is cut so the thrust vector leans at most ``tilt``; the vertical force stays.
+        h = math.sqrt(ux * ux + uy * uy)
+        h_max = uz * math.tan(tilt) if uz > 0.0 else 0.0
+        if h > h_max:
+            scale = h_max / h
+            ux *= scale
+            uy *= scale
     u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
     if u1 < 1e-9:
         phi_d = 0.0
@@ -192,10 +203,6 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
         arg = -1.0 if arg < -1.0 else (1.0 if arg > 1.0 else arg)
         phi_d = math.asin(arg)  # eq (24)
         theta_d = math.atan2(ux * cp + uy * sp, uz)
-    tilt = cfg[C_TILT_MAX]
-    if tilt > 0.0:
-        phi_d = -tilt if phi_d < -tilt else (tilt if phi_d > tilt else phi_d)
-        theta_d = -tilt if theta_d < -tilt else (tilt if theta_d > tilt else theta_d)
 
     # Attitude loop: f1 = dpsi dtheta a1, f2 = dphi dpsi a2, f3 = dtheta dphi a3 (eq 29).
     dphi, dtheta, dpsi = x[6], x[7], x[8]

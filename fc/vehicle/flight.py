@@ -2,6 +2,8 @@
 
 No sockets and no clock: times are sim seconds passed in by the process shell (fc.process).
 Modes are PX4's (common.mavlink.modes, DESIGN section 9) so MAVSDK and QGC read them.
+One cohesive thing: the modes and the reference each flies (external targets shaped by
+fc.core.shaping, missions by fc.core.guidance).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from fc.core.guidance import (
     reference_at,
 )
 from fc.core.mission_nav import nav_items
+from fc.core.shaping import Shaper
 from fc.vehicle.params import ParamRegistry
 from missions.model import Mission
 from sim_plant.params import N_STATE
@@ -122,6 +125,13 @@ class Flight:
         # Velocity offboard: ENU m/s (None = position target) and the yaw rate, rad/s
         self.offboard_vel: FloatArray | None = None
         self.offboard_yaw_rate = 0.0
+        # Shaped external targets (fc.core.shaping): the offboard velocity feed-forward given
+        # with a position, the yaw asked for (NaN: turn at the yaw rate), a goto's target.
+        self.offboard_ff: FloatArray | None = None
+        self.offboard_yaw_t = math.nan
+        self.goto: tuple[FloatArray, float, float] | None = None
+        self.shaper = Shaper()
+        self.shaping = False  # the reference comes from the shaper
         self.dt_s = 0.0
         self.battery = Battery()
         self.offboard_last_s = -math.inf
@@ -139,6 +149,8 @@ class Flight:
         self.cfg = self.ctrl.as_array()
         self.omega_max = vc.ctrl.model.omega_max_radps
         self.guidance = vc.guidance
+        self.shaper.lim = vc.shaping
+        self.shape_offboard = vc.shape_offboard
 
     def gains_problem(self) -> str | None:
         for i, a in enumerate(AXES):
@@ -160,8 +172,12 @@ class Flight:
         self.plan = None
         self.plan_items_left = []
         self.landing = False
+        self.shaping = False
+        self.goto = None
 
     def _fly(self, items: list[NavItem]) -> None:
+        self.shaping = False
+        self.goto = None
         self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)
@@ -257,6 +273,7 @@ class Flight:
                 self.registry.get("COM_OF_LOSS_T"):
             return "Offboard denied: no recent setpoint"
         self.mode = OFFBOARD
+        self.goto = None
         self._apply_offboard()
         return None
 
@@ -265,7 +282,11 @@ class Flight:
                             yaw_rate_radps: float = 0.0) -> None:
         """An offboard setpoint: a position to hold, or (``pos_enu_m`` None) a velocity the
         held point moves with. ``yaw_rad`` absolute, or NaN: keep the yaw, turning at
-        ``yaw_rate_radps``. A velocity given with a position is not used (the point holds)."""
+        ``yaw_rate_radps``. A velocity given with a position is its feed-forward when the
+        targets are shaped (OFB_SHAPE), and not used otherwise (the point holds)."""
+        self.offboard_yaw_t = yaw_rad
+        self.offboard_ff = None if pos_enu_m is None or vel_enu_mps is None else \
+            np.asarray(vel_enu_mps, dtype=np.float64)
         if pos_enu_m is None:
             vel = np.asarray(vel_enu_mps if vel_enu_mps is not None else np.zeros(3), float)
             flying_velocity = self.offboard_vel is not None and self.offboard_target is not None \
@@ -291,12 +312,54 @@ class Flight:
         if not math.isfinite(yaw):
             yaw = float(self.ref[R_YAW]) if self.mode == OFFBOARD else self.yaw
             self.offboard_target = (pos, yaw)
+        if self.shape_offboard:
+            self._start_shaping()
+            return  # the shaper moves the reference in tick()
         if self.offboard_vel is not None:
             return  # velocity: the reference moves in tick()
         # A position step, as the paper's hover scenario: the reference jumps to the target.
         self.table = hold_table(pos, yaw, self.t_s)
         self.plan = None
         self.plan_items_left = []
+
+    def _start_shaping(self) -> None:
+        """The shaper takes over from the reference flown until now (continuity)."""
+        if not self.shaping:
+            self.shaper.reset(self.ref)
+            self.plan = None
+            self.plan_items_left = []
+            self.landing = False
+            self.shaping = True
+
+    def shaped_target(self, pos_enu_m: FloatArray, yaw_rad: float,
+                      speed_mps: float = math.nan) -> str | None:
+        """Go to ``pos_enu_m`` (ENU m) with yaw ``yaw_rad`` (ENU; NaN: keep the yaw) at a
+        horizontal speed of at most ``speed_mps`` (NaN or <= 0: MPC_XY_VEL_MAX), shaped within
+        the MPC_* limits, then hold there (HOLD, as PX4's reposition). None if accepted."""
+        if not self.armed:
+            return "Reposition denied: not armed"
+        pos = np.asarray(pos_enu_m, dtype=np.float64)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            return f"Reposition denied: position {pos_enu_m!r} is not a finite ENU point"
+        speed = speed_mps if math.isfinite(speed_mps) and speed_mps > 0 else math.inf
+        self.mode = HOLD
+        self._start_shaping()
+        yaw = yaw_rad if math.isfinite(yaw_rad) else float(self.ref[R_YAW])
+        self.goto = (pos, yaw, speed)
+        return None
+
+    def _shaped_ref(self) -> None:
+        """One shaper step towards the goto or offboard target, into ``self.ref``."""
+        if self.goto is not None:
+            pos, yaw, speed = self.goto
+            self.shaper.step(self.dt_s, pos, None, yaw, 0.0, self.ref, speed)
+        elif self.offboard_target is not None:
+            if self.offboard_vel is not None:
+                self.shaper.step(self.dt_s, None, self.offboard_vel, self.offboard_yaw_t,
+                                 self.offboard_yaw_rate, self.ref)
+            else:
+                self.shaper.step(self.dt_s, self.offboard_target[0], self.offboard_ff,
+                                 self.offboard_target[1], 0.0, self.ref)
 
     def _offboard_velocity_ref(self) -> None:
         """Velocity offboard: the held point moves with the commanded velocity (and yaw
@@ -360,7 +423,9 @@ class Flight:
             self.out[:] = 0.0
             reference_at(self.table, self.t_s, self.ref)
             return ev
-        if self.mode == OFFBOARD and self.offboard_vel is not None:
+        if self.shaping and (self.mode == OFFBOARD or self.goto is not None):
+            self._shaped_ref()
+        elif self.mode == OFFBOARD and self.offboard_vel is not None:
             self._offboard_velocity_ref()
         else:
             reference_at(self.table, self.t_s, self.ref)

@@ -278,6 +278,7 @@ def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
     e, n, u = HOVER_TARGET_ENU_M
     target_ned = (n, e, -u)
     yaw_ned = math.pi / 2 - HOVER_YAW_RAD
+    client.param_set("OFB_SHAPE", 0.0)  # the paper's hover scenario is a raw step
     client.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
     for _ in range(5):
         client.goto_local_ned(target_ned, yaw_ned)

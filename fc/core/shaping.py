@@ -1,0 +1,188 @@
+"""Setpoint shaping: an external position / velocity / yaw target turned, tick by tick, into a
+reference the vehicle can follow (position, velocity, acceleration feed-forward, yaw, yaw
+rate), in the controller's reference layout (``fc.core.control`` R_* offsets).
+
+What is chosen, and why: a cascade of saturated proportional laws, each level bounded by the
+square-root ("bang-bang braking") curve of the level below, as in PX4's ``PositionSmoothing``
+and ``VelocitySmoothing`` (PX4-Autopilot ``src/lib/motion_planning``; the jerk-limited,
+time-optimal idea of Kroeger and Wahl, "Online trajectory generation", IEEE T-RO 26(1), 2010):
+
+- desired velocity  v_d = v_ff + dir(e_p) min(V, sqrt(2 a_b |e_p|), K_p |e_p|)
+  (horizontal as a vector, vertical as a scalar, with separate up/down speeds);
+- desired acceleration  a_d = dir(e_v) min(A, sqrt(2 J |e_v|), K_v |e_v|), e_v = v_d - v;
+- the acceleration moves towards a_d by at most J dt per tick (the jerk limit);
+- velocity and position integrate it; the speed is finally held within V.
+
+The square-root bounds make each level brake in time for the next: a_b = A/2 leaves half the
+acceleration for the jerk-limited onset, so a step of any size arrives without overshoot of
+the speed limits. Unlike PX4's full jerk-limited trajectory this does not compute a time-
+optimal profile; it is a per-tick law of a few scalar operations, which is what a per-tick
+controller reference needs. Yaw: the error wrapped to (-pi, pi], a rate ``K_yaw e`` bounded
+by the yaw-rate limit (MPC_YAWRAUTO_MAX) plus any yaw-rate feed-forward.
+
+Pure: no I/O, no clock; plain floats (no numba: one call per control tick).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fc.core.control import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
+
+FloatArray = npt.NDArray[np.float64]
+
+K_POS = 0.5
+"""Position gain of the linear region near the target, 1/s."""
+K_VEL = 2.0
+"""Velocity gain of the linear region, 1/s (with K_POS: critically damped, s^2 + 2 s + 1)."""
+K_YAW = 2.0
+"""Yaw gain of the linear region, 1/s."""
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(a: float) -> float:
+    """``a`` wrapped to (-pi, pi]."""
+    r = math.remainder(a, TWO_PI)  # [-pi, pi]
+    return math.pi if r <= -math.pi else r
+
+
+@dataclass(frozen=True, slots=True)
+class ShapingLimits:
+    """The envelope a shaped reference stays within (PX4's MPC_* parameters, SI units)."""
+
+    xy_vel_max_mps: float = 12.0
+    z_vel_up_mps: float = 3.0
+    z_vel_dn_mps: float = 1.5
+    acc_hor_mps2: float = 3.0
+    acc_up_mps2: float = 4.0
+    acc_dn_mps2: float = 3.0
+    jerk_mps3: float = 4.0
+    yaw_rate_max_radps: float = math.radians(45.0)
+
+    def __post_init__(self) -> None:
+        for name in self.__slots__:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"shaping limit {name} = {v!r}: must be finite and > 0")
+
+
+def _toward(err: float, vmax: float, acc: float, gain: float) -> float:
+    """The magnitude of a saturated, square-root-braked correction of ``err`` (>= 0)."""
+    return min(vmax, math.sqrt(2.0 * acc * err), gain * err)
+
+
+class Shaper:
+    """The shaped reference's state (ENU position, velocity, acceleration; yaw, yaw rate)
+    and one :meth:`step` per control tick."""
+
+    __slots__ = ("lim", "pos", "vel", "acc", "yaw", "yaw_rate")
+
+    def __init__(self, limits: ShapingLimits | None = None) -> None:
+        self.lim = limits or ShapingLimits()
+        self.pos = [0.0, 0.0, 0.0]
+        self.vel = [0.0, 0.0, 0.0]
+        self.acc = [0.0, 0.0, 0.0]
+        self.yaw = 0.0
+        self.yaw_rate = 0.0
+
+    def reset(self, ref: FloatArray) -> None:
+        """Start from reference ``ref`` (the layout of ``fc.core.control``), so the shaped
+        reference continues the one flown until now; speeds beyond the limits are cut."""
+        self.pos = [float(v) for v in ref[R_POS:R_POS + 3]]
+        self.vel = [float(v) for v in ref[R_VEL:R_VEL + 3]]
+        self.acc = [float(v) for v in ref[R_ACC:R_ACC + 3]]
+        self.yaw = wrap_pi(float(ref[R_YAW]))
+        self.yaw_rate = float(ref[R_YAW_RATE])
+        self._clamp_velocity()
+        lim = self.lim
+        self.acc[2] = min(max(self.acc[2], -lim.acc_dn_mps2), lim.acc_up_mps2)
+        h = math.hypot(self.acc[0], self.acc[1])
+        if h > lim.acc_hor_mps2:
+            self.acc[0] *= lim.acc_hor_mps2 / h
+            self.acc[1] *= lim.acc_hor_mps2 / h
+        self.yaw_rate = min(max(self.yaw_rate, -lim.yaw_rate_max_radps), lim.yaw_rate_max_radps)
+
+    def _clamp_velocity(self) -> None:
+        lim = self.lim
+        v = self.vel
+        h = math.hypot(v[0], v[1])
+        if h > lim.xy_vel_max_mps:
+            v[0] *= lim.xy_vel_max_mps / h
+            v[1] *= lim.xy_vel_max_mps / h
+        v[2] = min(max(v[2], -lim.z_vel_dn_mps), lim.z_vel_up_mps)
+
+    def step(self, dt_s: float, pos_t: FloatArray | None, vel_ff: FloatArray | None,
+             yaw_t: float, yaw_rate_ff: float, ref: FloatArray,
+             xy_speed_mps: float = math.inf) -> None:
+        """Advance by ``dt_s`` towards position ``pos_t`` (ENU m; None: velocity control)
+        with velocity ``vel_ff`` (ENU m/s: the feed-forward with a position, the target
+        without one; None: zero), yaw ``yaw_t`` (ENU rad; NaN: none, turn at the rate) and
+        yaw rate ``yaw_rate_ff`` (rad/s); writes the reference into ``ref``.
+        ``xy_speed_mps``: a lower horizontal speed for this target (a goto's speed)."""
+        lim = self.lim
+        vxy = min(lim.xy_vel_max_mps, xy_speed_mps)
+        p, v, a = self.pos, self.vel, self.acc
+        vff = (0.0, 0.0, 0.0) if vel_ff is None else (
+            float(vel_ff[0]), float(vel_ff[1]), float(vel_ff[2]))
+        # Desired velocity.
+        vdx, vdy, vdz = vff
+        if pos_t is not None:
+            ex, ey, ez = float(pos_t[0]) - p[0], float(pos_t[1]) - p[1], float(pos_t[2]) - p[2]
+            eh = math.hypot(ex, ey)
+            if eh > 0.0:
+                s = _toward(eh, vxy, 0.5 * lim.acc_hor_mps2, K_POS) / eh
+                vdx += s * ex
+                vdy += s * ey
+            if ez > 0.0:
+                vdz += _toward(ez, lim.z_vel_up_mps, 0.5 * lim.acc_dn_mps2, K_POS)
+            elif ez < 0.0:
+                vdz -= _toward(-ez, lim.z_vel_dn_mps, 0.5 * lim.acc_up_mps2, K_POS)
+        h = math.hypot(vdx, vdy)
+        if h > vxy:
+            vdx *= vxy / h
+            vdy *= vxy / h
+        vdz = min(max(vdz, -lim.z_vel_dn_mps), lim.z_vel_up_mps)
+        # Desired acceleration, braked so the jerk limit can bring it to zero in time.
+        jerk = lim.jerk_mps3
+        dvx, dvy, dvz = vdx - v[0], vdy - v[1], vdz - v[2]
+        adx = ady = adz = 0.0
+        dh = math.hypot(dvx, dvy)
+        if dh > 0.0:
+            s = _toward(dh, lim.acc_hor_mps2, jerk, K_VEL) / dh
+            adx, ady = s * dvx, s * dvy
+        if dvz > 0.0:
+            adz = _toward(dvz, lim.acc_up_mps2, jerk, K_VEL)
+        elif dvz < 0.0:
+            adz = -_toward(-dvz, lim.acc_dn_mps2, jerk, K_VEL)
+        # Jerk limit: the acceleration moves towards the desired one by at most J dt.
+        jx, jy, jz = adx - a[0], ady - a[1], adz - a[2]
+        jn = math.sqrt(jx * jx + jy * jy + jz * jz)
+        step_max = jerk * dt_s
+        if jn > step_max:
+            jx, jy, jz = jx * step_max / jn, jy * step_max / jn, jz * step_max / jn
+        a[0] += jx
+        a[1] += jy
+        a[2] += jz
+        for i in range(3):
+            p[i] += dt_s * (v[i] + 0.5 * dt_s * a[i])
+            v[i] += dt_s * a[i]
+        self._clamp_velocity()
+        # Yaw.
+        rmax = lim.yaw_rate_max_radps
+        rate = yaw_rate_ff
+        if math.isfinite(yaw_t):
+            e = wrap_pi(yaw_t - self.yaw)
+            rate += math.copysign(min(rmax, K_YAW * abs(e)), e)
+        rate = min(max(rate, -rmax), rmax)
+        self.yaw_rate = rate
+        self.yaw = wrap_pi(self.yaw + rate * dt_s)
+        ref[R_POS], ref[R_POS + 1], ref[R_POS + 2] = p
+        ref[R_VEL], ref[R_VEL + 1], ref[R_VEL + 2] = v
+        ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2] = a
+        ref[R_YAW] = self.yaw
+        ref[R_YAW_RATE] = rate
+        ref[R_YAW_ACC] = 0.0
