@@ -121,7 +121,10 @@ class Streams:
         t_ms = int(f.t_s * 1000)
         if name == "HEARTBEAT":
             status = ml.MAV_STATE_ACTIVE if f.armed else ml.MAV_STATE_STANDBY
-            return ml.heartbeat(p.base_mode(), ml.px4_custom_mode(*f.mode), status)
+            # MAV_AUTOPILOT_PX4: PX4's custom-mode layout, so MAVProxy, QGC and pymavlink
+            # name the modes (issue 15).
+            return ml.heartbeat(p.base_mode(), ml.px4_custom_mode(*f.mode), status,
+                                autopilot=ml.MAV_AUTOPILOT_PX4)
         if name == "SYS_STATUS":
             ok = p.plant_alive()
             fence_on, fence_ok = p.fence_status()

@@ -4,8 +4,9 @@ parameters, sets one, loads a WPL 110 mission with ``wp load``, and the FC flies
 Driven through its stdin, not ``--non-interactive``: with that flag MAVProxy reads no stdin
 and runs ``--cmd`` at start-up, before it has seen the vehicle, so ``param set`` fails
 ("Unable to find parameter") and ``wp load`` goes nowhere (tried, MAVProxy 1.8.75). The FC
-reports MAV_AUTOPILOT_GENERIC, so MAVProxy has no mode names for it: the mission is started
-with ``long MISSION_START``. MAVProxy is a child process ended by its PID."""
+reports MAV_AUTOPILOT_PX4, so MAVProxy names its modes and sets them by name (``mode LAND``);
+the mission here is started with ``long MISSION_START``, as a command. MAVProxy is a child
+process ended by its PID."""
 
 from __future__ import annotations
 
@@ -17,11 +18,17 @@ from pathlib import Path
 import pytest
 
 from common import mavlink as ml
+from common.mavlink.modes import LAND
 from groundstation.gcs.client import MavClient
 from groundstation.sitl import runner
-from groundstation.sitl.launcher import Sitl
+from groundstation.sitl.launcher import Sitl, wait_armable
 
 pytestmark = [pytest.mark.timeout(150), pytest.mark.usefixtures("kernels_warm")]
+# MAVProxy's `mode NAME` on a PX4 vehicle (1.8.75, pymavlink 2.4.50): the mode module passes
+# px4_map's (base, main, sub) tuple as one argument and the packing fails with this; any
+# PX4 vehicle meets it, ours included. PX4_MAP_LAND is that tuple for LAND.
+MAVPROXY_PX4_MODE_BUG = "required argument is not a float"
+PX4_MAP_LAND = (29, 4, 6)
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
 # WPL 110: line 0 is home (ArduPilot's slot, frame 0, AMSL), then take-off, two waypoints,
@@ -126,5 +133,69 @@ def test_mavproxy_lists_sets_params_loads_and_flies_a_mission(tmp_path: Path) ->
             observer = MavClient(obs)
             observer.wait_heartbeat(30)
             fly_with_mavproxy(port, tmp_path, observer)
+    finally:
+        obs.close()
+
+
+def test_mavproxy_names_px4_modes_and_mode_land_lands(tmp_path: Path) -> None:
+    """The FC says MAV_AUTOPILOT_PX4 (issue 15): MAVProxy's ``mode`` lists PX4's mode names;
+    after ``takeoff 2``, ``mode LAND`` (a name, not numbers) lands the vehicle, and MAVProxy
+    shows the mode it is in by name."""
+    with ml.UdpLink(bind=("127.0.0.1", 0)) as probe:
+        port = probe.port
+    obs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=254, compid=190)
+    try:
+        with Sitl(tmp_path, ["--speed", "3"], "off") as sitl:
+            v = sitl.add_vehicle(1, f"127.0.0.1:{port}", "none")
+            obs.remote = ("127.0.0.1", int(v["listen"]))
+            observer = MavClient(obs)
+            observer.wait_heartbeat(30)
+            mp = MavProxy(port, tmp_path / "mavproxy")
+            try:
+                from common.parameters import PARAMS
+
+                mp.wait_line(lambda ln: f"Received {len(PARAMS)} parameters" in ln, 40,
+                             "the parameter list fetched")
+                n = len(mp.lines)
+                mp.send("mode")
+                listed = mp.wait_line(lambda ln: "Available modes" in ln, 10,
+                                      "the mode list", n)
+                names = {s.strip() for s in listed.split(":", 1)[1].split(",")}
+                assert {"LAND", "RTL", "MISSION", "LOITER", "OFFBOARD", "TAKEOFF",
+                        "POSCTL"} <= names, listed
+                wait_armable(observer)
+                n = len(mp.lines)
+                mp.send("arm throttle")
+                mp.wait_line(lambda ln: "ARM_DISARM: ACCEPTED" in ln, 10, "arm accepted", n)
+                mp.send("takeoff 2")
+                mp.wait_line(lambda ln: "NAV_TAKEOFF: ACCEPTED" in ln, 10,
+                             "take-off accepted", n)
+                observer.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED"
+                                  and m.z < -1.0, 30, "the vehicle above 1 m")
+                n = len(mp.lines)
+                mp.send("mode LAND")
+                got = mp.wait_line(lambda ln: "DO_SET_MODE: ACCEPTED" in ln
+                                   or MAVPROXY_PX4_MODE_BUG in ln, 10, "mode LAND sent", n)
+                if MAVPROXY_PX4_MODE_BUG in got:
+                    # MAVProxy 1.8.75 hands pymavlink's px4_map triple to set_mode as one
+                    # argument, for every PX4 vehicle: send that same triple by hand.
+                    base, main, sub = PX4_MAP_LAND
+                    mp.send(f"long DO_SET_MODE {base} {main} {sub}")
+                    mp.wait_line(lambda ln: "DO_SET_MODE: ACCEPTED" in ln, 10,
+                                 "DO_SET_MODE LAND accepted", n)
+                hb = observer.wait_for(lambda m: m.get_type() == "HEARTBEAT"
+                                       and ml.px4_decode_custom_mode(m.custom_mode) == LAND,
+                                       5, "the vehicle in LAND")
+                assert hb.autopilot == ml.MAV_AUTOPILOT_PX4
+                # MAVProxy names the mode it sees (its prompt and mode line: "LAND").
+                mp.wait_line(lambda ln: "LAND" in ln and "DO_SET_MODE" not in ln
+                             and "Available" not in ln, 10, "LAND shown by name", n)
+                observer.wait_for(lambda m: m.get_type() == "HEARTBEAT"
+                                  and not m.base_mode & 128, 60, "landed and disarmed")
+                low = observer.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 5,
+                                        "position")
+                assert abs(low.z) < 0.1, low
+            finally:
+                mp.stop()
     finally:
         obs.close()

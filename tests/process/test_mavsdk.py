@@ -2,9 +2,10 @@
 the SMC gains through its Param plugin, arm / take-off / land, a three-waypoint mission to
 the end, an offboard position step; the flight modes it reports are the FC's.
 
-The FC reports MAV_AUTOPILOT_GENERIC with PX4's custom-mode layout: MAVSDK decodes PX4
-modes for every autopilot that is not ArduPilot, and sets them with DO_SET_MODE in PX4's
-encoding, so no PX4 identity is claimed."""
+The FC reports MAV_AUTOPILOT_PX4 with PX4's custom-mode layout (issue 15, for MAVProxy's and
+QGC's mode names): MAVSDK then treats it as PX4, decodes its modes and sets them with
+DO_SET_MODE in PX4's encoding; its parameters are all REAL32, so PX4's byte-wise integer
+parameter encoding never comes into it."""
 
 from __future__ import annotations
 
