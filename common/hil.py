@@ -19,6 +19,18 @@ LOCAL_POSITION_NED and a STATE64 are kept and used by the next HIL_STATE_QUATERN
 same time stamp; :func:`step_state` decodes the step (STATE64 if it came, else the standard
 messages) and raises one of ``DECODE_ERRORS`` for a sample the FC must refuse.
 
+A crash (issue 16): a step that leaves the model's validity (sim_plant.crash: a state not
+finite, tilt past 90 deg, the ground hit too fast, a body rate or a speed past its bound)
+ends the flight. The plant then holds the vehicle at rest and level on the ground below its
+last state, ignores the rotor commands, and says so: a STATUSTEXT from its component
+(:data:`PLANT_COMPID`), severity MAV_SEVERITY_EMERGENCY, text ``CRASH: <reason>`` within the
+50-character field (:func:`crash_report`), in the datagram of each state step from the crash
+until a HIL_ACTUATOR_CONTROLS without the armed flag comes back, ahead of the step's
+HIL_STATE_QUATERNION. The FC takes it with its step (:class:`StateAssembler`, so a resent or
+reordered copy is not taken twice), disarms and reports the crash. Once the FC has
+disarmed, its next arm (the armed flag set again) ends the crash: the plant lets the vehicle
+fly again from where it lies.
+
 Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout).
 """
 
@@ -47,6 +59,8 @@ from common.frames import (
 FloatArray = npt.NDArray[np.float64]
 ARMED_MODE_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1
+PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
+CRASH_PREFIX = "CRASH: "
 
 
 _MG_PER_MPS2 = 1000.0 / 9.80665
@@ -161,22 +175,40 @@ def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:
     return x
 
 
+def crash_report(reason: str) -> Any:
+    """The plant's crash report: STATUSTEXT, MAV_SEVERITY_EMERGENCY, ``CRASH: <reason>``."""
+    return link.statustext(link.MAV_SEVERITY_EMERGENCY, CRASH_PREFIX + reason)
+
+
+def crash_reason(msg: Any) -> str | None:
+    """The reason a plant crash report gives (a STATUSTEXT from PLANT_COMPID, severity
+    EMERGENCY, text starting ``CRASH: ``); None for any other message."""
+    if msg.get_type() != "STATUSTEXT" or msg.get_srcComponent() != PLANT_COMPID or \
+            msg.severity != link.MAV_SEVERITY_EMERGENCY:
+        return None
+    text = str(msg.text)
+    return text[len(CRASH_PREFIX):] if text.startswith(CRASH_PREFIX) else None
+
+
 DECODE_ERRORS = (ValueError, ZeroDivisionError)
 """What the state decoders raise for a sample the FC refuses."""
 
 
 class StateAssembler:
-    """The messages of one plant state step, paired by time stamp."""
+    """The messages of one plant state step, paired by time stamp; and the plant's crash
+    report, which belongs to the next step closed."""
 
-    __slots__ = ("lpos", "state64")
+    __slots__ = ("lpos", "state64", "crash")
 
     def __init__(self) -> None:
         self.lpos: Any = None
         self.state64: Any = None
+        self.crash: str | None = None
 
     def take(self, msg: Any) -> Any | None:
-        """Keep a step's LOCAL_POSITION_NED or STATE64; return the HIL_STATE_QUATERNION
-        that closes a step (then :meth:`parts`), None for anything else."""
+        """Keep a step's LOCAL_POSITION_NED, STATE64 or crash report; return the
+        HIL_STATE_QUATERNION that closes a step (then :meth:`parts` and
+        :meth:`take_crash`), None for anything else."""
         kind = msg.get_type()
         if kind == "HIL_STATE_QUATERNION":
             return msg
@@ -184,7 +216,17 @@ class StateAssembler:
             self.lpos = msg
         elif kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
             self.state64 = msg
+        elif kind == "STATUSTEXT":
+            reason = crash_reason(msg)
+            if reason is not None:
+                self.crash = reason
         return None
+
+    def take_crash(self) -> str | None:
+        """The reason of the crash report kept for the step just closed (None: none came);
+        forgotten."""
+        reason, self.crash = self.crash, None
+        return reason
 
     def parts(self, hil: Any) -> tuple[Any | None, Any | None]:
         """(STATE64, LOCAL_POSITION_NED) kept for the step ``hil`` closes (None: not of
@@ -198,6 +240,7 @@ class StateAssembler:
 
     def forget(self) -> None:
         self.lpos = self.state64 = None
+        self.crash = None
 
 
 def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home) -> FloatArray:

@@ -126,6 +126,12 @@ PARAMS: tuple[ParamSpec, ...] = (
               "geofence breach action: 0 none, 1 warn, 2 hold, 3 RTL, 5 land", integer=True),
     ParamSpec("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "geofence radius about home; 0 = off"),
     ParamSpec("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, "m", "geofence ceiling above home; 0 = off"),
+    ParamSpec("FD_FAIL_R", 60, 0, 180, "deg",
+              "attitude failure: |roll| past this, armed: disarm; 0 = off", integer=True),
+    ParamSpec("FD_FAIL_P", 60, 0, 180, "deg",
+              "attitude failure: |pitch| past this, armed: disarm; 0 = off", integer=True),
+    ParamSpec("FD_FAIL_R_TTRI", 0.3, 0.02, 5.0, "s", "roll past FD_FAIL_R this long: failure"),
+    ParamSpec("FD_FAIL_P_TTRI", 0.3, 0.02, 5.0, "s", "pitch past FD_FAIL_P this long: failure"),
 )
 
 SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAMS}

@@ -9,6 +9,12 @@ HIL_STATE_QUATERNION (common.hil) and takes HIL_ACTUATOR_CONTROLS.
   ``--unpaced`` runs as fast as the two processes can go.
 - ``--realtime``: physics steps on the wall clock; the latest command is held.
 
+A state that leaves the model's validity ends the flight as a crash (sim_plant.crash):
+the plant says so on stderr and to the FC (common.hil, the crash report), holds the vehicle
+at rest on the ground and lives on; once the FC has disarmed and armed again the vehicle
+flies from where it lies. ``--inject-nan-at-s T`` (tests only) makes the first state at or
+after sim time T non-finite, to force one.
+
 The vehicle's parameters (``--param ID=VALUE``, one per parameter of the FC's set, as a
 launcher passes them) give the rotor limit through ``sim_plant.params.plant_from_params``,
 the same mapping the FC's model uses, and the state rate (CTRL_RATE_HZ: in lockstep the FC
@@ -25,18 +31,32 @@ import math
 import signal
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
 from common import mavlink as link
 from common.clock import add_loop_arguments, check_loop_arguments, prepare_realtime
 from common.frames import Home, LocalTangentPlane
-from common.hil import rotor_commands, state_fields, state_packets
+from common.hil import (
+    ARMED_MODE_FLAG,
+    PLANT_COMPID,
+    crash_report,
+    rotor_commands,
+    state_fields,
+    state_packets,
+)
 from common.parameters import SPEC_BY_NAME
-from sim_plant.dynamics import new_work, rk4_advance
+from sim_plant.crash import (
+    CRASH_NONE,
+    CRASH_NONFINITE,
+    advance_checked,
+    crash_reason,
+    crashed_state,
+)
+from sim_plant.dynamics import new_work
 from sim_plant.params import Disturbance, QuadParams, initial_state, plant_from_params
 
-PLANT_COMPID = 250  # MAV_COMP_ID_SYSTEM_CONTROL: the simulator is not the autopilot
 RESEND_S = 0.005
 """Lockstep: resend the last state after this long without its answer (several times what
 an FC's answer takes, bench/RESULTS.md); a lost datagram (either way) costs this much, and a
@@ -63,6 +83,7 @@ class Plant:
             raise ValueError(f"physics rate {phys_rate_hz} Hz is not a multiple of the state "
                              f"rate {state_rate_hz} Hz")
         self.x = initial_state()
+        self.x_prev = self.x.copy()  # the state before the last step (sim_plant.crash)
         self.work = new_work()
         self.omega = np.zeros(4)
         self.k = 0  # physics steps done
@@ -70,29 +91,73 @@ class Plant:
         self.exact = exact
         self.omega_max = params.omega_max_radps
         self.paused = False
+        self.crash: str | None = None  # why the flight ended; None while the vehicle flies
+        self.report_crash = False  # send the crash report with each state (until disarmed)
+        self.disarmed_since_crash = False
+        self.crashes = 0
+        self.inject_nan_at_us: int | None = None  # tests: a non-finite state at this time
 
     def warm_up(self) -> None:
         """Load (or compile) the kernels now, so READY means ready: a first-call JIT pause
         in the loop would look like a dead plant to the FC."""
-        x = self.x.copy()
-        rk4_advance(x, self.omega, 0.0, self.steps, self.dt, self.p, self.dist, self.work)
+        x, x_prev = self.x.copy(), self.x.copy()
+        advance_checked(x, x_prev, self.omega, 0.0, self.steps, self.dt, self.p, self.dist,
+                        self.work)
         state_fields(x, 0, self.plane, self.exact)
 
     @property
     def t_us(self) -> int:
         return self.k * self.dt_us  # exact: sim time is counted in whole microseconds
 
+    def command(self, msg: Any) -> None:
+        """Take a HIL_ACTUATOR_CONTROLS: the rotor commands from now on. After a crash they
+        are ignored; the FC's first disarmed command ends the crash report, its next armed
+        one the crash (the vehicle flies again from where it lies)."""
+        self.omega = rotor_commands(msg, self.omega_max)
+        if self.crash is None:
+            return
+        if not msg.mode & ARMED_MODE_FLAG:
+            self.report_crash = False
+            self.disarmed_since_crash = True
+        elif self.disarmed_since_crash:
+            print(f"plant: armed again at t={self.t_us * 1e-6:.3f} s: flying from "
+                  f"({self.x[3]:.2f}, {self.x[4]:.2f}) m ENU", file=sys.stderr, flush=True)
+            self.crash = None
+
     def advance(self) -> None:
-        """One state period: ``steps`` physics steps with the command held."""
-        ok = rk4_advance(self.x, self.omega, self.k * self.dt, self.steps, self.dt, self.p,
-                         self.dist, self.work)
+        """One state period: ``steps`` physics steps with the command held; after a crash,
+        time only (the vehicle lies still, whatever the rotors are told)."""
+        t0_s = self.k * self.dt
         self.k += self.steps
-        if not ok:
-            raise FloatingPointError(f"plant state became non-finite at t={self.t_us} us")
+        if self.crash is not None:
+            return
+        code = advance_checked(self.x, self.x_prev, self.omega, t0_s, self.steps, self.dt,
+                               self.p, self.dist, self.work)
+        if self.inject_nan_at_us is not None and self.t_us >= self.inject_nan_at_us:
+            self.inject_nan_at_us = None
+            self.x[:] = math.nan
+            code = CRASH_NONFINITE
+        if code != CRASH_NONE:
+            self._crashed(int(code))
+
+    def _crashed(self, code: int) -> None:
+        self.crash = crash_reason(code, self.x_prev, self.x)
+        self.x[:] = crashed_state(self.x_prev)
+        self.omega = np.zeros(4)
+        self.report_crash = True
+        self.disarmed_since_crash = False
+        self.crashes += 1
+        print(f"plant: CRASH at t={self.t_us * 1e-6:.3f} s: {self.crash}; the vehicle lies "
+              f"at ({self.x[3]:.2f}, {self.x[4]:.2f}) m ENU until the FC disarms and arms "
+              "again", file=sys.stderr, flush=True)
 
     def packets(self, sock: link.UdpLink) -> bytes:
-        """This step's state messages, packed by ``sock`` into one datagram."""
-        return state_packets(sock, self.x, self.t_us, self.plane, self.exact)
+        """This step's state messages, packed by ``sock`` into one datagram; after a crash,
+        the crash report first (common.hil)."""
+        buf = state_packets(sock, self.x, self.t_us, self.plane, self.exact)
+        if self.report_crash and self.crash is not None:
+            return sock.pack(crash_report(self.crash)) + buf
+        return buf
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -120,11 +185,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--float32-state", action="store_true",
                     help="send only the standard float32 HIL messages, not STATE64")
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
+    ap.add_argument("--inject-nan-at-s", type=float, default=None, metavar="T",
+                    help="tests only: the first state at or after sim time T (s) is made "
+                         "non-finite, which the plant takes as a crash")
     add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)",
                        "lockstep: poll for the FC's answer this long before sleeping, for a "
                        "plant with a CPU of its own")
     a = ap.parse_args(argv)
     check_loop_arguments(ap, a)
+    t_nan = a.inject_nan_at_s
+    if t_nan is not None and not (math.isfinite(t_nan) and t_nan >= 0):
+        ap.error(f"--inject-nan-at-s {t_nan!r}: a sim time >= 0 s is needed")
     try:
         a.params = parse_params(a.param)
     except ValueError as exc:
@@ -164,6 +235,8 @@ def run(argv: list[str] | None = None) -> int:
     plant = Plant(params, dist, a.phys_rate_hz, state_rate_hz, Home(lat, lon, alt),
                   exact=not a.float32_state)
     plant.warm_up()
+    if a.inject_nan_at_s is not None:
+        plant.inject_nan_at_us = int(math.ceil(a.inject_nan_at_s * 1e6))
     print(f"plant: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)
     plant.paused = a.start_paused
     stop = {"flag": False}
@@ -247,7 +320,7 @@ def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
                     # restarted on a new port); any other actuator message is ignored, so a
                     # stray or hostile sender cannot take the link over.
                     fc_addr = addr
-                    plant.omega = rotor_commands(msg, plant.omega_max)
+                    plant.command(msg)
                     answered = True
                     last_answer = time.monotonic()
             wait = PAUSED_RESEND_S if plant.paused else RESEND_S
@@ -281,7 +354,7 @@ def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
             if msg.get_type() == "HEARTBEAT" and time.monotonic() - last_answer > FC_SILENT_S:
                 fc_addr = udp  # the FC went silent; one (re)started on a new port says hello
             elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and udp == fc_addr:
-                plant.omega = rotor_commands(msg, plant.omega_max)
+                plant.command(msg)
                 last_answer = time.monotonic()
         plant.advance()
     print(f"plant: realtime overruns {clock.overruns}", file=sys.stderr, flush=True)

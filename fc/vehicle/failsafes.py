@@ -1,7 +1,8 @@
 """Every failsafe decision of the FC, in one place, as small state machines fed by the vehicle
 (fc.vehicle.vehicle) with times and positions; they read no clock and do no I/O, and act on
-the flight (fc.vehicle.flight) or return the texts to report. Actions are PX4's numbering
-where PX4 has one:
+the flight (fc.vehicle.flight) or return the texts to report. One cohesive thing, the
+failsafes of a vehicle side by side, so it is longer than most modules. Actions are PX4's
+numbering where PX4 has one:
 
 - GCS link loss (``NAV_DLL_ACT``, after ``COM_DL_LOSS_T`` s without a GCS heartbeat, wall
   time since the GCS lives in wall time): 0 none, 1 hold, 2 land, 3 RTL, 4 disarm. The
@@ -19,6 +20,15 @@ where PX4 has one:
   disarm, motors stopped. In lockstep a silent plant is paused, never stale.
 - On-board log health: a failing disk (logging stopped) is told once, a slow one (records
   dropped) at most every ``LOG_TEXT_EVERY_S``.
+- Attitude failure, PX4's failure detector (commander/failure_detector): armed, |roll| past
+  ``FD_FAIL_R`` or |pitch| past ``FD_FAIL_P`` (deg; 0 disables one) without a break for
+  ``FD_FAIL_R_TTRI`` / ``FD_FAIL_P_TTRI`` s of sim time: disarm, the motors stopped (PX4
+  terminates the flight with CBRK_FLIGHTTERM off, or locks the motors down on take-off),
+  and the vehicle is reported crashed. The angles are PX4's: the Euler roll and pitch
+  (NED) of the attitude, roll in (-180, 180] deg and pitch in [-90, 90].
+- A crash the plant reports (common.hil): disarm, report it. A crashed vehicle's HEARTBEAT
+  says MAV_STATE_EMERGENCY until it is armed again (arming is allowed: the plant lets the
+  vehicle fly again once the FC has disarmed and armed).
 
 Fence zones are polygons and circles, inclusion (stay inside) or exclusion (stay outside),
 converted once to local ENU metres about home (common.frames). A breach is being outside
@@ -210,6 +220,64 @@ class PlantMonitor:
 
 
 @dataclass
+class AttitudeFailure:
+    """PX4's attitude failure detector: each of |roll| > ``max_roll_rad`` and |pitch| >
+    ``max_pitch_rad`` (0 = that check off) must hold without a break for its trigger time
+    (PX4's hysteresis from false to true; back to false at once). Fed sim seconds."""
+
+    max_roll_rad: float = math.radians(60.0)
+    max_pitch_rad: float = math.radians(60.0)
+    roll_ttri_s: float = 0.3
+    pitch_ttri_s: float = 0.3
+    roll_since_s: float | None = None
+    pitch_since_s: float | None = None
+
+    def update(self, t_s: float, phi: float, theta: float) -> str | None:
+        """One attitude sample (core Euler ENU/FLU, rad) at sim time ``t_s``: the failure
+        in words (angle, limit, how long) at the first sample it is due, else None."""
+        limits = [a for a in (self.max_roll_rad, self.max_pitch_rad) if a > 0.0]
+        if not limits or math.cos(phi) * math.cos(theta) > math.cos(min(*limits, math.pi / 2)):
+            # cos(tilt) = cos(roll) cos(pitch): tilt >= min(|roll|, 90 deg) and >= |pitch|,
+            # so neither angle is past its limit (the common case, two cosines).
+            self.roll_since_s = self.pitch_since_s = None
+            return None
+        # PX4's Euler angles of the attitude (matrix::Eulerf from the rotation matrix):
+        # NED roll = phi, pitch = -theta, brought into (-pi, pi] and [-pi/2, pi/2].
+        c = math.cos(theta)
+        roll = math.atan2(math.sin(phi) * c, math.cos(phi) * c)
+        pitch = math.asin(max(-1.0, min(1.0, -math.sin(theta))))
+        self.roll_since_s, roll_due = _held(self.roll_since_s, t_s, roll, self.max_roll_rad,
+                                            self.roll_ttri_s)
+        self.pitch_since_s, pitch_due = _held(self.pitch_since_s, t_s, pitch,
+                                              self.max_pitch_rad, self.pitch_ttri_s)
+        for due, name, angle, lim, since in (
+                (roll_due, "roll", roll, self.max_roll_rad, self.roll_since_s),
+                (pitch_due, "pitch", pitch, self.max_pitch_rad, self.pitch_since_s)):
+            if due and since is not None:
+                return (f"{name} {math.degrees(angle):.0f} deg past FD_FAIL_{name[0].upper()} "
+                        f"{math.degrees(lim):.0f} deg for {t_s - since:.2f} s")
+        return None
+
+
+def _held(since_s: float | None, t_s: float, angle: float, lim: float,
+          ttri_s: float) -> tuple[float | None, bool]:
+    """(since when |angle| has been past ``lim`` (None: it is not), whether for ``ttri_s``)."""
+    if not (lim > 0.0 and abs(angle) > lim):
+        return None, False
+    since_s = t_s if since_s is None else since_s
+    return since_s, t_s - since_s >= ttri_s - 1e-9
+
+
+@dataclass
+class CrashState:
+    """A crash since the last arm: ``active`` (from either source), ``plant_reported``
+    (the plant's report taken: its repeats are not told again)."""
+
+    active: bool = False
+    plant_reported: bool = False
+
+
+@dataclass
 class LogHealth:
     """What the operator has been told about the on-board log."""
 
@@ -222,10 +290,11 @@ class Failsafes:
     """The failsafes of one vehicle, configured from its parameters, acting on its flight.
 
     The vehicle calls ``gcs_heartbeat`` for every GCS heartbeat, ``check_link`` from its
-    GCS poll (wall time), ``check_offboard`` before and ``check_fence`` after each control
-    tick, the plant methods (``state_arrived``, ``stale_tick``, ``check_plant_lost``) as
-    state comes or does not, and ``check_log`` with the log's health; each returns the
-    (MAV_SEVERITY, text) lines to report.
+    GCS poll (wall time), ``check_offboard`` and ``check_attitude`` before and
+    ``check_fence`` after each control tick, the plant methods (``state_arrived``,
+    ``plant_crashed``, ``stale_tick``, ``check_plant_lost``) as state comes or does not, and
+    ``check_log`` with the log's health; each returns the (MAV_SEVERITY, text) lines to
+    report.
 
     ``fences`` is the FC's fence store (fc.vehicle.stores.FenceStore, the mission store's
     ``fence``), handed in. Arming is refused outside the fence through
@@ -239,6 +308,8 @@ class Failsafes:
         self.fences = fences
         self.plant = PlantMonitor()
         self.log = LogHealth()
+        self.attitude = AttitudeFailure()
+        self.crash = CrashState()
         self._fence_version = -1
         self.reload()
         checks = getattr(flight, "arm_checks", None)
@@ -282,6 +353,10 @@ class Failsafes:
         self.fence.max_hor_m = r.get("GF_MAX_HOR_DIST")
         self.fence.max_ver_m = r.get("GF_MAX_VER_DIST")
         self.fence.action = GF_ACTIONS.get(int(r.get("GF_ACTION")), ACT_NONE)
+        a = self.attitude
+        a.max_roll_rad, a.max_pitch_rad = (math.radians(r.get(n)) for n in ("FD_FAIL_R",
+                                                                             "FD_FAIL_P"))
+        a.roll_ttri_s, a.pitch_ttri_s = r.get("FD_FAIL_R_TTRI"), r.get("FD_FAIL_P_TTRI")
 
     def _apply(self, action: str) -> str:
         f = self.flight
@@ -313,6 +388,40 @@ class Failsafes:
             return []
         f.hold()
         return [(4, "Offboard setpoints lost: holding")]
+
+    # --- attitude failure and crashes ---------------------------------------------------
+    def check_attitude(self) -> list[tuple[int, str]]:
+        """Before a control tick, on the state just taken: the attitude failure detector
+        (armed only); a failure disarms. Armed again after a crash: the crash is over."""
+        f = self.flight
+        if not f.armed:
+            self.attitude.roll_since_s = self.attitude.pitch_since_s = None
+            return []
+        if self.crash.active:
+            self.crash = CrashState()
+        x = f.x
+        why = self.attitude.update(f.t_s, float(x[0]), float(x[1]))
+        if why is None:
+            return []
+        f.disarm(force=True)
+        self.crash.active = True
+        return [(0, f"Attitude failure: {why}: disarmed")]
+
+    def plant_crashed(self, reason: str) -> list[tuple[int, str]]:
+        """The plant's crash report (common.hil) with the state just taken: disarm, told
+        once a crash."""
+        c = self.crash
+        if c.plant_reported:
+            return []
+        c.active = c.plant_reported = True
+        armed = self.flight.armed
+        if armed:
+            self.flight.disarm(force=True)
+        return [(0, f"Vehicle crashed: {reason}" + (": disarmed" if armed else ""))]
+
+    def crashed(self) -> bool:
+        """Crashed and not armed since (HEARTBEAT system_status MAV_STATE_EMERGENCY)."""
+        return self.crash.active and not self.flight.armed
 
     # --- the plant's state ---------------------------------------------------------------
     def plant_alive(self, now_wall_s: float) -> bool:

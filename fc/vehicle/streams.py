@@ -69,6 +69,8 @@ class StreamSource(Protocol):
 
     def fence_status(self) -> tuple[bool, bool]: ...
 
+    def crashed(self) -> bool: ...
+
     def arm_problem(self) -> str | None: ...
 
     def log_healthy(self) -> bool: ...
@@ -120,7 +122,8 @@ class Streams:
         f, x = p.flight, p.flight.x
         t_ms = int(f.t_s * 1000)
         if name == "HEARTBEAT":
-            status = ml.MAV_STATE_ACTIVE if f.armed else ml.MAV_STATE_STANDBY
+            status = ml.MAV_STATE_EMERGENCY if p.crashed() else (
+                ml.MAV_STATE_ACTIVE if f.armed else ml.MAV_STATE_STANDBY)
             # MAV_AUTOPILOT_PX4: PX4's custom-mode layout, so MAVProxy, QGC and pymavlink
             # name the modes (issue 15).
             return ml.heartbeat(p.base_mode(), ml.px4_custom_mode(*f.mode), status,

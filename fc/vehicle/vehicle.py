@@ -145,6 +145,9 @@ class Vehicle:
     def fence_status(self) -> tuple[bool, bool]:
         return self.failsafes.fence_status()
 
+    def crashed(self) -> bool:
+        return self.failsafes.crashed()
+
     def arm_problem(self) -> str | None:
         return self.failsafes.arm_problem()
 
@@ -212,6 +215,7 @@ class Vehicle:
             self.assembler.forget()
             return False
         exact, lpos = self.assembler.parts(hil)
+        crash = self.assembler.take_crash()  # the plant's crash report with this step
         try:
             x12 = step_state(hil, exact, lpos, self.home)
         except DECODE_ERRORS:
@@ -220,6 +224,8 @@ class Vehicle:
         self.flight.set_state(x12, hil.time_usec * 1e-6)
         self.state_t_us = int(hil.time_usec)
         texts = self.failsafes.state_arrived(now_wall_s)
+        if crash is not None:
+            texts = texts + self.failsafes.plant_crashed(crash)
         if texts:
             self.texts(texts)
         self.state_bufs = (exact, lpos, hil)
@@ -235,7 +241,7 @@ class Vehicle:
         """One control tick on the state just taken: failsafes, controller, rotor commands
         to the plant, the log record, and what the tick has to report."""
         self.wall_s = now_wall_s
-        texts = self.failsafes.check_offboard(now_wall_s)
+        texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude()
         ev = self.flight.tick()
         if texts:
             ev.texts[:0] = texts

@@ -1,0 +1,102 @@
+"""When a simulated flight ends as a crash, and the vehicle the crash leaves (issue 16).
+
+The model (sim_plant.dynamics) is the paper's rigid body in free air above a ground that
+holds it up: it knows nothing of a quadrotor that tumbles, hits the ground or flies where
+its drag terms mean nothing. A state step that leaves that envelope ends the flight as a
+crash, decided after every state step (:func:`advance_checked`) from the states before and
+after it, in this order:
+
+- ``CRASH_NONFINITE``: a state that is not finite (a diverging controller, or a test's
+  injection, ``quad-plant --inject-nan-at-s``).
+- ``CRASH_TILT``: tilt past 90 deg, the body's up axis below the horizon (cos(phi) cos(theta)
+  < 0, the R33 entry of the ZYX rotation): the thrust pulls the vehicle down; a quadrotor
+  upside down has crashed.
+- ``CRASH_IMPACT``: the ground reached faster than ``CRASH_IMPACT_MPS`` (the drop from half
+  a metre): the model's ground stops any fall dead, a real airframe breaks.
+- ``CRASH_RATE``: a body rate past ``CRASH_RATE_RADPS`` (2000 deg/s, the full scale of the
+  MEMS gyros flight controllers carry: beyond it no real FC knows its attitude).
+- ``CRASH_SPEED``: faster than ``CRASH_SPEED_MPS``: the model's drag is linear and small,
+  and says nothing of a vehicle faster than any multicopter of its class flies.
+
+After a crash the plant (sim_plant.plant) holds :func:`crashed_state`: at rest and level on
+the ground below the last state reported before the crash, yaw kept, rotors stopped; the
+model has no fall or impact to simulate, so the vehicle is put down there at once. The
+rotor commands are ignored until the FC has disarmed and armed again; then the vehicle
+flies again from where it lies.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from common.jit import kernel, noalloc_kernel
+from sim_plant.dynamics import rk4_advance
+from sim_plant.params import N_STATE, X_PSI, X_X, X_Y, initial_state
+
+FloatArray = npt.NDArray[np.float64]
+
+CRASH_NONE, CRASH_NONFINITE, CRASH_TILT, CRASH_IMPACT, CRASH_RATE, CRASH_SPEED = range(6)
+CRASH_IMPACT_MPS = 3.0
+CRASH_RATE_RADPS = 35.0
+CRASH_SPEED_MPS = 50.0
+
+
+@kernel
+def crash_code(x_prev, x):  # type: ignore[no-untyped-def]
+    """Why the step from ``x_prev`` to the finite state ``x`` (sim_plant.params X_* layout)
+    ends the flight: one of the ``CRASH_*`` codes, ``CRASH_NONE`` while it flies on."""
+    sphi, cphi, sth, cth = math.sin(x[0]), math.cos(x[0]), math.sin(x[1]), math.cos(x[1])
+    if cphi * cth < 0.0:
+        return CRASH_TILT
+    if x[5] <= 0.0 and x_prev[11] < -CRASH_IMPACT_MPS:
+        return CRASH_IMPACT
+    dphi, dtheta, dpsi = x[6], x[7], x[8]
+    p = dphi - dpsi * sth  # body rates from Euler rates (eq 6, as the dynamics do)
+    q = dtheta * cphi + dpsi * sphi * cth
+    r = -dtheta * sphi + dpsi * cphi * cth
+    if max(abs(p), abs(q), abs(r)) > CRASH_RATE_RADPS:
+        return CRASH_RATE
+    if x[9] * x[9] + x[10] * x[10] + x[11] * x[11] > CRASH_SPEED_MPS * CRASH_SPEED_MPS:
+        return CRASH_SPEED
+    return CRASH_NONE
+
+
+@noalloc_kernel
+def advance_checked(x, x_prev, omega_cmd, t0_s, n, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
+    """``x_prev`` := ``x``, then :func:`sim_plant.dynamics.rk4_advance` of ``x`` (``n``
+    steps of ``dt_s`` from ``t0_s``, the command held); returns the step's ``CRASH_*``
+    code (one call from Python per state step, as before)."""
+    for i in range(N_STATE):
+        x_prev[i] = x[i]
+    if not rk4_advance(x, omega_cmd, t0_s, n, dt_s, p, dist, work):
+        return CRASH_NONFINITE
+    return crash_code(x_prev, x)
+
+
+def crash_reason(code: int, x_prev: FloatArray, x: FloatArray) -> str:
+    """The crash ``code`` of the step from ``x_prev`` to ``x`` in words, with the value that
+    ended the flight and its limit (at most 43 characters: it travels in a STATUSTEXT)."""
+    if code == CRASH_NONFINITE:
+        return "state not finite"
+    if code == CRASH_TILT:
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(x[0]) * math.cos(x[1])))))
+        return f"tilt {tilt:.0f} deg past 90 deg"
+    if code == CRASH_IMPACT:
+        return f"hit the ground at {-x_prev[11]:.1f} m/s (> {CRASH_IMPACT_MPS:g})"
+    if code == CRASH_RATE:
+        sphi, cphi, sth, cth = math.sin(x[0]), math.cos(x[0]), math.sin(x[1]), math.cos(x[1])
+        rates = (x[6] - x[8] * sth, x[7] * cphi + x[8] * sphi * cth,
+                 -x[7] * sphi + x[8] * cphi * cth)
+        return f"body rate {max(map(abs, rates)):.0f} rad/s (> {CRASH_RATE_RADPS:g})"
+    if code == CRASH_SPEED:
+        return f"speed {math.sqrt(float(x[9:12] @ x[9:12])):.0f} m/s (> {CRASH_SPEED_MPS:g})"
+    raise ValueError(f"crash code {code!r}: not a crash")
+
+
+def crashed_state(x_prev: FloatArray) -> FloatArray:
+    """The vehicle after a crash: at rest and level on the ground below ``x_prev`` (the last
+    state reported before it), yaw kept, rotors stopped."""
+    return initial_state((float(x_prev[X_X]), float(x_prev[X_Y]), 0.0), float(x_prev[X_PSI]))
