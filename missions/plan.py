@@ -5,8 +5,10 @@ structure scan) must be converted to simple items in QGC first. The ``geoFence``
 (version 2: polygons ``{"inclusion": bool, "polygon": [[lat, lon], ...]}``, circles
 ``{"inclusion": bool, "circle": {"center": [lat, lon], "radius": m}}``, optional
 ``breachReturn`` [lat, lon, alt m relative to home]) is read into a
-:class:`missions.model.Fence` by :func:`read_plan_file`; rally points are refused when
-present rather than silently dropped. QGC writes ``null`` for a NaN parameter (e.g. param4
+:class:`missions.model.Fence` by :func:`read_plan_file`, and ``rallyPoints`` (version 2,
+``points`` [[lat, lon, alt m relative to home], ...]) into rally points (missions.rally).
+Items in MAV_FRAME_MISSION (2), as QGC writes NAV_RETURN_TO_LAUNCH and DO_ items, are read
+and written in that frame. QGC writes ``null`` for a NaN parameter (e.g. param4
 yaw "keep"); JSON's non-standard NaN/Infinity tokens are refused.
 
 ``params[4..6]`` are latitude (deg), longitude (deg) and altitude (m relative to home);
@@ -36,6 +38,7 @@ from missions.model import (
     MissionError,
     MissionItem,
 )
+from missions.rally import RallyError, RallyPoint, rally_point_error, validate_rally
 from missions.validate import (
     describe,
     home_error,
@@ -48,6 +51,7 @@ PLAN_VERSION = 1
 MISSION_VERSION = 2
 GEOFENCE_VERSION = 2
 ZONE_VERSION = 1  # of each polygon / circle object, as QGC writes them
+RALLY_VERSION = 2
 VEHICLE_TYPE_QUADROTOR = 2
 FIRMWARE_TYPE_PX4 = 12  # MAV_AUTOPILOT_PX4: our FC speaks PX4's modes (DESIGN 9)
 ALTITUDE_MODE_RELATIVE = 1  # QGC's QGroundControlQmlGlobal::AltitudeModeRelative
@@ -201,12 +205,31 @@ def _read_home(r: _Reader, mission: dict[str, Any]) -> Home | None:
     return Home(lat, lon, alt)
 
 
-def _refuse_nonempty(r: _Reader, doc: dict[str, Any], key: str, lists: tuple[str, ...]) -> None:
-    section = r.get(doc, "", key, dict, required=False)
-    for field in lists if section is not None else ():
-        value = section.get(field, [])
-        if not isinstance(value, list) or value:
-            raise r.fail(f"{key}.{field}", f"{key} is not supported by this FC; remove it")
+def _read_rally(r: _Reader, doc: dict[str, Any]) -> tuple[RallyPoint, ...]:
+    section = r.get(doc, "", "rallyPoints", dict, required=False)
+    if section is None:
+        return ()
+    version = r.get(section, "rallyPoints", "version", int, required=False)
+    if version is not None and version != RALLY_VERSION:
+        raise r.fail("rallyPoints.version", f"rally points version {version} not supported; "
+                     f"expected {RALLY_VERSION}")
+    points = []
+    for i, raw in enumerate(r.get(section, "rallyPoints", "points", list, required=False)
+                            or []):
+        place = f"rallyPoints.points[{i}]"
+        if not isinstance(raw, list) or len(raw) != 3:
+            got = f"{len(raw)} values" if isinstance(raw, list) else _type_name(raw)
+            raise r.fail(place, f"expected [latitude, longitude, altitude], got {got}")
+        lat, lon, alt = (r.number(f"{place}[{k}]", v, nullable=False) for k, v in enumerate(raw))
+        bad = rally_point_error((lat, lon, alt))
+        if bad is not None:
+            raise r.fail(place, bad[1])
+        points.append((lat, lon, alt))
+    try:
+        validate_rally(tuple(points))
+    except RallyError as exc:
+        raise r.fail("rallyPoints.points", str(exc)) from None
+    return tuple(points)
 
 
 def _latlon(r: _Reader, place: str, raw: Any) -> tuple[float, float]:
@@ -286,6 +309,7 @@ class PlanFile(NamedTuple):
     mission: tuple[MissionItem, ...]
     home: Home | None
     fence: Fence
+    rally: tuple[RallyPoint, ...] = ()
 
 
 def read_plan_file(path: str | os.PathLike[str], require_mission: bool = True) -> PlanFile:
@@ -312,7 +336,7 @@ def read_plan_file(path: str | os.PathLike[str], require_mission: bool = True) -
     for key in ("cruiseSpeed", "hoverSpeed"):
         r.get(mission, "mission", key, (int, float), required=False)
     fence = _read_fence(r, doc)
-    _refuse_nonempty(r, doc, "rallyPoints", ("points",))
+    rally = _read_rally(r, doc)
     raw_items = r.get(mission, "mission", "items", list)
     items = tuple(_read_item(r, f"mission.items[{i}]", i, raw)
                   for i, raw in enumerate(raw_items))
@@ -322,7 +346,7 @@ def read_plan_file(path: str | os.PathLike[str], require_mission: bool = True) -
             validate_mission(items)
         except MissionError as exc:
             raise r.fail("mission.items", str(exc)) from None
-    return PlanFile(items, home, fence)
+    return PlanFile(items, home, fence, rally)
 
 
 def read_plan(path: str | os.PathLike[str]) -> tuple[tuple[MissionItem, ...], Home | None]:
@@ -382,13 +406,17 @@ def _fence_json(fence: Fence) -> dict[str, Any]:
 
 
 def plan_text(mission: tuple[MissionItem, ...], home: tuple[float, float, float] | None,
-              fence: Fence | None = None) -> str:
-    """The `.plan` JSON for ``mission`` and ``fence`` (validated first; MissionError if the
-    mission cannot fly or the fence is unusable). The mission may be empty only when a
-    non-empty fence is given (a fence-only plan)."""
+              fence: Fence | None = None, rally: tuple[RallyPoint, ...] = ()) -> str:
+    """The `.plan` JSON for ``mission``, ``fence`` and ``rally`` points (validated first;
+    MissionError if the mission cannot fly, the fence or a rally point is unusable). The
+    mission may be empty only when a non-empty fence or rally points are given."""
     fence = fence or Fence()
     validate_fence(fence)
-    if mission or fence.empty:
+    try:
+        validate_rally(tuple(rally))
+    except RallyError as exc:
+        raise MissionError(str(exc)) from None
+    if mission or (fence.empty and not rally):
         validate_mission(mission)
     speed = SPEC_BY_NAME["NAV_CRUISE_SPD"].default
     body: dict[str, Any] = {
@@ -407,14 +435,16 @@ def plan_text(mission: tuple[MissionItem, ...], home: tuple[float, float, float]
            "geoFence": _fence_json(fence),
            "groundStation": "quad-smc-sitl missions",
            "mission": body,
-           "rallyPoints": {"points": [], "version": 2},
+           "rallyPoints": {"points": [[_json_number(v) for v in p] for p in rally],
+                           "version": RALLY_VERSION},
            "version": PLAN_VERSION}
     return json.dumps(doc, indent=4, allow_nan=False) + "\n"
 
 
 def write_plan(path: str | os.PathLike[str], mission: tuple[MissionItem, ...],
-               home: tuple[float, float, float] | None, fence: Fence | None = None) -> None:
-    """Write ``mission`` (and ``home``, lat deg, lon deg, alt m AMSL, and ``fence``) as a
-    QGC `.plan`, atomically. Validation happens first, so a bad mission or fence never
-    touches an existing file."""
-    write_text_atomic(path, plan_text(mission, home, fence))
+               home: tuple[float, float, float] | None, fence: Fence | None = None,
+               rally: tuple[RallyPoint, ...] = ()) -> None:
+    """Write ``mission`` (and ``home``, lat deg, lon deg, alt m AMSL, ``fence`` and
+    ``rally`` points) as a QGC `.plan`, atomically. Validation happens first, so a bad
+    mission, fence or rally point never touches an existing file."""
+    write_text_atomic(path, plan_text(mission, home, fence, rally))

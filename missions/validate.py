@@ -30,6 +30,12 @@ from missions.model import (
 
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 """Same meaning as GLOBAL_RELATIVE_ALT (lat/lon as 1e-7 deg integers on the wire)."""
+MAV_FRAME_GLOBAL_INT = 5
+_AMSL_FRAMES = (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
+
+POSITIONLESS_NAV_FRAMES = (MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT)
+"""Frames of NAV_RETURN_TO_LAUNCH and NAV_LAND: MISSION (2), as MAVSDK and QGC write RTL,
+and a NAV_LAND there lands where the vehicle is; or GLOBAL_RELATIVE_ALT (3)."""
 
 LAT_RANGE_DEG = (-90.0, 90.0)
 LON_RANGE_DEG = (-180.0, 180.0)
@@ -54,18 +60,21 @@ def normalise_item(item: MissionItem) -> MissionItem:
 
     GLOBAL_RELATIVE_ALT_INT becomes GLOBAL_RELATIVE_ALT on NAV items. DO_/CONDITION_ items
     carry no position, so any frame other tools write for them (GLOBAL, RELATIVE_ALT, MISSION)
-    becomes MISSION; their lat/lon/alt, and those of RTL, become NaN ("no position", as the
-    model says) whatever placeholder the file held. Anything else is left for
-    :func:`item_error` to judge.
+    becomes MISSION; an RTL in an AMSL frame becomes MISSION too. Their lat/lon/alt, those of
+    RTL and of a NAV_LAND in MISSION (land where the vehicle is, lat/lon 0 on the wire)
+    become NaN ("no position", as the model says) whatever placeholder the file held.
+    Anything else is left for :func:`item_error` to judge.
     """
-    frame = item.frame
-    if item.command in NAV_COMMANDS and frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+    frame, cmd = item.frame, item.command
+    if cmd in NAV_COMMANDS and frame == MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
         frame = MAV_FRAME_GLOBAL_RELATIVE_ALT
-    elif (item.command in SUPPORTED_COMMANDS and item.command not in NAV_COMMANDS
-          and frame in (MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    elif cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH and frame in _AMSL_FRAMES:
+        frame = MAV_FRAME_MISSION  # no position, so no altitude datum to convert
+    elif (cmd in SUPPORTED_COMMANDS and cmd not in NAV_COMMANDS
+          and frame in (*_AMSL_FRAMES, MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT,
                         MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)):
         frame = MAV_FRAME_MISSION
-    if item.command in _NO_POSITION:
+    if cmd in _NO_POSITION or (cmd == MAV_CMD_NAV_LAND and frame == MAV_FRAME_MISSION):
         return dataclasses.replace(item, frame=frame, lat_deg=math.nan, lon_deg=math.nan,
                                    alt_m=math.nan)
     return dataclasses.replace(item, frame=frame)
@@ -162,10 +171,15 @@ def item_error(item: MissionItem) -> str | None:
         return f"unsupported command {item.command}; supported: {supported_list()}"
     if not isinstance(item.autocontinue, bool):
         return f"autocontinue {item.autocontinue!r} must be true or false"
+    if item.command in (MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_LAND) \
+            and item.frame == MAV_FRAME_MISSION:
+        return _nav_params_error(item)  # no position: RTL goes home, LAND lands here
     if item.command in NAV_COMMANDS:
         if item.frame != MAV_FRAME_GLOBAL_RELATIVE_ALT:
-            return (f"frame {item.frame} not supported; NAV items need "
-                    f"{MAV_FRAME_GLOBAL_RELATIVE_ALT} (GLOBAL_RELATIVE_ALT: altitude above home)")
+            also = " or 2 (MISSION: no position)" if item.command == MAV_CMD_NAV_LAND else ""
+            return (f"frame {item.frame} not supported; {item.name} needs "
+                    f"{MAV_FRAME_GLOBAL_RELATIVE_ALT} (GLOBAL_RELATIVE_ALT: altitude above "
+                    f"home){also}")
         return _position_error(item) or _nav_params_error(item)
     if item.frame != MAV_FRAME_MISSION:
         return (f"frame {item.frame} not supported; {item.name} needs "

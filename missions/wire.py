@@ -46,11 +46,27 @@ def item_fields(item: MissionItem) -> dict[str, Any]:
             "x": x, "y": y, "z": item.alt_m, "autocontinue": int(item.autocontinue)}
 
 
-def item_from_wire(msg: Any, home_alt_m: float | None = None) -> MissionItem:
+def sent_position(msg: Any) -> str:
+    """What a message's x, y said, as sent: 'x 0, y 0' (MISSION_ITEM_INT, 1e-7 deg) or
+    'x nan, y 8.5' (float MISSION_ITEM, deg), for refusals that name the value received."""
+    return f"x {msg.x}, y {msg.y}"
+
+
+def position_unset(msg: Any) -> bool:
+    """x = y = 0 (or INT32_MAX in either): the sender gave no position."""
+    if msg.get_type() == "MISSION_ITEM":
+        return float(msg.x) == 0.0 and float(msg.y) == 0.0
+    return (msg.x == 0 and msg.y == 0) or INT32_MAX in (msg.x, msg.y)
+
+
+def item_from_wire(msg: Any, home_alt_m: float | None = None,
+                   raw_position: bool = False) -> MissionItem:
     """MISSION_ITEM_INT (or float MISSION_ITEM) -> MissionItem, frame 6 normalised to 3.
 
-    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN. With ``home_alt_m``,
-    frames GLOBAL and GLOBAL_INT (AMSL) become GLOBAL_RELATIVE_ALT (z - home_alt_m).
+    x = y = 0 (or INT32_MAX) means "no position": lat/lon become NaN, unless
+    ``raw_position`` (fence and rally items: every item is a place, and a refusal names the
+    value sent). With ``home_alt_m``, frames GLOBAL and GLOBAL_INT (AMSL) become
+    GLOBAL_RELATIVE_ALT (z - home_alt_m).
     """
     frame = int(msg.frame)
     z = float(msg.z)
@@ -60,15 +76,14 @@ def item_from_wire(msg: Any, home_alt_m: float | None = None) -> MissionItem:
         frame, z = MAV_FRAME_GLOBAL_RELATIVE_ALT, z - home_alt_m
     if msg.get_type() == "MISSION_ITEM":
         lat, lon = float(msg.x), float(msg.y)
-        unset = lat == 0.0 and lon == 0.0
     else:
-        unset = (msg.x == 0 and msg.y == 0) or INT32_MAX in (msg.x, msg.y)
         lat, lon = msg.x / 1e7, msg.y / 1e7
-    if frame == MAV_FRAME_MISSION or unset:
+    unset = not raw_position and position_unset(msg)
+    if (frame == MAV_FRAME_MISSION and not raw_position) or unset:
         lat = lon = math.nan
-    alt = math.nan if frame == MAV_FRAME_MISSION else z
+    alt = math.nan if frame == MAV_FRAME_MISSION and not raw_position else z
     item = MissionItem(command=int(msg.command), frame=frame, param1=float(msg.param1),
                        param2=float(msg.param2), param3=float(msg.param3),
                        param4=float(msg.param4), lat_deg=lat, lon_deg=lon, alt_m=alt,
                        autocontinue=bool(msg.autocontinue))
-    return normalise_item(item)
+    return item if raw_position else normalise_item(item)

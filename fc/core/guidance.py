@@ -3,9 +3,10 @@
 A trajectory is a table of segments (rows laid out by the T_* indices), evaluated by the
 numba kernel :func:`reference_at`, so the FC, the offline rollout and the tuner all fly the
 very same reference. Segments: hold a point, a minimum-jerk line, a minimum-jerk arc of a
-circle (the loiter). Minimum-jerk time scaling (10 t^3 - 15 t^4 + 6 t^5) starts and ends
-every segment with zero velocity and acceleration, so the references the SMC differentiates
-are smooth.
+circle (the loiter), and an orbit: the same circle flown without end, its angular rate
+rising along the minimum-jerk profile to a constant (MAV_CMD_DO_ORBIT). Minimum-jerk time
+scaling (10 t^3 - 15 t^4 + 6 t^5) starts and ends every segment with zero velocity and
+acceleration, so the references the SMC differentiates are smooth.
 
 :func:`plan_mission` turns navigation items (local ENU, see :class:`NavItem`) into such a
 table. Frames: ENU world, metres, radians, seconds.
@@ -14,6 +15,7 @@ table. Frames: ENU world, metres, radians, seconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,10 +26,15 @@ from fc.core.control import N_REF
 
 FloatArray = npt.NDArray[np.float64]
 
-SEG_HOLD, SEG_LINE, SEG_CIRCLE = 0, 1, 2
+SEG_HOLD, SEG_LINE, SEG_CIRCLE, SEG_ORBIT = 0, 1, 2, 3
 T_KIND, T_T0, T_T1, T_P0, T_P1, T_YAW0, T_YAW1 = 0, 1, 2, 3, 6, 9, 10
 T_CX, T_CY, T_RADIUS, T_ANGLE0, T_SWEEP = 11, 12, 13, 14, 15
-N_TCOL = 16
+T_RAMP, T_YAW_FOLLOW = 16, 17
+"""SEG_ORBIT only: T_SWEEP is the final angular rate (rad/s, > 0 counter-clockwise seen
+from above), T_RAMP the time it takes to reach it (s), T_YAW_FOLLOW the share of the angle
+the yaw follows (1: turns with the vehicle about the centre, 0: fixed at T_YAW0)."""
+N_TCOL = 18
+ORBIT_FOREVER_S = 1e9
 
 
 @inline_kernel
@@ -48,6 +55,19 @@ def _min_jerk(tau, duration):  # type: ignore[no-untyped-def]
     return s, ds, dds
 
 
+@inline_kernel
+def _on_circle(cx, cy, r, ang, w, dw, ref):  # type: ignore[no-untyped-def]
+    """Horizontal position, velocity, acceleration at angle ``ang`` of the circle about
+    (cx, cy) of radius ``r``, the angle turning at ``w`` rad/s, accelerating at ``dw``."""
+    ca, sa = math.cos(ang), math.sin(ang)
+    ref[0] = cx + r * ca
+    ref[1] = cy + r * sa
+    ref[3] = -r * sa * w
+    ref[4] = r * ca * w
+    ref[6] = -r * sa * dw - r * ca * w * w
+    ref[7] = r * ca * dw - r * sa * w * w
+
+
 @noalloc_kernel
 def reference_at(table, t_s, ref):  # type: ignore[no-untyped-def]
     """Write the reference at time ``t_s`` into ``ref`` (N_REF, fc.core.control R_* layout).
@@ -66,18 +86,32 @@ def reference_at(table, t_s, ref):  # type: ignore[no-untyped-def]
     kind = int(row[T_KIND])
     for k in range(N_REF):
         ref[k] = 0.0
+    if kind == SEG_ORBIT:
+        # Angular rate w_max * s(tau / T) (minimum-jerk rise), then w_max: the angle is its
+        # integral, w_max * T * (2.5 u^4 - 3 u^5 + u^6) during the rise.
+        ramp = row[T_RAMP]
+        w_max = row[T_SWEEP]
+        rs, rds, _ = _min_jerk(tau, ramp)
+        if tau < ramp:
+            u = tau / ramp
+            u4 = u * u * u * u
+            turned = w_max * ramp * (2.5 * u4 - 3.0 * u4 * u + u4 * u * u)
+        else:
+            turned = w_max * (0.5 * ramp + (tau - ramp))
+        w = w_max * rs
+        dw = w_max * rds
+        _on_circle(row[T_CX], row[T_CY], row[T_RADIUS], row[T_ANGLE0] + turned, w, dw, ref)
+        ref[2] = row[T_P0 + 2]
+        k = row[T_YAW_FOLLOW]
+        ref[9] = row[T_YAW0] + k * turned
+        ref[10] = k * w
+        ref[11] = k * dw
+        return
     if kind == SEG_CIRCLE:
         ang = row[T_ANGLE0] + row[T_SWEEP] * s
         w = row[T_SWEEP] * ds
         dw = row[T_SWEEP] * dds
-        r = row[T_RADIUS]
-        ca, sa = math.cos(ang), math.sin(ang)
-        ref[0] = row[T_CX] + r * ca
-        ref[1] = row[T_CY] + r * sa
-        ref[3] = -r * sa * w
-        ref[4] = r * ca * w
-        ref[6] = -r * sa * dw - r * ca * w * w
-        ref[7] = r * ca * dw - r * sa * w * w
+        _on_circle(row[T_CX], row[T_CY], row[T_RADIUS], ang, w, dw, ref)
         dz = row[T_P1 + 2] - row[T_P0 + 2]
         ref[2] = row[T_P0 + 2] + dz * s
         ref[5] = dz * ds
@@ -99,8 +133,10 @@ def reference_at(table, t_s, ref):  # type: ignore[no-untyped-def]
 
 def _row(kind: int, t0: float, t1: float, p0: FloatArray, p1: FloatArray, yaw0: float,
          yaw1: float, centre: tuple[float, float] = (0.0, 0.0), radius: float = 0.0,
-         angle0: float = 0.0, sweep: float = 0.0) -> FloatArray:
+         angle0: float = 0.0, sweep: float = 0.0, ramp: float = 0.0,
+         yaw_follow: float = 0.0) -> FloatArray:
     r = np.zeros(N_TCOL, dtype=np.float64)
+    r[T_RAMP], r[T_YAW_FOLLOW] = ramp, yaw_follow
     r[T_KIND], r[T_T0], r[T_T1] = kind, t0, t1
     r[T_P0:T_P0 + 3] = p0
     r[T_P1:T_P1 + 3] = p1
@@ -120,7 +156,13 @@ def hold_table(pos_enu_m: npt.ArrayLike, yaw_rad: float, t0_s: float = 0.0,
 
 # --- mission planning -------------------------------------------------------------------
 
-NAV_TAKEOFF, NAV_WAYPOINT, NAV_LOITER, NAV_LAND, NAV_RTL, SET_SPEED, SET_YAW = range(7)
+NAV_TAKEOFF, NAV_WAYPOINT, NAV_LOITER, NAV_LAND, NAV_RTL, SET_SPEED, SET_YAW, NAV_ORBIT = range(8)
+
+# MAVLink ORBIT_YAW_BEHAVIOUR (MAV_CMD_DO_ORBIT param3).
+ORBIT_YAW_FACE_CENTRE, ORBIT_YAW_INITIAL, ORBIT_YAW_UNCONTROLLED, ORBIT_YAW_TANGENT = range(4)
+ORBIT_RAMP_ACC_MPS2 = 0.5
+"""Peak tangential acceleration of an orbit's rise to its speed: the minimum-jerk rise
+lasts 1.875 v / ORBIT_RAMP_ACC_MPS2."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +172,9 @@ class NavItem:
 
     kind: NAV_* or SET_* above. LOITER: ``pos_enu_m`` is the centre, ``radius_m`` > 0,
     ``turns`` > 0, ``clockwise`` seen from above. WAYPOINT: ``hold_s`` after arrival.
-    SET_SPEED: ``speed_mps``. SET_YAW: ``yaw_rad`` (absolute).
+    SET_SPEED: ``speed_mps``. SET_YAW: ``yaw_rad`` (absolute). ORBIT: ``pos_enu_m`` the
+    centre, ``radius_m``, ``clockwise``, ``speed_mps`` the tangential speed (NaN: the
+    cruise speed), ``orbit_yaw`` an ORBIT_YAW_* behaviour; flown without end.
     ``seq`` is the mission sequence number the item came from (-1 if none).
     """
 
@@ -143,6 +187,7 @@ class NavItem:
     clockwise: bool = True
     speed_mps: float = math.nan
     seq: int = -1
+    orbit_yaw: int = ORBIT_YAW_FACE_CENTRE
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,13 +257,53 @@ class _Planner:
             # circle through where the vehicle is, so the reference does not jump.
             radius = float(np.hypot(*rel))
         else:
+            rel = self._onto_circle(centre, radius, self.yaw)
+        self._circle_rest(centre, radius, turns, clockwise, z_end, yaw1, rel)
+
+    def orbit(self, centre: FloatArray, radius: float, clockwise: bool, speed: float,
+              yaw_mode: int) -> None:
+        """The circle of a loiter (same geometry, same way onto it), flown without end at
+        ``speed`` (tangential, m/s) after a minimum-jerk rise; the yaw faces the centre,
+        follows the tangent, or keeps the heading it had (MAV_CMD_DO_ORBIT param3)."""
+        follow = yaw_mode in (ORBIT_YAW_FACE_CENTRE, ORBIT_YAW_TANGENT)
+        offset = math.pi if yaw_mode == ORBIT_YAW_FACE_CENTRE else (
+            -math.pi / 2.0 if clockwise else math.pi / 2.0)
+        start_yaw = self.yaw
+
+        def yaw_at(angle: float) -> float:
+            return _unwrap_to(angle + offset, start_yaw) if follow else start_yaw
+
+        rel = self._onto_circle(centre, radius, start_yaw, yaw_at)
+        radius = float(np.hypot(*rel))
+        angle0 = math.atan2(rel[1], rel[0])
+        yaw0 = yaw_at(angle0)
+        if abs(yaw0 - self.yaw) > 1e-9:  # turn on the spot to the orbit's heading first
+            self.line(self.pos.copy(), self.speed, yaw0)
+        rate = (-1.0 if clockwise else 1.0) * speed / radius
+        ramp = max(1.875 * speed / ORBIT_RAMP_ACC_MPS2, self.cfg.min_segment_s)
+        self.rows.append(_row(SEG_ORBIT, self.t, self.t + ORBIT_FOREVER_S, self.pos, self.pos,
+                              yaw0, yaw0, (float(centre[0]), float(centre[1])), radius,
+                              angle0, rate, ramp, 1.0 if follow else 0.0))
+        self.t += ORBIT_FOREVER_S
+
+    def _onto_circle(self, centre: FloatArray, radius: float, yaw_now: float,
+                     yaw_at_edge: Callable[[float], float] | None = None) -> FloatArray:
+        """Where the vehicle is relative to ``centre`` once on the circle: flown to its
+        nearest point first when not on it (yawing to ``yaw_at_edge(angle)`` on the way)."""
+        rel = self.pos[:2] - centre[:2]
+        if abs(float(np.hypot(*rel)) - radius) > 0.01:
             # Not on the circle: fly to its nearest point first.
             n = float(np.hypot(*rel))
             direction = rel / n if n > 1e-9 else np.array([1.0, 0.0])
             edge = np.array([centre[0] + radius * direction[0],
                              centre[1] + radius * direction[1], self.pos[2]])
-            self.line(edge, self.speed, self.yaw)
+            angle = math.atan2(direction[1], direction[0])
+            self.line(edge, self.speed, yaw_now if yaw_at_edge is None else yaw_at_edge(angle))
             rel = self.pos[:2] - centre[:2]
+        return rel
+
+    def _circle_rest(self, centre: FloatArray, radius: float, turns: float, clockwise: bool,
+                     z_end: float, yaw1: float, rel: FloatArray) -> None:
         angle0 = math.atan2(rel[1], rel[0])
         sweep = -2.0 * math.pi * turns if clockwise else 2.0 * math.pi * turns
         dur = self._duration(abs(sweep) * radius, self.speed)
@@ -240,9 +325,22 @@ def _unwrap_to(yaw_target: float, yaw_now: float) -> float:
     return yaw_now + math.remainder(yaw_target - yaw_now, 2.0 * math.pi)
 
 
+def _nearest(here: FloatArray, home: FloatArray,
+             rally_enu_m: Sequence[tuple[float, float]]) -> tuple[float, float]:
+    """The horizontal point RTL returns to: the nearest of home and the rally points."""
+    best = (float(home[0]), float(home[1]))
+    best_d = math.hypot(best[0] - here[0], best[1] - here[1])
+    for e, n in rally_enu_m:
+        d = math.hypot(e - here[0], n - here[1])
+        if d < best_d:
+            best, best_d = (float(e), float(n)), d
+    return best
+
+
 def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_rad: float,
                  t0_s: float, cfg: GuidanceConfig,
-                 home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Plan:
+                 home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 rally_enu_m: Sequence[tuple[float, float]] = ()) -> Plan:
     """Plan a timed trajectory through ``items`` from where the vehicle is at ``t0_s``.
 
     Take-off: vertical minimum-jerk climb at the take-off speed, yawing to its yaw, then a
@@ -250,7 +348,9 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
     Loiter: a leg to the circle's nearest point if not on it, then the turns at the cruise
     speed (mean speed over the arc). Land: a leg above the landing point, then a descent to
     z = 0 at the landing speed. RTL: climb to the return altitude if below it, a leg above
-    home, a descent. Durations are distance / speed (mean speed of the segment).
+    home or the nearest rally point (``rally_enu_m``, east/north m: PX4's RTL_TYPE 0), a
+    descent. Orbit: onto the circle, then round it without end (the plan never ends).
+    Durations are distance / speed (mean speed of the segment).
     """
     pl = _Planner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s, cfg)
     done: list[tuple[int, float]] = []
@@ -274,12 +374,21 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
         elif it.kind == NAV_LOITER:
             centre = _fill(it.pos_enu_m, pl.pos)
             pl.circle(centre, it.radius_m, it.turns, it.clockwise, centre[2], yaw1)
+        elif it.kind == NAV_ORBIT:
+            centre = _fill(it.pos_enu_m, pl.pos)
+            if abs(centre[2] - pl.pos[2]) > 1e-6:  # to the orbit's altitude first
+                pl.line(np.array([pl.pos[0], pl.pos[1], centre[2]]), cfg.takeoff_speed_mps,
+                        pl.yaw)
+            speed = it.speed_mps if math.isfinite(it.speed_mps) and it.speed_mps > 0 \
+                else pl.speed
+            pl.orbit(centre, it.radius_m, it.clockwise, speed, it.orbit_yaw)
         elif it.kind in (NAV_LAND, NAV_RTL):
             if it.kind == NAV_RTL:
                 if pl.pos[2] < cfg.rtl_alt_m:
                     pl.line(np.array([pl.pos[0], pl.pos[1], cfg.rtl_alt_m]),
                             cfg.takeoff_speed_mps, pl.yaw)
-                target = np.array([home[0], home[1], pl.pos[2]])
+                dest = _nearest(pl.pos, home, rally_enu_m)
+                target = np.array([dest[0], dest[1], pl.pos[2]])
             else:
                 target = _fill((it.pos_enu_m[0], it.pos_enu_m[1], math.nan), pl.pos)
             pl.line(target, pl.speed, yaw1)

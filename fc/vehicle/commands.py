@@ -1,6 +1,10 @@
 """The FC's command handlers (COMMAND_LONG / COMMAND_INT -> MAV_RESULT), behind
 fc.vehicle.services.command.CommandService, which acks every command and UNSUPPORTED for the rest.
 
+Goto (DO_REPOSITION), orbit (DO_ORBIT), a speed change (DO_CHANGE_SPEED) and loiter
+(NAV_LOITER_UNLIM) are fc.vehicle.navigation's; each is answered ACCEPTED once the vehicle
+flies it, as PX4 answers them, or DENIED with the reason.
+
 Modes follow PX4's DO_SET_MODE encoding: param1 base_mode with CUSTOM_MODE_ENABLED,
 param2 main mode, param3 AUTO sub-mode (common.mavlink.modes). A refusal is DENIED with
 the reason as a STATUSTEXT just before the ACK.
@@ -15,6 +19,7 @@ import math
 from typing import Any, Protocol
 
 from common import mavlink as ml
+from common.frames import Home
 from common.mavlink.modes import (
     HOLD,
     LAND,
@@ -24,6 +29,7 @@ from common.mavlink.modes import (
     RTL,
     TAKEOFF,
 )
+from fc.vehicle import navigation
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.streams import Streams, stream_name
@@ -47,6 +53,7 @@ class CommandContext(Protocol):
     flight: Flight
     registry: ParamRegistry
     streams: Streams
+    home: Home
     wall_s: float  # wall time of the message being handled (offboard setpoints' clock)
 
     def text(self, severity: int, text: str) -> None: ...
@@ -159,4 +166,12 @@ def handlers(p: CommandContext) -> dict[int, Any]:
         ml.MAV_CMD_GET_MESSAGE_INTERVAL: get_interval,
         ml.MAV_CMD_GET_HOME_POSITION: send("HOME_POSITION"),
         ml.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: send("AUTOPILOT_VERSION"),
+        ml.MAV_CMD_DO_REPOSITION: lambda c, a, s: result(
+            navigation.reposition(f, p.registry, p.home, a, s.frame)),
+        ml.MAV_CMD_DO_ORBIT: lambda c, a, s: result(
+            navigation.orbit(f, p.registry, p.home, a, s.frame)),
+        ml.MAV_CMD_DO_CHANGE_SPEED: lambda c, a, s: result(
+            navigation.change_speed(f, p.registry, a)),
+        ml.MAV_CMD_NAV_LOITER_UNLIM: lambda c, a, s: result(
+            f.hold() if f.armed else "Loiter denied: not armed"),
     }

@@ -136,6 +136,9 @@ class Flight:
         self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
+        # RTL's other destinations: the rally points, ENU east/north m (fc.vehicle.navigation).
+        self.rally_enu_m: tuple[tuple[float, float], ...] = ()
+        self.nav: list[NavItem] = []  # the items the plan flies (fc.vehicle.navigation)
         # Further pre-arm checks (fc.vehicle.failsafes: the geofence): each returns why arming is
         # refused now, or None.
         self.arm_checks: list[Callable[[], str | None]] = []
@@ -178,13 +181,20 @@ class Flight:
     def _fly(self, items: list[NavItem]) -> None:
         self.shaping = False
         self.goto = None
-        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance)
+        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance,
+                                 rally_enu_m=self.rally_enu_m)
+        self.nav = list(items)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)
         # A plan that ends with a landing: detect touch-down once its final descent begins.
         ends_landing = bool(items) and items[-1].kind in (NAV_LAND, NAV_RTL)
         self.landing = ends_landing
         self.landing_after_s = float(self.table[-1, T_T0]) if ends_landing else math.inf
+
+    def fly_nav(self, mode: Mode, items: list[NavItem]) -> None:
+        """Fly planner items in ``mode``: goto, orbit, a speed change (fc.vehicle.navigation)."""
+        self.mode = mode
+        self._fly(items)
 
     # --- commands (return None if accepted, else the reason) ---------------------------------
     def arm(self, plant_alive: bool) -> str | None:

@@ -1,9 +1,11 @@
-"""The FC's persisted mission and geofence: ``mission.json`` and ``fence.json`` in the
-state dir, as JSON lists of mission items, written atomically (fc.vehicle.params).
+"""The FC's persisted mission, geofence and rally points: ``mission.json``, ``fence.json``
+and ``rally.json`` in the state dir, as JSON lists of mission items, written atomically
+(fc.vehicle.params).
 
 A file that cannot be read, or holds what the FC could not fly, is moved aside and reported
-in ``warnings``; the store then starts empty. One MissionStore owns the FenceStore of its
-state dir (``fence``); whoever needs the fence (the failsafes) is handed that object.
+in ``warnings``; the store then starts empty. One MissionStore owns the FenceStore
+(``fence``) and the RallyStore (``rally``) of its state dir; whoever needs them (the
+failsafes, RTL) is handed those objects.
 """
 
 from __future__ import annotations
@@ -17,11 +19,13 @@ from pathlib import Path
 from fc.vehicle.params import atomic_write_text, quarantine
 from missions.fence import fence_from_items, fence_to_items
 from missions.model import Fence, Mission, MissionItem
+from missions.rally import RallyPoint, rally_from_items, rally_to_items
 
 log = logging.getLogger(__name__)
 
 _FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
 FENCE_FILE = "fence.json"
+RALLY_FILE = "rally.json"
 
 
 def _to_json(item: MissionItem) -> dict[str, object]:
@@ -98,6 +102,42 @@ class FenceStore:
         self.version += 1
 
 
+class RallyStore:
+    """The rally points (mission_type RALLY), persisted as their wire items like the fence.
+    ``version`` counts changes."""
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self._points: tuple[RallyPoint, ...] = ()
+        self.version = 0
+        self.warnings: list[str] = []
+        items = _load_items(self.path, "rally", self.warnings) if self.path is not None \
+            else None
+        if items:
+            try:
+                self._points = rally_from_items(items)
+            except (ValueError, TypeError) as exc:
+                assert self.path is not None
+                bad = quarantine(self.path)
+                text = f"rally file {self.path} invalid ({exc}); kept as {bad}, no rally points"
+                log.warning("%s", text)
+                self.warnings.append(text)
+
+    def get(self) -> tuple[RallyPoint, ...]:
+        return self._points
+
+    def items(self) -> tuple[MissionItem, ...]:
+        return rally_to_items(self._points)
+
+    def set(self, points: tuple[RallyPoint, ...]) -> None:
+        """Replace the rally points; OSError if they cannot be saved (then nothing changes)."""
+        points = tuple(points)
+        if self.path is not None:
+            _save_items(self.path, rally_to_items(points))
+        self._points = points
+        self.version += 1
+
+
 class MissionStore:
     """The current mission, persisted as JSON atomically when ``path`` is given; and the
     geofence (``fence``), independent of it, in ``fence.json`` next to it."""
@@ -121,6 +161,9 @@ class MissionStore:
         self.fence = FenceStore(self.path.with_name(FENCE_FILE) if self.path is not None
                                 else None)
         self.warnings.extend(self.fence.warnings)
+        self.rally = RallyStore(self.path.with_name(RALLY_FILE) if self.path is not None
+                                else None)
+        self.warnings.extend(self.rally.warnings)
 
     def get(self) -> Mission:
         return self._mission

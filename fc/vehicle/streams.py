@@ -15,11 +15,19 @@ vehicle is out of the fence, also when there is none, because ground stations re
 geofence health bit as "fence breached". The on-board log
 (MAV_SYS_STATUS_LOGGING) is present and enabled, healthy unless its disk failed (full, I/O
 error: logging stopped) or records were dropped in the last 5 s (a disk too slow).
+
+AUTOPILOT_VERSION carries the package's version (importlib.metadata, PX4's encoding: major,
+minor, patch, release type in the four bytes) and the first 8 bytes of the checkout's git
+commit (flight_custom_version, as PX4 sends its git hash), read once from ``.git`` without
+running git; zeros when neither is known (an installed copy without a checkout).
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
+import re
+from pathlib import Path
 from typing import Any, Protocol
 
 from common import mavlink as ml
@@ -43,7 +51,84 @@ GEOFENCE_BIT = ml.MAV_SYS_STATUS_GEOFENCE
 LOGGING_BIT = ml.MAV_SYS_STATUS_LOGGING
 CAPABILITIES = (ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | ml.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+                | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | ml.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | ml.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+PACKAGE = "quad-smc-sitl"
+# MAVLink FIRMWARE_VERSION_TYPE, by the suffix of a PEP 440 version.
+_RELEASE_TYPES = (("dev", 0), ("a", 64), ("b", 128), ("rc", 192))
+_OFFICIAL = 255
+
+
+def encode_version(version: str) -> int:
+    """'1.2.3' -> PX4's flight_sw_version word: major << 24 | minor << 16 | patch << 8 |
+    FIRMWARE_VERSION_TYPE (255 a release, 0 dev, 64 alpha, 128 beta, 192 rc); 0 if the
+    string is no version."""
+    m = re.match(r"(\d+)(?:\.(\d+))?(?:\.(\d+))?(.*)", version.strip())
+    if m is None:
+        return 0
+    major, minor, patch = (min(int(g or 0), 255) for g in m.groups()[:3])
+    rest = m.group(4).lower()
+    kind = next((t for tag, t in _RELEASE_TYPES if tag in rest), _OFFICIAL if not rest
+                else 0)
+    return major << 24 | minor << 16 | patch << 8 | kind
+
+
+def _git_dir(root: Path) -> Path | None:
+    dot = root / ".git"
+    if dot.is_file():  # a worktree: "gitdir: PATH"
+        text = dot.read_text(encoding="utf-8").strip()
+        if text.startswith("gitdir:"):
+            return (root / text[7:].strip()).resolve()
+        return None
+    return dot if dot.is_dir() else None
+
+
+def git_commit(root: Path) -> str | None:
+    """The commit checked out at ``root`` (40 hex digits), from .git/HEAD and its ref (a
+    loose ref, or packed-refs), or None where there is no checkout."""
+    try:
+        git = _git_dir(root)
+        if git is None:
+            return None
+        head = (git / "HEAD").read_text(encoding="utf-8").strip()
+        if not head.startswith("ref:"):
+            return head if re.fullmatch(r"[0-9a-f]{40}", head) else None
+        ref = head[4:].strip()
+        common = git
+        if (git / "commondir").is_file():  # worktrees keep refs in the main .git
+            common = (git / (git / "commondir").read_text(encoding="utf-8").strip()).resolve()
+        for base in (git, common):
+            loose = base / ref
+            if loose.is_file():
+                text = loose.read_text(encoding="utf-8").strip()
+                return text if re.fullmatch(r"[0-9a-f]{40}", text) else None
+        for base in (git, common):
+            packed = base / "packed-refs"
+            if packed.is_file():
+                for line in packed.read_text(encoding="utf-8").splitlines():
+                    parts = line.split()
+                    if len(parts) == 2 and parts[1] == ref:
+                        return parts[0]
+    except (OSError, UnicodeDecodeError):
+        return None
+    return None
+
+
+def software_version() -> tuple[int, bytes]:
+    """(flight_sw_version, flight_custom_version: 8 bytes of the git commit) of this FC."""
+    try:
+        version = encode_version(importlib.metadata.version(PACKAGE))
+    except importlib.metadata.PackageNotFoundError:
+        version = 0
+    commit = git_commit(Path(__file__).resolve().parents[2])
+    custom = bytes.fromhex(commit[:16]) if commit and re.fullmatch(r"[0-9a-f]{40}", commit) \
+        else bytes(8)
+    return version, custom
+
+
+SOFTWARE_VERSION = software_version()
+"""Read once, when the FC starts."""
 _IDS = {ml.message_id(n): n for n in (*DEFAULT_STREAMS, *ON_REQUEST)}
 
 
@@ -171,5 +256,8 @@ class Streams:
             b = f.battery
             return ml.battery_status(b.voltage_v, b.current_a, b.consumed_mah, b.remaining_pct)
         if name == "AUTOPILOT_VERSION":
-            return ml.autopilot_version(CAPABILITIES, uid=p.sysid)
+            version, custom = SOFTWARE_VERSION
+            return ml.message("AUTOPILOT_VERSION", capabilities=CAPABILITIES,
+                              flight_sw_version=version, middleware_sw_version=version,
+                              flight_custom_version=list(custom), uid=p.sysid)
         return None

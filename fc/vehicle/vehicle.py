@@ -24,7 +24,7 @@ from common.hil import DECODE_ERRORS, StateAssembler, actuator_fields, step_stat
 from common.mavlink.modes import MISSION
 from fc.core import flightlog
 from fc.core.control import O_OMEGA
-from fc.vehicle import commands
+from fc.vehicle import commands, navigation
 from fc.vehicle.failsafes import Failsafes
 from fc.vehicle.flight import Events, Flight
 from fc.vehicle.params import ParamRegistry
@@ -117,6 +117,8 @@ class Vehicle:
                                           commands.handlers(self), home_alt_m=home.alt_m,
                                           status=self.status)
         self.services.mission.on_set_current = self.set_current
+        self.services.mission.on_rally_changed = self.rally_changed
+        self.rally_changed()
         self.streams = Streams(self)
         self.wall_s = 0.0  # the wall time last passed in (monotonic s)
         self.busy_frac = 0.0  # the process's busy share of the last second (SYS_STATUS)
@@ -176,6 +178,11 @@ class Vehicle:
         if first is None:
             first = self.services.mission.current_seq
         return self.flight.start_mission(self.store.get(), first)
+
+    def rally_changed(self) -> None:
+        """The rally points RTL may return to (fc.vehicle.navigation), from the store."""
+        self.flight.rally_enu_m = navigation.rally_enu(self.services.mission.rally.get(),
+                                                       self.home)
 
     def set_current(self, seq: int) -> bool:
         """MISSION_SET_CURRENT: flying the mission, go to item ``seq`` now; otherwise it is

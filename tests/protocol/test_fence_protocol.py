@@ -156,15 +156,21 @@ def test_fence_wire_details_nan_float_items_wrong_type_rally_partial() -> None:
     svc.handle(_from(gcs, item_to_wire(_poly(3)[0], 0, 1, 1)), "gcs", 1.1)  # type MISSION
     acks = [m for m in _recv(gcs) if m.get_type() == "MISSION_ACK"]
     assert acks[0].type == ml.MAV_MISSION_UNSUPPORTED and same_fence(store.fence.get(), FENCE)
-    # Requests out of range; partial writes of the fence are not offered; rally refused.
+    # Requests out of range; partial writes of the fence are not offered; a rally upload
+    # is a transfer of its own.
     svc.handle(_from(gcs, ml.mission_request_int(1, 1, 99, FENCE_TYPE)), "gcs", 2.0)
     (ack,) = _recv(gcs)
     assert ack.type == ml.MAV_MISSION_INVALID_SEQUENCE and ack.mission_type == FENCE_TYPE
     svc.handle(_from(gcs, ml.mission_write_partial_list(1, 1, 0, 1, FENCE_TYPE)), "gcs", 2.0)
     assert _recv(gcs)[0].type == ml.MAV_MISSION_UNSUPPORTED
+    # Rally points are their own type (test_rally.py): a rally upload starts a rally
+    # transfer, and leaves the fence alone.
     svc.handle(_from(gcs, ml.mission_count(1, 1, 1, ml.MAV_MISSION_TYPE_RALLY)), "gcs", 3.0)
-    (ack,) = _recv(gcs)
-    assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == 2
+    (req,) = _recv(gcs)
+    assert req.get_type() == "MISSION_REQUEST_INT" and req.mission_type == 2
+    svc.handle(_from(gcs, ml.mission_ack(1, 1, ml.MAV_MISSION_OPERATION_CANCELLED, 2)), "gcs",
+               3.0)
+    _recv(gcs)
     svc.handle(_from(gcs, ml.mission_request_list(1, 1, FENCE_TYPE)), "gcs", 3.0)
     (cnt,) = _recv(gcs)
     assert cnt.count == len(fence_to_items(FENCE)) and cnt.mission_type == FENCE_TYPE

@@ -131,10 +131,11 @@ def test_partial_upload_cancel_timeout_and_sequence_errors():
     assert sum(m.get_type() == "MISSION_REQUEST_INT" for m in out) == 3
     assert out[-2].get_type() == "MISSION_ACK" or out[-1].get_type() == "STATUSTEXT"
     assert svc.mission.upload is None and _same(store.get(), MISSION)
-    # Rally upload unsupported; rally download empty (the fence: test_fence_protocol.py).
-    svc.handle(_from(gcs, ml.mission_count(1, 1, 2, ml.MAV_MISSION_TYPE_RALLY)), addr, 20.0)
+    # An upload of type ALL is no transfer: unsupported. No rally points yet: a rally
+    # download is empty (the fence: test_fence_protocol.py; rally: test_rally.py).
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 2, ml.MAV_MISSION_TYPE_ALL)), addr, 20.0)
     (ack,) = _types(gcs)
-    assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == 2
+    assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == ml.MAV_MISSION_TYPE_ALL
     svc.handle(_from(gcs, ml.mission_request_list(1, 1, ml.MAV_MISSION_TYPE_RALLY)), addr, 20.0)
     assert _types(gcs)[0].count == 0
 

@@ -141,8 +141,14 @@ BROKEN_FENCES: dict[str, tuple[Any, str, tuple[str, ...]]] = {
     "polygons not a list": (_set("geoFence.polygons", {}), ": geoFence.polygons:", ("array",)),
     "breach return of two": (_set("geoFence.breachReturn", [47.39, 8.54]),
                              ": geoFence.breachReturn:", ("expected [latitude",)),
-    "rally points": (_set("rallyPoints.points", [[47.39, 8.54, 10]]), ": rallyPoints.points:",
-                     ("not supported",)),
+    "rally point latitude 91": (_set("rallyPoints.points", [[91.0, 8.54, 10]]),
+                                ": rallyPoints.points[0]:", ("latitude 91.0",)),
+    "rally point of two": (_set("rallyPoints.points", [[47.39, 8.54]]),
+                           ": rallyPoints.points[0]:", ("expected [latitude", "2 values")),
+    "rally point altitude null": (_set("rallyPoints.points", [[47.39, 8.54, None]]),
+                                  ": rallyPoints.points[0][2]:", ("null",)),
+    "rally version 1": (_set("rallyPoints.version", 1), ": rallyPoints.version:",
+                        ("version 1", "expected 2")),
 }
 
 

@@ -2,8 +2,8 @@
 
 Every command gets exactly one COMMAND_ACK addressed to its sender. Handlers are plain
 callables ``(command, params, sender) -> MAV_RESULT`` or ``-> (MAV_RESULT, progress)``;
-params are param1..param7 as floats (for COMMAND_INT, x/y become degrees in global frames
-and ``sender.frame`` says which frame). A handler that raises is answered FAILED.
+params are param1..param7 as floats (for COMMAND_INT, x/y become degrees in global frames,
+INT32_MAX NaN, and ``sender.frame`` says which frame). A handler that raises is answered FAILED.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ log = logging.getLogger(__name__)
 Handler = Callable[[int, tuple[float, ...], Sender], "int | tuple[int, int]"]
 _GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})  # GLOBAL*, *_INT, TERRAIN_ALT*
 _RESULTS = frozenset(range(0, 10))
+_INT32_MAX = 0x7FFFFFFF
 
 
 def _same(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
@@ -91,7 +92,10 @@ class CommandService:
     def handle_int(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         frame = int(msg.frame)
         scale = 1e-7 if frame in _GLOBAL_FRAMES else 1.0
+        # INT32_MAX: the field is not used (MAVLink's command protocol), NaN as in COMMAND_LONG.
+        x = math.nan if msg.x == _INT32_MAX else msg.x * scale
+        y = math.nan if msg.y == _INT32_MAX else msg.y * scale
         params = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
-                  msg.x * scale, msg.y * scale, float(msg.z))
+                  x, y, float(msg.z))
         sender = Sender(sender.sysid, sender.compid, sender.addr, frame)
         self._dispatch(int(msg.command), params, sender, now_s, False)

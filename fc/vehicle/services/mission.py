@@ -1,5 +1,6 @@
 """MAVLink mission protocol, FC side (MISSION_ITEM_INT; the wire format is missions.wire,
-the persisted stores fc.vehicle.stores).
+the persisted stores fc.vehicle.stores). One cohesive thing: the protocol's one transfer
+state machine, which the mission, fence and rally types share.
 
 Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) per item (re-sent after
 ``item_timeout_s``, up to ``max_retries`` times) -> MISSION_ACK. The stored mission changes
@@ -11,9 +12,12 @@ independent of the mission: uploading, clearing or downloading one never touches
 A fence upload is checked item by item as it arrives (unknown command UNSUPPORTED, frame
 UNSUPPORTED_FRAME, vertex count or radius INVALID_PARAM1, latitude INVALID_PARAM5_X,
 longitude INVALID_PARAM6_Y) and as a whole at the end (polygon vertex counts, a polygon
-crossing itself: INVALID); a refused upload leaves the stored fence as it was. Rally points
-are not stored: a rally download is answered with an empty list (honest: there is none) and
-a non-empty rally upload with MAV_MISSION_UNSUPPORTED.
+crossing itself: INVALID); a refused upload leaves the stored fence as it was; a refusal
+names the values received (x, y as sent). mission_type RALLY (missions.rally) runs the same
+transfers on the rally store (fc.vehicle.stores.RallyStore), checked the same way.
+Mission items arrive in the frames clients write: GLOBAL_RELATIVE_ALT(_INT), AMSL frames
+with the home altitude, and MISSION (2) for items without a position (NAV_RETURN_TO_LAUNCH,
+a NAV_LAND where the vehicle is, DO_ and CONDITION_ items), as MAVSDK and QGC send them.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from common import mavlink as ml
 from common.mavlink import Link, MavMessage
 from fc.vehicle.services.params import Sender
 from fc.vehicle.services.status import StatusSender
-from fc.vehicle.stores import FenceStore, MissionStore
+from fc.vehicle.stores import FenceStore, MissionStore, RallyStore
 from missions.fence import FenceError, fence_from_items, fence_item_error
 from missions.model import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -37,8 +41,16 @@ from missions.model import (
     MissionError,
     MissionItem,
 )
+from missions.rally import RallyError, rally_from_items, rally_item_error
 from missions.validate import item_error
-from missions.wire import ACCEPTED_FRAMES, AMSL_FRAMES, item_fields, item_from_wire
+from missions.wire import (
+    ACCEPTED_FRAMES,
+    AMSL_FRAMES,
+    item_fields,
+    item_from_wire,
+    position_unset,
+    sent_position,
+)
 
 __all__ = ["FenceStore", "MissionService", "MissionStore", "item_from_wire", "item_result",
            "item_to_wire"]
@@ -90,13 +102,21 @@ class _Upload:
 
     @property
     def what(self) -> str:
-        return "fence" if self.mission_type == ml.MAV_MISSION_TYPE_FENCE else "mission"
+        return _WHAT.get(self.mission_type, "mission")
+
+
+_WHAT = {ml.MAV_MISSION_TYPE_FENCE: "fence", ml.MAV_MISSION_TYPE_RALLY: "rally"}
 
 
 # A refused fence item's field (missions.fence.FenceError.field) -> MAV_MISSION_RESULT.
 _FENCE_RESULTS = {"command": ml.MAV_MISSION_UNSUPPORTED, "frame": ml.MAV_MISSION_UNSUPPORTED_FRAME,
                   "param1": ml.MAV_MISSION_INVALID_PARAM1, "x": ml.MAV_MISSION_INVALID_PARAM5_X,
                   "y": ml.MAV_MISSION_INVALID_PARAM6_Y, "z": ml.MAV_MISSION_INVALID_PARAM7}
+
+
+def _unset(msg: MavMessage) -> tuple[str, str] | None:
+    """A fence or rally item is a place: x = y = 0 (or INT32_MAX) is refused as no position."""
+    return ("x", "no position") if position_unset(msg) else None
 
 
 class MissionService:
@@ -111,6 +131,8 @@ class MissionService:
         # The geofence: the store's own (MissionStore.fence), or one kept here for a store
         # that has none (a bare get()/set() store in tests).
         self.fences: FenceStore = getattr(store, "fence", None) or FenceStore(None)
+        self.rally: RallyStore = getattr(store, "rally", None) or RallyStore(None)
+        self.on_rally_changed: Callable[[], None] | None = None
         self.link = link
         self.status = status or StatusSender(link)
         self.item_timeout_s = item_timeout_s
@@ -174,18 +196,21 @@ class MissionService:
             return
         self.upload = None  # the same client starting again restarts the transfer
         fence = mtype == ml.MAV_MISSION_TYPE_FENCE
-        if mtype != ml.MAV_MISSION_TYPE_MISSION and not fence:
+        rally = mtype == ml.MAV_MISSION_TYPE_RALLY
+        if mtype != ml.MAV_MISSION_TYPE_MISSION and not fence and not rally:
             self._ack(sender, ml.MAV_MISSION_ACCEPTED if count == 0 else
                       ml.MAV_MISSION_UNSUPPORTED, mtype)
             return
         if count > self.max_items:
             self._refuse(sender, ml.MAV_MISSION_NO_SPACE, mtype,
-                         f"{'fence' if fence else 'mission'} of {count} items refused: "
+                         f"{_WHAT.get(mtype, 'mission')} of {count} items refused: "
                          f"at most {self.max_items}")
             return
         if count == 0:
             if fence:
                 self._commit_fence(sender, ())
+            elif rally:
+                self._commit_rally(sender, ())
             else:
                 self._commit(sender, ())
             return
@@ -240,6 +265,9 @@ class MissionService:
         if up.mission_type == ml.MAV_MISSION_TYPE_FENCE:
             self._fence_item(up, msg, sender, now_s)
             return
+        if up.mission_type == ml.MAV_MISSION_TYPE_RALLY:
+            self._rally_item(up, msg, sender, now_s)
+            return
         frame = int(msg.frame)
         if frame not in ACCEPTED_FRAMES and not (frame in AMSL_FRAMES and
                                                  self.home_alt_m is not None):
@@ -248,7 +276,10 @@ class MissionService:
         item = item_from_wire(msg, self.home_alt_m)
         bad = item_result(item)
         if bad is not None:
-            self._fail(up, bad[0], f"item {seq} ({item.name}): {bad[1]}")
+            why = bad[1]
+            if position_unset(msg) and "latitude" in why:
+                why = f"{sent_position(msg)} is no position, and {item.name} needs one"
+            self._fail(up, bad[0], f"item {seq} ({item.name}): {why}")
             return
         if not self._took_last(up, item, now_s):
             return
@@ -287,14 +318,47 @@ class MissionService:
 
     def _fence_item(self, up: _Upload, msg: MavMessage, sender: Sender, now_s: float) -> None:
         seq = int(msg.seq)
-        item = item_from_wire(msg)  # no home altitude: a fence item's altitude is not used
-        bad = fence_item_error(item)
+        # No home altitude: a fence item's altitude is not used. Every fence item is a
+        # place: x, y as sent, so a refusal names the value received.
+        item = item_from_wire(msg, raw_position=True)
+        bad = _unset(msg) or fence_item_error(item)
         if bad is not None:
             self._fail(up, _FENCE_RESULTS.get(bad[0], ml.MAV_MISSION_INVALID),
-                       f"item {seq}: {bad[1]}")
+                       f"item {seq}: {bad[1]} (sent {sent_position(msg)})")
             return
         if self._took_last(up, item, now_s):
             self._commit_fence(sender, tuple(up.items))
+
+    def _rally_item(self, up: _Upload, msg: MavMessage, sender: Sender, now_s: float) -> None:
+        seq = int(msg.seq)
+        item = item_from_wire(msg, self.home_alt_m, raw_position=True)
+        bad = _unset(msg) or rally_item_error(item)
+        if bad is not None:
+            self._fail(up, _FENCE_RESULTS.get(bad[0], ml.MAV_MISSION_INVALID),
+                       f"item {seq}: {bad[1]} (sent {sent_position(msg)}, z {msg.z})")
+            return
+        if self._took_last(up, item, now_s):
+            self._commit_rally(sender, tuple(up.items))
+
+    def _commit_rally(self, sender: Sender, items: tuple[MissionItem, ...]) -> None:
+        rally_type = ml.MAV_MISSION_TYPE_RALLY
+        try:
+            points = rally_from_items(items)
+        except RallyError as exc:
+            self._refuse(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID),
+                         rally_type, f"rally refused: {exc}")
+            return
+        try:
+            self.rally.set(points)
+        except OSError as exc:
+            self._refuse(sender, ml.MAV_MISSION_ERROR, rally_type, f"rally not saved: {exc}")
+            return
+        self.counters["accepted"] += 1
+        self._last_done = (_client(sender), len(items) - 1, rally_type)
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED, rally_type)
+        self.status.send(ml.MAV_SEVERITY_INFO, f"Rally: {len(points)} points stored")
+        if self.on_rally_changed is not None:
+            self.on_rally_changed()
 
     def _took_last(self, up: _Upload, item: MissionItem, now_s: float) -> bool:
         """Keep an accepted item of an upload and ask for the next; True once it was the
@@ -355,7 +419,8 @@ class MissionService:
     def handle_request_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         mtype = int(msg.mission_type)
         n = len(self.store.get()) if mtype == ml.MAV_MISSION_TYPE_MISSION else \
-            len(self.fences.items()) if mtype == ml.MAV_MISSION_TYPE_FENCE else 0
+            len(self.fences.items()) if mtype == ml.MAV_MISSION_TYPE_FENCE else \
+            len(self.rally.get()) if mtype == ml.MAV_MISSION_TYPE_RALLY else 0
         self._reply(sender, ml.mission_count(sender.sysid, sender.compid, n, mtype))
 
     def handle_request_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
@@ -373,8 +438,9 @@ class MissionService:
     def handle_request(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """MISSION_REQUEST_INT or MISSION_REQUEST: answered with MISSION_ITEM_INT."""
         mission, seq, mtype = self.store.get(), int(msg.seq), int(msg.mission_type)
-        if mtype == ml.MAV_MISSION_TYPE_FENCE:
-            items = self.fences.items()
+        if mtype in (ml.MAV_MISSION_TYPE_FENCE, ml.MAV_MISSION_TYPE_RALLY):
+            items = self.fences.items() if mtype == ml.MAV_MISSION_TYPE_FENCE \
+                else self.rally.items()
             if not (0 <= seq < len(items)):
                 self._ack(sender, ml.MAV_MISSION_INVALID_SEQUENCE, mtype)
                 return
@@ -396,6 +462,10 @@ class MissionService:
             self.upload = None
             self._commit_fence(sender, ())
             return
+        if mtype == ml.MAV_MISSION_TYPE_RALLY:
+            self.upload = None
+            self._commit_rally(sender, ())
+            return
         if mtype == ml.MAV_MISSION_TYPE_ALL:
             self.upload = None
             self._clear_everything(sender)
@@ -407,12 +477,13 @@ class MissionService:
         self._commit(sender, ())
 
     def _clear_everything(self, sender: Sender) -> None:
-        """MISSION_CLEAR_ALL with MAV_MISSION_TYPE_ALL: mission and fence (rally points are
-        not kept), one ACK of type ALL, as the mission protocol says."""
+        """MISSION_CLEAR_ALL with MAV_MISSION_TYPE_ALL: mission, fence and rally points, one
+        ACK of type ALL, as the mission protocol says."""
         everything = ml.MAV_MISSION_TYPE_ALL
         try:
             self.store.set(())
             self.fences.set(Fence())
+            self.rally.set(())
         except OSError as exc:
             self._refuse(sender, ml.MAV_MISSION_ERROR, everything,
                          f"clear all: not saved: {exc}")
@@ -420,9 +491,11 @@ class MissionService:
         self.counters["accepted"] += 1
         self.current_seq = 0
         self._ack(sender, ml.MAV_MISSION_ACCEPTED, everything)
-        self.status.send(ml.MAV_SEVERITY_INFO, "Mission and geofence cleared")
+        self.status.send(ml.MAV_SEVERITY_INFO, "Mission, geofence and rally points cleared")
         if self.on_changed is not None:
             self.on_changed(())
+        if self.on_rally_changed is not None:
+            self.on_rally_changed()
         self.send_current()
 
     def handle_set_current(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
