@@ -74,6 +74,10 @@ def encode_version(version: str) -> int:
     return major << 24 | minor << 16 | patch << 8 | kind
 
 
+ROOT_DIR = Path(__file__).resolve().parents[2]
+"""The checkout this FC runs from (or the installed package's parent directory)."""
+
+
 def _git_dir(root: Path) -> Path | None:
     dot = root / ".git"
     if dot.is_file():  # a worktree: "gitdir: PATH"
@@ -121,7 +125,7 @@ def software_version() -> tuple[int, bytes]:
         version = encode_version(importlib.metadata.version(PACKAGE))
     except importlib.metadata.PackageNotFoundError:
         version = 0
-    commit = git_commit(Path(__file__).resolve().parents[2])
+    commit = git_commit(ROOT_DIR)
     custom = bytes.fromhex(commit[:16]) if commit and re.fullmatch(r"[0-9a-f]{40}", commit) \
         else bytes(8)
     return version, custom

@@ -7,9 +7,10 @@ import pytest
 
 from common import mavlink as ml
 from common.errors import CommandRefused, GcsTimeout
-from common.frames import Home, LocalTangentPlane
+from common.frames import Home, LocalTangentPlane, enu_to_geodetic
 from common.hil import state_messages
 from common.mavlink.modes import HOLD, OFFBOARD
+from fc.core.guidance import reference_at
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import FcMavlinkServices, MissionStore
 from fc.vehicle.vehicle import build_vehicle
@@ -142,3 +143,213 @@ def test_offboard_through_the_vehicle_needs_a_setpoint_and_holds_when_they_stop(
     _step(v, 6000, 101.3)
     assert v.flight.mode == HOLD
     assert "Offboard setpoints lost: holding" in _acks_and_texts(gcs)[1]
+
+
+# --- goto, orbit, speed, loiter: the handlers MAVSDK's Action plugin reaches (issue 16) ----
+
+HOME16 = Home(47.397742, 8.545594, 488.0)
+
+
+def _flying(x_enu=(0.0, 0.0, 5.0), yaw=0.0):
+    """A vehicle in the air at ``x_enu`` (m), armed, and a function to send it commands."""
+    fc, gcs = ml.MemoryLink.pair(1, 1, 255, 190)
+    v = build_vehicle(ParamRegistry(None), MissionStore(None), HOME16, 1, fc)
+    x = np.zeros(12)
+    x[2], x[3:6] = yaw, x_enu
+    for m in state_messages(x, 2000, LocalTangentPlane(v.home)):
+        if v.on_plant(m, 100.0):
+            v.control_tick(100.0)
+
+    def send(msg, now_s=100.0):
+        gcs.send(msg)
+        for m, addr in fc.recv(0.0):
+            v.on_gcs(m, addr, now_s)
+        acks, texts = _acks_and_texts(gcs)
+        return acks, "".join(texts)
+
+    return v, send
+
+
+def _end_ref(v):
+    ref = np.zeros(12)
+    t_end = float(v.flight.table[-1, 2])
+    reference_at(v.flight.table, t_end + 1.0, ref)
+    return ref, t_end - v.flight.t_s
+
+
+def _latlon_e7(e_m, n_m):
+    lat, lon, _ = enu_to_geodetic(e_m, n_m, 0.0, HOME16)
+    return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def test_reposition_flies_to_the_point_in_hold_with_speed_and_yaw():
+    v, send = _flying()
+    assert send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))[0] == [0]
+    # MAVSDK's goto_location: COMMAND_INT, GLOBAL_INT (altitude AMSL), param1 -1, param2 1.
+    x, y = _latlon_e7(0.0, 20.0)
+    acks, texts = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 5,
+                                      (-1.0, 1.0, 0.0, 90.0), x, y, HOME16.alt_m + 8.0))
+    assert acks == [ml.MAV_RESULT_ACCEPTED], texts
+    assert v.flight.mode == HOLD
+    ref, dur = _end_ref(v)
+    assert ref[:3] == pytest.approx((0.0, 20.0, 8.0), abs=0.02)
+    assert math.remainder(ref[9] - 0.0, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)  # east
+    slow = dur
+    # The same in GLOBAL_RELATIVE_ALT_INT at 3 m/s: relative altitude, a shorter leg.
+    acks, _ = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6,
+                                  (3.0, 1.0, 0.0, math.nan), x, y, 8.0))
+    assert acks == [ml.MAV_RESULT_ACCEPTED]
+    ref, fast = _end_ref(v)
+    assert ref[:3] == pytest.approx((0.0, 20.0, 8.0), abs=0.02) and fast < slow / 2
+    assert ref[9] == pytest.approx(0.0, abs=1e-9)  # NaN yaw: kept
+    # COMMAND_LONG: degrees and AMSL, as PX4 reads it; NaN lat/lon: here, at a new height.
+    acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION,
+                                   (-1.0, 1.0, 0.0, math.nan, math.nan, math.nan,
+                                    HOME16.alt_m + 3.0)))
+    assert acks == [ml.MAV_RESULT_ACCEPTED]
+    ref, _ = _end_ref(v)
+    assert ref[:3] == pytest.approx((0.0, 0.0, 3.0), abs=0.02)
+
+
+@pytest.mark.parametrize(("params", "words"), [
+    ((-1.0, 1.0, 0.0, 0.0, 95.0, 8.5, 500.0), "(95.0, 8.5) is not a place"),
+    ((40.0, 1.0, 0.0, 0.0, 47.3978, 8.5456, 500.0), "ground speed 40.0 m/s out of range"),
+    ((-1.0, 1.0, 0.0, 0.0, 47.3978, 8.5456, 480.0), "altitude 480.0"),
+    ((-1.0, 1.0, 0.0, math.inf, 47.3978, 8.5456, 500.0), "yaw inf"),
+])
+def test_reposition_refusals_name_the_value_and_change_nothing(params, words):
+    v, send = _flying()
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    table = v.flight.table.copy()
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION, params))
+    assert acks == [ml.MAV_RESULT_DENIED] and words in texts, texts
+    assert np.array_equal(v.flight.table, table)
+
+
+def test_reposition_disarmed_is_denied():
+    v, send = _flying()
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION,
+                                       (-1.0, 1.0, 0.0, 0.0, 47.3978, 8.5456, 500.0)))
+    assert acks == [ml.MAV_RESULT_DENIED] and "not armed" in texts
+
+
+def test_orbit_circles_the_centre_at_the_speed_facing_it():
+    from fc.vehicle.navigation import ORBIT
+    v, send = _flying((3.0, 0.0, 5.0))
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    # MAVSDK's do_orbit: radius 3 m (clockwise), 1.5 m/s, face the centre, centre = home.
+    x, y = _latlon_e7(0.0, 0.0)
+    acks, texts = send(ml.command_int(1, 1, ml.MAV_CMD_DO_ORBIT, 5, (3.0, 1.5, 0.0, 0.0),
+                                      x, y, HOME16.alt_m + 5.0))
+    assert acks == [ml.MAV_RESULT_ACCEPTED], texts
+    assert v.flight.mode == ORBIT
+    hb = v.streams.build("HEARTBEAT")
+    assert ml.px4_decode_custom_mode(hb.custom_mode) == (3, 1)  # PX4's POSCTL / ORBIT
+    ref = np.zeros(12)
+    t0 = v.flight.t_s
+    angles = []
+    for t in np.arange(t0 + 15.0, t0 + 600.0, 7.3):  # well after the rise; for minutes
+        reference_at(v.flight.table, t, ref)
+        assert math.hypot(ref[0], ref[1]) == pytest.approx(3.0, abs=0.02)
+        assert math.hypot(ref[3], ref[4]) == pytest.approx(1.5, abs=1e-6)
+        assert ref[2] == pytest.approx(5.0)
+        to_centre = math.atan2(-ref[1], -ref[0])
+        assert math.remainder(ref[9] - to_centre, 2 * math.pi) == pytest.approx(0.0, abs=0.02)
+        # Clockwise seen from above: the velocity points clockwise (cross product < 0).
+        assert ref[0] * ref[4] - ref[1] * ref[3] < 0
+        angles.append(math.atan2(ref[1], ref[0]))
+    # Speed changes in flight: the orbit goes on at 2.5 m/s.
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 2.5, -1.0, 0.0)))
+    assert acks == [ml.MAV_RESULT_ACCEPTED], texts
+    assert v.flight.mode == ORBIT
+    reference_at(v.flight.table, t0 + 60.0, ref)
+    assert math.hypot(ref[3], ref[4]) == pytest.approx(2.5, abs=1e-6)
+    # NAV_LOITER_UNLIM stops it: HOLD where the vehicle is.
+    acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_NAV_LOITER_UNLIM, ()))
+    assert acks == [ml.MAV_RESULT_ACCEPTED] and v.flight.mode == HOLD
+    reference_at(v.flight.table, t0 + 60.0, ref)
+    assert ref[:3] == pytest.approx((3.0, 0.0, 5.0)) and not ref[3:6].any()
+
+
+@pytest.mark.parametrize(("params", "words"), [
+    ((0.5, 1.0, 0.0, 0.0, math.nan, math.nan, math.nan), "radius 0.5"),
+    ((math.nan, 1.0, 0.0, 0.0, math.nan, math.nan, math.nan), "radius NaN"),
+    ((5.0, 99.0, 0.0, 0.0, math.nan, math.nan, math.nan), "velocity 99.0"),
+    ((5.0, 1.0, 7.0, 0.0, math.nan, math.nan, math.nan), "yaw behaviour 7.0"),
+])
+def test_orbit_refusals_name_the_value(params, words):
+    v, send = _flying()
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_ORBIT, params))
+    assert acks == [ml.MAV_RESULT_DENIED] and words in texts, texts
+    assert v.flight.mode == HOLD
+
+
+def test_orbit_on_the_ground_is_denied():
+    v, send = _flying((0.0, 0.0, 0.0))
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_ORBIT, (5.0, 1.0, 0.0, 0.0)))
+    assert acks == [ml.MAV_RESULT_DENIED] and "not flying" in texts
+
+
+def test_change_speed_in_flight_replans_the_leg():
+    v, send = _flying()
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    x, y = _latlon_e7(0.0, 30.0)
+    send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6, (-1.0, 1.0, 0.0, math.nan),
+                        x, y, 5.0))
+    _, slow = _end_ref(v)
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 3.0, -1.0, 0.0)))
+    assert acks == [ml.MAV_RESULT_ACCEPTED], texts
+    ref, fast = _end_ref(v)
+    assert ref[:3] == pytest.approx((0.0, 30.0, 5.0), abs=0.02) and v.flight.mode == HOLD
+    assert fast == pytest.approx(slow / 3, rel=0.05)
+    # -1: no change; a speed type it does not know, or a speed out of range: denied.
+    assert send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, -1.0)))[0] == [0]
+    assert _end_ref(v)[1] == pytest.approx(fast)
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (5.0, 2.0)))
+    assert acks == [ml.MAV_RESULT_DENIED] and "speed type 5.0" in texts
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 100.0)))
+    assert acks == [ml.MAV_RESULT_DENIED] and "ground speed 100.0 m/s" in texts
+
+
+def test_autopilot_version_has_the_package_version_and_the_git_commit():
+    import importlib.metadata
+
+    from fc.vehicle.streams import ROOT_DIR, encode_version, git_commit
+    v, send = _flying()
+    acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_REQUEST_MESSAGE, (148.0,)))
+    assert acks == [ml.MAV_RESULT_ACCEPTED]
+    msg = v.streams.build("AUTOPILOT_VERSION")
+    version = importlib.metadata.version("quad-smc-sitl")
+    major, minor, patch = (int(p) for p in version.split(".")[:3])
+    assert msg.flight_sw_version >> 8 == (major << 16 | minor << 8 | patch)
+    commit = git_commit(ROOT_DIR)
+    assert commit is not None and len(commit) == 40  # the tests run in a checkout
+    assert bytes(msg.flight_custom_version).hex() == commit[:16]
+    assert msg.capabilities & ml.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    assert encode_version("1.2.3") == 0x010203FF and encode_version("2.0.1rc1") == 0x020001C0
+    assert encode_version("0.1.0.dev4") == 0x00010000 and encode_version("x") == 0
+
+
+def test_git_commit_is_read_from_loose_and_packed_refs_and_worktrees(tmp_path):
+    from fc.vehicle.streams import git_commit
+    h1, h2 = "a" * 40, "0123456789abcdef" * 2 + "01234567"
+    repo = tmp_path / "repo"
+    (repo / ".git/refs/heads").mkdir(parents=True)
+    (repo / ".git/HEAD").write_text("ref: refs/heads/main\n")
+    assert git_commit(repo) is None  # no such ref yet
+    (repo / ".git/packed-refs").write_text(f"# pack-refs\n{h2} refs/heads/main\n")
+    assert git_commit(repo) == h2
+    (repo / ".git/refs/heads/main").write_text(h1 + "\n")
+    assert git_commit(repo) == h1  # a loose ref wins over the packed one
+    (repo / ".git/HEAD").write_text(h2 + "\n")
+    assert git_commit(repo) == h2  # detached
+    wt = tmp_path / "wt"
+    (repo / ".git/worktrees/wt").mkdir(parents=True)
+    (repo / ".git/worktrees/wt/HEAD").write_text("ref: refs/heads/main\n")
+    (repo / ".git/worktrees/wt/commondir").write_text("../..\n")
+    wt.mkdir()
+    (wt / ".git").write_text(f"gitdir: {repo / '.git/worktrees/wt'}\n")
+    assert git_commit(wt) == h1
+    assert git_commit(tmp_path / "nothing") is None

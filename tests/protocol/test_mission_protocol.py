@@ -207,3 +207,73 @@ def test_clear_all_of_type_all_clears_mission_and_fence():
     assert [(a.type, a.mission_type) for a in acks] == \
         [(ml.MAV_MISSION_ACCEPTED, ml.MAV_MISSION_TYPE_ALL)]
     assert store.get() == () and fences.get() == Fence()
+
+
+# --- the frames MAVSDK and QGC write (issue 16) ------------------------------------------
+
+def _upload_raw(svc, gcs, items, mission_type=0, now_s=0.0):
+    """Upload MISSION_ITEM_INT ``items`` (frame, command, params, x, y, z) as a client
+    would: COUNT, then each item when asked. Returns the final MISSION_ACK and the texts."""
+    svc.handle(_from(gcs, ml.mission_count(1, 1, len(items), mission_type)), "gcs", now_s)
+    out = _types(gcs)
+    for seq, (frame, command, params, x, y, z) in enumerate(items):
+        if not out or out[-1].get_type() != "MISSION_REQUEST_INT":
+            break
+        assert out[-1].seq == seq
+        svc.handle(_from(gcs, ml.mission_item_int(1, 1, seq, frame, command, params, x, y, z,
+                                                  mission_type=mission_type)), "gcs", now_s)
+        out = _types(gcs)
+    acks = [m for m in out if m.get_type() == "MISSION_ACK"]
+    # A long text arrives as several STATUSTEXT chunks: joined, it is one line.
+    return acks[-1], ["".join(str(m.text) for m in out if m.get_type() == "STATUSTEXT")]
+
+
+NAN = math.nan
+X, Y = int(LAT * 1e7), int(LON * 1e7)
+# What MAVSDK's mission.upload_mission sends for two waypoints with a speed and
+# return-to-launch after the mission: NAV items in GLOBAL_RELATIVE_ALT_INT (6), the speed and
+# the RTL in MISSION (2) with x = y = 0.
+MAVSDK_MISSION = [
+    (6, 16, (0.0, 0.5, 0.0, NAN), X + 200, Y, 3.0),
+    (2, 178, (1.0, 2.0, -1.0, 0.0), 0, 0, NAN),
+    (6, 16, (0.0, 0.5, 0.0, NAN), X + 200, Y + 200, 3.0),
+    (2, 20, (0.0, 0.0, 0.0, 0.0), 0, 0, 0.0),
+]
+
+
+def test_rtl_and_do_items_in_frame_mission_upload_as_mavsdk_sends_them():
+    svc, gcs, store = _direct()
+    ack, texts = _upload_raw(svc, gcs, MAVSDK_MISSION)
+    assert ack.type == ml.MAV_MISSION_ACCEPTED, texts
+    rtl = store.get()[-1]
+    assert (rtl.command, rtl.frame) == (20, 2) and math.isnan(rtl.lat_deg)
+    assert [i.frame for i in store.get()] == [3, 2, 3, 2]
+    # A QGC-style land "here" (frame MISSION, 0, 0) and CONDITION_YAW in frame 3 (QGC's
+    # older files): taken, the yaw stored in MISSION.
+    ack, texts = _upload_raw(svc, gcs, [(3, 22, (0.0, 0.0, 0.0, NAN), 0, 0, 3.0),
+                                        (3, 115, (90.0, 0.0, 0.0, 0.0), 0, 0, 0.0),
+                                        (2, 21, (0.0, 0.0, 0.0, NAN), 0, 0, 0.0)], now_s=1.0)
+    assert ack.type == ml.MAV_MISSION_ACCEPTED, texts
+    assert [(i.command, i.frame) for i in store.get()] == [(22, 3), (115, 2), (21, 2)]
+    # Download gives the frames back as stored (RTL and LAND in MISSION, as QGC reads them).
+    svc.handle(_from(gcs, ml.mission_request_int(1, 1, 2)), "gcs", 2.0)
+    (item,) = _types(gcs)
+    assert (item.command, item.frame, item.x, item.y) == (21, 2, 0, 0)
+
+
+def test_refusals_name_what_was_sent_and_change_nothing():
+    svc, gcs, store = _direct()
+    assert _upload_raw(svc, gcs, MAVSDK_MISSION)[0].type == ml.MAV_MISSION_ACCEPTED
+    before = store.get()
+    # A waypoint with x = y = 0 has no position: said so with the values received.
+    ack, texts = _upload_raw(svc, gcs, [(6, 16, (0.0, 0.5, 0.0, NAN), 0, 0, 3.0)], now_s=1.0)
+    assert ack.type == ml.MAV_MISSION_INVALID
+    assert any("x 0, y 0" in t and "NAV_WAYPOINT" in t for t in texts), texts
+    # A waypoint in MISSION (no position) and a take-off there (no altitude): unsupported frame.
+    for item in [(2, 16, (0.0, 0.5, 0.0, NAN), X, Y, 3.0), (2, 22, (0.0,) * 4, 0, 0, 3.0)]:
+        ack, texts = _upload_raw(svc, gcs, [item], now_s=2.0)
+        assert ack.type == ml.MAV_MISSION_INVALID and any("frame 2" in t for t in texts), texts
+    # A latitude out of range names the value received.
+    ack, texts = _upload_raw(svc, gcs, [(6, 16, (0.0,) * 4, 950000000, Y, 3.0)], now_s=3.0)
+    assert ack.type == ml.MAV_MISSION_INVALID and any("95.0" in t for t in texts), texts
+    assert store.get() == before
