@@ -210,6 +210,8 @@ items = st.one_of(
                                          alt_m=0.0), lat, lon),
     st.just(MissionItem(MAV_CMD_NAV_LAND, RELATIVE, alt_m=0.0)),
     st.just(MissionItem(MAV_CMD_NAV_RETURN_TO_LAUNCH, RELATIVE, param4=0.0)),
+    st.just(MissionItem(MAV_CMD_NAV_RETURN_TO_LAUNCH, MISSION, param4=0.0)),  # as QGC writes
+    st.just(MissionItem(MAV_CMD_NAV_LAND, MISSION)),  # land where the vehicle is
     st.builds(lambda v: MissionItem(MAV_CMD_DO_CHANGE_SPEED, MISSION, 1.0, v, -1.0, 0.0),
               positive),
     st.builds(lambda a, d: MissionItem(MAV_CMD_CONDITION_YAW, MISSION, a, 0.0, d, 0.0),
@@ -323,3 +325,60 @@ def test_failed_write_leaves_existing_file_intact(tmp_path: Path, suffix: str) -
 def test_unknown_suffix_is_refused(tmp_path: Path) -> None:
     with pytest.raises(MissionError, match=r"m\.kml.*\.plan"):
         read_mission_file(tmp_path / "m.kml")
+
+
+# --- the frames QGC and MAVSDK write (issue 16) ----------------------------------------------
+
+SHIPPED_RTL = Path(__file__).parents[2] / "missions" / "circle_rtl.plan"
+
+
+def test_qgc_plan_with_rtl_in_frame_mission_reads_and_round_trips(tmp_path: Path) -> None:
+    """missions/circle_rtl.plan is laid out as QGC saves it: RTL and DO_CHANGE_SPEED in
+    MAV_FRAME_MISSION (2) with zero placeholders."""
+    mission, home = read_mission_file(SHIPPED_RTL)
+    assert home == HOME
+    assert [(i.command, i.frame) for i in mission] == [(22, 3), (178, 2), (16, 3), (18, 3),
+                                                       (20, 2)]
+    rtl = mission[-1]
+    assert math.isnan(rtl.lat_deg) and math.isnan(rtl.lon_deg) and math.isnan(rtl.alt_m)
+    for suffix in (".plan", ".waypoints"):
+        out = tmp_path / f"back{suffix}"
+        write_mission_file(out, mission, HOME)
+        back, _ = read_mission_file(out)
+        assert same(back, mission)
+    doc = json.loads((tmp_path / "back.plan").read_text())
+    assert doc["mission"]["items"][-1]["frame"] == 2
+    assert doc["mission"]["items"][-1]["params"] == [0, 0, 0, 0, 0, 0, 0]  # QGC's placeholder
+    line = (tmp_path / "back.waypoints").read_text().splitlines()[-1].split("\t")
+    assert (line[2], line[3]) == ("2", "20")
+
+
+def test_land_and_rtl_in_frame_mission_are_here_whatever_the_placeholder(tmp_path: Path) -> None:
+    path = tmp_path / "m.waypoints"
+    path.write_text("QGC WPL 110\n"
+                    "0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488\t1\n"
+                    "1\t0\t3\t22\t0\t0\t0\tnan\t0\t0\t2\t1\n"
+                    "2\t0\t2\t21\t0\t0\t0\t0\t0\t0\t0\t1\n"
+                    "3\t0\t0\t20\t0\t0\t0\t0\t0\t0\t0\t1\n")  # RTL in GLOBAL
+    mission, _ = read_wpl(path)
+    assert [(i.command, i.frame) for i in mission] == [(22, 3), (21, 2), (20, 2)]
+    assert all(math.isnan(i.lat_deg) and math.isnan(i.alt_m) for i in mission[1:])
+    # A take-off or a waypoint has a position: frame MISSION is refused for them, by name.
+    path.write_text("QGC WPL 110\n1\t0\t2\t16\t0\t0\t0\t0\t47.4\t8.5\t3\t1\n")
+    with pytest.raises(MissionError, match="frame 2 not supported; NAV_WAYPOINT needs 3"):
+        read_wpl(path)
+
+
+def test_rally_points_round_trip_in_a_plan(tmp_path: Path) -> None:
+    from missions import read_plan_file
+    mission, home = read_mission_file(SHIPPED_RTL)
+    rally = ((47.3979, 8.5457, 10.0), (47.3975, 8.5452, 12.5))
+    out = tmp_path / "r.plan"
+    write_plan(out, mission, HOME, rally=rally)
+    plan = read_plan_file(out)
+    assert plan.rally == rally and same(plan.mission, mission)
+    assert json.loads(out.read_text())["rallyPoints"] == {
+        "points": [list(p) for p in rally], "version": 2}
+    with pytest.raises(MissionError, match="rally point 2: rally point latitude 91"):
+        write_plan(out, mission, HOME, rally=(rally[0], (91.0, 8.5, 10.0)))
+    assert read_plan_file(out).rally == rally  # the refused write left the file alone
