@@ -100,6 +100,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "shaped setpoints: downward acceleration"),
     ParamSpec("MPC_JERK_AUTO", 4.0, 0.1, 80.0, "m/s^3", "shaped setpoints: jerk"),
     ParamSpec("MPC_YAWRAUTO_MAX", 45.0, 1.0, 360.0, "deg/s", "shaped setpoints: yaw rate"),
+    ParamSpec("MPC_THR_HOVER", 0.5, 0.1, 0.8, "",
+              "offboard attitude setpoints: the normalised thrust that holds the weight"),
     ParamSpec("OFB_SHAPE", 1, 0, 1, "",
               "offboard targets: 1 shaped within the MPC_* limits, 0 raw steps (the paper's "
               "hover step)", integer=True),

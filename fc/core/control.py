@@ -65,7 +65,8 @@ class ControllerConfig:
     - dt sigma (k - k0), 0, max(kmax, k0)); on this plant it needs the boundary layer (with
     sgn it diverges in the saturated start of the hover step). ``tilt_max_rad``: the
     largest lean of the commanded thrust vector (MPC_TILTMAX_AIR), reached by cutting the
-    horizontal force and keeping the vertical one; 0 disables it.
+    horizontal force and keeping the vertical one; 0 (the paper's controller, and the
+    default of this class) disables it; the FC's parameter MPC_TILTMAX_AIR sets it.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -78,7 +79,7 @@ class ControllerConfig:
     ad_eps: float = 0.02
     ad_sigma: float = 0.02
     ad_kmax: float = 3.0
-    tilt_max_rad: float = math.radians(45.0)  # MPC_TILTMAX_AIR
+    tilt_max_rad: float = 0.0
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()
 

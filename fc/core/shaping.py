@@ -117,12 +117,13 @@ class Shaper:
 
     def step(self, dt_s: float, pos_t: FloatArray | None, vel_ff: FloatArray | None,
              yaw_t: float, yaw_rate_ff: float, ref: FloatArray,
-             xy_speed_mps: float = math.inf) -> None:
+             xy_speed_mps: float = math.inf, acc_ff: FloatArray | None = None) -> None:
         """Advance by ``dt_s`` towards position ``pos_t`` (ENU m; None: velocity control)
         with velocity ``vel_ff`` (ENU m/s: the feed-forward with a position, the target
         without one; None: zero), yaw ``yaw_t`` (ENU rad; NaN: none, turn at the rate) and
         yaw rate ``yaw_rate_ff`` (rad/s); writes the reference into ``ref``.
-        ``xy_speed_mps``: a lower horizontal speed for this target (a goto's speed)."""
+        ``xy_speed_mps``: a lower horizontal speed for this target (a goto's speed);
+        ``acc_ff``: an acceleration feed-forward (ENU m/s^2), added within the limits."""
         lim = self.lim
         vxy = min(lim.xy_vel_max_mps, xy_speed_mps)
         p, v, a = self.pos, self.vel, self.acc
@@ -158,6 +159,12 @@ class Shaper:
             adz = _toward(dvz, lim.acc_up_mps2, jerk, K_VEL)
         elif dvz < 0.0:
             adz = -_toward(-dvz, lim.acc_dn_mps2, jerk, K_VEL)
+        if acc_ff is not None:
+            adx, ady, adz = adx + float(acc_ff[0]), ady + float(acc_ff[1]), adz + float(acc_ff[2])
+            dh = math.hypot(adx, ady)
+            if dh > lim.acc_hor_mps2:
+                adx, ady = adx * lim.acc_hor_mps2 / dh, ady * lim.acc_hor_mps2 / dh
+            adz = min(max(adz, -lim.acc_dn_mps2), lim.acc_up_mps2)
         # Jerk limit: the acceleration moves towards the desired one by at most J dt.
         jx, jy, jz = adx - a[0], ady - a[1], adz - a[2]
         jn = math.sqrt(jx * jx + jy * jy + jz * jz)

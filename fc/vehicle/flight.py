@@ -19,13 +19,18 @@ import numpy.typing as npt
 from common.frames import Home
 from common.mavlink.modes import HOLD, LAND, MISSION, OFFBOARD, RTL, TAKEOFF, Mode, mode_name
 from common.parameters import AXES
+from fc.core.attitude import AttitudeTarget, attitude_update
 from fc.core.config import configs_from_params
 from fc.core.control import (
+    C_TILT_MAX,
     N_OUT,
     N_REF,
     O_OMEGA,
+    R_ACC,
+    R_POS,
     R_VEL,
     R_YAW,
+    R_YAW_RATE,
     controller_update,
     new_controller_state,
 )
@@ -132,13 +137,14 @@ class Flight:
         self.goto: tuple[FloatArray, float, float] | None = None
         self.shaper = Shaper()
         self.shaping = False  # the reference comes from the shaper
+        self.offboard_acc: FloatArray | None = None  # acceleration feed-forward, ENU m/s^2
+        self.offboard_acc_only = False  # acceleration control: no position, no velocity
+        self.att_target = AttitudeTarget()  # SET_ATTITUDE_TARGET (fc.core.attitude)
+        self.att_active = False
         self.dt_s = 0.0
         self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
-        # RTL's other destinations: the rally points, ENU east/north m (fc.vehicle.navigation).
-        self.rally_enu_m: tuple[tuple[float, float], ...] = ()
-        self.nav: list[NavItem] = []  # the items the plan flies (fc.vehicle.navigation)
         # Further pre-arm checks (fc.vehicle.failsafes: the geofence): each returns why arming is
         # refused now, or None.
         self.arm_checks: list[Callable[[], str | None]] = []
@@ -154,6 +160,8 @@ class Flight:
         self.guidance = vc.guidance
         self.shaper.lim = vc.shaping
         self.shape_offboard = vc.shape_offboard
+        self.thr_hover = vc.values["MPC_THR_HOVER"]
+        self.tilt_max = vc.tilt_max_rad
 
     def gains_problem(self) -> str | None:
         for i, a in enumerate(AXES):
@@ -181,20 +189,13 @@ class Flight:
     def _fly(self, items: list[NavItem]) -> None:
         self.shaping = False
         self.goto = None
-        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance,
-                                 rally_enu_m=self.rally_enu_m)
-        self.nav = list(items)
+        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)
         # A plan that ends with a landing: detect touch-down once its final descent begins.
         ends_landing = bool(items) and items[-1].kind in (NAV_LAND, NAV_RTL)
         self.landing = ends_landing
         self.landing_after_s = float(self.table[-1, T_T0]) if ends_landing else math.inf
-
-    def fly_nav(self, mode: Mode, items: list[NavItem]) -> None:
-        """Fly planner items in ``mode``: goto, orbit, a speed change (fc.vehicle.navigation)."""
-        self.mode = mode
-        self._fly(items)
 
     # --- commands (return None if accepted, else the reason) ---------------------------------
     def arm(self, plant_alive: bool) -> str | None:
@@ -289,12 +290,19 @@ class Flight:
 
     def set_offboard_target(self, pos_enu_m: FloatArray | None, yaw_rad: float, now_s: float,
                             vel_enu_mps: FloatArray | None = None,
-                            yaw_rate_radps: float = 0.0) -> None:
+                            yaw_rate_radps: float = 0.0,
+                            acc_enu_mps2: FloatArray | None = None) -> None:
         """An offboard setpoint: a position to hold, or (``pos_enu_m`` None) a velocity the
         held point moves with. ``yaw_rad`` absolute, or NaN: keep the yaw, turning at
         ``yaw_rate_radps``. A velocity given with a position is its feed-forward when the
-        targets are shaped (OFB_SHAPE), and not used otherwise (the point holds)."""
+        targets are shaped (OFB_SHAPE), and not used otherwise (the point holds), as is an
+        acceleration ``acc_enu_mps2`` (alone: the acceleration flown, within the limits)."""
+        was_attitude, self.att_active = self.att_active, False
         self.offboard_yaw_t = yaw_rad
+        self.offboard_acc = None if acc_enu_mps2 is None else \
+            np.asarray(acc_enu_mps2, dtype=np.float64)
+        self.offboard_acc_only = pos_enu_m is None and vel_enu_mps is None and \
+            acc_enu_mps2 is not None
         self.offboard_ff = None if pos_enu_m is None or vel_enu_mps is None else \
             np.asarray(vel_enu_mps, dtype=np.float64)
         if pos_enu_m is None:
@@ -313,8 +321,34 @@ class Flight:
             self.offboard_target = (np.asarray(pos_enu_m, dtype=np.float64), yaw_rad)
             self.offboard_vel = None
         self.offboard_last_s = now_s
-        if self.mode == OFFBOARD and self.offboard_vel is None:
+        if self.mode == OFFBOARD and (self.offboard_vel is None or was_attitude):
             self._apply_offboard()
+
+    def set_attitude_target(self, euler_enu_rad: tuple[float, float, float] | None,
+                            rates_flu_radps: tuple[float, float, float], thrust: float,
+                            now_s: float) -> None:
+        """An offboard attitude (``euler_enu_rad``; None: body rates only) with body rates
+        ``rates_flu_radps`` and normalised thrust 0..1, flown by fc.core.attitude."""
+        if not self.att_active or self.mode != OFFBOARD:
+            self.att_target.active = False  # start from the vehicle's attitude
+        self.att_target.set(euler_enu_rad, rates_flu_radps, thrust, self.x)
+        self.att_active = True
+        self.shaping = False  # back to positions later: the shaper starts from the state
+        if self.offboard_target is None:
+            self.offboard_target = (self.pos.copy(), self.yaw)
+            self.offboard_vel = np.zeros(3)
+        self.offboard_last_s = now_s
+
+    def _attitude_ref(self) -> None:
+        """One tick of the attitude path; the position reference follows the vehicle."""
+        att = self.att_target.step(self.dt_s, self.tilt_max,
+                                   self.ctrl.model.mass_kg * self.ctrl.model.g_mps2,
+                                   self.thr_hover)
+        attitude_update(self.gains, self.cfg, att, self.x, self.cstate, self.out)
+        self.ref[R_POS:R_POS + 3] = self.pos
+        self.ref[R_VEL:R_VEL + 3] = self.x[9:12]
+        self.ref[R_ACC:R_ACC + 3] = 0.0
+        self.ref[R_YAW], self.ref[R_YAW_RATE] = self.yaw, 0.0
 
     def _apply_offboard(self) -> None:
         assert self.offboard_target is not None
@@ -365,11 +399,12 @@ class Flight:
             self.shaper.step(self.dt_s, pos, None, yaw, 0.0, self.ref, speed)
         elif self.offboard_target is not None:
             if self.offboard_vel is not None:
-                self.shaper.step(self.dt_s, None, self.offboard_vel, self.offboard_yaw_t,
-                                 self.offboard_yaw_rate, self.ref)
+                vel = np.array(self.shaper.vel) if self.offboard_acc_only else self.offboard_vel
+                self.shaper.step(self.dt_s, None, vel, self.offboard_yaw_t,
+                                 self.offboard_yaw_rate, self.ref, acc_ff=self.offboard_acc)
             else:
                 self.shaper.step(self.dt_s, self.offboard_target[0], self.offboard_ff,
-                                 self.offboard_target[1], 0.0, self.ref)
+                                 self.offboard_target[1], 0.0, self.ref, acc_ff=self.offboard_acc)
 
     def _offboard_velocity_ref(self) -> None:
         """Velocity offboard: the held point moves with the commanded velocity (and yaw
@@ -390,6 +425,8 @@ class Flight:
         reference_at(self.table, 0.0, ref)
         controller_update(self.gains, self.cfg.copy(), ref, self.x.copy(),
                           new_controller_state(), out)
+        attitude_update(self.gains, self.cfg.copy(), AttitudeTarget().att, self.x.copy(),
+                        new_controller_state(), out)
 
     # --- the tick -----------------------------------------------------------------------------
     def set_state(self, x12: FloatArray, t_s: float) -> None:
@@ -433,13 +470,20 @@ class Flight:
             self.out[:] = 0.0
             reference_at(self.table, self.t_s, self.ref)
             return ev
-        if self.shaping and (self.mode == OFFBOARD or self.goto is not None):
-            self._shaped_ref()
-        elif self.mode == OFFBOARD and self.offboard_vel is not None:
-            self._offboard_velocity_ref()
+        if self.mode == OFFBOARD and self.att_active:
+            self._attitude_ref()
         else:
-            reference_at(self.table, self.t_s, self.ref)
-        controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
+            # External targets fly in the MPC_* envelope, tilt limit included; missions fly
+            # the paper's controller (C_TILT_MAX 0), as offline.
+            shaped = self.shaping and (self.mode == OFFBOARD or self.goto is not None)
+            self.cfg[C_TILT_MAX] = self.tilt_max if shaped else self.ctrl.tilt_max_rad
+            if shaped:
+                self._shaped_ref()
+            elif self.mode == OFFBOARD and self.offboard_vel is not None:
+                self._offboard_velocity_ref()
+            else:
+                reference_at(self.table, self.t_s, self.ref)
+            controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
         self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4], self.omega_max)
         while self.plan_items_left and self.t_s >= self.plan_items_left[0][1]:
             seq, _ = self.plan_items_left.pop(0)

@@ -29,7 +29,13 @@ from fc.vehicle.failsafes import Failsafes
 from fc.vehicle.flight import Events, Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import FcMavlinkServices
-from fc.vehicle.services.offboard import decode_setpoint
+from fc.vehicle.services.offboard import (
+    AttitudeSetpoint,
+    decode_attitude_target,
+    decode_global_setpoint,
+    decode_setpoint,
+    is_offboard_message,
+)
 from fc.vehicle.services.status import StatusSender
 from fc.vehicle.stores import MissionStore
 from fc.vehicle.streams import Streams
@@ -294,26 +300,33 @@ class Vehicle:
                 self.texts(self.failsafes.gcs_heartbeat(now_wall_s))
             if self.services.handle(msg, addr, now_wall_s):
                 return
-            if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            if is_offboard_message(msg.get_type()):
                 self.on_setpoint(msg, now_wall_s)
         except Exception as exc:  # the FC never dies of what arrives from the network
             self.services.errors += 1
             print(f"fc: error handling {msg.get_type()}: {exc!r}", file=sys.stderr, flush=True)
 
     def on_setpoint(self, msg: Any, now_wall_s: float) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED (fc.vehicle.services.offboard). A setpoint
-        refreshes the loss-of-setpoint timer (COM_OF_LOSS_T) only when it can be flown."""
+        """SET_POSITION_TARGET_LOCAL_NED, _GLOBAL_INT, SET_ATTITUDE_TARGET
+        (fc.vehicle.services.offboard). A setpoint refreshes the loss-of-setpoint timer
+        (COM_OF_LOSS_T) only when it can be flown."""
         if msg.target_system not in (0, self.sysid):
             return
-        sp = decode_setpoint(msg, self.flight.yaw)
+        kind = msg.get_type()
+        f = self.flight
+        sp = decode_attitude_target(msg) if kind == "SET_ATTITUDE_TARGET" else \
+            decode_global_setpoint(msg, f.yaw, f.home) if kind.endswith("GLOBAL_INT") else \
+            decode_setpoint(msg, f.yaw, f.pos.copy())
         if isinstance(sp, str):
             if now_wall_s >= self._setpoint_text_due:  # at most one text a second
                 self._setpoint_text_due = now_wall_s + 1.0
                 self.text(4, sp)
             return
-        if sp is not None:
-            self.flight.set_offboard_target(sp.pos_enu_m, sp.yaw_rad, now_wall_s,
-                                            sp.vel_enu_mps, sp.yaw_rate_radps)
+        if isinstance(sp, AttitudeSetpoint):
+            f.set_attitude_target(sp.euler_enu_rad, sp.rates_flu_radps, sp.thrust, now_wall_s)
+        elif sp is not None:
+            f.set_offboard_target(sp.pos_enu_m, sp.yaw_rad, now_wall_s, sp.vel_enu_mps,
+                                  sp.yaw_rate_radps, sp.acc_enu_mps2)
 
     def poll(self, now_wall_s: float) -> None:
         """The time-driven work between ground-station messages: upload retries, a mode

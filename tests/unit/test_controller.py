@@ -171,7 +171,7 @@ _MAPPED = [  # (id, a non-default value, where configs_from_params puts it)
     ("SMC_AD_EPS", 0.5, lambda vc: vc.ctrl.ad_eps),
     ("SMC_AD_SIGMA", 0.5, lambda vc: vc.ctrl.ad_sigma),
     ("SMC_AD_KMAX", 9.0, lambda vc: vc.ctrl.ad_kmax),
-    ("MPC_TILTMAX_AIR", 30.0, lambda vc: round(math.degrees(vc.ctrl.tilt_max_rad), 9)),
+    ("MPC_TILTMAX_AIR", 30.0, lambda vc: round(math.degrees(vc.tilt_max_rad), 9)),
     ("CTRL_RATE_HZ", 250.0, lambda vc: vc.ctrl.rate_hz),
     ("MOT_OMEGA_MAX", 450.0, lambda vc: vc.plant.omega_max_radps),
     ("MOT_OMEGA_MAX", 450.0, lambda vc: vc.ctrl.model.omega_max_radps),

@@ -1,0 +1,158 @@
+"""The attitude and rate path: the SMC's attitude loop (eq 38 on roll, pitch, yaw, the same
+law and gains as ``fc.core.control``) flown from an external attitude or body-rate setpoint
+with a collective thrust, bypassing the position loop (offboard SET_ATTITUDE_TARGET).
+
+- Attitude: the desired Euler angles (tilt-limited) with the rates given as feed-forward.
+- Rates: the desired body rates are integrated into the attitude reference (the
+  "rate-integrating" form of a rate loop for a second-order surface controller: the SMC's
+  surface s = de + lambda e then tracks the rate, with e the integrated attitude error), so
+  the same law, gains and mixer fly both.
+- Thrust: a normalised thrust t in 0..1 is the collective U1 = t m g / MPC_THR_HOVER, so the
+  vehicle hovers at t = MPC_THR_HOVER, as PX4's normalised thrust with its hover estimate.
+
+Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from common.frames import body_rates_to_euler_rates
+from common.jit import noalloc_kernel
+from fc.core.control import (
+    C_B,
+    C_D,
+    C_IX,
+    C_IY,
+    C_IZ,
+    C_L,
+    C_OMEGA_MAX,
+    O_ERR,
+    O_OMEGA,
+    O_PHI_D,
+    O_SAT,
+    O_THETA_D,
+    O_U,
+    _axis_law,
+    wrap_pi,
+)
+from fc.core.mixer import mix
+from fc.core.shaping import wrap_pi as wrap_pi_open
+
+FloatArray = npt.NDArray[np.float64]
+
+SLEW_RADPS = math.radians(90.0)
+"""How fast a commanded roll or pitch step is slewed to (an attitude reference that jumps
+would make the attitude loop overshoot the tilt limit)."""
+BRAKE_PER_S = 4.0
+"""Rate path: the lean rate is at most this times the room left to the tilt limit, 1/s."""
+
+# Attitude reference array (7): desired Euler angles, their rates (ENU, rad, rad/s), U1 (N).
+A_PHI, A_THETA, A_PSI, A_DPHI, A_DTHETA, A_DPSI, A_U1 = 0, 1, 2, 3, 4, 5, 6
+N_ATT = 7
+
+
+@noalloc_kernel
+def attitude_update(gains, cfg, att, x, cstate, out):  # type: ignore[no-untyped-def]
+    """One update of the attitude loop and mixer for state ``x`` and attitude reference
+    ``att`` (N_ATT); writes ``out`` (``fc.core.control`` layout; the position-axis entries
+    zero), updates ``cstate``."""
+    ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
+    l = cfg[C_L]  # noqa: E741 (the paper's arm length)
+    for i in range(3, 6):
+        out[O_ERR + i] = 0.0
+    dphi, dtheta, dpsi = x[6], x[7], x[8]
+    f1 = dpsi * dtheta * (iy - iz) / ix
+    f2 = dphi * dpsi * (iz - ix) / iy
+    f3 = dtheta * dphi * (ix - iy) / iz
+    u2 = _axis_law(0, x[0] - att[A_PHI], dphi - att[A_DPHI], 0.0, f1, ix / l, gains, cfg,
+                   cstate, out)
+    u3 = _axis_law(1, x[1] - att[A_THETA], dtheta - att[A_DTHETA], 0.0, f2, iy / l, gains, cfg,
+                   cstate, out)
+    u4 = _axis_law(2, wrap_pi(x[2] - att[A_PSI]), dpsi - att[A_DPSI], 0.0, f3, iz, gains, cfg,
+                   cstate, out)
+    u1 = att[A_U1]
+    out[O_U] = u1
+    out[O_U + 1] = u2
+    out[O_U + 2] = u3
+    out[O_U + 3] = u4
+    out[O_PHI_D] = att[A_PHI]
+    out[O_THETA_D] = att[A_THETA]
+    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA)
+    out[O_SAT] = 1.0 if clipped else 0.0
+
+
+def limit_tilt(phi: float, theta: float, tilt_max_rad: float) -> tuple[float, float]:
+    """Roll and pitch scaled down together so the tilt acos(cos phi cos theta) is at most
+    ``tilt_max_rad`` (0: no limit)."""
+    if tilt_max_rad <= 0.0:
+        return phi, theta
+    tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+    if tilt <= tilt_max_rad:
+        return phi, theta
+    s = tilt_max_rad / tilt
+    return phi * s, theta * s
+
+
+class AttitudeTarget:
+    """The attitude reference an offboard SET_ATTITUDE_TARGET flies, one :meth:`step` a tick."""
+
+    __slots__ = ("att", "euler", "rates_flu", "thrust", "rates_only", "active")
+
+    def __init__(self) -> None:
+        self.att = np.zeros(N_ATT)
+        self.euler: tuple[float, float, float] | None = None
+        self.rates_flu = (0.0, 0.0, 0.0)
+        self.thrust = 0.0
+        self.rates_only = False
+        self.active = False  # False: the next setpoint starts from the vehicle's attitude
+
+    def set(self, euler_enu: tuple[float, float, float] | None,
+            rates_flu: tuple[float, float, float], thrust: float, x: FloatArray) -> None:
+        """A new setpoint; entering the rate path starts the integrated attitude at ``x``'s."""
+        if not self.active:
+            self.att[A_PHI], self.att[A_THETA], self.att[A_PSI] = x[0], x[1], x[2]
+        elif euler_enu is None and not self.rates_only:
+            self.att[A_PHI], self.att[A_THETA], self.att[A_PSI] = x[0], x[1], x[2]
+        self.active = True
+        self.rates_only = euler_enu is None
+        self.euler = euler_enu
+        self.rates_flu = rates_flu
+        self.thrust = thrust
+
+    def step(self, dt_s: float, tilt_max_rad: float, weight_n: float,
+             thr_hover: float) -> FloatArray:
+        """The attitude reference (N_ATT) for this tick."""
+        a = self.att
+        phi = a[A_PHI] if self.euler is None else self.euler[0]
+        theta = a[A_THETA] if self.euler is None else self.euler[1]
+        dphi, dtheta, dpsi = body_rates_to_euler_rates(phi, theta, *self.rates_flu)
+        if self.euler is None:
+            if tilt_max_rad > 0.0 and phi * dphi + theta * dtheta > 0.0:
+                # Leaning further: brake the lean rate before the tilt limit.
+                room = tilt_max_rad - math.acos(max(-1.0, min(1.0, math.cos(phi)
+                                                                * math.cos(theta))))
+                speed = math.hypot(dphi, dtheta)
+                s = min(1.0, max(0.0, BRAKE_PER_S * room) / speed)
+                dphi, dtheta = dphi * s, dtheta * s
+            phi, theta = phi + dphi * dt_s, theta + dtheta * dt_s
+            a[A_PSI] = wrap_pi_open(float(a[A_PSI]) + dpsi * dt_s)
+        else:
+            a[A_PSI] = self.euler[2]
+        lim_phi, lim_theta = limit_tilt(phi, theta, tilt_max_rad)
+        if (lim_phi, lim_theta) != (phi, theta):
+            dphi = dtheta = 0.0  # at the limit: no rate feed-forward beyond it
+        if self.euler is not None:  # an attitude step is slewed, not jumped to
+            step = SLEW_RADPS * dt_s
+            d_phi = min(max(lim_phi - a[A_PHI], -step), step)
+            d_theta = min(max(lim_theta - a[A_THETA], -step), step)
+            lim_phi, lim_theta = a[A_PHI] + d_phi, a[A_THETA] + d_theta
+            if dt_s > 0.0:
+                dphi, dtheta = dphi + d_phi / dt_s, dtheta + d_theta / dt_s
+        a[A_PHI], a[A_THETA] = lim_phi, lim_theta
+        a[A_DPHI], a[A_DTHETA], a[A_DPSI] = dphi, dtheta, dpsi
+        a[A_U1] = self.thrust * weight_n / thr_hover
+        return a
