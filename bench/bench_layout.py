@@ -57,7 +57,7 @@ def run(tree: Path, argv: list[str], timeout_s: float) -> subprocess.CompletedPr
                           text=True, timeout=timeout_s, check=False)
 
 
-def lockstep_speed(tree: Path) -> tuple[float, dict[str, float]]:
+def lockstep_speed(tree: Path) -> tuple[float, str, dict[str, float]]:
     with tempfile.TemporaryDirectory() as d:
         p = run(tree, ["-m", launcher_module(tree), "fly", "circle_land", "--gains",
                        "missions/gains/paper-pso.parm", "--disturbance", "paper",
@@ -66,7 +66,7 @@ def lockstep_speed(tree: Path) -> tuple[float, dict[str, float]]:
             raise SystemExit(f"{tree}: quad-sitl fly failed: {p.stderr[-2000:]}")
         doc = json.loads((Path(d) / "report.json").read_text())
     ise = {k: v["ise"] for k, v in doc["sitl"].items() if isinstance(v, dict) and "ise" in v}
-    return doc["sim_s"] / doc["flight_wall_s"], ise
+    return doc["sim_s"] / doc["flight_wall_s"], doc["lockstep_wait"], ise
 
 
 def batch_rate(tree: Path) -> float:
@@ -89,11 +89,11 @@ def main() -> int:
     ises: dict[str, dict[str, float]] = {}
     for i in range(a.repeat):
         for name, tree in trees.items():
-            s, ises[name] = lockstep_speed(tree)
+            s, wait, ises[name] = lockstep_speed(tree)
             speed[name].append(s)
             r = batch_rate(tree)
             rate[name].append(r)
-            print(f"run {i + 1} {name:6s}: lockstep {s:5.1f} x real time, "
+            print(f"run {i + 1} {name:6s}: lockstep {s:5.1f} x real time ({wait}), "
                   f"batched {r / 1e6:5.2f} M particle-steps/s", flush=True)
     for name in trees:
         print(f"{name:6s}: lockstep median {statistics.median(speed[name]):.1f} x "
