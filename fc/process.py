@@ -47,7 +47,7 @@ from common.frames import Home
 from common.telemetry import fc_options
 from fc import telemetry
 from fc.vehicle.params import ParamRegistry
-from fc.vehicle.security import Signing, key_from_file, save_key
+from fc.vehicle.security import SET_KEY_FILE, Signing, save_key, start_signing
 from fc.vehicle.stores import MissionStore
 from fc.vehicle.vehicle import COMPID, Vehicle, build_vehicle
 
@@ -55,7 +55,6 @@ LOG_FLUSH_S = 0.5
 LOG_QUEUE = 65_536  # log records held while the disk is busy: ~35 s at 500 Hz, ~10 MB
 GCS_POLL_S = 0.005
 SPIN_RECENT_S = 0.01  # --spin-us: poll only if the last state came within this (wall, s)
-SET_KEY_FILE = "signing-key.bin"  # a key SETUP_SIGNING set, kept for the next start
 
 
 class Observer(Protocol):
@@ -165,12 +164,10 @@ class FcProcess:
             gcs_links.append(self.listen)
         self.state_dir = state
         self.gcs_links = gcs_links
-        self.signing: Signing | None = None
-        if getattr(a, "signing_key", None):
-            self.signing = Signing.from_file(a.signing_key, state / "signing.json", gcs_links)
-        elif (state / SET_KEY_FILE).exists():  # set by a launcher's SETUP_SIGNING before
-            self.signing = Signing(key_from_file(state / SET_KEY_FILE), state / "signing.json",
-                                   gcs_links)
+        self.signing: Signing | None
+        self.signing, self.signing_from, said = start_signing(
+            getattr(a, "signing_key", None), state, gcs_links)  # option, state (earlier run), off
+        print(f"fc: sysid {a.sysid}: {said}", file=sys.stderr, flush=True)
         # The launcher's own link (SETUP_SIGNING only): a loopback port it learns from our
         # READY line; nothing it carries is logged, forwarded or answered on the GCS links.
         self.setup = None
@@ -441,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
     listen = proc.listen.port if proc.listen is not None else "none"
     setup = proc.setup.port if proc.setup is not None else "none"
     print(f"READY sysid={a.sysid} listen={listen} gcs={a.gcs_target} api={a.api_target} "
-          f"setup={setup} log={proc.log_path}", flush=True)
+          f"setup={setup} signing={proc.signing_from} log={proc.log_path}", flush=True)
     return proc.run()
 
 

@@ -10,11 +10,13 @@ dropped and counted (``drops`` in the status queryable). A background thread enc
 publishes (CongestionControl.DROP, so a stalled subscriber fills a zenoh queue that drops
 rather than blocking that thread for long). Rates: every per-tick stream at the control
 rate, or one tick in N with ``--telem-decimate NAME=N,...`` (command line, read at start).
-Layout (``--telem-layout``): by default every stream due on a tick goes out in one sample
-on ``uav/<sysid>/telem/tick`` (common.telemetry.Tick, with a seq that shows losses): one
+Layout (``--telem-layout``): every stream due on a tick goes out in one sample on
+``uav/<sysid>/telem/tick`` (common.telemetry.Tick, with a seq that shows losses): one
 encode and one put per tick instead of eight, which is what lets the fan-out keep up at
-the control rate (bench/RESULTS.md); ``streams`` keeps one key per stream (DESIGN 10's
-``uav/<sysid>/telem/attitude`` ...), ``both`` sends both.
+the control rate (bench/RESULTS.md); ``streams`` puts one key per stream (DESIGN 10's
+``uav/<sysid>/telem/attitude`` ...); ``both`` (the default) sends the tick sample every
+tick and the per-stream keys one tick in ``--telem-stream-decimate`` (for plain Zenoh
+clients; our subscribers take the tick sample and skip the per-stream copies).
 """
 
 from __future__ import annotations
@@ -57,6 +59,10 @@ class ZenohTelemetry:
         decim.update(tm.parse_decimation(a.telem_decimate))
         if a.telem_queue < 1:
             raise tm.TelemetryConfigError(f"--telem-queue {a.telem_queue}: must be >= 1")
+        self.stream_every = int(getattr(a, "telem_stream_decimate", 1))
+        if self.stream_every < 1:
+            raise tm.TelemetryConfigError(f"--telem-stream-decimate {self.stream_every}: "
+                                          "must be >= 1")
         self.decimation = decim
         self._decims = tuple(sorted({d for d in decim.values() if d > 0}))
         self._every_tick = 1 in self._decims
@@ -201,7 +207,8 @@ class ZenohTelemetry:
             self.seq += 1
             self._put(self.tm.TICK.name, enc([*head, self.seq,
                                               *(body.get(n) for n in self.tm.TICK_STREAMS)]))
-        if self.layout != "tick":
+        if self.layout == "streams" or (self.layout == "both"
+                                        and tick % self.stream_every == 0):
             for name, values in body.items():
                 self._put(name, enc(head + values))
 
@@ -213,6 +220,7 @@ class ZenohTelemetry:
                "drops": dict(self.drops), "published": dict(self.published),
                "put_errors": self.put_errors, "queue": self.q.qsize(),
                "layout": self.layout, "tick_seq": self.seq,
+               "stream_decimate": self.stream_every,
                "queue_max": self.q.maxsize, "decimation": self.decimation,
                "mission": {"current_seq": self._mission[0], "count": self._mission[1]}}
         link_status = getattr(self.proc, "link_status", None)

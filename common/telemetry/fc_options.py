@@ -9,13 +9,20 @@ from __future__ import annotations
 
 import argparse
 
+# Layout "both" (the default): the tick sample at the control rate, and each per-tick
+# stream on its own DESIGN section 10 key (uav/<sysid>/telem/attitude ...) for plain Zenoh
+# clients, one tick in STREAM_DECIMATE (50 Hz at 500 Hz).
+STREAM_DECIMATE = 10
 
-def add_arguments(ap: argparse.ArgumentParser) -> None:
+
+def add_arguments(ap: argparse.ArgumentParser, telemetry: str = "off") -> None:
+    """The FC's telemetry options; ``telemetry``: the default of ``--telemetry`` (the FC:
+    off; quad-sitl up: zenoh)."""
     from common import telemetry as tm
 
     g = ap.add_argument_group("telemetry (Zenoh fan-out)")
-    g.add_argument("--telemetry", default="off", choices=("off", "zenoh"),
-                   help="telemetry fan-out (default off)")
+    g.add_argument("--telemetry", default=telemetry, choices=("off", "zenoh"),
+                   help="telemetry fan-out (default %(default)s)")
     tm.add_arguments(g, lease_ms=1000)
     g.add_argument("--telem-decimate", default="",
                    help="per-tick stream rates, NAME=N publishes one tick in N (0 = off), "
@@ -24,9 +31,15 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--telem-queue", type=int, default=8192,
                    help="items held for the publisher thread before dropping (default "
                         "%(default)s)")
-    g.add_argument("--telem-layout", default="tick", choices=tm.LAYOUTS,
+    g.add_argument("--telem-layout", default="both", choices=tm.LAYOUTS,
                    help="per-tick streams as one sample per tick on uav/<sysid>/telem/tick "
-                        "(default), one sample per stream on its own key (streams), or both")
+                        "(tick), one sample per stream on its own key (streams), or both "
+                        "(default: the tick sample every tick, the per-stream keys one tick "
+                        "in --telem-stream-decimate)")
+    g.add_argument("--telem-stream-decimate", type=int, default=STREAM_DECIMATE,
+                   help="layout both: the per-stream keys (uav/<sysid>/telem/attitude ...) "
+                        "carry one tick in N of what the tick sample carries (default "
+                        "%(default)s: 50 Hz at 500 Hz)")
     g.add_argument("--telem-express", action="store_true",
                    help="send each sample at once instead of batching (zenoh express)")
 

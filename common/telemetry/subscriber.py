@@ -1,6 +1,8 @@
 """The ground side of telemetry: :class:`TelemetrySubscriber` (any number of them: zenoh fills
 a ring channel, a reader thread of the subscriber decodes in batches and hands decoded
-samples and vehicle up/lost events to callbacks).
+samples and vehicle up/lost events to callbacks). From a vehicle that sends tick samples,
+the per-stream copies of the same streams (FC layout "both") are skipped, not handed out
+twice.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from common.telemetry.schema import (
     DECODERS,
     STREAMS,
     TICK,
+    TICK_STREAMS,
     Stream,
     TelemetryConfigError,
     Tick,
@@ -54,6 +57,7 @@ class SubscriberCounters:
     unknown: int = 0  # a key or schema this build does not know
     errors: int = 0  # the callback raised
     lost: int = 0  # tick samples missing (gaps in their seq), every vehicle
+    copies: int = 0  # per-stream samples skipped: their vehicle sends tick samples too
     per_stream: dict[str, int] = field(default_factory=dict)
     lost_per_vehicle: dict[int, int] = field(default_factory=dict)
 
@@ -64,6 +68,7 @@ class SubscriberCounters:
 # receive task, and with it the keep-alives, so a slow reader would see vehicles "lost".
 READER_CAPACITY = 16384
 READER_BATCH = 512
+TICK_STREAM_NAMES = frozenset(TICK_STREAMS)
 
 
 class TelemetrySubscriber:
@@ -97,6 +102,9 @@ class TelemetrySubscriber:
                                        f"{', '.join(STREAMS)}")
         self._wanted = frozenset(wanted)
         self._last_seq: dict[int, int] = {}
+        # Vehicles seen sending tick samples: their per-stream keys (FC layout "both", for
+        # plain clients) carry copies of what the tick samples carry, and are skipped.
+        self._tick_from: set[int] = set()
         self._handle_lock = threading.Lock()  # the reader thread and query replies
         self._by_key: dict[str, tuple[int, Stream] | None] = {}
         self._up: set[int] = set()
@@ -198,6 +206,11 @@ class TelemetrySubscriber:
                     c.unknown += 1
                     continue
                 sysid, stream = hit
+                if stream is TICK:
+                    self._tick_from.add(sysid)
+                elif sysid in self._tick_from and stream.name in TICK_STREAM_NAMES:
+                    c.copies += 1
+                    continue
                 raw = sample.payload.to_bytes()
                 try:
                     value: Any = (raw if stream.schema is None

@@ -18,8 +18,13 @@ from typing import Any
 
 from common.signing import KEY_BYTES, SigningKeyError, key_from_file, key_from_passphrase
 
-__all__ = ["KEY_BYTES", "READ_ONLY_MESSAGES", "Signing", "SigningKeyError", "TimestampStore",
-           "key_from_file", "key_from_passphrase", "save_key"]
+__all__ = ["KEY_BYTES", "READ_ONLY_MESSAGES", "SET_KEY_FILE", "Signing", "SigningKeyError",
+           "TimestampStore", "key_from_file", "key_from_passphrase", "save_key",
+           "start_signing"]
+
+SET_KEY_FILE = "signing-key.bin"  # a key SETUP_SIGNING set, kept in the state dir
+TELL_EVERY_S = 10.0  # a source whose unsigned packets are dropped is told about this often
+MAX_SOURCES = 64  # sources remembered for that (the oldest forgotten first)
 
 # Messages that only read: a client without the key may still send them. Everything else
 # (commands, PARAM_SET, mission writes, offboard setpoints, SETUP_SIGNING) needs the key.
@@ -83,9 +88,28 @@ def save_key(path: Path, key: bytes) -> None:
         raise
 
 
+def start_signing(key_file: str | None, state_dir: Path,
+                  links: list[Any]) -> tuple[Signing | None, str, str]:
+    """Signing at the FC's start: (Signing or None, where the key came from: ``option``,
+    ``state`` or ``off``, and the sentence the FC says about it). A key given with
+    ``--signing-key`` wins; else a key a launcher's SETUP_SIGNING left in the state dir in
+    an earlier run is used again, and the sentence says so, and how to drop it."""
+    stored = state_dir / SET_KEY_FILE
+    if key_file:
+        return (Signing.from_file(key_file, state_dir / "signing.json", links), "option",
+                f"signing on, key from --signing-key {key_file}")
+    if stored.exists():
+        return (Signing(key_from_file(stored), state_dir / "signing.json", links), "state",
+                f"signing on, key from {stored} (set by a launcher in an earlier run); "
+                "clients without it are refused: delete that file (quad-sitl up "
+                "--no-signing) to start unsigned")
+    return None, "off", "signing off (no key)"
+
+
 class Signing:
     """Signing on the FC's ground-station links: key, policy, timestamp kept across restarts,
-    and a report of what was dropped."""
+    and a report of what was dropped: counts, and once per source address (then at most
+    every TELL_EVERY_S) that its unsigned packets are dropped because signing is on."""
 
     SAVE_EVERY_S = 2.0
 
@@ -99,12 +123,28 @@ class Signing:
         self.links = links
         self.store = TimestampStore(store_path)
         start = self.store.start(max(ml.signing_timestamp_now(), int(initial_timestamp)))
-        ids = {ml.message_id(name) for name in READ_ONLY_MESSAGES}
+        self._read_only = frozenset(ml.message_id(name) for name in READ_ONLY_MESSAGES)
+        # source address -> [unsigned packets dropped, of them already told, next tell (s)]
+        self.unsigned_from: dict[Any, list[float]] = {}
         for i, lk in enumerate(links):
-            lk.enable_signing(self.key, link_id=i, allow_unsigned=lambda msg_id: msg_id in ids)
+            lk.enable_signing(self.key, link_id=i,
+                              allow_unsigned=lambda msg_id, lk=lk: self._allow(lk, msg_id))
             lk.signing_timestamp = start
         self.next_save_s = 0.0
         self.reported = 0
+
+    def _allow(self, link: Any, msg_id: int) -> bool:
+        """pymavlink's question for an unsigned packet: let it through (a read-only
+        message) or drop it, noting its source (the datagram the link is reading)."""
+        if msg_id in self._read_only:
+            return True
+        src = getattr(link, "last_source", None)
+        rec = self.unsigned_from.pop(src, None) or [0, 0, 0.0]
+        rec[0] += 1
+        self.unsigned_from[src] = rec  # most recent last
+        while len(self.unsigned_from) > MAX_SOURCES:
+            self.unsigned_from.pop(next(iter(self.unsigned_from)))
+        return False
 
     @classmethod
     def from_file(cls, key_file: str | os.PathLike[str], store_path: Path,
@@ -124,6 +164,12 @@ class Signing:
             if n > self.reported:
                 out.append((4, f"Signing: {n - self.reported} packets dropped ({n} in all)"))
                 self.reported = n
+        for src, rec in self.unsigned_from.items():
+            if rec[0] > rec[1] and now_s >= rec[2]:
+                where = f"{src[0]}:{src[1]}" if isinstance(src, tuple) else "a client"
+                out.append((4, f"Signing on: unsigned from {where} dropped ({int(rec[0])} so "
+                               "far); that client needs the vehicle's key"))
+                rec[1], rec[2] = rec[0], now_s + TELL_EVERY_S
         return out
 
     def close(self) -> None:

@@ -303,6 +303,22 @@ def cmd_goto(s: Session) -> int:
     return EXIT_OK
 
 
+def signing_line(hb: MavMessage | None, we_sign: bool) -> str:
+    """Whether the vehicle signs (MAVLink 2 incompat flag SIGNED on its HEARTBEAT, which a
+    client reads whether or not it has the key) and what that means for this client."""
+    buf = bytes(hb.get_msgbuf()) if hb is not None else b""
+    if len(buf) < 3 or buf[0] != 0xFD:
+        return "signing: unknown (no MAVLink 2 HEARTBEAT)"
+    if not buf[2] & 0x01:
+        return ("signing: off (the vehicle's packets are unsigned)"
+                + ("; this client signs anyway" if we_sign else ""))
+    if we_sign:
+        return "signing: on (the vehicle signs; this client signs with --signing-key)"
+    return ("signing: ON: the vehicle signs and drops unsigned commands and writes from this "
+            "client; give --signing-key FILE, or restart the vehicle without its key "
+            "(quad-sitl up --no-signing)")
+
+
 def _status_lines(got: dict[str, MavMessage]) -> list[str]:
     """Human lines for what `status` gathered."""
     out = []
@@ -350,7 +366,8 @@ def cmd_status(s: Session) -> int:
         if (hp := _request_home(c, min(deadline, time.monotonic() + 1.0))) is not None:
             got["HOME_POSITION"] = hp
     print(f"system {s.args.sysid}:")
-    for line in _status_lines(got) + [f"statustext: {t}" for t in c.statustexts]:
+    sign = signing_line(got["HEARTBEAT"], bool(getattr(s.args, "signing_key", None)))
+    for line in [*_status_lines(got), sign, *(f"statustext: {t}" for t in c.statustexts)]:
         print(f"  {line}")
     if missing:
         raise LinkTimeout(f"status: no {', '.join(missing)} within {s.timeout:g} s")

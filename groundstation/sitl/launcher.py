@@ -2,13 +2,16 @@
 
     quad-sitl up [--speed F | --unpaced] [--gains FILE.parm] [--vehicles N]
                  [--gcs-target H:P] [--api-base PORT] [--listen-base PORT]
-                 [--telemetry zenoh [--zenoh-listen tcp/127.0.0.1:PORT] [FC telemetry options]]
+                 [--telemetry zenoh|off] [--zenoh-hub tcp/127.0.0.1:7447|none]
+                 [FC telemetry options]
     quad-sitl fly hover|circle_land|FILE.plan --gains FILE.parm [--disturbance paper]
                   [--report DIR]
 
 ``up`` runs lockstep paced to wall time (``--speed``, as PX4_SIM_SPEED_FACTOR) so people and
-ground stations can attach; ``fly`` runs unpaced, flies the scenario through a real MAVLink
-client, and compares the metrics of the FC's own log with the offline rollout.
+ground stations can attach; with telemetry on (the default) it first starts the Zenoh hub
+on tcp/127.0.0.1:7447 (groundstation.telemetry.hub) that every FC connects to. ``fly`` runs
+unpaced, flies the scenario through a real MAVLink client, and compares the metrics of the
+FC's own log with the offline rollout.
 
 ``--gains FILE.parm`` is loaded the way ``quad-gcs params load`` loads it: every parameter of
 the file set over MAVLink (PARAM_SET, each read back) once the FC is up, before anything arms.
@@ -41,10 +44,12 @@ from common.mavlink.modes import MISSION, OFFBOARD
 from common.signing import key_from_file
 from common.telemetry import fc_options as fc_telemetry
 from fc.core.config import configs_from_params
+from groundstation.gcs import signing as launcher_signing
 from groundstation.gcs.client import MavClient
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.sitl import runner as procs
 from groundstation.sitl.compare import ise_agreement, read_flight_log, to_trace, trace_metrics
+from groundstation.telemetry import hub as telemetry_hub
 from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
 from groundstation.tuning.sim import simulate
 from missions import GainFileError, MissionError, mission_path, read_gains, read_mission_file
@@ -155,14 +160,22 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     setup = ["--setup-port", "0"] if key is not None else []
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
               vehicles=a.vehicles) as sitl:
+        if (hub := telemetry_hub.hub_of(a)) is not None:
+            router = telemetry_hub.start_hub(hub, workdir)
+            sitl.children.append(router)  # stopped last, after the vehicles
+            print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)
         for i in range(1, a.vehicles + 1):
             # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
             # the API port and the listen port offset by the instance number.
             listen = a.listen_base + i - 1 if a.listen_base else 0
+            dropped = a.no_signing and launcher_signing.drop_stored_key(workdir / f"vehicle{i}")
             v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
-                                 listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1))
+                                 listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1)
+                                 + telemetry_hub.fc_connect(a))
             if key is not None:
-                hand_over_key(int(v["fc"].ready["setup"]), i, key)
+                launcher_signing.hand_over_key(int(v["fc"].ready["setup"]), i, key)
+            print(launcher_signing.vehicle_line(i, v["dir"], v["fc"].ready.get("signing", "?"),
+                                                a.signing_key, dropped), flush=True)
             if params is not None:
                 with ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", int(v["listen"])),
                                 sysid=255, compid=190) as lk:
@@ -175,7 +188,8 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
             print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
                   f"udpin:{v['gcs']}) and API {v['api']}; listens on "
                   f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; "
-                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}{zenoh_note(a, i - 1)}"
+                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}"
+                  f"{telemetry_hub.note(a, i - 1)}"
                   + (f"; {len(params)} parameters of {a.gains} loaded" if params else ""),
                   flush=True)
         print("SITL up; Ctrl-C stops every process", flush=True)
@@ -207,32 +221,6 @@ def load_params(client: MavClient, values: Mapping[str, float]) -> None:
         got = client.param_get(name)
         if struct.pack("<f", got) != struct.pack("<f", value):
             raise QuadError(f"parameter {name}: asked {value!r}, read back {got!r}")
-
-
-def hand_over_key(setup_port: int, sysid: int, key: bytes, timeout_s: float = 5.0) -> None:
-    """SETUP_SIGNING to one FC on its setup link (resent until it answers)."""
-    with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as lk:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            lk.send_to(ml.setup_signing(sysid, 1, key, 0), ("127.0.0.1", setup_port))
-            for m, _ in lk.recv(0.3):
-                if m.get_type() == "STATUSTEXT":
-                    if "key set" not in str(m.text):
-                        raise QuadError(f"vehicle {sysid}: {m.text}")
-                    return
-    raise QuadError(f"vehicle {sysid}: no answer to SETUP_SIGNING within {timeout_s:g} s")
-
-
-def zenoh_note(a: argparse.Namespace, instance: int) -> str:
-    """The vehicle line's telemetry part: where a Zenoh subscriber finds this FC."""
-    if a.telemetry == "off":
-        return ""
-    from common import telemetry as tm
-
-    listen = tm.offset_endpoints(a.zenoh_listen, instance)
-    reach = a.zenoh_connect if listen == "none" or listen.endswith(":0") else listen
-    return (f"; zenoh {a.zenoh_mode} listen={listen} connect={a.zenoh_connect} "
-            f"(quad-gcs watch --zenoh-connect {reach})")
 
 
 # --- fly --------------------------------------------------------------------------------------
@@ -402,7 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
     pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
     up.add_argument("--gains", help=".parm gain set for every vehicle")
-    up.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
+    sign = up.add_mutually_exclusive_group()
+    sign.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
+    sign.add_argument("--no-signing", action="store_true",
+                      help="remove the signing key an earlier --signing-key run left in the "
+                           "state dir (the FCs would use it again), and start unsigned")
     up.add_argument("--vehicles", type=int, default=1)
     up.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
     up.add_argument("--gcs-target", default="127.0.0.1:14550")
@@ -415,8 +407,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "polling (faster, two busy cores); auto (default): spin when "
                          "unpaced with two CPUs per vehicle")
     # The FC's own telemetry options, passed through to every FC (a fixed listen port is
-    # offset per vehicle like --listen-base: vehicle i listens on PORT + i - 1).
-    fc_telemetry.add_arguments(up)
+    # offset per vehicle like --listen-base: vehicle i listens on PORT + i - 1); on here by
+    # default, through the hub.
+    fc_telemetry.add_arguments(up, telemetry="zenoh")
+    telemetry_hub.add_arguments(up)
     up.set_defaults(func=cmd_up)
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")

@@ -56,7 +56,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"READY listen={','.join(settings.listen)} connect={','.join(settings.connect)}",
               flush=True)
 
-    tm.run_router(settings, stop, on_ready)
+    try:
+        tm.run_router(settings, stop, on_ready)
+    except Exception as exc:  # noqa: BLE001 (zenoh.ZError: the listen port, mostly)
+        taken = "Address already in use" in str(exc)
+        why = (f"{','.join(settings.listen)} is taken (another quad-sitl up, router or "
+               "zenohd listens there)" if taken else f"cannot start: {exc}")
+        print(f"zenoh_router: {why}", file=sys.stderr, flush=True)
+        return 2
     return 0
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from pathlib import Path
 
@@ -143,3 +144,68 @@ def test_setup_signing_on_the_launchers_link_only_kept_never_logged(tmp_path: Pa
     for f in [*logs, *state.rglob("*")]:
         if f.is_file():
             assert key not in f.read_bytes(), f
+
+
+def test_a_key_left_by_an_earlier_run_is_said_and_no_signing_lets_mavsdk_fly(
+        tmp_path: Path) -> None:
+    """Issue 15: after `quad-sitl up --signing-key K`, a plain `quad-sitl up` on the same
+    state dir signs with the stored key and says so (launcher and FC, per vehicle); an
+    unsigned client's dropped packet is told once on the FC's stderr, naming its address;
+    `--no-signing` removes the key, says signing is off, and MAVSDK (unsigned) takes off
+    and lands."""
+    from tests.process.test_mavsdk import MavsdkClient, free_port, healthy, wait_until
+    from tests.process.test_sitl_up import start_up, stop_up
+
+    keyfile = tmp_path / "key"
+    keyfile.write_text("passphrase:left behind\n")
+    state = tmp_path / "state"
+    base = ("--state-dir", str(state), "--telemetry", "off", "--gcs-target", "none")
+    proc, lines = start_up(*base, "--signing-key", str(keyfile), "--api-base", str(free_port()))
+    stop_up(proc)
+    assert "vehicle 1: signing on, key from --signing-key" in "".join(lines), lines
+    assert (state / "vehicle1" / "signing-key.bin").exists()
+
+    # A plain run on the same state dir: signing ON, the stored key named, the way out too.
+    proc, lines = start_up(*base, "--api-base", str(free_port()))
+    text = "".join(lines)
+    try:
+        assert "vehicle 1: signing ON, with the key an earlier run left in " \
+               f"{state / 'vehicle1' / 'signing-key.bin'}" in text, text
+        assert "--no-signing" in text
+        listen = int(re.search(r"listens on udpout:127\.0\.0\.1:(\d+)", text).group(1))
+        lk, c = client(listen, None, 201)
+        for _ in range(3):  # unsigned commands: dropped, told once for this address
+            lk.send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)))
+            time.sleep(0.1)
+        where = f"unsigned from 127.0.0.1:{lk.port} dropped"
+        told = c.wait_for(lambda m: m.get_type() == "STATUSTEXT" and where in str(m.text)
+                          .replace("\x00", "") or False, 5, "the drop told")
+        assert told is not None
+        lk.close()
+    finally:
+        stop_up(proc)
+    fc_err = (state / "vehicle1" / "fc1.stderr").read_text()
+    assert "signing on, key from " in fc_err and "set by a launcher in an earlier run" in fc_err
+    assert fc_err.count(f"Signing on: unsigned from 127.0.0.1:{lk.port}") == 1, fc_err
+
+    # --no-signing: the key goes, the launcher says signing is off, MAVSDK flies.
+    api = free_port()
+    proc, lines = start_up(*base, "--no-signing", "--api-base", str(api))
+    sdk = None
+    try:
+        text = "".join(lines)
+        assert "vehicle 1: signing off (--no-signing removed the key left in" in text, text
+        assert not (state / "vehicle1" / "signing-key.bin").exists()
+        sdk = MavsdkClient(api, sysid=1)
+        wait_until(lambda: healthy(sdk), 30, "MAVSDK health all good")
+        sdk.action.set_takeoff_altitude(2.0)
+        sdk.action.arm()
+        sdk.action.takeoff()
+        wait_until(lambda: sdk.rel_alt() > 1.8, 30, "climb to 2 m")
+        sdk.action.land()
+        wait_until(lambda: not sdk.tel.armed(), 40, "landed and disarmed")
+        assert abs(sdk.rel_alt()) < 0.2
+    finally:
+        if sdk is not None:
+            sdk.close()
+        stop_up(proc)

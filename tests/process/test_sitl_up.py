@@ -29,7 +29,11 @@ def alive(pid: int) -> bool:
 
 def start_up(*args: str) -> tuple[runner.Child, list[str]]:
     """`quad-sitl up ARGS` (groundstation.sitl.runner), and what it printed up to its
-    "SITL up" line (at most 90 s)."""
+    "SITL up" line (at most 90 s). Telemetry off unless ARGS say otherwise: its hub takes
+    tcp/127.0.0.1:7447, which the tests of the defaults need free
+    (tests/process/test_telemetry_up.py)."""
+    if "--telemetry" not in args and "--zenoh-hub" not in args:
+        args = ("--telemetry", "off", *args)
     proc = runner.spawn("quad-sitl-up", ["groundstation.sitl.launcher", "up", *args],
                         merge_stderr=True)
     try:

@@ -1,0 +1,106 @@
+"""The telemetry hub ``quad-sitl up`` hosts (issue 15): a Zenoh router on the Zenoh
+convention's address, tcp/127.0.0.1:7447, started as a child through
+groundstation.sitl.runner (``python -m groundstation.telemetry.router``), so that with no
+options the vehicles, ``quad-gcs watch``/``record`` and any plain Zenoh client (whose
+default is to connect there) meet. The FCs are its clients (:func:`fc_connect`; the
+``--zenoh-mode/-connect/-listen`` options apply with ``--zenoh-hub none``); every vehicle
+uses the one hub, told apart by the sysid in its keys.
+
+A port already taken is found before anything starts (a bind on it, as the router would)
+and refused naming the port and the ways out: ``--zenoh-hub tcp/127.0.0.1:PORT`` (the FCs
+then connect there), ``--zenoh-hub none`` (no hub: the Zenoh options as given) or
+``--telemetry off``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import re
+import socket
+from pathlib import Path
+
+from common.telemetry.options import DEFAULT_HUB, check_endpoint, offset_endpoints
+from groundstation.sitl import runner
+
+_TCP = re.compile(r"^tcp/(\d+\.\d+\.\d+\.\d+):(\d+)$")
+
+
+class HubTaken(OSError):
+    """The hub's address is in use by another process (the launcher: error, exit 2)."""
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--zenoh-hub", default=DEFAULT_HUB,
+                    help="with telemetry: run the Zenoh router the vehicles and ground "
+                         "stations meet at, listening here (default %(default)s, the Zenoh "
+                         "convention; none = no router, the --zenoh-* options as given)")
+
+
+def hub_of(a: argparse.Namespace) -> str | None:
+    """The hub endpoint the launcher runs, or None (telemetry off, or --zenoh-hub none)."""
+    if a.telemetry == "off" or a.zenoh_hub in ("", "none"):
+        return None
+    return check_endpoint(a.zenoh_hub, listen=True)
+
+
+def check_free(endpoint: str) -> None:
+    """HubTaken if a TCP listener already holds the hub's address (IPv4 TCP endpoints; the
+    router reports any other failure itself)."""
+    m = _TCP.match(endpoint)
+    if m is None:
+        return
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as zenoh's listener
+        s.bind((m.group(1), int(m.group(2))))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise HubTaken(taken_message(endpoint)) from None
+        raise
+    finally:
+        s.close()
+
+
+def taken_message(endpoint: str) -> str:
+    return (f"telemetry hub {endpoint} is taken (another quad-sitl up, Zenoh router or "
+            f"zenohd listens there): stop it, or choose --zenoh-hub tcp/127.0.0.1:PORT, "
+            f"--zenoh-hub none or --telemetry off")
+
+
+def start_hub(endpoint: str, log_dir: Path) -> runner.Child:
+    """The router child listening on ``endpoint``, started and READY (HubTaken if the port
+    is in use, before or as it starts)."""
+    check_free(endpoint)
+    try:
+        return runner.start("zenoh-hub", ["groundstation.telemetry.router", "--listen",
+                                          endpoint], log_dir, timeout_s=30.0)
+    except runner.ProcessFailed as exc:
+        if "is taken" in str(exc) or "already in use" in str(exc):
+            raise HubTaken(taken_message(endpoint)) from None
+        raise
+
+
+def fc_connect(a: argparse.Namespace) -> list[str]:
+    """FC options that make every vehicle a client of the hub (after the forwarded ones, so
+    they win). Clients, not peers: a router forwards its clients' samples to every peer and
+    client attached to it, while peers with gossip off (ours) expect to meet each other
+    directly and, through a router alone, were seen to hear nothing."""
+    hub = hub_of(a)
+    if hub is None:
+        return []
+    return ["--zenoh-mode", "client", "--zenoh-connect", hub, "--zenoh-listen", "none"]
+
+
+def note(a: argparse.Namespace, instance: int) -> str:
+    """The vehicle line's telemetry part: where a Zenoh subscriber finds this FC."""
+    if a.telemetry == "off":
+        return "; telemetry off"
+    hub = hub_of(a)
+    if hub is not None:
+        how = "" if hub == DEFAULT_HUB else f" --zenoh-connect {hub}"
+        return f"; zenoh via the hub {hub} (quad-gcs watch{how})"
+    listen = offset_endpoints(a.zenoh_listen, instance)
+    reach = a.zenoh_connect if listen == "none" or listen.endswith(":0") else listen
+    return (f"; zenoh {a.zenoh_mode} listen={listen} connect={a.zenoh_connect} "
+            f"(quad-gcs watch --zenoh-connect {reach})")
