@@ -223,7 +223,8 @@ class PlantMonitor:
 class AttitudeFailure:
     """PX4's attitude failure detector: each of |roll| > ``max_roll_rad`` and |pitch| >
     ``max_pitch_rad`` (0 = that check off) must hold without a break for its trigger time
-    (PX4's hysteresis from false to true; back to false at once). Fed sim seconds."""
+    (PX4's hysteresis from false to true; back to false at once). Fed sim seconds; the
+    limits are set through :meth:`configure` (or the constructor)."""
 
     max_roll_rad: float = math.radians(60.0)
     max_pitch_rad: float = math.radians(60.0)
@@ -231,14 +232,25 @@ class AttitudeFailure:
     pitch_ttri_s: float = 0.3
     roll_since_s: float | None = None
     pitch_since_s: float | None = None
+    cos_tilt_min: float = 2.0  # cos of the least tilt either check can fire at (2: off)
+
+    def __post_init__(self) -> None:
+        self.configure(self.max_roll_rad, self.max_pitch_rad, self.roll_ttri_s,
+                       self.pitch_ttri_s)
+
+    def configure(self, max_roll_rad: float, max_pitch_rad: float, roll_ttri_s: float,
+                  pitch_ttri_s: float) -> None:
+        self.max_roll_rad, self.max_pitch_rad = max_roll_rad, max_pitch_rad
+        self.roll_ttri_s, self.pitch_ttri_s = roll_ttri_s, pitch_ttri_s
+        # cos(tilt) = cos(roll) cos(pitch), so tilt >= min(|roll|, 90 deg) and >= |pitch|:
+        # below the least limit (90 deg at most) neither angle can be past its own.
+        limits = [a for a in (max_roll_rad, max_pitch_rad) if a > 0.0]
+        self.cos_tilt_min = math.cos(min(*limits, math.pi / 2)) if limits else 2.0
 
     def update(self, t_s: float, phi: float, theta: float) -> str | None:
         """One attitude sample (core Euler ENU/FLU, rad) at sim time ``t_s``: the failure
         in words (angle, limit, how long) at the first sample it is due, else None."""
-        limits = [a for a in (self.max_roll_rad, self.max_pitch_rad) if a > 0.0]
-        if not limits or math.cos(phi) * math.cos(theta) > math.cos(min(*limits, math.pi / 2)):
-            # cos(tilt) = cos(roll) cos(pitch): tilt >= min(|roll|, 90 deg) and >= |pitch|,
-            # so neither angle is past its limit (the common case, two cosines).
+        if math.cos(phi) * math.cos(theta) > self.cos_tilt_min:  # the common case
             self.roll_since_s = self.pitch_since_s = None
             return None
         # PX4's Euler angles of the attitude (matrix::Eulerf from the rotation matrix):
@@ -353,10 +365,9 @@ class Failsafes:
         self.fence.max_hor_m = r.get("GF_MAX_HOR_DIST")
         self.fence.max_ver_m = r.get("GF_MAX_VER_DIST")
         self.fence.action = GF_ACTIONS.get(int(r.get("GF_ACTION")), ACT_NONE)
-        a = self.attitude
-        a.max_roll_rad, a.max_pitch_rad = (math.radians(r.get(n)) for n in ("FD_FAIL_R",
-                                                                             "FD_FAIL_P"))
-        a.roll_ttri_s, a.pitch_ttri_s = r.get("FD_FAIL_R_TTRI"), r.get("FD_FAIL_P_TTRI")
+        self.attitude.configure(math.radians(r.get("FD_FAIL_R")),
+                                math.radians(r.get("FD_FAIL_P")), r.get("FD_FAIL_R_TTRI"),
+                                r.get("FD_FAIL_P_TTRI"))
 
     def _apply(self, action: str) -> str:
         f = self.flight
@@ -399,8 +410,8 @@ class Failsafes:
             return []
         if self.crash.active:
             self.crash = CrashState()
-        x = f.x
-        why = self.attitude.update(f.t_s, float(x[0]), float(x[1]))
+        phi, theta = f.x[:2].tolist()
+        why = self.attitude.update(f.t_s, phi, theta)
         if why is None:
             return []
         f.disarm(force=True)

@@ -1,0 +1,98 @@
+"""A forced divergence in SITL (issue 16): the plant process survives, the flight ends as a
+crash the ground station is told of, the vehicle lies disarmed on the ground, and it can be
+armed and flown again. Real plant and FC processes, MAVLink over UDP on 127.0.0.1, a
+MavClient as the ground station; children ended by their PIDs (Sitl)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from common import mavlink as ml
+from groundstation.gcs.client import MavClient
+from missions import mission_path, read_gains, read_mission_file
+from tests.sitl_helpers import PSO, ROOT, Vehicle
+
+pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
+ARMED = int(ml.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def wait_msg(c: MavClient, kind: str, pred: Any, timeout_s: float, what: str) -> Any:
+    return c.wait_for(lambda m: m.get_type() == kind and pred(m), timeout_s, what)
+
+
+def crash_texts(c: MavClient, timeout_s: float) -> list[str]:
+    """Wait until the heartbeat says disarmed in MAV_STATE_EMERGENCY and the landed state
+    is on the ground (the crash as the ground station sees it); every STATUSTEXT so far
+    (the client keeps them all, chunks joined)."""
+    wait_msg(c, "HEARTBEAT", lambda m: not m.base_mode & ARMED
+             and m.system_status == ml.MAV_STATE_EMERGENCY, timeout_s,
+             "a disarmed vehicle in MAV_STATE_EMERGENCY")
+    wait_msg(c, "EXTENDED_SYS_STATE", lambda m: m.landed_state == ml.MAV_LANDED_STATE_ON_GROUND,
+             10.0, "landed state ON_GROUND")
+    return list(c.statustexts)
+
+
+def fly_again(veh: Vehicle) -> None:
+    """Arm, take off to 2 m and climb through 1.5 m: the plant has let the vehicle go."""
+    c = veh.client
+    c.arm()
+    hb = wait_msg(c, "HEARTBEAT", lambda m: m.base_mode & ARMED, 10.0, "armed again")
+    assert hb.system_status == ml.MAV_STATE_ACTIVE  # the crash is over
+    c.takeoff(2.0)
+    wait_msg(c, "LOCAL_POSITION_NED", lambda m: m.z < -1.5, 60.0, "a climb through 1.5 m")
+    c.land()
+    wait_msg(c, "HEARTBEAT", lambda m: not m.base_mode & ARMED, 90.0, "landed and disarmed")
+
+
+def alive(veh: Vehicle) -> None:
+    for name in ("plant", "fc"):
+        child = veh.v[name]
+        assert child.proc.poll() is None, f"{name} exited:\n{child.stderr_tail()}"
+
+
+def test_an_injected_non_finite_state_is_a_crash_and_the_vehicle_flies_again(
+        tmp_path: Path) -> None:
+    # Paused at sim time 0: armed and told to climb to 5 m, then the clock runs (unpaced);
+    # at 4.0 s, some 2.7 m up, the plant's state turns NaN.
+    with Vehicle(tmp_path, pacing=["--unpaced", "--inject-nan-at-s", "4.0"]) as veh:
+        c = veh.client
+        c.arm()
+        c.takeoff(5.0)
+        veh.resume()
+        texts = crash_texts(c, 60.0)
+        assert "Vehicle crashed: state not finite: disarmed" in texts, texts
+        alive(veh)
+        err = veh.v["plant"].stderr_now()
+        assert "plant: CRASH at t=4.000 s: state not finite" in err, err[-2000:]
+        pos = wait_msg(c, "LOCAL_POSITION_NED", lambda m: True, 5.0, "position")
+        assert abs(pos.z) < 0.01 and abs(pos.vz) < 0.01  # lying on the ground, at rest
+        fly_again(veh)
+        alive(veh)
+        assert "armed again at t=" in veh.v["plant"].stderr_now()
+
+
+def test_a_diverging_controller_crashes_in_flight_and_the_plant_lives_on(
+        tmp_path: Path) -> None:
+    # The paper's Table II CS gains diverge once the rotor speeds are clipped (DESIGN
+    # section 6): circle_land with them tumbles after its take-off. Today's plant would
+    # have raised on the state that followed; now the flight ends as a crash.
+    with Vehicle(tmp_path, paused=False) as veh:
+        c = veh.client
+        for name, value in read_gains(ROOT / "missions/gains/paper-cs.parm").to_params().items():
+            c.param_set(name, value)
+        c.mission_upload(read_mission_file(mission_path("circle_land"))[0])
+        c.arm()
+        c.mission_start()
+        texts = crash_texts(c, 90.0)
+        crash = [t for t in texts if t.startswith(("Vehicle crashed", "Attitude failure"))]
+        assert crash, texts
+        alive(veh)
+        assert "plant: CRASH at t=" in veh.v["plant"].stderr_now() or \
+            crash[0].startswith("Attitude failure")
+        for name, value in read_gains(PSO).to_params().items():  # gains that fly
+            c.param_set(name, value)
+        fly_again(veh)
+        alive(veh)
