@@ -256,7 +256,7 @@ def test_quad_sitl_up_passes_the_telemetry_options_to_every_fc(tmp_path: Path) -
               "--gcs-target", f"127.0.0.1:{gcs.port}", "--api-base", str(api.port),
               "--state-dir", str(tmp_path / "up"), "--telemetry", "zenoh",
               "--zenoh-listen", f"tcp/127.0.0.1:{port}", "--zenoh-connect", "none",
-              "--telem-decimate", "all=2,mode=0")
+              "--zenoh-hub", "none", "--telem-decimate", "all=2,mode=0")
     pids: list[int] = []
     try:
         for i in (1, 2):
