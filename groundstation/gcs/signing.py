@@ -47,8 +47,9 @@ def drop_stored_key(vehicle_dir: Path) -> bool:
 
 def vehicle_line(sysid: int, vehicle_dir: Path, fc_signing: str, key_option: str | None,
                  dropped: bool) -> str:
-    """``vehicle N: signing ...``: on or off, and where the key came from."""
-    head = f"vehicle {sysid}: signing"
+    """``vehicle N signing: ...``: on or off, and where the key came from (not ``vehicle
+    N:``, the one line per vehicle scripts read)."""
+    head = f"vehicle {sysid} signing:"
     if key_option:
         return f"{head} on, key from --signing-key {key_option} (handed over in SETUP_SIGNING)"
     if fc_signing == "state":

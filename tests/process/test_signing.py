@@ -162,14 +162,14 @@ def test_a_key_left_by_an_earlier_run_is_said_and_no_signing_lets_mavsdk_fly(
     base = ("--state-dir", str(state), "--telemetry", "off", "--gcs-target", "none")
     proc, lines = start_up(*base, "--signing-key", str(keyfile), "--api-base", str(free_port()))
     stop_up(proc)
-    assert "vehicle 1: signing on, key from --signing-key" in "".join(lines), lines
+    assert "vehicle 1 signing: on, key from --signing-key" in "".join(lines), lines
     assert (state / "vehicle1" / "signing-key.bin").exists()
 
     # A plain run on the same state dir: signing ON, the stored key named, the way out too.
     proc, lines = start_up(*base, "--api-base", str(free_port()))
     text = "".join(lines)
     try:
-        assert "vehicle 1: signing ON, with the key an earlier run left in " \
+        assert "vehicle 1 signing: ON, with the key an earlier run left in " \
                f"{state / 'vehicle1' / 'signing-key.bin'}" in text, text
         assert "--no-signing" in text
         listen = int(re.search(r"listens on udpout:127\.0\.0\.1:(\d+)", text).group(1))
@@ -194,7 +194,7 @@ def test_a_key_left_by_an_earlier_run_is_said_and_no_signing_lets_mavsdk_fly(
     sdk = None
     try:
         text = "".join(lines)
-        assert "vehicle 1: signing off (--no-signing removed the key left in" in text, text
+        assert "vehicle 1 signing: off (--no-signing removed the key left in" in text, text
         assert not (state / "vehicle1" / "signing-key.bin").exists()
         sdk = MavsdkClient(api, sysid=1)
         wait_until(lambda: healthy(sdk), 30, "MAVSDK health all good")
