@@ -12,6 +12,7 @@ import pytest
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
+from groundstation.sitl.launcher import Sitl, wait_armable
 from missions import mission_path, read_gains, read_mission_file
 from tests.sitl_helpers import PSO, ROOT, Vehicle
 
@@ -96,3 +97,32 @@ def test_a_diverging_controller_crashes_in_flight_and_the_plant_lives_on(
             c.param_set(name, value)
         fly_again(veh)
         alive(veh)
+
+
+def test_in_real_time_the_crash_is_reported_and_the_next_arm_flies(tmp_path: Path) -> None:
+    # The plant's real-time loop (physics on the wall clock, no lockstep answers): the same
+    # report, hold and reset.
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    sitl = Sitl(tmp_path, ["--realtime", "--inject-nan-at-s", "4.0"], "off",
+                fc_args=["--realtime"])
+    try:
+        # A host that starves the plant for a moment must not end this through the
+        # stale-state failsafe instead.
+        v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none",
+                             params={"COM_STALE_T": 5.0, "COM_PLNT_LOSS_T": 10.0})
+        c = MavClient(gcs)
+        c.wait_heartbeat(20.0)
+        wait_armable(c)
+        c.arm()
+        c.takeoff(3.0)
+        texts = crash_texts(c, 30.0)
+        assert "Vehicle crashed: state not finite: disarmed" in texts, texts
+        assert v["plant"].proc.poll() is None
+        c.arm()
+        c.takeoff(1.0)
+        wait_msg(c, "LOCAL_POSITION_NED", lambda m: m.z < -0.8, 30.0, "a climb through 0.8 m")
+        assert "armed again at t=" in v["plant"].stderr_now()
+        assert v["plant"].proc.poll() is None and v["fc"].proc.poll() is None
+    finally:
+        sitl.__exit__(None, None, None)
+        gcs.close()
