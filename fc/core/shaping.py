@@ -75,6 +75,15 @@ def _toward(err: float, vmax: float, acc: float, gain: float) -> float:
     return min(vmax, math.sqrt(2.0 * acc * err), gain * err)
 
 
+def _speed_to_stop(dist: float, vmax: float, acc: float, jerk: float) -> float:
+    """The speed from which ``dist`` (>= 0) suffices to stop, braking at ``acc`` reached
+    with ``jerk``: v^2 / 2a + v a / 2j = dist solved for v (the trapezoidal-acceleration
+    stopping distance), within ``vmax`` and the linear law K_POS dist."""
+    lag = acc / (2.0 * jerk)
+    v = acc * (math.sqrt(lag * lag + 2.0 * dist / acc) - lag)
+    return min(vmax, v, K_POS * dist)
+
+
 class Shaper:
     """The shaped reference's state (ENU position, velocity, acceleration; yaw, yaw rate)
     and one :meth:`step` per control tick."""
@@ -135,13 +144,14 @@ class Shaper:
             ex, ey, ez = float(pos_t[0]) - p[0], float(pos_t[1]) - p[1], float(pos_t[2]) - p[2]
             eh = math.hypot(ex, ey)
             if eh > 0.0:
-                s = _toward(eh, vxy, 0.5 * lim.acc_hor_mps2, K_POS) / eh
+                s = _speed_to_stop(eh, vxy, 0.5 * lim.acc_hor_mps2, lim.jerk_mps3) / eh
                 vdx += s * ex
                 vdy += s * ey
             if ez > 0.0:
-                vdz += _toward(ez, lim.z_vel_up_mps, 0.5 * lim.acc_dn_mps2, K_POS)
+                vdz += _speed_to_stop(ez, lim.z_vel_up_mps, 0.5 * lim.acc_dn_mps2, lim.jerk_mps3)
             elif ez < 0.0:
-                vdz -= _toward(-ez, lim.z_vel_dn_mps, 0.5 * lim.acc_up_mps2, K_POS)
+                vdz -= _speed_to_stop(-ez, lim.z_vel_dn_mps, 0.5 * lim.acc_up_mps2,
+                                      lim.jerk_mps3)
         h = math.hypot(vdx, vdy)
         if h > vxy:
             vdx *= vxy / h
@@ -153,12 +163,12 @@ class Shaper:
         adx = ady = adz = 0.0
         dh = math.hypot(dvx, dvy)
         if dh > 0.0:
-            s = _toward(dh, lim.acc_hor_mps2, jerk, K_VEL) / dh
+            s = _toward(dh, lim.acc_hor_mps2, 0.5 * jerk, K_VEL) / dh
             adx, ady = s * dvx, s * dvy
         if dvz > 0.0:
-            adz = _toward(dvz, lim.acc_up_mps2, jerk, K_VEL)
+            adz = _toward(dvz, lim.acc_up_mps2, 0.5 * jerk, K_VEL)
         elif dvz < 0.0:
-            adz = -_toward(-dvz, lim.acc_dn_mps2, jerk, K_VEL)
+            adz = -_toward(-dvz, lim.acc_dn_mps2, 0.5 * jerk, K_VEL)
         if acc_ff is not None:
             adx, ady, adz = adx + float(acc_ff[0]), ady + float(acc_ff[1]), adz + float(acc_ff[2])
             dh = math.hypot(adx, ady)

@@ -1,0 +1,253 @@
+"""Setpoint shaping (fc.core.shaping): the limits are never exceeded, every target is reached
+without overshoot, yaw errors are wrapped, and the vehicle, flown by the FC's Flight in
+process with the plant model, stays upright through the steps the issue lists."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import Phase, given, settings
+from hypothesis import strategies as st
+
+from common.frames import Home
+from common.mavlink.modes import OFFBOARD
+from fc.core.control import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
+from fc.core.shaping import Shaper, ShapingLimits, wrap_pi
+from fc.vehicle.flight import Flight
+from fc.vehicle.params import ParamRegistry
+from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.params import QuadParams, initial_state
+
+DT = 0.002
+LIM = ShapingLimits()
+
+
+def fly(target: tuple[float, float, float] | None, seconds: float,
+        vel: tuple[float, float, float] | None = None, yaw: float = math.nan,
+        yaw_rate: float = 0.0, lim: ShapingLimits = LIM, start: np.ndarray | None = None
+        ) -> np.ndarray:
+    """The shaped reference, one row per tick (N_REF columns)."""
+    s = Shaper(lim)
+    ref = np.zeros(12) if start is None else start.copy()
+    s.reset(ref)
+    rows = []
+    pos = None if target is None else np.array(target, float)
+    v = None if vel is None else np.array(vel, float)
+    for _ in range(int(seconds / DT)):
+        s.step(DT, pos, v, yaw, yaw_rate, ref)
+        rows.append(ref.copy())
+    return np.array(rows)
+
+
+def assert_within(rows: np.ndarray, lim: ShapingLimits) -> None:
+    eps = 1e-9
+    vh = np.hypot(rows[:, R_VEL], rows[:, R_VEL + 1])
+    assert vh.max() <= lim.xy_vel_max_mps + eps
+    assert rows[:, R_VEL + 2].max() <= lim.z_vel_up_mps + eps
+    assert rows[:, R_VEL + 2].min() >= -lim.z_vel_dn_mps - eps
+    ah = np.hypot(rows[:, R_ACC], rows[:, R_ACC + 1])
+    assert ah.max() <= lim.acc_hor_mps2 + eps
+    assert rows[:, R_ACC + 2].max() <= lim.acc_up_mps2 + eps
+    assert rows[:, R_ACC + 2].min() >= -lim.acc_dn_mps2 - eps
+    jerk = np.linalg.norm(np.diff(rows[:, R_ACC:R_ACC + 3], axis=0), axis=1) / DT
+    assert jerk.max() <= lim.jerk_mps3 * (1 + 1e-9)
+    assert np.abs(rows[:, R_YAW_RATE]).max() <= lim.yaw_rate_max_radps + eps
+    assert np.all(np.abs(rows[:, R_YAW]) <= math.pi + eps)
+
+
+@pytest.mark.parametrize("target", [(5.0, 0.0, 0.0), (0.0, 10.0, 0.0), (50.0, 0.0, 10.0),
+                                    (0.0, 0.0, -10.0), (-3.0, 4.0, 2.0), (0.01, 0.0, 0.0)])
+def test_position_steps_arrive_within_the_limits_without_overshoot(target) -> None:  # type: ignore[no-untyped-def]
+    rows = fly(target, 40.0)
+    assert_within(rows, LIM)
+    np.testing.assert_allclose(rows[-1, R_POS:R_POS + 3], target, atol=1e-3)
+    np.testing.assert_allclose(rows[-1, R_VEL:R_VEL + 3], 0.0, atol=1e-3)
+    # Along the step, the reference never passes the target.
+    t = np.array(target)
+    along = rows[:, R_POS:R_POS + 3] @ (t / np.linalg.norm(t))
+    assert along.max() <= np.linalg.norm(t) + 1e-3
+
+
+def test_a_raw_step_would_break_every_limit_the_shaper_keeps() -> None:
+    # The reference a step gives is the target at once; the shaper needs time set by the limits.
+    rows = fly((50.0, 0.0, 0.0), 60.0)
+    t_arrive = np.argmax(np.abs(rows[:, R_POS] - 50.0) < 0.05) * DT
+    assert t_arrive > 50.0 / LIM.xy_vel_max_mps  # no faster than the speed limit allows
+    assert t_arrive < 20.0  # nor absurdly slower
+    assert np.hypot(rows[:, R_VEL], rows[:, R_VEL + 1]).max() > 0.6 * LIM.xy_vel_max_mps
+
+
+def test_velocity_steps_ramp_with_bounded_acceleration_and_jerk() -> None:
+    rows = fly(None, 10.0, vel=(5.0, 0.0, 0.0))
+    assert_within(rows, LIM)
+    assert rows[-1, R_VEL] == pytest.approx(5.0, abs=1e-3)
+    # A reversal: from +5 to -5 m/s.
+    back = fly(None, 10.0, vel=(-5.0, 0.0, 0.0), start=rows[-1])
+    assert_within(np.vstack([rows, back]), LIM)
+    assert back[-1, R_VEL] == pytest.approx(-5.0, abs=1e-3)
+    # A velocity past the limit is flown at the limit.
+    fast = fly(None, 15.0, vel=(30.0, 30.0, -9.0))
+    assert_within(fast, LIM)
+    assert np.hypot(fast[-1, R_VEL], fast[-1, R_VEL + 1]) == pytest.approx(LIM.xy_vel_max_mps)
+    assert fast[-1, R_VEL + 2] == pytest.approx(-LIM.z_vel_dn_mps)
+
+
+@pytest.mark.parametrize("yaw_deg", [90.0, 180.0, 270.0, -90.0, 359.0])
+def test_yaw_steps_take_the_short_way_at_the_yaw_rate_limit(yaw_deg: float) -> None:
+    target = math.radians(yaw_deg)
+    rows = fly((0.0, 0.0, 0.0), 10.0, yaw=target)
+    assert_within(rows, LIM)
+    err = wrap_pi(target)
+    assert rows[-1, R_YAW] == pytest.approx(err, abs=1e-3) or \
+        abs(wrap_pi(rows[-1, R_YAW] - target)) < 1e-3
+    turned = np.abs(np.diff(np.unwrap(rows[:, R_YAW]))).sum()
+    assert turned == pytest.approx(abs(err), abs=1e-2)  # 270 deg is 90 deg the other way
+    assert np.abs(rows[:, R_YAW_RATE]).max() == pytest.approx(LIM.yaw_rate_max_radps) or \
+        abs(err) < 0.5
+
+
+def test_wrap_pi_is_half_open_minus_pi_excluded() -> None:
+    assert wrap_pi(math.pi) == math.pi
+    assert wrap_pi(-math.pi) == math.pi
+    assert wrap_pi(3 * math.pi) == math.pi
+    assert wrap_pi(2 * math.pi) == 0.0
+    assert wrap_pi(-0.5) == -0.5
+    assert wrap_pi(math.radians(270.0)) == pytest.approx(math.radians(-90.0))
+
+
+def test_yaw_rate_feed_forward_turns_at_the_rate_within_the_limit() -> None:
+    rows = fly(None, 4.0, vel=(0.0, 0.0, 0.0), yaw_rate=0.3)
+    assert rows[-1, R_YAW_RATE] == pytest.approx(0.3)
+    assert rows[-1, R_YAW] == pytest.approx(0.3 * 4.0, abs=0.01)
+    rows = fly(None, 1.0, vel=(0.0, 0.0, 0.0), yaw_rate=9.0)
+    assert rows[-1, R_YAW_RATE] == pytest.approx(LIM.yaw_rate_max_radps)
+
+
+def test_limits_are_checked() -> None:
+    with pytest.raises(ValueError, match="jerk_mps3 = 0"):
+        ShapingLimits(jerk_mps3=0.0)
+    with pytest.raises(ValueError, match="xy_vel_max_mps = nan"):
+        ShapingLimits(xy_vel_max_mps=math.nan)
+
+
+def test_reset_continues_the_reference_and_cuts_speeds_past_the_limits() -> None:
+    ref = np.zeros(12)
+    ref[R_POS:R_POS + 3] = (1.0, 2.0, 3.0)
+    ref[R_VEL:R_VEL + 3] = (40.0, 0.0, -20.0)
+    ref[R_YAW] = 4.0
+    s = Shaper()
+    s.reset(ref)
+    assert s.pos == [1.0, 2.0, 3.0]
+    assert s.vel == [LIM.xy_vel_max_mps, 0.0, -LIM.z_vel_dn_mps]
+    assert s.yaw == pytest.approx(4.0 - 2 * math.pi)
+
+
+_coord = st.floats(-200.0, 200.0, allow_nan=False)
+_speed = st.floats(-5.0, 5.0)
+_lim = st.builds(ShapingLimits, xy_vel_max_mps=st.floats(0.5, 20.0),
+                 z_vel_up_mps=st.floats(0.3, 8.0), z_vel_dn_mps=st.floats(0.3, 4.0),
+                 acc_hor_mps2=st.floats(0.5, 15.0), acc_up_mps2=st.floats(0.5, 15.0),
+                 acc_dn_mps2=st.floats(0.5, 15.0), jerk_mps3=st.floats(1.0, 80.0),
+                 yaw_rate_max_radps=st.floats(0.1, 6.0))
+
+
+@settings(max_examples=30, deadline=None, phases=[Phase.explicit, Phase.reuse, Phase.generate])
+@given(lim=_lim, target=st.tuples(_coord, _coord, _coord),
+       vel=st.one_of(st.none(), st.tuples(_coord, _coord, _coord)),
+       yaw=st.floats(-20.0, 20.0), start=st.tuples(_speed, _speed, _speed, st.floats(-9.0, 9.0)))
+def test_property_never_beyond_the_limits_and_a_position_is_reached(lim, target, vel, yaw,  # type: ignore[no-untyped-def]
+                                                                   start) -> None:
+    ref = np.zeros(12)
+    ref[R_VEL:R_VEL + 3] = start[:3]
+    ref[R_YAW] = start[3]
+    s = Shaper(lim)
+    s.reset(ref)
+    rows = []
+    pos = np.array(target)
+    for k in range(20000):
+        # A velocity target for a while, then the position (with no feed-forward).
+        if vel is not None and k < 1000:
+            s.step(DT, None, np.array(vel), yaw, 0.0, ref)
+        else:
+            s.step(DT, pos, None, yaw, 0.0, ref)
+        rows.append(ref.copy())
+    arr = np.array(rows)
+    assert np.isfinite(arr).all()
+    assert_within(arr[1:], lim)  # the first tick may still carry the reset's acceleration
+    err = pos - arr[-1, R_POS:R_POS + 3]
+    # Reached, unless the slowest limits leave too little time: then closing in.
+    if np.linalg.norm(err) > 1e-2:
+        assert float(err @ arr[-1, R_VEL:R_VEL + 3]) > 0.0
+
+
+# --- the FC's Flight with the plant model, in process --------------------------------------
+
+def flight_run(script, seconds: float, params: dict[str, float] | None = None):  # type: ignore[no-untyped-def]
+    reg = ParamRegistry()
+    for k, v in (params or {}).items():
+        assert reg.set(k, v)[0]
+    f = Flight(reg, Home())
+    p = QuadParams().as_array()
+    dist = np.zeros(9)
+    x = initial_state()
+    work = new_work()
+    t = 0.0
+    f.set_state(x[:12].copy(), t)
+    assert f.arm(True) is None
+    tilts, zs = [], []
+    while t < seconds:
+        script(f, t)
+        f.set_state(x[:12].copy(), t)
+        f.tick()
+        omega = f.out[0:4].copy()
+        for j in range(2):
+            rk4_step(x, omega, t + j * 0.001, 0.001, p, dist, work)
+        t += DT
+        assert np.isfinite(x).all()
+        tilts.append(math.degrees(math.acos(min(1.0, math.cos(x[0]) * math.cos(x[1])))))
+        zs.append(x[5])
+    return np.array(tilts), np.array(zs), x
+
+
+def _offboard(first, then, t_switch: float = 8.0):  # type: ignore[no-untyped-def]
+    def script(f: Flight, t: float) -> None:
+        (first if t < t_switch else then)(f, t)
+        if f.mode != OFFBOARD:
+            assert f.offboard(t) is None
+    return script
+
+
+def _pos(p, yaw=0.0):  # type: ignore[no-untyped-def]
+    return lambda f, t: f.set_offboard_target(np.array(p, float), yaw, t)
+
+
+def _vel(v, yaw=math.nan, rate=0.0):  # type: ignore[no-untyped-def]
+    return lambda f, t: f.set_offboard_target(None, yaw, t, np.array(v, float), rate)
+
+
+@pytest.mark.parametrize(("then", "end"), [
+    (_pos((0.0, 5.0, 5.0)), (0.0, 5.0, 5.0)),
+    (_pos((10.0, 0.0, 5.0), math.pi / 2), (10.0, 0.0, 5.0)),
+    (_pos((0.0, 50.0, 10.0), math.pi), (0.0, 50.0, 10.0)),
+    (_pos((-30.0, 40.0, 5.0), math.radians(270.0)), (-30.0, 40.0, 5.0)),
+    (_vel((0.0, 5.0, 0.0), math.pi), None),
+    (_vel((5.0, 0.0, 0.0), rate=0.5), None),
+], ids=["pos-5N", "pos-10E-yaw90", "pos-50-yaw180", "pos-50-yaw270", "vel5-yaw180",
+        "vel5-yawrate"])
+def test_the_fc_stays_upright_through_offboard_steps(then, end) -> None:  # type: ignore[no-untyped-def]
+    tilts, zs, x = flight_run(_offboard(_pos((0.0, 0.0, 5.0)), then), 40.0)
+    assert tilts.max() < 45.0 + 5.0  # MPC_TILTMAX_AIR plus a small margin
+    after = zs[int(8.0 / DT):]
+    assert after.min() > 4.5  # never below the commanded 5 m (it was climbing there)
+    if end is not None:
+        np.testing.assert_allclose(x[3:6], end, atol=0.1)
+
+
+def test_raw_steps_tumble_the_vehicle_shaped_ones_do_not() -> None:
+    raw, _, _ = flight_run(_offboard(_pos((0.0, 0.0, 5.0)), _pos((10.0, 0.0, 5.0))), 16.0,
+                           {"OFB_SHAPE": 0})
+    shaped, _, _ = flight_run(_offboard(_pos((0.0, 0.0, 5.0)), _pos((10.0, 0.0, 5.0))), 16.0)
+    assert raw.max() > 45.0 + 5.0  # what the issue saw: the raw step leans past the limit
+    assert shaped.max() < 30.0
