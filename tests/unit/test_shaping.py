@@ -5,6 +5,7 @@ process with the plant model, stays upright through the steps the issue lists.""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -211,7 +212,10 @@ def flight_run(script, seconds: float, params: dict[str, float] | None = None): 
     return np.array(tilts), np.array(zs), x
 
 
-def _offboard(first, then, t_switch: float = 8.0):  # type: ignore[no-untyped-def]
+Script = Callable[[Flight, float], None]
+
+
+def _offboard(first: Script, then: Script, t_switch: float = 8.0) -> Script:
     def script(f: Flight, t: float) -> None:
         (first if t < t_switch else then)(f, t)
         if f.mode != OFFBOARD:
@@ -219,11 +223,11 @@ def _offboard(first, then, t_switch: float = 8.0):  # type: ignore[no-untyped-de
     return script
 
 
-def _pos(p, yaw=0.0):  # type: ignore[no-untyped-def]
+def _pos(p: tuple[float, float, float], yaw: float = 0.0) -> Script:
     return lambda f, t: f.set_offboard_target(np.array(p, float), yaw, t)
 
 
-def _vel(v, yaw=math.nan, rate=0.0):  # type: ignore[no-untyped-def]
+def _vel(v: tuple[float, float, float], yaw: float = math.nan, rate: float = 0.0) -> Script:
     return lambda f, t: f.set_offboard_target(None, yaw, t, np.array(v, float), rate)
 
 
