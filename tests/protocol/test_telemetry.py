@@ -225,3 +225,35 @@ def test_a_gap_in_the_tick_seq_is_counted_lost_and_the_report_sees_it() -> None:
     recv = [10, 20, 30, 40] * 2 + [50, 60, 70] * 2
     df = pd.DataFrame({"sysid": 1, "seq": seq, "recv_ns": recv})
     assert seq_lost(df, 1) == {"received": 7, "lost": 1}
+
+
+def test_layout_both_by_default_per_stream_keys_decimated_and_not_handed_out_twice() -> None:
+    """The FC's default layout (issue 15): the tick sample every tick, the DESIGN 10
+    per-stream keys one tick in --telem-stream-decimate for plain clients; our subscriber
+    hands each stream out once (the per-stream copies skipped, counted)."""
+    ep = free_endpoint()
+    proc = FakeProc()
+    a = fc_args(ep)
+    assert a.telem_layout == "both" and a.telem_stream_decimate == 10
+    obs = fct.ZenohTelemetry(a, proc)
+    got: list[tm.Received] = []
+    try:
+        with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
+                                    got.append) as sub:
+            time.sleep(0.3)  # the subscription reaches the publisher
+            for _ in range(100):
+                proc.tick()
+                obs.on_tick(proc)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and (
+                    sub.counters.per_stream.get("attitude", 0) < 100 or sub.counters.copies < 80):
+                time.sleep(0.02)
+            counts, copies = dict(sub.counters.per_stream), sub.counters.copies
+            status = sub.query(7, "status")[7]
+    finally:
+        obs.close()
+    assert counts["attitude"] == 100 and counts["rotor_cmd"] == 100, counts
+    assert copies == 8 * 10  # eight per-tick streams on their own keys, ticks 10, 20, ...
+    assert [r.value.tick for r in got if r.stream == "attitude"] == list(range(1, 101))
+    assert status["published"]["tick"] == 100 and status["published"]["attitude"] == 10
+    assert status["layout"] == "both" and status["stream_decimate"] == 10
