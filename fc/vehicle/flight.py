@@ -145,6 +145,7 @@ class Flight:
         self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
+        self.leg_limits: tuple[float, float] | None = None  # fly_nav's (m/s^2, m/s^3)
         # Further pre-arm checks (fc.vehicle.failsafes: the geofence): each returns why arming is
         # refused now, or None.
         self.arm_checks: list[Callable[[], str | None]] = []
@@ -189,13 +190,26 @@ class Flight:
     def _fly(self, items: list[NavItem]) -> None:
         self.shaping = False
         self.goto = None
-        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance)
+        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance,
+                                 rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits)
+        self.nav = list(items)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)
         # A plan that ends with a landing: detect touch-down once its final descent begins.
         ends_landing = bool(items) and items[-1].kind in (NAV_LAND, NAV_RTL)
         self.landing = ends_landing
         self.landing_after_s = float(self.table[-1, T_T0]) if ends_landing else math.inf
+
+    def fly_nav(self, mode: Mode, items: list[NavItem],
+                leg_limits: tuple[float, float] | None = None) -> None:
+        """Fly planner items in ``mode``: goto, orbit, a speed change (fc.vehicle.navigation),
+        each leg within ``leg_limits`` (acceleration m/s^2, jerk m/s^3)."""
+        self.mode = mode
+        self.leg_limits = leg_limits
+        try:
+            self._fly(items)
+        finally:
+            self.leg_limits = None
 
     # --- commands (return None if accepted, else the reason) ---------------------------------
     def arm(self, plant_alive: bool) -> str | None:
@@ -349,6 +363,7 @@ class Flight:
         self.ref[R_VEL:R_VEL + 3] = self.x[9:12]
         self.ref[R_ACC:R_ACC + 3] = 0.0
         self.ref[R_YAW], self.ref[R_YAW_RATE] = self.yaw, 0.0
+        self.shaping = False  # a later position or velocity: the shaper starts from here
 
     def _apply_offboard(self) -> None:
         assert self.offboard_target is not None
