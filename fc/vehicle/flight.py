@@ -145,6 +145,9 @@ class Flight:
         self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
+        # RTL's other destinations: the rally points, ENU east/north m (fc.vehicle.navigation).
+        self.rally_enu_m: tuple[tuple[float, float], ...] = ()
+        self.nav: list[NavItem] = []  # the items the plan flies (fc.vehicle.navigation)
         self.leg_limits: tuple[float, float] | None = None  # fly_nav's (m/s^2, m/s^3)
         # Further pre-arm checks (fc.vehicle.failsafes: the geofence): each returns why arming is
         # refused now, or None.
@@ -191,7 +194,7 @@ class Flight:
         self.shaping = False
         self.goto = None
         self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance,
-                                 rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits)
+                                 rally_enu_m=self.rally_enu_m)
         self.nav = list(items)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)
