@@ -15,7 +15,7 @@ table. Frames: ENU world, metres, radians, seconds.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -216,8 +216,16 @@ class Plan:
         return float(self.table[-1, T_T1])
 
 
+MJ_PEAK_ACC = 10.0 / math.sqrt(3.0)
+MJ_PEAK_JERK = 60.0
+"""Peak acceleration and jerk of a minimum-jerk leg of length d and duration T, in units of
+d / T^2 and d / T^3."""
+
+
 class _Planner:
-    def __init__(self, start: FloatArray, yaw: float, t0: float, cfg: GuidanceConfig) -> None:
+    def __init__(self, start: FloatArray, yaw: float, t0: float, cfg: GuidanceConfig,
+                 leg_limits: tuple[float, float] | None = None) -> None:
+        self.leg_limits = leg_limits
         self.pos = start.astype(np.float64).copy()
         self.yaw = yaw
         self.t = t0
@@ -226,7 +234,12 @@ class _Planner:
         self.rows: list[FloatArray] = []
 
     def _duration(self, dist: float, speed: float) -> float:
-        return max(dist / speed, self.cfg.min_segment_s)
+        dur = max(dist / speed, self.cfg.min_segment_s)
+        if self.leg_limits is not None:  # a leg no harsher than (acceleration, jerk) allow
+            acc, jerk = self.leg_limits
+            dur = max(dur, math.sqrt(MJ_PEAK_ACC * dist / acc),
+                      (MJ_PEAK_JERK * dist / jerk) ** (1.0 / 3.0))
+        return dur
 
     def hold(self, duration: float, yaw1: float | None = None) -> None:
         if duration <= 0.0:
@@ -241,9 +254,9 @@ class _Planner:
         dist = float(np.linalg.norm(target - self.pos))
         if dist < 1e-6 and abs(yaw1 - self.yaw) < 1e-9:
             return
-        dur = self._duration(dist, speed)
-        if dist < 1e-6:
-            dur = max(dur, abs(yaw1 - self.yaw) / self.cfg.yaw_rate_radps)
+        # Never faster than the yaw rate allows, however short the leg (a 180 deg turn on a
+        # 5 cm leg would otherwise spin in min_segment_s).
+        dur = max(self._duration(dist, speed), abs(yaw1 - self.yaw) / self.cfg.yaw_rate_radps)
         self.rows.append(_row(SEG_LINE, self.t, self.t + dur, self.pos, target, self.yaw, yaw1))
         self.t += dur
         self.pos = target.copy()
@@ -273,7 +286,7 @@ class _Planner:
         def yaw_at(angle: float) -> float:
             return _unwrap_to(angle + offset, start_yaw) if follow else start_yaw
 
-        rel = self._onto_circle(centre, radius, start_yaw, yaw_at)
+        rel = self._onto_circle(centre, radius, start_yaw)
         radius = float(np.hypot(*rel))
         angle0 = math.atan2(rel[1], rel[0])
         yaw0 = yaw_at(angle0)
@@ -286,10 +299,9 @@ class _Planner:
                               angle0, rate, ramp, 1.0 if follow else 0.0))
         self.t += ORBIT_FOREVER_S
 
-    def _onto_circle(self, centre: FloatArray, radius: float, yaw_now: float,
-                     yaw_at_edge: Callable[[float], float] | None = None) -> FloatArray:
+    def _onto_circle(self, centre: FloatArray, radius: float, yaw_now: float) -> FloatArray:
         """Where the vehicle is relative to ``centre`` once on the circle: flown to its
-        nearest point first when not on it (yawing to ``yaw_at_edge(angle)`` on the way)."""
+        nearest point first when not on it, keeping the yaw ``yaw_now``."""
         rel = self.pos[:2] - centre[:2]
         if abs(float(np.hypot(*rel)) - radius) > 0.01:
             # Not on the circle: fly to its nearest point first.
@@ -297,8 +309,7 @@ class _Planner:
             direction = rel / n if n > 1e-9 else np.array([1.0, 0.0])
             edge = np.array([centre[0] + radius * direction[0],
                              centre[1] + radius * direction[1], self.pos[2]])
-            angle = math.atan2(direction[1], direction[0])
-            self.line(edge, self.speed, yaw_now if yaw_at_edge is None else yaw_at_edge(angle))
+            self.line(edge, self.speed, yaw_now)
             rel = self.pos[:2] - centre[:2]
         return rel
 
@@ -340,7 +351,8 @@ def _nearest(here: FloatArray, home: FloatArray,
 def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_rad: float,
                  t0_s: float, cfg: GuidanceConfig,
                  home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 rally_enu_m: Sequence[tuple[float, float]] = ()) -> Plan:
+                 rally_enu_m: Sequence[tuple[float, float]] = (),
+                 leg_limits: tuple[float, float] | None = None) -> Plan:
     """Plan a timed trajectory through ``items`` from where the vehicle is at ``t0_s``.
 
     Take-off: vertical minimum-jerk climb at the take-off speed, yawing to its yaw, then a
@@ -350,9 +362,12 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
     z = 0 at the landing speed. RTL: climb to the return altitude if below it, a leg above
     home or the nearest rally point (``rally_enu_m``, east/north m: PX4's RTL_TYPE 0), a
     descent. Orbit: onto the circle, then round it without end (the plan never ends).
-    Durations are distance / speed (mean speed of the segment).
+    Durations are distance / speed (mean speed of the segment), and with ``leg_limits``
+    (acceleration m/s^2, jerk m/s^3: commands, not missions) at least what keeps a leg's
+    peak acceleration and jerk within them, so a short leg (a goto 3 cm away) is not a jolt.
     """
-    pl = _Planner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s, cfg)
+    pl = _Planner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s, cfg,
+                  leg_limits)
     done: list[tuple[int, float]] = []
     home = np.asarray(home_enu_m, dtype=np.float64)
     for it in items:

@@ -104,7 +104,8 @@ def handlers(p: CommandContext) -> dict[int, Any]:
         if main == PX4_MAIN_OFFBOARD:
             return result(f.offboard(p.wall_s))
         if main == PX4_MAIN_AUTO:
-            actions = {HOLD[1]: f.hold, TAKEOFF[1]: f.takeoff, MISSION[1]: p.mission_start,
+            actions = {HOLD[1]: lambda: navigation.hold(f, p.registry), TAKEOFF[1]: f.takeoff,
+                       MISSION[1]: p.mission_start,
                        RTL[1]: f.rtl, LAND[1]: f.land}
             if sub in actions:
                 return result(actions[sub]())
@@ -173,5 +174,5 @@ def handlers(p: CommandContext) -> dict[int, Any]:
         ml.MAV_CMD_DO_CHANGE_SPEED: lambda c, a, s: result(
             navigation.change_speed(f, p.registry, a)),
         ml.MAV_CMD_NAV_LOITER_UNLIM: lambda c, a, s: result(
-            f.hold() if f.armed else "Loiter denied: not armed"),
+            navigation.hold(f, p.registry) if f.armed else "Loiter denied: not armed"),
     }

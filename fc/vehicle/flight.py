@@ -194,7 +194,7 @@ class Flight:
         self.shaping = False
         self.goto = None
         self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance,
-                                 rally_enu_m=self.rally_enu_m)
+                                 rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits)
         self.nav = list(items)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)

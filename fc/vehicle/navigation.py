@@ -10,10 +10,15 @@ orbit flies the loiter circle without end in PX4's ORBIT mode (custom mode POSCT
 until another mode or command; param4 of DO_ORBIT (the number of orbits) is ignored, as PX4
 ignores it; a speed change replans what is being flown at the new speed.
 
-Positions: COMMAND_INT x/y arrive as degrees (fc.vehicle.services.command) with their frame;
-altitude in the command's frame: GLOBAL/GLOBAL_INT above mean sea level, the RELATIVE_ALT
-frames above home; COMMAND_LONG (no frame) is AMSL, as PX4 reads it. NaN (or, in
-COMMAND_INT, INT32_MAX) means "where the vehicle is" for a coordinate.
+Positions: COMMAND_INT x/y arrive as degrees (fc.vehicle.services.command) with their frame.
+A goto's altitude is in the command's frame: GLOBAL/GLOBAL_INT above mean sea level, the
+RELATIVE_ALT frames above home; COMMAND_LONG (no frame) is AMSL, as PX4 reads it. An
+orbit's altitude is AMSL whatever the frame: MAVSDK's do_orbit sends its absolute altitude
+in GLOBAL_RELATIVE_ALT, QGC in GLOBAL, and both fly on PX4 at that altitude. NaN (or, in
+COMMAND_INT, INT32_MAX; 0, 0 for lat/lon) means "where the vehicle is" for a coordinate.
+The goto's yaw (param4) is in radians, as PX4's Navigator reads it and MAVSDK's
+goto_location sends it (the MAVLink text says degrees; PX4 and its clients agree on
+radians).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import dataclasses
 import math
 
 from common.frames import Home, geodetic_to_enu
-from common.mavlink.modes import HOLD, PX4_MAIN_POSCTL, Mode
+from common.mavlink.modes import HOLD, MISSION, PX4_MAIN_POSCTL, Mode
 from common.parameters import SPEC_BY_NAME
 from fc.core.guidance import (
     NAV_ORBIT,
@@ -48,10 +53,6 @@ SPEED_TYPES = {0: "airspeed", 1: "ground speed", 2: "climb speed", 3: "descent s
 Params = tuple[float, ...]
 
 
-def _yaw_enu(yaw_deg_ned: float) -> float:
-    return math.nan if math.isnan(yaw_deg_ned) else math.pi / 2.0 - math.radians(yaw_deg_ned)
-
-
 def target_enu(f: Flight, home: Home, lat: float, lon: float, alt: float,
                frame: int | None) -> tuple[tuple[float, float, float], str | None]:
     """(east, north, up m about home; or why the position is not one). NaN: here."""
@@ -74,6 +75,12 @@ def target_enu(f: Flight, home: Home, lat: float, lon: float, alt: float,
     return (e, n, float(f.pos[2]) if math.isnan(up) else up), None
 
 
+def leg_limits(registry: ParamRegistry) -> tuple[float, float]:
+    """(acceleration m/s^2, jerk m/s^3) a commanded leg keeps within: PX4's MPC_ACC_HOR and
+    MPC_JERK_AUTO, as its position controller shapes a goto."""
+    return registry.get("MPC_ACC_HOR"), registry.get("MPC_JERK_AUTO")
+
+
 def _speed_error(registry: ParamRegistry, label: str, v: float) -> str | None:
     """Why ``v`` m/s is not a speed the planner may fly (NAV_CRUISE_SPD's bounds)."""
     spec = SPEC_BY_NAME["NAV_CRUISE_SPD"]
@@ -85,7 +92,7 @@ def _speed_error(registry: ParamRegistry, label: str, v: float) -> str | None:
 def reposition(f: Flight, registry: ParamRegistry, home: Home, a: Params,
                frame: int | None) -> str | None:
     """MAV_CMD_DO_REPOSITION: param1 ground speed (-1 or NaN: the cruise speed), param4 yaw
-    deg (NaN: keep), param5..7 the position."""
+    rad, clockwise from north (NaN: keep), param5..7 the position."""
     if not f.armed:
         return "Reposition denied: not armed"
     pos, why = target_enu(f, home, a[4], a[5], a[6], frame)
@@ -95,7 +102,7 @@ def reposition(f: Flight, registry: ParamRegistry, home: Home, a: Params,
         return f"Reposition denied: altitude {a[6]!r} is {pos[2]:.1f} m above home, not above " \
             "the ground"
     if math.isinf(a[3]):
-        return f"Reposition denied: yaw {a[3]} deg is not an angle"
+        return f"Reposition denied: yaw {a[3]} rad is not an angle"
     items: list[NavItem] = []
     speed = a[0]
     if math.isfinite(speed) and speed > 0:
@@ -107,13 +114,14 @@ def reposition(f: Flight, registry: ParamRegistry, home: Home, a: Params,
         return f"Reposition denied: ground speed {speed!r} (> 0, or -1 for the default)"
     if f.on_ground:
         items.insert(0, NavItem(NAV_TAKEOFF, (math.nan, math.nan, pos[2])))
-    items.append(NavItem(NAV_WAYPOINT, pos, yaw_rad=_yaw_enu(a[3])))
-    f.fly_nav(HOLD, items)
+    yaw = math.nan if math.isnan(a[3]) else math.pi / 2.0 - a[3]  # NED rad -> ENU rad
+    items.append(NavItem(NAV_WAYPOINT, pos, yaw_rad=yaw))
+    f.fly_nav(HOLD, items, leg_limits(registry))
     return None
 
 
 def orbit(f: Flight, registry: ParamRegistry, home: Home, a: Params,
-          frame: int | None) -> str | None:
+          frame: int | None) -> str | None:  # noqa: ARG001 - the frame is not used, see above
     """MAV_CMD_DO_ORBIT: param1 radius m (> 0 clockwise, < 0 counter-clockwise; NaN: the
     current orbit's), param2 tangential speed m/s (NaN: the cruise speed or the current
     orbit's; negative reverses the direction), param3 ORBIT_YAW_BEHAVIOUR (NaN: face the
@@ -139,14 +147,14 @@ def orbit(f: Flight, registry: ParamRegistry, home: Home, a: Params,
     yaw = ORBIT_YAW_FACE_CENTRE if math.isnan(a[2]) else a[2]
     if yaw not in (0.0, 1.0, 2.0, 3.0, 4.0, 5.0):
         return f"Orbit denied: yaw behaviour {a[2]!r} is not 0..5 (ORBIT_YAW_BEHAVIOUR)"
-    centre, why = target_enu(f, home, a[4], a[5], a[6], frame)
+    centre, why = target_enu(f, home, a[4], a[5], a[6], None)  # AMSL: see the module text
     if why is not None:
         return f"Orbit denied: {why}"
     if centre[2] <= 0.0:
         return f"Orbit denied: altitude {a[6]!r} is {centre[2]:.1f} m above home"
     mode = int(yaw) if int(yaw) in (ORBIT_YAW_FACE_CENTRE, ORBIT_YAW_TANGENT) else 1
     f.fly_nav(ORBIT, [NavItem(NAV_ORBIT, centre, radius_m=abs(r), clockwise=(r > 0) == (v > 0),
-                              speed_mps=abs(v), orbit_yaw=mode)])
+                              speed_mps=abs(v), orbit_yaw=mode)], leg_limits(registry))
     return None
 
 
@@ -175,8 +183,22 @@ def change_speed(f: Flight, registry: ParamRegistry, a: Params) -> str | None:
             for it in f.nav[max(done, 0):] if it.kind != SET_SPEED or it.seq >= 0]
     if not rest:
         return None
-    f.fly_nav(f.mode, [NavItem(SET_SPEED, speed_mps=v), *rest])
+    f.fly_nav(f.mode, [NavItem(SET_SPEED, speed_mps=v), *rest],
+              leg_limits(registry) if f.mode != MISSION else None)
     return None
+
+
+def hold(f: Flight, registry: ParamRegistry) -> str | None:
+    """HOLD (DO_SET_MODE AUTO_LOITER, NAV_LOITER_UNLIM): in the air and moving, brake within
+    MPC_ACC_HOR to where that stops the vehicle (the setpoint shaper, starting from the
+    reference flown: no velocity step), as PX4's hold decelerates; otherwise hold here."""
+    vel = f.ref[3:5]
+    speed = float(math.hypot(vel[0], vel[1]))
+    if not f.armed or f.on_ground or speed < 0.05:
+        return f.hold()
+    stop = f.ref[0:3].copy()
+    stop[0:2] += vel * speed / (2.0 * registry.get("MPC_ACC_HOR"))
+    return f.shaped_target(stop, math.nan)
 
 
 def rally_enu(points: tuple[RallyPoint, ...], home: Home) -> tuple[tuple[float, float], ...]:

@@ -18,8 +18,9 @@ error: logging stopped) or records were dropped in the last 5 s (a disk too slow
 
 AUTOPILOT_VERSION carries the package's version (importlib.metadata, PX4's encoding: major,
 minor, patch, release type in the four bytes) and the first 8 bytes of the checkout's git
-commit (flight_custom_version, as PX4 sends its git hash), read once from ``.git`` without
-running git; zeros when neither is known (an installed copy without a checkout).
+commit (flight_custom_version, in PX4's byte order for its git hash), read once from
+``.git`` without running git; zeros when neither is known (an installed copy without a
+checkout).
 """
 
 from __future__ import annotations
@@ -126,8 +127,9 @@ def software_version() -> tuple[int, bytes]:
     except importlib.metadata.PackageNotFoundError:
         version = 0
     commit = git_commit(ROOT_DIR)
-    custom = bytes.fromhex(commit[:16]) if commit and re.fullmatch(r"[0-9a-f]{40}", commit) \
-        else bytes(8)
+    # As PX4: the first 16 hex digits as a little-endian uint64 (MAVSDK swaps them back).
+    custom = bytes.fromhex(commit[:16])[::-1] if commit and \
+        re.fullmatch(r"[0-9a-f]{40}", commit) else bytes(8)
     return version, custom
 
 

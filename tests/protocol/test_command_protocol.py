@@ -187,13 +187,14 @@ def test_reposition_flies_to_the_point_in_hold_with_speed_and_yaw():
     assert send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))[0] == [0]
     # MAVSDK's goto_location: COMMAND_INT, GLOBAL_INT (altitude AMSL), param1 -1, param2 1.
     x, y = _latlon_e7(0.0, 20.0)
+    # param4 yaw in radians, as PX4 reads it and MAVSDK sends it: east.
     acks, texts = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 5,
-                                      (-1.0, 1.0, 0.0, 90.0), x, y, HOME16.alt_m + 8.0))
+                                      (-1.0, 1.0, 0.0, math.pi / 2), x, y, HOME16.alt_m + 8.0))
     assert acks == [ml.MAV_RESULT_ACCEPTED], texts
     assert v.flight.mode == HOLD
     ref, dur = _end_ref(v)
     assert ref[:3] == pytest.approx((0.0, 20.0, 8.0), abs=0.02)
-    assert math.remainder(ref[9] - 0.0, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)  # east
+    assert math.remainder(ref[9] - 0.0, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)  # east
     slow = dur
     # The same in GLOBAL_RELATIVE_ALT_INT at 3 m/s: relative altitude, a shorter leg.
     acks, _ = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6,
@@ -201,7 +202,7 @@ def test_reposition_flies_to_the_point_in_hold_with_speed_and_yaw():
     assert acks == [ml.MAV_RESULT_ACCEPTED]
     ref, fast = _end_ref(v)
     assert ref[:3] == pytest.approx((0.0, 20.0, 8.0), abs=0.02) and fast < slow / 2
-    assert ref[9] == pytest.approx(0.0, abs=1e-9)  # NaN yaw: kept
+    assert ref[9] == pytest.approx(0.0, abs=1e-6)  # NaN yaw: kept
     # COMMAND_LONG: degrees and AMSL, as PX4 reads it; NaN lat/lon: here, at a new height.
     acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION,
                                    (-1.0, 1.0, 0.0, math.nan, math.nan, math.nan,
@@ -215,7 +216,7 @@ def test_reposition_flies_to_the_point_in_hold_with_speed_and_yaw():
     ((-1.0, 1.0, 0.0, 0.0, 95.0, 8.5, 500.0), "(95.0, 8.5) is not a place"),
     ((40.0, 1.0, 0.0, 0.0, 47.3978, 8.5456, 500.0), "ground speed 40.0 m/s out of range"),
     ((-1.0, 1.0, 0.0, 0.0, 47.3978, 8.5456, 480.0), "altitude 480.0"),
-    ((-1.0, 1.0, 0.0, math.inf, 47.3978, 8.5456, 500.0), "yaw inf"),
+    ((-1.0, 1.0, 0.0, math.inf, 47.3978, 8.5456, 500.0), "yaw inf rad"),
 ])
 def test_reposition_refusals_name_the_value_and_change_nothing(params, words):
     v, send = _flying()
@@ -237,9 +238,10 @@ def test_orbit_circles_the_centre_at_the_speed_facing_it():
     from fc.vehicle.navigation import ORBIT
     v, send = _flying((3.0, 0.0, 5.0))
     send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
-    # MAVSDK's do_orbit: radius 3 m (clockwise), 1.5 m/s, face the centre, centre = home.
+    # MAVSDK's do_orbit: radius 3 m (clockwise), 1.5 m/s, face the centre, centre = home,
+    # its absolute altitude in GLOBAL_RELATIVE_ALT (3): AMSL, as PX4 flies it.
     x, y = _latlon_e7(0.0, 0.0)
-    acks, texts = send(ml.command_int(1, 1, ml.MAV_CMD_DO_ORBIT, 5, (3.0, 1.5, 0.0, 0.0),
+    acks, texts = send(ml.command_int(1, 1, ml.MAV_CMD_DO_ORBIT, 3, (3.0, 1.5, 0.0, math.nan),
                                       x, y, HOME16.alt_m + 5.0))
     assert acks == [ml.MAV_RESULT_ACCEPTED], texts
     assert v.flight.mode == ORBIT
@@ -326,7 +328,8 @@ def test_autopilot_version_has_the_package_version_and_the_git_commit():
     assert msg.flight_sw_version >> 8 == (major << 16 | minor << 8 | patch)
     commit = git_commit(ROOT_DIR)
     assert commit is not None and len(commit) == 40  # the tests run in a checkout
-    assert bytes(msg.flight_custom_version).hex() == commit[:16]
+    # PX4's byte order: the first 16 hex digits as a little-endian uint64.
+    assert bytes(msg.flight_custom_version)[::-1].hex() == commit[:16]
     assert msg.capabilities & ml.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     assert encode_version("1.2.3") == 0x010203FF and encode_version("2.0.1rc1") == 0x020001C0
     assert encode_version("0.1.0.dev4") == 0x00010000 and encode_version("x") == 0
