@@ -2,8 +2,9 @@
 action.goto_location (DO_REPOSITION), action.set_current_speed (DO_CHANGE_SPEED),
 action.do_orbit (DO_ORBIT), action.hold; a mission with return-to-launch uploaded by
 mission.upload_mission and one imported from a QGC `.plan` by mission_raw, each flown to the
-end and landed; and `quad-gcs mission upload` of that `.plan`. Each call succeeds as PX4 SITL
-answers it, and the vehicle stays upright throughout."""
+end and landed; rally points uploaded by mission_raw and used by RTL; and `quad-gcs mission
+upload` of that `.plan`. Each call succeeds as PX4 SITL answers it, and the vehicle stays
+upright throughout (tilt within MPC_TILTMAX_AIR and a margin)."""
 
 from __future__ import annotations
 
@@ -166,6 +167,28 @@ def _mission_raw_import(c: MavsdkClient, watch: Watch) -> None:
     assert math.hypot(e, n) < 0.3, (e, n)
 
 
+def _rally_rtl(c: MavsdkClient, tmp_path: Path) -> None:
+    """mission_raw.upload_rally_points: a rally point 6 m east, kept in the state dir; RTL
+    from 5 m east of home returns to it (the nearer) and lands there."""
+    from mavsdk.plugins.mission_raw import MissionItem as RawItem
+    raw = MissionRaw(c.system)
+    lat, lon = _latlon(6.0, 0.0)
+    raw.upload_rally_points([RawItem(0, 6, 5100, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                                     int(round(lat * 1e7)), int(round(lon * 1e7)), 5.0, 2)])
+    assert list(tmp_path.rglob("rally.json")), "rally points kept in the state dir"
+    c.action.arm()
+    c.action.takeoff()
+    wait_until(lambda: c.tel.flight_mode() == FlightMode.HOLD and c.rel_alt() > 2.3, 40,
+               "take-off")
+    lat, lon = _latlon(5.0, 0.0)
+    c.action.goto_location(lat, lon, HOME_AMSL_M + 2.5, float("nan"))
+    wait_until(lambda: math.dist(_enu(c), (5.0, 0.0, 2.5)) < 0.3, 40, "5 m east")
+    c.action.return_to_launch()
+    wait_until(lambda: not c.tel.armed(), 90, "RTL to the rally point, landed, disarmed")
+    e, n, _ = _enu(c)
+    assert math.hypot(e - 6.0, n) < 0.3, (e, n)
+
+
 def test_mavsdk_version_goto_speed_orbit_and_missions_with_rtl(tmp_path: Path) -> None:
     port = free_port()
     with Sitl(tmp_path, ["--speed", "3"], "off") as sitl:
@@ -179,6 +202,8 @@ def test_mavsdk_version_goto_speed_orbit_and_missions_with_rtl(tmp_path: Path) -
             _mission_with_rtl(c, watch)
             watch.phase = "mission_raw import + RTL"
             _mission_raw_import(c, watch)
+            watch.phase = "rally points + RTL"
+            _rally_rtl(c, tmp_path)
             assert watch.tilt_deg < TILT_LIMIT_DEG, (watch.tilt_deg, watch.worst)
             print(f"largest tilt {watch.tilt_deg:.1f} deg, in {watch.worst}")
         finally:
