@@ -1,0 +1,149 @@
+"""MAVSDK's Offboard plugin against the real plant and FC (issue 16): position steps of 5, 10
+and 50 m with yaw steps of 90, 180 and 270 deg, velocity steps of 5 m/s with a 180 deg yaw
+reversal, position with a velocity feed-forward, body-frame velocity, attitude: each call
+accepted as PX4 SITL accepts it, every target reached, and through it all the vehicle stays
+upright (tilt from the FC's log of the plant's state, never past MPC_TILTMAX_AIR plus a small
+margin) and above the commanded altitude floor; it ends landed and disarmed."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.sitl.compare import read_flight_log
+from groundstation.sitl.launcher import Sitl
+from tests.process.test_mavsdk import MavsdkClient, free_port, healthy, wait_until
+
+pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
+mavsdk = pytest.importorskip("mavsdk")
+from mavsdk.plugins.offboard import (  # noqa: E402
+    Attitude,
+    PositionNedYaw,
+    VelocityBodyYawspeed,
+    VelocityNedYaw,
+)
+from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
+
+TILT_MAX_DEG = 45.0  # MPC_TILTMAX_AIR's default
+MARGIN_DEG = 5.0
+ALT = 5.0  # m, the altitude the steps are flown at
+SPEED = "4"  # lockstep, four times real time
+
+
+def ned(c: MavsdkClient) -> tuple[float, float, float]:
+    p = c.tel.position_velocity_ned().position
+    return (p.north_m, p.east_m, p.down_m)
+
+
+def heading_deg(c: MavsdkClient) -> float:
+    """The yaw from ATTITUDE_QUATERNION, 0..360 deg."""
+    return float(c.tel.attitude_euler().yaw_deg) % 360.0
+
+
+def reach(c: MavsdkClient, target: PositionNedYaw, what: str, tol_m: float = 0.3,
+          timeout_s: float = 60.0) -> None:
+    def near() -> bool:
+        if math.dist(ned(c), (target.north_m, target.east_m, target.down_m)) > tol_m:
+            return False
+        d = (heading_deg(c) - target.yaw_deg + 180.0) % 360.0 - 180.0
+        return abs(d) < 3.0
+    try:
+        wait_until(near, timeout_s, what)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: at {ned(c)}, heading {heading_deg(c):.0f}") from None
+
+
+def hold_for(seconds_sim: float) -> None:
+    time.sleep(seconds_sim / float(SPEED))
+
+
+def test_mavsdk_offboard_steps_frames_and_attitude_stay_upright(tmp_path: Path) -> None:
+    port = free_port()
+    with Sitl(tmp_path, ["--speed", SPEED], "off") as sitl:
+        v = sitl.add_vehicle(1, "none", f"127.0.0.1:{port}")
+        c = MavsdkClient(port)
+        try:
+            wait_until(lambda: healthy(c), 30, "MAVSDK health all good")
+            c.action.set_takeoff_altitude(ALT)
+            c.action.arm()
+            c.action.takeoff()
+            wait_until(lambda: c.rel_alt() > ALT - 0.2, 60, f"climb to {ALT} m")
+            wait_until(lambda: c.tel.flight_mode() == FlightMode.HOLD, 30, "HOLD")
+            n, e, _ = ned(c)
+            c.offboard.set_position_ned(PositionNedYaw(n, e, -ALT, 0.0))
+            c.offboard.start()
+            wait_until(lambda: c.tel.flight_mode() == FlightMode.OFFBOARD, 5, "OFFBOARD")
+
+            # Position steps: 5 m north with a 90 deg yaw step, 10 m east with 180, 50 m
+            # north with 270 (= -90, the short way).
+            for target, what in ((PositionNedYaw(5.0, 0.0, -ALT, 90.0), "5 m, yaw 90"),
+                                 (PositionNedYaw(5.0, 10.0, -ALT, 180.0), "10 m, yaw 180"),
+                                 (PositionNedYaw(55.0, 10.0, -ALT, 270.0), "50 m, yaw 270")):
+                c.offboard.set_position_ned(target)
+                reach(c, target, what)
+
+            # Velocity steps of 5 m/s with a 180 deg yaw reversal at each.
+            c.offboard.set_velocity_ned(VelocityNedYaw(-5.0, 0.0, 0.0, 180.0))
+            hold_for(6.0)
+            vel = c.tel.position_velocity_ned().velocity
+            assert vel.north_m_s == pytest.approx(-5.0, abs=0.3)
+            c.offboard.set_velocity_ned(VelocityNedYaw(5.0, 0.0, 0.0, 0.0))
+            hold_for(8.0)
+            vel = c.tel.position_velocity_ned().velocity
+            assert vel.north_m_s == pytest.approx(5.0, abs=0.3)
+            assert abs((heading_deg(c) + 180.0) % 360.0 - 180.0) < 5.0
+            c.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            hold_for(4.0)
+
+            # Position 50, 0, -10 m with a velocity feed-forward (what killed the plant).
+            target = PositionNedYaw(50.0, 0.0, -10.0, 0.0)
+            c.offboard.set_position_velocity_ned(target, VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+            wait_until(lambda: math.dist(ned(c), (50.0, 0.0, -10.0)) < 3.0, 60,
+                       "position 50, 0, -10 with feed-forward")
+            c.offboard.set_position_ned(target)
+            reach(c, target, "50, 0, -10 held")
+
+            # Body-frame velocity (BODY_NED): 2 m/s forward while turning at 20 deg/s.
+            start = ned(c)
+            c.offboard.set_velocity_body(VelocityBodyYawspeed(2.0, 0.0, 0.0, 20.0))
+            hold_for(4.5)
+            moved = np.subtract(ned(c), start)
+            assert 4.0 < math.hypot(moved[0], moved[1]) < 10.0, moved
+            assert moved[0] > 3.0  # forward was north at first, then turned right (east)
+            assert 40.0 < heading_deg(c) < 120.0
+            n, e, d = ned(c)
+            c.offboard.set_position_ned(PositionNedYaw(n, e, d, heading_deg(c)))
+            hold_for(3.0)
+
+            # Attitude with thrust (SET_ATTITUDE_TARGET): 10 deg of roll at hover thrust.
+            c.offboard.set_attitude(Attitude(10.0, 0.0, heading_deg(c), 0.5))
+            hold_for(1.5)
+            roll = c.tel.attitude_euler().roll_deg
+            assert roll == pytest.approx(10.0, abs=3.0)
+            n, e, d = ned(c)
+            c.offboard.set_position_ned(PositionNedYaw(n, e, -10.0, 0.0))
+            hold_for(6.0)
+            assert c.tel.flight_mode() == FlightMode.OFFBOARD
+
+            c.action.land()
+            wait_until(lambda: not c.tel.armed(), 90, "landed and disarmed")
+        finally:
+            c.close()
+        log_path = v["log"]
+    log = read_flight_log(log_path)
+    cols = log.rows
+    from fc.core import flightlog
+
+    c_ = flightlog.columns(cols)
+    armed = c_["armed"][:, 0] > 0.5
+    x = c_["x"][armed]
+    tilt = np.degrees(np.arccos(np.clip(np.cos(x[:, 0]) * np.cos(x[:, 1]), -1.0, 1.0)))
+    assert tilt.max() < TILT_MAX_DEG + MARGIN_DEG, f"tilt reached {tilt.max():.1f} deg"
+    offboard = armed & (c_["main_mode"][:, 0] == 6)
+    z = c_["x"][offboard][:, 5]
+    assert z.min() > ALT - 0.5, f"altitude fell to {z.min():.2f} m in offboard"
+    assert not armed[-1]  # ends disarmed
