@@ -26,6 +26,12 @@ processes) and the load average at its end, so noisy figures can be told apart.
 
     PYTHONPATH=. python bench/bench_telemetry.py [--seconds 10] [--subscribers 1,3,10]
         [--topologies peer,router] [--variants tick,streams] [--repeat 1]
+    PYTHONPATH=. python bench/bench_telemetry.py --lockstep 5
+
+``off`` (no telemetry, no recorders) and ``default`` (the FC's telemetry defaults; with
+``--topologies router`` that is what quad-sitl up runs: the FC a client of the hub) give
+the FC's real-time timing with and without telemetry side by side. ``--lockstep N``: the
+lockstep speed of circle_land with quad-sitl up's default telemetry as a ratio to none.
 """
 
 from __future__ import annotations
@@ -50,6 +56,10 @@ from tests.telemetry_helpers import Proc, free_endpoint, recorder  # noqa: E402
 
 # variant: (FC options, recorder options)
 VARIANTS: dict[str, tuple[list[str], list[str]]] = {
+    "off": ([], []),  # no telemetry at all (no recorders either): the FC's own timing
+    "default": ([], []),  # the FC's telemetry defaults (layout both), as quad-sitl up runs it
+    "off+ordinary": (["--rt-priority", "0"], []),  # both at ordinary scheduling
+    "default+ordinary": (["--rt-priority", "0"], []),
     "tick": (["--telem-layout", "tick"], []),
     "streams": (["--telem-layout", "streams"], []),
     "tick+express": (["--telem-layout", "tick", "--telem-express"], []),
@@ -88,6 +98,36 @@ def wait_quiet(max_wait_s: float, others_max: float) -> float:
         pct = 100 * (cpu_busy_s() - b0) / (time.monotonic() - t0) / ncpu
         if pct <= others_max or time.monotonic() >= deadline:
             return pct
+
+
+def run_off(tmp: Path, seconds: float, fc_extra: list[str]) -> dict[str, object]:
+    """The same real-time FC with no telemetry: its tick timing only."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    children: list[procs.Child] = []
+    try:
+        plant = procs.start("plant", ["sim_plant", "--port", "0", "--realtime"], tmp)
+        children.append(plant)
+        fc = procs.start("fc", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
+                                "--realtime", "--gcs-target", "none", "--api-target", "none",
+                                "--listen", "none", "--state-dir", str(tmp / "fc"),
+                                *fc_extra], tmp)
+        children.append(fc)
+        pids = [plant.pid, fc.pid]
+        time.sleep(SETTLE_S)
+        own0, busy0, t0 = sum(map(proc_cpu_s, pids)), cpu_busy_s(), time.monotonic()
+        time.sleep(seconds)
+        own = sum(map(proc_cpu_s, pids)) - own0
+        busy, wall = cpu_busy_s() - busy0, time.monotonic() - t0
+    finally:
+        procs.stop_all(children)
+    text = (tmp / "fc.stderr").read_text()
+    m = re.search(r"\|jitter\| p99 ([\d.]+) ms max ([\d.]+) ms overruns (\d+)", text)
+    ncpu = os.cpu_count() or 1
+    return {"topology": "-", "subs": 0, "samples": 0, "lost": 0, "seq_lost": 0,
+            "p50": float("nan"), "p99": float("nan"), "max": float("nan"),
+            "fc_jitter_p99": m.group(1) if m else "?", "overruns": m.group(3) if m else "?",
+            "ours": 100 * own / wall / ncpu, "others": max(0.0, 100 * (busy - own) / wall / ncpu),
+            "load": Path("/proc/loadavg").read_text().split()[0]}
 
 
 def run(tmp: Path, n_subs: int, topology: str, seconds: float,
@@ -164,6 +204,90 @@ def run(tmp: Path, n_subs: int, topology: str, seconds: float,
             "load": Path("/proc/loadavg").read_text().split()[0]}
 
 
+def launcher_fc_args(hub_ep: str) -> list[str]:
+    """The telemetry options quad-sitl up gives each FC by default, with the hub moved to
+    ``hub_ep`` (groundstation.telemetry.hub)."""
+    from common.telemetry import fc_options
+    from groundstation.telemetry import hub
+
+    ap = argparse.ArgumentParser()
+    fc_options.add_arguments(ap, telemetry="zenoh")
+    hub.add_arguments(ap)
+    a = ap.parse_args(["--zenoh-hub", hub_ep])
+    return fc_options.forward_argv(a, 0) + hub.fc_connect(a)
+
+
+def lockstep_speed(tmp: Path, telemetry: bool) -> tuple[float, float]:
+    """circle_land unpaced in lockstep (as bench_sitl; the launcher's lockstep wait, auto),
+    with the telemetry quad-sitl up runs by default (its hub and FC options) or none:
+    simulated seconds per wall second from the plant's resume to the disarm, and the FC's
+    CPU time per control tick over the same span (us; its telemetry threads included, the
+    router's not), which the machine's other work disturbs less."""
+    from common import mavlink as ml
+    from common.mavlink.modes import MISSION
+    from groundstation.gcs.client import MavClient
+    from groundstation.sitl.compare import read_flight_log
+    from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant
+    from groundstation.telemetry import hub
+    from missions import mission_path, read_gains
+
+    tmp.mkdir(parents=True, exist_ok=True)
+    router = None
+    fc_args: list[str] = []
+    if telemetry:
+        ep = free_endpoint()
+        router = hub.start_hub(ep, tmp)
+        fc_args = launcher_fc_args(ep)
+    gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+    try:
+        with Sitl(tmp / "sitl", ["--unpaced"], "paper", start_paused=True,
+                  fc_args=fc_args) as sitl:
+            v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
+            c = MavClient(gcs)
+            c.wait_heartbeat(30)
+            for name, value in read_gains(ROOT / "missions/gains/paper-pso.parm") \
+                    .to_params().items():
+                c.param_set(name, value)
+            t: dict[str, float] = {}
+
+            def resume() -> None:
+                t["cpu0"] = proc_cpu_s(v["fc"].pid)
+                resume_plant(gcs, v["plant_port"])
+                t["start"] = time.monotonic()
+
+            _fly_mission(c, mission_path("circle_land"), 120.0, resume)
+            wall = time.monotonic() - t["start"]
+            cpu = proc_cpu_s(v["fc"].pid) - t["cpu0"]
+    finally:
+        gcs.close()
+        if router is not None:
+            router.stop()
+    log = read_flight_log(v["log"])
+    armed = log.column("armed")[:, 0] > 0.5
+    last = int(np.nonzero(armed)[0][-1])
+    first = int(log.first_tick(*MISSION) or 0)
+    return float(log.t_s[last]) / wall, 1e6 * cpu / max(1, last - first)
+
+
+def main_lockstep(repeat: int) -> None:
+    print("| round | telemetry off: x real time, FC us CPU/tick | quad-sitl up's default "
+          "telemetry: x, us/tick | speed ratio | load |")
+    print("|---|---|---|---|---|")
+    offs, ons = [], []
+    with tempfile.TemporaryDirectory() as d:
+        for rep in range(repeat):
+            off = lockstep_speed(Path(d) / f"off{rep}", False)
+            on = lockstep_speed(Path(d) / f"on{rep}", True)
+            offs.append(off)
+            ons.append(on)
+            print(f"| {rep + 1} | {off[0]:.1f}, {off[1]:.0f} | {on[0]:.1f}, {on[1]:.0f} | "
+                  f"{on[0] / off[0]:.2f} | {Path('/proc/loadavg').read_text().split()[0]} |",
+                  flush=True)
+    xs_off, xs_on = np.median([o[0] for o in offs]), np.median([o[0] for o in ons])
+    print(f"| median | {xs_off:.1f}, {np.median([o[1] for o in offs]):.0f} | {xs_on:.1f}, "
+          f"{np.median([o[1] for o in ons]):.0f} | {xs_on / xs_off:.2f} | |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
@@ -175,7 +299,13 @@ def main() -> None:
                     help="before each run wait up to S s for the others' CPU use to fall "
                          "to --quiet-below (the figure before the run is printed)")
     ap.add_argument("--quiet-below", type=float, default=10.0, help="%% of all CPUs")
+    ap.add_argument("--lockstep", type=int, default=0,
+                    help="instead: N rounds of circle_land unpaced in lockstep, telemetry "
+                         "off against quad-sitl up's default telemetry, interleaved")
     a = ap.parse_args()
+    if a.lockstep:
+        main_lockstep(a.lockstep)
+        return
     variants = a.variants.split(",")
     for v in variants:
         if v not in VARIANTS:
@@ -191,8 +321,10 @@ def main() -> None:
                     for v in variants:
                         before = wait_quiet(a.quiet_wait, a.quiet_below) \
                             if a.quiet_wait > 0 else float("nan")
-                        r = run(Path(d) / f"{topo}{n}{v}{rep}", n, topo, a.seconds,
-                                *VARIANTS[v])
+                        r = run_off(Path(d) / f"off{n}{v}{rep}", a.seconds,
+                                    VARIANTS[v][0]) if v.startswith("off") \
+                            else run(Path(d) / f"{topo}{n}{v}{rep}", n, topo, a.seconds,
+                                     *VARIANTS[v])
                         print(f"| {r['topology']} | {r['subs']} | {v} | {r['samples']} | "
                               f"{r['lost']}; {r['seq_lost']} | "
                               f"{r['p50']:.3f} | {r['p99']:.3f} | {r['max']:.2f} | "

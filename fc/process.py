@@ -55,6 +55,7 @@ LOG_FLUSH_S = 0.5
 LOG_QUEUE = 65_536  # log records held while the disk is busy: ~35 s at 500 Hz, ~10 MB
 GCS_POLL_S = 0.005
 SPIN_RECENT_S = 0.01  # --spin-us: poll only if the last state came within this (wall, s)
+REALTIME_RT_PRIORITY = 50  # real time: no telemetry thread or subscriber costs ticks (RESULTS)
 
 
 class Observer(Protocol):
@@ -402,9 +403,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "memory while the disk is busy; more are dropped (counted, reported)")
     ap.add_argument("--home", default="47.397742,8.545594,488.0", help="lat,lon,alt")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
-    add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the control loop; in real time its "
-                           "other threads (log, telemetry, zenoh) one below, at 1 also at 1 "
-                           "(0 = normal)",
+    add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop; in real time its other "
+                           "threads (log, telemetry, zenoh) one below (0 = normal; default "
+                           f"{REALTIME_RT_PRIORITY} with --realtime where permitted, else 0)",
                        "lockstep: poll for the plant's next state this long before sleeping, "
                        "for an FC with a CPU of its own")
     ap.add_argument("--setup-port", default="none",
@@ -413,7 +414,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "
                     "or 'passphrase:TEXT'): then only signed packets may change anything")
     fc_options.add_arguments(ap)
+    ap.set_defaults(rt_priority=-1)  # not given: REALTIME_RT_PRIORITY in real time, else 0
     a = ap.parse_args(argv)
+    a.rt_priority = a.rt_priority if a.rt_priority >= 0 else REALTIME_RT_PRIORITY * a.realtime
     check_loop_arguments(ap, a)
     return a
 

@@ -32,8 +32,8 @@ from typing import Any
 
 TICK, FRAME, TEXT, STOP = 0, 1, 2, 3
 CLOSE_TIMEOUT_S = 3.0
-# The publisher thread runs Python code between puts; when the control loop wakes it must
-# get the GIL back soon, not after CPython's default 5 ms switch interval.
+# The publisher thread runs Python code between puts; when a real-time control loop wakes
+# it must get the GIL back soon, not after CPython's default 5 ms switch interval.
 SWITCH_INTERVAL_S = 0.0005
 
 
@@ -82,7 +82,10 @@ class ZenohTelemetry:
         self.pub.answer("gains", self._gains)
         self.pub.answer(tm.STREAMS["mission_progress"].suffix, self._progress)
         self._closed = False
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        if getattr(a, "realtime", False):
+            # Lockstep keeps CPython's default: there the publisher is busy, and a loop made to
+            # hand it the GIL every 0.5 ms ran slower (bench/RESULTS.md, issue 15).
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         self.thread = threading.Thread(target=self._run, name="zenoh-telemetry", daemon=True)
         self.thread.start()
 
