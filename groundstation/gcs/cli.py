@@ -38,6 +38,9 @@ from groundstation.gcs.commands import (
     cmd_params_load,
     cmd_params_save,
     cmd_params_set,
+    cmd_rally_clear,
+    cmd_rally_download,
+    cmd_rally_upload,
     cmd_status,
     cmd_takeoff,
     cmd_wait_landed,
@@ -89,11 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
     p.add_argument("--signing-key", help="sign with this MAVLink 2 key file (as the FC's)")
     top = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-    mis, fen, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
-                                                               metavar="ACTION")
-                     for g, h in (("mission", "upload, download, clear, start"),
-                                  ("fence", "upload, download, clear (geofence, .plan files)"),
-                                  ("params", "load, save, set, get")))
+    mis, fen, ral, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
+                                                                    metavar="ACTION")
+                          for g, h in (("mission", "upload, download, clear, start"),
+                                       ("fence", "upload, download, clear (geofence, .plan files)"),
+                                       ("rally", "upload, download, clear (rally points, .plan)"),
+                                       ("params", "load, save, set, get")))
     real: dict[str, Any] = {"type": float}
     force = ("--force", {"action": "store_true", "help": "skip the vehicle's checks"})
     _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file")
@@ -105,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(fen, "upload", cmd_fence_upload, "upload the geoFence of a .plan file", "file")
     _leaf(fen, "download", cmd_fence_download, "download the fence to a .plan file", "file")
     _leaf(fen, "clear", cmd_fence_clear, "clear the vehicle's geofence")
+    _leaf(ral, "upload", cmd_rally_upload, "upload the rallyPoints of a .plan file", "file")
+    _leaf(ral, "download", cmd_rally_download, "download rally points to a .plan", "file")
+    _leaf(ral, "clear", cmd_rally_clear, "clear the vehicle's rally points")
     _leaf(par, "load", cmd_params_load, "set every value of a .parm, read each back", "file")
     _leaf(par, "save", cmd_params_save, "write all parameters to a .parm file", "file")
     _leaf(par, "set", cmd_params_set, "set one parameter", "name", ("value", real))

@@ -20,6 +20,7 @@ from common.errors import CommandRefused, GcsTimeout, MissionRefused, ParamRefus
 from common.mavlink import Link, MavMessage
 from missions.fence import fence_from_items, fence_to_items
 from missions.model import Fence, Mission, MissionItem
+from missions.rally import RallyPoint, rally_from_items, rally_to_items
 
 Predicate = Callable[[MavMessage], bool]
 
@@ -346,3 +347,17 @@ class MavClient:
 
     def fence_clear(self, timeout_s: float = 1.5, retries: int = 3) -> None:
         self.mission_clear(timeout_s, retries, ml.MAV_MISSION_TYPE_FENCE)
+
+    def rally_upload(self, points: tuple[RallyPoint, ...], timeout_s: float = 1.5,
+                     retries: int = 5) -> None:
+        """Upload rally points (lat, lon deg, alt m relative to home), replacing the
+        vehicle's; none clears them."""
+        self.mission_upload(rally_to_items(points), timeout_s, retries,
+                            ml.MAV_MISSION_TYPE_RALLY)
+
+    def rally_download(self, timeout_s: float = 1.5, retries: int = 5) -> tuple[RallyPoint, ...]:
+        return rally_from_items(self.mission_download(timeout_s, retries,
+                                                      ml.MAV_MISSION_TYPE_RALLY))
+
+    def rally_clear(self, timeout_s: float = 1.5, retries: int = 3) -> None:
+        self.mission_clear(timeout_s, retries, ml.MAV_MISSION_TYPE_RALLY)

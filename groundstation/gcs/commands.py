@@ -81,10 +81,46 @@ def cmd_mission_upload(s: Session) -> int:
     missions.validate_mission(mission)
     s.client().mission_upload(mission, **s.tries(1.5))
     print(f"mission: uploaded {len(mission)} items from {s.args.file} to system {s.args.sysid}")
-    if Path(s.args.file).suffix.lower() in missions.PLAN_SUFFIXES and \
-            not missions.read_plan_file(s.args.file).fence.empty:
-        print(f"mission: {s.args.file} also holds a geofence, not sent; use "
-              "`quad-gcs fence upload`")
+    if Path(s.args.file).suffix.lower() in missions.PLAN_SUFFIXES:
+        plan = missions.read_plan_file(s.args.file)
+        if not plan.fence.empty:
+            print(f"mission: {s.args.file} also holds a geofence, not sent; use "
+                  "`quad-gcs fence upload`")
+        if plan.rally:
+            print(f"mission: {s.args.file} also holds {len(plan.rally)} rally points, not "
+                  "sent; use `quad-gcs rally upload`")
+    return EXIT_OK
+
+
+def cmd_rally_upload(s: Session) -> int:
+    _check_suffix(s.args.file, missions.PLAN_SUFFIXES)
+    plan = missions.read_plan_file(s.args.file, require_mission=False)  # refused: none sent
+    if not plan.rally:
+        raise UsageError(f"{s.args.file}: rallyPoints has no points; to remove the vehicle's "
+                         "use `quad-gcs rally clear`")
+    s.client().rally_upload(plan.rally, **s.tries(1.5))
+    print(f"rally: uploaded {len(plan.rally)} points from {s.args.file} to system "
+          f"{s.args.sysid}")
+    return EXIT_OK
+
+
+def cmd_rally_download(s: Session) -> int:
+    _check_suffix(s.args.file, missions.PLAN_SUFFIXES)
+    c = s.client()
+    points = c.rally_download(**s.tries(1.5))
+    if not points:
+        print(f"rally: system {s.args.sysid} holds no rally points; {s.args.file} not written")
+        return EXIT_OK
+    hp = _request_home(c, time.monotonic() + min(1.0, s.timeout))
+    home = None if hp is None else (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
+    missions.write_plan(s.args.file, (), home, rally=points)
+    print(f"rally: downloaded {len(points)} points to {s.args.file}")
+    return EXIT_OK
+
+
+def cmd_rally_clear(s: Session) -> int:
+    s.client().rally_clear(**s.tries(1.5))
+    print(f"rally: cleared on system {s.args.sysid}")
     return EXIT_OK
 
 

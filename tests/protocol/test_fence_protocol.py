@@ -236,3 +236,20 @@ def test_quad_gcs_fence_refused_by_the_vehicle_exits_1(capsys) -> None:  # type:
         assert sim.store.fence.get().empty
     err = capsys.readouterr().err
     assert "fence refused" in err and "MAV_MISSION_NO_SPACE" in err
+
+
+@pytest.mark.parametrize(("x", "y", "words"), [
+    (0x7FFFFFFF, 85455940, "no position (sent x 2147483647"),  # INT32_MAX: unused
+    (473977420, 0x7FFFFFFF, "x 473977420, y 2147483647"),
+    (0, 0, "no position (sent x 0, y 0)"),
+    (950000000, 85455940, "latitude 95.0"),
+])
+def test_a_refused_fence_item_names_the_value_sent(x: int, y: int, words: str) -> None:
+    """Never "latitude nan" for a value that was a number on the wire (issue 16)."""
+    from tests.protocol.test_mission_protocol import _upload_raw
+
+    svc, gcs, store = _direct()
+    ack, texts = _upload_raw(svc, gcs, [(0, 5003, (5.0, 0.0, 0.0, 0.0), x, y, 0.0)], FENCE_TYPE)
+    assert ack.type in (ml.MAV_MISSION_INVALID_PARAM5_X, ml.MAV_MISSION_INVALID_PARAM6_Y)
+    assert words in texts[0] and "nan" not in texts[0], texts
+    assert store.fence.get().empty

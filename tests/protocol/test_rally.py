@@ -125,3 +125,35 @@ def test_rtl_returns_to_the_nearest_of_home_and_the_rally_points(where, expect) 
     assert v.flight.start_mission(v.store.get()) is None
     reference_at(v.flight.table, float(v.flight.table[-1, 2]) + 1.0, ref)
     assert ref[:2] == pytest.approx(expect, abs=0.05) and not math.isnan(ref[0])
+
+
+def test_quad_gcs_rally_upload_download_clear(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from missions import read_mission_file, read_plan_file, write_plan
+    from tests.protocol.test_gcs_cli import Gcs, Sim
+    mission, _ = read_mission_file(Path(__file__).parents[2] / "missions" / "circle_rtl.plan")
+    plan = tmp_path / "with_rally.plan"
+    rally = ((47.3979, 8.5457, 10.0), (47.3975, 8.5452, 12.5))
+    write_plan(plan, mission, (47.397742, 8.545594, 488.0), rally=rally)
+    with Sim() as sim:
+        gcs = Gcs(sim)
+        assert gcs("mission", "upload", plan) == 0
+        assert "also holds 2 rally points, not sent" in capsys.readouterr().out
+        assert sim.store.rally.get() == ()
+        assert gcs("rally", "upload", plan) == 0
+        assert _close(sim.store.rally.get(), rally)
+        assert len(sim.store.get()) == len(mission)  # the mission stays as it was
+        out = tmp_path / "down.plan"
+        assert gcs("rally", "download", out) == 0
+        assert _close(read_plan_file(out, require_mission=False).rally, rally)
+        assert gcs("rally", "clear") == 0 and sim.store.rally.get() == ()
+        assert gcs("rally", "upload", ROOT_PLAN) == 2  # no rally points: nothing sent
+        assert "rallyPoints has no points" in capsys.readouterr().err
+
+
+ROOT_PLAN = Path(__file__).parents[2] / "missions" / "circle_land.plan"
+
+
+def _close(a, b) -> bool:  # type: ignore[no-untyped-def]
+    """Rally points equal up to the wire's 1e-7 deg and float32 altitude."""
+    return len(a) == len(b) and all(
+        p == pytest.approx(q, abs=2e-7) for p, q in zip(a, b, strict=True))
