@@ -38,7 +38,7 @@ FloatArray = npt.NDArray[np.float64]
 K_POS = 0.5
 """Position gain of the linear region near the target, 1/s."""
 K_VEL = 2.0
-"""Velocity gain of the linear region, 1/s (with K_POS: critically damped, s^2 + 2 s + 1)."""
+"""Velocity gain of the linear region, 1/s (with K_POS: critically damped, (s + 1)^2)."""
 K_YAW = 2.0
 """Yaw gain of the linear region, 1/s."""
 TWO_PI = 2.0 * math.pi

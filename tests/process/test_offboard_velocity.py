@@ -44,7 +44,7 @@ def test_velocity_setpoints_move_the_vehicle_and_zero_velocity_holds_it(tmp_path
             c.goto_local_ned((0.0, 0.0, -1.5), 0.0)
             time.sleep(0.02)
         c.set_mode(6)  # offboard
-        _stream(veh, 4.0, **hover)  # climb to 1.5 m and settle
+        _stream(veh, 7.0, **hover)  # climb to 1.5 m (shaped: MPC_* limits) and settle
         start = _latest(veh, "LOCAL_POSITION_NED", 0.2)
         assert start is not None and abs(start.z + 1.5) < 0.1, start
         # 0.5 m/s north for 3 s, yaw held at 0 (north).
