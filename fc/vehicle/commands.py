@@ -3,7 +3,9 @@ fc.vehicle.services.command.CommandService, which acks every command and UNSUPPO
 
 Goto (DO_REPOSITION), orbit (DO_ORBIT), a speed change (DO_CHANGE_SPEED) and loiter
 (NAV_LOITER_UNLIM) are fc.vehicle.navigation's; each is answered ACCEPTED once the vehicle
-flies it, as PX4 answers them, or DENIED with the reason.
+flies it, as PX4 answers them (none of them IN_PROGRESS there), DENIED with the reason for
+a value it cannot fly, TEMPORARILY_REJECTED when the vehicle cannot now (disarmed, on the
+ground for an orbit), as PX4's commander answers a mode it cannot enter.
 
 Modes follow PX4's DO_SET_MODE encoding: param1 base_mode with CUSTOM_MODE_ENABLED,
 param2 main mode, param3 AUTO sub-mode (common.mavlink.modes). A refusal is DENIED with
@@ -74,6 +76,12 @@ def handlers(p: CommandContext) -> dict[int, Any]:
             return int(ml.MAV_RESULT_ACCEPTED)
         p.text(4, reason)
         return int(ml.MAV_RESULT_DENIED)
+
+    def not_now(reason: str) -> int:
+        # The vehicle's state, not the command, is the obstacle: PX4 answers a mode it
+        # cannot enter now TEMPORARILY_REJECTED.
+        p.text(4, reason)
+        return int(ml.MAV_RESULT_TEMPORARILY_REJECTED)
 
     def arm(cmd: int, a: Params, s: Any) -> int:
         want = whole(a[0], 0, 1)
@@ -167,9 +175,10 @@ def handlers(p: CommandContext) -> dict[int, Any]:
         ml.MAV_CMD_GET_MESSAGE_INTERVAL: get_interval,
         ml.MAV_CMD_GET_HOME_POSITION: send("HOME_POSITION"),
         ml.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: send("AUTOPILOT_VERSION"),
-        ml.MAV_CMD_DO_REPOSITION: lambda c, a, s: result(
-            navigation.reposition(f, p.registry, p.home, a, s.frame)),
-        ml.MAV_CMD_DO_ORBIT: lambda c, a, s: result(
+        ml.MAV_CMD_DO_REPOSITION: lambda c, a, s: not_now("Reposition denied: not armed")
+        if not f.armed else result(navigation.reposition(f, p.registry, p.home, a, s.frame)),
+        ml.MAV_CMD_DO_ORBIT: lambda c, a, s: not_now("Orbit denied: not flying")
+        if not f.armed or f.on_ground else result(
             navigation.orbit(f, p.registry, p.home, a, s.frame)),
         ml.MAV_CMD_DO_CHANGE_SPEED: lambda c, a, s: result(
             navigation.change_speed(f, p.registry, a)),

@@ -231,7 +231,7 @@ def test_reposition_disarmed_is_denied():
     v, send = _flying()
     acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION,
                                        (-1.0, 1.0, 0.0, 0.0, 47.3978, 8.5456, 500.0)))
-    assert acks == [ml.MAV_RESULT_DENIED] and "not armed" in texts
+    assert acks == [ml.MAV_RESULT_TEMPORARILY_REJECTED] and "not armed" in texts
 
 
 def test_orbit_circles_the_centre_at_the_speed_facing_it():
@@ -291,7 +291,7 @@ def test_orbit_on_the_ground_is_denied():
     v, send = _flying((0.0, 0.0, 0.0))
     send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
     acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_ORBIT, (5.0, 1.0, 0.0, 0.0)))
-    assert acks == [ml.MAV_RESULT_DENIED] and "not flying" in texts
+    assert acks == [ml.MAV_RESULT_TEMPORARILY_REJECTED] and "not flying" in texts
 
 
 def test_change_speed_in_flight_replans_the_leg():
