@@ -356,3 +356,26 @@ def test_git_commit_is_read_from_loose_and_packed_refs_and_worktrees(tmp_path):
     (wt / ".git").write_text(f"gitdir: {repo / '.git/worktrees/wt'}\n")
     assert git_commit(wt) == h1
     assert git_commit(tmp_path / "nothing") is None
+
+
+@pytest.mark.parametrize("command", [ml.MAV_CMD_DO_REPOSITION, ml.MAV_CMD_DO_ORBIT,
+                                     ml.MAV_CMD_DO_CHANGE_SPEED, ml.MAV_CMD_NAV_LOITER_UNLIM])
+def test_hostile_goto_orbit_speed_fields_never_fail_nor_fly_garbage(command):
+    """Every combination of NaN, inf, huge, negative and zero fields is answered (never
+    FAILED: no handler exception) and leaves a finite reference."""
+    import itertools
+    v, send = _flying()
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    values = (math.nan, math.inf, -math.inf, 1e30, -1.0, 0.0, 3.0)
+    rng = np.random.default_rng(16)
+    combos = list(itertools.product(values, repeat=2))
+    for k, (u, w) in enumerate(combos):
+        params = [float(rng.choice(values)) for _ in range(7)]
+        params[0], params[6] = u, w
+        acks, _ = send(ml.command_long(1, 1, command, params), now_s=100.0 + k)
+        assert acks and acks[0] != ml.MAV_RESULT_FAILED, (params, acks)
+        ref = np.zeros(12)
+        reference_at(v.flight.table, v.flight.t_s + 5.0, ref)
+        assert np.all(np.isfinite(ref)), (params, ref)
+        assert np.all(np.isfinite(v.flight.table)), params
+    assert v.services.commands.handler_errors == 0
