@@ -13,7 +13,7 @@ from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
 from common.frames import Home
-from common.mavlink.modes import OFFBOARD
+from common.mavlink.modes import HOLD, OFFBOARD
 from fc.core.control import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from fc.core.shaping import Shaper, ShapingLimits, wrap_pi
 from fc.vehicle.flight import Flight
@@ -255,3 +255,34 @@ def test_raw_steps_tumble_the_vehicle_shaped_ones_do_not() -> None:
     shaped, _, _ = flight_run(_offboard(_pos((0.0, 0.0, 5.0)), _pos((10.0, 0.0, 5.0))), 16.0)
     assert raw.max() > 45.0 + 5.0  # what the issue saw: the raw step leans past the limit
     assert shaped.max() < 30.0
+
+
+def test_shaped_target_goes_there_at_the_speed_asked_and_holds() -> None:
+    def script(f: Flight, t: float) -> None:
+        if t < 8.0:
+            if f.mode != OFFBOARD:
+                f.set_offboard_target(np.array([0.0, 0.0, 5.0]), 0.0, t)
+                assert f.offboard(t) is None
+            f.set_offboard_target(np.array([0.0, 0.0, 5.0]), 0.0, t)
+        elif f.goto is None:
+            assert f.shaped_target(np.array([20.0, -10.0, 8.0]), math.pi / 2, 2.0) is None
+
+    reg_flight: list[Flight] = []
+
+    def keep(f: Flight, t: float) -> None:
+        if not reg_flight:
+            reg_flight.append(f)
+        script(f, t)
+        if t >= 8.0:
+            v_h = math.hypot(f.ref[R_VEL], f.ref[R_VEL + 1])
+            assert v_h <= 2.0 + 1e-9  # the goto's speed
+    tilts, zs, x = flight_run(keep, 36.0)
+    f = reg_flight[0]
+    assert f.mode == HOLD  # as PX4's reposition
+    np.testing.assert_allclose(x[3:6], (20.0, -10.0, 8.0), atol=0.1)
+    assert x[2] == pytest.approx(math.pi / 2, abs=0.02)
+    assert tilts.max() < 20.0 and zs[int(8.0 / DT):].min() > 4.9
+    assert Flight(ParamRegistry(), Home()).shaped_target(np.zeros(3), 0.0) == \
+        "Reposition denied: not armed"
+    assert f.shaped_target(np.array([math.nan, 0.0, 1.0]), 0.0).startswith(
+        "Reposition denied: position")
