@@ -22,6 +22,8 @@ pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.offboard import (  # noqa: E402
     Attitude,
+    AttitudeRate,
+    PositionGlobalYaw,
     PositionNedYaw,
     VelocityBodyYawspeed,
     VelocityNedYaw,
@@ -124,10 +126,25 @@ def test_mavsdk_offboard_steps_frames_and_attitude_stay_upright(tmp_path: Path) 
             hold_for(1.5)
             roll = c.tel.attitude_euler().roll_deg
             assert roll == pytest.approx(10.0, abs=3.0)
+            # Body rates with thrust: a 30 deg/s yaw turn.
+            yaw0 = heading_deg(c)
+            c.offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.5))
+            hold_for(2.0)
+            turned = (heading_deg(c) - yaw0) % 360.0
+            assert 40.0 < turned < 80.0, turned
             n, e, d = ned(c)
             c.offboard.set_position_ned(PositionNedYaw(n, e, -10.0, 0.0))
             hold_for(6.0)
             assert c.tel.flight_mode() == FlightMode.OFFBOARD
+
+            # A global target (SET_POSITION_TARGET_GLOBAL_INT), 8 m above home, 20 m north of
+            # home (1 deg of latitude is 111.2 km here).
+            home = c.tel.home()
+            c.offboard.set_position_global(PositionGlobalYaw(
+                home.latitude_deg + 20.0 / 111_200.0, home.longitude_deg, 8.0, 0.0,
+                PositionGlobalYaw.AltitudeType.REL_HOME))
+            wait_until(lambda: math.dist(ned(c), (20.0, 0.0, -8.0)) < 0.5, 60,
+                       "global target 20 m north of home, 8 m up")
 
             c.action.land()
             wait_until(lambda: not c.tel.armed(), 90, "landed and disarmed")
@@ -146,4 +163,6 @@ def test_mavsdk_offboard_steps_frames_and_attitude_stay_upright(tmp_path: Path) 
     offboard = armed & (c_["main_mode"][:, 0] == 6)
     z = c_["x"][offboard][:, 5]
     assert z.min() > ALT - 0.5, f"altitude fell to {z.min():.2f} m in offboard"
+    print(f"max tilt {tilt.max():.1f} deg, lowest offboard altitude {z.min():.2f} m, "
+          f"{log.t_s[-1]:.0f} s sim")
     assert not armed[-1]  # ends disarmed
