@@ -2,9 +2,12 @@
 speed change in flight (MAV_CMD_DO_CHANGE_SPEED), loiter (MAV_CMD_NAV_LOITER_UNLIM), and the
 rally points RTL may return to.
 
-Each turns a command's fields into planner items (fc.core.guidance, the minimum-jerk
-mission guidance, already safe) and hands them to :meth:`Flight.fly_nav`; each returns None
-if accepted, else the reason, naming the value received. As PX4 (Navigator, FlightTaskOrbit):
+A goto in the air is a shaped target (:meth:`Flight.shaped_target`: fc.core.shaping within
+PX4's MPC_* limits, continuous with the reference flown); the rest (a goto from the ground:
+take-off first; the orbit; a replanned leg) are planner items (fc.core.guidance, the
+minimum-jerk mission guidance) handed to :meth:`Flight.fly_nav`, each leg within
+MPC_ACC_HOR and MPC_JERK_AUTO. Each returns None if accepted, else the reason, naming the
+value received. As PX4 (Navigator, FlightTaskOrbit):
 a goto switches to HOLD at the new position (taking off first when armed on the ground); an
 orbit flies the loiter circle without end in PX4's ORBIT mode (custom mode POSCTL / ORBIT)
 until another mode or command; param4 of DO_ORBIT (the number of orbits) is ignored, as PX4
@@ -25,6 +28,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+
+import numpy as np
 
 from common.frames import Home, geodetic_to_enu
 from common.mavlink.modes import HOLD, MISSION, PX4_MAIN_POSCTL, Mode
@@ -112,9 +117,13 @@ def reposition(f: Flight, registry: ParamRegistry, home: Home, a: Params,
         items.append(NavItem(SET_SPEED, speed_mps=speed))
     elif not (math.isnan(speed) or speed in (-1.0, 0.0)):
         return f"Reposition denied: ground speed {speed!r} (> 0, or -1 for the default)"
-    if f.on_ground:
-        items.insert(0, NavItem(NAV_TAKEOFF, (math.nan, math.nan, pos[2])))
     yaw = math.nan if math.isnan(a[3]) else math.pi / 2.0 - a[3]  # NED rad -> ENU rad
+    if not f.on_ground:
+        # In the air: the setpoint shaper (fc.core.shaping, PX4's MPC_* limits) flies it from
+        # the reference flown until now, so a goto while moving has no velocity step.
+        return f.shaped_target(np.array(pos), yaw, items[0].speed_mps if items
+                               else registry.get("NAV_CRUISE_SPD"))
+    items.insert(0, NavItem(NAV_TAKEOFF, (math.nan, math.nan, pos[2])))
     items.append(NavItem(NAV_WAYPOINT, pos, yaw_rad=yaw))
     f.fly_nav(HOLD, items, leg_limits(registry))
     return None
@@ -176,6 +185,9 @@ def change_speed(f: Flight, registry: ParamRegistry, a: Params) -> str | None:
     bad = _speed_error(registry, SPEED_TYPES[int(kind)], v)
     if bad:
         return f"Change speed denied: {bad}"
+    if f.armed and f.goto is not None and f.mode == HOLD:  # a shaped goto: same target
+        goto_pos, goto_yaw, _ = f.goto
+        return f.shaped_target(goto_pos, goto_yaw, v)
     if not f.armed or f.plan is None:
         return None  # nothing in flight to change; PX4 accepts it as well
     done = len(f.nav) - len(f.plan_items_left)

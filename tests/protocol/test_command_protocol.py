@@ -182,34 +182,68 @@ def _latlon_e7(e_m, n_m):
     return int(round(lat * 1e7)), int(round(lon * 1e7))
 
 
+def _run(v, seconds, dt_s=0.02):
+    """Tick the vehicle ``seconds`` of sim time on a state that does not move (the
+    reference is what is tested); the largest horizontal reference speed seen, m/s."""
+    x = np.zeros(12)
+    x[:12] = v.flight.x[:12]
+    t_us = int(v.flight.t_s * 1e6)
+    top = 0.0
+    for _ in range(int(seconds / dt_s)):
+        t_us += int(dt_s * 1e6)
+        for m in state_messages(x, t_us, LocalTangentPlane(v.home)):
+            if v.on_plant(m, 100.0):
+                v.control_tick(100.0)
+        top = max(top, math.hypot(v.flight.ref[3], v.flight.ref[4]))
+    return top
+
+
 def test_reposition_flies_to_the_point_in_hold_with_speed_and_yaw():
     v, send = _flying()
     assert send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))[0] == [0]
-    # MAVSDK's goto_location: COMMAND_INT, GLOBAL_INT (altitude AMSL), param1 -1, param2 1.
-    x, y = _latlon_e7(0.0, 20.0)
+    # MAVSDK's goto_location: COMMAND_INT, GLOBAL_INT (altitude AMSL), param1 -1, param2 1;
     # param4 yaw in radians, as PX4 reads it and MAVSDK sends it: east.
+    x, y = _latlon_e7(0.0, 20.0)
     acks, texts = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 5,
                                       (-1.0, 1.0, 0.0, math.pi / 2), x, y, HOME16.alt_m + 8.0))
     assert acks == [ml.MAV_RESULT_ACCEPTED], texts
     assert v.flight.mode == HOLD
-    ref, dur = _end_ref(v)
+    top = _run(v, 40.0)
+    ref = v.flight.ref
     assert ref[:3] == pytest.approx((0.0, 20.0, 8.0), abs=0.02)
-    assert math.remainder(ref[9] - 0.0, 2 * math.pi) == pytest.approx(0.0, abs=1e-6)  # east
-    slow = dur
-    # The same in GLOBAL_RELATIVE_ALT_INT at 3 m/s: relative altitude, a shorter leg.
+    assert math.remainder(ref[9], 2 * math.pi) == pytest.approx(0.0, abs=1e-3)  # east
+    assert top == pytest.approx(1.0, abs=0.02)  # NAV_CRUISE_SPD, the default ground speed
+    # The same in GLOBAL_RELATIVE_ALT_INT at 3 m/s back to 20 m north of 0 (from where it
+    # is): relative altitude, the speed as asked.
+    x, y = _latlon_e7(0.0, -20.0)
     acks, _ = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6,
-                                  (3.0, 1.0, 0.0, math.nan), x, y, 8.0))
+                                  (3.0, 1.0, 0.0, math.nan), x, y, 5.0))
     assert acks == [ml.MAV_RESULT_ACCEPTED]
-    ref, fast = _end_ref(v)
-    assert ref[:3] == pytest.approx((0.0, 20.0, 8.0), abs=0.02) and fast < slow / 2
-    assert ref[9] == pytest.approx(0.0, abs=1e-6)  # NaN yaw: kept
+    top = _run(v, 30.0)
+    assert v.flight.ref[:3] == pytest.approx((0.0, -20.0, 5.0), abs=0.02)
+    assert top == pytest.approx(3.0, abs=0.05)
+    assert math.remainder(v.flight.ref[9], 2 * math.pi) == pytest.approx(0.0, abs=1e-3)  # kept
     # COMMAND_LONG: degrees and AMSL, as PX4 reads it; NaN lat/lon: here, at a new height.
     acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION,
                                    (-1.0, 1.0, 0.0, math.nan, math.nan, math.nan,
                                     HOME16.alt_m + 3.0)))
     assert acks == [ml.MAV_RESULT_ACCEPTED]
+    _run(v, 30.0)
+    assert v.flight.ref[:3] == pytest.approx((0.0, 0.0, 3.0), abs=0.02)  # where the state is
+
+
+def test_reposition_from_the_ground_takes_off_first():
+    v, send = _flying((0.0, 0.0, 0.0))
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    x, y = _latlon_e7(0.0, 10.0)
+    acks, _ = send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6, (-1.0, 1.0, 0.0, math.nan),
+                                  x, y, 4.0))
+    assert acks == [ml.MAV_RESULT_ACCEPTED] and v.flight.mode == HOLD
     ref, _ = _end_ref(v)
-    assert ref[:3] == pytest.approx((0.0, 0.0, 3.0), abs=0.02)
+    assert ref[:3] == pytest.approx((0.0, 10.0, 4.0), abs=0.02)
+    up = np.zeros(12)
+    reference_at(v.flight.table, float(v.flight.plan.item_done_s[0][1]), up)
+    assert up[:3] == pytest.approx((0.0, 0.0, 4.0), abs=0.02)  # straight up first
 
 
 @pytest.mark.parametrize(("params", "words"), [
@@ -224,7 +258,7 @@ def test_reposition_refusals_name_the_value_and_change_nothing(params, words):
     table = v.flight.table.copy()
     acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_REPOSITION, params))
     assert acks == [ml.MAV_RESULT_DENIED] and words in texts, texts
-    assert np.array_equal(v.flight.table, table)
+    assert np.array_equal(v.flight.table, table) and v.flight.goto is None
 
 
 def test_reposition_disarmed_is_denied():
@@ -294,18 +328,28 @@ def test_orbit_on_the_ground_is_denied():
     assert acks == [ml.MAV_RESULT_TEMPORARILY_REJECTED] and "not flying" in texts
 
 
-def test_change_speed_in_flight_replans_the_leg():
+def test_change_speed_in_flight_changes_the_goto_and_the_leg():
     v, send = _flying()
     send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
     x, y = _latlon_e7(0.0, 30.0)
     send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6, (-1.0, 1.0, 0.0, math.nan),
                         x, y, 5.0))
-    _, slow = _end_ref(v)
-    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 3.0, -1.0, 0.0)))
+    assert _run(v, 5.0) == pytest.approx(1.0, abs=0.02)
+    acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 2.5, -1.0, 0.0)))
     assert acks == [ml.MAV_RESULT_ACCEPTED], texts
+    assert v.flight.mode == HOLD and v.flight.goto is not None and v.flight.goto[2] == 2.5
+    assert _run(v, 30.0) == pytest.approx(2.5, abs=0.05)
+    assert v.flight.ref[:3] == pytest.approx((0.0, 30.0, 5.0), abs=0.02)
+    # A planned leg (a mission's, from the ground) is replanned at the new speed.
+    v, send = _flying((0.0, 0.0, 0.0))
+    send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6, (-1.0, 1.0, 0.0, math.nan),
+                        x, y, 5.0))
+    _, slow = _end_ref(v)
+    acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 3.0, -1.0, 0.0)))
+    assert acks == [ml.MAV_RESULT_ACCEPTED]
     ref, fast = _end_ref(v)
-    assert ref[:3] == pytest.approx((0.0, 30.0, 5.0), abs=0.02) and v.flight.mode == HOLD
-    assert fast == pytest.approx(slow / 3, rel=0.05)
+    assert ref[:3] == pytest.approx((0.0, 30.0, 5.0), abs=0.02) and fast < slow / 2
     # -1: no change; a speed type it does not know, or a speed out of range: denied.
     assert send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, -1.0)))[0] == [0]
     assert _end_ref(v)[1] == pytest.approx(fast)
@@ -328,8 +372,11 @@ def test_autopilot_version_has_the_package_version_and_the_git_commit():
     assert msg.flight_sw_version >> 8 == (major << 16 | minor << 8 | patch)
     commit = git_commit(ROOT_DIR)
     assert commit is not None and len(commit) == 40  # the tests run in a checkout
-    # PX4's byte order: the first 16 hex digits as a little-endian uint64.
-    assert bytes(msg.flight_custom_version)[::-1].hex() == commit[:16]
+    # PX4's byte order: the first 16 hex digits as a little-endian uint64. The FC read the
+    # commit when it started; one made since (the checkout is shared) is in HEAD's log.
+    sent = bytes(msg.flight_custom_version)[::-1].hex()
+    log = (ROOT_DIR / ".git" / "logs" / "HEAD").read_text().split()
+    assert sent == commit[:16] or any(w.startswith(sent) for w in log), sent
     assert msg.capabilities & ml.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     assert encode_version("1.2.3") == 0x010203FF and encode_version("2.0.1rc1") == 0x020001C0
     assert encode_version("0.1.0.dev4") == 0x00010000 and encode_version("x") == 0
