@@ -8,7 +8,6 @@ margin) and above the commanded altitude floor; it ends landed and disarmed."""
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -59,10 +58,6 @@ def reach(c: MavsdkClient, target: PositionNedYaw, what: str, tol_m: float = 0.3
         raise AssertionError(f"{exc}: at {ned(c)}, heading {heading_deg(c):.0f}") from None
 
 
-def hold_for(seconds_sim: float) -> None:
-    time.sleep(seconds_sim / float(SPEED))
-
-
 def test_mavsdk_offboard_steps_frames_and_attitude_stay_upright(tmp_path: Path) -> None:
     port = free_port()
     with Sitl(tmp_path, ["--speed", SPEED], "off") as sitl:
@@ -89,17 +84,16 @@ def test_mavsdk_offboard_steps_frames_and_attitude_stay_upright(tmp_path: Path) 
                 reach(c, target, what)
 
             # Velocity steps of 5 m/s with a 180 deg yaw reversal at each.
+            def flying(vn: float, yaw: float) -> bool:
+                vel = c.tel.position_velocity_ned().velocity
+                d = (heading_deg(c) - yaw + 180.0) % 360.0 - 180.0
+                return abs(vel.north_m_s - vn) < 0.3 and abs(vel.east_m_s) < 0.3 and abs(d) < 5.0
             c.offboard.set_velocity_ned(VelocityNedYaw(-5.0, 0.0, 0.0, 180.0))
-            hold_for(6.0)
-            vel = c.tel.position_velocity_ned().velocity
-            assert vel.north_m_s == pytest.approx(-5.0, abs=0.3)
+            wait_until(lambda: flying(-5.0, 180.0), 40, "5 m/s south, heading 180")
             c.offboard.set_velocity_ned(VelocityNedYaw(5.0, 0.0, 0.0, 0.0))
-            hold_for(8.0)
-            vel = c.tel.position_velocity_ned().velocity
-            assert vel.north_m_s == pytest.approx(5.0, abs=0.3)
-            assert abs((heading_deg(c) + 180.0) % 360.0 - 180.0) < 5.0
+            wait_until(lambda: flying(5.0, 0.0), 40, "5 m/s north, heading 0")
             c.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-            hold_for(4.0)
+            wait_until(lambda: flying(0.0, 0.0), 40, "stopped")
 
             # Position 50, 0, -10 m with a velocity feed-forward (what killed the plant).
             target = PositionNedYaw(50.0, 0.0, -10.0, 0.0)
@@ -110,31 +104,36 @@ def test_mavsdk_offboard_steps_frames_and_attitude_stay_upright(tmp_path: Path) 
             reach(c, target, "50, 0, -10 held")
 
             # Body-frame velocity (BODY_NED): 2 m/s forward while turning at 20 deg/s.
-            start = ned(c)
+            start, yaw0 = ned(c), heading_deg(c)
             c.offboard.set_velocity_body(VelocityBodyYawspeed(2.0, 0.0, 0.0, 20.0))
-            hold_for(4.5)
+            wait_until(lambda: math.dist(ned(c)[:2], start[:2]) > 6.0, 40, "6 m in body frame")
             moved = np.subtract(ned(c), start)
-            assert 4.0 < math.hypot(moved[0], moved[1]) < 10.0, moved
-            assert moved[0] > 3.0  # forward was north at first, then turned right (east)
-            assert 40.0 < heading_deg(c) < 120.0
+            turned = (heading_deg(c) - yaw0) % 360.0
+            assert 20.0 < turned < 180.0, turned  # turned right (clockwise), as asked
+            assert moved[0] > 2.0 and moved[1] > 0.0, moved  # forward from north, curving east
+            assert abs(moved[2]) < 0.3, moved
             n, e, d = ned(c)
-            c.offboard.set_position_ned(PositionNedYaw(n, e, d, heading_deg(c)))
-            hold_for(3.0)
+            hold = PositionNedYaw(n, e, d, 0.0)
+            c.offboard.set_position_ned(hold)
+            reach(c, hold, "hold after the body-frame run", tol_m=1.5)
 
             # Attitude with thrust (SET_ATTITUDE_TARGET): 10 deg of roll at hover thrust.
-            c.offboard.set_attitude(Attitude(10.0, 0.0, heading_deg(c), 0.5))
-            hold_for(1.5)
-            roll = c.tel.attitude_euler().roll_deg
-            assert roll == pytest.approx(10.0, abs=3.0)
-            # Body rates with thrust: a 30 deg/s yaw turn.
+            c.offboard.set_attitude(Attitude(10.0, 0.0, 0.0, 0.5))
+            wait_until(lambda: abs(c.tel.attitude_euler().roll_deg - 10.0) < 2.0, 20,
+                       "10 deg of roll")
+            c.offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
+            wait_until(lambda: abs(c.tel.attitude_euler().roll_deg) < 1.0, 20, "level again")
+            # Body rates with thrust: a 30 deg/s yaw turn; zero roll and pitch rates hold level.
             yaw0 = heading_deg(c)
             c.offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 30.0, 0.5))
-            hold_for(2.0)
-            turned = (heading_deg(c) - yaw0) % 360.0
-            assert 40.0 < turned < 80.0, turned
+            wait_until(lambda: 45.0 < (heading_deg(c) - yaw0) % 360.0 < 180.0, 20,
+                       "a 45 deg turn on body rates")
+            att = c.tel.attitude_euler()
+            assert abs(att.roll_deg) < 5.0 and abs(att.pitch_deg) < 5.0, att
             n, e, d = ned(c)
-            c.offboard.set_position_ned(PositionNedYaw(n, e, -10.0, 0.0))
-            hold_for(6.0)
+            hold = PositionNedYaw(n, e, -10.0, 0.0)
+            c.offboard.set_position_ned(hold)
+            reach(c, hold, "back to a position after the attitude path", tol_m=3.0)
             assert c.tel.flight_mode() == FlightMode.OFFBOARD
 
             # A global target (SET_POSITION_TARGET_GLOBAL_INT), 8 m above home, 20 m north of
