@@ -88,7 +88,7 @@ def test_up_with_no_options_reaches_watch_and_a_plain_zenoh_subscriber(tmp_path:
         watch = runner.spawn("watch", ["groundstation.gcs.cli", "watch", "--plain"])
         watch.wait_line("vehicle 1 up", 20)
         line, t_seen = watch.wait_line("status vehicle=1 link=up", 20)
-        assert t_seen - t0 < 5.0 + 3.0, t_seen - t0  # 5 s, plus this interpreter's start
+        assert t_seen - t0 < 5.0, t_seen - t0  # from the watch process's start
         f = parse_plain_line(line)
         assert f["vehicle"] == (1.0,) and len(f["pos_enu_m"]) == 3 and f["armed"] == "no"
         # A plain zenoh-python subscriber on the hub: attitude and position by the schema.
