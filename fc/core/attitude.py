@@ -47,6 +47,8 @@ FloatArray = npt.NDArray[np.float64]
 SLEW_RADPS = math.radians(90.0)
 """How fast a commanded roll or pitch step is slewed to (an attitude reference that jumps
 would make the attitude loop overshoot the tilt limit)."""
+PITCH_MAX_RAD = math.radians(85.0)
+"""The largest pitch the attitude reference takes (the Euler-rate map's singularity is 90)."""
 BRAKE_PER_S = 4.0
 """Rate path: the lean rate is at most this times the room left to the tilt limit, 1/s."""
 
@@ -85,16 +87,24 @@ def attitude_update(gains, cfg, att, x, cstate, out):  # type: ignore[no-untyped
     out[O_SAT] = 1.0 if clipped else 0.0
 
 
+def _tilt(phi: float, theta: float) -> float:
+    return math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+
+
 def limit_tilt(phi: float, theta: float, tilt_max_rad: float) -> tuple[float, float]:
-    """Roll and pitch scaled down together so the tilt acos(cos phi cos theta) is at most
-    ``tilt_max_rad`` (0: no limit)."""
-    if tilt_max_rad <= 0.0:
+    """Roll and pitch (wrapped) scaled down together so the tilt acos(cos phi cos theta) is at
+    most ``tilt_max_rad`` (0: no limit); the scale found by bisection, always on the safe side."""
+    phi, theta = wrap_pi_open(phi), wrap_pi_open(theta)
+    if tilt_max_rad <= 0.0 or _tilt(phi, theta) <= tilt_max_rad:
         return phi, theta
-    tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
-    if tilt <= tilt_max_rad:
-        return phi, theta
-    s = tilt_max_rad / tilt
-    return phi * s, theta * s
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if _tilt(mid * phi, mid * theta) > tilt_max_rad:
+            hi = mid
+        else:
+            lo = mid
+    return phi * lo, theta * lo
 
 
 class AttitudeTarget:
@@ -127,14 +137,17 @@ class AttitudeTarget:
              thr_hover: float) -> FloatArray:
         """The attitude reference (N_ATT) for this tick."""
         a = self.att
-        phi = a[A_PHI] if self.euler is None else self.euler[0]
-        theta = a[A_THETA] if self.euler is None else self.euler[1]
+        if self.euler is None:
+            phi, theta = float(a[A_PHI]), float(a[A_THETA])
+        else:
+            phi, theta = limit_tilt(self.euler[0], self.euler[1], tilt_max_rad)
+        # The Euler-rate map is singular at a pitch of 90 deg: stay short of it (tilt limit off).
+        theta = min(max(theta, -PITCH_MAX_RAD), PITCH_MAX_RAD)
         dphi, dtheta, dpsi = body_rates_to_euler_rates(phi, theta, *self.rates_flu)
         if self.euler is None:
             if tilt_max_rad > 0.0 and phi * dphi + theta * dtheta > 0.0:
                 # Leaning further: brake the lean rate before the tilt limit.
-                room = tilt_max_rad - math.acos(max(-1.0, min(1.0, math.cos(phi)
-                                                                * math.cos(theta))))
+                room = tilt_max_rad - _tilt(phi, theta)
                 speed = math.hypot(dphi, dtheta)
                 s = min(1.0, max(0.0, BRAKE_PER_S * room) / speed)
                 dphi, dtheta = dphi * s, dtheta * s

@@ -254,3 +254,18 @@ def test_attitude_target_through_the_vehicle_flies_the_attitude_path() -> None:
     assert not v.flight.att_active
     tick(2)
     np.testing.assert_allclose(v.flight.ref[0:3], (0.0, 0.0, 5.0), atol=1e-3)
+
+
+def test_attitude_path_never_raises_and_stays_finite_at_the_singular_pitch() -> None:
+    from fc.core.attitude import AttitudeTarget
+
+    for tilt in (0.0, math.radians(45.0)):
+        for euler in ((0.0, math.pi / 2, 0.0), (math.pi, -math.pi / 2, 3.0), None):
+            t = AttitudeTarget()
+            t.set(euler, (5.0, -7.0, 9.0), 1.0, np.zeros(12))
+            for _ in range(2000):
+                a = t.step(0.002, tilt, 6.4, 0.5)
+            assert np.isfinite(a).all()
+            if tilt > 0.0:
+                tilt_now = math.acos(math.cos(a[0]) * math.cos(a[1]))
+                assert tilt_now <= tilt + 1e-9
