@@ -269,3 +269,50 @@ def test_attitude_path_never_raises_and_stays_finite_at_the_singular_pitch() -> 
             if tilt > 0.0:
                 tilt_now = math.acos(math.cos(a[0]) * math.cos(a[1]))
                 assert tilt_now <= tilt + 1e-9
+
+
+def test_random_setpoints_of_every_kind_never_raise_and_the_outputs_stay_finite() -> None:
+    v, send, tick = _flying()
+    rng = np.random.default_rng(16)
+    specials = np.array([0.0, 1.0, -1.0, 1e9, -1e9, 1e38, math.nan, math.inf, -math.inf])
+
+    def val() -> float:
+        return float(rng.choice(specials)) if rng.random() < 0.3 else float(rng.normal(0, 50))
+
+    def mask() -> int:
+        if rng.random() < 0.2:
+            return int(rng.integers(0, 1 << 12))
+        return int(sum(b for b in (POS, VEL, ACC, YAW, YAW_RATE) if rng.random() < 0.5))
+
+    def quat() -> tuple[float, ...]:
+        q = rng.normal(size=4)
+        return tuple(q / np.linalg.norm(q)) if rng.random() < 0.7 else (val(), val(), val(), 1.0)
+
+    now = 100.0
+    flown = [0, 0, 0]
+    for i in range(400):
+        kind = i % 3
+        if kind == 0:
+            msg = local(int(rng.choice([1, 7, 8, 9, 12, 0, 3])), mask(),
+                        p=(val(), val(), val()), v=(val(), val(), val()),
+                        a=(val(), val(), val()), yaw=val(), yaw_rate=val())
+        elif kind == 1:
+            msg = ml.message("SET_POSITION_TARGET_GLOBAL_INT", target_system=1,
+                             coordinate_frame=int(rng.choice([5, 6, 11, 0])),
+                             type_mask=mask(),
+                             lat_int=int(rng.integers(-2**31, 2**31)),
+                             lon_int=int(rng.integers(-2**31, 2**31)), alt=val(), vx=val(),
+                             vy=val(), vz=val(), yaw=val(), yaw_rate=val())
+        else:
+            msg = att(int(rng.integers(0, 256)) & ~0b1100000, q=quat(),
+                      rates=(val(), val(), val()), thrust=float(rng.uniform(-0.5, 1.5)))
+        before = v.flight.offboard_last_s
+        send(msg, now)
+        flown[kind] += v.flight.offboard_last_s != before
+        if v.flight.mode != OFFBOARD:
+            v.flight.offboard(now)
+        tick(5, now)
+        now += 0.01
+        assert np.isfinite(v.flight.out).all() and np.isfinite(v.flight.ref).all(), msg
+    assert v.services.errors == 0
+    assert min(flown) > 5, flown  # each kind was flown, not only refused
