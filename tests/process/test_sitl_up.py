@@ -61,6 +61,9 @@ def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> Non
     pids = [int(p) for line in lines for p in re.findall(r"(?:plant|fc)=(\d+)", line)]
     try:
         assert len(pids) == 4, "".join(lines)
+        # --telemetry off (start_up's): no hub started, and each vehicle line says so.
+        assert not any("telemetry hub" in line for line in lines), lines
+        assert sum("; telemetry off" in line for line in lines) == 2, lines
         # Both vehicles reach the GCS port, told apart by sysid; vehicle 2 also reaches its
         # API port (api-base + 1 = our second socket).
         seen: dict[int, list[int]] = {1: [], 2: []}
