@@ -19,7 +19,7 @@ wiring. It feeds the vehicle packets and time, and the vehicle answers through t
   (common.mavlink.TlogWriter): the control loop only queues; a slow disk drops records
   (counted, reported), a full or failing disk stops logging with a STATUSTEXT and the
   SYS_STATUS logging-health bit cleared, and the vehicle flies on. Records are fsynced
-  every LOG_FLUSH_S.
+  every LOG_FLUSH_S; ground stations download logs/*.tlog (fc.vehicle.services.log).
 
 Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 """
@@ -183,7 +183,7 @@ class FcProcess:
                                   max_queued=getattr(a, "log_queue", LOG_QUEUE))
         self.vehicle: Vehicle = build_vehicle(registry, store, home, a.sysid, self.gcs,
                                               self.plant, self.tlog, bool(a.realtime),
-                                              self.link_errors)
+                                              self.link_errors, log_dir=state / "logs")
         self.observers: list[Observer] = telemetry.observers(a, self)
         self.gcs.observers = self.observers
         self.vehicle.status.listeners.extend([

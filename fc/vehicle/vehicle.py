@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, Protocol
 
 from common import mavlink as ml
@@ -103,7 +104,8 @@ class Vehicle:
 
     def __init__(self, registry: ParamRegistry, store: MissionStore, home: Home, sysid: int,
                  gcs: ml.Link, plant: PlantPort, log: FlightLog, realtime: bool = False,
-                 link_errors: Callable[[], int] = lambda: 0) -> None:
+                 link_errors: Callable[[], int] = lambda: 0,
+                 log_dir: Path | None = None) -> None:
         self.registry = registry
         self.store = store
         self.home = home
@@ -121,7 +123,8 @@ class Vehicle:
         self.status = StatusSender(gcs, log=lambda msg: self.log.write(msg, self.state_t_us))
         self.services = FcMavlinkServices(gcs, registry, store, sysid, COMPID,
                                           commands.handlers(self), home_alt_m=home.alt_m,
-                                          status=self.status)
+                                          status=self.status, log_dir=log_dir,
+                                          log_current=lambda: getattr(self.log, "path", None))
         self.services.mission.on_set_current = self.set_current
         self.services.mission.on_rally_changed = self.rally_changed
         self.rally_changed()
@@ -365,8 +368,10 @@ class Vehicle:
 def build_vehicle(registry: ParamRegistry, store: MissionStore, home: Home, sysid: int,
                   gcs: ml.Link, plant: PlantPort | None = None, log: FlightLog | None = None,
                   realtime: bool = False,
-                  link_errors: Callable[[], int] = lambda: 0) -> Vehicle:
-    """The FC's one wiring, used by the process, the fuzzers and the protocol tests."""
+                  link_errors: Callable[[], int] = lambda: 0,
+                  log_dir: Path | None = None) -> Vehicle:
+    """The FC's one wiring, used by the process, the fuzzers and the protocol tests;
+    ``log_dir``: the directory whose .tlog files ground stations may download."""
     return Vehicle(registry, store, home, sysid, gcs,
                    plant if plant is not None else PlantRecorder(sysid),
-                   log if log is not None else NoLog(), realtime, link_errors)
+                   log if log is not None else NoLog(), realtime, link_errors, log_dir)

@@ -47,6 +47,7 @@ from groundstation.gcs.commands import (
     run_command,
 )
 from groundstation.gcs.commands import mode_name as mode_name
+from groundstation.gcs.logs import cmd_log_download, cmd_log_erase, cmd_log_list
 from groundstation.gcs.session import (
     EXIT_OK,
     EXIT_REFUSED,
@@ -92,12 +93,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
     p.add_argument("--signing-key", help="sign with this MAVLink 2 key file (as the FC's)")
     top = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-    mis, fen, ral, par = (top.add_parser(g, help=h).add_subparsers(dest="sub", required=True,
-                                                                    metavar="ACTION")
+    mis, fen, ral, par, lg = (top.add_parser(g, help=h).add_subparsers(
+        dest="sub", required=True, metavar="ACTION")
                           for g, h in (("mission", "upload, download, clear, start"),
                                        ("fence", "upload, download, clear (geofence, .plan files)"),
                                        ("rally", "upload, download, clear (rally points, .plan)"),
-                                       ("params", "load, save, set, get")))
+                                       ("params", "load, save, set, get"),
+                                       ("log", "list, download, erase (on-board .tlog)")))
     real: dict[str, Any] = {"type": float}
     force = ("--force", {"action": "store_true", "help": "skip the vehicle's checks"})
     _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file")
@@ -116,6 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(par, "save", cmd_params_save, "write all parameters to a .parm file", "file")
     _leaf(par, "set", cmd_params_set, "set one parameter", "name", ("value", real))
     _leaf(par, "get", cmd_params_get, "read one parameter", "name")
+    _leaf(lg, "list", cmd_log_list, "the vehicle's logs: id, size, time")
+    _leaf(lg, "download", cmd_log_download, "download log ID to FILE, byte for byte",
+          ("id", {"type": int}), "file")
+    _leaf(lg, "erase", cmd_log_erase, "erase the vehicle's logs (not the one being written)")
     _leaf(top, "arm", _simple("arm", lambda c, a: c.arm(a.force)), "arm the motors", force)
     _leaf(top, "disarm", _simple("disarm", lambda c, a: c.disarm(a.force)), "disarm", force)
     _leaf(top, "takeoff", cmd_takeoff, "NAV_TAKEOFF to ALT m above home", ("alt", real))

@@ -1,4 +1,4 @@
-"""The FC's MAVLink microservices behind one dispatcher: parameters, missions, commands.
+"""The FC's MAVLink microservices behind one dispatcher: parameters, missions, commands, logs.
 
 ``FcMavlinkServices.handle(msg, sender_addr, now_s)`` routes one received message; it
 never raises (hostile input is counted in ``errors``) and ignores messages addressed to
@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from pathlib import Path
 
 from common.mavlink import Addr, Link, MavMessage
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services.command import CommandService, Handler
+from fc.vehicle.services.log import LogService
 from fc.vehicle.services.mission import MissionService, item_from_wire, item_to_wire
 from fc.vehicle.services.params import ParamService, Sender
 from fc.vehicle.services.status import StatusSender
@@ -35,7 +37,8 @@ class FcMavlinkServices:
                  sysid: int = 1, compid: int = 1, handlers: dict[int, Handler] | None = None,
                  item_timeout_s: float = 1.5, max_retries: int = 5,
                  max_items: int = 1000, home_alt_m: float | None = None,
-                 status: StatusSender | None = None) -> None:
+                 status: StatusSender | None = None, log_dir: Path | None = None,
+                 log_current: Callable[[], Path | None] = lambda: None) -> None:
         self.link = link
         self.sysid = sysid
         self.compid = compid
@@ -45,6 +48,7 @@ class FcMavlinkServices:
         self.mission = MissionService(store, link, self.status, item_timeout_s, max_retries,
                                       max_items, home_alt_m=home_alt_m)
         self.commands = CommandService(link, handlers)
+        self.logs = LogService(log_dir, link, self.status, log_current)  # the .tlog files
         self.errors = 0
         self.ignored_other_target = 0
         m, p, c = self.mission, self.params, self.commands
@@ -67,6 +71,7 @@ class FcMavlinkServices:
             "MISSION_REQUEST_PARTIAL_LIST": (m.handle_request_partial_list, any_),
             "COMMAND_LONG": (c.handle_long, own),
             "COMMAND_INT": (c.handle_int, own),
+            **{name: (fn, own) for name, fn in self.logs.routes().items()},
         }
 
     def handle(self, msg: MavMessage, sender_addr: Addr | None, now_s: float) -> bool:
@@ -93,6 +98,7 @@ class FcMavlinkServices:
         """Time-driven work (mission upload retries); never raises."""
         try:
             self.mission.tick(now_s)
+            self.logs.tick(now_s)  # a bounded batch of LOG_DATA
         except Exception:
             self.errors += 1
             log.exception("error in mission tick")
