@@ -46,13 +46,14 @@ class MavProxy:
     """A MAVProxy child process on ``udpin:127.0.0.1:port`` (groundstation.sitl.runner); its
     output collected."""
 
-    def __init__(self, port: int, workdir: Path) -> None:
+    def __init__(self, port: int, workdir: Path, modules: str = "") -> None:
         if not MAVPROXY.exists():
             pytest.fail(f"mavproxy.py not found beside {sys.executable} (test extra)")
         workdir.mkdir(parents=True, exist_ok=True)
         self.child = runner.spawn(
             "mavproxy", [f"--master=udpin:127.0.0.1:{port}", "--state-basedir", str(workdir),
-                         "--default-modules", "cmdlong,param,wp,arm,mode,misc"],
+                         "--default-modules", "cmdlong,param,wp,arm,mode,misc"
+                         + (f",{modules}" if modules else "")],
             script=MAVPROXY, stdin=True, merge_stderr=True, cwd=workdir,
             env={"HOME": str(workdir)})
 
