@@ -3,14 +3,19 @@
     quad-tune run --algo pso|cs --scenario hover|circle_land [--disturbance paper]
                   [--base FILE.parm]
                   [--also circle_land:paper ...] [--particles 200] [--iterations 20]
-                  [--seed S] [--bounds paper|wide-log] [--bound-mode clip|reflect]
+                  [--seed S] [--bounds log|wide-log|paper] [--bound-mode clip|reflect]
                   [--tv-weight W] [--robust K --robust-agg mean|worst]
                   [--dask tcp://HOST:PORT] [--plot PNG] -o FILE.parm
 
 Writes FILE.parm (the best gains) and FILE.json (the run's record) beside it. ``--iterations
 G`` is G batched evaluations of the whole population (N x G fitness evaluations for either
-algorithm; CS spends two per generation). ``--bounds paper`` searches the gains in
-[0, 50]^12; ``wide-log`` searches log10 of the gains in [-3, 3]^12 (gains 1e-3 .. 1e3).
+algorithm; CS spends two per generation). ``--bounds log`` (the default) searches log10 of
+the gains: lambda in 0.1 .. 1000, k in 1e-5 .. 100 (a box that holds Table II's PSO gains,
+whose position k are 1e-5); ``wide-log`` searches log10 of every gain in [-3, 3] (1e-3 ..
+1e3); ``paper`` searches the gains in [0, 50]^12, the paper's box, where the median run
+diverges on our plant (docs/tuning.md).
+Every run ends by scoring the shipped Table II PSO gains on the same fitness and warns when
+the tuned set is not better, or diverged.
 ``--base FILE.parm`` flies every candidate with that file's other parameters (switching
 function, boundary layer, adaptive law, rate, rotor limit, planner speeds; its gains are
 ignored), as the FC would read them; the options under "overrides" replace single ones. The
@@ -53,11 +58,24 @@ from groundstation.tuning.optim import (
 )
 from groundstation.tuning.optim import minimize as run_optimizer
 from groundstation.tuning.options import ModelSetup, add_model_options, model_setup
-from missions import GainSet, read_parm, write_parm
+from missions import PAPER_PSO, GainSet, read_parm, write_parm
 from missions.gains import write_text_atomic
 
 N_GAINS = 12
-BOUNDS = {"paper": (0.0, 50.0), "wide-log": (-3.0, 3.0)}
+# Search boxes, in the optimiser's coordinates: (lo, hi) for every gain, or per gain in the
+# order lambda (6 axes) then k (6 axes). The log boxes search log10 of the gains.
+BOUNDS: dict[str, tuple[Any, Any]] = {
+    "log": ((-1.0,) * 6 + (-5.0,) * 6, (3.0,) * 6 + (2.0,) * 6),
+    "wide-log": (-3.0, 3.0),
+    "paper": (0.0, 50.0),
+}
+LOG_BOUNDS = ("log", "wide-log")
+
+
+def search_box(name: str) -> Box:
+    lo, hi = BOUNDS[name]
+    return Box(np.broadcast_to(np.asarray(lo, dtype=np.float64), (N_GAINS,)),
+               np.broadcast_to(np.asarray(hi, dtype=np.float64), (N_GAINS,)))
 """Search boxes: the paper's [0, 50]^12 on the gains, or [-3, 3]^12 on log10 of the gains."""
 
 _VERSIONED = ("numpy", "numba", "scipy", "rich", "dask", "distributed")
@@ -87,7 +105,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--iterations", type=int, default=20,
                    help="batched evaluations of the population (budget = particles x this)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--bounds", default="paper", choices=tuple(BOUNDS))
+    p.add_argument("--bounds", default="log", choices=tuple(BOUNDS),
+                   help="search box: log (default), wide-log, or paper ([0, 50]^12, as the "
+                        "paper)")
     p.add_argument("--bound-mode", default="clip", choices=BOUND_MODES)
     p.add_argument("--tv-weight", type=float, default=0.0,
                    help="weight on the control total variation (rad/s) added to F")
@@ -132,7 +152,7 @@ def build_spec(args: argparse.Namespace, setup: ModelSetup | None = None) -> Fit
     return FitnessSpec(cases=cases, ctrl=ctrl, plant=plant, guidance=setup.vehicle.guidance,
                        tv_weight=args.tv_weight,
                        variations=variations, aggregate=args.robust_agg,
-                       log10=args.bounds == "wide-log")
+                       log10=args.bounds in LOG_BOUNDS)
 
 
 def tune(args: argparse.Namespace, fitness: BatchFitness, console: Console | None = None
@@ -141,8 +161,7 @@ def tune(args: argparse.Namespace, fitness: BatchFitness, console: Console | Non
     if args.particles < 3 or args.iterations < 1:
         raise ValueError(f"--particles {args.particles} (>= 3) and --iterations "
                          f"{args.iterations} (>= 1)")
-    lo, hi = BOUNDS[args.bounds]
-    box = Box.uniform(lo, hi, N_GAINS)
+    box = search_box(args.bounds)
     opt = make_optimizer(args.algo, box, np.random.default_rng(args.seed), args.particles,
                          args.bound_mode)
     t0 = time.monotonic()
@@ -175,11 +194,12 @@ def record(args: argparse.Namespace, fitness: BatchFitness, res: MinimizeResult,
            CSConfig(n_nests=args.particles, bound_mode=args.bound_mode))
     algo_settings = dataclasses.asdict(cfg)
     ctrl = setup.vehicle.ctrl
+    box = search_box(args.bounds)
     return {
         "algorithm": args.algo,
         "settings": {"population": args.particles, "iterations": args.iterations,
-                     "bounds": args.bounds, "box": list(BOUNDS[args.bounds]),
-                     "search_log10": args.bounds == "wide-log", **algo_settings},
+                     "bounds": args.bounds, "box": [box.lo.tolist(), box.hi.tolist()],
+                     "search_log10": args.bounds in LOG_BOUNDS, **algo_settings},
         "seed": args.seed,
         "fitness": fitness.spec.describe(),
         "controller": {"rate_hz": ctrl.rate_hz, "switching": ctrl.switching,
@@ -233,6 +253,29 @@ def plot_history(doc: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def shipped_score(fitness: BatchFitness) -> float:
+    """F of the shipped Table II PSO gains on ``fitness`` (the tuned set's yardstick)."""
+    g = np.asarray(PAPER_PSO.as_array(), dtype=np.float64)
+    x = np.log10(g) if fitness.spec.log10 else g
+    return float(fitness(x[None, :])[0])
+
+
+def compare_with_shipped(best_f: float, doc: dict[str, Any]) -> str | None:
+    """Why the tuned set should not be trusted, or None: it diverged in a flight, or it is
+    not better than the shipped gains on the same fitness."""
+    diverged = [f"{case} at t = {row['t_diverged_s']:.2f} s"
+                for case, rows in doc["best_metrics"].items() for row in rows
+                if row["diverged"] > 0.5]
+    if diverged:
+        return ("the best candidate diverged (" + "; ".join(diverged) + "): do not fly it; "
+                "try --bounds wide-log, more --iterations or another --seed")
+    if not best_f < doc["shipped_F"]:
+        return (f"the tuned gains (F = {best_f:.6g}) are not better than the shipped Table II "
+                f"PSO gains (F = {doc['shipped_F']:.6g}) on this fitness; try --bounds "
+                "wide-log, more --iterations or another --seed")
+    return None
+
+
 def cmd_run(args: argparse.Namespace, console: Console) -> int:
     out = Path(args.output)
     if out.suffix != ".parm":
@@ -253,6 +296,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
             return 130
         gains = GainSet.from_array(fitness.gains(res.x)[0])
         doc = record(args, fitness, res, gains, wall, setup)
+        doc["shipped_F"] = shipped_score(fitness)
     finally:
         if client is not None:
             client.close()  # type: ignore[no-untyped-call]
@@ -272,6 +316,11 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
             console.print(f"  {ax}: k = {kd['k']:.4g}, delta = {kd['delta']:.4g}, "
                           f"k >= delta: {kd['k_ge_delta']}")
     console.print(f"gains: {out}\nrecord: {js}")
+    warning = compare_with_shipped(res.f, doc)
+    console.print(f"shipped Table II PSO gains on the same fitness: F = {doc['shipped_F']:.6g}"
+                  f"; tuned F = {res.f:.6g}")
+    if warning:
+        console.print(f"[bold yellow]WARNING: {warning}[/]")
     if args.plot:
         plot_history(doc, Path(args.plot))
         console.print(f"plot: {args.plot}")

@@ -30,7 +30,7 @@ def tune(tmp: Path, *extra: str, name: str = "t.parm") -> tuple[int, dict, Path]
     return rc, json.loads(out.with_suffix(".json").read_text()), out
 
 
-@pytest.mark.parametrize("bounds", ["paper", "wide-log"])
+@pytest.mark.parametrize("bounds", ["paper", "wide-log", "log"])
 def test_run_writes_parm_whose_recomputed_f_is_the_recorded_best(tmp_path: Path,
                                                                  bounds: str) -> None:
     rc, doc, out = tune(tmp_path, "--algo", "pso", "--bounds", bounds, "--seed", "1")
@@ -41,7 +41,7 @@ def test_run_writes_parm_whose_recomputed_f_is_the_recorded_best(tmp_path: Path,
     assert doc["best_F"] == min(doc["history"]["best_F"])
     assert doc["history"]["evaluations"] == [20, 40, 60]
     assert doc["n_evaluations"] == 60
-    lo, hi = (0.0, 50.0) if bounds == "paper" else (1e-3, 1e3)
+    lo, hi = {"paper": (0.0, 50.0), "wide-log": (1e-3, 1e3), "log": (1e-5, 1e3)}[bounds]
     g = gains.as_array()
     assert np.all(g >= lo) and np.all(g <= hi)
     assert {"numpy", "numba", "python"} <= set(doc["versions"])
@@ -259,3 +259,36 @@ def test_quad_tune_run_is_imported_plainly() -> None:
                 for h in n.handlers if h.type is not None]
     assert not any("ImportError" in h for h in handlers), handlers
     assert "run" in build_parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+
+
+def _tune_console(tmp: Path, *argv: str) -> tuple[int, dict, str]:
+    out = tmp / "t.parm"
+    args = build_parser().parse_args(["run", *argv, "--no-progress", "-o", str(out)])
+    console = Console(file=io.StringIO(), width=200, soft_wrap=True)
+    rc = args.func(args, console)
+    return rc, json.loads(out.with_suffix(".json").read_text()), console.file.getvalue()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_a_default_run_beats_the_shipped_gains(tmp_path: Path, seed: int) -> None:
+    # Issue 15: `quad-tune run --algo pso --scenario hover --seed S` with every other option
+    # at its default must beat Table II's PSO gains on its own fitness.
+    rc, doc, text = _tune_console(tmp_path, "--algo", "pso", "--scenario", "hover",
+                                  "--seed", str(seed))
+    shipped = evaluate_batch(scenario_named("hover"), PAPER_PSO.as_array()[None, :])[0]
+    assert rc == 0
+    assert doc["settings"]["bounds"] == "log"
+    assert doc["shipped_F"] == shipped[M_F]
+    assert doc["best_F"] < doc["shipped_F"]
+    assert f"shipped Table II PSO gains on the same fitness: F = {shipped[M_F]:.6g}" in text
+    assert "WARNING" not in text
+
+
+def test_a_run_worse_than_the_shipped_gains_says_so(tmp_path: Path) -> None:
+    rc, doc, text = _tune_console(tmp_path, "--algo", "pso", "--bounds", "paper",
+                                  "--particles", "3", "--iterations", "1", "--seed", "7")
+    assert rc == 0
+    assert doc["best_F"] > doc["shipped_F"]  # three random draws in [0, 50]^12
+    assert "WARNING: " in text
+    assert ("not better than the shipped Table II PSO gains" in text
+            or "diverged" in text)
