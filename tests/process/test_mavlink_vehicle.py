@@ -35,9 +35,9 @@ def test_commands_streams_battery_and_mission_lists(tmp_path: Path) -> None:
         # Commands: unknown ones UNSUPPORTED, over COMMAND_LONG and COMMAND_INT.
         assert c.command_long(ml.MAV_CMD_DO_FLIGHTTERMINATION, (1,), require_accepted=False) \
             == ml.MAV_RESULT_UNSUPPORTED
-        link.send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6, (-1, 1, 0, 0), 0, 0, 2))
+        link.send(ml.command_int(1, 1, ml.MAV_CMD_DO_SET_ROI_LOCATION, 6, (0, 0, 0, 0), 0, 0, 2))
         ack = c.wait_for(lambda m: m.get_type() == "COMMAND_ACK"
-                         and m.command == ml.MAV_CMD_DO_REPOSITION, 3, "ACK")
+                         and m.command == ml.MAV_CMD_DO_SET_ROI_LOCATION, 3, "ACK")
         assert ack.result == ml.MAV_RESULT_UNSUPPORTED
         link.send(ml.command_int(1, 1, ml.MAV_CMD_GET_HOME_POSITION, 0))
         c.wait_for(lambda m: m.get_type() == "HOME_POSITION", 3, "HOME_POSITION")
@@ -95,10 +95,10 @@ def test_commands_streams_battery_and_mission_lists(tmp_path: Path) -> None:
         cur = c.wait_for(lambda m: m.get_type() == "MISSION_CURRENT" and m.seq == 2, 3,
                          "MISSION_CURRENT 2")
         assert cur.total == len(mission)
-        # Rally: not supported, refused with the proper result (the fence is stored).
-        link.send(ml.mission_count(1, 1, 3, ml.MAV_MISSION_TYPE_RALLY))
+        # Rally points are a mission type of their own: an upload of none clears them.
+        link.send(ml.mission_count(1, 1, 0, ml.MAV_MISSION_TYPE_RALLY))
         ack = c.wait_for(lambda m: m.get_type() == "MISSION_ACK", 3, "rally ACK")
-        assert ack.type == ml.MAV_MISSION_UNSUPPORTED and ack.mission_type == 2
+        assert ack.type == ml.MAV_MISSION_ACCEPTED and ack.mission_type == 2
         with pytest.raises(MissionRefused):
             c.mission_upload((dataclasses.replace(mission[0], command=999),))
         assert len(c.mission_download()) == len(mission)  # refused upload changed nothing
