@@ -1,10 +1,11 @@
-"""Before/after a restructuring (issue 12), side by side in one run: the lockstep SITL speed
+"""Trees side by side in one run (issue 12's before/after): the lockstep SITL speed
 of `make demo`'s flight and the batched rollout throughput, each tree in its own processes
 with its own PYTHONPATH, runs interleaved (before, after, before, ...) so that the machine's
-drift hits both alike.
+drift hits all alike.
 
     git worktree add /tmp/before <commit>
-    PYTHONPATH=. python bench/bench_layout.py --before /tmp/before [--after .] [--repeat 3]
+    PYTHONPATH=. python bench/bench_layout.py --tree before=/tmp/before --tree after=. \
+        [--tree NAME=PATH ...] [--repeat 3]
 
 Lockstep: `quad-sitl fly circle_land --gains missions/gains/paper-pso.parm --disturbance
 paper` (the demo), speed = simulated seconds / the flight's own wall time (report.json
@@ -79,11 +80,16 @@ def batch_rate(tree: Path) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--before", type=Path, required=True)
-    ap.add_argument("--after", type=Path, default=Path("."))
+    ap.add_argument("--tree", action="append", required=True, metavar="NAME=PATH",
+                    help="a checkout to measure (repeat; the first is the reference)")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
-    trees = {"before": a.before.resolve(), "after": a.after.resolve()}
+    trees: dict[str, Path] = {}
+    for item in a.tree:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not Path(path).is_dir():
+            ap.error(f"--tree {item!r}: expected NAME=PATH of a checkout")
+        trees[name] = Path(path).resolve()
     speed: dict[str, list[float]] = {k: [] for k in trees}
     rate: dict[str, list[float]] = {k: [] for k in trees}
     ises: dict[str, dict[str, float]] = {}
@@ -100,10 +106,13 @@ def main() -> int:
               f"(runs {', '.join(f'{s:.1f}' for s in speed[name])}); batched median "
               f"{statistics.median(rate[name]) / 1e6:.2f} M/s "
               f"(runs {', '.join(f'{r / 1e6:.2f}' for r in rate[name])})")
-    same = ises["before"] == ises["after"]
-    print(f"SITL ISE of the demo flight identical before and after: {same}")
-    if not same:
-        print(json.dumps(ises, indent=2))
+    first = next(iter(trees))
+    for name in trees:
+        if name != first:
+            same = ises[name] == ises[first]
+            print(f"SITL ISE of the demo flight, {name} identical to {first}: {same}")
+            if not same:
+                print(json.dumps({first: ises[first], name: ises[name]}, indent=2))
     return 0
 
 
