@@ -70,6 +70,10 @@ class ShapingLimits:
                 raise ValueError(f"shaping limit {name} = {v!r}: must be finite and > 0")
 
 
+BRAKE_JERK_S = 0.375
+"""The braking acceleration of the position level at most this times the jerk limit (s)."""
+
+
 def _toward(err: float, vmax: float, acc: float, gain: float) -> float:
     """The magnitude of a saturated, square-root-braked correction of ``err`` (>= 0)."""
     return min(vmax, math.sqrt(2.0 * acc * err), gain * err)
@@ -79,6 +83,12 @@ def _speed_to_stop(dist: float, vmax: float, acc: float, jerk: float) -> float:
     """The speed from which ``dist`` (>= 0) suffices to stop, braking at ``acc`` reached
     with ``jerk``: v^2 / 2a + v a / 2j = dist solved for v (the trapezoidal-acceleration
     stopping distance), within ``vmax`` and the linear law K_POS dist."""
+    # The cascade below (velocity loop, then the jerk limit) lags the braking it is asked
+    # for; with a small jerk against the acceleration the position overshot by metres
+    # (J 1.5 m/s^3, A 6.5 m/s^2). Braking no harder than BRAKE_JERK_S * J keeps every
+    # combination of the parameters' bounds within 2 cm (tests/unit/test_shaping.py), and
+    # leaves PX4's defaults (A/2 = 1.5, J = 4) as they were.
+    acc = min(acc, BRAKE_JERK_S * jerk)
     lag = acc / (2.0 * jerk)
     v = acc * (math.sqrt(lag * lag + 2.0 * dist / acc) - lag)
     return min(vmax, v, K_POS * dist)

@@ -183,6 +183,26 @@ def test_property_never_beyond_the_limits_and_a_position_is_reached(lim, target,
         assert float(err @ arr[-1, R_VEL:R_VEL + 3]) > 0.0
 
 
+@pytest.mark.parametrize("jerk", [1.0, 1.5, 4.0, 20.0, 80.0])
+@pytest.mark.parametrize("acc", [0.5, 3.0, 6.5, 15.0])
+def test_a_position_step_never_overshoots_whatever_the_jerk_and_acceleration(
+        jerk: float, acc: float) -> None:
+    # Found by the property test above: J 1.5 m/s^3 with A 6.5 m/s^2 overshot 0.75 m (and
+    # A 6.5 with J 1.0, 8.5 m) before the braking was held to the jerk.
+    lim = ShapingLimits(xy_vel_max_mps=12.0, acc_hor_mps2=acc, jerk_mps3=jerk)
+    s = Shaper(lim)
+    ref = np.zeros(12)
+    s.reset(ref)
+    target = np.array([49.0, 10.0, 0.0])
+    along = target / np.linalg.norm(target)
+    past = 0.0
+    for _ in range(int(80.0 / DT)):
+        s.step(DT, target, None, 0.0, 0.0, ref)
+        past = max(past, float((ref[R_POS:R_POS + 3] - target) @ along))
+    assert past < 0.02
+    np.testing.assert_allclose(ref[R_POS:R_POS + 3], target, atol=0.01)
+
+
 # --- the FC's Flight with the plant model, in process --------------------------------------
 
 def flight_run(script, seconds: float, params: dict[str, float] | None = None):  # type: ignore[no-untyped-def]
