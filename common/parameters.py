@@ -142,3 +142,15 @@ SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAMS}
 def defaults() -> dict[str, float]:
     """A fresh mapping of every parameter id to its default value."""
     return {s.name: float(s.default) for s in PARAMS}
+
+
+def check_value(name: str, value: float) -> None:
+    """Raise ValueError naming the id, the value and the allowed range unless ``name`` is a
+    declared parameter and ``value`` acceptable for it."""
+    spec = SPEC_BY_NAME.get(name)
+    if spec is None:
+        raise ValueError(f"unknown parameter {name!r} (ids are declared in "
+                         "common/parameters.py)")
+    problem = spec.check(value)
+    if problem is not None:
+        raise ValueError(problem)

@@ -29,6 +29,7 @@ from common.parameters import (
     PAPER_PSO_K,
     PAPER_PSO_LAMBDA,
     SPEC_BY_NAME,
+    check_value,
 )
 
 N_AXES = 6
@@ -258,13 +259,7 @@ def write_parm(path: str | os.PathLike[str], params: Mapping[str, float],
         lines.extend(f"# {h}".rstrip() for h in header.splitlines())
     width = max((len(n) for n in params), default=0)
     for name, value in params.items():
-        spec = SPEC_BY_NAME.get(name)
-        if spec is None:
-            raise ValueError(f"unknown parameter {name!r} (ids are declared in "
-                             "common/parameters.py)")
-        problem = spec.check(value)
-        if problem is not None:
-            raise ValueError(problem)
+        check_value(name, value)
         lines.append(f"{name:<{width}} {format_value(value)}")
     write_text_atomic(path, "\n".join(lines) + "\n")
 

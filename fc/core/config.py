@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from common.parameters import AXES, SPEC_BY_NAME, defaults
+from common.parameters import AXES, check_value, defaults
 from fc.core.control import ControllerConfig, gains_array
 from fc.core.guidance import GuidanceConfig
 from fc.core.shaping import ShapingLimits
@@ -55,13 +55,7 @@ def checked_params(values: Mapping[str, float]) -> dict[str, float]:
     declaration, and naming the id for one that is not declared."""
     out = defaults()
     for name, value in values.items():
-        spec = SPEC_BY_NAME.get(name)
-        if spec is None:
-            raise ValueError(f"unknown parameter {name!r} (ids are declared in "
-                             "common/parameters.py)")
-        problem = spec.check(value)
-        if problem is not None:
-            raise ValueError(problem)
+        check_value(name, value)
         out[name] = float(value)
     return out
 
