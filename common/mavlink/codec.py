@@ -97,7 +97,7 @@ class _FastLayout:
 # The per-tick plant <-> FC messages (common.hil): packed and parsed by precompiled structs,
 # because pymavlink's generic framing costs more than the numbers' own work there.
 _FAST_TYPES = ("HIL_STATE_QUATERNION", "LOCAL_POSITION_NED", "DEBUG_FLOAT_ARRAY",
-               "HIL_ACTUATOR_CONTROLS")
+               "HIL_ACTUATOR_CONTROLS", "HIL_SENSOR", "HIL_GPS")
 _FAST_BY_NAME = {name: _FastLayout(mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")])
                  for name in _FAST_TYPES}
 _FAST_BY_ID = {lay.msgid: lay for lay in _FAST_BY_NAME.values()}

@@ -195,6 +195,16 @@ _hot_messages = st.one_of(
               st.integers(0, 65535), st.lists(_f32, max_size=58)),
     st.builds(ml.hil_actuator_controls, st.integers(0, 2**63),
               st.lists(_f32, max_size=16), st.integers(0, 255), st.integers(0, 2**63)),
+    st.builds(lambda t, f, u: mlcodec.message_from_fields("HIL_SENSOR", (t, *f, u, 0)),
+              st.integers(0, 2**63), st.lists(_f32, min_size=13, max_size=13),
+              st.integers(0, 2**32 - 1)),
+    st.builds(lambda t, ll, i16, u16, b: mlcodec.message_from_fields(
+        "HIL_GPS", (t, *ll, u16[0], u16[1], u16[2], *i16, u16[3], *b, u16[4])),
+              st.integers(0, 2**63), st.lists(st.integers(-2**31, 2**31 - 1), min_size=3,
+                                               max_size=3),
+              st.lists(st.integers(-32768, 32767), min_size=3, max_size=3),
+              st.lists(st.integers(0, 65535), min_size=5, max_size=5),
+              st.lists(st.integers(0, 255), min_size=3, max_size=3)),
 )
 
 

@@ -1,0 +1,136 @@
+"""The sensor half of the plant -> FC wire (DESIGN section 8, issue 13): HIL_SENSOR and HIL_GPS.
+
+As PX4's simulator interface has them. Each state step the plant sends a HIL_SENSOR (the IMU
+every step; magnetometer and barometer fields flagged in ``fields_updated`` only at their
+own rates) and, when a fix is due, a HIL_GPS, ahead of the step's HIL_STATE_QUATERNION
+(common.hil, which closes the step). The FC takes them with the step and rebuilds the
+sample in the core's layout (common.measurements), which its estimator reads.
+
+Units and frames on the wire: body FRD, world NED, m/s^2, rad/s, gauss, hPa, deg C;
+HIL_GPS in 1e-7 deg, mm AMSL, cm/s, eph/epv in cm, course in cdeg. HIL_GPS ``time_usec``
+is the sim time at which the fix was valid: a fix delivered with its receiver's latency
+carries its own, earlier time, so the estimator can fuse it against the state of that
+instant (PX4's EKF2 reaches the same end with the EKF2_GPS_DELAY parameter).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from common.frames import LocalTangentPlane
+from common.measurements import (
+    M_ACCEL,
+    M_BARO_ALT_M,
+    M_BARO_PRESS_HPA,
+    M_GPS_EPH_M,
+    M_GPS_EPV_M,
+    M_GPS_FIX,
+    M_GPS_POS,
+    M_GPS_SATS,
+    M_GPS_T_S,
+    M_GPS_VEL,
+    M_GYRO,
+    M_MAG,
+    M_T_S,
+    M_TEMP_C,
+    M_UPDATED,
+    UPD_GPS,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+_SENSOR_BITS = 0x1FFF  # the HIL_SENSOR fields_updated bits we send (no reset bit)
+_U16_MAX = 65535
+
+
+def sensor_fields(meas: FloatArray, t_us: int, plane: LocalTangentPlane
+                  ) -> list[tuple[str, tuple[Any, ...]]]:
+    """The sensor messages of one state step from sample ``meas`` (common.measurements) at
+    sim time ``t_us``, as (name, field values in wire order): HIL_SENSOR, then HIL_GPS if
+    a fix is delivered with this sample."""
+    m = meas.tolist()  # Python floats: cheaper than numpy scalars, one by one
+    flags = int(m[M_UPDATED])
+    g, a, b = M_GYRO, M_ACCEL, M_MAG
+    sensor = (t_us, m[a], -m[a + 1], -m[a + 2], m[g], -m[g + 1], -m[g + 2],
+              m[b], -m[b + 1], -m[b + 2], m[M_BARO_PRESS_HPA], 0.0, m[M_BARO_ALT_M],
+              m[M_TEMP_C], flags & _SENSOR_BITS, 0)
+    out: list[tuple[str, tuple[Any, ...]]] = [("HIL_SENSOR", sensor)]
+    if flags & UPD_GPS:
+        out.append(("HIL_GPS", gps_wire(m, plane)))
+    return out
+
+
+def gps_wire(m: list[float], plane: LocalTangentPlane) -> tuple[Any, ...]:
+    """HIL_GPS field values in wire order from a sample's GPS part (a list of floats)."""
+    p, v = M_GPS_POS, M_GPS_VEL
+    lat, lon, alt = plane.to_geodetic(m[p], m[p + 1], m[p + 2])
+    ve, vn, vd = m[v], m[v + 1], -m[v + 2]
+    ground = math.hypot(vn, ve)
+    cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0) % 36000 \
+        if ground > 0.1 else _U16_MAX  # UINT16_MAX: course unknown
+    return (round(m[M_GPS_T_S] * 1e6), round(lat * 1e7), round(lon * 1e7), round(alt * 1000.0),
+            _u16(m[M_GPS_EPH_M] * 100.0), _u16(m[M_GPS_EPV_M] * 100.0), _u16(ground * 100.0),
+            _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, int(m[M_GPS_FIX]),
+            int(m[M_GPS_SATS]), 0, 0)
+
+
+def _u16(v: float) -> int:
+    return min(max(round(v), 0), _U16_MAX - 1) if math.isfinite(v) else _U16_MAX
+
+
+def _i16(v: float) -> int:
+    return min(max(round(v), -32767), 32767) if math.isfinite(v) else 0
+
+
+def sensor_packets(sock: Any, meas: FloatArray, t_us: int, plane: LocalTangentPlane) -> bytes:
+    """:func:`sensor_fields` packed by ``sock`` (a UdpLink), for the plant's datagram."""
+    return b"".join(sock.pack_fields(name, flat) for name, flat in sensor_fields(meas, t_us, plane))
+
+
+def take_sensor(msg: Any, meas: FloatArray) -> bool:
+    """Write a HIL_SENSOR's fields into the FC's running sample ``meas`` (FRD -> FLU): the
+    IMU always, magnetometer and barometer only if flagged; ``M_UPDATED`` becomes the
+    message's bits (take the step's HIL_GPS after it). False (``meas`` unchanged) for
+    a message whose time stamp is not a number of microseconds a plant can send."""
+    t_us = msg.time_usec
+    if not 0 <= t_us < 2 ** 62:
+        return False
+    flags = int(msg.fields_updated) & _SENSOR_BITS
+    meas[M_T_S] = t_us * 1e-6
+    if flags & 0x3F:
+        meas[M_ACCEL], meas[M_ACCEL + 1], meas[M_ACCEL + 2] = msg.xacc, -msg.yacc, -msg.zacc
+        meas[M_GYRO], meas[M_GYRO + 1], meas[M_GYRO + 2] = msg.xgyro, -msg.ygyro, -msg.zgyro
+    if flags & 0x1C0:
+        meas[M_MAG], meas[M_MAG + 1], meas[M_MAG + 2] = msg.xmag, -msg.ymag, -msg.zmag
+    if flags & 0x1E00:
+        meas[M_BARO_PRESS_HPA] = msg.abs_pressure
+        meas[M_BARO_ALT_M] = msg.pressure_alt
+        meas[M_TEMP_C] = msg.temperature
+    meas[M_UPDATED] = float(flags)
+    return True
+
+
+def take_gps(msg: Any, meas: FloatArray, plane: LocalTangentPlane) -> bool:
+    """Write a HIL_GPS fix into ``meas`` (ENU m from home, m/s) and set its bit; False
+    (``meas`` unchanged) for a fix the FC cannot place: no fix, or a position off the
+    Earth. Non-finite values cannot travel (the fields are integers)."""
+    if msg.fix_type < 2 or not (-900_000_000 <= msg.lat <= 900_000_000
+                                and -1_800_000_000 <= msg.lon <= 1_800_000_000):
+        return False
+    e, n, u = plane.to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+    if not (math.isfinite(e) and math.isfinite(n) and math.isfinite(u)):
+        return False
+    p, v = M_GPS_POS, M_GPS_VEL
+    meas[p], meas[p + 1], meas[p + 2] = e, n, u
+    meas[v], meas[v + 1], meas[v + 2] = msg.ve * 0.01, msg.vn * 0.01, -msg.vd * 0.01
+    meas[M_GPS_T_S] = msg.time_usec * 1e-6
+    meas[M_GPS_FIX] = msg.fix_type
+    meas[M_GPS_SATS] = msg.satellites_visible
+    meas[M_GPS_EPH_M] = msg.eph * 0.01
+    meas[M_GPS_EPV_M] = msg.epv * 0.01
+    meas[M_UPDATED] = float(int(meas[M_UPDATED]) | UPD_GPS)
+    return True
