@@ -23,6 +23,7 @@ from sim_plant.params import (
     D_FREQ,
     D_KIND,
     D_T0,
+    D_WIND,
     DIST_CONST,
     DIST_SINE,
     N_STATE,
@@ -107,11 +108,12 @@ def _rotor_inputs(x, omega_cmd, p, dx):  # type: ignore[no-untyped-def]
 
 @inline_kernel
 def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
-                p, dx):
-    """dx[0:12] from the state, the rotor inputs, the sines and cosines of the angles and the
-    disturbance (d_i = amp[at + i] * scale): eqs (10)-(15) with p|p| friction (or
-    the literal p^2 behind a flag), gyroscopic term and the thrust rotated once (typos 1-3,
-    5)."""
+                we, wn, wu, p, dx):
+    """dx[0:12] from the state, the rotor inputs, the sines and cosines of the angles, the
+    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU): eqs
+    (10)-(15) with p|p| friction (or the literal p^2 behind a flag), gyroscopic term, the
+    thrust rotated once (typos 1-3, 5) and the drag on the velocity relative to the air,
+    -K_ft (v - w) (zero wind gives the paper's -K_ft v exactly)."""
     ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
     l, m, jr = p[P_L], p[P_M], p[P_JR]
     dphi, dtheta, dpsi = x[6], x[7], x[8]
@@ -138,18 +140,25 @@ def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, am
     dx[7] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d2
     dx[8] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d3
     # eqs (13)-(15)
-    dx[9] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * x[9]) / m + d4
-    dx[10] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * x[10]) / m + d5
-    dx[11] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * x[11]) / m + d6
+    dx[9] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * (x[9] - we)) / m + d4
+    dx[10] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * (x[10] - wn)) / m + d5
+    dx[11] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * (x[11] - wu)) / m + d6
+
+
+@inline_kernel
+def derivatives_in_wind(x, omega_cmd, d6, we, wn, wu, p, dx):  # type: ignore[no-untyped-def]
+    """Time derivative of the state ``x`` (16) into ``dx`` (16), for rotor commands
+    ``omega_cmd`` (4, rad/s), disturbances d1..d6 ``d6`` and the wind (we, wn, wu; m/s,
+    ENU): eqs (10)-(16)."""
+    u1, u2, u3, u4, omega_r = _rotor_inputs(x, omega_cmd, p, dx)
+    _rigid_body(x, u1, u2, u3, u4, omega_r, math.sin(x[0]), math.cos(x[0]), math.sin(x[1]),
+                math.cos(x[1]), math.sin(x[2]), math.cos(x[2]), d6, 0, 1.0, we, wn, wu, p, dx)
 
 
 @inline_kernel
 def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
-    """Time derivative of the state ``x`` (16) into ``dx`` (16), for rotor commands
-    ``omega_cmd`` (4, rad/s) and disturbances d1..d6 ``d6``: eqs (10)-(16)."""
-    u1, u2, u3, u4, omega_r = _rotor_inputs(x, omega_cmd, p, dx)
-    _rigid_body(x, u1, u2, u3, u4, omega_r, math.sin(x[0]), math.cos(x[0]), math.sin(x[1]),
-                math.cos(x[1]), math.sin(x[2]), math.cos(x[2]), d6, 0, 1.0, p, dx)
+    """:func:`derivatives_in_wind` in still air."""
+    derivatives_in_wind(x, omega_cmd, d6, 0.0, 0.0, 0.0, p, dx)
 
 
 # Below this increment (rad) sin/cos of a stage's angle come from the step's start by the
@@ -185,7 +194,7 @@ def _stage(x, xs, delta0, delta1, delta2, trig, lag, omega_cmd, rotor, dist, dsc
         for i in range(12, 16):
             dx[i] = 0.0
     _rigid_body(xs, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, dist, D_AMP0,
-                dscale, p, dx)
+                dscale, dist[D_WIND], dist[D_WIND + 1], dist[D_WIND + 2], p, dx)
 
 
 @inline_kernel
@@ -212,7 +221,8 @@ def _ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
 
 @noalloc_kernel
 def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
-    """Advance ``x`` in place by one fixed RK4 step of ``dt_s`` with the command held.
+    """Advance ``x`` in place by one fixed RK4 step of ``dt_s`` with the command held (and the
+    wind in ``dist[D_WIND:D_WIND + 3]`` held over the step).
 
     ``work`` is scratch of shape (6, 16) (k1..k4 and the stage state; row 5 is spare), so a step
     allocates nothing. Rotor speeds are clipped before forces are formed; without motor lag the
@@ -236,7 +246,7 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
     d_mid = disturbance_scale(t_s + 0.5 * h, dist)
     d_end = disturbance_scale(t_s + h, dist)
     _rigid_body(x, rotor[0], rotor[1], rotor[2], rotor[3], rotor[4], s0, c0, s1, c1, s2, c2,
-                dist, D_AMP0, d_start, p, k1)
+                dist, D_AMP0, d_start, dist[D_WIND], dist[D_WIND + 1], dist[D_WIND + 2], p, k1)
     for i in range(n):
         xs[i] = x[i] + 0.5 * h * k1[i]
     _stage(x, xs, 0.5 * h * k1[0], 0.5 * h * k1[1], 0.5 * h * k1[2], trig, lag, omega_cmd,

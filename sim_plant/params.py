@@ -111,10 +111,13 @@ def plant_from_params(values: Mapping[str, float], base: QuadParams = QuadParams
     return replace(base, omega_max_radps=omega_max)
 
 
-# Disturbance model array: kind, six amplitudes (SI units of each acceleration), frequency.
+# Disturbance model array: kind, six amplitudes (SI units of each acceleration), frequency,
+# then the wind velocity (m/s, ENU) the drag of eqs (13)-(15) acts against, which the caller
+# writes at every step (sim_plant.wind).
 DIST_OFF, DIST_SINE, DIST_CONST = 0, 1, 2
 D_KIND, D_AMP0, D_FREQ, D_T0 = 0, 1, 7, 8
-N_DIST = 9
+D_WIND = 9  # 3: wind velocity (m/s, ENU)
+N_DIST = 12
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,13 +128,16 @@ class Disturbance:
     d_i = A_i; "off". Amplitudes in rad/s^2 (roll, pitch, yaw) and m/s^2 (x, y, z); the
     paper gives none, the default is 1 on every axis. ``t0_s`` shifts the phase, so an
     offline run can replay the disturbance a SITL flight met (its plant clock had run t0
-    before the scenario began).
+    before the scenario began). ``wind_enu_mps``: a steady wind (m/s, ENU); the drag of eqs
+    (13)-(15) acts on the velocity relative to the air, -K_ft (v - w). A turbulent wind is
+    written into the array's ``D_WIND`` slots at every step by the caller.
     """
 
     kind: str = "off"
     amplitude: tuple[float, float, float, float, float, float] = (1.0,) * 6
     freq_radps: float = 0.5
     t0_s: float = 0.0
+    wind_enu_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.kind not in ("off", "paper", "constant"):
@@ -140,6 +146,9 @@ class Disturbance:
             raise ValueError("disturbance amplitude: expected six finite numbers")
         if not (math.isfinite(self.freq_radps) and math.isfinite(self.t0_s)):
             raise ValueError("disturbance frequency and time offset must be finite")
+        if len(self.wind_enu_mps) != 3 or not all(math.isfinite(w) for w in self.wind_enu_mps):
+            raise ValueError(f"disturbance wind_enu_mps {self.wind_enu_mps!r}: expected three "
+                             "finite numbers (m/s, ENU)")
 
     def scaled(self, factor: float) -> Disturbance:
         return replace(self, amplitude=tuple(a * factor for a in self.amplitude))  # type: ignore[arg-type]
@@ -150,6 +159,7 @@ class Disturbance:
         a[D_AMP0:D_AMP0 + 6] = self.amplitude
         a[D_FREQ] = self.freq_radps
         a[D_T0] = self.t0_s
+        a[D_WIND:D_WIND + 3] = self.wind_enu_mps
         return a
 
 
