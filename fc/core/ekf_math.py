@@ -1,0 +1,207 @@
+"""The error-state Kalman filter's algebra: quaternion kinematics, the sparse covariance
+prediction and the sequential scalar update, on flat float64 arrays (fc.core.estimator
+holds the layout and the logic around them).
+
+Error state (16), global (world-frame) attitude error, after Sola, "Quaternion kinematics
+for the error-state Kalman filter" (2017), section 7 ("ESKF with global angular error"):
+
+    dx = [dp (3, ENU m), dv (3, ENU m/s), dtheta (3, ENU rad), dbg (3, FLU rad/s),
+          dba (3, FLU m/s^2), dbaro (1, m)],   q_true = Exp(dtheta) (x) q,
+
+    dp' = dv
+    dv' = -[R (a_m - b_a)]x dtheta - R dba - R a_n
+    dtheta' = -R dbg - R w_n
+    dbg' = w_w,  dba' = a_w,  dbaro' = baro drift noise
+
+so the discrete transition F = I + A dt has only four non-identity 3x3 blocks:
+F[p,v] = I dt, F[v,theta] = -[R a]x dt, F[v,ba] = -R dt, F[theta,bg] = -R dt.
+``cov_predict`` applies P <- F P F^T + Q with those blocks written out (rows, then
+columns, in place: each updated block reads only blocks not yet updated), instead of a
+dense 16x16 product. With isotropic white noises the process noise stays diagonal:
+Q = diag(sa^2 dt I, sg^2 dt I, sbg^2 dt I, sba^2 dt I, sbaro^2 dt) on (v, theta, bg, ba,
+baro), the s the noise densities. The error reset's Jacobian (Sola eq 287) is taken as the
+identity, as PX4's EKF2 does.
+
+Scalar updates (the measurement split into independent scalars, each fused in turn,
+PX4 ECL/EKF2's sequential fusion): with H having at most three non-zero entries,
+PHt = P H^T, S = H P H^T + R, K = PHt / S, P <- P - PHt PHt^T / S (computed on the upper
+triangle and mirrored, so P stays symmetric exactly); the innovation test ratio is
+innov^2 / (gate^2 S) (PX4's convention: > 1 rejects).
+"""
+
+from __future__ import annotations
+
+import math
+
+from common.jit import inline_kernel, noalloc_kernel
+
+N_ERR = 16
+EP, EV, ETH, EBG, EBA, EBARO = 0, 3, 6, 9, 12, 15
+
+
+@inline_kernel
+def rot_from_quat(est, iq, ir):  # type: ignore[no-untyped-def]
+    """est[ir:ir+9] <- row-major rotation matrix of the unit quaternion est[iq:iq+4] (w first)."""
+    w, x, y, z = est[iq], est[iq + 1], est[iq + 2], est[iq + 3]
+    est[ir] = 1.0 - 2.0 * (y * y + z * z)
+    est[ir + 1] = 2.0 * (x * y - w * z)
+    est[ir + 2] = 2.0 * (x * z + w * y)
+    est[ir + 3] = 2.0 * (x * y + w * z)
+    est[ir + 4] = 1.0 - 2.0 * (x * x + z * z)
+    est[ir + 5] = 2.0 * (y * z - w * x)
+    est[ir + 6] = 2.0 * (x * z - w * y)
+    est[ir + 7] = 2.0 * (y * z + w * x)
+    est[ir + 8] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@inline_kernel
+def quat_normalise(est, iq):  # type: ignore[no-untyped-def]
+    w, x, y, z = est[iq], est[iq + 1], est[iq + 2], est[iq + 3]
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:
+        n = -n
+    est[iq] = w / n
+    est[iq + 1] = x / n
+    est[iq + 2] = y / n
+    est[iq + 3] = z / n
+
+
+@inline_kernel
+def quat_rotate_body(est, iq, ax, ay, az):  # type: ignore[no-untyped-def]
+    """q <- q (x) Exp(a): a rotation vector a (rad) in the body frame (Sola eq 214)."""
+    ang2 = ax * ax + ay * ay + az * az
+    if ang2 < 1e-12:
+        dw, s = 1.0 - ang2 / 8.0, 0.5
+    else:
+        ang = math.sqrt(ang2)
+        dw, s = math.cos(0.5 * ang), math.sin(0.5 * ang) / ang
+    dx, dy, dz = ax * s, ay * s, az * s
+    w, x, y, z = est[iq], est[iq + 1], est[iq + 2], est[iq + 3]
+    est[iq] = w * dw - x * dx - y * dy - z * dz
+    est[iq + 1] = w * dx + x * dw + y * dz - z * dy
+    est[iq + 2] = w * dy - x * dz + y * dw + z * dx
+    est[iq + 3] = w * dz + x * dy - y * dx + z * dw
+    quat_normalise(est, iq)
+
+
+@inline_kernel
+def quat_rotate_world(est, iq, ax, ay, az):  # type: ignore[no-untyped-def]
+    """q <- Exp(a) (x) q: the error reset of a world-frame rotation error a (rad)."""
+    ang2 = ax * ax + ay * ay + az * az
+    if ang2 < 1e-12:
+        dw, s = 1.0 - ang2 / 8.0, 0.5
+    else:
+        ang = math.sqrt(ang2)
+        dw, s = math.cos(0.5 * ang), math.sin(0.5 * ang) / ang
+    dx, dy, dz = ax * s, ay * s, az * s
+    w, x, y, z = est[iq], est[iq + 1], est[iq + 2], est[iq + 3]
+    est[iq] = dw * w - dx * x - dy * y - dz * z
+    est[iq + 1] = dw * x + dx * w + dy * z - dz * y
+    est[iq + 2] = dw * y - dx * z + dy * w + dz * x
+    est[iq + 3] = dw * z + dx * y - dy * x + dz * w
+    quat_normalise(est, iq)
+
+
+@noalloc_kernel
+def cov_predict(est, ip, ir, fx, fy, fz, dt, q_v, q_th, q_bg, q_ba, q_baro):  # type: ignore[no-untyped-def]
+    """P <- F P F^T + Q over ``dt`` (s), P at est[ip:ip+256] (row-major 16x16), R at est[ir:ir+9].
+
+    (fx, fy, fz): the mean bias-corrected specific force over dt (FLU, m/s^2); q_*: the
+    noise spectral densities squared (per second) of the velocity, attitude, gyro bias,
+    accel bias and baro offset errors."""
+    n = N_ERR
+    r00, r01, r02 = est[ir], est[ir + 1], est[ir + 2]
+    r10, r11, r12 = est[ir + 3], est[ir + 4], est[ir + 5]
+    r20, r21, r22 = est[ir + 6], est[ir + 7], est[ir + 8]
+    # w = R f (world), M1 = -[w]x dt, M2 = -R dt (F[v,ba] and F[theta,bg] alike).
+    wx = r00 * fx + r01 * fy + r02 * fz
+    wy = r10 * fx + r11 * fy + r12 * fz
+    wz = r20 * fx + r21 * fy + r22 * fz
+    # M1 = [[0, a01, a02], [-a01, 0, a12], [-a02, -a12, 0]]
+    a01, a02, a12 = wz * dt, -wy * dt, wx * dt
+    m00, m01, m02 = -r00 * dt, -r01 * dt, -r02 * dt
+    m10, m11, m12 = -r10 * dt, -r11 * dt, -r12 * dt
+    m20, m21, m22 = -r20 * dt, -r21 * dt, -r22 * dt
+    # Rows: F P.
+    for j in range(n):
+        pv0, pv1, pv2 = est[ip + 3 * n + j], est[ip + 4 * n + j], est[ip + 5 * n + j]
+        est[ip + j] += dt * pv0
+        est[ip + n + j] += dt * pv1
+        est[ip + 2 * n + j] += dt * pv2
+        t0, t1, t2 = est[ip + 6 * n + j], est[ip + 7 * n + j], est[ip + 8 * n + j]
+        b0, b1, b2 = est[ip + 12 * n + j], est[ip + 13 * n + j], est[ip + 14 * n + j]
+        est[ip + 3 * n + j] = pv0 + a01 * t1 + a02 * t2 + m00 * b0 + m01 * b1 + m02 * b2
+        est[ip + 4 * n + j] = pv1 - a01 * t0 + a12 * t2 + m10 * b0 + m11 * b1 + m12 * b2
+        est[ip + 5 * n + j] = pv2 - a02 * t0 - a12 * t1 + m20 * b0 + m21 * b1 + m22 * b2
+        g0, g1, g2 = est[ip + 9 * n + j], est[ip + 10 * n + j], est[ip + 11 * n + j]
+        est[ip + 6 * n + j] = t0 + m00 * g0 + m01 * g1 + m02 * g2
+        est[ip + 7 * n + j] = t1 + m10 * g0 + m11 * g1 + m12 * g2
+        est[ip + 8 * n + j] = t2 + m20 * g0 + m21 * g1 + m22 * g2
+    # Columns: (F P) F^T.
+    for i in range(n):
+        row = ip + i * n
+        pv0, pv1, pv2 = est[row + 3], est[row + 4], est[row + 5]
+        est[row] += dt * pv0
+        est[row + 1] += dt * pv1
+        est[row + 2] += dt * pv2
+        t0, t1, t2 = est[row + 6], est[row + 7], est[row + 8]
+        b0, b1, b2 = est[row + 12], est[row + 13], est[row + 14]
+        est[row + 3] = pv0 + a01 * t1 + a02 * t2 + m00 * b0 + m01 * b1 + m02 * b2
+        est[row + 4] = pv1 - a01 * t0 + a12 * t2 + m10 * b0 + m11 * b1 + m12 * b2
+        est[row + 5] = pv2 - a02 * t0 - a12 * t1 + m20 * b0 + m21 * b1 + m22 * b2
+        g0, g1, g2 = est[row + 9], est[row + 10], est[row + 11]
+        est[row + 6] = t0 + m00 * g0 + m01 * g1 + m02 * g2
+        est[row + 7] = t1 + m10 * g0 + m11 * g1 + m12 * g2
+        est[row + 8] = t2 + m20 * g0 + m21 * g1 + m22 * g2
+    for k in range(3):
+        est[ip + (EV + k) * (n + 1)] += q_v * dt
+        est[ip + (ETH + k) * (n + 1)] += q_th * dt
+        est[ip + (EBG + k) * (n + 1)] += q_bg * dt
+        est[ip + (EBA + k) * (n + 1)] += q_ba * dt
+    est[ip + EBARO * (n + 1)] += q_baro * dt
+    # Exact symmetry (the two passes leave rounding differences).
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.5 * (est[ip + i * n + j] + est[ip + j * n + i])
+            est[ip + i * n + j] = s
+            est[ip + j * n + i] = s
+
+
+@noalloc_kernel
+def innovation_variance(est, ip, i0, h0, i1, h1, i2, h2, r_var):  # type: ignore[no-untyped-def]
+    """S = H P H^T + R for H with entries h0, h1, h2 at error indices i0, i1, i2."""
+    n = N_ERR
+    s = r_var
+    s += h0 * (h0 * est[ip + i0 * n + i0] + h1 * est[ip + i0 * n + i1] + h2 * est[ip + i0 * n + i2])
+    s += h1 * (h0 * est[ip + i1 * n + i0] + h1 * est[ip + i1 * n + i1] + h2 * est[ip + i1 * n + i2])
+    s += h2 * (h0 * est[ip + i2 * n + i0] + h1 * est[ip + i2 * n + i1] + h2 * est[ip + i2 * n + i2])
+    return s
+
+
+@noalloc_kernel
+def scalar_update(est, ip, iw, idx, i0, h0, i1, h1, i2, h2, innov, r_var):  # type: ignore[no-untyped-def]
+    """Fuse one scalar: the error estimate K innov goes to est[idx:idx+16], P is updated.
+
+    est[iw:iw+16] is scratch for P H^T. Returns False (and changes nothing) if S is not
+    positive or the update would leave a diagonal entry negative."""
+    n = N_ERR
+    for k in range(n):
+        est[iw + k] = (h0 * est[ip + k * n + i0] + h1 * est[ip + k * n + i1]
+                       + h2 * est[ip + k * n + i2])
+    s = h0 * est[iw + i0] + h1 * est[iw + i1] + h2 * est[iw + i2] + r_var
+    if not s > 0.0:
+        return False
+    inv_s = 1.0 / s
+    for k in range(n):
+        if est[ip + k * (n + 1)] - est[iw + k] * est[iw + k] * inv_s < 0.0:
+            return False
+    for i in range(n):
+        ki = est[iw + i] * inv_s
+        est[idx + i] = ki * innov
+        if ki == 0.0:
+            continue
+        for j in range(i, n):
+            v = est[ip + i * n + j] - ki * est[iw + j]
+            est[ip + i * n + j] = v
+            est[ip + j * n + i] = v
+    return True
