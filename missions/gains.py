@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import difflib
 import os
-import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from common.atomic import write_atomic
 from common.parameters import (
     GAIN_NAMES,
     PAPER_CS_K,
@@ -208,38 +208,9 @@ def read_gains(path: str | os.PathLike[str]) -> GainSet:
 
 # ---------------------------------------------------------------- writing
 
-
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Replace ``path`` with ``text`` (UTF-8) so a reader sees the old or the new file, never
-    a partial one: write a temporary file in the same directory, fsync, os.replace."""
-    target = Path(path)
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
-    # os.open with 0o666 lets the umask decide permissions, as a plain open() would.
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(target.parent)
-
-
-def _fsync_dir(directory: Path) -> None:
-    # Makes the rename itself durable; not possible on every platform (e.g. Windows).
-    try:
-        dfd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:
-        pass
-    finally:
-        os.close(dfd)
+# The `.plan`, WPL and tuner outputs import it by this name (missions.plan, missions.wpl,
+# groundstation.tuning.run): one atomic write, common.atomic.
+write_text_atomic = write_atomic
 
 
 def format_value(value: float) -> str:
@@ -261,7 +232,7 @@ def write_parm(path: str | os.PathLike[str], params: Mapping[str, float],
     for name, value in params.items():
         check_value(name, value)
         lines.append(f"{name:<{width}} {format_value(value)}")
-    write_text_atomic(path, "\n".join(lines) + "\n")
+    write_atomic(path, "\n".join(lines) + "\n")
 
 
 def write_gains(path: str | os.PathLike[str], gains: GainSet, header: str | None = None) -> None:

@@ -1,8 +1,9 @@
 """The FC's live parameter registry over the declarations in :mod:`common.parameters`.
 
 Values start at their defaults, are overlaid from a saved JSON file when there is one, and
-are saved atomically (temp file + fsync + os.replace) after each accepted change. A file
-that cannot be read is moved aside to ``<path>.bad`` and reported, never silently lost.
+are saved atomically (common.atomic: temp file, fsync, os.replace) after each accepted
+change. A file that cannot be read is moved aside to ``<path>.bad`` and reported, never
+silently lost.
 Nothing here does network I/O; the MAVLink protocol lives in :mod:`fc.vehicle.services.params`.
 """
 
@@ -14,39 +15,13 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from common.atomic import write_atomic
 from common.parameters import PARAMS, SPEC_BY_NAME, ParamSpec, defaults
 
 log = logging.getLogger(__name__)
 
 Listener = Callable[[str, float], None]
 FILE_VERSION = 1
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so a crash leaves either the old or the new file, whole."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError:
-        # A full disk (ENOSPC) or an I/O error: the old file stays as it was, and no
-        # half-written temp file is left to fill the disk further.
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    try:  # make the rename itself durable
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def quarantine(path: Path) -> Path:
@@ -114,7 +89,7 @@ class ParamRegistry:
         if self.path is None:
             return
         doc = {"version": FILE_VERSION, "params": self._values}
-        atomic_write_text(self.path, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+        write_atomic(self.path, json.dumps(doc, indent=1, sort_keys=True) + "\n")
 
     # --- access ----------------------------------------------------------------------------
 

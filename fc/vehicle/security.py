@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from common.atomic import write_atomic
 from common.signing import KEY_BYTES, SigningKeyError, key_from_file, key_from_passphrase
 
 __all__ = ["KEY_BYTES", "READ_ONLY_MESSAGES", "SET_KEY_FILE", "Signing", "SigningKeyError",
@@ -59,33 +59,14 @@ class TimestampStore:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=".signing-")
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump({"timestamp": timestamp}, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomic(self.path, json.dumps({"timestamp": timestamp}), mode=0o600)
 
 
 def save_key(path: Path, key: bytes) -> None:
     """Keep a key the launcher set (SETUP_SIGNING) for the next start, as PX4 keeps it on its
     SD card: owner-only permissions, written atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".key-")
-    try:
-        os.fchmod(fd, 0o600)
-        with os.fdopen(fd, "wb") as f:
-            f.write(key)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, key, mode=0o600)
 
 
 def start_signing(key_file: str | None, state_dir: Path,

@@ -16,7 +16,8 @@ import logging
 import math
 from pathlib import Path
 
-from fc.vehicle.params import atomic_write_text, quarantine
+from common.atomic import write_atomic
+from fc.vehicle.params import quarantine
 from missions.fence import fence_from_items, fence_to_items
 from missions.model import Fence, Mission, MissionItem
 from missions.rally import RallyPoint, rally_from_items, rally_to_items
@@ -55,10 +56,10 @@ def _load_items(path: Path, what: str, warnings: list[str]) -> tuple[MissionItem
 
 
 def _save_items(path: Path, items: tuple[MissionItem, ...]) -> None:
-    """Atomically (fc.vehicle.params.atomic_write_text: temp file, fsync, rename); OSError
+    """Atomically (common.atomic.write_atomic: temp file, fsync, rename); OSError
     on failure."""
     doc = {"version": 1, "items": [_to_json(i) for i in items]}
-    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
+    write_atomic(path, json.dumps(doc, indent=1) + "\n")
 
 
 class FenceStore:

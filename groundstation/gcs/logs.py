@@ -6,18 +6,18 @@ LOG_REQUEST_END; LOG_ERASE. A download asks for the whole log at once (offset 0,
 0xFFFFFFFF, as MAVProxy and QGC do), keeps every chunk by its offset, and whenever the data
 stops for IDLE_S re-requests the missing ranges (MAX_GAP_REQUESTS at a time, as MAVProxy),
 until every byte of the listed size is there or ``--timeout`` has passed. The file is
-written only when complete, atomically (a temporary file beside it, then renamed).
+written only when complete, atomically (common.atomic: a temporary file beside it,
+fsynced, then renamed).
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from common import mavlink as ml
+from common.atomic import write_atomic
 from common.errors import GcsTimeout
 from common.mavlink import MavMessage
 from groundstation.gcs.client import MavClient
@@ -118,19 +118,6 @@ def log_download(c: MavClient, info: LogInfo, timeout_s: float) -> tuple[bytes, 
     return bytes(buf), retries
 
 
-def write_atomically(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _when(t: int) -> str:
     return time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(t)) + " UTC" if t else "-"
 
@@ -160,7 +147,7 @@ def cmd_log_download(s: Session) -> int:
         have = ", ".join(map(str, sorted(logs))) or "none"
         raise Refused(f"log {s.args.id}: system {s.args.sysid} has no such log (ids: {have})")
     data, retries = log_download(c, info, max(0.0, s.timeout - (time.monotonic() - t0)))
-    write_atomically(out, data)
+    write_atomic(out, data)
     dt = time.monotonic() - t0
     print(f"log: downloaded log {info.id} to {out}: {len(data)} bytes in {dt:.2f} s "
           f"({len(data) / max(dt, 1e-9) / 1e3:.0f} kB/s, {retries} re-requests)")
