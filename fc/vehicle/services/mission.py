@@ -41,7 +41,7 @@ from missions.model import (
     MissionError,
     MissionItem,
 )
-from missions.rally import RallyError, rally_from_items, rally_item_error
+from missions.rally import RallyError, RallyPoint, rally_from_items, rally_item_error
 from missions.validate import item_error
 from missions.wire import (
     ACCEPTED_FRAMES,
@@ -207,10 +207,8 @@ class MissionService:
                          f"at most {self.max_items}")
             return
         if count == 0:
-            if fence:
-                self._commit_fence(sender, ())
-            elif rally:
-                self._commit_rally(sender, ())
+            if fence or rally:
+                self._commit_places(sender, (), mtype)
             else:
                 self._commit(sender, ())
             return
@@ -327,7 +325,7 @@ class MissionService:
                        f"item {seq}: {bad[1]} (sent {sent_position(msg)})")
             return
         if self._took_last(up, item, now_s):
-            self._commit_fence(sender, tuple(up.items))
+            self._commit_places(sender, tuple(up.items), up.mission_type)
 
     def _rally_item(self, up: _Upload, msg: MavMessage, sender: Sender, now_s: float) -> None:
         seq = int(msg.seq)
@@ -338,27 +336,7 @@ class MissionService:
                        f"item {seq}: {bad[1]} (sent {sent_position(msg)}, z {msg.z})")
             return
         if self._took_last(up, item, now_s):
-            self._commit_rally(sender, tuple(up.items))
-
-    def _commit_rally(self, sender: Sender, items: tuple[MissionItem, ...]) -> None:
-        rally_type = ml.MAV_MISSION_TYPE_RALLY
-        try:
-            points = rally_from_items(items)
-        except RallyError as exc:
-            self._refuse(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID),
-                         rally_type, f"rally refused: {exc}")
-            return
-        try:
-            self.rally.set(points)
-        except OSError as exc:
-            self._refuse(sender, ml.MAV_MISSION_ERROR, rally_type, f"rally not saved: {exc}")
-            return
-        self.counters["accepted"] += 1
-        self._last_done = (_client(sender), len(items) - 1, rally_type)
-        self._ack(sender, ml.MAV_MISSION_ACCEPTED, rally_type)
-        self.status.send(ml.MAV_SEVERITY_INFO, f"Rally: {len(points)} points stored")
-        if self.on_rally_changed is not None:
-            self.on_rally_changed()
+            self._commit_places(sender, tuple(up.items), up.mission_type)
 
     def _took_last(self, up: _Upload, item: MissionItem, now_s: float) -> bool:
         """Keep an accepted item of an upload and ask for the next; True once it was the
@@ -371,25 +349,40 @@ class MissionService:
         self.upload = None
         return True
 
-    def _commit_fence(self, sender: Sender, items: tuple[MissionItem, ...]) -> None:
-        fence_type = ml.MAV_MISSION_TYPE_FENCE
+    def _commit_places(self, sender: Sender, items: tuple[MissionItem, ...],
+                       mission_type: int) -> None:
+        """End a fence or rally upload (a clear: no items): the whole list is checked, kept
+        in its store and acknowledged; a refusal or a failed save leaves the store as it
+        was."""
+        fence = mission_type == ml.MAV_MISSION_TYPE_FENCE
+        what = _WHAT[mission_type]
         try:
-            fence = fence_from_items(items) if items else Fence()
-        except FenceError as exc:
+            kept: Fence | tuple[RallyPoint, ...] = (
+                (fence_from_items(items) if items else Fence()) if fence
+                else rally_from_items(items))
+        except (FenceError, RallyError) as exc:
             self._refuse(sender, _FENCE_RESULTS.get(exc.field, ml.MAV_MISSION_INVALID),
-                         fence_type, f"fence refused: {exc}")
+                         mission_type, f"{what} refused: {exc}")
             return
         try:
-            self.fences.set(fence)
+            if isinstance(kept, Fence):
+                self.fences.set(kept)
+            else:
+                self.rally.set(kept)
         except OSError as exc:
-            self._refuse(sender, ml.MAV_MISSION_ERROR, fence_type, f"fence not saved: {exc}")
+            self._refuse(sender, ml.MAV_MISSION_ERROR, mission_type, f"{what} not saved: {exc}")
             return
         self.counters["accepted"] += 1
-        self._last_done = (_client(sender), len(items) - 1, fence_type)
-        self._ack(sender, ml.MAV_MISSION_ACCEPTED, fence_type)
-        zones = fence.zone_names()
-        self.status.send(ml.MAV_SEVERITY_INFO, f"Geofence: {len(zones)} zones stored"
-                         if zones else "Geofence: cleared (no zones)")
+        self._last_done = (_client(sender), len(items) - 1, mission_type)
+        self._ack(sender, ml.MAV_MISSION_ACCEPTED, mission_type)
+        if isinstance(kept, Fence):
+            zones = kept.zone_names()
+            self.status.send(ml.MAV_SEVERITY_INFO, f"Geofence: {len(zones)} zones stored"
+                             if zones else "Geofence: cleared (no zones)")
+        else:
+            self.status.send(ml.MAV_SEVERITY_INFO, f"Rally: {len(kept)} points stored")
+            if self.on_rally_changed is not None:
+                self.on_rally_changed()
 
     def handle_ack(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """A client's MISSION_ACK: ends a download, or cancels its own upload."""
@@ -458,13 +451,9 @@ class MissionService:
         if self._busy_for(sender):
             self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
             return
-        if mtype == ml.MAV_MISSION_TYPE_FENCE:
+        if mtype in (ml.MAV_MISSION_TYPE_FENCE, ml.MAV_MISSION_TYPE_RALLY):
             self.upload = None
-            self._commit_fence(sender, ())
-            return
-        if mtype == ml.MAV_MISSION_TYPE_RALLY:
-            self.upload = None
-            self._commit_rally(sender, ())
+            self._commit_places(sender, (), mtype)
             return
         if mtype == ml.MAV_MISSION_TYPE_ALL:
             self.upload = None
