@@ -10,6 +10,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import missions
 from common import mavlink as ml
@@ -19,9 +20,14 @@ from common.mavlink.modes import USER_MODES, px4_decode_custom_mode
 from common.mavlink.modes import mode_name as display_name
 from groundstation.gcs.client import MavClient
 from groundstation.gcs.session import EXIT_OK, Refused, Session, UsageError, armed, read_until
+from missions.model import Fence, Mission
+from missions.rally import RallyPoint
 
 SETPOINT_PERIOD_S = 0.05  # offboard setpoints at 20 Hz (PX4 wants > 2 Hz before and after)
 PRESTREAM_S = 0.5  # setpoints sent before asking for OFFBOARD, as PX4 requires
+
+LatLonAlt = tuple[float, float, float]  # latitude deg, longitude deg, altitude m AMSL
+_T = TypeVar("_T")
 
 
 def _names(prefix: str, names: str, keep: str = "") -> dict[int, str]:
@@ -105,17 +111,13 @@ def cmd_rally_upload(s: Session) -> int:
 
 
 def cmd_rally_download(s: Session) -> int:
-    _check_suffix(s.args.file, missions.PLAN_SUFFIXES)
-    c = s.client()
-    points = c.rally_download(**s.tries(1.5))
-    if not points:
-        print(f"rally: system {s.args.sysid} holds no rally points; {s.args.file} not written")
-        return EXIT_OK
-    hp = _request_home(c, time.monotonic() + min(1.0, s.timeout))
-    home = None if hp is None else (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
-    missions.write_plan(s.args.file, (), home, rally=points)
-    print(f"rally: downloaded {len(points)} points to {s.args.file}")
-    return EXIT_OK
+    def write(points: tuple[RallyPoint, ...], home: LatLonAlt | None) -> str:
+        missions.write_plan(s.args.file, (), home, rally=points)
+        return f"downloaded {len(points)} points to {s.args.file}"
+
+    return _download_to_file(s, "rally", missions.PLAN_SUFFIXES, "no rally points",
+                             lambda c: c.rally_download(**s.tries(1.5)), lambda p: not p,
+                             write)
 
 
 def cmd_rally_clear(s: Session) -> int:
@@ -138,18 +140,14 @@ def cmd_fence_upload(s: Session) -> int:
 
 
 def cmd_fence_download(s: Session) -> int:
-    _check_suffix(s.args.file, missions.PLAN_SUFFIXES)
-    c = s.client()
-    fence = c.fence_download(**s.tries(1.5))
-    if fence.empty:
-        print(f"fence: system {s.args.sysid} holds no fence; {s.args.file} not written")
-        return EXIT_OK
-    hp = _request_home(c, time.monotonic() + min(1.0, s.timeout))
-    home = None if hp is None else (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
-    missions.write_plan(s.args.file, (), home, fence)
-    print(f"fence: downloaded {len(fence.polygons)} polygons and {len(fence.circles)} circles "
-          f"to {s.args.file}" + ("" if home else " (no HOME_POSITION: home not written)"))
-    return EXIT_OK
+    def write(fence: Fence, home: LatLonAlt | None) -> str:
+        missions.write_plan(s.args.file, (), home, fence)
+        return (f"downloaded {len(fence.polygons)} polygons and {len(fence.circles)} circles "
+                f"to {s.args.file}" + ("" if home else " (no HOME_POSITION: home not written)"))
+
+    return _download_to_file(s, "fence", missions.PLAN_SUFFIXES, "no fence",
+                             lambda c: c.fence_download(**s.tries(1.5)), lambda f: f.empty,
+                             write)
 
 
 def cmd_fence_clear(s: Session) -> int:
@@ -170,17 +168,32 @@ def _request_home(c: MavClient, until_s: float) -> MavMessage | None:
 
 
 def cmd_mission_download(s: Session) -> int:
-    _check_suffix(s.args.file, missions.PLAN_SUFFIXES + missions.WPL_SUFFIXES)
+    def write(mission: Mission, home: LatLonAlt | None) -> str:
+        missions.write_mission_file(s.args.file, mission, home)
+        return (f"downloaded {len(mission)} items to {s.args.file}"
+                + ("" if home else " (no HOME_POSITION: home not written)"))
+
+    return _download_to_file(s, "mission", missions.PLAN_SUFFIXES + missions.WPL_SUFFIXES,
+                             "no mission", lambda c: c.mission_download(**s.tries(1.5)),
+                             lambda m: not m, write)
+
+
+def _download_to_file(s: Session, what: str, suffixes: Sequence[str], nothing: str,
+                      fetch: Callable[[MavClient], _T], empty: Callable[[_T], bool],
+                      write: Callable[[_T, LatLonAlt | None], str]) -> int:
+    """`mission|fence|rally download`: the file name checked before anything is sent, the
+    vehicle's ``what`` fetched; if it holds none, that is said and no file written; else
+    ``write`` writes it with the vehicle's home (None without a HOME_POSITION) and returns
+    what to print after ``what: ``."""
+    _check_suffix(s.args.file, suffixes)
     c = s.client()
-    mission = c.mission_download(**s.tries(1.5))
-    if not mission:
-        print(f"mission: system {s.args.sysid} holds no mission; {s.args.file} not written")
+    got = fetch(c)
+    if empty(got):
+        print(f"{what}: system {s.args.sysid} holds {nothing}; {s.args.file} not written")
         return EXIT_OK
     hp = _request_home(c, time.monotonic() + min(1.0, s.timeout))
     home = None if hp is None else (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
-    missions.write_mission_file(s.args.file, mission, home)
-    print(f"mission: downloaded {len(mission)} items to {s.args.file}"
-          + ("" if home else " (no HOME_POSITION: home not written)"))
+    print(f"{what}: {write(got, home)}")
     return EXIT_OK
 
 
