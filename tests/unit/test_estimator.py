@@ -1,0 +1,414 @@
+"""The error-state EKF (fc.core.estimator) against the truth of analytic trajectories.
+
+A small measurement generator of its own (``make_measurements``): truth from an analytic
+trajectory (position, Euler ZYX angles and their rates in closed form), measurements from
+it in the common.measurements layout: IMU at 500 Hz (gyro = body rates from the Euler
+rates, eq (6) with c(theta); accel = R^T (a - g)), magnetometer at 100 Hz (a fixed field,
+declination 3 deg, inclination 63 deg, 0.48 gauss), barometer at 50 Hz (home altitude +
+z), GPS at 10 Hz, delivered ``latency_s`` after the time it was valid. Noise, when asked,
+is white, with px4-gazebo's IMU densities (gyro 0.00018665 rad/s/sqrt(Hz), accel 0.00186
+m/s^2/sqrt(Hz), as sigma = density / sqrt(dt)) and turn-on biases drawn from a seeded
+generator (gyro sigma 0.0087 rad/s, accel sigma 0.196 m/s^2 per axis), mag 0.002 gauss,
+baro 0.1 m, GPS position 0.05 m horizontal, 0.1 m vertical, velocity 0.05 m/s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+from common.measurements import (
+    M_ACCEL,
+    M_BARO_ALT_M,
+    M_GPS_EPH_M,
+    M_GPS_EPV_M,
+    M_GPS_FIX,
+    M_GPS_POS,
+    M_GPS_SATS,
+    M_GPS_T_S,
+    M_GPS_VEL,
+    M_GYRO,
+    M_MAG,
+    M_T_S,
+    M_UPDATED,
+    N_MEAS,
+    UPD_BARO,
+    UPD_GPS,
+    UPD_IMU,
+    UPD_MAG,
+)
+from fc.core import estimator as E
+from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
+
+G = 9.806
+HOME_ALT_M = 488.0
+DECL_RAD = math.radians(3.0)
+INCL_RAD = math.radians(63.0)
+FIELD_GAUSS = 0.48
+DT = 0.002
+
+Traj = Callable[[np.ndarray], tuple[np.ndarray, ...]]
+
+
+def hover(t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """At rest 2 m above home, level, yaw 5 deg: pos, vel, acc (N, 3); euler, rates (N, 3)."""
+    n = t.size
+    pos = np.tile([0.0, 0.0, 2.0], (n, 1))
+    z3 = np.zeros((n, 3))
+    eul = np.tile([0.0, 0.0, math.radians(5.0)], (n, 1))
+    return pos, z3, z3.copy(), eul, z3.copy()
+
+
+def circle(t: np.ndarray, radius_m: float = 2.0, period_s: float = 10.0,
+           start_s: float = 5.0, ramp_s: float = 4.0) -> tuple[np.ndarray, ...]:
+    """A 2 m circle at 2 m, one turn in 10 s, after ``start_s`` at rest on its first point
+    and a smooth spin-up over ``ramp_s``; the attitude rocks gently throughout."""
+    w0 = 2.0 * math.pi / period_s
+    tau = np.clip((t - start_s) / ramp_s, 0.0, 1.0)
+    ramp = 3 * tau**2 - 2 * tau**3  # smoothstep: the angular rate is w0 * ramp
+    dramp = np.where((tau > 0) & (tau < 1), (6 * tau - 6 * tau**2) / ramp_s, 0.0)
+    ang = w0 * ramp_s * (tau**3 - tau**4 / 2) + w0 * np.maximum(t - start_s - ramp_s, 0.0)
+    dang, ddang = w0 * ramp, w0 * dramp
+    c, s = np.cos(ang), np.sin(ang)
+    z = np.zeros_like(t)
+    pos = np.stack([radius_m * c, radius_m * s, z + 2.0], axis=1)
+    vel = np.stack([-radius_m * dang * s, radius_m * dang * c, z], axis=1)
+    acc = np.stack([-radius_m * (ddang * s + dang**2 * c), radius_m * (ddang * c - dang**2 * s),
+                    z], axis=1)
+    eul = np.stack([0.05 * np.sin(0.7 * t), 0.04 * np.cos(0.5 * t), 0.1 + 0.3 * np.sin(0.2 * t)],
+                   axis=1)
+    rates = np.stack([0.035 * np.cos(0.7 * t), -0.02 * np.sin(0.5 * t), 0.06 * np.cos(0.2 * t)],
+                     axis=1)
+    return pos, vel, acc, eul, rates
+
+
+def rot_zyx(eul: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) body FLU -> world ENU of Euler ZYX (N, 3)."""
+    cr, sr = np.cos(eul[:, 0]), np.sin(eul[:, 0])
+    cp, sp = np.cos(eul[:, 1]), np.sin(eul[:, 1])
+    cy, sy = np.cos(eul[:, 2]), np.sin(eul[:, 2])
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=1),
+        np.stack([-sp, cp * sr, cp * cr], axis=1)], axis=1)
+
+
+@dataclass(frozen=True)
+class Noise:
+    gyro_sd: float = 0.0
+    accel_sd: float = 0.0
+    gyro_bias_sd: float = 0.0
+    accel_bias_sd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mag_sd: float = 0.0
+    baro_sd: float = 0.0
+    gps_pos_sd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gps_vel_sd: float = 0.0
+
+
+NOISE_FREE = Noise()
+PX4_GAZEBO = Noise(gyro_sd=0.00018665 / math.sqrt(DT), accel_sd=0.00186 / math.sqrt(DT),
+                   gyro_bias_sd=0.0087, accel_bias_sd=(0.196, 0.196, 0.196), mag_sd=0.002,
+                   baro_sd=0.1, gps_pos_sd=(0.05, 0.05, 0.1), gps_vel_sd=0.05)
+
+
+@dataclass
+class Run:
+    t: np.ndarray
+    meas: np.ndarray  # (N, N_MEAS)
+    pos: np.ndarray
+    vel: np.ndarray
+    eul: np.ndarray
+    gyro_bias: np.ndarray
+    accel_bias: np.ndarray
+
+
+def make_measurements(traj: Traj, duration_s: float, noise: Noise = NOISE_FREE, seed: int = 0,
+                      latency_s: float = 0.0) -> Run:
+    rng = np.random.default_rng(seed)
+    n = int(round(duration_s / DT)) + 1
+    t = np.arange(n) * DT
+    pos, vel, acc, eul, erates = traj(t)
+    rot = rot_zyx(eul)
+    phi, th = eul[:, 0], eul[:, 1]
+    dphi, dth, dpsi = erates[:, 0], erates[:, 1], erates[:, 2]
+    body = np.stack([dphi - dpsi * np.sin(th),
+                     dth * np.cos(phi) + dpsi * np.sin(phi) * np.cos(th),
+                     -dth * np.sin(phi) + dpsi * np.cos(phi) * np.cos(th)], axis=1)
+    f_world = acc + np.array([0.0, 0.0, G])
+    f_body = np.einsum("nji,nj->ni", rot, f_world)
+    h = FIELD_GAUSS * math.cos(INCL_RAD)
+    field_enu = np.array([h * math.sin(DECL_RAD), h * math.cos(DECL_RAD),
+                          -FIELD_GAUSS * math.sin(INCL_RAD)])
+    mag = np.einsum("nji,j->ni", rot, field_enu)
+    bg = rng.normal(0.0, 1.0, 3) * noise.gyro_bias_sd
+    ba = rng.normal(0.0, 1.0, 3) * np.array(noise.accel_bias_sd)
+    m = np.zeros((n, N_MEAS))
+    m[:, M_T_S] = t
+    m[:, M_GYRO:M_GYRO + 3] = body + bg + rng.normal(0.0, noise.gyro_sd, (n, 3))
+    m[:, M_ACCEL:M_ACCEL + 3] = f_body + ba + rng.normal(0.0, noise.accel_sd, (n, 3))
+    m[:, M_MAG:M_MAG + 3] = mag + rng.normal(0.0, noise.mag_sd, (n, 3))
+    m[:, M_BARO_ALT_M] = HOME_ALT_M + pos[:, 2] + rng.normal(0.0, noise.baro_sd, n)
+    k = np.arange(n)
+    upd = np.full(n, UPD_IMU)
+    upd[k % 5 == 0] |= UPD_MAG
+    upd[k % 10 == 0] |= UPD_BARO
+    lag = int(round(latency_s / DT))
+    gps_rows = k[(k % 50 == 0) & (k >= lag)]
+    src = gps_rows - lag
+    upd[gps_rows] |= UPD_GPS
+    m[gps_rows, M_GPS_POS:M_GPS_POS + 3] = (pos[src] + rng.normal(0.0, 1.0, (src.size, 3))
+                                            * np.array(noise.gps_pos_sd))
+    m[gps_rows, M_GPS_VEL:M_GPS_VEL + 3] = vel[src] + rng.normal(0.0, noise.gps_vel_sd,
+                                                                 (src.size, 3))
+    m[gps_rows, M_GPS_T_S] = t[src]
+    m[:, M_GPS_FIX], m[:, M_GPS_SATS] = 3.0, 12.0
+    m[:, M_GPS_EPH_M], m[:, M_GPS_EPV_M] = 0.3, 0.5
+    m[:, M_UPDATED] = upd
+    return Run(t, m, pos, vel, eul, bg, ba)
+
+
+def default_config(**kw: object) -> EstimatorConfig:
+    return replace(EstimatorConfig(mag_declination_rad=DECL_RAD), **kw)  # type: ignore[arg-type]
+
+
+def fly(run: Run, cfg: EstimatorConfig | None = None,
+        est: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(x12 per sample (N, 12), the estimator state at the end)."""
+    c = (cfg or default_config()).as_array()
+    est = new_estimator_state() if est is None else est
+    out = np.zeros((run.t.size, 12))
+    _fly(est, run.meas, c, out)
+    return out, est
+
+
+def _fly(est: np.ndarray, meas: np.ndarray, cfg: np.ndarray, out: np.ndarray) -> None:
+    for i in range(meas.shape[0]):
+        estimator_update(est, meas[i], cfg, out[i])
+
+
+def angle_err_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi))
+
+
+def errors(run: Run, x12: np.ndarray, after_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position error norm (m) and largest attitude error (deg) per sample after after_s."""
+    sel = run.t >= after_s
+    pe = np.linalg.norm(x12[sel, 3:6] - run.pos[sel], axis=1)
+    ae = angle_err_deg(x12[sel, 0:3], run.eul[sel]).max(axis=1)
+    return pe, ae
+
+
+def fly_until(run: Run, est: np.ndarray, cfg: np.ndarray, out: np.ndarray, i0: int,
+              t_end: float) -> int:
+    """Fly samples i0.. up to t_end (s, inclusive); the next index."""
+    i1 = int(np.searchsorted(run.t, t_end, side="right"))
+    _fly(est, run.meas[i0:i1], cfg, out[i0:i1])
+    return i1
+
+
+# --- noise-free ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("traj", [hover, circle], ids=["hover", "circle"])
+def test_noise_free_tracks_the_truth(traj: Traj) -> None:
+    run = make_measurements(traj, 40.0)
+    x12, est = fly(run)
+    pe, ae = errors(run, x12, 1.0)
+    assert pe.max() < 0.01 and ae.max() < 0.05, (pe.max(), ae.max())
+    sel = run.t >= 1.0
+    # Euler rates (not body rates) and velocity, as the controller's state has them.
+    _, _, _, _, rates = traj(run.t)
+    np.testing.assert_allclose(x12[sel, 6:9], rates[sel], atol=1e-6)
+    np.testing.assert_allclose(x12[sel, 9:12], run.vel[sel], atol=0.01)
+    assert est[E.ES_CONVERGED] == 1.0 and est[E.ES_DEAD_RECKONING] == 0.0
+    assert est[E.ES_REJECTED:E.ES_REJECTED + 4].sum() == 0
+
+
+def test_before_the_first_fix_not_converged_and_height_from_baro() -> None:
+    run = make_measurements(hover, 5.0)
+    run.meas[:, M_UPDATED] = run.meas[:, M_UPDATED].astype(int) & ~UPD_GPS
+    x12, est = fly(run)
+    assert est[E.ES_INIT] == 1.0 and est[E.ES_CONVERGED] == 0.0
+    assert est[E.ES_GPS_AIDED] == 0.0 and est[E.ES_DEAD_RECKONING] == 1.0
+    # Height relative to the first baro sample (taken as home's), horizontal held at 0.
+    assert np.abs(x12[:, 3:6]).max() < 1e-6
+    assert abs(est[E.ES_BARO_OFFSET] - (HOME_ALT_M + 2.0)) < 1e-9
+
+
+# --- noisy -----------------------------------------------------------------------------------
+
+HOVER_NOISE = replace(PX4_GAZEBO, accel_bias_sd=(0.0, 0.0, 0.196))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_noisy_hover_rms_and_biases(seed: int) -> None:
+    """In hover a horizontal accel bias b cannot be told from a tilt of b / g (and the
+    field's inclination turns that tilt into a heading error of about tan(63 deg) times
+    it): this test has none; the circle below shows it estimated once the vehicle moves,
+    and the next test shows the hover error is exactly that tilt."""
+    run = make_measurements(hover, 60.0, HOVER_NOISE, seed=seed)
+    x12, est = fly(run)
+    pe, ae = errors(run, x12, 20.0)
+    assert math.sqrt(np.mean(pe**2)) < 0.05
+    assert math.sqrt(np.mean(ae**2)) < 0.5
+    # Gyro biases are observable at rest (tilt through gravity, yaw through the field):
+    np.testing.assert_allclose(est[E.ES_GYRO_BIAS:E.ES_GYRO_BIAS + 3], run.gyro_bias, atol=5e-4)
+    # the vertical accel bias through the height; a horizontal one is a tilt in hover.
+    assert abs(est[E.ES_ACCEL_BIAS + 2] - run.accel_bias[2]) < 0.02
+    assert est[E.ES_CONVERGED] == 1.0
+
+
+def test_hover_with_horizontal_accel_bias_tilts_by_bias_over_g() -> None:
+    run = make_measurements(hover, 60.0, PX4_GAZEBO, seed=1)
+    x12, est = fly(run)
+    sel = run.t >= 30.0
+    bx, by = run.accel_bias[0], run.accel_bias[1]
+    # f = R^T g + b read as a tilt: pitch error -bx / g, roll error by / g (FLU, small angles).
+    np.testing.assert_allclose(np.mean(x12[sel, 1] - run.eul[sel, 1]), -bx / G, atol=0.002)
+    np.testing.assert_allclose(np.mean(x12[sel, 0] - run.eul[sel, 0]), by / G, atol=0.002)
+    pe, _ = errors(run, x12, 30.0)
+    assert math.sqrt(np.mean(pe**2)) < 0.05
+
+
+def test_noisy_circle_makes_horizontal_accel_bias_observable() -> None:
+    run = make_measurements(circle, 60.0, PX4_GAZEBO, seed=3)
+    x12, est = fly(run)
+    pe, ae = errors(run, x12, 30.0)
+    assert math.sqrt(np.mean(pe**2)) < 0.05 and math.sqrt(np.mean(ae**2)) < 0.5
+    np.testing.assert_allclose(est[E.ES_ACCEL_BIAS:E.ES_ACCEL_BIAS + 3], run.accel_bias,
+                               atol=0.02)
+
+
+def test_covariance_symmetric_positive_after_60_s() -> None:
+    run = make_measurements(circle, 60.0, PX4_GAZEBO, seed=4)
+    _, est = fly(run)
+    p = est[E._P:E._P + 256].reshape(16, 16)
+    assert np.array_equal(p, p.T)
+    assert (np.diag(p) > 0).all() and np.linalg.eigvalsh(p).min() > -1e-12
+    sig = est[E.ES_SIGMA_POS:E.ES_SIGMA_POS + 3]
+    np.testing.assert_allclose(sig, np.sqrt(np.diag(p)[0:3]), rtol=0.05)
+
+
+# --- GPS delay --------------------------------------------------------------------------------
+
+def test_gps_delay_is_handled_by_the_buffer() -> None:
+    run = make_measurements(circle, 40.0, latency_s=0.15)
+    x12, _ = fly(run)
+    pe, ae = errors(run, x12, 15.0)
+    x12_no, _ = fly(run, default_config(gps_delay_comp=False))
+    pe_no, ae_no = errors(run, x12_no, 15.0)
+    assert pe.max() < 0.01 and ae.max() < 0.05, (pe.max(), ae.max())
+    # Against the present state, a fix 150 ms old at 1.26 m/s pulls the estimate back.
+    assert pe_no.max() > 5 * pe.max() and pe_no.max() > 0.05, (pe_no.max(), pe.max())
+
+
+# --- faults ---------------------------------------------------------------------------------
+
+def test_gps_loss_dead_reckons_and_recovers() -> None:
+    run = make_measurements(circle, 50.0, PX4_GAZEBO, seed=5)
+    lost = (run.t >= 20.0) & (run.t < 30.0)
+    run.meas[lost, M_UPDATED] = run.meas[lost, M_UPDATED].astype(int) & ~UPD_GPS
+    cfg = default_config().as_array()
+    est = new_estimator_state()
+    out = np.zeros((run.t.size, 12))
+    i = fly_until(run, est, cfg, out, 0, 19.99)
+    sig_before = est[E.ES_SIGMA_POS]
+    assert est[E.ES_DEAD_RECKONING] == 0.0 and est[E.ES_CONVERGED] == 1.0
+    i = fly_until(run, est, cfg, out, i, 29.99)
+    assert est[E.ES_DEAD_RECKONING] == 1.0 and est[E.ES_CONVERGED] == 0.0
+    assert est[E.ES_SIGMA_POS] > 3 * sig_before
+    i = fly_until(run, est, cfg, out, i, 50.0)
+    assert np.isfinite(out).all()
+    assert est[E.ES_DEAD_RECKONING] == 0.0 and est[E.ES_CONVERGED] == 1.0
+    pe, _ = errors(run, out, 35.0)
+    assert pe.max() < 0.15
+
+
+@pytest.mark.parametrize(("sensor", "cols", "upd"), [
+    (E.SENSOR_IMU, [M_GYRO + 1], 0), (E.SENSOR_IMU, [M_ACCEL + 2], 0),
+    (E.SENSOR_MAG, [M_MAG], UPD_MAG), (E.SENSOR_BARO, [M_BARO_ALT_M], UPD_BARO),
+    (E.SENSOR_GPS, [M_GPS_POS, M_GPS_VEL + 1], UPD_GPS), (E.SENSOR_GPS, [M_GPS_T_S], UPD_GPS)],
+    ids=["gyro", "accel", "mag", "baro", "gps", "gps-time"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_parts_are_rejected_and_counted(sensor: int, cols: list[int], upd: int,
+                                                   bad: float) -> None:
+    run = make_measurements(circle, 30.0, PX4_GAZEBO, seed=6)
+    rows = np.flatnonzero((run.t >= 15.0) & (run.t < 16.0))
+    if upd:
+        rows = rows[(run.meas[rows, M_UPDATED].astype(int) & upd) == upd]
+    else:
+        rows = rows[::5]  # one IMU sample in five: the state coasts on the last good one
+    run.meas[np.ix_(rows, cols)] = bad
+    x12, est = fly(run)
+    assert np.isfinite(x12).all() and np.isfinite(est).all()
+    assert est[E.ES_INVALID + sensor] == rows.size
+    assert est[E.ES_REJECTED + sensor] >= rows.size
+    pe, ae = errors(run, x12, 10.0)
+    assert pe.max() < 0.2 and ae.max() < 1.5, (pe.max(), ae.max())
+
+
+@pytest.mark.parametrize(("col", "value"), [(M_ACCEL, 17 * 9.80665), (M_GYRO + 2, -36.0)])
+def test_out_of_range_imu_is_rejected(col: int, value: float) -> None:
+    run = make_measurements(hover, 20.0)
+    rows = np.arange(5000, 5100)
+    run.meas[rows, col] = value
+    x12, est = fly(run)
+    assert est[E.ES_INVALID + E.SENSOR_IMU] == rows.size
+    pe, ae = errors(run, x12, 1.0)
+    assert pe.max() < 0.01 and ae.max() < 0.05
+
+
+def test_mag_disturbance_is_gated_out() -> None:
+    run = make_measurements(circle, 40.0, PX4_GAZEBO, seed=7)
+    sel = (run.t >= 20.0) & (run.t < 22.0)
+    rot = rot_zyx(run.eul[sel])
+    c, s = math.cos(math.pi / 2), math.sin(math.pi / 2)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    m_world = np.einsum("nij,nj->ni", rot, run.meas[sel, M_MAG:M_MAG + 3])
+    run.meas[sel, M_MAG:M_MAG + 3] = np.einsum("nji,nj->ni", rot, m_world @ turn.T)
+    x12, est = fly(run)
+    n_dist = int(((run.meas[sel, M_UPDATED].astype(int) & UPD_MAG) == UPD_MAG).sum())
+    assert est[E.ES_REJECTED + E.SENSOR_MAG] >= n_dist
+    assert est[E.ES_INVALID + E.SENSOR_MAG] == 0
+    yaw_err = angle_err_deg(x12[:, 2], run.eul[:, 2])[run.t >= 15.0]
+    assert yaw_err.max() < 1.0
+
+
+def test_baro_step_leaves_the_horizontal_alone() -> None:
+    run = make_measurements(circle, 40.0, PX4_GAZEBO, seed=8)
+    cfg = default_config()
+    x_ref, _ = fly(run, cfg)
+    run.meas[run.t >= 20.0, M_BARO_ALT_M] += 20.0
+    x12, est = fly(run, cfg)
+    sel = run.t >= 20.0
+    assert est[E.ES_REJECTED + E.SENSOR_BARO] > 0
+    assert est[E.ES_N_BARO_RESETS] == 1  # absorbed by the offset after reset_timeout_s
+    assert abs(est[E.ES_BARO_OFFSET] - (HOME_ALT_M + 20.0)) < 0.5
+    assert np.abs(x12[sel, 3:5] - x_ref[sel, 3:5]).max() < 0.02
+    assert np.abs(x12[sel, 5] - run.pos[sel, 2]).max() < 0.3
+
+
+def test_non_finite_covariance_resets_and_counts() -> None:
+    run = make_measurements(hover, 20.0)
+    cfg = default_config().as_array()
+    est = new_estimator_state()
+    out = np.zeros((run.t.size, 12))
+    i = fly_until(run, est, cfg, out, 0, 10.0)
+    est[E._P + 17] = math.nan
+    fly_until(run, est, cfg, out, i, 20.0)
+    assert est[E.ES_N_COV_RESETS] == 1 and np.isfinite(est).all()
+    pe, ae = errors(run, out, 1.0)
+    assert pe.max() < 0.01 and ae.max() < 0.05
+
+
+def test_config_checks_and_array() -> None:
+    with pytest.raises(ValueError, match="gps_pos_gate_sd"):
+        EstimatorConfig(gps_pos_gate_sd=-1.0)
+    with pytest.raises(ValueError, match="predict_period_s"):
+        EstimatorConfig(predict_period_s=math.nan)
+    c = EstimatorConfig().as_array()
+    assert c[E.E_GPS_POS_GATE] == 5.0 and c[E.E_HEAD_GATE] == 2.6
+    assert c[E.E_PREDICT_PERIOD] == 0.01 and c.shape == (E.N_ECONFIG,)
