@@ -46,8 +46,10 @@ Profiles:
   velocity noise), 200 ms latency. Chosen, not measured.
 
 The Earth's field at home: PX4 SITL's default home, Zurich Irchel park (47.397742 N,
-8.545594 E, 488 m), from NOAA's World Magnetic Model 2020 as PX4's own tables give it,
-rounded: declination about 3 deg east, inclination 63.4 deg, 0.482 gauss.
+8.545594 E, 488 m; PX4-SITL_gazebo-classic gazebo_mavlink_interface.cpp), where PX4's
+Gazebo magnetometer plugin looks the field up in its World Magnetic Model tables
+(geo_mag_declination.h): declination about 3 deg east, inclination about 63.4 deg,
+about 0.482 gauss, rounded values of NOAA's WMM2020 there, not computed here.
 """
 
 from __future__ import annotations

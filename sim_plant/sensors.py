@@ -272,6 +272,9 @@ def _gps_fix(x, k, t_s, prof, ss, rng):  # type: ignore[no-untyped-def]
     sdh, sdv = prof[SP_GPS_GM_SD_H], prof[SP_GPS_GM_SD_V]
     wh, wv = prof[SP_GPS_WHITE_H], prof[SP_GPS_WHITE_V]
     vh, vv = prof[SP_GPS_VEL_H], prof[SP_GPS_VEL_V]
+    if ss[SS_GPS_COUNT] >= GPS_RING:  # never with a checked profile: drop the oldest
+        ss[SS_GPS_HEAD] = (ss[SS_GPS_HEAD] + 1.0) % GPS_RING
+        ss[SS_GPS_COUNT] -= 1.0
     at = SS_GPS_RING + int((ss[SS_GPS_HEAD] + ss[SS_GPS_COUNT]) % GPS_RING) * GPS_ENTRY
     ss[at] = k + prof[SP_GPS_LATENCY_N]
     ss[at + 1] = t_s
@@ -295,7 +298,7 @@ def _gps_fix(x, k, t_s, prof, ss, rng):  # type: ignore[no-untyped-def]
     ss[at + 5] = x[9] + vh * v0
     ss[at + 6] = x[10] + vh * v1
     ss[at + 7] = x[11] + vv * v2
-    ss[SS_GPS_COUNT] = min(ss[SS_GPS_COUNT] + 1.0, float(GPS_RING))
+    ss[SS_GPS_COUNT] += 1.0
 
 
 @noalloc_kernel

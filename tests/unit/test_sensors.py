@@ -304,3 +304,38 @@ def test_sensor_and_wind_modules_are_pure(module: str) -> None:
     bad = sorted(m for m in closure(module)
                  if any(m == f or m.startswith(f + ".") for f in FORBIDDEN))
     assert not bad, f"{module} imports {bad}"
+
+
+def test_the_shipped_example_profile_loads() -> None:
+    from pathlib import Path
+
+    import sim_plant
+
+    prof = load_profile(Path(sim_plant.__file__).parent / "profiles" / "example.toml")
+    assert prof.gps_rate_hz == 5.0 and prof.gps_latency_s == 0.2
+    assert prof.gyro_noise_density_radps_rthz == \
+        PROFILES["px4-gazebo"].gyro_noise_density_radps_rthz
+
+
+def test_callable_from_a_compiled_loop_with_the_same_samples() -> None:
+    """The rollouts call the kernel from compiled code: same stream, same samples."""
+    from numba import njit
+
+    @njit(cache=True)
+    def loop(x, prof, ss, rng, meas, out):  # type: ignore[no-untyped-def]
+        a = np.zeros(3)
+        for k in range(out.shape[0]):
+            x[3] = 0.1 * k
+            sensors_sample(x, a, k * DT, HOME_ALT, prof, ss, rng, meas)
+            out[k] = meas
+
+    n = 400
+    ss, rng = new_sensor_state(PX4, 11)
+    compiled = np.zeros((n, new_measurement().size))
+    loop(initial_state((0.0, 0.0, 3.0)), PX4, ss, rng, new_measurement(), compiled)
+    ss, rng = new_sensor_state(PX4, 11)
+    m, x = new_measurement(), initial_state((0.0, 0.0, 3.0))
+    for k in range(n):
+        x[3] = 0.1 * k
+        sensors_sample(x, np.zeros(3), k * DT, HOME_ALT, PX4, ss, rng, m)
+        assert np.array_equal(m, compiled[k])
