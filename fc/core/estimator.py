@@ -228,7 +228,7 @@ class EstimatorConfig:
     baro_gate_sd: float = 5.0
     heading_gate_sd: float = 2.6
     predict_period_s: float = 0.01
-    mag_declination_rad: float = 0.0
+    mag_declination_rad: float = 0.05235987755982989  # 3 deg: px4-gazebo's Zurich field
     gps_delay_comp: bool = True
     init_tilt_sd_rad: float = 0.05
     init_yaw_sd_rad: float = 0.2

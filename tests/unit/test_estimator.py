@@ -91,10 +91,11 @@ def rot_zyx(eul: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(eul[:, 0]), np.sin(eul[:, 0])
     cp, sp = np.cos(eul[:, 1]), np.sin(eul[:, 1])
     cy, sy = np.cos(eul[:, 2]), np.sin(eul[:, 2])
-    return np.stack([
+    r: np.ndarray = np.stack([
         np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=1),
         np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=1),
         np.stack([-sp, cp * sr, cp * cr], axis=1)], axis=1)
+    return r
 
 
 @dataclass(frozen=True)
@@ -191,7 +192,8 @@ def _fly(est: np.ndarray, meas: np.ndarray, cfg: np.ndarray, out: np.ndarray) ->
 
 
 def angle_err_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.degrees(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi))
+    d: np.ndarray = np.degrees(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi))
+    return d
 
 
 def errors(run: Run, x12: np.ndarray, after_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -341,7 +343,7 @@ def test_non_finite_parts_are_rejected_and_counted(sensor: int, cols: list[int],
         rows = rows[(run.meas[rows, M_UPDATED].astype(int) & upd) == upd]
     else:
         rows = rows[::5]  # one IMU sample in five: the state coasts on the last good one
-    run.meas[np.ix_(rows, cols)] = bad
+    run.meas[np.ix_(rows, np.array(cols))] = bad
     x12, est = fly(run)
     assert np.isfinite(x12).all() and np.isfinite(est).all()
     assert est[E.ES_INVALID + sensor] == rows.size
