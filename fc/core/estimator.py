@@ -52,7 +52,9 @@ coasts). A gated-out measurement is counted as rejected per sensor; after
 ``reset_timeout_s`` of continuous rejection the GPS resets position and velocity, the
 barometer its offset (PX4's reset after the fusion timeout). A non-finite covariance
 resets it to the initial variances (counted); a non-finite nominal state re-initialises.
-The covariance diagonal is clamped to [``P_FLOOR``, ``P_CEIL``].
+The covariance diagonal is clamped to [``P_FLOOR``, ``P_CEIL``]. A sample with
+HIL_SENSOR's reset bit (UPD_RESET), or timed more than 0.5 s before the previous one, is a
+new simulation: the filter starts again from the sensors (counted in ES_N_RESTARTS).
 
 Initialisation (from the first sample with accelerometer and magnetometer): roll and
 pitch from the specific force (the vehicle at rest), yaw from the tilt-compensated field,
@@ -93,6 +95,7 @@ from common.measurements import (
     UPD_BARO,
     UPD_GPS,
     UPD_MAG,
+    UPD_RESET,
 )
 from fc.core.ekf_math import (
     EBA,
@@ -144,32 +147,33 @@ ES_VEL = 43  # 3: velocity (m/s, ENU)
 ES_GYRO_BIAS = 46  # 3: gyro bias (rad/s, FLU)
 ES_ACCEL_BIAS = 49  # 3: accel bias (m/s^2, FLU)
 ES_BARO_OFFSET = 52  # baro offset (m)
+ES_N_RESTARTS = 53  # restarts: the simulation was reset (UPD_RESET) or time went back
 # --- internal ------------------------------------------------------------------------------
-_R = 53  # 9: rotation matrix of ES_Q, row-major
-_T_PREV = 62  # time of the previous IMU sample (s); NaN before the first
-_DT_ACC = 63  # accumulated interval for the covariance prediction (s)
-_F_ACC = 64  # 3: accumulated bias-corrected specific force * dt
-_GYRO = 67  # 3: last good gyro sample (rad/s, FLU)
-_ACCEL = 70  # 3: last good accel sample (m/s^2, FLU)
-_AW_PREV = 73  # 3: previous world acceleration (m/s^2, ENU)
-_W_PREV = 76  # 3: previous bias-corrected body rate (rad/s, FLU)
-_HAVE_IMU = 79  # 1 once a good IMU sample came
-_HAVE_MAG = 80  # 1 once a good mag sample came
-_MAG = 81  # 3: last good mag sample (gauss, FLU)
-_HAVE_BARO = 84  # 1 once a good baro sample came
-_BARO_ALT = 85  # last good pressure altitude (m)
-_BARO_SET = 86  # 1 once the baro offset has been set
-_GPS_REJ_SINCE = 87  # time of the first of the current run of rejected fixes; -1 none
-_BARO_REJ_SINCE = 88
-_FAKE_T = 89  # time of the last fake position fusion
-_CORR_POS = 90  # 3: sum of the position corrections so far (m)
-_CORR_VEL = 93  # 3: sum of the velocity corrections so far (m/s)
-_RING_HEAD = 96  # index of the newest entry
-_RING_COUNT = 97  # entries filled
-_PAST = 98  # 6: buffered position and velocity at a fix's time (minus corrections)
-_WORK = 104  # 16: P H^T scratch
-_DX = 120  # 16: error estimate of the last scalar update
-_P = 136  # 256: covariance, row-major 16x16
+_R = 54  # 9: rotation matrix of ES_Q, row-major
+_T_PREV = 63  # time of the previous IMU sample (s); NaN before the first
+_DT_ACC = 64  # accumulated interval for the covariance prediction (s)
+_F_ACC = 65  # 3: accumulated bias-corrected specific force * dt
+_GYRO = 68  # 3: last good gyro sample (rad/s, FLU)
+_ACCEL = 71  # 3: last good accel sample (m/s^2, FLU)
+_AW_PREV = 74  # 3: previous world acceleration (m/s^2, ENU)
+_W_PREV = 77  # 3: previous bias-corrected body rate (rad/s, FLU)
+_HAVE_IMU = 80  # 1 once a good IMU sample came
+_HAVE_MAG = 81  # 1 once a good mag sample came
+_MAG = 82  # 3: last good mag sample (gauss, FLU)
+_HAVE_BARO = 85  # 1 once a good baro sample came
+_BARO_ALT = 86  # last good pressure altitude (m)
+_BARO_SET = 87  # 1 once the baro offset has been set
+_GPS_REJ_SINCE = 88  # time of the first of the current run of rejected fixes; -1 none
+_BARO_REJ_SINCE = 89
+_FAKE_T = 90  # time of the last fake position fusion
+_CORR_POS = 91  # 3: sum of the position corrections so far (m)
+_CORR_VEL = 94  # 3: sum of the velocity corrections so far (m/s)
+_RING_HEAD = 97  # index of the newest entry
+_RING_COUNT = 98  # entries filled
+_PAST = 99  # 6: buffered position and velocity at a fix's time (minus corrections)
+_WORK = 105  # 16: P H^T scratch
+_DX = 121  # 16: error estimate of the last scalar update
+_P = 137  # 256: covariance, row-major 16x16
 _RING = _P + N_ERR * N_ERR  # RING_N x 7: t, pos (minus corrections), vel (minus corrections)
 _RING_W = 7
 N_EST = _RING + RING_N * _RING_W
@@ -588,7 +592,7 @@ def _fuse_baro(est, cfg, alt):  # type: ignore[no-untyped-def]
     s = innovation_variance(est, _P, EP + 2, 1.0, EBARO, 1.0, EBARO, 0.0, r_var)
     gate = cfg[E_BARO_GATE]
     ratio = innov * innov / (gate * gate * s)
-    est[ES_TEST_RATIO + TR_POS_V] = max(est[ES_TEST_RATIO + TR_POS_V], ratio)
+    est[ES_TEST_RATIO + TR_POS_V] = ratio
     if ratio > 1.0:
         return False
     return _fuse(est, cfg, EP + 2, 1.0, EBARO, 1.0, EBARO, 0.0, innov, r_var)
@@ -679,6 +683,12 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
     from :meth:`EstimatorConfig.as_array`. Allocates nothing."""
     t = meas[M_T_S]
     upd = int(meas[M_UPDATED])
+    if (upd & UPD_RESET) == UPD_RESET or t < est[_T_PREV] - 0.5:
+        # A new simulation: start again from the sensors (the counters stay).
+        est[ES_INIT] = 0.0
+        est[_T_PREV] = math.nan
+        est[_HAVE_IMU] = est[_HAVE_MAG] = est[_HAVE_BARO] = 0.0
+        est[ES_N_RESTARTS] += 1.0
     imu_ok = True
     for k in range(3):
         if not (abs(meas[M_GYRO + k]) <= cfg[E_GYRO_MAX]
@@ -723,6 +733,8 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
     dt = t - est[_T_PREV]
     est[_T_PREV] = t
     if est[ES_INIT] < 0.5:
+        est[ES_CONVERGED] = 0.0
+        est[ES_DEAD_RECKONING] = 0.0
         if est[_HAVE_IMU] > 0.5 and est[_HAVE_MAG] > 0.5:
             _initialise(est, cfg)
             _ring_push(est, t)
@@ -731,6 +743,7 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
     if math.isfinite(dt):
         _predict(est, cfg, min(dt, 0.1))
     if est[ES_INIT] < 0.5:  # the nominal state went non-finite: start again
+        est[ES_CONVERGED] = 0.0
         _write_output(est, x12_out)
         return
     _ring_push(est, t)

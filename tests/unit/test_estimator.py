@@ -40,6 +40,7 @@ from common.measurements import (
     UPD_GPS,
     UPD_IMU,
     UPD_MAG,
+    UPD_RESET,
 )
 from fc.core import estimator as E
 from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
@@ -307,6 +308,14 @@ def test_gps_delay_is_handled_by_the_buffer() -> None:
     assert pe_no.max() > 5 * pe.max() and pe_no.max() > 0.05, (pe_no.max(), pe.max())
 
 
+def test_gps_delay_with_noise() -> None:
+    run = make_measurements(circle, 60.0, PX4_GAZEBO, seed=9, latency_s=0.15)
+    pe, _ = errors(run, fly(run)[0], 20.0)
+    pe_no, _ = errors(run, fly(run, default_config(gps_delay_comp=False))[0], 20.0)
+    rms, rms_no = math.sqrt(np.mean(pe**2)), math.sqrt(np.mean(pe_no**2))
+    assert rms < 0.05 and rms_no > 2 * rms, (rms, rms_no)
+
+
 # --- faults ---------------------------------------------------------------------------------
 
 def test_gps_loss_dead_reckons_and_recovers() -> None:
@@ -414,3 +423,34 @@ def test_config_checks_and_array() -> None:
     c = EstimatorConfig().as_array()
     assert c[E.E_GPS_POS_GATE] == 5.0 and c[E.E_HEAD_GATE] == 2.6
     assert c[E.E_PREDICT_PERIOD] == 0.01 and c.shape == (E.N_ECONFIG,)
+
+
+@pytest.mark.parametrize("how", ["reset-bit", "time-back"])
+def test_a_new_simulation_restarts_the_filter(how: str) -> None:
+    first = make_measurements(circle, 20.0)
+    second = make_measurements(hover, 10.0)
+    if how == "reset-bit":
+        second.meas[:, M_T_S] += 20.0 + DT
+        second.meas[:, M_GPS_T_S] += 20.0 + DT
+        second.meas[0, M_UPDATED] = int(second.meas[0, M_UPDATED]) | UPD_RESET
+    x1, est = fly(first)
+    assert est[E.ES_CONVERGED] == 1.0
+    x2, est = fly(second, est=est)
+    assert est[E.ES_N_RESTARTS] == 1
+    pe, ae = errors(second, x2, 1.0)
+    assert pe.max() < 0.01 and ae.max() < 0.05
+    assert est[E.ES_CONVERGED] == 1.0
+
+
+def test_test_ratios_say_what_the_gates_saw() -> None:
+    run = make_measurements(hover, 30.0, HOVER_NOISE, seed=10)
+    cfg = default_config().as_array()
+    est = new_estimator_state()
+    out = np.zeros((run.t.size, 12))
+    i = fly_until(run, est, cfg, out, 0, 20.0)
+    ratios = est[E.ES_TEST_RATIO:E.ES_TEST_RATIO + 4].copy()
+    assert (ratios >= 0).all() and (ratios < 1).all()
+    run.meas[i:, M_BARO_ALT_M] += 50.0
+    fly_until(run, est, cfg, out, i, 21.0)
+    assert est[E.ES_TEST_RATIO + E.TR_POS_V] > 1.0
+    assert est[E.ES_TEST_RATIO + E.TR_POS_H] < 1.0
