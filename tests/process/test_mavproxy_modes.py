@@ -60,6 +60,15 @@ def _nothing_arrives(observer: MavClient, mp: MavProxy, since: int, quiet_s: flo
     assert not [ln for ln in mp.lines[since:] if "DO_SET_MODE" in ln], mp.lines[since:]
 
 
+def _alias_flies(mp: MavProxy, observer: MavClient, alias: str, mode: tuple[int, int]) -> None:
+    """``alias`` (from MAVINIT) typed in MAVProxy: accepted, and the vehicle in ``mode``."""
+    n = len(mp.lines)
+    mp.send(alias)
+    mp.wait_line(lambda ln: "DO_SET_MODE: ACCEPTED" in ln, 10, f"{alias} accepted", n)
+    observer.wait_for(lambda m: m.get_type() == "HEARTBEAT" and _mode(m) == mode, 5,
+                      f"the vehicle in {alias}")
+
+
 def test_mavproxy_mode_land_sends_nothing_and_the_readme_commands_land(tmp_path: Path) -> None:
     with ml.UdpLink(bind=("127.0.0.1", 0)) as probe:
         port = probe.port
@@ -86,13 +95,7 @@ def test_mavproxy_mode_land_sends_nothing_and_the_readme_commands_land(tmp_path:
                              "take-off accepted", n)
                 observer.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED"
                                   and m.z < -1.5, 30, "the vehicle above 1.5 m")
-                # The alias LOITER: the FC's HOLD, which MAVProxy names LOITER.
-                n = len(mp.lines)
-                mp.send("LOITER")
-                mp.wait_line(lambda ln: "DO_SET_MODE: ACCEPTED" in ln, 10,
-                             "DO_SET_MODE LOITER accepted", n)
-                observer.wait_for(lambda m: m.get_type() == "HEARTBEAT" and _mode(m) == HOLD,
-                                  5, "the vehicle in HOLD")
+                _alias_flies(mp, observer, "LOITER", HOLD)  # PX4's HOLD, MAVProxy's LOITER
                 # `mode LAND`: MAVProxy fails inside itself; nothing reaches the vehicle.
                 n = len(mp.lines)
                 mp.send("mode LAND")
@@ -102,13 +105,8 @@ def test_mavproxy_mode_land_sends_nothing_and_the_readme_commands_land(tmp_path:
                     "this MAVProxy sends `mode LAND` now: the README's MAVProxy section and "
                     f"this test are out of date ({said!r})")
                 _nothing_arrives(observer, mp, n, 2.0)
-                # The alias LAND: `LAND` typed as a command lands the vehicle.
                 n = len(mp.lines)
-                mp.send("LAND")
-                mp.wait_line(lambda ln: "DO_SET_MODE: ACCEPTED" in ln, 10,
-                             "DO_SET_MODE LAND accepted", n)
-                observer.wait_for(lambda m: m.get_type() == "HEARTBEAT" and _mode(m) == LAND,
-                                  5, "the vehicle in LAND")
+                _alias_flies(mp, observer, "LAND", LAND)  # `LAND` typed alone lands
                 mp.wait_line(lambda ln: "LAND" in ln and "DO_SET_MODE" not in ln, 10,
                              "LAND shown by name", n)
                 observer.wait_for(lambda m: m.get_type() == "HEARTBEAT"
