@@ -454,3 +454,40 @@ def test_test_ratios_say_what_the_gates_saw() -> None:
     fly_until(run, est, cfg, out, i, 21.0)
     assert est[E.ES_TEST_RATIO + E.TR_POS_V] > 1.0
     assert est[E.ES_TEST_RATIO + E.TR_POS_H] < 1.0
+
+
+# --- with the plant's sensor models ------------------------------------------------------------
+
+def sensor_model_run(traj: Traj, profile: str, duration_s: float, seed: int) -> Run:
+    """The same truth sampled by sim_plant.sensors (the plant's models) instead."""
+    from sim_plant.sensor_profile import load_profile
+    from sim_plant.sensors import new_sensor_state, sensors_sample
+
+    prof = load_profile(profile).as_array()
+    ss, rng = new_sensor_state(prof, seed)
+    n = int(round(duration_s / DT)) + 1
+    t = np.arange(n) * DT
+    pos, vel, acc, eul, rates = traj(t)
+    x = np.zeros((n, 16))
+    x[:, 0:3], x[:, 3:6], x[:, 6:9], x[:, 9:12] = eul, pos, rates, vel
+    x[:, 12:16] = 231.0
+    meas = np.zeros((n, N_MEAS))
+    for i in range(n):
+        sensors_sample(x[i], acc[i], t[i], HOME_ALT_M, prof, ss, rng, meas[i])
+    return Run(t, meas, pos, vel, eul, np.zeros(3), np.zeros(3))
+
+
+def test_ideal_sensor_models_give_the_truth() -> None:
+    run = sensor_model_run(circle, "ideal", 30.0, seed=0)
+    x12, est = fly(run, EstimatorConfig())
+    pe, ae = errors(run, x12, 1.0)
+    assert pe.max() < 0.01 and ae.max() < 0.05, (pe.max(), ae.max())
+    assert est[E.ES_CONVERGED] == 1.0
+
+
+def test_px4_gazebo_sensor_models_on_the_circle() -> None:
+    run = sensor_model_run(circle, "px4-gazebo", 60.0, seed=1)
+    x12, est = fly(run, EstimatorConfig())
+    pe, ae = errors(run, x12, 20.0)
+    assert math.sqrt(np.mean(pe**2)) < 0.05 and math.sqrt(np.mean(ae**2)) < 1.0
+    assert est[E.ES_REJECTED:E.ES_REJECTED + 4].sum() == 0
