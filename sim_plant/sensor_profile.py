@@ -22,14 +22,15 @@ Noise models (sim_plant.sensors has the kernel):
 Profiles:
 
 - ``ideal``: no noise, bias, drift, latency, range limit or quantisation (the measurement
-  is the truth), at px4-gazebo's rates.
+  is the truth), at px4-gazebo's rates, reporting px4-gazebo's eph/epv and satellites.
 - ``px4-gazebo``: PX4's Gazebo-classic iris model (models/iris/iris.sdf.jinja of
   PX4-SITL_gazebo-classic): the IMU plugin's densities, random walks, correlation times and
   turn-on sigmas; the magnetometer plugin at 100 Hz with noise density 0.0004 gauss/sqrt(Hz),
   random walk 6.4e-6 and correlation time 600 s; the barometer plugin's 1 Pa RMS noise at
   50 Hz, drift 0 (``baroDriftPaPerSec`` 0); the GPS plugin's 120 ms delay, eph = epv = 1 m
   and 10 satellites, at 10 Hz. The GPS plugin's position noise, as its code runs at
-  Gazebo's 250 Hz step, is a bias b += 2 sqrt(dt) dt n - b/30 per step (4 for z) plus
+  Gazebo's 250 Hz step, is a bias b += 2 sqrt(dt) dt n - b/30 per step (4 for z; 30 is
+  its correlation constant in src/gazebo_gps_plugin.cpp at commit 036bcee) plus
   2e-4 sqrt(dt) n: a correlated error of stationary sigma 2 mm (4 mm vertical) and
   correlation time 30 steps = 0.12 s, white noise of 1.3e-5 m (2.5e-5 m), velocity noise
   0.2 sqrt(dt) = 0.013 m/s (0.025 m/s vertical); those effective figures are the profile's.
