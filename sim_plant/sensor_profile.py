@@ -26,7 +26,9 @@ Profiles:
 - ``px4-gazebo``: PX4's Gazebo-classic iris model (models/iris/iris.sdf.jinja of
   PX4-SITL_gazebo-classic): the IMU plugin's densities, random walks, correlation times and
   turn-on sigmas; the magnetometer plugin at 100 Hz with noise density 0.0004 gauss/sqrt(Hz),
-  random walk 6.4e-6 and correlation time 600 s; the barometer plugin's 1 Pa RMS noise at
+  random walk 6.4e-6 and correlation time 600 s (its ``addNoise``, src/
+  gazebo_magnetometer_plugin.cpp at commit b8f14b9, is the IMU's discrete model, with dt
+  the period between magnetometer samples); the barometer plugin's 1 Pa RMS noise at
   50 Hz, drift 0 (``baroDriftPaPerSec`` 0); the GPS plugin's 120 ms delay, eph = epv = 1 m
   and 10 satellites, at 10 Hz. The GPS plugin's position noise, as its code runs at
   Gazebo's 250 Hz step, is a bias b += 2 sqrt(dt) dt n - b/30 per step (4 for z; 30 is
