@@ -198,22 +198,29 @@ class StateAssembler:
     """The messages of one plant state step, paired by time stamp; and the plant's crash
     report, which belongs to the next step closed."""
 
-    __slots__ = ("lpos", "state64", "crash")
+    __slots__ = ("lpos", "state64", "crash", "sensor", "gps")
 
     def __init__(self) -> None:
         self.lpos: Any = None
         self.state64: Any = None
         self.crash: str | None = None
+        self.sensor: Any = None  # the step's HIL_SENSOR (common.hil_sensors)
+        self.gps: list[Any] = []  # HIL_GPS fixes since the last step closed
 
     def take(self, msg: Any) -> Any | None:
-        """Keep a step's LOCAL_POSITION_NED, STATE64 or crash report; return the
-        HIL_STATE_QUATERNION that closes a step (then :meth:`parts` and
-        :meth:`take_crash`), None for anything else."""
+        """Keep a step's LOCAL_POSITION_NED, STATE64, HIL_SENSOR, HIL_GPS or crash report;
+        return the HIL_STATE_QUATERNION that closes a step (then :meth:`parts`,
+        :meth:`sensors` and :meth:`take_crash`), None for anything else."""
         kind = msg.get_type()
         if kind == "HIL_STATE_QUATERNION":
             return msg
         if kind == "LOCAL_POSITION_NED":
             self.lpos = msg
+        elif kind == "HIL_SENSOR":
+            self.sensor = msg
+        elif kind == "HIL_GPS":
+            if len(self.gps) < 4:  # one per step is what a plant sends; more are dropped
+                self.gps.append(msg)
         elif kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
             self.state64 = msg
         elif kind == "STATUSTEXT":
@@ -238,9 +245,20 @@ class StateAssembler:
         self.lpos = self.state64 = None
         return exact, lpos
 
+    def sensors(self, hil: Any) -> tuple[Any | None, list[Any]]:
+        """(HIL_SENSOR, HIL_GPS fixes) kept for the step ``hil`` closes (the HIL_SENSOR only
+        if of its time stamp; the fixes carry their own validity time); both forgotten."""
+        sensor = self.sensor if (self.sensor is not None
+                                 and self.sensor.time_usec == hil.time_usec) else None
+        gps, self.gps = self.gps, []
+        self.sensor = None
+        return sensor, gps
+
     def forget(self) -> None:
         self.lpos = self.state64 = None
         self.crash = None
+        self.sensor = None
+        self.gps = []
 
 
 def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home) -> FloatArray:

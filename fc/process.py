@@ -7,12 +7,10 @@ wiring. It feeds the vehicle packets and time, and the vehicle answers through t
 - Plant link: UDP to ``--plant`` (default 127.0.0.1:4560); lockstep (one control tick per
   state message) or ``--realtime`` (own fixed-rate loop on absolute deadlines, overruns
   counted; stale and lost state: fc.vehicle.failsafes).
-- Ground stations, as PX4 SITL: sends to 127.0.0.1:14550 (GCS) and 127.0.0.1:14540 (API)
-  from its own sockets and answers there, and serves clients on ``--listen`` (0 = any port).
-- Signing (MAVLink 2, fc.vehicle.security): a key from ``--signing-key FILE``, or handed over by
-  the launcher in SETUP_SIGNING on ``--setup-port`` (its own loopback link, learnt from the
-  READY line; the key is kept owner-only in the state dir for the next start, never logged
-  or forwarded; an all-zero key switches signing off).
+- Ground stations, as PX4 SITL: to 127.0.0.1:14550 (GCS) and :14540 (API) from its own
+  sockets, answered there; clients also on ``--listen`` (0 = any port).
+- Signing (fc.vehicle.security): a key from ``--signing-key FILE`` or the launcher's
+  SETUP_SIGNING on ``--setup-port``, kept owner-only in the state dir, never logged.
 - State kept in ``--state-dir``: params.json, mission.json and fence.json (atomic writes,
   only on requests), signing.json and signing-key.bin, and logs/fc-<time>-<sysid>.tlog (or
   ``--log-file``), every control tick. The log is written by a thread
@@ -149,6 +147,8 @@ class FcProcess:
         registry = ParamRegistry(state / "params.json")
         for w in getattr(registry, "warnings", []):
             print(f"fc: {w}", file=sys.stderr, flush=True)
+        if a.estimator is not None:  # issue 13: what the FC flies on, saved as EKF2_EN
+            registry.set("EKF2_EN", 1.0 if a.estimator == "ekf" else 0.0)
         store = MissionStore(state / "mission.json")
         self.plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
                                 compid=COMPID)
@@ -413,6 +413,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "none = off)")
     ap.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes, 64 hex digits "
                     "or 'passphrase:TEXT'): then only signed packets may change anything")
+    ap.add_argument("--estimator", choices=("truth", "ekf"), help="sets EKF2_EN (issue 13)")
     fc_options.add_arguments(ap)
     ap.set_defaults(rt_priority=-1)  # not given: REALTIME_RT_PRIORITY in real time, else 0
     a = ap.parse_args(argv)

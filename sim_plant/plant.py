@@ -46,6 +46,8 @@ from common.hil import (
     state_fields,
     state_packets,
 )
+from common.hil_sensors import sensor_fields, sensor_packets
+from common.measurements import new_measurement
 from common.parameters import SPEC_BY_NAME
 from sim_plant.crash import (
     CRASH_NONE,
@@ -55,7 +57,19 @@ from sim_plant.crash import (
     crashed_state,
 )
 from sim_plant.dynamics import new_work
-from sim_plant.params import Disturbance, QuadParams, initial_state, plant_from_params
+from sim_plant.faults import KINDS as FAULT_KINDS
+from sim_plant.faults import Fault, faulted_copy, parse_fault
+from sim_plant.params import D_WIND, Disturbance, QuadParams, initial_state, plant_from_params
+from sim_plant.sensors import (
+    PROFILES,
+    SensorProfile,
+    load_profile,
+    new_accel_scratch,
+    new_sensor_state,
+    sensors_sample,
+    true_acceleration,
+)
+from sim_plant.wind import WindProfile, new_wind_state, wind_step
 
 RESEND_S = 0.005
 """Lockstep: resend the last state after this long without its answer (several times what
@@ -70,7 +84,9 @@ class Plant:
     """The simulation state and its stepping; the socket loop is in :func:`run`."""
 
     def __init__(self, params: QuadParams, dist: Disturbance, phys_rate_hz: float,
-                 state_rate_hz: float, home: Home, exact: bool = True) -> None:
+                 state_rate_hz: float, home: Home, exact: bool = True,
+                 sensors: SensorProfile | None = None, wind: WindProfile | None = None,
+                 seed: int = 0, faults: tuple[Fault, ...] = ()) -> None:
         self.p = params.as_array()
         self.dist = dist.as_array()
         self.dt_us = int(round(1e6 / phys_rate_hz))
@@ -96,6 +112,21 @@ class Plant:
         self.disarmed_since_crash = False
         self.crashes = 0
         self.inject_nan_at_us: int | None = None  # tests: a non-finite state at this time
+        # Sensors (issue 13): sampled once per state step from the true state, sent as
+        # HIL_SENSOR/HIL_GPS; the wind of each step goes into the disturbance's D_WIND slots.
+        self.home_alt_m = home.alt_m
+        prof = (sensors or PROFILES["ideal"]).as_array(state_rate_hz, params.g_mps2)
+        self.prof = prof
+        self.sstate, self.srng = new_sensor_state(prof, seed)
+        self.meas = new_measurement()
+        self.accel = np.zeros(3)
+        self.accel_scratch = new_accel_scratch()
+        self.faults = faults
+        wind = wind or WindProfile()
+        self.wind = wind.as_array(self.dt * self.steps)
+        self.wstate, self.wrng = new_wind_state(self.wind, seed)
+        self.windy = wind != WindProfile()
+        self._sample()
 
     def warm_up(self) -> None:
         """Load (or compile) the kernels now, so READY means ready: a first-call JIT pause
@@ -104,6 +135,16 @@ class Plant:
         advance_checked(x, x_prev, self.omega, 0.0, self.steps, self.dt, self.p, self.dist,
                         self.work)
         state_fields(x, 0, self.plane, self.exact)
+        sensor_fields(self.meas, 0, self.plane)
+
+    def _sample(self) -> None:
+        """The sensors' sample of the state now (once per step: a resent state is the same)."""
+        t_s = self.t_us * 1e-6
+        true_acceleration(self.x, self.omega, t_s, self.p, self.dist, self.accel_scratch,
+                          self.accel)
+        sensors_sample(self.x, self.accel, t_s, self.home_alt_m, self.prof, self.sstate,
+                       self.srng, self.meas)
+        self.sent_meas = faulted_copy(self.faults, t_s, self.meas)
 
     @property
     def t_us(self) -> int:
@@ -129,7 +170,10 @@ class Plant:
         time only (the vehicle lies still, whatever the rotors are told)."""
         t0_s = self.k * self.dt
         self.k += self.steps
+        if self.windy:
+            wind_step(self.wind, self.wstate, self.wrng, self.dist[D_WIND:D_WIND + 3])
         if self.crash is not None:
+            self._sample()
             return
         code = advance_checked(self.x, self.x_prev, self.omega, t0_s, self.steps, self.dt,
                                self.p, self.dist, self.work)
@@ -139,6 +183,7 @@ class Plant:
             code = CRASH_NONFINITE
         if code != CRASH_NONE:
             self._crashed(int(code))
+        self._sample()
 
     def _crashed(self, code: int) -> None:
         self.crash = crash_reason(code, self.x_prev, self.x)
@@ -154,7 +199,8 @@ class Plant:
     def packets(self, sock: link.UdpLink) -> bytes:
         """This step's state messages, packed by ``sock`` into one datagram; after a crash,
         the crash report first (common.hil)."""
-        buf = state_packets(sock, self.x, self.t_us, self.plane, self.exact)
+        buf = sensor_packets(sock, self.sent_meas, self.t_us, self.plane) + \
+            state_packets(sock, self.x, self.t_us, self.plane, self.exact)
         if self.report_crash and self.crash is not None:
             return sock.pack(crash_report(self.crash)) + buf
         return buf
@@ -188,6 +234,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--inject-nan-at-s", type=float, default=None, metavar="T",
                     help="tests only: the first state at or after sim time T (s) is made "
                          "non-finite, which the plant takes as a crash")
+    ap.add_argument("--sensors", default="ideal", metavar="PROFILE",
+                    help="sensor profile: ideal (the truth), px4-gazebo, consumer, or a JSON/"
+                         "TOML file over one (sim_plant.sensor_profile)")
+    ap.add_argument("--sensor-seed", type=int, default=0, help="seed of the sensor noise "
+                    "and the turbulence (the offline rollouts' candidate 0 with this seed)")
+    ap.add_argument("--wind", default="0,0,0", metavar="E,N,U", help="mean wind, m/s ENU")
+    ap.add_argument("--turbulence", default="off",
+                    help="Dryden turbulence: off, light, moderate, severe or sigma_w (m/s)")
+    ap.add_argument("--fault", action="append", default=[], metavar="KIND@T[:D]",
+                    help="inject a sensor fault (sim_plant.faults): " + ", ".join(FAULT_KINDS))
     add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)",
                        "lockstep: poll for the FC's answer this long before sleeping, for a "
                        "plant with a CPU of its own")
@@ -198,6 +254,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         ap.error(f"--inject-nan-at-s {t_nan!r}: a sim time >= 0 s is needed")
     try:
         a.params = parse_params(a.param)
+        a.faults = tuple(parse_fault(f) for f in a.fault)
+        wind = tuple(float(v) for v in a.wind.split(","))
+        turb: str | float = a.turbulence
+        if turb not in ("off", "light", "moderate", "severe"):
+            turb = float(turb)
+        a.wind_profile = WindProfile(wind, turb)  # type: ignore[arg-type]
     except ValueError as exc:
         ap.error(str(exc))
     return a
@@ -232,8 +294,14 @@ def run(argv: list[str] | None = None) -> int:
     state_rate_hz = a.state_rate_hz or a.params.get(rate.name, float(rate.default))
     dist = Disturbance(a.disturbance if a.disturbance != "paper" else "paper",
                        (a.dist_amp,) * 6)
-    plant = Plant(params, dist, a.phys_rate_hz, state_rate_hz, Home(lat, lon, alt),
-                  exact=not a.float32_state)
+    try:
+        sensors = load_profile(a.sensors, state_rate_hz)
+        plant = Plant(params, dist, a.phys_rate_hz, state_rate_hz, Home(lat, lon, alt),
+                      exact=not a.float32_state, sensors=sensors, wind=a.wind_profile,
+                      seed=a.sensor_seed, faults=a.faults)
+    except ValueError as exc:
+        print(f"quad-plant: error: {exc}", file=sys.stderr, flush=True)
+        return 2
     plant.warm_up()
     if a.inject_nan_at_s is not None:
         plant.inject_nan_at_us = int(math.ceil(a.inject_nan_at_s * 1e6))

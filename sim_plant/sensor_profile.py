@@ -106,7 +106,7 @@ class SensorProfile:
     accel_turn_on_bias_sigma_mps2: float = 0.196
     accel_range_mps2: float = 16.0 * 9.80665
     accel_quant_mps2: float = 0.0
-    mag_rate_hz: float = 100.0
+    mag_rate_hz: float = 50.0  # divides every common control rate (250, 500, 1000 Hz)
     mag_noise_density_gauss_rthz: float = 0.0004
     mag_random_walk_gauss_rts: float = 6.4e-06
     mag_bias_tau_s: float = 600.0

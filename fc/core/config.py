@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from common.parameters import AXES, check_value, defaults
 from fc.core.control import ControllerConfig, gains_array
+from fc.core.estimator import EstimatorConfig
 from fc.core.guidance import GuidanceConfig
 from fc.core.shaping import ShapingLimits
 from sim_plant.params import QuadParams, plant_from_params
@@ -85,3 +86,22 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         jerk_mps3=v["MPC_JERK_AUTO"], yaw_rate_max_radps=math.radians(v["MPC_YAWRAUTO_MAX"]))
     return VehicleConfig(gains, ctrl, plant, guidance, v, shaping, v["OFB_SHAPE"] > 0.5,
                          math.radians(v["MPC_TILTMAX_AIR"]))
+
+
+def estimator_config_from_params(values: Mapping[str, float]) -> EstimatorConfig:
+    """The estimator a parameter set declares (the EKF2_* ids). PX4 states the process noises
+    per sample of the prediction period; the filter takes densities (per sqrt(Hz))."""
+    v = checked_params(values)
+    period_s = v["EKF2_PREDICT_US"] * 1e-6
+    per_sample = math.sqrt(period_s)  # a density is the per-sample sigma times sqrt(period)
+    return EstimatorConfig(
+        gyro_noise_radps_rthz=v["EKF2_GYR_NOISE"] * per_sample,
+        accel_noise_mps2_rthz=v["EKF2_ACC_NOISE"] * per_sample,
+        gyro_bias_noise_radps2_rthz=v["EKF2_GYR_B_NOISE"] * per_sample,
+        accel_bias_noise_mps3_rthz=v["EKF2_ACC_B_NOISE"] * per_sample,
+        gps_pos_noise_m=v["EKF2_GPS_P_NOISE"], gps_vel_noise_mps=v["EKF2_GPS_V_NOISE"],
+        baro_noise_m=v["EKF2_BARO_NOISE"], heading_noise_rad=v["EKF2_HEAD_NOISE"],
+        gps_pos_gate_sd=v["EKF2_GPS_P_GATE"], gps_vel_gate_sd=v["EKF2_GPS_V_GATE"],
+        baro_gate_sd=v["EKF2_BARO_GATE"], heading_gate_sd=v["EKF2_HDG_GATE"],
+        predict_period_s=period_s, mag_declination_rad=math.radians(v["EKF2_MAG_DECL"]),
+        gravity_mps2=QuadParams().g_mps2)

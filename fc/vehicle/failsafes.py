@@ -18,6 +18,9 @@ numbering where PX4 has one:
   and a blind descent every tick without state (fc.vehicle.flight.Flight.blind_descent);
   fresh state again continues the landing closed-loop. No state for ``COM_PLNT_LOSS_T``:
   disarm, motors stopped. In lockstep a silent plant is paused, never stale.
+- Flying the EKF (EKF2_EN 1, fc.vehicle.estimation): IMU lost for ``COM_IMU_LOSS_T``: LAND
+  by a blind descent (the controller has no attitude to fly on), disarmed on the ground;
+  GPS lost for ``COM_POS_FS_DELAY``: LAND on dead reckoning (``check_estimate``).
 - On-board log health: a failing disk (logging stopped) is told once, a slow one (records
   dropped) at most every ``LOG_TEXT_EVERY_S``.
 - Attitude failure, PX4's failure detector (commander/failure_detector): armed, |roll| past
@@ -298,6 +301,19 @@ class LogHealth:
     text_due_s: float = 0.0
 
 
+BLIND_GROUND_M = 0.15  # IMU lost: on the ground below this baro height (m above home)
+BLIND_DESCENT_MAX_S = 60.0  # ... or after this long descending blind (sim s)
+
+
+@dataclass
+class EstimateLoss:
+    """Flying the EKF: since when the IMU or the GPS has been lost (sim s; None: not)."""
+
+    imu_lost_since_s: float | None = None
+    gps_lost_since_s: float | None = None
+    grounded_since_s: float | None = None
+
+
 class Failsafes:
     """The failsafes of one vehicle, configured from its parameters, acting on its flight.
 
@@ -322,6 +338,7 @@ class Failsafes:
         self.log = LogHealth()
         self.attitude = AttitudeFailure()
         self.crash = CrashState()
+        self.estimate = EstimateLoss()
         self._fence_version = -1
         self.reload()
         checks = getattr(flight, "arm_checks", None)
@@ -475,6 +492,54 @@ class Failsafes:
                            + ("landing" if why is None else why)))
         self.flight.blind_descent()
         return True, out
+
+    def check_estimate(self, est: Any, t_s: float) -> tuple[bool, list[tuple[int, str]]]:
+        """Flying the EKF (fc.vehicle.estimation), armed, each control tick at sim ``t_s``:
+
+        - IMU lost (no good sample for COM_IMU_LOSS_T): no attitude estimate, so the
+          controller is not run: report, LAND, and the blind descent (True) while it lasts;
+          on the ground by the barometer's height (or after the descent has had time to
+          reach it) the vehicle is disarmed. The IMU back: the landing goes on closed-loop.
+        - GPS lost (none fused for COM_POS_FS_DELAY): the filter dead-reckons on the IMU
+          and the barometer; report and LAND (PX4's answer to a lost position in a mode
+          that needs one). The GPS back is reported; the landing goes on."""
+        out: list[tuple[int, str]] = []
+        f = self.flight
+        em = self.estimate
+        if not (f.armed and est.use_ekf):
+            em.imu_lost_since_s = em.gps_lost_since_s = None
+            em.grounded_since_s = None
+            return False, out
+        if est.imu_lost(t_s, self.registry.get("COM_IMU_LOSS_T")):
+            if em.imu_lost_since_s is None:
+                em.imu_lost_since_s = t_s
+                why = f.land()
+                out.append((2, "IMU lost: no attitude estimate, blind descent: "
+                               + ("landing" if why is None else why)))
+            h = est.baro_height_m()
+            grounded = h is not None and h < BLIND_GROUND_M
+            em.grounded_since_s = (em.grounded_since_s or t_s) if grounded else None
+            lasted = t_s - em.imu_lost_since_s
+            if (em.grounded_since_s is not None and t_s - em.grounded_since_s > 1.0) or \
+                    lasted > BLIND_DESCENT_MAX_S:
+                f.disarm(force=True)
+                out.append((2, f"IMU lost {lasted:.1f} s: on the ground, disarmed"))
+                return True, out
+            return True, out
+        if em.imu_lost_since_s is not None:
+            out.append((4, f"IMU back after {t_s - em.imu_lost_since_s:.2f} s: landing"))
+            em.imu_lost_since_s = None
+            f.land()
+        if est.gps_lost(t_s, self.registry.get("COM_POS_FS_DELAY")):
+            if em.gps_lost_since_s is None:
+                em.gps_lost_since_s = t_s
+                why = None if f.mode == LAND else f.land()
+                out.append((2, "GPS lost: dead reckoning, "
+                               + ("landing" if why is None else why)))
+        elif em.gps_lost_since_s is not None:
+            out.append((4, f"GPS back after {t_s - em.gps_lost_since_s:.1f} s"))
+            em.gps_lost_since_s = None
+        return False, out
 
     def check_plant_lost(self, now_wall_s: float) -> list[tuple[int, str]]:
         """Armed with no state for COM_PLNT_LOSS_T: disarmed (forced), told once. The

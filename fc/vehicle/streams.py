@@ -5,10 +5,13 @@ SET_MESSAGE_INTERVAL changes (interval_us > 0), resets (0) or stops (-1); REQUES
 sends one now. Values come from the flight state (fc.vehicle.flight, ENU inside) and leave in the
 MAVLink frames (NED/FRD) through common.mavlink's factories.
 
-SYS_STATUS bits, honestly: gyro, accelerometer and GPS are present and enabled (the plant
-gives the FC ground-truth attitude, rates and position in their place) and healthy while
-plant state flows; the pre-arm check is healthy when arming would be accepted; the battery
-(fc.vehicle.flight.Battery, a model) is present. There is no magnetometer: its bits are clear. The
+SYS_STATUS bits, honestly: gyro, accelerometer, magnetometer, barometer and GPS are present
+and enabled once their data has come from the plant (HIL_SENSOR, HIL_GPS), healthy while it
+keeps coming and the estimator takes it (fc.vehicle.estimation); the AHRS bit is the
+estimator's, healthy once it has converged; the pre-arm check is healthy when arming would
+be accepted; the battery (fc.vehicle.flight.Battery, a model) is present. ESTIMATOR_STATUS
+carries the estimator's solution flags, test ratios and accuracies; GPS_RAW_INT the last
+fix as the receiver gave it (fix type, satellites, eph/epv), or none. The
 geofence is present and enabled while one acts (GF_ACTION set and a parameter limit or an
 uploaded fence zone, fc.vehicle.failsafes.Failsafes.fence_status); its health bit is set unless the
 vehicle is out of the fence, also when there is none, because ground stations read a clear
@@ -40,12 +43,11 @@ DEFAULT_STREAMS: dict[str, float] = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 0.1,
     "ATTITUDE_QUATERNION": 0.1, "LOCAL_POSITION_NED": 0.1, "GLOBAL_POSITION_INT": 0.2,
     "GPS_RAW_INT": 1.0, "HOME_POSITION": 2.0, "BATTERY_STATUS": 1.0, "MISSION_CURRENT": 1.0,
+    "ESTIMATOR_STATUS": 1.0,
 }
 # Sent on request only (REQUEST_MESSAGE), not streamed.
 ON_REQUEST = ("AUTOPILOT_VERSION",)
 
-SENSORS = (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-           | ml.MAV_SYS_STATUS_SENSOR_GPS)
 BATTERY_BIT = ml.MAV_SYS_STATUS_SENSOR_BATTERY
 PREARM_BIT = ml.MAV_SYS_STATUS_PREARM_CHECK
 GEOFENCE_BIT = ml.MAV_SYS_STATUS_GEOFENCE
@@ -170,6 +172,12 @@ class StreamSource(Protocol):
 
     def comm_dropped(self) -> int: ...
 
+    def sensor_health(self) -> tuple[int, int]: ...
+
+    def estimator_status(self) -> dict[str, Any]: ...
+
+    def gps_fix(self) -> tuple[int, int, float, float]: ...
+
 
 class Streams:
     """Stream intervals and due times of one FC, and the messages they send."""
@@ -224,9 +232,10 @@ class Streams:
             fence_on, fence_ok = p.fence_status()
             armable = ok and f.gains_problem() is None and p.arm_problem() is None
             b = f.battery
-            present = SENSORS | PREARM_BIT | BATTERY_BIT | LOGGING_BIT | (
+            sensors, sensors_ok = p.sensor_health()
+            present = sensors | PREARM_BIT | BATTERY_BIT | LOGGING_BIT | (
                 GEOFENCE_BIT if fence_on else 0)
-            health = (SENSORS if ok else 0) | (PREARM_BIT if armable else 0) | (
+            health = (sensors_ok if ok else 0) | (PREARM_BIT if armable else 0) | (
                 GEOFENCE_BIT if fence_ok else 0) | (
                 BATTERY_BIT if b.remaining_frac > 0.1 else 0) | (
                 LOGGING_BIT if p.log_healthy() else 0)
@@ -254,7 +263,12 @@ class Streams:
                                               (float(x[10]), float(x[9]), -float(x[11])),
                                               math.degrees(math.pi / 2 - float(x[2])))
             speed = math.hypot(float(x[9]), float(x[10]))
-            return ml.gps_raw_int(int(f.t_s * 1e6), lat, lon, alt, ground_speed_mps=speed)
+            fix, sats, eph, epv = p.gps_fix()
+            return ml.gps_raw_int(int(f.t_s * 1e6), lat, lon, alt, fix_type=fix,
+                                  satellites=sats, eph_m=eph, epv_m=epv,
+                                  ground_speed_mps=speed)
+        if name == "ESTIMATOR_STATUS":
+            return ml.message("ESTIMATOR_STATUS", **p.estimator_status())
         if name == "HOME_POSITION":
             return ml.home_position(p.home.lat_deg, p.home.lon_deg, p.home.alt_m,
                                     time_usec=int(f.t_s * 1e6))

@@ -19,13 +19,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from common import mavlink as ml
-from common.frames import Home
+from common.frames import Home, LocalTangentPlane
 from common.hil import DECODE_ERRORS, StateAssembler, actuator_fields, step_state
 from common.mavlink.modes import MISSION
 from fc.core import flightlog
 from fc.core.control import O_OMEGA
 from fc.vehicle import commands, navigation
+from fc.vehicle.estimation import Estimation
 from fc.vehicle.failsafes import Failsafes
 from fc.vehicle.flight import Events, Flight
 from fc.vehicle.params import ParamRegistry
@@ -120,6 +123,8 @@ class Vehicle:
         registry.add_listener(lambda name, value: self.flight.reload_params())
         self.failsafes = Failsafes(registry, self.flight, store.fence)
         registry.add_listener(lambda name, value: self.failsafes.reload())
+        self.estimation = Estimation(registry, LocalTangentPlane(home))
+        registry.add_listener(lambda name, value: self.estimation.reload(self.flight.armed))
         self.status = StatusSender(gcs, log=lambda msg: self.log.write(msg, self.state_t_us))
         self.services = FcMavlinkServices(gcs, registry, store, sysid, COMPID,
                                           commands.handlers(self), home_alt_m=home.alt_m,
@@ -137,6 +142,7 @@ class Vehicle:
         self.state_bufs: tuple[Any, ...] = ()
         self.last_actuator = b""
         self.assembler = StateAssembler()
+        self.truth_x12 = np.zeros(12)  # the plant's true state of the step last taken
         self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self._setpoint_text_due = 0.0
 
@@ -160,7 +166,10 @@ class Vehicle:
         return self.failsafes.crashed()
 
     def arm_problem(self) -> str | None:
-        return self.failsafes.arm_problem()
+        est = self.estimation
+        if not self.flight.armed:
+            est.reload(False)  # EKF2_EN as set now: it is taken at the arm
+        return self.failsafes.arm_problem() or est.arm_problem(self.flight.t_s)
 
     def log_healthy(self) -> bool:
         return self.log.healthy()
@@ -174,6 +183,15 @@ class Vehicle:
         signatures (the links count those), and messages whose handler failed
         (SYS_STATUS.errors_comm, and the telemetry status)."""
         return self.link_errors() + self.services.errors
+
+    def sensor_health(self) -> tuple[int, int]:
+        return self.estimation.health(self.flight.t_s)
+
+    def estimator_status(self) -> dict[str, Any]:
+        return self.estimation.status_fields(self.state_t_us)
+
+    def gps_fix(self) -> tuple[int, int, float, float]:
+        return self.estimation.gps_fix()
 
     def base_mode(self) -> int:
         mode = int(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
@@ -231,20 +249,26 @@ class Vehicle:
             self.assembler.forget()
             return False
         exact, lpos = self.assembler.parts(hil)
+        sensor, gps = self.assembler.sensors(hil)
         crash = self.assembler.take_crash()  # the plant's crash report with this step
         try:
             x12 = step_state(hil, exact, lpos, self.home)
         except DECODE_ERRORS:
             self.bad_states += 1
             return False
-        self.flight.set_state(x12, hil.time_usec * 1e-6)
+        est = self.estimation
+        est.take(sensor, gps)
+        # The state flown: the estimate (EKF2_EN 1; it coasts on the last good IMU sample
+        # when none came, fc.vehicle.failsafes acting on a lost IMU) or the true state.
+        self.flight.set_state(est.x12 if est.use_ekf else x12, hil.time_usec * 1e-6)
+        self.truth_x12 = x12
         self.state_t_us = int(hil.time_usec)
         texts = self.failsafes.state_arrived(now_wall_s)
         if crash is not None:
             texts = texts + self.failsafes.plant_crashed(crash)
         if texts:
             self.texts(texts)
-        self.state_bufs = (exact, lpos, hil)
+        self.state_bufs = (exact, lpos, sensor, *gps, hil)
         return True
 
     def send_actuator(self, lockstep: bool) -> None:
@@ -258,7 +282,13 @@ class Vehicle:
         to the plant, the log record, and what the tick has to report."""
         self.wall_s = now_wall_s
         texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude()
-        ev = self.flight.tick()
+        blind, est_texts = self.failsafes.check_estimate(self.estimation, self.flight.t_s)
+        texts += est_texts
+        if blind:
+            ev = Events()  # no attitude estimate: the controller is not run (flight.py)
+            self.flight.blind_descent()
+        else:
+            ev = self.flight.tick()
         if texts:
             ev.texts[:0] = texts
         fence = self.failsafes.check_fence()

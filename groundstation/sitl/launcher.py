@@ -26,11 +26,9 @@ import json
 import math
 import os
 import signal
-import struct
 import sys
 import tempfile
 import time
-from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -48,12 +46,19 @@ from groundstation.gcs import signing as launcher_signing
 from groundstation.gcs.client import MavClient
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.sitl import runner as procs
+from groundstation.sitl import sensor_cli
 from groundstation.sitl.compare import ise_agreement, read_flight_log, to_trace, trace_metrics
+from groundstation.sitl.setup import (
+    gain_file,
+    load_params,
+    resume_plant,
+    wait_armable,
+    wait_disarmed,
+)
 from groundstation.telemetry import hub as telemetry_hub
 from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
 from groundstation.tuning.sim import simulate
-from missions import GainFileError, MissionError, mission_path, read_gains, read_mission_file
-from missions.gains import read_parm
+from missions import GainFileError, MissionError, mission_path, read_mission_file
 from sim_plant.params import Disturbance
 
 ISE_AGREEMENT = 0.05
@@ -89,9 +94,15 @@ class Sitl:
 
     def __init__(self, workdir: Path, pacing: list[str], disturbance: str = "off",
                  start_paused: bool = False, fc_args: list[str] | None = None,
-                 wait: str = "auto", vehicles: int = 1) -> None:
+                 wait: str = "auto", vehicles: int = 1, sensors: str = "ideal",
+                 estimator: str = "truth", sensor_seed: int = 0,
+                 plant_args: list[str] | None = None) -> None:
         self.workdir = workdir.resolve()  # the children run in the repository root
-        self.fc_args = list(fc_args or [])  # extra FC options for every vehicle
+        # Sensors and estimator (issue 13): by default the paper's idealised loop, which the
+        # cross-checks need; `quad-sitl up` passes px4-gazebo and ekf (sensor_cli).
+        self.fc_args = ["--estimator", estimator, *(fc_args or [])]  # every vehicle's
+        self.plant_args = ["--sensors", sensors, *(plant_args or [])]
+        self.sensor_seed = sensor_seed  # vehicle i: + i - 1
         self.pacing = pacing
         self.disturbance = disturbance
         self.start_paused = start_paused
@@ -119,6 +130,8 @@ class Sitl:
             plant_cpu = fc_cpu = sysid - 1
         plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
                                               "--disturbance", self.disturbance, *spin,
+                                              *self.plant_args, "--sensor-seed",
+                                              str(self.sensor_seed + sysid - 1),
                                               *plant_params], vdir,
                             cpu=plant_cpu)
         self.children.append(plant)
@@ -159,7 +172,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     # line that every process on the machine can read).
     setup = ["--setup-port", "0"] if key is not None else []
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
-              vehicles=a.vehicles) as sitl:
+              vehicles=a.vehicles, **sensor_cli.sitl_options(a)) as sitl:
         if (hub := telemetry_hub.hub_of(a)) is not None:
             router = telemetry_hub.start_hub(hub, workdir)
             sitl.children.append(router)  # stopped last, after the vehicles
@@ -203,52 +216,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     return 0
 
 
-def gain_file(path: str) -> dict[str, float]:
-    """Every parameter of a `.parm` gain file (all twelve gains required), checked as the FC
-    and the offline run will read them."""
-    read_gains(path)
-    values = read_parm(path)
-    configs_from_params(values)
-    return values
-
-
-def load_params(client: MavClient, values: Mapping[str, float]) -> None:
-    """Load a parameter set into the vehicle as `quad-gcs params load` does: PARAM_SET each
-    one (ParamRefused unless the echo is the value asked), then read every one back."""
-    for name, value in values.items():
-        client.param_set(name, value)
-    for name, value in values.items():
-        got = client.param_get(name)
-        if struct.pack("<f", got) != struct.pack("<f", value):
-            raise QuadError(f"parameter {name}: asked {value!r}, read back {got!r}")
-
-
 # --- fly --------------------------------------------------------------------------------------
-
-def wait_armable(client: MavClient, timeout_s: float = 30.0) -> None:
-    """Wait until SYS_STATUS reports the pre-arm check healthy (plant state flowing)."""
-    bit = int(ml.MAV_SYS_STATUS_PREARM_CHECK)
-    client.wait_for(lambda m: m.get_type() == "SYS_STATUS" and bool(
-        m.onboard_control_sensors_health & bit), timeout_s, "pre-arm checks to pass")
-
-
-def _wait_disarmed(client: MavClient, timeout_s: float) -> None:
-    client.wait_for(lambda m: m.get_type() == "HEARTBEAT" and not (m.base_mode & 128),
-                    timeout_s, "the vehicle to land and disarm")
-
-
-def resume_plant(link: ml.UdpLink, port: int, timeout_s: float = 5.0) -> None:
-    """Start the clock of a plant started paused (MAV_CMD_DO_PAUSE_CONTINUE, continue)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        link.send_to(ml.command_long(1, 0, ml.MAV_CMD_DO_PAUSE_CONTINUE, (1.0,)),
-                     ("127.0.0.1", port))
-        for m, addr in link.recv(0.2):
-            if addr == ("127.0.0.1", port) and m.get_type() == "COMMAND_ACK" and \
-                    m.command == ml.MAV_CMD_DO_PAUSE_CONTINUE:
-                return
-    raise QuadError(f"the plant on port {port} did not resume within {timeout_s:g} s")
-
 
 def _fly_mission(client: MavClient, plan_path: Path, timeout_s: float,
                  resume: Any = None) -> None:
@@ -258,7 +226,7 @@ def _fly_mission(client: MavClient, plan_path: Path, timeout_s: float,
     client.command_long(ml.MAV_CMD_MISSION_START, (0.0, 0.0), require_accepted=True)
     if resume is not None:
         resume()
-    _wait_disarmed(client, timeout_s)
+    wait_disarmed(client, timeout_s)
 
 
 def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
@@ -289,7 +257,7 @@ def _fly_hover(client: MavClient, duration_s: float, timeout_s: float,
     else:
         raise QuadError(f"hover not finished within {timeout_s:g} s wall (sim t {sim_t:.1f} s)")
     client.command_long(ml.MAV_CMD_NAV_LAND, (), require_accepted=True)
-    _wait_disarmed(client, timeout_s)
+    wait_disarmed(client, timeout_s)
 
 
 def cmd_fly(a: argparse.Namespace, console: Console) -> int:
@@ -306,7 +274,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     t_wall = time.monotonic()
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
             Sitl(workdir, ["--unpaced"], a.disturbance, start_paused=True,
-                 wait=a.lockstep_wait) as sitl:
+                 wait=a.lockstep_wait, **sensor_cli.sitl_options(a)) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none", params)
 
         resumed_wall: list[float] = []
@@ -319,15 +287,18 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
 
         client = MavClient(gcs_link)
         client.wait_heartbeat(30.0)
+        if a.estimator == "ekf":  # the EKF aligns on sensors that flow: the clock must run
+            resume()
         wait_armable(client)
         load_params(client, params)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
+        go = None if resumed_wall else resume
         if scn.name == "hover":
-            _fly_hover(client, scn.duration_s, a.timeout, resume)
+            _fly_hover(client, scn.duration_s, a.timeout, go)
         else:
             path = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
                 else mission_path(a.scenario)
-            _fly_mission(client, path, a.timeout, resume)
+            _fly_mission(client, path, a.timeout, go)
         flight_wall = time.monotonic() - resumed_wall[0]  # sim time 0 to seen disarmed
         texts = list(getattr(client, "statustexts", []))
     wall = time.monotonic() - t_wall
@@ -411,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     # default, through the hub.
     fc_telemetry.add_arguments(up, telemetry="zenoh")
     telemetry_hub.add_arguments(up)
+    sensor_cli.add_arguments(up, "px4-gazebo", "ekf")
     up.set_defaults(func=cmd_up)
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")
@@ -420,6 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")
     fly.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
                      help="as for up (default auto: spin on a machine with two CPUs)")
+    sensor_cli.add_arguments(fly, "ideal", "truth")
     fly.set_defaults(func=cmd_fly)
     return ap
 

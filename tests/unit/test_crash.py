@@ -187,8 +187,8 @@ def test_an_injected_nan_crashes_the_plant_which_holds_reports_and_lives_on() ->
     assert held[3:5].tolist() == plant.x_prev[3:5].tolist()  # below the last state
     msgs = _messages(plant)
     kinds = [m.get_type() for m in msgs]
-    assert kinds == ["STATUSTEXT", "DEBUG_FLOAT_ARRAY", "LOCAL_POSITION_NED",
-                     "HIL_STATE_QUATERNION"]
+    assert kinds == ["STATUSTEXT", "HIL_SENSOR", "HIL_GPS", "DEBUG_FLOAT_ARRAY",
+                     "LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"]  # a GPS fix is due at 1 s
     assert crash_reason(msgs[0]) == "state not finite"
     for _ in range(50):  # still armed, full thrust: ignored; the report goes on
         _command(plant, True, 1.0)
@@ -197,7 +197,7 @@ def test_an_injected_nan_crashes_the_plant_which_holds_reports_and_lives_on() ->
     _command(plant, False)  # the FC disarmed: no more reports, still crashed
     plant.advance()
     assert plant.crash is not None and not plant.report_crash
-    assert [m.get_type() for m in _messages(plant)][0] == "DEBUG_FLOAT_ARRAY"
+    assert [m.get_type() for m in _messages(plant)][0] == "HIL_SENSOR"
     _command(plant, True, 0.9)  # armed again: flies from where it lies
     assert plant.crash is None
     for _ in range(250):

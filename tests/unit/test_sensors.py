@@ -236,7 +236,7 @@ def test_rates_are_exact_and_gps_arrives_one_latency_later() -> None:
             assert m[M_GPS_POS] == pytest.approx(2.0 * t_valid, abs=0.02)  # where it was then
     n_lat = round(prof.gps_latency_s / DT)
     assert got[UPD_IMU] == list(range(n))
-    assert got[UPD_MAG] == list(range(0, n, 5))  # 100 Hz
+    assert got[UPD_MAG] == list(range(0, n, 10))  # 50 Hz
     assert got[UPD_BARO] == list(range(0, n, 10))  # 50 Hz
     assert got[UPD_GPS] == list(range(n_lat, n, 50))  # 10 Hz, 120 ms later
 

@@ -1,0 +1,208 @@
+"""What the vehicle knows of its state: the sensors as they arrive, the EKF, their health.
+
+Each plant state step brings a HIL_SENSOR (and, at the GPS rate, a HIL_GPS; common.hil_sensors)
+beside the true state. :class:`Estimation` rebuilds the sample (common.measurements), runs
+the estimator of the pure core on it (fc.core.estimator, the same kernel the offline rollouts
+run) and keeps what a ground station and the failsafes ask:
+
+- which sensors are present and healthy (SYS_STATUS bits): present once their data has been
+  seen, healthy while it keeps coming at its rate and the estimator does not reject it;
+- the estimate's state (ESTIMATOR_STATUS: solution flags, test ratios, accuracies);
+- whether the estimate may be flown (converged: the pre-arm check), whether the GPS or the
+  IMU has gone silent (the failsafes act on it, fc.vehicle.failsafes).
+
+EKF2_EN says what the controller flies on: the estimate (1) or the plant's true state (0,
+the paper's idealised loop). The estimator runs in both cases, so the health a ground
+station sees is the same; a change of EKF2_EN takes effect at the next arm, never in flight.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from common import mavlink as ml
+from common.frames import LocalTangentPlane
+from common.hil_sensors import take_gps, take_sensor
+from common.measurements import (
+    M_BARO_ALT_M,
+    M_GPS_EPH_M,
+    M_GPS_EPV_M,
+    M_GPS_FIX,
+    M_GPS_SATS,
+    M_T_S,
+    M_UPDATED,
+    UPD_BARO,
+    UPD_GPS,
+    UPD_IMU,
+    UPD_MAG,
+    new_measurement,
+)
+from fc.core import estimator as ekf
+from fc.core.config import estimator_config_from_params
+from fc.vehicle.params import ParamRegistry
+
+FloatArray = npt.NDArray[np.float64]
+
+# A sensor is healthy while its data came within this (sim s): several of its periods.
+IMU_TIMEOUT_S = 0.05
+MAG_TIMEOUT_S = 0.5
+BARO_TIMEOUT_S = 0.5
+GPS_TIMEOUT_S = 1.0
+# ... and while the estimator fuses it: data that keeps coming but has been rejected for
+# this long (sim s) is not healthy (a GPS glitch, a magnetic disturbance, a baro step).
+REJECTED_UNHEALTHY_S = 1.0
+
+GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+ACCEL_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
+MAG_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_MAG)
+BARO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+GPS_BIT = int(ml.MAV_SYS_STATUS_SENSOR_GPS)
+AHRS_BIT = int(ml.MAV_SYS_STATUS_AHRS)
+SENSOR_BITS = GYRO_BIT | ACCEL_BIT | MAG_BIT | BARO_BIT | GPS_BIT | AHRS_BIT
+
+
+class Estimation:
+    """The sample being assembled, the estimator's state and the sensors' health."""
+
+    def __init__(self, registry: ParamRegistry, plane: LocalTangentPlane) -> None:
+        self.registry = registry
+        self.plane = plane
+        self.meas = new_measurement()
+        self.est = ekf.new_estimator_state()
+        self.x12 = np.zeros(12)
+        self.cfg = estimator_config_from_params(registry.values()).as_array()
+        self.use_ekf = registry.get("EKF2_EN") > 0.5
+        self.last_s = {UPD_IMU: -1.0, UPD_MAG: -1.0, UPD_BARO: -1.0, UPD_GPS: -1.0}
+        self.seen = 0  # SYS_STATUS bits of the sensors whose data has come at least once
+        self.samples = 0
+        self.bad_messages = 0  # HIL_SENSOR/HIL_GPS the FC could not take (counted)
+
+    def reload(self, armed: bool) -> None:
+        """Parameters changed: the filter's noises and gates now; EKF2_EN only disarmed."""
+        self.cfg = estimator_config_from_params(self.registry.values()).as_array()
+        if not armed:
+            self.use_ekf = self.registry.get("EKF2_EN") > 0.5
+
+    # --- the step ------------------------------------------------------------------------
+    def take(self, sensor: Any | None, gps: list[Any]) -> bool:
+        """One state step's sensor messages; True if the estimator ran (an IMU sample)."""
+        if sensor is None or not take_sensor(sensor, self.meas):
+            if sensor is not None:
+                self.bad_messages += 1
+            return False
+        for fix in gps:
+            if not take_gps(fix, self.meas, self.plane):
+                self.bad_messages += 1
+        flags = int(self.meas[M_UPDATED])
+        t_s = float(self.meas[M_T_S])
+        for bits, sys_bits in ((UPD_IMU, GYRO_BIT | ACCEL_BIT), (UPD_MAG, MAG_BIT),
+                               (UPD_BARO, BARO_BIT), (UPD_GPS, GPS_BIT)):
+            if flags & bits == bits:
+                self.last_s[bits] = t_s
+                self.seen |= sys_bits
+        ekf.estimator_update(self.est, self.meas, self.cfg, self.x12)
+        self.samples += 1
+        return True
+
+    # --- what the vehicle asks ----------------------------------------------------------
+    def flag(self, index: int) -> bool:
+        return bool(self.est[index] > 0.5)
+
+    def converged(self) -> bool:
+        return self.flag(ekf.ES_CONVERGED)
+
+    def silent_s(self, bits: int, t_s: float) -> float:
+        """Sim seconds since the last sample of ``bits`` (UPD_*); inf if none ever came."""
+        last = self.last_s[bits]
+        return float("inf") if last < 0 else t_s - last
+
+    def health(self, t_s: float) -> tuple[int, int]:
+        """(present, healthy) SYS_STATUS sensor bits at sim time ``t_s``."""
+        present = self.seen | (AHRS_BIT if self.samples else 0)
+        healthy = 0
+        for bits, sys_bits, timeout in ((UPD_IMU, GYRO_BIT | ACCEL_BIT, IMU_TIMEOUT_S),
+                                        (UPD_MAG, MAG_BIT, MAG_TIMEOUT_S),
+                                        (UPD_BARO, BARO_BIT, BARO_TIMEOUT_S),
+                                        (UPD_GPS, GPS_BIT, GPS_TIMEOUT_S)):
+            if self.silent_s(bits, t_s) <= timeout:
+                healthy |= sys_bits
+        for bits, sys_bit, sensor in ((UPD_MAG, MAG_BIT, ekf.SENSOR_MAG),
+                                      (UPD_BARO, BARO_BIT, ekf.SENSOR_BARO),
+                                      (UPD_GPS, GPS_BIT, ekf.SENSOR_GPS)):
+            if self.flag(ekf.ES_INIT) and self.last_s[bits] - \
+                    self.est[ekf.ES_LAST_FUSED_T + sensor] > REJECTED_UNHEALTHY_S:
+                healthy &= ~sys_bit
+        if self.converged():
+            healthy |= AHRS_BIT
+        return present, healthy
+
+    def arm_problem(self, t_s: float) -> str | None:
+        """Why the vehicle may not arm on its estimate (None: it may), flying the EKF."""
+        if not self.use_ekf:
+            return None
+        present, healthy = self.health(t_s)
+        for bit, name in ((GYRO_BIT, "gyro"), (ACCEL_BIT, "accelerometer"), (MAG_BIT,
+                          "magnetometer"), (BARO_BIT, "barometer"), (GPS_BIT, "GPS")):
+            if not healthy & bit:
+                return f"{name} {'not healthy' if present & bit else 'missing'}"
+        if not self.converged():
+            return "estimate not converged yet (EKF aligning)"
+        return None
+
+    def status_fields(self, t_us: int) -> dict[str, Any]:
+        """ESTIMATOR_STATUS fields (solution flags, test ratios, accuracies)."""
+        e = self.est
+        flags = 0
+        if self.flag(ekf.ES_INIT):
+            flags |= int(ml.ESTIMATOR_ATTITUDE) | int(ml.ESTIMATOR_VELOCITY_VERT) | \
+                int(ml.ESTIMATOR_POS_VERT_ABS)
+            if self.flag(ekf.ES_GPS_AIDED) and not self.flag(ekf.ES_DEAD_RECKONING):
+                flags |= int(ml.ESTIMATOR_VELOCITY_HORIZ) | int(ml.ESTIMATOR_POS_HORIZ_REL) | \
+                    int(ml.ESTIMATOR_POS_HORIZ_ABS)
+            flags |= int(ml.ESTIMATOR_PRED_POS_HORIZ_REL) | int(ml.ESTIMATOR_PRED_POS_HORIZ_ABS)
+        if not self.flag(ekf.ES_GPS_AIDED):
+            flags |= int(ml.ESTIMATOR_CONST_POS_MODE)
+        tr = ekf.ES_TEST_RATIO
+        sp = ekf.ES_SIGMA_POS
+        return {"time_usec": t_us, "flags": flags, "vel_ratio": float(e[tr + ekf.TR_VEL]),
+                "pos_horiz_ratio": float(e[tr + ekf.TR_POS_H]),
+                "pos_vert_ratio": float(e[tr + ekf.TR_POS_V]),
+                "mag_ratio": float(e[tr + ekf.TR_MAG]), "hagl_ratio": 0.0, "tas_ratio": 0.0,
+                "pos_horiz_accuracy": math.hypot(float(e[sp]), float(e[sp + 1])),
+                "pos_vert_accuracy": float(e[sp + 2])}
+
+    def gps_fix(self) -> tuple[int, int, float, float]:
+        """(fix type, satellites, eph m, epv m) of the receiver's last fix; no fix: zeros."""
+        m = self.meas
+        if self.last_s[UPD_GPS] < 0 or self.silent_s(UPD_GPS, float(m[M_T_S])) > GPS_TIMEOUT_S:
+            return 0, 0, 99.99, 99.99
+        return (int(m[M_GPS_FIX]), int(m[M_GPS_SATS]), float(m[M_GPS_EPH_M]),
+                float(m[M_GPS_EPV_M]))
+
+    def gps_lost(self, t_s: float, timeout_s: float) -> bool:
+        """No GPS fused for ``timeout_s`` (sim s) since the filter had one: dead reckoning."""
+        last = float(self.est[ekf.ES_LAST_FUSED_T + ekf.SENSOR_GPS])
+        return self.flag(ekf.ES_GPS_AIDED) and last >= 0 and t_s - last > timeout_s
+
+    def imu_lost(self, t_s: float, timeout_s: float) -> bool:
+        """No good IMU sample integrated for ``timeout_s`` (sim s): the attitude coasts."""
+        last = float(self.est[ekf.ES_LAST_FUSED_T + ekf.SENSOR_IMU])
+        return last >= 0 and t_s - last > timeout_s
+
+    def baro_height_m(self) -> float | None:
+        """Height above home by the barometer alone (its last sample less the filter's baro
+        offset); None before the filter has set the offset or without a recent sample."""
+        if not self.flag(ekf.ES_INIT) or self.silent_s(UPD_BARO, float(self.meas[M_T_S])) > \
+                BARO_TIMEOUT_S:
+            return None
+        return float(self.meas[M_BARO_ALT_M] - self.est[ekf.ES_BARO_OFFSET])
+
+    def rejected(self) -> dict[str, int]:
+        """Samples the estimator refused so far, per sensor (gate or invalid)."""
+        return {name: int(self.est[ekf.ES_REJECTED + i]) for name, i in (
+            ("imu", ekf.SENSOR_IMU), ("gps", ekf.SENSOR_GPS), ("baro", ekf.SENSOR_BARO),
+            ("mag", ekf.SENSOR_MAG))}

@@ -1,0 +1,31 @@
+"""The sensor and estimator options of `quad-sitl up|fly` (issue 13), passed to every vehicle."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def add_arguments(ap: argparse.ArgumentParser, sensors: str, estimator: str) -> None:
+    """The plant's sensors and the FC's estimator (issue 13), passed to every vehicle."""
+    ap.add_argument("--sensors", default=sensors, metavar="PROFILE",
+                    help="sensor profile of the plants: ideal, px4-gazebo, consumer or a "
+                         f"JSON/TOML file (default {sensors})")
+    ap.add_argument("--sensor-seed", type=int, default=0,
+                    help="seed of the sensor noise; vehicle i gets SEED + i - 1")
+    ap.add_argument("--estimator", default=estimator, choices=("truth", "ekf"),
+                    help="what the FCs fly on: their EKF's estimate from the sensors, or the "
+                         f"plant's true state (the paper's idealised loop); default {estimator}")
+    ap.add_argument("--wind", default=None, metavar="E,N,U",
+                    help="mean wind, m/s ENU (default none)")
+    ap.add_argument("--turbulence", default="off",
+                    help="Dryden turbulence: off, light, moderate or severe")
+
+
+def sitl_options(a: argparse.Namespace) -> dict[str, Any]:
+    """The Sitl keyword arguments of :func:`add_arguments`' options."""
+    extra = ["--turbulence", a.turbulence]
+    if a.wind:
+        extra += ["--wind", a.wind]
+    return {"sensors": a.sensors, "estimator": a.estimator, "sensor_seed": a.sensor_seed,
+            "plant_args": extra}
