@@ -27,6 +27,10 @@ PX4 ECL/EKF2's sequential fusion): with H having at most three non-zero entries,
 PHt = P H^T, S = H P H^T + R, K = PHt / S, P <- P - PHt PHt^T / S (computed on the upper
 triangle and mirrored, so P stays symmetric exactly); the innovation test ratio is
 innov^2 / (gate^2 S) (PX4's convention: > 1 rejects).
+
+It also holds the estimator's two array layouts (the state ``est``: ES_* what the FC reads,
+EI_* the filter's own; the configuration: E_*), which fc.core.estimator re-exports, so that
+the filter's steps (fc.core.ekf_steps) and its entry point share them without a cycle.
 """
 
 from __future__ import annotations
@@ -100,6 +104,17 @@ def quat_rotate_world(est, iq, ax, ay, az):  # type: ignore[no-untyped-def]
     est[iq + 2] = dw * y - dx * z + dy * w + dz * x
     est[iq + 3] = dw * z + dx * y - dy * x + dz * w
     quat_normalise(est, iq)
+
+
+@inline_kernel
+def clamp(v, lim):  # type: ignore[no-untyped-def]
+    return -lim if v < -lim else (lim if v > lim else v)
+
+@inline_kernel
+def wrap_pi(a):  # type: ignore[no-untyped-def]
+    if -math.pi <= a < math.pi:
+        return a
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @noalloc_kernel
@@ -205,3 +220,78 @@ def scalar_update(est, ip, iw, idx, i0, h0, i1, h1, i2, h2, innov, r_var):  # ty
             est[ip + i * n + j] = v
             est[ip + j * n + i] = v
     return True
+
+
+# --- the estimator's array layouts ------------------------------------------------------
+
+# Sensors, for the per-sensor counters and times.
+SENSOR_IMU, SENSOR_GPS, SENSOR_BARO, SENSOR_MAG = 0, 1, 2, 3
+N_SENSORS = 4
+# Test ratios (ESTIMATOR_STATUS's vel_ratio, pos_horiz_ratio, pos_vert_ratio, mag_ratio).
+TR_VEL, TR_POS_H, TR_POS_V, TR_MAG = 0, 1, 2, 3
+
+RING_N = 256  # IMU samples of past states kept for the GPS delay (0.51 s at 500 Hz)
+P_FLOOR = 1e-12
+P_CEIL = 1e6
+
+# --- the estimator state array: what the FC reads ----------------------------------------
+ES_INIT = 0  # 1 once initialised from the sensors
+ES_CONVERGED = 1  # 1 when converged (module docstring)
+ES_DEAD_RECKONING = 2  # 1 when no GPS has been fused for gps_timeout_s
+ES_GPS_AIDED = 3  # 1 once a GPS fix has set the position
+ES_FUSED = 4  # 4: per sensor, samples fused (IMU: good samples integrated)
+ES_REJECTED = 8  # 4: per sensor, samples rejected (gate or invalid)
+ES_INVALID = 12  # 4: per sensor, of those, non-finite or out of range
+ES_LAST_FUSED_T = 16  # 4: per sensor, sim time of the last fusion (s); -1 never
+ES_TEST_RATIO = 20  # 4: TR_* (the last fusion attempt's largest ratio)
+ES_SIGMA_POS = 24  # 3: 1-sigma position (m, ENU)
+ES_SIGMA_VEL = 27  # 3: 1-sigma velocity (m/s, ENU)
+ES_SIGMA_ATT = 30  # 3: 1-sigma attitude error (rad, world x, y: tilt, z: yaw)
+ES_N_COV_RESETS = 33  # covariance resets (non-finite P)
+ES_N_GPS_RESETS = 34  # position/velocity resets to GPS after continuous rejection
+ES_N_BARO_RESETS = 35  # baro offset resets after continuous rejection
+ES_Q = 36  # 4: attitude quaternion, body FLU -> world ENU, w first
+ES_POS = 40  # 3: position (m, ENU from home)
+ES_VEL = 43  # 3: velocity (m/s, ENU)
+ES_GYRO_BIAS = 46  # 3: gyro bias (rad/s, FLU)
+ES_ACCEL_BIAS = 49  # 3: accel bias (m/s^2, FLU)
+ES_BARO_OFFSET = 52  # baro offset (m)
+ES_N_RESTARTS = 53  # restarts: the simulation was reset (UPD_RESET) or time went back
+# --- internal (fc.core.ekf_steps) ------------------------------------------------------
+EI_R = 54  # 9: rotation matrix of ES_Q, row-major
+EI_T_PREV = 63  # time of the previous IMU sample (s); NaN before the first
+EI_DT_ACC = 64  # accumulated interval for the covariance prediction (s)
+EI_F_ACC = 65  # 3: accumulated bias-corrected specific force * dt
+EI_GYRO = 68  # 3: last good gyro sample (rad/s, FLU)
+EI_ACCEL = 71  # 3: last good accel sample (m/s^2, FLU)
+EI_AW_PREV = 74  # 3: previous world acceleration (m/s^2, ENU)
+EI_W_PREV = 77  # 3: previous bias-corrected body rate (rad/s, FLU)
+EI_HAVE_IMU = 80  # 1 once a good IMU sample came
+EI_HAVE_MAG = 81  # 1 once a good mag sample came
+EI_MAG = 82  # 3: last good mag sample (gauss, FLU)
+EI_HAVE_BARO = 85  # 1 once a good baro sample came
+EI_BARO_ALT = 86  # last good pressure altitude (m)
+EI_BARO_SET = 87  # 1 once the baro offset has been set
+EI_GPS_REJ_SINCE = 88  # time of the first of the current run of rejected fixes; -1 none
+EI_BARO_REJ_SINCE = 89
+EI_FAKE_T = 90  # time of the last fake position fusion
+EI_CORR_POS = 91  # 3: sum of the position corrections so far (m)
+EI_CORR_VEL = 94  # 3: sum of the velocity corrections so far (m/s)
+EI_RING_HEAD = 97  # index of the newest entry
+EI_RING_COUNT = 98  # entries filled
+EI_PAST = 99  # 6: buffered position and velocity at a fix's time (minus corrections)
+EI_WORK = 105  # 16: P H^T scratch
+EI_DX = 121  # 16: error estimate of the last scalar update
+EI_P = 137  # 256: covariance, row-major 16x16
+EI_RING = EI_P + N_ERR * N_ERR  # RING_N x 7: t, pos (minus corrections), vel (minus corrections)
+EI_RING_W = 7
+N_EST = EI_RING + RING_N * EI_RING_W
+
+# --- the configuration array -------------------------------------------------------------
+(E_GYRO_NOISE, E_ACCEL_NOISE, E_GYRO_BIAS_NOISE, E_ACCEL_BIAS_NOISE, E_BARO_DRIFT,
+ E_GPS_POS_NOISE, E_GPS_VEL_NOISE, E_BARO_NOISE, E_HEAD_NOISE, E_GPS_POS_GATE,
+ E_GPS_VEL_GATE, E_BARO_GATE, E_HEAD_GATE, E_PREDICT_PERIOD, E_MAG_DECL, E_GPS_DELAY_COMP,
+ E_INIT_TILT_SD, E_INIT_YAW_SD, E_INIT_VEL_SD, E_INIT_GYRO_BIAS_SD, E_INIT_ACCEL_BIAS_SD,
+ E_INIT_BARO_SD, E_NOAID_NOISE, E_GPS_TIMEOUT, E_RESET_TIMEOUT, E_ACCEL_MAX, E_GYRO_MAX,
+ E_GYRO_BIAS_LIM, E_ACCEL_BIAS_LIM, E_GRAVITY) = range(30)
+N_ECONFIG = 30

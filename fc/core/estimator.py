@@ -1,8 +1,8 @@
 """The FC's state estimator: an error-state extended Kalman filter on the IMU, corrected by
 GPS, barometer and magnetometer (issue 13). Pure and compiled: the FC process and the
-offline rollouts call the same kernel, one call per IMU sample. One cohesive thing: the
-filter's state layout, configuration and update logic, which share every offset; its
-algebra (covariance prediction, scalar update, quaternions) is fc.core.ekf_math.
+offline rollouts call the same kernel, one call per IMU sample. Here: the description, the
+configuration, the state's creation and the per-sample entry point; the filter's steps are
+fc.core.ekf_steps, its algebra and the array layouts (re-exported here) fc.core.ekf_math.
 
 Sources. The filter is the error-state EKF of Sola, "Quaternion kinematics for the
 error-state Kalman filter" (2017), with the global (world-frame) attitude error of its
@@ -78,16 +78,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import inline_kernel, noalloc_kernel
+from common.jit import noalloc_kernel
 from common.measurements import (
     M_ACCEL,
     M_BARO_ALT_M,
-    M_GPS_EPH_M,
-    M_GPS_EPV_M,
-    M_GPS_FIX,
-    M_GPS_POS,
-    M_GPS_T_S,
-    M_GPS_VEL,
     M_GYRO,
     M_MAG,
     M_T_S,
@@ -97,95 +91,91 @@ from common.measurements import (
     UPD_MAG,
     UPD_RESET,
 )
+from fc.core.ekf_math import *  # noqa: F403  (the array layouts, re-exported)
 from fc.core.ekf_math import (
-    EBA,
+    E_ACCEL_BIAS_LIM,
+    E_ACCEL_BIAS_NOISE,
+    E_ACCEL_MAX,
+    E_ACCEL_NOISE,
+    E_BARO_DRIFT,
+    E_BARO_GATE,
+    E_BARO_NOISE,
+    E_GPS_DELAY_COMP,
+    E_GPS_POS_GATE,
+    E_GPS_POS_NOISE,
+    E_GPS_TIMEOUT,
+    E_GPS_VEL_GATE,
+    E_GPS_VEL_NOISE,
+    E_GRAVITY,
+    E_GYRO_BIAS_LIM,
+    E_GYRO_BIAS_NOISE,
+    E_GYRO_MAX,
+    E_GYRO_NOISE,
+    E_HEAD_GATE,
+    E_HEAD_NOISE,
+    E_INIT_ACCEL_BIAS_SD,
+    E_INIT_BARO_SD,
+    E_INIT_GYRO_BIAS_SD,
+    E_INIT_TILT_SD,
+    E_INIT_VEL_SD,
+    E_INIT_YAW_SD,
+    E_MAG_DECL,
+    E_NOAID_NOISE,
+    E_PREDICT_PERIOD,
+    E_RESET_TIMEOUT,
     EBARO,
-    EBG,
+    EI_ACCEL,
+    EI_BARO_ALT,
+    EI_BARO_REJ_SINCE,
+    EI_FAKE_T,
+    EI_GPS_REJ_SINCE,
+    EI_GYRO,
+    EI_HAVE_BARO,
+    EI_HAVE_IMU,
+    EI_HAVE_MAG,
+    EI_MAG,
+    EI_R,
+    EI_T_PREV,
     EP,
-    ETH,
-    EV,
-    N_ERR,
-    cov_predict,
-    innovation_variance,
-    quat_rotate_body,
-    quat_rotate_world,
-    rot_from_quat,
-    scalar_update,
+    ES_BARO_OFFSET,
+    ES_CONVERGED,
+    ES_DEAD_RECKONING,
+    ES_GPS_AIDED,
+    ES_GYRO_BIAS,
+    ES_INIT,
+    ES_LAST_FUSED_T,
+    ES_N_BARO_RESETS,
+    ES_N_GPS_RESETS,
+    ES_N_RESTARTS,
+    ES_POS,
+    ES_Q,
+    ES_SIGMA_ATT,
+    ES_SIGMA_POS,
+    ES_VEL,
+    N_ECONFIG,
+    N_EST,
+    N_SENSORS,
+    SENSOR_BARO,
+    SENSOR_GPS,
+    SENSOR_IMU,
+    SENSOR_MAG,
+)
+from fc.core.ekf_steps import (
+    _count,
+    _fuse,
+    _fuse_baro,
+    _fuse_gps,
+    _fuse_heading,
+    _gps_valid,
+    _initialise,
+    _predict,
+    _reset_to_gps,
+    _ring_push,
+    _zero_cross,
 )
 
 FloatArray = npt.NDArray[np.float64]
 
-# Sensors, for the per-sensor counters and times.
-SENSOR_IMU, SENSOR_GPS, SENSOR_BARO, SENSOR_MAG = 0, 1, 2, 3
-N_SENSORS = 4
-# Test ratios (ESTIMATOR_STATUS's vel_ratio, pos_horiz_ratio, pos_vert_ratio, mag_ratio).
-TR_VEL, TR_POS_H, TR_POS_V, TR_MAG = 0, 1, 2, 3
-
-RING_N = 256  # IMU samples of past states kept for the GPS delay (0.51 s at 500 Hz)
-P_FLOOR = 1e-12
-P_CEIL = 1e6
-
-# --- the estimator state array: what the FC reads ----------------------------------------
-ES_INIT = 0  # 1 once initialised from the sensors
-ES_CONVERGED = 1  # 1 when converged (module docstring)
-ES_DEAD_RECKONING = 2  # 1 when no GPS has been fused for gps_timeout_s
-ES_GPS_AIDED = 3  # 1 once a GPS fix has set the position
-ES_FUSED = 4  # 4: per sensor, samples fused (IMU: good samples integrated)
-ES_REJECTED = 8  # 4: per sensor, samples rejected (gate or invalid)
-ES_INVALID = 12  # 4: per sensor, of those, non-finite or out of range
-ES_LAST_FUSED_T = 16  # 4: per sensor, sim time of the last fusion (s); -1 never
-ES_TEST_RATIO = 20  # 4: TR_* (the last fusion attempt's largest ratio)
-ES_SIGMA_POS = 24  # 3: 1-sigma position (m, ENU)
-ES_SIGMA_VEL = 27  # 3: 1-sigma velocity (m/s, ENU)
-ES_SIGMA_ATT = 30  # 3: 1-sigma attitude error (rad, world x, y: tilt, z: yaw)
-ES_N_COV_RESETS = 33  # covariance resets (non-finite P)
-ES_N_GPS_RESETS = 34  # position/velocity resets to GPS after continuous rejection
-ES_N_BARO_RESETS = 35  # baro offset resets after continuous rejection
-ES_Q = 36  # 4: attitude quaternion, body FLU -> world ENU, w first
-ES_POS = 40  # 3: position (m, ENU from home)
-ES_VEL = 43  # 3: velocity (m/s, ENU)
-ES_GYRO_BIAS = 46  # 3: gyro bias (rad/s, FLU)
-ES_ACCEL_BIAS = 49  # 3: accel bias (m/s^2, FLU)
-ES_BARO_OFFSET = 52  # baro offset (m)
-ES_N_RESTARTS = 53  # restarts: the simulation was reset (UPD_RESET) or time went back
-# --- internal ------------------------------------------------------------------------------
-_R = 54  # 9: rotation matrix of ES_Q, row-major
-_T_PREV = 63  # time of the previous IMU sample (s); NaN before the first
-_DT_ACC = 64  # accumulated interval for the covariance prediction (s)
-_F_ACC = 65  # 3: accumulated bias-corrected specific force * dt
-_GYRO = 68  # 3: last good gyro sample (rad/s, FLU)
-_ACCEL = 71  # 3: last good accel sample (m/s^2, FLU)
-_AW_PREV = 74  # 3: previous world acceleration (m/s^2, ENU)
-_W_PREV = 77  # 3: previous bias-corrected body rate (rad/s, FLU)
-_HAVE_IMU = 80  # 1 once a good IMU sample came
-_HAVE_MAG = 81  # 1 once a good mag sample came
-_MAG = 82  # 3: last good mag sample (gauss, FLU)
-_HAVE_BARO = 85  # 1 once a good baro sample came
-_BARO_ALT = 86  # last good pressure altitude (m)
-_BARO_SET = 87  # 1 once the baro offset has been set
-_GPS_REJ_SINCE = 88  # time of the first of the current run of rejected fixes; -1 none
-_BARO_REJ_SINCE = 89
-_FAKE_T = 90  # time of the last fake position fusion
-_CORR_POS = 91  # 3: sum of the position corrections so far (m)
-_CORR_VEL = 94  # 3: sum of the velocity corrections so far (m/s)
-_RING_HEAD = 97  # index of the newest entry
-_RING_COUNT = 98  # entries filled
-_PAST = 99  # 6: buffered position and velocity at a fix's time (minus corrections)
-_WORK = 105  # 16: P H^T scratch
-_DX = 121  # 16: error estimate of the last scalar update
-_P = 137  # 256: covariance, row-major 16x16
-_RING = _P + N_ERR * N_ERR  # RING_N x 7: t, pos (minus corrections), vel (minus corrections)
-_RING_W = 7
-N_EST = _RING + RING_N * _RING_W
-
-# --- the configuration array -------------------------------------------------------------
-(E_GYRO_NOISE, E_ACCEL_NOISE, E_GYRO_BIAS_NOISE, E_ACCEL_BIAS_NOISE, E_BARO_DRIFT,
- E_GPS_POS_NOISE, E_GPS_VEL_NOISE, E_BARO_NOISE, E_HEAD_NOISE, E_GPS_POS_GATE,
- E_GPS_VEL_GATE, E_BARO_GATE, E_HEAD_GATE, E_PREDICT_PERIOD, E_MAG_DECL, E_GPS_DELAY_COMP,
- E_INIT_TILT_SD, E_INIT_YAW_SD, E_INIT_VEL_SD, E_INIT_GYRO_BIAS_SD, E_INIT_ACCEL_BIAS_SD,
- E_INIT_BARO_SD, E_NOAID_NOISE, E_GPS_TIMEOUT, E_RESET_TIMEOUT, E_ACCEL_MAX, E_GYRO_MAX,
- E_GYRO_BIAS_LIM, E_ACCEL_BIAS_LIM, E_GRAVITY) = range(30)
-N_ECONFIG = 30
 
 
 @dataclass(frozen=True, slots=True)
@@ -221,7 +211,7 @@ class EstimatorConfig:
     gyro_noise_radps_rthz: float = 1.5e-3
     accel_noise_mps2_rthz: float = 3.5e-2
     gyro_bias_noise_radps2_rthz: float = 1e-4
-    accel_bias_noise_mps3_rthz: float = 3e-3
+    accel_bias_noise_mps3_rthz: float = 0.02
     baro_drift_mps_rthz: float = 5e-3
     gps_pos_noise_m: float = 0.5
     gps_vel_noise_mps: float = 0.3
@@ -289,359 +279,12 @@ def new_estimator_state() -> FloatArray:
     """A fresh, uninitialised estimator state (it initialises itself from the sensors)."""
     est = np.zeros(N_EST, dtype=np.float64)
     est[ES_Q] = 1.0
-    est[_T_PREV] = math.nan
+    est[EI_T_PREV] = math.nan
     est[ES_LAST_FUSED_T:ES_LAST_FUSED_T + N_SENSORS] = -1.0
-    est[_GPS_REJ_SINCE] = -1.0
-    est[_BARO_REJ_SINCE] = -1.0
-    est[_R] = est[_R + 4] = est[_R + 8] = 1.0
+    est[EI_GPS_REJ_SINCE] = -1.0
+    est[EI_BARO_REJ_SINCE] = -1.0
+    est[EI_R] = est[EI_R + 4] = est[EI_R + 8] = 1.0
     return est
-
-
-# --- the kernel ----------------------------------------------------------------------------
-
-@inline_kernel
-def _pidx(i, j):  # type: ignore[no-untyped-def]
-    return _P + i * N_ERR + j
-
-
-@inline_kernel
-def _clamp(v, lim):  # type: ignore[no-untyped-def]
-    return -lim if v < -lim else (lim if v > lim else v)
-
-
-@inline_kernel
-def _set_quat_euler(est, phi, theta, psi):  # type: ignore[no-untyped-def]
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    est[ES_Q] = cr * cp * cy + sr * sp * sy
-    est[ES_Q + 1] = sr * cp * cy - cr * sp * sy
-    est[ES_Q + 2] = cr * sp * cy + sr * cp * sy
-    est[ES_Q + 3] = cr * cp * sy - sr * sp * cy
-    rot_from_quat(est, ES_Q, _R)
-
-
-@inline_kernel
-def _wrap(a):  # type: ignore[no-untyped-def]
-    if -math.pi <= a < math.pi:
-        return a
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@noalloc_kernel
-def _zero_cross(est, i0, n, var):  # type: ignore[no-untyped-def]
-    """Rows and columns i0..i0+n-1 of P zeroed, their diagonal set to ``var``."""
-    for i in range(i0, i0 + n):
-        for j in range(N_ERR):
-            est[_pidx(i, j)] = 0.0
-            est[_pidx(j, i)] = 0.0
-        est[_pidx(i, i)] = var
-
-
-@noalloc_kernel
-def _reset_covariance(est, cfg):  # type: ignore[no-untyped-def]
-    for k in range(N_ERR * N_ERR):
-        est[_P + k] = 0.0
-    pos_h = cfg[E_GPS_POS_NOISE] if est[ES_GPS_AIDED] > 0.5 else cfg[E_NOAID_NOISE]
-    diag = (pos_h, pos_h, cfg[E_BARO_NOISE], cfg[E_INIT_VEL_SD], cfg[E_INIT_VEL_SD],
-            cfg[E_INIT_VEL_SD], cfg[E_INIT_TILT_SD], cfg[E_INIT_TILT_SD], cfg[E_INIT_YAW_SD],
-            cfg[E_INIT_GYRO_BIAS_SD], cfg[E_INIT_GYRO_BIAS_SD], cfg[E_INIT_GYRO_BIAS_SD],
-            cfg[E_INIT_ACCEL_BIAS_SD], cfg[E_INIT_ACCEL_BIAS_SD], cfg[E_INIT_ACCEL_BIAS_SD],
-            cfg[E_INIT_BARO_SD])
-    for k in range(N_ERR):
-        est[_pidx(k, k)] = diag[k] * diag[k]
-
-
-@noalloc_kernel
-def _initialise(est, cfg):  # type: ignore[no-untyped-def]
-    """Tilt from the last specific force, yaw from the tilt-compensated field (at rest)."""
-    fx, fy, fz = est[_ACCEL], est[_ACCEL + 1], est[_ACCEL + 2]
-    phi = math.atan2(fy, fz)
-    theta = math.atan2(-fx, math.sqrt(fy * fy + fz * fz))
-    _set_quat_euler(est, phi, theta, 0.0)
-    r = _R
-    mx, my, mz = est[_MAG], est[_MAG + 1], est[_MAG + 2]
-    wx = est[r] * mx + est[r + 1] * my + est[r + 2] * mz
-    wy = est[r + 3] * mx + est[r + 4] * my + est[r + 5] * mz
-    psi = _wrap(0.5 * math.pi - cfg[E_MAG_DECL] - math.atan2(wy, wx))
-    _set_quat_euler(est, phi, theta, psi)
-    for k in range(3):
-        est[ES_POS + k] = 0.0
-        est[ES_VEL + k] = 0.0
-        est[ES_GYRO_BIAS + k] = 0.0
-        est[ES_ACCEL_BIAS + k] = 0.0
-        est[_CORR_POS + k] = 0.0
-        est[_CORR_VEL + k] = 0.0
-        est[_F_ACC + k] = 0.0
-        est[_W_PREV + k] = est[_GYRO + k]
-        est[_AW_PREV + k] = 0.0
-    est[_DT_ACC] = 0.0
-    est[ES_GPS_AIDED] = 0.0
-    est[_BARO_SET] = 0.0
-    if est[_HAVE_BARO] > 0.5:
-        est[ES_BARO_OFFSET] = est[_BARO_ALT]
-        est[_BARO_SET] = 1.0
-    est[_RING_HEAD] = 0.0
-    est[_RING_COUNT] = 0.0
-    est[_GPS_REJ_SINCE] = -1.0
-    est[_BARO_REJ_SINCE] = -1.0
-    est[_FAKE_T] = est[_T_PREV]
-    _reset_covariance(est, cfg)
-    est[ES_INIT] = 1.0
-
-
-@noalloc_kernel
-def _inject(est, cfg):  # type: ignore[no-untyped-def]
-    """The error estimate est[_DX] into the nominal state (the ESKF's reset)."""
-    for k in range(3):
-        est[ES_POS + k] += est[_DX + EP + k]
-        est[_CORR_POS + k] += est[_DX + EP + k]
-        est[ES_VEL + k] += est[_DX + EV + k]
-        est[_CORR_VEL + k] += est[_DX + EV + k]
-        est[ES_GYRO_BIAS + k] = _clamp(est[ES_GYRO_BIAS + k] + est[_DX + EBG + k],
-                                       cfg[E_GYRO_BIAS_LIM])
-        est[ES_ACCEL_BIAS + k] = _clamp(est[ES_ACCEL_BIAS + k] + est[_DX + EBA + k],
-                                        cfg[E_ACCEL_BIAS_LIM])
-    est[ES_BARO_OFFSET] += est[_DX + EBARO]
-    quat_rotate_world(est, ES_Q, est[_DX + ETH], est[_DX + ETH + 1], est[_DX + ETH + 2])
-    rot_from_quat(est, ES_Q, _R)
-
-
-@inline_kernel
-def _fuse(est, cfg, i0, h0, i1, h1, i2, h2, innov, r_var):  # type: ignore[no-untyped-def]
-    if scalar_update(est, _P, _WORK, _DX, i0, h0, i1, h1, i2, h2, innov, r_var):
-        _inject(est, cfg)
-        return True
-    return False
-
-
-@noalloc_kernel
-def _predict(est, cfg, dt):  # type: ignore[no-untyped-def]
-    """Nominal integration over dt (trapezoid of the last two samples); covariance on time."""
-    g0 = est[_GYRO] - est[ES_GYRO_BIAS]
-    g1 = est[_GYRO + 1] - est[ES_GYRO_BIAS + 1]
-    g2 = est[_GYRO + 2] - est[ES_GYRO_BIAS + 2]
-    quat_rotate_body(est, ES_Q, 0.5 * (g0 + est[_W_PREV]) * dt,
-                     0.5 * (g1 + est[_W_PREV + 1]) * dt, 0.5 * (g2 + est[_W_PREV + 2]) * dt)
-    rot_from_quat(est, ES_Q, _R)
-    est[_W_PREV], est[_W_PREV + 1], est[_W_PREV + 2] = g0, g1, g2
-    f0 = est[_ACCEL] - est[ES_ACCEL_BIAS]
-    f1 = est[_ACCEL + 1] - est[ES_ACCEL_BIAS + 1]
-    f2 = est[_ACCEL + 2] - est[ES_ACCEL_BIAS + 2]
-    r = _R
-    a0 = est[r] * f0 + est[r + 1] * f1 + est[r + 2] * f2
-    a1 = est[r + 3] * f0 + est[r + 4] * f1 + est[r + 5] * f2
-    a2 = est[r + 6] * f0 + est[r + 7] * f1 + est[r + 8] * f2 - cfg[E_GRAVITY]
-    for k in range(3):
-        a = a0 if k == 0 else (a1 if k == 1 else a2)
-        v_old = est[ES_VEL + k]
-        v_new = v_old + 0.5 * (a + est[_AW_PREV + k]) * dt
-        est[ES_POS + k] += 0.5 * (v_old + v_new) * dt
-        est[ES_VEL + k] = v_new
-        est[_AW_PREV + k] = a
-    est[_F_ACC] += f0 * dt
-    est[_F_ACC + 1] += f1 * dt
-    est[_F_ACC + 2] += f2 * dt
-    est[_DT_ACC] += dt
-    if est[_DT_ACC] + 0.5 * dt < cfg[E_PREDICT_PERIOD]:
-        return
-    da = est[_DT_ACC]
-    sg, sa = cfg[E_GYRO_NOISE], cfg[E_ACCEL_NOISE]
-    sbg, sba, sb = cfg[E_GYRO_BIAS_NOISE], cfg[E_ACCEL_BIAS_NOISE], cfg[E_BARO_DRIFT]
-    cov_predict(est, _P, _R, est[_F_ACC] / da, est[_F_ACC + 1] / da, est[_F_ACC + 2] / da, da,
-                sa * sa, sg * sg, sbg * sbg, sba * sba, sb * sb)
-    est[_DT_ACC] = 0.0
-    est[_F_ACC] = est[_F_ACC + 1] = est[_F_ACC + 2] = 0.0
-    total = 0.0
-    for k in range(N_ERR):
-        i = _pidx(k, k)
-        d = est[i]
-        total += d
-        if d < P_FLOOR:
-            est[i] = P_FLOOR
-        elif d > P_CEIL:
-            est[i] = P_CEIL
-    for k in range(N_ERR * N_ERR):
-        total += est[_P + k]
-    nominal = 0.0
-    for k in range(ES_Q, ES_BARO_OFFSET + 1):
-        nominal += est[k]
-    if not math.isfinite(nominal):
-        est[ES_INIT] = 0.0
-        est[ES_N_COV_RESETS] += 1.0
-        return
-    if not math.isfinite(total):
-        _reset_covariance(est, cfg)
-        est[ES_N_COV_RESETS] += 1.0
-    for k in range(3):
-        est[ES_SIGMA_POS + k] = math.sqrt(est[_pidx(EP + k, EP + k)])
-        est[ES_SIGMA_VEL + k] = math.sqrt(est[_pidx(EV + k, EV + k)])
-        est[ES_SIGMA_ATT + k] = math.sqrt(est[_pidx(ETH + k, ETH + k)])
-
-
-@noalloc_kernel
-def _ring_push(est, t):  # type: ignore[no-untyped-def]
-    head = (int(est[_RING_HEAD]) + 1) % RING_N
-    est[_RING_HEAD] = head
-    if est[_RING_COUNT] < RING_N:
-        est[_RING_COUNT] += 1.0
-    b = _RING + head * _RING_W
-    est[b] = t
-    for k in range(3):
-        est[b + 1 + k] = est[ES_POS + k] - est[_CORR_POS + k]
-        est[b + 4 + k] = est[ES_VEL + k] - est[_CORR_VEL + k]
-
-
-@noalloc_kernel
-def _ring_lookup(est, t_fix):  # type: ignore[no-untyped-def]
-    """est[_PAST:+6] <- the buffered state at t_fix, interpolated; False if not in the buffer."""
-    count = int(est[_RING_COUNT])
-    if count == 0:
-        return False
-    head = int(est[_RING_HEAD])
-    newer = _RING + head * _RING_W
-    if t_fix >= est[newer]:
-        if t_fix > est[newer] + 0.05:
-            return False
-        for k in range(6):
-            est[_PAST + k] = est[newer + 1 + k]
-        return True
-    for j in range(1, count):
-        b = _RING + ((head - j) % RING_N) * _RING_W
-        if est[b] <= t_fix:
-            span = est[newer] - est[b]
-            a = (t_fix - est[b]) / span if span > 0.0 else 0.0
-            for k in range(6):
-                est[_PAST + k] = est[b + 1 + k] + a * (est[newer + 1 + k] - est[b + 1 + k])
-            return True
-        newer = b
-    return False
-
-
-@noalloc_kernel
-def _reset_to_gps(est, cfg, meas, t):  # type: ignore[no-untyped-def]
-    lag = t - meas[M_GPS_T_S]
-    for k in range(3):
-        p_new = meas[M_GPS_POS + k] + meas[M_GPS_VEL + k] * lag
-        v_new = meas[M_GPS_VEL + k]
-        est[_CORR_POS + k] += p_new - est[ES_POS + k]
-        est[_CORR_VEL + k] += v_new - est[ES_VEL + k]
-        est[ES_POS + k] = p_new
-        est[ES_VEL + k] = v_new
-    sp, sv = cfg[E_GPS_POS_NOISE], cfg[E_GPS_VEL_NOISE]
-    _zero_cross(est, EP, 3, sp * sp)
-    _zero_cross(est, EV, 3, sv * sv)
-    est[_GPS_REJ_SINCE] = -1.0
-
-
-@noalloc_kernel
-def _fuse_gps(est, cfg, meas, t):  # type: ignore[no-untyped-def]
-    """GPS position and velocity, delayed (module docstring); returns False if rejected."""
-    if est[ES_GPS_AIDED] < 0.5:
-        _reset_to_gps(est, cfg, meas, t)
-        est[ES_GPS_AIDED] = 1.0
-        if est[_BARO_SET] > 0.5:
-            est[ES_BARO_OFFSET] = est[_BARO_ALT] - est[ES_POS + 2]
-        return True
-    use_past = cfg[E_GPS_DELAY_COMP] > 0.5
-    if use_past and not _ring_lookup(est, meas[M_GPS_T_S]):
-        return False
-    eph, epv = meas[M_GPS_EPH_M], meas[M_GPS_EPV_M]
-    sh = eph if eph > cfg[E_GPS_POS_NOISE] and eph < 1e3 else cfg[E_GPS_POS_NOISE]
-    sv = epv if epv > cfg[E_GPS_POS_NOISE] and epv < 1e3 else cfg[E_GPS_POS_NOISE]
-    svel = cfg[E_GPS_VEL_NOISE]
-    ok = True
-    for group in range(3):  # velocity, horizontal position, vertical position
-        k0 = 3 if group == 0 else (0 if group == 1 else 2)
-        nk = 3 if group == 0 else (2 if group == 1 else 1)
-        sd = svel if group == 0 else (sh if group == 1 else sv)
-        gate = cfg[E_GPS_VEL_GATE] if group == 0 else cfg[E_GPS_POS_GATE]
-        ratio = 0.0
-        for k in range(k0, k0 + nk):
-            z = meas[M_GPS_VEL + k - 3] if k >= 3 else meas[M_GPS_POS + k]
-            if use_past:
-                x = est[_PAST + k] + (est[_CORR_VEL + k - 3] if k >= 3 else est[_CORR_POS + k])
-            else:
-                x = est[ES_VEL + k - 3] if k >= 3 else est[ES_POS + k]
-            innov = z - x
-            s = est[_pidx(k, k)] + sd * sd
-            ratio = max(ratio, innov * innov / (gate * gate * s))
-        tr = TR_VEL if group == 0 else (TR_POS_H if group == 1 else TR_POS_V)
-        est[ES_TEST_RATIO + tr] = ratio
-        if ratio > 1.0:
-            ok = False
-            continue
-        for k in range(k0, k0 + nk):
-            z = meas[M_GPS_VEL + k - 3] if k >= 3 else meas[M_GPS_POS + k]
-            if use_past:
-                x = est[_PAST + k] + (est[_CORR_VEL + k - 3] if k >= 3 else est[_CORR_POS + k])
-            else:
-                x = est[ES_VEL + k - 3] if k >= 3 else est[ES_POS + k]
-            _fuse(est, cfg, k, 1.0, k, 0.0, k, 0.0, z - x, sd * sd)
-    return ok
-
-
-@noalloc_kernel
-def _fuse_baro(est, cfg, alt):  # type: ignore[no-untyped-def]
-    if est[_BARO_SET] < 0.5:
-        est[ES_BARO_OFFSET] = alt - est[ES_POS + 2]
-        est[_BARO_SET] = 1.0
-        return True
-    innov = alt - est[ES_POS + 2] - est[ES_BARO_OFFSET]
-    r_var = cfg[E_BARO_NOISE] * cfg[E_BARO_NOISE]
-    s = innovation_variance(est, _P, EP + 2, 1.0, EBARO, 1.0, EBARO, 0.0, r_var)
-    gate = cfg[E_BARO_GATE]
-    ratio = innov * innov / (gate * gate * s)
-    est[ES_TEST_RATIO + TR_POS_V] = ratio
-    if ratio > 1.0:
-        return False
-    return _fuse(est, cfg, EP + 2, 1.0, EBARO, 1.0, EBARO, 0.0, innov, r_var)
-
-
-@noalloc_kernel
-def _fuse_heading(est, cfg):  # type: ignore[no-untyped-def]
-    """Heading from the field rotated into the world; -1 invalid, 0 rejected, 1 fused."""
-    r = _R
-    mx, my, mz = est[_MAG], est[_MAG + 1], est[_MAG + 2]
-    wx = est[r] * mx + est[r + 1] * my + est[r + 2] * mz
-    wy = est[r + 3] * mx + est[r + 4] * my + est[r + 5] * mz
-    d = est[r] * est[r] + est[r + 3] * est[r + 3]
-    if wx * wx + wy * wy < 1e-4 or d < 1e-6:
-        return -1
-    innov = _wrap(0.5 * math.pi - cfg[E_MAG_DECL] - math.atan2(wy, wx))
-    h0 = -est[r + 6] * est[r] / d
-    h1 = -est[r + 6] * est[r + 3] / d
-    r_var = cfg[E_HEAD_NOISE] * cfg[E_HEAD_NOISE]
-    s = innovation_variance(est, _P, ETH, h0, ETH + 1, h1, ETH + 2, 1.0, r_var)
-    gate = cfg[E_HEAD_GATE]
-    ratio = innov * innov / (gate * gate * s)
-    est[ES_TEST_RATIO + TR_MAG] = ratio
-    if ratio > 1.0:
-        return 0
-    return 1 if _fuse(est, cfg, ETH, h0, ETH + 1, h1, ETH + 2, 1.0, innov, r_var) else 0
-
-
-@inline_kernel
-def _count(est, sensor, t, fused, invalid):  # type: ignore[no-untyped-def]
-    if fused:
-        est[ES_FUSED + sensor] += 1.0
-        est[ES_LAST_FUSED_T + sensor] = t
-    else:
-        est[ES_REJECTED + sensor] += 1.0
-        if invalid:
-            est[ES_INVALID + sensor] += 1.0
-
-
-@noalloc_kernel
-def _gps_valid(meas):  # type: ignore[no-untyped-def]
-    if not meas[M_GPS_FIX] >= 3.0:
-        return False
-    if not math.isfinite(meas[M_GPS_T_S]):
-        return False
-    for k in range(3):
-        if not abs(meas[M_GPS_POS + k]) < 1e7 or not abs(meas[M_GPS_VEL + k]) < 200.0:
-            return False
-    return True
 
 
 @noalloc_kernel
@@ -658,9 +301,9 @@ def _write_output(est, x12_out):  # type: ignore[no-untyped-def]
     st = -1.0 if st < -1.0 else (1.0 if st > 1.0 else st)
     theta = math.asin(st)
     psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    p = est[_GYRO] - est[ES_GYRO_BIAS]
-    q = est[_GYRO + 1] - est[ES_GYRO_BIAS + 1]
-    r = est[_GYRO + 2] - est[ES_GYRO_BIAS + 2]
+    p = est[EI_GYRO] - est[ES_GYRO_BIAS]
+    q = est[EI_GYRO + 1] - est[ES_GYRO_BIAS + 1]
+    r = est[EI_GYRO + 2] - est[ES_GYRO_BIAS + 2]
     sph, cph = math.sin(phi), math.cos(phi)
     cth = math.cos(theta)
     if cth < 1e-6:
@@ -675,6 +318,7 @@ def _write_output(est, x12_out):  # type: ignore[no-untyped-def]
         x12_out[9 + k] = est[ES_VEL + k]
 
 
+
 @noalloc_kernel
 def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
     """One IMU sample ``meas`` (common.measurements layout): check it, predict, fuse what
@@ -683,11 +327,11 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
     from :meth:`EstimatorConfig.as_array`. Allocates nothing."""
     t = meas[M_T_S]
     upd = int(meas[M_UPDATED])
-    if (upd & UPD_RESET) == UPD_RESET or t < est[_T_PREV] - 0.5:
+    if (upd & UPD_RESET) == UPD_RESET or t < est[EI_T_PREV] - 0.5:
         # A new simulation: start again from the sensors (the counters stay).
         est[ES_INIT] = 0.0
-        est[_T_PREV] = math.nan
-        est[_HAVE_IMU] = est[_HAVE_MAG] = est[_HAVE_BARO] = 0.0
+        est[EI_T_PREV] = math.nan
+        est[EI_HAVE_IMU] = est[EI_HAVE_MAG] = est[EI_HAVE_BARO] = 0.0
         est[ES_N_RESTARTS] += 1.0
     imu_ok = True
     for k in range(3):
@@ -696,9 +340,9 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
             imu_ok = False
     if imu_ok and math.isfinite(t):
         for k in range(3):
-            est[_GYRO + k] = meas[M_GYRO + k]
-            est[_ACCEL + k] = meas[M_ACCEL + k]
-        est[_HAVE_IMU] = 1.0
+            est[EI_GYRO + k] = meas[M_GYRO + k]
+            est[EI_ACCEL + k] = meas[M_ACCEL + k]
+        est[EI_HAVE_IMU] = 1.0
     _count(est, SENSOR_IMU, t, imu_ok, True)
     new_mag = False
     if (upd & UPD_MAG) == UPD_MAG:
@@ -706,8 +350,8 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
               + meas[M_MAG + 2] * meas[M_MAG + 2])
         if 0.0025 <= n2 <= 25.0:
             for k in range(3):
-                est[_MAG + k] = meas[M_MAG + k]
-            est[_HAVE_MAG] = 1.0
+                est[EI_MAG + k] = meas[M_MAG + k]
+            est[EI_HAVE_MAG] = 1.0
             new_mag = True
         else:
             _count(est, SENSOR_MAG, t, False, True)
@@ -715,8 +359,8 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
     if (upd & UPD_BARO) == UPD_BARO:
         alt = meas[M_BARO_ALT_M]
         if -500.0 <= alt <= 12000.0:
-            est[_BARO_ALT] = alt
-            est[_HAVE_BARO] = 1.0
+            est[EI_BARO_ALT] = alt
+            est[EI_HAVE_BARO] = 1.0
             new_baro = True
         else:
             _count(est, SENSOR_BARO, t, False, True)
@@ -727,15 +371,15 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
         else:
             _count(est, SENSOR_GPS, t, False, True)
 
-    if not math.isfinite(t) or not (t > est[_T_PREV] or not math.isfinite(est[_T_PREV])):
+    if not math.isfinite(t) or not (t > est[EI_T_PREV] or not math.isfinite(est[EI_T_PREV])):
         _write_output(est, x12_out)  # no time: nothing can be integrated
         return
-    dt = t - est[_T_PREV]
-    est[_T_PREV] = t
+    dt = t - est[EI_T_PREV]
+    est[EI_T_PREV] = t
     if est[ES_INIT] < 0.5:
         est[ES_CONVERGED] = 0.0
         est[ES_DEAD_RECKONING] = 0.0
-        if est[_HAVE_IMU] > 0.5 and est[_HAVE_MAG] > 0.5:
+        if est[EI_HAVE_IMU] > 0.5 and est[EI_HAVE_MAG] > 0.5:
             _initialise(est, cfg)
             _ring_push(est, t)
         _write_output(est, x12_out)
@@ -752,29 +396,29 @@ def estimator_update(est, meas, cfg, x12_out):  # type: ignore[no-untyped-def]
         ok = _fuse_gps(est, cfg, meas, t)
         _count(est, SENSOR_GPS, t, ok, False)
         if ok:
-            est[_GPS_REJ_SINCE] = -1.0
-        elif est[_GPS_REJ_SINCE] < 0.0:
-            est[_GPS_REJ_SINCE] = t
-        elif t - est[_GPS_REJ_SINCE] > cfg[E_RESET_TIMEOUT]:
+            est[EI_GPS_REJ_SINCE] = -1.0
+        elif est[EI_GPS_REJ_SINCE] < 0.0:
+            est[EI_GPS_REJ_SINCE] = t
+        elif t - est[EI_GPS_REJ_SINCE] > cfg[E_RESET_TIMEOUT]:
             _reset_to_gps(est, cfg, meas, t)
             est[ES_N_GPS_RESETS] += 1.0
-    elif est[ES_GPS_AIDED] < 0.5 and t - est[_FAKE_T] >= 0.2:
+    elif est[ES_GPS_AIDED] < 0.5 and t - est[EI_FAKE_T] >= 0.2:
         # Before the first fix: hold the horizontal position (PX4's fake position fusion).
-        est[_FAKE_T] = t
+        est[EI_FAKE_T] = t
         r_var = cfg[E_NOAID_NOISE] * cfg[E_NOAID_NOISE]
         for k in range(2):
             _fuse(est, cfg, EP + k, 1.0, EP + k, 0.0, EP + k, 0.0, -est[ES_POS + k], r_var)
     if new_baro:
-        ok = _fuse_baro(est, cfg, est[_BARO_ALT])
+        ok = _fuse_baro(est, cfg, est[EI_BARO_ALT])
         _count(est, SENSOR_BARO, t, ok, False)
         if ok:
-            est[_BARO_REJ_SINCE] = -1.0
-        elif est[_BARO_REJ_SINCE] < 0.0:
-            est[_BARO_REJ_SINCE] = t
-        elif t - est[_BARO_REJ_SINCE] > cfg[E_RESET_TIMEOUT]:
-            est[ES_BARO_OFFSET] = est[_BARO_ALT] - est[ES_POS + 2]
+            est[EI_BARO_REJ_SINCE] = -1.0
+        elif est[EI_BARO_REJ_SINCE] < 0.0:
+            est[EI_BARO_REJ_SINCE] = t
+        elif t - est[EI_BARO_REJ_SINCE] > cfg[E_RESET_TIMEOUT]:
+            est[ES_BARO_OFFSET] = est[EI_BARO_ALT] - est[ES_POS + 2]
             _zero_cross(est, EBARO, 1, cfg[E_INIT_BARO_SD] * cfg[E_INIT_BARO_SD])
-            est[_BARO_REJ_SINCE] = -1.0
+            est[EI_BARO_REJ_SINCE] = -1.0
             est[ES_N_BARO_RESETS] += 1.0
     if new_mag:
         res = _fuse_heading(est, cfg)

@@ -288,7 +288,7 @@ def test_noisy_circle_makes_horizontal_accel_bias_observable() -> None:
 def test_covariance_symmetric_positive_after_60_s() -> None:
     run = make_measurements(circle, 60.0, PX4_GAZEBO, seed=4)
     _, est = fly(run)
-    p = est[E._P:E._P + 256].reshape(16, 16)
+    p = est[E.EI_P:E.EI_P + 256].reshape(16, 16)
     assert np.array_equal(p, p.T)
     assert (np.diag(p) > 0).all() and np.linalg.eigvalsh(p).min() > -1e-12
     sig = est[E.ES_SIGMA_POS:E.ES_SIGMA_POS + 3]
@@ -374,6 +374,7 @@ def test_out_of_range_imu_is_rejected(col: int, value: float) -> None:
 
 def test_mag_disturbance_is_gated_out() -> None:
     run = make_measurements(circle, 40.0, PX4_GAZEBO, seed=7)
+    x_ref, _ = fly(run)
     sel = (run.t >= 20.0) & (run.t < 22.0)
     rot = rot_zyx(run.eul[sel])
     c, s = math.cos(math.pi / 2), math.sin(math.pi / 2)
@@ -384,8 +385,10 @@ def test_mag_disturbance_is_gated_out() -> None:
     n_dist = int(((run.meas[sel, M_UPDATED].astype(int) & UPD_MAG) == UPD_MAG).sum())
     assert est[E.ES_REJECTED + E.SENSOR_MAG] >= n_dist
     assert est[E.ES_INVALID + E.SENSOR_MAG] == 0
-    yaw_err = angle_err_deg(x12[:, 2], run.eul[:, 2])[run.t >= 15.0]
-    assert yaw_err.max() < 1.0
+    # Yaw as without the disturbance (it missed 2 s of heading, no more), and small.
+    after = run.t >= 15.0
+    assert angle_err_deg(x12[after, 2], x_ref[after, 2]).max() < 0.3
+    assert angle_err_deg(x12[after, 2], run.eul[after, 2]).max() < 1.5
 
 
 def test_baro_step_leaves_the_horizontal_alone() -> None:
@@ -408,7 +411,7 @@ def test_non_finite_covariance_resets_and_counts() -> None:
     est = new_estimator_state()
     out = np.zeros((run.t.size, 12))
     i = fly_until(run, est, cfg, out, 0, 10.0)
-    est[E._P + 17] = math.nan
+    est[E.EI_P + 17] = math.nan
     fly_until(run, est, cfg, out, i, 20.0)
     assert est[E.ES_N_COV_RESETS] == 1 and np.isfinite(est).all()
     pe, ae = errors(run, out, 1.0)
