@@ -21,11 +21,13 @@ TUNED = ROOT / "missions/gains/tuned-pso.parm"
 class Vehicle:
     def __init__(self, tmp: Path, pacing: list[str] | None = None, paused: bool = True,
                  disturbance: str = "off", fc_args: list[str] | None = None,
-                 wait: str = "auto") -> None:
+                 wait: str = "auto", sensors: str = "ideal", estimator: str = "truth",
+                 plant_args: list[str] | None = None) -> None:
         self.tmp = tmp
         self.gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
         self.sitl = Sitl(tmp, pacing or ["--unpaced"], disturbance, start_paused=paused,
-                         wait=wait)
+                         wait=wait, sensors=sensors, estimator=estimator,
+                         plant_args=plant_args)
         try:
             self.v = self.sitl.add_vehicle(1, f"127.0.0.1:{self.gcs.port}", "none",
                                            fc_args=fc_args)

@@ -33,6 +33,7 @@ from common.measurements import (
     M_GPS_EPV_M,
     M_GPS_FIX,
     M_GPS_SATS,
+    M_GPS_VEL,
     M_T_S,
     M_UPDATED,
     UPD_BARO,
@@ -80,6 +81,7 @@ class Estimation:
         self.seen = 0  # SYS_STATUS bits of the sensors whose data has come at least once
         self.samples = 0
         self.bad_messages = 0  # HIL_SENSOR/HIL_GPS the FC could not take (counted)
+        self.restarts = 0
 
     def reload(self, armed: bool) -> None:
         """Parameters changed: the filter's noises and gates now; EKF2_EN only disarmed."""
@@ -189,9 +191,13 @@ class Estimation:
         return self.flag(ekf.ES_GPS_AIDED) and last >= 0 and t_s - last > timeout_s
 
     def imu_lost(self, t_s: float, timeout_s: float) -> bool:
-        """No good IMU sample integrated for ``timeout_s`` (sim s): the attitude coasts."""
-        last = float(self.est[ekf.ES_LAST_FUSED_T + ekf.SENSOR_IMU])
-        return last >= 0 and t_s - last > timeout_s
+        """No IMU sample came, or none the estimator took, for ``timeout_s`` (sim s): the
+        attitude only coasts."""
+        fused = float(self.est[ekf.ES_LAST_FUSED_T + ekf.SENSOR_IMU])
+        came = self.last_s[UPD_IMU]
+        if fused < 0 and came < 0:
+            return False  # never had one: not a loss (arming is refused without it)
+        return t_s - min(fused, came) > timeout_s
 
     def baro_height_m(self) -> float | None:
         """Height above home by the barometer alone (its last sample less the filter's baro
@@ -200,6 +206,21 @@ class Estimation:
                 BARO_TIMEOUT_S:
             return None
         return float(self.meas[M_BARO_ALT_M] - self.est[ekf.ES_BARO_OFFSET])
+
+    def restart(self) -> None:
+        """A new filter, aligned from the next samples: after the IMU was lost the old
+        estimate coasted on a vehicle that did not (PX4 resets its EKF after an IMU fault)."""
+        self.est = ekf.new_estimator_state()
+        self.restarts += 1
+
+    def gps_climb_rate_mps(self) -> float | None:
+        """The vertical speed (m/s, up) of the receiver's last fix if it is recent and
+        finite, else None: what a blind descent can still steer by."""
+        v = float(self.meas[M_GPS_VEL + 2])
+        if self.silent_s(UPD_GPS, float(self.meas[M_T_S])) > GPS_TIMEOUT_S or \
+                not math.isfinite(v):
+            return None
+        return v
 
     def rejected(self) -> dict[str, int]:
         """Samples the estimator refused so far, per sensor (gate or invalid)."""

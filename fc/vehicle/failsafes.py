@@ -51,7 +51,7 @@ from typing import Any
 
 from common.frames import Home, geodetic_to_enu
 from common.mavlink.modes import LAND
-from fc.vehicle.flight import Flight
+from fc.vehicle.flight import STALE_THRUST_FRAC, Flight
 from fc.vehicle.stores import FenceStore
 from missions.model import Fence
 
@@ -303,6 +303,8 @@ class LogHealth:
 
 BLIND_GROUND_M = 0.15  # IMU lost: on the ground below this baro height (m above home)
 BLIND_DESCENT_MAX_S = 60.0  # ... or after this long descending blind (sim s)
+BLIND_DESCENT_MPS = 0.7  # IMU lost: the descent speed held by the GPS's climb rate
+BLIND_DESCENT_GAIN = 2.0  # 1/s: thrust change per m/s of speed error (as a share of g)
 
 
 @dataclass
@@ -312,6 +314,7 @@ class EstimateLoss:
     imu_lost_since_s: float | None = None
     gps_lost_since_s: float | None = None
     grounded_since_s: float | None = None
+    realigning: bool = False  # the IMU came back: a new filter aligns, the descent goes on
 
 
 class Failsafes:
@@ -509,13 +512,28 @@ class Failsafes:
         if not (f.armed and est.use_ekf):
             em.imu_lost_since_s = em.gps_lost_since_s = None
             em.grounded_since_s = None
+            em.realigning = False
             return False, out
-        if est.imu_lost(t_s, self.registry.get("COM_IMU_LOSS_T")):
+        lost = est.imu_lost(t_s, self.registry.get("COM_IMU_LOSS_T"))
+        if em.realigning and (lost or est.converged()):
+            em.realigning = False  # lost again (a new loss), or the new filter is ready
+            if not lost:
+                out.append((4, "estimator aligned again: landing closed-loop"))
+                em.imu_lost_since_s = em.grounded_since_s = None
+                f.land()
+                return False, out
+        if lost or em.realigning:
             if em.imu_lost_since_s is None:
                 em.imu_lost_since_s = t_s
                 why = f.land()
                 out.append((2, "IMU lost: no attitude estimate, blind descent: "
                                + ("landing" if why is None else why)))
+            # The descent steers its thrust by the GPS's climb rate where it has one
+            # (BLIND_DESCENT_MPS), else it is the stale-state descent's 0.1 g.
+            vz = est.gps_climb_rate_mps()
+            frac = STALE_THRUST_FRAC if vz is None else min(1.1, max(
+                0.8, 1.0 + BLIND_DESCENT_GAIN * (-BLIND_DESCENT_MPS - vz) / 9.81))
+            f.blind_descent(frac)
             h = est.baro_height_m()
             grounded = h is not None and h < BLIND_GROUND_M
             em.grounded_since_s = (em.grounded_since_s or t_s) if grounded else None
@@ -527,9 +545,11 @@ class Failsafes:
                 return True, out
             return True, out
         if em.imu_lost_since_s is not None:
-            out.append((4, f"IMU back after {t_s - em.imu_lost_since_s:.2f} s: landing"))
-            em.imu_lost_since_s = None
-            f.land()
+            out.append((4, f"IMU back after {t_s - em.imu_lost_since_s:.2f} s: estimator "
+                           "restarted, descending blind until it has aligned"))
+            est.restart()
+            em.realigning = True
+            return True, out
         if est.gps_lost(t_s, self.registry.get("COM_POS_FS_DELAY")):
             if em.gps_lost_since_s is None:
                 em.gps_lost_since_s = t_s

@@ -457,7 +457,7 @@ class Flight:
         self.t_s = t_s
         self.have_state = True
 
-    def blind_descent(self) -> None:
+    def blind_descent(self, thrust_frac: float = STALE_THRUST_FRAC) -> None:
         """Rotor commands for a tick without fresh state (real time, state stale).
 
         The controller is not run: fed a state that no longer answers its commands it would
@@ -470,7 +470,7 @@ class Flight:
         comes back.
         """
         w = 0.0 if self.on_ground or not self.armed else \
-            self.ctrl.model.hover_omega_radps * math.sqrt(STALE_THRUST_FRAC)
+            self.ctrl.model.hover_omega_radps * math.sqrt(thrust_frac)
         self.out[O_OMEGA:O_OMEGA + 4] = min(w, self.omega_max)
 
     def offboard_lost(self, now_wall_s: float) -> bool:

@@ -284,9 +284,8 @@ class Vehicle:
         texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude()
         blind, est_texts = self.failsafes.check_estimate(self.estimation, self.flight.t_s)
         texts += est_texts
-        if blind:
-            ev = Events()  # no attitude estimate: the controller is not run (flight.py)
-            self.flight.blind_descent()
+        if blind:  # no attitude estimate: the controller is not run (flight.py, failsafes)
+            ev = Events()
         else:
             ev = self.flight.tick()
         if texts:
