@@ -137,7 +137,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("EKF2_GYR_NOISE", 0.015, 1e-4, 1.0, "rad/s", "EKF: gyro noise"),
     ParamSpec("EKF2_ACC_NOISE", 0.35, 1e-3, 10.0, "m/s^2", "EKF: accelerometer noise"),
     ParamSpec("EKF2_GYR_B_NOISE", 0.001, 1e-6, 1.0, "rad/s^2", "EKF: gyro bias random walk"),
-    ParamSpec("EKF2_ACC_B_NOISE", 0.03, 1e-6, 1.0, "m/s^3",
+    ParamSpec("EKF2_ACC_B_NOISE", 0.2, 1e-6, 1.0, "m/s^3",
               "EKF: accelerometer bias random walk"),
     ParamSpec("EKF2_GPS_P_NOISE", 0.5, 0.01, 10.0, "m", "EKF: GPS position noise floor"),
     ParamSpec("EKF2_GPS_V_NOISE", 0.3, 0.01, 5.0, "m/s", "EKF: GPS velocity noise floor"),
