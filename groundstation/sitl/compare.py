@@ -3,34 +3,52 @@
 The log's DEBUG_FLOAT_ARRAY "SMC" records (layout: fc.core.flightlog) are turned into the same
 trace layout the offline rollout produces, and scored by the same metric kernel, so SITL and
 offline numbers are computed identically.
+
+Flown on the estimate (EKF2_EN 1), a record's state is the estimate and its errors are the
+estimate's; the log also keeps each step's true state (the plant's STATE64, common.hil), so
+``to_trace(..., truth=True)`` puts the true state and its errors
+(groundstation.tuning.metrics ``true_errors``, as the offline rollouts on sensors score)
+in the trace, and :func:`estimation_rms` the estimate's error against it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
+from common.hil import STATE64_NAME
 from common.mavlink import read_tlog
 from fc.core import flightlog
 from fc.core.control import N_OUT, O_ERR, O_OMEGA, O_PHI_D, O_SAT, O_SURF, O_U, O_USW
-from groundstation.tuning.metrics import N_METRICS, metric_config, metrics_from_trace
+from groundstation.tuning.metrics import (
+    N_METRICS,
+    estimation_from_trace,
+    metric_config,
+    metrics_from_trace,
+    true_errors,
+)
 from groundstation.tuning.rollout import N_TRACE, TR_OUT, TR_REF, TR_X
+from groundstation.tuning.sim import Sensing
 from sim_plant.params import P_D, QuadParams
+from sim_plant.wind import WindProfile
 
 FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class FlightLog:
-    """Every control tick of a log: sim time (s), the records (n, WIDTH), status texts."""
+    """Every control tick of a log: sim time (s), the records (n, WIDTH), status texts, and
+    the true state of each tick (n, 12; NaN where the log has no STATE64 of that time)."""
 
     t_s: FloatArray
     rows: FloatArray
     texts: list[tuple[float, str]]
+    truth: FloatArray | None = None
 
     def column(self, name: str) -> FloatArray:
         return self.rows[:, flightlog.OFFSETS[name]]
@@ -47,20 +65,30 @@ def read_flight_log(path: str | Path) -> FlightLog:
     t: list[float] = []
     rows: list[list[float]] = []
     texts: list[tuple[float, str]] = []
+    truth_at: dict[int, list[float]] = {}
+    nan12 = [math.nan] * 12
+    truth: list[list[float]] = []
     for t_us, msg in read_tlog(path):
         kind = msg.get_type()
         if kind == "DEBUG_FLOAT_ARRAY" and msg.name == flightlog.RECORD_NAME:
             t.append(msg.time_usec * 1e-6)
             rows.append(list(msg.data[:flightlog.WIDTH]))
+            truth.append(truth_at.pop(int(msg.time_usec), nan12))
+        elif kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
+            d = msg.data  # (hi, lo) float32 pairs: the plant's float64 state (common.hil)
+            truth_at[int(msg.time_usec)] = [d[i] + d[i + 1] for i in range(0, 24, 2)]
         elif kind == "STATUSTEXT":
             texts.append((t_us * 1e-6, str(msg.text)))
     if not rows:
         raise ValueError(f"{path}: no controller records ({flightlog.RECORD_NAME}) in this log")
-    return FlightLog(np.array(t), np.array(rows, dtype=np.float64), texts)
+    return FlightLog(np.array(t), np.array(rows, dtype=np.float64), texts,
+                     np.array(truth, dtype=np.float64))
 
 
-def to_trace(log: FlightLog, start: int, n: int) -> FloatArray:
-    """Ticks [start, start + n) in the rollout's trace layout, time from the first of them."""
+def to_trace(log: FlightLog, start: int, n: int, truth: bool = False) -> FloatArray:
+    """Ticks [start, start + n) in the rollout's trace layout, time from the first of them;
+    ``truth``: the true state and its errors instead of the state the controller saw (the
+    same when it flew the truth). ValueError if a tick has no true state in the log."""
     rows = log.rows[start:start + n]
     c = flightlog.columns(rows)
     tr = np.zeros((rows.shape[0], N_TRACE))
@@ -76,7 +104,28 @@ def to_trace(log: FlightLog, start: int, n: int) -> FloatArray:
     out[:, O_SAT] = c["sat"][:, 0]
     out[:, O_OMEGA:O_OMEGA + 4] = c["omega"]
     tr[:, TR_OUT:] = out
+    if truth:
+        x = _truth(log, start, n)
+        tr[:, TR_X:TR_X + 12] = x
+        ref = np.ascontiguousarray(c["ref"])
+        for k in range(rows.shape[0]):
+            true_errors(x[k], ref[k], out[k], tr[k, TR_OUT + O_ERR:TR_OUT + O_ERR + 6])
     return tr
+
+
+def _truth(log: FlightLog, start: int, n: int) -> FloatArray:
+    x = None if log.truth is None else log.truth[start:start + n]
+    if x is None or not np.isfinite(x).all():
+        raise ValueError("the log lacks the true state (STATE64) of some ticks: the plant "
+                         "was started with --float32-state, or the log is not the FC's")
+    return np.ascontiguousarray(x)
+
+
+def estimation_rms(log: FlightLog, start: int, n: int, out: FloatArray) -> None:
+    """The estimation columns (M_EST_*) of ``out`` for ticks [start, start + n): the state
+    the controller saw against the true state."""
+    est = np.ascontiguousarray(flightlog.columns(log.rows[start:start + n])["x"])
+    estimation_from_trace(_truth(log, start, n), est, out)
 
 
 def trace_metrics(trace: FloatArray, step: tuple[float, ...], duration_s: float, dt_s: float,
@@ -90,6 +139,23 @@ def trace_metrics(trace: FloatArray, step: tuple[float, ...], duration_s: float,
                        np.ascontiguousarray(trace[:, TR_OUT + O_OMEGA:TR_OUT + O_OMEGA + 4]),
                        np.ascontiguousarray(trace[:, TR_OUT + O_SAT]), mc, drag, out)
     return out
+
+
+def fly_sensing(sensors: str, estimator: str, seed: int, wind: str | None, turbulence: str,
+                params: Mapping[str, float], t0_s: float) -> Sensing | None:
+    """The offline run that meets a SITL flight on sensors (``quad-sitl --sensors ...``) whose
+    scenario started at sim time ``t0_s``: the same profile, estimator (configured by the
+    flight's parameters), seed and wind, the sensors' streams from sim t = 0 with the ground
+    time ``t0_s`` before the scenario, HIL_SENSOR's float32 rounding; None for the paper's
+    idealised loop (ideal sensors, the truth, no wind), which the plain rollout meets."""
+    w = tuple(float(v) for v in wind.split(",")) if wind else (0.0, 0.0, 0.0)
+    turb: str | float = turbulence if turbulence in ("off", "light", "moderate", "severe") \
+        else float(turbulence)
+    profile = WindProfile(w, turb)  # type: ignore[arg-type]
+    if sensors == "ideal" and estimator == "truth" and profile == WindProfile():
+        return None
+    return Sensing.from_params(params, profile=sensors, estimator=estimator, seed=seed,
+                               wind=profile, align_s=t0_s, wire=True)
 
 
 def ise_agreement(sitl: FloatArray, offline: FloatArray) -> list[tuple[str, float, float, float]]:

@@ -47,7 +47,14 @@ from groundstation.gcs.client import MavClient
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.sitl import runner as procs
 from groundstation.sitl import sensor_cli
-from groundstation.sitl.compare import ise_agreement, read_flight_log, to_trace, trace_metrics
+from groundstation.sitl.compare import (
+    estimation_rms,
+    fly_sensing,
+    ise_agreement,
+    read_flight_log,
+    to_trace,
+    trace_metrics,
+)
 from groundstation.sitl.setup import (
     gain_file,
     load_params,
@@ -56,6 +63,7 @@ from groundstation.sitl.setup import (
     wait_disarmed,
 )
 from groundstation.telemetry import hub as telemetry_hub
+from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL
 from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
 from groundstation.tuning.sim import simulate
 from missions import GainFileError, MissionError, mission_path, read_mission_file
@@ -287,12 +295,19 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
 
         client = MavClient(gcs_link)
         client.wait_heartbeat(30.0)
-        if a.estimator == "ekf":  # the EKF aligns on sensors that flow: the clock must run
+        if a.estimator == "ekf":
+            # The EKF aligns on sensors that flow: the clock runs (with the parameters the
+            # offline run flies from t = 0) until it may arm, then stops while the flight is
+            # set up, so the scenario starts at a logged tick with the rotors off until then.
+            load_params(client, params)
             resume()
-        wait_armable(client)
-        load_params(client, params)
+            wait_armable(client)
+            resume_plant(gcs_link, v["plant_port"], pause=True)
+        else:
+            wait_armable(client)
+            load_params(client, params)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
-        go = None if resumed_wall else resume
+        go = None if resumed_wall and a.estimator != "ekf" else resume
         if scn.name == "hover":
             _fly_hover(client, scn.duration_s, a.timeout, go)
         else:
@@ -312,16 +327,26 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     armed = log.column("armed")[start:, 0] > 0.5
     flown = int(np.argmin(armed)) if not armed.all() else armed.size
     n = min(int(round(scn.duration_s / dt)), flown)
-    trace = to_trace(log, start, n)
+    sensing = fly_sensing(a.sensors, a.estimator, a.sensor_seed, a.wind, a.turbulence, params,
+                          float(log.t_s[start]))
+    trace = to_trace(log, start, n, truth=sensing is not None)
     window_s = n * dt
     sitl_m = trace_metrics(trace, scn.step, window_s, dt)
     # Offline, with the disturbance the plant applied (its clock had run t0 before the start).
     t0 = float(log.t_s[start])
     dist = scn.disturbance
-    offline_scn = replace(scn, duration_s=window_s,
-                          disturbance=Disturbance(dist.kind, dist.amplitude, dist.freq_radps, t0))
-    offline = simulate(offline_scn, vc.gains, vc.ctrl, vc.plant)
+    if sensing is None:
+        offline_scn = replace(scn, duration_s=window_s, disturbance=Disturbance(
+            dist.kind, dist.amplitude, dist.freq_radps, t0))
+    else:  # on sensors: the whole timeline from sim t = 0, the sensors' streams with it
+        estimation_rms(log, start, n, sitl_m)
+        offline_scn = replace(scn, duration_s=window_s)
+    offline = simulate(offline_scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
     table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
+    if sensing is not None:
+        for label, m in (("SITL", sitl_m), ("offline", offline.metrics)):
+            console.print(f"  {label} estimation RMS: position {m[M_EST_POS]:.4f} m, velocity "
+                          f"{m[M_EST_VEL]:.4f} m/s, attitude {m[M_EST_ATT]:.3f} deg")
     agree = ise_agreement(sitl_m, offline.metrics)
     worst = max(rel for *_, rel in agree)
     for name, s_ise, o_ise, rel in agree:

@@ -46,14 +46,17 @@ def wait_disarmed(client: MavClient, timeout_s: float) -> None:
                     timeout_s, "the vehicle to land and disarm")
 
 
-def resume_plant(link: ml.UdpLink, port: int, timeout_s: float = 5.0) -> None:
-    """Start the clock of a plant started paused (MAV_CMD_DO_PAUSE_CONTINUE, continue)."""
+def resume_plant(link: ml.UdpLink, port: int, timeout_s: float = 5.0,
+                 pause: bool = False) -> None:
+    """Start the clock of a plant started paused (MAV_CMD_DO_PAUSE_CONTINUE, continue);
+    ``pause``: stop a lockstep plant's clock instead (it holds its state until resumed)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        link.send_to(ml.command_long(1, 0, ml.MAV_CMD_DO_PAUSE_CONTINUE, (1.0,)),
+        link.send_to(ml.command_long(1, 0, ml.MAV_CMD_DO_PAUSE_CONTINUE, (0.0 if pause else 1.0,)),
                      ("127.0.0.1", port))
         for m, addr in link.recv(0.2):
             if addr == ("127.0.0.1", port) and m.get_type() == "COMMAND_ACK" and \
                     m.command == ml.MAV_CMD_DO_PAUSE_CONTINUE:
                 return
-    raise QuadError(f"the plant on port {port} did not resume within {timeout_s:g} s")
+    raise QuadError(f"the plant on port {port} did not {'pause' if pause else 'resume'} "
+                    f"within {timeout_s:g} s")

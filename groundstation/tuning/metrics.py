@@ -10,6 +10,12 @@ residual error (peak |e| over the second half of the run). Whole run: control to
 (sum of |change| of the four rotor commands, rad/s: chattering), rotor energy (integral of
 d omega^3 over the four rotors, J), time with a rotor command clipped (s). Fitness F = sum of
 the six ISEs (eq 53), plus the graded divergence penalty of DESIGN section 7.
+
+Flown on an estimate (groundstation.tuning.rollout_sensors), the errors above are those of
+the TRUE state (:func:`true_errors`: the controller's own are against its estimate), and
+:func:`estimation_update` adds the estimation error each tick: RMS over the scored window
+of the position error (m), the velocity error (m/s) and the attitude error (deg: the angle
+of the rotation from the estimated to the true attitude). NaN when flown on the truth.
 """
 
 from __future__ import annotations
@@ -19,7 +25,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import kernel, noalloc_kernel
+from common.jit import inline_kernel, kernel, noalloc_kernel
+from fc.core.control import O_PHI_D, O_THETA_D, R_YAW, wrap_pi
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -36,12 +43,14 @@ N_MC = 8
 # Accumulator layout.
 A_ISE, A_TS, A_MP, A_RES = 0, 6, 12, 18
 A_TV, A_ENERGY, A_SAT, A_N, A_PREV = 24, 25, 26, 27, 28
-N_ACC = 32
+A_EST, A_N_EST = 32, 35  # squared estimation errors (position, velocity, attitude); count
+N_ACC = 36
 
 # Result layout (one row per run).
 M_ISE, M_RMS, M_TS, M_MP, M_RES = 0, 6, 12, 18, 24
 M_TV, M_ENERGY, M_SAT, M_DIVERGED, M_T_DIV, M_F, M_DURATION = 30, 31, 32, 33, 34, 35, 36
-N_METRICS = 37
+M_EST_POS, M_EST_VEL, M_EST_ATT = 37, 38, 39  # estimation RMS: m, m/s, deg (NaN: truth)
+N_METRICS = 40
 
 
 def metric_config(step: npt.ArrayLike, duration_s: float, dt_s: float) -> FloatArray:
@@ -114,6 +123,60 @@ def metrics_finish(acc, mc, diverged, t_div_s, out):  # type: ignore[no-untyped-
         f += DIVERGENCE_PENALTY * (1.0 + max(total - t_div_s, 0.0) / total)
     out[M_F] = f
     out[M_DURATION] = duration
+    n_est = acc[A_N_EST]
+    out[M_EST_POS] = math.sqrt(acc[A_EST] / n_est) if n_est > 0.0 else math.nan
+    out[M_EST_VEL] = math.sqrt(acc[A_EST + 1] / n_est) if n_est > 0.0 else math.nan
+    out[M_EST_ATT] = math.degrees(math.sqrt(acc[A_EST + 2] / n_est)) if n_est > 0.0 else math.nan
+
+
+@noalloc_kernel
+def true_errors(x, ref, o, err):  # type: ignore[no-untyped-def]
+    """The tracking errors of the true state ``x`` (12+) against the reference ``ref`` and the
+    desired roll and pitch the controller formed (``o``, fc.core.control's output), into
+    ``err`` (6): as fc.core.control forms its own from the state it is given."""
+    err[0] = x[0] - o[O_PHI_D]
+    err[1] = x[1] - o[O_THETA_D]
+    err[2] = wrap_pi(x[2] - ref[R_YAW])
+    err[3] = x[3] - ref[0]
+    err[4] = x[4] - ref[1]
+    err[5] = x[5] - ref[2]
+
+
+@inline_kernel
+def _quat_zyx(phi, theta, psi):  # type: ignore[no-untyped-def]
+    """Quaternion (w, x, y, z) of Euler ZYX angles (rad)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+@noalloc_kernel
+def attitude_error_rad(x_true, x_est):  # type: ignore[no-untyped-def]
+    """The angle (rad) of the rotation between two Euler ZYX attitudes (x[0:3])."""
+    a0, a1, a2, a3 = _quat_zyx(x_true[0], x_true[1], x_true[2])
+    b0, b1, b2, b3 = _quat_zyx(x_est[0], x_est[1], x_est[2])
+    d = abs(a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3)
+    return 2.0 * math.acos(1.0 if d > 1.0 else d)
+
+
+@noalloc_kernel
+def estimation_update(acc, x_true, x_est):  # type: ignore[no-untyped-def]
+    """Add one tick's estimation error: ``x_est`` (12, the controller's state) against the
+    true state ``x_true`` (12+): position (x[3:6]), velocity (x[9:12]), attitude."""
+    dp = 0.0
+    dv = 0.0
+    for i in range(3):
+        e = x_est[3 + i] - x_true[3 + i]
+        dp += e * e
+        e = x_est[9 + i] - x_true[9 + i]
+        dv += e * e
+    da = attitude_error_rad(x_true, x_est)
+    acc[A_EST] += dp
+    acc[A_EST + 1] += dv
+    acc[A_EST + 2] += da * da
+    acc[A_N_EST] += 1.0
 
 
 @kernel
@@ -123,6 +186,18 @@ def metrics_from_trace(t_s, err, omega, saturated, mc, drag_coeff, out):  # type
     for k in range(t_s.shape[0]):
         metrics_update(acc, mc, t_s[k], err[k], omega[k], saturated[k], drag_coeff)
     metrics_finish(acc, mc, False, math.nan, out)
+
+
+@kernel
+def estimation_from_trace(x_true, x_est, out):  # type: ignore[no-untyped-def]
+    """The estimation columns (M_EST_*) of a recorded run: x_true, x_est (n, 12)."""
+    acc = np.zeros(N_ACC)
+    for k in range(x_true.shape[0]):
+        estimation_update(acc, x_true[k], x_est[k])
+    n = acc[A_N_EST]
+    out[M_EST_POS] = math.sqrt(acc[A_EST] / n) if n > 0.0 else math.nan
+    out[M_EST_VEL] = math.sqrt(acc[A_EST + 1] / n) if n > 0.0 else math.nan
+    out[M_EST_ATT] = math.degrees(math.sqrt(acc[A_EST + 2] / n)) if n > 0.0 else math.nan
 
 
 def metrics_dict(row: FloatArray) -> dict[str, float | dict[str, float]]:
@@ -144,4 +219,7 @@ def metrics_dict(row: FloatArray) -> dict[str, float | dict[str, float]]:
     out["t_diverged_s"] = float(row[M_T_DIV])
     out["F"] = float(row[M_F])
     out["duration_s"] = float(row[M_DURATION])
+    out["est_pos_rms_m"] = float(row[M_EST_POS])
+    out["est_vel_rms_mps"] = float(row[M_EST_VEL])
+    out["est_att_rms_deg"] = float(row[M_EST_ATT])
     return out

@@ -111,10 +111,12 @@ def rollout_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl, dt_p
 
 @dataclass(frozen=True)
 class RunResult:
-    """One simulated flight: the metrics row and the trace (one row per control tick)."""
+    """One simulated flight: the metrics row and the trace (one row per control tick); flown
+    on sensors, ``estimate`` (one row per tick): the 12-state the controller flew."""
 
     metrics: FloatArray
     trace: FloatArray
+    estimate: FloatArray | None = None
 
     @property
     def diverged(self) -> bool:

@@ -2,16 +2,26 @@
 
 Rates: physics ``phys_rate_hz`` (default 1 kHz), control from the controller config
 (default 500 Hz), the control held between updates, as in SITL.
+
+``sensing`` (a :class:`Sensing`): fly on sensors and the estimator
+(groundstation.tuning.rollout_sensors) instead of the true state. None, or ideal sensors
+with the truth estimator and no wind, is the paper's idealised loop
+(groundstation.tuning.rollout), bit for bit as before.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
+from common.frames import Home, LocalTangentPlane
+from fc.core.config import estimator_config_from_params
 from fc.core.control import N_GAINS, ControllerConfig
+from fc.core.estimator import EstimatorConfig, new_estimator_state
 from groundstation.tuning.metrics import N_METRICS, metric_config
 from groundstation.tuning.rollout import (
     N_TRACE,
@@ -20,12 +30,95 @@ from groundstation.tuning.rollout import (
     rollout_one,
     steps_per_control,
 )
+from groundstation.tuning.rollout_sensors import (
+    N_X12,
+    rollout_sensed_batch,
+    rollout_sensed_one,
+    wire_geo,
+)
 from groundstation.tuning.scenarios import Scenario
 from sim_plant.params import Disturbance, QuadParams
+from sim_plant.sensors import SensorProfile, load_profile, new_sensor_states
+from sim_plant.wind import WindProfile, new_wind_states
 
 FloatArray = npt.NDArray[np.float64]
 
 PHYS_RATE_HZ = 1000.0
+ESTIMATORS = ("truth", "ekf")
+ALIGN_S = 5.0
+"""Default ground time before the scenario starts, flying the EKF: the vehicle sits with
+its rotors off while the filter aligns (in SITL it waits for ES_CONVERGED before arming)."""
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """What an offline flight measures and flies on (issue 13).
+
+    ``profile``: a sensor profile or its name/file (sim_plant.sensor_profile); ``estimator``:
+    "ekf" flies the estimate, "truth" the true state; ``seed``: of the sensor and wind
+    streams (candidate i of a batch draws stream ``first_index + i``; a plant with
+    ``--sensor-seed S`` is candidate 0 of seed S); ``wind``; ``align_s``: ground time with
+    the rotors off before the scenario's t = 0, a whole number of control periods (the
+    sensors and the estimator run from sim t = 0); ``ekf``: the estimator's configuration
+    (default: the declared EKF2_* parameters); ``wire``: round the samples as HIL_SENSOR
+    carries them; ``home``: where the vehicle starts (the barometer's altitude, the GPS's
+    map onto the wire)."""
+
+    profile: str | SensorProfile = "ideal"
+    estimator: str = "truth"
+    seed: int = 0
+    wind: WindProfile = field(default_factory=WindProfile)
+    align_s: float = 0.0
+    ekf: EstimatorConfig | None = None
+    wire: bool = False
+    home: Home = field(default_factory=Home)
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator {self.estimator!r}: expected truth or ekf")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"sensor seed {self.seed!r}: expected an integer >= 0")
+        if not (math.isfinite(self.align_s) and self.align_s >= 0):
+            raise ValueError(f"align time {self.align_s!r} s: expected a finite time >= 0")
+        if isinstance(self.profile, str):
+            load_profile(self.profile)  # a bad name or file fails here, naming it
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, float], **kw: object) -> Sensing:
+        """With the estimator a parameter set declares (fc.core.config, as the FC reads it)."""
+        return cls(ekf=estimator_config_from_params(values), **kw)  # type: ignore[arg-type]
+
+    @property
+    def idealised(self) -> bool:
+        """The paper's loop: ideal sensors, the true state, no wind and no ground wait."""
+        name = self.profile if isinstance(self.profile, str) else None
+        return (name == "ideal" and self.estimator == "truth" and self.wind == WindProfile()
+                and self.align_s == 0.0)
+
+
+def _sensed_inputs(sensing: Sensing, ctrl: ControllerConfig, plant: QuadParams, n: int,
+                   first_index: int, spc: int, dt_phys: float) -> tuple:  # type: ignore[type-arg]
+    """The kernels' sensor, wind and estimator inputs for ``n`` candidates."""
+    prof = load_profile(sensing.profile, ctrl.rate_hz) if isinstance(sensing.profile, str) \
+        else sensing.profile
+    parr = prof.as_array(ctrl.rate_hz, plant.g_mps2)
+    ss, srng = new_sensor_states(parr, sensing.seed, first_index + n)
+    warr = sensing.wind.as_array(spc * dt_phys)
+    ws, wrng = new_wind_states(warr, sensing.seed, first_index + n)
+    ecfg = (sensing.ekf or estimator_config_from_params({})).as_array()
+    dt_us = int(round(dt_phys * 1e6))
+    if abs(dt_us - dt_phys * 1e6) > 1e-6:
+        raise ValueError(f"physics step {dt_phys} s is not a whole number of microseconds")
+    n_align = int(round(sensing.align_s / (spc * dt_phys)))
+    if abs(n_align * spc * dt_phys - sensing.align_s) > 1e-9:
+        raise ValueError(f"align time {sensing.align_s} s is not a whole number of control "
+                         f"periods of {spc * dt_phys} s")
+    windy = sensing.wind != WindProfile()
+    geo = wire_geo(LocalTangentPlane(sensing.home))
+    return (dt_us, n_align, sensing.estimator == "ekf", sensing.wire, geo, parr,
+            np.ascontiguousarray(ss[first_index:]), np.ascontiguousarray(srng[first_index:]),
+            warr, np.ascontiguousarray(ws[first_index:]),
+            np.ascontiguousarray(wrng[first_index:]), windy, new_estimator_state(), ecfg)
 
 
 def as_gains18(gains: npt.ArrayLike) -> FloatArray:
@@ -49,26 +142,40 @@ def _prepare(scn: Scenario, ctrl: ControllerConfig, phys_rate_hz: float
 
 
 def simulate(scn: Scenario, gains: npt.ArrayLike, ctrl: ControllerConfig | None = None,
-             plant: QuadParams | None = None, phys_rate_hz: float = PHYS_RATE_HZ) -> RunResult:
-    """Fly ``scn`` once with ``gains``; returns the metrics row and the per-tick trace."""
+             plant: QuadParams | None = None, phys_rate_hz: float = PHYS_RATE_HZ,
+             sensing: Sensing | None = None) -> RunResult:
+    """Fly ``scn`` once with ``gains``; returns the metrics row and the per-tick trace (on
+    sensors: ``estimate`` holds the state flown, one row per tick)."""
     ctrl = ctrl or ControllerConfig()
     plant = plant or QuadParams()
     cfg, mc, spc, dt_phys = _prepare(scn, ctrl, phys_rate_hz)
     n_ctrl = int(round(scn.duration_s / (spc * dt_phys)))
     trace = np.zeros((n_ctrl, N_TRACE))
     out = np.zeros(N_METRICS)
-    n = rollout_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
-                    scn.table, scn.x0, mc, spc, dt_phys, out, trace)
-    return RunResult(out, trace[:n])
+    if sensing is None or sensing.idealised:
+        n = rollout_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
+                        scn.table, scn.x0, mc, spc, dt_phys, out, trace)
+        return RunResult(out, trace[:n])
+    (dt_us, n_align, use_ekf, wire, geo, parr, ss, srng, warr, ws, wrng, windy, est0,
+     ecfg) = _sensed_inputs(sensing, ctrl, plant, 1, 0, spc, dt_phys)
+    est = np.zeros((n_ctrl, N_X12))
+    n = rollout_sensed_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
+                           scn.table, scn.x0, mc, spc, dt_us, n_align, use_ekf, wire, geo,
+                           parr, ss[0], srng[0], warr, ws[0], wrng[0], windy, est0, ecfg, out,
+                           trace, est)
+    return RunResult(out, trace[:n], est[:n])
 
 
 def evaluate_batch(scn: Scenario, gains_n: npt.ArrayLike, ctrl: ControllerConfig | None = None,
                    plants: Sequence[QuadParams] | QuadParams | None = None,
                    disturbances: Sequence[Disturbance] | None = None,
-                   phys_rate_hz: float = PHYS_RATE_HZ) -> FloatArray:
+                   phys_rate_hz: float = PHYS_RATE_HZ, sensing: Sensing | None = None,
+                   first_index: int = 0) -> FloatArray:
     """Metrics (N, N_METRICS) of N candidates, all flown in parallel on all cores.
 
-    ``plants``/``disturbances``: one per row (robust tuning) or one for all."""
+    ``plants``/``disturbances``: one per row (robust tuning) or one for all. ``sensing``:
+    on sensors, row i drawing the sensor and wind streams of candidate ``first_index + i``
+    (a chunk of a larger batch gives its first row's index, so the split changes nothing)."""
     ctrl = ctrl or ControllerConfig()
     g = np.ascontiguousarray(as_gains18(np.atleast_2d(gains_n)))
     n = g.shape[0]
@@ -86,5 +193,13 @@ def evaluate_batch(scn: Scenario, gains_n: npt.ArrayLike, ctrl: ControllerConfig
             raise ValueError(f"disturbances: {len(disturbances)} given for {n} candidates")
         d_n = np.stack([d.as_array() for d in disturbances])
     out = np.zeros((n, N_METRICS))
-    rollout_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_phys, out)
+    if sensing is None or sensing.idealised:
+        rollout_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_phys, out)
+        return out
+    if first_index < 0:
+        raise ValueError(f"first candidate index {first_index}: must be >= 0")
+    (dt_us, n_align, use_ekf, wire, geo, parr, ss, srng, warr, ws, wrng, windy, est0,
+     ecfg) = _sensed_inputs(sensing, ctrl, QuadParams(), n, first_index, spc, dt_phys)
+    rollout_sensed_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_us, n_align, use_ekf,
+                         wire, geo, parr, ss, srng, warr, ws, wrng, windy, est0, ecfg, out)
     return out

@@ -1,0 +1,244 @@
+"""Closed-loop rollouts on sensors: the plant sampled by its sensor models (sim_plant.sensors),
+the FC's estimator (fc.core.estimator) on the samples, the controller on the estimate.
+
+The same kernels, in the same order, as the plant process and the FC in SITL (sim_plant.plant,
+fc.vehicle.vehicle ``on_plant``), so a rollout with seed S is the SITL flight of a plant
+started with ``--sensor-seed S``:
+
+- the plant samples at sim t = 0, before the first command, and after each state step
+  (true_acceleration of the new state under the command just held, then sensors_sample);
+- the estimator runs on each sample; the controller runs on the estimate of the sample just
+  taken (or on the true state: estimator "truth", the sensors still sampled) and its rotor
+  commands are held over the next state step;
+- each state step: wind_step into the candidate's own copy of the disturbance array (if
+  there is wind), then the physics steps.
+
+The timeline starts at sim t = 0 with ``n_align`` control ticks on the ground, rotors off
+and the controller not run (the vehicle disarmed while the estimator aligns, as the FC sits
+until its estimate has converged), then the scenario's t = 0: its reference, its controller
+state, its metrics and its divergence checks start there. Sim time (the disturbance's, the
+sensors') runs from the timeline's start, as the plant's clock does.
+
+Metrics are the TRUE state's (groundstation.tuning.metrics ``true_errors``), plus the
+estimation error. Every candidate of a batch draws from its own sensor and wind streams
+(sim_plant.rng: candidate i = stream index ``first + i``).
+
+``wire``: round each sample as the wire carries it (:func:`wire_round`), for the SITL
+comparison. ``geo`` (:func:`wire_geo`): home, whose altitude the barometer reads against.
+
+Trace rows as groundstation.tuning.rollout's (truth in the state columns, the true errors in
+the error columns), one per scenario tick; ``est_trace`` rows: the estimate flown (12).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from numba import prange
+
+from common.frames import LocalTangentPlane
+from common.jit import inline_kernel, kernel, noalloc_kernel, parallel_kernel
+from common.measurements import (
+    M_ACCEL,
+    M_BARO_ALT_M,
+    M_BARO_PRESS_HPA,
+    M_GPS_EPH_M,
+    M_GPS_EPV_M,
+    M_GPS_POS,
+    M_GPS_T_S,
+    M_GPS_VEL,
+    M_GYRO,
+    M_MAG,
+    M_TEMP_C,
+    M_UPDATED,
+    N_MEAS,
+    UPD_GPS,
+)
+from fc.core.control import N_CSTATE, N_OUT, N_REF, O_OMEGA, O_SAT, controller_update
+from fc.core.estimator import estimator_update
+from fc.core.guidance import reference_at
+from groundstation.tuning.metrics import (
+    MC_DURATION,
+    N_ACC,
+    estimation_update,
+    metrics_finish,
+    metrics_update,
+    true_errors,
+)
+from groundstation.tuning.rollout import ANGLE_LIMIT_RAD, N_TRACE, POSITION_ERROR_LIMIT_M
+from sim_plant.dynamics import rk4_step
+from sim_plant.params import D_WIND, N_STATE, P_D
+from sim_plant.sensors import new_accel_scratch, sensors_sample, true_acceleration
+from sim_plant.wind import wind_step
+
+FloatArray = npt.NDArray[np.float64]
+
+N_X12 = 12
+N_SCRATCH = new_accel_scratch().shape[0]
+
+
+GEO_LAT0, GEO_LON0, GEO_ALT0, GEO_DEG_PER_M_N, GEO_DEG_PER_M_E = 0, 1, 2, 3, 4
+N_GEO = 5
+
+
+def wire_geo(plane: LocalTangentPlane) -> FloatArray:
+    """The home and first-order map of ``plane`` (common.frames), as :func:`wire_round` takes
+    them: the map the plant puts a fix on the wire with and the FC takes it off with."""
+    g = np.zeros(N_GEO)
+    g[GEO_LAT0], g[GEO_LON0], g[GEO_ALT0] = plane.home.lat_deg, plane.home.lon_deg, plane.home.alt_m
+    g[GEO_DEG_PER_M_N], g[GEO_DEG_PER_M_E] = plane.deg_per_m_north, plane.deg_per_m_east
+    return g
+
+
+@noalloc_kernel
+def wire_round(meas, geo):  # type: ignore[no-untyped-def]
+    """Round a sample as the wire carries it (common.hil_sensors): HIL_SENSOR's fields to
+    float32; a fix delivered with it to HIL_GPS's integers (1e-7 deg, mm, cm/s, cm) through
+    the first-order map ``geo`` (:func:`wire_geo`) and back, as the FC reads it."""
+    for i in range(3):
+        meas[M_GYRO + i] = np.float64(np.float32(meas[M_GYRO + i]))
+        meas[M_ACCEL + i] = np.float64(np.float32(meas[M_ACCEL + i]))
+        meas[M_MAG + i] = np.float64(np.float32(meas[M_MAG + i]))
+    meas[M_BARO_PRESS_HPA] = np.float64(np.float32(meas[M_BARO_PRESS_HPA]))
+    meas[M_BARO_ALT_M] = np.float64(np.float32(meas[M_BARO_ALT_M]))
+    meas[M_TEMP_C] = np.float64(np.float32(meas[M_TEMP_C]))
+    if (int(meas[M_UPDATED]) & UPD_GPS) == 0:
+        return
+    lat0, lon0, alt0 = geo[GEO_LAT0], geo[GEO_LON0], geo[GEO_ALT0]
+    dpn, dpe = geo[GEO_DEG_PER_M_N], geo[GEO_DEG_PER_M_E]
+    lat_e7 = round((lat0 + meas[M_GPS_POS + 1] * dpn) * 1e7)
+    lon_e7 = round((lon0 + meas[M_GPS_POS] * dpe) * 1e7)
+    alt_mm = round((alt0 + meas[M_GPS_POS + 2]) * 1000.0)
+    meas[M_GPS_POS] = (lon_e7 * 1e-7 - lon0) / dpe
+    meas[M_GPS_POS + 1] = (lat_e7 * 1e-7 - lat0) / dpn
+    meas[M_GPS_POS + 2] = alt_mm * 1e-3 - alt0
+    ve, vn, vd = meas[M_GPS_VEL], meas[M_GPS_VEL + 1], -meas[M_GPS_VEL + 2]
+    meas[M_GPS_VEL] = _i16(ve * 100.0) * 0.01
+    meas[M_GPS_VEL + 1] = _i16(vn * 100.0) * 0.01
+    meas[M_GPS_VEL + 2] = -_i16(vd * 100.0) * 0.01
+    meas[M_GPS_T_S] = round(meas[M_GPS_T_S] * 1e6) * 1e-6
+    meas[M_GPS_EPH_M] = _u16(meas[M_GPS_EPH_M] * 100.0) * 0.01
+    meas[M_GPS_EPV_M] = _u16(meas[M_GPS_EPV_M] * 100.0) * 0.01
+
+
+@inline_kernel
+def _i16(v):  # type: ignore[no-untyped-def]
+    r = round(v) if math.isfinite(v) else 0
+    return -32767 if r < -32767 else (32767 if r > 32767 else r)
+
+
+@inline_kernel
+def _u16(v):  # type: ignore[no-untyped-def]
+    if not math.isfinite(v):
+        return 65535
+    r = round(v)
+    return 0 if r < 0 else (65534 if r > 65534 else r)
+
+
+@kernel
+def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_phys_us,  # type: ignore[no-untyped-def]
+                       n_align, use_ekf, wire, geo, prof, ss, srng, wp, ws, wrng,
+                       windy, est0, ecfg, out, trace, est_trace):
+    """Fly one candidate on its sensors (``prof``, state ``ss``/``srng`` from
+    new_sensor_state), its wind (``wp``, ``ws``/``wrng`` from new_wind_state; used if
+    ``windy``) and, if ``use_ekf``, its estimator (starting from ``est0``, a
+    new_estimator_state, with ``ecfg``); metrics into ``out``, trace rows
+    into ``trace``/``est_trace`` if they have rows. ``ss``, ``srng``, ``ws``, ``wrng`` are
+    advanced. Returns the number of scenario ticks flown."""
+    dt_phys = dt_phys_us * 1e-6  # as the plant counts: whole microseconds
+    dt_ctrl = steps_per_ctrl * dt_phys
+    tick_us = steps_per_ctrl * dt_phys_us
+    n_ctrl = int(round(mc[MC_DURATION] / dt_ctrl))
+    dist = dist0.copy()  # the wind goes into this candidate's own copy
+    x = x0.copy()
+    cstate = np.zeros(N_CSTATE)
+    o = np.zeros(N_OUT)
+    ref = np.zeros(N_REF)
+    work = np.zeros((6, N_STATE))
+    acc = np.zeros(N_ACC)
+    meas = np.zeros(N_MEAS)
+    accel = np.zeros(3)
+    scratch = np.zeros(N_SCRATCH)
+    est = est0.copy()
+    xe = np.zeros(N_STATE)  # the estimate flown (12; the rotor speeds are not read)
+    err = np.zeros(6)
+    keep = trace.shape[0]
+    keep_est = est_trace.shape[0]
+    diverged = False
+    t_div = math.nan
+    k_done = 0
+    omega = o[O_OMEGA:O_OMEGA + 4]
+    x12 = xe[0:N_X12]
+    # The plant's first sample, at t = 0, before any command.
+    true_acceleration(x, omega, 0.0, p, dist, scratch, accel)
+    sensors_sample(x, accel, 0.0, geo[GEO_ALT0], prof, ss, srng, meas)
+    if wire:
+        wire_round(meas, geo)
+    estimator_update(est, meas, ecfg, x12)
+    for k in range(n_align + n_ctrl):
+        flying = k >= n_align
+        t_scn = (k - n_align) * dt_ctrl
+        if flying:
+            reference_at(table, t_scn, ref)
+            if use_ekf:
+                controller_update(gains, cfg, ref, xe, cstate, o)
+            else:
+                controller_update(gains, cfg, ref, x, cstate, o)
+            true_errors(x, ref, o, err)
+            metrics_update(acc, mc, t_scn, err, omega, o[O_SAT], p[P_D])
+            if use_ekf:
+                estimation_update(acc, x, xe)
+            kk = k - n_align
+            if kk < keep:
+                trace[kk, 0] = t_scn
+                trace[kk, 1:1 + N_STATE] = x
+                trace[kk, 1 + N_STATE:1 + N_STATE + N_REF] = ref
+                trace[kk, 1 + N_STATE + N_REF:] = o
+                trace[kk, 1 + N_STATE + N_REF + 4:1 + N_STATE + N_REF + 10] = err
+            if kk < keep_est:
+                est_trace[kk, :] = x12
+            k_done = kk + 1
+        t0_s = (k * steps_per_ctrl) * dt_phys
+        if windy:
+            wind_step(wp, ws, wrng, dist[D_WIND:D_WIND + 3])
+        for j in range(steps_per_ctrl):
+            rk4_step(x, omega, t0_s + j * dt_phys, dt_phys, p, dist, work)
+        if flying:
+            bad = False
+            for i in range(N_STATE):
+                if not math.isfinite(x[i]):
+                    bad = True
+            if abs(x[0]) > ANGLE_LIMIT_RAD or abs(x[1]) > ANGLE_LIMIT_RAD:
+                bad = True
+            ex, ey, ez = x[3] - ref[0], x[4] - ref[1], x[5] - ref[2]
+            if ex * ex + ey * ey + ez * ez > POSITION_ERROR_LIMIT_M * POSITION_ERROR_LIMIT_M:
+                bad = True
+            if bad:
+                diverged = True
+                t_div = t_scn + dt_ctrl
+                break
+        t_s = ((k + 1) * tick_us) * 1e-6
+        true_acceleration(x, omega, t_s, p, dist, scratch, accel)
+        sensors_sample(x, accel, t_s, geo[GEO_ALT0], prof, ss, srng, meas)
+        if wire:
+            wire_round(meas, geo)
+        estimator_update(est, meas, ecfg, x12)
+    metrics_finish(acc, mc, diverged, t_div, out)
+    return k_done
+
+
+@parallel_kernel
+def rollout_sensed_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl, dt_phys_us,  # type: ignore[no-untyped-def]
+                         n_align, use_ekf, wire, geo, prof, ss_n, srng_n, wp, ws_n,
+                         wrng_n, windy, est0, ecfg, out_n):
+    """:func:`rollout_sensed_one` for each row i, with its own sensor and wind streams
+    (row i of ``ss_n``/``srng_n``/``ws_n``/``wrng_n``); metrics into out_n. In parallel."""
+    no_trace = np.zeros((0, N_TRACE))
+    no_est = np.zeros((0, N_X12))
+    for i in prange(gains_n.shape[0]):
+        rollout_sensed_one(gains_n[i], cfg, p_n[i], dist_n[i], table, x0, mc, steps_per_ctrl,
+                           dt_phys_us, n_align, use_ekf, wire, geo, prof, ss_n[i],
+                           srng_n[i], wp, ws_n[i], wrng_n[i], windy, est0, ecfg, out_n[i],
+                           no_trace, no_est)
