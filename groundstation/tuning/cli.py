@@ -2,10 +2,13 @@
 
     quad-tune eval --gains FILE [--gains FILE2 ...] --scenario hover|circle_land|FILE.plan
                    [--disturbance off|paper|constant] [--plot PNG] [--json FILE]
+                   [--sensors PROFILE --estimator truth|ekf --sensor-seed S]
 
 Each gain file flies with every parameter it sets (switching function, boundary layer,
 adaptive law, control rate, rotor limit, planner speeds: fc.core.config, as the FC reads
 them); --rate-hz, --omega-max, --switching, --bl-phi and --adaptive override the file.
+On sensors (--sensors, --estimator ekf) the metrics are the true state's, with the
+estimation error beside them.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from rich.console import Console
 
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.tuning import run as tune_run
+from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL
 from groundstation.tuning.options import add_model_options, model_setup
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import simulate
@@ -37,9 +41,13 @@ def cmd_eval(args: argparse.Namespace, console: Console) -> int:
         vc = setup.vehicle
         scn = scenario_named(args.scenario, args.disturbance, vc.guidance)
         name = scn.name
-        res = simulate(scn, gains.as_array(), vc.ctrl, setup.plant)
+        res = simulate(scn, gains.as_array(), vc.ctrl, setup.plant, sensing=setup.sensing)
         label = Path(path).stem
         console.print(f"{label}: {setup.describe()}")
+        if setup.sensing is not None and setup.sensing.estimator == "ekf":
+            m = res.metrics
+            console.print(f"{label}: estimation RMS position {m[M_EST_POS]:.4f} m, velocity "
+                          f"{m[M_EST_VEL]:.4f} m/s, attitude {m[M_EST_ATT]:.3f} deg")
         rows[label] = res.metrics
         traces[label] = res.trace
         runs[label] = {"control_rate_hz": vc.ctrl.rate_hz, "params": dict(vc.values)}
@@ -57,7 +65,9 @@ def cmd_eval(args: argparse.Namespace, console: Console) -> int:
             files = plot_flight(trace, out, f"{label}: {title}")
             console.print("plots: " + ", ".join(str(f) for f in files))
     if args.json:
-        doc: dict[str, Any] = {"scenario": name, "disturbance": args.disturbance,
+        sensing = {"sensors": args.sensors, "estimator": args.estimator,
+                   "sensor_seed": args.sensor_seed}
+        doc: dict[str, Any] = {"scenario": name, "disturbance": args.disturbance, **sensing,
                                "control_rate_hz": rates[0] if len(rates) == 1 else rates,
                                "runs": {}}
         for label, row in rows.items():

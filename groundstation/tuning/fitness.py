@@ -11,6 +11,11 @@ Robust variations (mass and inertia factors, disturbance amplitude factor) are d
 from their own seed, so every candidate and every iteration sees the same plants (common
 random numbers): the fitness stays a deterministic function and runs are reproducible.
 
+On sensors (``sensing``, groundstation.tuning.sim ``Sensing``), row r of a batch (variation
+v, candidate i: r = v N + i) draws the sensor and wind streams of index r of the one seed,
+in every call: the same noise for every iteration (common random numbers again), each
+candidate its own.
+
 Evaluation is local (one :func:`evaluate_batch` call per case, all rows on all cores) or,
 given a ``distributed.Client``, split into contiguous chunks of rows sent to the workers
 (:func:`eval_chunk`, importable top-level so workers load the cached numba kernels) and
@@ -32,7 +37,7 @@ from fc.core.control import ControllerConfig
 from fc.core.guidance import GuidanceConfig
 from groundstation.tuning.metrics import M_F, M_TV, N_METRICS
 from groundstation.tuning.scenarios import Scenario, scenario_named
-from groundstation.tuning.sim import evaluate_batch
+from groundstation.tuning.sim import Sensing, evaluate_batch
 from sim_plant.params import Disturbance, QuadParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -98,6 +103,8 @@ class FitnessSpec:
     variations: tuple[Variation, ...] = ()
     aggregate: str = "mean"
     log10: bool = False
+    sensing: Sensing | None = None
+    """On sensors and the estimator (None: the paper's idealised loop)."""
 
     def __post_init__(self) -> None:
         if not self.cases:
@@ -110,14 +117,22 @@ class FitnessSpec:
     def describe(self) -> dict[str, Any]:
         return {"cases": [c.label for c in self.cases], "tv_weight": self.tv_weight,
                 "variations": [dataclasses.asdict(v) for v in self.variations],
-                "aggregate": self.aggregate, "log10": self.log10}
+                "aggregate": self.aggregate, "log10": self.log10,
+                "sensing": None if self.sensing is None else {
+                    "sensors": str(self.sensing.profile), "estimator": self.sensing.estimator,
+                    "seed": self.sensing.seed, "align_s": self.sensing.align_s,
+                    "wind_mean_enu_mps": list(self.sensing.wind.mean_enu_mps),
+                    "turbulence": self.sensing.wind.turbulence}}
 
 
 def eval_chunk(scn: Scenario, gains: FloatArray, ctrl: ControllerConfig,
                plants: Sequence[QuadParams] | QuadParams,
-               disturbances: Sequence[Disturbance] | None) -> FloatArray:
-    """One chunk of rows on one worker: :func:`evaluate_batch` as is (top-level: picklable)."""
-    return evaluate_batch(scn, gains, ctrl, plants, disturbances)
+               disturbances: Sequence[Disturbance] | None, sensing: Sensing | None = None,
+               first_index: int = 0) -> FloatArray:
+    """One chunk of rows on one worker: :func:`evaluate_batch` as is (top-level: picklable);
+    ``first_index``: the batch row of its first row (its sensor streams)."""
+    return evaluate_batch(scn, gains, ctrl, plants, disturbances, sensing=sensing,
+                          first_index=first_index)
 
 
 def _chunks(n: int, n_chunks: int) -> list[slice]:
@@ -163,7 +178,7 @@ class BatchFitness:
         n_var = max(1, len(self.spec.variations))
         jobs = [self._rows(scn, g) for scn in self.scenarios]
         if self.client is None:
-            outs = [eval_chunk(scn, rows, self.spec.ctrl, plants, dists)
+            outs = [eval_chunk(scn, rows, self.spec.ctrl, plants, dists, self.spec.sensing)
                     for scn, (rows, plants, dists) in zip(self.scenarios, jobs, strict=True)]
         else:
             outs = self._dask(jobs)
@@ -180,7 +195,8 @@ class BatchFitness:
                 p = plants if isinstance(plants, QuadParams) else plants[sl]
                 d = None if dists is None else dists[sl]
                 per_case.append(self.client.submit(eval_chunk, scn, rows[sl], self.spec.ctrl,
-                                                   p, d, pure=False))
+                                                   p, d, self.spec.sensing, sl.start,
+                                                   pure=False))
             futures.append(per_case)
         return [np.concatenate(self.client.gather(fs)) for fs in futures]
 

@@ -1,6 +1,7 @@
 """The command-line options of every `quad-tune` command that flies the model offline, and the
 configuration they give: a parameter set (a `.parm`) through ``fc.core.config`` as the FC reads
-it, with the options given on the command line overriding the set's values."""
+it, with the options given on the command line overriding the set's values; and what the
+controller flies on (``--sensors``, ``--estimator``: groundstation.tuning.sim ``Sensing``)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from dataclasses import dataclass
 
 from common.parameters import SPEC_BY_NAME
 from fc.core.config import SWITCHING_MODES, VehicleConfig, configs_from_params
+from groundstation.tuning.sim import ALIGN_S, ESTIMATORS, Sensing
 from sim_plant.params import QuadParams
+from sim_plant.wind import LEVELS, WindProfile
 
 OVERRIDES = (
     ("rate_hz", "--rate-hz", "CTRL_RATE_HZ"),
@@ -41,6 +44,24 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--motor-tau", type=float, default=0.0,
                    help="plant motor lag, s; 0 = none (a property of the simulated vehicle "
                         "only, not a parameter of the FC)")
+    s = p.add_argument_group(
+        "sensors", "What the controller flies on (issue 13). By default the paper's idealised "
+        "loop: ideal sensors and the true state.")
+    s.add_argument("--sensors", default="ideal", metavar="PROFILE",
+                   help="sensor profile: ideal, px4-gazebo, consumer, or a JSON/TOML file "
+                        "(sim_plant.sensor_profile)")
+    s.add_argument("--estimator", default="truth", choices=ESTIMATORS,
+                   help="ekf: fly the FC's EKF on the sensors (its EKF2_* parameters from "
+                        "the gain file); truth: the true state (default)")
+    s.add_argument("--sensor-seed", type=int, default=0,
+                   help="seed of the sensor noise and turbulence; candidate i of a batch "
+                        "draws stream i (candidate 0 = a plant with --sensor-seed S)")
+    s.add_argument("--align-s", type=float, default=None,
+                   help=f"ground time, rotors off, before the scenario starts (default "
+                        f"{ALIGN_S:g} s with --estimator ekf, the EKF's alignment; else 0)")
+    s.add_argument("--wind", default=None, metavar="E,N,U", help="mean wind, m/s ENU")
+    s.add_argument("--turbulence", default="off",
+                   help="Dryden turbulence: " + ", ".join(LEVELS) + " or sigma_w (m/s)")
 
 
 def overrides(args: argparse.Namespace) -> dict[str, float]:
@@ -66,6 +87,8 @@ class ModelSetup:
     vehicle: VehicleConfig
     plant: QuadParams
     sources: dict[str, str]
+    sensing: Sensing | None = None
+    """On sensors (None: the paper's idealised loop)."""
 
     def describe(self) -> str:
         """``ID value (source)`` for each value that is not its declared default."""
@@ -73,6 +96,12 @@ class ModelSetup:
                  for name, src in self.sources.items()]
         if self.plant.tau_motor_s:
             parts.append(f"motor lag {self.plant.tau_motor_s:g} s (--motor-tau)")
+        sn = self.sensing
+        if sn is not None:
+            parts.append(f"sensors {sn.profile}, estimator {sn.estimator}, seed {sn.seed}, "
+                         f"{sn.align_s:g} s on the ground first"
+                         + (f", wind {sn.wind.mean_enu_mps} m/s turbulence {sn.wind.turbulence}"
+                            if sn.wind != WindProfile() else ""))
         return ", ".join(parts) or "declared defaults"
 
 
@@ -91,4 +120,30 @@ def model_setup(args: argparse.Namespace, params: Mapping[str, float],
                 not name.startswith(("SMC_LAM_", "SMC_K_")):
             sources[name] = origin
     plant = dataclasses.replace(vc.plant, tau_motor_s=args.motor_tau)
-    return ModelSetup(vc, plant, sources)
+    return ModelSetup(vc, plant, sources, sensing_from_args(args, vc.values))
+
+
+def sensing_from_args(args: argparse.Namespace, values: Mapping[str, float]) -> Sensing | None:
+    """The ``--sensors`` group's Sensing (the estimator configured by ``values``, as the FC
+    reads its EKF2_* parameters); None for the paper's idealised loop. ValueError naming the
+    option for a bad value."""
+    estimator = getattr(args, "estimator", "truth")
+    align = getattr(args, "align_s", None)
+    if align is None:
+        align = ALIGN_S if estimator == "ekf" else 0.0
+    wind_text = getattr(args, "wind", None)
+    try:
+        mean = tuple(float(v) for v in wind_text.split(",")) if wind_text else (0.0, 0.0, 0.0)
+    except ValueError:
+        raise ValueError(f"--wind {wind_text!r}: expected E,N,U in m/s") from None
+    turb_text = getattr(args, "turbulence", "off")
+    try:
+        turb: str | float = turb_text if turb_text in LEVELS else float(turb_text)
+    except ValueError:
+        raise ValueError(f"--turbulence {turb_text!r}: expected one of {', '.join(LEVELS)} "
+                         "or sigma_w in m/s") from None
+    sensing = Sensing.from_params(
+        values, profile=getattr(args, "sensors", "ideal"), estimator=estimator,
+        seed=getattr(args, "sensor_seed", 0), align_s=align,
+        wind=WindProfile(mean, turb))  # type: ignore[arg-type]
+    return None if sensing.idealised else sensing

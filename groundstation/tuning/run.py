@@ -150,7 +150,7 @@ def build_spec(args: argparse.Namespace, setup: ModelSetup | None = None) -> Fit
         variations = sample_variations(np.random.default_rng([seed, 1]), args.robust,
                                        args.robust_spread, amp)
     return FitnessSpec(cases=cases, ctrl=ctrl, plant=plant, guidance=setup.vehicle.guidance,
-                       tv_weight=args.tv_weight,
+                       tv_weight=args.tv_weight, sensing=setup.sensing,
                        variations=variations, aggregate=args.robust_agg,
                        log10=args.bounds in LOG_BOUNDS)
 
