@@ -360,7 +360,9 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     files = plot_flight(trace, report / f"{scn.name}-sitl.png",
                         f"SITL {scn.name}, gains {Path(a.gains).stem}, disturbance {a.disturbance}")
     doc = {"scenario": scn.name, "gains": str(a.gains), "disturbance": a.disturbance,
-           "wall_s": wall, "flight_wall_s": flight_wall, "lockstep_wait": sitl.wait,
+           "sensors": a.sensors, "estimator": a.estimator, "sensor_seed": a.sensor_seed,
+           "scenario_start_s": t0, "wall_s": wall, "flight_wall_s": flight_wall,
+           "lockstep_wait": sitl.wait,
            "sim_s": float(log.t_s[-1]), "log": str(v["log"]),
            "sitl": record(sitl_m), "offline": record(offline.metrics),
            "ise_rel_diff": {name: rel for name, _, _, rel in agree}, "verdict": verdict,
