@@ -70,15 +70,19 @@ def hover(disturbance: Disturbance | None = None,
 
 
 def plan_from_file(path: str | Path, guidance: GuidanceConfig | None = None,
-                   home: Home | None = None) -> Plan:
+                   home: Home | None = None, start_enu_m: tuple[float, float, float] = (
+                       0.0, 0.0, 0.0), start_yaw_rad: float = 0.0,
+                   start_t_s: float = 0.0) -> Plan:
     """Plan a mission file from the vehicle at rest at home, as the FC does on MISSION_START
-    at t = 0. The file's planned home, if any, is the origin unless ``home`` is given."""
+    at t = 0 (or from where and when the FC started it: ``start_*``, its estimate flying on
+    sensors). The file's planned home, if any, is the origin unless ``home`` is given."""
     mission, file_home = read_mission_file(path)
     validate_mission(mission)
     if home is None:
         home = Home(*file_home) if file_home is not None else Home()
     items = nav_items(mission, home)
-    return plan_mission(items, (0.0, 0.0, 0.0), 0.0, 0.0, guidance or GuidanceConfig())
+    return plan_mission(items, start_enu_m, start_yaw_rad, start_t_s,
+                        guidance or GuidanceConfig())
 
 
 def circle_land(disturbance: Disturbance | None = None, path: str | Path | None = None,

@@ -2,7 +2,8 @@
 samples px4-gazebo sensors with a seed, the FC flies its EKF's estimate, and the offline run
 with the same profile, seed and estimator, over the same timeline from sim t = 0 (the
 ground wait while the EKF aligns included), gives the same flight: the ISE of the TRUE
-state (the log's STATE64) within 1 % on every axis, and the same estimation error."""
+state (the log's STATE64) within 1 % on every axis, and the same estimation error. The
+mission is planned offline from the estimate the FC planned it from."""
 
 from __future__ import annotations
 
@@ -17,16 +18,17 @@ from missions import PAPER_PSO, write_parm
 pytestmark = [pytest.mark.timeout(300), pytest.mark.usefixtures("kernels_warm")]
 
 
-def test_hover_on_px4_gazebo_and_the_ekf_agrees_with_offline_within_1_percent(
-        tmp_path: Path) -> None:
+@pytest.mark.parametrize(("scenario", "seed"), [("hover", 2), ("circle_land", 0)])
+def test_a_flight_on_px4_gazebo_and_the_ekf_agrees_with_offline_within_1_percent(
+        tmp_path: Path, scenario: str, seed: int) -> None:
     # The paper's PSO gains; the plant-loss timeout (wall time) raised from 0.5 s, because on
     # a machine shared by several test sessions a lockstep plant or FC can be descheduled
     # that long in flight (seen once), and lockstep flies the same ticks however long it waits.
     parm = tmp_path / "paper-pso.parm"
     write_parm(parm, {**PAPER_PSO.to_params(), "COM_PLNT_LOSS_T": 5.0})
     report = tmp_path / "report"
-    rc = launcher.main(["fly", "hover", "--gains", str(parm),
-                        "--sensors", "px4-gazebo", "--estimator", "ekf", "--sensor-seed", "2",
+    rc = launcher.main(["fly", scenario, "--gains", str(parm),
+                        "--sensors", "px4-gazebo", "--estimator", "ekf", "--sensor-seed", str(seed),
                         "--report", str(report)])
     doc = json.loads((report / "report.json").read_text())
     assert rc == 0, doc
@@ -39,4 +41,5 @@ def test_hover_on_px4_gazebo_and_the_ekf_agrees_with_offline_within_1_percent(
         assert sitl[key] == pytest.approx(offline[key], rel=0.01), key
     # The estimate was flown, not the truth: its error is there, and small.
     assert 0.0 < sitl["est_pos_rms_m"] < 0.05
-    assert sitl["duration_s"] == pytest.approx(20.0)
+    # Scored over the scenario (hover: 20 s; the mission: until it disarmed after landing).
+    assert sitl["duration_s"] == pytest.approx(20.0 if scenario == "hover" else 18.7, abs=0.5)
