@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from common.hil import STATE64_NAME
 from common.mavlink import read_tlog
 from fc.core import flightlog
 from fc.core.control import N_OUT, O_ERR, O_OMEGA, O_PHI_D, O_SAT, O_SURF, O_U, O_USW
+from fc.core.guidance import GuidanceConfig
 from groundstation.tuning.metrics import (
     N_METRICS,
     estimation_from_trace,
@@ -33,6 +34,7 @@ from groundstation.tuning.metrics import (
     true_errors,
 )
 from groundstation.tuning.rollout import N_TRACE, TR_OUT, TR_REF, TR_X
+from groundstation.tuning.scenarios import Scenario, plan_from_file
 from groundstation.tuning.sim import Sensing
 from sim_plant.params import P_D, QuadParams
 from sim_plant.wind import WindProfile
@@ -156,6 +158,23 @@ def fly_sensing(sensors: str, estimator: str, seed: int, wind: str | None, turbu
         return None
     return Sensing.from_params(params, profile=sensors, estimator=estimator, seed=seed,
                                wind=profile, align_s=t0_s, wire=True)
+
+
+def sensed_scenario(scn: Scenario, log: FlightLog, start: int, window_s: float,
+                    guidance: GuidanceConfig, mission: Path | None = None) -> Scenario:
+    """The offline scenario that meets a flight on sensors scored over ``window_s`` from tick
+    ``start``: flown from sim t = 0 (the disturbance's clock as the plant's); a ``mission``
+    planned as the FC planned it, from its estimate at the tick before the start, when
+    MISSION_START came (the plant paused there), at that tick's time."""
+    out = replace(scn, duration_s=window_s)
+    if mission is None:
+        return out
+    x = log.column("x")[start - 1]
+    dt = float(log.t_s[start] - log.t_s[start - 1])
+    plan = plan_from_file(mission, guidance, start_enu_m=(float(x[3]), float(x[4]),
+                                                           float(x[5])),
+                          start_yaw_rad=float(x[2]), start_t_s=-dt)
+    return replace(out, table=plan.table, plan=plan)
 
 
 def ise_agreement(sitl: FloatArray, offline: FloatArray) -> list[tuple[str, float, float, float]]:

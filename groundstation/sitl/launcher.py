@@ -52,6 +52,7 @@ from groundstation.sitl.compare import (
     fly_sensing,
     ise_agreement,
     read_flight_log,
+    sensed_scenario,
     to_trace,
     trace_metrics,
 )
@@ -64,12 +65,7 @@ from groundstation.sitl.setup import (
 )
 from groundstation.telemetry import hub as telemetry_hub
 from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL
-from groundstation.tuning.scenarios import (
-    HOVER_TARGET_ENU_M,
-    HOVER_YAW_RAD,
-    plan_from_file,
-    scenario_named,
-)
+from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
 from groundstation.tuning.sim import simulate
 from missions import GainFileError, MissionError, mission_path, read_mission_file
 from sim_plant.params import Disturbance
@@ -345,17 +341,8 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
             dist.kind, dist.amplitude, dist.freq_radps, t0))
     else:  # on sensors: the whole timeline from sim t = 0, the sensors' streams with it
         estimation_rms(log, start, n, sitl_m)
-        offline_scn = replace(scn, duration_s=window_s)
-        if scn.plan is not None:
-            # The FC planned the mission from its estimate when MISSION_START came, at the
-            # tick before the start (the plant paused there).
-            x_est = log.column("x")[start - 1]
-            mission = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
-                else mission_path(a.scenario)
-            plan = plan_from_file(mission, vc.guidance, start_enu_m=(
-                float(x_est[3]), float(x_est[4]), float(x_est[5])),
-                start_yaw_rad=float(x_est[2]), start_t_s=-dt)
-            offline_scn = replace(offline_scn, table=plan.table, plan=plan)
+        offline_scn = sensed_scenario(scn, log, start, window_s, vc.guidance,
+                                      None if scn.plan is None else path)
     offline = simulate(offline_scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
     table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
     if sensing is not None:
