@@ -56,7 +56,7 @@ def batched(n: int, repeat: int) -> dict[str, Any]:
             t0 = time.perf_counter()
             m = evaluate_batch(scn, g, sensing=sensing)
             best = min(best, time.perf_counter() - t0)
-        ticks = (scn.duration_s + (0.0 if sensing is None else sensing.align_s)) * RATE_HZ
+        ticks = (scn.duration_s + (0.0 if sensing is None else sensing.ground_s)) * RATE_HZ
         out[label] = {"wall_s": best, "particle_steps_per_s": n * ticks / best,
                       "scenario_steps_per_s": n * scn.duration_s * RATE_HZ / best,
                       "diverged": int((m[:, M_DIVERGED] > 0.5).sum())}

@@ -120,7 +120,7 @@ class FitnessSpec:
                 "aggregate": self.aggregate, "log10": self.log10,
                 "sensing": None if self.sensing is None else {
                     "sensors": str(self.sensing.profile), "estimator": self.sensing.estimator,
-                    "seed": self.sensing.seed, "align_s": self.sensing.align_s,
+                    "seed": self.sensing.seed, "align_s": self.sensing.ground_s,
                     "wind_mean_enu_mps": list(self.sensing.wind.mean_enu_mps),
                     "turbulence": self.sensing.wind.turbulence}}
 

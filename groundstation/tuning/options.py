@@ -99,7 +99,7 @@ class ModelSetup:
         sn = self.sensing
         if sn is not None:
             parts.append(f"sensors {sn.profile}, estimator {sn.estimator}, seed {sn.seed}, "
-                         f"{sn.align_s:g} s on the ground first"
+                         f"{sn.ground_s:g} s on the ground first"
                          + (f", wind {sn.wind.mean_enu_mps} m/s turbulence {sn.wind.turbulence}"
                             if sn.wind != WindProfile() else ""))
         return ", ".join(parts) or "declared defaults"
@@ -129,8 +129,6 @@ def sensing_from_args(args: argparse.Namespace, values: Mapping[str, float]) -> 
     option for a bad value."""
     estimator = getattr(args, "estimator", "truth")
     align = getattr(args, "align_s", None)
-    if align is None:
-        align = ALIGN_S if estimator == "ekf" else 0.0
     wind_text = getattr(args, "wind", None)
     try:
         mean = tuple(float(v) for v in wind_text.split(",")) if wind_text else (0.0, 0.0, 0.0)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -59,16 +60,16 @@ class Sensing:
     streams (candidate i of a batch draws stream ``first_index + i``; a plant with
     ``--sensor-seed S`` is candidate 0 of seed S); ``wind``; ``align_s``: ground time with
     the rotors off before the scenario's t = 0, a whole number of control periods (the
-    sensors and the estimator run from sim t = 0); ``ekf``: the estimator's configuration
-    (default: the declared EKF2_* parameters); ``wire``: round the samples as HIL_SENSOR
-    carries them; ``home``: where the vehicle starts (the barometer's altitude, the GPS's
-    map onto the wire)."""
+    sensors and the estimator run from sim t = 0; None: ``ALIGN_S`` flying the EKF, else
+    0); ``ekf``: the estimator's configuration (default: the declared EKF2_* parameters);
+    ``wire``: round the samples as HIL_SENSOR and HIL_GPS carry them; ``home``: where the
+    vehicle starts (the barometer's altitude, the GPS's map onto the wire)."""
 
     profile: str | SensorProfile = "ideal"
     estimator: str = "truth"
     seed: int = 0
     wind: WindProfile = field(default_factory=WindProfile)
-    align_s: float = 0.0
+    align_s: float | None = None
     ekf: EstimatorConfig | None = None
     wire: bool = False
     home: Home = field(default_factory=Home)
@@ -78,7 +79,7 @@ class Sensing:
             raise ValueError(f"estimator {self.estimator!r}: expected truth or ekf")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"sensor seed {self.seed!r}: expected an integer >= 0")
-        if not (math.isfinite(self.align_s) and self.align_s >= 0):
+        if self.align_s is not None and not (math.isfinite(self.align_s) and self.align_s >= 0):
             raise ValueError(f"align time {self.align_s!r} s: expected a finite time >= 0")
         if isinstance(self.profile, str):
             load_profile(self.profile)  # a bad name or file fails here, naming it
@@ -89,16 +90,48 @@ class Sensing:
         return cls(ekf=estimator_config_from_params(values), **kw)  # type: ignore[arg-type]
 
     @property
+    def ground_s(self) -> float:
+        """The ground time before the scenario (s): ``align_s``, or its default."""
+        if self.align_s is not None:
+            return self.align_s
+        return ALIGN_S if self.estimator == "ekf" else 0.0
+
+    @property
     def idealised(self) -> bool:
         """The paper's loop: ideal sensors, the true state, no wind and no ground wait."""
         name = self.profile if isinstance(self.profile, str) else None
         return (name == "ideal" and self.estimator == "truth" and self.wind == WindProfile()
-                and self.align_s == 0.0)
+                and self.ground_s == 0.0)
+
+
+class _SensedInputs(NamedTuple):
+    """The sensed kernels' arguments after the scenario's (rollout_sensors, in order)."""
+
+    dt_phys_us: int
+    n_align: int
+    use_ekf: bool
+    wire: bool
+    geo: FloatArray
+    prof: FloatArray
+    ss: FloatArray
+    srng: npt.NDArray[np.uint64]
+    wp: FloatArray
+    ws: FloatArray
+    wrng: npt.NDArray[np.uint64]
+    windy: bool
+    est0: FloatArray
+    ecfg: FloatArray
+
+    def row(self, i: int) -> _SensedInputs:
+        """Candidate i's streams only (for the single-run kernel)."""
+        return self._replace(ss=self.ss[i], srng=self.srng[i], ws=self.ws[i],
+                             wrng=self.wrng[i])
 
 
 def _sensed_inputs(sensing: Sensing, ctrl: ControllerConfig, plant: QuadParams, n: int,
-                   first_index: int, spc: int, dt_phys: float) -> tuple:  # type: ignore[type-arg]
-    """The kernels' sensor, wind and estimator inputs for ``n`` candidates."""
+                   first_index: int, spc: int, dt_phys: float) -> _SensedInputs:
+    """The kernels' sensor, wind and estimator inputs for ``n`` candidates from
+    ``first_index`` on."""
     prof = load_profile(sensing.profile, ctrl.rate_hz) if isinstance(sensing.profile, str) \
         else sensing.profile
     parr = prof.as_array(ctrl.rate_hz, plant.g_mps2)
@@ -109,16 +142,17 @@ def _sensed_inputs(sensing: Sensing, ctrl: ControllerConfig, plant: QuadParams, 
     dt_us = int(round(dt_phys * 1e6))
     if abs(dt_us - dt_phys * 1e6) > 1e-6:
         raise ValueError(f"physics step {dt_phys} s is not a whole number of microseconds")
-    n_align = int(round(sensing.align_s / (spc * dt_phys)))
-    if abs(n_align * spc * dt_phys - sensing.align_s) > 1e-9:
-        raise ValueError(f"align time {sensing.align_s} s is not a whole number of control "
+    align_s = sensing.ground_s
+    n_align = int(round(align_s / (spc * dt_phys)))
+    if abs(n_align * spc * dt_phys - align_s) > 1e-9:
+        raise ValueError(f"align time {align_s} s is not a whole number of control "
                          f"periods of {spc * dt_phys} s")
-    windy = sensing.wind != WindProfile()
-    geo = wire_geo(LocalTangentPlane(sensing.home))
-    return (dt_us, n_align, sensing.estimator == "ekf", sensing.wire, geo, parr,
-            np.ascontiguousarray(ss[first_index:]), np.ascontiguousarray(srng[first_index:]),
-            warr, np.ascontiguousarray(ws[first_index:]),
-            np.ascontiguousarray(wrng[first_index:]), windy, new_estimator_state(), ecfg)
+    return _SensedInputs(
+        dt_us, n_align, sensing.estimator == "ekf", sensing.wire,
+        wire_geo(LocalTangentPlane(sensing.home)), parr,
+        np.ascontiguousarray(ss[first_index:]), np.ascontiguousarray(srng[first_index:]),
+        warr, np.ascontiguousarray(ws[first_index:]), np.ascontiguousarray(wrng[first_index:]),
+        sensing.wind != WindProfile(), new_estimator_state(), ecfg)
 
 
 def as_gains18(gains: npt.ArrayLike) -> FloatArray:
@@ -156,13 +190,10 @@ def simulate(scn: Scenario, gains: npt.ArrayLike, ctrl: ControllerConfig | None 
         n = rollout_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
                         scn.table, scn.x0, mc, spc, dt_phys, out, trace)
         return RunResult(out, trace[:n])
-    (dt_us, n_align, use_ekf, wire, geo, parr, ss, srng, warr, ws, wrng, windy, est0,
-     ecfg) = _sensed_inputs(sensing, ctrl, plant, 1, 0, spc, dt_phys)
+    inp = _sensed_inputs(sensing, ctrl, plant, 1, 0, spc, dt_phys).row(0)
     est = np.zeros((n_ctrl, N_X12))
     n = rollout_sensed_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
-                           scn.table, scn.x0, mc, spc, dt_us, n_align, use_ekf, wire, geo,
-                           parr, ss[0], srng[0], warr, ws[0], wrng[0], windy, est0, ecfg, out,
-                           trace, est)
+                           scn.table, scn.x0, mc, spc, *inp, out, trace, est)
     return RunResult(out, trace[:n], est[:n])
 
 
@@ -198,8 +229,6 @@ def evaluate_batch(scn: Scenario, gains_n: npt.ArrayLike, ctrl: ControllerConfig
         return out
     if first_index < 0:
         raise ValueError(f"first candidate index {first_index}: must be >= 0")
-    (dt_us, n_align, use_ekf, wire, geo, parr, ss, srng, warr, ws, wrng, windy, est0,
-     ecfg) = _sensed_inputs(sensing, ctrl, QuadParams(), n, first_index, spc, dt_phys)
-    rollout_sensed_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_us, n_align, use_ekf,
-                         wire, geo, parr, ss, srng, warr, ws, wrng, windy, est0, ecfg, out)
+    inp = _sensed_inputs(sensing, ctrl, QuadParams(), n, first_index, spc, dt_phys)
+    rollout_sensed_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, *inp, out)
     return out

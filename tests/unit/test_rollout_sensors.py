@@ -25,6 +25,9 @@ from common.measurements import (
     UPD_GPS,
     new_measurement,
 )
+from fc.core.config import estimator_config_from_params
+from groundstation.tuning import cli as tune_cli
+from groundstation.tuning import run as tune_run
 from groundstation.tuning.metrics import (
     M_DIVERGED,
     M_DURATION,
@@ -37,11 +40,12 @@ from groundstation.tuning.metrics import (
     N_ACC,
     estimation_update,
 )
+from groundstation.tuning.options import model_setup
 from groundstation.tuning.rollout import TR_OUT, TR_X
 from groundstation.tuning.rollout_sensors import wire_geo, wire_round
 from groundstation.tuning.scenarios import hover
-from groundstation.tuning.sim import Sensing, evaluate_batch, simulate
-from missions import PAPER_PSO
+from groundstation.tuning.sim import ALIGN_S, Sensing, evaluate_batch, simulate
+from missions import PAPER_PSO, read_parm
 from sim_plant.wind import WindProfile
 
 PSO = PAPER_PSO.as_array()
@@ -194,3 +198,23 @@ def test_bad_sensing_is_refused_naming_the_value(kw: dict[str, object], needle: 
 def test_an_align_time_off_the_control_grid_is_refused() -> None:
     with pytest.raises(ValueError, match="align time 0.003 s"):
         simulate(hover(), PSO, sensing=Sensing("ideal", "ekf", align_s=0.003))
+
+
+def test_quad_tune_options_give_the_sensing_and_default_to_the_idealised_loop() -> None:
+    ap = tune_cli.build_parser()
+    gains = "missions/gains/paper-pso.parm"
+    plain = model_setup(ap.parse_args(["eval", "--gains", gains]), read_parm(gains))
+    assert plain.sensing is None
+    args = ap.parse_args(["eval", "--gains", gains, "--sensors", "px4-gazebo", "--estimator",
+                          "ekf", "--sensor-seed", "4", "--wind", "1,2,0"])
+    sn = model_setup(args, read_parm(gains)).sensing
+    assert sn is not None and (sn.profile, sn.estimator, sn.seed) == ("px4-gazebo", "ekf", 4)
+    assert sn.ground_s == ALIGN_S and sn.wind.mean_enu_mps == (1.0, 2.0, 0.0)
+    assert sn.ekf == estimator_config_from_params(read_parm(gains))
+    run = ap.parse_args(["run", "--algo", "pso", "-o", "x.parm", "--estimator", "ekf",
+                         "--align-s", "2"])
+    spec = tune_run.build_spec(run)
+    assert spec.sensing is not None and spec.sensing.ground_s == 2.0
+    assert spec.describe()["sensing"]["estimator"] == "ekf"
+    with pytest.raises(ValueError, match="--wind 'east'"):
+        model_setup(ap.parse_args(["eval", "--gains", gains, "--wind", "east"]), {})
