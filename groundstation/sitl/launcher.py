@@ -340,12 +340,13 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
         offline_scn = replace(scn, duration_s=window_s, disturbance=Disturbance(
             dist.kind, dist.amplitude, dist.freq_radps, t0))
     else:  # on sensors: the whole timeline from sim t = 0, the sensors' streams with it
-        estimation_rms(log, start, n, sitl_m)
+        if a.estimator == "ekf":
+            estimation_rms(log, start, n, sitl_m)
         offline_scn = sensed_scenario(scn, log, start, window_s, vc.guidance,
                                       None if scn.plan is None else path)
     offline = simulate(offline_scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
     table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
-    if sensing is not None:
+    if a.estimator == "ekf":
         for label, m in (("SITL", sitl_m), ("offline", offline.metrics)):
             console.print(f"  {label} estimation RMS: position {m[M_EST_POS]:.4f} m, velocity "
                           f"{m[M_EST_VEL]:.4f} m/s, attitude {m[M_EST_ATT]:.3f} deg")
