@@ -25,7 +25,7 @@ from common.hil import STATE64_NAME
 from common.mavlink import read_tlog
 from fc.core import flightlog
 from fc.core.control import N_OUT, O_ERR, O_OMEGA, O_PHI_D, O_SAT, O_SURF, O_U, O_USW
-from fc.core.guidance import GuidanceConfig
+from fc.core.guidance import GuidanceConfig, Plan, reference_at
 from groundstation.tuning.metrics import (
     N_METRICS,
     estimation_from_trace,
@@ -165,16 +165,47 @@ def sensed_scenario(scn: Scenario, log: FlightLog, start: int, window_s: float,
     """The offline scenario that meets a flight on sensors scored over ``window_s`` from tick
     ``start``: flown from sim t = 0 (the disturbance's clock as the plant's); a ``mission``
     planned as the FC planned it, from its estimate at the tick before the start, when
-    MISSION_START came (the plant paused there), at that tick's time."""
+    MISSION_START came (the plant paused there), at that tick's time.
+
+    The log keeps that estimate in float32, and a plan's timing can hang on the last bits of
+    the yaw (guidance adds a minimum-length hold for a yaw item whose turn is one rounding
+    error): of the yaws within the float32 rounding, the first whose plan reproduces the
+    reference the FC logged is taken."""
     out = replace(scn, duration_s=window_s)
     if mission is None:
         return out
     x = log.column("x")[start - 1]
     dt = float(log.t_s[start] - log.t_s[start - 1])
-    plan = plan_from_file(mission, guidance, start_enu_m=(float(x[3]), float(x[4]),
-                                                           float(x[5])),
-                          start_yaw_rad=float(x[2]), start_t_s=-dt)
-    return replace(out, table=plan.table, plan=plan)
+    pos = (float(x[3]), float(x[4]), float(x[5]))
+    logged = log.column("ref")[start:start + int(round(window_s / dt))]
+    probe = np.linspace(0, logged.shape[0] - 1, min(64, logged.shape[0])).astype(int)
+    up = down = float(x[2])
+    yaws = [up]
+    for _ in range(2):  # the outcome alternates with the yaw's last bit: both are tried
+        up, down = float(np.nextafter(up, math.inf)), float(np.nextafter(down, -math.inf))
+        yaws += [up, down]
+    best: tuple[float, Plan] | None = None
+    for yaw in yaws:
+        plan = plan_from_file(mission, guidance, start_enu_m=pos, start_yaw_rad=yaw,
+                              start_t_s=-dt)
+        err = _reference_error(plan.table, logged, probe, dt)
+        if best is None or err < best[0]:
+            best = (err, plan)
+        if err < 1e-4:
+            break
+    assert best is not None
+    return replace(out, table=best[1].table, plan=best[1])
+
+
+def _reference_error(table: FloatArray, logged: FloatArray, ticks: npt.NDArray[np.int_],
+                     dt: float) -> float:
+    """Largest difference between ``table``'s reference and the logged one at ``ticks``."""
+    ref = np.zeros(logged.shape[1])
+    worst = 0.0
+    for k in ticks:
+        reference_at(table, float(k) * dt, ref)
+        worst = max(worst, float(np.abs(ref - logged[k]).max()))
+    return worst
 
 
 def ise_agreement(sitl: FloatArray, offline: FloatArray) -> list[tuple[str, float, float, float]]:
