@@ -25,7 +25,10 @@ from common.measurements import (
     UPD_GPS,
     new_measurement,
 )
+from fc.core import flightlog
 from fc.core.config import estimator_config_from_params
+from fc.core.guidance import GuidanceConfig, reference_at
+from groundstation.sitl.compare import FlightLog, estimation_rms, sensed_scenario, to_trace
 from groundstation.tuning import cli as tune_cli
 from groundstation.tuning import run as tune_run
 from groundstation.tuning.metrics import (
@@ -38,14 +41,15 @@ from groundstation.tuning.metrics import (
     M_ISE,
     M_RES,
     N_ACC,
+    N_METRICS,
     estimation_update,
 )
 from groundstation.tuning.options import model_setup
 from groundstation.tuning.rollout import TR_OUT, TR_X
 from groundstation.tuning.rollout_sensors import wire_geo, wire_round
-from groundstation.tuning.scenarios import hover
+from groundstation.tuning.scenarios import circle_land, hover, plan_from_file
 from groundstation.tuning.sim import ALIGN_S, Sensing, evaluate_batch, simulate
-from missions import PAPER_PSO, read_parm
+from missions import PAPER_PSO, mission_path, read_parm
 from sim_plant.wind import WindProfile
 
 PSO = PAPER_PSO.as_array()
@@ -218,3 +222,66 @@ def test_quad_tune_options_give_the_sensing_and_default_to_the_idealised_loop() 
     assert spec.describe()["sensing"]["estimator"] == "ekf"
     with pytest.raises(ValueError, match="--wind 'east'"):
         model_setup(ap.parse_args(["eval", "--gains", gains, "--wind", "east"]), {})
+
+
+def _log_of(x_est: np.ndarray, truth: np.ndarray, ref: np.ndarray, angles_d: np.ndarray
+            ) -> FlightLog:
+    """A FlightLog of len(x_est) ticks at 500 Hz with the given columns, float32 as logged."""
+    n = x_est.shape[0]
+    rows = np.zeros((n, flightlog.WIDTH))
+    cols = flightlog.OFFSETS
+    rows[:, cols["armed"]] = 1.0
+    rows[:, cols["x"]] = x_est
+    rows[:, cols["ref"]] = ref
+    rows[:, cols["angles_d"]] = angles_d
+    t_s = np.arange(n, dtype=np.float64) * 0.002
+    return FlightLog(t_s, rows.astype(np.float32).astype(np.float64), [], truth)
+
+
+def test_a_logs_trace_on_the_truth_takes_the_true_state_and_its_errors() -> None:
+    rng = np.random.default_rng(1)
+    n = 50
+    truth = rng.normal(0.0, 0.3, (n, 12))
+    est = truth + rng.normal(0.0, 0.01, (n, 12))
+    ref = rng.normal(0.0, 1.0, (n, 12))
+    log = _log_of(est, truth, ref, rng.normal(0.0, 0.1, (n, 2)))
+    tr = to_trace(log, 10, 30, truth=True)
+    np.testing.assert_array_equal(tr[:, TR_X:TR_X + 12], truth[10:40])
+    err = tr[:, TR_OUT + 4:TR_OUT + 10]
+    np.testing.assert_allclose(err[:, 3:6], truth[10:40, 3:6] - log.column("ref")[10:40, 0:3])
+    angles = log.column("angles_d")[10:40]
+    np.testing.assert_allclose(err[:, 0:2], truth[10:40, 0:2] - angles)
+    seen = to_trace(log, 10, 30)  # the controller's view: the estimate
+    np.testing.assert_array_equal(seen[:, TR_X:TR_X + 12], log.column("x")[10:40])
+    out = np.zeros(N_METRICS)
+    estimation_rms(log, 10, 30, out)
+    assert 0.0 < out[M_EST_POS] < 0.05
+    no_truth = dataclasses.replace(log, truth=np.full((n, 12), np.nan))
+    with pytest.raises(ValueError, match="STATE64"):
+        to_trace(no_truth, 10, 30, truth=True)
+
+
+def test_the_offline_mission_is_the_plan_whose_reference_the_fc_logged() -> None:
+    # About half of all start yaws make guidance add a 0.2 s hold (a one-ulp turn); the log
+    # has the yaw in float32, so the plan is told apart by the reference it flew.
+    path = mission_path("circle_land")
+    pos = (0.01188824, -0.00043303, 0.0226106)
+    y32 = float(np.float32(-0.06301324814558029))
+    yaws = [y32, float(np.nextafter(y32, 1.0))]
+    plans = [plan_from_file(path, start_enu_m=pos, start_yaw_rad=y, start_t_s=-0.002)
+             for y in yaws]
+    assert {len(p.table) for p in plans} == {6, 7}  # the two timings, one ulp apart
+    n, start = 5000, 1
+    for plan in plans:
+        ref = np.zeros((n, 12))
+        r = np.zeros(12)
+        for k in range(n):
+            reference_at(plan.table, (k - start) * 0.002, r)
+            ref[k] = r
+        x = np.zeros((n, 12))
+        x[:, 3:6], x[:, 2] = pos, y32
+        log = _log_of(x, x, ref, np.zeros((n, 2)))
+        got = sensed_scenario(circle_land(), log, start, (n - start) * 0.002,
+                              GuidanceConfig(), path)
+        assert got.table.shape == plan.table.shape
+        np.testing.assert_allclose(got.table, plan.table, atol=1e-6)
