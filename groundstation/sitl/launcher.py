@@ -308,7 +308,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
             wait_armable(client)
             load_params(client, params)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
-        go = None if resumed_wall and a.estimator != "ekf" else resume
+        go = resume  # the clock, held at 0 (or after the alignment), runs from the start
         if scn.name == "hover":
             _fly_hover(client, scn.duration_s, a.timeout, go)
         else:
