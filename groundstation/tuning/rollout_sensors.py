@@ -23,8 +23,9 @@ Metrics are the TRUE state's (groundstation.tuning.metrics ``true_errors``), plu
 estimation error. Every candidate of a batch draws from its own sensor and wind streams
 (sim_plant.rng: candidate i = stream index ``first + i``).
 
-``wire``: round each sample as the wire carries it (:func:`wire_round`), for the SITL
-comparison. ``geo`` (:func:`wire_geo`): home, whose altitude the barometer reads against.
+``wire``: round each sample and each rotor command as the wire carries them
+(:func:`wire_round`, :func:`wire_command`), for the SITL comparison. ``geo``
+(:func:`wire_geo`): home, whose altitude the barometer reads against.
 
 Trace rows as groundstation.tuning.rollout's (truth in the state columns, the true errors in
 the error columns), one per scenario tick; ``est_trace`` rows: the estimate flown (12).
@@ -69,7 +70,7 @@ from groundstation.tuning.metrics import (
 )
 from groundstation.tuning.rollout import ANGLE_LIMIT_RAD, N_TRACE, POSITION_ERROR_LIMIT_M
 from sim_plant.dynamics import rk4_step
-from sim_plant.params import D_WIND, N_STATE, P_D
+from sim_plant.params import D_WIND, N_STATE, P_D, P_OMEGA_MAX
 from sim_plant.sensors import new_accel_scratch, sensors_sample, true_acceleration
 from sim_plant.wind import wind_step
 
@@ -123,6 +124,15 @@ def wire_round(meas, geo):  # type: ignore[no-untyped-def]
     meas[M_GPS_EPV_M] = _u16(meas[M_GPS_EPV_M] * 100.0) * 0.01
 
 
+@noalloc_kernel
+def wire_command(omega_cmd, omega_max, out):  # type: ignore[no-untyped-def]
+    """The rotor speeds (rad/s) a plant applies for ``omega_cmd``: HIL_ACTUATOR_CONTROLS
+    carries omega / omega_max as float32, the plant clips it to [0, 1] (common.hil)."""
+    for i in range(4):
+        c = np.float64(np.float32(omega_cmd[i] / omega_max))
+        out[i] = (0.0 if c < 0.0 else (1.0 if c > 1.0 else c)) * omega_max
+
+
 @inline_kernel
 def _i16(v):  # type: ignore[no-untyped-def]
     r = round(v) if math.isfinite(v) else 0
@@ -170,6 +180,7 @@ def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_p
     t_div = math.nan
     k_done = 0
     omega = o[O_OMEGA:O_OMEGA + 4]
+    applied = np.zeros(4)  # what the plant applies: the command, or as the wire carries it
     x12 = xe[0:N_X12]
     # The plant's first sample, at t = 0, before any command.
     true_acceleration(x, omega, 0.0, p, dist, scratch, accel)
@@ -201,10 +212,15 @@ def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_p
                 est_trace[kk, :] = x12
             k_done = kk + 1
         t0_s = (k * steps_per_ctrl) * dt_phys
+        if wire:
+            wire_command(omega, p[P_OMEGA_MAX], applied)
+        else:
+            for i in range(4):
+                applied[i] = omega[i]
         if windy:
             wind_step(wp, ws, wrng, dist[D_WIND:D_WIND + 3])
         for j in range(steps_per_ctrl):
-            rk4_step(x, omega, t0_s + j * dt_phys, dt_phys, p, dist, work)
+            rk4_step(x, applied, t0_s + j * dt_phys, dt_phys, p, dist, work)
         if flying:
             bad = False
             for i in range(N_STATE):
@@ -220,7 +236,7 @@ def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_p
                 t_div = t_scn + dt_ctrl
                 break
         t_s = ((k + 1) * tick_us) * 1e-6
-        true_acceleration(x, omega, t_s, p, dist, scratch, accel)
+        true_acceleration(x, applied, t_s, p, dist, scratch, accel)
         sensors_sample(x, accel, t_s, geo[GEO_ALT0], prof, ss, srng, meas)
         if wire:
             wire_round(meas, geo)
