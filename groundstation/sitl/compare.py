@@ -21,11 +21,25 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from common import mavlink as ml
+from common.frames import Home, yaw_ned_to_enu
 from common.hil import STATE64_NAME
 from common.mavlink import read_tlog
 from fc.core import flightlog
-from fc.core.control import N_OUT, O_ERR, O_OMEGA, O_PHI_D, O_SAT, O_SURF, O_U, O_USW
-from fc.core.guidance import GuidanceConfig, Plan, reference_at
+from fc.core.config import configs_from_params, estimator_config_from_params
+from fc.core.control import (
+    N_OUT,
+    O_ERR,
+    O_OMEGA,
+    O_PHI_D,
+    O_SAT,
+    O_SURF,
+    O_U,
+    O_USW,
+    ControllerConfig,
+)
+from fc.core.guidance import GuidanceConfig, Plan, hold_table, plan_mission, reference_at
+from fc.core.mission_nav import nav_items
 from groundstation.tuning.metrics import (
     N_METRICS,
     estimation_from_trace,
@@ -33,9 +47,11 @@ from groundstation.tuning.metrics import (
     metrics_from_trace,
     true_errors,
 )
-from groundstation.tuning.rollout import N_TRACE, TR_OUT, TR_REF, TR_X
-from groundstation.tuning.scenarios import Scenario, plan_from_file
-from groundstation.tuning.sim import Sensing
+from groundstation.tuning.rollout import N_TRACE, TR_OUT, TR_REF, TR_X, RunResult
+from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, Scenario
+from groundstation.tuning.sim import Sensing, simulate
+from missions import Mission, read_mission_file, validate_mission
+from missions.wire import item_fields, item_from_wire
 from sim_plant.params import P_D, QuadParams
 from sim_plant.wind import WindProfile
 
@@ -161,49 +177,99 @@ def fly_sensing(sensors: str, estimator: str, seed: int, wind: str | None, turbu
 
 
 def sensed_scenario(scn: Scenario, log: FlightLog, start: int, window_s: float,
-                    guidance: GuidanceConfig, mission: Path | None = None) -> Scenario:
-    """The offline scenario that meets a flight on sensors scored over ``window_s`` from tick
-    ``start``: flown from sim t = 0 (the disturbance's clock as the plant's); a ``mission``
-    planned as the FC planned it, from its estimate at the tick before the start, when
-    MISSION_START came (the plant paused there), at that tick's time.
+                    guidance: GuidanceConfig, sensing: Sensing, mission: Path | None = None,
+                    estimate: FloatArray | None = None) -> tuple[Scenario, Sensing]:
+    """The offline scenario and sensing that meet a flight on sensors scored over
+    ``window_s`` from tick ``start``: flown from sim t = 0 (the disturbance's clock as the
+    plant's); the hover's target as quad-sitl sent it; a ``mission`` planned as the FC
+    planned it (its items as uploaded, :func:`as_uploaded`), from its estimate at the tick
+    before the start, when MISSION_START came (the plant paused there), in sim time.
 
-    The log keeps that estimate in float32, and a plan's timing can hang on the last bits of
-    the yaw (guidance adds a minimum-length hold for a yaw item whose turn is one rounding
-    error): of the yaws within the float32 rounding, the first whose plan reproduces the
+    That estimate: ``estimate`` (12; the offline run's own, :func:`estimate_before`, which is
+    the FC's), else the log's record of it, in float32. A plan's timing can hang on the last
+    bit of the yaw (guidance adds a minimum-length hold for a yaw item whose turn is one
+    rounding error), so of that yaw and its neighbours the first whose plan reproduces the
     reference the FC logged is taken."""
     out = replace(scn, duration_s=window_s)
     if mission is None:
-        return out
-    x = log.column("x")[start - 1]
-    dt = float(log.t_s[start] - log.t_s[start - 1])
+        if scn.name == "hover":  # its target as quad-sitl sent it: a float32 NED yaw
+            yaw = yaw_ned_to_enu(float(np.float32(math.pi / 2 - HOVER_YAW_RAD)))
+            out = replace(out, table=hold_table(HOVER_TARGET_ENU_M, yaw))
+        return out, sensing
+    x = log.column("x")[start - 1] if estimate is None else estimate
     pos = (float(x[3]), float(x[4]), float(x[5]))
-    logged = log.column("ref")[start:start + int(round(window_s / dt))]
+    n = int(round(window_s / float(log.t_s[start] - log.t_s[start - 1])))
+    logged = log.column("ref")[start:start + n]
+    times = log.t_s[start:start + n]
     probe = np.linspace(0, logged.shape[0] - 1, min(64, logged.shape[0])).astype(int)
     up = down = float(x[2])
     yaws = [up]
     for _ in range(2):  # the outcome alternates with the yaw's last bit: both are tried
         up, down = float(np.nextafter(up, math.inf)), float(np.nextafter(down, -math.inf))
         yaws += [up, down]
+    items = nav_items(as_uploaded(mission, sensing.home), sensing.home)
     best: tuple[float, Plan] | None = None
     for yaw in yaws:
-        plan = plan_from_file(mission, guidance, start_enu_m=pos, start_yaw_rad=yaw,
-                              start_t_s=-dt)
-        err = _reference_error(plan.table, logged, probe, dt)
+        plan = plan_mission(items, pos, yaw, float(log.t_s[start - 1]), guidance)
+        err = _reference_error(plan.table, logged, times, probe)
         if best is None or err < best[0]:
             best = (err, plan)
         if err < 1e-4:
             break
     assert best is not None
-    return replace(out, table=best[1].table, plan=best[1])
+    return replace(out, table=best[1].table, plan=best[1]), replace(sensing, sim_clock=True)
 
 
-def _reference_error(table: FloatArray, logged: FloatArray, ticks: npt.NDArray[np.int_],
-                     dt: float) -> float:
+def as_uploaded(path: Path, home: Home) -> Mission:
+    """A mission file's items as the FC holds them after an upload: each through
+    MISSION_ITEM_INT's bytes (float32 params and altitude, 1e-7 deg) and back (missions.wire,
+    the one conversion both sides use), for a vehicle at ``home``."""
+    mission, _home = read_mission_file(path)
+    validate_mission(mission)
+    gcs, fc = ml.MemoryLink.pair(255, 190, 1, 1)
+    for seq, item in enumerate(mission):
+        gcs.send(ml.mission_item_int(1, 1, seq, **item_fields(item)))
+    return tuple(item_from_wire(msg, home.alt_m) for msg, _addr in fc.recv(0.0))
+
+
+def as_sent(params: Mapping[str, float]) -> dict[str, float]:
+    """A parameter set as the FC holds it after a load over MAVLink: each value float32."""
+    return {k: float(np.float32(v)) for k, v in params.items()}
+
+
+def sensed_offline(scn: Scenario, log: FlightLog, start: int, window_s: float,
+                   params: Mapping[str, float], sensing: Sensing,
+                   mission: Path | None = None) -> RunResult:
+    """The offline run that meets a flight on sensors (:func:`fly_sensing`) scored over
+    ``window_s`` from tick ``start``: the vehicle as the FC flew it (``params`` loaded over
+    MAVLink, so float32), the scenario of :func:`sensed_scenario`."""
+    vc = configs_from_params(as_sent(params))
+    sensing = replace(sensing, ekf=estimator_config_from_params(as_sent(params)))
+    dt = float(log.t_s[start] - log.t_s[start - 1])
+    est = None if mission is None else estimate_before(scn, vc.gains, vc.ctrl, vc.plant,
+                                                       sensing, dt)
+    offline_scn, sensing = sensed_scenario(scn, log, start, window_s, vc.guidance, sensing,
+                                           mission, est)
+    return simulate(offline_scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
+
+
+def estimate_before(scn: Scenario, gains: FloatArray, ctrl: ControllerConfig,
+                    plant: QuadParams, sensing: Sensing, dt_s: float) -> FloatArray:
+    """The offline estimate (12, float64) at the tick before the scenario's start, which
+    ``sensing`` sets: the state a mission was planned from."""
+    before = replace(sensing, align_s=sensing.ground_s - dt_s)
+    run = simulate(replace(scn, duration_s=dt_s), gains, ctrl, plant, sensing=before)
+    assert run.estimate is not None
+    return np.array(run.estimate[0], dtype=np.float64)
+
+
+def _reference_error(table: FloatArray, logged: FloatArray, times: FloatArray,
+                     ticks: npt.NDArray[np.int_]) -> float:
     """Largest difference between ``table``'s reference and the logged one at ``ticks``."""
     ref = np.zeros(logged.shape[1])
     worst = 0.0
     for k in ticks:
-        reference_at(table, float(k) * dt, ref)
+        reference_at(table, float(times[k]), ref)
         worst = max(worst, float(np.abs(ref - logged[k]).max()))
     return worst
 

@@ -52,7 +52,7 @@ from groundstation.sitl.compare import (
     fly_sensing,
     ise_agreement,
     read_flight_log,
-    sensed_scenario,
+    sensed_offline,
     to_trace,
     trace_metrics,
 )
@@ -337,14 +337,13 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     t0 = float(log.t_s[start])
     dist = scn.disturbance
     if sensing is None:
-        offline_scn = replace(scn, duration_s=window_s, disturbance=Disturbance(
-            dist.kind, dist.amplitude, dist.freq_radps, t0))
+        offline = simulate(replace(scn, duration_s=window_s, disturbance=Disturbance(
+            dist.kind, dist.amplitude, dist.freq_radps, t0)), vc.gains, vc.ctrl, vc.plant)
     else:  # on sensors: the whole timeline from sim t = 0, the sensors' streams with it
         if a.estimator == "ekf":
             estimation_rms(log, start, n, sitl_m)
-        offline_scn = sensed_scenario(scn, log, start, window_s, vc.guidance,
-                                      None if scn.plan is None else path)
-    offline = simulate(offline_scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
+        offline = sensed_offline(scn, log, start, window_s, params, sensing,
+                                 None if scn.plan is None else path)
     table3({"SITL (FC log)": sitl_m, "offline": offline.metrics}, scn.name, console)
     if a.estimator == "ekf":
         for label, m in (("SITL", sitl_m), ("offline", offline.metrics)):

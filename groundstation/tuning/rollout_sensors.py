@@ -24,7 +24,9 @@ estimation error. Every candidate of a batch draws from its own sensor and wind 
 (sim_plant.rng: candidate i = stream index ``first + i``).
 
 ``wire``: round each sample and each rotor command as the wire carries them
-(:func:`wire_round`, :func:`wire_command`), for the SITL comparison. ``geo``
+(:func:`wire_round`, :func:`wire_command`), for the SITL comparison. ``sim_clock``: the
+reference table's times are sim times (the FC plans a mission in sim time), not the
+scenario's. ``geo``
 (:func:`wire_geo`): home, whose altitude the barometer reads against.
 
 Trace rows as groundstation.tuning.rollout's (truth in the state columns, the true errors in
@@ -33,13 +35,14 @@ the error columns), one per scenario tick; ``est_trace`` rows: the estimate flow
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import numpy.typing as npt
 from numba import prange
 
-from common.frames import LocalTangentPlane
+from common.frames import Home, LocalTangentPlane
 from common.jit import inline_kernel, kernel, noalloc_kernel, parallel_kernel
 from common.measurements import (
     M_ACCEL,
@@ -81,16 +84,44 @@ N_SCRATCH = new_accel_scratch().shape[0]
 
 
 GEO_LAT0, GEO_LON0, GEO_ALT0, GEO_DEG_PER_M_N, GEO_DEG_PER_M_E = 0, 1, 2, 3, 4
-N_GEO = 5
+GEO_LAT0_E7, GEO_LON0_E7, GEO_ALT0_MM = 5, 6, 7  # home on the wire's integer grids
+GEO_TABLE = 8  # then the east, north (GEO_HALF_H each side) and up (GEO_HALF_V) tables
+GEO_HALF_H = 20_000  # 1e-7 deg steps: about 1.5 km east and 2.2 km north of home
+GEO_HALF_V = 100_000  # mm: 100 m above and below home
+
+
+@functools.lru_cache(maxsize=4)
+def _geo_cached(home: Home) -> FloatArray:
+    plane = LocalTangentPlane(home)
+    h, v = GEO_HALF_H, GEO_HALF_V
+    g = np.zeros(GEO_TABLE + 2 * (2 * h + 1) + 2 * v + 1)
+    g[GEO_LAT0], g[GEO_LON0], g[GEO_ALT0] = home.lat_deg, home.lon_deg, home.alt_m
+    g[GEO_DEG_PER_M_N], g[GEO_DEG_PER_M_E] = plane.deg_per_m_north, plane.deg_per_m_east
+    lat0_e7, lon0_e7 = round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
+    alt0_mm = round(home.alt_m * 1000.0)
+    g[GEO_LAT0_E7], g[GEO_LON0_E7], g[GEO_ALT0_MM] = lat0_e7, lon0_e7, alt0_mm
+    # The FC's arithmetic (common.frames, common.hil_sensors), one IEEE operation at a time
+    # as numpy does it elementwise.
+    jh = np.arange(-h, h + 1, dtype=np.int64)
+    jv = np.arange(-v, v + 1, dtype=np.int64)
+    e = ((lon0_e7 + jh) * 1e-7 - home.lon_deg) / plane.deg_per_m_east
+    n = ((lat0_e7 + jh) * 1e-7 - home.lat_deg) / plane.deg_per_m_north
+    u = (alt0_mm + jv) * 1e-3 - home.alt_m
+    a = GEO_TABLE
+    g[a:a + e.size] = e
+    g[a + e.size:a + 2 * e.size] = n
+    g[a + 2 * e.size:] = u
+    g.setflags(write=False)
+    return g
 
 
 def wire_geo(plane: LocalTangentPlane) -> FloatArray:
     """The home and first-order map of ``plane`` (common.frames), as :func:`wire_round` takes
-    them: the map the plant puts a fix on the wire with and the FC takes it off with."""
-    g = np.zeros(N_GEO)
-    g[GEO_LAT0], g[GEO_LON0], g[GEO_ALT0] = plane.home.lat_deg, plane.home.lon_deg, plane.home.alt_m
-    g[GEO_DEG_PER_M_N], g[GEO_DEG_PER_M_E] = plane.deg_per_m_north, plane.deg_per_m_east
-    return g
+    them: the map the plant puts a fix on the wire with and the FC takes it off with, and
+    the FC's values of the wire's integers near home, tabulated: computed in a compiled
+    kernel, which may fuse a multiply and an add (common.jit), they would differ from the
+    FC's by a rounding error, and the estimator with them."""
+    return _geo_cached(plane.home).copy()
 
 
 @noalloc_kernel
@@ -107,14 +138,7 @@ def wire_round(meas, geo):  # type: ignore[no-untyped-def]
     meas[M_TEMP_C] = np.float64(np.float32(meas[M_TEMP_C]))
     if (int(meas[M_UPDATED]) & UPD_GPS) == 0:
         return
-    lat0, lon0, alt0 = geo[GEO_LAT0], geo[GEO_LON0], geo[GEO_ALT0]
-    dpn, dpe = geo[GEO_DEG_PER_M_N], geo[GEO_DEG_PER_M_E]
-    lat_e7 = round((lat0 + meas[M_GPS_POS + 1] * dpn) * 1e7)
-    lon_e7 = round((lon0 + meas[M_GPS_POS] * dpe) * 1e7)
-    alt_mm = round((alt0 + meas[M_GPS_POS + 2]) * 1000.0)
-    meas[M_GPS_POS] = (lon_e7 * 1e-7 - lon0) / dpe
-    meas[M_GPS_POS + 1] = (lat_e7 * 1e-7 - lat0) / dpn
-    meas[M_GPS_POS + 2] = alt_mm * 1e-3 - alt0
+    _gps_position_wire(meas, geo)
     ve, vn, vd = meas[M_GPS_VEL], meas[M_GPS_VEL + 1], -meas[M_GPS_VEL + 2]
     meas[M_GPS_VEL] = _i16(ve * 100.0) * 0.01
     meas[M_GPS_VEL + 1] = _i16(vn * 100.0) * 0.01
@@ -122,6 +146,27 @@ def wire_round(meas, geo):  # type: ignore[no-untyped-def]
     meas[M_GPS_T_S] = round(meas[M_GPS_T_S] * 1e6) * 1e-6
     meas[M_GPS_EPH_M] = _u16(meas[M_GPS_EPH_M] * 100.0) * 0.01
     meas[M_GPS_EPV_M] = _u16(meas[M_GPS_EPV_M] * 100.0) * 0.01
+
+
+@inline_kernel
+def _gps_position_wire(meas, geo):  # type: ignore[no-untyped-def]
+    """A fix's position onto HIL_GPS's integers and back as the FC reads it: the tables of
+    :func:`wire_geo` near home, the formula (within a rounding error) beyond them."""
+    lat0, lon0, alt0 = geo[GEO_LAT0], geo[GEO_LON0], geo[GEO_ALT0]
+    dpn, dpe = geo[GEO_DEG_PER_M_N], geo[GEO_DEG_PER_M_E]
+    lat_e7 = round((lat0 + meas[M_GPS_POS + 1] * dpn) * 1e7)
+    lon_e7 = round((lon0 + meas[M_GPS_POS] * dpe) * 1e7)
+    alt_mm = round((alt0 + meas[M_GPS_POS + 2]) * 1000.0)
+    h, v = GEO_HALF_H, GEO_HALF_V
+    je = lon_e7 - int(geo[GEO_LON0_E7])
+    jn = lat_e7 - int(geo[GEO_LAT0_E7])
+    ju = alt_mm - int(geo[GEO_ALT0_MM])
+    a = GEO_TABLE
+    meas[M_GPS_POS] = geo[a + h + je] if -h <= je <= h else (lon_e7 * 1e-7 - lon0) / dpe
+    a += 2 * h + 1
+    meas[M_GPS_POS + 1] = geo[a + h + jn] if -h <= jn <= h else (lat_e7 * 1e-7 - lat0) / dpn
+    a += 2 * h + 1
+    meas[M_GPS_POS + 2] = geo[a + v + ju] if -v <= ju <= v else alt_mm * 1e-3 - alt0
 
 
 @noalloc_kernel
@@ -149,7 +194,7 @@ def _u16(v):  # type: ignore[no-untyped-def]
 
 @kernel
 def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_phys_us,  # type: ignore[no-untyped-def]
-                       n_align, use_ekf, wire, geo, prof, ss, srng, wp, ws, wrng,
+                       n_align, use_ekf, wire, sim_clock, geo, prof, ss, srng, wp, ws, wrng,
                        windy, est0, ecfg, out, trace, est_trace):
     """Fly one candidate on its sensors (``prof``, state ``ss``/``srng`` from
     new_sensor_state), its wind (``wp``, ``ws``/``wrng`` from new_wind_state; used if
@@ -192,7 +237,7 @@ def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_p
         flying = k >= n_align
         t_scn = (k - n_align) * dt_ctrl
         if flying:
-            reference_at(table, t_scn, ref)
+            reference_at(table, (k * tick_us) * 1e-6 if sim_clock else t_scn, ref)
             if use_ekf:
                 controller_update(gains, cfg, ref, xe, cstate, o)
             else:
@@ -247,7 +292,7 @@ def rollout_sensed_one(gains, cfg, p, dist0, table, x0, mc, steps_per_ctrl, dt_p
 
 @parallel_kernel
 def rollout_sensed_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl, dt_phys_us,  # type: ignore[no-untyped-def]
-                         n_align, use_ekf, wire, geo, prof, ss_n, srng_n, wp, ws_n,
+                         n_align, use_ekf, wire, sim_clock, geo, prof, ss_n, srng_n, wp, ws_n,
                          wrng_n, windy, est0, ecfg, out_n):
     """:func:`rollout_sensed_one` for each row i, with its own sensor and wind streams
     (row i of ``ss_n``/``srng_n``/``ws_n``/``wrng_n``); metrics into out_n. In parallel."""
@@ -255,6 +300,6 @@ def rollout_sensed_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctr
     no_est = np.zeros((0, N_X12))
     for i in prange(gains_n.shape[0]):
         rollout_sensed_one(gains_n[i], cfg, p_n[i], dist_n[i], table, x0, mc, steps_per_ctrl,
-                           dt_phys_us, n_align, use_ekf, wire, geo, prof, ss_n[i],
+                           dt_phys_us, n_align, use_ekf, wire, sim_clock, geo, prof, ss_n[i],
                            srng_n[i], wp, ws_n[i], wrng_n[i], windy, est0, ecfg, out_n[i],
                            no_trace, no_est)

@@ -63,7 +63,9 @@ class Sensing:
     sensors and the estimator run from sim t = 0; None: ``ALIGN_S`` flying the EKF, else
     0); ``ekf``: the estimator's configuration (default: the declared EKF2_* parameters);
     ``wire``: round the samples as HIL_SENSOR and HIL_GPS carry them; ``home``: where the
-    vehicle starts (the barometer's altitude, the GPS's map onto the wire)."""
+    vehicle starts (the barometer's altitude, the GPS's map onto the wire); ``sim_clock``:
+    the scenario's reference table is timed in sim time (as the FC plans a mission), not
+    from the scenario's start."""
 
     profile: str | SensorProfile = "ideal"
     estimator: str = "truth"
@@ -73,6 +75,7 @@ class Sensing:
     ekf: EstimatorConfig | None = None
     wire: bool = False
     home: Home = field(default_factory=Home)
+    sim_clock: bool = False
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -111,6 +114,7 @@ class _SensedInputs(NamedTuple):
     n_align: int
     use_ekf: bool
     wire: bool
+    sim_clock: bool
     geo: FloatArray
     prof: FloatArray
     ss: FloatArray
@@ -148,7 +152,7 @@ def _sensed_inputs(sensing: Sensing, ctrl: ControllerConfig, plant: QuadParams, 
         raise ValueError(f"align time {align_s} s is not a whole number of control "
                          f"periods of {spc * dt_phys} s")
     return _SensedInputs(
-        dt_us, n_align, sensing.estimator == "ekf", sensing.wire,
+        dt_us, n_align, sensing.estimator == "ekf", sensing.wire, sensing.sim_clock,
         wire_geo(LocalTangentPlane(sensing.home)), parr,
         np.ascontiguousarray(ss[first_index:]), np.ascontiguousarray(srng[first_index:]),
         warr, np.ascontiguousarray(ws[first_index:]), np.ascontiguousarray(wrng[first_index:]),

@@ -3,7 +3,8 @@ samples px4-gazebo sensors with a seed, the FC flies its EKF's estimate, and the
 with the same profile, seed and estimator, over the same timeline from sim t = 0 (the
 ground wait while the EKF aligns included), gives the same flight: the ISE of the TRUE
 state (the log's STATE64) within 1 % on every axis, and the same estimation error. The
-mission is planned offline from the estimate the FC planned it from."""
+vehicle, the hover's target and the mission are the FC's as they came over MAVLink
+(float32), the mission planned from the estimate the FC planned it from."""
 
 from __future__ import annotations
 
@@ -41,5 +42,9 @@ def test_a_flight_on_px4_gazebo_and_the_ekf_agrees_with_offline_within_1_percent
         assert sitl[key] == pytest.approx(offline[key], rel=0.01), key
     # The estimate was flown, not the truth: its error is there, and small.
     assert 0.0 < sitl["est_pos_rms_m"] < 0.05
-    # Scored over the scenario (hover: 20 s; the mission: until it disarmed after landing).
-    assert sitl["duration_s"] == pytest.approx(20.0 if scenario == "hover" else 18.7, abs=0.5)
+    # Scored over the scenario: hover 20 s; the mission until it disarmed after landing (when
+    # depends on the estimate: the landing is detected on it).
+    if scenario == "hover":
+        assert sitl["duration_s"] == pytest.approx(20.0)
+    else:
+        assert 17.0 < sitl["duration_s"] <= 20.0

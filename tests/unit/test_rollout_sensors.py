@@ -166,12 +166,10 @@ def test_the_wire_rounding_is_what_the_fc_takes_off_the_wire() -> None:
         assert take_gps(fix, fc, plane)
         ours = meas.copy()
         wire_round(ours, wire_geo(plane))
-        # The integers exactly; positions to 1e-9 m (the compiled kernel may fuse a multiply
-        # and an add, common.jit, where Python rounds twice).
-        sl = slice(M_GPS_VEL, M_GPS_EPV_M + 1)
+        # To the bit, as the FC's estimator must see it.
+        sl = slice(M_GPS_POS, M_GPS_EPV_M + 1)
         np.testing.assert_array_equal(ours[sl], fc[sl])
         pos = slice(M_GPS_POS, M_GPS_POS + 3)
-        np.testing.assert_allclose(ours[pos], fc[pos], rtol=0.0, atol=1e-9)
         assert np.abs(ours[pos] - meas[pos]).max() < 0.006  # 1e-7 deg, 1 mm: under 6 mm
 
 
@@ -268,7 +266,7 @@ def test_the_offline_mission_is_the_plan_whose_reference_the_fc_logged() -> None
     pos = (0.01188824, -0.00043303, 0.0226106)
     y32 = float(np.float32(-0.06301324814558029))
     yaws = [y32, float(np.nextafter(y32, 1.0))]
-    plans = [plan_from_file(path, start_enu_m=pos, start_yaw_rad=y, start_t_s=-0.002)
+    plans = [plan_from_file(path, start_enu_m=pos, start_yaw_rad=y, start_t_s=0.0)
              for y in yaws]
     assert {len(p.table) for p in plans} == {6, 7}  # the two timings, one ulp apart
     n, start = 5000, 1
@@ -276,12 +274,12 @@ def test_the_offline_mission_is_the_plan_whose_reference_the_fc_logged() -> None
         ref = np.zeros((n, 12))
         r = np.zeros(12)
         for k in range(n):
-            reference_at(plan.table, (k - start) * 0.002, r)
+            reference_at(plan.table, k * 0.002, r)  # the FC's clock: sim time
             ref[k] = r
         x = np.zeros((n, 12))
         x[:, 3:6], x[:, 2] = pos, y32
         log = _log_of(x, x, ref, np.zeros((n, 2)))
-        got = sensed_scenario(circle_land(), log, start, (n - start) * 0.002,
-                              GuidanceConfig(), path)
-        assert got.table.shape == plan.table.shape
+        got, sensing = sensed_scenario(circle_land(), log, start, (n - start) * 0.002,
+                                       GuidanceConfig(), EKF_GAZEBO, path)
+        assert got.table.shape == plan.table.shape and sensing.sim_clock
         np.testing.assert_allclose(got.table, plan.table, atol=1e-6)
