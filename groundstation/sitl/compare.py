@@ -1,4 +1,5 @@
-"""Reading the FC's on-board log (.tlog) back into metrics and plots.
+"""Reading the FC's on-board log (.tlog) back into metrics and plots, and the offline run that
+meets a flight.
 
 The log's DEBUG_FLOAT_ARRAY "SMC" records (layout: fc.core.flightlog) are turned into the same
 trace layout the offline rollout produces, and scored by the same metric kernel, so SITL and
@@ -9,6 +10,12 @@ estimate's; the log also keeps each step's true state (the plant's STATE64, comm
 ``to_trace(..., truth=True)`` puts the true state and its errors
 (groundstation.tuning.metrics ``true_errors``, as the offline rollouts on sensors score)
 in the trace, and :func:`estimation_rms` the estimate's error against it.
+
+The offline run of a flight on sensors (:func:`sensed_offline`) is the same flight to the
+rounding: the whole timeline from sim t = 0 on the same sensor streams, the wire's rounding
+of every sample and command, and the FC's inputs as MAVLink delivered them (parameters,
+the hover's target and the mission items in float32 and integers), a mission planned when
+and from where the FC planned it.
 """
 
 from __future__ import annotations
@@ -164,7 +171,7 @@ def fly_sensing(sensors: str, estimator: str, seed: int, wind: str | None, turbu
     """The offline run that meets a SITL flight on sensors (``quad-sitl --sensors ...``) whose
     scenario started at sim time ``t0_s``: the same profile, estimator (configured by the
     flight's parameters), seed and wind, the sensors' streams from sim t = 0 with the ground
-    time ``t0_s`` before the scenario, HIL_SENSOR's float32 rounding; None for the paper's
+    time ``t0_s`` before the scenario, the wire's rounding; None for the paper's
     idealised loop (ideal sensors, the truth, no wind), which the plain rollout meets."""
     w = tuple(float(v) for v in wind.split(",")) if wind else (0.0, 0.0, 0.0)
     turb: str | float = turbulence if turbulence in ("off", "light", "moderate", "severe") \
