@@ -12,7 +12,7 @@ import pytest
 
 from common import mavlink as ml
 from common.frames import Home, LocalTangentPlane
-from common.hil_sensors import gps_wire, take_gps
+from common.hil_sensors import gps_wire, sensor_fields, take_gps, take_sensor
 from common.measurements import (
     M_GPS_EPH_M,
     M_GPS_EPV_M,
@@ -27,6 +27,7 @@ from common.measurements import (
 )
 from fc.core import flightlog
 from fc.core.config import estimator_config_from_params
+from fc.core.estimator import estimator_update, new_estimator_state
 from fc.core.guidance import GuidanceConfig, reference_at
 from groundstation.sitl.compare import FlightLog, estimation_rms, sensed_scenario, to_trace
 from groundstation.tuning import cli as tune_cli
@@ -50,6 +51,14 @@ from groundstation.tuning.rollout_sensors import wire_geo, wire_round
 from groundstation.tuning.scenarios import circle_land, hover, plan_from_file
 from groundstation.tuning.sim import ALIGN_S, Sensing, evaluate_batch, simulate
 from missions import PAPER_PSO, mission_path, read_parm
+from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.sensors import (
+    load_profile,
+    new_accel_scratch,
+    new_sensor_state,
+    sensors_sample,
+    true_acceleration,
+)
 from sim_plant.wind import WindProfile
 
 PSO = PAPER_PSO.as_array()
@@ -283,3 +292,34 @@ def test_the_offline_mission_is_the_plan_whose_reference_the_fc_logged() -> None
                                        GuidanceConfig(), EKF_GAZEBO, path)
         assert got.table.shape == plan.table.shape and sensing.sim_clock
         np.testing.assert_allclose(got.table, plan.table, atol=1e-6)
+
+
+def test_the_offline_estimate_is_the_fcs_on_what_came_over_the_wire() -> None:
+    # The plant's samples through HIL_SENSOR/HIL_GPS bytes into the FC's estimator, against
+    # the offline kernel's alignment on the same seed: the same estimate, to the bit.
+    n = 1500  # 3 s at rest: the EKF initialises, takes GPS fixes, converges
+    qp = QuadParams()
+    prof = load_profile("px4-gazebo").as_array(500.0, qp.g_mps2)
+    ss, rng = new_sensor_state(prof, 0)
+    plane = LocalTangentPlane(Home())
+    est = new_estimator_state()
+    cfg = estimator_config_from_params({}).as_array()
+    x, acc, scratch = initial_state(), np.zeros(3), new_accel_scratch()
+    meas, fc_meas, x12 = new_measurement(), new_measurement(), np.zeros(12)
+    plant, fc = ml.MemoryLink.pair(1, 51, 1, 1)
+    for k in range(n + 1):
+        t_us = k * 2000
+        true_acceleration(x, np.zeros(4), t_us * 1e-6, qp.as_array(),
+                          Disturbance("off").as_array(), scratch, acc)
+        sensors_sample(x, acc, t_us * 1e-6, Home().alt_m, prof, ss, rng, meas)
+        for name, flat in sensor_fields(meas, t_us, plane):
+            plant.send(ml.message_from_fields(name, flat))
+        got = [m for m, _ in fc.recv(0.0)]
+        assert take_sensor(got[0], fc_meas)
+        for fix in got[1:]:
+            assert take_gps(fix, fc_meas, plane)
+        estimator_update(est, fc_meas, cfg, x12)
+    run = simulate(hover(duration_s=0.002), PSO,
+                   sensing=Sensing("px4-gazebo", "ekf", 0, align_s=n * 0.002, wire=True))
+    assert run.estimate is not None
+    assert run.estimate[0].tolist() == x12.tolist()
