@@ -37,7 +37,7 @@ import numpy as np
 from rich.console import Console
 
 from common import mavlink as ml
-from common.errors import QuadError
+from common.errors import CommandRefused, QuadError
 from common.mavlink.modes import MISSION, OFFBOARD
 from common.signing import key_from_file
 from common.telemetry import fc_options as fc_telemetry
@@ -309,12 +309,16 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
             load_params(client, params)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
         go = resume  # the clock, held at 0 (or after the alignment), runs from the start
-        if scn.name == "hover":
-            _fly_hover(client, scn.duration_s, a.timeout, go)
-        else:
-            path = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
-                else mission_path(a.scenario)
-            _fly_mission(client, path, a.timeout, go)
+        path = Path(a.scenario) if a.scenario.endswith((".plan", ".waypoints", ".txt")) \
+            else mission_path(a.scenario)
+        try:
+            if scn.name == "hover":
+                _fly_hover(client, scn.duration_s, a.timeout, go)
+            else:
+                _fly_mission(client, path, a.timeout, go)
+        except CommandRefused as exc:  # a LAND after a crash, say: tell why, not only that
+            said = [t for t in client.statustexts if "crash" in t.lower() or "lost" in t.lower()]
+            raise QuadError(f"{exc}; the vehicle said: {'; '.join(said) or 'nothing'}") from exc
         flight_wall = time.monotonic() - resumed_wall[0]  # sim time 0 to seen disarmed
         texts = list(getattr(client, "statustexts", []))
     wall = time.monotonic() - t_wall
