@@ -65,9 +65,13 @@ def test_commands_streams_battery_and_mission_lists(tmp_path: Path) -> None:
             link.send(ml.request_message(1, 1, ml.message_id(name)))
             c.wait_for(lambda m, n=name: m.get_type() == n, 2, name)
         st = c.wait_for(lambda m: m.get_type() == "SYS_STATUS", 3, "SYS_STATUS")
-        gyro, mag = ml.MAV_SYS_STATUS_SENSOR_3D_GYRO, ml.MAV_SYS_STATUS_SENSOR_3D_MAG
-        assert st.onboard_control_sensors_present & gyro and st.onboard_control_sensors_health \
-            & gyro and not st.onboard_control_sensors_present & mag
+        # Every sensor the plant sends (HIL_SENSOR, HIL_GPS) is present and healthy, and
+        # the magnetometer is among them (issue 13).
+        for bit in (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO, ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+                    ml.MAV_SYS_STATUS_SENSOR_3D_MAG, ml.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE,
+                    ml.MAV_SYS_STATUS_SENSOR_GPS):
+            assert st.onboard_control_sensors_present & bit, bit
+            assert st.onboard_control_sensors_health & bit, bit
         assert not st.onboard_control_sensors_present & ml.MAV_SYS_STATUS_GEOFENCE
         assert st.onboard_control_sensors_health & ml.MAV_SYS_STATUS_GEOFENCE  # no breach
         # Missions: partial write replaces one item, partial read, set current.

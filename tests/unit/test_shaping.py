@@ -19,7 +19,7 @@ from fc.core.shaping import Shaper, ShapingLimits, wrap_pi
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from sim_plant.dynamics import new_work, rk4_step
-from sim_plant.params import QuadParams, initial_state
+from sim_plant.params import Disturbance, QuadParams, initial_state
 
 DT = 0.002
 LIM = ShapingLimits()
@@ -211,7 +211,7 @@ def flight_run(script, seconds: float, params: dict[str, float] | None = None): 
         assert reg.set(k, v)[0]
     f = Flight(reg, Home())
     p = QuadParams().as_array()
-    dist = np.zeros(9)
+    dist = Disturbance().as_array()  # off, no wind
     x = initial_state()
     work = new_work()
     t = 0.0
