@@ -1,0 +1,65 @@
+"""MAVProxy on a vehicle flying its EKF on px4-gazebo sensors (issue 13): MAVProxy's own
+``status SYS_STATUS`` shows gyro, accelerometer, magnetometer, barometer, GPS and AHRS
+present and healthy, and the mission of test_mavproxy (params, ``wp load``, arm,
+MISSION_START) flies to the end on the estimate."""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from common import mavlink as ml
+from groundstation.gcs.client import MavClient
+from groundstation.sitl.launcher import Sitl, wait_armable
+from tests.process.test_mavproxy import MavProxy, fly_with_mavproxy
+
+pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]
+SENSORS = (ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | ml.MAV_SYS_STATUS_SENSOR_3D_MAG | ml.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | ml.MAV_SYS_STATUS_SENSOR_GPS | ml.MAV_SYS_STATUS_AHRS)
+
+
+def mavproxy_health(mp: MavProxy, timeout_s: float) -> tuple[int, int]:
+    """(present, healthy) from the SYS_STATUS line MAVProxy prints for ``status
+    SYS_STATUS``, asked until every sensor is healthy or ``timeout_s`` runs out."""
+    deadline = time.monotonic() + timeout_s
+    got = (0, 0)
+    while time.monotonic() < deadline:
+        n = len(mp.lines)
+        mp.send("status SYS_STATUS")
+        time.sleep(0.5)
+        for ln in mp.lines[n:]:
+            pres = re.search(r"onboard_control_sensors_present\s*:\s*(\d+)", ln)
+            heal = re.search(r"onboard_control_sensors_health\s*:\s*(\d+)", ln)
+            if pres and heal:
+                got = (int(pres.group(1)), int(heal.group(1)))
+        if got[1] & SENSORS == SENSORS:
+            return got
+    raise AssertionError(f"MAVProxy's SYS_STATUS never showed every sensor healthy: {got}\n"
+                         + "\n".join(mp.lines[-20:]))
+
+
+def test_mavproxy_shows_the_sensors_healthy_and_flies_on_the_ekf(tmp_path: Path) -> None:
+    with ml.UdpLink(bind=("127.0.0.1", 0)) as probe:
+        port = probe.port
+    obs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=254, compid=190)
+    try:
+        with Sitl(tmp_path, ["--speed", "3"], "off", sensors="px4-gazebo",
+                  estimator="ekf") as sitl:
+            v = sitl.add_vehicle(1, f"127.0.0.1:{port}", "none")
+            obs.remote = ("127.0.0.1", int(v["listen"]))
+            observer = MavClient(obs)
+            observer.wait_heartbeat(30)
+            mp = MavProxy(port, tmp_path / "health")
+            try:
+                present, healthy = mavproxy_health(mp, 30)
+                assert present & SENSORS == SENSORS
+            finally:
+                mp.stop()
+            wait_armable(observer)
+            fly_with_mavproxy(port, tmp_path, observer)
+    finally:
+        obs.close()
