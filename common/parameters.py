@@ -73,11 +73,52 @@ def _gain_specs() -> list[ParamSpec]:
     return specs
 
 
+def _axis_specs(prefix: str, values: tuple[float, ...], units: tuple[str, str], what: str,
+                bound: float = GAIN_MAX) -> list[ParamSpec]:
+    """Six per-axis gains ``<prefix>_<AXIS>``; ``units``: (angle axes, position axes)."""
+    return [ParamSpec(f"{prefix}_{axis}", v, 0.0, bound,
+                      units[0] if axis in _ANGLE_AXES else units[1], f"{what} for {axis.lower()}")
+            for axis, v in zip(AXES, values, strict=True)]
+
+
+# The other controllers of CTRL_TYPE (fc.core.controllers): hand-picked defaults that hold
+# hover with and without the paper's disturbance (missions/gains/<name>.parm ship them).
+PID_KP = (1200.0, 1200.0, 1200.0, 12.0, 12.0, 12.0)
+PID_KI = (8000.0, 8000.0, 8000.0, 8.0, 8.0, 8.0)
+PID_KD = (60.0, 60.0, 60.0, 6.0, 6.0, 6.0)
+STA_K1 = (3.0, 3.0, 3.0, 3.0, 3.0, 3.0)
+STA_K2 = (5.0, 5.0, 5.0, 5.0, 5.0, 5.0)
+ISMC_K = (1.5, 1.5, 1.5, 1.5, 1.5, 1.5)
+
+
+def _controller_specs() -> list[ParamSpec]:
+    return [
+        ParamSpec("CTRL_TYPE", 0, 0, 3, "",
+                  "controller: 0 SMC (paper), 1 cascaded PID, 2 super-twisting, 3 integral SMC",
+                  integer=True),
+        *_axis_specs("PID_KP", PID_KP, ("1/s^2", "1/s^2"), "PID proportional gain kp",
+                     1e5),
+        *_axis_specs("PID_KI", PID_KI, ("1/s^3", "1/s^3"), "PID integral gain ki", 1e6),
+        *_axis_specs("PID_KD", PID_KD, ("1/s", "1/s"), "PID derivative gain kd"),
+        *_axis_specs("STA_LAM", PAPER_PSO_LAMBDA, ("1/s", "1/s"),
+                     "super-twisting sliding-surface slope lambda"),
+        *_axis_specs("STA_K1", STA_K1, ("rad^0.5/s^1.5", "m^0.5/s^1.5"),
+                     "super-twisting gain k1 on |s|^(1/2) sign(s)"),
+        *_axis_specs("STA_K2", STA_K2, ("rad/s^3", "m/s^3"),
+                     "super-twisting integral gain k2 on sign(s)"),
+        *_axis_specs("ISMC_LAM", PAPER_PSO_LAMBDA, ("1/s", "1/s"),
+                     "integral SMC nominal-loop slope lambda"),
+        *_axis_specs("ISMC_K", ISMC_K, ("rad/s^2", "m/s^2"),
+                     "integral SMC switching gain k"),
+    ]
+
+
 GAIN_NAMES: tuple[str, ...] = tuple(s.name for s in _gain_specs())
 """The twelve gain ids in kernel order: lambda_1..6 then k_1..6 (roll, pitch, yaw, x, y, z)."""
 
 PARAMS: tuple[ParamSpec, ...] = (
     *_gain_specs(),
+    *_controller_specs(),
     ParamSpec("SMC_SW_MODE", 0, 0, 2, "", "switching function: 0 sign, 1 sat(s/phi), 2 tanh(s/phi)",
               integer=True),
     ParamSpec("SMC_BL_PHI", 0.05, 1e-6, 100.0, "",

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from common.parameters import AXES, check_value, defaults
-from fc.core.control import ControllerConfig, gains_array
+from common.parameters import check_value, defaults
+from fc.core.control import ControllerConfig
+from fc.core.controllers import controller_of_params, gains_from_params
 from fc.core.estimator import EstimatorConfig
 from fc.core.guidance import GuidanceConfig
 from fc.core.shaping import ShapingLimits
@@ -69,8 +70,9 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
     link timeouts) are checked here and read by those services."""
     v = checked_params(values)
     plant = plant_from_params(v)
+    kind = controller_of_params(v)
     ctrl = ControllerConfig(
-        switching=SWITCHING_MODES[int(v["SMC_SW_MODE"])], bl_phi=v["SMC_BL_PHI"],
+        kind=kind, switching=SWITCHING_MODES[int(v["SMC_SW_MODE"])], bl_phi=v["SMC_BL_PHI"],
         adaptive=v["SMC_ADAPT"] > 0.5, ad_gamma=v["SMC_AD_GAMMA"], ad_eps=v["SMC_AD_EPS"],
         ad_sigma=v["SMC_AD_SIGMA"], ad_kmax=v["SMC_AD_KMAX"],
         rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
@@ -78,7 +80,7 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],
         cruise_speed_mps=v["NAV_CRUISE_SPD"], settle_s=v["NAV_SETTLE_S"],
         rtl_alt_m=v["RTL_RETURN_ALT"])
-    gains = gains_array([v[f"SMC_LAM_{a}"] for a in AXES], [v[f"SMC_K_{a}"] for a in AXES])
+    gains = gains_from_params(v, kind)
     shaping = ShapingLimits(
         xy_vel_max_mps=v["MPC_XY_VEL_MAX"], z_vel_up_mps=v["MPC_Z_VEL_MAX_UP"],
         z_vel_dn_mps=v["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=v["MPC_ACC_HOR"],

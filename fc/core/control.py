@@ -16,16 +16,21 @@ import numpy as np
 import numpy.typing as npt
 
 from common.jit import inline_kernel, noalloc_kernel
+from fc.core.ismc import ismc_axis
 from fc.core.mixer import mix
 from fc.core.pid import pid_axis
 from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis
+from fc.core.sta import sta_axis
 from sim_plant.params import QuadParams
 
 FloatArray = npt.NDArray[np.float64]
 
-KIND_SMC, KIND_PID = 0, 1
+KIND_SMC, KIND_PID, KIND_STA, KIND_ISMC = 0, 1, 2, 3
+KINDS = {"smc": KIND_SMC, "pid": KIND_PID, "sta": KIND_STA, "ismc": KIND_ISMC}
 
-# Gains array (18): SMC uses lambda_1..6 then k_1..6; PID uses kp_1..6, ki_1..6, kd_1..6.
+# Gains array (18): SMC uses lambda_1..6 then k_1..6; PID uses kp_1..6, ki_1..6, kd_1..6;
+# super-twisting lambda_1..6, k1_1..6, k2_1..6; integral SMC lambda_1..6, k_1..6
+# (fc.core.controllers names the parameter of each slot).
 N_GAINS = 18
 
 # Controller configuration array.
@@ -39,9 +44,10 @@ N_CONFIG = 19
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
 N_REF = 12
 
-# Controller state (13): adapted k per axis, PID integrals per axis, "started" flag.
-S_K, S_INT, S_STARTED = 0, 6, 12
-N_CSTATE = 13
+# Controller state (19): adapted k per axis; per axis the PID integral, the super-twisting v
+# or the integral SMC's z; "started" flag; per axis "integral SMC z initialised" flags.
+S_K, S_INT, S_STARTED, S_INIT = 0, 6, 12, 13
+N_CSTATE = 19
 
 # Output array (41).
 O_OMEGA = 0  # 4 commanded rotor speeds after the clip, rad/s
@@ -84,8 +90,9 @@ class ControllerConfig:
     model: QuadParams = QuadParams()
 
     def __post_init__(self) -> None:
-        if self.kind not in ("smc", "pid"):
-            raise ValueError(f"controller kind {self.kind!r}: expected smc or pid")
+        if self.kind not in KINDS:
+            raise ValueError(f"controller kind {self.kind!r}: expected one of "
+                             f"{', '.join(KINDS)}")
         if self.switching not in ("sign", "sat", "tanh"):
             raise ValueError(f"switching {self.switching!r}: expected sign, sat or tanh")
         if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
@@ -99,7 +106,7 @@ class ControllerConfig:
 
     def as_array(self) -> FloatArray:
         c = np.zeros(N_CONFIG, dtype=np.float64)
-        c[C_KIND] = KIND_SMC if self.kind == "smc" else KIND_PID
+        c[C_KIND] = KINDS[self.kind]
         c[C_SW_MODE] = {"sign": SW_SIGN, "sat": SW_SAT, "tanh": SW_TANH}[self.switching]
         c[C_BL_PHI] = self.bl_phi
         c[C_ADAPT] = 1.0 if self.adaptive else 0.0
@@ -137,7 +144,31 @@ def wrap_pi(a):  # type: ignore[no-untyped-def]
 def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
     """Control u_i of axis i (0..5) by the configured law; fills the diagnostics of out."""
     dt = cfg[C_DT]
-    if int(cfg[C_KIND]) == KIND_PID:
+    kind = int(cfg[C_KIND])
+    if kind == KIND_STA:
+        s, u_eq, u_sw, cstate[S_INT + i] = sta_axis(e, de, cstate[S_INT + i], xdd_d, f, inv_b,
+                                                    gains[i], gains[6 + i], gains[12 + i], dt)
+        out[O_ERR + i] = e
+        out[O_SURF + i] = s
+        out[O_UEQ + i] = u_eq
+        out[O_USW + i] = u_sw
+        out[O_KCUR + i] = gains[6 + i]
+        return u_eq + u_sw
+    if kind == KIND_ISMC:
+        lam = gains[i]
+        if cstate[S_INIT + i] < 0.5:  # z_0 = -sigma_0: s = 0 from the first tick
+            cstate[S_INT + i] = -(de + lam * e)
+            cstate[S_INIT + i] = 1.0
+        s, u_eq, u_sw, cstate[S_INT + i] = ismc_axis(e, de, cstate[S_INT + i], xdd_d, f, inv_b,
+                                                     lam, gains[6 + i], int(cfg[C_SW_MODE]),
+                                                     cfg[C_BL_PHI], dt)
+        out[O_ERR + i] = e
+        out[O_SURF + i] = s
+        out[O_UEQ + i] = u_eq
+        out[O_USW + i] = u_sw
+        out[O_KCUR + i] = gains[6 + i]
+        return u_eq + u_sw
+    if kind == KIND_PID:
         u, cstate[S_INT + i] = pid_axis(e, de, cstate[S_INT + i], xdd_d, f, inv_b,
                                         gains[i], gains[6 + i], gains[12 + i], dt)
         out[O_ERR + i] = e
@@ -174,6 +205,7 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
         for i in range(6):
             cstate[S_K + i] = gains[6 + i]
             cstate[S_INT + i] = 0.0
+            cstate[S_INIT + i] = 0.0
         cstate[S_STARTED] = 1.0
     ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
     m, l, g = cfg[C_M], cfg[C_L], cfg[C_G]

@@ -1,0 +1,37 @@
+"""Integral sliding-mode control of one axis, scalar kernel.
+
+Law (Utkin & Shi, "Integral sliding mode in systems operating under uncertainty
+conditions", Proc. 35th IEEE CDC, 1996, eqs 3-6): the control is a nominal part u0 plus a
+discontinuous part u1; the sliding variable
+
+    s = sigma(t) - sigma(0) - integral_0^t d(sigma)/dt |_(nominal, u = u0) dtau
+
+is zero from t = 0 (no reaching phase), and on s = 0 the axis follows the nominal closed
+loop exactly whatever the matched disturbance d, |d| < k. Here, on an axis X'' = f + b u + d
+with error e = X - X_d: sigma = de + lambda e (the paper's surface, eq 33), u0 the
+equivalent part of the paper's law (eq 38), under which e'' = -2 lambda de - lambda^2 e, so
+the nominal d(sigma)/dt = -lambda sigma; and u1 = -(k/b) sw(s) with the paper's switching
+function (sign, or sat/tanh with a boundary layer). Then ds/dt = d - k sw(s).
+
+Discrete form, at the control period T (forward Euler on the integral z, z_0 = -sigma_0):
+
+    sigma_k = de_k + lambda e_k
+    s_k = sigma_k + z_k
+    u_k = u0_k - (k/b) sw(s_k)
+    z_{k+1} = z_k + T lambda sigma_k
+"""
+
+from __future__ import annotations
+
+from common.jit import inline_kernel
+from fc.core.smc import switching
+
+
+@inline_kernel
+def ismc_axis(e, de, z, xdd_d, f, inv_b, lam, k, mode, phi, dt):  # type: ignore[no-untyped-def]
+    """One tick of the integral SMC with integral state ``z``. Returns (s, u0, u1, z_next)."""
+    sigma = de + lam * e
+    s = sigma + z
+    u0 = inv_b * (-f + xdd_d - 2.0 * lam * de - lam * lam * e)
+    u1 = -inv_b * k * switching(s, mode, phi)
+    return s, u0, u1, z + dt * lam * sigma
