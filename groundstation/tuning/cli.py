@@ -22,6 +22,7 @@ from typing import Any
 from rich.console import Console
 
 from groundstation.report.table3 import divergence_message, record, table3
+from groundstation.tuning import compare as tune_compare
 from groundstation.tuning import run as tune_run
 from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL
 from groundstation.tuning.options import add_model_options, model_setup
@@ -90,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", help="write the metrics as JSON here")
     ev.set_defaults(func=cmd_eval)
     tune_run.add_parser(sub)
+    tune_compare.add_parser(sub)
     return ap
 
 

@@ -11,6 +11,9 @@ residual error (peak |e| over the second half of the run). Whole run: control to
 d omega^3 over the four rotors, J), time with a rotor command clipped (s). Fitness F = sum of
 the six ISEs (eq 53), plus the graded divergence penalty of DESIGN section 7.
 
+Chattering beyond the control TV (issue 14), from a recorded trace: :func:`chattering_from_trace`
+(share of rotor-command power above 20 Hz; sign changes of the sliding surfaces per second).
+
 Flown on an estimate (groundstation.tuning.rollout_sensors), the errors above are those of
 the TRUE state (:func:`true_errors`: the controller's own are against its estimate), and
 :func:`estimation_update` adds the estimation error each tick: RMS over the scored window
@@ -223,3 +226,61 @@ def metrics_dict(row: FloatArray) -> dict[str, float | dict[str, float]]:
     out["est_vel_rms_mps"] = float(row[M_EST_VEL])
     out["est_att_rms_deg"] = float(row[M_EST_ATT])
     return out
+
+
+# Chattering columns (issue 14), computed from a flight's per-tick trace, not in the batched
+# kernels (they keep no trace): one row of N_CHATTER beside the metrics row.
+CH_HF_SHARE = 0  # share of the rotor commands' fluctuation power above the cut-off (0..1)
+CH_SW_RATE = 1  # 6: sign changes of the sliding surface per second, roll .. z
+N_CHATTER = 7
+HF_CUTOFF_HZ = 20.0
+
+
+def chattering_from_trace(t_s: npt.ArrayLike, omega: npt.ArrayLike, surface: npt.ArrayLike | None,
+                          cutoff_hz: float = HF_CUTOFF_HZ, window: str = "late") -> FloatArray:
+    """Chattering as the sliding-mode literature measures it, from a recorded run.
+
+    ``t_s`` (n, control ticks, uniform), ``omega`` (n, 4) the rotor commands (rad/s),
+    ``surface`` (n, 6) the sliding surfaces s = de + lambda e (None: not a sliding-mode
+    controller, the rates are NaN). ``window``: "late", the second half of the run (the
+    residual error's window: the steady state, not the start's transient), or "all".
+
+    - High-frequency share: each rotor command over the window, its mean removed, times a
+      Hann window; its periodogram |rfft|^2; the share is the power in bins above
+      ``cutoff_hz``, summed over the four rotors, over the power in every bin but DC,
+      summed likewise (0: all below the cut-off; NaN: a constant command). Frequency
+      resolution 1 / window length; the Nyquist frequency is half the control rate.
+    - Switching rate: per axis, the number of ticks at which sign(s) differs from its last
+      non-zero sign, over the window's duration (sign changes per second)."""
+    if cutoff_hz <= 0 or not math.isfinite(cutoff_hz):
+        raise ValueError(f"chattering cut-off {cutoff_hz!r} Hz: expected a finite frequency > 0")
+    if window not in ("late", "all"):
+        raise ValueError(f"chattering window {window!r}: expected late or all")
+    t = np.asarray(t_s, dtype=np.float64)
+    w = np.asarray(omega, dtype=np.float64)
+    out = np.full(N_CHATTER, math.nan)
+    if t.shape[0] < 4:
+        return out
+    dt = float(t[1] - t[0])
+    first = int(np.searchsorted(t, 0.5 * (t[0] + t[-1] + dt))) if window == "late" else 0
+    seg = w[first:] - w[first:].mean(axis=0)
+    n = seg.shape[0]
+    spec = np.abs(np.fft.rfft(seg * np.hanning(n)[:, None], axis=0)) ** 2
+    freq = np.fft.rfftfreq(n, dt)
+    total = float(spec[1:].sum())
+    if total > 0.0:
+        out[CH_HF_SHARE] = float(spec[freq > cutoff_hz].sum()) / total
+    if surface is not None:
+        s = np.sign(np.asarray(surface, dtype=np.float64)[first:])
+        span = n * dt
+        for i in range(6):
+            nz = s[:, i][s[:, i] != 0.0]
+            out[CH_SW_RATE + i] = float(np.count_nonzero(nz[1:] != nz[:-1])) / span
+    return out
+
+
+def chattering_dict(row: FloatArray) -> dict[str, float | dict[str, float]]:
+    """A chattering row as a readable mapping (hf_share; sign changes per second per axis)."""
+    return {"hf_share": float(row[CH_HF_SHARE]), "hf_cutoff_hz": HF_CUTOFF_HZ,
+            "switch_rate_hz": {name: float(row[CH_SW_RATE + i])
+                               for i, name in enumerate(AXIS_NAMES)}}
