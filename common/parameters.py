@@ -86,9 +86,10 @@ def _axis_specs(prefix: str, values: tuple[float, ...], units: tuple[str, str], 
 PID_KP = (1200.0, 1200.0, 1200.0, 12.0, 12.0, 12.0)
 PID_KI = (8000.0, 8000.0, 8000.0, 8.0, 8.0, 8.0)
 PID_KD = (60.0, 60.0, 60.0, 6.0, 6.0, 6.0)
-STA_K1 = (3.0, 3.0, 3.0, 3.0, 3.0, 3.0)
-STA_K2 = (5.0, 5.0, 5.0, 5.0, 5.0, 5.0)
+STA_K1 = (0.1, 0.1, 0.1, 1.5, 1.5, 1.5)
+STA_K2 = (0.2, 0.2, 0.2, 2.0, 2.0, 2.0)
 ISMC_K = (1.5, 1.5, 1.5, 1.5, 1.5, 1.5)
+ISMC_PHI = (0.2, 0.2, 0.2, 0.2, 0.2, 0.2)
 
 
 def _controller_specs() -> list[ParamSpec]:
@@ -110,6 +111,8 @@ def _controller_specs() -> list[ParamSpec]:
                      "integral SMC nominal-loop slope lambda"),
         *_axis_specs("ISMC_K", ISMC_K, ("rad/s^2", "m/s^2"),
                      "integral SMC switching gain k"),
+        *_axis_specs("ISMC_PHI", ISMC_PHI, ("rad/s", "m/s"),
+                     "integral SMC boundary layer phi of sat(s/phi); 0 = sign(s)", 100.0),
     ]
 
 

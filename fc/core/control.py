@@ -19,7 +19,7 @@ from common.jit import inline_kernel, noalloc_kernel
 from fc.core.ismc import ismc_axis
 from fc.core.mixer import mix
 from fc.core.pid import pid_axis
-from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis
+from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, adaptive_excess, smc_axis
 from fc.core.sta import sta_axis
 from sim_plant.params import QuadParams
 
@@ -29,7 +29,7 @@ KIND_SMC, KIND_PID, KIND_STA, KIND_ISMC = 0, 1, 2, 3
 KINDS = {"smc": KIND_SMC, "pid": KIND_PID, "sta": KIND_STA, "ismc": KIND_ISMC}
 
 # Gains array (18): SMC uses lambda_1..6 then k_1..6; PID uses kp_1..6, ki_1..6, kd_1..6;
-# super-twisting lambda_1..6, k1_1..6, k2_1..6; integral SMC lambda_1..6, k_1..6
+# super-twisting lambda_1..6, k1_1..6, k2_1..6; integral SMC lambda_1..6, k_1..6, phi_1..6
 # (fc.core.controllers names the parameter of each slot).
 N_GAINS = 18
 
@@ -67,9 +67,11 @@ class ControllerConfig:
     """Controller switches and the nominal model it is derived from.
 
     ``switching``: "sign" (the paper), "sat" or "tanh" with boundary layer ``bl_phi``.
+    ``kind``: the law (``fc.core.controllers``: smc, pid, sta, ismc).
     ``adaptive``: the section III.B law, k <- clip(k + dt gamma max(|s|-eps,0)
-    - dt sigma (k - k0), 0, max(kmax, k0)); on this plant it needs the boundary layer (with
-    sgn it diverges in the saturated start of the hover step). ``tilt_max_rad``: the
+    - dt sigma (k - k0), 0, max(kmax, k0)); with sgn switching the adapted excess k - k0
+    acts through sat(s/bl_phi) (``fc.core.smc.adaptive_excess``: with sgn on it the vehicle
+    is lost in the hover step). ``tilt_max_rad``: the
     largest lean of the commanded thrust vector (MPC_TILTMAX_AIR), reached by cutting the
     horizontal force and keeping the vertical one; 0 (the paper's controller, and the
     default of this class) disables it; the FC's parameter MPC_TILTMAX_AIR sets it.
@@ -160,8 +162,7 @@ def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: igno
             cstate[S_INT + i] = -(de + lam * e)
             cstate[S_INIT + i] = 1.0
         s, u_eq, u_sw, cstate[S_INT + i] = ismc_axis(e, de, cstate[S_INT + i], xdd_d, f, inv_b,
-                                                     lam, gains[6 + i], int(cfg[C_SW_MODE]),
-                                                     cfg[C_BL_PHI], dt)
+                                                     lam, gains[6 + i], gains[12 + i], dt)
         out[O_ERR + i] = e
         out[O_SURF + i] = s
         out[O_UEQ + i] = u_eq
@@ -180,7 +181,14 @@ def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: igno
     lam = gains[i]
     k0 = gains[6 + i]
     k = cstate[S_K + i] if cfg[C_ADAPT] > 0.5 else k0
-    s, u_eq, u_sw = smc_axis(e, de, xdd_d, f, inv_b, lam, k, int(cfg[C_SW_MODE]), cfg[C_BL_PHI])
+    mode = int(cfg[C_SW_MODE])
+    if cfg[C_ADAPT] > 0.5 and mode == SW_SIGN:
+        # The adapted excess k - k0 acts through the boundary layer, the tuned k0 through
+        # sgn (fc.core.smc.adaptive_switching says why).
+        s, u_eq, u_sw = smc_axis(e, de, xdd_d, f, inv_b, lam, k0, mode, cfg[C_BL_PHI])
+        u_sw += adaptive_excess(s, k - k0, inv_b, cfg[C_BL_PHI])
+    else:
+        s, u_eq, u_sw = smc_axis(e, de, xdd_d, f, inv_b, lam, k, mode, cfg[C_BL_PHI])
     if cfg[C_ADAPT] > 0.5:
         cstate[S_K + i] = adapt_gain(k, k0, s, dt, cfg[C_AD_GAMMA], cfg[C_AD_EPS],
                                      cfg[C_AD_SIGMA], cfg[C_AD_KMAX])

@@ -10,7 +10,8 @@ FC refuses to arm with one of them <= 0).
 - ``smc``: the paper's SMC (eq 38), slots lambda_1..6, k_1..6 (``fc.core.smc``).
 - ``pid``: the cascaded PID baseline, kp_1..6, ki_1..6, kd_1..6 (``fc.core.pid``).
 - ``sta``: super-twisting, lambda_1..6, k1_1..6, k2_1..6 (``fc.core.sta``).
-- ``ismc``: integral sliding mode (Utkin & Shi), lambda_1..6, k_1..6 (``fc.core.ismc``).
+- ``ismc``: integral sliding mode (Utkin & Shi), lambda_1..6, k_1..6, boundary layer
+  phi_1..6 (0: sign) (``fc.core.ismc``).
 
 Pure: no I/O.
 """
@@ -125,8 +126,9 @@ CONTROLLERS: dict[str, ControllerSpec] = {
         (_LAM,) * 6 + (SlotBox(1e-4, 100.0),) * 6 + (SlotBox(1e-4, 1000.0),) * 6,
         "super-twisting second-order sliding mode (Levant 1993)"),
     "ismc": ControllerSpec(
-        "ismc", KIND_ISMC, 3, _axis_names("ISMC_LAM") + _axis_names("ISMC_K") + _NONE6,
-        (_LAM,) * 6 + (_K,) * 6 + _NONE6,
+        "ismc", KIND_ISMC, 3,
+        _axis_names("ISMC_LAM") + _axis_names("ISMC_K") + _axis_names("ISMC_PHI"),
+        (_LAM,) * 6 + (_K,) * 6 + (SlotBox(1e-3, 10.0),) * 6,
         "integral sliding mode (Utkin & Shi 1996): no reaching phase"),
 }
 """Every controller, by the name ``--controller`` and ControllerConfig.kind take."""

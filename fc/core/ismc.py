@@ -11,7 +11,9 @@ loop exactly whatever the matched disturbance d, |d| < k. Here, on an axis X'' =
 with error e = X - X_d: sigma = de + lambda e (the paper's surface, eq 33), u0 the
 equivalent part of the paper's law (eq 38), under which e'' = -2 lambda de - lambda^2 e, so
 the nominal d(sigma)/dt = -lambda sigma; and u1 = -(k/b) sw(s) with the paper's switching
-function (sign, or sat/tanh with a boundary layer). Then ds/dt = d - k sw(s).
+function sw(s) = sat(s/phi) with the axis's own boundary layer phi (ISMC_PHI_*; phi = 0:
+sign(s)). Then ds/dt = d - k sw(s); with the boundary layer, |s| <= phi once inside it, and
+the residual of s under a disturbance |d| < k is about phi |d| / k.
 
 Discrete form, at the control period T (forward Euler on the integral z, z_0 = -sigma_0):
 
@@ -24,14 +26,15 @@ Discrete form, at the control period T (forward Euler on the integral z, z_0 = -
 from __future__ import annotations
 
 from common.jit import inline_kernel
-from fc.core.smc import switching
+from fc.core.smc import SW_SAT, SW_SIGN, switching
 
 
 @inline_kernel
-def ismc_axis(e, de, z, xdd_d, f, inv_b, lam, k, mode, phi, dt):  # type: ignore[no-untyped-def]
-    """One tick of the integral SMC with integral state ``z``. Returns (s, u0, u1, z_next)."""
+def ismc_axis(e, de, z, xdd_d, f, inv_b, lam, k, phi, dt):  # type: ignore[no-untyped-def]
+    """One tick of the integral SMC with integral state ``z``, boundary layer ``phi`` (0:
+    sign). Returns (s, u0, u1, z_next)."""
     sigma = de + lam * e
     s = sigma + z
     u0 = inv_b * (-f + xdd_d - 2.0 * lam * de - lam * lam * e)
-    u1 = -inv_b * k * switching(s, mode, phi)
+    u1 = -inv_b * k * switching(s, SW_SAT if phi > 0.0 else SW_SIGN, phi)
     return s, u0, u1, z + dt * lam * sigma

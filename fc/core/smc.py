@@ -59,3 +59,17 @@ def adapt_gain(k, k0, s, dt, gamma, eps, sigma, kmax):  # type: ignore[no-untype
     if k_new > upper:
         return upper
     return k_new
+
+
+@inline_kernel
+def adaptive_excess(s, dk, inv_b, phi):  # type: ignore[no-untyped-def]
+    """Switching part of the adapted excess dk = k - k0 >= 0 with sgn switching:
+    -(dk/b) sat(s/phi), so that u_sw = -(1/b) (k0 sgn(s) + (k - k0) sat(s/phi)).
+
+    Why (issue 14): with sgn, the section III.B law grows the position k during the hover
+    step's reaching phase (|s| of metres per second for a second), and a position k of
+    sgn(s) makes the desired roll and pitch (eq 24) jump by about 2 k / g each time s
+    changes sign; the attitude loop, whose reference rates are taken as zero, answers each
+    jump at the rotor limits, and the vehicle is lost. The tuned k0 keeps the paper's sgn;
+    what the adaptation adds is continuous, so the attitude reference stays continuous."""
+    return -inv_b * dk * switching(s, SW_SAT, phi)

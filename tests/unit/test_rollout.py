@@ -115,11 +115,12 @@ def test_adaptive_gains_stay_bounded_and_reduce_the_residual() -> None:
     assert np.all(res_adapt > 0.01)
 
 
-def test_adaptive_with_sign_switching_diverges_on_this_plant() -> None:
-    # Reported rather than hidden: the sign version of the adaptive law raises k during the
-    # saturated start of the step and loses attitude control.
+def test_adaptive_with_sign_switching_holds_on_this_plant() -> None:
+    # It used to diverge (t = 1.75 s): the adapted position k acted through sgn and made the
+    # desired attitude jump; the adapted excess now acts through the boundary layer
+    # (fc.core.smc.adaptive_excess, issue 14; tests/unit/test_controllers.py).
     r = simulate(hover(Disturbance("paper")), PSO, ControllerConfig(adaptive=True))
-    assert r.diverged
+    assert not r.diverged
 
 
 def test_chattering_is_measured() -> None:
