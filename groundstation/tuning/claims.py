@@ -121,11 +121,12 @@ def reproduce_issue_table() -> dict[str, Any]:
             "band_deg": math.degrees(CONVERGED_RAD), "claim_s": CLAIM_S, "rows": rows}
 
 
-def fmt_cell(v: float | None, fmt: str = ".3f") -> str:
+def fmt_cell(v: float | None, fmt: str = ".3f", inf: str = "never") -> str:
+    """A table cell: "-" for undefined, ``inf`` for an infinite value."""
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
     if isinstance(v, float) and math.isinf(v):
-        return "never"
+        return inf
     return format(v, fmt)
 
 

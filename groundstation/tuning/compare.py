@@ -1,7 +1,7 @@
 """`quad-tune compare`: every controller tuned the same way, evaluated the same way (issue 14).
 
-    quad-tune compare [--controllers smc,pid,...] [--seeds 5] [--population 20]
-                      [--iterations 10] [--case hover:off --case circle_land:paper]
+    quad-tune compare [--controllers smc,pid,...] [--seeds 5] [--population 30]
+                      [--iterations 15] [--case hover:off --case circle_land:paper]
                       [--robust 8] [-o DIR]
     quad-tune compare --reproduce-issue-table
 
@@ -74,6 +74,14 @@ from missions import write_parm
 
 FloatArray = npt.NDArray[np.float64]
 
+PAPER_TABLE3_ISE = {
+    "PSO-SMC": (0.0079, 0.0172, 0.7333, 0.7333, 2.3509, 1.5974),
+    "CS-SMC": (0.0179, 0.0600, 1.0196, 0.3018, 2.8501, 3.4393),
+    "PSO-PID [26]": (0.028, 0.334, 0.036, 0.227, 0.237, 0.243),
+    "CS-PID [26]": (0.006, 0.129, 0.037, 0.346, 0.296, 0.406),
+}
+"""The paper's Table III, ISE per axis (roll, pitch, yaw, x, y, z) of hover, as printed."""
+
 EVAL_CASES = ("hover:off", "hover:paper", "circle_land:off", "circle_land:paper")
 ROBUST_CASE = "circle_land:paper"
 DEFAULT_CASES = ("hover:off", "circle_land:paper")
@@ -82,8 +90,8 @@ class Budget:
     """The tuning budget every controller and algorithm gets: population x iterations
     evaluations of the fitness, per seed."""
 
-    population: int = 20
-    iterations: int = 10
+    population: int = 30
+    iterations: int = 15
     seeds: int = 5
 
     def __post_init__(self) -> None:
@@ -155,7 +163,8 @@ def evaluate(name: str, gains18: npt.ArrayLike, robust: int) -> dict[str, Any]:
                          "switch_rate_hz": {a: math.nan for a in AXIS_NAMES},
                          "ise": {a: math.inf for a in AXIS_NAMES},
                          "residual": {a: math.inf for a in AXIS_NAMES}, "ise_physical": ref,
-                         "ise_ratio": {a: math.inf for a in ref},
+                         "ise_ratio": {a: math.inf if r > 1e-9 else math.nan
+                                       for a, r in ref.items()},
                          "t_diverged_s": float(m[M_T_DIV])}
             continue
         out[case] = {
@@ -226,6 +235,7 @@ def summarize(runs: list[dict[str, Any]]) -> dict[str, Any]:
                 cs["switch_rate_z_hz"] = _stats([e["switch_rate_hz"]["z"] for e in es])
                 for a in ("x", "y", "z"):
                     cs[f"residual_{a}"] = _stats([e["residual"][a] for e in es])
+                cs["ise"] = {a: _stats([e["ise"][a] for e in es]) for a in AXIS_NAMES}
                 cs["ise_ratio"] = {a: _stats([e["ise_ratio"][a] for e in es])
                                    for a in es[0]["ise_ratio"]}
             s["scenarios"][case] = cs
@@ -266,6 +276,18 @@ def compare_markdown(doc: dict[str, Any]) -> str:
             cells.append(f"{f['median']:.3g} [{f['q1']:.3g}, {f['q3']:.3g}]"
                          + (f" ({nd} div.)" if nd else ""))
         lines.append(f"| {key} | " + " | ".join(cells) + " |")
+    lines += ["", "Hover without disturbance, median ISE per axis (rad^2 s, m^2 s; the paper's "
+              "yaw column reads as deg^2 s), beside the paper's Table III rows:", "",
+              "| controller | " + " | ".join(AXIS_NAMES) + " | sum (F) |",
+              "|---" * (len(AXIS_NAMES) + 2) + "|"]
+    for key, g in s["groups"].items():
+        ise = g["scenarios"]["hover:off"]["ise"]
+        lines.append(f"| {key} (ours) | " + " | ".join(
+            fmt_cell(ise[a]["median"], ".4f", "div.") for a in AXIS_NAMES)
+            + f" | {fmt_cell(g['scenarios']['hover:off']['F']['median'], '.3f')} |")
+    for key, row in PAPER_TABLE3_ISE.items():
+        lines.append(f"| {key} (paper) | " + " | ".join(f"{v:.4f}" for v in row)
+                     + f" | {sum(row):.3f} |")
     lines += ["", "Chattering and the physical reference on circle_land:paper and hover:paper "
               "(medians): control TV (rad/s), share of rotor-command power above 20 Hz, sign "
               "changes of s_z per second, residual x / y / z (m), ISE / physical ISE x / y / z "
@@ -278,8 +300,8 @@ def compare_markdown(doc: dict[str, Any]) -> str:
             e = g["scenarios"].get(c)
             if e is None:
                 continue
-            res = " / ".join(f"{e[f'residual_{a}']['median']:.3f}" for a in "xyz")
-            rat = " / ".join(fmt_cell(e["ise_ratio"][a]["median"], ".2f") for a in "xyz")
+            res = " / ".join(fmt_cell(e[f"residual_{a}"]["median"], ".3f", "div.") for a in "xyz")
+            rat = " / ".join(fmt_cell(e["ise_ratio"][a]["median"], ".2f", "div.") for a in "xyz")
             lines.append(f"| {key} | {c} | {e['tv_radps']['median']:,.0f} | "
                          f"{e['hf_share']['median']:.3f} | "
                          f"{fmt_cell(e['switch_rate_z_hz']['median'], '.0f')} | {res} | {rat} |")
@@ -324,7 +346,7 @@ def run_compare(controllers: list[str], budget: Budget, cases: tuple[str, ...], 
     if figures:
         from groundstation.report.plots import plot_flight
 
-        doc["figures"] = []
+        doc["figures"] = [str(plot_spread(runs, out_dir / "spread-F.png"))]
         for name in controllers:
             for algo in ("pso", "cs"):
                 sel = [r for r in runs if r["controller"] == name and r["algorithm"] == algo]
@@ -337,6 +359,33 @@ def run_compare(controllers: list[str], budget: Budget, cases: tuple[str, ...], 
     (out_dir / "compare.json").write_text(json.dumps(_finite(doc), indent=2) + "\n")
     (out_dir / "compare.md").write_text(compare_markdown(doc))
     return doc
+
+
+def plot_spread(runs: list[dict[str, Any]], path: Path) -> Path:
+    """Box plot of every tuned set's F per evaluation scenario (log scale), one box per
+    controller and algorithm: the spread over seeds the tables summarise."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = sorted({(r["algorithm"], r["controller"]) for r in runs},
+                  key=lambda k: (k[1], k[0]))
+    cases = list(runs[0]["eval"])
+    fig, axes = plt.subplots(1, len(cases), figsize=(3.2 * len(cases), 4.2), sharey=True)
+    for ax, case in zip(np.atleast_1d(axes), cases, strict=True):
+        data = [[r["eval"][case]["F"] for r in runs if (r["algorithm"], r["controller"]) == k]
+                for k in keys]
+        ax.boxplot(data, tick_labels=[f"{a.upper()}-{c.upper()}" for a, c in keys])
+        ax.set_yscale("log")
+        ax.set_title(case, fontsize=9)
+        ax.tick_params(axis="x", labelrotation=90, labelsize=7)
+        ax.grid(True, which="both", alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("F (sum of ISE; diverged: penalty)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _finite(o: Any) -> Any:
@@ -385,8 +434,8 @@ def add_parser(subparsers: Any) -> None:
                                          f"{', '.join(CONTROLLERS)})")
     p.add_argument("--seeds", type=int, default=5, help="tuning runs per controller and "
                                                          "algorithm (seeds 0..N-1)")
-    p.add_argument("--population", type=int, default=20)
-    p.add_argument("--iterations", type=int, default=10)
+    p.add_argument("--population", type=int, default=30)
+    p.add_argument("--iterations", type=int, default=15)
     p.add_argument("--case", action="append", metavar="SCENARIO[:DIST]",
                    help=f"a flight of the fitness (repeat; default {' + '.join(DEFAULT_CASES)})")
     p.add_argument("--robust", type=int, default=8,
