@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fc.core.control import ControllerConfig
+from fc.core.control import N_GAINS, ControllerConfig
+from fc.core.controllers import controller_named
 from fc.core.guidance import GuidanceConfig
 from groundstation.tuning.metrics import M_F, M_TV, N_METRICS
 from groundstation.tuning.scenarios import Scenario, scenario_named
@@ -142,7 +143,8 @@ def _chunks(n: int, n_chunks: int) -> list[slice]:
 
 
 class BatchFitness:
-    """Callable (N, 12) -> (N,) scores; ``metrics(x)`` gives the full rows.
+    """Callable (N, n) -> (N,) scores (n: see :meth:`gains`); ``metrics(x)`` gives the full
+    rows.
 
     ``client``: a ``distributed.Client`` to spread rows over; ``n_chunks``: how many pieces
     per case (default: the number of workers)."""
@@ -157,9 +159,16 @@ class BatchFitness:
         self.n_rollouts = 0
 
     def gains(self, x: npt.ArrayLike) -> FloatArray:
-        """Optimiser coordinates (N, 12) -> gains (N, 12)."""
+        """Optimiser coordinates -> gains: (N, 12) SMC gains as they are, (N, 18) any
+        controller's full gain array, or (N, n) the used slots of the configured controller
+        (``fc.core.controllers``: its gain vector) spread over its 18 slots. ValueError for
+        another width, naming it and the controller."""
         x = np.atleast_2d(np.asarray(x, dtype=np.float64))
-        return np.power(10.0, x) if self.spec.log10 else x
+        g = np.power(10.0, x) if self.spec.log10 else x
+        kind = self.spec.ctrl.kind
+        if g.shape[-1] == N_GAINS or (kind == "smc" and g.shape[-1] == 12):
+            return g
+        return controller_named(kind).expand(g)
 
     def _rows(self, scn: Scenario, g: FloatArray
               ) -> tuple[FloatArray, list[QuadParams] | QuadParams, list[Disturbance] | None]:

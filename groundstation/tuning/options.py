@@ -12,11 +12,13 @@ from dataclasses import dataclass
 
 from common.parameters import SPEC_BY_NAME
 from fc.core.config import SWITCHING_MODES, VehicleConfig, configs_from_params
+from fc.core.controllers import CONTROLLERS
 from groundstation.tuning.sim import ALIGN_S, ESTIMATORS, Sensing
 from sim_plant.params import QuadParams
 from sim_plant.wind import LEVELS, WindProfile
 
 OVERRIDES = (
+    ("controller", "--controller", "CTRL_TYPE"),
     ("rate_hz", "--rate-hz", "CTRL_RATE_HZ"),
     ("omega_max", "--omega-max", "MOT_OMEGA_MAX"),
     ("switching", "--switching", "SMC_SW_MODE"),
@@ -24,6 +26,9 @@ OVERRIDES = (
     ("adaptive", "--adaptive", "SMC_ADAPT"),
 )
 """(argparse dest, option, parameter id): the options that override a parameter set."""
+
+_GAIN_IDS = frozenset(p for spec in CONTROLLERS.values() for p in spec.param_names)
+"""Every controller's gain ids: the gains, not "other parameters" of a set."""
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
@@ -34,6 +39,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group(
         "overrides", "Each of these replaces one parameter of the gain file (or the declared "
         "default); what was overridden is printed.")
+    g.add_argument("--controller", choices=tuple(CONTROLLERS),
+                   help="controller (CTRL_TYPE: " + ", ".join(
+                       f"{s.ctrl_type} {n}" for n, s in CONTROLLERS.items()) + "); it flies "
+                        "its own gains (fc.core.controllers), from the file or the defaults")
     g.add_argument("--rate-hz", type=float, help="control rate, Hz (CTRL_RATE_HZ)")
     g.add_argument("--omega-max", type=float, help="rotor limit, rad/s (MOT_OMEGA_MAX)")
     g.add_argument("--switching", choices=SWITCHING_MODES,
@@ -71,7 +80,9 @@ def overrides(args: argparse.Namespace) -> dict[str, float]:
         value = getattr(args, dest, None)
         if value is None:
             continue
-        if dest == "switching":
+        if dest == "controller":
+            value = CONTROLLERS[value].ctrl_type
+        elif dest == "switching":
             value = SWITCHING_MODES.index(value)
         elif dest == "adaptive":
             value = 1.0 if value else 0.0
@@ -117,7 +128,7 @@ def model_setup(args: argparse.Namespace, params: Mapping[str, float],
         if name in over:
             sources[name] = option_of[name]
         elif name in params and value != float(SPEC_BY_NAME[name].default) and \
-                not name.startswith(("SMC_LAM_", "SMC_K_")):
+                name not in _GAIN_IDS:
             sources[name] = origin
     plant = dataclasses.replace(vc.plant, tau_motor_s=args.motor_tau)
     return ModelSetup(vc, plant, sources, sensing_from_args(args, vc.values))

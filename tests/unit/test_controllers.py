@@ -173,3 +173,42 @@ def test_shipped_gain_set_holds_hover_nominal_and_disturbed(name: str) -> None:
         assert m[M_F] < 5.0, f"{name} {dist}: F = {m[M_F]}"
     m = fly(params)
     assert np.all(m[M_RES + 3:M_RES + 6] < RESIDUAL_M[name]), m[M_RES:M_RES + 6]
+
+
+# --- the tuner: --controller and the per-controller gain vector ------------------------------
+
+def test_controller_option_selects_ctrl_type_over_the_file() -> None:
+    import argparse
+
+    from groundstation.tuning.options import add_model_options, model_setup
+
+    p = argparse.ArgumentParser()
+    add_model_options(p)
+    setup = model_setup(p.parse_args(["--controller", "sta"]), read_parm(
+        gains_dir() / "paper-pso.parm"))
+    assert setup.vehicle.ctrl.kind == "sta"
+    assert np.array_equal(setup.vehicle.gains, CONTROLLERS["sta"].defaults())
+    assert "CTRL_TYPE 2 (--controller)" in setup.describe()
+    # A file's gains are not listed as "other parameters" it sets.
+    sta = model_setup(p.parse_args([]), read_parm(gains_dir() / "sta.parm"))
+    assert sta.vehicle.ctrl.kind == "sta" and "STA_" not in sta.describe()
+    with pytest.raises(SystemExit):
+        p.parse_args(["--controller", "lqr"])
+
+
+def test_batch_fitness_takes_each_controllers_gain_vector() -> None:
+    from groundstation.tuning.fitness import BatchFitness, FitnessSpec
+
+    for name in CONTROLLERS:
+        vc = configs_from_params({"CTRL_TYPE": CONTROLLERS[name].ctrl_type})
+        fit = BatchFitness(FitnessSpec(ctrl=vc.ctrl, plant=vc.plant))
+        spec = CONTROLLERS[name]
+        used = spec.defaults()[list(spec.slots)]
+        got = fit.gains(used[None, :])
+        assert np.array_equal(got, (used if name == "smc" else spec.defaults())[None, :])
+    pid = configs_from_params({"CTRL_TYPE": 1})
+    fit = BatchFitness(FitnessSpec(ctrl=pid.ctrl, plant=pid.plant))
+    with pytest.raises(ValueError, match="controller pid: expected 18 gains per row, got 12"):
+        fit.gains(np.ones((1, 12)))
+    f = fit(pid.gains[None, :])[0]
+    assert f == pytest.approx(fly({"CTRL_TYPE": 1}, dist="off")[M_F], rel=1e-12)
