@@ -164,3 +164,12 @@ def gains_from_params(values: Mapping[str, float], name: str | None = None) -> F
         check_value(p, value)
         g[i] = value
     return g
+
+
+def with_controller(params: Mapping[str, float] | None, name: str | None
+                    ) -> dict[str, float] | None:
+    """``params`` with CTRL_TYPE set to select ``name`` (None: unchanged; the command
+    lines' ``--controller``)."""
+    if name is None:
+        return None if params is None else dict(params)
+    return {**(params or {}), "CTRL_TYPE": float(controller_named(name).ctrl_type)}

@@ -37,3 +37,17 @@ def test_controller_flies_hover_in_sitl_as_offline(tmp_path: Path, name: str) ->
     assert worst <= 0.01, doc["ise_rel_diff"]
     # It flew this controller, not the SMC of the declared defaults: F is the offline one's.
     assert doc["sitl"]["F"] == pytest.approx(doc["offline"]["F"], rel=0.01)
+
+
+def test_controller_option_flies_that_controller_in_sitl(tmp_path: Path) -> None:
+    """`quad-sitl fly --controller sta` over the Table II file: CTRL_TYPE 2 is loaded with the
+    file, and SITL and offline fly super-twisting (its declared default gains)."""
+    report = tmp_path / "report"
+    rc = launcher.main(["fly", "hover", "--gains", str(gains_dir() / "paper-pso.parm"),
+                        "--controller", "sta", "--disturbance", "paper",
+                        "--report", str(report)])
+    doc = json.loads((report / "report.json").read_text())
+    assert rc == 0, doc
+    assert max(doc["ise_rel_diff"].values()) <= 0.01, doc["ise_rel_diff"]
+    # The file's own SMC flies F = 4.89 on this run, super-twisting about 4.04.
+    assert doc["sitl"]["F"] < 4.2 and doc["offline"]["F"] < 4.2

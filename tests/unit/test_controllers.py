@@ -26,6 +26,7 @@ from fc.core.controllers import (
     controller_of_params,
     gains_from_params,
 )
+from fc.core.ismc import ismc_axis
 from fc.core.smc import adaptive_excess
 from fc.core.sta import sta_axis
 from groundstation.tuning.metrics import M_DIVERGED, M_F, M_RES, M_T_DIV
@@ -130,6 +131,24 @@ def test_integral_smc_has_no_reaching_phase() -> None:
     x[9] = 0.6  # the nominal loop would not have done that
     controller_update(vc.gains, cfg, ref, x, cs, out)
     assert out[O_SURF + 3] != 0.0
+
+
+def test_integral_smc_discrete_form_and_anti_windup() -> None:
+    dt, lam, k, phi = 0.002, 3.0, 1.5, 0.2
+    # Inside the layer: s = sigma + z, u1 = -(k/b) s/phi, z advances by T lambda sigma.
+    s, u0, u1, z = ismc_axis(0.01, 0.02, 0.05, 0.0, 0.0, 2.0, lam, k, phi, dt)
+    sigma = 0.02 + lam * 0.01
+    assert s == pytest.approx(sigma + 0.05)
+    assert u0 == pytest.approx(2.0 * (-2.0 * lam * 0.02 - lam * lam * 0.01))
+    assert u1 == pytest.approx(-2.0 * k * s / phi)
+    assert z == pytest.approx(0.05 + dt * lam * sigma)
+    # A wound-up z (the rotors saturated, the reference jumped) is re-anchored to the edge.
+    s, _, u1, z = ismc_axis(0.01, 0.02, 10.0, 0.0, 0.0, 2.0, lam, k, phi, dt)
+    assert s == phi and u1 == pytest.approx(-2.0 * k)
+    assert z == pytest.approx(phi - sigma + dt * lam * sigma)
+    # phi = 0: sign(s), no re-anchoring.
+    s, _, u1, z = ismc_axis(0.01, 0.02, 10.0, 0.0, 0.0, 2.0, lam, k, 0.0, dt)
+    assert s == pytest.approx(10.0 + sigma) and u1 == -2.0 * k
 
 
 def test_adaptive_excess_is_continuous_in_s() -> None:
