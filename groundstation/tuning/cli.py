@@ -24,7 +24,8 @@ from rich.console import Console
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.tuning import compare as tune_compare
 from groundstation.tuning import run as tune_run
-from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL
+from groundstation.tuning.claims import chattering_of
+from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL, chattering_dict
 from groundstation.tuning.options import add_model_options, model_setup
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import simulate
@@ -51,7 +52,9 @@ def cmd_eval(args: argparse.Namespace, console: Console) -> int:
                           f"{m[M_EST_VEL]:.4f} m/s, attitude {m[M_EST_ATT]:.3f} deg")
         rows[label] = res.metrics
         traces[label] = res.trace
-        runs[label] = {"control_rate_hz": vc.ctrl.rate_hz, "params": dict(vc.values)}
+        runs[label] = {"control_rate_hz": vc.ctrl.rate_hz, "params": dict(vc.values),
+                       "chattering": chattering_dict(chattering_of(res.trace,
+                                                                   vc.ctrl.kind != "pid"))}
     rates = sorted({r["control_rate_hz"] for r in runs.values()})
     title = (f"{name}, disturbance {args.disturbance}, control "
              f"{'/'.join(f'{r:g}' for r in rates)} Hz")

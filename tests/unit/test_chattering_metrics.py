@@ -112,3 +112,20 @@ def test_the_paper_sign_controller_chatters_more_than_its_boundary_layer() -> No
     assert rows[0.0][CH_HF_SHARE] > 10 * rows[1.0][CH_HF_SHARE]
     assert rows[0.0][z] > 10.0
     assert rows[1.0][z] < rows[0.0][z]
+
+
+def test_quad_tune_eval_writes_the_chattering_columns(tmp_path: object) -> None:
+    import json
+    from pathlib import Path
+
+    from groundstation.tuning.cli import main
+    from missions import mission_path
+
+    js = Path(str(tmp_path)) / "eval.json"
+    parm = mission_path("circle_land").parent / "gains" / "paper-pso.parm"
+    assert main(["eval", "--gains", str(parm), "--scenario", "hover", "--disturbance",
+                 "paper", "--json", str(js)]) == 0
+    ch = json.loads(js.read_text())["runs"]["paper-pso"]["chattering"]
+    assert ch["hf_cutoff_hz"] == 20.0
+    assert 0.0 < ch["hf_share"] < 1.0
+    assert ch["switch_rate_hz"]["z"] > 10.0
