@@ -42,7 +42,7 @@ from common.mavlink.modes import MISSION, OFFBOARD
 from common.signing import key_from_file
 from common.telemetry import fc_options as fc_telemetry
 from fc.core.config import configs_from_params
-from fc.core.controllers import CONTROLLERS, with_controller
+from fc.core.controllers import with_controller
 from groundstation.gcs import signing as launcher_signing
 from groundstation.gcs.client import MavClient
 from groundstation.report.table3 import divergence_message, record, table3
@@ -396,8 +396,6 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
     pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
     up.add_argument("--gains", help=".parm gain set for every vehicle")
-    up.add_argument("--controller", choices=tuple(CONTROLLERS),
-                    help="fly this controller (sets CTRL_TYPE over the gain file's)")
     sign = up.add_mutually_exclusive_group()
     sign.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
     sign.add_argument("--no-signing", action="store_true",
@@ -424,8 +422,6 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")
     fly.add_argument("--gains", required=True)
-    fly.add_argument("--controller", choices=tuple(CONTROLLERS),
-                     help="fly this controller (sets CTRL_TYPE over the gain file's)")
     fly.add_argument("--disturbance", default="off", choices=("off", "paper", "constant"))
     fly.add_argument("--report", help="directory for the report (default: a temp dir)")
     fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")

@@ -1,13 +1,18 @@
-"""The sensor and estimator options of `quad-sitl up|fly` (issue 13), passed to every vehicle."""
+"""The sensor, estimator and controller options of `quad-sitl up|fly` (issues 13, 14)."""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
+from fc.core.controllers import CONTROLLERS
+
 
 def add_arguments(ap: argparse.ArgumentParser, sensors: str, estimator: str) -> None:
-    """The plant's sensors and the FC's estimator (issue 13), passed to every vehicle."""
+    """The plant's sensors and the FC's estimator (issue 13), passed to every vehicle, and
+    the controller it flies (issue 14)."""
+    ap.add_argument("--controller", choices=tuple(CONTROLLERS),
+                    help="fly this controller (sets CTRL_TYPE over the gain file's)")
     ap.add_argument("--sensors", default=sensors, metavar="PROFILE",
                     help="sensor profile of the plants: ideal, px4-gazebo, consumer or a "
                          f"JSON/TOML file (default {sensors})")
