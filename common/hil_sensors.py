@@ -88,7 +88,8 @@ def _i16(v: float) -> int:
 
 def sensor_packets(sock: Any, meas: FloatArray, t_us: int, plane: LocalTangentPlane) -> bytes:
     """:func:`sensor_fields` packed by ``sock`` (a UdpLink), for the plant's datagram."""
-    return b"".join(sock.pack_fields(name, flat) for name, flat in sensor_fields(meas, t_us, plane))
+    pack = sock.pack_fields
+    return b"".join([pack(name, flat) for name, flat in sensor_fields(meas, t_us, plane)])
 
 
 def take_sensor(msg: Any, meas: FloatArray) -> bool:

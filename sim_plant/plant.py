@@ -44,9 +44,8 @@ from common.hil import (
     crash_report,
     rotor_commands,
     state_fields,
-    state_packets,
 )
-from common.hil_sensors import sensor_fields, sensor_packets
+from common.hil_sensors import sensor_fields
 from common.measurements import new_measurement
 from common.parameters import SPEC_BY_NAME
 from sim_plant.crash import (
@@ -144,7 +143,8 @@ class Plant:
                           self.accel)
         sensors_sample(self.x, self.accel, t_s, self.home_alt_m, self.prof, self.sstate,
                        self.srng, self.meas)
-        self.sent_meas = faulted_copy(self.faults, t_s, self.meas)
+        self.sent_meas = faulted_copy(self.faults, t_s, self.meas) if self.faults else \
+            self.meas
 
     @property
     def t_us(self) -> int:
@@ -199,8 +199,10 @@ class Plant:
     def packets(self, sock: link.UdpLink) -> bytes:
         """This step's state messages, packed by ``sock`` into one datagram; after a crash,
         the crash report first (common.hil)."""
-        buf = sensor_packets(sock, self.sent_meas, self.t_us, self.plane) + \
-            state_packets(sock, self.x, self.t_us, self.plane, self.exact)
+        t_us, pack = self.t_us, sock.pack_fields
+        buf = b"".join([pack(name, flat) for name, flat in (
+            *sensor_fields(self.sent_meas, t_us, self.plane),
+            *state_fields(self.x, t_us, self.plane, self.exact))])
         if self.report_crash and self.crash is not None:
             return sock.pack(crash_report(self.crash)) + buf
         return buf

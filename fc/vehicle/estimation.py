@@ -64,6 +64,10 @@ BARO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
 GPS_BIT = int(ml.MAV_SYS_STATUS_SENSOR_GPS)
 AHRS_BIT = int(ml.MAV_SYS_STATUS_AHRS)
 SENSOR_BITS = GYRO_BIT | ACCEL_BIT | MAG_BIT | BARO_BIT | GPS_BIT | AHRS_BIT
+# The sample's update bits (common.measurements UPD_*) and the SYS_STATUS bits they stand for.
+_UPD_SYS_BITS = ((UPD_IMU, GYRO_BIT | ACCEL_BIT), (UPD_MAG, MAG_BIT), (UPD_BARO, BARO_BIT),
+                 (UPD_GPS, GPS_BIT))
+_ANY_UPD = UPD_IMU | UPD_MAG | UPD_BARO | UPD_GPS
 
 
 class Estimation:
@@ -99,14 +103,17 @@ class Estimation:
         for fix in gps:
             if not take_gps(fix, self.meas, self.plane):
                 self.bad_messages += 1
-        flags = int(self.meas[M_UPDATED])
-        t_s = float(self.meas[M_T_S])
-        for bits, sys_bits in ((UPD_IMU, GYRO_BIT | ACCEL_BIT), (UPD_MAG, MAG_BIT),
-                               (UPD_BARO, BARO_BIT), (UPD_GPS, GPS_BIT)):
-            if flags & bits == bits:
-                self.last_s[bits] = t_s
-                self.seen |= sys_bits
-        ekf.estimator_update(self.est, self.meas, self.cfg, self.x12)
+        meas = self.meas
+        flags = int(meas[M_UPDATED])
+        if flags & _ANY_UPD:  # the sensors whose data came: seen, and when (sim s)
+            t_s = float(meas[M_T_S])
+            last, seen = self.last_s, self.seen
+            for bits, sys_bits in _UPD_SYS_BITS:
+                if flags & bits == bits:
+                    last[bits] = t_s
+                    seen |= sys_bits
+            self.seen = seen
+        ekf.estimator_update(self.est, meas, self.cfg, self.x12)
         self.samples += 1
         return True
 
