@@ -321,7 +321,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
         except CommandRefused as exc:  # a LAND after a crash, say: tell why, not only that
             said = [t for t in client.statustexts if "crash" in t.lower() or "lost" in t.lower()]
             raise QuadError(f"{exc}; the vehicle said: {'; '.join(said) or 'nothing'}") from exc
-        flight_wall = time.monotonic() - resumed_wall[0]  # sim time 0 to seen disarmed
+        flight_wall = time.monotonic() - resumed_wall[-1]  # the scenario's run to disarmed
         texts = list(getattr(client, "statustexts", []))
     wall = time.monotonic() - t_wall
     log = read_flight_log(v["log"])
@@ -377,7 +377,8 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
            "statustexts": texts, "diverged": divergence_message(sitl_m)}
     (report / "report.json").write_text(json.dumps(doc, indent=2))
     armed_ticks = np.nonzero(log.column("armed")[:, 0] > 0.5)[0]
-    sim_flown_s = float(log.t_s[armed_ticks[-1]]) if armed_ticks.size else 0.0  # at disarm
+    # From the scenario's start (after any EKF alignment, not timed) to the disarm:
+    sim_flown_s = float(log.t_s[armed_ticks[-1]] - log.t_s[start]) if armed_ticks.size else 0.0
     console.print(f"flight: {sim_flown_s:.1f} s simulated to the disarm in {flight_wall:.2f} s "
                   f"wall ({sim_flown_s / flight_wall:.1f} x real time, lockstep {sitl.wait}; "
                   f"{wall:.1f} s with start-up and set-up); compared over "

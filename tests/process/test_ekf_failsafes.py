@@ -33,6 +33,14 @@ def fly_into_fault(tmp: Path, fault: str) -> tuple[Vehicle, list[Any]]:
     3 m; returns it and every LOCAL_POSITION_NED seen until it disarmed after the fault."""
     veh = Vehicle(tmp, pacing=["--speed", "4"], paused=False, sensors="px4-gazebo",
                   estimator="ekf", plant_args=["--fault", fault])
+    try:
+        return veh, _fly(veh)
+    except BaseException:
+        veh.close()  # the children end by their PIDs whatever failed
+        raise
+
+
+def _fly(veh: Vehicle) -> list[Any]:
     c = veh.client
     c.mission_upload(MISSION)  # stored, not flown: it must outlive the failsafe
     assert c.param_set("NAV_ACC_RAD", 0.4) == pytest.approx(0.4)
@@ -51,7 +59,7 @@ def fly_into_fault(tmp: Path, fault: str) -> tuple[Vehicle, list[Any]]:
         return m.get_type() == "HEARTBEAT" and not m.base_mode & ARMED and bool(seen) and \
             seen[-1].time_boot_ms > FAULT_AT_S * 1000
     c.wait_for(disarmed_after_fault, 120.0, "the failsafe's landing and disarm")
-    return veh, seen
+    return seen
 
 
 def nothing_lost(veh: Vehicle) -> None:
