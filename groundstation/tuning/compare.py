@@ -2,7 +2,7 @@
 
     quad-tune compare [--controllers smc,pid,...] [--seeds 5] [--population 30]
                       [--iterations 15] [--case hover:off --case circle_land:paper]
-                      [--robust 8] [-o DIR]
+                      [--robust 8] [--sensors px4-gazebo --estimator ekf] [-o DIR]
     quad-tune compare --reproduce-issue-table
 
 For each controller of fc.core.controllers (``CONTROLLERS``) and each of PSO and cuckoo
@@ -21,11 +21,10 @@ sliding-surface sign changes per second) and each ISE as a ratio to the physical
 two-sided Mann-Whitney U test (scipy.stats.mannwhitneyu, exact for small samples; a
 diverged run's F carries the graded penalty, so it ranks last) of F
 between PSO-SMC and PSO-PID per scenario (and CS-SMC against CS-PID). Written: DIR/compare.md,
-DIR/compare.json, one `.parm` per tuned set, and the paper-style figures (report.plots) of the
-median PSO and CS set of each controller on circle_land with the paper's disturbance.
+DIR/compare.json, a `.parm` per tuned set, the figures (report.plots) of the median sets.
+With ``--sensors``/``--estimator`` everything is tuned and flown on sensors and the EKF.
 
-``--reproduce-issue-table`` flies the issue's table instead, with the paper's 2 s
-convergence claim measured (groundstation.tuning.claims).
+``--reproduce-issue-table`` flies the issue's table, the 2 s claim measured (claims.py).
 """
 
 from __future__ import annotations
@@ -67,9 +66,10 @@ from groundstation.tuning.metrics import (
     M_TV,
 )
 from groundstation.tuning.optim import Box, make_optimizer, minimize
+from groundstation.tuning.options import sensing_from_args
 from groundstation.tuning.reference import physical_ise
 from groundstation.tuning.scenarios import scenario_named
-from groundstation.tuning.sim import simulate
+from groundstation.tuning.sim import Sensing, simulate
 from missions import write_parm
 
 FloatArray = npt.NDArray[np.float64]
@@ -126,13 +126,13 @@ def vehicle_params(name: str) -> dict[str, float]:
     return {"CTRL_TYPE": float(controller_named(name).ctrl_type)}
 
 
-def tune(name: str, algo: str, seed: int, budget: Budget, cases: tuple[str, ...]
-         ) -> dict[str, Any]:
+def tune(name: str, algo: str, seed: int, budget: Budget, cases: tuple[str, ...],
+         sensing: Sensing | None = None) -> dict[str, Any]:
     """Tune controller ``name`` with ``algo`` from ``seed``; the best 18 gains and its F."""
     spec = controller_named(name)
     vc = configs_from_params(vehicle_params(name))
     fspec = FitnessSpec(cases=tuple(Case.parse(c) for c in cases), ctrl=vc.ctrl,
-                        plant=vc.plant, guidance=vc.guidance)
+                        plant=vc.plant, guidance=vc.guidance, sensing=sensing)
     fitness = BatchFitness(fspec)
     box, log = search_box(spec)
     opt = make_optimizer(algo, box, np.random.default_rng(seed), budget.population)
@@ -145,7 +145,8 @@ def tune(name: str, algo: str, seed: int, budget: Budget, cases: tuple[str, ...]
             "gains": spec.to_params(gains), "gains18": gains.tolist()}
 
 
-def evaluate(name: str, gains18: npt.ArrayLike, robust: int) -> dict[str, Any]:
+def evaluate(name: str, gains18: npt.ArrayLike, robust: int,
+             sensing: Sensing | None = None) -> dict[str, Any]:
     """Every evaluation flight of one tuned set (metrics, chattering, ISE ratios)."""
     vc = configs_from_params(vehicle_params(name))
     g = np.asarray(gains18, dtype=np.float64)
@@ -153,7 +154,7 @@ def evaluate(name: str, gains18: npt.ArrayLike, robust: int) -> dict[str, Any]:
     for case in EVAL_CASES:
         c = Case.parse(case)
         scn = scenario_named(c.scenario, c.disturbance, vc.guidance)
-        res = simulate(scn, g, vc.ctrl, vc.plant)
+        res = simulate(scn, g, vc.ctrl, vc.plant, sensing=sensing)
         ch = chattering_of(res.trace, surfaces=name != "pid")
         ref = physical_ise(scn, vc.plant)
         m = res.metrics
@@ -180,7 +181,7 @@ def evaluate(name: str, gains18: npt.ArrayLike, robust: int) -> dict[str, Any]:
     if robust:
         variations = sample_variations(np.random.default_rng([0, 1]), robust)
         fspec = FitnessSpec(cases=(Case.parse(ROBUST_CASE),), ctrl=vc.ctrl, plant=vc.plant,
-                            guidance=vc.guidance, variations=variations)
+                            guidance=vc.guidance, variations=variations, sensing=sensing)
         rows = BatchFitness(fspec).metrics(g[None, :])[0, :, 0, :]
         f = rows[:, M_F]
         out[f"{ROBUST_CASE} robust x{robust}"] = {
@@ -315,7 +316,8 @@ def compare_markdown(doc: dict[str, Any]) -> str:
 
 
 def run_compare(controllers: list[str], budget: Budget, cases: tuple[str, ...], robust: int,
-                out_dir: Path, console: Console, figures: bool = True) -> dict[str, Any]:
+                out_dir: Path, console: Console, figures: bool = True,
+                sensing: Sensing | None = None) -> dict[str, Any]:
     """Tune and evaluate every controller; write compare.md/.json, `.parm`s and figures."""
     for name in controllers:
         controller_named(name)
@@ -327,8 +329,8 @@ def run_compare(controllers: list[str], budget: Budget, cases: tuple[str, ...], 
     for name in controllers:
         for algo in ("pso", "cs"):
             for seed in range(budget.seeds):
-                r = tune(name, algo, seed, budget, cases)
-                r["eval"] = evaluate(name, r["gains18"], robust)
+                r = tune(name, algo, seed, budget, cases, sensing)
+                r["eval"] = evaluate(name, r["gains18"], robust, sensing)
                 write_parm(out_dir / f"{name}-{algo}-seed{seed}.parm",
                            {**vehicle_params(name), **r["gains"]},
                            f"{name} tuned by {algo} (quad-tune compare), seed {seed}, "
@@ -340,7 +342,8 @@ def run_compare(controllers: list[str], budget: Budget, cases: tuple[str, ...], 
                 runs.append(r)
     doc: dict[str, Any] = {"controllers": controllers, "cases": list(cases),
                            "budget": dataclasses.asdict(budget), "robust": robust,
-                           "eval_cases": list(EVAL_CASES), "runs": runs,
+                           "eval_cases": list(EVAL_CASES), "runs": runs, "sensing": None if
+                           sensing is None else f"{sensing.profile} {sensing.estimator}",
                            "wall_s": time.monotonic() - t0}
     doc["summary"] = summarize(runs)
     if figures:
@@ -351,7 +354,7 @@ def run_compare(controllers: list[str], budget: Budget, cases: tuple[str, ...], 
             for algo in ("pso", "cs"):
                 sel = [r for r in runs if r["controller"] == name and r["algorithm"] == algo]
                 med = _median_run(sel, "circle_land:paper")
-                res = fly({**vehicle_params(name), **med["gains"]}, "circle_land:paper")
+                res = fly({**vehicle_params(name), **med["gains"]}, "circle_land:paper", sensing)
                 files = plot_flight(res.trace, out_dir / f"{name}-{algo}-circle_land-paper.png",
                                     f"{algo.upper()}-{name.upper()} (median seed "
                                     f"{med['seed']}): circle_land, paper disturbance")
@@ -417,7 +420,7 @@ def cmd_compare(args: argparse.Namespace, console: Console) -> int:
     if args.robust < 0:
         raise ValueError(f"--robust {args.robust}: expected >= 0 variations")
     doc = run_compare(names, budget, cases, args.robust, Path(args.output), console,
-                      figures=not args.no_figures)
+                      figures=not args.no_figures, sensing=sensing_from_args(args, {}))
     console.print(compare_markdown(doc), markup=False)
     console.print(f"written: {args.output}/compare.md, compare.json ({doc['wall_s']:.0f} s)")
     return 0
@@ -441,5 +444,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--robust", type=int, default=8,
                    help="plant variations of the robust evaluation (0: none)")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--sensors", default="ideal", help="tune and fly on these sensors")
+    p.add_argument("--estimator", default="truth", choices=("truth", "ekf"))
     p.add_argument("-o", "--output", default="reports/compare", help="output directory")
     p.set_defaults(func=cmd_compare)
