@@ -30,8 +30,9 @@ def test_mavsdk_health_all_ok_and_flight_on_the_ekf(tmp_path: Path) -> None:
         c = MavsdkClient(port)
         try:
             wait_until(c.tel.health_all_ok, 40, f"health_all_ok ({c.tel.health()})")
-            h = c.tel.health()
-            assert h.is_magnetometer_calibration_ok and h.is_armable
+            assert c.tel.health().is_magnetometer_calibration_ok
+            # Armable once the EKF has converged (MAVSDK's health_all_ok leaves it out).
+            wait_until(lambda: c.tel.health().is_armable, 30, "armable (EKF converged)")
             # RTL on the estimate: take off, go 3 m north (DO_REPOSITION), return, land home.
             c.action.set_takeoff_altitude(2.0)
             c.action.arm()
