@@ -26,7 +26,7 @@ from fc.core.controllers import CONTROLLERS
 from groundstation.tuning.metrics import M_DIVERGED
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import evaluate_batch
-from missions import read_parm
+from missions import Loop, read_parm
 from missions.gains import gains_dir
 from sim_plant.params import initial_state
 
@@ -43,7 +43,7 @@ def _loop(gains, cfg, ref, x, cs, out, n):  # type: ignore[no-untyped-def]
 
 
 def per_call(name: str, n: int) -> tuple[float, float]:
-    vc = configs_from_params(read_parm(gains_dir() / f"{SETS[name]}.parm"))
+    vc = configs_from_params(Loop.PAPER.applied(read_parm(gains_dir() / f"{SETS[name]}.parm")))
     g, cfg = vc.gains, vc.ctrl.as_array()
     x = initial_state((0.0, 0.0, 2.0))
     ref, cs, out = np.zeros(12), np.zeros(N_CSTATE), np.zeros(N_OUT)
@@ -60,7 +60,7 @@ def per_call(name: str, n: int) -> tuple[float, float]:
 
 
 def batched(name: str, n: int) -> float:
-    params = read_parm(gains_dir() / f"{SETS[name]}.parm")
+    params = Loop.PAPER.applied(read_parm(gains_dir() / f"{SETS[name]}.parm"))
     vc = configs_from_params(params)
     scn = scenario_named("hover", "paper", vc.guidance)
     spec = CONTROLLERS[vc.ctrl.kind]

@@ -200,7 +200,12 @@ PARAMS: tuple[ParamSpec, ...] = (
               "adaptation leakage sigma towards the tuned k"),
     ParamSpec("SMC_AD_KMAX", 3.0, 0.0, GAIN_MAX, "", "upper bound of the adapted k"),
     ParamSpec("MPC_TILTMAX_AIR", 45.0, 0.0, 89.0, "deg",
-              "tilt limit of the commanded attitude (vertical thrust first); 0 = off"),
+              "tilt limit of the commanded thrust vector in every mode (vertical thrust "
+              "first, within MPC_THR_MIN..MPC_THR_MAX); 0 = off, the paper's loop"),
+    ParamSpec("MPC_THR_MIN", 0.12, 0.0, 0.4, "",
+              "least collective thrust the position modes ask for, normalised"),
+    ParamSpec("MPC_THR_MAX", 1.0, 0.5, 1.0, "",
+              "most collective thrust the position modes ask for, normalised"),
     ParamSpec("MPC_XY_VEL_MAX", 12.0, 0.1, 20.0, "m/s", "shaped setpoints: horizontal speed"),
     ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, 0.1, 8.0, "m/s", "shaped setpoints: climb speed"),
     ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, 0.1, 4.0, "m/s", "shaped setpoints: descent speed"),
@@ -211,7 +216,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MPC_JERK_AUTO", 4.0, 0.1, 80.0, "m/s^3", "shaped setpoints: jerk"),
     ParamSpec("MPC_YAWRAUTO_MAX", 45.0, 1.0, 360.0, "deg/s", "shaped setpoints: yaw rate"),
     ParamSpec("MPC_THR_HOVER", 0.5, 0.1, 0.8, "",
-              "offboard attitude setpoints: the normalised thrust that holds the weight"),
+              "normalised thrust that holds the weight (full thrust is the weight over it)"),
     ParamSpec("OFB_SHAPE", 1, 0, 1, "",
               "offboard targets: 1 shaped within the MPC_* limits, 0 raw steps (the paper's "
               "hover step)", integer=True),

@@ -45,10 +45,6 @@ class VehicleConfig:
     """The envelope of shaped external targets (offboard, goto): the MPC_* parameters."""
     shape_offboard: bool = True
     """OFB_SHAPE: offboard targets shaped (True) or flown as raw steps."""
-    tilt_max_rad: float = 0.0
-    """MPC_TILTMAX_AIR: the tilt limit of the envelope external targets are flown in (with
-    ``shaping``; the FC sets ``ControllerConfig.tilt_max_rad`` to it while it flies them).
-    Missions and the offline rollouts fly the paper's controller, ``ctrl``, without it."""
 
 
 def checked_params(values: Mapping[str, float]) -> dict[str, float]:
@@ -77,6 +73,8 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         bl_phi=v["SMC_BL_PHI"],
         adaptive=v["SMC_ADAPT"] > 0.5, ad_gamma=v["SMC_AD_GAMMA"], ad_eps=v["SMC_AD_EPS"],
         ad_sigma=v["SMC_AD_SIGMA"], ad_kmax=v["SMC_AD_KMAX"],
+        tilt_max_rad=math.radians(v["MPC_TILTMAX_AIR"]), thr_min_frac=v["MPC_THR_MIN"],
+        thr_max_frac=v["MPC_THR_MAX"], thr_hover_frac=v["MPC_THR_HOVER"],
         rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
     guidance = GuidanceConfig(
         takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],
@@ -88,8 +86,7 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         z_vel_dn_mps=v["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=v["MPC_ACC_HOR"],
         acc_up_mps2=v["MPC_ACC_UP_MAX"], acc_dn_mps2=v["MPC_ACC_DOWN_MAX"],
         jerk_mps3=v["MPC_JERK_AUTO"], yaw_rate_max_radps=math.radians(v["MPC_YAWRAUTO_MAX"]))
-    return VehicleConfig(gains, ctrl, plant, guidance, v, shaping, v["OFB_SHAPE"] > 0.5,
-                         math.radians(v["MPC_TILTMAX_AIR"]))
+    return VehicleConfig(gains, ctrl, plant, guidance, v, shaping, v["OFB_SHAPE"] > 0.5)
 
 
 def estimator_config_from_params(values: Mapping[str, float]) -> EstimatorConfig:

@@ -68,7 +68,8 @@ C_KIND, C_SW_MODE, C_BL_PHI, C_ADAPT = 0, 1, 2, 3
 C_AD_GAMMA, C_AD_EPS, C_AD_SIGMA, C_AD_KMAX = 4, 5, 6, 7
 C_TILT_MAX, C_DT = 8, 9
 C_IX, C_IY, C_IZ, C_M, C_L, C_B, C_D, C_G, C_OMEGA_MAX = 10, 11, 12, 13, 14, 15, 16, 17, 18
-N_CONFIG = 19
+C_THR_MIN, C_THR_MAX = 19, 20  # collective thrust bounds of the tilt limiter, N
+N_CONFIG = 21
 
 # Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
@@ -80,7 +81,8 @@ R_ACC_ENU = slice(R_ACC, R_ACC + 3)  # m/s^2
 # Controller state (19): adapted k per axis; per axis the PID integral, the super-twisting v
 # or the integral SMC's z; "started" flag; per axis "integral SMC z initialised" flags.
 S_K, S_INT, S_STARTED, S_INIT = 0, 6, 12, 13
-N_CSTATE = 19
+S_PREV_INT = 19  # the PID integrals before this tick (anti-windup of the thrust limiter)
+N_CSTATE = 25
 
 # Output array (41).
 O_OMEGA = 0  # 4 commanded rotor speeds after the clip, rad/s
@@ -105,9 +107,12 @@ class ControllerConfig:
     - dt sigma (k - k0), 0, max(kmax, k0)); with sgn switching the adapted excess k - k0
     acts through sat(s/bl_phi) (``fc.core.smc.adaptive_excess``: with sgn on it the vehicle
     is lost in the hover step). ``tilt_max_rad``: the
-    largest lean of the commanded thrust vector (MPC_TILTMAX_AIR), reached by cutting the
-    horizontal force and keeping the vertical one; 0 (the paper's controller, and the
-    default of this class) disables it; the FC's parameter MPC_TILTMAX_AIR sets it.
+    largest lean of the commanded thrust vector (MPC_TILTMAX_AIR), reached with vertical
+    thrust first, as PX4's position controller: the vertical force is held within
+    ``thr_min_frac``..``thr_max_frac`` (MPC_THR_MIN, MPC_THR_MAX) of full thrust, then the
+    horizontal force is cut to the tilt and to what full thrust leaves. Full thrust is the
+    weight over ``thr_hover_frac`` (MPC_THR_HOVER), as for an offboard thrust. 0 (the
+    paper's controller, and the default of this class) disables the limiter and the bounds.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -121,6 +126,9 @@ class ControllerConfig:
     ad_sigma: float = 0.02
     ad_kmax: float = 3.0
     tilt_max_rad: float = 0.0
+    thr_min_frac: float = 0.12
+    thr_max_frac: float = 1.0
+    thr_hover_frac: float = 0.5
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()
 
@@ -134,6 +142,10 @@ class ControllerConfig:
             raise ValueError(f"rate_hz {self.rate_hz!r} must be > 0")
         if self.switching != "sign" and not self.bl_phi > 0:
             raise ValueError("bl_phi must be > 0 with a boundary layer")
+        if not (0.0 <= self.thr_min_frac < self.thr_max_frac and self.thr_hover_frac > 0.0):
+            raise ValueError(f"thrust bounds 0 <= {self.thr_min_frac!r} < "
+                             f"{self.thr_max_frac!r} and hover {self.thr_hover_frac!r} > 0 "
+                             "expected")
 
     @property
     def dt_s(self) -> float:
@@ -152,6 +164,9 @@ class ControllerConfig:
         c[C_IX], c[C_IY], c[C_IZ] = m.ix_kgm2, m.iy_kgm2, m.iz_kgm2
         c[C_M], c[C_L], c[C_B], c[C_D] = m.mass_kg, m.arm_m, m.b_ns2, m.d_nms2
         c[C_G], c[C_OMEGA_MAX] = m.g_mps2, m.omega_max_radps
+        full_thrust_n = m.mass_kg * m.g_mps2 / self.thr_hover_frac
+        c[C_THR_MIN] = self.thr_min_frac * full_thrust_n
+        c[C_THR_MAX] = self.thr_max_frac * full_thrust_n
         return c
 
 
@@ -234,6 +249,32 @@ def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: igno
     return u_eq + u_sw
 
 
+@inline_kernel
+def _limit_thrust_vector(ux, uy, uz, cfg, cstate):  # type: ignore[no-untyped-def]
+    """The commanded force (N, ENU) within the envelope, vertical thrust first (PX4's
+    ``PositionControl::_velocityControl``): uz within [C_THR_MIN, C_THR_MAX], then the
+    horizontal force cut so the vector leans at most C_TILT_MAX and stays within C_THR_MAX.
+    So uz >= C_THR_MIN > 0: the desired attitude never points the thrust down or divides by
+    a vanishing thrust. The PID's integral on a limited axis keeps its last value while the
+    limit holds (anti-windup by conditional integration); the sliding-mode laws' states
+    (super-twisting v, integral SMC z) are left to their laws."""
+    t_min, t_max = cfg[C_THR_MIN], cfg[C_THR_MAX]
+    pid = int(cfg[C_KIND]) == KIND_PID
+    uz_lim = min(max(uz, t_min), t_max)
+    if pid and uz_lim != uz:
+        cstate[S_INT + AX_Z] = cstate[S_PREV_INT + AX_Z]
+    h = math.sqrt(ux * ux + uy * uy)
+    h_max = min(uz_lim * math.tan(cfg[C_TILT_MAX]), math.sqrt(t_max * t_max - uz_lim * uz_lim))
+    if h > h_max:
+        scale = h_max / h
+        ux *= scale
+        uy *= scale
+        if pid:
+            cstate[S_INT + AX_X] = cstate[S_PREV_INT + AX_X]
+            cstate[S_INT + AX_Y] = cstate[S_PREV_INT + AX_Y]
+    return ux, uy, uz_lim
+
+
 @noalloc_kernel
 def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyped-def]
     """One update of the full controller for state ``x`` (16, ENU) and reference ``ref`` (12).
@@ -251,6 +292,9 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
         cstate[S_STARTED] = 1.0
     ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
     m, l, g = cfg[C_M], cfg[C_L], cfg[C_G]
+    if cfg[C_TILT_MAX] > 0.0 and int(cfg[C_KIND]) == KIND_PID:
+        for i in range(AX_X, AX_Z + 1):
+            cstate[S_PREV_INT + i] = cstate[S_INT + i]
 
     # Position loop: f4 = f5 = 0, f6 = -g, b4..6 = 1/m.
     ux = _axis_law(AX_X, x[X_X] - ref[R_POS], x[X_DX] - ref[R_VEL], ref[R_ACC], 0.0, m,
@@ -261,16 +305,8 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
                    m, gains, cfg, cstate, out)
 
     psi_d = ref[R_YAW]
-    tilt = cfg[C_TILT_MAX]
-    if tilt > 0.0:
-        # Tilt limit with vertical thrust first (as PX4's thrust-vector limit): the horizontal
-        # force is cut so the thrust vector leans at most ``tilt``; the vertical force stays.
-        h = math.sqrt(ux * ux + uy * uy)
-        h_max = uz * math.tan(tilt) if uz > 0.0 else 0.0
-        if h > h_max:
-            scale = h_max / h
-            ux *= scale
-            uy *= scale
+    if cfg[C_TILT_MAX] > 0.0:
+        ux, uy, uz = _limit_thrust_vector(ux, uy, uz, cfg, cstate)
     u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
     if u1 < 1e-9:
         phi_d = 0.0

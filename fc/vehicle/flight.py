@@ -27,7 +27,6 @@ from fc.core.attitude import AttitudeTarget, attitude_update
 from fc.core.config import configs_from_params
 from fc.core.control import (
     C_DT,
-    C_TILT_MAX,
     N_OUT,
     N_REF,
     O_OMEGA,
@@ -215,7 +214,7 @@ class Flight:
         self.shaper.lim = vc.shaping
         self.shape_offboard = vc.shape_offboard
         self.thr_hover = vc.values["MPC_THR_HOVER"]
-        self.tilt_max = vc.tilt_max_rad
+        self.tilt_max = vc.ctrl.tilt_max_rad
 
     def gains_problem(self) -> str | None:
         for i, a in enumerate(AXES):
@@ -541,11 +540,8 @@ class Flight:
         self.ref[R_YAW], self.ref[R_YAW_RATE] = self.yaw, 0.0
 
     def _position_control(self) -> None:
-        """One tick of the position controller on the source's reference. External targets
-        fly in the MPC_* envelope, tilt limit included; missions fly the paper's controller
-        (C_TILT_MAX 0), as offline."""
-        shaped = self.source in SHAPED_SOURCES
-        self.cfg[C_TILT_MAX] = self.tilt_max if shaped else self.ctrl.tilt_max_rad
+        """One tick of the position controller on the source's reference; every source flies
+        the same thrust-vector limits (MPC_TILTMAX_AIR, MPC_THR_MIN/MAX), as offline."""
         self._POSITION_REFS[self.source](self)
         controller_update(self.gains, self.cfg, self.ref, self.x, self.cstate, self.out)
 

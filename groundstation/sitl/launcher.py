@@ -62,7 +62,14 @@ from groundstation.sitl.setup import (
 )
 from groundstation.telemetry import hub as telemetry_hub
 from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, scenario_named
-from missions import GainFileError, MissionError, mission_path, read_mission_file
+from missions import (
+    LOOP_NAMES,
+    GainFileError,
+    Loop,
+    MissionError,
+    mission_path,
+    read_mission_file,
+)
 from sim_plant.params import DISTURBANCE_KINDS
 
 # How a lockstep plant and its FC wait for each other (bench/RESULTS.md, SITL slice):
@@ -296,6 +303,7 @@ def _set_up_fly(a: argparse.Namespace) -> FlySetup:
     directory made (an earlier flight's processes' directory in it removed)."""
     params = with_controller(gain_file(a.gains), a.controller)
     assert params is not None
+    params = Loop(a.loop).applied(params)
     vc = configs_from_params(params)
     scn = scenario_named(a.scenario, a.disturbance, vc.guidance)
     report = Path(a.report) if a.report else Path(tempfile.mkdtemp(prefix="quad-sitl-"))
@@ -392,6 +400,10 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")
     fly.add_argument("--gains", required=True)
+    fly.add_argument("--loop", default=Loop.PAPER.value, choices=LOOP_NAMES,
+                     help="paper (default): the paper's loop as printed, "
+                          "missions/params/paper-loop.parm over the gains; envelope: the "
+                          "declared defaults, PX4's limits in every mode (as `up` flies)")
     fly.add_argument("--disturbance", default="off", choices=DISTURBANCE_KINDS)
     fly.add_argument("--report", help="directory for the report (default: a temp dir)")
     fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")

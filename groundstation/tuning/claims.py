@@ -37,7 +37,7 @@ from groundstation.tuning.metrics import (
 from groundstation.tuning.rollout import TR_OUT, TR_T, RunResult
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import Sensing, simulate
-from missions import mission_path, read_parm
+from missions import Loop, mission_path, read_parm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -89,10 +89,10 @@ def chattering_of(trace: FloatArray, surfaces: bool = True) -> FloatArray:
 
 
 def fly(params: dict[str, float], case: str, sensing: Sensing | None = None) -> RunResult:
-    """One flight of a parameter set (as the FC reads it) on ``scenario[:disturbance]``,
-    on ``sensing`` (None: the idealised loop)."""
+    """One flight of a parameter set (as the FC reads it) in the paper's loop on
+    ``scenario[:disturbance]``, on ``sensing`` (None: the idealised loop)."""
     c = Case.parse(case)
-    vc = configs_from_params(params)
+    vc = configs_from_params(Loop.PAPER.applied(params))
     scn = scenario_named(c.scenario, c.disturbance, vc.guidance)
     return simulate(scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
 

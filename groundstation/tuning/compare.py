@@ -71,7 +71,7 @@ from groundstation.tuning.options import sensing_from_args
 from groundstation.tuning.reference import physical_ise
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import Sensing, simulate
-from missions import write_parm
+from missions import Loop, write_parm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -115,8 +115,8 @@ def to_gains(spec: ControllerSpec, log: npt.NDArray[np.bool_], x: npt.ArrayLike)
 
 
 def vehicle_params(name: str) -> dict[str, float]:
-    """The declared defaults with CTRL_TYPE selecting ``name``."""
-    return {"CTRL_TYPE": float(controller_named(name).ctrl_type)}
+    """The paper's loop (``missions.Loop.PAPER``) with CTRL_TYPE selecting ``name``."""
+    return Loop.PAPER.applied({"CTRL_TYPE": float(controller_named(name).ctrl_type)})
 
 
 def tune(name: str, algo: str, seed: int, budget: Budget, cases: tuple[str, ...],

@@ -14,6 +14,7 @@ from common.parameters import SPEC_BY_NAME, SwitchingMode
 from fc.core.config import SWITCHING_MODES, VehicleConfig, configs_from_params
 from fc.core.controllers import CONTROLLERS
 from groundstation.tuning.sim import ALIGN_S, ESTIMATORS, Sensing
+from missions.scenarios import LOOP_NAMES, Loop
 from sim_plant.params import DISTURBANCE_KINDS, QuadParams
 from sim_plant.wind import LEVELS, WindProfile
 
@@ -36,6 +37,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="hover",
                    help="hover, circle_land, or a mission file (.plan/.waypoints)")
     p.add_argument("--disturbance", default="off", choices=DISTURBANCE_KINDS)
+    p.add_argument("--loop", default=Loop.PAPER.value, choices=LOOP_NAMES,
+                   help="paper: the paper's loop as printed (missions/params/paper-loop.parm "
+                        "over the gain file; its tables); envelope: the declared defaults, "
+                        "the tilt and thrust limits a vehicle flies in every mode")
     g = p.add_argument_group(
         "overrides", "Each of these replaces one parameter of the gain file (or the declared "
         "default); what was overridden is printed.")
@@ -123,11 +128,15 @@ def model_setup(args: argparse.Namespace, params: Mapping[str, float],
     mapping the FC uses; ``origin`` names where ``params`` came from in the description."""
     over = overrides(args)
     option_of = {name: option for _dest, option, name in OVERRIDES}
+    loop = Loop(args.loop).overlay()
+    params = {**params, **loop}
     vc = configs_from_params({**params, **over})
     sources: dict[str, str] = {}
     for name, value in vc.values.items():
         if name in over:
             sources[name] = option_of[name]
+        elif name in loop:
+            sources[name] = f"--loop {args.loop}"
         elif name in params and value != float(SPEC_BY_NAME[name].default) and \
                 name not in _GAIN_IDS:
             sources[name] = origin

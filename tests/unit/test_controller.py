@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
+from common.state_layout import X_DX, X_DZ
 from fc.core.control import (
     N_CSTATE,
     N_OUT,
@@ -27,6 +28,7 @@ from fc.core.control import (
 )
 from fc.core.mixer import mix
 from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis, switching
+from missions import Loop
 from sim_plant.params import QuadParams, initial_state
 
 P = QuadParams()
@@ -92,6 +94,49 @@ def update(x: np.ndarray, ref: np.ndarray, cfg: ControllerConfig | None = None) 
     return out
 
 
+ENVELOPE = ControllerConfig(tilt_max_rad=math.radians(45.0))
+_FULL_THRUST_N = QuadParams().mass_kg * QuadParams().g_mps2 / ENVELOPE.thr_hover_frac
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.tuples(*[st.floats(-50.0, 50.0)] * 3), st.tuples(*[st.floats(-15.0, 15.0)] * 3),
+       st.tuples(*[st.floats(-60.0, 60.0)] * 3), st.floats(-3.0, 3.0))
+def test_the_envelope_keeps_the_thrust_vector_within_its_tilt_and_thrust_bounds(
+        pos_err, vel_err, acc_ff, yaw) -> None:  # type: ignore[no-untyped-def]
+    """Any demand, a brake from a climb (uz < 0) and a vanishing one included, gives a
+    desired attitude within MPC_TILTMAX_AIR and a collective within MPC_THR_MIN..MAX."""
+    x = initial_state((0.0, 0.0, 10.0), yaw)
+    ref = np.zeros(12)
+    ref[0:3] = np.add((0.0, 0.0, 10.0), pos_err)
+    ref[3:6], ref[6:9], ref[9] = vel_err, acc_ff, yaw
+    out = update(x, ref, ENVELOPE)
+    phi_d, theta_d, u1 = out[O_PHI_D], out[O_THETA_D], out[O_U]
+    assert np.all(np.isfinite(out))
+    tilt = math.acos(min(1.0, math.cos(phi_d) * math.cos(theta_d)))  # body z from world z
+    assert tilt <= math.radians(45.0) + 1e-9
+    assert ENVELOPE.thr_min_frac * _FULL_THRUST_N - 1e-9 <= u1 * math.cos(tilt)
+    assert u1 <= ENVELOPE.thr_max_frac * _FULL_THRUST_N + 1e-9
+
+
+def test_without_the_envelope_a_brake_from_a_climb_points_the_thrust_down() -> None:
+    """What the envelope is for: the paper's eqs 23-24 alone, asked for a net downward
+    force, give a desired pitch past 90 deg."""
+    x = initial_state((0.0, 0.0, 10.0))
+    x[X_DX], x[X_DZ] = 3.0, 10.0  # 3 m/s east, climbing at 10 m/s
+    ref = np.zeros(12)
+    ref[0:3] = (0.0, 0.0, 10.0)
+    out = update(x, ref)
+    assert abs(out[O_THETA_D]) > math.radians(90.0)
+    assert abs(update(x, ref, ENVELOPE)[O_THETA_D]) <= math.radians(45.0) + 1e-9
+
+
+def test_the_paper_loop_has_no_envelope() -> None:
+    from fc.core.config import configs_from_params
+
+    assert configs_from_params(Loop.PAPER.applied({})).ctrl.tilt_max_rad == 0.0
+    assert Loop.ENVELOPE.applied({"SMC_K_X": 1.0}) == {"SMC_K_X": 1.0}
+
+
 def test_hover_at_the_reference_commands_hover_speed() -> None:
     x = initial_state((1.0, 2.0, 3.0), 0.4)
     ref = np.zeros(12)
@@ -153,7 +198,9 @@ def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
     from fc.core.guidance import GuidanceConfig
 
     vc = configs_from_params({})
-    assert vc.ctrl == ControllerConfig()
+    # The declared defaults fly the envelope; the class's defaults are the paper's loop.
+    assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0))
+    assert configs_from_params(Loop.PAPER.applied({})).ctrl == ControllerConfig()
     assert vc.plant == QuadParams()
     assert vc.guidance == GuidanceConfig()
     assert np.array_equal(vc.gains, gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K))
@@ -172,7 +219,10 @@ _MAPPED = [  # (id, a non-default value, where configs_from_params puts it)
     ("SMC_AD_EPS", 0.5, lambda vc: vc.ctrl.ad_eps),
     ("SMC_AD_SIGMA", 0.5, lambda vc: vc.ctrl.ad_sigma),
     ("SMC_AD_KMAX", 9.0, lambda vc: vc.ctrl.ad_kmax),
-    ("MPC_TILTMAX_AIR", 30.0, lambda vc: round(math.degrees(vc.tilt_max_rad), 9)),
+    ("MPC_TILTMAX_AIR", 30.0, lambda vc: round(math.degrees(vc.ctrl.tilt_max_rad), 9)),
+    ("MPC_THR_MIN", 0.2, lambda vc: vc.ctrl.thr_min_frac),
+    ("MPC_THR_MAX", 0.9, lambda vc: vc.ctrl.thr_max_frac),
+    ("MPC_THR_HOVER", 0.4, lambda vc: vc.ctrl.thr_hover_frac),
     ("CTRL_RATE_HZ", 250.0, lambda vc: vc.ctrl.rate_hz),
     ("MOT_OMEGA_MAX", 450.0, lambda vc: vc.plant.omega_max_radps),
     ("MOT_OMEGA_MAX", 450.0, lambda vc: vc.ctrl.model.omega_max_radps),

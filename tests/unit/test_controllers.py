@@ -32,7 +32,7 @@ from fc.core.sta import sta_axis
 from groundstation.tuning.metrics import M_DIVERGED, M_F, M_RES, M_T_DIV
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import simulate
-from missions import read_parm
+from missions import Loop, read_parm
 from missions.gains import gains_dir, read_gains
 
 SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "sta",
@@ -40,7 +40,8 @@ SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "s
 
 
 def fly(params: dict[str, float], scenario: str = "hover", dist: str = "paper") -> np.ndarray:
-    vc = configs_from_params(params)
+    """The paper's scenario in the paper's loop (the shipped sets were tuned there)."""
+    vc = configs_from_params(Loop.PAPER.applied(params))
     return simulate(scenario_named(scenario, dist, vc.guidance), vc.gains, vc.ctrl,
                     vc.plant).metrics
 
@@ -77,7 +78,7 @@ def test_controller_names_and_ctrl_types_are_the_parameters_declared_choices() -
 def test_smc_gains_are_todays_layout_bit_for_bit() -> None:
     g = gains_from_params({}, "smc")
     assert np.array_equal(g, gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K))
-    vc = configs_from_params({})
+    vc = configs_from_params(Loop.PAPER.applied({}))
     assert vc.ctrl.kind == "smc" and np.array_equal(vc.gains, g)
     assert np.array_equal(vc.ctrl.as_array(), ControllerConfig(
         model=vc.ctrl.model).as_array())
@@ -233,7 +234,7 @@ def test_batch_fitness_takes_each_controllers_gain_vector() -> None:
         used = spec.defaults()[list(spec.slots)]
         got = fit.gains(used[None, :])
         assert np.array_equal(got, (used if name == "smc" else spec.defaults())[None, :])
-    pid = configs_from_params({"CTRL_TYPE": 1})
+    pid = configs_from_params(Loop.PAPER.applied({"CTRL_TYPE": 1}))
     fit = BatchFitness(FitnessSpec(ctrl=pid.ctrl, plant=pid.plant))
     with pytest.raises(ValueError, match="controller pid: expected 18 gains per row, got 12"):
         fit.gains(np.ones((1, 12)))

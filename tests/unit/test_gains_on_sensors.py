@@ -17,7 +17,7 @@ from fc.core.config import configs_from_params
 from groundstation.tuning.metrics import M_DIVERGED, M_DURATION, M_EST_ATT, M_F, M_T_DIV
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import Sensing, simulate
-from missions import read_parm
+from missions import Loop, read_parm
 from missions.gains import gains_dir
 
 EKF_SETS = ("paper-pso", "tuned-pso-ekf")
@@ -27,7 +27,7 @@ SEEDS = range(5)
 
 
 def _fly(name: str, scenario: str, disturbance: str, seed: int | None) -> dict[str, float]:
-    vc = configs_from_params(read_parm(gains_dir() / f"{name}.parm"))
+    vc = configs_from_params(Loop.PAPER.applied(read_parm(gains_dir() / f"{name}.parm")))
     scn = scenario_named(scenario, disturbance, vc.guidance)
     sensing = None if seed is None else Sensing.from_params(
         vc.values, profile="px4-gazebo", estimator="ekf", seed=seed)

@@ -18,6 +18,7 @@ from fc.core.control import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
 from fc.core.shaping import Shaper, ShapingLimits, wrap_pi
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
+from missions import Loop
 from sim_plant.dynamics import new_work, rk4_step
 from sim_plant.params import Disturbance, QuadParams, initial_state
 
@@ -269,11 +270,13 @@ def test_the_fc_stays_upright_through_offboard_steps(then, end) -> None:  # type
         np.testing.assert_allclose(x[3:6], end, atol=0.1)
 
 
-def test_raw_steps_tumble_the_vehicle_shaped_ones_do_not() -> None:
-    raw, _, _ = flight_run(_offboard(_pos((0.0, 0.0, 5.0)), _pos((10.0, 0.0, 5.0))), 16.0,
-                           {"OFB_SHAPE": 0})
-    shaped, _, _ = flight_run(_offboard(_pos((0.0, 0.0, 5.0)), _pos((10.0, 0.0, 5.0))), 16.0)
-    assert raw.max() > 45.0 + 5.0  # what the issue saw: the raw step leans past the limit
+def test_raw_steps_tumble_the_paper_loop_the_envelope_and_shaping_do_not() -> None:
+    steps = _offboard(_pos((0.0, 0.0, 5.0)), _pos((10.0, 0.0, 5.0)))
+    paper, _, _ = flight_run(steps, 16.0, Loop.PAPER.overlay())
+    raw, _, _ = flight_run(steps, 16.0, {"OFB_SHAPE": 0})
+    shaped, _, _ = flight_run(steps, 16.0)
+    assert paper.max() > 45.0 + 5.0  # the paper's loop leans past any limit on a 10 m step
+    assert raw.max() < 45.0 + 1.0  # the thrust-vector limit holds it, unshaped
     assert shaped.max() < 30.0
 
 

@@ -16,7 +16,7 @@ from groundstation.tuning.metrics import M_DIVERGED, M_F, M_TV
 from groundstation.tuning.optim import Box, make_optimizer, minimize
 from groundstation.tuning.scenarios import scenario_named
 from groundstation.tuning.sim import evaluate_batch
-from missions import PAPER_CS, PAPER_PSO, read_gains
+from missions import PAPER_CS, PAPER_PSO, Loop, read_gains
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -213,8 +213,8 @@ def test_eval_flies_every_parameter_of_the_file_and_options_override_it(tmp_path
     plain = tmp_path / "plain.parm"
     write_parm(plain, PAPER_PSO.to_params())
     run, text = _eval(tmp_path, sat)
-    vc = configs_from_params({**PAPER_PSO.to_params(), "SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2,
-                              "MOT_OMEGA_MAX": 350.0})
+    vc = configs_from_params(Loop.PAPER.applied({
+        **PAPER_PSO.to_params(), "SMC_SW_MODE": 1.0, "SMC_BL_PHI": 0.2, "MOT_OMEGA_MAX": 350.0}))
     want = simulate(scenario_named("hover"), vc.gains, vc.ctrl, vc.plant).metrics
     assert run["metrics"]["F"] == want[M_F]
     assert run["params"]["SMC_SW_MODE"] == 1.0 and run["params"]["MOT_OMEGA_MAX"] == 350.0
