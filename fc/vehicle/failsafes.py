@@ -41,9 +41,10 @@ are flown as, taken by name.
   termination on): then the flight is terminated, motors off and disarmed, reported
   crashed. The angles are PX4's: the Euler roll and pitch (NED) of the attitude, roll in
   (-180, 180] deg and pitch in [-90, 90].
-- A crash the plant reports (common.hil): disarm, report it. A crashed vehicle's HEARTBEAT
-  says MAV_STATE_EMERGENCY until it is armed again (arming is allowed: the plant lets the
-  vehicle fly again once the FC has disarmed and armed).
+- A crash the plant reports (common.hil): report it; disarm once the vehicle is on the
+  ground (at once if it is: our plant puts a crashed vehicle down), never in the air. A
+  crashed vehicle's HEARTBEAT says MAV_STATE_EMERGENCY until it is armed again (arming is
+  allowed: the plant lets the vehicle fly again once the FC has disarmed and armed).
 """
 
 from __future__ import annotations
@@ -260,6 +261,7 @@ class CrashState:
 
     active: bool = False
     plant_reported: bool = False
+    disarm_on_ground: bool = False  # reported in the air: disarmed once on the ground
 
 
 @dataclass
@@ -398,7 +400,12 @@ class Failsafes:
         if not f.armed:
             self.attitude.reset()
             return []
-        if self.crash.active:
+        if self.crash.disarm_on_ground:
+            if f.grounded():
+                f.disarm(force=True)
+                self.crash.disarm_on_ground = False
+                return [(ml.MAV_SEVERITY_EMERGENCY, "Vehicle crashed: on the ground: disarmed")]
+        elif self.crash.active:
             self.crash = CrashState()
         phi, theta = float(f.x[X_PHI]), float(f.x[X_THETA])
         why = self.attitude.update(f.t_s, phi, theta)
@@ -428,17 +435,23 @@ class Failsafes:
         return FailsafeAction.WARN
 
     def plant_crashed(self, reason: str) -> list[Text]:
-        """The plant's crash report (common.hil) with the state just taken: disarm, told
-        once a crash."""
+        """The plant's crash report (common.hil) with the state just taken, told once a
+        crash: a vehicle on the ground is disarmed; one still in the air flies on and is
+        disarmed when it is on the ground (as PX4, which never disarms a multicopter in the
+        air for a crash: its land detector ends the flight)."""
         c = self.crash
         if c.plant_reported:
             return []
         c.active = c.plant_reported = True
-        armed = self.flight.armed
-        if armed:
-            self.flight.disarm(force=True)
+        f = self.flight
+        if not f.armed:
+            return [(ml.MAV_SEVERITY_EMERGENCY, f"Vehicle crashed: {reason}")]
+        if f.grounded():
+            f.disarm(force=True)
+            return [(ml.MAV_SEVERITY_EMERGENCY, f"Vehicle crashed: {reason}: disarmed")]
+        c.disarm_on_ground = True
         return [(ml.MAV_SEVERITY_EMERGENCY,
-                 f"Vehicle crashed: {reason}" + (": disarmed" if armed else ""))]
+                 f"Vehicle crashed: {reason}: in the air, disarming on the ground")]
 
     def crashed(self) -> bool:
         """Crashed and not armed since (HEARTBEAT system_status MAV_STATE_EMERGENCY)."""

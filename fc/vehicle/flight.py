@@ -588,11 +588,14 @@ class Flight:
         return self.mode == OFFBOARD and \
             now_wall_s - self.offboard_last_s > self.registry.get("COM_OF_LOSS_T")
 
+    def grounded(self) -> bool:
+        """The state taken is on the ground: below LANDED_Z_M, hardly moving vertically."""
+        return float(self.x[X_Z]) < LANDED_Z_M and abs(float(self.x[X_DZ])) < LANDED_VZ_MPS
+
     def tick(self) -> Events:
         """Run the controller on the latest state; returns what to report."""
         ev = Events()
-        z, vz = float(self.x[X_Z]), float(self.x[X_DZ])
-        self.on_ground = z < LANDED_Z_M and abs(vz) < LANDED_VZ_MPS
+        self.on_ground = self.grounded()
         if not self.armed:
             self.out[:] = 0.0
             reference_at(self.table, self.t_s, self.ref)

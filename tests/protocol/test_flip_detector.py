@@ -260,6 +260,23 @@ def test_a_crash_report_disarms_once_and_the_vehicle_arms_again() -> None:
         "Vehicle crashed: hit the ground at 4.4 m/s (> 3): disarmed"
 
 
+def test_a_crash_reported_in_the_air_disarms_only_on_the_ground() -> None:
+    v, gcs, plant = _vehicle()
+    _armed_at(v, gcs)
+    _step(v, _x(z_m=20.0), T0_US + DT_US, report="body rate 2100 deg/s")
+    assert v.flight.armed and _last_actuator_armed(plant)  # flying on: still recoverable
+    assert "".join(t for _, t in _texts(gcs)) == \
+        "Vehicle crashed: body rate 2100 deg/s: in the air, disarming on the ground"
+    for k in range(2, 50):  # the report repeats while the plant waits for the disarm
+        _step(v, _x(z_m=20.0 - 0.4 * k), T0_US + k * DT_US, report="body rate 2100 deg/s")
+        assert v.flight.armed
+    assert _texts(gcs) == []
+    _step(v, _x(z_m=0.0), T0_US + 50 * DT_US)
+    assert not v.flight.armed and not _last_actuator_armed(plant)
+    assert "".join(t for _, t in _texts(gcs)) == "Vehicle crashed: on the ground: disarmed"
+    assert _status(v) == ml.MAV_STATE_EMERGENCY
+
+
 def test_a_report_disarmed_is_still_told_and_an_impostor_is_ignored() -> None:
     v, gcs, _ = _vehicle()
     _step(v, _x(z_m=0.0), T0_US, report="state not finite")
