@@ -91,6 +91,13 @@ class SwitchingMode(enum.IntEnum):
     TANH = 2
 
 
+class AttError(enum.IntEnum):
+    """SMC_ATT_ERR: how the attitude loop measures its error."""
+
+    EULER = 0  # the Euler-angle differences of eq 31: the paper's, singular at 90 deg pitch
+    QUATERNION = 1  # the rotation from the desired attitude, in the body axes: any attitude
+
+
 class NavDllAct(enum.IntEnum):
     """NAV_DLL_ACT: what a lost GCS link does (PX4's values)."""
 
@@ -190,6 +197,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     *_gain_specs(),
     *_controller_specs(),
     _choice("SMC_SW_MODE", 0, "switching function (sat and tanh of s/phi)", SwitchingMode),
+    _choice("SMC_ATT_ERR", 1, "attitude error of the attitude surfaces (the paper's eq 31 on "
+            "Euler angles, or the body-axis rotation from the desired attitude)", AttError),
     ParamSpec("SMC_BL_PHI", 0.05, 1e-6, 100.0, "",
               "boundary-layer width phi for sat/tanh switching"),
     ParamSpec("SMC_ADAPT", 0, 0, 1, "", "adaptive switching gain (paper III.B, safe discrete form)",
@@ -220,6 +229,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("OFB_SHAPE", 1, 0, 1, "",
               "offboard targets: 1 shaped within the MPC_* limits, 0 raw steps (the paper's "
               "hover step)", integer=True),
+    ParamSpec("SIM_RIGID_BODY", 1, 0, 1, "",
+              "simulated vehicle (read by the plant at start): 1 eqs 10-12 as the rigid "
+              "body's rate equations, valid at any attitude; 0 the paper's model, eqs 10-12 "
+              "as Euler-angle accelerations, a crash past 90 deg of tilt", integer=True),
     ParamSpec("CTRL_RATE_HZ", 500, 50, 2000, "Hz", "controller update rate", integer=True),
     ParamSpec("MOT_OMEGA_MAX", 400.0, 50.0, 2000.0, "rad/s",
               "rotor speed that a normalised command of 1.0 means"),

@@ -8,9 +8,10 @@ after it, in this order:
 
 - ``CRASH_NONFINITE``: a state that is not finite (a diverging controller, or a test's
   injection, ``quad-plant --inject-nan-at-s``).
-- ``CRASH_TILT``: tilt past 90 deg, the body's up axis below the horizon (cos(phi) cos(theta)
-  < 0, the R33 entry of the ZYX rotation): the thrust pulls the vehicle down; a quadrotor
-  upside down has crashed.
+- ``CRASH_TILT``: on the paper's model, tilt past 90 deg, the body's up axis below the horizon
+  (cos(phi) cos(theta) < 0, the R33 entry of the ZYX rotation), where its Euler-angle
+  accelerations mean nothing. The rigid body (SIM_RIGID_BODY 1) flies on upside down;
+  ``CRASH_TIPPED``: it reaches the ground leaning past 60 deg.
 - ``CRASH_IMPACT``: the ground reached faster than ``CRASH_IMPACT_MPS`` (the drop from half
   a metre): the model's ground stops any fall dead, a real airframe breaks.
 - ``CRASH_RATE``: a body rate past ``CRASH_RATE_RADPS`` (2000 deg/s, the full scale of the
@@ -50,24 +51,34 @@ from common.state_layout import (
     X_Z,
 )
 from sim_plant.dynamics import rk4_advance
-from sim_plant.params import initial_state
+from sim_plant.params import P_RIGID_BODY, initial_state
 
 FloatArray = npt.NDArray[np.float64]
 
-CRASH_NONE, CRASH_NONFINITE, CRASH_TILT, CRASH_IMPACT, CRASH_RATE, CRASH_SPEED = range(6)
+CRASH_NONE, CRASH_NONFINITE, CRASH_TILT, CRASH_IMPACT, CRASH_RATE, CRASH_SPEED, CRASH_TIPPED = \
+    range(7)
+TIPPED_TILT_RAD = math.radians(60.0)
+"""The rigid body (SIM_RIGID_BODY 1) crashes on tilt only on the ground: reaching it leaning
+past this (a quadrotor's arms then strike the ground)."""
 CRASH_IMPACT_MPS = 3.0
 CRASH_RATE_RADPS = 35.0
 CRASH_SPEED_MPS = 50.0
 
 
 @kernel
-def crash_code(x_prev, x):  # type: ignore[no-untyped-def]
+def crash_code(x_prev, x, rigid_body=False):  # type: ignore[no-untyped-def]
     """Why the step from ``x_prev`` to the finite state ``x`` (sim_plant.params X_* layout)
-    ends the flight: one of the ``CRASH_*`` codes, ``CRASH_NONE`` while it flies on."""
+    ends the flight: one of the ``CRASH_*`` codes, ``CRASH_NONE`` while it flies on. The
+    paper's model (``rigid_body`` False) is invalid past 90 deg of tilt (CRASH_TILT); the
+    rigid body flies any attitude and crashes on one only reaching the ground
+    (CRASH_TIPPED)."""
     sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
     sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
-    if cphi * cth < 0.0:
+    if not rigid_body and cphi * cth < 0.0:
         return CRASH_TILT
+    if rigid_body and x[X_Z] <= 0.0 and \
+            math.cos(x_prev[X_PHI]) * math.cos(x_prev[X_THETA]) < math.cos(TIPPED_TILT_RAD):
+        return CRASH_TIPPED
     if x[X_Z] <= 0.0 and x_prev[X_DZ] < -CRASH_IMPACT_MPS:
         return CRASH_IMPACT
     dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
@@ -91,7 +102,7 @@ def advance_checked(x, x_prev, omega_cmd, t0_s, n, dt_s, p, dist, work):  # type
         x_prev[i] = x[i]
     if not rk4_advance(x, omega_cmd, t0_s, n, dt_s, p, dist, work):
         return CRASH_NONFINITE
-    return crash_code(x_prev, x)
+    return crash_code(x_prev, x, p[P_RIGID_BODY] > 0.5)
 
 
 def crash_reason(code: int, x_prev: FloatArray, x: FloatArray) -> str:
@@ -103,6 +114,10 @@ def crash_reason(code: int, x_prev: FloatArray, x: FloatArray) -> str:
         up_z = math.cos(x[X_PHI]) * math.cos(x[X_THETA])
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
         return f"tilt {tilt:.0f} deg past 90 deg"
+    if code == CRASH_TIPPED:
+        up_z = math.cos(x_prev[X_PHI]) * math.cos(x_prev[X_THETA])
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
+        return f"tipped over on the ground at {tilt:.0f} deg"
     if code == CRASH_IMPACT:
         return f"hit the ground at {-x_prev[X_DZ]:.1f} m/s (> {CRASH_IMPACT_MPS:g})"
     if code == CRASH_RATE:

@@ -9,8 +9,13 @@ Frames and units: world ENU, Euler ZYX (phi, theta, psi), SI units, radians. Sta
 
 The model's own approximation (typo 6 of docs/architecture.md section 4): eqs (10)-(12) give the
 Euler-angle second derivatives from body-frame torque balances, i.e. they treat d/dt of the Euler
-rates as the body angular acceleration. We keep it, because the controller is derived from that
-model.
+rates as the body angular acceleration. We keep it in the paper's loop, because the controller is
+derived from that model; it is fair near level only (at 90 deg of roll a pitch torque turns the
+vehicle about the world's vertical, which the approximation books as pitch). ``P_RIGID_BODY``
+reads the same torque balances as Euler's equations for the body rates (p, q, r) and turns
+their derivatives into Euler accelerations exactly, d(eta')/dt = W^-1 (dw/dt - W' eta') with
+w = W eta' (eq 6): a rigid body at any attitude, singular only at a pitch of 90 deg, where
+the Euler state itself is.
 """
 
 from __future__ import annotations
@@ -62,6 +67,7 @@ from sim_plant.params import (
     P_L,
     P_M,
     P_OMEGA_MAX,
+    P_RIGID_BODY,
     P_TAU_MOTOR,
 )
 
@@ -129,6 +135,33 @@ def _rotor_inputs(x, omega_cmd, p, dx):  # type: ignore[no-untyped-def]
             w1 - w2 + w3 - w4)
 
 
+# Below this |cos(theta)| the Euler rates' map is held at its value (pitch 89.99 deg).
+_COS_PITCH_MIN = 1e-4
+
+
+@inline_kernel
+def _euler_accelerations(dphi, dtheta, dpsi, sphi, cphi, sth, cth, dx):  # type: ignore[no-untyped-def]
+    """Turn the body angular accelerations in ``dx[X_DPHI:X_DPSI + 1]`` into the Euler
+    angles' second derivatives: w = W(phi, theta) eta' (eq 6) differentiated,
+    dw/dt = W eta'' + W' eta', solved for eta''."""
+    a = dx[X_DPHI] + dpsi * dtheta * cth
+    bq = dx[X_DTHETA] + dtheta * dphi * sphi - dpsi * (dphi * cphi * cth - dtheta * sphi * sth)
+    br = dx[X_DPSI] + dtheta * dphi * cphi + dpsi * (dphi * sphi * cth + dtheta * cphi * sth)
+    c = cth if abs(cth) > _COS_PITCH_MIN else math.copysign(_COS_PITCH_MIN, cth)
+    ddpsi = (bq * sphi + br * cphi) / c
+    dx[X_DTHETA] = bq * cphi - br * sphi
+    dx[X_DPSI] = ddpsi
+    dx[X_DPHI] = a + ddpsi * sth
+
+
+@inline_kernel
+def _rigid_body_rates(x, sphi, cphi, sth, cth, p, dx):  # type: ignore[no-untyped-def]
+    """With P_RIGID_BODY: the angular part of ``dx`` from :func:`_rigid_body`, read as the
+    body rates' derivatives, turned into the Euler accelerations (the module says why)."""
+    if p[P_RIGID_BODY] > 0.5:
+        _euler_accelerations(x[X_DPHI], x[X_DTHETA], x[X_DPSI], sphi, cphi, sth, cth, dx)
+
+
 @inline_kernel
 def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
                 we, wn, wu, p, dx):
@@ -174,9 +207,11 @@ def derivatives_in_wind(x, omega_cmd, d6, we, wn, wu, p, dx):  # type: ignore[no
     ``omega_cmd`` (4, rad/s), disturbances d1..d6 ``d6`` and the wind (we, wn, wu; m/s,
     ENU): eqs (10)-(16)."""
     u1, u2, u3, u4, omega_r = _rotor_inputs(x, omega_cmd, p, dx)
-    _rigid_body(x, u1, u2, u3, u4, omega_r, math.sin(x[X_PHI]), math.cos(x[X_PHI]),
-                math.sin(x[X_THETA]), math.cos(x[X_THETA]), math.sin(x[X_PSI]),
+    sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
+    sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
+    _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, math.sin(x[X_PSI]),
                 math.cos(x[X_PSI]), d6, 0, 1.0, we, wn, wu, p, dx)
+    _rigid_body_rates(x, sphi, cphi, sth, cth, p, dx)
 
 
 @inline_kernel
@@ -219,6 +254,7 @@ def _stage(x, xs, delta0, delta1, delta2, trig, lag, omega_cmd, rotor, dist, dsc
             dx[i] = 0.0
     _rigid_body(xs, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, dist, D_AMP0,
                 dscale, dist[D_WIND], dist[D_WIND + 1], dist[D_WIND + 2], p, dx)
+    _rigid_body_rates(xs, sphi, cphi, sth, cth, p, dx)
 
 
 @inline_kernel
@@ -271,6 +307,7 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
     d_end = disturbance_scale(t_s + h, dist)
     _rigid_body(x, rotor[0], rotor[1], rotor[2], rotor[3], rotor[4], s0, c0, s1, c1, s2, c2,
                 dist, D_AMP0, d_start, dist[D_WIND], dist[D_WIND + 1], dist[D_WIND + 2], p, k1)
+    _rigid_body_rates(x, s0, c0, s1, c1, p, k1)
     for i in range(n):
         xs[i] = x[i] + 0.5 * h * k1[i]
     _stage(x, xs, 0.5 * h * k1[X_PHI], 0.5 * h * k1[X_THETA], 0.5 * h * k1[X_PSI], trig, lag,

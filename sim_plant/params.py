@@ -23,8 +23,8 @@ P_IX, P_IY, P_IZ = 0, 1, 2
 P_KFAX, P_KFAY, P_KFAZ = 3, 4, 5
 P_KFTX, P_KFTY, P_KFTZ = 6, 7, 8
 P_G, P_JR, P_B, P_D, P_M, P_L = 9, 10, 11, 12, 13, 14
-P_OMEGA_MAX, P_TAU_MOTOR, P_FRICTION_LITERAL = 15, 16, 17
-N_PARAMS = 18
+P_OMEGA_MAX, P_TAU_MOTOR, P_FRICTION_LITERAL, P_RIGID_BODY = 15, 16, 17, 18
+N_PARAMS = 19
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,7 +34,9 @@ class QuadParams:
     ``omega_max_radps`` is ours (the paper gives no rotor limit): 400 rad/s gives a
     thrust-to-weight ratio of about 3. ``tau_motor_s`` > 0 adds a first-order lag from the
     commanded to the actual rotor speed (off, as in the paper). ``friction_literal`` selects the
-    paper's printed friction terms (p^2, not sign-preserving) instead of p|p|.
+    paper's printed friction terms (p^2, not sign-preserving) instead of p|p|. ``rigid_body``:
+    eqs (10)-(12) read as what they are, Euler's equations for the body rates, instead of
+    the paper's Euler-angle accelerations (sim_plant.dynamics says why; SIM_RIGID_BODY).
     """
 
     ix_kgm2: float = 7.5e-3
@@ -55,11 +57,12 @@ class QuadParams:
     omega_max_radps: float = 400.0
     tau_motor_s: float = 0.0
     friction_literal: bool = False
+    rigid_body: bool = False
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name == "friction_literal":
+            if f.name in ("friction_literal", "rigid_body"):
                 continue
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"QuadParams.{f.name} = {v!r}: must be finite and >= 0")
@@ -88,10 +91,11 @@ class QuadParams:
         a[P_M], a[P_L] = self.mass_kg, self.arm_m
         a[P_OMEGA_MAX], a[P_TAU_MOTOR] = self.omega_max_radps, self.tau_motor_s
         a[P_FRICTION_LITERAL] = 1.0 if self.friction_literal else 0.0
+        a[P_RIGID_BODY] = 1.0 if self.rigid_body else 0.0
         return a
 
 
-PLANT_PARAM_IDS = ("MOT_OMEGA_MAX",)
+PLANT_PARAM_IDS = ("MOT_OMEGA_MAX", "SIM_RIGID_BODY")
 """The vehicle parameters (common.parameters) that describe the plant itself."""
 
 
@@ -104,12 +108,15 @@ def plant_from_params(values: Mapping[str, float], base: QuadParams = QuadParams
     FC. A missing id takes its declared default; a value outside its declaration raises
     ValueError naming the id, the value and the allowed range.
     """
-    spec = SPEC_BY_NAME["MOT_OMEGA_MAX"]
-    omega_max = float(values.get(spec.name, spec.default))
-    problem = spec.check(omega_max)
-    if problem is not None:
-        raise ValueError(problem)
-    return replace(base, omega_max_radps=omega_max)
+    v = {}
+    for name in PLANT_PARAM_IDS:
+        spec = SPEC_BY_NAME[name]
+        v[name] = float(values.get(name, spec.default))
+        problem = spec.check(v[name])
+        if problem is not None:
+            raise ValueError(problem)
+    return replace(base, omega_max_radps=v["MOT_OMEGA_MAX"],
+                   rigid_body=v["SIM_RIGID_BODY"] > 0.5)
 
 
 # Disturbance model array: kind, six amplitudes (SI units of each acceleration), frequency,

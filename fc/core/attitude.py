@@ -22,18 +22,11 @@ import numpy.typing as npt
 
 from common.frames import body_rates_to_euler_rates
 from common.jit import noalloc_kernel
-from common.state_layout import X_DPHI, X_DPSI, X_DTHETA, X_EULER, X_PHI, X_PSI, X_THETA
+from common.state_layout import X_EULER
 from fc.core.control import (
-    AX_PHI,
-    AX_PSI,
-    AX_THETA,
     AX_X,
     C_B,
     C_D,
-    C_IX,
-    C_IY,
-    C_IZ,
-    C_L,
     C_OMEGA_MAX,
     N_AXES,
     O_ERR,
@@ -42,8 +35,7 @@ from fc.core.control import (
     O_SAT,
     O_THETA_D,
     O_U,
-    _axis_law,
-    wrap_pi,
+    attitude_loop,
 )
 from fc.core.mixer import mix
 from fc.core.shaping import wrap_pi as wrap_pi_open
@@ -69,20 +61,10 @@ def attitude_update(gains, cfg, att, x, cstate, out):  # type: ignore[no-untyped
     """One update of the attitude loop and mixer for state ``x`` and attitude reference
     ``att`` (N_ATT); writes ``out`` (``fc.core.control`` layout; the position-axis entries
     zero), updates ``cstate``."""
-    ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
-    l = cfg[C_L]  # noqa: E741 (the paper's arm length)
     for i in range(AX_X, N_AXES):  # the position axes
         out[O_ERR + i] = 0.0
-    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
-    f1 = dpsi * dtheta * (iy - iz) / ix
-    f2 = dphi * dpsi * (iz - ix) / iy
-    f3 = dtheta * dphi * (ix - iy) / iz
-    u2 = _axis_law(AX_PHI, x[X_PHI] - att[A_PHI], dphi - att[A_DPHI], 0.0, f1, ix / l, gains,
-                   cfg, cstate, out)
-    u3 = _axis_law(AX_THETA, x[X_THETA] - att[A_THETA], dtheta - att[A_DTHETA], 0.0, f2, iy / l,
-                   gains, cfg, cstate, out)
-    u4 = _axis_law(AX_PSI, wrap_pi(x[X_PSI] - att[A_PSI]), dpsi - att[A_DPSI], 0.0, f3, iz,
-                   gains, cfg, cstate, out)
+    u2, u3, u4 = attitude_loop(att[A_PHI], att[A_THETA], att[A_PSI], att[A_DPHI],
+                               att[A_DTHETA], att[A_DPSI], 0.0, x, gains, cfg, cstate, out)
     u1 = att[A_U1]
     out[O_U] = u1
     out[O_U + 1] = u2

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common.jit import inline_kernel, noalloc_kernel
-from common.parameters import CtrlType, SwitchingMode
+from common.parameters import AttError, CtrlType, SwitchingMode
 from common.state_layout import (
     X_DPHI,
     X_DPSI,
@@ -46,6 +46,8 @@ KIND_SMC, KIND_PID, KIND_STA, KIND_ISMC = (int(CtrlType.SMC), int(CtrlType.PID),
                                            int(CtrlType.STA), int(CtrlType.ISMC))
 KINDS: dict[str, int] = {k.name.lower(): int(k) for k in CtrlType}
 SWITCHING_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in SwitchingMode)
+ATT_EULER, ATT_QUATERNION = int(AttError.EULER), int(AttError.QUATERNION)
+ATT_ERROR_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in AttError)
 
 # The six controlled axes, in the paper's order (common.parameters.AXES): the index i of the
 # per-axis entries of the gains, controller state and output arrays.
@@ -69,7 +71,8 @@ C_AD_GAMMA, C_AD_EPS, C_AD_SIGMA, C_AD_KMAX = 4, 5, 6, 7
 C_TILT_MAX, C_DT = 8, 9
 C_IX, C_IY, C_IZ, C_M, C_L, C_B, C_D, C_G, C_OMEGA_MAX = 10, 11, 12, 13, 14, 15, 16, 17, 18
 C_THR_MIN, C_THR_MAX = 19, 20  # collective thrust bounds of the tilt limiter, N
-N_CONFIG = 21
+C_ATT_ERR = 21  # ATT_EULER or ATT_QUATERNION
+N_CONFIG = 22
 
 # Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
@@ -113,6 +116,8 @@ class ControllerConfig:
     horizontal force is cut to the tilt and to what full thrust leaves. Full thrust is the
     weight over ``thr_hover_frac`` (MPC_THR_HOVER), as for an offboard thrust. 0 (the
     paper's controller, and the default of this class) disables the limiter and the bounds.
+    ``att_error``: "euler" (eq 31 on the Euler angles, the paper's and this class's default)
+    or "quaternion" (SMC_ATT_ERR; :func:`quaternion_attitude_error`).
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -129,6 +134,7 @@ class ControllerConfig:
     thr_min_frac: float = 0.12
     thr_max_frac: float = 1.0
     thr_hover_frac: float = 0.5
+    att_error: str = "euler"
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()
 
@@ -142,6 +148,8 @@ class ControllerConfig:
             raise ValueError(f"rate_hz {self.rate_hz!r} must be > 0")
         if self.switching != "sign" and not self.bl_phi > 0:
             raise ValueError("bl_phi must be > 0 with a boundary layer")
+        if self.att_error not in ATT_ERROR_NAMES:
+            raise ValueError(f"attitude error {self.att_error!r}: expected euler or quaternion")
         if not (0.0 <= self.thr_min_frac < self.thr_max_frac and self.thr_hover_frac > 0.0):
             raise ValueError(f"thrust bounds 0 <= {self.thr_min_frac!r} < "
                              f"{self.thr_max_frac!r} and hover {self.thr_hover_frac!r} > 0 "
@@ -167,6 +175,7 @@ class ControllerConfig:
         full_thrust_n = m.mass_kg * m.g_mps2 / self.thr_hover_frac
         c[C_THR_MIN] = self.thr_min_frac * full_thrust_n
         c[C_THR_MAX] = self.thr_max_frac * full_thrust_n
+        c[C_ATT_ERR] = int(AttError[self.att_error.upper()])
         return c
 
 
@@ -250,6 +259,97 @@ def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: igno
 
 
 @inline_kernel
+def desired_attitude(ux, uy, uz, psi_d):  # type: ignore[no-untyped-def]
+    """(U1, phi_d, theta_d) of the force (ux, uy, uz) (N, ENU) at yaw psi_d: eqs (23)-(24);
+    a vanishing force gives level."""
+    u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if u1 < 1e-9:
+        return u1, 0.0, 0.0
+    sp, cp = math.sin(psi_d), math.cos(psi_d)
+    arg = (ux * sp - uy * cp) / u1
+    arg = -1.0 if arg < -1.0 else (1.0 if arg > 1.0 else arg)
+    return u1, math.asin(arg), math.atan2(ux * cp + uy * sp, uz)  # eq (24)
+
+
+@inline_kernel
+def _quat_from_euler(phi, theta, psi):  # type: ignore[no-untyped-def]
+    """(w, x, y, z) of the ZYX rotation Rz(psi) Ry(theta) Rx(phi), body to ENU world."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+@inline_kernel
+def quaternion_attitude_error(phi, theta, psi, phi_d, theta_d, psi_d):  # type: ignore[no-untyped-def]
+    """The attitude error as a body-axis vector (rad): q_e = q_d^-1 q, e = 2 sgn(q_e0) q_e,v
+    (PX4's AttitudeControl, ``2 qe.canonical().imag()``). |e| = 2 sin(angle / 2) about the
+    shortest rotation, so it turns the short way round and vanishes only at the desired
+    attitude; near it e equals the Euler-angle differences of eq 31 to first order, which
+    is why the paper's laws and gains carry over to it."""
+    w, xq, yq, zq = _quat_from_euler(phi, theta, psi)
+    wd, xd, yd, zd = _quat_from_euler(phi_d, theta_d, psi_d)
+    # conj(q_d) (x) q
+    we = wd * w + xd * xq + yd * yq + zd * zq
+    xe = wd * xq - xd * w - yd * zq + zd * yq
+    ye = wd * yq + xd * zq - yd * w - zd * xq
+    ze = wd * zq - xd * yq + yd * xq - zd * w
+    k = 2.0 if we >= 0.0 else -2.0
+    return k * xe, k * ye, k * ze
+
+
+@inline_kernel
+def _body_rates(phi, theta, dphi, dtheta, dpsi):  # type: ignore[no-untyped-def]
+    """Body rates (p, q, r) from Euler rates at (phi, theta): eq 6, c(theta) restored."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    return (dphi - dpsi * sth, dtheta * cphi + dpsi * sphi * cth,
+            -dtheta * sphi + dpsi * cphi * cth)
+
+
+@inline_kernel
+def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, gains, cfg,  # type: ignore[no-untyped-def]
+                  cstate, out):
+    """(U2, U3, U4) towards the desired attitude (Euler, rad) and its rates (rad/s) with
+    the yaw acceleration ``ddpsi_d``: eq 38 with f and b of eqs 29-30 (l in b1 and b2) on
+    the error C_ATT_ERR names. Euler: eq 31 on the angles and their rates, the paper's.
+    Quaternion: the same laws per body axis on :func:`quaternion_attitude_error` and the
+    body-rate error, f from Euler's equations in the body rates (eq 29 with p, q, r for the
+    Euler rates: the rigid body that eqs 10-12 describe)."""
+    ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
+    l = cfg[C_L]  # noqa: E741 (the paper's arm length)
+    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
+    if int(cfg[C_ATT_ERR]) == ATT_QUATERNION:
+        e1, e2, e3 = quaternion_attitude_error(x[X_PHI], x[X_THETA], x[X_PSI], phi_d, theta_d,
+                                               psi_d)
+        p, q, r = _body_rates(x[X_PHI], x[X_THETA], dphi, dtheta, dpsi)
+        pd, qd, rd = _body_rates(phi_d, theta_d, dphi_d, dtheta_d, dpsi_d)
+        # The yaw acceleration asked for, about the body axes (world z seen from the body).
+        sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
+        sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
+        a1, a2, a3 = -ddpsi_d * sth, ddpsi_d * sphi * cth, ddpsi_d * cphi * cth
+        u2 = _axis_law(AX_PHI, e1, p - pd, a1, q * r * (iy - iz) / ix, ix / l, gains, cfg,
+                       cstate, out)
+        u3 = _axis_law(AX_THETA, e2, q - qd, a2, p * r * (iz - ix) / iy, iy / l, gains, cfg,
+                       cstate, out)
+        u4 = _axis_law(AX_PSI, e3, r - rd, a3, p * q * (ix - iy) / iz, iz, gains, cfg,
+                       cstate, out)
+        return u2, u3, u4
+    # Euler: f1 = dpsi dtheta a1, f2 = dphi dpsi a2, f3 = dtheta dphi a3 (eq 29).
+    f1 = dpsi * dtheta * (iy - iz) / ix
+    f2 = dphi * dpsi * (iz - ix) / iy
+    f3 = dtheta * dphi * (ix - iy) / iz
+    u2 = _axis_law(AX_PHI, x[X_PHI] - phi_d, dphi - dphi_d, 0.0, f1, ix / l, gains, cfg,
+                   cstate, out)
+    u3 = _axis_law(AX_THETA, x[X_THETA] - theta_d, dtheta - dtheta_d, 0.0, f2, iy / l, gains,
+                   cfg, cstate, out)
+    u4 = _axis_law(AX_PSI, wrap_pi(x[X_PSI] - psi_d), dpsi - dpsi_d, ddpsi_d, f3, iz, gains,
+                   cfg, cstate, out)
+    return u2, u3, u4
+
+
+@inline_kernel
 def _limit_thrust_vector(ux, uy, uz, cfg, cstate):  # type: ignore[no-untyped-def]
     """The commanded force (N, ENU) within the envelope, vertical thrust first (PX4's
     ``PositionControl::_velocityControl``): uz within [C_THR_MIN, C_THR_MAX], then the
@@ -290,8 +390,7 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
             cstate[S_INT + i] = 0.0
             cstate[S_INIT + i] = 0.0
         cstate[S_STARTED] = 1.0
-    ix, iy, iz = cfg[C_IX], cfg[C_IY], cfg[C_IZ]
-    m, l, g = cfg[C_M], cfg[C_L], cfg[C_G]
+    m, g = cfg[C_M], cfg[C_G]
     if cfg[C_TILT_MAX] > 0.0 and int(cfg[C_KIND]) == KIND_PID:
         for i in range(AX_X, AX_Z + 1):
             cstate[S_PREV_INT + i] = cstate[S_INT + i]
@@ -306,28 +405,13 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
 
     psi_d = ref[R_YAW]
     if cfg[C_TILT_MAX] > 0.0:
-        ux, uy, uz = _limit_thrust_vector(ux, uy, uz, cfg, cstate)
-    u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
-    if u1 < 1e-9:
-        phi_d = 0.0
-        theta_d = 0.0
-    else:
-        sp, cp = math.sin(psi_d), math.cos(psi_d)
-        arg = (ux * sp - uy * cp) / u1
-        arg = -1.0 if arg < -1.0 else (1.0 if arg > 1.0 else arg)
-        phi_d = math.asin(arg)  # eq (24)
-        theta_d = math.atan2(ux * cp + uy * sp, uz)
+        ux, uy, uz_lim = _limit_thrust_vector(ux, uy, uz, cfg, cstate)
+        u1, phi_d, theta_d = desired_attitude(ux, uy, uz_lim, psi_d)
+    else:  # the paper's loop
+        u1, phi_d, theta_d = desired_attitude(ux, uy, uz, psi_d)
 
-    # Attitude loop: f1 = dpsi dtheta a1, f2 = dphi dpsi a2, f3 = dtheta dphi a3 (eq 29).
-    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
-    f1 = dpsi * dtheta * (iy - iz) / ix
-    f2 = dphi * dpsi * (iz - ix) / iy
-    f3 = dtheta * dphi * (ix - iy) / iz
-    u2 = _axis_law(AX_PHI, x[X_PHI] - phi_d, dphi, 0.0, f1, ix / l, gains, cfg, cstate, out)
-    u3 = _axis_law(AX_THETA, x[X_THETA] - theta_d, dtheta, 0.0, f2, iy / l, gains, cfg, cstate,
-                   out)
-    u4 = _axis_law(AX_PSI, wrap_pi(x[X_PSI] - psi_d), dpsi - ref[R_YAW_RATE], ref[R_YAW_ACC],
-                   f3, iz, gains, cfg, cstate, out)
+    u2, u3, u4 = attitude_loop(phi_d, theta_d, psi_d, 0.0, 0.0, ref[R_YAW_RATE],
+                               ref[R_YAW_ACC], x, gains, cfg, cstate, out)
 
     out[O_U] = u1
     out[O_U + 1] = u2

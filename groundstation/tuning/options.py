@@ -14,7 +14,7 @@ from common.parameters import SPEC_BY_NAME, SwitchingMode
 from fc.core.config import SWITCHING_MODES, VehicleConfig, configs_from_params
 from fc.core.controllers import CONTROLLERS
 from groundstation.tuning.sim import ALIGN_S, ESTIMATORS, Sensing
-from missions.scenarios import LOOP_NAMES, Loop
+from missions.scenarios import LOOP_NAMES, PAPER_LOOP_PATH, Loop
 from sim_plant.params import DISTURBANCE_KINDS, QuadParams
 from sim_plant.wind import LEVELS, WindProfile
 
@@ -109,8 +109,10 @@ class ModelSetup:
 
     def describe(self) -> str:
         """``ID value (source)`` for each value that is not its declared default."""
+        loop = sorted({src for src in self.sources.values() if src.startswith("--loop")})
         parts = [f"{name} {self.vehicle.values[name]:g} ({src})"
-                 for name, src in self.sources.items()]
+                 for name, src in self.sources.items() if not src.startswith("--loop")]
+        parts += [f"the paper's loop ({src}, {PAPER_LOOP_PATH.name})" for src in loop]
         if self.plant.tau_motor_s:
             parts.append(f"motor lag {self.plant.tau_motor_s:g} s (--motor-tau)")
         sn = self.sensing

@@ -199,9 +199,9 @@ def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
 
     vc = configs_from_params({})
     # The declared defaults fly the envelope; the class's defaults are the paper's loop.
-    assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0))
+    assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0), att_error="quaternion")
     assert configs_from_params(Loop.PAPER.applied({})).ctrl == ControllerConfig()
-    assert vc.plant == QuadParams()
+    assert vc.plant == QuadParams(rigid_body=True)
     assert vc.guidance == GuidanceConfig()
     assert np.array_equal(vc.gains, gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K))
 
@@ -294,3 +294,41 @@ def test_the_fc_flies_the_configuration_of_its_registry() -> None:
     assert np.array_equal(flight.gains, vc.gains) and np.array_equal(flight.cfg, vc.ctrl.as_array())
     assert vc.ctrl.switching == "tanh" and vc.ctrl.bl_phi == 0.1 and vc.gains[3] == 3.5
     assert flight.omega_max == vc.plant.omega_max_radps == 420.0
+
+
+# --- the quaternion attitude error (SMC_ATT_ERR 1) -------------------------------------------
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(*[st.floats(-1.2, 1.2)] * 3), st.tuples(*[st.floats(-0.035, 0.035)] * 3))
+def test_the_quaternion_error_is_the_euler_error_near_the_desired_attitude(att_d, d) -> None:  # type: ignore[no-untyped-def]
+    """Within 2 deg of the desired attitude the body-axis error is the Euler-angle error of
+    eq 31 mapped to body axes (eq 6's W), to second order: the paper's laws and gains
+    carry over."""
+    from fc.core.control import quaternion_attitude_error
+
+    phi_d, theta_d, psi_d = att_d
+    e = np.array(quaternion_attitude_error(phi_d + d[0], theta_d + d[1], psi_d + d[2], phi_d,
+                                           theta_d, psi_d))
+    sphi, cphi, sth, cth = math.sin(phi_d), math.cos(phi_d), math.sin(theta_d), math.cos(theta_d)
+    w = np.array([[1.0, 0.0, -sth], [0.0, cphi, sphi * cth], [0.0, -sphi, cphi * cth]])
+    np.testing.assert_allclose(e, w @ np.array(d), atol=2e-3)
+    if abs(theta_d) < 1e-9 and abs(phi_d) < 1e-9:  # level: the Euler differences themselves
+        np.testing.assert_allclose(e, d, atol=2e-3)
+
+
+def test_the_quaternion_error_turns_the_short_way_and_is_finite_everywhere() -> None:
+    from fc.core.control import quaternion_attitude_error
+
+    # Rolled 170 deg, desired level: turn back by 170 (positive error), not on by 190.
+    e = quaternion_attitude_error(math.radians(170.0), 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert e[0] == pytest.approx(2.0 * math.sin(math.radians(85.0))) and e[1:] == (0.0, 0.0)
+    e = quaternion_attitude_error(math.radians(-170.0), 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert e[0] < 0.0
+    # Pitch at and past 90 deg, yaw across the wrap: finite, bounded by 2.
+    for args in ((0.0, math.pi / 2, 0.0, 0.0, 0.0, 0.0), (0.3, 0.0, 3.1, 0.0, 0.0, -3.1),
+                 (math.pi, 0.0, 0.0, 0.0, math.pi / 2, 0.0)):
+        e = np.array(quaternion_attitude_error(*args))
+        assert np.all(np.isfinite(e)) and np.linalg.norm(e) <= 2.0 + 1e-12
+    # Yaw 3.1 against -3.1: 0.083 rad apart the short way, not 6.2.
+    e = quaternion_attitude_error(0.0, 0.0, 3.1, 0.0, 0.0, -3.1)
+    assert e[2] == pytest.approx(-2.0 * math.sin(0.5 * (2 * math.pi - 6.2)), abs=1e-12)

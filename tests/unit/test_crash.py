@@ -27,6 +27,7 @@ from sim_plant.crash import (
     CRASH_RATE,
     CRASH_SPEED,
     CRASH_TILT,
+    CRASH_TIPPED,
     advance_checked,
     crash_code,
     crashed_state,
@@ -84,6 +85,20 @@ def test_tilt_past_90_degrees_is_a_crash(phi_deg: float, theta_deg: float,
     x = initial_state((0.0, 0.0, 5.0))
     x[0], x[1] = math.radians(phi_deg), math.radians(theta_deg)
     assert crash_code(x.copy(), x) == (CRASH_TILT if crashed else CRASH_NONE)
+
+
+def test_the_rigid_body_flies_upside_down_and_crashes_tipped_on_the_ground() -> None:
+    """SIM_RIGID_BODY 1: tilt is no crash in the air; reaching the ground leaning past 60
+    deg is (CRASH_TIPPED), at 50 deg it is not."""
+    x = initial_state((0.0, 0.0, 5.0))
+    x[0] = math.radians(179.0)
+    assert crash_code(x.copy(), x, True) == CRASH_NONE
+    before = x.copy()
+    x[5] = 0.0
+    assert crash_code(before, x, True) == CRASH_TIPPED
+    assert describe(CRASH_TIPPED, before, x) == "tipped over on the ground at 179 deg"
+    before[0] = math.radians(50.0)
+    assert crash_code(before, x, True) == CRASH_NONE
 
 
 def test_tilt_reason_names_the_angle() -> None:

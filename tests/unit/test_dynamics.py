@@ -196,3 +196,32 @@ def test_rk4_advance_is_n_steps_and_flags_a_non_finite_state() -> None:
     np.testing.assert_array_equal(a, b)
     a[7] = math.nan
     assert not rk4_advance(a, omega, 0.0, 2, 1e-3, PA, dist, w)
+
+
+def _world_momentum(x: np.ndarray, p: QuadParams) -> np.ndarray:
+    """The body's angular momentum in the ENU world frame (kg m^2/s)."""
+    phi, th, psi = x[0], x[1], x[2]
+    cf, sf, ct, st_, cp, sp = (math.cos(phi), math.sin(phi), math.cos(th), math.sin(th),
+                               math.cos(psi), math.sin(psi))
+    r = np.array([[cp * ct, cp * st_ * sf - sp * cf, cp * st_ * cf + sp * sf],
+                  [sp * ct, sp * st_ * sf + cp * cf, sp * st_ * cf - cp * sf],
+                  [-st_, ct * sf, ct * cf]])
+    w = np.array([x[6] - x[8] * st_, x[7] * cf + x[8] * sf * ct, -x[7] * sf + x[8] * cf * ct])
+    return r @ (np.diag([p.ix_kgm2, p.iy_kgm2, p.iz_kgm2]) @ w)
+
+
+@pytest.mark.parametrize("rigid", [True, False])
+def test_the_rigid_body_keeps_its_angular_momentum_without_torque(rigid: bool) -> None:
+    """SIM_RIGID_BODY 1 is a rigid body: tumbling torque-free (equal rotors, no friction or
+    gyroscopic term) its world-frame angular momentum stays what it was; the paper's
+    Euler-acceleration model (typo 6) does not keep it."""
+    p = QuadParams(rigid_body=rigid, kfax=0.0, kfay=0.0, kfaz=0.0, jr_kgm2=0.0)
+    x = initial_state((0.0, 0.0, 100.0))
+    x[0:3] = (0.3, 0.2, 0.1)
+    x[6:9] = (3.0, -2.0, 5.0)
+    l0 = _world_momentum(x, p)
+    work, cmd = new_work(), np.full(4, p.hover_omega_radps)
+    for k in range(2000):
+        rk4_step(x, cmd, k * 1e-3, 1e-3, p.as_array(), NO_DIST, work)
+    drift = np.linalg.norm(_world_momentum(x, p) - l0) / np.linalg.norm(l0)
+    assert (drift < 1e-6) if rigid else (drift > 1e-2)

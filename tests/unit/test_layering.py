@@ -246,8 +246,6 @@ ALLOWED_LONG = (
               + _KERNEL),
     Allowance("fc.core.ekf_math.cov_predict", "P <- F P F^T + Q written out on the 16x16 "
               "error state; " + _KERNEL),
-    Allowance("fc.core.control.controller_update", "eq (38) on x, y, z, eqs (23)-(24), "
-              "eq (38) on the angles, the mixer: the paper's loop in order; " + _KERNEL),
     Allowance("fc.core.ekf_steps._predict", "the nominal-state integration and its "
               "covariance call; " + _KERNEL),
     Allowance("fc.core.shaping.Shaper.step", "one braking-curve update (desired velocity, "

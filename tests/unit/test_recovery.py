@@ -1,0 +1,97 @@
+"""Recovery from any attitude (the flight envelope's item 3): the FC's flight in HOLD, with
+the paper's PSO gains and the declared defaults (the envelope: the quaternion attitude error,
+SMC_ATT_ERR 1, on the rigid-body plant, SIM_RIGID_BODY 1), released at rest at 50 m tilted
+80 deg or upside down, levels within a bound and loses less height than a bound. The bounds
+are what was measured on this harness plus about 20 %:
+
+| released at | level (< 10 deg) after | height lost |
+|---|---|---|
+| roll 80 deg | 0.68 s | 0.14 m |
+| pitch 80 deg | 0.40 s | 0.05 m |
+| roll 179 deg (inverted) | 0.55 s | 1.84 m |
+
+The paper's loop cannot: its plant model is void past 90 deg of tilt (a crash there), which is
+shown too. The plant is stepped with the crash checks (sim_plant.crash.advance_checked)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.frames import Home
+from common.state_layout import N_RIGID, X_OMEGA0, X_PHI, X_THETA, X_Z
+from fc.core.control import O_OMEGA
+from fc.vehicle.flight import Flight
+from fc.vehicle.params import ParamRegistry
+from missions import Loop, read_parm
+from missions.gains import gains_dir
+from sim_plant.crash import CRASH_NONE, CRASH_TILT, advance_checked
+from sim_plant.dynamics import new_work
+from sim_plant.params import Disturbance, initial_state, plant_from_params
+
+ALT_M = 50.0
+DT_S = 0.002  # the controller's period; the plant steps 1 ms twice per tick
+LEVEL_DEG = 10.0
+
+
+def release(roll_deg: float, pitch_deg: float, seconds: float,
+            params: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Tilt (deg) and height (m) per tick of a vehicle released at rest at ALT_M with the
+    given Euler roll and pitch, its rotors at hover speed, the FC holding the point; and the
+    crash code that ended the run (CRASH_NONE if none)."""
+    reg = ParamRegistry()
+    for k, v in {**read_parm(gains_dir() / "paper-pso.parm"), **(params or {})}.items():
+        assert reg.set(k, v)[0], k
+    plant = plant_from_params(reg.values())
+    flight = Flight(reg, Home())
+    x = initial_state((0.0, 0.0, ALT_M))
+    x[X_PHI], x[X_THETA] = math.radians(roll_deg), math.radians(pitch_deg)
+    x[X_OMEGA0:X_OMEGA0 + 4] = plant.hover_omega_radps
+    flight.set_state(x[:N_RIGID].copy(), 0.0)
+    assert flight.arm(True) is None  # arming holds where the vehicle is: the point to regain
+    p, dist, work, x_prev = plant.as_array(), Disturbance().as_array(), new_work(), x.copy()
+    tilts, heights = [], []
+    for k in range(int(round(seconds / DT_S))):
+        t = k * DT_S
+        flight.set_state(x[:N_RIGID].copy(), t)
+        flight.tick()
+        code = advance_checked(x, x_prev, flight.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3, p,
+                               dist, work)
+        if code != CRASH_NONE:
+            return np.array(tilts), np.array(heights), int(code)
+        up_z = math.cos(x[X_PHI]) * math.cos(x[X_THETA])
+        tilts.append(math.degrees(math.acos(max(-1.0, min(1.0, up_z)))))
+        heights.append(x[X_Z])
+    return np.array(tilts), np.array(heights), CRASH_NONE
+
+
+def level_after_s(tilts: np.ndarray) -> float:
+    """When the tilt was last at or past LEVEL_DEG (s from the release)."""
+    above = np.flatnonzero(tilts >= LEVEL_DEG)
+    return 0.0 if above.size == 0 else (above[-1] + 1) * DT_S
+
+
+@pytest.mark.parametrize(("roll_deg", "pitch_deg", "level_s", "loss_m"), [
+    (80.0, 0.0, 0.85, 0.2), (0.0, 80.0, 0.5, 0.1), (179.0, 0.0, 0.7, 2.2)],
+    ids=["roll-80", "pitch-80", "inverted"])
+def test_the_envelope_levels_from_any_attitude_within_its_bounds(
+        roll_deg: float, pitch_deg: float, level_s: float, loss_m: float) -> None:
+    tilts, heights, code = release(roll_deg, pitch_deg, 6.0)
+    assert code == CRASH_NONE
+    assert level_after_s(tilts) <= level_s
+    assert ALT_M - heights.min() <= loss_m
+    assert abs(heights[-1] - ALT_M) < 0.05  # and holds the point's height again
+
+
+def test_the_paper_loop_is_void_upside_down() -> None:
+    """The paper's model (SIM_RIGID_BODY 0) ends the flight at once past 90 deg, and the
+    Euler-angle attitude error flies the rigid body out of a pitch past 90 deg into the
+    gyro's range: what the quaternion error and the rigid body are for."""
+    _, _, code = release(179.0, 0.0, 1.0, Loop.PAPER.overlay())
+    assert code == CRASH_TILT
+    _, _, code = release(0.0, 179.0, 3.0, {"SMC_ATT_ERR": 0})
+    assert code != CRASH_NONE
+    tilts, _, code = release(0.0, 179.0, 3.0)
+    assert code == CRASH_NONE and level_after_s(tilts) < 1.5
