@@ -98,6 +98,13 @@ class AttError(enum.IntEnum):
     QUATERNION = 1  # the rotation from the desired attitude, in the body axes: any attitude
 
 
+class MixerMode(enum.IntEnum):
+    """CA_DESAT: how the mixer meets the rotor limits (fc.core.mixer)."""
+
+    CLIP = 0  # each rotor clipped on its own: the paper's eq 16 inverted
+    DESATURATE = 1  # PX4's sequential desaturation, airmode off
+
+
 class NavDllAct(enum.IntEnum):
     """NAV_DLL_ACT: what a lost GCS link does (PX4's values)."""
 
@@ -229,6 +236,15 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("OFB_SHAPE", 1, 0, 1, "",
               "offboard targets: 1 shaped within the MPC_* limits, 0 raw steps (the paper's "
               "hover step)", integer=True),
+    _choice("CA_DESAT", 1, "mixer at the rotor limits (clip each rotor, the paper's; or "
+            "PX4's desaturation: collective lowered, then roll, pitch and yaw scaled)",
+            MixerMode),
+    ParamSpec("MC_ROLLRATE_MAX", 220.0, 0.0, 1800.0, "deg/s",
+              "most roll rate the attitude loop asks for (SMC_ATT_ERR quaternion); 0 = none"),
+    ParamSpec("MC_PITCHRATE_MAX", 220.0, 0.0, 1800.0, "deg/s",
+              "most pitch rate the attitude loop asks for (SMC_ATT_ERR quaternion); 0 = none"),
+    ParamSpec("MC_YAWRATE_MAX", 200.0, 0.0, 1800.0, "deg/s",
+              "most yaw rate the attitude loop asks for (SMC_ATT_ERR quaternion); 0 = none"),
     ParamSpec("SIM_RIGID_BODY", 1, 0, 1, "",
               "simulated vehicle (read by the plant at start): 1 eqs 10-12 as the rigid "
               "body's rate equations, valid at any attitude; 0 the paper's model, eqs 10-12 "

@@ -27,6 +27,7 @@ from fc.core.control import (
     AX_X,
     C_B,
     C_D,
+    C_MIXER,
     C_OMEGA_MAX,
     N_AXES,
     O_ERR,
@@ -72,7 +73,8 @@ def attitude_update(gains, cfg, att, x, cstate, out):  # type: ignore[no-untyped
     out[O_U + 3] = u4
     out[O_PHI_D] = att[A_PHI]
     out[O_THETA_D] = att[A_THETA]
-    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA)
+    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA,
+                  int(cfg[C_MIXER]))
     out[O_SAT] = 1.0 if clipped else 0.0
 
 

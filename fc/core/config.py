@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from common.parameters import AttError, SwitchingMode, check_value, defaults
+from common.parameters import AttError, MixerMode, SwitchingMode, check_value, defaults
 from fc.core.control import SWITCHING_NAMES, ControllerConfig
 from fc.core.controllers import controller_of_params, gains_from_params
 from fc.core.estimator import EstimatorConfig
@@ -76,6 +76,9 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         tilt_max_rad=math.radians(v["MPC_TILTMAX_AIR"]), thr_min_frac=v["MPC_THR_MIN"],
         thr_max_frac=v["MPC_THR_MAX"], thr_hover_frac=v["MPC_THR_HOVER"],
         att_error=AttError(int(v["SMC_ATT_ERR"])).name.lower(),
+        mixer=MixerMode(int(v["CA_DESAT"])).name.lower(),
+        rate_max_radps=(math.radians(v["MC_ROLLRATE_MAX"]), math.radians(v["MC_PITCHRATE_MAX"]),
+                        math.radians(v["MC_YAWRATE_MAX"])),
         rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
     guidance = GuidanceConfig(
         takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],

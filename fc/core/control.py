@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common.jit import inline_kernel, noalloc_kernel
-from common.parameters import AttError, CtrlType, SwitchingMode
+from common.parameters import AttError, CtrlType, MixerMode, SwitchingMode
 from common.state_layout import (
     X_DPHI,
     X_DPSI,
@@ -48,6 +48,7 @@ KINDS: dict[str, int] = {k.name.lower(): int(k) for k in CtrlType}
 SWITCHING_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in SwitchingMode)
 ATT_EULER, ATT_QUATERNION = int(AttError.EULER), int(AttError.QUATERNION)
 ATT_ERROR_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in AttError)
+MIXER_NAMES: tuple[str, ...] = tuple(m.name.lower() for m in MixerMode)
 
 # The six controlled axes, in the paper's order (common.parameters.AXES): the index i of the
 # per-axis entries of the gains, controller state and output arrays.
@@ -72,7 +73,9 @@ C_TILT_MAX, C_DT = 8, 9
 C_IX, C_IY, C_IZ, C_M, C_L, C_B, C_D, C_G, C_OMEGA_MAX = 10, 11, 12, 13, 14, 15, 16, 17, 18
 C_THR_MIN, C_THR_MAX = 19, 20  # collective thrust bounds of the tilt limiter, N
 C_ATT_ERR = 21  # ATT_EULER or ATT_QUATERNION
-N_CONFIG = 22
+C_MIXER = 22  # fc.core.mixer MIX_CLIP or MIX_DESATURATE
+C_RATE_MAX = 23  # 3: the body-rate limits of the quaternion attitude loop (roll, pitch, yaw), rad/s
+N_CONFIG = 26
 
 # Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
@@ -117,7 +120,11 @@ class ControllerConfig:
     weight over ``thr_hover_frac`` (MPC_THR_HOVER), as for an offboard thrust. 0 (the
     paper's controller, and the default of this class) disables the limiter and the bounds.
     ``att_error``: "euler" (eq 31 on the Euler angles, the paper's and this class's default)
-    or "quaternion" (SMC_ATT_ERR; :func:`quaternion_attitude_error`).
+    or "quaternion" (SMC_ATT_ERR; :func:`quaternion_attitude_error`). ``mixer``: "clip"
+    (each rotor on its own, the paper's and this class's default) or "desaturate" (CA_DESAT;
+    PX4's sequential desaturation, fc.core.mixer). ``rate_max_radps``: the body rates the
+    quaternion attitude loop's surfaces ask for at most (MC_ROLLRATE_MAX, MC_PITCHRATE_MAX,
+    MC_YAWRATE_MAX; 0: none), :func:`_rate_limited`.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -135,6 +142,8 @@ class ControllerConfig:
     thr_max_frac: float = 1.0
     thr_hover_frac: float = 0.5
     att_error: str = "euler"
+    mixer: str = "clip"
+    rate_max_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()
 
@@ -150,6 +159,8 @@ class ControllerConfig:
             raise ValueError("bl_phi must be > 0 with a boundary layer")
         if self.att_error not in ATT_ERROR_NAMES:
             raise ValueError(f"attitude error {self.att_error!r}: expected euler or quaternion")
+        if self.mixer not in MIXER_NAMES:
+            raise ValueError(f"mixer {self.mixer!r}: expected clip or desaturate")
         if not (0.0 <= self.thr_min_frac < self.thr_max_frac and self.thr_hover_frac > 0.0):
             raise ValueError(f"thrust bounds 0 <= {self.thr_min_frac!r} < "
                              f"{self.thr_max_frac!r} and hover {self.thr_hover_frac!r} > 0 "
@@ -176,6 +187,8 @@ class ControllerConfig:
         c[C_THR_MIN] = self.thr_min_frac * full_thrust_n
         c[C_THR_MAX] = self.thr_max_frac * full_thrust_n
         c[C_ATT_ERR] = int(AttError[self.att_error.upper()])
+        c[C_MIXER] = int(MixerMode[self.mixer.upper()])
+        c[C_RATE_MAX:C_RATE_MAX + 3] = self.rate_max_radps
         return c
 
 
@@ -309,6 +322,27 @@ def _body_rates(phi, theta, dphi, dtheta, dpsi):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
+def _rate_limited(i, e, de, xdd_d, gains, cfg):  # type: ignore[no-untyped-def]
+    """(e, xdd_d) for attitude axis ``i`` of an SMC or super-twisting law with its surface's
+    rate demand held within C_RATE_MAX + i (as PX4's attitude loop limits the rates it asks
+    of its rate loop, MC_*RATE_MAX). On s = de + lambda e the error asks for a rate of
+    lambda e: far from the desired attitude (a recovery, a fast swing of the desired tilt)
+    that is more than the rotors can brake, and a saturated law overshoots. Past
+    |e| = w_max / lambda the error is held there, and the law's 2 lambda de (d/dt of
+    lambda e, which no longer moves) becomes lambda de: then s = 0 means de = -+w_max, the
+    rate the axis turns at. Within the band the paper's law is unchanged."""
+    w_max = cfg[C_RATE_MAX + i]
+    kind = int(cfg[C_KIND])
+    lam = gains[G_1 + i]
+    if w_max <= 0.0 or not (kind == KIND_SMC or kind == KIND_STA) or not lam > 0.0:
+        return e, xdd_d
+    e_max = w_max / lam
+    if abs(e) <= e_max:
+        return e, xdd_d
+    return math.copysign(e_max, e), xdd_d + lam * de
+
+
+@inline_kernel
 def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, gains, cfg,  # type: ignore[no-untyped-def]
                   cstate, out):
     """(U2, U3, U4) towards the desired attitude (Euler, rad) and its rates (rad/s) with
@@ -329,6 +363,9 @@ def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, g
         sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
         sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
         a1, a2, a3 = -ddpsi_d * sth, ddpsi_d * sphi * cth, ddpsi_d * cphi * cth
+        e1, a1 = _rate_limited(AX_PHI, e1, p - pd, a1, gains, cfg)
+        e2, a2 = _rate_limited(AX_THETA, e2, q - qd, a2, gains, cfg)
+        e3, a3 = _rate_limited(AX_PSI, e3, r - rd, a3, gains, cfg)
         u2 = _axis_law(AX_PHI, e1, p - pd, a1, q * r * (iy - iz) / ix, ix / l, gains, cfg,
                        cstate, out)
         u3 = _axis_law(AX_THETA, e2, q - qd, a2, p * r * (iz - ix) / iy, iy / l, gains, cfg,
@@ -419,5 +456,6 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
     out[O_U + 3] = u4
     out[O_PHI_D] = phi_d
     out[O_THETA_D] = theta_d
-    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA)
+    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA,
+                  int(cfg[C_MIXER]))
     out[O_SAT] = 1.0 if clipped else 0.0

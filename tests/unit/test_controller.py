@@ -26,7 +26,7 @@ from fc.core.control import (
     controller_update,
     gains_array,
 )
-from fc.core.mixer import mix
+from fc.core.mixer import MIX_DESATURATE, mix
 from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis, switching
 from missions import Loop
 from sim_plant.params import QuadParams, initial_state
@@ -56,6 +56,46 @@ def test_mixer_clips_to_rotor_limits() -> None:
     np.testing.assert_array_equal(w, 400.0)
     assert mix(1.0, 5.0, 0.0, 0.0, P.b_ns2, P.d_nms2, 400.0, w)
     assert w[1] == 0.0
+
+
+def _made(w: np.ndarray) -> tuple[float, float, float, float]:
+    """(U1, U2, U3, U4) the rotor speeds ``w`` make (eq 16)."""
+    s, b, d = w**2, P.b_ns2, P.d_nms2
+    return b * s.sum(), b * (s[3] - s[1]), b * (s[2] - s[0]), d * (s[0] - s[1] + s[2] - s[3])
+
+
+@given(u1=st.floats(0.5, 25.0), u2=st.floats(-3.0, 3.0), u3=st.floats(-3.0, 3.0),
+       u4=st.floats(-0.05, 0.05))
+@settings(max_examples=300, deadline=None)
+def test_desaturation_keeps_each_torque_s_sign_never_raises_thrust_and_fits(
+        u1: float, u2: float, u3: float, u4: float) -> None:
+    """CA_DESAT 1 (PX4's sequential desaturation, airmode off): within the rotor limits;
+    the collective never above the one asked; each torque a share in [0, 1] of the one
+    asked (same sign, no axis turned into another); unchanged when it fits."""
+    w = np.zeros(4)
+    clipped = mix(u1, u2, u3, u4, P.b_ns2, P.d_nms2, 400.0, w, 0, MIX_DESATURATE)
+    assert np.all((w >= 0.0) & (w <= 400.0))
+    made = _made(w)
+    assert made[0] <= u1 * (1 + 1e-9) + 1e-12
+    for got, asked in zip(made[1:], (u2, u3, u4), strict=True):
+        assert got * asked >= -1e-12 and abs(got) <= abs(asked) * (1 + 1e-9) + 1e-12
+    plain = np.zeros(4)
+    if not mix(u1, u2, u3, u4, P.b_ns2, P.d_nms2, 400.0, plain):
+        assert not clipped and np.array_equal(w, plain)
+
+
+def test_desaturation_at_a_low_collective_keeps_the_roll_a_roll() -> None:
+    """What clipping each rotor does wrong and desaturation does not: a roll demand too big
+    for a low collective stops rotor 2 and leaves a pitch-free, yaw-free but weaker roll
+    only when desaturated; clipped on its own, rotor 2's stop also makes yaw."""
+    u1, u2 = 2.0, 2.0
+    w = np.zeros(4)
+    assert mix(u1, u2, 0.0, 0.0, P.b_ns2, P.d_nms2, 400.0, w, 0, MIX_DESATURATE)
+    made = _made(w)
+    assert 0.0 < made[1] < u2 and made[2] == pytest.approx(0.0, abs=1e-12)
+    assert made[3] == pytest.approx(0.0, abs=1e-12)
+    assert mix(u1, u2, 0.0, 0.0, P.b_ns2, P.d_nms2, 400.0, w)
+    assert abs(_made(w)[3]) > 1e-4  # the clip's stray yaw torque
 
 
 def test_smc_axis_is_eq38() -> None:
@@ -199,7 +239,8 @@ def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
 
     vc = configs_from_params({})
     # The declared defaults fly the envelope; the class's defaults are the paper's loop.
-    assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0), att_error="quaternion")
+    assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0), att_error="quaternion",
+                                       mixer="desaturate")
     assert configs_from_params(Loop.PAPER.applied({})).ctrl == ControllerConfig()
     assert vc.plant == QuadParams(rigid_body=True)
     assert vc.guidance == GuidanceConfig()
