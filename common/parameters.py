@@ -228,6 +228,17 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_CRUISE_SPD", 1.0, 0.05, 15.0, "m/s", "mean horizontal speed between items"),
     ParamSpec("NAV_SETTLE_S", 1.0, 0.0, 30.0, "s", "hold after take-off before the next item"),
     ParamSpec("NAV_ACC_RAD", 0.3, 0.01, 20.0, "m", "acceptance radius of a waypoint"),
+    ParamSpec("NAV_TRAJ", 1, 0, 1, "",
+              "mission trajectories: 1 waypoints at speed (MPC_XY_CRUISE peak, corners slowed "
+              "by angle and NAV_ACC_RAD, within the MPC_* limits, from the reference's "
+              "velocity), 0 a timed minimum-jerk leg at NAV_CRUISE_SPD mean speed stopping at "
+              "each item (the paper's loop)", integer=True),
+    ParamSpec("MPC_XY_CRUISE", 5.0, 0.1, 20.0, "m/s",
+              "NAV_TRAJ 1: horizontal peak speed of a mission leg (DO_CHANGE_SPEED overrides; "
+              "at most MPC_XY_VEL_MAX)"),
+    ParamSpec("MPC_XY_TRAJ_P", 0.5, 0.0, 1.0, "",
+              "NAV_TRAJ 1: share of the acceleration a corner's speed is computed from (PX4's "
+              "sqrt(P a r tan(alpha/2)))"),
     ParamSpec("MIS_TAKEOFF_ALT", 2.0, 0.2, 100.0, "m", "take-off altitude when none is given"),
     ParamSpec("COM_DISARM_LAND", 1.0, 0.0, 20.0, "s",
               "landed this long before auto-disarm; 0 = off"),

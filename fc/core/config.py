@@ -76,16 +76,19 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         tilt_max_rad=math.radians(v["MPC_TILTMAX_AIR"]), thr_min_frac=v["MPC_THR_MIN"],
         thr_max_frac=v["MPC_THR_MAX"], thr_hover_frac=v["MPC_THR_HOVER"],
         rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
-    guidance = GuidanceConfig(
-        takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],
-        cruise_speed_mps=v["NAV_CRUISE_SPD"], settle_s=v["NAV_SETTLE_S"],
-        rtl_alt_m=v["RTL_RETURN_ALT"])
-    gains = gains_from_params(v, kind)
     shaping = ShapingLimits(
         xy_vel_max_mps=v["MPC_XY_VEL_MAX"], z_vel_up_mps=v["MPC_Z_VEL_MAX_UP"],
         z_vel_dn_mps=v["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=v["MPC_ACC_HOR"],
         acc_up_mps2=v["MPC_ACC_UP_MAX"], acc_dn_mps2=v["MPC_ACC_DOWN_MAX"],
         jerk_mps3=v["MPC_JERK_AUTO"], yaw_rate_max_radps=math.radians(v["MPC_YAWRAUTO_MAX"]))
+    # NAV_TRAJ 1 plans within the same envelope as shaped targets.
+    guidance = GuidanceConfig(
+        takeoff_speed_mps=v["NAV_TKO_SPD"], land_speed_mps=v["NAV_LND_SPD"],
+        cruise_speed_mps=v["NAV_CRUISE_SPD"], settle_s=v["NAV_SETTLE_S"],
+        rtl_alt_m=v["RTL_RETURN_ALT"], traj=int(v["NAV_TRAJ"]),
+        xy_cruise_mps=v["MPC_XY_CRUISE"], traj_p=v["MPC_XY_TRAJ_P"],
+        acc_rad_m=v["NAV_ACC_RAD"], limits=shaping)
+    gains = gains_from_params(v, kind)
     return VehicleConfig(gains, ctrl, plant, guidance, v, shaping, v["OFB_SHAPE"] > 0.5)
 
 

@@ -23,19 +23,28 @@ import numpy.typing as npt
 
 from common.jit import inline_kernel, noalloc_kernel
 from fc.core.control import N_REF, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
+from fc.core.cornering import Piece, brake, plan_run
+from fc.core.shaping import ShapingLimits
 
 FloatArray = npt.NDArray[np.float64]
 
-SEG_HOLD, SEG_LINE, SEG_CIRCLE, SEG_ORBIT = 0, 1, 2, 3
+SEG_HOLD, SEG_LINE, SEG_CIRCLE, SEG_ORBIT, SEG_BLEND = 0, 1, 2, 3, 4
 T_KIND, T_T0, T_T1, T_P0, T_P1, T_YAW0, T_YAW1 = 0, 1, 2, 3, 6, 9, 10
 T_CX, T_CY, T_RADIUS, T_ANGLE0, T_SWEEP = 11, 12, 13, 14, 15
 T_RAMP, T_YAW_FOLLOW = 16, 17
 """SEG_ORBIT only: T_SWEEP is the final angular rate (rad/s, > 0 counter-clockwise seen
 from above), T_RAMP the time it takes to reach it (s), T_YAW_FOLLOW the share of the angle
 the yaw follows (1: turns with the vehicle about the centre, 0: fixed at T_YAW0)."""
-N_TCOL = 18
+T_V0, T_DV, T_YAW_T0, T_YAW_T1 = 18, 21, 24, 25
+"""SEG_BLEND only (NAV_TRAJ 1, fc.core.cornering): the start velocity and its change over the
+row (ENU m/s, 3 each): p = P0 + V0 tau + DV T (u^3 - u^4/2), u = tau / T; the yaw turns
+from T_YAW0 to T_YAW1 along a minimum-jerk profile over [T_YAW_T0, T_YAW_T1] (s), a window
+shared by the rows of one leg, so it may span several."""
+N_TCOL = 26
 T_P0_ENU = slice(T_P0, T_P0 + 3)  # the segment's start (m, ENU)
 T_P1_ENU = slice(T_P1, T_P1 + 3)  # and its end
+T_V0_ENU = slice(T_V0, T_V0 + 3)
+T_DV_ENU = slice(T_DV, T_DV + 3)
 ORBIT_FOREVER_S = 1e9
 
 
@@ -70,6 +79,52 @@ def _on_circle(cx, cy, r, ang, w, dw, ref):  # type: ignore[no-untyped-def]
     ref[R_ACC + 1] = r * ca * dw - r * sa * w * w
 
 
+@inline_kernel
+def _orbit_at(row, tau, ref):  # type: ignore[no-untyped-def]
+    """A SEG_ORBIT row at ``tau`` s into it."""
+    # Angular rate w_max * s(tau / T) (minimum-jerk rise), then w_max: the angle is its
+    # integral, w_max * T * (2.5 u^4 - 3 u^5 + u^6) during the rise.
+    ramp = row[T_RAMP]
+    w_max = row[T_SWEEP]
+    rs, rds, _ = _min_jerk(tau, ramp)
+    if tau < ramp:
+        u = tau / ramp
+        u4 = u * u * u * u
+        turned = w_max * ramp * (2.5 * u4 - 3.0 * u4 * u + u4 * u * u)
+    else:
+        turned = w_max * (0.5 * ramp + (tau - ramp))
+    w = w_max * rs
+    dw = w_max * rds
+    _on_circle(row[T_CX], row[T_CY], row[T_RADIUS], row[T_ANGLE0] + turned, w, dw, ref)
+    ref[R_POS + 2] = row[T_P0 + 2]
+    k = row[T_YAW_FOLLOW]
+    ref[R_YAW] = row[T_YAW0] + k * turned
+    ref[R_YAW_RATE] = k * w
+    ref[R_YAW_ACC] = k * dw
+
+
+@inline_kernel
+def _blend_at(row, t_s, tau, dur, ref):  # type: ignore[no-untyped-def]
+    """A SEG_BLEND row at ``tau`` s into it: the velocity's smooth step (fc.core.cornering)."""
+    tau = min(max(tau, 0.0), dur)
+    u = tau / dur if dur > 0.0 else 1.0
+    u3 = u * u * u
+    shape = dur * (u3 - 0.5 * u3 * u)
+    step = 3.0 * u * u - 2.0 * u3
+    bump = 6.0 * u * (1.0 - u) / dur if dur > 0.0 else 0.0
+    for k in range(3):
+        v0 = row[T_V0 + k]
+        dv = row[T_DV + k]
+        ref[R_POS + k] = row[T_P0 + k] + v0 * tau + dv * shape
+        ref[R_VEL + k] = v0 + dv * step
+        ref[R_ACC + k] = dv * bump
+    s, ds, dds = _min_jerk(t_s - row[T_YAW_T0], row[T_YAW_T1] - row[T_YAW_T0])
+    dyaw = row[T_YAW1] - row[T_YAW0]
+    ref[R_YAW] = row[T_YAW0] + dyaw * s
+    ref[R_YAW_RATE] = dyaw * ds
+    ref[R_YAW_ACC] = dyaw * dds
+
+
 @noalloc_kernel
 def reference_at(table, t_s, ref):  # type: ignore[no-untyped-def]
     """Write the reference at time ``t_s`` into ``ref`` (N_REF, fc.core.control R_* layout).
@@ -88,26 +143,11 @@ def reference_at(table, t_s, ref):  # type: ignore[no-untyped-def]
     kind = int(row[T_KIND])
     for k in range(N_REF):
         ref[k] = 0.0
+    if kind == SEG_BLEND:
+        _blend_at(row, t_s, tau, dur, ref)
+        return
     if kind == SEG_ORBIT:
-        # Angular rate w_max * s(tau / T) (minimum-jerk rise), then w_max: the angle is its
-        # integral, w_max * T * (2.5 u^4 - 3 u^5 + u^6) during the rise.
-        ramp = row[T_RAMP]
-        w_max = row[T_SWEEP]
-        rs, rds, _ = _min_jerk(tau, ramp)
-        if tau < ramp:
-            u = tau / ramp
-            u4 = u * u * u * u
-            turned = w_max * ramp * (2.5 * u4 - 3.0 * u4 * u + u4 * u * u)
-        else:
-            turned = w_max * (0.5 * ramp + (tau - ramp))
-        w = w_max * rs
-        dw = w_max * rds
-        _on_circle(row[T_CX], row[T_CY], row[T_RADIUS], row[T_ANGLE0] + turned, w, dw, ref)
-        ref[R_POS + 2] = row[T_P0 + 2]
-        k = row[T_YAW_FOLLOW]
-        ref[R_YAW] = row[T_YAW0] + k * turned
-        ref[R_YAW_RATE] = k * w
-        ref[R_YAW_ACC] = k * dw
+        _orbit_at(row, tau, ref)
         return
     if kind == SEG_CIRCLE:
         ang = row[T_ANGLE0] + row[T_SWEEP] * s
@@ -194,7 +234,14 @@ class NavItem:
 
 @dataclass(frozen=True, slots=True)
 class GuidanceConfig:
-    """Speeds and pauses of the planner (m/s, s); the FC fills them from its parameters."""
+    """Speeds and pauses of the planner (m/s, s); the FC fills them from its parameters.
+
+    ``traj`` is NAV_TRAJ: 0 (the class's default, the paper's loop) times every leg as a
+    minimum-jerk segment at the mean speed ``cruise_speed_mps`` (NAV_CRUISE_SPD), stopping at
+    each item; 1 flies waypoints at the peak speed ``xy_cruise_mps`` (MPC_XY_CRUISE, or
+    DO_CHANGE_SPEED) within ``limits`` (the MPC_* envelope), through corners at the speed
+    their angle and ``acc_rad_m`` (NAV_ACC_RAD) allow (``traj_p``: MPC_XY_TRAJ_P;
+    fc.core.cornering), and starts from the reference's velocity."""
 
     takeoff_speed_mps: float = 2.0 / 3.0
     land_speed_mps: float = 0.5
@@ -203,6 +250,11 @@ class GuidanceConfig:
     yaw_rate_radps: float = math.radians(45.0)
     rtl_alt_m: float = 2.0
     min_segment_s: float = 0.2
+    traj: int = 0
+    xy_cruise_mps: float = 5.0
+    traj_p: float = 0.5
+    acc_rad_m: float = 0.3
+    limits: ShapingLimits = ShapingLimits()
 
 
 @dataclass(frozen=True)
@@ -350,13 +402,54 @@ def _nearest(here: FloatArray, home: FloatArray,
     return best
 
 
+def _other_item(pl: _Planner, it: NavItem, yaw1: float, cfg: GuidanceConfig, home: FloatArray,
+                rally_enu_m: Sequence[tuple[float, float]]) -> None:
+    """Every item but a waypoint and a speed change, flown from rest by ``pl``."""
+    if it.kind == SET_YAW:
+        turn = abs(yaw1 - pl.yaw)
+        pl.hold(max(turn / cfg.yaw_rate_radps, cfg.min_segment_s) if turn > 0 else 0.0, yaw1)
+    elif it.kind == NAV_TAKEOFF:
+        alt = it.pos_enu_m[2]
+        target = np.array([pl.pos[0], pl.pos[1], alt])
+        pl.line(target, cfg.takeoff_speed_mps, yaw1)
+        pl.hold(cfg.settle_s)
+    elif it.kind == NAV_LOITER:
+        centre = _fill(it.pos_enu_m, pl.pos)
+        pl.circle(centre, it.radius_m, it.turns, it.clockwise, centre[2], yaw1)
+    elif it.kind == NAV_ORBIT:
+        centre = _fill(it.pos_enu_m, pl.pos)
+        if abs(centre[2] - pl.pos[2]) > 1e-6:  # to the orbit's altitude first
+            pl.line(np.array([pl.pos[0], pl.pos[1], centre[2]]), cfg.takeoff_speed_mps,
+                    pl.yaw)
+        speed = it.speed_mps if math.isfinite(it.speed_mps) and it.speed_mps > 0 \
+            else pl.speed
+        pl.orbit(centre, it.radius_m, it.clockwise, speed, it.orbit_yaw)
+    elif it.kind in (NAV_LAND, NAV_RTL):
+        if it.kind == NAV_RTL:
+            if pl.pos[2] < cfg.rtl_alt_m:
+                pl.line(np.array([pl.pos[0], pl.pos[1], cfg.rtl_alt_m]),
+                        cfg.takeoff_speed_mps, pl.yaw)
+            dest = _nearest(pl.pos, home, rally_enu_m)
+            target = np.array([dest[0], dest[1], pl.pos[2]])
+        else:
+            target = _fill((it.pos_enu_m[0], it.pos_enu_m[1], math.nan), pl.pos)
+        pl.line(target, pl.speed, yaw1)
+        # The ground is z = 0 (home level); a land item's altitude is not a target.
+        pl.line(np.array([pl.pos[0], pl.pos[1], 0.0]), cfg.land_speed_mps, pl.yaw)
+    else:
+        raise ValueError(f"unknown navigation item kind {it.kind}")
+
+
 def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_rad: float,
                  t0_s: float, cfg: GuidanceConfig,
                  home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  rally_enu_m: Sequence[tuple[float, float]] = (),
-                 leg_limits: tuple[float, float] | None = None) -> Plan:
+                 leg_limits: tuple[float, float] | None = None,
+                 start_vel_enu_mps: npt.ArrayLike | None = None) -> Plan:
     """Plan a timed trajectory through ``items`` from where the vehicle is at ``t0_s``.
 
+    ``cfg.traj`` 1 (NAV_TRAJ) plans waypoints at speed (:func:`plan_smooth`), from the
+    velocity ``start_vel_enu_mps`` (ENU m/s; None: at rest). With 0, as follows.
     Take-off: vertical minimum-jerk climb at the take-off speed, yawing to its yaw, then a
     settle hold. Waypoint: a straight minimum-jerk leg at the cruise speed, then its hold.
     Loiter: a leg to the circle's nearest point if not on it, then the turns at the cruise
@@ -368,6 +461,9 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
     (acceleration m/s^2, jerk m/s^3: commands, not missions) at least what keeps a leg's
     peak acceleration and jerk within them, so a short leg (a goto 3 cm away) is not a jolt.
     """
+    if cfg.traj == 1:
+        return plan_smooth(items, start_pos_enu_m, start_yaw_rad, t0_s, cfg, home_enu_m,
+                           rally_enu_m, start_vel_enu_mps)
     pl = _Planner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s, cfg,
                   leg_limits)
     done: list[tuple[int, float]] = []
@@ -377,43 +473,173 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
         if it.kind == SET_SPEED:
             if it.speed_mps > 0:
                 pl.speed = it.speed_mps
-        elif it.kind == SET_YAW:
-            turn = abs(yaw1 - pl.yaw)
-            pl.hold(max(turn / cfg.yaw_rate_radps, cfg.min_segment_s) if turn > 0 else 0.0, yaw1)
-        elif it.kind == NAV_TAKEOFF:
-            alt = it.pos_enu_m[2]
-            target = np.array([pl.pos[0], pl.pos[1], alt])
-            pl.line(target, cfg.takeoff_speed_mps, yaw1)
-            pl.hold(cfg.settle_s)
         elif it.kind == NAV_WAYPOINT:
             pl.line(_fill(it.pos_enu_m, pl.pos), pl.speed, yaw1)
             pl.hold(it.hold_s)
-        elif it.kind == NAV_LOITER:
-            centre = _fill(it.pos_enu_m, pl.pos)
-            pl.circle(centre, it.radius_m, it.turns, it.clockwise, centre[2], yaw1)
-        elif it.kind == NAV_ORBIT:
-            centre = _fill(it.pos_enu_m, pl.pos)
-            if abs(centre[2] - pl.pos[2]) > 1e-6:  # to the orbit's altitude first
-                pl.line(np.array([pl.pos[0], pl.pos[1], centre[2]]), cfg.takeoff_speed_mps,
-                        pl.yaw)
-            speed = it.speed_mps if math.isfinite(it.speed_mps) and it.speed_mps > 0 \
-                else pl.speed
-            pl.orbit(centre, it.radius_m, it.clockwise, speed, it.orbit_yaw)
-        elif it.kind in (NAV_LAND, NAV_RTL):
-            if it.kind == NAV_RTL:
-                if pl.pos[2] < cfg.rtl_alt_m:
-                    pl.line(np.array([pl.pos[0], pl.pos[1], cfg.rtl_alt_m]),
-                            cfg.takeoff_speed_mps, pl.yaw)
-                dest = _nearest(pl.pos, home, rally_enu_m)
-                target = np.array([dest[0], dest[1], pl.pos[2]])
-            else:
-                target = _fill((it.pos_enu_m[0], it.pos_enu_m[1], math.nan), pl.pos)
-            pl.line(target, pl.speed, yaw1)
-            # The ground is z = 0 (home level); a land item's altitude is not a target.
-            pl.line(np.array([pl.pos[0], pl.pos[1], 0.0]), cfg.land_speed_mps, pl.yaw)
         else:
-            raise ValueError(f"unknown navigation item kind {it.kind}")
+            _other_item(pl, it, yaw1, cfg, home, rally_enu_m)
         done.append((it.seq, pl.t))
     if not pl.rows:
         pl.hold(cfg.min_segment_s)
     return Plan(np.vstack(pl.rows), done, (float(home[0]), float(home[1]), float(home[2])))
+
+
+# --- NAV_TRAJ 1: waypoints flown at speed (fc.core.cornering) ---------------------------
+
+MJ_PEAK_SPEED = 1.875
+"""Peak speed of a minimum-jerk segment, in units of its mean speed."""
+LOITER_ACC_SHARE = 0.8
+"""NAV_TRAJ 1: the share of MPC_ACC_HOR a loiter's centripetal acceleration may take."""
+ALIGNED_COS = math.cos(math.radians(5.0))
+"""A start velocity within 5 deg of the first leg flows into it; any other is braked first."""
+
+
+class _SmoothPlanner(_Planner):
+    """The planner of NAV_TRAJ 1: straight legs are runs of SEG_BLEND rows at peak speed,
+    through the corners of consecutive waypoints; a run ends at rest. Loiters and orbits are
+    the minimum-jerk table segments of NAV_TRAJ 0, entered from rest."""
+
+    def __init__(self, start: FloatArray, yaw: float, t0: float, cfg: GuidanceConfig,
+                 vel: FloatArray) -> None:
+        super().__init__(start, yaw, t0, cfg)
+        self.speed = cfg.xy_cruise_mps
+        self.vel = vel.astype(np.float64).copy()
+
+    def _emit(self, p: Piece, yaw_window: tuple[float, float, float, float]) -> None:
+        y0, y1, yt0, yt1 = yaw_window
+        r = _row(SEG_BLEND, self.t, self.t + p.dur_s, p.p0, p.p0 + p.dur_s * (p.v0 + 0.5 * p.dv),
+                 y0, y1)
+        r[T_V0_ENU], r[T_DV_ENU] = p.v0, p.dv
+        r[T_YAW_T0], r[T_YAW_T1] = yt0, yt1
+        self.rows.append(r)
+        self.t += p.dur_s
+
+    def settle(self) -> None:
+        """Brake to rest within the limits, if moving (a plan started from a velocity)."""
+        if float(np.linalg.norm(self.vel)) < 1e-6:
+            return
+        p = brake(self.vel, self.cfg.limits)
+        p = Piece(self.pos.copy(), p.v0, p.dv, p.dur_s)
+        self._emit(p, (self.yaw, self.yaw, self.t, self.t))
+        self.pos = p.p0 + 0.5 * p.dur_s * p.v0
+        self.vel = np.zeros(3)
+
+    def run(self, targets: list[FloatArray], speeds: list[float], yaw1: float) -> list[float]:
+        """Fly through ``targets`` to a stop at the last, leg i at most ``speeds[i]``; the yaw
+        turns to ``yaw1`` over the run (and after it, at rest, if the run is too short for
+        the yaw rate). Returns the time each target is passed."""
+        pts, legs, index = [self.pos.copy()], [], []
+        for tgt, v in zip(targets, speeds, strict=True):
+            if float(np.linalg.norm(tgt - pts[-1])) > 1e-6:
+                pts.append(np.asarray(tgt, dtype=np.float64).copy())
+                legs.append(v)
+            index.append(len(pts) - 2)  # the waypoint passed with it (-1: the start)
+        lim, cfg = self.cfg.limits, self.cfg
+        plan = None
+        if legs:
+            first = pts[1] - pts[0]
+            speed0 = float(np.linalg.norm(self.vel))
+            if speed0 > 1e-6 and float(self.vel @ first) >= ALIGNED_COS * speed0 * \
+                    float(np.linalg.norm(first)):
+                plan = plan_run(pts, legs, lim, cfg.acc_rad_m, cfg.traj_p, speed0)
+            if plan is None:
+                self.settle()
+                pts[0] = self.pos.copy()
+                if float(np.linalg.norm(pts[1] - pts[0])) <= 1e-6:  # braked onto it
+                    pts.pop(1)
+                    legs.pop(0)
+                    index = [max(i - 1, -1) for i in index]
+                if legs:
+                    plan = plan_run(pts, legs, lim, cfg.acc_rad_m, cfg.traj_p)
+        else:
+            self.settle()
+        t_start = self.t
+        yaw_s = abs(yaw1 - self.yaw) / cfg.yaw_rate_radps
+        dur = plan.dur_s if plan is not None else 0.0
+        window = (self.yaw, yaw1, t_start, t_start + yaw_s)
+        for p in plan.pieces if plan is not None else []:
+            self._emit(p, window)
+        if yaw_s > dur:  # the rest of the turn at rest
+            self._emit(Piece(pts[-1].copy(), np.zeros(3), np.zeros(3), yaw_s - dur), window)
+        self.pos = pts[-1].copy()
+        self.yaw = yaw1
+        self.vel = np.zeros(3)
+        reached = plan.reached_s if plan is not None else []
+        return [t_start + (reached[i] if 0 <= i < len(reached) else 0.0) for i in index]
+
+    def circle(self, centre: FloatArray, radius: float, turns: float, clockwise: bool,
+               z_end: float, yaw1: float) -> None:
+        """NAV_TRAJ 0's minimum-jerk circle, its mean speed cut so that its peak (1.875 times
+        the mean) is at most the speed in force and its centripetal acceleration at most
+        LOITER_ACC_SHARE of MPC_ACC_HOR (leaving the rest for the along-track one)."""
+        saved = self.speed
+        peak = min(saved, math.sqrt(LOITER_ACC_SHARE * self.cfg.limits.acc_hor_mps2 * radius))
+        self.speed = peak / MJ_PEAK_SPEED
+        try:
+            super().circle(centre, radius, turns, clockwise, z_end, yaw1)
+        finally:
+            self.speed = saved
+
+    def line(self, target: FloatArray, speed: float, yaw1: float) -> None:
+        if float(np.linalg.norm(target - self.pos)) < 1e-6:
+            self.settle()
+            super().line(target, speed, yaw1)  # a turn on the spot, as NAV_TRAJ 0
+            return
+        self.run([target], [speed], yaw1)
+
+
+def plan_smooth(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_rad: float,
+                t0_s: float, cfg: GuidanceConfig,
+                home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                rally_enu_m: Sequence[tuple[float, float]] = (),
+                start_vel_enu_mps: npt.ArrayLike | None = None) -> Plan:
+    """NAV_TRAJ 1: consecutive waypoints (speed changes between them included) are one run
+    flown at speed through their corners, stopping at the last (before a take-off, loiter,
+    land, RTL, orbit, a hold time or a yaw change); every other item as NAV_TRAJ 0 from rest.
+    An item is done when the path passes nearest its waypoint (mid-blend at a corner)."""
+    vel = np.zeros(3) if start_vel_enu_mps is None else \
+        np.asarray(start_vel_enu_mps, dtype=np.float64)
+    pl = _SmoothPlanner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s,
+                        cfg, vel)
+    done: list[list[float]] = []
+    home = np.asarray(home_enu_m, dtype=np.float64)
+    pending: list[tuple[FloatArray, float]] = []
+    waiting: list[tuple[int, int]] = []  # (entry of done, index of its pending waypoint)
+
+    def flush(yaw1: float) -> None:
+        if pending:
+            times = pl.run([p for p, _ in pending], [v for _, v in pending], yaw1)
+            for d, k in waiting:
+                done[d][1] = times[k]
+        pending.clear()
+        waiting.clear()
+
+    for it in items:
+        yaw1 = pl.yaw if math.isnan(it.yaw_rad) else _unwrap_to(it.yaw_rad, pl.yaw)
+        done.append([it.seq, pl.t])
+        if it.kind == SET_SPEED:
+            if it.speed_mps > 0:
+                pl.speed = it.speed_mps
+            if pending:
+                waiting.append((len(done) - 1, len(pending) - 1))
+        elif it.kind == NAV_WAYPOINT:
+            if abs(yaw1 - pl.yaw) > 1e-9:  # a yaw change: its own run, from rest
+                flush(pl.yaw)
+            here = pending[-1][0] if pending else pl.pos
+            pending.append((_fill(it.pos_enu_m, here), pl.speed))
+            waiting.append((len(done) - 1, len(pending) - 1))
+            if abs(yaw1 - pl.yaw) > 1e-9 or it.hold_s > 0.0:
+                flush(yaw1)
+                pl.hold(it.hold_s)
+                done[-1][1] = pl.t
+        else:
+            flush(pl.yaw)
+            pl.settle()
+            _other_item(pl, it, yaw1, cfg, home, rally_enu_m)
+            done[-1][1] = pl.t
+    flush(pl.yaw)
+    pl.settle()
+    if not pl.rows:
+        pl.hold(cfg.min_segment_s)
+    return Plan(np.vstack(pl.rows), [(int(s), float(t)) for s, t in done],
+                (float(home[0]), float(home[1]), float(home[2])))

@@ -242,10 +242,27 @@ class Flight:
         return self.source in SHAPED_SOURCES
 
     def hold_here(self) -> None:
-        self._hold_table(self.pos.copy(), self.yaw)
+        pos, vel, yaw = self._plan_start()
+        self._hold_table(pos, yaw)
+        if np.any(vel != 0.0):  # NAV_TRAJ 1, moving: brake within the limits, then hold
+            self.table = plan_mission([], pos, yaw, self.t_s, self.guidance,
+                                      start_vel_enu_mps=vel).table
         self.landing_after_s = math.inf
         self.source = Source.PLAN
         self.goto = None
+
+    def _plan_start(self) -> tuple[FloatArray, FloatArray, float]:
+        """Where a new plan starts: (ENU m, ENU m/s, rad). NAV_TRAJ 0: the vehicle's position
+        at rest. NAV_TRAJ 1, in the air: the reference in force, its velocity included, so a
+        mode switch continues it (PX4's FlightTaskAuto::activate from the last setpoint)."""
+        # Just armed (or on the ground), no reference is in force yet: the vehicle at rest.
+        if self.guidance.traj == 0 or self.on_ground or not self.armed or \
+                self.t_s <= self.armed_at_s:
+            return self.pos.copy(), np.zeros(3), self.yaw
+        ref = self.ref.copy()
+        if self.source is Source.PLAN:  # the table at this tick's time, not the last tick's
+            reference_at(self.table, self.t_s, ref)
+        return (ref[R_POS:R_POS + 3].copy(), ref[R_VEL:R_VEL + 3].copy(), float(ref[R_YAW]))
 
     def _hold_table(self, pos_enu_m: FloatArray, yaw_rad: float) -> None:
         """The table holds one point from now; no plan is being flown."""
@@ -263,8 +280,10 @@ class Flight:
         # In OFFBOARD (a speed change replanning a leftover plan) the setpoint still flies.
         self.source = self._raw_offboard_source() if self.mode == OFFBOARD else Source.PLAN
         self.goto = None
-        self.plan = plan_mission(items, self.pos.copy(), self.yaw, self.t_s, self.guidance,
-                                 rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits)
+        pos, vel, yaw = self._plan_start()
+        self.plan = plan_mission(items, pos, yaw, self.t_s, self.guidance,
+                                 rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits,
+                                 start_vel_enu_mps=vel)
         self.nav = list(items)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)

@@ -172,7 +172,8 @@ def change_speed(f: Flight, registry: ParamRegistry, a: Params) -> str | None:
     """MAV_CMD_DO_CHANGE_SPEED in flight: param1 speed type (0 air, 1 ground: the horizontal
     speed; 2 climb, 3 descent are accepted and, as PX4's multicopters, not used), param2
     speed m/s (-1: no change, -2: back to the default). What is being flown is replanned
-    from where the vehicle is at the new speed; the next command or mode starts again from
+    from where the vehicle is at the new speed (NAV_TRAJ 1: from the reference in force,
+    its velocity flowing into the leg it is on); the next command or mode starts again from
     the parameters (PX4 resets its cruising speed on a mode change too)."""
     kind = a[0]
     if kind not in SPEED_TYPES:
@@ -181,8 +182,8 @@ def change_speed(f: Flight, registry: ParamRegistry, a: Params) -> str | None:
     v = a[1]
     if v == -1.0 or kind in (2.0, 3.0):
         return None
-    if v == -2.0:
-        v = registry.get("NAV_CRUISE_SPD")
+    if v == -2.0:  # the default: NAV_TRAJ 1's peak speed, or NAV_TRAJ 0's mean
+        v = registry.get("MPC_XY_CRUISE" if registry.get("NAV_TRAJ") == 1 else "NAV_CRUISE_SPD")
     bad = _speed_error(registry, SPEED_TYPES[int(kind)], v)
     if bad:
         return f"Change speed denied: {bad}"

@@ -351,14 +351,20 @@ def test_change_speed_in_flight_changes_the_goto_and_the_leg():
     send(ml.command_long(1, 1, ml.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
     send(ml.command_int(1, 1, ml.MAV_CMD_DO_REPOSITION, 6, (-1.0, 1.0, 0.0, math.nan),
                         x, y, 5.0))
-    _, slow = _end_ref(v)
+    _, before = _end_ref(v)
     acks, _ = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 3.0, -1.0, 0.0)))
     assert acks == [ml.MAV_RESULT_ACCEPTED]
-    ref, fast = _end_ref(v)
-    assert ref[R_POS:R_POS + 3] == pytest.approx((0.0, 30.0, 5.0), abs=0.02) and fast < slow / 2
+    ref, after = _end_ref(v)
+    # NAV_TRAJ 1: the leg's peak speed was MPC_XY_CRUISE (5 m/s), now 3 m/s: a longer plan.
+    assert ref[R_POS:R_POS + 3] == pytest.approx((0.0, 30.0, 5.0), abs=0.02) and after > before
+    peak = 0.0
+    for t in np.arange(v.flight.t_s, v.flight.t_s + after, 0.05):
+        reference_at(v.flight.table, t, ref)
+        peak = max(peak, math.hypot(ref[R_VEL], ref[R_VEL + 1]))
+    assert peak == pytest.approx(3.0)
     # -1: no change; a speed type it does not know, or a speed out of range: denied.
     assert send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, -1.0)))[0] == [0]
-    assert _end_ref(v)[1] == pytest.approx(fast)
+    assert _end_ref(v)[1] == pytest.approx(after)
     acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (5.0, 2.0)))
     assert acks == [ml.MAV_RESULT_DENIED] and "speed type 5.0" in texts
     acks, texts = send(ml.command_long(1, 1, ml.MAV_CMD_DO_CHANGE_SPEED, (1.0, 100.0)))

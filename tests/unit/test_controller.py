@@ -202,7 +202,8 @@ def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
     assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0))
     assert configs_from_params(Loop.PAPER.applied({})).ctrl == ControllerConfig()
     assert vc.plant == QuadParams()
-    assert vc.guidance == GuidanceConfig()
+    assert vc.guidance == GuidanceConfig(traj=1)
+    assert configs_from_params(Loop.PAPER.applied({})).guidance == GuidanceConfig()
     assert np.array_equal(vc.gains, gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K))
 
 

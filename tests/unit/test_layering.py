@@ -252,8 +252,6 @@ ALLOWED_LONG = (
               "covariance call; " + _KERNEL),
     Allowance("fc.core.shaping.Shaper.step", "one braking-curve update (desired velocity, "
               "braked acceleration, jerk limit, yaw) on shared limits; next to cut into steps"),
-    Allowance("fc.core.guidance.plan_mission", "one branch per mission item kind on one "
-              "planner; a handler per kind is the next step"),
     Allowance("fc.vehicle.streams.Streams.build", "one short branch per streamed message "
               "type; a table of builders is the next step"),
     Allowance("groundstation.gcs.commands.cmd_goto", "validate, stream setpoints, switch to "

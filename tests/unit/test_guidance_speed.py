@@ -1,0 +1,292 @@
+"""Missions flown at speed (NAV_TRAJ 1, fc.core.cornering through fc.core.guidance): PX4's
+corner speed, the table within the MPC_* limits, MAVSDK mission.py's geometry flown closed
+loop by the FC's Flight with the plant model, and mode switches at 10 m/s that continue the
+reference instead of stepping it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.frames import Home, geodetic_to_enu
+from common.mavlink.modes import MISSION
+from fc.core.config import configs_from_params
+from fc.core.control import R_ACC, R_POS, R_VEL
+from fc.core.cornering import brake, change_dist, change_time, corner_speed, plan_run
+from fc.core.guidance import (
+    NAV_RTL,
+    NAV_WAYPOINT,
+    SET_SPEED,
+    GuidanceConfig,
+    NavItem,
+    plan_mission,
+    reference_at,
+)
+from fc.core.shaping import ShapingLimits
+from fc.vehicle.flight import Flight
+from fc.vehicle.params import ParamRegistry
+from missions import Loop, gains_path, read_parm
+from missions.model import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_WAYPOINT,
+    MissionItem,
+)
+from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.params import Disturbance, QuadParams, initial_state
+
+DT = 0.002
+LIM = ShapingLimits()
+TILT_BOUND_DEG = 50.0  # MPC_TILTMAX_AIR 45 plus a small margin
+
+
+# --- the corner speed and the speed profile --------------------------------------------
+
+@pytest.mark.parametrize(("alpha_deg", "acc", "radius", "p", "expected"), [
+    (90.0, 3.0, 2.0, 0.5, math.sqrt(3.0)),
+    (120.0, 3.0, 10.0, 0.5, math.sqrt(0.5 * 3.0 * 10.0 * math.tan(math.radians(60.0)))),
+    (30.0, 2.0, 0.3, 1.0, math.sqrt(2.0 * 0.3 * math.tan(math.radians(15.0)))),
+    (0.0, 3.0, 2.0, 0.5, 0.0),  # a reversal stops
+])
+def test_corner_speed_is_pxs_formula(alpha_deg: float, acc: float, radius: float, p: float,
+                                     expected: float) -> None:
+    assert corner_speed(math.radians(alpha_deg), acc, radius, p) == pytest.approx(expected)
+
+
+def test_straight_on_keeps_the_cruise_and_a_reversal_stops() -> None:
+    assert corner_speed(math.pi, 3.0, 2.0, 0.5) == math.inf
+    pts = [np.zeros(3), np.array([20.0, 0.0, 5.0]), np.array([40.0, 0.0, 5.0])]
+    flat = [np.zeros(3), np.array([20.0, 0.0, 0.0]), np.array([40.0, 0.0, 0.0])]
+    run = plan_run(flat, [5.0, 5.0], LIM, 0.3, 0.5)
+    assert run is not None
+    # Straight on: the speed flows through the middle waypoint at the cruise.
+    ends = [float(np.linalg.norm(p.v0 + p.dv)) for p in run.pieces]
+    assert min(ends[:-1]) == pytest.approx(5.0) and ends[-1] == 0.0
+    back = plan_run([pts[0], pts[1], pts[0]], [5.0, 5.0], LIM, 2.0, 0.5)
+    assert back is not None
+    # A 180 deg reversal: the velocity is zero where the first leg ends.
+    end_vels = [p.v0 + p.dv for p in back.pieces]
+    assert min(float(np.linalg.norm(v)) for v in end_vels[:-1]) == 0.0
+
+
+def test_change_distance_is_the_mean_speed_times_the_time() -> None:
+    assert change_dist(0.0, 10.0, 3.0, 4.0) == pytest.approx(5.0 * max(5.0, math.sqrt(15.0)))
+    assert change_time(0.0, 3.0, 4.0) == 0.0
+    stop = brake(np.array([10.0, 0.0, 3.0]), LIM)
+    assert stop.dur_s == pytest.approx(max(1.5 * 10.0 / 3.0, 1.5 * 3.0 / 3.0,
+                                           math.sqrt(60.0 / 4.0)))
+
+
+def _rows(table: np.ndarray, t0: float, t1: float) -> np.ndarray:
+    ref = np.zeros(12)
+    out = []
+    for t in np.arange(t0, t1, DT):
+        reference_at(table, float(t), ref)
+        out.append(ref.copy())
+    return np.array(out)
+
+
+def _within(rows: np.ndarray, v_cap: float, lim: ShapingLimits) -> None:
+    eps = 1e-6
+    vh = np.hypot(rows[:, R_VEL], rows[:, R_VEL + 1])
+    assert vh.max() <= min(v_cap, lim.xy_vel_max_mps) + eps
+    assert rows[:, R_VEL + 2].max() <= lim.z_vel_up_mps + eps
+    assert rows[:, R_VEL + 2].min() >= -lim.z_vel_dn_mps - eps
+    ah = np.hypot(rows[:, R_ACC], rows[:, R_ACC + 1])
+    assert ah.max() <= lim.acc_hor_mps2 + eps
+    assert rows[:, R_ACC + 2].max() <= lim.acc_up_mps2 + eps
+    assert rows[:, R_ACC + 2].min() >= -lim.acc_dn_mps2 - eps
+    # Continuous acceleration, jerk within MPC_JERK_AUTO (per tick differences).
+    jerk = np.linalg.norm(np.diff(rows[:, R_ACC:R_ACC + 3], axis=0), axis=1) / DT
+    assert jerk.max() <= lim.jerk_mps3 * (1.0 + 1e-3) + eps
+    # Continuous position and velocity: the reference never jumps.
+    dp = np.linalg.norm(np.diff(rows[:, R_POS:R_POS + 3], axis=0), axis=1)
+    assert dp.max() <= DT * (math.hypot(lim.xy_vel_max_mps, lim.z_vel_up_mps) + 0.1)
+
+
+_xy = st.floats(-60.0, 60.0)
+_lim = st.builds(ShapingLimits, xy_vel_max_mps=st.floats(2.0, 20.0),
+                 acc_hor_mps2=st.floats(0.5, 8.0), acc_up_mps2=st.floats(0.5, 8.0),
+                 acc_dn_mps2=st.floats(0.5, 8.0), jerk_mps3=st.floats(1.0, 20.0))
+
+
+@settings(max_examples=25, deadline=None)
+@given(lim=_lim, wps=st.lists(st.tuples(_xy, _xy, st.floats(2.0, 30.0)), min_size=2,
+                              max_size=5),
+       speed=st.floats(1.0, 12.0), acc_rad=st.floats(0.1, 10.0))
+def test_property_the_table_stays_within_the_limits_and_passes_each_waypoint(  # type: ignore[no-untyped-def]
+        lim, wps, speed, acc_rad) -> None:
+    cfg = GuidanceConfig(traj=1, acc_rad_m=acc_rad, limits=lim)
+    start = np.array([0.0, 0.0, 10.0])
+    items = [NavItem(SET_SPEED, speed_mps=speed)] + [
+        NavItem(NAV_WAYPOINT, w, seq=i) for i, w in enumerate(wps)]
+    plan = plan_mission(items, start, 0.0, 0.0, cfg)
+    rows = _rows(plan.table, 0.0, plan.end_s + 0.5)
+    _within(rows, speed, lim)
+    pos = rows[:, R_POS:R_POS + 3]
+    for w in wps:  # the reference passes within the acceptance radius
+        assert np.linalg.norm(pos - np.array(w), axis=1).min() <= acc_rad + 1e-6
+    np.testing.assert_allclose(pos[-1], wps[-1], atol=1e-6)
+    np.testing.assert_allclose(rows[-1, R_VEL:R_VEL + 3], 0.0, atol=1e-9)
+    done = [t for s, t in plan.item_done_s if s >= 0]
+    assert done == sorted(done) and len(done) == len(wps)
+
+
+def test_nav_traj_is_declared_1_and_the_paper_loop_sets_0() -> None:
+    assert configs_from_params({}).guidance.traj == 1
+    assert configs_from_params(Loop.PAPER.applied({})).guidance.traj == 0
+
+
+# --- closed loop: the FC's Flight on the plant model -----------------------------------
+
+Script = Callable[[Flight, float], None]
+MISSION_PY_WPS = ((47.398039859999997, 8.5455725400000002),
+                  (47.398036222362471, 8.5450146439425509),
+                  (47.397825620791885, 8.5450092830163271))
+"""MAVSDK-Python examples/mission.py: three waypoints at 25 m, 10 m/s, then RTL."""
+
+
+def _mission_py() -> tuple[MissionItem, ...]:
+    out: list[MissionItem] = []
+    for lat, lon in MISSION_PY_WPS:  # MAVSDK sends each waypoint, then its speed
+        out.append(MissionItem(MAV_CMD_NAV_WAYPOINT, lat_deg=lat, lon_deg=lon, alt_m=25.0))
+        out.append(MissionItem(MAV_CMD_DO_CHANGE_SPEED, param1=1.0, param2=10.0, param3=-1.0))
+    out.append(MissionItem(MAV_CMD_NAV_RETURN_TO_LAUNCH))
+    return tuple(out)
+
+
+def flight_run(script: Script, seconds: float, params: dict[str, float] | None = None
+               ) -> dict[str, np.ndarray]:
+    """Fly ``script`` with paper-pso's gains; per tick: tilt (deg), position, reference."""
+    reg = ParamRegistry()
+    for k, v in {**read_parm(gains_path("paper-pso")), **(params or {})}.items():
+        assert reg.set(k, v)[0]
+    f = Flight(reg, Home())
+    p, dist = QuadParams().as_array(), Disturbance().as_array()
+    x, work, t = initial_state(), new_work(), 0.0
+    f.set_state(x[:12].copy(), t)
+    assert f.arm(True) is None
+    tilt, pos, ref, reached = [], [], [], []
+    while t < seconds and f.armed:
+        script(f, t)
+        f.set_state(x[:12].copy(), t)
+        reached += f.tick().reached
+        ref.append(f.ref.copy())
+        omega = f.out[0:4].copy()
+        for j in range(2):
+            rk4_step(x, omega, t + j * 0.001, 0.001, p, dist, work)
+        t += DT
+        assert np.isfinite(x).all()
+        tilt.append(math.degrees(math.acos(min(1.0, math.cos(x[0]) * math.cos(x[1])))))
+        pos.append(x[3:6].copy())
+    return {"tilt": np.array(tilt), "pos": np.array(pos), "ref": np.array(ref),
+            "reached": np.array(reached), "armed": np.array(f.armed)}
+
+
+def test_mission_py_flies_at_speed_through_its_corners_and_lands_home() -> None:
+    def script(f: Flight, t: float) -> None:
+        if t == 0.0:
+            assert f.start_mission(_mission_py()) is None
+    r = flight_run(script, 150.0)
+    assert not r["armed"]  # landed and disarmed
+    pos, ref = r["pos"], r["ref"]
+    assert r["tilt"].max() <= TILT_BOUND_DEG
+    err = np.linalg.norm(pos - ref[:, R_POS:R_POS + 3], axis=1)
+    assert err.max() < 0.1  # the vehicle follows its reference (measured 1.3 cm)
+    home = Home()
+    for lat, lon in MISSION_PY_WPS:
+        e, n, _ = geodetic_to_enu(lat, lon, home.alt_m + 25.0, home)
+        miss = np.linalg.norm(pos - np.array([e, n, 25.0]), axis=1).min()
+        assert miss <= 0.3  # NAV_ACC_RAD (measured 0.10 m)
+    assert np.linalg.norm(pos[-1, :2]) < 1.0 and pos[-1, 2] < 0.05
+    vh = np.hypot(ref[:, R_VEL], ref[:, R_VEL + 1])
+    assert 9.0 < vh.max() <= 10.0 + 1e-6  # 10 m/s is the peak, not the mean
+    assert list(r["reached"]) == list(range(7))
+
+
+def _dash_then(switch: Callable[[Flight], object]) -> Script:
+    """A 10 m/s dash east at 25 m, then ``switch`` once the reference is at 10 m/s."""
+    state = {"switched": False}
+
+    def script(f: Flight, t: float) -> None:
+        if t == 0.0:
+            f.fly_nav(MISSION, [NavItem(SET_SPEED, speed_mps=10.0),
+                                NavItem(NAV_WAYPOINT, (0.0, 0.0, 25.0)),
+                                NavItem(NAV_WAYPOINT, (300.0, 0.0, 25.0))])
+        elif not state["switched"] and f.ref[R_VEL] >= 10.0 - 1e-9:
+            switch(f)
+            state["switched"] = True
+    return script
+
+
+@pytest.mark.parametrize("switch", [Flight.hold, Flight.land, Flight.rtl],
+                         ids=["hold", "land", "rtl"])
+def test_a_mode_switch_at_10_mps_brakes_from_the_reference_in_force(switch) -> None:  # type: ignore[no-untyped-def]
+    r = flight_run(_dash_then(switch), 120.0)
+    ref, tilt = r["ref"], r["tilt"]
+    assert tilt.max() <= TILT_BOUND_DEG
+    vel = ref[:, R_VEL:R_VEL + 3]
+    # No velocity step anywhere: at most what MPC_ACC_HOR gives in one tick.
+    assert np.linalg.norm(np.diff(vel, axis=0), axis=1).max() <= LIM.acc_hor_mps2 * DT + 1e-6
+    err = np.linalg.norm(r["pos"] - ref[:, R_POS:R_POS + 3], axis=1)
+    assert err.max() < 0.2
+    if switch is not Flight.hold:
+        assert not r["armed"] and r["pos"][-1, 2] < 0.05
+    if switch is Flight.rtl:
+        assert np.linalg.norm(r["pos"][-1, :2]) < 1.0
+
+
+def test_the_paper_loop_still_plans_from_the_vehicle_at_rest() -> None:
+    # NAV_TRAJ 0: the same switch plans from the position with no velocity (a step).
+    r = flight_run(_dash_then(Flight.hold), 30.0, {"NAV_TRAJ": 0, "NAV_CRUISE_SPD": 10.0})
+    vel = r["ref"][:, R_VEL:R_VEL + 3]
+    assert np.linalg.norm(np.diff(vel, axis=0), axis=1).max() > 5.0
+
+
+def test_rtl_without_items_is_planned_with_the_same_planner() -> None:
+    cfg = GuidanceConfig(traj=1)
+    plan = plan_mission([NavItem(NAV_RTL)], np.array([40.0, 30.0, 25.0]), 0.0, 0.0, cfg,
+                        start_vel_enu_mps=np.array([0.0, 8.0, 0.0]))
+    rows = _rows(plan.table, 0.0, plan.end_s + 0.5)
+    _within(rows, cfg.xy_cruise_mps + 8.0, LIM)
+    np.testing.assert_allclose(rows[0, R_VEL:R_VEL + 3], (0.0, 8.0, 0.0))
+    np.testing.assert_allclose(rows[-1, R_POS:R_POS + 3], 0.0, atol=1e-6)
+    assert np.hypot(rows[:, R_VEL], rows[:, R_VEL + 1])[int(8.0 / DT):].max() <= \
+        cfg.xy_cruise_mps + 1e-6
+
+
+def test_do_change_speed_mid_leg_flows_into_the_new_speed_within_the_limits() -> None:
+    from fc.vehicle.navigation import change_speed
+
+    state = {"t": math.inf}
+    dash = _dash_then(lambda f: None)
+
+    def script(f: Flight, t: float) -> None:
+        dash(f, t)
+        if state["t"] == math.inf and f.ref[R_VEL] >= 10.0 - 1e-9:
+            assert change_speed(f, f.registry, (1.0, 4.0, -1.0, 0.0, 0.0, 0.0, 0.0)) is None
+            state["t"] = t
+    r = flight_run(script, 40.0)
+    ref, t_change = r["ref"], int(state["t"] / DT)
+    vel = ref[:, R_VEL:R_VEL + 3]
+    assert np.linalg.norm(np.diff(vel, axis=0), axis=1).max() <= LIM.acc_hor_mps2 * DT + 1e-6
+    # No stop: it slows along the leg, at 4 m/s within 3 s (10 -> 4 at MPC_ACC_HOR 3: 3 s).
+    assert vel[t_change:t_change + int(3.0 / DT), 0].min() > 3.9
+    assert vel[t_change + int(3.0 / DT) + 1, 0] == pytest.approx(4.0, abs=1e-6)
+    assert r["tilt"].max() <= TILT_BOUND_DEG
+
+
+@pytest.mark.parametrize("radius", [2.0, 5.0, 30.0])
+def test_a_loiter_after_a_fast_leg_stays_within_the_acceleration(radius: float) -> None:
+    from fc.core.guidance import NAV_LOITER
+
+    cfg = GuidanceConfig(traj=1)
+    items = [NavItem(SET_SPEED, speed_mps=10.0), NavItem(NAV_WAYPOINT, (40.0, 0.0, 10.0)),
+             NavItem(NAV_LOITER, (40.0 + radius, 0.0, 10.0), radius_m=radius, turns=2.0)]
+    plan = plan_mission(items, np.array([0.0, 0.0, 10.0]), 0.0, 0.0, cfg)
+    _within(_rows(plan.table, 0.0, plan.end_s + 0.5), 10.0, LIM)
