@@ -277,10 +277,10 @@ class Flight:
         return Source.PLAN if self.offboard_vel is None else Source.OFFBOARD_VELOCITY
 
     def _fly(self, items: list[NavItem]) -> None:
+        pos, vel, yaw = self._plan_start()  # from the source flown until now
         # In OFFBOARD (a speed change replanning a leftover plan) the setpoint still flies.
         self.source = self._raw_offboard_source() if self.mode == OFFBOARD else Source.PLAN
         self.goto = None
-        pos, vel, yaw = self._plan_start()
         self.plan = plan_mission(items, pos, yaw, self.t_s, self.guidance,
                                  rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits,
                                  start_vel_enu_mps=vel)

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from common.frames import Home, geodetic_to_enu
 from common.mavlink.modes import MISSION
+from common.state_layout import X_DZ
 from fc.core.config import configs_from_params
 from fc.core.control import R_ACC, R_POS, R_VEL
 from fc.core.cornering import brake, change_dist, change_time, corner_speed, plan_run
@@ -290,3 +291,49 @@ def test_a_loiter_after_a_fast_leg_stays_within_the_acceleration(radius: float) 
              NavItem(NAV_LOITER, (40.0 + radius, 0.0, 10.0), radius_m=radius, turns=2.0)]
     plan = plan_mission(items, np.array([0.0, 0.0, 10.0]), 0.0, 0.0, cfg)
     _within(_rows(plan.table, 0.0, plan.end_s + 0.5), 10.0, LIM)
+
+
+def _climb_then(switch: Callable[[Flight], object]) -> Script:
+    """An offboard attitude climb (thrust 0.7, level) to 10 m/s, then ``switch``."""
+    state = {"switched": False}
+
+    def script(f: Flight, t: float) -> None:
+        if state["switched"]:
+            return
+        f.set_attitude_target((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.7, t)
+        if t == 0.0:
+            assert f.offboard(t) is None
+        if f.x[X_DZ] >= 10.0:
+            switch(f)
+            state["switched"] = True
+    return script
+
+
+def _goto_then(switch: Callable[[Flight], object]) -> Script:
+    """A shaped goto 300 m east at 10 m/s, then ``switch`` once at that speed."""
+    state = {"switched": False}
+
+    def script(f: Flight, t: float) -> None:
+        if t == 0.0:
+            assert f.shaped_target(np.array([300.0, 0.0, 25.0]), 0.0, 10.0) is None
+        elif not state["switched"] and f.ref[R_VEL] >= 10.0 - 1e-6:
+            switch(f)
+            state["switched"] = True
+    return script
+
+
+@pytest.mark.parametrize("switch", [Flight.hold, Flight.land, Flight.rtl],
+                         ids=["hold", "land", "rtl"])
+@pytest.mark.parametrize("before", [_climb_then, _goto_then], ids=["climb", "goto"])
+def test_a_switch_from_any_source_continues_its_velocity(before, switch) -> None:  # type: ignore[no-untyped-def]
+    r = flight_run(before(switch), 150.0)
+    ref, pos = r["ref"], r["pos"]
+    assert r["tilt"].max() <= TILT_BOUND_DEG
+    vel = ref[:, R_VEL:R_VEL + 3]
+    # The brake starts from the velocity in force: no step (a climb's reference is the
+    # vehicle's own state, which changes by its acceleration in a tick).
+    assert np.linalg.norm(np.diff(vel, axis=0), axis=1).max() <= 0.1
+    if switch is not Flight.hold:
+        assert not r["armed"] and pos[-1, 2] < 0.05
+    if switch is Flight.rtl:
+        assert np.linalg.norm(pos[-1, :2]) < 1.0
