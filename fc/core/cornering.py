@@ -255,10 +255,13 @@ def _assemble(points: list[FloatArray], units: list[FloatArray], lengths: list[f
 
 def brake(v0: FloatArray, lim: ShapingLimits) -> Piece:
     """The smooth-step stop from velocity ``v0`` (ENU m/s) within the limits: horizontal
-    within MPC_ACC_HOR, vertical within the acceleration that opposes it, jerk MPC_JERK_AUTO."""
+    within MPC_ACC_HOR, vertical within the acceleration that opposes it, the jerk vector
+    within MPC_JERK_AUTO."""
     vh = math.hypot(v0[0], v0[1])
     vz = float(v0[2])
     acc_z = lim.acc_dn_mps2 if vz > 0 else lim.acc_up_mps2
+    # The jerk bounds the vector: |dv| is the full speed.
     dur = max(change_time(vh, lim.acc_hor_mps2, lim.jerk_mps3),
-              change_time(vz, acc_z, lim.jerk_mps3))
+              change_time(vz, acc_z, lim.jerk_mps3),
+              change_time(math.hypot(vh, vz), math.inf, lim.jerk_mps3))
     return Piece(np.zeros(3), np.asarray(v0, dtype=np.float64).copy(), -np.asarray(v0), dur)

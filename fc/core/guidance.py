@@ -490,8 +490,9 @@ MJ_PEAK_SPEED = 1.875
 """Peak speed of a minimum-jerk segment, in units of its mean speed."""
 LOITER_ACC_SHARE = 0.8
 """NAV_TRAJ 1: the share of MPC_ACC_HOR a loiter's centripetal acceleration may take."""
-ALIGNED_COS = math.cos(math.radians(5.0))
-"""A start velocity within 5 deg of the first leg flows into it; any other is braked first."""
+ALIGNED_COS = math.cos(math.radians(0.01))
+"""A start velocity along the first leg (within 0.01 deg: a step below 2 mm/s at 10 m/s) flows
+into it (a speed change mid-leg); any other is braked first."""
 
 
 class _SmoothPlanner(_Planner):

@@ -337,3 +337,20 @@ def test_a_switch_from_any_source_continues_its_velocity(before, switch) -> None
         assert not r["armed"] and pos[-1, 2] < 0.05
     if switch is Flight.rtl:
         assert np.linalg.norm(pos[-1, :2]) < 1.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(wps=st.lists(st.tuples(_xy, _xy, st.floats(2.0, 30.0)), min_size=1, max_size=3),
+       speed=st.floats(1.0, 12.0), heading=st.floats(-math.pi, math.pi),
+       v_start=st.floats(0.0, 10.0), vz_start=st.floats(-1.5, 3.0))
+def test_property_a_plan_from_a_velocity_continues_it_within_the_limits(  # type: ignore[no-untyped-def]
+        wps, speed, heading, v_start, vz_start) -> None:
+    cfg = GuidanceConfig(traj=1)
+    v0 = np.array([v_start * math.cos(heading), v_start * math.sin(heading), vz_start])
+    items = [NavItem(SET_SPEED, speed_mps=speed)] + [NavItem(NAV_WAYPOINT, w) for w in wps]
+    plan = plan_mission(items, np.array([0.0, 0.0, 10.0]), 0.0, 0.0, cfg,
+                        start_vel_enu_mps=v0)
+    rows = _rows(plan.table, 0.0, plan.end_s + 0.5)
+    np.testing.assert_allclose(rows[0, R_VEL:R_VEL + 3], v0, atol=2e-3)
+    _within(rows, max(speed, v_start), LIM)
+    np.testing.assert_allclose(rows[-1, R_POS:R_POS + 3], wps[-1], atol=1e-6)
