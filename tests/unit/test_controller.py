@@ -243,7 +243,8 @@ def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
                                        mixer="desaturate")
     assert configs_from_params(Loop.PAPER.applied({})).ctrl == ControllerConfig()
     assert vc.plant == QuadParams(rigid_body=True)
-    assert vc.guidance == GuidanceConfig()
+    assert vc.guidance == GuidanceConfig(traj=1)
+    assert configs_from_params(Loop.PAPER.applied({})).guidance == GuidanceConfig()
     assert np.array_equal(vc.gains, gains_array(PAPER_PSO_LAMBDA, PAPER_PSO_K))
 
 
