@@ -239,9 +239,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     _choice("CA_DESAT", 1, "mixer at the rotor limits (clip each rotor, the paper's; or "
             "PX4's desaturation: collective lowered, then roll, pitch and yaw scaled)",
             MixerMode),
-    ParamSpec("MC_ROLLRATE_MAX", 220.0, 0.0, 1800.0, "deg/s",
+    ParamSpec("MC_ROLLRATE_MAX", 720.0, 0.0, 1800.0, "deg/s",
               "most roll rate the attitude loop asks for (SMC_ATT_ERR quaternion); 0 = none"),
-    ParamSpec("MC_PITCHRATE_MAX", 220.0, 0.0, 1800.0, "deg/s",
+    ParamSpec("MC_PITCHRATE_MAX", 720.0, 0.0, 1800.0, "deg/s",
               "most pitch rate the attitude loop asks for (SMC_ATT_ERR quaternion); 0 = none"),
     ParamSpec("MC_YAWRATE_MAX", 200.0, 0.0, 1800.0, "deg/s",
               "most yaw rate the attitude loop asks for (SMC_ATT_ERR quaternion); 0 = none"),

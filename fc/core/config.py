@@ -79,6 +79,7 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         mixer=MixerMode(int(v["CA_DESAT"])).name.lower(),
         rate_max_radps=(math.radians(v["MC_ROLLRATE_MAX"]), math.radians(v["MC_PITCHRATE_MAX"]),
                         math.radians(v["MC_YAWRATE_MAX"])),
+        vel_max_mps=(v["MPC_XY_VEL_MAX"], v["MPC_Z_VEL_MAX_UP"], v["MPC_Z_VEL_MAX_DN"]),
         rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
     shaping = ShapingLimits(
         xy_vel_max_mps=v["MPC_XY_VEL_MAX"], z_vel_up_mps=v["MPC_Z_VEL_MAX_UP"],

@@ -75,7 +75,8 @@ C_THR_MIN, C_THR_MAX = 19, 20  # collective thrust bounds of the tilt limiter, N
 C_ATT_ERR = 21  # ATT_EULER or ATT_QUATERNION
 C_MIXER = 22  # fc.core.mixer MIX_CLIP or MIX_DESATURATE
 C_RATE_MAX = 23  # 3: the body-rate limits of the quaternion attitude loop (roll, pitch, yaw), rad/s
-N_CONFIG = 26
+C_VEL_MAX_XY, C_VEL_MAX_UP, C_VEL_MAX_DN = 26, 27, 28  # the envelope's velocity limits, m/s
+N_CONFIG = 29
 
 # Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
@@ -124,7 +125,9 @@ class ControllerConfig:
     (each rotor on its own, the paper's and this class's default) or "desaturate" (CA_DESAT;
     PX4's sequential desaturation, fc.core.mixer). ``rate_max_radps``: the body rates the
     quaternion attitude loop's surfaces ask for at most (MC_ROLLRATE_MAX, MC_PITCHRATE_MAX,
-    MC_YAWRATE_MAX; 0: none), :func:`_rate_limited`.
+    MC_YAWRATE_MAX; 0: none), :func:`_rate_limited`. ``vel_max_mps``: with the tilt limit on,
+    the velocities the position errors ask for at most (horizontal per axis, up, down; 0:
+    none): MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN.
     ``model``: what the controller believes about the vehicle (robust tuning varies the
     plant, not this).
     """
@@ -144,6 +147,7 @@ class ControllerConfig:
     att_error: str = "euler"
     mixer: str = "clip"
     rate_max_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vel_max_mps: tuple[float, float, float] = (12.0, 3.0, 1.5)
     rate_hz: float = 500.0
     model: QuadParams = QuadParams()
 
@@ -189,6 +193,7 @@ class ControllerConfig:
         c[C_ATT_ERR] = int(AttError[self.att_error.upper()])
         c[C_MIXER] = int(MixerMode[self.mixer.upper()])
         c[C_RATE_MAX:C_RATE_MAX + 3] = self.rate_max_radps
+        c[C_VEL_MAX_XY], c[C_VEL_MAX_UP], c[C_VEL_MAX_DN] = self.vel_max_mps
         return c
 
 
@@ -322,24 +327,25 @@ def _body_rates(phi, theta, dphi, dtheta, dpsi):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
-def _rate_limited(i, e, de, xdd_d, gains, cfg):  # type: ignore[no-untyped-def]
-    """(e, xdd_d) for attitude axis ``i`` of an SMC or super-twisting law with its surface's
-    rate demand held within C_RATE_MAX + i (as PX4's attitude loop limits the rates it asks
-    of its rate loop, MC_*RATE_MAX). On s = de + lambda e the error asks for a rate of
-    lambda e: far from the desired attitude (a recovery, a fast swing of the desired tilt)
-    that is more than the rotors can brake, and a saturated law overshoots. Past
-    |e| = w_max / lambda the error is held there, and the law's 2 lambda de (d/dt of
-    lambda e, which no longer moves) becomes lambda de: then s = 0 means de = -+w_max, the
-    rate the axis turns at. Within the band the paper's law is unchanged."""
-    w_max = cfg[C_RATE_MAX + i]
+def _rate_limited(i, e, de, xdd_d, w_max, gains, cfg):  # type: ignore[no-untyped-def]
+    """(e, xdd_d) for axis ``i`` of an SMC or super-twisting law with its surface's rate
+    demand held within ``w_max`` (as PX4's attitude loop limits the rates it asks of its
+    rate loop, MC_*RATE_MAX, and its position loop the velocities, MPC_*_VEL_MAX). On
+    s = de + lambda e the error asks for a rate of lambda e: far from the target (a
+    recovery, a fast swing of the desired tilt, a position far off) that is more than the
+    actuators can brake, and a saturated law overshoots. So the surface takes the error
+    through a smooth saturation, e_c = e_max tanh(e / e_max) with e_max = w_max / lambda,
+    and the law's 2 lambda de becomes lambda (de + de_c), de_c = d/dt e_c (eq 38 derived on
+    s = de + lambda e_c): on s = 0 the axis turns at no more than w_max, and the law is
+    continuous; near the target (|e| << e_max) it is the paper's."""
     kind = int(cfg[C_KIND])
     lam = gains[G_1 + i]
     if w_max <= 0.0 or not (kind == KIND_SMC or kind == KIND_STA) or not lam > 0.0:
         return e, xdd_d
     e_max = w_max / lam
-    if abs(e) <= e_max:
-        return e, xdd_d
-    return math.copysign(e_max, e), xdd_d + lam * de
+    th = math.tanh(e / e_max)
+    de_c = de * (1.0 - th * th)
+    return e_max * th, xdd_d + lam * (de - de_c)
 
 
 @inline_kernel
@@ -363,9 +369,9 @@ def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, g
         sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
         sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
         a1, a2, a3 = -ddpsi_d * sth, ddpsi_d * sphi * cth, ddpsi_d * cphi * cth
-        e1, a1 = _rate_limited(AX_PHI, e1, p - pd, a1, gains, cfg)
-        e2, a2 = _rate_limited(AX_THETA, e2, q - qd, a2, gains, cfg)
-        e3, a3 = _rate_limited(AX_PSI, e3, r - rd, a3, gains, cfg)
+        e1, a1 = _rate_limited(AX_PHI, e1, p - pd, a1, cfg[C_RATE_MAX], gains, cfg)
+        e2, a2 = _rate_limited(AX_THETA, e2, q - qd, a2, cfg[C_RATE_MAX + 1], gains, cfg)
+        e3, a3 = _rate_limited(AX_PSI, e3, r - rd, a3, cfg[C_RATE_MAX + 2], gains, cfg)
         u2 = _axis_law(AX_PHI, e1, p - pd, a1, q * r * (iy - iz) / ix, ix / l, gains, cfg,
                        cstate, out)
         u3 = _axis_law(AX_THETA, e2, q - qd, a2, p * r * (iz - ix) / iy, iy / l, gains, cfg,
@@ -384,6 +390,40 @@ def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, g
     u4 = _axis_law(AX_PSI, wrap_pi(x[X_PSI] - psi_d), dpsi - dpsi_d, ddpsi_d, f3, iz, gains,
                    cfg, cstate, out)
     return u2, u3, u4
+
+
+@inline_kernel
+def _envelope_position_loop(x, ref, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
+    """(Ux, Uy, Uz) of the position loop in the envelope: eq 38 on x, y, z (f4 = f5 = 0,
+    f6 = -g, b4..6 = 1/m) with the velocity each error asks for held within C_VEL_MAX_XY
+    (per axis) and C_VEL_MAX_UP / C_VEL_MAX_DN (:func:`_rate_limited`)."""
+    m, g = cfg[C_M], cfg[C_G]
+    ex, dex = x[X_X] - ref[R_POS], x[X_DX] - ref[R_VEL]
+    ey, dey = x[X_Y] - ref[R_POS + 1], x[X_DY] - ref[R_VEL + 1]
+    ez, dez = x[X_Z] - ref[R_POS + 2], x[X_DZ] - ref[R_VEL + 2]
+    ex, ax = _rate_limited(AX_X, ex, dex, ref[R_ACC], cfg[C_VEL_MAX_XY], gains, cfg)
+    ey, ay = _rate_limited(AX_Y, ey, dey, ref[R_ACC + 1], cfg[C_VEL_MAX_XY], gains, cfg)
+    v_z = cfg[C_VEL_MAX_DN] if ez > 0.0 else cfg[C_VEL_MAX_UP]  # above the target: descend
+    ez, az = _rate_limited(AX_Z, ez, dez, ref[R_ACC + 2], v_z, gains, cfg)
+    ux = _axis_law(AX_X, ex, dex, ax, 0.0, m, gains, cfg, cstate, out)
+    uy = _axis_law(AX_Y, ey, dey, ay, 0.0, m, gains, cfg, cstate, out)
+    uz = _axis_law(AX_Z, ez, dez, az, -g, m, gains, cfg, cstate, out)
+    return ux, uy, uz
+
+
+@inline_kernel
+def _thrust_along_body_z(ux, uy, uz, x, cfg):  # type: ignore[no-untyped-def]
+    """The collective as the commanded force's share along the body's thrust axis, at
+    least C_THR_MIN (Lee, Leok and McClamroch, "Geometric tracking control of a quadrotor
+    UAV on SE(3)", CDC 2010, eq 15: f = U . R e3): equal to |U| once the attitude is the
+    desired one; while it is still turning (a recovery, upside down) the rotors do not
+    push the vehicle where the thrust axis points instead."""
+    sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
+    sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
+    spsi, cpsi = math.sin(x[X_PSI]), math.cos(x[X_PSI])
+    b3x = cpsi * sth * cphi + spsi * sphi  # R e3, as eqs 13-15 rotate the thrust
+    b3y = spsi * sth * cphi - cpsi * sphi
+    return max(cfg[C_THR_MIN], ux * b3x + uy * b3y + uz * cth * cphi)
 
 
 @inline_kernel
@@ -432,19 +472,20 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
         for i in range(AX_X, AX_Z + 1):
             cstate[S_PREV_INT + i] = cstate[S_INT + i]
 
-    # Position loop: f4 = f5 = 0, f6 = -g, b4..6 = 1/m.
-    ux = _axis_law(AX_X, x[X_X] - ref[R_POS], x[X_DX] - ref[R_VEL], ref[R_ACC], 0.0, m,
-                   gains, cfg, cstate, out)
-    uy = _axis_law(AX_Y, x[X_Y] - ref[R_POS + 1], x[X_DY] - ref[R_VEL + 1], ref[R_ACC + 1], 0.0,
-                   m, gains, cfg, cstate, out)
-    uz = _axis_law(AX_Z, x[X_Z] - ref[R_POS + 2], x[X_DZ] - ref[R_VEL + 2], ref[R_ACC + 2], -g,
-                   m, gains, cfg, cstate, out)
-
     psi_d = ref[R_YAW]
     if cfg[C_TILT_MAX] > 0.0:
+        ux, uy, uz = _envelope_position_loop(x, ref, gains, cfg, cstate, out)
         ux, uy, uz_lim = _limit_thrust_vector(ux, uy, uz, cfg, cstate)
         u1, phi_d, theta_d = desired_attitude(ux, uy, uz_lim, psi_d)
-    else:  # the paper's loop
+        if int(cfg[C_ATT_ERR]) == ATT_QUATERNION:
+            u1 = _thrust_along_body_z(ux, uy, uz_lim, x, cfg)
+    else:  # the paper's loop. Position loop: f4 = f5 = 0, f6 = -g, b4..6 = 1/m.
+        ux = _axis_law(AX_X, x[X_X] - ref[R_POS], x[X_DX] - ref[R_VEL], ref[R_ACC], 0.0, m,
+                       gains, cfg, cstate, out)
+        uy = _axis_law(AX_Y, x[X_Y] - ref[R_POS + 1], x[X_DY] - ref[R_VEL + 1], ref[R_ACC + 1],
+                       0.0, m, gains, cfg, cstate, out)
+        uz = _axis_law(AX_Z, x[X_Z] - ref[R_POS + 2], x[X_DZ] - ref[R_VEL + 2], ref[R_ACC + 2],
+                       -g, m, gains, cfg, cstate, out)
         u1, phi_d, theta_d = desired_attitude(ux, uy, uz, psi_d)
 
     u2, u3, u4 = attitude_loop(phi_d, theta_d, psi_d, 0.0, 0.0, ref[R_YAW_RATE],

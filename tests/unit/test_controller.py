@@ -239,8 +239,9 @@ def test_configs_from_no_parameters_are_the_declared_defaults() -> None:
 
     vc = configs_from_params({})
     # The declared defaults fly the envelope; the class's defaults are the paper's loop.
-    assert vc.ctrl == ControllerConfig(tilt_max_rad=math.radians(45.0), att_error="quaternion",
-                                       mixer="desaturate")
+    assert vc.ctrl == ControllerConfig(
+        tilt_max_rad=math.radians(45.0), att_error="quaternion", mixer="desaturate",
+        rate_max_radps=(math.radians(720.0), math.radians(720.0), math.radians(200.0)))
     assert configs_from_params(Loop.PAPER.applied({})).ctrl == ControllerConfig()
     assert vc.plant == QuadParams(rigid_body=True)
     assert vc.guidance == GuidanceConfig(traj=1)

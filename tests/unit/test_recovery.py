@@ -1,14 +1,21 @@
 """Recovery from any attitude (the flight envelope's item 3): the FC's flight in HOLD, with
 the paper's PSO gains and the declared defaults (the envelope: the quaternion attitude error,
-SMC_ATT_ERR 1, on the rigid-body plant, SIM_RIGID_BODY 1), released at rest at 50 m tilted
-80 deg or upside down, levels within a bound and loses less height than a bound. The bounds
-are what was measured on this harness plus about 20 %:
+SMC_ATT_ERR 1, with its rate limits and the collective along the body's thrust axis, on the
+rigid-body plant, SIM_RIGID_BODY 1), released at rest at 50 m tilted 80 deg or upside down,
+comes upright within a bound, loses less height than a bound, then stays within
+MPC_TILTMAX_AIR and holds its height again. The bounds are what was measured on this
+harness plus about 20 %:
 
-| released at | level (< 10 deg) after | height lost |
-|---|---|---|
-| roll 80 deg | 0.68 s | 0.14 m |
-| pitch 80 deg | 0.40 s | 0.05 m |
-| roll 179 deg (inverted) | 0.55 s | 1.84 m |
+| released at | upright (< 10 deg) after | tilt after that | height lost |
+|---|---|---|---|
+| roll 80 deg | 0.25 s | 20.9 deg | 0.60 m |
+| pitch 80 deg | 0.26 s | 26.0 deg | 0.46 m |
+| roll 179 deg (inverted) | 0.51 s | 23.6 deg | 3.38 m |
+| pitch 179 deg (inverted, through 90 deg of pitch) | 0.51 s | 31.4 deg | 2.98 m |
+
+The pitch through 90 deg relies on passing quickly: the plant's state is Euler angles, whose
+rates are singular there; at MC_PITCHRATE_MAX 220 the crash check's body rates, computed
+from them, exceed its bound at that point (CRASH_RATE), at 720 (the default) they do not.
 
 The paper's loop cannot: its plant model is void past 90 deg of tilt (a crash there), which is
 shown too. The plant is stepped with the crash checks (sim_plant.crash.advance_checked)."""
@@ -68,21 +75,23 @@ def release(roll_deg: float, pitch_deg: float, seconds: float,
 
 
 def level_after_s(tilts: np.ndarray) -> float:
-    """When the tilt was last at or past LEVEL_DEG (s from the release)."""
-    above = np.flatnonzero(tilts >= LEVEL_DEG)
-    return 0.0 if above.size == 0 else (above[-1] + 1) * DT_S
+    """When the tilt first came below LEVEL_DEG (s from the release; inf: never)."""
+    below = np.flatnonzero(tilts < LEVEL_DEG)
+    return math.inf if below.size == 0 else (below[0] + 1) * DT_S
 
 
-@pytest.mark.parametrize(("roll_deg", "pitch_deg", "level_s", "loss_m"), [
-    (80.0, 0.0, 0.85, 0.2), (0.0, 80.0, 0.5, 0.1), (179.0, 0.0, 0.7, 2.2)],
-    ids=["roll-80", "pitch-80", "inverted"])
+@pytest.mark.parametrize(("roll_deg", "pitch_deg", "upright_s", "loss_m"), [
+    (80.0, 0.0, 0.3, 0.72), (0.0, 80.0, 0.32, 0.56), (179.0, 0.0, 0.62, 4.1),
+    (0.0, 179.0, 0.62, 3.6)], ids=["roll-80", "pitch-80", "inverted-roll", "inverted-pitch"])
 def test_the_envelope_levels_from_any_attitude_within_its_bounds(
-        roll_deg: float, pitch_deg: float, level_s: float, loss_m: float) -> None:
+        roll_deg: float, pitch_deg: float, upright_s: float, loss_m: float) -> None:
     tilts, heights, code = release(roll_deg, pitch_deg, 6.0)
     assert code == CRASH_NONE
-    assert level_after_s(tilts) <= level_s
+    t_up = level_after_s(tilts)
+    assert t_up <= upright_s
+    assert tilts[int(round(t_up / DT_S)):].max() <= 45.0  # then within MPC_TILTMAX_AIR
     assert ALT_M - heights.min() <= loss_m
-    assert abs(heights[-1] - ALT_M) < 0.05  # and holds the point's height again
+    assert abs(heights[-1] - ALT_M) < 0.05 and tilts[-1] < 1.0  # the point held again
 
 
 def test_the_paper_loop_is_void_upside_down() -> None:
@@ -93,5 +102,3 @@ def test_the_paper_loop_is_void_upside_down() -> None:
     assert code == CRASH_TILT
     _, _, code = release(0.0, 179.0, 3.0, {"SMC_ATT_ERR": 0})
     assert code != CRASH_NONE
-    tilts, _, code = release(0.0, 179.0, 3.0)
-    assert code == CRASH_NONE and level_after_s(tilts) < 1.5
