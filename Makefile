@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test demo lint typecheck bench clean
+.PHONY: venv test test-envelope demo lint typecheck bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -15,7 +15,10 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not envelope"
+
+test-envelope: $(STAMP)
+	$(BIN)/python -m pytest -q -m envelope
 
 demo: $(STAMP)
 	$(BIN)/python -m groundstation.sitl.demo

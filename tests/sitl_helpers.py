@@ -12,6 +12,7 @@ from common import mavlink as ml
 from groundstation.gcs.client import MavClient
 from groundstation.sitl import runner
 from groundstation.sitl.launcher import Sitl, resume_plant, wait_armable
+from groundstation.sitl.setup import load_params
 
 ROOT = runner.ROOT
 PSO = ROOT / "missions/gains/paper-pso.parm"
@@ -22,21 +23,26 @@ class Vehicle:
     def __init__(self, tmp: Path, pacing: list[str] | None = None, paused: bool = True,
                  disturbance: str = "off", fc_args: list[str] | None = None,
                  wait: str = "auto", sensors: str = "ideal", estimator: str = "truth",
-                 plant_args: list[str] | None = None) -> None:
+                 plant_args: list[str] | None = None,
+                 params: dict[str, float] | None = None) -> None:
+        """``params``: a parameter set for the plant (at its start) and the FC (loaded over
+        MAVLink once it is up), as `quad-sitl` loads a `.parm`."""
         self.tmp = tmp
         self.gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
         self.sitl = Sitl(tmp, pacing or ["--unpaced"], disturbance, start_paused=paused,
                          wait=wait, sensors=sensors, estimator=estimator,
                          plant_args=plant_args)
-        try:
+        try:  # whatever fails (a timeout too), the processes started are stopped
             self.v = self.sitl.add_vehicle(1, f"127.0.0.1:{self.gcs.port}", "none",
-                                           fc_args=fc_args)
-        except Exception:
+                                           params=params, fc_args=fc_args)
+            self.client = MavClient(self.gcs)
+            self.client.wait_heartbeat(30.0)
+            if params:
+                load_params(self.client, params)
+            wait_armable(self.client)
+        except BaseException:
             self.close()
             raise
-        self.client = MavClient(self.gcs)
-        self.client.wait_heartbeat(30.0)
-        wait_armable(self.client)
 
     @property
     def listen(self) -> str:

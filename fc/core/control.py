@@ -290,7 +290,7 @@ def desired_attitude(ux, uy, uz, psi_d):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
-def _quat_from_euler(phi, theta, psi):  # type: ignore[no-untyped-def]
+def quat_from_euler(phi, theta, psi):  # type: ignore[no-untyped-def]
     """(w, x, y, z) of the ZYX rotation Rz(psi) Ry(theta) Rx(phi), body to ENU world."""
     cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
     cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
@@ -306,8 +306,8 @@ def quaternion_attitude_error(phi, theta, psi, phi_d, theta_d, psi_d):  # type: 
     shortest rotation, so it turns the short way round and vanishes only at the desired
     attitude; near it e equals the Euler-angle differences of eq 31 to first order, which
     is why the paper's laws and gains carry over to it."""
-    w, xq, yq, zq = _quat_from_euler(phi, theta, psi)
-    wd, xd, yd, zd = _quat_from_euler(phi_d, theta_d, psi_d)
+    w, xq, yq, zq = quat_from_euler(phi, theta, psi)
+    wd, xd, yd, zd = quat_from_euler(phi_d, theta_d, psi_d)
     # conj(q_d) (x) q
     we = wd * w + xd * xq + yd * yq + zd * zq
     xe = wd * xq - xd * w - yd * zq + zd * yq

@@ -28,7 +28,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import inline_kernel, kernel, noalloc_kernel
+from common.jit import kernel, noalloc_kernel
 from common.state_layout import X_DX, X_PHI, X_PSI, X_THETA, X_X, X_Y, X_Z
 from fc.core.control import (
     AX_PHI,
@@ -41,6 +41,7 @@ from fc.core.control import (
     O_THETA_D,
     R_POS,
     R_YAW,
+    quat_from_euler,
     wrap_pi,
 )
 
@@ -158,21 +159,11 @@ def true_errors(x, ref, o, err):  # type: ignore[no-untyped-def]
     err[AX_Z] = x[X_Z] - ref[R_POS + 2]
 
 
-@inline_kernel
-def _quat_zyx(phi, theta, psi):  # type: ignore[no-untyped-def]
-    """Quaternion (w, x, y, z) of Euler ZYX angles (rad)."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
 @noalloc_kernel
 def attitude_error_rad(x_true, x_est):  # type: ignore[no-untyped-def]
     """The angle (rad) of the rotation between two Euler ZYX attitudes (x[X_EULER])."""
-    a0, a1, a2, a3 = _quat_zyx(x_true[X_PHI], x_true[X_THETA], x_true[X_PSI])
-    b0, b1, b2, b3 = _quat_zyx(x_est[X_PHI], x_est[X_THETA], x_est[X_PSI])
+    a0, a1, a2, a3 = quat_from_euler(x_true[X_PHI], x_true[X_THETA], x_true[X_PSI])
+    b0, b1, b2, b3 = quat_from_euler(x_est[X_PHI], x_est[X_THETA], x_est[X_PSI])
     d = abs(a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3)
     return 2.0 * math.acos(1.0 if d > 1.0 else d)
 

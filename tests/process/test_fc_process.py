@@ -25,7 +25,7 @@ from groundstation.sitl.launcher import _fly_hover
 from groundstation.tuning.metrics import M_ISE
 from groundstation.tuning.scenarios import hover
 from groundstation.tuning.sim import simulate
-from missions import mission_path, read_gains, read_mission_file
+from missions import Loop, mission_path, read_gains, read_mission_file
 from tests.sitl_helpers import PSO, ROOT, TUNED, Vehicle, quad_gcs
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
@@ -68,7 +68,8 @@ def hover_ise(log_path: str) -> np.ndarray:
 
 
 def test_params_load_changes_the_flight_and_a_restart_keeps_it(tmp_path: Path) -> None:
-    with Vehicle(tmp_path / "tuned") as veh:
+    # The paper's loop, as the offline runs below fly it (their ControllerConfig's defaults).
+    with Vehicle(tmp_path / "tuned", params=Loop.PAPER.overlay()) as veh:
         r = quad_gcs("--connect", veh.listen, "params", "load", str(TUNED))
         assert r.returncode == 0, r.stdout + r.stderr
         _fly_hover(veh.client, 20.0, 120.0, veh.resume)

@@ -130,8 +130,8 @@ def test_property_the_table_stays_within_the_limits_and_passes_each_waypoint(  #
     rows = _rows(plan.table, 0.0, plan.end_s + 0.5)
     _within(rows, speed, lim)
     pos = rows[:, R_POS:R_POS + 3]
-    for w in wps:  # the reference passes within the acceptance radius
-        assert np.linalg.norm(pos - np.array(w), axis=1).min() <= acc_rad + 1e-6
+    for w in wps:  # the reference passes within the acceptance radius (to 0.1 mm: sampling)
+        assert np.linalg.norm(pos - np.array(w), axis=1).min() <= acc_rad + 1e-4
     np.testing.assert_allclose(pos[-1], wps[-1], atol=1e-6)
     np.testing.assert_allclose(rows[-1, R_VEL:R_VEL + 3], 0.0, atol=1e-9)
     done = [t for s, t in plan.item_done_s if s >= 0]

@@ -1,0 +1,187 @@
+"""The envelope campaign (the flight envelope's item 5): seeded random missions (speeds 1-12
+m/s, corners 0-180 deg, altitude changes, yaw steps) flown by every controller with its
+shipped gains in the declared defaults (the envelope), in two harnesses:
+
+- on the px4-gazebo sensor models and the FC's EKF, through the offline rollout (the same
+  kernels as SITL: groundstation/tuning/rollout_sensors.py), the mission planned as the FC
+  plans it (NAV_TRAJ 1), up to where the FC would disarm: tilt never past MPC_TILTMAX_AIR +
+  5 deg, landed within 1 m of its landing point;
+- on the FC's `Flight` and the rigid-body plant in process (the true state), with a mode
+  switch in the middle of each mission (HOLD, then RTL or LAND, at a random time): the same
+  tilt bound, no crash, nothing disarmed in the air, and the flight ends landed and
+  disarmed, within 1 m of home after an RTL.
+
+`make test` flies one seed per controller in each harness; `pytest -m envelope` flies
+ENVELOPE_SEEDS more. The paper's CS sets are left out: they cannot take off from the ground
+(docs/controllers.md, "What the gains can fly in the envelope")."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common.frames import Home
+from common.mavlink.modes import MISSION
+from common.state_layout import N_RIGID, X_DZ, X_OMEGA0, X_PHI, X_THETA, X_X, X_Y, X_Z
+from fc.core.config import configs_from_params, estimator_config_from_params
+from fc.core.control import O_OMEGA, R_POS
+from fc.core.guidance import (
+    NAV_LAND,
+    NAV_RTL,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    SET_SPEED,
+    SET_YAW,
+    NavItem,
+    plan_mission,
+)
+from fc.vehicle.flight import LANDED_VZ_MPS, LANDED_Z_M, Flight
+from fc.vehicle.params import ParamRegistry
+from groundstation.tuning.rollout import TR_REF, TR_X
+from groundstation.tuning.scenarios import Scenario
+from groundstation.tuning.sim import Sensing, simulate
+from missions import read_parm
+from missions.gains import gains_dir
+from sim_plant.crash import CRASH_NONE, advance_checked, crash_reason
+from sim_plant.dynamics import new_work
+from sim_plant.params import Disturbance, initial_state, plant_from_params
+
+SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "sta",
+           "ismc": "ismc"}
+TILT_BOUND_DEG = 45.0 + 5.0  # MPC_TILTMAX_AIR and a margin
+LANDED_WITHIN_M = 1.0
+ENVELOPE_SEEDS = range(1, 6)
+DT_S = 0.002
+
+
+def random_mission(rng: np.random.Generator) -> tuple[list[NavItem], tuple[float, float]]:
+    """Take-off, 2-4 waypoints (legs 10-60 m, any corner, 5-30 m up, a speed of 1-12 m/s
+    each, a yaw step now and then), then RTL or a landing at the last waypoint; and the
+    landing point (ENU east, north, m)."""
+    items = [NavItem(NAV_TAKEOFF, (math.nan, math.nan, float(rng.uniform(5.0, 15.0))))]
+    pos, heading = np.zeros(2), float(rng.uniform(-math.pi, math.pi))
+    for _ in range(int(rng.integers(2, 5))):
+        heading += float(rng.uniform(-math.pi, math.pi))  # a corner of 0-180 deg either way
+        pos = pos + float(rng.uniform(10.0, 60.0)) * np.array([math.cos(heading),
+                                                                math.sin(heading)])
+        items.append(NavItem(SET_SPEED, speed_mps=float(rng.uniform(1.0, 12.0))))
+        if rng.random() < 0.3:
+            items.append(NavItem(SET_YAW, yaw_rad=float(rng.uniform(-math.pi, math.pi))))
+        items.append(NavItem(NAV_WAYPOINT, (float(pos[0]), float(pos[1]),
+                                            float(rng.uniform(5.0, 30.0)))))
+    if rng.random() < 0.5:
+        return items + [NavItem(NAV_RTL)], (0.0, 0.0)
+    return items + [NavItem(NAV_LAND)], (float(pos[0]), float(pos[1]))
+
+
+def _params(controller: str) -> dict[str, float]:
+    return read_parm(gains_dir() / f"{SHIPPED[controller]}.parm")
+
+
+def _tilt_deg(phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1.0, 1.0)))
+
+
+def tr_ref_z(trace: np.ndarray) -> np.ndarray:
+    return trace[:, TR_REF + R_POS + 2]
+
+
+def _disarmed_at(est: np.ndarray, ref_z: np.ndarray, values: dict[str, float]) -> int:
+    """The tick the FC would disarm at, as Flight._detect_landing decides on the estimate:
+    on the ground (below LANDED_Z_M, |vz| < LANDED_VZ_MPS) with the reference at the ground,
+    COM_DISARM_LAND s on end. The rollout has no land detector: past that it would fly on a
+    vehicle standing on its legs, whose estimate drifts (the integrating laws then lift it)."""
+    down = (est[:, X_Z] < LANDED_Z_M) & (np.abs(est[:, X_DZ]) < LANDED_VZ_MPS) & \
+        (ref_z <= 0.01)
+    start = int(np.argmax(ref_z > 1.0))  # after the take-off
+    landed = np.flatnonzero(down[start:])
+    assert landed.size, "never landed"
+    return start + int(landed[0]) + int(round(values["COM_DISARM_LAND"] / DT_S))
+
+
+def fly_on_sensors(controller: str, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    items, landing = random_mission(rng)
+    params = _params(controller)
+    vc = configs_from_params(params)
+    plan = plan_mission(items, (0.0, 0.0, 0.0), 0.0, 0.0, vc.guidance)
+    duration = math.ceil(plan.end_s + 1.0)
+    scn = Scenario("campaign", plan.table, initial_state(), float(duration), (0.0,) * 6,
+                   Disturbance("off"), plan)
+    # The plan timed from the scenario's start: MISSION_START once the EKF has aligned.
+    sensing = Sensing("px4-gazebo", "ekf", seed, ekf=estimator_config_from_params(params))
+    res = simulate(scn, vc.gains, vc.ctrl, vc.plant, sensing=sensing)
+    tr = res.trace[:_disarmed_at(res.estimate, tr_ref_z(res.trace), vc.values)]
+    assert not np.isnan(tr).any()  # flown to the disarm
+    assert _tilt_deg(tr[:, TR_X + X_PHI], tr[:, TR_X + X_THETA]).max() <= TILT_BOUND_DEG
+    end = tr[-1, TR_X:TR_X + N_RIGID]
+    assert math.hypot(end[X_X] - landing[0], end[X_Y] - landing[1]) <= LANDED_WITHIN_M
+    assert end[X_Z] < 0.1
+
+
+def fly_with_a_switch(controller: str, seed: int) -> None:
+    """The mission in the FC's Flight; at a random time after take-off HOLD for 3 s, then
+    RTL or LAND; flown to the disarm (at most 400 s)."""
+    rng = np.random.default_rng(1000 + seed)
+    items, _ = random_mission(rng)
+    reg = ParamRegistry()
+    for k, v in _params(controller).items():
+        assert reg.set(k, v)[0], k
+    flight = Flight(reg, Home())
+    plant = plant_from_params(reg.values())
+    p, dist, work = plant.as_array(), Disturbance().as_array(), new_work()
+    x = initial_state()
+    x_prev = x.copy()
+    flight.set_state(x[:N_RIGID].copy(), 0.0)
+    assert flight.arm(True) is None
+    plan = plan_mission(items, (0.0, 0.0, 0.0), 0.0, 0.0, flight.guidance)
+    t_hold = float(rng.uniform(0.3, 0.9)) * plan.end_s
+    then = flight.rtl if rng.random() < 0.5 else flight.land
+    flight.fly_nav(MISSION, items)  # the items as start_mission hands them to the planner
+    tilts: list[float] = []
+    t, switched = 0.0, 0
+    while flight.armed and t < 400.0:
+        if switched == 0 and t >= t_hold:
+            assert flight.hold() is None
+            switched = 1
+        elif switched == 1 and t >= t_hold + 3.0:
+            assert then() is None
+            switched = 2
+        flight.set_state(x[:N_RIGID].copy(), t)
+        flight.tick()
+        code = advance_checked(x, x_prev, flight.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
+                               p, dist, work)
+        assert code == CRASH_NONE, crash_reason(code, x_prev, x)
+        tilts.append(float(_tilt_deg(np.array(x[X_PHI]), np.array(x[X_THETA]))))
+        t += DT_S
+    assert switched == 2 and not flight.armed  # landed and disarmed, never in the air
+    assert x[X_Z] < 0.1 and max(tilts) <= TILT_BOUND_DEG
+    assert np.all(x[X_OMEGA0:X_OMEGA0 + 4] == 0.0)
+    if then == flight.rtl:
+        assert math.hypot(x[X_X], x[X_Y]) <= LANDED_WITHIN_M
+
+
+@pytest.mark.parametrize("controller", sorted(SHIPPED))
+def test_a_random_mission_on_sensors_and_the_ekf_stays_in_the_envelope(controller: str) -> None:
+    fly_on_sensors(controller, 0)
+
+
+@pytest.mark.parametrize("controller", sorted(SHIPPED))
+def test_a_random_mission_with_a_mode_switch_stays_in_the_envelope(controller: str) -> None:
+    fly_with_a_switch(controller, 0)
+
+
+@pytest.mark.envelope
+@pytest.mark.parametrize("seed", ENVELOPE_SEEDS)
+@pytest.mark.parametrize("controller", sorted(SHIPPED))
+def test_the_campaign_on_sensors(controller: str, seed: int) -> None:
+    fly_on_sensors(controller, seed)
+
+
+@pytest.mark.envelope
+@pytest.mark.parametrize("seed", ENVELOPE_SEEDS)
+@pytest.mark.parametrize("controller", sorted(SHIPPED))
+def test_the_campaign_with_mode_switches(controller: str, seed: int) -> None:
+    fly_with_a_switch(controller, seed)
