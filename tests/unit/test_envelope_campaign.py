@@ -7,23 +7,25 @@ shipped gains in the declared defaults (the envelope), in two harnesses:
   plans it (NAV_TRAJ 1), up to where the FC would disarm: tilt never past MPC_TILTMAX_AIR +
   5 deg, landed within 1 m of its landing point;
 - on the FC's `Flight` and the rigid-body plant in process (the true state), with a mode
-  switch in the middle of each mission (HOLD, then RTL or LAND, at a random time): the same
-  tilt bound, no crash, nothing disarmed in the air, and the flight ends landed and
-  disarmed, within 1 m of home after an RTL.
+  switch in the middle of each mission (HOLD, then RTL or LAND, at a random time), and
+  offboard position, velocity and attitude steps in a random order followed by RTL or
+  LAND: the same tilt bound, no crash, nothing disarmed in the air, and the flight ends
+  landed and disarmed, within 1 m of home after an RTL.
 
 `make test` flies one seed per controller in each harness; `pytest -m envelope` flies
-ENVELOPE_SEEDS more. The paper's CS sets are left out: they cannot take off from the ground
+ENVELOPE_SEEDS more of each. The paper's CS sets are left out: they cannot take off from the ground
 (docs/controllers.md, "What the gains can fly in the envelope")."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
 from common.frames import Home
-from common.mavlink.modes import MISSION
+from common.mavlink.modes import MISSION, OFFBOARD
 from common.state_layout import N_RIGID, X_DZ, X_OMEGA0, X_PHI, X_THETA, X_X, X_Y, X_Z
 from fc.core.config import configs_from_params, estimator_config_from_params
 from fc.core.control import O_OMEGA, R_POS
@@ -37,7 +39,7 @@ from fc.core.guidance import (
     NavItem,
     plan_mission,
 )
-from fc.vehicle.flight import LANDED_VZ_MPS, LANDED_Z_M, Flight
+from fc.vehicle.flight import LANDED_VZ_MPS, LANDED_Z_M, Flight, Source
 from fc.vehicle.params import ParamRegistry
 from groundstation.tuning.rollout import TR_REF, TR_X
 from groundstation.tuning.scenarios import Scenario
@@ -53,6 +55,12 @@ SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "s
 TILT_BOUND_DEG = 45.0 + 5.0  # MPC_TILTMAX_AIR and a margin
 LANDED_WITHIN_M = 1.0
 ENVELOPE_SEEDS = range(1, 6)
+TRANSITION_S = 1.0  # after an offboard attitude setpoint
+TRANSITION_TILT_BOUND_DEG = 60.0
+OFFBOARD_CONTROLLERS = sorted(set(SHIPPED) - {"pid"})
+"""The PID is left out of the offboard steps: its shipped gains do not bring the vehicle
+back from the attitude an offboard attitude step leaves it in (seed 0: tipped over on the
+ground; docs/controllers.md: it does not recover from 40 deg), which is open."""
 DT_S = 0.002
 
 
@@ -163,6 +171,79 @@ def fly_with_a_switch(controller: str, seed: int) -> None:
         assert math.hypot(x[X_X], x[X_Y]) <= LANDED_WITHIN_M
 
 
+Setpoint = Callable[[Flight, float], None]
+
+
+def random_offboard(rng: np.random.Generator) -> list[tuple[float, Setpoint]]:
+    """Three offboard setpoints in a random order: a position step up to 30 m away, a
+    velocity (up to 8 m/s across, 2 up or down), each held 3-6 s (sim), and an attitude
+    (roll and pitch up to 30 deg, the thrust that holds the height within -5..+10 %) held
+    2-4 s."""
+    pos = (float(rng.uniform(-30, 30)), float(rng.uniform(-30, 30)), float(rng.uniform(20, 45)))
+    vel = (float(rng.uniform(-8, 8)), float(rng.uniform(-8, 8)), float(rng.uniform(-2, 2)))
+    att = (float(rng.uniform(-0.52, 0.52)), float(rng.uniform(-0.52, 0.52)), 0.0)
+    thrust = 0.5 / (math.cos(att[0]) * math.cos(att[1])) * float(rng.uniform(0.95, 1.1))
+    steps: list[Setpoint] = [
+        lambda f, t: f.set_offboard_target(np.array(pos), math.nan, t),
+        lambda f, t: f.set_offboard_target(None, math.nan, t, np.array(vel)),
+        lambda f, t: f.set_attitude_target(att, (0.0, 0.0, 0.0), thrust, t)]
+    held = (float(rng.uniform(3.0, 6.0)), float(rng.uniform(3.0, 6.0)),
+            float(rng.uniform(2.0, 4.0)))
+    return [(held[int(i)], steps[int(i)]) for i in rng.permutation(len(steps))]
+
+
+def fly_offboard_then_switch(controller: str, seed: int) -> None:
+    """Take off to 30 m, fly the offboard setpoints, then RTL or LAND; to the disarm. The
+    tilt bound holds in the position modes (an attitude setpoint's tilt is the user's),
+    but for the first TRANSITION_S after an attitude setpoint, where the bound is the
+    issue's 60 deg: braking from the 10-15 m/s an attitude step leaves, the tilt overshoots
+    MPC_TILTMAX_AIR there (measured 51-58 deg on seed 0, every controller), which is open."""
+    rng = np.random.default_rng(2000 + seed)
+    script = random_offboard(rng)
+    reg = ParamRegistry()
+    for k, v in _params(controller).items():
+        assert reg.set(k, v)[0], k
+    flight = Flight(reg, Home())
+    plant = plant_from_params(reg.values())
+    p, dist, work = plant.as_array(), Disturbance().as_array(), new_work()
+    x = initial_state()
+    x_prev = x.copy()
+    flight.set_state(x[:N_RIGID].copy(), 0.0)
+    assert flight.arm(True) is None and flight.takeoff(30.0) is None
+    then = flight.rtl if rng.random() < 0.5 else flight.land
+    bounds = np.cumsum([50.0] + [held for held, _ in script])  # take-off, then each step
+    t, tilts, after_attitude = 0.0, [], []
+    attitude_until = -math.inf
+    while flight.armed and t < 400.0:
+        k = int(np.searchsorted(bounds, t, side="right"))
+        if 1 <= k <= len(script):
+            script[k - 1][1](flight, t)
+            if flight.mode != OFFBOARD:
+                assert flight.offboard(t) is None
+        elif k > len(script) and flight.mode == OFFBOARD:
+            assert then() is None
+        flight.set_state(x[:N_RIGID].copy(), t)
+        flight.tick()
+        code = advance_checked(x, x_prev, flight.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
+                               p, dist, work)
+        assert code == CRASH_NONE, crash_reason(code, x_prev, x)
+        tilt = float(_tilt_deg(np.array(x[X_PHI]), np.array(x[X_THETA])))
+        if flight.source is Source.ATTITUDE:
+            attitude_until = t
+        else:
+            (after_attitude if t - attitude_until < TRANSITION_S else tilts).append(tilt)
+        t += DT_S
+    assert not flight.armed and x[X_Z] < 0.1 and max(tilts) <= TILT_BOUND_DEG
+    assert max(after_attitude, default=0.0) <= TRANSITION_TILT_BOUND_DEG
+    if then == flight.rtl:
+        assert math.hypot(x[X_X], x[X_Y]) <= LANDED_WITHIN_M
+
+
+@pytest.mark.parametrize("controller", OFFBOARD_CONTROLLERS)
+def test_offboard_steps_then_a_mode_switch_stay_in_the_envelope(controller: str) -> None:
+    fly_offboard_then_switch(controller, 0)
+
+
 @pytest.mark.parametrize("controller", sorted(SHIPPED))
 def test_a_random_mission_on_sensors_and_the_ekf_stays_in_the_envelope(controller: str) -> None:
     fly_on_sensors(controller, 0)
@@ -178,6 +259,13 @@ def test_a_random_mission_with_a_mode_switch_stays_in_the_envelope(controller: s
 @pytest.mark.parametrize("controller", sorted(SHIPPED))
 def test_the_campaign_on_sensors(controller: str, seed: int) -> None:
     fly_on_sensors(controller, seed)
+
+
+@pytest.mark.envelope
+@pytest.mark.parametrize("seed", ENVELOPE_SEEDS)
+@pytest.mark.parametrize("controller", OFFBOARD_CONTROLLERS)
+def test_the_campaign_offboard(controller: str, seed: int) -> None:
+    fly_offboard_then_switch(controller, seed)
 
 
 @pytest.mark.envelope
