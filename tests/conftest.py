@@ -50,7 +50,10 @@ def _children_only_in_process_tests(request: pytest.FixtureRequest,
 
 @pytest.fixture(scope="session")
 def kernels_warm() -> None:
+    from common.frames import Home
     from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
+    from fc.vehicle.flight import Flight
+    from fc.vehicle.params import ParamRegistry
     from groundstation.tuning.scenarios import hover
     from groundstation.tuning.sim import evaluate_batch, simulate
 
@@ -58,3 +61,5 @@ def kernels_warm() -> None:
     scn = hover(duration_s=0.1)
     simulate(scn, g)
     evaluate_batch(scn, g[None, :])
+    # The FC's own kernels too, so that no FC process compiles them before its READY.
+    Flight(ParamRegistry(), Home()).warm_up()

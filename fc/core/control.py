@@ -217,7 +217,7 @@ def wrap_pi(a):  # type: ignore[no-untyped-def]
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@inline_kernel
+@noalloc_kernel
 def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
     """Control u_i of axis i (0..5) by the configured law; fills the diagnostics of out."""
     dt = cfg[C_DT]
@@ -348,7 +348,7 @@ def _rate_limited(i, e, de, xdd_d, w_max, gains, cfg):  # type: ignore[no-untype
     return e_max * th, xdd_d + lam * (de - de_c)
 
 
-@inline_kernel
+@noalloc_kernel
 def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, gains, cfg,  # type: ignore[no-untyped-def]
                   cstate, out):
     """(U2, U3, U4) towards the desired attitude (Euler, rad) and its rates (rad/s) with
