@@ -129,20 +129,38 @@ def fly_on_sensors(controller: str, seed: int) -> None:
     assert end[X_Z] < 0.1
 
 
+class OnPlant:
+    """The FC's Flight with ``controller``'s shipped gains, armed on the ground, on the
+    plant its parameters declare (the rigid body), stepped with the crash checks."""
+
+    def __init__(self, controller: str) -> None:
+        reg = ParamRegistry()
+        for k, v in _params(controller).items():
+            assert reg.set(k, v)[0], k
+        self.flight = Flight(reg, Home())
+        plant = plant_from_params(reg.values())
+        self.p, self.dist, self.work = plant.as_array(), Disturbance().as_array(), new_work()
+        self.x = initial_state()
+        self.x_prev = self.x.copy()
+        self.flight.set_state(self.x[:N_RIGID].copy(), 0.0)
+
+    def step(self, t: float) -> None:
+        """One control tick at sim time ``t`` and the plant's 2 ms after it."""
+        f, x = self.flight, self.x
+        f.set_state(x[:N_RIGID].copy(), t)
+        f.tick()
+        code = advance_checked(x, self.x_prev, f.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
+                               self.p, self.dist, self.work)
+        assert code == CRASH_NONE, crash_reason(code, self.x_prev, x)
+
+
 def fly_with_a_switch(controller: str, seed: int) -> None:
     """The mission in the FC's Flight; at a random time after take-off HOLD for 3 s, then
     RTL or LAND; flown to the disarm (at most 400 s)."""
     rng = np.random.default_rng(1000 + seed)
     items, _ = random_mission(rng)
-    reg = ParamRegistry()
-    for k, v in _params(controller).items():
-        assert reg.set(k, v)[0], k
-    flight = Flight(reg, Home())
-    plant = plant_from_params(reg.values())
-    p, dist, work = plant.as_array(), Disturbance().as_array(), new_work()
-    x = initial_state()
-    x_prev = x.copy()
-    flight.set_state(x[:N_RIGID].copy(), 0.0)
+    vehicle = OnPlant(controller)
+    flight, x = vehicle.flight, vehicle.x
     assert flight.arm(True) is None
     plan = plan_mission(items, (0.0, 0.0, 0.0), 0.0, 0.0, flight.guidance)
     t_hold = float(rng.uniform(0.3, 0.9)) * plan.end_s
@@ -157,11 +175,7 @@ def fly_with_a_switch(controller: str, seed: int) -> None:
         elif switched == 1 and t >= t_hold + 3.0:
             assert then() is None
             switched = 2
-        flight.set_state(x[:N_RIGID].copy(), t)
-        flight.tick()
-        code = advance_checked(x, x_prev, flight.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
-                               p, dist, work)
-        assert code == CRASH_NONE, crash_reason(code, x_prev, x)
+        vehicle.step(t)
         tilts.append(float(_tilt_deg(np.array(x[X_PHI]), np.array(x[X_THETA]))))
         t += DT_S
     assert switched == 2 and not flight.armed  # landed and disarmed, never in the air
@@ -200,15 +214,8 @@ def fly_offboard_then_switch(controller: str, seed: int) -> None:
     MPC_TILTMAX_AIR there (measured 51-58 deg on seed 0, every controller), which is open."""
     rng = np.random.default_rng(2000 + seed)
     script = random_offboard(rng)
-    reg = ParamRegistry()
-    for k, v in _params(controller).items():
-        assert reg.set(k, v)[0], k
-    flight = Flight(reg, Home())
-    plant = plant_from_params(reg.values())
-    p, dist, work = plant.as_array(), Disturbance().as_array(), new_work()
-    x = initial_state()
-    x_prev = x.copy()
-    flight.set_state(x[:N_RIGID].copy(), 0.0)
+    vehicle = OnPlant(controller)
+    flight, x = vehicle.flight, vehicle.x
     assert flight.arm(True) is None and flight.takeoff(30.0) is None
     then = flight.rtl if rng.random() < 0.5 else flight.land
     bounds = np.cumsum([50.0] + [held for held, _ in script])  # take-off, then each step
@@ -222,11 +229,7 @@ def fly_offboard_then_switch(controller: str, seed: int) -> None:
                 assert flight.offboard(t) is None
         elif k > len(script) and flight.mode == OFFBOARD:
             assert then() is None
-        flight.set_state(x[:N_RIGID].copy(), t)
-        flight.tick()
-        code = advance_checked(x, x_prev, flight.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
-                               p, dist, work)
-        assert code == CRASH_NONE, crash_reason(code, x_prev, x)
+        vehicle.step(t)
         tilt = float(_tilt_deg(np.array(x[X_PHI]), np.array(x[X_THETA])))
         if flight.source is Source.ATTITUDE:
             attitude_until = t
