@@ -20,12 +20,13 @@ import timeit
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from common.airframe import QuadParams
 from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
 from fc.core.control import N_CSTATE, N_OUT, ControllerConfig, controller_update, gains_array
 from groundstation.tuning.scenarios import hover
 from groundstation.tuning.sim import evaluate_batch
 from sim_plant.dynamics import new_work, rk4_step
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 
 PSO = np.array(PAPER_PSO_LAMBDA + PAPER_PSO_K)
 P = QuadParams()

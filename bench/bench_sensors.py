@@ -18,8 +18,9 @@ import time
 import numpy as np
 from numba import njit
 
+from common.airframe import QuadParams
 from common.measurements import new_measurement
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 from sim_plant.sensors import (
     PROFILES,
     new_accel_scratch,

@@ -99,10 +99,11 @@ def step_cpu_us(sensors: str, estimator: str, steps: int = 1000) -> float:
     """CPU microseconds of one lockstep step, plant and FC in this process, armed after a
     take-off to 2 m: what the plant sends, the FC parses, takes, flies and logs (no sockets;
     the best of five runs of ``steps``)."""
+    from common.airframe import QuadParams
     from fc.vehicle.params import ParamRegistry
     from fc.vehicle.stores import MissionStore
     from fc.vehicle.vehicle import build_vehicle
-    from sim_plant.params import Disturbance, QuadParams
+    from sim_plant.params import Disturbance
     from sim_plant.plant import Plant
     from sim_plant.sensors import load_profile
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from common import mavlink as ml
+from common.airframe import QuadParams
 from common.frames import Home, LocalTangentPlane
 from common.hil import actuator_fields, exact_state, state_packets
 from fc.core import flightlog
@@ -36,7 +37,7 @@ from groundstation.sitl.compare import read_flight_log
 from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant
 from missions import mission_path, read_gains
 from sim_plant.dynamics import new_work, rk4_advance
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 
 ROOT = Path(__file__).resolve().parents[1]
 

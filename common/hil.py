@@ -173,17 +173,25 @@ def exact_state(msg: Any) -> FloatArray:
     return np.array(xs)
 
 
-def state_from_messages(hil: Any, lpos: Any | None, home: Home) -> FloatArray:
+def state_from_messages(hil: Any, lpos: Any | None, home: Home,
+                        gyro: Any | None = None) -> FloatArray:
     """The 12 rigid-body states (ENU, Euler ZYX) from a HIL_STATE_QUATERNION and, when it
     belongs to the same step, its LOCAL_POSITION_NED; raises ValueError on a non-finite or
-    degenerate field (the FC refuses such a sample rather than fly on it)."""
-    vals = [*hil.attitude_quaternion, hil.rollspeed, hil.pitchspeed, hil.yawspeed]
+    degenerate field (the FC refuses such a sample rather than fly on it).
+
+    ``gyro``: the step's HIL_SENSOR, whose gyro (FRD) gives the body rates instead of the
+    state message's. PX4 never flies on HIL_STATE_QUATERNION's rates, and simulators differ
+    in them: RotorPy 3.0 sends its FLU rates there unchanged (pitch and yaw rate of the
+    wrong sign), while its HIL_SENSOR gyro is FRD as the interface says."""
+    rates = (hil.rollspeed, hil.pitchspeed, hil.yawspeed) if gyro is None else \
+        (gyro.xgyro, gyro.ygyro, gyro.zgyro)
+    vals = [*hil.attitude_quaternion, *rates]
     if not all(math.isfinite(v) for v in vals):
         raise ValueError("HIL_STATE_QUATERNION with a non-finite attitude or rate")
     phi, theta, psi = quat_ned_to_euler_enu(hil.attitude_quaternion)
     if abs(math.cos(theta)) < 1e-6:
         raise ValueError("attitude at pitch +-90 deg: Euler rates undefined")
-    p, q, r = body_rates_frd_to_flu(hil.rollspeed, hil.pitchspeed, hil.yawspeed)
+    p, q, r = body_rates_frd_to_flu(*rates)
     dphi, dtheta, dpsi = body_rates_to_euler_rates(phi, theta, p, q, r)
     x = np.zeros(N_RIGID)
     x[X_EULER] = phi, theta, psi
@@ -224,28 +232,45 @@ DECODE_ERRORS = (ValueError, ZeroDivisionError)
 
 class StateAssembler:
     """The messages of one plant state step, paired by time stamp; and the plant's crash
-    report, which belongs to the next step closed."""
+    report, which belongs to the next step closed.
 
-    __slots__ = ("lpos", "state64", "crash", "sensor", "gps")
+    Our plant's step ends with its HIL_STATE_QUATERNION. A simulator behind PX4's interface
+    (``sensor_closes``) steps on HIL_SENSOR, as PX4's lockstep does: its sample closes the
+    step, flown with the HIL_STATE_QUATERNION of the same time stamp (RotorPy sends it just
+    before); a sample without one is not a step the FC can fly on and is counted."""
 
-    def __init__(self) -> None:
+    __slots__ = ("lpos", "state64", "crash", "sensor", "gps", "sensor_closes", "truth",
+                 "unpaired")
+
+    def __init__(self, sensor_closes: bool = False) -> None:
         self.lpos: Any = None
         self.state64: Any = None
         self.crash: str | None = None
         self.sensor: Any = None  # the step's HIL_SENSOR (common.hil_sensors)
         self.gps: list[Any] = []  # HIL_GPS fixes since the last step closed
+        self.sensor_closes = sensor_closes
+        self.truth: Any = None  # sensor_closes: the last HIL_STATE_QUATERNION
+        self.unpaired = 0  # sensor_closes: samples without a state of their time stamp
 
     def take(self, msg: Any) -> Any | None:
         """Keep a step's LOCAL_POSITION_NED, STATE64, HIL_SENSOR, HIL_GPS or crash report;
-        return the HIL_STATE_QUATERNION that closes a step (then :meth:`parts`,
+        return the HIL_STATE_QUATERNION of a step that closes (then :meth:`parts`,
         :meth:`sensors` and :meth:`take_crash`), None for anything else."""
         kind = msg.get_type()
         if kind == "HIL_STATE_QUATERNION":
-            return msg
+            if not self.sensor_closes:
+                return msg
+            self.truth = msg
+            return None
         if kind == "LOCAL_POSITION_NED":
             self.lpos = msg
         elif kind == "HIL_SENSOR":
             self.sensor = msg
+            if self.sensor_closes:
+                truth = self.truth
+                if truth is not None and truth.time_usec == msg.time_usec:
+                    return truth
+                self.unpaired += 1
         elif kind == "HIL_GPS":
             if len(self.gps) < 4:  # one per step is what a plant sends; more are dropped
                 self.gps.append(msg)
@@ -289,10 +314,14 @@ class StateAssembler:
         self.gps = []
 
 
-def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home) -> FloatArray:
+def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home,
+               gyro: Any | None = None) -> FloatArray:
     """The 12 states of one step: STATE64's exact values when it came, else the standard
-    messages'; raises one of DECODE_ERRORS for a sample to refuse."""
-    return exact_state(exact) if exact is not None else state_from_messages(hil, lpos, home)
+    messages' (the body rates from ``gyro``'s HIL_SENSOR if given); raises one of
+    DECODE_ERRORS for a sample to refuse."""
+    if exact is not None:
+        return exact_state(exact)
+    return state_from_messages(hil, lpos, home, gyro)
 
 
 def actuator_fields(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,

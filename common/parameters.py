@@ -130,6 +130,57 @@ FLIGHTTERM_OFF_KEY = 121212
 termination off (the default); any other value switches it on."""
 
 
+# The paper's quadrotor (Table I; docs/architecture.md section 4): the default airframe.
+# Its rotors in PX4's terms (FRD body frame, CA_ROTORn_*): eq 16's + layout, rotor 1 ahead,
+# 2 right, 3 behind, 4 left, at the arm l; KM = yaw moment / thrust, positive for a rotor
+# whose reaction torque turns the body clockwise seen from above (+z in FRD), as PX4 has it.
+# |KM| is Table I's d / b, written so that b * |KM| is d to the last bit.
+PAPER_ARM_M = 0.23
+PAPER_KM = 0.10830373299376718  # 3.232e-6 / 2.9842e-5
+PAPER_ROTOR_PX_M = (PAPER_ARM_M, 0.0, -PAPER_ARM_M, 0.0)
+PAPER_ROTOR_PY_M = (0.0, PAPER_ARM_M, 0.0, -PAPER_ARM_M)
+PAPER_ROTOR_KM = (-PAPER_KM, PAPER_KM, -PAPER_KM, PAPER_KM)
+ROTOR_COUNT = 4
+"""Rotors of every airframe: the state holds four rotor speeds (common.state_layout)."""
+
+
+def _airframe_specs() -> list[ParamSpec]:
+    """The airframe (common.airframe): mass, inertia, rotors and drag, read alike by the
+    plant, the FC's model and the tuner."""
+    specs = [
+        ParamSpec("CA_ROTOR_COUNT", ROTOR_COUNT, ROTOR_COUNT, ROTOR_COUNT, "",
+                  "rotors (quadrotors only: four)", integer=True)]
+    for i in range(ROTOR_COUNT):
+        specs += [
+            ParamSpec(f"CA_ROTOR{i}_PX", PAPER_ROTOR_PX_M[i], -5.0, 5.0, "m",
+                      f"rotor {i}: position ahead of the centre of mass (FRD x)"),
+            ParamSpec(f"CA_ROTOR{i}_PY", PAPER_ROTOR_PY_M[i], -5.0, 5.0, "m",
+                      f"rotor {i}: position right of the centre of mass (FRD y)"),
+            ParamSpec(f"CA_ROTOR{i}_KM", PAPER_ROTOR_KM[i], -1.0, 1.0, "m",
+                      f"rotor {i}: yaw moment per thrust; > 0 turns the body clockwise seen "
+                      "from above (PX4's sign)")]
+    specs += [
+        ParamSpec("AF_MASS", 0.65, 0.01, 100.0, "kg", "airframe: mass"),
+        ParamSpec("AF_IXX", 7.5e-3, 1e-6, 10.0, "kg m^2", "airframe: roll inertia"),
+        ParamSpec("AF_IYY", 7.5e-3, 1e-6, 10.0, "kg m^2", "airframe: pitch inertia"),
+        ParamSpec("AF_IZZ", 1.3e-3, 1e-6, 10.0, "kg m^2", "airframe: yaw inertia"),
+        ParamSpec("AF_CT", 2.9842e-5, 1e-9, 1e-2, "N s^2/rad^2",
+                  "airframe: rotor thrust coefficient b, thrust = b omega^2"),
+        ParamSpec("AF_JR", 2.8385e-5, 0.0, 1e-2, "kg m^2",
+                  "airframe: rotor inertia (gyroscopic term of eqs 10-11)"),
+        ParamSpec("AF_MOT_TAU", 0.0, 0.0, 0.5, "s",
+                  "airframe: motor time constant, commanded to actual rotor speed; 0 = none"),
+    ]
+    for axis, kfa, kft in (("X", 5.567e-4, 5.567e-4), ("Y", 5.567e-4, 5.567e-4),
+                           ("Z", 6.354e-4, 6.354e-4)):
+        specs += [
+            ParamSpec(f"AF_KFA_{axis}", kfa, 0.0, 1.0, "N m s^2/rad^2",
+                      f"airframe: rotational friction about body {axis.lower()} (eqs 10-12)"),
+            ParamSpec(f"AF_KFT_{axis}", kft, 0.0, 10.0, "N s/m",
+                      f"airframe: translational drag along {axis.lower()} (eqs 13-15)")]
+    return specs
+
+
 # Table II of the paper, PSO column: the shipped defaults.
 PAPER_PSO_LAMBDA = (67.50988, 42.66285, 42.07678, 2.85765, 2.43910, 3.09832)
 PAPER_PSO_K = (0.54350, 0.00001, 5.33146, 0.00001, 0.00001, 0.33234)
@@ -252,6 +303,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("CTRL_RATE_HZ", 500, 50, 2000, "Hz", "controller update rate", integer=True),
     ParamSpec("MOT_OMEGA_MAX", 400.0, 50.0, 2000.0, "rad/s",
               "rotor speed that a normalised command of 1.0 means"),
+    *_airframe_specs(),
     ParamSpec("NAV_TKO_SPD", 2.0 / 3.0, 0.05, 5.0, "m/s",
               "climb speed of a take-off (NAV_TRAJ 0: the mean, 1: the peak)"),
     ParamSpec("NAV_LND_SPD", 0.5, 0.05, 3.0, "m/s",

@@ -4,10 +4,14 @@ A thin shell around the vehicle (fc.vehicle.vehicle, every decision, no sockets,
 the sockets, the loop and its clock, arguments, signals, the log writer and telemetry
 wiring. It feeds the vehicle packets and time, and the vehicle answers through the links.
 
-- Plant link: UDP to ``--plant`` (default 127.0.0.1:4560); lockstep (one control tick per
-  state message) or ``--realtime`` (own fixed-rate loop on absolute deadlines, overruns
-  counted; stale and lost state: fc.vehicle.failsafes). In lockstep a silent plant is lost
-  only once its port refuses datagrams (:class:`PlantProbe`): a slow one is waited for.
+- Plant link: UDP to ``--plant`` (default 127.0.0.1:4560); or, with ``--simulator
+  tcp:HOST:PORT``, any simulator behind PX4's simulator interface, as PX4 connects to one
+  (:func:`connect_simulator`: TCP client, retried until it listens, HEARTBEAT, home at its
+  first fix, one HIL_ACTUATOR_CONTROLS per HIL_SENSOR, reconnected if it drops); lockstep
+  (one control tick per state message) or ``--realtime`` (own fixed-rate loop on absolute
+  deadlines, overruns counted; stale and lost state: fc.vehicle.failsafes). In lockstep a
+  silent plant is lost only once its port refuses datagrams (:class:`PlantProbe`) or its
+  connection closes: a slow one is waited for.
 - Ground stations, as PX4 SITL: to 127.0.0.1:14550 (GCS) and :14540 (API) from its own
   sockets, answered there; clients also on ``--listen`` (0 = any port).
 - Signing (fc.vehicle.security): a key from ``--signing-key FILE`` or the launcher's
@@ -26,11 +30,13 @@ Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 from __future__ import annotations
 
 import argparse
+import math
 import select
 import signal
 import socket
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -129,6 +135,47 @@ class PlantProbe:
         self.sock.close()
 
 
+SIMULATOR_RETRY_S = 0.5  # wall s between connection attempts to a simulator
+SIMULATOR_SAY_S = 5.0  # wall s between "waiting for the simulator" lines
+
+
+def connect_simulator(link: ml.TcpLink, stop: Callable[[], bool]) -> Home | None:
+    """Connect to a simulator as PX4 does (retrying until it listens, saying so while it
+    waits), send it a HEARTBEAT (RotorPy waits for one before its first step) and take home
+    from its first HIL_STATE_QUATERNION fix; None if ``stop`` says so first."""
+    said = -math.inf
+    where = f"tcp:{link.addr[0]}:{link.addr[1]}"
+    while not stop():
+        now = time.monotonic()
+        if link.reconnect():
+            break
+        if now - said >= SIMULATOR_SAY_S:
+            print(f"fc: waiting for the simulator to accept a connection on {where}",
+                  file=sys.stderr, flush=True)
+            said = now
+        time.sleep(SIMULATOR_RETRY_S)
+    else:
+        return None
+    print(f"fc: simulator connected on {where}; waiting for its first state", file=sys.stderr,
+          flush=True)
+    link.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))
+    said = time.monotonic()
+    while not stop():
+        for msg, _ in link.recv(0.1):
+            if msg.get_type() == "HIL_STATE_QUATERNION":
+                home = Home(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+                print(f"fc: home at the simulator's first fix {home.as_arg()}",
+                      file=sys.stderr, flush=True)
+                return home
+        if not link.connected:
+            return connect_simulator(link, stop)
+        if time.monotonic() - said >= SIMULATOR_SAY_S:
+            link.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))
+            print(f"fc: no HIL_STATE_QUATERNION from {where} yet", file=sys.stderr, flush=True)
+            said = time.monotonic()
+    return None
+
+
 def _addr(text: str) -> tuple[str, int] | None:
     if text in ("", "none"):
         return None
@@ -164,12 +211,20 @@ class FcProcess:
     def __init__(self, a: argparse.Namespace) -> None:
         self.a = a
         self.sysid = a.sysid
-        home = Home.parse(a.home)
+        self.stop = False
         state = Path(a.state_dir)
         registry = _open_registry(a, state)
         store = MissionStore(state / "mission.json")
-        self.plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
-                                compid=COMPID)
+        self.plant: ml.UdpLink | ml.TcpLink
+        if a.simulator is not None:
+            self.plant = ml.TcpLink(a.simulator, listen=False, sysid=a.sysid, compid=COMPID)
+            home = connect_simulator(self.plant, lambda: self.stop)
+            if home is None:
+                raise SystemExit(0)
+        else:
+            home = Home.parse(a.home)
+            self.plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant),
+                                    sysid=a.sysid, compid=COMPID)
         gcs_links, self.listen = _gcs_links(a)
         self.state_dir = state
         self.gcs_links = gcs_links
@@ -191,20 +246,24 @@ class FcProcess:
                                   max_queued=a.log_queue)
         self.vehicle: Vehicle = build_vehicle(registry, store, home, a.sysid, self.gcs,
                                               self.plant, self.tlog, bool(a.realtime),
-                                              self.link_errors, log_dir=state / "logs")
+                                              self.link_errors, log_dir=state / "logs",
+                                              simulator=a.simulator is not None)
         self.observers: list[Observer] = telemetry.observers(a, self)
         self.gcs.observers.extend(self.observers)
         self.vehicle.status.listeners.extend([
             lambda sev, text: print(f"fc: {text}", file=sys.stderr, flush=True),
             *(ob.on_text for ob in self.observers)])
         self.plant_probe: PlantProbe | None = None
-        if not a.realtime and self.plant.remote is not None:
+        if isinstance(self.plant, ml.TcpLink):
+            link = self.plant
+            self.vehicle.failsafes.plant.loss = LockstepLoss(lambda: not link.connected)
+        elif not a.realtime and self.plant.remote is not None:
             self.plant_probe = PlantProbe(self.plant.remote)
             self.vehicle.failsafes.plant.loss = LockstepLoss(self.plant_probe.gone)
-        self.stop = False
         # The loop: what it waits on, its clock (real time), and its accounting.
-        self.plant_fd = self.plant.fileno()
-        self.fds = [self.plant_fd] + [lk.fileno() for lk in self.gcs.links]
+        self.plant_fd = -1
+        self.fds: list[int] = []
+        self.watch_plant()
         self.clock = FixedRateClock(1.0 / registry.get("CTRL_RATE_HZ")) if a.realtime \
             else None
         self.spin_s = a.spin_us * 1e-6
@@ -389,11 +448,36 @@ class FcProcess:
             if self.on_plant(msg):
                 self.control_tick()
 
+    def watch_plant(self) -> None:
+        """What the loop waits on: the plant link (while it has a socket) and the GCS links."""
+        self.plant_fd = self.plant.fileno()
+        self.fds = ([self.plant_fd] if self.plant_fd >= 0 else []) + \
+            [lk.fileno() for lk in self.gcs.links]
+
     def hello_plant(self, now: float) -> None:
-        """No plant talking to us: tell it we exist (it sends its state to who says hello)."""
+        """No plant talking to us: tell it we exist (it sends its state to who says hello);
+        a simulator whose connection dropped: connect again, and say so."""
+        if isinstance(self.plant, ml.TcpLink) and self.plant.fileno() != self.plant_fd:
+            self.on_simulator_link(now)
         if not self.vehicle.failsafes.plant_alive(now) and now >= self.hello_due:
+            if isinstance(self.plant, ml.TcpLink) and not self.plant.connected:
+                self.plant.reconnect()
+                self.on_simulator_link(now)
             self.plant.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))
             self.hello_due = now + PLANT_HELLO_S
+
+    def on_simulator_link(self, now: float) -> None:
+        """The simulator's connection came or went: wait on what is there now, and say it."""
+        assert isinstance(self.plant, ml.TcpLink)
+        before = self.plant_fd >= 0
+        self.watch_plant()
+        if self.plant.connected != before:
+            where = f"tcp:{self.plant.addr[0]}:{self.plant.addr[1]}"
+            text = (f"Simulator reconnected ({where})" if self.plant.connected
+                    else f"Simulator connection lost ({where})")
+            self.vehicle.text(ml.MAV_SEVERITY_WARNING if self.plant.connected
+                              else ml.MAV_SEVERITY_CRITICAL, text)
+            self.hello_due = now
 
     def between_ticks(self) -> None:
         """The load figure once a second, and the GCS poll when it is due."""
@@ -437,7 +521,11 @@ class FcProcess:
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="quad-fc", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--plant", default="127.0.0.1:4560", help="plant HOST:PORT")
+    ap.add_argument("--plant", default="127.0.0.1:4560", help="our plant: UDP HOST:PORT")
+    ap.add_argument("--simulator", metavar="tcp:HOST:PORT", type=_simulator_addr,
+                    help="a simulator behind PX4's simulator interface (RotorPy, Gazebo, "
+                         "jMAVSim, our plant's --listen): connect to it as PX4 does, "
+                         "instead of --plant; home is its first fix")
     ap.add_argument("--sysid", type=int, default=1)
     ap.add_argument("--gcs-target", default="127.0.0.1:14550", help="HOST:PORT or none")
     ap.add_argument("--api-target", default="127.0.0.1:14540", help="HOST:PORT or none")
@@ -447,7 +535,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "fc-TIME-SYSID.tlog)")
     ap.add_argument("--log-queue", type=int, default=LOG_QUEUE, help="log records held in "
                     "memory while the disk is busy; more are dropped (counted, reported)")
-    ap.add_argument("--home", default=DEFAULT_HOME.as_arg(), help="lat,lon,alt")
+    ap.add_argument("--home", default=None, help=f"lat,lon,alt (default "
+                    f"{DEFAULT_HOME.as_arg()}; with --simulator the simulator's first fix)")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
     add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop; in real time its other "
                            "threads (log, telemetry, zenoh) one below (0 = normal; default "
@@ -465,7 +554,21 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     a = ap.parse_args(argv)
     a.rt_priority = a.rt_priority if a.rt_priority >= 0 else REALTIME_RT_PRIORITY * a.realtime
     check_loop_arguments(ap, a)
+    if a.simulator is not None:
+        for given, option in ((a.home is not None, "--home"), (a.realtime, "--realtime"),
+                              (a.plant != ap.get_default("plant"), "--plant")):
+            if given:
+                ap.error(f"{option} with --simulator: the simulator sets home (its first "
+                         "fix), steps the FC in lockstep, and is the plant")
+    a.home = a.home if a.home is not None else DEFAULT_HOME.as_arg()
     return a
+
+
+def _simulator_addr(text: str) -> tuple[str, int]:
+    try:
+        return ml.parse_tcp_url(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:

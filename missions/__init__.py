@@ -24,7 +24,15 @@ from missions.gains import (
 )
 from missions.model import Fence, FenceCircle, FencePolygon, Mission, MissionError, MissionItem
 from missions.plan import read_plan, read_plan_fence, read_plan_file, write_plan
-from missions.scenarios import LOOP_NAMES, Loop, gains_path, mission_path
+from missions.scenarios import (
+    AIRFRAMES_DIR,
+    LOOP_NAMES,
+    Loop,
+    airframe_path,
+    gains_path,
+    mission_path,
+    read_airframe,
+)
 from missions.validate import validate_mission
 from missions.wpl import read_wpl, write_wpl
 
@@ -58,9 +66,10 @@ def write_mission_file(path: str | os.PathLike[str], mission: Mission,
 
 __all__ = [
     "PAPER_CS", "PAPER_PSO", "Fence", "FenceCircle", "FenceError", "FencePolygon",
-    "LOOP_NAMES", "GainFileError", "GainSet", "Home", "Loop", "Mission", "MissionError",
-    "MissionItem",
-    "fence_from_items", "fence_to_items", "gains_dir", "gains_path", "mission_path",
+    "AIRFRAMES_DIR", "LOOP_NAMES", "GainFileError", "GainSet", "Home", "Loop", "Mission",
+    "MissionError", "MissionItem",
+    "airframe_path", "fence_from_items", "fence_to_items", "gains_dir", "gains_path",
+    "mission_path", "read_airframe",
     "read_gains", "read_mission_file", "read_parm", "read_plan", "read_plan_fence",
     "read_plan_file", "read_wpl", "validate_fence", "validate_mission", "write_gains",
     "write_mission_file", "write_parm", "write_plan", "write_wpl",

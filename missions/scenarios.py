@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
 
+from common.airframe import AIRFRAME_PARAM_IDS, airframe_from_params
 from missions.gains import gains_dir, read_parm
 
 _MISSIONS_DIR = Path(__file__).resolve().parent
@@ -39,6 +40,37 @@ class Loop(Enum):
 
 
 LOOP_NAMES: tuple[str, ...] = tuple(lp.value for lp in Loop)
+
+AIRFRAMES_DIR = _MISSIONS_DIR / "airframes"
+"""The shipped airframes (missions/airframes/*.parm); paper-quad.parm is the default."""
+
+
+def airframe_path(name_or_path: str | Path) -> Path:
+    """A shipped airframe by name (``rotorpy-hummingbird``) or any `.parm` path."""
+    path = Path(name_or_path)
+    if path.suffix == "" and not path.exists():
+        path = AIRFRAMES_DIR / f"{name_or_path}.parm"
+        if not path.is_file():
+            known = sorted(p.stem for p in AIRFRAMES_DIR.glob("*.parm"))
+            raise KeyError(f"no shipped airframe {name_or_path!r}; known: {', '.join(known)}")
+    return path
+
+
+def read_airframe(name_or_path: str | Path) -> dict[str, float]:
+    """An airframe file's parameters, checked: only airframe ids (common.airframe), each in
+    its declared range, and a geometry that can fly; ValueError naming the file and the id
+    otherwise."""
+    path = airframe_path(name_or_path)
+    values = read_parm(path)
+    stray = sorted(set(values) - set(AIRFRAME_PARAM_IDS))
+    if stray:
+        raise ValueError(f"{path}: {', '.join(stray)} not airframe parameters (an airframe "
+                         "file holds CA_ROTOR*, AF_*, MOT_OMEGA_MAX and SIM_RIGID_BODY)")
+    try:
+        airframe_from_params(values)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return values
 
 
 def mission_path(name: str) -> Path:

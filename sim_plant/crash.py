@@ -33,6 +33,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from common.airframe import P_RIGID_BODY
 from common.jit import kernel, noalloc_kernel
 from common.state_layout import (
     N_STATE,
@@ -51,7 +52,7 @@ from common.state_layout import (
     X_Z,
 )
 from sim_plant.dynamics import rk4_advance
-from sim_plant.params import P_RIGID_BODY, initial_state
+from sim_plant.params import initial_state
 
 FloatArray = npt.NDArray[np.float64]
 

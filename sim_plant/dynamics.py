@@ -24,6 +24,32 @@ import math
 
 import numpy as np
 
+from common.airframe import (
+    LAYOUT_PLUS,
+    P_B,
+    P_D,
+    P_FRICTION_LITERAL,
+    P_G,
+    P_IX,
+    P_IY,
+    P_IZ,
+    P_JR,
+    P_KFAX,
+    P_KFAY,
+    P_KFAZ,
+    P_KFTX,
+    P_KFTY,
+    P_KFTZ,
+    P_L,
+    P_LAYOUT,
+    P_M,
+    P_OMEGA_MAX,
+    P_RIGID_BODY,
+    P_ROT_EX,
+    P_ROT_EY,
+    P_ROT_EZ,
+    P_TAU_MOTOR,
+)
 from common.jit import inline_kernel, noalloc_kernel
 from common.state_layout import (
     N_RIGID,
@@ -42,34 +68,7 @@ from common.state_layout import (
     X_Y,
     X_Z,
 )
-from sim_plant.params import (
-    D_AMP0,
-    D_FREQ,
-    D_KIND,
-    D_T0,
-    D_WIND,
-    DIST_CONST,
-    DIST_SINE,
-    P_B,
-    P_D,
-    P_FRICTION_LITERAL,
-    P_G,
-    P_IX,
-    P_IY,
-    P_IZ,
-    P_JR,
-    P_KFAX,
-    P_KFAY,
-    P_KFAZ,
-    P_KFTX,
-    P_KFTY,
-    P_KFTZ,
-    P_L,
-    P_M,
-    P_OMEGA_MAX,
-    P_RIGID_BODY,
-    P_TAU_MOTOR,
-)
+from sim_plant.params import D_AMP0, D_FREQ, D_KIND, D_T0, D_WIND, DIST_CONST, DIST_SINE
 
 # Rows of the RK4 scratch array (:func:`new_work`): the four stage derivatives and the stage
 # state, then one spare row.
@@ -131,8 +130,26 @@ def _rotor_inputs(x, omega_cmd, p, dx):  # type: ignore[no-untyped-def]
         dx[X_OMEGA0 + 2] = 0.0
         dx[X_OMEGA0 + 3] = 0.0
     s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-    return (b * (s1 + s2 + s3 + s4), b * (s4 - s2), b * (s3 - s1), dk * (s1 - s2 + s3 - s4),
-            w1 - w2 + w3 - w4)
+    if p[P_LAYOUT] == LAYOUT_PLUS:
+        return (b * (s1 + s2 + s3 + s4), b * (s4 - s2), b * (s3 - s1),
+                dk * (s1 - s2 + s3 - s4), w1 - w2 + w3 - w4)
+    return _general_inputs(w1, w2, w3, w4, s1, s2, s3, s4, b, dk, p)
+
+
+@inline_kernel
+def _general_inputs(w1, w2, w3, w4, s1, s2, s3, s4, b, dk, p):  # type: ignore[no-untyped-def]
+    """(u1, u2, u3, u4, omega_r) of any rotor geometry, by the airframe's effectiveness rows
+    (common.airframe): eq 16 generalised; omega_r sums the speeds signed by each rotor's
+    spin, as eq 16's w1 - w2 + w3 - w4."""
+    u2 = b * (p[P_ROT_EX] * s1 + p[P_ROT_EX + 1] * s2 + p[P_ROT_EX + 2] * s3
+              + p[P_ROT_EX + 3] * s4)
+    u3 = b * (p[P_ROT_EY] * s1 + p[P_ROT_EY + 1] * s2 + p[P_ROT_EY + 2] * s3
+              + p[P_ROT_EY + 3] * s4)
+    u4 = dk * (p[P_ROT_EZ] * s1 + p[P_ROT_EZ + 1] * s2 + p[P_ROT_EZ + 2] * s3
+               + p[P_ROT_EZ + 3] * s4)
+    omega_r = (math.copysign(w1, p[P_ROT_EZ]) + math.copysign(w2, p[P_ROT_EZ + 1])
+               + math.copysign(w3, p[P_ROT_EZ + 2]) + math.copysign(w4, p[P_ROT_EZ + 3]))
+    return b * (s1 + s2 + s3 + s4), u2, u3, u4, omega_r
 
 
 # Below this |cos(theta)| the Euler rates' map is held at its value (pitch 89.99 deg).

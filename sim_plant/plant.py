@@ -16,7 +16,7 @@ flies from where it lies. ``--inject-nan-at-s T`` (tests only) makes the first s
 after sim time T non-finite, to force one.
 
 The vehicle's parameters (``--param ID=VALUE``, one per parameter of the FC's set, as a
-launcher passes them) give the rotor limit through ``sim_plant.params.plant_from_params``,
+launcher passes them) give the airframe through ``common.airframe.airframe_from_params``,
 the same mapping the FC's model uses, and the state rate (CTRL_RATE_HZ: in lockstep the FC
 runs its controller once per state).
 
@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from common import mavlink as link
+from common.airframe import QuadParams, airframe_from_params
 from common.clock import add_loop_arguments, check_loop_arguments, prepare_realtime
 from common.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from common.hil import (
@@ -59,14 +60,7 @@ from sim_plant.crash import (
 from sim_plant.dynamics import new_work
 from sim_plant.faults import KINDS as FAULT_KINDS
 from sim_plant.faults import Fault, faulted_copy, parse_fault
-from sim_plant.params import (
-    D_WIND,
-    DISTURBANCE_KINDS,
-    Disturbance,
-    QuadParams,
-    initial_state,
-    plant_from_params,
-)
+from sim_plant.params import D_WIND, DISTURBANCE_KINDS, Disturbance, initial_state
 from sim_plant.sensors import (
     PROFILES,
     SensorProfile,
@@ -230,7 +224,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--param", action="append", default=[], metavar="ID=VALUE",
                     help="a vehicle parameter (common.parameters; repeat): the plant reads "
                          "MOT_OMEGA_MAX (rotor limit) and CTRL_RATE_HZ (state rate)")
-    ap.add_argument("--motor-tau", type=float, default=0.0, help="motor lag, s (0 = none)")
+    ap.add_argument("--motor-tau", type=float, default=None,
+                    help="motor lag, s (0 = none; default: the airframe's AF_MOT_TAU)")
     ap.add_argument("--mass-scale", type=float, default=1.0, help="mass multiplier")
     ap.add_argument("--phys-rate-hz", type=float, default=1000.0)
     ap.add_argument("--state-rate-hz", type=float, default=None,
@@ -297,8 +292,14 @@ def parse_params(items: list[str]) -> dict[str, float]:
 
 def run(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    params = plant_from_params(a.params)
-    params = dataclasses.replace(params, tau_motor_s=a.motor_tau).scaled(mass=a.mass_scale)
+    try:
+        params = airframe_from_params(a.params)
+    except ValueError as exc:
+        print(f"quad-plant: error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    if a.motor_tau is not None:
+        params = dataclasses.replace(params, tau_motor_s=a.motor_tau)
+    params = params.scaled(mass=a.mass_scale)
     rate = SPEC_BY_NAME["CTRL_RATE_HZ"]
     state_rate_hz = a.state_rate_hz or a.params.get(rate.name, float(rate.default))
     dist = Disturbance(a.disturbance, (a.dist_amp,) * 6)

@@ -66,7 +66,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from sim_plant.params import QuadParams
+from common.airframe import QuadParams
 
 FloatArray = npt.NDArray[np.float64]
 

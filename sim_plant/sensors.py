@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common import measurements as ms
+from common.airframe import P_B, P_G, P_M, P_OMEGA_MAX, P_TAU_MOTOR
 from common.jit import inline_kernel, noalloc_kernel
 from common.state_layout import (
     N_STATE,
@@ -55,7 +56,7 @@ from common.state_layout import (
     X_Z,
 )
 from sim_plant.dynamics import derivatives_in_wind, disturbance
-from sim_plant.params import D_WIND, P_B, P_G, P_M, P_OMEGA_MAX, P_TAU_MOTOR
+from sim_plant.params import D_WIND
 from sim_plant.rng import STREAM_SENSORS, normal_pair, seeded_state, seeded_states
 from sim_plant.sensor_profile import (
     DEFAULT_SAMPLE_RATE_HZ,

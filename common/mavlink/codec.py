@@ -222,24 +222,46 @@ class Codec:
             self.stats.packets_in += len(fast)
             self.stats.bytes_in += len(data)
             return fast
-        out: list[MavMessage] = []
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises several types on hostile bytes
             self.stats.bad_packets += 1
             log.debug("unparseable datagram (%d bytes): %s", len(data), exc)
             msgs = []
-        for m in msgs:
-            if isinstance(m, (mavlink.MAVLink_bad_data, mavlink.MAVLink_unknown)):
-                # garbage, CRC failures and ids this dialect does not know
-                self.stats.bad_packets += 1
-            else:
-                out.append(m)
+        out = self._good(msgs)
         if self.mav.buf_len() > 0:
             self.stats.bad_packets += 1
             self.mav.buf = bytearray()
             self.mav.buf_index = 0
             self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.stats.packets_in += len(out)
+        self.stats.bytes_in += len(data)
+        return out
+
+    def _good(self, msgs: list[Any]) -> list[MavMessage]:
+        """The messages, less garbage, CRC failures and ids this dialect does not know
+        (counted)."""
+        out: list[MavMessage] = []
+        for m in msgs:
+            if isinstance(m, (mavlink.MAVLink_bad_data, mavlink.MAVLink_unknown)):
+                self.stats.bad_packets += 1
+            else:
+                out.append(m)
+        return out
+
+    def parse_stream(self, data: bytes) -> list[MavMessage]:
+        """Parse the next bytes of a stream (TCP): a packet may span reads, so what is left
+        over waits in pymavlink's buffer for the rest; garbage is counted and skipped."""
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as exc:  # pymavlink raises several types on hostile bytes
+            self.stats.bad_packets += 1
+            log.debug("unparseable stream bytes (%d): %s", len(data), exc)
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            msgs = []
+        out = self._good(msgs)
         self.stats.packets_in += len(out)
         self.stats.bytes_in += len(data)
         return out

@@ -255,6 +255,188 @@ class UdpLink:
         self.close()
 
 
+def parse_tcp_url(text: str) -> tuple[str, int]:
+    """``tcp:HOST:PORT`` (PX4's simulator address, e.g. tcp:127.0.0.1:4560) -> (host, port),
+    loopback only; ValueError saying what is expected otherwise."""
+    kind, sep, rest = text.partition(":")
+    host, sep2, port = rest.rpartition(":")
+    if kind != "tcp" or not sep or not sep2 or not port.isdigit():
+        raise ValueError(f"{text!r}: expected tcp:HOST:PORT (e.g. tcp:127.0.0.1:4560)")
+    if host == "localhost":
+        host = "127.0.0.1"
+    try:
+        return _check_loopback((host, int(port)))
+    except LinkError as exc:
+        raise ValueError(f"{text!r}: {exc}") from None
+
+
+_TCP_MAX_READS = 64  # reads of 64 KiB per recv call: bounded, whatever a peer sends
+
+
+class TcpLink:
+    """MAVLink over one TCP connection on loopback: PX4's simulator interface, where the
+    simulator listens (``listen``: our plant) and the autopilot connects (``connect``: the
+    FC, as PX4 does to a simulator on TCP 4560).
+
+    The same calls as :class:`UdpLink` where the plant link uses them (pack_fields,
+    send_packets, send, recv, fileno). A stream carries no datagrams, so packets are parsed
+    as they complete (Codec.parse_stream). A client that loses its connection (the peer
+    closed it, or refused it) is ``connected`` False until :meth:`reconnect` succeeds; a
+    server takes the next client that connects. Nothing blocks: connecting is
+    non-blocking and sends that would block are dropped and counted (a simulator in
+    lockstep reads every message it is sent, so none should)."""
+
+    def __init__(self, addr: tuple[str, int], listen: bool, sysid: int = 1,
+                 compid: int = 1) -> None:
+        self.stats = LinkStats()
+        self.src_system = sysid
+        self.src_component = compid
+        self._codec = Codec(sysid, compid, self.stats)
+        self.addr = _check_loopback(addr)
+        self.listening = listen
+        self.remote: tuple[str, int] | None = None  # no UDP probe: the stream says it all
+        self.peers: dict[tuple[str, int], float] = {}
+        self._server: socket.socket | None = None
+        self._sock: socket.socket | None = None
+        self.connects = 0  # connections made (accepted or established)
+        self.send_blocked = 0
+        if listen:
+            self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                self._server.bind(self.addr)
+                self._server.listen(1)
+            except Exception:
+                self._server.close()
+                raise
+            self._server.setblocking(False)
+        self.port: int = self._server.getsockname()[1] if self._server else self.addr[1]
+
+    @property
+    def connected(self) -> bool:
+        return self._sock is not None
+
+    def fileno(self) -> int:
+        """What to wait on: the connection, or the listening socket before a client came;
+        -1 for a client not connected (nothing to wait on)."""
+        if self._sock is not None:
+            return self._sock.fileno()
+        return self._server.fileno() if self._server is not None else -1
+
+    def _adopt(self, sock: socket.socket) -> None:
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # one step, one packet
+        self._sock = sock
+        self._codec = Codec(self.src_system, self.src_component, self.stats)  # a new stream
+        self.connects += 1
+
+    def reconnect(self) -> bool:
+        """Client: try once to connect (True if connected now). Server: take a waiting
+        client, if one is there."""
+        if self._sock is not None:
+            return True
+        if self._server is not None:
+            try:
+                sock, _ = self._server.accept()
+            except (BlockingIOError, InterruptedError):
+                return False
+            self._adopt(sock)
+            return True
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.settimeout(0.2)  # loopback answers at once; a listener either takes it or not
+        try:
+            sock.connect(self.addr)
+        except OSError:
+            sock.close()
+            return False
+        self._adopt(sock)
+        return True
+
+    def _drop(self, why: str) -> None:
+        log.debug("tcp %s:%d: connection lost (%s)", *self.addr, why)
+        if self._sock is not None:
+            self._sock.close()
+        self._sock = None
+
+    def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
+        return self._codec.pack_fields(name, flat)
+
+    def pack(self, msg: MavMessage) -> bytes:
+        return self._codec.pack(msg)
+
+    def send_packets(self, buf: bytes) -> None:
+        if self._sock is None:
+            self.stats.dropped_no_peer += 1
+            return
+        try:
+            n = self._sock.send(buf)
+        except BlockingIOError:
+            self.send_blocked += 1
+            return
+        except OSError as exc:
+            self.stats.send_errors += 1
+            self._drop(str(exc))
+            return
+        if n < len(buf):  # the kernel's buffer is full: the rest would split a packet
+            self.send_blocked += 1
+        self.stats.packets_out += 1
+        self.stats.bytes_out += n
+
+    def send(self, msg: MavMessage) -> None:
+        if self._sock is None:
+            self.stats.dropped_no_peer += 1
+            return
+        self.send_packets(self._codec.pack(msg))
+
+    def send_to(self, msg: MavMessage, addr: Addr) -> None:
+        self.send(msg)  # one peer: the other end of the stream
+
+    def recv(self, timeout_s: float, limit: int = 0,
+             spin_s: float = 0.0) -> list[tuple[MavMessage, Addr]]:
+        """The messages completed by what has arrived, waiting up to ``timeout_s`` for bytes
+        if none are there; ``limit`` > 0: stop reading once a read has completed a message
+        (the rest wait in the kernel for the next call). ``spin_s`` is not used: a stream is
+        waited on in select."""
+        if not (math.isfinite(timeout_s) and math.isfinite(spin_s)):
+            raise ValueError(f"recv: timeout {timeout_s!r} s, spin {spin_s!r} s: not finite")
+        if self._sock is None and not self.reconnect():
+            return []
+        sock = self._sock
+        assert sock is not None
+        if timeout_s > 0:
+            select.select([sock], [], [], timeout_s)
+        out: list[tuple[MavMessage, Addr]] = []
+        for _ in range(_TCP_MAX_READS):
+            try:
+                data = sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                self._drop(str(exc))
+                break
+            if not data:
+                self._drop("closed by the peer")
+                break
+            out.extend((m, self.addr) for m in self._codec.parse_stream(data))
+            if out and limit:
+                break
+        return out
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        if self._server is not None:
+            self._server.close()
+            self._server = None
+
+    def __enter__(self) -> TcpLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 class WireTap(Protocol):
     """Something shown the wire bytes of every message a MultiLink sends; returns at once."""
 

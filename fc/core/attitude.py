@@ -25,20 +25,14 @@ from common.jit import noalloc_kernel
 from common.state_layout import X_EULER
 from fc.core.control import (
     AX_X,
-    C_B,
-    C_D,
-    C_MIXER,
-    C_OMEGA_MAX,
     N_AXES,
     O_ERR,
-    O_OMEGA,
     O_PHI_D,
-    O_SAT,
     O_THETA_D,
     O_U,
+    allocate,
     attitude_loop,
 )
-from fc.core.mixer import mix
 from fc.core.shaping import wrap_pi as wrap_pi_open
 
 FloatArray = npt.NDArray[np.float64]
@@ -73,9 +67,7 @@ def attitude_update(gains, cfg, att, x, cstate, out):  # type: ignore[no-untyped
     out[O_U + 3] = u4
     out[O_PHI_D] = att[A_PHI]
     out[O_THETA_D] = att[A_THETA]
-    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA,
-                  int(cfg[C_MIXER]))
-    out[O_SAT] = 1.0 if clipped else 0.0
+    allocate(u1, u2, u3, u4, cfg, out)
 
 
 def _tilt(phi: float, theta: float) -> float:

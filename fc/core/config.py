@@ -2,26 +2,26 @@
 the plant and the planner: the FC (``Flight.reload_params``), the offline tuner and
 ``quad-sitl`` all call :func:`configs_from_params`, so a `.parm` flies the same everywhere.
 
-Pure: no I/O, no clock. The plant's part (rotor limit) is ``sim_plant.params.plant_from_params``,
-which the plant process calls on the same parameter set.
+Pure: no I/O, no clock. The airframe's part is ``common.airframe.airframe_from_params``, which
+the plant process calls on the same parameter set: the controller's model is that airframe.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
 
+from common.airframe import QuadParams, airframe_from_params
 from common.parameters import AttError, MixerMode, SwitchingMode, check_value, defaults
 from fc.core.control import SWITCHING_NAMES, ControllerConfig
 from fc.core.controllers import controller_of_params, gains_from_params
 from fc.core.estimator import EstimatorConfig
 from fc.core.guidance import GuidanceConfig
 from fc.core.shaping import ShapingLimits
-from sim_plant.params import QuadParams, plant_from_params
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -59,6 +59,13 @@ def checked_params(values: Mapping[str, float]) -> dict[str, float]:
     return out
 
 
+def controller_model(plant: QuadParams) -> QuadParams:
+    """What the controller believes of the vehicle: the airframe, with the simulation's own
+    switches (motor lag, the rigid-body reading) left at the paper's (the law is derived
+    without them)."""
+    return replace(plant, tau_motor_s=0.0, rigid_body=False)
+
+
 def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
     """The controller, plant and guidance configuration a parameter set declares.
 
@@ -66,7 +73,7 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
     takes its declared default. Ids that configure the vehicle's services (failsafes, geofence,
     link timeouts) are checked here and read by those services."""
     v = checked_params(values)
-    plant = plant_from_params(v)
+    plant = airframe_from_params(v)
     kind = controller_of_params(v)
     ctrl = ControllerConfig(
         kind=kind, switching=SwitchingMode(int(v["SMC_SW_MODE"])).name.lower(),
@@ -80,7 +87,7 @@ def configs_from_params(values: Mapping[str, float]) -> VehicleConfig:
         rate_max_radps=(math.radians(v["MC_ROLLRATE_MAX"]), math.radians(v["MC_PITCHRATE_MAX"]),
                         math.radians(v["MC_YAWRATE_MAX"])),
         vel_max_mps=(v["MPC_XY_VEL_MAX"], v["MPC_Z_VEL_MAX_UP"], v["MPC_Z_VEL_MAX_DN"]),
-        rate_hz=v["CTRL_RATE_HZ"], model=QuadParams(omega_max_radps=plant.omega_max_radps))
+        rate_hz=v["CTRL_RATE_HZ"], model=controller_model(plant))
     shaping = ShapingLimits(
         xy_vel_max_mps=v["MPC_XY_VEL_MAX"], z_vel_up_mps=v["MPC_Z_VEL_MAX_UP"],
         z_vel_dn_mps=v["MPC_Z_VEL_MAX_DN"], acc_hor_mps2=v["MPC_ACC_HOR"],

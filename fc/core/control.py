@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from common.airframe import LAYOUT_GENERAL, LAYOUT_PLUS, QuadParams, allocation_matrix
 from common.jit import inline_kernel, noalloc_kernel
 from common.parameters import AttError, CtrlType, MixerMode, SwitchingMode
 from common.state_layout import (
@@ -32,11 +33,10 @@ from common.state_layout import (
     X_Z,
 )
 from fc.core.ismc import ismc_axis
-from fc.core.mixer import mix
+from fc.core.mixer import mix, mix_general
 from fc.core.pid import pid_axis
 from fc.core.smc import SW_SIGN, adapt_gain, adaptive_excess, smc_axis
 from fc.core.sta import sta_axis
-from sim_plant.params import QuadParams
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -76,7 +76,9 @@ C_ATT_ERR = 21  # ATT_EULER or ATT_QUATERNION
 C_MIXER = 22  # fc.core.mixer MIX_CLIP or MIX_DESATURATE
 C_RATE_MAX = 23  # 3: the body-rate limits of the quaternion attitude loop (roll, pitch, yaw), rad/s
 C_VEL_MAX_XY, C_VEL_MAX_UP, C_VEL_MAX_DN = 26, 27, 28  # the envelope's velocity limits, m/s
-N_CONFIG = 29
+C_LAYOUT = 29  # common.airframe LAYOUT_PLUS (eq 16's mixer) or LAYOUT_GENERAL (C_ALLOC)
+C_ALLOC = 30  # 16: the airframe's allocation matrix, row by rotor (fc.core.mixer.mix_general)
+N_CONFIG = 46
 
 # Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
@@ -194,7 +196,22 @@ class ControllerConfig:
         c[C_MIXER] = int(MixerMode[self.mixer.upper()])
         c[C_RATE_MAX:C_RATE_MAX + 3] = self.rate_max_radps
         c[C_VEL_MAX_XY], c[C_VEL_MAX_UP], c[C_VEL_MAX_DN] = self.vel_max_mps
+        c[C_LAYOUT] = LAYOUT_PLUS if m.is_plus else LAYOUT_GENERAL
+        c[C_ALLOC:C_ALLOC + 16] = allocation_matrix(m).ravel()
         return c
+
+
+@noalloc_kernel
+def allocate(u1, u2, u3, u4, cfg, out):  # type: ignore[no-untyped-def]
+    """Rotor speeds for (U1..U4) into out[O_OMEGA:], by the airframe's layout (eq 16's closed
+    form, or its allocation matrix), and out[O_SAT] 1 if the demand did not fit."""
+    if cfg[C_LAYOUT] == LAYOUT_PLUS:
+        clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA,
+                      int(cfg[C_MIXER]))
+    else:
+        clipped = mix_general(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], cfg,
+                              C_ALLOC, out, O_OMEGA, int(cfg[C_MIXER]))
+    out[O_SAT] = 1.0 if clipped else 0.0
 
 
 def gains_array(lam: npt.ArrayLike, k: npt.ArrayLike) -> FloatArray:
@@ -497,6 +514,4 @@ def controller_update(gains, cfg, ref, x, cstate, out):  # type: ignore[no-untyp
     out[O_U + 3] = u4
     out[O_PHI_D] = phi_d
     out[O_THETA_D] = theta_d
-    clipped = mix(u1, u2, u3, u4, cfg[C_B], cfg[C_D], cfg[C_OMEGA_MAX], out, O_OMEGA,
-                  int(cfg[C_MIXER]))
-    out[O_SAT] = 1.0 if clipped else 0.0
+    allocate(u1, u2, u3, u4, cfg, out)

@@ -107,13 +107,39 @@ class PlantRecorder:
         self.sent = self.sent[-15:] + [buf]
 
 
+class SampleRate:
+    """The rate a simulator samples at, from its time stamps: known once STEADY_SAMPLES
+    periods in a row agree to 1 us (then reported once; again after it changes)."""
+
+    STEADY_SAMPLES = 10
+
+    def __init__(self) -> None:
+        self.last_us = -1
+        self.period_us = 0
+        self.steady = 0
+        self.reported_us = 0
+
+    def take(self, t_us: int) -> float | None:
+        """The rate (Hz) when it has just become steady at a new period, else None."""
+        period = t_us - self.last_us if self.last_us >= 0 else 0
+        self.last_us = t_us
+        if period <= 0 or abs(period - self.period_us) > 1:
+            self.period_us, self.steady = period, 0
+            return None
+        self.steady += 1
+        if self.steady < self.STEADY_SAMPLES or self.period_us == self.reported_us:
+            return None
+        self.reported_us = self.period_us
+        return 1e6 / self.period_us
+
+
 class Vehicle:
     """One vehicle's flight, failsafes, services and streams, wired to its ports."""
 
     def __init__(self, registry: ParamRegistry, store: MissionStore, home: Home, sysid: int,
                  gcs: ml.Link, plant: PlantPort, log: FlightLog, realtime: bool = False,
                  link_errors: Callable[[], int] = lambda: 0,
-                 log_dir: Path | None = None) -> None:
+                 log_dir: Path | None = None, simulator: bool = False) -> None:
         self.registry = registry
         self.store = store
         self.home = home
@@ -146,7 +172,11 @@ class Vehicle:
         self.stale_states = 0
         self.state_bufs: tuple[Any, ...] = ()
         self.last_actuator = b""
-        self.assembler = StateAssembler()
+        # simulator: a foreign one behind PX4's interface (fc.process --simulator): it steps on
+        # HIL_SENSOR and every sample is answered, once.
+        self.simulator = simulator
+        self.assembler = StateAssembler(sensor_closes=simulator)
+        self.rate = SampleRate()
         self.truth_x12 = np.zeros(12)  # the plant's true state of the step last taken
         self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self._setpoint_text_due = 0.0
@@ -257,10 +287,16 @@ class Vehicle:
         sensor, gps = self.assembler.sensors(hil)
         crash = self.assembler.take_crash()  # the plant's crash report with this step
         try:
-            x12 = step_state(hil, exact, lpos, self.home)
+            x12 = step_state(hil, exact, lpos, self.home, sensor if self.simulator else None)
         except DECODE_ERRORS:
             self.bad_states += 1
+            if self.simulator and self.last_actuator:
+                # A simulator in lockstep waits for an answer to every sample: the last
+                # command again, as a flight controller that skipped a bad sample would.
+                self.plant.send_packets(self.last_actuator)
             return False
+        if self.simulator:
+            self.follow_rate(int(hil.time_usec))
         est = self.estimation
         est.take(sensor, gps)
         # The state flown: the estimate (EKF2_EN 1; it coasts on the last good IMU sample
@@ -275,6 +311,20 @@ class Vehicle:
             self.texts(texts)
         self.state_bufs = (exact, lpos, sensor, *gps, hil)
         return True
+
+    def follow_rate(self, t_us: int) -> None:
+        """A simulator steps at its own rate and each sample is one tick (PX4's lockstep): once
+        its period is steady, CTRL_RATE_HZ follows it (disarmed only), and says so."""
+        hz = self.rate.take(t_us)
+        if hz is None or self.flight.armed:
+            return
+        if abs(hz - self.registry.get("CTRL_RATE_HZ")) > 0.01 * hz:
+            try:
+                self.registry.set("CTRL_RATE_HZ", float(round(hz)))
+            except ValueError as exc:
+                self.text(ml.MAV_SEVERITY_CRITICAL, f"Simulator rate {hz:.0f} Hz: {exc}"[:50])
+                return
+            self.text(ml.MAV_SEVERITY_INFO, f"Simulator steps at {hz:.0f} Hz: CTRL_RATE_HZ set")
 
     def send_actuator(self, lockstep: bool) -> None:
         f = self.flight
@@ -404,9 +454,11 @@ def build_vehicle(registry: ParamRegistry, store: MissionStore, home: Home, sysi
                   gcs: ml.Link, plant: PlantPort | None = None, log: FlightLog | None = None,
                   realtime: bool = False,
                   link_errors: Callable[[], int] = lambda: 0,
-                  log_dir: Path | None = None) -> Vehicle:
+                  log_dir: Path | None = None, simulator: bool = False) -> Vehicle:
     """The FC's one wiring, used by the process, the fuzzers and the protocol tests;
-    ``log_dir``: the directory whose .tlog files ground stations may download."""
+    ``log_dir``: the directory whose .tlog files ground stations may download;
+    ``simulator``: the plant is a simulator behind PX4's interface (Vehicle)."""
     return Vehicle(registry, store, home, sysid, gcs,
                    plant if plant is not None else PlantRecorder(sysid),
-                   log if log is not None else NoLog(), realtime, link_errors, log_dir)
+                   log if log is not None else NoLog(), realtime, link_errors, log_dir,
+                   simulator)

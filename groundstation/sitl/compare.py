@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common import mavlink as ml
+from common.airframe import P_D, QuadParams
 from common.frames import Home, yaw_ned_to_enu
 from common.hil import STATE64_NAME
 from common.mavlink import read_tlog
@@ -60,7 +61,6 @@ from groundstation.tuning.scenarios import HOVER_TARGET_ENU_M, HOVER_YAW_RAD, Sc
 from groundstation.tuning.sim import Sensing, simulate
 from missions import Mission, read_mission_file, validate_mission
 from missions.wire import item_fields, item_from_wire
-from sim_plant.params import P_D, QuadParams
 from sim_plant.wind import WindProfile
 
 FloatArray = npt.NDArray[np.float64]

@@ -68,6 +68,7 @@ from missions import (
     Loop,
     MissionError,
     mission_path,
+    read_airframe,
     read_mission_file,
 )
 from sim_plant.params import DISTURBANCE_KINDS
@@ -162,11 +163,27 @@ class Sitl:
         procs.stop_all(self.children)
 
 
+def _with_airframe(params: dict[str, float] | None, airframe: str | None
+                   ) -> dict[str, float] | None:
+    """The vehicle's parameters with ``--airframe``'s over the gain file's (None: neither)."""
+    if airframe is None:
+        return params
+    return {**(params or {}), **read_airframe(airframe)}
+
+
+def _add_airframe(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--airframe", metavar="NAME|FILE.parm",
+                   help="the vehicle (missions/airframes/: paper-quad, the default, "
+                        "rotorpy-hummingbird, px4-sih-quadx; or a .parm of CA_ROTOR*, AF_*): "
+                        "the plant flies it, the FC's model is it")
+
+
 # --- up ---------------------------------------------------------------------------------------
 
 def cmd_up(a: argparse.Namespace, console: Console) -> int:
     pacing = ["--unpaced"] if a.unpaced else ["--speed", str(a.speed)]
-    params = with_controller(gain_file(a.gains) if a.gains else None, a.controller)
+    params = _with_airframe(with_controller(gain_file(a.gains) if a.gains else None,
+                                            a.controller), a.airframe)
     workdir = Path(a.state_dir)
     stop = {"flag": False}
 
@@ -301,7 +318,7 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
 def _set_up_fly(a: argparse.Namespace) -> FlySetup:
     """The gain file read and checked, the scenario planned with its parameters, the report
     directory made (an earlier flight's processes' directory in it removed)."""
-    params = with_controller(gain_file(a.gains), a.controller)
+    params = _with_airframe(with_controller(gain_file(a.gains), a.controller), a.airframe)
     assert params is not None
     params = Loop(a.loop).applied(params)
     vc = configs_from_params(params)
@@ -374,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
     pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
     up.add_argument("--gains", help=".parm gain set for every vehicle")
+    _add_airframe(up)
     sign = up.add_mutually_exclusive_group()
     sign.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
     sign.add_argument("--no-signing", action="store_true",
@@ -400,6 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")
     fly.add_argument("--gains", required=True)
+    _add_airframe(fly)
     fly.add_argument("--loop", default=Loop.PAPER.value, choices=LOOP_NAMES,
                      help="paper (default): the paper's loop as printed, "
                           "missions/params/paper-loop.parm over the gains; envelope: the "

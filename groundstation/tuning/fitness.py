@@ -33,13 +33,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from common.airframe import QuadParams
 from fc.core.control import N_GAINS, ControllerConfig
 from fc.core.controllers import controller_named
 from fc.core.guidance import GuidanceConfig
 from groundstation.tuning.metrics import M_F, M_TV, N_METRICS
 from groundstation.tuning.scenarios import Scenario, scenario_named
 from groundstation.tuning.sim import Sensing, evaluate_batch
-from sim_plant.params import Disturbance, QuadParams
+from sim_plant.params import Disturbance
 
 FloatArray = npt.NDArray[np.float64]
 

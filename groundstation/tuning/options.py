@@ -10,12 +10,13 @@ import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from common.airframe import QuadParams
 from common.parameters import SPEC_BY_NAME, SwitchingMode
 from fc.core.config import SWITCHING_MODES, VehicleConfig, configs_from_params
 from fc.core.controllers import CONTROLLERS
 from groundstation.tuning.sim import ALIGN_S, ESTIMATORS, Sensing
-from missions.scenarios import LOOP_NAMES, PAPER_LOOP_PATH, Loop
-from sim_plant.params import DISTURBANCE_KINDS, QuadParams
+from missions.scenarios import LOOP_NAMES, PAPER_LOOP_PATH, Loop, read_airframe
+from sim_plant.params import DISTURBANCE_KINDS
 from sim_plant.wind import LEVELS, WindProfile
 
 OVERRIDES = (
@@ -56,9 +57,12 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--bl-phi", type=float, help="boundary-layer width (SMC_BL_PHI)")
     g.add_argument("--adaptive", action=argparse.BooleanOptionalAction,
                    help="adaptive k, paper III.B (SMC_ADAPT 1; --no-adaptive: 0)")
-    p.add_argument("--motor-tau", type=float, default=0.0,
-                   help="plant motor lag, s; 0 = none (a property of the simulated vehicle "
-                        "only, not a parameter of the FC)")
+    p.add_argument("--airframe", metavar="FILE.parm",
+                   help="the vehicle flown and modelled (missions/airframes/; default the "
+                        "paper's quadrotor): its ids replace the gain file's")
+    p.add_argument("--motor-tau", type=float, default=None,
+                   help="plant motor lag, s; 0 = none (default: the airframe's AF_MOT_TAU; "
+                        "the plant's only, the controller's model has none)")
     s = p.add_argument_group(
         "sensors", "What the controller flies on. By default the paper's idealised "
         "loop: ideal sensors and the true state.")
@@ -113,7 +117,7 @@ class ModelSetup:
         parts = [f"{name} {self.vehicle.values[name]:g} ({src})"
                  for name, src in self.sources.items() if not src.startswith("--loop")]
         parts += [f"the paper's loop ({src}, {PAPER_LOOP_PATH.name})" for src in loop]
-        if self.plant.tau_motor_s:
+        if self.plant.tau_motor_s != self.vehicle.plant.tau_motor_s:
             parts.append(f"motor lag {self.plant.tau_motor_s:g} s (--motor-tau)")
         sn = self.sensing
         if sn is not None:
@@ -131,18 +135,25 @@ def model_setup(args: argparse.Namespace, params: Mapping[str, float],
     over = overrides(args)
     option_of = {name: option for _dest, option, name in OVERRIDES}
     loop = Loop(args.loop).overlay()
-    params = {**params, **loop}
+    airframe_path = getattr(args, "airframe", None)
+    airframe = read_airframe(airframe_path) if airframe_path else {}
+    params = {**params, **airframe, **loop}
     vc = configs_from_params({**params, **over})
     sources: dict[str, str] = {}
     for name, value in vc.values.items():
         if name in over:
             sources[name] = option_of[name]
+        elif name in airframe:
+            if value != float(SPEC_BY_NAME[name].default):
+                sources[name] = "--airframe"
         elif name in loop:
             sources[name] = f"--loop {args.loop}"
         elif name in params and value != float(SPEC_BY_NAME[name].default) and \
                 name not in _GAIN_IDS:
             sources[name] = origin
-    plant = dataclasses.replace(vc.plant, tau_motor_s=args.motor_tau)
+    motor_tau = getattr(args, "motor_tau", None)
+    plant = vc.plant if motor_tau is None else dataclasses.replace(vc.plant,
+                                                                   tau_motor_s=motor_tau)
     return ModelSetup(vc, plant, sources, sensing_from_args(args, vc.values))
 
 

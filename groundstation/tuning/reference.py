@@ -35,13 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from common.airframe import QuadParams
 from common.jit import kernel
 from fc.core.control import N_REF, R_ACC, R_POS, R_YAW, R_YAW_ACC, R_YAW_RATE
 from fc.core.guidance import reference_at
 from groundstation.tuning.metrics import AXIS_NAMES, M_ISE
 from groundstation.tuning.scenarios import Scenario
 from sim_plant.dynamics import disturbance_scale
-from sim_plant.params import QuadParams
 
 FloatArray = npt.NDArray[np.float64]
 

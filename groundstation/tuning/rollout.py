@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import prange
 
+from common.airframe import P_D
 from common.jit import inline_kernel, kernel, parallel_kernel
 from common.state_layout import N_STATE, X_PHI, X_THETA, X_X, X_Y, X_Z
 from fc.core.control import (
@@ -42,7 +43,6 @@ from groundstation.tuning.metrics import (
     metrics_update,
 )
 from sim_plant.dynamics import rk4_step
-from sim_plant.params import P_D
 
 FloatArray = npt.NDArray[np.float64]
 

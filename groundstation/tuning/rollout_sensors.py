@@ -43,6 +43,7 @@ import numpy.typing as npt
 from numba import prange
 
 from common import measurements as ms
+from common.airframe import P_D, P_OMEGA_MAX
 from common.frames import Home, LocalTangentPlane
 from common.jit import inline_kernel, kernel, noalloc_kernel, parallel_kernel
 from common.state_layout import N_STATE
@@ -58,7 +59,7 @@ from groundstation.tuning.metrics import (
 )
 from groundstation.tuning.rollout import N_TRACE, loop_arrays, state_diverged
 from sim_plant.dynamics import rk4_step
-from sim_plant.params import D_WIND, P_D, P_OMEGA_MAX
+from sim_plant.params import D_WIND
 from sim_plant.sensors import new_accel_scratch, sensors_sample, true_acceleration
 from sim_plant.wind import wind_step
 

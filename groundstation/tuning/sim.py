@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from common.airframe import QuadParams
 from common.frames import Home, LocalTangentPlane
 from fc.core.config import estimator_config_from_params
 from fc.core.control import G_SMC, N_GAINS, N_SMC_GAINS, ControllerConfig
@@ -38,7 +39,7 @@ from groundstation.tuning.rollout_sensors import (
     wire_geo,
 )
 from groundstation.tuning.scenarios import Scenario
-from sim_plant.params import Disturbance, QuadParams
+from sim_plant.params import Disturbance
 from sim_plant.sensors import SensorProfile, load_profile, new_sensor_states
 from sim_plant.wind import WindProfile, new_wind_states
 

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from common import mavlink as ml
+from common.airframe import QuadParams
 from common.frames import Home, LocalTangentPlane
 from common.hil import StateAssembler, state_messages, step_state
 from common.mavlink.modes import HOLD, LAND
@@ -17,7 +18,6 @@ from fc.vehicle.flight import STALE_THRUST_FRAC, Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.stores import MissionStore
 from fc.vehicle.vehicle import PlantRecorder, Vehicle, build_vehicle
-from sim_plant.params import QuadParams
 
 
 def flight_at(z_m: float, armed: bool) -> Flight:

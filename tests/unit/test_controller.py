@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.airframe import QuadParams
 from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
 from common.state_layout import X_DX, X_DZ
 from fc.core.control import (
@@ -29,7 +30,7 @@ from fc.core.control import (
 from fc.core.mixer import MIX_DESATURATE, mix
 from fc.core.smc import SW_SAT, SW_SIGN, SW_TANH, adapt_gain, smc_axis, switching
 from missions import Loop
-from sim_plant.params import QuadParams, initial_state
+from sim_plant.params import initial_state
 
 P = QuadParams()
 
@@ -310,14 +311,14 @@ def test_switching_names_are_the_declared_choices_of_smc_sw_mode() -> None:
 ])
 def test_configs_from_params_refuses_a_value_outside_its_declaration(
         name: str, value: float, match: str) -> None:
+    from common.airframe import airframe_from_params
     from fc.core.config import configs_from_params
-    from sim_plant.params import plant_from_params
 
     with pytest.raises(ValueError, match=match):
         configs_from_params({name: value})
     if name == "MOT_OMEGA_MAX":  # the plant's part refuses it on its own too
         with pytest.raises(ValueError, match=match):
-            plant_from_params({name: value})
+            airframe_from_params({name: value})
 
 
 def test_the_fc_flies_the_configuration_of_its_registry() -> None:

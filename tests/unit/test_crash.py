@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from common import mavlink as ml
+from common.airframe import QuadParams
 from common.frames import Home
 from common.hil import (
     PLANT_COMPID,
@@ -36,7 +37,7 @@ from sim_plant.crash import (
     crash_reason as describe,
 )
 from sim_plant.dynamics import new_work
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 from sim_plant.plant import Plant
 
 P = QuadParams()

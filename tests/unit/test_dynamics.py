@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.airframe import QuadParams
 from sim_plant.dynamics import derivatives, new_work, rk4_step
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 
 P = QuadParams()
 PA = P.as_array()

@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from common.airframe import airframe_from_params
 from common.frames import Home
 from common.mavlink.modes import MISSION, OFFBOARD
 from common.state_layout import N_RIGID, X_DZ, X_OMEGA0, X_PHI, X_THETA, X_X, X_Y, X_Z
@@ -48,7 +49,7 @@ from missions import read_parm
 from missions.gains import gains_dir
 from sim_plant.crash import CRASH_NONE, advance_checked, crash_reason
 from sim_plant.dynamics import new_work
-from sim_plant.params import Disturbance, initial_state, plant_from_params
+from sim_plant.params import Disturbance, initial_state
 
 SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "sta",
            "ismc": "ismc"}
@@ -138,7 +139,7 @@ class OnPlant:
         for k, v in _params(controller).items():
             assert reg.set(k, v)[0], k
         self.flight = Flight(reg, Home())
-        plant = plant_from_params(reg.values())
+        plant = airframe_from_params(reg.values())
         self.p, self.dist, self.work = plant.as_array(), Disturbance().as_array(), new_work()
         self.x = initial_state()
         self.x_prev = self.x.copy()

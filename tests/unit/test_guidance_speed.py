@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.airframe import QuadParams
 from common.frames import Home, geodetic_to_enu
 from common.mavlink.modes import MISSION
 from common.state_layout import X_DZ
@@ -39,7 +40,7 @@ from missions.model import (
     MissionItem,
 )
 from sim_plant.dynamics import new_work, rk4_step
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 
 DT = 0.002
 LIM = ShapingLimits()

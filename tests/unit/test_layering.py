@@ -60,10 +60,11 @@ RULES = (
     Rule("sim_plant.params", "the plant's parameters are pure", forbid=IO),
     Rule("sim_plant.dynamics", "the plant's dynamics are pure", forbid=IO),
     Rule("fc.core", "the FC's core is pure: no I/O, and only pure building blocks",
-         forbid=IO, only=("common", "missions.model", "sim_plant.params")),
+         forbid=IO, only=("common", "missions.model")),
     Rule("fc.vehicle", "the vehicle has no sockets and no clock; the process feeds it",
          forbid=("socket", "selectors", "time", "subprocess", "fc.process")),
-    Rule("fc", "the FC never depends on a ground station", forbid=("groundstation",)),
+    Rule("fc", "the FC never depends on a ground station, nor on our simulator (it flies "
+         "any; the airframe is common's)", forbid=("groundstation", "sim_plant")),
     Rule("groundstation", "the ground station reaches the FC over MAVLink and Zenoh only "
          "(and its pure core, for offline rollouts)",
          forbid=("fc.vehicle", "fc.process", "fc.telemetry", "fc.__main__")),

@@ -27,6 +27,7 @@ import math
 import numpy as np
 import pytest
 
+from common.airframe import airframe_from_params
 from common.frames import Home
 from common.state_layout import N_RIGID, X_OMEGA0, X_PHI, X_THETA, X_Z
 from fc.core.control import O_OMEGA
@@ -36,7 +37,7 @@ from missions import Loop, read_parm
 from missions.gains import gains_dir
 from sim_plant.crash import CRASH_NONE, CRASH_TILT, advance_checked
 from sim_plant.dynamics import new_work
-from sim_plant.params import Disturbance, initial_state, plant_from_params
+from sim_plant.params import Disturbance, initial_state
 
 ALT_M = 50.0
 DT_S = 0.002  # the controller's period; the plant steps 1 ms twice per tick
@@ -51,7 +52,7 @@ def release(roll_deg: float, pitch_deg: float, seconds: float,
     reg = ParamRegistry()
     for k, v in {**read_parm(gains_dir() / "paper-pso.parm"), **(params or {})}.items():
         assert reg.set(k, v)[0], k
-    plant = plant_from_params(reg.values())
+    plant = airframe_from_params(reg.values())
     flight = Flight(reg, Home())
     x = initial_state((0.0, 0.0, ALT_M))
     x[X_PHI], x[X_THETA] = math.radians(roll_deg), math.radians(pitch_deg)

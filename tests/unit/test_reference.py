@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from common.airframe import QuadParams
 from groundstation.tuning.reference import (
     acceleration_bounds,
     ise_ratios,
@@ -19,7 +20,7 @@ from groundstation.tuning.scenarios import (
     circle_land,
     hover,
 )
-from sim_plant.params import Disturbance, QuadParams
+from sim_plant.params import Disturbance
 
 
 def test_bounds_follow_the_rotor_limit_and_the_tilt() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.airframe import QuadParams
 from common.parameters import PAPER_CS_K, PAPER_CS_LAMBDA, PAPER_PSO_K, PAPER_PSO_LAMBDA
 from fc.core.control import O_KCUR, ControllerConfig
 from groundstation.tuning.metrics import (
@@ -20,7 +21,7 @@ from groundstation.tuning.metrics import (
 from groundstation.tuning.rollout import TR_OUT
 from groundstation.tuning.scenarios import circle_land, hover
 from groundstation.tuning.sim import evaluate_batch, simulate
-from sim_plant.params import Disturbance, QuadParams
+from sim_plant.params import Disturbance
 
 PSO = np.array(PAPER_PSO_LAMBDA + PAPER_PSO_K)
 CS = np.array(PAPER_CS_LAMBDA + PAPER_CS_K)

@@ -12,6 +12,7 @@ import pytest
 
 from common import mavlink as ml
 from common import measurements as ms
+from common.airframe import QuadParams
 from common.frames import Home, LocalTangentPlane
 from common.hil_sensors import gps_wire, sensor_fields, take_gps, take_sensor
 from fc.core import flightlog
@@ -40,7 +41,7 @@ from groundstation.tuning.rollout_sensors import wire_geo, wire_round
 from groundstation.tuning.scenarios import circle_land, hover, plan_from_file
 from groundstation.tuning.sim import ALIGN_S, Sensing, evaluate_batch, simulate
 from missions import PAPER_PSO, mission_path, read_parm
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 from sim_plant.sensors import (
     load_profile,
     new_accel_scratch,

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from common import measurements as ms
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from common.airframe import QuadParams
+from sim_plant.params import Disturbance, initial_state
 from sim_plant.rng import (
     N_RNG,
     next_u64,

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
+from common.airframe import QuadParams
 from common.frames import Home
 from common.mavlink.modes import HOLD, OFFBOARD
 from fc.core.control import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
@@ -20,7 +21,7 @@ from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from missions import Loop
 from sim_plant.dynamics import new_work, rk4_step
-from sim_plant.params import Disturbance, QuadParams, initial_state
+from sim_plant.params import Disturbance, initial_state
 
 DT = 0.002
 LIM = ShapingLimits()

@@ -9,8 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from common.airframe import QuadParams
 from sim_plant.dynamics import derivatives, derivatives_in_wind, new_work, rk4_step
-from sim_plant.params import D_WIND, N_DIST, Disturbance, QuadParams, initial_state
+from sim_plant.params import D_WIND, N_DIST, Disturbance, initial_state
 from sim_plant.wind import (
     KT_MPS,
     WP_MEAN,
