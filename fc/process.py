@@ -215,16 +215,7 @@ class FcProcess:
         state = Path(a.state_dir)
         registry = _open_registry(a, state)
         store = MissionStore(state / "mission.json")
-        self.plant: ml.UdpLink | ml.TcpLink
-        if a.simulator is not None:
-            self.plant = ml.TcpLink(a.simulator, listen=False, sysid=a.sysid, compid=COMPID)
-            home = connect_simulator(self.plant, lambda: self.stop)
-            if home is None:
-                raise SystemExit(0)
-        else:
-            home = Home.parse(a.home)
-            self.plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant),
-                                    sysid=a.sysid, compid=COMPID)
+        self.plant, home = self._plant_link(a)
         gcs_links, self.listen = _gcs_links(a)
         self.state_dir = state
         self.gcs_links = gcs_links
@@ -274,6 +265,18 @@ class FcProcess:
         self.next_poll = 0.0  # wall s: the next GCS poll
         self.load_due = 0.0  # wall s: the next SYS_STATUS.load update
         self.idle_s = 0.0  # wall s asleep since the last load update
+
+    def _plant_link(self, a: argparse.Namespace) -> tuple[ml.UdpLink | ml.TcpLink, Home]:
+        """The link to our plant (UDP, home from --home) or to a simulator (TCP, connected
+        before anything else, home its first fix)."""
+        if a.simulator is None:
+            return ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
+                              compid=COMPID), Home.parse(a.home)
+        link = ml.TcpLink(a.simulator, listen=False, sysid=a.sysid, compid=COMPID)
+        home = connect_simulator(link, lambda: self.stop)
+        if home is None:
+            raise SystemExit(0)
+        return link, home
 
     # --- what the telemetry observers read (fc.telemetry) -------------------------------
     @property
