@@ -54,6 +54,7 @@ from common.mavlink.transport import MultiLink
 from common.telemetry import fc_options
 from fc import telemetry
 from fc.vehicle.failsafes import LockstepLoss
+from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.security import SET_KEY_FILE, Signing, save_key, start_signing
 from fc.vehicle.stores import MissionStore
@@ -208,8 +209,13 @@ def _gcs_links(a: argparse.Namespace) -> tuple[list[ml.UdpLink], ml.UdpLink | No
 
 
 class FcProcess:
-    def __init__(self, a: argparse.Namespace) -> None:
+    """The FC's process around its vehicle; ``stop_requested`` says a signal came while it
+    was starting (waiting for a simulator)."""
+
+    def __init__(self, a: argparse.Namespace,
+                 stop_requested: Callable[[], bool] = lambda: False) -> None:
         self.a = a
+        self.stop_requested = stop_requested
         self.sysid = a.sysid
         self.stop = False
         state = Path(a.state_dir)
@@ -255,6 +261,7 @@ class FcProcess:
         self.plant_fd = -1
         self.fds: list[int] = []
         self.watch_plant()
+        self.plant_read_limit = 0 if isinstance(self.plant, ml.TcpLink) else 1
         self.clock = FixedRateClock(1.0 / registry.get("CTRL_RATE_HZ")) if a.realtime \
             else None
         self.spin_s = a.spin_us * 1e-6
@@ -272,8 +279,11 @@ class FcProcess:
         if a.simulator is None:
             return ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
                               compid=COMPID), Home.parse(a.home)
+        # Compiled first: a simulator that does not wait for its answers (RotorPy waits
+        # 10 ms) runs on while the kernels load.
+        Flight(ParamRegistry(), DEFAULT_HOME).warm_up()
         link = ml.TcpLink(a.simulator, listen=False, sysid=a.sysid, compid=COMPID)
-        home = connect_simulator(link, lambda: self.stop)
+        home = connect_simulator(link, lambda: self.stop or self.stop_requested())
         if home is None:
             raise SystemExit(0)
         return link, home
@@ -402,8 +412,9 @@ class FcProcess:
             self.hello_plant(now)
             ready = self.wait_lockstep(now)
             if self.plant_fd in ready:
-                # One datagram (the plant's state step); more wait for the next select.
-                self.take_plant(self.plant.recv(0.0, limit=1))
+                # One datagram (the plant's state step); more wait for the next select. A
+                # simulator's stream: all that has come (take_plant answers the newest).
+                self.take_plant(self.plant.recv(0.0, limit=self.plant_read_limit))
             if len(ready) > (self.plant_fd in ready):
                 self.next_poll = 0.0  # a ground station spoke: serve it now
             self.between_ticks()
@@ -447,8 +458,19 @@ class FcProcess:
             self.between_ticks()
 
     def take_plant(self, msgs: list[tuple[Any, Any]]) -> None:
-        for msg, _ in msgs:
+        """Every message to the vehicle; a control tick for each state step closed. From a
+        simulator, only its newest sample is answered: one that did not wait for us (the
+        FC was busy) has stepped on, and an answer to an older sample would be flown a step
+        late from then on. The estimator still takes every sample."""
+        newest = -1
+        if isinstance(self.plant, ml.TcpLink):
+            newest = max((i for i, (m, _) in enumerate(msgs) if m.get_type() == "HIL_SENSOR"),
+                         default=-1)
+        for i, (msg, _) in enumerate(msgs):
             if self.on_plant(msg):
+                if i < newest:
+                    self.vehicle.skipped_samples += 1
+                    continue
                 self.control_tick()
 
     def watch_plant(self) -> None:
@@ -500,7 +522,9 @@ class FcProcess:
         print(f"fc: {self.ticks} control ticks in {wall:.2f} s wall ({self.ticks / wall:.0f}/s), "
               f"sim time {self.flight.t_s:.2f} s, bad state samples {v.bad_states}, "
               f"stale (reordered) {v.stale_states}, state-stale spells "
-              f"{v.failsafes.plant.stale_spells}", file=sys.stderr, flush=True)
+              f"{v.failsafes.plant.stale_spells}"
+              + (f", simulator samples not answered (newer ones waiting) {v.skipped_samples}"
+                 if isinstance(self.plant, ml.TcpLink) else ""), file=sys.stderr, flush=True)
         if self.clock is not None:
             print(realtime_summary(self.rt_times[:self.n_rt], self.clock.period_s,
                                    self.clock.overruns), file=sys.stderr, flush=True)
@@ -576,7 +600,10 @@ def _simulator_addr(text: str) -> tuple[str, int]:
 
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
-    proc = FcProcess(a)
+    stopping = {"flag": False}  # a signal before the process exists (waiting for a simulator)
+    signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
+    signal.signal(signal.SIGINT, lambda *_: stopping.update(flag=True))
+    proc = FcProcess(a, lambda: stopping["flag"])
     proc.vehicle.flight.warm_up()
     # --rt-priority N: the control loop at N, the FC's other threads (log writer, telemetry
     # publisher, zenoh's) at N - 1: above ordinary work, below the loop. Only in real time,
@@ -589,6 +616,7 @@ def main(argv: list[str] | None = None) -> int:
     def on_signal(signum: int, frame: object) -> None:
         proc.stop = True
 
+    proc.stop = stopping["flag"]
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     listen = proc.listen.port if proc.listen is not None else "none"

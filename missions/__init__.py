@@ -22,7 +22,15 @@ from missions.gains import (
     write_gains,
     write_parm,
 )
-from missions.model import Fence, FenceCircle, FencePolygon, Mission, MissionError, MissionItem
+from missions.model import (
+    Fence,
+    FenceCircle,
+    FencePolygon,
+    Mission,
+    MissionError,
+    MissionItem,
+    moved,
+)
 from missions.plan import read_plan, read_plan_fence, read_plan_file, write_plan
 from missions.scenarios import (
     AIRFRAMES_DIR,
@@ -69,7 +77,7 @@ __all__ = [
     "AIRFRAMES_DIR", "LOOP_NAMES", "GainFileError", "GainSet", "Home", "Loop", "Mission",
     "MissionError", "MissionItem",
     "airframe_path", "fence_from_items", "fence_to_items", "gains_dir", "gains_path",
-    "mission_path", "read_airframe",
+    "mission_path", "moved", "read_airframe",
     "read_gains", "read_mission_file", "read_parm", "read_plan", "read_plan_fence",
     "read_plan_file", "read_wpl", "validate_fence", "validate_mission", "write_gains",
     "write_mission_file", "write_parm", "write_plan", "write_wpl",

@@ -8,7 +8,9 @@ CONDITION_* commands). The sequence number of an item is its index.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+from common.frames import Home, enu_to_geodetic, geodetic_to_enu
 
 # MAV_CMD ids of the items the FC flies (MAVLink common.xml).
 MAV_CMD_NAV_WAYPOINT = 16
@@ -134,3 +136,20 @@ class Fence:
         numbered from 1 in their order (the order of the .plan file's lists)."""
         return [f"{p.kind} {i + 1}" for i, p in enumerate(self.polygons)] + \
             [f"{c.kind} {i + 1}" for i, c in enumerate(self.circles)]
+
+
+def moved(mission: Mission, from_home: tuple[float, float, float],
+          to_home: tuple[float, float, float]) -> Mission:
+    """``mission`` flown about ``to_home`` as it was planned about ``from_home`` (lat, lon
+    deg, alt m): each position kept at the same east and north metres from home (WGS84, by
+    pymap3d), heights above home unchanged. For a plan made at one place and flown by a
+    vehicle whose home is elsewhere (a simulator's reference point)."""
+    src, dst = Home(*from_home), Home(*to_home)
+    out = []
+    for item in mission:
+        if math.isfinite(item.lat_deg) and math.isfinite(item.lon_deg):
+            e, n, _ = geodetic_to_enu(item.lat_deg, item.lon_deg, src.alt_m, src)
+            lat, lon, _ = enu_to_geodetic(e, n, 0.0, dst)
+            item = replace(item, lat_deg=lat, lon_deg=lon)
+        out.append(item)
+    return tuple(out)

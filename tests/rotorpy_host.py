@@ -68,6 +68,24 @@ def vehicle_params(name: str, tau_s: float | None) -> dict:
     return q
 
 
+def count_missed_answers(vehicle) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """Count the steps RotorPy flew without the autopilot's answer (its 10 ms wait ran out)
+    and the time spent waiting, by wrapping its own fetch (its behaviour unchanged)."""
+    missed = {"late": 0, "wait_s": 0.0}
+    fetch = vehicle._fetch_latest_px4_control
+
+    def counted(blocking: bool = True):  # type: ignore[no-untyped-def]
+        t0 = time.monotonic()
+        got = fetch(blocking)
+        missed["wait_s"] += time.monotonic() - t0
+        if got is None:
+            missed["late"] += 1
+        return got
+
+    vehicle._fetch_latest_px4_control = counted
+    return missed
+
+
 def hold_on_ground(vehicle, state: dict, cmd_radps: np.ndarray) -> dict:  # type: ignore[no-untyped-def]
     """Our plant's ground: on or below z = 0, pushed back up; while the rotors cannot lift
     the vehicle, at rest and level where it stands."""
@@ -94,6 +112,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--ground", choices=("rotorpy", "plant"), default="rotorpy")
     ap.add_argument("--tau-s", type=float, default=None, help="motor lag (default: the "
                     "vehicle's; the paper's: 1e-6 s, the shortest RotorPy accepts)")
+    ap.add_argument("--integrator", choices=("radau", "rk45"), default="radau",
+                    help="PX4Multirotor's solve_ivp method: radau (its default: rtol 1e-3, "
+                         "max_step 0.01) or rk45 (same tolerances; 4 x faster here, for "
+                         "motor lags of 1 ms and more)")
     ap.add_argument("--sim-rate-hz", type=float, default=500.0)
     ap.add_argument("--duration-s", type=float, default=120.0, help="sim time to run")
     ap.add_argument("--out", type=Path, help="npz of the true state of every step")
@@ -107,10 +129,13 @@ def main(argv: list[str] | None = None) -> int:
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
     q = vehicle_params(a.vehicle, a.tau_s)
-    print(f"HOST listening tcp:127.0.0.1:{a.port} vehicle {a.vehicle} aero {a.aero} ground "
-          f"{a.ground} tau_m {q['tau_m']:g} s", flush=True)
+    print(f"READY port={a.port} vehicle={a.vehicle} aero={a.aero} ground={a.ground} "
+          f"tau_m={q['tau_m']:g} integrator={a.integrator}", flush=True)
     vehicle = PX4Multirotor(q, aero=a.aero, enable_ground=a.ground == "rotorpy",
-                            mavlink_url=f"tcpin:127.0.0.1:{a.port}")
+                            mavlink_url=f"tcpin:127.0.0.1:{a.port}",
+                            integrator_kwargs={"method": a.integrator.upper(), "rtol": 1e-3,
+                                               "atol": 1e-6, "max_step": 0.01})
+    missed = count_missed_answers(vehicle)
     state = copy.deepcopy(vehicle.initial_state)
     dt = 1.0 / a.sim_rate_hz
     n = int(round(a.duration_s * a.sim_rate_hz))
@@ -134,7 +159,9 @@ def main(argv: list[str] | None = None) -> int:
             rows[k].append(np.array(state[k], dtype=float))
     wall = time.monotonic() - wall0
     print(f"HOST done: {len(times)} steps, {vehicle.t:.2f} s sim in {wall:.1f} s wall "
-          f"({vehicle.t / max(wall, 1e-9):.2f} x real time)", flush=True)
+          f"({vehicle.t / max(wall, 1e-9):.2f} x real time); {missed['late']} steps without an "
+          f"answer within RotorPy's 10 ms (flown with rotors at 0), answers waited "
+          f"{missed['wait_s'] * 1e3:.0f} ms in all", flush=True)
     if a.out is not None:
         np.savez(a.out, t_s=np.array(times), x_enu_m=np.array(rows["x"]),
                  v_enu_mps=np.array(rows["v"]), q_xyzw=np.array(rows["q"]),

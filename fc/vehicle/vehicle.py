@@ -170,6 +170,7 @@ class Vehicle:
         self.ticks = 0
         self.bad_states = 0
         self.stale_states = 0
+        self.skipped_samples = 0  # a simulator's samples left unanswered (fc.process)
         self.state_bufs: tuple[Any, ...] = ()
         self.last_actuator = b""
         # simulator: a foreign one behind PX4's interface (fc.process --simulator): it steps on

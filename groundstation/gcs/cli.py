@@ -81,6 +81,10 @@ def _simple(what: str, send: Callable[[MavClient, argparse.Namespace], int]
     return lambda s: run_command(s, what, lambda c: send(c, s.args))
 
 
+AT_HOME = ("--at-home", {"action": "store_true", "help": "move the plan from the file's home "
+                         "to the vehicle's (HOME_POSITION), the same metres east and north"})
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``quad-gcs`` argument parser; each leaf sets ``func``."""
     p = argparse.ArgumentParser(prog="quad-gcs", description="MAVLink ground station CLI. "
@@ -103,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        ("log", "list, download, erase (on-board .tlog)")))
     real: dict[str, Any] = {"type": float}
     force = ("--force", {"action": "store_true", "help": "skip the vehicle's checks"})
-    _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file")
+    _leaf(mis, "upload", cmd_mission_upload, "upload a .plan or .waypoints file", "file", AT_HOME)
     _leaf(mis, "download", cmd_mission_download, "download to a .plan or .waypoints", "file")
     _leaf(mis, "clear", cmd_mission_clear, "clear the vehicle's mission")
     _leaf(mis, "start", _simple("mission start", lambda c, a: c.mission_start(a.first)),

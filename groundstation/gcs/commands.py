@@ -27,6 +27,7 @@ from groundstation.gcs.transfers import (
     download,
     request_home,
     upload,
+    upload_at_home,
 )
 
 SETPOINT_PERIOD_S = 0.05  # offboard setpoints at 20 Hz (PX4 wants > 2 Hz before and after)
@@ -75,7 +76,9 @@ def fmt32(x: float) -> str:
 
 
 def cmd_mission_upload(s: Session) -> int:
-    return upload(s, MISSION)
+    if not s.args.at_home:
+        return upload(s, MISSION)
+    return upload_at_home(s)
 
 
 def cmd_mission_download(s: Session) -> int:

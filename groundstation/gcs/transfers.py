@@ -197,6 +197,28 @@ def upload(s: Session, t: Transfer[_T]) -> int:
     return EXIT_OK
 
 
+def upload_at_home(s: Session) -> int:
+    """`mission upload FILE --at-home`: the plan moved from its own home to the vehicle's
+    (HOME_POSITION), the same metres east and north of it, then sent: a plan made for one
+    place flown by a vehicle whose home is another (a simulator's reference point)."""
+    mission, file_home = missions.read_mission_file(s.args.file)
+    missions.validate_mission(mission)
+    if file_home is None:
+        raise missions.MissionError(f"{s.args.file}: no home in the file to move the plan from")
+    c = s.client()
+    hp = request_home(c, time.monotonic() + s.timeout)
+    if hp is None:
+        raise missions.MissionError(f"system {s.args.sysid} sent no HOME_POSITION: nowhere to move "
+                           "the plan to")
+    home = (hp.latitude * 1e-7, hp.longitude * 1e-7, hp.altitude * 1e-3)
+    items = missions.moved(mission, file_home, home)
+    c.mission_upload(MISSION.to_items(items), **s.tries(1.5), mission_type=MISSION.mission_type)
+    print(f"mission: uploaded {len(items)} items from {s.args.file} to system {s.args.sysid}, "
+          f"moved from the plan's home {file_home[0]:.7f}, {file_home[1]:.7f} to the "
+          f"vehicle's {home[0]:.7f}, {home[1]:.7f}")
+    return EXIT_OK
+
+
 def download(s: Session, t: Transfer[_T]) -> int:
     """`<type> download FILE`: the file name checked before anything is sent, the
     vehicle's items fetched; if it holds none, that is said and no file written; else they

@@ -30,6 +30,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,7 @@ from fc.core.config import configs_from_params
 from fc.core.controllers import with_controller
 from groundstation.gcs import signing as launcher_signing
 from groundstation.gcs.client import MavClient
+from groundstation.gcs.transfers import request_home
 from groundstation.sitl import runner as procs
 from groundstation.sitl import sensor_cli
 from groundstation.sitl.flight_report import (
@@ -68,6 +70,7 @@ from missions import (
     Loop,
     MissionError,
     mission_path,
+    moved,
     read_airframe,
     read_mission_file,
 )
@@ -80,6 +83,7 @@ from sim_plant.params import DISTURBANCE_KINDS
 # "auto": spin when unpaced and the machine has two CPUs per vehicle, else block. Asked
 # for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
 LOCKSTEP_WAITS = ("auto", "spin", "block")
+SIMULATOR_READY_S = 180.0  # an FC waits for its simulator to listen before it is READY
 SPIN_US = 1000
 
 
@@ -105,8 +109,12 @@ class Sitl:
                  start_paused: bool = False, fc_args: list[str] | None = None,
                  wait: str = "auto", vehicles: int = 1, sensors: str = "ideal",
                  estimator: str = "truth", sensor_seed: int = 0,
-                 plant_args: list[str] | None = None) -> None:
+                 plant_args: list[str] | None = None, simulator: str | None = None) -> None:
+        """``simulator``: tcp:HOST:PORT of a simulator behind PX4's interface that is already
+        running (RotorPy, Gazebo, ...): no plant is started, vehicle i's FC connects to
+        PORT + i - 1 (PX4's instance ports)."""
         self.workdir = workdir.resolve()  # the children run in the repository root
+        self.simulator = None if simulator is None else ml.parse_tcp_url(simulator)
         # Sensors and estimator: by default the paper's idealised loop, which the
         # cross-checks need; `quad-sitl up` passes px4-gazebo and ekf (sensor_cli).
         self.fc_args = ["--estimator", estimator, *(fc_args or [])]  # every vehicle's
@@ -137,6 +145,8 @@ class Sitl:
             spin = ["--spin-us", str(SPIN_US)]
         else:  # a lockstep pair shares one CPU
             plant_cpu = fc_cpu = sysid - 1
+        if self.simulator is not None:
+            return self._add_fc(sysid, gcs_target, api_target, fc_args, listen, vdir)
         plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
                                               "--disturbance", self.disturbance, *spin,
                                               *self.plant_args, "--sensor-seed",
@@ -153,6 +163,24 @@ class Sitl:
         v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc,
              "dir": vdir, "log": fc.ready["log"],
              "listen": fc.ready["listen"], "gcs": gcs_target, "api": api_target}
+        self.vehicles.append(v)
+        return v
+
+    def _add_fc(self, sysid: int, gcs_target: str, api_target: str, fc_args: list[str] | None,
+                listen: int, vdir: Path) -> dict[str, Any]:
+        """An FC for the simulator's instance ``sysid`` (no plant of ours)."""
+        assert self.simulator is not None
+        host, port = self.simulator
+        sim = f"tcp:{host}:{port + sysid - 1}"
+        fc = procs.start(f"fc{sysid}", ["fc", "--simulator", sim, "--sysid", str(sysid),
+                                        "--gcs-target", gcs_target, "--api-target",
+                                        api_target, "--listen", str(listen), "--state-dir",
+                                        str(vdir), *self.fc_args, *(fc_args or [])], vdir,
+                         timeout_s=SIMULATOR_READY_S)
+        self.children.append(fc)
+        v = {"sysid": sysid, "plant": None, "plant_port": None, "simulator": sim, "fc": fc,
+             "dir": vdir, "log": fc.ready["log"], "listen": fc.ready["listen"],
+             "gcs": gcs_target, "api": api_target}
         self.vehicles.append(v)
         return v
 
@@ -178,6 +206,20 @@ def _add_airframe(p: argparse.ArgumentParser) -> None:
                         "the plant flies it, the FC's model is it")
 
 
+def _add_simulator(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--simulator", metavar="tcp:HOST:PORT",
+                   help="fly a simulator behind PX4's simulator interface that is already "
+                        "listening (RotorPy, Gazebo, ...) instead of our plant: vehicle i's "
+                        "FC connects to PORT + i - 1; pass the simulator's airframe too "
+                        "(--airframe)")
+
+
+def _pids(v: dict[str, Any]) -> str:
+    if v["plant"] is None:
+        return f"simulator {v['simulator']}; pid fc={v['fc'].pid}"
+    return f"pids plant={v['plant'].pid} fc={v['fc'].pid}"
+
+
 # --- up ---------------------------------------------------------------------------------------
 
 def cmd_up(a: argparse.Namespace, console: Console) -> int:
@@ -197,7 +239,8 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     # line that every process on the machine can read).
     setup = ["--setup-port", "0"] if key is not None else []
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
-              vehicles=a.vehicles, **sensor_cli.sitl_options(a)) as sitl:
+              vehicles=a.vehicles, simulator=a.simulator,
+              **sensor_cli.sitl_options(a)) as sitl:
         if (hub := telemetry_hub.hub_of(a)) is not None:
             router = telemetry_hub.start_hub(hub, workdir)
             sitl.children.append(router)  # stopped last, after the vehicles
@@ -225,8 +268,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
             # Plain print, one line per vehicle: scripts read these lines.
             print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
                   f"udpin:{v['gcs']}) and API {v['api']}; listens on "
-                  f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; "
-                  f"pids plant={v['plant'].pid} fc={v['fc'].pid}"
+                  f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; {_pids(v)}"
                   f"{telemetry_hub.note(a, i - 1)}"
                   + (f"; {len(params)} parameters of {a.gains} loaded" if params else ""),
                   flush=True)
@@ -244,8 +286,16 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
 # --- fly --------------------------------------------------------------------------------------
 
 def _fly_mission(client: MavClient, plan_path: Path, timeout_s: float,
-                 resume: Any = None) -> None:
-    mission, _home = read_mission_file(plan_path)
+                 resume: Any = None, at_vehicle_home: bool = False) -> None:
+    """Upload, arm, start, wait for the disarm; ``at_vehicle_home``: the plan moved to the
+    vehicle's home first (a simulator's reference point is not the plan's)."""
+    mission, plan_home = read_mission_file(plan_path)
+    if at_vehicle_home and plan_home is not None:
+        hp = request_home(client, time.monotonic() + 5.0)
+        if hp is None:
+            raise QuadError("the vehicle sent no HOME_POSITION: cannot move the plan to it")
+        mission = moved(mission, plan_home, (hp.latitude * 1e-7, hp.longitude * 1e-7,
+                                             hp.altitude * 1e-3))
     client.mission_upload(mission)
     client.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), require_accepted=True)
     client.command_long(ml.MAV_CMD_MISSION_START, (0.0, 0.0), require_accepted=True)
@@ -289,7 +339,7 @@ class _PlantClock:
     """The clock of the plant a flight was started with paused (lockstep), run and held over
     MAVLink; ``resumed_wall_s``: when it last started (monotonic s)."""
 
-    def __init__(self, link: ml.UdpLink, plant_port: int) -> None:
+    def __init__(self, link: ml.UdpLink, plant_port: int | None) -> None:
         self.link = link
         self.plant_port = plant_port
         self.resumed_wall_s = math.nan
@@ -297,21 +347,29 @@ class _PlantClock:
     def resume(self) -> None:
         # Sim time was held at 0 while the flight was set up: it starts now, at t = 0,
         # so the flight is reproducible and meets the offline run's disturbance.
-        resume_plant(self.link, self.plant_port)
+        if self.plant_port is not None:  # a simulator's clock runs on its own
+            resume_plant(self.link, self.plant_port)
         self.resumed_wall_s = time.monotonic()
 
     def pause(self) -> None:
-        resume_plant(self.link, self.plant_port, pause=True)
+        if self.plant_port is not None:
+            resume_plant(self.link, self.plant_port, pause=True)
 
 
 def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     """Set up, fly in SITL, compare with the offline run, write the report; 4 if they
-    disagree."""
+    disagree (on our plant: on a simulator the difference is reported, not judged)."""
     setup = _set_up_fly(a)
     flown = _fly_sitl(a, setup, console)
     comparison = compare_with_offline(setup, flown)
     print_comparison(setup, comparison, console)
     write_report(setup, flown, comparison, console)
+    if a.simulator is not None:
+        # Another simulator is another model: the difference is the model mismatch, reported.
+        console.print(f"flown on the simulator at {a.simulator}; offline: our plant, the same "
+                      f"airframe. Worst ISE difference {comparison.worst:.1%} (model "
+                      "mismatch, not a failure)")
+        return 0
     return 0 if comparison.verdict == "agree" else 4
 
 
@@ -323,6 +381,11 @@ def _set_up_fly(a: argparse.Namespace) -> FlySetup:
     params = Loop(a.loop).applied(params)
     vc = configs_from_params(params)
     scn = scenario_named(a.scenario, a.disturbance, vc.guidance)
+    if a.hover_s is not None:
+        if scn.name != "hover" or not 1.0 <= a.hover_s <= 600.0:
+            raise QuadError(f"--hover-s {a.hover_s:g}: the hover's length, 1..600 s (a "
+                            "mission's length is its plan's)")
+        scn = replace(scn, duration_s=a.hover_s)
     report = Path(a.report) if a.report else Path(tempfile.mkdtemp(prefix="quad-sitl-"))
     report.mkdir(parents=True, exist_ok=True)
     if (report / "sitl").exists():
@@ -339,23 +402,25 @@ def _fly_sitl(a: argparse.Namespace, setup: FlySetup, console: Console) -> Flown
     t_wall = time.monotonic()
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
             Sitl(setup.report_dir / "sitl", ["--unpaced"], a.disturbance, start_paused=True,
-                 wait=a.lockstep_wait, **sensor_cli.sitl_options(a)) as sitl:
+                 wait=a.lockstep_wait, simulator=a.simulator,
+                 **sensor_cli.sitl_options(a)) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none", setup.params)
         clock = _PlantClock(gcs_link, v["plant_port"])
         client = MavClient(gcs_link)
         client.wait_heartbeat(30.0)
-        _load_gains(client, setup, clock)
+        _load_gains(client, setup, clock if v["plant"] is not None else None)
         console.print(f"gains {a.gains} loaded into the FC over MAVLink (read back)")
-        _fly_scenario(client, setup, a.timeout, clock.resume)
+        _fly_scenario(client, setup, a.timeout, clock.resume, v["plant"] is None)
         flight_wall = time.monotonic() - clock.resumed_wall_s  # the scenario's run to disarmed
         texts = list(client.statustexts)
     return Flown(str(v["log"]), texts, time.monotonic() - t_wall, flight_wall, sitl.wait)
 
 
-def _load_gains(client: MavClient, setup: FlySetup, clock: _PlantClock) -> None:
+def _load_gains(client: MavClient, setup: FlySetup, clock: _PlantClock | None) -> None:
     """Load the gain file's parameters into the FC (once it may arm, or before the EKF's
-    alignment); the plant's clock is left held, for the scenario to start it."""
-    if setup.estimator == "ekf":
+    alignment); the plant's clock is left held, for the scenario to start it (None: a
+    simulator's, which runs on its own)."""
+    if clock is not None and setup.estimator == "ekf":
         # The EKF aligns on sensors that flow: the clock runs (with the parameters the
         # offline run flies from t = 0) until it may arm, then stops while the flight is
         # set up, so the scenario starts at a logged tick with the rotors off until then.
@@ -369,14 +434,14 @@ def _load_gains(client: MavClient, setup: FlySetup, clock: _PlantClock) -> None:
 
 
 def _fly_scenario(client: MavClient, setup: FlySetup, timeout_s: float,
-                  go: Callable[[], None]) -> None:
+                  go: Callable[[], None], at_vehicle_home: bool = False) -> None:
     """Fly the hover or the mission; ``go`` starts the clock, held until the flight is set
     up, so the scenario runs from its start."""
     try:
         if setup.is_hover:
             _fly_hover(client, setup.scenario.duration_s, timeout_s, go)
         else:
-            _fly_mission(client, setup.mission, timeout_s, go)
+            _fly_mission(client, setup.mission, timeout_s, go, at_vehicle_home)
     except CommandRefused as exc:  # a LAND after a crash, say: tell why, not only that
         said = [t for t in client.statustexts if "crash" in t.lower() or "lost" in t.lower()]
         raise QuadError(f"{exc}; the vehicle said: {'; '.join(said) or 'nothing'}") from exc
@@ -392,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
     up.add_argument("--gains", help=".parm gain set for every vehicle")
     _add_airframe(up)
+    _add_simulator(up)
     sign = up.add_mutually_exclusive_group()
     sign.add_argument("--signing-key", help="MAVLink 2 signing key file for every FC")
     sign.add_argument("--no-signing", action="store_true",
@@ -419,11 +485,15 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("scenario", help="hover, circle_land or a mission file")
     fly.add_argument("--gains", required=True)
     _add_airframe(fly)
+    _add_simulator(fly)
     fly.add_argument("--loop", default=Loop.PAPER.value, choices=LOOP_NAMES,
                      help="paper (default): the paper's loop as printed, "
                           "missions/params/paper-loop.parm over the gains; envelope: the "
                           "declared defaults, PX4's limits in every mode (as `up` flies)")
     fly.add_argument("--disturbance", default="off", choices=DISTURBANCE_KINDS)
+    fly.add_argument("--hover-s", type=float, default=None, metavar="S",
+                     help="hover: the step's length and metric window, s (default the "
+                          "paper's 20 s; shorter for a slow simulator)")
     fly.add_argument("--report", help="directory for the report (default: a temp dir)")
     fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")
     fly.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
