@@ -22,6 +22,7 @@ subscribers take the tick sample and skip the per-stream copies).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import queue
@@ -83,6 +84,7 @@ class ZenohTelemetry:
         self.pub.answer("status", self._status)
         self.pub.answer("gains", self._gains)
         self.pub.answer(tm.STREAMS["mission_progress"].suffix, self._progress)
+        self.pub.answer(tm.PLAN, self._plan)
         self._closed = False
         if getattr(a, "realtime", False):
             # Lockstep keeps CPython's default: there the publisher is busy, and a loop made to
@@ -239,6 +241,26 @@ class ZenohTelemetry:
 
     def _gains(self) -> tuple[bytes, str]:
         return json.dumps(self.proc.registry.values()).encode(), self.tm.JSON_ENCODING
+
+    def _plan(self) -> tuple[bytes, str]:
+        """Home, mission, fence and the GF_MAX_* limits as stored (WGS84; NaN as null): what
+        a viewer draws the flight against (groundstation.telemetry.scene)."""
+        def plain(v: Any) -> Any:
+            if isinstance(v, float) and math.isnan(v):
+                return None
+            if isinstance(v, (list, tuple)):
+                return [plain(e) for e in v]
+            if isinstance(v, dict):
+                return {k: plain(e) for k, e in v.items()}
+            return v
+
+        store, reg = self.proc.store, self.proc.registry
+        doc = {"home": list(self.proc.flight.home),
+               "mission": [dataclasses.asdict(i) for i in store.get()],
+               "fence": dataclasses.asdict(store.fence.get()),
+               "gf_max_hor_m": reg.get("GF_MAX_HOR_DIST"),
+               "gf_max_ver_m": reg.get("GF_MAX_VER_DIST")}
+        return json.dumps(plain(doc)).encode(), self.tm.JSON_ENCODING
 
     def _progress(self) -> tuple[bytes, str]:
         if self.progress is None:

@@ -31,6 +31,7 @@ from common.telemetry.schema import (
     JSON_ENCODING,
     LAYOUTS,
     MAVLINK_ENCODING,
+    PLAN,
     ROOT,
     SCHEMA_ENCODING,
     SCHEMA_VERSION,
@@ -72,7 +73,8 @@ from common.telemetry.subscriber import (
 
 __all__ = [
     # schema
-    "JSON_ENCODING", "LAYOUTS", "MAVLINK_ENCODING", "ROOT", "SCHEMA_ENCODING", "SCHEMA_VERSION",
+    "JSON_ENCODING", "LAYOUTS", "MAVLINK_ENCODING", "PLAN", "ROOT", "SCHEMA_ENCODING",
+    "SCHEMA_VERSION",
     "STREAMS", "TICK", "TICK_STREAMS", "Attitude", "Header", "MissionProgress", "ModeState",
     "Position", "Reference", "RotorCmd", "SmcError", "SmcSurface", "SmcTerms", "Stream",
     "TelemetryConfigError", "Text", "Tick", "decode", "encode", "encode_json", "key",

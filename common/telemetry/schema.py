@@ -1,11 +1,11 @@
 """Telemetry keys and schemas (docs/architecture.md section 10): what travels, under which key, in
 which encoding. No zenoh here.
 
-- Keys: ``uav/<sysid>/<suffix>``, suffixes in :data:`STREAMS` (published), ``status`` and
-  ``gains`` (queryables, JSON), ``alive`` (liveliness token). The per-tick streams travel
-  by default together, one :class:`Tick` sample per control tick on ``telem/tick`` (with a
-  seq that makes losses visible), or each on its own key (FC ``--telem-layout streams``);
-  a subscriber hands out the same per-stream samples either way.
+- Keys: ``uav/<sysid>/<suffix>``, suffixes in :data:`STREAMS` (published), ``status``,
+  ``gains`` and :data:`PLAN` (queryables, JSON), ``alive`` (liveliness token). The
+  per-tick streams travel by default together, one :class:`Tick` sample per control tick
+  on ``telem/tick`` (with a seq that makes losses visible), or each on its own key (FC
+  ``--telem-layout streams``); a subscriber hands out the same per-stream samples either way.
 - Payloads: msgspec MessagePack, positional (``array_like``) for the high-rate streams; the
   schema name and version travel in the encoding (``application/msgpack;Attitude/1``), a
   receiver skips (and counts) a schema it does not know. Every sample carries the FC tick
@@ -183,6 +183,7 @@ class Tick(msgspec.Struct, array_like=True, frozen=True):
 
 
 SCHEMA_VERSION = 1
+PLAN = "mission/plan"  # queryable (JSON): home, mission, fence, GF_MAX_* (fc.telemetry)
 
 
 @dataclass(frozen=True)

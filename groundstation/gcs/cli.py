@@ -119,10 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(par, "save", cmd_params_save, "write all parameters to a .parm file", "file")
     _leaf(par, "set", cmd_params_set, "set one parameter", "name", ("value", real))
     _leaf(par, "get", cmd_params_get, "read one parameter", "name")
-    _leaf(lg, "list", cmd_log_list, "the vehicle's logs: id, size, time")
-    _leaf(lg, "download", cmd_log_download, "download log ID to FILE, byte for byte",
-          ("id", {"type": int}), "file")
-    _leaf(lg, "erase", cmd_log_erase, "erase the vehicle's logs (not the one being written)")
+    _log_commands(lg)
     _leaf(top, "arm", _simple("arm", lambda c, a: c.arm(a.force)), "arm the motors", force)
     _leaf(top, "disarm", _simple("disarm", lambda c, a: c.disarm(a.force)), "disarm", force)
     _leaf(top, "takeoff", cmd_takeoff, "NAV_TAKEOFF to ALT m above home", ("alt", real))
@@ -143,13 +140,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _log_commands(lg: Any) -> None:
+    """``log list|download|erase`` (the vehicle's logs over MAVLink) and ``log export``
+    (offline, no link opened)."""
+    _leaf(lg, "list", cmd_log_list, "the vehicle's logs: id, size, time")
+    _leaf(lg, "download", cmd_log_download, "download log ID to FILE, byte for byte",
+          ("id", {"type": int}), "file")
+    _leaf(lg, "erase", cmd_log_erase, "erase the vehicle's logs (not the one being written)")
+    _leaf(lg, "export", cmd_log_export, "a .tlog or a Zenoh recording (.parquet) as MCAP "
+          "with Foxglove's schemas (no link opened)", "file",
+          ("--mcap", {"required": True, "metavar": "OUT.mcap", "help": "file to write"}),
+          ("--plan", {"metavar": "FILE", "help": "draw this mission file's waypoints and "
+                      "fence (about the default home)"}),
+          ("--vehicle", {"default": "all", "help": "a recording's vehicle (default: its "
+                         "only one)"}),
+          ("--every", {"type": int, "default": 5, "help": "one control tick in N (5)"}))
+
+
 def _telemetry_commands(top: Any) -> None:
-    """watch, record, report: Zenoh telemetry, no MAVLink link opened."""
-    from groundstation.telemetry import record, watch
+    """watch, view, record, report: Zenoh telemetry, no MAVLink link opened."""
+    from groundstation.telemetry import record, view, watch
     from groundstation.telemetry import report as telemetry_report
 
     for name, mod, run_, help_ in (
             ("watch", watch, watch.watch, "live view of every vehicle on the Zenoh network"),
+            ("view", view, view.view, "the flight in Rerun: 3-D scene, plots, texts (live)"),
             ("record", record, record.record, "record all telemetry to a Parquet file"),
             ("report", telemetry_report, telemetry_report.run_report,
              "flight summary from a recording (.parquet) or an FC log (.tlog)")):
@@ -164,6 +179,18 @@ def _as_usage(run_: Callable[[argparse.Namespace], int], args: argparse.Namespac
         return run_(args)
     except ValueError as exc:  # bad endpoint, vehicle id, unreadable recording
         raise UsageError(str(exc)) from exc
+
+
+def cmd_log_export(s: Session) -> int:
+    from groundstation.telemetry import mcap_export
+
+    a = s.args
+    try:
+        counts = mcap_export.export_file(a.file, a.mcap, a.plan, a.vehicle, a.every)
+    except ValueError as exc:  # no records, no such vehicle, a bad --every
+        raise UsageError(str(exc)) from exc
+    print(f"{a.mcap}: {sum(counts.values())} messages on {len(counts)} channels")
+    return EXIT_OK
 
 
 def _fail(code: int, text: str) -> int:

@@ -295,7 +295,19 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     comparison = compare_with_offline(setup, flown)
     print_comparison(setup, comparison, console)
     write_report(setup, flown, comparison, console)
+    if a.rerun:
+        _write_rerun(a.rerun, setup, flown, console)
     return 0 if comparison.verdict == "agree" else 4
+
+
+def _write_rerun(path: str, setup: FlySetup, flown: Flown, console: Console) -> None:
+    """The flight's log as a Rerun recording, drawn as ``quad-gcs view`` draws it live."""
+    from common.frames import DEFAULT_HOME
+    from groundstation.telemetry import scene, view
+
+    plan = None if setup.is_hover else scene.plan_from_file(str(setup.mission), DEFAULT_HOME)
+    n = view.write_tlog(flown.log_path, path, plan)
+    console.print(f"Rerun recording: {path} ({n} ticks; open it with `rerun {path}`)")
 
 
 def _set_up_fly(a: argparse.Namespace) -> FlySetup:
@@ -410,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
                      help="as for up (default auto: spin on a machine with two CPUs)")
     sensor_cli.add_arguments(fly, "ideal", "truth")
+    fly.add_argument("--rerun", metavar="FILE.rrd",
+                     help="also write the flight as a Rerun recording (as quad-gcs view)")
     fly.set_defaults(func=cmd_fly)
     return ap
 
