@@ -73,6 +73,7 @@ def blueprint() -> Any:
                          rrb.TextLogView(origin="log", name="mode and STATUSTEXT"),
                          row_shares=[3, 1]),
             rrb.Vertical(*plots), column_shares=[3, 2]),
+        rrb.TimePanel(timeline=SIM_TIME, loop_mode="off"),  # a saved flight plays in sim time
         collapse_panels=True)
 
 
@@ -110,14 +111,16 @@ class RerunScene:
             colors=REF_COLOR, radii=0.012), static=True)
         self.drawn.add(sysid)
 
-    def plan(self, sysid: int, geom: scene.PlanGeometry, key: str = "") -> None:
+    def plan(self, sysid: int, geom: scene.PlanGeometry, key: str = "",
+             announce: bool = True) -> None:
         """Waypoints and fence (static: the newest replaces the last); ``key`` identifies
-        the plan, so the same one is not written again."""
+        the plan, so the same one is not written again; ``announce``: say it on stdout."""
         if self.plans.get(sysid) == key and key:
             return
         self.plans[sysid] = key
-        say(f"vehicle {sysid} plan: {len(geom.labels)} waypoints, fence "
-            f"{', '.join(geom.outline_names) or 'none'}")
+        if announce:
+                say(f"vehicle {sysid} plan: {len(geom.labels)} waypoints, fence "
+                f"{', '.join(geom.outline_names) or 'none'}")
         rr, base = self.rr, f"world/uav{sysid}"
         pts = geom.waypoints_m
         self.rec.log(f"{base}/mission/waypoints", rr.Points3D(
@@ -216,7 +219,7 @@ def write_tlog(tlog: str | Path, out: str | Path, plan: scene.PlanGeometry | Non
     try:
         sc = _scene_for(rec)
         if plan is not None:
-            sc.plan(sysid, plan)
+            sc.plan(sysid, plan, announce=False)
         sc.records(sysid, recs)
         sc.modes_of(sysid, flight.records)
         for t_us, sev, text in flight.texts:

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import collections
 import json
+import re
+import socket
+import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +26,7 @@ from groundstation.sitl.launcher import Sitl, resume_plant, wait_armable, wait_d
 from groundstation.telemetry import scene, view
 from missions import mission_path, read_gains, read_mission_file, read_plan_fence
 from tests.sitl_helpers import PSO
-from tests.telemetry_helpers import Proc, fc_zenoh_args, free_endpoint
+from tests.telemetry_helpers import Proc, fc_zenoh_args, free_endpoint, recorder
 
 pytestmark = [pytest.mark.timeout(240),
               pytest.mark.usefixtures("kernels_warm")]
@@ -41,16 +44,19 @@ def fly_viewed(tmp: Path) -> dict[str, Any]:
     rrd = tmp / "live.rrd"
     viewer = Proc("groundstation.telemetry.view", "--save", str(rrd), "--zenoh-connect", ep,
                   "--zenoh-listen", "none", "--until-lost")
+    rec = recorder(tmp / "rec.parquet", ep, "--until-lost")
     gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
     sitl = Sitl(tmp / "sitl", ["--unpaced"], "off", start_paused=True,
                 fc_args=fc_zenoh_args(listen=ep))
     try:
         viewer.wait_line("READY", 30.0)
+        rec.wait_line("READY", 30.0)
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
         c = MavClient(gcs)
         c.wait_heartbeat(30.0)
         wait_armable(c)
         viewer.wait_line("vehicle 1 up", 20.0)
+        rec.wait_line("vehicle 1 up", 20.0)
         for name, value in read_gains(PSO).to_params().items():
             c.param_set(name, value)
         c.fence_upload(read_plan_fence(FENCE_PLAN)[0])
@@ -66,7 +72,9 @@ def fly_viewed(tmp: Path) -> dict[str, Any]:
         gcs.close()
     code, out = viewer.finish(30.0)
     assert code == 0, out
-    return {"v": v, "rrd": rrd, "out": out}
+    rcode, rout = rec.finish(30.0)
+    assert rcode == 0, rout
+    return {"v": v, "rrd": rrd, "out": out, "parquet": tmp / "rec.parquet"}
 
 
 @pytest.fixture(scope="module")
@@ -180,10 +188,27 @@ def test_mcap_export_of_the_flight_reads_back_with_the_mcap_reader(
     done = runner.run(["groundstation.gcs.cli", "log", "export", str(flight["v"]["log"]),
                        "--mcap", str(out), "--plan", str(FENCE_PLAN)], 120.0)
     assert done.returncode == 0, done.stdout + done.stderr
-    check_mcap(out, scene.tlog_flight(flight["v"]["log"]))
+    log = scene.tlog_flight(flight["v"]["log"])
+    check_mcap(out, log, log)
 
 
-def check_mcap(path: Path, log: scene.Flight) -> None:
+def test_mcap_export_of_a_zenoh_recording_is_the_same_flight(flight: dict[str, Any],
+                                                              tmp_path: Path) -> None:
+    out = tmp_path / "rec.mcap"
+    done = runner.run(["groundstation.gcs.cli", "log", "export", str(flight["parquet"]),
+                       "--mcap", str(out)], 120.0)
+    assert done.returncode == 0, done.stdout + done.stderr
+    rec = scene.recording_flight(flight["parquet"])
+    log = scene.tlog_flight(flight["v"]["log"])
+    # the recording holds every tick from its first one to the log's end
+    np.testing.assert_array_equal(rec.records.ticks,
+                                  np.arange(rec.records.ticks[0], log.records.ticks[-1] + 1))
+    check_mcap(out, rec, log)
+
+
+def check_mcap(path: Path, flight: scene.Flight, log: scene.Flight) -> None:
+    """The MCAP of ``flight`` read back: Foxglove's schema names, one message per shown
+    tick, poses those of the FC's ``log`` at the same ticks, log time the flight's stamps."""
     from mcap.reader import make_reader
 
     with path.open("rb") as f:
@@ -203,21 +228,56 @@ def check_mcap(path: Path, log: scene.Flight) -> None:
     assert channels["/uav1/scene"] == "foxglove.SceneUpdate"
     assert channels["/uav1/log"] == "foxglove.Log"
     assert channels["/uav1/position_error_m"] == "quad.position_error_m"
-    shown = log.records.ticks[log.records.ticks % view.DEFAULT_EVERY == 0]
+    t = flight.records.ticks
+    keep = t % view.DEFAULT_EVERY == 0
+    shown = t[keep]
     for topic in ("/uav1/pose", "/tf", "/uav1/position_error_m", "/uav1/rotor_speed_radps"):
         assert counts[topic] == shown.size, (topic, counts[topic], shown.size)
-    assert counts["/uav1/log"] == len(log.texts) + len(scene.mode_changes(log.records))
+    assert counts["/uav1/log"] == len(flight.texts) + len(scene.mode_changes(flight.records))
     rows = scene.Records(shown, log.records.t_us[shown - 1], log.records.rows[shown - 1])
     pos, quat = scene.pose(rows)
     got = np.array([[p["pose"]["position"][k] for k in "xyz"] for p in poses])
     np.testing.assert_allclose(got, pos, atol=1e-5)
     got_q = np.array([[p["pose"]["orientation"][k] for k in "xyzw"] for p in poses])
     np.testing.assert_allclose(got_q, quat, atol=1e-6)
-    # log time: the tlog's own stamp of each record (ns), whatever its epoch
-    np.testing.assert_array_equal(np.array(stamps), log.stamp_us[shown - 1] * 1000)
+    # log time: the flight's own stamp of each record (ns), whatever its epoch
+    np.testing.assert_array_equal(np.array(stamps), flight.stamp_us[keep] * 1000)
+    assert np.all(np.diff(stamps) == np.diff(flight.records.t_us[keep]) * 1000)
 
 
-def test_quad_sitl_fly_takes_rerun() -> None:
-    """The option is there and named in the help (the flight itself: write_tlog above)."""
-    done = runner.run(["groundstation.sitl.launcher", "fly", "--help"], 60.0)
-    assert done.returncode == 0 and "--rerun FILE.rrd" in done.stdout, done.stdout
+def test_quad_sitl_fly_rerun_writes_the_flight(tmp_path: Path) -> None:
+    out = tmp_path / "fly.rrd"
+    done = runner.run(["groundstation.sitl.launcher", "fly", "circle_land", "--gains",
+                       str(PSO), "--report", str(tmp_path / "report"), "--rerun", str(out)],
+                      300.0)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    m = re.search(r"Rerun recording: \S+ \((\d+) ticks", done.stdout)
+    assert m, done.stdout[-2000:]
+    log = scene.tlog_flight(next((tmp_path / "report").rglob("*.tlog")))
+    rrd = read_rrd(out)
+    ticks = assert_recording_is_the_flight(rrd, log)
+    assert ticks.size == int(m.group(1)) and ticks[0] == view.DEFAULT_EVERY
+    wps = np.array(rrd["/world/uav1/mission/waypoints"]["static:Points3D:positions"][-1])
+    plan = scene.plan_from_file(str(mission_path("circle_land")), DEFAULT_HOME)
+    np.testing.assert_allclose(wps, plan.waypoints_m, atol=1e-4)
+
+
+def test_view_web_serves_the_viewer_inside_the_wheel() -> None:
+    web, grpc = (int(free_endpoint().rpartition(":")[2]) for _ in range(2))
+    p = Proc("groundstation.telemetry.view", "--web", "--web-port", str(web), "--grpc-port",
+             str(grpc), "--zenoh-listen", free_endpoint(), "--zenoh-connect", "none",
+             "--duration", "30")
+    try:
+        line, _ = p.wait_line("READY", 30.0)
+        url = line.split("web=", 1)[1].strip()
+        assert url.startswith(f"http://127.0.0.1:{web}/?url=") and str(grpc) in url, line
+        with urllib.request.urlopen(url, timeout=10) as r:
+            page = r.read().decode()
+        assert r.status == 200 and "re_viewer.js" in page, page[:500]
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/re_viewer.js", timeout=10) as r:
+            assert r.status == 200 and len(r.read()) > 10_000
+        # the relay the viewer reads from listens on loopback
+        socket.create_connection(("127.0.0.1", grpc), timeout=5).close()
+    finally:
+        code, out = p.stop()
+    assert code == 0, out
