@@ -1,21 +1,21 @@
-"""Screenshot of ``quad-gcs view`` for the README (docs/img/rerun-view.png), by headless
-Chromium (Debian's ``chromium`` package) on the web viewer inside rerun-sdk.
+"""Screenshot of ``quad-gcs view --web`` for the README (docs/img/rerun-view.png), by
+headless Chromium (Debian's ``chromium`` package) on the web viewer inside rerun-sdk.
 
     python docs/img/rerun_screenshot.py [FLIGHT.rrd] [--out docs/img/rerun-view.png]
 
-Without FLIGHT.rrd it flies circle_land first (``quad-sitl fly --rerun``, lockstep). The
-recording is served by a loopback HTTP server, the viewer by rerun's own (``rr.serve_web_
-viewer``), both on 127.0.0.1 only; Chromium loads ``viewer/?url=<the .rrd>`` and takes the
-picture after ``--wait`` s (the viewer's wasm and the recording load first), through the
-DevTools protocol on a pipe. Software GL (SwiftShader): no GPU needed.
+Without FLIGHT.rrd it flies first, as tests/process/test_flight_view.py does: circle_land
+in lockstep with fence_example.plan's fence uploaded, ``quad-gcs view --save`` subscribed to
+the Zenoh telemetry from before the flight. The recording is then sent to a Rerun relay as
+``view --web`` streams it live (groundstation.telemetry.view.open_recording, 127.0.0.1
+only; compacted into fewer chunks), so the viewer follows the newest data, and Chromium
+takes the picture of the web viewer after ``--wait`` s, through the DevTools protocol on a
+pipe. Software GL (SwiftShader): no GPU needed.
 """
 
 from __future__ import annotations
 
 import argparse
 import base64
-import functools
-import http.server
 import json
 import os
 import shutil
@@ -23,11 +23,9 @@ import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -38,17 +36,6 @@ def free_port() -> int:
     port = int(s.getsockname()[1])
     s.close()
     return port
-
-
-class _Cors(http.server.SimpleHTTPRequestHandler):
-    """The viewer (another port) fetches the recording: allow it."""
-
-    def end_headers(self) -> None:
-        self.send_header("Access-Control-Allow-Origin", "*")
-        super().end_headers()
-
-    def log_message(self, *args: object) -> None:
-        pass
 
 
 class DevTools:
@@ -116,42 +103,44 @@ def screenshot(browser: str, url: str, size: str, wait_s: float) -> bytes:
     return base64.b64decode(shot["data"])
 
 
-def fly(out: Path) -> None:
-    work = Path(tempfile.mkdtemp(prefix="rerun-shot-"))
-    subprocess.run([sys.executable, "-m", "groundstation.sitl.launcher", "fly", "circle_land",
-                    "--gains", str(ROOT / "missions/gains/paper-pso.parm"),
-                    "--report", str(work), "--rerun", str(out)],
-                   check=True, cwd=ROOT, timeout=600)
+def fly() -> Path:
+    """A flight recorded live by ``quad-gcs view --save`` (the process test's flight)."""
+    from tests.process.test_flight_view import fly_viewed
+
+    return Path(fly_viewed(Path(tempfile.mkdtemp(prefix="rerun-shot-")))["rrd"])
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("rrd", nargs="?", help="a recording (default: fly circle_land)")
+    ap.add_argument("rrd", nargs="?", help="a recording (default: fly one)")
     ap.add_argument("--out", default=str(ROOT / "docs/img/rerun-view.png"))
     ap.add_argument("--size", default="1600,900", help="window W,H in pixels")
-    ap.add_argument("--wait", type=float, default=25.0, help="s before the picture")
+    ap.add_argument("--wait", type=float, default=30.0,
+                    help="s before the picture (the viewer's wasm and the data load)")
     a = ap.parse_args()
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         print("no chromium: apt-get install chromium", file=sys.stderr)
         return 2
-    import rerun as rr
+    sys.path.insert(0, str(ROOT))  # the project, run from anywhere
+    from rerun.chunk import OptimizationProfile, RrdReader
 
-    rrd = Path(a.rrd) if a.rrd else Path(tempfile.mkdtemp()) / "flight.rrd"
-    if not a.rrd:
-        fly(rrd)
-    handler = functools.partial(_Cors, directory=str(rrd.parent))
-    files = http.server.ThreadingHTTPServer(("127.0.0.1", free_port()), handler)
-    threading.Thread(target=files.serve_forever, daemon=True).start()
+    from groundstation.telemetry import view
+
+    rrd = Path(a.rrd) if a.rrd else fly()
     web_port = free_port()
-    rr.serve_web_viewer(bind_ip="127.0.0.1", web_port=web_port, open_browser=False)
-    data_url = f"http://127.0.0.1:{files.server_address[1]}/{rrd.name}"
-    url = f"http://127.0.0.1:{web_port}/?url={quote(data_url, safe='')}"
+    rec, url = view.open_recording(None, True, web_port, free_port(), rrd.stem)
+    # compacted (thousands of 0.1 s chunks into a few dozen): a software-rendered viewer
+    # takes the small ones in more slowly than the live view wrote them
+    rec.send_chunks(RrdReader(rrd).stream().collect(optimize=OptimizationProfile.LIVE))
+    rec.send_blueprint(view.blueprint())
+    rec.flush()
+    assert url is not None
     try:
         png = screenshot(browser, url, a.size, a.wait)
     finally:
-        files.shutdown()
+        rec.disconnect()
     Path(a.out).write_bytes(png)
     print(f"{a.out} from {url}")
     return 0

@@ -9,7 +9,7 @@ What it shows, per vehicle ``uavN`` (groundstation.telemetry.scene computes the 
   point up to the time cursor); ``world/uavN/mission`` the waypoints and their route,
   ``world/uavN/fence`` the fence zones and the GF_MAX_HOR_DIST circle (from the FC's
   ``mission/plan`` queryable, asked again every ``PLAN_POLL_S``);
-- ``plots/uavN/<group>``: position error, attitude error, attitude against its reference,
+- ``plots/<group>/uavN``: position error, attitude error, attitude against its reference,
   position against its reference, rotor speeds, sliding surfaces, control effort U1..U4,
   switching parts, saturation;
 - ``log/uavN/mode`` (on each change of mode or armed state) and ``log/uavN/text`` (the
@@ -62,18 +62,22 @@ def blueprint() -> Any:
     import rerun as rr
     import rerun.blueprint as rrb
 
+    # Behind and above home, looking at the shipped missions' few metres (orbit to change).
+    eye = rrb.EyeControls3D(position=(-3.5, -4.5, 4.0), look_target=(0.5, 0.0, 1.0),
+                            eye_up=(0.0, 0.0, 1.0))
     trail = rr.VisibleTimeRange(SIM_TIME, start=rr.TimeRangeBoundary.infinite(),
                                 end=rr.TimeRangeBoundary.cursor_relative())
-    plots = [rrb.TimeSeriesView(origin=f"plots/**/{g}", contents=f"plots/**/{g}/**", name=g)
+    plots = [rrb.TimeSeriesView(origin=f"plots/{g}", name=g)
              for g in ("position_error_m", "attitude_rad", "rotor_speed_radps",
                        "sliding_surface", "control_effort")]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(origin="world", name="scene", time_ranges=trail),
+            rrb.Vertical(rrb.Spatial3DView(origin="world", name="scene", time_ranges=trail,
+                                           eye_controls=eye),
                          rrb.TextLogView(origin="log", name="mode and STATUSTEXT"),
                          row_shares=[3, 1]),
             rrb.Vertical(*plots), column_shares=[3, 2]),
-        rrb.TimePanel(timeline=SIM_TIME, loop_mode="off"),  # a saved flight plays in sim time
+        rrb.TimePanel(state="collapsed", timeline=SIM_TIME, loop_mode="off"),
         collapse_panels=True)
 
 
@@ -103,7 +107,7 @@ class RerunScene:
             colors=[FRONT_COLOR, ROTOR_COLOR, ROTOR_COLOR, ROTOR_COLOR],
             labels=["1", "2", "3", "4"], fill_mode="solid"), static=True)
         for group, (names, _) in scene.series(scene.empty_records()).items():
-            self.rec.log(f"plots/uav{sysid}/{group}", rr.SeriesLines(names=list(names)),
+            self.rec.log(f"plots/{group}/uav{sysid}", rr.SeriesLines(names=list(names)),
                          static=True)
         self.rec.log(f"world/uav{sysid}/path", rr.Points3D.from_fields(
             colors=PATH_COLOR, radii=0.02), static=True)
@@ -151,7 +155,7 @@ class RerunScene:
         rec.send_columns(f"{base}/reference", indexes=idx, columns=rr.Points3D.columns(
             positions=scene.reference_positions(recs)))
         for group, (_, values) in plotted.items():
-            rec.send_columns(f"plots/uav{sysid}/{group}", indexes=idx,
+            rec.send_columns(f"plots/{group}/uav{sysid}", indexes=idx,
                              columns=rr.Scalars.columns(scalars=values))
 
     def modes_of(self, sysid: int, recs: scene.Records) -> None:

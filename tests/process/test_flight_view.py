@@ -119,7 +119,7 @@ def assert_recording_is_the_flight(rrd: dict[str, dict[str, list[Any]]],
     armed = log.records.ticks[flightlog.columns(log.records.rows)["armed"][:, 0] > 0.5]
     assert ticks[0] - armed[0] < view.DEFAULT_EVERY, "the view began after the flight"
     for entity in ("/world/uav1/path", "/world/uav1/reference",
-                   *(f"/plots/uav1/{g}" for g in PLOTS)):
+                   *(f"/plots/{g}/uav1" for g in PLOTS)):
         np.testing.assert_array_equal(np.array(rrd[entity]["tick"]), ticks, err_msg=entity)
     rows = scene.Records(ticks, log.records.t_us[ticks - 1], log.records.rows[ticks - 1])
     pos, quat = scene.pose(rows)
@@ -130,7 +130,7 @@ def assert_recording_is_the_flight(rrd: dict[str, dict[str, list[Any]]],
     np.testing.assert_allclose(got_quat, quat, atol=1e-6)
     sim_s = np.array([t.total_seconds() for t in veh["sim_time"]])
     np.testing.assert_allclose(sim_s, rows.t_us * 1e-6, atol=1e-6)
-    err = np.array(rrd["/plots/uav1/position_error_m"]["Scalars:scalars"])
+    err = np.array(rrd["/plots/position_error_m/uav1"]["Scalars:scalars"])
     np.testing.assert_allclose(err, scene.series(rows)["position_error_m"][1], atol=1e-5)
     return ticks
 
