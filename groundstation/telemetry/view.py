@@ -22,6 +22,9 @@ wheel carries (no internet) on 127.0.0.1 and prints its address; with neither, t
 viewer is started (it needs a display). ``quad-sitl fly --rerun FILE.rrd`` writes the same
 recording from the flight's log (:func:`write_tlog`).
 
+It draws the tick samples (``telem/tick``, the FC's default layouts ``both`` and ``tick``); an
+FC run with ``--telem-layout streams`` sends none, and is shown only by its texts.
+
 Prints ``READY ...`` once subscribed; stops on SIGINT/SIGTERM, after ``--duration`` s, or
 with ``--until-lost`` once every vehicle it saw has gone.
 """
