@@ -1,10 +1,13 @@
 """Telemetry test fixtures: free loopback endpoints, subscriber processes (real commands,
-started by groundstation.sitl.runner and ended by PID), lines read with deadlines."""
+started by groundstation.sitl.runner and ended by PID), lines read with deadlines; a Rerun
+recording read back by Rerun's own reader."""
 
 from __future__ import annotations
 
+import collections
 import socket
 from pathlib import Path
+from typing import Any
 
 from groundstation.sitl import runner
 
@@ -66,3 +69,26 @@ class Proc:
 def recorder(path: Path, connect: str, *extra: str) -> Proc:
     return Proc("groundstation.telemetry.record", str(path), "--zenoh-connect", connect,
                 "--zenoh-listen", "none", *extra)
+
+
+# The plotted series of groundstation.telemetry.scene.series, entities plots/<series>/uavN.
+PLOTS = ("position_error_m", "attitude_error_rad", "attitude_rad", "position_m",
+         "rotor_speed_radps", "sliding_surface", "control_effort", "switching_part",
+         "saturated")
+
+
+def read_rrd(path: Path) -> dict[str, dict[str, list[Any]]]:
+    """{entity: {column: values}} of a recording, temporal and static rows apart (static
+    columns under ``static:``), by Rerun's own reader."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, dict[str, list[Any]]] = collections.defaultdict(
+        lambda: collections.defaultdict(list))
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name == "rerun.controls.RowId":
+                continue
+            key = f"static:{name}" if chunk.is_static else name
+            out[chunk.entity_path][key].extend(batch.column(name).to_pylist())
+    return out

@@ -6,7 +6,6 @@ compared with the FC's log. Every child is ended by its PID, every wait bounded.
 
 from __future__ import annotations
 
-import collections
 import json
 import re
 import socket
@@ -26,15 +25,12 @@ from groundstation.sitl.launcher import Sitl, resume_plant, wait_armable, wait_d
 from groundstation.telemetry import scene, view
 from missions import mission_path, read_gains, read_mission_file, read_plan_fence
 from tests.sitl_helpers import PSO
-from tests.telemetry_helpers import Proc, fc_zenoh_args, free_endpoint, recorder
+from tests.telemetry_helpers import PLOTS, Proc, fc_zenoh_args, free_endpoint, read_rrd, recorder
 
 pytestmark = [pytest.mark.timeout(240),
               pytest.mark.usefixtures("kernels_warm")]
 
 FENCE_PLAN = runner.ROOT / "missions" / "fence_example.plan"
-PLOTS = ("position_error_m", "attitude_error_rad", "attitude_rad", "position_m",
-         "rotor_speed_radps", "sliding_surface", "control_effort", "switching_part",
-         "saturated")
 
 
 def fly_viewed(tmp: Path) -> dict[str, Any]:
@@ -80,23 +76,6 @@ def fly_viewed(tmp: Path) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return fly_viewed(tmp_path_factory.mktemp("view"))
-
-
-def read_rrd(path: Path) -> dict[str, dict[str, list[Any]]]:
-    """{entity: {column: values}} of a recording, temporal and static rows apart (static
-    columns under ``static:``), by Rerun's own reader."""
-    from rerun.chunk import RrdReader
-
-    out: dict[str, dict[str, list[Any]]] = collections.defaultdict(
-        lambda: collections.defaultdict(list))
-    for chunk in RrdReader(path).stream():
-        batch = chunk.to_record_batch()
-        for name in batch.schema.names:
-            if name == "rerun.controls.RowId":
-                continue
-            key = f"static:{name}" if chunk.is_static else name
-            out[chunk.entity_path][key].extend(batch.column(name).to_pylist())
-    return out
 
 
 def _from_tick(log: scene.Flight, first: int) -> scene.Records:
