@@ -139,6 +139,8 @@ def test_view_save_records_the_flight_that_rerun_reads_back(flight: dict[str, An
     pos = np.array([p[0] for p in rrd["/world/uav1/vehicle"]["Transform3D:translation"]])
     assert 1.8 < pos[:, 2].max() < 2.3 and pos[-1, 2] < 0.1, (pos[:, 2].max(), pos[-1])
     assert "view: " in flight["out"] and "lost 0 tick samples" in flight["out"], flight["out"]
+    fc_err = (Path(flight["v"]["dir"]) / "fc1.stderr").read_text()
+    assert "dropped 0 ticks 0 frames 0 texts" in fc_err, fc_err[-800:]  # the FC kept up
 
 
 def test_the_log_written_as_a_recording_is_the_same_flight(flight: dict[str, Any],
