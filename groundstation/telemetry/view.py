@@ -11,7 +11,8 @@ What it shows, per vehicle ``uavN`` (groundstation.telemetry.scene computes the 
   ``mission/plan`` queryable, asked again every ``PLAN_POLL_S``);
 - ``plots/<group>/uavN``: position error, attitude error, attitude against its reference,
   position against its reference, rotor speeds, sliding surfaces, control effort U1..U4,
-  switching parts, saturation;
+  switching parts, saturation (the default layout plots the first, the attitude, the rotor
+  speeds, the surfaces and U1..U4; the others are one click away in the streams panel);
 - ``log/uavN/mode`` (on each change of mode or armed state) and ``log/uavN/text`` (the
   STATUSTEXTs).
 
@@ -208,10 +209,6 @@ def open_recording(save: str | None, web: bool, web_port: int, grpc_port: int,
     return rec, url
 
 
-def _scene_for(rec: Any) -> RerunScene:
-    return RerunScene(rec)
-
-
 # --- a flight's log -> a recording (quad-sitl fly --rerun) ----------------------------------
 
 def write_tlog(tlog: str | Path, out: str | Path, plan: scene.PlanGeometry | None = None,
@@ -224,7 +221,7 @@ def write_tlog(tlog: str | Path, out: str | Path, plan: scene.PlanGeometry | Non
                          flight.records.rows[keep])
     rec, _ = open_recording(str(out), False, 0, 0, Path(tlog).stem)
     try:
-        sc = _scene_for(rec)
+        sc = RerunScene(rec)
         if plan is not None:
             sc.plan(sysid, plan, announce=False)
         sc.records(sysid, recs)
@@ -335,7 +332,7 @@ def view(a: argparse.Namespace) -> int:
     sys.setswitchinterval(tm.SUBSCRIBER_SWITCH_INTERVAL_S)
     rec, url = open_recording(a.save, a.web, a.web_port, a.grpc_port,
                               time.strftime("flight-%Y%m%d-%H%M%S"))
-    sc, feed = _scene_for(rec), ViewFeed(a.every)
+    sc, feed = RerunScene(rec), ViewFeed(a.every)
     t_end = time.monotonic() + a.duration if a.duration else None
     streams = ["text", "mission_progress"]
     try:
