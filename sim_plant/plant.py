@@ -90,6 +90,7 @@ class Plant:
                  seed: int = 0, faults: tuple[Fault, ...] = ()) -> None:
         self.p = params.as_array()
         self.dist = dist.as_array()
+        self.sensor_last = False  # PX4's interface (--listen tcp:): HIL_SENSOR closes a step
         self.dt_us = int(round(1e6 / phys_rate_hz))
         if abs(self.dt_us - 1e6 / phys_rate_hz) > 1e-9:
             raise ValueError(f"physics rate {phys_rate_hz} Hz is not a whole number of us")
@@ -198,13 +199,16 @@ class Plant:
               f"at ({self.x[X_X]:.2f}, {self.x[X_Y]:.2f}) m ENU until the FC disarms and arms "
               "again", file=sys.stderr, flush=True)
 
-    def packets(self, sock: link.UdpLink) -> bytes:
+    def packets(self, sock: link.UdpLink | link.TcpLink) -> bytes:
         """This step's state messages, packed by ``sock`` into one datagram; after a crash,
         the crash report first (common.hil)."""
         t_us, pack = self.t_us, sock.pack_fields
-        buf = b"".join([pack(name, flat) for name, flat in (
-            *sensor_fields(self.sent_meas, t_us, self.plane),
-            *state_fields(self.x, t_us, self.plane, self.exact))])
+        sensors = sensor_fields(self.sent_meas, t_us, self.plane)
+        state = state_fields(self.x, t_us, self.plane, self.exact)
+        # Our FC's UDP step ends with HIL_STATE_QUATERNION; PX4's simulator interface steps
+        # on HIL_SENSOR, sent last (as RotorPy and Gazebo do).
+        order = (*state, *sensors) if self.sensor_last else (*sensors, *state)
+        buf = b"".join([pack(name, flat) for name, flat in order])
         if self.report_crash and self.crash is not None:
             return sock.pack(crash_report(self.crash)) + buf
         return buf
@@ -215,6 +219,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=4560, help="UDP port; 0 = any free port")
+    ap.add_argument("--listen", metavar="tcp:HOST:PORT", default=None,
+                    help="serve PX4's simulator interface instead: listen on TCP (PORT 0: any "
+                         "free one) for an autopilot, PX4 or ours (quad-fc --simulator), and "
+                         "step in lockstep with it")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--realtime", action="store_true", help="step on the wall clock")
     mode.add_argument("--unpaced", action="store_true", help="lockstep as fast as possible")
@@ -292,6 +300,10 @@ def parse_params(items: list[str]) -> dict[str, float]:
 
 def run(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
+    if a.listen is not None and a.realtime:
+        print("quad-plant: error: --listen (PX4's simulator interface) steps in lockstep; "
+              "--realtime is UDP only", file=sys.stderr, flush=True)
+        return 2
     try:
         params = airframe_from_params(a.params)
     except ValueError as exc:
@@ -324,6 +336,9 @@ def run(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    if a.listen is not None:
+        plant.sensor_last = True
+        return _serve_tcp(plant, a, stop)
     with link.UdpLink(bind=(a.host, a.port), sysid=1, compid=PLANT_COMPID) as sock:
         print(f"READY port={sock.port}", flush=True)
         fc_addr: tuple[str, int] | None = None
@@ -340,17 +355,41 @@ def run(argv: list[str] | None = None) -> int:
                          None if a.unpaced else a.speed, a.spin_us * 1e-6)
 
 
+def _serve_tcp(plant: Plant, a: argparse.Namespace, stop: dict[str, bool]) -> int:
+    """PX4's simulator side: listen, wait for an autopilot to connect and say anything (PX4
+    sends HEARTBEAT), then lockstep as on UDP; a dropped autopilot's successor is taken."""
+    with link.TcpLink(link.parse_tcp_url(a.listen), listen=True, sysid=1,
+                      compid=PLANT_COMPID) as sock:
+        print(f"READY port={sock.port} listen=tcp:{sock.addr[0]}:{sock.port}", flush=True)
+        said = False
+        while not stop["flag"]:
+            if sock.recv(0.2):
+                break
+            if sock.connected and not said:
+                print("plant: autopilot connected; waiting for its first message",
+                      file=sys.stderr, flush=True)
+                said = True
+        if stop["flag"]:
+            return 0
+        print(f"plant: autopilot connected on tcp:{sock.addr[0]}:{sock.port}", file=sys.stderr,
+              flush=True)
+        return _lockstep(plant, sock, sock.addr, stop, a.max_sim_s,
+                         None if a.unpaced else a.speed, 0.0)
+
+
 def _udp(addr: object) -> tuple[str, int]:
     """A UDP peer address (UdpLink reports them as (host, port))."""
     assert isinstance(addr, tuple)
     return (str(addr[0]), int(addr[1]))
 
 
-def _send_state(plant: Plant, sock: link.UdpLink, addr: tuple[str, int]) -> None:
+def _send_state(plant: Plant, sock: link.UdpLink | link.TcpLink, addr: tuple[str, int]
+                ) -> None:
     sock.send_packets_to(plant.packets(sock), addr)
 
 
-def _control_message(plant: Plant, sock: link.UdpLink, msg: object, addr: tuple[str, int]) -> bool:
+def _control_message(plant: Plant, sock: link.UdpLink | link.TcpLink, msg: object,
+                     addr: tuple[str, int]) -> bool:
     """Handle MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) from a peer; True if
     it was one. Pausing freezes sim time in lockstep, so a launcher can set a flight up
     and start it at a known instant: the flight is then reproducible to the bit."""
@@ -367,7 +406,8 @@ def _control_message(plant: Plant, sock: link.UdpLink, msg: object, addr: tuple[
     return True
 
 
-def _lockstep(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],
+def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[str, int],
+              stop: dict[str, bool],
               max_sim_s: float, speed: float | None, spin_s: float = 0.0) -> int:
     wall0 = time.monotonic()
     sim0 = 0.0

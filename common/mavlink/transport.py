@@ -391,6 +391,9 @@ class TcpLink:
     def send_to(self, msg: MavMessage, addr: Addr) -> None:
         self.send(msg)  # one peer: the other end of the stream
 
+    def send_packets_to(self, buf: bytes, addr: tuple[str, int]) -> None:
+        self.send_packets(buf)
+
     def recv(self, timeout_s: float, limit: int = 0,
              spin_s: float = 0.0) -> list[tuple[MavMessage, Addr]]:
         """The messages completed by what has arrived, waiting up to ``timeout_s`` for bytes

@@ -243,3 +243,29 @@ def test_quad_fc_answers_every_sample_once_and_comes_back_after_a_drop(tmp_path:
         finally:
             sim.close()
             fc.stop()
+
+
+@pytest.mark.process
+@pytest.mark.usefixtures("kernels_warm")
+def test_our_fc_on_our_plant_over_pxs_tcp_interface_flies_as_offline(tmp_path: Path) -> None:
+    """The path PX4's own firmware would take with our plant: `quad-plant --listen tcp:`, our
+    FC connected by `quad-sitl fly --simulator`; the same model on both sides, so SITL and
+    offline agree (the plant sends the exact state, STATE64, before its HIL_SENSOR)."""
+    import json
+
+    from missions import Loop, gains_path, read_parm
+
+    params = Loop.PAPER.applied(read_parm(gains_path("paper-pso")))
+    plant = runner.start("plant", ["sim_plant", "--listen", "tcp:127.0.0.1:0", "--unpaced",
+                                   *(f"--param={k}={v!r}" for k, v in params.items())],
+                         tmp_path)
+    try:
+        r = runner.run(["groundstation.sitl.launcher", "fly", "hover", "--gains",
+                        str(gains_path("paper-pso")), "--simulator",
+                        f"tcp:127.0.0.1:{plant.ready['port']}", "--hover-s", "6",
+                        "--report", str(tmp_path / "report"), "--timeout", "120"], 180)
+    finally:
+        plant.stop()
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    doc = json.loads((tmp_path / "report" / "report.json").read_text())
+    assert doc["verdict"] == "agree", doc["ise_rel_diff"]
