@@ -37,6 +37,8 @@ sys.path.insert(0, str(ROOT))
 from common.airframe import airframe_from_params  # noqa: E402
 from missions import read_airframe  # noqa: E402
 
+INTEGRATORS = {"radau": "Radau", "rk45": "RK45"}  # solve_ivp's names
+
 
 def paper_params() -> dict:
     """The paper's quadrotor in RotorPy's dict: Table I's mass and inertia, b as k_eta, d as
@@ -112,7 +114,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--ground", choices=("rotorpy", "plant"), default="rotorpy")
     ap.add_argument("--tau-s", type=float, default=None, help="motor lag (default: the "
                     "vehicle's; the paper's: 1e-6 s, the shortest RotorPy accepts)")
-    ap.add_argument("--integrator", choices=("radau", "rk45"), default="radau",
+    ap.add_argument("--integrator", choices=tuple(INTEGRATORS), default="radau",
                     help="PX4Multirotor's solve_ivp method: radau (its default: rtol 1e-3, "
                          "max_step 0.01) or rk45 (same tolerances; 4 x faster here, for "
                          "motor lags of 1 ms and more)")
@@ -133,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
           f"tau_m={q['tau_m']:g} integrator={a.integrator}", flush=True)
     vehicle = PX4Multirotor(q, aero=a.aero, enable_ground=a.ground == "rotorpy",
                             mavlink_url=f"tcpin:127.0.0.1:{a.port}",
-                            integrator_kwargs={"method": a.integrator.upper(), "rtol": 1e-3,
+                            integrator_kwargs={"method": INTEGRATORS[a.integrator], "rtol": 1e-3,
                                                "atol": 1e-6, "max_step": 0.01})
     missed = count_missed_answers(vehicle)
     state = copy.deepcopy(vehicle.initial_state)
