@@ -120,10 +120,13 @@ def vehicle_params(name: str) -> dict[str, float]:
 
 
 def tune(name: str, algo: str, seed: int, budget: Budget, cases: tuple[str, ...],
-         sensing: Sensing | None = None) -> dict[str, Any]:
-    """Tune controller ``name`` with ``algo`` from ``seed``; the best 18 gains and its F."""
+         sensing: Sensing | None = None, params: dict[str, float] | None = None
+         ) -> dict[str, Any]:
+    """Tune controller ``name`` with ``algo`` from ``seed``; the best 18 gains and its F.
+    ``params``: the vehicle flown (a parameter set with CTRL_TYPE ``name``; default the
+    paper's loop, :func:`vehicle_params`)."""
     spec = controller_named(name)
-    vc = configs_from_params(vehicle_params(name))
+    vc = configs_from_params(params if params is not None else vehicle_params(name))
     fspec = FitnessSpec(cases=tuple(Case.parse(c) for c in cases), ctrl=vc.ctrl,
                         plant=vc.plant, guidance=vc.guidance, sensing=sensing)
     fitness = BatchFitness(fspec)

@@ -39,6 +39,9 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from fc.core.controllers import CONTROLLERS
+from groundstation.tuning.compare import Budget
+from groundstation.tuning.compare import tune as tune_controller
 from groundstation.tuning.fitness import (
     AGGREGATES,
     BatchFitness,
@@ -92,7 +95,8 @@ def package_versions() -> dict[str, str]:
 
 
 def add_parser(subparsers: Any) -> None:
-    p = subparsers.add_parser("run", help="tune the 12 SMC gains by PSO or cuckoo search",
+    p = subparsers.add_parser("run", help="tune a controller's gains by PSO or cuckoo search "
+                              "(the SMC's twelve by default; --controller another's)",
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", required=True, choices=ALGORITHMS)
@@ -276,12 +280,45 @@ def compare_with_shipped(best_f: float, doc: dict[str, Any]) -> str | None:
     return None
 
 
+def run_other_controller(args: argparse.Namespace, setup: ModelSetup, out: Path,
+                         console: Console) -> int:
+    """`quad-tune run --controller pid|sta|ismc`: that controller's own slots and search box
+    (groundstation.tuning.compare.tune, as `quad-tune compare` tunes it) on the same vehicle
+    and cases; its gains written with the parameters it was tuned with."""
+    name = next(n for n, c in CONTROLLERS.items()
+                if c.ctrl_type == int(setup.vehicle.values["CTRL_TYPE"]))
+    if args.robust or args.sensors != "ideal" or args.dask or args.bounds != "log":
+        raise ValueError(f"--controller {name}: --robust, --sensors, --dask and --bounds are "
+                         "for the SMC's run; this one searches the controller's own box")
+    cases = (f"{args.scenario}:{args.disturbance}", *args.also)
+    params = dict(setup.vehicle.values)
+    got = tune_controller(name, args.algo, args.seed, Budget(args.particles, args.iterations, 1),
+                          cases, params=params)
+    carried = {n: setup.vehicle.values[n] for n in setup.sources}
+    # The twelve SMC gains (Table II PSO) ride along, as in the shipped sets: a gain file
+    # holds them for CTRL_TYPE 0 and its readers; CTRL_TYPE says what flies.
+    write_parm(out, {**PAPER_PSO.to_params(), **got["gains"], **carried},
+               f"{name.upper()} gains tuned by {args.algo.upper()} (quad-tune run), seed "
+               f"{args.seed}, {args.particles} x {args.iterations}, its own box\n"
+               f"fitness {' + '.join(cases)}: best F = {got['best_F']!r}\n"
+               "SMC_* are Table II's PSO gains, carried for CTRL_TYPE 0")
+    js = out.with_suffix(".json")
+    write_text_atomic(js, json.dumps(_finite({**got, "cases": cases, "params": setup.sources,
+                                              "command": " ".join(sys.argv)}), indent=2,
+                                     allow_nan=False) + "\n")
+    console.print(f"best F = {got['best_F']:.6g} after {got['n_evaluations']} evaluations, "
+                  f"{got['wall_s']:.1f} s\ngains: {out}\nrecord: {js}")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace, console: Console) -> int:
     out = Path(args.output)
     if out.suffix != ".parm":
         raise ValueError(f"-o {out}: the output must be a .parm file")
     setup = base_setup(args)
     console.print(f"vehicle: {setup.describe()}")
+    if setup.vehicle.ctrl.kind != "smc":
+        return run_other_controller(args, setup, out, console)
     spec = build_spec(args, setup)
     client = None
     if args.dask:
