@@ -155,8 +155,20 @@ def fence_to_items(fence: Fence) -> tuple[MissionItem, ...]:
     return tuple(items)
 
 
+def is_no_circle(item: MissionItem) -> bool:
+    """A circle item of radius 0: "no circle" (MAVSDK's way to send none)."""
+    return item.command in CIRCLE_COMMANDS and item.param1 == 0.0
+
+
+def no_circles(items: tuple[MissionItem, ...] | list[MissionItem]) -> int:
+    """How many of ``items`` are zero-radius circles (left out of the fence kept)."""
+    return sum(is_no_circle(item) for item in items)
+
+
 def fence_item_error(item: MissionItem) -> tuple[str, str] | None:
     """(field, why) if one FENCE item cannot be taken on its own, else None."""
+    if item.command in FENCE_COMMANDS and item.frame in FENCE_FRAMES and is_no_circle(item):
+        return None
     if item.command not in FENCE_COMMANDS:
         names = ", ".join(f"{c} {n}" for c, n in sorted(FENCE_COMMANDS.items()))
         return "command", f"command {item.command} is not a fence item (use {names})"
@@ -173,7 +185,8 @@ def fence_item_error(item: MissionItem) -> tuple[str, str] | None:
     elif item.command in CIRCLE_COMMANDS:
         r = item.param1
         if not (math.isfinite(r) and 0.0 < r <= MAX_RADIUS_M):
-            return "param1", f"radius (param1) {r} m must be > 0 and at most {MAX_RADIUS_M:g} m"
+            return "param1", (f"radius (param1) {r} m must be > 0 and at most "
+                              f"{MAX_RADIUS_M:g} m (0: no circle)")
     elif not (math.isfinite(item.alt_m) and ALT_RANGE_M[0] <= item.alt_m <= ALT_RANGE_M[1]):
         return "z", f"return point altitude {item.alt_m} m must be finite"
     return None
@@ -212,7 +225,9 @@ def fence_from_items(items: tuple[MissionItem, ...] | list[MissionItem]) -> Fenc
             polygons.append(poly)
             i += n
             continue
-        if item.command in CIRCLE_COMMANDS:
+        if is_no_circle(item):
+            pass
+        elif item.command in CIRCLE_COMMANDS:
             circles.append(FenceCircle(item.command == CIRCLE_COMMANDS[0],
                                        (item.lat_deg, item.lon_deg), item.param1))
         else:

@@ -69,6 +69,7 @@ from common.mavlink.messages import (
     param_request_read,
     param_set,
     param_value,
+    protocol_version,
     request_message,
     set_message_interval,
     set_mode,
@@ -113,7 +114,8 @@ __all__ = [
     "mission_item_int", "mission_item_reached", "mission_request", "mission_request_int",
     "mission_request_list", "mission_request_partial_list", "mission_set_current",
     "mission_write_partial_list", "named_value_float", "param_request_list",
-    "param_request_read", "param_set", "param_value", "request_message", "set_message_interval",
+    "param_request_read", "param_set", "param_value", "protocol_version", "request_message",
+    "set_message_interval",
     "set_mode", "set_position_target_local_ned", "setup_signing", "statustext", "sys_status",
     "timesync",
 ]
@@ -123,7 +125,7 @@ _EXPORT_PREFIXES = (
     "MAV_AUTOPILOT_", "MAV_PARAM_TYPE_", "MAV_FRAME_", "MAV_PROTOCOL_CAPABILITY_",
     "MAV_LANDED_STATE_", "MAV_SEVERITY_", "MAV_SYS_STATUS_", "MAVLINK_MSG_ID_",
     "POSITION_TARGET_TYPEMASK_", "MAV_COMP_ID_", "MAV_VTOL_STATE_", "GPS_FIX_TYPE_",
-    "MAV_BATTERY_", "ESTIMATOR_",
+    "MAV_BATTERY_", "ESTIMATOR_", "MAV_STANDARD_MODE_", "MAV_MODE_PROPERTY_",
 )
 
 

@@ -1,7 +1,8 @@
 """The MAVLink codec: the dialect, packing and parsing, the per-tick fast path, signing.
 
-Dialect: ``pymavlink.dialects.v20.common`` (MAVLink 2), chosen here, once, explicitly; no
-``mavutil``. The other modules of ``common.mavlink`` take the dialect from here.
+Dialect: pymavlink's ``development`` (MAVLink 2 ``common`` and the standard modes), chosen
+once, explicitly, in :mod:`.dialect`; no ``mavutil``. The other modules of ``common.mavlink``
+take the dialect from here.
 
 The per-tick plant <-> FC messages (``_FAST_TYPES``, common.hil) are packed and parsed by
 precompiled structs instead of pymavlink's generic framing; the bytes are pymavlink's
@@ -19,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeAlias
 
-from pymavlink.dialects.v20 import common as mavlink
+from common.mavlink.dialect import mavlink
 
 # The package's one logger: callers silence the MAVLink half by this name.
 log = logging.getLogger("common.mavlink")

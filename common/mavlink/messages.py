@@ -28,7 +28,7 @@ def message(msg_name: str, /, **fields: Any) -> MavMessage:
     """
     cls = getattr(mavlink, f"MAVLink_{msg_name.lower()}_message", None)
     if cls is None:
-        raise ValueError(f"no MAVLink message called {msg_name!r} in the common dialect")
+        raise ValueError(f"no MAVLink message called {msg_name!r} in the dialect")
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     unknown = set(fields) - set(cls.fieldnames)
     if unknown:
@@ -168,6 +168,13 @@ def message_interval(msg_id: int, interval_us: float) -> MavMessage:
 def autopilot_version(capabilities: int, flight_sw_version: int = 0, uid: int = 0) -> MavMessage:
     return message("AUTOPILOT_VERSION", capabilities=capabilities,
                    flight_sw_version=flight_sw_version, uid=uid)
+
+
+def protocol_version(min_version: int = 100, max_version: int = 200) -> MavMessage:
+    """PROTOCOL_VERSION of a MAVLink 2 component (100 = 1.0, 200 = 2.0); the XML and library
+    hashes are zero: pymavlink's generated code does not carry them."""
+    return message("PROTOCOL_VERSION", version=max_version, min_version=min_version,
+                   max_version=max_version)
 
 
 def statustext(severity: int, text: str) -> MavMessage:

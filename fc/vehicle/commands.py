@@ -38,6 +38,7 @@ from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services.command import Handler
 from fc.vehicle.services.params import Sender
+from fc.vehicle.standard_modes import mode_of_standard
 from fc.vehicle.streams import Streams, stream_name
 
 FORCE_DISARM_MAGIC = 21196.0
@@ -177,6 +178,18 @@ def set_mode(p: CommandContext, a: Params, frame: int | None) -> int:
     return unsupported(p, f"Mode main {main} sub {sub} not supported")
 
 
+def set_standard_mode(p: CommandContext, a: Params, frame: int | None) -> int:
+    """DO_SET_STANDARD_MODE: param1 a MAV_STANDARD_MODE, entered as DO_SET_MODE enters its
+    PX4 mode (fc.vehicle.standard_modes has the table)."""
+    standard = whole(a[0], 0, 255)
+    mode = None if standard is None else mode_of_standard(standard)
+    if mode is None:
+        return unsupported(p, f"Standard mode {a[0]!r} not supported")
+    main, sub = mode
+    return set_mode(p, (float(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub),
+                        *a[3:]), frame)
+
+
 def mission_start(p: CommandContext, a: Params, frame: int | None) -> int:
     """MISSION_START: param1 first_item (NaN or 0: from the start, as the spec's default);
     a MISSION_SET_CURRENT chooses the item a mode change to mission resumes from."""
@@ -221,12 +234,13 @@ def _stream_of(msg_id: int | None) -> str | None:
 
 
 def request_message(p: CommandContext, a: Params, frame: int | None) -> int:
-    """REQUEST_MESSAGE: param1 the message id, sent now; UNSUPPORTED for one not streamed."""
+    """REQUEST_MESSAGE: param1 the message id, sent now (param2 the AVAILABLE_MODES index,
+    0 all); UNSUPPORTED for a message the FC does not send (COMPONENT_METADATA: QGC then
+    moves on at once)."""
     name = _stream_of(whole(a[0], 0, MAX_MSG_ID))
     if name is None:
         return int(ml.MAV_RESULT_UNSUPPORTED)
-    p.streams.send(name)
-    return int(ml.MAV_RESULT_ACCEPTED)
+    return accepted_or_denied(p, p.streams.request(name, a[1]))
 
 
 def set_message_interval(p: CommandContext, a: Params, frame: int | None) -> int:
@@ -271,6 +285,7 @@ HANDLERS: dict[int, CommandHandler] = {
     ml.MAV_CMD_NAV_LAND: land,
     ml.MAV_CMD_NAV_RETURN_TO_LAUNCH: return_to_launch,
     ml.MAV_CMD_DO_SET_MODE: set_mode,
+    ml.MAV_CMD_DO_SET_STANDARD_MODE: set_standard_mode,
     ml.MAV_CMD_MISSION_START: mission_start,
     ml.MAV_CMD_REQUEST_MESSAGE: request_message,
     ml.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,

@@ -28,9 +28,12 @@ checkout).
 
 from __future__ import annotations
 
+import hashlib
 import importlib.metadata
 import math
+import platform
 import re
+import sys
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -50,25 +53,40 @@ from common.state_layout import (
     X_Y,
     X_Z,
 )
+from fc.core.control import O_OMEGA
+from fc.vehicle import standard_modes
 from fc.vehicle.flight import Flight
 
-# Default stream intervals, s. Position and attitude at 10 Hz as PX4 sends them to a GCS.
+# Default stream intervals, s. Position and attitude at 10 Hz as PX4 sends them to a GCS;
+# VFR_HUD at 4 Hz and ALTITUDE at 1 Hz, PX4's rates on a ground-station link (its mavlink
+# module's MAVLINK_MODE_NORMAL); CURRENT_MODE at the standard modes spec's nominal 0.5 Hz
+# (and at once on a change, fc.vehicle.vehicle.poll).
 DEFAULT_STREAMS: dict[str, float] = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "ATTITUDE": 0.1,
     "ATTITUDE_QUATERNION": 0.1, "LOCAL_POSITION_NED": 0.1, "GLOBAL_POSITION_INT": 0.2,
     "GPS_RAW_INT": 1.0, "HOME_POSITION": 2.0, "BATTERY_STATUS": 1.0, "MISSION_CURRENT": 1.0,
-    "ESTIMATOR_STATUS": 1.0,
+    "ESTIMATOR_STATUS": 1.0, "VFR_HUD": 0.25, "ALTITUDE": 1.0, "CURRENT_MODE": 2.0,
 }
-# Sent on request only (REQUEST_MESSAGE), not streamed.
-ON_REQUEST = ("AUTOPILOT_VERSION",)
+# Not streamed by default: sent on REQUEST_MESSAGE, or streamed once SET_MESSAGE_INTERVAL
+# gives them an interval.
+ON_REQUEST = ("AUTOPILOT_VERSION", "PROTOCOL_VERSION", "AVAILABLE_MODES",
+              "AVAILABLE_MODES_MONITOR")
+SENDABLE = (*DEFAULT_STREAMS, *ON_REQUEST)
+"""Every state message the FC sends: each can be requested and given an interval."""
 
 BATTERY_BIT = ml.MAV_SYS_STATUS_SENSOR_BATTERY
 PREARM_BIT = ml.MAV_SYS_STATUS_PREARM_CHECK
 GEOFENCE_BIT = ml.MAV_SYS_STATUS_GEOFENCE
 LOGGING_BIT = ml.MAV_SYS_STATUS_LOGGING
+# What the vehicle does, each bit for a handler it has: parameters travel as REAL32 with
+# integers cast to float (fc.vehicle.services.params), which is PARAM_ENCODE_C_CAST;
+# offboard takes local, global and attitude setpoints (fc.vehicle.services.offboard).
 CAPABILITIES = (ml.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | ml.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | ml.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | ml.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
                 | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | ml.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | ml.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | ml.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 PACKAGE = "quad-smc-sitl"
@@ -151,7 +169,22 @@ def software_version() -> tuple[int, bytes]:
 
 SOFTWARE_VERSION = software_version()
 """Read once, when the FC starts."""
-_IDS = {ml.message_id(n): n for n in (*DEFAULT_STREAMS, *ON_REQUEST)}
+_IDS = {ml.message_id(n): n for n in SENDABLE}
+
+
+def vehicle_uid(sysid: int) -> tuple[int, list[int]]:
+    """AUTOPILOT_VERSION's uid and uid2: a hash of the host's name and the vehicle's system
+    id, so two vehicles (or two machines) differ and one vehicle keeps its uid across
+    restarts, as a board's serial number does; never 0 (QGC reads 0 as "no uid")."""
+    digest = hashlib.blake2b(f"{platform.node()}/{PACKAGE}/{sysid}".encode(),
+                             digest_size=26).digest()
+    return int.from_bytes(digest[:8], "little") or 1, list(digest[8:])
+
+
+def python_version_word() -> int:
+    """os_sw_version: the Python running the FC, in flight_sw_version's encoding."""
+    v = sys.version_info
+    return encode_version(f"{v.major}.{v.minor}.{v.micro}")
 
 
 def stream_name(msg_id: int) -> str | None:
@@ -198,17 +231,33 @@ class Streams:
 
     def __init__(self, proc: StreamSource) -> None:
         self.proc = proc
-        self.intervals = dict(DEFAULT_STREAMS)
+        self.intervals = {name: DEFAULT_STREAMS.get(name, math.inf) for name in SENDABLE}
         self.next_due = {k: 0.0 for k in self.intervals}
 
     def set_interval(self, name: str, interval_us: float) -> bool:
-        """SET_MESSAGE_INTERVAL semantics; False if ``name`` is not a stream."""
+        """SET_MESSAGE_INTERVAL semantics (-1 stop, 0 the default: none for the messages
+        sent on request only); False if ``name`` is not a message the FC sends."""
         if name not in self.intervals or not math.isfinite(interval_us):
             return False
         self.intervals[name] = math.inf if interval_us < 0 else (
-            DEFAULT_STREAMS[name] if interval_us == 0 else interval_us * 1e-6)
+            DEFAULT_STREAMS.get(name, math.inf) if interval_us == 0 else interval_us * 1e-6)
         self.next_due[name] = 0.0
         return True
+
+    def request(self, name: str, param2: float = 0.0) -> str | None:
+        """REQUEST_MESSAGE: ``name`` now; param2 picks the mode of AVAILABLE_MODES (0 all,
+        else its 1-based index). The reason when it cannot be sent, else None."""
+        if name == "AVAILABLE_MODES":
+            index = int(param2) if math.isfinite(param2) and param2 == int(param2) else -1
+            msgs = standard_modes.available_modes(index)
+            if msgs is None:
+                return (f"Available modes: no mode {param2!r}, modes are "
+                        f"1..{len(standard_modes.AVAILABLE)} (0 all)")
+            for msg in msgs:
+                self.proc.send(msg)
+            return None
+        self.send(name)
+        return None
 
     def interval_us(self, name: str) -> float:
         """MESSAGE_INTERVAL's value: us, -1 when stopped."""
@@ -225,6 +274,10 @@ class Streams:
         p = self.proc
         if name == "MISSION_CURRENT":
             p.send_mission_current()
+            return
+        if name == "AVAILABLE_MODES":  # streamed: every mode
+            for msg in standard_modes.available_modes(0) or ():
+                p.send(msg)
             return
         msg = self.build(name)
         if msg is not None:
@@ -292,9 +345,46 @@ class Streams:
         if name == "BATTERY_STATUS":
             b = f.battery
             return ml.battery_status(b.voltage_v, b.current_a, b.consumed_mah, b.remaining_pct)
+        return self.build_other(name)
+
+    def build_other(self, name: str) -> Any:
+        """The messages of the instrument panel, the modes and the vehicle's identity."""
+        p = self.proc
+        f, x = p.flight, p.flight.x
+        if name == "VFR_HUD":
+            return self.vfr_hud()
+        if name == "ALTITUDE":
+            _, _, alt = enu_to_geodetic(float(x[X_X]), float(x[X_Y]), float(x[X_Z]), p.home)
+            # The local origin is home: local and relative altitude are one.
+            return ml.message("ALTITUDE", time_usec=int(f.t_s * 1e6), altitude_monotonic=alt,
+                              altitude_amsl=alt, altitude_local=float(x[X_Z]),
+                              altitude_relative=float(x[X_Z]), altitude_terrain=math.nan,
+                              bottom_clearance=math.nan)
+        if name == "CURRENT_MODE":
+            return standard_modes.current_mode(f.mode)
+        if name == "AVAILABLE_MODES_MONITOR":
+            return standard_modes.modes_monitor()
+        if name == "PROTOCOL_VERSION":
+            return ml.protocol_version()
         if name == "AUTOPILOT_VERSION":
             version, custom = SOFTWARE_VERSION
+            uid, uid2 = vehicle_uid(p.sysid)
             return ml.message("AUTOPILOT_VERSION", capabilities=CAPABILITIES,
                               flight_sw_version=version, middleware_sw_version=version,
-                              flight_custom_version=list(custom), uid=p.sysid)
+                              os_sw_version=python_version_word(),
+                              flight_custom_version=list(custom), uid=uid, uid2=uid2)
         return None
+
+    def vfr_hud(self) -> Any:
+        """VFR_HUD: no airspeed sensor and no wind estimate, so airspeed is ground speed (as
+        PX4 without one); throttle is the rotors' thrust share, sum(omega^2)/(4 omega_max^2)."""
+        p = self.proc
+        f, x = p.flight, p.flight.x
+        _, _, alt = enu_to_geodetic(float(x[X_X]), float(x[X_Y]), float(x[X_Z]), p.home)
+        speed = math.hypot(float(x[X_DX]), float(x[X_DY]))
+        omega = f.out[O_OMEGA:O_OMEGA + 4]
+        share = float((omega * omega).sum()) / (4.0 * f.omega_max * f.omega_max)
+        heading_deg = round(math.degrees(math.pi / 2 - float(x[X_PSI]))) % 360
+        return ml.message("VFR_HUD", airspeed=speed, groundspeed=speed, heading=heading_deg,
+                          throttle=min(100, max(0, round(share * 100))), alt=alt,
+                          climb=float(x[X_DZ]))

@@ -382,6 +382,7 @@ class Vehicle:
                 mission.send_current()
             self.reported_state = state
             self.streams.next_due["HEARTBEAT"] = 0.0
+            self.streams.next_due["CURRENT_MODE"] = 0.0  # the spec: emitted on a change
         self.streams.tick(now_wall_s)
         self.texts(self.failsafes.check_link(now_wall_s))
 

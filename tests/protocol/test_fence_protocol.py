@@ -91,8 +91,8 @@ BAD_UPLOADS = {
                        for k, i in enumerate(_poly(3))], ml.MAV_MISSION_INVALID_PARAM6_Y),
     "no position": ([MissionItem(5003, 0, 5.0, 0, 0, 0, math.nan, math.nan, 0.0)],
                     ml.MAV_MISSION_INVALID_PARAM5_X),
-    "radius 0": ([MissionItem(5003, 0, 0.0, 0, 0, 0, LAT, LON, 0.0)],
-                 ml.MAV_MISSION_INVALID_PARAM1),
+    "radius nan": ([MissionItem(5003, 0, math.nan, 0, 0, 0, LAT, LON, 0.0)],
+                   ml.MAV_MISSION_INVALID_PARAM1),
     "radius -5": ([MissionItem(5004, 5, -5.0, 0, 0, 0, LAT, LON, 0.0)],
                   ml.MAV_MISSION_INVALID_PARAM1),
     "bow tie": ([dataclasses.replace(_poly(4)[k], lat_deg=lat, lon_deg=lon)
@@ -117,6 +117,22 @@ def test_refused_fence_upload_leaves_the_fence_unchanged(name: str) -> None:
         assert "fence" in str(err.value)  # the vehicle's STATUSTEXT says what was wrong
         assert v.store.fence.version == version and same_fence(v.store.fence.get(), FENCE)
         assert v.store.get() == ()  # and the mission was never touched
+
+
+def test_zero_radius_circle_is_stored_as_no_circle_and_said() -> None:
+    """MAVSDK's geofence example sends its polygon with Circle(Point(0, 0), 0): "no circle"
+    (PX4 takes it). The polygon is kept, the circle is not, and a STATUSTEXT says so."""
+    none = MissionItem(5003, 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)  # centre 0, 0: no position
+    with Vehicle() as v:
+        c = v.client()
+        _fence_items_upload(c, _poly(4) + [none])
+        kept = v.store.fence.get()
+        assert len(kept.polygons) == 1 and kept.circles == ()
+        downloaded = c.fence_download()
+        assert len(downloaded.polygons) == 1 and downloaded.circles == ()
+        assert len(v.store.fence.items()) == 4  # what a download sends: the polygon only
+        assert any("circle(s) of radius 0: no circle" in t for t in c.statustexts), \
+            c.statustexts
 
 
 def _direct():  # type: ignore[no-untyped-def]

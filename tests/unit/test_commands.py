@@ -53,6 +53,10 @@ class FakeStreams:
     def send(self, name: str) -> None:
         self.sent.append(name)
 
+    def request(self, name: str, param2: float = 0.0) -> str | None:
+        self.sent.append(name)
+        return None
+
     def set_interval(self, name: str, interval_us: float) -> bool:
         if name not in self.intervals or not math.isfinite(interval_us):
             return False

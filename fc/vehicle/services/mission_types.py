@@ -31,7 +31,13 @@ from common.mavlink import MavMessage
 from fc.vehicle.services.params import Sender
 from fc.vehicle.services.status import StatusSender
 from fc.vehicle.stores import FenceStore, MissionStore, RallyStore
-from missions.fence import FenceError, fence_from_items, fence_item_error
+from missions.fence import (
+    FenceError,
+    fence_from_items,
+    fence_item_error,
+    is_no_circle,
+    no_circles,
+)
 from missions.model import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_MISSION,
@@ -297,7 +303,8 @@ class FenceProtocol(PlaceProtocol):
     def check(self, msg: MavMessage, seq: int) -> MissionItem | Refusal:
         # No home altitude: a fence item's altitude is not used.
         item = item_from_wire(msg, raw_position=True)
-        bad = self.unset(msg) or fence_item_error(item)
+        # A zero-radius circle is "no circle" wherever its centre is (MAVSDK sends 0, 0).
+        bad = (None if is_no_circle(item) else self.unset(msg)) or fence_item_error(item)
         refusal = self.refused(seq, bad, sent_position(msg))
         return item if refusal is None else refusal
 
@@ -305,6 +312,11 @@ class FenceProtocol(PlaceProtocol):
         return fence_from_items(items) if items else Fence()
 
     def announce(self, kept: Fence, up: Upload | None) -> None:
+        dropped = no_circles(up.items) if up is not None else 0
+        if dropped:
+            # Fits one STATUSTEXT (50 characters).
+            self.service.status.send(ml.MAV_SEVERITY_INFO,
+                                     f"Geofence: {dropped} circle(s) of radius 0: no circle")
         zones = kept.zone_names()
         self.service.status.send(ml.MAV_SEVERITY_INFO, f"Geofence: {len(zones)} zones stored"
                                  if zones else "Geofence: cleared (no zones)")
