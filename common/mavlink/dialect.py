@@ -9,7 +9,7 @@ in it unchanged (development.xml includes common.xml).
 Why PROTOCOL_VERSION by hand: QGC asks for it (MAV_CMD_REQUEST_MESSAGE 300) and falls back to
 MAVLink 1 for the session when it gets none; pymavlink 2.4.50 generates it in no dialect. The
 class below is what mavgen writes for its five fields (minimal.xml), CRC_EXTRA 217 as
-mavgen computes it from them (tests/protocol/test_link.py checks it).
+mavgen computes it from them (tests/protocol/test_streams.py checks it).
 """
 
 from __future__ import annotations

@@ -253,3 +253,25 @@ def test_offboard_attitude_py_climbs_rolls_and_lands(tmp_path: Path) -> None:
     else:
         assert any("Landing detected" in t[2] for t in run.texts), run.texts
         assert x[-1, X_Z] < 0.3, f"disarmed at {x[-1, X_Z]:.2f} m"
+
+
+
+def test_geofence_py_is_refused_by_mavsdk_server_itself(tmp_path: Path) -> None:
+    """geofence.py uploads an inclusion square of +-0.0001 deg around home together with
+    Circle(Point(0, 0), 0), which its comment calls the way to send no circle. The FC takes
+    that (tests/protocol/test_fence_protocol.py replays the items as MAVSDK puts them on the
+    wire), but the mavsdk_server that mavsdk-grpc 4.0.5 ships refuses a zero radius itself,
+    with INVALID_ARGUMENT, before any MAVLink is sent: measured with a bare listener in
+    place of the vehicle, this GeofenceData sends no MISSION_COUNT, the same with radius 10
+    sends MISSION_COUNT 5 and its five items. So the unmodified example cannot complete
+    against any vehicle with this MAVSDK; this test pins that the refusal is MAVSDK's (the FC
+    never saw an upload), and fails once a MAVSDK sends the upload: then it must pass with
+    the circle stored as none."""
+    run = run_example("geofence.py", tmp_path, deadline_s=30.0, landed_within_s=0.0)
+    print(f"\n{run.summary()}\ntexts: {[t[2] for t in run.texts]}")
+    assert "Geofence uploaded!" not in run.output
+    assert "GeofenceError: INVALID_ARGUMENT" in run.output, run.output
+    fence_texts = [t for t in run.texts if "eofence" in t[2] or "fence" in t[2]]
+    assert fence_texts == [], fence_texts  # the FC got no upload, so said nothing
+    assert not list((tmp_path / "sitl").rglob("fence.json"))  # and stored none
+    assert not run.armed.any()

@@ -121,11 +121,12 @@ def test_refused_fence_upload_leaves_the_fence_unchanged(name: str) -> None:
 
 def test_zero_radius_circle_is_stored_as_no_circle_and_said() -> None:
     """MAVSDK's geofence example sends its polygon with Circle(Point(0, 0), 0): "no circle"
-    (PX4 takes it). The polygon is kept, the circle is not, and a STATUSTEXT says so."""
-    none = MissionItem(5003, 0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)  # centre 0, 0: no position
+    (PX4 takes it). As MAVSDK puts them on the wire (frame GLOBAL_INT, the circle's x = y =
+    0): the polygon is kept, the circle is not, and a STATUSTEXT says so."""
+    none = MissionItem(5003, 5, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)  # centre 0, 0: no position
     with Vehicle() as v:
         c = v.client()
-        _fence_items_upload(c, _poly(4) + [none])
+        _fence_items_upload(c, [dataclasses.replace(i, frame=5) for i in _poly(4)] + [none])
         kept = v.store.fence.get()
         assert len(kept.polygons) == 1 and kept.circles == ()
         downloaded = c.fence_download()
