@@ -37,6 +37,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from common import mavlink as ml
+from common.argv import OptionUnused, given_options
 from common.clock import (
     FixedRateClock,
     add_loop_arguments,
@@ -187,8 +188,9 @@ class FcProcess:
         self.gcs = MultiLink(gcs_links, compid=COMPID)
         self.log_path = Path(a.log_file) if a.log_file else \
             state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
+        # Records are stamped with sim time; epoch_us dates them (tlog readers want Unix us).
         self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S,
-                                  max_queued=a.log_queue)
+                                  max_queued=a.log_queue, epoch_us=int(time.time() * 1e6))
         self.vehicle: Vehicle = build_vehicle(registry, store, home, a.sysid, self.gcs,
                                               self.plant, self.tlog, bool(a.realtime),
                                               self.link_errors, log_dir=state / "logs")
@@ -463,6 +465,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     fc_options.add_arguments(ap)
     ap.set_defaults(rt_priority=-1)  # not given: REALTIME_RT_PRIORITY in real time, else 0
     a = ap.parse_args(argv)
+    given = given_options(ap, argv)
+    try:
+        fc_options.refuse_unused(a, given)  # no option given and unused
+    except OptionUnused as exc:
+        ap.error(str(exc))
+    if a.realtime and "spin_us" in given:
+        ap.error("--spin-us: with --realtime the loop keeps its own clock and never polls "
+                 "for the plant's next state; drop it, or run lockstep")
     a.rt_priority = a.rt_priority if a.rt_priority >= 0 else REALTIME_RT_PRIORITY * a.realtime
     check_loop_arguments(ap, a)
     return a

@@ -37,12 +37,20 @@ class TlogWriter:
     on counts in ``dropped``; nothing is raised to the caller. ``close`` drains and joins the
     writer with a deadline. ``open_fn(path)`` opens the file (a seam for tests: a file whose
     writes are slow); it must return an unbuffered binary file (``write`` returns the count).
+
+    Time stamps: tlog readers (pymavlink's mavlogdump.py, MAVExplorer) read them as Unix
+    time. A caller that stamps records with its own clock (the FC: simulated time from 0)
+    passes ``epoch_us``, the Unix time in us its clock's zero stands for (the wall clock at
+    the flight's start): every stamp given is written as ``epoch_us + t_us``, so the log is
+    dated and a lockstep log keeps its order and spacing. A record stamped by nobody
+    (``t_us`` None) gets the wall clock.
     """
 
     def __init__(self, path: str | os.PathLike[str], flush_interval_s: float = 1.0,
                  max_queued: int = 65_536, drain_interval_s: float = 0.02,
-                 open_fn: Callable[[Path], Any] | None = None) -> None:
+                 open_fn: Callable[[Path], Any] | None = None, epoch_us: int = 0) -> None:
         self.path = Path(path)
+        self.epoch_us = int(epoch_us)
         self.flush_interval_s = flush_interval_s
         self.drain_interval_s = drain_interval_s
         self.max_queued = max_queued
@@ -73,7 +81,8 @@ class TlogWriter:
         """Queue one packet; ``t_us`` defaults to the wall clock (what tlog readers expect).
 
         Never blocks on the disk and never raises for a disk problem."""
-        rec = self._pack(int(time.time() * 1e6) if t_us is None else int(t_us)) + bytes(buf)
+        rec = self._pack(int(time.time() * 1e6) if t_us is None
+                         else self.epoch_us + int(t_us)) + bytes(buf)
         with self._lock:
             if len(self._queue) < self.max_queued and self.error is None:
                 if not self._closed:
@@ -84,7 +93,7 @@ class TlogWriter:
 
     def write_packets(self, bufs: Sequence[bytes | bytearray], t_us: int) -> None:
         """Queue several packets with one time stamp (one lock for a control tick's)."""
-        stamp = self._pack(int(t_us))
+        stamp = self._pack(self.epoch_us + int(t_us))
         with self._lock:
             if len(self._queue) + len(bufs) <= self.max_queued and self.error is None:
                 if not self._closed:

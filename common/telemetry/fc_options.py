@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from common.argv import OptionUnused, flag
+
 # Layout "both" (the default): the tick sample at the control rate, and each per-tick
 # stream on its own docs/architecture.md section 10 key (uav/<sysid>/telem/attitude ...) for plain
 # Zenoh clients, one tick in STREAM_DECIMATE (50 Hz at 500 Hz).
@@ -66,3 +68,22 @@ def forward_argv(a: argparse.Namespace, instance: int = 0) -> list[str]:
             value = tm.offset_endpoints(value, instance)
         out += [act.option_strings[0], str(value)]
     return out
+
+
+def option_dests() -> tuple[str, ...]:
+    """The dests of the options that act only with telemetry on (all but --telemetry)."""
+    ap = argparse.ArgumentParser(add_help=False)
+    add_arguments(ap)
+    return tuple(act.dest for act in ap._actions
+                 if act.option_strings and act.dest != "telemetry")
+
+
+def refuse_unused(a: argparse.Namespace, given: set[str]) -> None:
+    """OptionUnused for a telemetry option ``given`` with --telemetry off: it would do
+    nothing (issue 24)."""
+    if a.telemetry != "off":
+        return
+    unused = [d for d in option_dests() if d in given]
+    if unused:
+        raise OptionUnused(f"{flag(unused[0])}: telemetry is off (--telemetry off), so it "
+                           "would do nothing; drop it, or use --telemetry zenoh")

@@ -45,10 +45,16 @@ def drop_stored_key(vehicle_dir: Path) -> bool:
     return True
 
 
+def drop_if_asked(vehicle_dir: Path, asked: bool) -> bool | None:
+    """--no-signing: :func:`drop_stored_key`'s answer; None when not asked."""
+    return drop_stored_key(vehicle_dir) if asked else None
+
+
 def vehicle_line(sysid: int, vehicle_dir: Path, fc_signing: str, key_option: str | None,
-                 dropped: bool) -> str:
+                 dropped: bool | None) -> str:
     """``vehicle N signing: ...``: on or off, and where the key came from (not ``vehicle
-    N:``, the one line per vehicle scripts read)."""
+    N:``, the one line per vehicle scripts read); ``dropped``: what --no-signing removed
+    (None: not asked)."""
     head = f"vehicle {sysid} signing:"
     if key_option:
         return f"{head} on, key from --signing-key {key_option} (handed over in SETUP_SIGNING)"
@@ -58,5 +64,7 @@ def vehicle_line(sysid: int, vehicle_dir: Path, fc_signing: str, key_option: str
                 "--no-signing removes it, --signing-key FILE sets another")
     if fc_signing == "option":
         return f"{head} on, key from the FC's --signing-key"
+    if dropped is False:  # asked for, with nothing to do: said, not silently ignored
+        return f"{head} off (--no-signing: no key was left in {vehicle_dir}, none removed)"
     return f"{head} off" + (f" (--no-signing removed the key left in "
                             f"{vehicle_dir / KEY_FILE})" if dropped else "")

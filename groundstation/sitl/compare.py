@@ -68,7 +68,8 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FlightLog:
-    """Every control tick of a log: sim time (s), the records (n, WIDTH), status texts, and
+    """Every control tick of a log: sim time (s), the records (n, WIDTH), status texts (sim
+    s, text: the record stamps are Unix time, sim time plus the flight's start), and
     the true state of each tick (n, 12; NaN where the log has no STATE64 of that time)."""
 
     t_s: FloatArray
@@ -90,13 +91,16 @@ class FlightLog:
 def read_flight_log(path: str | Path) -> FlightLog:
     t: list[float] = []
     rows: list[list[float]] = []
-    texts: list[tuple[float, str]] = []
+    raw_texts: list[tuple[int, str]] = []  # (record stamp, Unix us; text)
     truth_at: dict[int, list[float]] = {}
     nan12 = [math.nan] * 12
     truth: list[list[float]] = []
+    epoch_us: int | None = None  # the Unix time of sim time 0 (common.mavlink.TlogWriter)
     for t_us, msg in read_tlog(path):
         kind = msg.get_type()
         if kind == "DEBUG_FLOAT_ARRAY" and msg.name == flightlog.RECORD_NAME:
+            if epoch_us is None:  # a record is stamped with its own sim time
+                epoch_us = t_us - int(msg.time_usec)
             t.append(msg.time_usec * 1e-6)
             rows.append(list(msg.data[:flightlog.WIDTH]))
             truth.append(truth_at.pop(int(msg.time_usec), nan12))
@@ -104,9 +108,11 @@ def read_flight_log(path: str | Path) -> FlightLog:
             d = msg.data  # (hi, lo) float32 pairs: the plant's float64 state (common.hil)
             truth_at[int(msg.time_usec)] = [d[i] + d[i + 1] for i in range(0, 24, 2)]
         elif kind == "STATUSTEXT":
-            texts.append((t_us * 1e-6, str(msg.text)))
+            raw_texts.append((t_us, str(msg.text)))
     if not rows:
         raise ValueError(f"{path}: no controller records ({flightlog.RECORD_NAME}) in this log")
+    assert epoch_us is not None
+    texts = [((stamp - epoch_us) * 1e-6, text) for stamp, text in raw_texts]  # sim s
     return FlightLog(np.array(t), np.array(rows, dtype=np.float64), texts,
                      np.array(truth, dtype=np.float64))
 

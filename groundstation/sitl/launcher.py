@@ -36,6 +36,7 @@ from typing import Any
 from rich.console import Console
 
 from common import mavlink as ml
+from common.argv import given_options
 from common.errors import CommandRefused, QuadError
 from common.mavlink.modes import OFFBOARD
 from common.signing import key_from_file
@@ -175,6 +176,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    telemetry_hub.refuse_unused(a, a.given)  # no telemetry option silently unused
     key = key_from_file(a.signing_key) if a.signing_key else None
     # With a key, each FC gets it in SETUP_SIGNING on its own setup port (not on a command
     # line that every process on the machine can read).
@@ -182,6 +184,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
               vehicles=a.vehicles, **sensor_cli.sitl_options(a)) as sitl:
         if (hub := telemetry_hub.hub_of(a)) is not None:
+            hub = a.hub_listen = telemetry_hub.hub_endpoints(a, a.given)  # and --zenoh-listen
             router = telemetry_hub.start_hub(hub, workdir)
             sitl.children.append(router)  # stopped last, after the vehicles
             print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)
@@ -189,7 +192,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
             # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
             # the API port and the listen port offset by the instance number.
             listen = a.listen_base + i - 1 if a.listen_base else 0
-            dropped = a.no_signing and launcher_signing.drop_stored_key(workdir / f"vehicle{i}")
+            dropped = launcher_signing.drop_if_asked(workdir / f"vehicle{i}", a.no_signing)
             v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
                                  listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1)
                                  + telemetry_hub.fc_connect(a))
@@ -290,6 +293,8 @@ class _PlantClock:
 def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     """Set up, fly in SITL, compare with the offline run, write the report; 4 if they
     disagree."""
+    if (note := sensor_cli.pick_estimator(a, a.given)) is not None:
+        console.print(note)
     setup = _set_up_fly(a)
     flown = _fly_sitl(a, setup, console)
     comparison = compare_with_offline(setup, flown)
@@ -415,7 +420,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    a.given = given_options(ap, argv)  # what the user asked for, not the defaults
     console = Console(soft_wrap=True)  # a line piped to a script stays one line
     try:
         return int(a.func(a, console))

@@ -34,3 +34,14 @@ def sitl_options(a: argparse.Namespace) -> dict[str, Any]:
         extra += ["--wind", a.wind]
     return {"sensors": a.sensors, "estimator": a.estimator, "sensor_seed": a.sensor_seed,
             "plant_args": extra}
+
+
+def pick_estimator(a: argparse.Namespace, given: set[str]) -> str | None:
+    """`fly` as `up`: simulated sensors (--sensors other than ideal) without --estimator fly
+    on the EKF, not on the true state the sensors would then go unused by; the note saying
+    so, or None (the estimator as given or as defaulted)."""
+    if "estimator" in given or a.sensors == "ideal" or a.estimator == "ekf":
+        return None
+    a.estimator = "ekf"
+    return (f"--sensors {a.sensors} without --estimator: flying on the EKF's estimate, as "
+            "`quad-sitl up` does (--estimator truth flies on the true state)")

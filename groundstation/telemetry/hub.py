@@ -2,9 +2,16 @@
 convention's address, tcp/127.0.0.1:7447, started as a child through
 groundstation.sitl.runner (``python -m groundstation.telemetry.router``), so that with no
 options the vehicles, ``quad-gcs watch``/``record`` and any plain Zenoh client (whose
-default is to connect there) meet. The FCs are its clients (:func:`fc_connect`; the
-``--zenoh-mode/-connect/-listen`` options apply with ``--zenoh-hub none``); every vehicle
-uses the one hub, told apart by the sysid in its keys.
+default is to connect there) meet. The FCs are its clients (:func:`fc_connect`); every
+vehicle uses the one hub, told apart by the sysid in its keys.
+
+The ``--zenoh-*`` options beside the hub (:func:`refuse_unused`, :func:`hub_endpoints`):
+``--zenoh-listen EP,...`` is honoured by the hub, which listens there too (one router for
+every vehicle, so no per-vehicle offset), and said on each vehicle line;
+``--zenoh-lease-ms`` is the FCs' as given; ``--zenoh-mode peer`` and ``--zenoh-connect`` are
+refused with the reason (the FCs are the hub's clients and connect to it; ``--zenoh-hub
+none`` gives them as given). With ``--telemetry off`` every telemetry option is refused: it
+would do nothing.
 
 A port already taken is found before anything starts (a bind on it, as the router would)
 and refused naming the port and the ways out: ``--zenoh-hub tcp/127.0.0.1:PORT`` (the FCs
@@ -20,7 +27,14 @@ import re
 import socket
 from pathlib import Path
 
-from common.telemetry.options import DEFAULT_HUB, check_endpoint, offset_endpoints
+from common.argv import OptionUnused
+from common.telemetry import fc_options
+from common.telemetry.options import (
+    DEFAULT_HUB,
+    check_endpoint,
+    offset_endpoints,
+    split_endpoints,
+)
 from groundstation.sitl import runner
 
 _TCP = re.compile(r"^tcp/(\d+\.\d+\.\d+\.\d+):(\d+)$")
@@ -42,6 +56,34 @@ def hub_of(a: argparse.Namespace) -> str | None:
     if a.telemetry == "off" or a.zenoh_hub in ("", "none"):
         return None
     return check_endpoint(a.zenoh_hub, listen=True)
+
+
+def refuse_unused(a: argparse.Namespace, given: set[str]) -> None:
+    """OptionUnused for a telemetry option ``given`` that would do nothing as combined."""
+    if a.telemetry == "off" and "zenoh_hub" in given:
+        raise OptionUnused("--zenoh-hub: telemetry is off (--telemetry off), so no hub runs; "
+                           "drop it, or use --telemetry zenoh")
+    fc_options.refuse_unused(a, given)
+    if a.telemetry == "off":
+        return
+    hub = hub_of(a)
+    if hub is None:
+        return  # no hub: every --zenoh-* option goes to the FCs as given
+    if "zenoh_mode" in given and a.zenoh_mode != "client":
+        raise OptionUnused(f"--zenoh-mode {a.zenoh_mode}: beside the hub ({hub}) every FC is "
+                           "the hub's client; --zenoh-hub none runs the FCs as peers")
+    if "zenoh_connect" in given:
+        raise OptionUnused(f"--zenoh-connect {a.zenoh_connect}: beside the hub every FC "
+                           f"connects to the hub ({hub}); --zenoh-hub EP runs the hub there, "
+                           "--zenoh-hub none connects the FCs where --zenoh-connect says")
+
+
+def hub_endpoints(a: argparse.Namespace, given: set[str]) -> str:
+    """What the hub listens on: its endpoint, then --zenoh-listen's (comma-separated)."""
+    hub = hub_of(a)
+    assert hub is not None
+    extra = [] if "zenoh_listen" not in given else split_endpoints(a.zenoh_listen)
+    return ",".join([hub, *(check_endpoint(ep, listen=True) for ep in extra if ep != hub)])
 
 
 def check_free(endpoint: str) -> None:
@@ -69,9 +111,10 @@ def taken_message(endpoint: str) -> str:
 
 
 def start_hub(endpoint: str, log_dir: Path) -> runner.Child:
-    """The router child listening on ``endpoint``, started and READY (HubTaken if the port
-    is in use, before or as it starts)."""
-    check_free(endpoint)
+    """The router child listening on ``endpoint`` (comma-separated: each of them), started
+    and READY (HubTaken if a port is in use, before or as it starts)."""
+    for ep in split_endpoints(endpoint):
+        check_free(ep)
     try:
         return runner.start("zenoh-hub", ["groundstation.telemetry.router", "--listen",
                                           endpoint], log_dir, timeout_s=30.0)
@@ -99,7 +142,9 @@ def note(a: argparse.Namespace, instance: int) -> str:
     hub = hub_of(a)
     if hub is not None:
         how = "" if hub == DEFAULT_HUB else f" --zenoh-connect {hub}"
-        return f"; zenoh via the hub {hub} (quad-gcs watch{how})"
+        also = getattr(a, "hub_listen", hub).split(",")[1:]
+        beside = f", which also listens on {','.join(also)}" if also else ""
+        return f"; zenoh via the hub {hub}{beside} (quad-gcs watch{how})"
     listen = offset_endpoints(a.zenoh_listen, instance)
     reach = a.zenoh_connect if listen == "none" or listen.endswith(":0") else listen
     return (f"; zenoh {a.zenoh_mode} listen={listen} connect={a.zenoh_connect} "

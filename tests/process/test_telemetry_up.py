@@ -181,3 +181,40 @@ def test_a_taken_hub_port_is_refused_with_a_clear_error(tmp_path: Path) -> None:
     assert "telemetry hub tcp/127.0.0.1:7447 is taken" in out and "--telemetry off" in out, out
     assert "vehicle 1:" not in out  # nothing was started
     assert not list(tmp_path.glob("vehicle*/fc1.stderr"))
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_zenoh_listen_beside_the_hub_is_where_a_plain_subscriber_hears(tmp_path: Path) -> None:
+    """Issue 24: `up --zenoh-listen EP` with the hub on used to start, say nothing about EP
+    and leave nothing listening there (a plain subscriber on it heard 0 samples). Now the
+    hub listens there too, the vehicle line says so, and a plain subscriber on EP hears the
+    vehicle. (Hub and EP on free ports, so 7447 need not be free.)"""
+    hub, extra = f"tcp/127.0.0.1:{_free_tcp_port()}", f"tcp/127.0.0.1:{_free_tcp_port()}"
+    proc = runner.spawn("quad-sitl-up", [
+        "groundstation.sitl.launcher", "up", "--gcs-target", f"127.0.0.1:{free_port()}",
+        "--api-base", str(free_port()), "--state-dir", str(tmp_path), "--zenoh-hub", hub,
+        "--zenoh-listen", extra], merge_stderr=True)
+    plain = None
+    try:
+        proc.wait_line("SITL up", 120)
+        text = "".join(line + "\n" for line in proc.lines())
+        assert f"telemetry hub: Zenoh router on {hub},{extra}" in text, text
+        assert f"which also listens on {extra}" in text, text
+        plain = runner.spawn("plain", [extra, "uav/1/telem/*", "5"], script=PLAIN)
+        plain.wait_line("READY", 20)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and plain.proc.poll() is None:
+            time.sleep(0.2)
+        got = plain_samples(plain)
+        print(f"\nplain subscriber on {extra} (beside the hub {hub}): {len(got)} samples in 5 s")
+        assert any(s["key"] == "uav/1/telem/position" for s in got), got[:5]
+        assert len(got) > 100
+    finally:
+        if plain is not None:
+            plain.stop(10.0)
+        proc.stop(30.0)

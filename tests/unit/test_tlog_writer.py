@@ -221,3 +221,36 @@ def test_an_io_error_on_fsync_stops_logging_and_is_counted(tmp_path: Path,
     assert w.error is not None and w.error.errno == errno.EIO and w.write_errors >= 1
     # What reached the kernel before the failed fsync is there and counted as written.
     assert len(list(ml.read_tlog(path))) == w.packets and w.packets + w.dropped == 11
+
+
+def test_epoch_dates_sim_stamps_and_the_flight_reader_gives_sim_seconds(tmp_path: Path) -> None:
+    """``epoch_us``: a stamp given (sim time) is written as epoch_us + t_us, so readers that
+    take stamps as Unix time (mavlogdump.py) date the log; one without a stamp gets the wall
+    clock. groundstation.sitl.compare.read_flight_log still gives records and status texts
+    in sim seconds (the flight's start found from the records)."""
+    from fc.core import flightlog
+    from groundstation.sitl.compare import read_flight_log
+
+    epoch_us = 1_766_534_400_000_000  # 2025-12-24 00:00:00 UTC
+    path = tmp_path / "dated.tlog"
+    with ml.UdpLink() as lk, ml.TlogWriter(path, flush_interval_s=0.0,
+                                           epoch_us=epoch_us) as w:
+        text = ml.statustext(ml.MAV_SEVERITY_INFO, "before the first tick")
+        lk.pack(text)
+        w.write(text, 1_000)  # logged at the state last flown, before any record
+        for k in range(1, 4):
+            rec = ml.debug_float_array(k * 2_000, flightlog.RECORD_NAME, 0,
+                                       [0.0] * flightlog.WIDTH)
+            w.write_packets([lk.pack(rec)], k * 2_000)
+        text = ml.statustext(ml.MAV_SEVERITY_INFO, "at tick 3")
+        lk.pack(text)
+        w.write(text, 6_000)
+        before = time.time()
+        w.write_packet(lk.pack(ml.gcs_heartbeat()))  # no stamp given: the wall clock
+    stamps = [t for t, _ in ml.read_tlog(path)]
+    assert stamps[:5] == [epoch_us + t for t in (1_000, 2_000, 4_000, 6_000, 6_000)]
+    assert before - 1.0 <= stamps[5] * 1e-6 <= time.time()
+    flown = read_flight_log(path)
+    assert flown.t_s.tolist() == pytest.approx([0.002, 0.004, 0.006])
+    assert flown.texts == [(pytest.approx(0.001), "before the first tick"),
+                           (pytest.approx(0.006), "at tick 3")]
