@@ -557,12 +557,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     fc_options.add_arguments(ap)
     ap.set_defaults(rt_priority=-1)  # not given: REALTIME_RT_PRIORITY in real time, else 0
     a = ap.parse_args(argv)
-    given = given_options(ap, argv)
+    asked = given_options(ap, argv)
     try:
-        fc_options.refuse_unused(a, given)  # no option given and unused
+        fc_options.refuse_unused(a, asked)  # no option given and unused
     except OptionUnused as exc:
         ap.error(str(exc))
-    if a.realtime and "spin_us" in given:
+    if a.realtime and "spin_us" in asked:
         ap.error("--spin-us: with --realtime the loop keeps its own clock and never polls "
                  "for the plant's next state; drop it, or run lockstep")
     a.rt_priority = a.rt_priority if a.rt_priority >= 0 else REALTIME_RT_PRIORITY * a.realtime

@@ -16,7 +16,8 @@ replaced by a recorder, the launcher's MAVLink client by a stub):
 - `fly`: the children's command lines, what the offline cross-check runs with (the
   FlySetup), the flight's wall-time limit and what `fly` prints;
 - `quad-fc`: the FC process as built (fc.process.FcProcess, sockets on 127.0.0.1, its
-  Zenoh publisher replaced by a recorder of its settings): its plant and ground-station
+  Zenoh publisher replaced by a recorder of its settings; for --simulator a stand-in
+  simulator on TCP that sends the first state): its plant link and ground-station
   addresses, listen port, state and log files, log queue, home, clock, loop priority and
   spin, setup port, signing, estimator (EKF2_EN) and telemetry settings.
 """
@@ -27,6 +28,8 @@ import argparse
 import os
 import re
 import shutil
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +65,7 @@ UP: dict[str, tuple[Row, ...]] = {
     "--speed": rows(Row(("--speed", "3"))),
     "--unpaced": rows(Row(("--unpaced",))),
     "--gains": rows(Row(("--gains", GAINS))),
+    "--airframe": rows(Row(("--airframe", "rotorpy-hummingbird"))),
     "--signing-key": rows(Row(("--signing-key", KEY))),
     "--no-signing": rows(Row(("--no-signing",))),
     "--vehicles": rows(Row(("--vehicles", "2"))),
@@ -107,6 +111,7 @@ UP: dict[str, tuple[Row, ...]] = {
 
 FLY: dict[str, tuple[Row, ...]] = {
     "--gains": rows(Row(("--gains", OTHER_GAINS))),
+    "--airframe": rows(Row(("--airframe", "rotorpy-hummingbird"))),
     "--loop": rows(Row(("--loop", "envelope"))),
     "--disturbance": rows(Row(("--disturbance", "paper"))),
     "--report": rows(Row(("--report", "OTHER_DIR"))),
@@ -126,6 +131,10 @@ FLY: dict[str, tuple[Row, ...]] = {
 TELEM = ("--telemetry", "zenoh", "--zenoh-connect", "none", "--zenoh-listen", "none")
 FC: dict[str, tuple[Row, ...]] = {
     "--plant": rows(Row(("--plant", "127.0.0.1:4999"))),
+    # SIMULATOR: a stand-in simulator the test runs (PX4's simulator interface, TCP).
+    "--simulator": rows(Row(("--simulator", "SIMULATOR")),
+                        Row(("--simulator", "tcp:127.0.0.1:4561"), ("--realtime",),
+                            refused="--realtime with --simulator")),
     "--sysid": rows(Row(("--sysid", "7"))),
     "--gcs-target": rows(Row(("--gcs-target", "none"))),
     "--api-target": rows(Row(("--api-target", "127.0.0.1:15541"))),
@@ -275,7 +284,8 @@ def fc_record(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch) -> dict[str, A
     try:
         obs = [(o.decimation, o.layout, o.stream_every, o.q.maxsize) for o in p.observers]
         return {
-            "plant": p.plant.remote, "sysid": p.vehicle.sysid,
+            "plant": (type(p.plant).__name__, getattr(p.plant, "remote", None)),
+            "sysid": p.vehicle.sysid,
             "gcs": [lk.remote for lk in p.gcs.links if lk is not p.listen],
             "listen": None if p.listen is None else (p.listen.port if "--listen" in argv
                                                      else "any"),
@@ -380,9 +390,51 @@ def test_fly_sensors_alone_fly_the_ekf_and_say_so(tmp_path: Path,
     assert offline[5:7] == ("px4-gazebo", "truth") and "without --estimator" not in said
 
 
+class StandInSimulator:
+    """A simulator behind PX4's simulator interface, as far as an FC's start needs one: it
+    listens on TCP, takes the FC's connection and sends HIL_STATE_QUATERNION (home)."""
+
+    def __init__(self) -> None:
+        from common import mavlink as ml
+
+        self.link = ml.TcpLink(("127.0.0.1", 0), listen=True)
+        self.url = f"tcp:127.0.0.1:{self.link.port}"
+        self.state = ml.hil_state_quaternion(0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                             47.1, 8.2, 410.0, (0.0, 0.0, 0.0))
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        deadline = time.monotonic() + 20.0
+        while not self.done.is_set() and time.monotonic() < deadline:
+            if self.link.connected or self.link.reconnect():
+                self.link.send(self.state)
+                self.link.recv(0.0)
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self.done.set()
+        self.thread.join(5.0)
+        self.link.close()
+
+
 @pytest.mark.parametrize(("option", "row"), _cases(FC))
 def test_fc_option(option: str, row: Row, tmp_path: Path,
                    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    if "SIMULATOR" in row.args:
+        sim = StandInSimulator()
+        row = Row(tuple(sim.url if a == "SIMULATOR" else a for a in row.args), row.with_)
+        try:
+            _check_fc(option, row, tmp_path, monkeypatch, capsys)
+        finally:
+            sim.close()
+        return
+    _check_fc(option, row, tmp_path, monkeypatch, capsys)
+
+
+def _check_fc(option: str, row: Row, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+              capsys: pytest.CaptureFixture[str]) -> None:
     base = ["--state-dir", str(tmp_path / "fc"), *row.with_]
     if row.refused is not None:
         with pytest.raises(SystemExit) as exc:
