@@ -200,8 +200,7 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     setup = ["--setup-port", "0"] if key is not None else []
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
               vehicles=a.vehicles, **sensor_cli.sitl_options(a)) as sitl:
-        if (hub := telemetry_hub.hub_of(a)) is not None:
-            hub = a.hub_listen = telemetry_hub.hub_endpoints(a, a.given)  # and --zenoh-listen
+        if (hub := telemetry_hub.hub_endpoints(a, a.given)) is not None:  # + --zenoh-listen
             router = telemetry_hub.start_hub(hub, workdir)
             sitl.children.append(router)  # stopped last, after the vehicles
             print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)

@@ -78,10 +78,12 @@ def refuse_unused(a: argparse.Namespace, given: set[str]) -> None:
                            "--zenoh-hub none connects the FCs where --zenoh-connect says")
 
 
-def hub_endpoints(a: argparse.Namespace, given: set[str]) -> str:
-    """What the hub listens on: its endpoint, then --zenoh-listen's (comma-separated)."""
+def hub_endpoints(a: argparse.Namespace, given: set[str]) -> str | None:
+    """What the hub listens on: its endpoint, then --zenoh-listen's (comma-separated); None
+    when no hub runs."""
     hub = hub_of(a)
-    assert hub is not None
+    if hub is None:
+        return None
     extra = [] if "zenoh_listen" not in given else split_endpoints(a.zenoh_listen)
     return ",".join([hub, *(check_endpoint(ep, listen=True) for ep in extra if ep != hub)])
 
@@ -142,7 +144,7 @@ def note(a: argparse.Namespace, instance: int) -> str:
     hub = hub_of(a)
     if hub is not None:
         how = "" if hub == DEFAULT_HUB else f" --zenoh-connect {hub}"
-        also = getattr(a, "hub_listen", hub).split(",")[1:]
+        also = (hub_endpoints(a, getattr(a, "given", set())) or hub).split(",")[1:]
         beside = f", which also listens on {','.join(also)}" if also else ""
         return f"; zenoh via the hub {hub}{beside} (quad-gcs watch{how})"
     listen = offset_endpoints(a.zenoh_listen, instance)
