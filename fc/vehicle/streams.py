@@ -72,7 +72,10 @@ DEFAULT_STREAMS: dict[str, float] = {
 ON_REQUEST = ("AUTOPILOT_VERSION", "PROTOCOL_VERSION", "AVAILABLE_MODES",
               "AVAILABLE_MODES_MONITOR")
 SENDABLE = (*DEFAULT_STREAMS, *ON_REQUEST)
-"""Every state message the FC sends: each can be requested and given an interval."""
+"""Every state message the FC sends: each can be requested and given an interval. The
+replies of its protocols (COMMAND_ACK, PARAM_VALUE, the mission and log transfers,
+MESSAGE_INTERVAL) and its events (STATUSTEXT, MISSION_ITEM_REACHED) answer what caused
+them and are not requestable (REQUEST_MESSAGE: UNSUPPORTED)."""
 
 BATTERY_BIT = ml.MAV_SYS_STATUS_SENSOR_BATTERY
 PREARM_BIT = ml.MAV_SYS_STATUS_PREARM_CHECK
