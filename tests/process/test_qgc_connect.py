@@ -3,9 +3,11 @@ against `quad-sitl up --gains missions/gains/paper-pso.parm`, in QGC's order and
 timeouts; every step must be answered. QGC itself is not run here (it has no Debian or PyPI
 package); this is what it asks and how long it waits.
 
-Followed: QGC's ``src/Vehicle/InitialConnectStateMachine`` as in its source at commit
-00f162c0 (the QGC 5.0 line, where the standard modes step runs in release builds since
-PR #12385): its states in ``_rgStates`` order are
+Followed: QGC's ``src/Vehicle/InitialConnectStateMachine`` as read in its source at commit
+00f162c0, the QGC 4.4 line, whose sequence has both a PROTOCOL_VERSION step and the
+standard modes step (run there in daily builds; QGC 5.0 runs it in every build, PR #12385,
+and later dropped the PROTOCOL_VERSION step, so this walk is a superset of 5.x's). Its
+states in ``_rgStates`` order are
 
 1. REQUEST_MESSAGE AUTOPILOT_VERSION (capabilities, version, uid, git hash);
 2. REQUEST_MESSAGE PROTOCOL_VERSION (none: MAVLink 1 for the session);
