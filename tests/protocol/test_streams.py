@@ -182,3 +182,26 @@ def test_protocol_version_is_packed_and_parsed_as_mavgen_defines_it() -> None:
     assert (got.version, got.min_version, got.max_version) == (200, 100, 200)
     assert list(got.spec_version_hash) == list(range(8))
     assert list(got.library_version_hash) == [9] * 8
+
+
+def test_vfr_hud_and_altitude_say_where_the_vehicle_is() -> None:
+    """In flight, 5 m above home (AMSL 488 m), climbing at 1 m/s, 3 m/s east and 4 m/s north,
+    heading north: VFR_HUD and ALTITUDE in MAVLink's units and frames."""
+    import numpy as np
+
+    from common.state_layout import X_DX, X_DY, X_DZ, X_PSI, X_Z
+
+    v, _, _ = _vehicle()
+    x = np.zeros(12)
+    x[X_Z], x[X_DX], x[X_DY], x[X_DZ], x[X_PSI] = 5.0, 3.0, 4.0, 1.0, math.pi / 2  # ENU
+    v.flight.set_state(x, 1.0)
+    hud = v.streams.build("VFR_HUD")
+    assert hud.alt == pytest.approx(v.home.alt_m + 5.0, abs=0.01)
+    assert hud.groundspeed == pytest.approx(5.0) and hud.airspeed == pytest.approx(5.0)
+    assert hud.climb == pytest.approx(1.0) and hud.heading == 0  # north (ENU yaw 90 deg)
+    assert hud.throttle == 0  # disarmed: the rotors are stopped
+    alt = v.streams.build("ALTITUDE")
+    assert alt.altitude_relative == pytest.approx(5.0)
+    assert alt.altitude_local == pytest.approx(5.0)
+    assert alt.altitude_amsl == pytest.approx(v.home.alt_m + 5.0, abs=0.01)
+    assert alt.time_usec == 1_000_000
