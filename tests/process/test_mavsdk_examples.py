@@ -5,6 +5,11 @@ stopped, then LAND). Each exits 0, the plant's true tilt (from the FC's log of i
 never passes 60 deg, no failsafe, crash or attitude-failure text is sent, and the vehicle
 ends landed and disarmed (mission.py: near home).
 
+The examples that upload without flying (issue 24): `mission_raw.py` and
+`mission_import.py` (a QGC plan's mission and rally points) complete and the FC stores what
+they sent; `geofence.py` is refused by its own mavsdk_server before anything is sent (its
+test says why).
+
 The examples are vendored in tests/vendor/mavsdk_examples/ (README there: their commit and
 licence). They are written for MAVSDK-Python, the gRPC wrapper, which was the `mavsdk`
 package up to 3.x and is now `mavsdk-grpc` (imported as `mavsdk_grpc`; the same code); the
@@ -24,6 +29,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -275,3 +281,44 @@ def test_geofence_py_is_refused_by_mavsdk_server_itself(tmp_path: Path) -> None:
     assert fence_texts == [], fence_texts  # the FC got no upload, so said nothing
     assert not list((tmp_path / "sitl").rglob("fence.json"))  # and stored none
     assert not run.armed.any()
+
+
+def _stored(tmp_path: Path, name: str) -> Path:
+    found = list((tmp_path / "sitl").rglob(name))
+    assert len(found) == 1, found
+    return found[0]
+
+
+def test_mission_raw_py_uploads_its_mission(tmp_path: Path) -> None:
+    """mission_raw.py uploads two MAV_FRAME_GLOBAL_RELATIVE_ALT waypoints at 30 m through
+    MissionRaw: the FC takes them as given."""
+    from fc.vehicle.stores import MissionStore
+
+    run = run_example("mission_raw.py", tmp_path, deadline_s=60.0, landed_within_s=0.0)
+    print(f"\n{run.summary()}\ntexts: {[t[2] for t in run.texts]}")
+    assert run.code == 0, f"the example exited {run.code}:\n{run.output}"
+    assert "-- Uploading mission" in run.output and "-- Done" in run.output, run.output
+    mission = MissionStore(_stored(tmp_path, "mission.json")).get()
+    assert [i.command for i in mission] == [16] * 2
+    assert all(i.alt_m == pytest.approx(30.0) for i in mission)
+
+
+def test_mission_import_py_uploads_the_plans_mission_and_rally_points(tmp_path: Path) -> None:
+    """mission_import.py imports MAVSDK-Python's example-mission.plan (a QGC plan: take-off,
+    waypoints, two rally points) with import_qgroundcontrol_mission and uploads its mission
+    and its rally points: both are taken (run from a directory holding the plan, as the
+    example expects)."""
+    from fc.vehicle.stores import MissionStore, RallyStore
+
+    shutil.copy(EXAMPLES / "example-mission.plan", tmp_path / "example-mission.plan")
+    run = run_example("mission_import.py", tmp_path, deadline_s=60.0, landed_within_s=0.0)
+    print(f"\n{run.summary()}\ntexts: {[t[2] for t in run.texts]}")
+    assert run.code == 0, f"the example exited {run.code}:\n{run.output}"
+    assert "Mission uploaded" in run.output, run.output
+    m = re.search(r"(\d+) mission items and\s*(\d+) rally items imported", run.output)
+    assert m is not None, run.output
+    mission = MissionStore(_stored(tmp_path, "mission.json")).get()
+    assert len(mission) == int(m.group(1)) and mission[0].command == 22  # take-off first
+    rally = RallyStore(_stored(tmp_path, "rally.json")).get()
+    assert len(rally) == int(m.group(2)) == 2
+    assert rally[0][:2] == pytest.approx((47.3975777095593, 8.545262530782963), abs=1e-6)
