@@ -193,14 +193,14 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    telemetry_hub.refuse_unused(a, a.given)  # no telemetry option silently unused
+    telemetry_hub.refuse_unused(a)  # no telemetry option silently unused
     key = key_from_file(a.signing_key) if a.signing_key else None
     # With a key, each FC gets it in SETUP_SIGNING on its own setup port (not on a command
     # line that every process on the machine can read).
     setup = ["--setup-port", "0"] if key is not None else []
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
               vehicles=a.vehicles, **sensor_cli.sitl_options(a)) as sitl:
-        if (hub := telemetry_hub.hub_endpoints(a, a.given)) is not None:  # + --zenoh-listen
+        if (hub := telemetry_hub.hub_endpoints(a)) is not None:  # + --zenoh-listen
             router = telemetry_hub.start_hub(hub, workdir)
             sitl.children.append(router)  # stopped last, after the vehicles
             print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)
@@ -309,7 +309,7 @@ class _PlantClock:
 def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     """Set up, fly in SITL, compare with the offline run, write the report; 4 if they
     disagree."""
-    if (note := sensor_cli.pick_estimator(a, a.given)) is not None:
+    if (note := sensor_cli.pick_estimator(a)) is not None:
         console.print(note)
     setup = _set_up_fly(a)
     flown = _fly_sitl(a, setup, console)

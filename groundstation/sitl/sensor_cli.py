@@ -36,10 +36,11 @@ def sitl_options(a: argparse.Namespace) -> dict[str, Any]:
             "plant_args": extra}
 
 
-def pick_estimator(a: argparse.Namespace, given: set[str]) -> str | None:
+def pick_estimator(a: argparse.Namespace) -> str | None:
     """`fly` as `up`: simulated sensors (--sensors other than ideal) without --estimator fly
     on the EKF, not on the true state the sensors would then go unused by; the note saying
     so, or None (the estimator as given or as defaulted)."""
+    given = getattr(a, "given", ())  # the options the command line gave (launcher.main)
     if "estimator" in given or a.sensors == "ideal" or a.estimator == "ekf":
         return None
     a.estimator = "ekf"

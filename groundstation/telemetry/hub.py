@@ -58,8 +58,15 @@ def hub_of(a: argparse.Namespace) -> str | None:
     return check_endpoint(a.zenoh_hub, listen=True)
 
 
-def refuse_unused(a: argparse.Namespace, given: set[str]) -> None:
-    """OptionUnused for a telemetry option ``given`` that would do nothing as combined."""
+def given_of(a: argparse.Namespace) -> set[str]:
+    """The options the command line gave (common.argv.given_options, kept by the launcher's
+    main as ``a.given``); none known: the defaults all round."""
+    return set(getattr(a, "given", ()))
+
+
+def refuse_unused(a: argparse.Namespace) -> None:
+    """OptionUnused for a telemetry option given that would do nothing as combined."""
+    given = given_of(a)
     if a.telemetry == "off" and "zenoh_hub" in given:
         raise OptionUnused("--zenoh-hub: telemetry is off (--telemetry off), so no hub runs; "
                            "drop it, or use --telemetry zenoh")
@@ -78,13 +85,13 @@ def refuse_unused(a: argparse.Namespace, given: set[str]) -> None:
                            "--zenoh-hub none connects the FCs where --zenoh-connect says")
 
 
-def hub_endpoints(a: argparse.Namespace, given: set[str]) -> str | None:
-    """What the hub listens on: its endpoint, then --zenoh-listen's (comma-separated); None
-    when no hub runs."""
+def hub_endpoints(a: argparse.Namespace) -> str | None:
+    """What the hub listens on: its endpoint, then --zenoh-listen's if given
+    (comma-separated); None when no hub runs."""
     hub = hub_of(a)
     if hub is None:
         return None
-    extra = [] if "zenoh_listen" not in given else split_endpoints(a.zenoh_listen)
+    extra = [] if "zenoh_listen" not in given_of(a) else split_endpoints(a.zenoh_listen)
     return ",".join([hub, *(check_endpoint(ep, listen=True) for ep in extra if ep != hub)])
 
 
@@ -144,7 +151,7 @@ def note(a: argparse.Namespace, instance: int) -> str:
     hub = hub_of(a)
     if hub is not None:
         how = "" if hub == DEFAULT_HUB else f" --zenoh-connect {hub}"
-        also = (hub_endpoints(a, getattr(a, "given", set())) or hub).split(",")[1:]
+        also = (hub_endpoints(a) or hub).split(",")[1:]
         beside = f", which also listens on {','.join(also)}" if also else ""
         return f"; zenoh via the hub {hub}{beside} (quad-gcs watch{how})"
     listen = offset_endpoints(a.zenoh_listen, instance)
