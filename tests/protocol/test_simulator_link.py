@@ -232,6 +232,14 @@ def test_quad_fc_answers_every_sample_once_and_comes_back_after_a_drop(tmp_path:
                 assert len(got) == 1 and got[0].time_usec == sim.t_us
             client = MavClient(gcs_link)
             client.wait_heartbeat(10.0)
+            # Only accelerometer and gyro come (as from RotorPy): the rest is absent.
+            imu = ml.MAV_SYS_STATUS_SENSOR_3D_GYRO | ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            absent = (ml.MAV_SYS_STATUS_SENSOR_GPS | ml.MAV_SYS_STATUS_SENSOR_3D_MAG
+                      | ml.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+            status = client.wait_for(  # the first since the samples came (older ones queued)
+                lambda m: m.get_type() == "SYS_STATUS"
+                and m.onboard_control_sensors_present & imu == imu, 10.0, "the IMU present")
+            assert not status.onboard_control_sensors_present & absent
             sim.close()  # the simulator goes away mid-run
             client.wait_for(lambda m: m.get_type() == "STATUSTEXT"
                             and "Simulator connection lost" in m.text, 10.0, "lost said")
