@@ -236,8 +236,9 @@ class StateAssembler:
 
     Our plant's step ends with its HIL_STATE_QUATERNION. A simulator behind PX4's interface
     (``sensor_closes``) steps on HIL_SENSOR, as PX4's lockstep does: its sample closes the
-    step, flown with the HIL_STATE_QUATERNION of the same time stamp (RotorPy sends it just
-    before); a sample without one is not a step the FC can fly on and is counted."""
+    step, with the HIL_STATE_QUATERNION of the same time stamp (RotorPy sends it just
+    before) as the truth; a sample without one (a simulator that sends the truth less often,
+    or not at all) closes the step by itself, counted in ``unpaired``: the EKF flies it."""
 
     __slots__ = ("lpos", "state64", "crash", "sensor", "gps", "sensor_closes", "truth",
                  "unpaired")
@@ -255,7 +256,8 @@ class StateAssembler:
     def take(self, msg: Any) -> Any | None:
         """Keep a step's LOCAL_POSITION_NED, STATE64, HIL_SENSOR, HIL_GPS or crash report;
         return the HIL_STATE_QUATERNION of a step that closes (then :meth:`parts`,
-        :meth:`sensors` and :meth:`take_crash`), None for anything else."""
+        :meth:`sensors` and :meth:`take_crash`; with ``sensor_closes``, the HIL_SENSOR itself
+        when no state of its time came), None for anything else."""
         kind = msg.get_type()
         if kind == "HIL_STATE_QUATERNION":
             if not self.sensor_closes:
@@ -271,6 +273,7 @@ class StateAssembler:
                 if truth is not None and truth.time_usec == msg.time_usec:
                     return truth
                 self.unpaired += 1
+                return msg  # a step without the truth: flown on the estimate only
         elif kind == "HIL_GPS":
             if len(self.gps) < 4:  # one per step is what a plant sends; more are dropped
                 self.gps.append(msg)

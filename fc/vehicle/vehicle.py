@@ -287,10 +287,8 @@ class Vehicle:
         exact, lpos = self.assembler.parts(hil)
         sensor, gps = self.assembler.sensors(hil)
         crash = self.assembler.take_crash()  # the plant's crash report with this step
-        try:
-            x12 = step_state(hil, exact, lpos, self.home, sensor if self.simulator else None)
-        except DECODE_ERRORS:
-            self.bad_states += 1
+        x12 = self._truth_of(hil, exact, lpos, sensor)
+        if x12 is None:
             if self.simulator and self.last_actuator:
                 # A simulator in lockstep waits for an answer to every sample: the last
                 # command again, as a flight controller that skipped a bad sample would.
@@ -310,8 +308,24 @@ class Vehicle:
             texts = texts + self.failsafes.plant_crashed(crash)
         if texts:
             self.texts(texts)
-        self.state_bufs = (exact, lpos, sensor, *gps, hil)
+        self.state_bufs = (exact, lpos, sensor, *gps) + ((hil,) if hil is not sensor else ())
         return True
+
+    def _truth_of(self, hil: Any, exact: Any, lpos: Any, sensor: Any) -> Any:
+        """The step's true state (12), or None for a step the FC cannot fly (counted): one
+        that does not decode, or a simulator's sample without its state when the FC flies
+        on the truth (EKF2_EN 0). Flying the EKF, a sample without a state is flown, and
+        the last truth stands in for the log."""
+        if hil.get_type() == "HIL_SENSOR":
+            if not self.estimation.use_ekf:
+                self.bad_states += 1
+                return None
+            return self.truth_x12
+        try:
+            return step_state(hil, exact, lpos, self.home, sensor if self.simulator else None)
+        except DECODE_ERRORS:
+            self.bad_states += 1
+            return None
 
     def follow_rate(self, t_us: int) -> None:
         """A simulator steps at its own rate and each sample is one tick (PX4's lockstep): once

@@ -111,7 +111,21 @@ def test_a_simulator_step_closes_on_hil_sensor_with_the_state_of_its_time() -> N
     assert closed is not None and closed.time_usec == 2000
     sensor, _gps = a.sensors(closed)
     assert sensor is not None and sensor.time_usec == 2000
-    assert a.take(hil_sensor(4000)) is None and a.unpaired == 1  # no state of its time
+    alone = a.take(hil_sensor(4000))  # no state of its time: the sample closes it alone
+    assert alone is not None and alone.get_type() == "HIL_SENSOR" and a.unpaired == 1
+
+
+def test_a_sample_without_its_state_is_flown_on_the_ekf_only(tmp_path: Path) -> None:
+    v = _sim_vehicle(tmp_path)  # EKF2_EN 0: the truth, which this sample lacks
+    v.on_plant(hsq(2000), 0.0)
+    assert v.on_plant(hil_sensor(2000), 0.0)
+    v.control_tick(0.0)
+    answers = len(v.plant.sent)
+    assert not v.on_plant(hil_sensor(4000), 0.0)
+    assert v.bad_states == 1 and len(v.plant.sent) == answers + 1  # answered, not flown
+    v.registry.set("EKF2_EN", 1.0)  # disarmed: taken at once
+    assert v.estimation.use_ekf
+    assert v.on_plant(hil_sensor(6000), 0.0) and v.state_t_us == 6000
 
 
 def _sim_vehicle(tmp_path: Path) -> Any:
