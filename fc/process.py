@@ -252,13 +252,7 @@ class FcProcess:
         self.vehicle.status.listeners.extend([
             lambda sev, text: print(f"fc: {text}", file=sys.stderr, flush=True),
             *(ob.on_text for ob in self.observers)])
-        self.plant_probe: PlantProbe | None = None
-        if isinstance(self.plant, ml.TcpLink):
-            link = self.plant
-            self.vehicle.failsafes.plant.loss = LockstepLoss(lambda: not link.connected)
-        elif not a.realtime and self.plant.remote is not None:
-            self.plant_probe = PlantProbe(self.plant.remote)
-            self.vehicle.failsafes.plant.loss = LockstepLoss(self.plant_probe.gone)
+        self.plant_probe = self._watch_plant_loss(a)
         # The loop: what it waits on, its clock (real time), and its accounting.
         self.plant_fd = -1
         self.fds: list[int] = []
@@ -274,6 +268,19 @@ class FcProcess:
         self.next_poll = 0.0  # wall s: the next GCS poll
         self.load_due = 0.0  # wall s: the next SYS_STATUS.load update
         self.idle_s = 0.0  # wall s asleep since the last load update
+
+    def _watch_plant_loss(self, a: argparse.Namespace) -> PlantProbe | None:
+        """How a lockstep plant is known lost: a simulator's connection closed, or our plant's
+        port refusing datagrams (the probe, returned)."""
+        if isinstance(self.plant, ml.TcpLink):
+            link = self.plant
+            self.vehicle.failsafes.plant.loss = LockstepLoss(lambda: not link.connected)
+            return None
+        if a.realtime or self.plant.remote is None:
+            return None
+        probe = PlantProbe(self.plant.remote)
+        self.vehicle.failsafes.plant.loss = LockstepLoss(probe.gone)
+        return probe
 
     def _plant_link(self, a: argparse.Namespace) -> tuple[ml.UdpLink | ml.TcpLink, Home]:
         """The link to our plant (UDP, home from --home) or to a simulator (TCP, connected

@@ -214,15 +214,17 @@ class Plant:
         return buf
 
 
+LISTEN_HELP = ("serve PX4's simulator interface instead: listen on TCP (PORT 0: any free one) "
+               "for an autopilot, PX4 or ours (quad-fc --simulator), and step in lockstep with "
+               "it")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="quad-plant", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=4560, help="UDP port; 0 = any free port")
-    ap.add_argument("--listen", metavar="tcp:HOST:PORT", default=None,
-                    help="serve PX4's simulator interface instead: listen on TCP (PORT 0: any "
-                         "free one) for an autopilot, PX4 or ours (quad-fc --simulator), and "
-                         "step in lockstep with it")
+    ap.add_argument("--listen", metavar="tcp:HOST:PORT", default=None, help=LISTEN_HELP)
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--realtime", action="store_true", help="step on the wall clock")
     mode.add_argument("--unpaced", action="store_true", help="lockstep as fast as possible")
