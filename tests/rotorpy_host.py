@@ -128,8 +128,15 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     from rotorpy.vehicles.px4_multirotor import PX4Multirotor
 
-    stop = {"flag": False}
-    signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
+    stop = {"flag": False, "connected": False}
+
+    def on_term(*_: object) -> None:
+        # Before an autopilot connects, RotorPy blocks in wait_heartbeat(): leave at once.
+        if not stop["connected"]:
+            raise SystemExit(0)
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_term)
     q = vehicle_params(a.vehicle, a.tau_s)
     print(f"READY port={a.port} vehicle={a.vehicle} aero={a.aero} ground={a.ground} "
           f"tau_m={q['tau_m']:g} integrator={a.integrator}", flush=True)
@@ -138,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
                             integrator_kwargs={"method": INTEGRATORS[a.integrator], "rtol": 1e-3,
                                                "atol": 1e-6, "max_step": 0.01})
     missed = count_missed_answers(vehicle)
+    stop["connected"] = True
     state = copy.deepcopy(vehicle.initial_state)
     dt = 1.0 / a.sim_rate_hz
     n = int(round(a.duration_s * a.sim_rate_hz))
