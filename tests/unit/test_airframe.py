@@ -130,11 +130,13 @@ def test_the_general_layout_flies_the_paper_quad_as_eq16_does() -> None:
     np.testing.assert_allclose(gen.metrics, plus.metrics, rtol=1e-5, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", ("paper-quad", "rotorpy-hummingbird"))
-def test_table_ii_gains_fly_the_hover_step_on_our_plant_with_these_airframes(name: str) -> None:
-    """With its motor lag and drag, Table II's gains, the envelope. (px4-sih-quadx is not
-    here: no SMC gains found so far lift it in the hover, docs/controllers.md.)"""
-    params = {**read_parm(gains_path("paper-pso")), **read_airframe(name)}
+@pytest.mark.parametrize("name, gains", [("paper-quad", "paper-pso"),
+                                         ("rotorpy-hummingbird", "paper-pso"),
+                                         ("px4-sih-quadx", "px4-sih-quadx-smc")])
+def test_every_shipped_airframe_flies_the_hover_step_on_our_plant(name: str, gains: str) -> None:
+    """With its motor lag and drag: Table II's gains on the first two, in the envelope;
+    px4-sih-quadx with its own set (the paper's loop, which that file carries)."""
+    params = {**read_parm(gains_path(gains)), **read_airframe(name)}
     vc = configs_from_params(params)  # the envelope: the declared defaults
     scn = scenario_named("hover", "off")
     r = simulate(scn, vc.gains, vc.ctrl, vc.plant)
