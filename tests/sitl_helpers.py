@@ -6,7 +6,10 @@ PIDs in ``close``; use it as a context manager."""
 from __future__ import annotations
 
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
@@ -65,3 +68,15 @@ class Vehicle:
 def quad_gcs(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """Run the real `quad-gcs` command in a subprocess."""
     return runner.run(["groundstation.gcs.cli", *args], timeout)
+
+
+def wait_until(cond: Callable[[], Any], timeout_s: float, what: str,
+               poll_s: float = 0.05) -> Any:
+    """``cond()``'s first true value within ``timeout_s``; AssertionError naming ``what``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        v = cond()
+        if v:
+            return v
+        time.sleep(poll_s)
+    raise AssertionError(f"not within {timeout_s:g} s: {what}")

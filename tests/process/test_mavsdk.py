@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import math
 import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from common import mavlink as ml
 from groundstation.sitl.launcher import Sitl
+from tests.sitl_helpers import wait_until
 
 pytestmark = [pytest.mark.timeout(150), pytest.mark.usefixtures("kernels_warm")]
 mavsdk = pytest.importorskip("mavsdk")
@@ -35,16 +33,6 @@ HOME = (47.397742, 8.545594)
 def free_port() -> int:
     with ml.UdpLink(bind=("127.0.0.1", 0)) as lk:
         return lk.port
-
-
-def wait_until(cond: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f"not within {timeout_s:g} s: {what}")
 
 
 class MavsdkClient:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import socket
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ from fc.core import flightlog
 from groundstation.sitl import runner
 from groundstation.sitl.compare import read_flight_log
 from missions import read_airframe, read_mission_file, write_parm
-from tests.sitl_helpers import PSO, ROOT, quad_gcs
+from tests.sitl_helpers import PSO, ROOT, quad_gcs, wait_until
 
 pytestmark = [pytest.mark.process, pytest.mark.rotorpy, pytest.mark.timeout(420),
               pytest.mark.usefixtures("kernels_warm")]
@@ -152,28 +151,19 @@ def test_mavsdk_takes_rotorpys_hummingbird_off_and_lands_it(tmp_path: Path) -> N
             m = mavsdk.Mavsdk(cfg)
             assert m.add_any_connection(f"udpin://127.0.0.1:{api}") == \
                 mavsdk.ConnectionResult.SUCCESS
-            system = _wait(lambda: next((s for s in m.get_systems() if s.has_autopilot()),
+            system = wait_until(lambda: next((s for s in m.get_systems() if s.has_autopilot()),
                                         None), 60, "MAVSDK to discover the vehicle")
             tel, action = Telemetry(system), Action(system)
-            _wait(lambda: tel.health().is_armable, 60, "armable")
+            wait_until(lambda: tel.health().is_armable, 60, "armable")
             action.set_takeoff_altitude(2.0)
             action.arm()
             action.takeoff()
-            _wait(lambda: tel.position().relative_altitude_m > 1.8, 120, "at 2 m")
+            wait_until(lambda: tel.position().relative_altitude_m > 1.8, 120, "at 2 m")
             action.land()
-            _wait(lambda: not tel.armed(), 120, "landed and disarmed")
+            wait_until(lambda: not tel.armed(), 120, "landed and disarmed")
             log_path = next((tmp_path / "sitl" / "vehicle1" / "logs").glob("*.tlog"))
         finally:
             up.stop()
     x, _t = _armed_truth(str(log_path))
     assert 1.8 < x[:, 5].max() < 2.6 and x[-1, 5] < 0.1
 
-
-def _wait(cond, timeout_s: float, what: str):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = cond()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"not within {timeout_s:g} s: {what}")
