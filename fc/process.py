@@ -144,33 +144,45 @@ SIMULATOR_SAY_S = 5.0  # wall s between "waiting for the simulator" lines
 def connect_simulator(link: ml.TcpLink, stop: Callable[[], bool]) -> Home | None:
     """Connect to a simulator as PX4 does (retrying until it listens, saying so while it
     waits), send it a HEARTBEAT (RotorPy waits for one before its first step) and take home
-    from its first HIL_STATE_QUATERNION fix; None if ``stop`` says so first."""
-    said = -math.inf
+    from its first HIL_STATE_QUATERNION fix; None if ``stop`` says so first. A simulator
+    that drops the connection before its first fix is waited for again."""
     where = f"tcp:{link.addr[0]}:{link.addr[1]}"
     while not stop():
-        now = time.monotonic()
+        if not _connect(link, where, stop):
+            return None
+        home = _first_fix(link, where, stop)
+        if home is not None:
+            return home
+    return None
+
+
+def _connect(link: ml.TcpLink, where: str, stop: Callable[[], bool]) -> bool:
+    """Retry until connected (True) or told to stop (False)."""
+    said = -math.inf
+    while not stop():
         if link.reconnect():
-            break
-        if now - said >= SIMULATOR_SAY_S:
+            print(f"fc: simulator connected on {where}; waiting for its first state",
+                  file=sys.stderr, flush=True)
+            link.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))
+            return True
+        if time.monotonic() - said >= SIMULATOR_SAY_S:
             print(f"fc: waiting for the simulator to accept a connection on {where}",
                   file=sys.stderr, flush=True)
-            said = now
+            said = time.monotonic()
         time.sleep(SIMULATOR_RETRY_S)
-    else:
-        return None
-    print(f"fc: simulator connected on {where}; waiting for its first state", file=sys.stderr,
-          flush=True)
-    link.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))
+    return False
+
+
+def _first_fix(link: ml.TcpLink, where: str, stop: Callable[[], bool]) -> Home | None:
+    """Home at the first HIL_STATE_QUATERNION; None if the connection drops or ``stop``."""
     said = time.monotonic()
-    while not stop():
+    while not stop() and link.connected:
         for msg, _ in link.recv(0.1):
             if msg.get_type() == "HIL_STATE_QUATERNION":
                 home = Home(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
                 print(f"fc: home at the simulator's first fix {home.as_arg()}",
                       file=sys.stderr, flush=True)
                 return home
-        if not link.connected:
-            return connect_simulator(link, stop)
         if time.monotonic() - said >= SIMULATOR_SAY_S:
             link.send(ml.heartbeat(0, 0, ml.MAV_STATE_BOOT))
             print(f"fc: no HIL_STATE_QUATERNION from {where} yet", file=sys.stderr, flush=True)
@@ -471,13 +483,14 @@ class FcProcess:
         simulator, only its newest sample is answered: one that did not wait for us (the
         FC was busy) has stepped on, and an answer to an older sample would be flown a step
         late from then on. The estimator still takes every sample."""
-        newest = -1
+        newest_us = -1  # the newest sample's time: an older step is not answered
         if isinstance(self.plant, ml.TcpLink):
-            newest = max((i for i, (m, _) in enumerate(msgs) if m.get_type() == "HIL_SENSOR"),
-                         default=-1)
-        for i, (msg, _) in enumerate(msgs):
+            newest_us = max((m.time_usec for m, _ in msgs if m.get_type() == "HIL_SENSOR"),
+                            default=-1)
+        for msg, _ in msgs:
             if self.on_plant(msg):
-                if i < newest:
+                # A resend of the newest (same time) is not newer: it is answered once.
+                if self.vehicle.state_t_us < newest_us:
                     self.vehicle.skipped_samples += 1
                     continue
                 self.control_tick()
