@@ -1,16 +1,18 @@
 """The envelope campaign (the flight envelope's item 5): seeded random missions (speeds 1-12
 m/s, corners 0-180 deg, altitude changes, yaw steps) flown by every controller with its
-shipped gains in the declared defaults (the envelope), in two harnesses:
+shipped gains in the declared defaults (the envelope), every flight on the px4-gazebo
+sensor models and the FC's EKF, in two harnesses:
 
-- on the px4-gazebo sensor models and the FC's EKF, through the offline rollout (the same
-  kernels as SITL: groundstation/tuning/rollout_sensors.py), the mission planned as the FC
-  plans it (NAV_TRAJ 1), up to where the FC would disarm: tilt never past MPC_TILTMAX_AIR +
-  5 deg, landed within 1 m of its landing point;
-- on the FC's `Flight` and the rigid-body plant in process (the true state), with a mode
-  switch in the middle of each mission (HOLD, then RTL or LAND, at a random time), and
-  offboard position, velocity and attitude steps in a random order followed by RTL or
-  LAND: the same tilt bound, no crash, nothing disarmed in the air, and the flight ends
-  landed and disarmed, within 1 m of home after an RTL.
+- through the offline rollout (the same kernels as SITL: groundstation/tuning/rollout_sensors.py),
+  the mission planned as the FC plans it (NAV_TRAJ 1), up to where the FC would disarm:
+  tilt never past MPC_TILTMAX_AIR + 5 deg, landed within 1 m of its landing point;
+- on the FC's `Flight` and the rigid-body plant in process (:class:`OnSensors`: the
+  sensors sampled, rounded as the wire carries them and fused by the EKF, the Flight flying
+  the estimate), with a mode switch in the middle of each mission (HOLD, then RTL or LAND,
+  at a random time), and offboard position, velocity and attitude steps in a random order
+  followed by RTL or LAND: the same tilt bound (on the true state), no crash, nothing
+  disarmed in the air, and the flight ends landed and disarmed, within 1 m of home after
+  an RTL.
 
 `make test` flies one seed per controller in each harness; `pytest -m envelope` flies
 ENVELOPE_SEEDS more of each. The paper's CS sets are left out: they cannot take off from the ground
@@ -24,12 +26,14 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from common import measurements as ms
 from common.airframe import airframe_from_params
-from common.frames import Home
+from common.frames import Home, LocalTangentPlane
 from common.mavlink.modes import MISSION, OFFBOARD
 from common.state_layout import N_RIGID, X_DZ, X_OMEGA0, X_PHI, X_THETA, X_X, X_Y, X_Z
 from fc.core.config import configs_from_params, estimator_config_from_params
 from fc.core.control import O_OMEGA, R_POS
+from fc.core.estimator import estimator_update, new_estimator_state
 from fc.core.guidance import (
     NAV_LAND,
     NAV_RTL,
@@ -43,13 +47,16 @@ from fc.core.guidance import (
 from fc.vehicle.flight import LANDED_VZ_MPS, LANDED_Z_M, Flight, Source
 from fc.vehicle.params import ParamRegistry
 from groundstation.tuning.rollout import TR_REF, TR_X
+from groundstation.tuning.rollout_sensors import GEO_ALT0, wire_geo, wire_round
 from groundstation.tuning.scenarios import Scenario
-from groundstation.tuning.sim import Sensing, simulate
+from groundstation.tuning.sim import ALIGN_S, Sensing, simulate
 from missions import read_parm
 from missions.gains import gains_dir
 from sim_plant.crash import CRASH_NONE, advance_checked, crash_reason
 from sim_plant.dynamics import new_work
 from sim_plant.params import Disturbance, initial_state
+from sim_plant.sensor_profile import load_profile
+from sim_plant.sensors import new_accel_scratch, new_sensor_state, sensors_sample, true_acceleration
 
 SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "sta",
            "ismc": "ismc"}
@@ -132,44 +139,91 @@ def fly_on_sensors(controller: str, seed: int) -> None:
 
 class OnPlant:
     """The FC's Flight with ``controller``'s shipped gains, armed on the ground, on the
-    plant its parameters declare (the rigid body), stepped with the crash checks."""
+    plant its parameters declare (the rigid body), stepped with the crash checks; the
+    Flight flies the true state. ``t_s``: the sim time the flight starts at."""
+
+    t_s = 0.0
 
     def __init__(self, controller: str) -> None:
         reg = ParamRegistry()
         for k, v in _params(controller).items():
             assert reg.set(k, v)[0], k
+        self.values = reg.values()
         self.flight = Flight(reg, Home())
-        plant = airframe_from_params(reg.values())
+        plant = airframe_from_params(self.values)
         self.p, self.dist, self.work = plant.as_array(), Disturbance().as_array(), new_work()
         self.x = initial_state()
         self.x_prev = self.x.copy()
         self.flight.set_state(self.x[:N_RIGID].copy(), 0.0)
 
+    def flown(self) -> np.ndarray:
+        """The state the Flight flies on."""
+        return self.x[:N_RIGID].copy()
+
+    def sense(self, t: float, omega: np.ndarray) -> None:
+        """What the vehicle measures of the plant at sim time ``t`` (nothing: the truth)."""
+
     def step(self, t: float) -> None:
         """One control tick at sim time ``t`` and the plant's 2 ms after it."""
         f, x = self.flight, self.x
-        f.set_state(x[:N_RIGID].copy(), t)
+        f.set_state(self.flown(), t)
         f.tick()
-        code = advance_checked(x, self.x_prev, f.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
-                               self.p, self.dist, self.work)
+        omega = f.out[O_OMEGA:O_OMEGA + 4].copy()
+        code = advance_checked(x, self.x_prev, omega, t, 2, 1e-3, self.p, self.dist, self.work)
         assert code == CRASH_NONE, crash_reason(code, self.x_prev, x)
+        self.sense(t + DT_S, omega)
 
 
-def fly_with_a_switch(controller: str, seed: int) -> None:
+class OnSensors(OnPlant):
+    """OnPlant, the Flight flying the FC's EKF on the px4-gazebo sensor models (seeded),
+    each sample rounded as HIL_SENSOR and HIL_GPS carry it: the SITL vehicle's estimation,
+    in process. The vehicle stands ALIGN_S on the ground, rotors off, before ``t_s``."""
+
+    def __init__(self, controller: str, seed: int) -> None:
+        super().__init__(controller)
+        self.prof = load_profile("px4-gazebo", 1.0 / DT_S).as_array(
+            1.0 / DT_S, airframe_from_params(self.values).g_mps2)
+        self.ss, self.srng = new_sensor_state(self.prof, seed)
+        self.geo = wire_geo(LocalTangentPlane(Home()))
+        self.est, self.x12 = new_estimator_state(), np.zeros(N_RIGID)
+        self.ecfg = estimator_config_from_params(self.values).as_array()
+        self.meas, self.accel = ms.new_measurement(), np.zeros(3)
+        self.scratch = new_accel_scratch()
+        still = np.zeros(4)
+        n_align = int(round(ALIGN_S / DT_S))
+        for k in range(n_align):
+            self.sense(k * DT_S, still)
+            advance_checked(self.x, self.x_prev, still, k * DT_S, 2, 1e-3, self.p, self.dist,
+                            self.work)
+        self.t_s = n_align * DT_S
+        self.sense(self.t_s, still)
+        self.flight.set_state(self.flown(), self.t_s)
+
+    def flown(self) -> np.ndarray:
+        return self.x12.copy()
+
+    def sense(self, t: float, omega: np.ndarray) -> None:
+        true_acceleration(self.x, omega, t, self.p, self.dist, self.scratch, self.accel)
+        sensors_sample(self.x, self.accel, t, self.geo[GEO_ALT0], self.prof, self.ss,
+                       self.srng, self.meas)
+        wire_round(self.meas, self.geo)
+        estimator_update(self.est, self.meas, self.ecfg, self.x12)
+
+
+def fly_with_a_switch(vehicle: OnPlant, seed: int) -> None:
     """The mission in the FC's Flight; at a random time after take-off HOLD for 3 s, then
     RTL or LAND; flown to the disarm (at most 400 s)."""
     rng = np.random.default_rng(1000 + seed)
     items, _ = random_mission(rng)
-    vehicle = OnPlant(controller)
     flight, x = vehicle.flight, vehicle.x
     assert flight.arm(True) is None
     plan = plan_mission(items, (0.0, 0.0, 0.0), 0.0, 0.0, flight.guidance)
-    t_hold = float(rng.uniform(0.3, 0.9)) * plan.end_s
+    t_hold = vehicle.t_s + float(rng.uniform(0.3, 0.9)) * plan.end_s
     then = flight.rtl if rng.random() < 0.5 else flight.land
     flight.fly_nav(MISSION, items)  # the items as start_mission hands them to the planner
     tilts: list[float] = []
-    t, switched = 0.0, 0
-    while flight.armed and t < 400.0:
+    t, switched = vehicle.t_s, 0
+    while flight.armed and t < vehicle.t_s + 400.0:
         if switched == 0 and t >= t_hold:
             assert flight.hold() is None
             switched = 1
@@ -207,7 +261,7 @@ def random_offboard(rng: np.random.Generator) -> list[tuple[float, Setpoint]]:
     return [(held[int(i)], steps[int(i)]) for i in rng.permutation(len(steps))]
 
 
-def fly_offboard_then_switch(controller: str, seed: int) -> None:
+def fly_offboard_then_switch(vehicle: OnPlant, seed: int) -> None:
     """Take off to 30 m, fly the offboard setpoints, then RTL or LAND; to the disarm. The
     tilt bound holds in the position modes (an attitude setpoint's tilt is the user's),
     but for the first TRANSITION_S after an attitude setpoint, where the bound is the
@@ -215,14 +269,14 @@ def fly_offboard_then_switch(controller: str, seed: int) -> None:
     MPC_TILTMAX_AIR there (measured 51-58 deg on seed 0, every controller), which is open."""
     rng = np.random.default_rng(2000 + seed)
     script = random_offboard(rng)
-    vehicle = OnPlant(controller)
     flight, x = vehicle.flight, vehicle.x
     assert flight.arm(True) is None and flight.takeoff(30.0) is None
     then = flight.rtl if rng.random() < 0.5 else flight.land
-    bounds = np.cumsum([50.0] + [held for held, _ in script])  # take-off, then each step
-    t, tilts, after_attitude = 0.0, [], []
+    # take-off, then each step
+    bounds = vehicle.t_s + np.cumsum([50.0] + [held for held, _ in script])
+    t, tilts, after_attitude = vehicle.t_s, [], []
     attitude_until = -math.inf
-    while flight.armed and t < 400.0:
+    while flight.armed and t < vehicle.t_s + 400.0:
         k = int(np.searchsorted(bounds, t, side="right"))
         if 1 <= k <= len(script):
             script[k - 1][1](flight, t)
@@ -245,7 +299,7 @@ def fly_offboard_then_switch(controller: str, seed: int) -> None:
 
 @pytest.mark.parametrize("controller", OFFBOARD_CONTROLLERS)
 def test_offboard_steps_then_a_mode_switch_stay_in_the_envelope(controller: str) -> None:
-    fly_offboard_then_switch(controller, 0)
+    fly_offboard_then_switch(OnSensors(controller, 0), 0)
 
 
 @pytest.mark.parametrize("controller", sorted(SHIPPED))
@@ -255,7 +309,7 @@ def test_a_random_mission_on_sensors_and_the_ekf_stays_in_the_envelope(controlle
 
 @pytest.mark.parametrize("controller", sorted(SHIPPED))
 def test_a_random_mission_with_a_mode_switch_stays_in_the_envelope(controller: str) -> None:
-    fly_with_a_switch(controller, 0)
+    fly_with_a_switch(OnSensors(controller, 0), 0)
 
 
 @pytest.mark.envelope
@@ -269,11 +323,11 @@ def test_the_campaign_on_sensors(controller: str, seed: int) -> None:
 @pytest.mark.parametrize("seed", ENVELOPE_SEEDS)
 @pytest.mark.parametrize("controller", OFFBOARD_CONTROLLERS)
 def test_the_campaign_offboard(controller: str, seed: int) -> None:
-    fly_offboard_then_switch(controller, seed)
+    fly_offboard_then_switch(OnSensors(controller, seed), seed)
 
 
 @pytest.mark.envelope
 @pytest.mark.parametrize("seed", ENVELOPE_SEEDS)
 @pytest.mark.parametrize("controller", sorted(SHIPPED))
 def test_the_campaign_with_mode_switches(controller: str, seed: int) -> None:
-    fly_with_a_switch(controller, seed)
+    fly_with_a_switch(OnSensors(controller, seed), seed)
