@@ -245,22 +245,13 @@ class ZenohTelemetry:
     def _plan(self) -> tuple[bytes, str]:
         """Home, mission, fence and the GF_MAX_* limits as stored (WGS84; NaN as null): what
         a viewer draws the flight against (groundstation.telemetry.scene)."""
-        def plain(v: Any) -> Any:
-            if isinstance(v, float) and math.isnan(v):
-                return None
-            if isinstance(v, (list, tuple)):
-                return [plain(e) for e in v]
-            if isinstance(v, dict):
-                return {k: plain(e) for k, e in v.items()}
-            return v
-
         store, reg = self.proc.store, self.proc.registry
         doc = {"home": list(self.proc.flight.home),
                "mission": [dataclasses.asdict(i) for i in store.get()],
                "fence": dataclasses.asdict(store.fence.get()),
                "gf_max_hor_m": reg.get("GF_MAX_HOR_DIST"),
                "gf_max_ver_m": reg.get("GF_MAX_VER_DIST")}
-        return json.dumps(plain(doc)).encode(), self.tm.JSON_ENCODING
+        return self.tm.encode_json(doc), self.tm.JSON_ENCODING
 
     def _progress(self) -> tuple[bytes, str]:
         if self.progress is None:

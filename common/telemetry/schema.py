@@ -252,6 +252,8 @@ def encode(values: list[Any] | tuple[Any, ...]) -> bytes:
 
 
 def encode_json(doc: Any) -> bytes:
+    """``doc`` as JSON; a NaN or infinity as null (msgspec's JSON has no other spelling for
+    them: an unset field of a mission item or a fence reads as null)."""
     return msgspec.json.encode(doc)
 
 

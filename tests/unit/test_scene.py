@@ -5,7 +5,6 @@ samples and from the FC's log alike; the mission and fence in ENU from the FC's
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import msgspec
 import numpy as np
@@ -79,18 +78,10 @@ def test_the_fc_plan_answer_and_the_mission_file_draw_the_same_geometry() -> Non
     mission, _ = read_mission_file(FENCE_PLAN)
     fence, _ = read_plan_fence(FENCE_PLAN)
 
-    def plain(v: object) -> object:  # as fc.telemetry sends it: NaN as null
-        if isinstance(v, float) and math.isnan(v):
-            return None
-        if isinstance(v, (list, tuple)):
-            return [plain(e) for e in v]
-        if isinstance(v, dict):
-            return {k: plain(e) for k, e in v.items()}
-        return v
-
-    doc = plain({"home": list(DEFAULT_HOME),
-                 "mission": [dataclasses.asdict(i) for i in mission],
-                 "fence": dataclasses.asdict(fence), "gf_max_hor_m": 0.0})
+    # as fc.telemetry sends it: NaN as null
+    doc = msgspec.json.decode(tm.encode_json({
+        "home": list(DEFAULT_HOME), "mission": [dataclasses.asdict(i) for i in mission],
+        "fence": dataclasses.asdict(fence), "gf_max_hor_m": 0.0}))
     assert isinstance(doc, dict)
     a = scene.plan_from_doc(doc)
     b = scene.plan_from_file(FENCE_PLAN, DEFAULT_HOME)
