@@ -529,10 +529,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(a.func(a, console))
     except (GainFileError, MissionError, ValueError, OSError) as exc:
-        console.print(f"[bold red]error:[/] {exc}")
+        print(f"quad-sitl: error: {exc}", file=sys.stderr)
         return 2
     except QuadError as exc:
-        console.print(f"[bold red]failed:[/] {exc}")
+        print(f"quad-sitl: failed: {exc}", file=sys.stderr)
         return 3
 
 

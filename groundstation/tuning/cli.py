@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args, console))
     except (GainFileError, MissionError, ValueError, OSError) as exc:
-        console.print(f"[bold red]error:[/] {exc}")
+        print(f"quad-tune: error: {exc}", file=sys.stderr)
         return 2
 
 

@@ -311,6 +311,17 @@ def run_other_controller(args: argparse.Namespace, setup: ModelSetup, out: Path,
     return 0
 
 
+def dask_client(address: str) -> Any:
+    """A ``distributed.Client`` on the scheduler at ``address``; without the cluster extra, a
+    ValueError that says which extra to install."""
+    try:
+        from distributed import Client
+    except ImportError as e:
+        raise ValueError(f"--dask {address}: Dask is not installed here; install the cluster "
+                         "extra: pip install -e '.[cluster]'") from e
+    return Client(address, timeout=30)  # type: ignore[no-untyped-call]
+
+
 def cmd_run(args: argparse.Namespace, console: Console) -> int:
     out = Path(args.output)
     if out.suffix != ".parm":
@@ -322,9 +333,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
     spec = build_spec(args, setup)
     client = None
     if args.dask:
-        from distributed import Client
-
-        client = Client(args.dask, timeout=30)  # type: ignore[no-untyped-call]
+        client = dask_client(args.dask)
     try:
         fitness = BatchFitness(spec, client=client, n_chunks=args.chunks)
         res, wall = tune(args, fitness, console)

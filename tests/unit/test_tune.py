@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +148,19 @@ def test_bad_output_suffix_is_refused(tmp_path: Path) -> None:
     from groundstation.tuning.cli import main
 
     assert main(["run", "--algo", "pso", *SMALL, "-o", str(tmp_path / "x.txt")]) == 2
+
+
+def test_dask_without_the_cluster_extra_says_which_extra_to_install(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from groundstation.tuning.cli import main
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if it were not installed
+    out = tmp_path / "x.parm"
+    assert main(["run", "--algo", "pso", *SMALL, "--dask", "tcp://127.0.0.1:8786",
+                 "-o", str(out)]) == 2
+    assert "pip install -e '.[cluster]'" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_optimizer_on_the_quadrotor_fitness_is_the_same_code() -> None:
