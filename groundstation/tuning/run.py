@@ -345,7 +345,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         doc["shipped_F"] = shipped_score(fitness)
     finally:
         if client is not None:
-            client.close()  # type: ignore[no-untyped-call]
+            client.close()
     header = (f"SMC gains tuned by {args.algo.upper()} (quad-tune run), seed {args.seed}, "
               f"{args.particles} x {args.iterations}, bounds {args.bounds}\n"
               f"fitness {' + '.join(doc['fitness']['cases'])}: best F = {res.f!r}"
