@@ -4,18 +4,23 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test test-envelope demo lint typecheck bench clean
+.PHONY: venv warm test test-envelope demo lint typecheck bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip >/dev/null
 	$(BIN)/python -m pip install -e '.[test,cluster]'
+	$(BIN)/python -m groundstation.warm
 	touch $(STAMP)
 
 venv: $(STAMP)
 
+# Compile the numba kernels again (the install does it once; a source change recompiles on use).
+warm: $(STAMP)
+	$(BIN)/python -m groundstation.warm
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not envelope"
+	$(BIN)/python -m pytest -q -m "not envelope" --durations=10
 
 test-envelope: $(STAMP)
 	$(BIN)/python -m pytest -q -m envelope

@@ -1,0 +1,25 @@
+"""Compile and cache the flight controller's kernels (run by ``python -m groundstation.warm``
+at install): the controller, the attitude loop, the guidance and the estimator."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from common import measurements as ms
+from common.frames import DEFAULT_HOME
+from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
+from fc.vehicle.flight import Flight
+from fc.vehicle.params import ParamRegistry
+
+
+def main() -> int:
+    Flight(ParamRegistry(), DEFAULT_HOME).warm_up()
+    estimator_update(new_estimator_state(), ms.new_measurement(), EstimatorConfig().as_array(),
+                     np.zeros(12))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
