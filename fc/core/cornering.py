@@ -25,7 +25,9 @@ Pure: no I/O, plain floats and numpy.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,12 +49,21 @@ REVERSAL_RAD = math.radians(179.0)
 
 @dataclass(frozen=True, slots=True)
 class Piece:
-    """One piece of a run: start (ENU m), start velocity and its change (ENU m/s), seconds."""
+    """One piece of a run: start (ENU m), start velocity and its change (ENU m/s), seconds,
+    and the start acceleration (ENU m/s^2; zero but for a plan started from a reference that
+    accelerates), which adds a0 dur (u - 2u^2 + u^3) to the velocity: a(0) = a0, a(dur) = 0,
+    the end velocity unchanged."""
 
     p0: FloatArray
     v0: FloatArray
     dv: FloatArray
     dur_s: float
+    a0: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def end_pos(self) -> FloatArray:
+        return self.p0 + self.dur_s * (self.v0 + 0.5 * self.dv) + \
+            self.dur_s ** 2 / 12.0 * self.a0
 
 
 @dataclass(slots=True)
@@ -130,8 +141,10 @@ def _blend_half(v: float, c: _Corner, jerk: float) -> float:
     return max(1.5 * v * v * c.sin_half / c.acc, math.sqrt(3.0 * v ** 3 * c.sin_half / jerk))
 
 
-def _corner(u_in: FloatArray, u_out: FloatArray, len_in: float, len_out: float, v_cap: float,
+def _corner(u_in: FloatArray, u_out: FloatArray, room_in: float, room_out: float, v_cap: float,
             lim: ShapingLimits, acc_rad_m: float, traj_p: float) -> _Corner:
+    """The corner between unit legs ``u_in`` and ``u_out``, its blend at most ``room_in`` and
+    ``room_out`` long on either side (half of a leg it shares with another blend)."""
     cos_turn = min(1.0, max(-1.0, float(u_in @ u_out)))
     turn = math.acos(cos_turn)
     if turn > REVERSAL_RAD:
@@ -141,7 +154,7 @@ def _corner(u_in: FloatArray, u_out: FloatArray, len_in: float, len_out: float, 
     s = math.sin(0.5 * turn)
     flat = abs(float(u_in[2])) < 1e-9 and abs(float(u_out[2])) < 1e-9
     acc = lim.acc_hor_mps2 if flat else min(lim.acc_hor_mps2, lim.acc_up_mps2, lim.acc_dn_mps2)
-    d_max = min(acc_rad_m / (BLEND_MISS * s), 0.5 * len_in, 0.5 * len_out)
+    d_max = min(acc_rad_m / (BLEND_MISS * s), room_in, room_out)
     v = min(v_cap, corner_speed(math.pi - turn, lim.acc_hor_mps2, acc_rad_m, traj_p),
             math.sqrt(acc * d_max / (1.5 * s)), (lim.jerk_mps3 * d_max ** 2 / (3.0 * s)) ** (1 / 3))
     c = _Corner(speed=v, sin_half=s, acc=acc)
@@ -213,7 +226,24 @@ def plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
              acc_rad_m: float, traj_p: float, v_start_mps: float = 0.0) -> Run | None:
     """The pieces from ``points[0]`` through each later point to a stop at the last: leg i
     (points[i] to points[i+1], none of zero length) at most ``speeds[i]`` m/s, entered at
-    ``v_start_mps`` along the first leg. None if that entry speed cannot stop in the run."""
+    ``v_start_mps`` along the first leg. None if that entry speed cannot stop in the run.
+    Entered moving (a replan in flight: the first leg may be what is left of one, the rest
+    of its blend included), the first corner's blend may take the whole first leg, which
+    has no blend at its start; if the entry speed cannot slow to that corner's speed in
+    it (a lower speed asked for near a corner), the corner is flown faster, up to the
+    entry speed and what its angle allows, and the next leg slows; failing both, the
+    first corner's blend takes half the first leg, as from rest."""
+    if v_start_mps > 0.0:
+        for first_cap in (0.0, v_start_mps):
+            run = _plan_run(points, speeds, lim, acc_rad_m, traj_p, v_start_mps, 1.0, first_cap)
+            if run is not None:
+                return run
+    return _plan_run(points, speeds, lim, acc_rad_m, traj_p, v_start_mps, 0.5, 0.0)
+
+
+def _plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
+              acc_rad_m: float, traj_p: float, v_start_mps: float, first_share: float,
+              first_cap_mps: float) -> Run | None:
     dirs = [(points[i + 1] - points[i]) for i in range(len(points) - 1)]
     lengths = [float(np.linalg.norm(d)) for d in dirs]
     units = [d / n for d, n in zip(dirs, lengths, strict=True)]
@@ -221,8 +251,13 @@ def plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
     jerk = lim.jerk_mps3
     corners = [_Corner(speed=v_start_mps)]  # a faster entry slows along the first leg
     for i in range(1, len(units)):
-        corners.append(_corner(units[i - 1], units[i], lengths[i - 1], lengths[i],
-                               min(caps[i - 1][0], caps[i][0]), lim, acc_rad_m, traj_p))
+        room_in = (first_share if i == 1 else 0.5) * lengths[i - 1]
+        v_cap = min(caps[i - 1][0], caps[i][0])
+        if i == 1 and first_cap_mps > v_cap:  # within the axis limits of both legs
+            v_cap = min(axis_limits(units[0], first_cap_mps, lim)[0],
+                        axis_limits(units[1], first_cap_mps, lim)[0])
+        corners.append(_corner(units[i - 1], units[i], room_in, 0.5 * lengths[i], v_cap, lim,
+                               acc_rad_m, traj_p))
     corners.append(_Corner())
     _settle_speeds(lengths, caps, corners, jerk)
     if change_dist(corners[0].speed, corners[1].speed, caps[0][1], jerk) > \
@@ -253,10 +288,77 @@ def _assemble(points: list[FloatArray], units: list[FloatArray], lengths: list[f
     return run
 
 
-def brake(v0: FloatArray, lim: ShapingLimits) -> Piece:
+EMERGENCY_FACTOR = 1.3
+"""PX4 FlightTaskAuto::_checkEmergencyBraking: a plan starting faster than this times
+MPC_XY_VEL_MAX (horizontal), MPC_Z_VEL_MAX_UP or MPC_Z_VEL_MAX_DN brakes to a stop first..."""
+EMERGENCY_ACC_MPS2 = 9.80665
+"""...at 1 g on every axis and a jerk of 9.80665 m/s^3 (FlightTaskAuto::_updateTrajConstraints:
+"allow 1g of acceleration in 1s on all axes for fast braking")."""
+
+
+def emergency_limits(v0: FloatArray, lim: ShapingLimits) -> ShapingLimits | None:
+    """The limits a stop from ``v0`` (ENU m/s) may use when it is far beyond the speed
+    limits (PX4's emergency braking), else None. Never below the limits in force."""
+    vz = float(v0[2])
+    if math.hypot(v0[0], v0[1]) <= EMERGENCY_FACTOR * lim.xy_vel_max_mps and \
+            -EMERGENCY_FACTOR * lim.z_vel_dn_mps <= vz <= EMERGENCY_FACTOR * lim.z_vel_up_mps:
+        return None
+    g = EMERGENCY_ACC_MPS2
+    return dataclasses.replace(lim, acc_hor_mps2=max(g, lim.acc_hor_mps2),
+                               acc_up_mps2=max(g, lim.acc_up_mps2),
+                               acc_dn_mps2=max(g, lim.acc_dn_mps2),
+                               jerk_mps3=max(g, lim.jerk_mps3))
+
+
+def _quad_peak(c0: FloatArray, c1: FloatArray, c2: FloatArray) -> float:
+    """max over u in [0, 1] of |c0 + c1 u + c2 u^2| (vectors): at an end or where the
+    derivative of the squared norm (a cubic) vanishes."""
+    sq = np.zeros(5)  # the squared norm's coefficients, highest power first
+    for a, b, c in zip(c0, c1, c2, strict=True):
+        sq += np.polymul([c, b, a], [c, b, a])
+    cand = [0.0, 1.0] + [float(r.real) for r in np.roots(np.polyder(sq))
+                         if abs(r.imag) < 1e-9 and 0.0 < r.real < 1.0]
+    return math.sqrt(max(max(float(np.polyval(sq, u)), 0.0) for u in cand))
+
+
+def fits(dv: FloatArray, a0: FloatArray, dur: float, lim: ShapingLimits) -> bool:
+    """Whether a piece changing the velocity by ``dv`` from the acceleration ``a0`` in ``dur``
+    seconds stays within MPC_ACC_HOR, MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and MPC_JERK_AUTO.
+    a(u) = a0 + (6 dv / dur - 4 a0) u + (3 a0 - 6 dv / dur) u^2; the jerk is linear in u, so
+    its largest norm is at an end."""
+    k = 6.0 * dv / dur
+    c1, c2 = k - 4.0 * a0, 3.0 * a0 - k
+    tol = 1.0 + 1e-9
+    j0, j1 = (k - 4.0 * a0) / dur, (2.0 * a0 - k) / dur
+    if max(float(np.linalg.norm(j0)), float(np.linalg.norm(j1))) > lim.jerk_mps3 * tol:
+        return False
+    if _quad_peak(a0[:2], c1[:2], c2[:2]) > lim.acc_hor_mps2 * tol:
+        return False
+    z = np.array([a0[2], a0[2] + c1[2] + c2[2]])
+    if abs(float(c2[2])) > 1e-12:
+        u = -float(c1[2]) / (2.0 * float(c2[2]))
+        if 0.0 < u < 1.0:
+            z = np.append(z, a0[2] + c1[2] * u + c2[2] * u * u)
+    return bool(z.max() <= lim.acc_up_mps2 * tol and z.min() >= -lim.acc_dn_mps2 * tol)
+
+
+def _first_fit(dur0: float, make_dv: Callable[[float], FloatArray | None], a0: FloatArray,
+               lim: ShapingLimits) -> tuple[float, FloatArray] | None:
+    """The shortest duration (from ``dur0``, in steps of 2 %) whose velocity change
+    ``make_dv(dur)`` fits the limits from ``a0``; None if none does within 300 steps."""
+    dur = max(dur0, 1e-3)
+    for _ in range(300):
+        dv = make_dv(dur)
+        if dv is not None and fits(dv, a0, dur, lim):
+            return dur, dv
+        dur *= 1.02
+    return None
+
+
+def brake(v0: FloatArray, lim: ShapingLimits, a0: FloatArray | None = None) -> Piece:
     """The smooth-step stop from velocity ``v0`` (ENU m/s) within the limits: horizontal
     within MPC_ACC_HOR, vertical within the acceleration that opposes it, the jerk vector
-    within MPC_JERK_AUTO."""
+    within MPC_JERK_AUTO; from the acceleration ``a0`` (ENU m/s^2) in force, if any."""
     vh = math.hypot(v0[0], v0[1])
     vz = float(v0[2])
     acc_z = lim.acc_dn_mps2 if vz > 0 else lim.acc_up_mps2
@@ -264,4 +366,39 @@ def brake(v0: FloatArray, lim: ShapingLimits) -> Piece:
     dur = max(change_time(vh, lim.acc_hor_mps2, lim.jerk_mps3),
               change_time(vz, acc_z, lim.jerk_mps3),
               change_time(math.hypot(vh, vz), math.inf, lim.jerk_mps3))
-    return Piece(np.zeros(3), np.asarray(v0, dtype=np.float64).copy(), -np.asarray(v0), dur)
+    v = np.asarray(v0, dtype=np.float64).copy()
+    if a0 is None or float(np.linalg.norm(a0)) < 1e-9:
+        return Piece(np.zeros(3), v, -v, dur)
+    a = np.asarray(a0, dtype=np.float64).copy()
+    found = _first_fit(max(dur, float(np.linalg.norm(a)) / lim.jerk_mps3), lambda _: -v, a,
+                       lim)
+    if found is None:  # an acceleration beyond the limits: the jerk limit alone
+        return Piece(np.zeros(3), v, -v, max(dur, 6.0 * float(np.linalg.norm(a)) /
+                                              lim.jerk_mps3), a)
+    return Piece(np.zeros(3), v, -v, found[0], a)
+
+
+def join(p0: FloatArray, v0: FloatArray, a0: FloatArray, target: FloatArray,
+         lim: ShapingLimits) -> Piece | None:
+    """The piece from the state (``p0`` m, ``v0`` m/s, ``a0`` m/s^2, ENU) in force to straight
+    flight towards ``target`` (its end velocity points at it, its end acceleration is zero),
+    within the limits: the acceleration in force ramps out while the velocity turns onto
+    the line, keeping the speed it is heading for, (v0 + a0 dur / 2) along the line. None if
+    that is a stop or overshoots the target."""
+    def dv_at(dur: float) -> FloatArray | None:
+        # The end point is c + s dur / 2 u with c independent of u: u points from c at it.
+        c = p0 + 0.5 * dur * v0 + dur * dur / 12.0 * a0
+        d = target - c
+        n = float(np.linalg.norm(d))
+        if n < 1e-6:
+            return None
+        u = d / n
+        s = float((v0 + 0.5 * dur * a0) @ u)
+        if s < STOP_SPEED_MPS or 0.5 * s * dur >= n:
+            return None
+        return s * u - v0
+
+    found = _first_fit(max(float(np.linalg.norm(a0)) / lim.jerk_mps3, 0.05), dv_at, a0, lim)
+    if found is None:
+        return None
+    return Piece(p0.copy(), v0.copy(), found[1], found[0], a0.copy())

@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from common.jit import inline_kernel, noalloc_kernel
 from fc.core.control import N_REF, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
-from fc.core.cornering import Piece, brake, plan_run
+from fc.core.cornering import Piece, Run, brake, emergency_limits, join, plan_run
 from fc.core.shaping import ShapingLimits
 
 FloatArray = npt.NDArray[np.float64]
@@ -39,12 +39,16 @@ T_V0, T_DV, T_YAW_T0, T_YAW_T1 = 18, 21, 24, 25
 """SEG_BLEND only (NAV_TRAJ 1, fc.core.cornering): the start velocity and its change over the
 row (ENU m/s, 3 each): p = P0 + V0 tau + DV T (u^3 - u^4/2), u = tau / T; the yaw turns
 from T_YAW0 to T_YAW1 along a minimum-jerk profile over [T_YAW_T0, T_YAW_T1] (s), a window
-shared by the rows of one leg, so it may span several."""
-N_TCOL = 26
+shared by the rows of one leg, so it may span several. T_A0: the start acceleration (ENU
+m/s^2, 3; zero but where a plan starts from a reference that accelerates), adding
+A0 T^2 (u^2/2 - 2u^3/3 + u^4/4) to p: a(0) = A0, a(T) = 0, the end velocity unchanged."""
+T_A0 = 26
+N_TCOL = 29
 T_P0_ENU = slice(T_P0, T_P0 + 3)  # the segment's start (m, ENU)
 T_P1_ENU = slice(T_P1, T_P1 + 3)  # and its end
 T_V0_ENU = slice(T_V0, T_V0 + 3)
 T_DV_ENU = slice(T_DV, T_DV + 3)
+T_A0_ENU = slice(T_A0, T_A0 + 3)
 ORBIT_FOREVER_S = 1e9
 
 
@@ -112,12 +116,17 @@ def _blend_at(row, t_s, tau, dur, ref):  # type: ignore[no-untyped-def]
     shape = dur * (u3 - 0.5 * u3 * u)
     step = 3.0 * u * u - 2.0 * u3
     bump = 6.0 * u * (1.0 - u) / dur if dur > 0.0 else 0.0
+    # The start acceleration's share (fc.core.cornering Piece): its integrals of (1-u)(1-3u).
+    a_pos = dur * dur * (0.5 * u * u - 2.0 * u3 / 3.0 + 0.25 * u3 * u)
+    a_vel = dur * u * (1.0 - u) * (1.0 - u)
+    a_acc = (1.0 - u) * (1.0 - 3.0 * u)
     for k in range(3):
         v0 = row[T_V0 + k]
         dv = row[T_DV + k]
-        ref[R_POS + k] = row[T_P0 + k] + v0 * tau + dv * shape
-        ref[R_VEL + k] = v0 + dv * step
-        ref[R_ACC + k] = dv * bump
+        a0 = row[T_A0 + k]
+        ref[R_POS + k] = row[T_P0 + k] + v0 * tau + dv * shape + a0 * a_pos
+        ref[R_VEL + k] = v0 + dv * step + a0 * a_vel
+        ref[R_ACC + k] = dv * bump + a0 * a_acc
     s, ds, dds = _min_jerk(t_s - row[T_YAW_T0], row[T_YAW_T1] - row[T_YAW_T0])
     dyaw = row[T_YAW1] - row[T_YAW0]
     ref[R_YAW] = row[T_YAW0] + dyaw * s
@@ -445,11 +454,13 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
                  home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  rally_enu_m: Sequence[tuple[float, float]] = (),
                  leg_limits: tuple[float, float] | None = None,
-                 start_vel_enu_mps: npt.ArrayLike | None = None) -> Plan:
+                 start_vel_enu_mps: npt.ArrayLike | None = None,
+                 start_acc_enu_mps2: npt.ArrayLike | None = None) -> Plan:
     """Plan a timed trajectory through ``items`` from where the vehicle is at ``t0_s``.
 
     ``cfg.traj`` 1 (NAV_TRAJ) plans waypoints at speed (:func:`plan_smooth`), from the
-    velocity ``start_vel_enu_mps`` (ENU m/s; None: at rest). With 0, as follows.
+    velocity ``start_vel_enu_mps`` (ENU m/s; None: at rest) and the acceleration
+    ``start_acc_enu_mps2`` (ENU m/s^2; None: zero). With 0, as follows.
     Take-off: vertical minimum-jerk climb at the take-off speed, yawing to its yaw, then a
     settle hold. Waypoint: a straight minimum-jerk leg at the cruise speed, then its hold.
     Loiter: a leg to the circle's nearest point if not on it, then the turns at the cruise
@@ -463,7 +474,7 @@ def plan_mission(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw
     """
     if cfg.traj == 1:
         return plan_smooth(items, start_pos_enu_m, start_yaw_rad, t0_s, cfg, home_enu_m,
-                           rally_enu_m, start_vel_enu_mps)
+                           rally_enu_m, start_vel_enu_mps, start_acc_enu_mps2)
     pl = _Planner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s, cfg,
                   leg_limits)
     done: list[tuple[int, float]] = []
@@ -491,39 +502,70 @@ MJ_PEAK_SPEED = 1.875
 LOITER_ACC_SHARE = 0.8
 """NAV_TRAJ 1: the share of MPC_ACC_HOR a loiter's centripetal acceleration may take."""
 ALIGNED_COS = math.cos(math.radians(0.01))
-"""A start velocity along the first leg (within 0.01 deg: a step below 2 mm/s at 10 m/s) flows
-into it (a speed change mid-leg); any other is braked first."""
+"""A start velocity along the first leg (within 0.01 deg: a step below 2 mm/s at 10 m/s) with no
+acceleration flows into it as it is (a speed change mid-leg, cruising); any other first joins
+the line to the first target (fc.core.cornering.join)."""
 
 
 class _SmoothPlanner(_Planner):
     """The planner of NAV_TRAJ 1: straight legs are runs of SEG_BLEND rows at peak speed,
-    through the corners of consecutive waypoints; a run ends at rest. Loiters and orbits are
-    the minimum-jerk table segments of NAV_TRAJ 0, entered from rest."""
+    through the corners of consecutive waypoints; a run ends at rest. A plan started from a
+    velocity and acceleration flows into its first run (or brakes first, beyond the speed
+    limits or when it cannot). Loiters and orbits are the minimum-jerk table segments of
+    NAV_TRAJ 0, entered from rest."""
 
     def __init__(self, start: FloatArray, yaw: float, t0: float, cfg: GuidanceConfig,
-                 vel: FloatArray) -> None:
+                 vel: FloatArray, acc: FloatArray | None = None) -> None:
         super().__init__(start, yaw, t0, cfg)
         self.speed = cfg.xy_cruise_mps
         self.vel = vel.astype(np.float64).copy()
+        self.acc = np.zeros(3) if acc is None else np.asarray(acc, dtype=np.float64).copy()
 
     def _emit(self, p: Piece, yaw_window: tuple[float, float, float, float]) -> None:
         y0, y1, yt0, yt1 = yaw_window
-        r = _row(SEG_BLEND, self.t, self.t + p.dur_s, p.p0, p.p0 + p.dur_s * (p.v0 + 0.5 * p.dv),
-                 y0, y1)
-        r[T_V0_ENU], r[T_DV_ENU] = p.v0, p.dv
+        r = _row(SEG_BLEND, self.t, self.t + p.dur_s, p.p0, p.end_pos, y0, y1)
+        r[T_V0_ENU], r[T_DV_ENU], r[T_A0_ENU] = p.v0, p.dv, p.a0
         r[T_YAW_T0], r[T_YAW_T1] = yt0, yt1
         self.rows.append(r)
         self.t += p.dur_s
 
     def settle(self) -> None:
-        """Brake to rest within the limits, if moving (a plan started from a velocity)."""
-        if float(np.linalg.norm(self.vel)) < 1e-6:
+        """Brake to rest within the limits from the velocity and acceleration in force, if
+        moving (a plan started from a velocity); far beyond the speed limits, within PX4's
+        emergency-braking ones (fc.core.cornering.emergency_limits)."""
+        if float(np.linalg.norm(self.vel)) < 1e-6 and float(np.linalg.norm(self.acc)) < 1e-9:
             return
-        p = brake(self.vel, self.cfg.limits)
-        p = Piece(self.pos.copy(), p.v0, p.dv, p.dur_s)
+        lim = emergency_limits(self.vel, self.cfg.limits) or self.cfg.limits
+        p = brake(self.vel, lim, self.acc)
+        p = Piece(self.pos.copy(), p.v0, p.dv, p.dur_s, p.a0)
         self._emit(p, (self.yaw, self.yaw, self.t, self.t))
-        self.pos = p.p0 + 0.5 * p.dur_s * p.v0
+        self.pos = p.end_pos
         self.vel = np.zeros(3)
+        self.acc = np.zeros(3)
+
+    def _flowing(self, pts: list[FloatArray], legs: list[float],
+                 window: tuple[float, float, float, float]) -> Run | None:
+        """The run from the velocity in force, without a stop (None: brake first): along the
+        first leg as it is when the velocity points along it and nothing accelerates, else
+        after a piece that joins the line to the first target (cornering.join)."""
+        lim, cfg = self.cfg.limits, self.cfg
+        speed0 = float(np.linalg.norm(self.vel))
+        first = pts[1] - pts[0]
+        if speed0 < 1e-6 or emergency_limits(self.vel, lim) is not None:
+            return None
+        if float(np.linalg.norm(self.acc)) < 1e-9 and float(self.vel @ first) >= \
+                ALIGNED_COS * speed0 * float(np.linalg.norm(first)):
+            return plan_run(pts, legs, lim, cfg.acc_rad_m, cfg.traj_p, speed0)
+        p = join(self.pos, self.vel, self.acc, pts[1], lim)
+        if p is None:
+            return None
+        plan = plan_run([p.end_pos, *pts[1:]], legs, lim, cfg.acc_rad_m, cfg.traj_p,
+                        float(np.linalg.norm(p.v0 + p.dv)))
+        if plan is None:
+            return None
+        self._emit(p, window)
+        self.pos, self.vel, self.acc = p.end_pos, p.v0 + p.dv, np.zeros(3)
+        return plan
 
     def run(self, targets: list[FloatArray], speeds: list[float], yaw1: float) -> list[float]:
         """Fly through ``targets`` to a stop at the last, leg i at most ``speeds[i]``; the yaw
@@ -535,29 +577,23 @@ class _SmoothPlanner(_Planner):
                 pts.append(np.asarray(tgt, dtype=np.float64).copy())
                 legs.append(v)
             index.append(len(pts) - 2)  # the waypoint passed with it (-1: the start)
-        lim, cfg = self.cfg.limits, self.cfg
-        plan = None
-        if legs:
-            first = pts[1] - pts[0]
-            speed0 = float(np.linalg.norm(self.vel))
-            if speed0 > 1e-6 and float(self.vel @ first) >= ALIGNED_COS * speed0 * \
-                    float(np.linalg.norm(first)):
-                plan = plan_run(pts, legs, lim, cfg.acc_rad_m, cfg.traj_p, speed0)
-            if plan is None:
-                self.settle()
-                pts[0] = self.pos.copy()
-                if float(np.linalg.norm(pts[1] - pts[0])) <= 1e-6:  # braked onto it
-                    pts.pop(1)
-                    legs.pop(0)
-                    index = [max(i - 1, -1) for i in index]
-                if legs:
-                    plan = plan_run(pts, legs, lim, cfg.acc_rad_m, cfg.traj_p)
-        else:
-            self.settle()
+        cfg = self.cfg
         t_start = self.t
         yaw_s = abs(yaw1 - self.yaw) / cfg.yaw_rate_radps
-        dur = plan.dur_s if plan is not None else 0.0
         window = (self.yaw, yaw1, t_start, t_start + yaw_s)
+        plan = self._flowing(pts, legs, window) if legs else None
+        if plan is None:
+            self.settle()
+            window = (self.yaw, yaw1, self.t, self.t + yaw_s)  # the turn starts after the stop
+            pts[0] = self.pos.copy()
+            if legs and float(np.linalg.norm(pts[1] - pts[0])) <= 1e-6:  # braked onto it
+                pts.pop(1)
+                legs.pop(0)
+                index = [max(i - 1, -1) for i in index]
+            if legs:
+                plan = plan_run(pts, legs, cfg.limits, cfg.acc_rad_m, cfg.traj_p)
+        t_run = self.t
+        dur = t_run - window[2] + (plan.dur_s if plan is not None else 0.0)
         for p in plan.pieces if plan is not None else []:
             self._emit(p, window)
         if yaw_s > dur:  # the rest of the turn at rest
@@ -565,8 +601,9 @@ class _SmoothPlanner(_Planner):
         self.pos = pts[-1].copy()
         self.yaw = yaw1
         self.vel = np.zeros(3)
+        self.acc = np.zeros(3)
         reached = plan.reached_s if plan is not None else []
-        return [t_start + (reached[i] if 0 <= i < len(reached) else 0.0) for i in index]
+        return [t_run + (reached[i] if 0 <= i < len(reached) else 0.0) for i in index]
 
     def circle(self, centre: FloatArray, radius: float, turns: float, clockwise: bool,
                z_end: float, yaw1: float) -> None:
@@ -593,15 +630,17 @@ def plan_smooth(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_
                 t0_s: float, cfg: GuidanceConfig,
                 home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
                 rally_enu_m: Sequence[tuple[float, float]] = (),
-                start_vel_enu_mps: npt.ArrayLike | None = None) -> Plan:
+                start_vel_enu_mps: npt.ArrayLike | None = None,
+                start_acc_enu_mps2: npt.ArrayLike | None = None) -> Plan:
     """NAV_TRAJ 1: consecutive waypoints (speed changes between them included) are one run
     flown at speed through their corners, stopping at the last (before a take-off, loiter,
     land, RTL, orbit, a hold time or a yaw change); every other item as NAV_TRAJ 0 from rest.
     An item is done when the path passes nearest its waypoint (mid-blend at a corner)."""
     vel = np.zeros(3) if start_vel_enu_mps is None else \
         np.asarray(start_vel_enu_mps, dtype=np.float64)
+    acc = None if start_acc_enu_mps2 is None else np.asarray(start_acc_enu_mps2, np.float64)
     pl = _SmoothPlanner(np.asarray(start_pos_enu_m, dtype=np.float64), start_yaw_rad, t0_s,
-                        cfg, vel)
+                        cfg, vel, acc)
     done: list[list[float]] = []
     home = np.asarray(home_enu_m, dtype=np.float64)
     pending: list[tuple[FloatArray, float]] = []

@@ -108,6 +108,15 @@ class Events:
     current: int | None = None  # new current mission item
 
 
+class PlanPrefix(NamedTuple):
+    """What a replan keeps of the plan in force (a speed change in a turn): its table until
+    ``at_s`` (sim s), and the items it flies until then with their done times."""
+
+    at_s: float
+    items: list[NavItem]
+    done: list[tuple[int, float]]
+
+
 class Source(Enum):
     """Where :meth:`Flight.tick` takes the reference from: one at a time, each with the
     object it flies (as PX4's navigator runs one active flight task)."""
@@ -242,27 +251,31 @@ class Flight:
         return self.source in SHAPED_SOURCES
 
     def hold_here(self) -> None:
-        pos, vel, yaw = self._plan_start()
+        pos, vel, acc, yaw = self._plan_start()
         self._hold_table(pos, yaw)
-        if np.any(vel != 0.0):  # NAV_TRAJ 1, moving: brake within the limits, then hold
+        if np.any(vel != 0.0) or np.any(acc != 0.0):  # NAV_TRAJ 1, moving: brake, then hold
             self.table = plan_mission([], pos, yaw, self.t_s, self.guidance,
-                                      start_vel_enu_mps=vel).table
+                                      start_vel_enu_mps=vel, start_acc_enu_mps2=acc).table
         self.landing_after_s = math.inf
         self.source = Source.PLAN
         self.goto = None
 
-    def _plan_start(self) -> tuple[FloatArray, FloatArray, float]:
-        """Where a new plan starts: (ENU m, ENU m/s, rad). NAV_TRAJ 0: the vehicle's position
-        at rest. NAV_TRAJ 1, in the air: the reference in force, its velocity included, so a
-        mode switch continues it (PX4's FlightTaskAuto::activate from the last setpoint)."""
+    def _plan_start(self, at_s: float | None = None
+                    ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+        """Where a new plan starts: (ENU m, ENU m/s, ENU m/s^2, rad). NAV_TRAJ 0: the vehicle's
+        position at rest. NAV_TRAJ 1, in the air: the reference in force, its velocity and
+        acceleration included, so a mode switch continues it (PX4's FlightTaskAuto::activate
+        resets its smoothing from the last setpoint's position, velocity and acceleration);
+        ``at_s``: the table's reference at that later time (a replan from the end of a turn)."""
         # Just armed (or on the ground), no reference is in force yet: the vehicle at rest.
         if self.guidance.traj == 0 or self.on_ground or not self.armed or \
                 self.t_s <= self.armed_at_s:
-            return self.pos.copy(), np.zeros(3), self.yaw
+            return self.pos.copy(), np.zeros(3), np.zeros(3), self.yaw
         ref = self.ref.copy()
         if self.source is Source.PLAN:  # the table at this tick's time, not the last tick's
-            reference_at(self.table, self.t_s, ref)
-        return (ref[R_POS:R_POS + 3].copy(), ref[R_VEL:R_VEL + 3].copy(), float(ref[R_YAW]))
+            reference_at(self.table, self.t_s if at_s is None else at_s, ref)
+        return (ref[R_POS:R_POS + 3].copy(), ref[R_VEL:R_VEL + 3].copy(),
+                ref[R_ACC:R_ACC + 3].copy(), float(ref[R_YAW]))
 
     def _hold_table(self, pos_enu_m: FloatArray, yaw_rad: float) -> None:
         """The table holds one point from now; no plan is being flown."""
@@ -276,14 +289,21 @@ class Flight:
             return Source.ATTITUDE
         return Source.PLAN if self.offboard_vel is None else Source.OFFBOARD_VELOCITY
 
-    def _fly(self, items: list[NavItem]) -> None:
-        pos, vel, yaw = self._plan_start()  # from the source flown until now
+    def _fly(self, items: list[NavItem], keep: PlanPrefix | None = None) -> None:
+        # From the source flown until now (or from where the table is at keep.at_s).
+        pos, vel, acc, yaw = self._plan_start(None if keep is None else keep.at_s)
         # In OFFBOARD (a speed change replanning a leftover plan) the setpoint still flies.
         self.source = self._raw_offboard_source() if self.mode == OFFBOARD else Source.PLAN
         self.goto = None
-        self.plan = plan_mission(items, pos, yaw, self.t_s, self.guidance,
-                                 rally_enu_m=self.rally_enu_m, leg_limits=self.leg_limits,
-                                 start_vel_enu_mps=vel)
+        old = self.table
+        self.plan = plan_mission(items, pos, yaw, self.t_s if keep is None else keep.at_s,
+                                 self.guidance, rally_enu_m=self.rally_enu_m,
+                                 leg_limits=self.leg_limits, start_vel_enu_mps=vel,
+                                 start_acc_enu_mps2=acc)
+        if keep is not None:  # the old rows until keep.at_s, then the new plan
+            self.plan = Plan(np.vstack([old[old[:, T_T0] < keep.at_s], self.plan.table]),
+                             [*keep.done, *self.plan.item_done_s], self.plan.home_enu_m)
+            items = [*keep.items, *items]
         self.nav = list(items)
         self.table = self.plan.table
         self.plan_items_left = list(self.plan.item_done_s)
@@ -292,13 +312,15 @@ class Flight:
         self.landing_after_s = float(self.table[-1, T_T0]) if ends_landing else math.inf
 
     def fly_nav(self, mode: Mode, items: list[NavItem],
-                leg_limits: tuple[float, float] | None = None) -> None:
+                leg_limits: tuple[float, float] | None = None,
+                keep: PlanPrefix | None = None) -> None:
         """Fly planner items in ``mode``: goto, orbit, a speed change (fc.vehicle.navigation),
-        each leg within ``leg_limits`` (acceleration m/s^2, jerk m/s^3)."""
+        each leg within ``leg_limits`` (acceleration m/s^2, jerk m/s^3); ``keep``: the plan
+        in force is flown until ``keep.at_s`` and the items start from there."""
         self.mode = mode
         self.leg_limits = leg_limits
         try:
-            self._fly(items)
+            self._fly(items, keep)
         finally:
             self.leg_limits = None
 

@@ -41,10 +41,15 @@ from fc.core.guidance import (
     NAV_WAYPOINT,
     ORBIT_YAW_FACE_CENTRE,
     ORBIT_YAW_TANGENT,
+    SEG_BLEND,
     SET_SPEED,
+    T_DV_ENU,
+    T_KIND,
+    T_T1,
+    T_V0_ENU,
     NavItem,
 )
-from fc.vehicle.flight import Flight
+from fc.vehicle.flight import Flight, PlanPrefix, Source
 from fc.vehicle.params import ParamRegistry
 from missions.rally import RallyPoint
 
@@ -192,14 +197,39 @@ def change_speed(f: Flight, registry: ParamRegistry, a: Params) -> str | None:
         return f.shaped_target(goto_pos, goto_yaw, v)
     if not f.armed or f.plan is None:
         return None  # nothing in flight to change; PX4 accepts it as well
-    done = len(f.nav) - len(f.plan_items_left)
+    done = max(len(f.nav) - len(f.plan_items_left), 0)
+    keep = _piece_to_finish(f, done)
+    skip = 0 if keep is None else len(keep.items)
     rest = [dataclasses.replace(it, speed_mps=v) if it.kind == NAV_ORBIT else it
-            for it in f.nav[max(done, 0):] if it.kind != SET_SPEED or it.seq >= 0]
+            for it in f.nav[done + skip:] if it.kind != SET_SPEED or it.seq >= 0]
     if not rest:
         return None
     f.fly_nav(f.mode, [NavItem(SET_SPEED, speed_mps=v), *rest],
-              leg_limits(registry) if f.mode != MISSION else None)
+              leg_limits(registry) if f.mode != MISSION else None, keep)
     return None
+
+
+def _piece_to_finish(f: Flight, done: int) -> PlanPrefix | None:
+    """A speed change in a corner blend or while braking (NAV_TRAJ 1) takes effect where that
+    piece ends, with no acceleration, on the leg ahead. PX4 locks the speed while turning
+    (PositionSmoothing::_generateVelocitySetpoint, "Lock speed during turn"), and braking
+    for a corner or a stop is set by the distance to it (computeMaxSpeedFromDistance), not
+    by the cruise speed. The piece is flown as planned, and the items it completes (its
+    corner's waypoint) keep their times. None elsewhere: the plan starts now."""
+    if f.source is not Source.PLAN or f.guidance.traj != 1:
+        return None
+    table = f.table
+    i = min(int(np.searchsorted(table[:, T_T1], f.t_s, side="right")), len(table) - 1)
+    row = table[i]
+    v0, dv = row[T_V0_ENU], row[T_DV_ENU]
+    scale = float(np.linalg.norm(v0)) * float(np.linalg.norm(dv))
+    turning = float(np.linalg.norm(np.cross(v0, dv))) > 1e-6 * scale
+    braking = float(v0 @ dv) < -1e-6 * scale
+    if int(row[T_KIND]) != SEG_BLEND or row[T_T1] <= f.t_s or not (turning or braking):
+        return None
+    at = float(row[T_T1])
+    done_then = [d for d in f.plan_items_left if d[1] <= at]
+    return PlanPrefix(at, f.nav[done:done + len(done_then)], done_then)
 
 
 def hold(f: Flight, registry: ParamRegistry) -> str | None:
