@@ -310,7 +310,10 @@ PARAMS: tuple[ParamSpec, ...] = (
               "descent speed of a landing (NAV_TRAJ 0: the mean, 1: the peak)"),
     ParamSpec("NAV_CRUISE_SPD", 1.0, 0.05, 15.0, "m/s", "mean horizontal speed between items"),
     ParamSpec("NAV_SETTLE_S", 1.0, 0.0, 30.0, "s", "hold after take-off before the next item"),
-    ParamSpec("NAV_ACC_RAD", 0.3, 0.01, 20.0, "m", "acceptance radius of a waypoint"),
+    ParamSpec("NAV_ACC_RAD", 10.0, 0.01, 20.0, "m",
+              "acceptance radius of a waypoint: NAV_TRAJ 1 passes within it, cornering at "
+              "sqrt(MPC_XY_TRAJ_P MPC_ACC_HOR r tan(alpha/2)) (PX4's default 10: 3.9 m/s at "
+              "90 deg); unused by NAV_TRAJ 0"),
     ParamSpec("NAV_TRAJ", 1, 0, 1, "",
               "mission trajectories: 1 waypoints at speed (MPC_XY_CRUISE peak, corners slowed "
               "by angle and NAV_ACC_RAD, within the MPC_* limits, from the reference's "

@@ -262,7 +262,7 @@ class GuidanceConfig:
     traj: int = 0
     xy_cruise_mps: float = 5.0
     traj_p: float = 0.5
-    acc_rad_m: float = 0.3
+    acc_rad_m: float = 10.0
     limits: ShapingLimits = ShapingLimits()
 
 

@@ -74,11 +74,11 @@ def test_registry_persists_atomically_and_keeps_corrupt_file(tmp_path):
     assert ParamRegistry(path).get("NAV_ACC_RAD") == 0.75
     path.write_text("{not json")
     reg3 = ParamRegistry(path)
-    assert reg3.get("NAV_ACC_RAD") == 0.3 and reg3.warnings
+    assert reg3.get("NAV_ACC_RAD") == 10.0 and reg3.warnings
     assert (tmp_path / "params.json.bad").read_text() == "{not json"
     path.write_text(json.dumps({"params": {"NAV_ACC_RAD": 99999.0, "BOGUS": 1}}))
     reg4 = ParamRegistry(path)
-    assert reg4.get("NAV_ACC_RAD") == 0.3 and len(reg4.warnings) == 2
+    assert reg4.get("NAV_ACC_RAD") == 10.0 and len(reg4.warnings) == 2
 
 
 def test_param_list_read_set_through_client():

@@ -186,7 +186,7 @@ def test_params_get_set_save(sim, gcs, tmp_path, capsys):
     assert gcs("params", "get", "SMC_K_Z") == 0
     assert "SMC_K_Z = 0.33234" in capsys.readouterr().out
     assert gcs("params", "set", "NAV_ACC_RAD", "0.75") == 0
-    assert "NAV_ACC_RAD = 0.75 (was 0.3)" in capsys.readouterr().out
+    assert "NAV_ACC_RAD = 0.75 (was 1e+01)" in capsys.readouterr().out  # fmt32(10.0)
     out = tmp_path / "all.parm"
     assert gcs("params", "save", out) == 0
     saved = read_parm(out)

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from common.airframe import QuadParams
 from common.frames import Home, geodetic_to_enu
 from common.mavlink.modes import MISSION
+from common.parameters import SPEC_BY_NAME
 from common.state_layout import X_DZ
 from fc.core.config import configs_from_params
 from fc.core.control import R_ACC, R_POS, R_VEL
@@ -45,6 +46,7 @@ from sim_plant.params import Disturbance, initial_state
 DT = 0.002
 LIM = ShapingLimits()
 TILT_BOUND_DEG = 50.0  # MPC_TILTMAX_AIR 45 plus a small margin
+NAV_ACC_RAD_M = SPEC_BY_NAME["NAV_ACC_RAD"].default  # PX4's 10 m
 
 
 # --- the corner speed and the speed profile --------------------------------------------
@@ -204,11 +206,16 @@ def test_mission_py_flies_at_speed_through_its_corners_and_lands_home() -> None:
     for lat, lon in MISSION_PY_WPS:
         e, n, _ = geodetic_to_enu(lat, lon, home.alt_m + 25.0, home)
         miss = np.linalg.norm(pos - np.array([e, n, 25.0]), axis=1).min()
-        assert miss <= 0.3  # NAV_ACC_RAD (measured 0.10 m)
+        assert miss <= NAV_ACC_RAD_M  # (measured 1.47 m; 0.10 m at NAV_ACC_RAD 0.3)
     assert np.linalg.norm(pos[-1, :2]) < 1.0 and pos[-1, 2] < 0.05
     vh = np.hypot(ref[:, R_VEL], ref[:, R_VEL + 1])
     assert 9.0 < vh.max() <= 10.0 + 1e-6  # 10 m/s is the peak, not the mean
     assert list(r["reached"]) == list(range(7))
+    # PX4's default NAV_ACC_RAD: the 90 deg corner (the second waypoint) is flown at speed,
+    # not nearly stopped: the reference's speed where it passes nearest it.
+    e, n, _ = geodetic_to_enu(*MISSION_PY_WPS[1], home.alt_m + 25.0, home)
+    nearest = int(np.argmin(np.linalg.norm(ref[:, R_POS:R_POS + 3] - (e, n, 25.0), axis=1)))
+    assert vh[nearest] > 2.5  # measured 2.81 m/s (0.49 at NAV_ACC_RAD 0.3)
 
 
 def _dash_then(switch: Callable[[Flight], object]) -> Script:
