@@ -374,6 +374,23 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_SPOOLUP_TIME", 1.0, 0.0, 30.0, "s",
               "motor spool-up after arming; the take-off window of the attitude failure "
               "detector ends this + 3 s after the arm"),
+    # The arming checks (fc.vehicle.arming), PX4's COM_ARM_* where PX4 has one.
+    ParamSpec("COM_ARM_EKF_VEL", 0.5, 0.0, 1.0, "",
+              "arming: EKF velocity innovation test ratio (low-passed) at most this; 0 = off"),
+    ParamSpec("COM_ARM_EKF_POS", 0.5, 0.0, 1.0, "",
+              "arming: EKF horizontal position innovation test ratio at most this; 0 = off"),
+    ParamSpec("COM_ARM_EKF_HGT", 1.0, 0.0, 1.0, "",
+              "arming: EKF height innovation test ratio at most this; 0 = off"),
+    ParamSpec("COM_ARM_EKF_YAW", 0.5, 0.0, 1.0, "",
+              "arming: EKF heading innovation test ratio at most this; 0 = off"),
+    ParamSpec("COM_ARM_MIS_REQ", 0, 0, 1, "",
+              "arming: 1 a valid mission is required (always in mission mode)", integer=True),
+    ParamSpec("COM_ARM_SDCARD", 1, 0, 2, "",
+              "arming with the on-board log not writable: 0 allowed, 1 warn, 2 refused",
+              integer=True),
+    ParamSpec("COM_ARM_CRASH", 1, 0, 1, "",
+              "arming after a crash: 1 refused until a reboot or a force arm, 0 allowed "
+              "(no PX4 counterpart)", integer=True),
     ParamSpec("CBRK_FLIGHTTERM", FLIGHTTERM_OFF_KEY, 0, FLIGHTTERM_OFF_KEY, "",
               f"circuit breaker: {FLIGHTTERM_OFF_KEY} flight termination off (an attitude "
               "failure in flight warns), any other value on (it stops the motors)",

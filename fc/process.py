@@ -25,12 +25,20 @@ wiring. It feeds the vehicle packets and time, and the vehicle answers through t
   every LOG_FLUSH_S; ground stations download logs/*.tlog (fc.vehicle.services.log).
 
 Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
+
+Reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, on the ground): the loop ends, our plant is
+asked to go back to its start state (the same command, to the plant; a simulator is not
+asked: its connection is made again), the process shuts down as on SIGTERM and re-executes
+itself with the same command line, the ports it bound kept (:func:`reboot_argv`). Its PID
+stays, so a launcher or a test that started it holds it still; parameters, mission, fence,
+rally points and logs are in the state directory.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import select
 import signal
 import socket
@@ -67,6 +75,7 @@ GCS_POLL_S = 0.005
 SPIN_RECENT_S = 0.01  # --spin-us: poll only if the last state came within this (wall, s)
 REALTIME_RT_PRIORITY = 50  # real time: no telemetry thread or subscriber costs ticks (RESULTS)
 PLANT_HELLO_S = 0.2  # no plant talking to us: tell it we exist this often (wall, s)
+PLANT_RESET_WAIT_S = 1.0  # a reboot waits this long (wall) for the plant's reset answer
 
 
 class Observer(Protocol):
@@ -265,6 +274,7 @@ class FcProcess:
             lambda sev, text: print(f"fc: {text}", file=sys.stderr, flush=True),
             *(ob.on_text for ob in self.observers)])
         self.plant_probe = self._watch_plant_loss(a)
+        self.rebooting = False  # a reboot was accepted: main() restarts the process
         # The loop: what it waits on, its clock (real time), and its accounting.
         self.plant_fd = -1
         self.fds: list[int] = []
@@ -407,6 +417,8 @@ class FcProcess:
                     print(f"fc: error handling {msg.get_type()} on the setup link: {exc!r}",
                           file=sys.stderr, flush=True)
         v.poll(now)
+        if v.reboot_requested:  # answered: the loop ends, main() restarts the FC
+            self.stop = self.rebooting = True
         if self.signing is not None:
             v.texts(self.signing.tick(now))
         v.check_plant(now)
@@ -421,8 +433,30 @@ class FcProcess:
         else:
             self.clock.start()
             self.run_realtime(self.clock)
+        if self.rebooting and not isinstance(self.plant, ml.TcpLink):
+            self.reset_plant()
         self.shutdown()
         return 0
+
+    def reset_plant(self) -> bool:
+        """Ask our plant to go back to its start state (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+        param1 1, as sim_plant takes it); True once it has answered, within
+        PLANT_RESET_WAIT_S."""
+        cmd = ml.command_long(1, 0, ml.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (1.0,))
+        deadline = time.monotonic() + PLANT_RESET_WAIT_S
+        sent = -math.inf
+        while time.monotonic() < deadline:
+            if time.monotonic() - sent > 0.2:
+                self.plant.send(cmd)
+                sent = time.monotonic()
+            for msg, _ in self.plant.recv(0.05):
+                if msg.get_type() == "COMMAND_ACK" and \
+                        msg.command == ml.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+                    print("fc: reboot: the plant is back at its start state",
+                          file=sys.stderr, flush=True)
+                    return True
+        print("fc: reboot: the plant did not answer the reset", file=sys.stderr, flush=True)
+        return False
 
     def run_lockstep(self) -> None:
         """One control tick per plant state: poll the plant first if asked (an FC with a CPU
@@ -628,7 +662,43 @@ def _simulator_addr(text: str) -> tuple[str, int]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _with_option(argv: list[str], option: str, value: str) -> list[str]:
+    """``argv`` with ``option`` set to ``value`` (as ``--opt V`` or ``--opt=V``, or added)."""
+    out: list[str] = []
+    i, found = 0, False
+    while i < len(argv):
+        arg = argv[i]
+        if arg == option and i + 1 < len(argv):
+            out += [option, value]
+            i, found = i + 2, True
+            continue
+        if arg.startswith(option + "="):
+            arg, found = f"{option}={value}", True
+        out.append(arg)
+        i += 1
+    return out if found else out + [option, value]
+
+
+def reboot_argv(argv: list[str], listen: int | None, setup: int | None) -> list[str]:
+    """The command line of the rebooted FC: the same, with the ports it bound (asked for as
+    0, any free port) written in, so ground stations find it where it was."""
+    for option, port in (("--listen", listen), ("--setup-port", setup)):
+        if port is not None:
+            argv = _with_option(argv, option, str(port))
+    return argv
+
+
+def _reboot(proc: FcProcess, argv: list[str]) -> None:
+    """Re-execute this FC (the same PID) with its command line (:func:`reboot_argv`)."""
+    new = reboot_argv(argv, proc.listen.port if proc.listen is not None else None,
+                      proc.setup.port if proc.setup is not None else None)
+    print("fc: rebooting", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os.execv(sys.executable, [sys.executable, "-m", "fc", *new])
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     a = parse_args(argv)
     stopping = {"flag": False}  # a signal before the process exists (waiting for a simulator)
     signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
@@ -653,7 +723,10 @@ def main(argv: list[str] | None = None) -> int:
     setup = proc.setup.port if proc.setup is not None else "none"
     print(f"READY sysid={a.sysid} listen={listen} gcs={a.gcs_target} api={a.api_target} "
           f"setup={setup} signing={proc.signing_from} log={proc.log_path}", flush=True)
-    return proc.run()
+    code = proc.run()
+    if proc.rebooting:
+        _reboot(proc, argv)
+    return code
 
 
 if __name__ == "__main__":

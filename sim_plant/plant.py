@@ -88,6 +88,9 @@ class Plant:
                  state_rate_hz: float, home: Home, exact: bool = True,
                  sensors: SensorProfile | None = None, wind: WindProfile | None = None,
                  seed: int = 0, faults: tuple[Fault, ...] = ()) -> None:
+        # What it was made with: a reset (the FC's reboot) starts it again from these.
+        self._start = (params, dist, phys_rate_hz, state_rate_hz, home, exact, sensors,
+                       wind, seed, faults)
         self.p = params.as_array()
         self.dist = dist.as_array()
         self.sensor_last = False  # PX4's interface (--listen tcp:): HIL_SENSOR closes a step
@@ -129,6 +132,14 @@ class Plant:
         self.wstate, self.wrng = new_wind_state(self.wind, seed)
         self.windy = wind != WindProfile()
         self._sample()
+
+    def reset(self) -> None:
+        """Back to the start state (sim time 0, at rest at home, no crash, sensor and wind
+        streams from their seeds), as the FC's reboot asks; paused stays as it was."""
+        paused, sensor_last, crashes = self.paused, self.sensor_last, self.crashes
+        self.__init__(*self._start)  # type: ignore[misc]
+        self.paused, self.sensor_last, self.crashes = paused, sensor_last, crashes
+        print("plant: reset to the start state (the FC rebooted)", file=sys.stderr, flush=True)
 
     def warm_up(self) -> None:
         """Load (or compile) the kernels now, so READY means ready: a first-call JIT pause
@@ -392,17 +403,25 @@ def _send_state(plant: Plant, sock: link.UdpLink | link.TcpLink, addr: tuple[str
 
 def _control_message(plant: Plant, sock: link.UdpLink | link.TcpLink, msg: object,
                      addr: tuple[str, int]) -> bool:
-    """Handle MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) from a peer; True if
-    it was one. Pausing freezes sim time in lockstep, so a launcher can set a flight up
-    and start it at a known instant: the flight is then reproducible to the bit."""
-    if getattr(msg, "get_type", lambda: "")() != "COMMAND_LONG" or \
-            msg.command != link.MAV_CMD_DO_PAUSE_CONTINUE:  # type: ignore[attr-defined]
+    """Handle MAV_CMD_DO_PAUSE_CONTINUE (param1 0 pause, 1 continue) and
+    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (param1 1: back to the start state, the FC's reboot)
+    from a peer; True if it was one. Pausing freezes sim time in lockstep, so a launcher can
+    set a flight up and start it at a known instant: the flight is then reproducible to the
+    bit."""
+    command = getattr(msg, "command", None)
+    if getattr(msg, "get_type", lambda: "")() != "COMMAND_LONG" or command not in (
+            link.MAV_CMD_DO_PAUSE_CONTINUE, link.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN):
         return False
     p1 = msg.param1  # type: ignore[attr-defined]
-    ok = p1 in (0.0, 1.0)
-    if ok:
-        plant.paused = p1 == 0.0
-    sock.send_to(link.command_ack(link.MAV_CMD_DO_PAUSE_CONTINUE,
+    if command == link.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+        ok = p1 == 1.0
+        if ok:
+            plant.reset()
+    else:
+        ok = p1 in (0.0, 1.0)
+        if ok:
+            plant.paused = p1 == 0.0
+    sock.send_to(link.command_ack(int(command),
                                   link.MAV_RESULT_ACCEPTED if ok else link.MAV_RESULT_DENIED,
                                   msg.get_srcSystem(), msg.get_srcComponent()), addr)  # type: ignore[attr-defined]
     return True
@@ -427,6 +446,8 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
                                        limit=1, spin_s=0.0 if plant.paused else spin_s):
                 addr = _udp(addr)
                 if _control_message(plant, sock, msg, addr):
+                    if plant.k == 0:  # reset: the state to answer is the start state
+                        t_us, wall0, sim0 = plant.t_us, time.monotonic(), 0.0
                     continue
                 if msg.get_type() == "HEARTBEAT" and addr != fc_addr and \
                         time.monotonic() - last_answer > FC_SILENT_S:
@@ -471,6 +492,8 @@ def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: 
         clock.wait()
         for msg, addr in sock.recv(0.0):
             udp = _udp(addr)
+            if _control_message(plant, sock, msg, udp):
+                continue
             if msg.get_type() == "HEARTBEAT" and time.monotonic() - last_answer > FC_SILENT_S:
                 fc_addr = udp  # the FC went silent; one (re)started on a new port says hello
             elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and udp == fc_addr:

@@ -69,6 +69,10 @@ class CommandContext(Protocol):
 
     def plant_alive(self) -> bool: ...
 
+    def arm(self, force: bool = False) -> str | None: ...
+
+    def request_reboot(self) -> str | None: ...
+
     def mission_start(self, first: int | None = None) -> str | None: ...
 
 
@@ -103,13 +107,13 @@ def unsupported(p: CommandContext, reason: str) -> int:
 
 def arm_disarm(p: CommandContext, a: Params, frame: int | None) -> int:
     """COMPONENT_ARM_DISARM: param1 1 arm, 0 disarm; param2 FORCE_DISARM_MAGIC disarms in
-    the air."""
+    the air, or arms past the checks a pilot may override (PX4's force arm)."""
     want = whole(a[0], 0, 1)
     if want is None:
         return accepted_or_denied(
             p, f"Arm/disarm: param1 {a[0]!r} is neither 1 (arm) nor 0 (disarm)")
     if want == 1:
-        return accepted_or_denied(p, p.flight.arm(p.plant_alive()))
+        return accepted_or_denied(p, p.arm(force=a[1] == FORCE_DISARM_MAGIC))
     return accepted_or_denied(p, p.flight.disarm(force=a[1] == FORCE_DISARM_MAGIC))
 
 
@@ -227,6 +231,19 @@ def loiter_unlimited(p: CommandContext, a: Params, frame: int | None) -> int:
         p, navigation.hold(p.flight, p.registry) if p.flight.armed else "Loiter denied: not armed")
 
 
+def reboot_shutdown(p: CommandContext, a: Params, frame: int | None) -> int:
+    """PREFLIGHT_REBOOT_SHUTDOWN: param1 1 reboots the autopilot (PX4 SITL restarts), on the
+    ground only; 0 (do nothing to the autopilot) is accepted; shutdown and the bootloader
+    are not supported. Parameters, mission, fence, rally points and logs are in the state
+    directory and stay."""
+    action = whole(a[0], 0, 3)
+    if action == 0:
+        return int(ml.MAV_RESULT_ACCEPTED)
+    if action != 1:
+        return unsupported(p, f"Reboot: param1 {a[0]!r} not supported (1: reboot)")
+    return accepted_or_denied(p, p.request_reboot())
+
+
 # --- messages and streams (fc.vehicle.streams) ---------------------------------------------
 
 def _stream_of(msg_id: int | None) -> str | None:
@@ -296,6 +313,7 @@ HANDLERS: dict[int, CommandHandler] = {
     ml.MAV_CMD_DO_ORBIT: orbit,
     ml.MAV_CMD_DO_CHANGE_SPEED: change_speed,
     ml.MAV_CMD_NAV_LOITER_UNLIM: loiter_unlimited,
+    ml.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: reboot_shutdown,
 }
 """The commands the FC answers, by MAV_CMD; the rest are UNSUPPORTED (CommandService)."""
 

@@ -8,8 +8,8 @@ run) and keeps what a ground station and the failsafes ask:
 - which sensors are present and healthy (SYS_STATUS bits): present once their data has been
   seen, healthy while it keeps coming at its rate and the estimator does not reject it;
 - the estimate's state (ESTIMATOR_STATUS: solution flags, test ratios, accuracies);
-- whether the estimate may be flown (converged: the pre-arm check), whether the GPS or the
-  IMU has gone silent (the failsafes act on it, fc.vehicle.failsafes).
+- whether the estimate may be flown (converged: one of fc.vehicle.arming's checks),
+  whether the GPS or the IMU has gone silent (the failsafes act on it, fc.vehicle.failsafes).
 
 EKF2_EN says what the controller flies on: the estimate (1) or the plant's true state (0,
 the paper's idealised loop). The estimator runs in both cases, so the health a ground
@@ -42,6 +42,10 @@ GPS_TIMEOUT_S = 1.0
 # ... and while the estimator fuses it: data that keeps coming but has been rejected for
 # this long (sim s) is not healthy (a GPS glitch, a magnetic disturbance, a baro step).
 REJECTED_UNHEALTHY_S = 1.0
+# The arming checks' innovation tests read the test ratios low-passed with this time
+# constant (sim s), as PX4's pre-flight checker filters them: one noisy fusion is no failure.
+TEST_RATIO_TAU_S = 1.0
+_RATIOS = (ekf.TR_VEL, ekf.TR_POS_H, ekf.TR_POS_V, ekf.TR_MAG)
 
 GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
 ACCEL_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
@@ -72,6 +76,8 @@ class Estimation:
         self.samples = 0
         self.bad_messages = 0  # HIL_SENSOR/HIL_GPS the FC could not take (counted)
         self.restarts = 0
+        self.ratio_lp = [0.0] * len(_RATIOS)  # the test ratios low-passed (TEST_RATIO_TAU_S)
+        self.ratio_t_s = math.nan
 
     def reload(self, armed: bool) -> None:
         """Parameters changed: the filter's noises and gates now; EKF2_EN only disarmed."""
@@ -101,7 +107,23 @@ class Estimation:
             self.seen = seen
         ekf.estimator_update(self.est, meas, self.cfg, self.x12)
         self.samples += 1
+        self._filter_ratios(float(meas[ms.M_T_S]))
         return True
+
+    def _filter_ratios(self, t_s: float) -> None:
+        dt = t_s - self.ratio_t_s
+        self.ratio_t_s = t_s
+        if not 0.0 < dt < 1.0:
+            return
+        a = dt / (TEST_RATIO_TAU_S + dt)
+        e, tr, lp = self.est, ekf.ES_TEST_RATIO, self.ratio_lp
+        for i, index in enumerate(_RATIOS):
+            r = float(e[tr + index])
+            lp[i] += a * ((r if math.isfinite(r) else 1e9) - lp[i])
+
+    def filtered_ratio(self, index: int) -> float:
+        """The low-passed test ratio of ``index`` (fc.core.estimator TR_*): the arming checks'."""
+        return self.ratio_lp[_RATIOS.index(index)]
 
     # --- what the vehicle asks ----------------------------------------------------------
     def flag(self, index: int) -> bool:
@@ -134,19 +156,6 @@ class Estimation:
         if self.converged():
             healthy |= AHRS_BIT
         return present, healthy
-
-    def arm_problem(self, t_s: float) -> str | None:
-        """Why the vehicle may not arm on its estimate (None: it may), flying the EKF."""
-        if not self.use_ekf:
-            return None
-        present, healthy = self.health(t_s)
-        for bit, name in ((GYRO_BIT, "gyro"), (ACCEL_BIT, "accelerometer"), (MAG_BIT,
-                          "magnetometer"), (BARO_BIT, "barometer"), (GPS_BIT, "GPS")):
-            if not healthy & bit:
-                return f"{name} {'not healthy' if present & bit else 'missing'}"
-        if not self.converged():
-            return "estimate not converged yet (EKF aligning)"
-        return None
 
     def status_fields(self, t_us: int) -> dict[str, Any]:
         """ESTIMATOR_STATUS fields (solution flags, test ratios, accuracies)."""
@@ -205,6 +214,7 @@ class Estimation:
         """A new filter, aligned from the next samples: after the IMU was lost the old
         estimate coasted on a vehicle that did not (PX4 resets its EKF after an IMU fault)."""
         self.est = ekf.new_estimator_state()
+        self.ratio_lp = [0.0] * len(_RATIOS)
         self.restarts += 1
 
     def gps_climb_rate_mps(self) -> float | None:

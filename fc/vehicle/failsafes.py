@@ -43,8 +43,12 @@ are flown as, taken by name.
   (-180, 180] deg and pitch in [-90, 90].
 - A crash the plant reports (common.hil): report it; disarm once the vehicle is on the
   ground (at once if it is: our plant puts a crashed vehicle down), never in the air. A
-  crashed vehicle's HEARTBEAT says MAV_STATE_EMERGENCY until it is armed again (arming is
-  allowed: the plant lets the vehicle fly again once the FC has disarmed and armed).
+  crashed vehicle's HEARTBEAT says MAV_STATE_EMERGENCY until it is armed again, and
+  arming is refused (``crashed_since_boot``, fc.vehicle.arming's COM_ARM_CRASH) until a
+  reboot or a force arm (the plant lets the vehicle fly again once the FC has disarmed
+  and armed). Flying the EKF, the estimator is restarted once the crashed vehicle is at
+  rest on the ground (PX4's EKF2 resets on the ground): its estimate coasted through the
+  impact.
 """
 
 from __future__ import annotations
@@ -300,8 +304,8 @@ class Failsafes:
     report. A lockstep process sets ``plant.loss`` to a :class:`LockstepLoss`.
 
     ``fences`` is the FC's fence store (fc.vehicle.stores.FenceStore, the mission store's
-    ``fence``), handed in. Arming is refused outside the fence through
-    ``flight.arm_checks``."""
+    ``fence``), handed in. Arming outside the fence is refused by fc.vehicle.arming
+    (:meth:`arm_problem`)."""
 
     def __init__(self, registry: Any, flight: Flight, fences: FenceStore) -> None:
         self.registry = registry
@@ -315,8 +319,9 @@ class Failsafes:
         self.crash = CrashState()
         self.estimate = EstimateLoss()
         self._fence_version = -1
+        # A crash since this FC started: arming refused until a reboot or a force arm.
+        self.crashed_since_boot = False
         self.reload()
-        flight.arm_checks.append(self.arm_problem)
 
     def _sync_zones(self) -> None:
         """Take up a newly uploaded fence (the store counts its changes)."""
@@ -416,7 +421,7 @@ class Failsafes:
             return [(ml.MAV_SEVERITY_CRITICAL,
                      f"Attitude failure: {why} (flight termination off: flying on)")]
         f.disarm(force=True)
-        self.crash.active = True
+        self.crash.active = self.crashed_since_boot = True
         if action == FailsafeAction.TERMINATE:
             return [(ml.MAV_SEVERITY_EMERGENCY,
                      f"Attitude failure: {why}: flight terminated, motors off")]
@@ -442,7 +447,7 @@ class Failsafes:
         c = self.crash
         if c.plant_reported:
             return []
-        c.active = c.plant_reported = True
+        c.active = c.plant_reported = self.crashed_since_boot = True
         f = self.flight
         if not f.armed:
             return [(ml.MAV_SEVERITY_EMERGENCY, f"Vehicle crashed: {reason}")]

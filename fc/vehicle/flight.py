@@ -194,13 +194,13 @@ class Flight:
         self.battery = Battery()
         self.offboard_last_s = -math.inf
         self.mission: Mission = ()
+        # The mission flown last has ended (landed, or holding at its end): PX4's
+        # "Mission finished", MISSION_CURRENT's MISSION_STATE_COMPLETE.
+        self.mission_finished = False
         # RTL's other destinations: the rally points, ENU east/north m (fc.vehicle.navigation).
         self.rally_enu_m: tuple[tuple[float, float], ...] = ()
         self.nav: list[NavItem] = []  # the items the plan flies (fc.vehicle.navigation)
         self.leg_limits: tuple[float, float] | None = None  # fly_nav's (m/s^2, m/s^3)
-        # Further pre-arm checks (fc.vehicle.failsafes: the geofence): each returns why arming is
-        # refused now, or None.
-        self.arm_checks: list[Callable[[], str | None]] = []
         self.reload_params()
 
     # --- parameters ---------------------------------------------------------------------
@@ -304,12 +304,13 @@ class Flight:
 
     # --- commands (return None if accepted, else the reason) ---------------------------------
     def arm(self, plant_alive: bool) -> str | None:
+        """Arm now. The vehicle's arming checks (fc.vehicle.arming) come first; these are
+        the flight's own: nothing to fly on, or gains it cannot fly."""
         if self.armed:
             return None
         if not plant_alive or not self.have_state:
             return "Arming denied: no state from the plant"
-        why = self.gains_problem() or next(
-            (w for w in (check() for check in self.arm_checks) if w), None)
+        why = self.gains_problem()
         if why:
             return "Arming denied: " + why
         self.armed = True
@@ -376,6 +377,7 @@ class Flight:
                                                       self.registry.get("MIS_TAKEOFF_ALT"))))
         self.mode = MISSION
         self.mission = mission
+        self.mission_finished = False
         self._fly(items)
         return None
 
@@ -640,8 +642,10 @@ class Flight:
         if self.plan is not None and not self.plan_items_left and self.t_s >= self.plan.end_s:
             if self.mode == TAKEOFF or (
                     self.mode == MISSION and not self.landing):
-                ev.texts.append((ml.MAV_SEVERITY_INFO,
-                                 f"{mode_name(self.mode).lower()} complete: holding"))
+                text = "Mission finished, loitering" if self.mode == MISSION else \
+                    f"{mode_name(self.mode).lower()} complete: holding"
+                self.mission_finished = self.mission_finished or self.mode == MISSION
+                ev.texts.append((ml.MAV_SEVERITY_INFO, text))
                 self.mode = HOLD
                 self.plan = None
 
@@ -654,6 +658,9 @@ class Flight:
             delay = self.registry.get("COM_DISARM_LAND")
             if delay > 0 and self.t_s - self.landed_since >= delay:
                 ev.texts.append((ml.MAV_SEVERITY_INFO, "Landing detected: disarmed"))
+                if self.mode == MISSION:  # PX4's words for a mission that ends landed
+                    ev.texts.append((ml.MAV_SEVERITY_INFO, "Mission finished, landed"))
+                    self.mission_finished = True
                 self.armed = False
                 self.landing_after_s = math.inf
                 self.mode = HOLD

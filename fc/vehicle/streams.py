@@ -8,8 +8,8 @@ MAVLink frames (NED/FRD) through common.mavlink's factories.
 SYS_STATUS bits, honestly: gyro, accelerometer, magnetometer, barometer and GPS are present
 and enabled once their data has come from the plant (HIL_SENSOR, HIL_GPS), healthy while it
 keeps coming and the estimator takes it (fc.vehicle.estimation); the AHRS bit is the
-estimator's, healthy once it has converged; the pre-arm check is healthy when arming would
-be accepted; the battery (fc.vehicle.flight.Battery, a model) is present. ESTIMATOR_STATUS
+estimator's, healthy once it has converged and its arming checks pass; the pre-arm check is
+healthy when arming would be accepted (both from fc.vehicle.arming's one evaluation); the battery (fc.vehicle.flight.Battery, a model) is present. ESTIMATOR_STATUS
 carries the estimator's solution flags, test ratios and accuracies; GPS_RAW_INT the last
 fix as the receiver gave it (fix type, satellites, eph/epv), or none. The
 geofence is present and enabled while one acts (GF_ACTION set and a parameter limit or an
@@ -214,7 +214,7 @@ class StreamSource(Protocol):
 
     def crashed(self) -> bool: ...
 
-    def arm_problem(self) -> str | None: ...
+    def arming_checks(self) -> Any: ...
 
     def log_healthy(self) -> bool: ...
 
@@ -300,12 +300,13 @@ class Streams:
         if name == "SYS_STATUS":
             ok = p.plant_alive()
             fence_on, fence_ok = p.fence_status()
-            armable = ok and f.gains_problem() is None and p.arm_problem() is None
+            checks = p.arming_checks()  # fc.vehicle.arming: as the ARM command answers now
             b = f.battery
             sensors, sensors_ok = p.sensor_health()
             present = sensors | PREARM_BIT | BATTERY_BIT | LOGGING_BIT | (
                 GEOFENCE_BIT if fence_on else 0)
-            health = (sensors_ok if ok else 0) | (PREARM_BIT if armable else 0) | (
+            sensors_ok &= ~checks.unhealthy_bits
+            health = (sensors_ok if ok else 0) | (PREARM_BIT if checks.armable else 0) | (
                 GEOFENCE_BIT if fence_ok else 0) | (
                 BATTERY_BIT if b.remaining_frac > 0.1 else 0) | (
                 LOGGING_BIT if p.log_healthy() else 0)

@@ -27,7 +27,7 @@ from common.hil import DECODE_ERRORS, StateAssembler, actuator_fields, step_stat
 from common.mavlink.modes import MISSION
 from fc.core import flightlog
 from fc.core.control import O_OMEGA
-from fc.vehicle import commands, navigation
+from fc.vehicle import arming, commands, navigation
 from fc.vehicle.estimation import Estimation
 from fc.vehicle.failsafes import Failsafes
 from fc.vehicle.flight import Events, Flight
@@ -181,6 +181,8 @@ class Vehicle:
         self.truth_x12 = np.zeros(12)  # the plant's true state of the step last taken
         self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self._setpoint_text_due = 0.0
+        # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN accepted: the process restarts the FC (fc.process).
+        self.reboot_requested = False
 
     # --- what the services and streams read (commands.CommandContext, StreamSource) -------
     def text(self, severity: int, text: str) -> None:
@@ -190,7 +192,19 @@ class Vehicle:
         self.gcs.send(msg)
 
     def send_mission_current(self) -> None:
-        self.services.mission.send_current()
+        self.services.mission.send_current(self.mission_state())
+
+    def mission_state(self) -> int:
+        """MISSION_CURRENT's mission_state (MISSION_STATE_*), as PX4 reports it."""
+        f = self.flight
+        if not self.store.get():
+            return int(ml.MISSION_STATE_NO_MISSION)
+        if f.mission_finished:
+            return int(ml.MISSION_STATE_COMPLETE)
+        if f.mode == MISSION and f.armed:
+            return int(ml.MISSION_STATE_ACTIVE)
+        return int(ml.MISSION_STATE_PAUSED if f.armed and f.mission else
+                   ml.MISSION_STATE_NOT_STARTED)
 
     def plant_alive(self) -> bool:
         return self.failsafes.plant_alive(self.wall_s)
@@ -201,11 +215,40 @@ class Vehicle:
     def crashed(self) -> bool:
         return self.failsafes.crashed()
 
-    def arm_problem(self) -> str | None:
-        est = self.estimation
+    def arming_checks(self) -> arming.Evaluation:
+        """The arming checks now (fc.vehicle.arming): the one evaluation SYS_STATUS and the
+        ARM command both read."""
         if not self.flight.armed:
-            est.reload(False)  # EKF2_EN as set now: it is taken at the arm
-        return self.failsafes.arm_problem() or est.arm_problem(self.flight.t_s)
+            self.estimation.reload(False)  # EKF2_EN as set now: it is taken at the arm
+        return arming.evaluate(self)
+
+    def arm_problem(self) -> str | None:
+        return self.arming_checks().refusal()
+
+    def arm(self, force: bool = False) -> str | None:
+        """Arm if the checks pass (``force``: PX4's force arm skips those a pilot may
+        override, and clears a crash); else ``Preflight Fail: <reason>``."""
+        if self.flight.armed:
+            return None
+        ev = self.arming_checks()
+        why = ev.refusal(force)
+        if why is not None:
+            return arming.PREFLIGHT_FAIL + why
+        for warning in ev.warnings():
+            self.text(ml.MAV_SEVERITY_WARNING, "Preflight: " + warning)
+        why = self.flight.arm(self.plant_alive())
+        if why is None and force:
+            self.failsafes.crashed_since_boot = False
+        return why
+
+    def request_reboot(self) -> str | None:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: on the ground, the FC restarts (fc.process)
+        once the answer is sent; refused armed."""
+        if self.flight.armed:
+            return "Reboot denied: armed"
+        self.reboot_requested = True
+        self.text(ml.MAV_SEVERITY_INFO, "Rebooting")
+        return None
 
     def log_healthy(self) -> bool:
         return self.log.healthy()

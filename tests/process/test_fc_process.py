@@ -55,7 +55,8 @@ def test_arming_refused_with_a_reason_when_gains_are_invalid(tmp_path: Path) -> 
             veh.client.arm()
         # The reason comes as a STATUSTEXT ahead of the COMMAND_ACK.
         texts = [*veh.client.statustexts, str(refused.value)]
-        assert any("Arming denied" in t and "SMC_LAM_ROLL" in t for t in texts), texts
+        assert any("Preflight Fail: gains not valid" in t and "SMC_LAM_ROLL" in t
+                   for t in texts), texts
 
 
 def hover_ise(log_path: str) -> np.ndarray:

@@ -114,7 +114,7 @@ def test_polygon_fence_uploaded_kept_across_a_restart_and_a_breach_returns_home(
         assert quad_gcs("--connect", veh.listen, "fence", "upload", str(no_home)).returncode == 0
         refused = quad_gcs("--connect", veh.listen, "arm")
         assert refused.returncode == 1, refused
-        assert "Arming denied: outside the geofence: inside exclusion circle 1" in refused.stderr
+        assert "Preflight Fail: outside the geofence: inside exclusion circle 1" in refused.stderr
         down = tmp_path / "down.plan"
         assert quad_gcs("--connect", veh.listen, "fence", "download", str(down)).returncode == 0
         assert read_plan_fence(down)[0].circles[0].radius_m == 2.0

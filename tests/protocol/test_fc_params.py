@@ -157,7 +157,7 @@ def test_parameter_mission_and_command_refusals_reach_every_link_and_the_onboard
     logged = _texts(log.msgs)
     assert logged == sent  # the same messages, chunk ids and all, to the links and the log
     said = " | ".join(t for *_, t in sent)
-    for why in ("SMC_K_Z", "NO_SUCH_PARAM", "5000 items refused", "Arming denied"):
+    for why in ("SMC_K_Z", "NO_SUCH_PARAM", "5000 items refused", "Preflight Fail"):
         assert why in said, (why, said)
     ids = sorted({s[1] for s in sent if s[1]})  # texts over 50 characters go in chunks
     assert ids and ids == list(range(1, len(ids) + 1))  # numbered by one counter

@@ -99,6 +99,12 @@ class FakeVehicle:
         self.starts.append(first)
         return self.start_refusal
 
+    def arm(self, force: bool = False) -> str | None:
+        return self.flight.arm(self.alive)
+
+    def request_reboot(self) -> str | None:
+        return "Reboot denied: armed" if self.flight.armed else None
+
 
 def params(*given: float) -> tuple[float, ...]:
     """param1..param7: the ones given, then NaN."""

@@ -161,12 +161,12 @@ def test_arming_outside_the_fence_is_refused_with_the_reason() -> None:
     flight, fs, store = _flight_and_failsafes(fence)
     _put(flight, 5.0, 0.0, 0.0, 0.0)
     assert fs.fence_status() == (True, False)  # standing outside: not healthy
-    why = flight.arm(plant_alive=True)
-    assert why is not None and why.startswith("Arming denied: outside the geofence: outside "
+    # fc.vehicle.arming's geofence check asks this (tests/protocol/test_arming.py: the ARM).
+    why = fs.arm_problem()
+    assert why is not None and why.startswith("outside the geofence: outside "
                                               "inclusion polygon 1 (2.0 m beyond its edge)")
-    assert not flight.armed
     store.set(Fence())  # fence cleared: the store's new version is taken up at once
-    assert flight.arm(plant_alive=True) is None and flight.armed
+    assert fs.arm_problem() is None
 
 
 def test_arming_is_not_checked_without_a_fence_action() -> None:
