@@ -28,17 +28,18 @@ Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 
 Reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, on the ground): the loop ends, our plant is
 asked to go back to its start state (the same command, to the plant; a simulator is not
-asked: its connection is made again), the process shuts down as on SIGTERM and re-executes
-itself with the same command line, the ports it bound kept (:func:`reboot_argv`). Its PID
-stays, so a launcher or a test that started it holds it still; parameters, mission, fence,
+asked: its connection is made again), the FC shuts down as on SIGTERM and starts again in
+the same process (:func:`main`) with the same command line, the ports it bound kept
+(:func:`reboot_argv`). Its PID stays, so a launcher or a test that started it holds it
+still; parameters, mission, fence,
 rally points and logs are in the state directory.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import math
-import os
 import select
 import signal
 import socket
@@ -688,18 +689,24 @@ def reboot_argv(argv: list[str], listen: int | None, setup: int | None) -> list[
     return argv
 
 
-def _reboot(proc: FcProcess, argv: list[str]) -> None:
-    """Re-execute this FC (the same PID) with its command line (:func:`reboot_argv`)."""
-    new = reboot_argv(argv, proc.listen.port if proc.listen is not None else None,
-                      proc.setup.port if proc.setup is not None else None)
-    print("fc: rebooting", file=sys.stderr, flush=True)
-    sys.stdout.flush()
-    os.execv(sys.executable, [sys.executable, "-m", "fc", *new])
-
-
 def main(argv: list[str] | None = None) -> int:
+    """Run the FC; after an accepted reboot, run it again in this process (the kernels and
+    imports stay loaded, so it is back in well under a second) with :func:`reboot_argv`."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    a = parse_args(argv)
+    while True:
+        proc, code = _run_once(parse_args(argv))
+        if not proc.rebooting:
+            return code
+        argv = reboot_argv(argv, proc.listen.port if proc.listen is not None else None,
+                           proc.setup.port if proc.setup is not None else None)
+        del proc
+        gc.unfreeze()  # the old FC's objects were frozen (prepare_realtime): let them go
+        gc.collect()
+        print("fc: rebooting", file=sys.stderr, flush=True)
+
+
+def _run_once(a: argparse.Namespace) -> tuple[FcProcess, int]:
+    """One boot of the FC: built, READY said, run until a signal or a reboot."""
     stopping = {"flag": False}  # a signal before the process exists (waiting for a simulator)
     signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
     signal.signal(signal.SIGINT, lambda *_: stopping.update(flag=True))
@@ -723,10 +730,7 @@ def main(argv: list[str] | None = None) -> int:
     setup = proc.setup.port if proc.setup is not None else "none"
     print(f"READY sysid={a.sysid} listen={listen} gcs={a.gcs_target} api={a.api_target} "
           f"setup={setup} signing={proc.signing_from} log={proc.log_path}", flush=True)
-    code = proc.run()
-    if proc.rebooting:
-        _reboot(proc, argv)
-    return code
+    return proc, proc.run()
 
 
 if __name__ == "__main__":

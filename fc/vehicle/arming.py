@@ -173,7 +173,7 @@ def _log(v: ArmSource) -> str | None:
 
 
 def _crash(v: ArmSource) -> str | None:
-    return "crashed since the last reboot (reboot, or force arm)" \
+    return "crashed since the last reboot" \
         if v.failsafes.crashed_since_boot else None
 
 

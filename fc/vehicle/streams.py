@@ -9,7 +9,8 @@ SYS_STATUS bits, honestly: gyro, accelerometer, magnetometer, barometer and GPS 
 and enabled once their data has come from the plant (HIL_SENSOR, HIL_GPS), healthy while it
 keeps coming and the estimator takes it (fc.vehicle.estimation); the AHRS bit is the
 estimator's, healthy once it has converged and its arming checks pass; the pre-arm check is
-healthy when arming would be accepted (both from fc.vehicle.arming's one evaluation); the battery (fc.vehicle.flight.Battery, a model) is present. ESTIMATOR_STATUS
+healthy when arming would be accepted (both from fc.vehicle.arming's one evaluation); the
+battery (fc.vehicle.flight.Battery, a model) is present. ESTIMATOR_STATUS
 carries the estimator's solution flags, test ratios and accuracies; GPS_RAW_INT the last
 fix as the receiver gave it (fix type, satellites, eph/epv), or none. The
 geofence is present and enabled while one acts (GF_ACTION set and a parameter limit or an

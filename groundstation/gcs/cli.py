@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     _log_commands(lg)
     _leaf(top, "arm", _simple("arm", lambda c, a: c.arm(a.force)), "arm the motors", force)
     _leaf(top, "disarm", _simple("disarm", lambda c, a: c.disarm(a.force)), "disarm", force)
+    _leaf(top, "reboot", _simple("reboot", lambda c, a: c.reboot()),
+          "MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: restart the FC (on the ground; parameters, "
+          "mission, fence, rally points and logs kept)")
     _leaf(top, "takeoff", cmd_takeoff, "NAV_TAKEOFF to ALT m above home", ("alt", real))
     _leaf(top, "land", _simple("land", lambda c, a: c.land()), "NAV_LAND here")
     _leaf(top, "rtl", _simple("rtl", lambda c, a: c.rtl()), "NAV_RETURN_TO_LAUNCH")

@@ -137,6 +137,10 @@ class MavClient:
     def disarm(self, force: bool = False) -> int:
         return self.command_long(ml.MAV_CMD_COMPONENT_ARM_DISARM, (0, 21196 if force else 0))
 
+    def reboot(self) -> int:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1 1: the autopilot restarts (on the ground)."""
+        return self.command_long(ml.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (1,))
+
     def takeoff(self, alt_m: float) -> int:
         """NAV_TAKEOFF to ``alt_m`` above home, here (lat/lon NaN), yaw kept."""
         nan = math.nan

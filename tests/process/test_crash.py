@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 
 from common import mavlink as ml
+from common.errors import CommandRefused
 from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import Sitl, wait_armable
 from missions import mission_path, read_gains, read_mission_file
@@ -37,9 +38,13 @@ def crash_texts(c: MavClient, timeout_s: float) -> list[str]:
 
 
 def fly_again(veh: Vehicle) -> None:
-    """Arm, take off to 2 m and climb through 1.5 m: the plant has let the vehicle go."""
+    """A plain arm refused after the crash (until a reboot, COM_ARM_CRASH); a force arm,
+    take off to 2 m and climb through 1.5 m: the plant has let the vehicle go."""
     c = veh.client
-    c.arm()
+    with pytest.raises(CommandRefused):
+        c.arm()
+    assert any(t == "Preflight Fail: crashed since the last reboot" for t in c.statustexts)
+    c.arm(force=True)
     hb = wait_msg(c, "HEARTBEAT", lambda m: m.base_mode & ARMED, 10.0, "armed again")
     assert hb.system_status == ml.MAV_STATE_ACTIVE  # the crash is over
     c.takeoff(2.0)
@@ -125,7 +130,7 @@ def test_in_real_time_the_crash_is_reported_and_the_next_arm_flies(tmp_path: Pat
         texts = crash_texts(c, 30.0)
         assert "Vehicle crashed: state not finite: disarmed" in texts, texts
         assert v["plant"].proc.poll() is None
-        c.arm()
+        c.arm(force=True)  # a crash refuses a plain arm until a reboot (COM_ARM_CRASH)
         c.takeoff(1.0)
         wait_msg(c, "LOCAL_POSITION_NED", lambda m: m.z < -0.8, 30.0, "a climb through 0.8 m")
         assert "armed again at t=" in v["plant"].stderr_now()
