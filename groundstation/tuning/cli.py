@@ -23,6 +23,7 @@ from rich.console import Console
 
 from groundstation.report.table3 import divergence_message, record, table3
 from groundstation.tuning import compare as tune_compare
+from groundstation.tuning import envelope as tune_envelope
 from groundstation.tuning import run as tune_run
 from groundstation.tuning.claims import chattering_of
 from groundstation.tuning.metrics import M_EST_ATT, M_EST_POS, M_EST_VEL, chattering_dict
@@ -95,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=cmd_eval)
     tune_run.add_parser(sub)
     tune_compare.add_parser(sub)
+    tune_envelope.add_parser(sub)
     return ap
 
 

@@ -24,12 +24,10 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from common.airframe import airframe_from_params
-from common.frames import Home
 from common.mavlink.modes import MISSION, OFFBOARD
 from common.state_layout import N_RIGID, X_DZ, X_OMEGA0, X_PHI, X_THETA, X_X, X_Y, X_Z
 from fc.core.config import configs_from_params, estimator_config_from_params
-from fc.core.control import O_OMEGA, R_POS
+from fc.core.control import R_POS
 from fc.core.guidance import (
     NAV_LAND,
     NAV_RTL,
@@ -41,14 +39,12 @@ from fc.core.guidance import (
     plan_mission,
 )
 from fc.vehicle.flight import LANDED_VZ_MPS, LANDED_Z_M, Flight, Source
-from fc.vehicle.params import ParamRegistry
+from groundstation.tuning.onplant import OnPlant as FlightOnPlant
 from groundstation.tuning.rollout import TR_REF, TR_X
 from groundstation.tuning.scenarios import Scenario
 from groundstation.tuning.sim import Sensing, simulate
 from missions import read_parm
 from missions.gains import gains_dir
-from sim_plant.crash import CRASH_NONE, advance_checked, crash_reason
-from sim_plant.dynamics import new_work
 from sim_plant.params import Disturbance, initial_state
 
 SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "sta",
@@ -130,29 +126,12 @@ def fly_on_sensors(controller: str, seed: int) -> None:
     assert end[X_Z] < 0.1
 
 
-class OnPlant:
-    """The FC's Flight with ``controller``'s shipped gains, armed on the ground, on the
-    plant its parameters declare (the rigid body), stepped with the crash checks."""
+class OnPlant(FlightOnPlant):
+    """The FC's Flight with ``controller``'s shipped gains on the plant
+    (groundstation.tuning.onplant; a crash raises there)."""
 
     def __init__(self, controller: str) -> None:
-        reg = ParamRegistry()
-        for k, v in _params(controller).items():
-            assert reg.set(k, v)[0], k
-        self.flight = Flight(reg, Home())
-        plant = airframe_from_params(reg.values())
-        self.p, self.dist, self.work = plant.as_array(), Disturbance().as_array(), new_work()
-        self.x = initial_state()
-        self.x_prev = self.x.copy()
-        self.flight.set_state(self.x[:N_RIGID].copy(), 0.0)
-
-    def step(self, t: float) -> None:
-        """One control tick at sim time ``t`` and the plant's 2 ms after it."""
-        f, x = self.flight, self.x
-        f.set_state(x[:N_RIGID].copy(), t)
-        f.tick()
-        code = advance_checked(x, self.x_prev, f.out[O_OMEGA:O_OMEGA + 4].copy(), t, 2, 1e-3,
-                               self.p, self.dist, self.work)
-        assert code == CRASH_NONE, crash_reason(code, self.x_prev, x)
+        super().__init__(_params(controller))
 
 
 def fly_with_a_switch(controller: str, seed: int) -> None:

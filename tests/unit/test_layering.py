@@ -67,7 +67,10 @@ RULES = (
          "any; the airframe is common's)", forbid=("groundstation", "sim_plant")),
     Rule("groundstation", "the ground station reaches the FC over MAVLink and Zenoh only "
          "(and its pure core, for offline rollouts)",
-         forbid=("fc.vehicle", "fc.process", "fc.telemetry", "fc.__main__")),
+         forbid=("fc.vehicle", "fc.process", "fc.telemetry", "fc.__main__"),
+         exempt=("groundstation.tuning.onplant",)),
+    Rule("groundstation.tuning.onplant", "the in-process harness flies the FC's Flight, "
+         "never its processes", forbid=("fc.process", "fc.telemetry", "fc.__main__")),
 )
 
 

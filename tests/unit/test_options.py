@@ -1,6 +1,6 @@
-"""No option silently unused (issue 24): every option of `quad-sitl up`, `quad-sitl fly` and
-`quad-fc` changes what the processes get, or is refused in the combination given with a
-message naming it.
+"""No option silently unused (issue 24): every option of `quad-sitl up`, `quad-sitl fly`,
+`quad-fc` and `quad-tune envelope` changes what the processes get, or is refused in the
+combination given with a message naming it.
 
 Table-driven: each program has a table, option string -> rows; a row is the option's
 arguments, the other options of the combination (``with_``), and either nothing (it must
@@ -19,7 +19,9 @@ replaced by a recorder, the launcher's MAVLink client by a stub):
   Zenoh publisher replaced by a recorder of its settings; for --simulator a stand-in
   simulator on TCP that sends the first state): its plant link and ground-station
   addresses, listen port, state and log files, log queue, home, clock, loop priority and
-  spin, setup port, signing, estimator (EKF2_EN) and telemetry settings.
+  spin, setup port, signing, estimator (EKF2_EN) and telemetry settings;
+- `quad-tune envelope`: the corner flights it asks for (the set, the speed, the leg and the
+  altitude; none flown), what it prints and the files it writes.
 """
 
 from __future__ import annotations
@@ -180,6 +182,21 @@ FC: dict[str, tuple[Row, ...]] = {
                             Row(("--telem-express",), refused="--telem-express")),
 }
 
+# --- quad-tune envelope ------------------------------------------------------------------------
+
+# Flights are recorded, not flown (groundstation.tuning.envelope.fly_corner replaced): a set
+# "passes" up to 6 m/s, so the bisection's flights depend on --tolerance.
+ENVELOPE: dict[str, tuple[Row, ...]] = {
+    "--gains": rows(Row(("--gains", OTHER_GAINS)), Row(("--gains", "no-such-set"),
+                                                       refused="no shipped gain set")),
+    "--tolerance": rows(Row(("--tolerance", "1")), Row(("--tolerance", "0"),
+                                                       refused="--tolerance")),
+    "--leg-m": rows(Row(("--leg-m", "60")), Row(("--leg-m", "-1"), refused="--leg-m")),
+    "--alt-m": rows(Row(("--alt-m", "10")), Row(("--alt-m", "0"), refused="--alt-m")),
+    "--json": rows(Row(("--json", "OTHER_DIR/e.json"))),
+    "--markdown": rows(Row(("--markdown", "OTHER_DIR/e.md"))),
+}
+
 
 # --- the recorders -----------------------------------------------------------------------------
 
@@ -324,6 +341,14 @@ def _subparser(name: str) -> argparse.ArgumentParser:
     return sub.choices[name]  # type: ignore[no-any-return]
 
 
+def _tune_subparser(name: str) -> argparse.ArgumentParser:
+    from groundstation.tuning import cli
+
+    sub = next(a for a in cli.build_parser()._actions
+               if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[name]  # type: ignore[no-any-return]
+
+
 def test_every_option_has_a_row(capsys: pytest.CaptureFixture[str]) -> None:
     from fc import process
 
@@ -333,7 +358,9 @@ def test_every_option_has_a_row(capsys: pytest.CaptureFixture[str]) -> None:
     fc_options = set(re.findall(r"(--[a-z][a-z0-9-]+)", capsys.readouterr().out)) - {"--help"}
     for name, table, options in (("quad-sitl up", UP, _options(_subparser("up"))),
                                  ("quad-sitl fly", FLY, _options(_subparser("fly"))),
-                                 ("quad-fc", FC, fc_options)):
+                                 ("quad-fc", FC, fc_options),
+                                 ("quad-tune envelope", ENVELOPE, _options(_tune_subparser(
+                                     "envelope")))):
         assert set(table) == options, (name, "no row for", sorted(options - set(table)),
                                        "rows for no option", sorted(set(table) - options))
 
@@ -359,6 +386,39 @@ def test_fly_option(option: str, row: Row, tmp_path: Path, monkeypatch: pytest.M
     base = ["fly", "hover", "--gains", GAINS, "--report", str(tmp_path / "r"), *row.with_]
     _check(option, row, base, lambda argv: run_launcher(argv, tmp_path, monkeypatch, capsys),
            expect_code=None)
+
+
+def run_envelope(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch,
+                 capsys: pytest.CaptureFixture[str]) -> tuple[int | None, list[Any], str]:
+    """`quad-tune envelope` with its flights recorded: (exit code, the flights asked for
+    with the parameters' CTRL_TYPE, what it printed and wrote)."""
+    from groundstation.tuning import cli, envelope
+
+    got: list[Any] = []
+
+    def fly(params: Any, v: float, leg_m: float, alt_m: float) -> Any:
+        got.append(("fly", len(params), params.get("CTRL_TYPE"), v, leg_m, alt_m))
+        ok = v <= 6.0
+        return envelope.CornerFlight(v, ok, "" if ok else "stub", 1.0, 0.01, v, 0.0, 1.0)
+
+    mp.setattr(envelope, "fly_corner", fly)
+    (tmp / "other").mkdir(exist_ok=True)
+    argv = _paths(argv, tmp)
+    code = cli.main(argv)
+    out = capsys.readouterr()
+    written = [(f.name, f.read_text()) for f in sorted((tmp / "other").glob("e.*"))]
+    for f in (tmp / "other").glob("e.*"):
+        f.unlink()
+    return code, got + written, _normalise(out.out + out.err, tmp)
+
+
+@pytest.mark.parametrize(("option", "row"), _cases(ENVELOPE))
+def test_envelope_option(option: str, row: Row, tmp_path: Path,
+                         monkeypatch: pytest.MonkeyPatch,
+                         capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["envelope", "--gains", GAINS, *row.with_]
+    _check(option, row, base, lambda argv: run_envelope(argv, tmp_path, monkeypatch, capsys),
+           expect_code=0)
 
 
 def _check(option: str, row: Row, base: list[str],
