@@ -181,7 +181,7 @@ def test_the_hover_table_prints_the_papers_own_rows_beside_ours() -> None:
 def test_bad_input_is_refused_naming_it(argv: list[str], word: str,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2
-    assert word in capsys.readouterr().out
+    assert word in capsys.readouterr().err
 
 
 def test_the_cli_prints_the_issue_table(tmp_path: Path,
