@@ -34,7 +34,7 @@ from common.state_layout import (
 )
 from fc.core.ismc import ismc_axis
 from fc.core.mixer import mix, mix_general
-from fc.core.pid import pid_axis
+from fc.core.pid import INTEGRAL_LIMIT, pid_axis
 from fc.core.smc import SW_SIGN, adapt_gain, adaptive_excess, smc_axis
 from fc.core.sta import sta_axis
 
@@ -78,7 +78,17 @@ C_RATE_MAX = 23  # 3: the body-rate limits of the quaternion attitude loop (roll
 C_VEL_MAX_XY, C_VEL_MAX_UP, C_VEL_MAX_DN = 26, 27, 28  # the envelope's velocity limits, m/s
 C_LAYOUT = 29  # common.airframe LAYOUT_PLUS (eq 16's mixer) or LAYOUT_GENERAL (C_ALLOC)
 C_ALLOC = 30  # 16: the airframe's allocation matrix, row by rotor (fc.core.mixer.mix_general)
-N_CONFIG = 46
+C_BRAKE_ACC = 46  # 3: the body angular accelerations the rate-limited attitude surfaces brake
+# with (roll, pitch, yaw), rad/s^2 (:func:`_rate_limited`; 0: no braking curve)
+N_CONFIG = 49
+
+RATE_I_FACTOR_RADPS = math.radians(400.0)
+"""The rate error at which the PID's rate loop stops integrating (PX4's RateControl)."""
+
+BRAKE_SHARE = 0.5
+"""The share of the airframe's largest angular acceleration about an axis (half the rotors
+at full speed, half stopped) that the attitude surfaces plan to brake with: the rest is the
+collective's and the other axes' while they turn."""
 
 # Reference array (12), ENU: position, velocity, acceleration, yaw, yaw rate, yaw acceleration.
 R_POS, R_VEL, R_ACC, R_YAW, R_YAW_RATE, R_YAW_ACC = 0, 3, 6, 9, 10, 11
@@ -198,7 +208,21 @@ class ControllerConfig:
         c[C_VEL_MAX_XY], c[C_VEL_MAX_UP], c[C_VEL_MAX_DN] = self.vel_max_mps
         c[C_LAYOUT] = LAYOUT_PLUS if m.is_plus else LAYOUT_GENERAL
         c[C_ALLOC:C_ALLOC + 16] = allocation_matrix(m).ravel()
+        if any(w > 0.0 for w in self.rate_max_radps):
+            c[C_BRAKE_ACC:C_BRAKE_ACC + 3] = brake_acc_radps2(m)
         return c
+
+
+def brake_acc_radps2(m: QuadParams) -> tuple[float, float, float]:
+    """BRAKE_SHARE of the largest body angular acceleration (roll, pitch, yaw) the model's
+    rotors give, rad/s^2: per axis, the rotors that push it at full speed and the others
+    stopped (eq 16's torques: l b w^2 per unit of the effectiveness row, d w^2 for yaw)."""
+    e = m.effectiveness()
+    w2 = m.omega_max_radps ** 2
+    half = [0.5 * float(np.abs(e[row]).sum()) * w2 for row in (1, 2, 3)]
+    return (BRAKE_SHARE * m.arm_m * m.b_ns2 * half[0] / m.ix_kgm2,
+            BRAKE_SHARE * m.arm_m * m.b_ns2 * half[1] / m.iy_kgm2,
+            BRAKE_SHARE * m.d_nms2 * half[2] / m.iz_kgm2)
 
 
 @noalloc_kernel
@@ -344,8 +368,22 @@ def _body_rates(phi, theta, dphi, dtheta, dpsi):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
-def _rate_limited(i, e, de, xdd_d, w_max, gains, cfg):  # type: ignore[no-untyped-def]
-    """(e, xdd_d) for axis ``i`` of an SMC or super-twisting law with its surface's rate
+def _braking_rate(e, lam, acc):  # type: ignore[no-untyped-def]
+    """(w, dw/de): the rate an error ``e`` asks for, lambda e near the target and, beyond
+    acc / lambda^2, sqrt(2 acc |e| - (acc / lambda)^2) (continuous with its slope): the rate
+    from which the axis still stops at the target braking at ``acc`` (the square-root
+    controller of ArduPilot's AC_AttitudeControl, ``sqrt_controller``)."""
+    e_lin = acc / (lam * lam)
+    if abs(e) <= e_lin:
+        return lam * e, lam
+    w = math.sqrt(2.0 * acc * abs(e) - (acc / lam) * (acc / lam))
+    return (w if e > 0.0 else -w), acc / w
+
+
+@inline_kernel
+def _rate_limited(i, e, de, xdd_d, w_max, acc, gains, cfg):  # type: ignore[no-untyped-def]
+    """(e, xdd_d) for axis ``i`` of a sliding-mode law (SMC, super-twisting, integral SMC,
+    whose nominal loop is the SMC's) with its surface's rate
     demand held within ``w_max`` (as PX4's attitude loop limits the rates it asks of its
     rate loop, MC_*RATE_MAX, and its position loop the velocities, MPC_*_VEL_MAX). On
     s = de + lambda e the error asks for a rate of lambda e: far from the target (a
@@ -354,15 +392,77 @@ def _rate_limited(i, e, de, xdd_d, w_max, gains, cfg):  # type: ignore[no-untype
     through a smooth saturation, e_c = e_max tanh(e / e_max) with e_max = w_max / lambda,
     and the law's 2 lambda de becomes lambda (de + de_c), de_c = d/dt e_c (eq 38 derived on
     s = de + lambda e_c): on s = 0 the axis turns at no more than w_max, and the law is
-    continuous; near the target (|e| << e_max) it is the paper's."""
+    continuous; near the target (|e| << e_max) it is the paper's. With ``acc`` > 0 (the
+    attitude axes) the rate asked for is also one the axis can brake from at ``acc``
+    (:func:`_braking_rate`): lambda e_c = w_max tanh(w(e) / w_max). On s = 0 the braking
+    is then at most ``acc``, where lambda w_max / 2.6 would be needed with the tanh alone
+    (325 rad/s^2 in roll for the paper's gains at 720 deg/s: the airframe has 146, and a
+    swing of the desired tilt from 28 deg one way to 42 the other overshot to 51)."""
     kind = int(cfg[C_KIND])
     lam = gains[G_1 + i]
-    if w_max <= 0.0 or not (kind == KIND_SMC or kind == KIND_STA) or not lam > 0.0:
+    if w_max <= 0.0 or kind == KIND_PID or not lam > 0.0:
         return e, xdd_d
+    if acc > 0.0:
+        w, dw = _braking_rate(e, lam, acc)
+        th = math.tanh(w / w_max)
+        de_c = de * (1.0 - th * th) * dw / lam
+        return w_max * th / lam, xdd_d + lam * (de - de_c)
     e_max = w_max / lam
     th = math.tanh(e / e_max)
     de_c = de * (1.0 - th * th)
     return e_max * th, xdd_d + lam * (de - de_c)
+
+
+@inline_kernel
+def _pid_cascade(i, e, de, xdd_d, f, inv_b, w_max, acc, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
+    """u of body axis ``i`` by the PID as PX4's attitude cascade flies it, on the quaternion
+    error ``e`` and the body-rate error ``de``:
+
+    - the attitude loop is a P loop (PX4's AttitudeControl::update, ``rate_setpoint =
+      eq.emult(_proportional_gain)``, then constrained to the rate limits): it asks for the
+      rate w_sp = -P e, P = kp / kd, held within ``w_max`` (MC_*RATE_MAX) and to a rate the
+      axis can brake from at ``acc`` (:func:`_braking_rate`);
+    - the rate loop (RateControl::update): u/b = xdd_d - f - kd (de - w_sp) - ki I, with I the
+      integral of the rate error over P, advanced with RateControl::updateIntegral's I-term
+      factor max(0, 1 - (rate error / 400 deg/s)^2) and clamped at INTEGRAL_LIMIT. So it does
+      not wind up while the axis turns at the rate asked for (a recovery, a large swing of
+      the desired tilt), where the integral of the attitude error would.
+
+    Near the target this is the paper loop's PID (u/b = xdd_d - f - kp e - kd de - ki int e)
+    with ki / P more on e, as the rate loop's integral of de adds e."""
+    kp, ki, kd = gains[G_1 + i], gains[G_2 + i], gains[G_3 + i]
+    if not kd > 0.0:  # no rate loop to cascade into: the PID as it is
+        return _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out)
+    p_att = kp / kd
+    w = p_att * e
+    if acc > 0.0:
+        w, _ = _braking_rate(e, p_att, acc)
+    w = min(max(w, -w_max), w_max)  # -w_sp
+    rate_err = de + w
+    fac = rate_err / RATE_I_FACTOR_RADPS
+    fac = max(0.0, 1.0 - fac * fac)
+    integral = cstate[S_INT + i] + fac * rate_err / p_att * cfg[C_DT]
+    integral = min(max(integral, -INTEGRAL_LIMIT), INTEGRAL_LIMIT)
+    cstate[S_INT + i] = integral
+    u = inv_b * (-f + xdd_d - kd * rate_err - ki * integral)
+    out[O_ERR + i] = e
+    out[O_SURF + i] = de
+    out[O_UEQ + i] = u
+    out[O_USW + i] = 0.0
+    out[O_KCUR + i] = 0.0
+    return u
+
+
+@inline_kernel
+def _body_axis(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
+    """u of body axis ``i`` (AX_PHI..AX_PSI) on the quaternion error: the PID as PX4's cascade
+    once the rate limits are on (:func:`_pid_cascade`), the other laws on their
+    rate-limited surfaces (:func:`_rate_limited`)."""
+    w_max, acc = cfg[C_RATE_MAX + i], cfg[C_BRAKE_ACC + i]
+    if int(cfg[C_KIND]) == KIND_PID and w_max > 0.0:
+        return _pid_cascade(i, e, de, xdd_d, f, inv_b, w_max, acc, gains, cfg, cstate, out)
+    e, xdd_d = _rate_limited(i, e, de, xdd_d, w_max, acc, gains, cfg)
+    return _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out)
 
 
 @noalloc_kernel
@@ -386,15 +486,12 @@ def attitude_loop(phi_d, theta_d, psi_d, dphi_d, dtheta_d, dpsi_d, ddpsi_d, x, g
         sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
         sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
         a1, a2, a3 = -ddpsi_d * sth, ddpsi_d * sphi * cth, ddpsi_d * cphi * cth
-        e1, a1 = _rate_limited(AX_PHI, e1, p - pd, a1, cfg[C_RATE_MAX], gains, cfg)
-        e2, a2 = _rate_limited(AX_THETA, e2, q - qd, a2, cfg[C_RATE_MAX + 1], gains, cfg)
-        e3, a3 = _rate_limited(AX_PSI, e3, r - rd, a3, cfg[C_RATE_MAX + 2], gains, cfg)
-        u2 = _axis_law(AX_PHI, e1, p - pd, a1, q * r * (iy - iz) / ix, ix / l, gains, cfg,
-                       cstate, out)
-        u3 = _axis_law(AX_THETA, e2, q - qd, a2, p * r * (iz - ix) / iy, iy / l, gains, cfg,
-                       cstate, out)
-        u4 = _axis_law(AX_PSI, e3, r - rd, a3, p * q * (ix - iy) / iz, iz, gains, cfg,
-                       cstate, out)
+        u2 = _body_axis(AX_PHI, e1, p - pd, a1, q * r * (iy - iz) / ix, ix / l, gains, cfg,
+                        cstate, out)
+        u3 = _body_axis(AX_THETA, e2, q - qd, a2, p * r * (iz - ix) / iy, iy / l, gains, cfg,
+                        cstate, out)
+        u4 = _body_axis(AX_PSI, e3, r - rd, a3, p * q * (ix - iy) / iz, iz, gains, cfg,
+                        cstate, out)
         return u2, u3, u4
     # Euler: f1 = dpsi dtheta a1, f2 = dphi dpsi a2, f3 = dtheta dphi a3 (eq 29).
     f1 = dpsi * dtheta * (iy - iz) / ix
@@ -418,10 +515,10 @@ def _envelope_position_loop(x, ref, gains, cfg, cstate, out):  # type: ignore[no
     ex, dex = x[X_X] - ref[R_POS], x[X_DX] - ref[R_VEL]
     ey, dey = x[X_Y] - ref[R_POS + 1], x[X_DY] - ref[R_VEL + 1]
     ez, dez = x[X_Z] - ref[R_POS + 2], x[X_DZ] - ref[R_VEL + 2]
-    ex, ax = _rate_limited(AX_X, ex, dex, ref[R_ACC], cfg[C_VEL_MAX_XY], gains, cfg)
-    ey, ay = _rate_limited(AX_Y, ey, dey, ref[R_ACC + 1], cfg[C_VEL_MAX_XY], gains, cfg)
+    ex, ax = _rate_limited(AX_X, ex, dex, ref[R_ACC], cfg[C_VEL_MAX_XY], 0.0, gains, cfg)
+    ey, ay = _rate_limited(AX_Y, ey, dey, ref[R_ACC + 1], cfg[C_VEL_MAX_XY], 0.0, gains, cfg)
     v_z = cfg[C_VEL_MAX_DN] if ez > 0.0 else cfg[C_VEL_MAX_UP]  # above the target: descend
-    ez, az = _rate_limited(AX_Z, ez, dez, ref[R_ACC + 2], v_z, gains, cfg)
+    ez, az = _rate_limited(AX_Z, ez, dez, ref[R_ACC + 2], v_z, 0.0, gains, cfg)
     ux = _axis_law(AX_X, ex, dex, ax, 0.0, m, gains, cfg, cstate, out)
     uy = _axis_law(AX_Y, ey, dey, ay, 0.0, m, gains, cfg, cstate, out)
     uz = _axis_law(AX_Z, ez, dez, az, -g, m, gains, cfg, cstate, out)
