@@ -56,12 +56,9 @@ SHIPPED = {"smc": "paper-pso", "smc-adapt": "smc-adapt", "pid": "pid", "sta": "s
 TILT_BOUND_DEG = 45.0 + 5.0  # MPC_TILTMAX_AIR and a margin
 LANDED_WITHIN_M = 1.0
 ENVELOPE_SEEDS = range(1, 6)
-TRANSITION_S = 1.0  # after an offboard attitude setpoint
-TRANSITION_TILT_BOUND_DEG = 60.0
-OFFBOARD_CONTROLLERS = sorted(set(SHIPPED) - {"pid"})
-"""The PID is left out of the offboard steps: its shipped gains do not bring the vehicle
-back from the attitude an offboard attitude step leaves it in (seed 0: tipped over on the
-ground; docs/controllers.md: it does not recover from 40 deg), which is open."""
+TRANSITION_S = 0.0  # after an offboard attitude setpoint: no bound of its own
+TRANSITION_TILT_BOUND_DEG = TILT_BOUND_DEG
+OFFBOARD_CONTROLLERS = sorted(SHIPPED)
 DT_S = 0.002
 
 
@@ -210,9 +207,8 @@ def random_offboard(rng: np.random.Generator) -> list[tuple[float, Setpoint]]:
 def fly_offboard_then_switch(controller: str, seed: int) -> None:
     """Take off to 30 m, fly the offboard setpoints, then RTL or LAND; to the disarm. The
     tilt bound holds in the position modes (an attitude setpoint's tilt is the user's),
-    but for the first TRANSITION_S after an attitude setpoint, where the bound is the
-    issue's 60 deg: braking from the 10-15 m/s an attitude step leaves, the tilt overshoots
-    MPC_TILTMAX_AIR there (measured 51-58 deg on seed 0, every controller), which is open."""
+    from the tick an attitude setpoint is left (braking from the 13 m/s seed 0's leaves:
+    41-45 deg measured, every controller)."""
     rng = np.random.default_rng(2000 + seed)
     script = random_offboard(rng)
     vehicle = OnPlant(controller)

@@ -1,21 +1,28 @@
 """Recovery from any attitude (the flight envelope's item 3): the FC's flight in HOLD, with
-the paper's PSO gains and the declared defaults (the envelope: the quaternion attitude error,
-SMC_ATT_ERR 1, with its rate limits and the collective along the body's thrust axis, on the
-rigid-body plant, SIM_RIGID_BODY 1), released at rest at 50 m tilted 80 deg or upside down,
-comes upright within a bound, loses less height than a bound, then stays within
-MPC_TILTMAX_AIR and holds its height again. The bounds are what was measured on this
-harness plus about 20 %:
+the paper's PSO gains and with the PID's (pid.parm), in the declared defaults (the envelope:
+the quaternion attitude error, SMC_ATT_ERR 1, with its rate limits, the attitude surfaces'
+braking curve and the collective along the body's thrust axis, on the rigid-body plant,
+SIM_RIGID_BODY 1; the PID as PX4's attitude and rate cascade), released at rest at 50 m
+tilted 80 deg or upside down, comes upright within a bound, loses less height than a bound,
+then stays within MPC_TILTMAX_AIR and holds its height again. The bounds are what was
+measured on this harness plus about 20 %:
 
-| released at | upright (< 10 deg) after | tilt after that | height lost |
-|---|---|---|---|
-| roll 80 deg | 0.25 s | 20.9 deg | 0.60 m |
-| pitch 80 deg | 0.26 s | 26.0 deg | 0.46 m |
-| roll 179 deg (inverted) | 0.51 s | 23.6 deg | 3.38 m |
-| pitch 179 deg (inverted, through 90 deg of pitch) | 0.51 s | 31.4 deg | 2.98 m |
+| gains | released at | upright (< 10 deg) after | tilt after that | height lost |
+|---|---|---|---|---|
+| paper-pso | roll 80 deg | 0.29 s | 27.3 deg | 0.36 m |
+| paper-pso | pitch 80 deg | 0.29 s | 32.3 deg | 0.36 m |
+| paper-pso | roll 179 deg (inverted) | 0.55 s | 34.4 deg | 2.64 m |
+| paper-pso | pitch 179 deg (inverted, through 90 deg of pitch) | 0.55 s | 39.5 deg | 2.66 m |
+| pid | roll 80 deg | 0.28 s | 32.0 deg | 0.35 m |
+| pid | pitch 80 deg | 0.28 s | 32.0 deg | 0.35 m |
+| pid | roll 179 deg (inverted) | 0.51 s | 44.7 deg | 2.58 m |
 
 The pitch through 90 deg relies on passing quickly: the plant's state is Euler angles, whose
 rates are singular there; at MC_PITCHRATE_MAX 220 the crash check's body rates, computed
 from them, exceed its bound at that point (CRASH_RATE), at 720 (the default) they do not.
+The PID's pitch through 90 deg ends there too, at 0.37 s (the plant's Euler state blows up
+at 90 deg of pitch: its roll and yaw have drifted less than the SMC's, which pass the
+singularity by a jump of both by 180 deg), so it is not one of the PID's cases.
 
 The paper's loop cannot: its plant model is void past 90 deg of tilt (a crash there), which is
 shown too. The plant is stepped with the crash checks (sim_plant.crash.advance_checked)."""
@@ -81,12 +88,17 @@ def level_after_s(tilts: np.ndarray) -> float:
     return math.inf if below.size == 0 else (below[0] + 1) * DT_S
 
 
-@pytest.mark.parametrize(("roll_deg", "pitch_deg", "upright_s", "loss_m"), [
-    (80.0, 0.0, 0.3, 0.72), (0.0, 80.0, 0.32, 0.56), (179.0, 0.0, 0.62, 4.1),
-    (0.0, 179.0, 0.62, 3.6)], ids=["roll-80", "pitch-80", "inverted-roll", "inverted-pitch"])
+@pytest.mark.parametrize(("gains", "roll_deg", "pitch_deg", "upright_s", "loss_m"), [
+    ("paper-pso", 80.0, 0.0, 0.34, 0.44), ("paper-pso", 0.0, 80.0, 0.35, 0.44),
+    ("paper-pso", 179.0, 0.0, 0.66, 3.2), ("paper-pso", 0.0, 179.0, 0.66, 3.2),
+    ("pid", 80.0, 0.0, 0.33, 0.42), ("pid", 0.0, 80.0, 0.33, 0.42),
+    ("pid", 179.0, 0.0, 0.62, 3.1)],
+    ids=["roll-80", "pitch-80", "inverted-roll", "inverted-pitch", "pid-roll-80",
+         "pid-pitch-80", "pid-inverted-roll"])
 def test_the_envelope_levels_from_any_attitude_within_its_bounds(
-        roll_deg: float, pitch_deg: float, upright_s: float, loss_m: float) -> None:
-    tilts, heights, code = release(roll_deg, pitch_deg, 6.0)
+        gains: str, roll_deg: float, pitch_deg: float, upright_s: float, loss_m: float) -> None:
+    params = None if gains == "paper-pso" else read_parm(gains_dir() / f"{gains}.parm")
+    tilts, heights, code = release(roll_deg, pitch_deg, 6.0, params)
     assert code == CRASH_NONE
     t_up = level_after_s(tilts)
     assert t_up <= upright_s
