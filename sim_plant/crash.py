@@ -51,7 +51,7 @@ from common.state_layout import (
     X_Y,
     X_Z,
 )
-from sim_plant.dynamics import rk4_advance
+from sim_plant.dynamics import body_rates, rk4_advance
 from sim_plant.params import initial_state
 
 FloatArray = npt.NDArray[np.float64]
@@ -72,21 +72,28 @@ def crash_code(x_prev, x, rigid_body=False):  # type: ignore[no-untyped-def]
     ends the flight: one of the ``CRASH_*`` codes, ``CRASH_NONE`` while it flies on. The
     paper's model (``rigid_body`` False) is invalid past 90 deg of tilt (CRASH_TILT); the
     rigid body flies any attitude and crashes on one only reaching the ground
-    (CRASH_TIPPED)."""
+    (CRASH_TIPPED). The body rates are those of the Euler rates (eq 6)."""
     sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
     sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
-    if not rigid_body and cphi * cth < 0.0:
+    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
+    p = dphi - dpsi * sth  # body rates from Euler rates (eq 6, as the dynamics do)
+    q = dtheta * cphi + dpsi * sphi * cth
+    r = -dtheta * sphi + dpsi * cphi * cth
+    return crash_code_at_rate(x_prev, x, rigid_body, max(abs(p), abs(q), abs(r)))
+
+
+@kernel
+def crash_code_at_rate(x_prev, x, rigid_body, rate_radps):  # type: ignore[no-untyped-def]
+    """:func:`crash_code` with the largest body rate ``rate_radps`` (rad/s) given: the rigid
+    body's own, which at 90 deg of pitch its Euler rates do not carry."""
+    if not rigid_body and math.cos(x[X_PHI]) * math.cos(x[X_THETA]) < 0.0:
         return CRASH_TILT
     if rigid_body and x[X_Z] <= 0.0 and \
             math.cos(x_prev[X_PHI]) * math.cos(x_prev[X_THETA]) < math.cos(TIPPED_TILT_RAD):
         return CRASH_TIPPED
     if x[X_Z] <= 0.0 and x_prev[X_DZ] < -CRASH_IMPACT_MPS:
         return CRASH_IMPACT
-    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
-    p = dphi - dpsi * sth  # body rates from Euler rates (eq 6, as the dynamics do)
-    q = dtheta * cphi + dpsi * sphi * cth
-    r = -dtheta * sphi + dpsi * cphi * cth
-    if max(abs(p), abs(q), abs(r)) > CRASH_RATE_RADPS:
+    if rate_radps > CRASH_RATE_RADPS:
         return CRASH_RATE
     speed2 = x[X_DX] * x[X_DX] + x[X_DY] * x[X_DY] + x[X_DZ] * x[X_DZ]
     if speed2 > CRASH_SPEED_MPS * CRASH_SPEED_MPS:
@@ -98,12 +105,16 @@ def crash_code(x_prev, x, rigid_body=False):  # type: ignore[no-untyped-def]
 def advance_checked(x, x_prev, omega_cmd, t0_s, n, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
     """``x_prev`` := ``x``, then :func:`sim_plant.dynamics.rk4_advance` of ``x`` (``n``
     steps of ``dt_s`` from ``t0_s``, the command held); returns the step's ``CRASH_*``
-    code (one call from Python per state step, as before)."""
+    code (one call from Python per state step, as before). The rigid body is judged on the
+    body rates it integrates (sim_plant.dynamics.body_rates), the paper's model on eq 6."""
     for i in range(N_STATE):
         x_prev[i] = x[i]
     if not rk4_advance(x, omega_cmd, t0_s, n, dt_s, p, dist, work):
         return CRASH_NONFINITE
-    return crash_code(x_prev, x, p[P_RIGID_BODY] > 0.5)
+    if p[P_RIGID_BODY] > 0.5:
+        pr, qr, rr = body_rates(x, work)
+        return crash_code_at_rate(x_prev, x, True, max(abs(pr), abs(qr), abs(rr)))
+    return crash_code(x_prev, x, False)
 
 
 def crash_reason(code: int, x_prev: FloatArray, x: FloatArray) -> str:

@@ -69,11 +69,21 @@ from common.state_layout import (
     X_Z,
 )
 from sim_plant.params import D_AMP0, D_FREQ, D_KIND, D_T0, D_WIND, DIST_CONST, DIST_SINE
+from sim_plant.quaternion import (
+    euler_from_quat,
+    quat_from_euler,
+    quat_mul_exp,
+    rotation_vector_rate,
+)
 
 # Rows of the RK4 scratch array (:func:`new_work`): the four stage derivatives and the stage
-# state, then one spare row.
-W_K1, W_K2, W_K3, W_K4, W_STAGE = 0, 1, 2, 3, 4
+# state, then the rigid body's carried attitude (the rollouts allocate the same six rows).
+W_K1, W_K2, W_K3, W_K4, W_STAGE, W_CARRY = 0, 1, 2, 3, 4, 5
 N_WORK = 6
+# Entries of the row W_CARRY: the rigid body's attitude quaternion (w, x, y, z; body FLU to
+# world ENU) and body rates (p, q, r; rad/s), the six Euler entries of the state its last
+# step wrote from them (X_EULER then X_EULER_RATE), and 1 once a step has written the row.
+C_Q, C_W, C_FACE, C_VALID = 0, 4, 7, 13
 
 
 @inline_kernel
@@ -180,6 +190,39 @@ def _rigid_body_rates(x, sphi, cphi, sth, cth, p, dx):  # type: ignore[no-untype
 
 
 @inline_kernel
+def _body_accelerations(pr, qr, rr, u2, u3, u4, omega_r, amp, at, scale, p, dx):  # type: ignore[no-untyped-def]
+    """dx[X_EULER_RATE] by eqs (10)-(12) for the body rates (p, q, r): p|p| friction (or the
+    literal p^2 behind a flag) and the gyroscopic term; d1..d3 = amp[at:at + 3] * scale
+    (rad/s^2)."""
+    ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
+    l, jr = p[P_L], p[P_JR]
+    if p[P_FRICTION_LITERAL] > 0.5:
+        fp, fq, fr = pr * pr, qr * qr, rr * rr
+    else:
+        fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
+    d1, d2, d3 = amp[at] * scale, amp[at + 1] * scale, amp[at + 2] * scale
+    dx[X_DPHI] = (qr * rr * (iy - iz) - qr * jr * omega_r - p[P_KFAX] * fp + l * u2) / ix + d1
+    dx[X_DTHETA] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d2
+    dx[X_DPSI] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d3
+
+
+@inline_kernel
+def _translation(x, r13, r23, r33, u1, amp, at, scale, we, wn, wu, p, dx):  # type: ignore[no-untyped-def]
+    """dx of position and velocity, eqs (13)-(15): the thrust u1 along the body's up axis
+    (r13, r23, r33), the third column of R, rotated once (typos 1-3), and the drag on the
+    velocity relative to the air (we, wn, wu; m/s, ENU), -K_ft (v - w); d4..d6 =
+    amp[at + 3:at + 6] * scale (m/s^2)."""
+    m = p[P_M]
+    d4, d5, d6 = amp[at + 3] * scale, amp[at + 4] * scale, amp[at + 5] * scale
+    dx[X_X] = x[X_DX]
+    dx[X_Y] = x[X_DY]
+    dx[X_Z] = x[X_DZ]
+    dx[X_DX] = (r13 * u1 - p[P_KFTX] * (x[X_DX] - we)) / m + d4
+    dx[X_DY] = (r23 * u1 - p[P_KFTY] * (x[X_DY] - wn)) / m + d5
+    dx[X_DZ] = -p[P_G] + (r33 * u1 - p[P_KFTZ] * (x[X_DZ] - wu)) / m + d6
+
+
+@inline_kernel
 def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
                 we, wn, wu, p, dx):
     """dx[X_RIGID] from the state, the rotor inputs, the sines and cosines of the angles, the
@@ -271,7 +314,127 @@ def _stage(x, xs, delta0, delta1, delta2, trig, lag, omega_cmd, rotor, dist, dsc
             dx[i] = 0.0
     _rigid_body(xs, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, dist, D_AMP0,
                 dscale, dist[D_WIND], dist[D_WIND + 1], dist[D_WIND + 2], p, dx)
-    _rigid_body_rates(xs, sphi, cphi, sth, cth, p, dx)
+
+
+@inline_kernel
+def _face_is(x, carry):  # type: ignore[no-untyped-def]
+    """True while the Euler entries of ``x`` are those the rigid body's last step wrote."""
+    if carry[C_VALID] < 0.5:
+        return False
+    for i in range(3):
+        if x[X_PHI + i] != carry[C_FACE + i] or x[X_DPHI + i] != carry[C_FACE + 3 + i]:
+            return False
+    return True
+
+
+@inline_kernel
+def _euler_body_rates(x):  # type: ignore[no-untyped-def]
+    """(p, q, r) from the Euler rates of ``x`` (eq 6 with c(theta) restored; no division)."""
+    sphi, cphi = math.sin(x[X_PHI]), math.cos(x[X_PHI])
+    sth, cth = math.sin(x[X_THETA]), math.cos(x[X_THETA])
+    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
+    return (dphi - dpsi * sth, dtheta * cphi + dpsi * sphi * cth,
+            -dtheta * sphi + dpsi * cphi * cth)
+
+
+@inline_kernel
+def body_rates(x, work):  # type: ignore[no-untyped-def]
+    """(p, q, r) (rad/s, FLU body) of the state ``x``: the rigid body's own, carried in
+    ``work``, while ``x`` is the state its last step wrote (exact at 90 deg of pitch, where the
+    Euler rates are not); otherwise from the Euler rates."""
+    carry = work[W_CARRY]
+    if _face_is(x, carry):
+        return carry[C_W], carry[C_W + 1], carry[C_W + 2]
+    return _euler_body_rates(x)
+
+
+@inline_kernel
+def _load_attitude(x, carry):  # type: ignore[no-untyped-def]
+    """(q, w) at the start of a rigid-body step: the carried pair while ``x`` is what the last
+    step wrote, else from the Euler state (any outside write: a reset, the ground, a test)."""
+    if _face_is(x, carry):
+        return (carry[C_Q], carry[C_Q + 1], carry[C_Q + 2], carry[C_Q + 3], carry[C_W],
+                carry[C_W + 1], carry[C_W + 2])
+    q0, q1, q2, q3 = quat_from_euler(x[X_PHI], x[X_THETA], x[X_PSI])
+    pr, qr, rr = _euler_body_rates(x)
+    return q0, q1, q2, q3, pr, qr, rr
+
+
+@inline_kernel
+def _write_face(x, q0, q1, q2, q3, pr, qr, rr, phi0, theta0, psi0, carry):  # type: ignore[no-untyped-def]
+    """Write the Euler angles of q (the branch nearest phi0, theta0, psi0) and the Euler
+    rates W^-1 w into ``x``, and (q, w) with that face into ``carry``. Within _COS_PITCH_MIN
+    of 90 deg the yaw rate is held as the Euler accelerations hold it (only the face: the
+    next step starts from the carried w)."""
+    phi, theta, psi = euler_from_quat(q0, q1, q2, q3, phi0, theta0, psi0)
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    c = cth if abs(cth) > _COS_PITCH_MIN else math.copysign(_COS_PITCH_MIN, cth)
+    dpsi = (qr * sphi + rr * cphi) / c
+    x[X_PHI], x[X_THETA], x[X_PSI] = phi, theta, psi
+    x[X_DPHI], x[X_DTHETA], x[X_DPSI] = pr + dpsi * sth, qr * cphi - rr * sphi, dpsi
+    carry[C_Q], carry[C_Q + 1], carry[C_Q + 2], carry[C_Q + 3] = q0, q1, q2, q3
+    carry[C_W], carry[C_W + 1], carry[C_W + 2] = pr, qr, rr
+    for i in range(3):
+        carry[C_FACE + i] = x[X_PHI + i]
+        carry[C_FACE + 3 + i] = x[X_DPHI + i]
+    carry[C_VALID] = 1.0
+
+
+@noalloc_kernel
+def _rigid_stage(xs, q0, q1, q2, q3, lag, omega_cmd, rotor, dist, dscale, p, dx):  # type: ignore[no-untyped-def]
+    """Derivatives at a stage of :func:`_rigid_step`, whose state ``xs`` holds the rotation
+    vector t from the step's start attitude q in the X_EULER slots and the body rates in
+    X_EULER_RATE: dt/dt, eqs (10)-(12) as Euler's equations, eqs (13)-(15) with R(q exp t)."""
+    if lag:
+        u1, u2, u3, u4, omega_r = _rotor_inputs(xs, omega_cmd, p, dx)
+    else:
+        u1, u2, u3, u4, omega_r = rotor
+        for i in range(X_OMEGA0, N_STATE):
+            dx[i] = 0.0
+    t0, t1, t2 = xs[X_PHI], xs[X_THETA], xs[X_PSI]
+    pr, qr, rr = xs[X_DPHI], xs[X_DTHETA], xs[X_DPSI]
+    dx[X_PHI], dx[X_THETA], dx[X_PSI] = rotation_vector_rate(t0, t1, t2, pr, qr, rr)
+    _body_accelerations(pr, qr, rr, u2, u3, u4, omega_r, dist, D_AMP0, dscale, p, dx)
+    a0, a1, a2, a3 = quat_mul_exp(q0, q1, q2, q3, t0, t1, t2)
+    _translation(xs, 2.0 * (a1 * a3 + a0 * a2), 2.0 * (a2 * a3 - a0 * a1),
+                 1.0 - 2.0 * (a1 * a1 + a2 * a2), u1, dist, D_AMP0, dscale, dist[D_WIND],
+                 dist[D_WIND + 1], dist[D_WIND + 2], p, dx)
+
+
+@noalloc_kernel
+def _rigid_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
+    """The RK4 step of the rigid body on (q, w) (the module says why): over the step the
+    X_EULER slots of ``x`` and of the stages hold the rotation vector from the start
+    attitude, X_EULER_RATE the body rates; at its end the Euler face is written back."""
+    k1, k2, k3, k4, xs = work[W_K1], work[W_K2], work[W_K3], work[W_K4], work[W_STAGE]
+    carry = work[W_CARRY]
+    h = dt_s
+    lag = p[P_TAU_MOTOR] > 0.0
+    q0, q1, q2, q3, pr, qr, rr = _load_attitude(x, carry)
+    phi0, theta0, psi0 = x[X_PHI], x[X_THETA], x[X_PSI]
+    x[X_PHI], x[X_THETA], x[X_PSI] = 0.0, 0.0, 0.0
+    x[X_DPHI], x[X_DTHETA], x[X_DPSI] = pr, qr, rr
+    rotor = _rotor_inputs(x, omega_cmd, p, k1)
+    d_mid = disturbance_scale(t_s + 0.5 * h, dist)
+    _rigid_stage(x, q0, q1, q2, q3, lag, omega_cmd, rotor, dist, disturbance_scale(t_s, dist),
+                 p, k1)
+    for i in range(N_STATE):
+        xs[i] = x[i] + 0.5 * h * k1[i]
+    _rigid_stage(xs, q0, q1, q2, q3, lag, omega_cmd, rotor, dist, d_mid, p, k2)
+    for i in range(N_STATE):
+        xs[i] = x[i] + 0.5 * h * k2[i]
+    _rigid_stage(xs, q0, q1, q2, q3, lag, omega_cmd, rotor, dist, d_mid, p, k3)
+    for i in range(N_STATE):
+        xs[i] = x[i] + h * k3[i]
+    _rigid_stage(xs, q0, q1, q2, q3, lag, omega_cmd, rotor, dist,
+                 disturbance_scale(t_s + h, dist), p, k4)
+    for i in range(N_STATE):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    a0, a1, a2, a3 = quat_mul_exp(q0, q1, q2, q3, x[X_PHI], x[X_THETA], x[X_PSI])
+    n = 1.0 / math.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
+    _write_face(x, a0 * n, a1 * n, a2 * n, a3 * n, x[X_DPHI], x[X_DTHETA], x[X_DPSI], phi0,
+                theta0, psi0, carry)
 
 
 @inline_kernel
@@ -299,12 +462,28 @@ def _ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
 @noalloc_kernel
 def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
     """Advance ``x`` in place by one fixed RK4 step of ``dt_s`` with the command held (and the
-    wind in ``dist[D_WIND:D_WIND + 3]`` held over the step).
+    wind in ``dist[D_WIND:D_WIND + 3]`` held over the step): the paper's model on its Euler
+    state, the rigid body (P_RIGID_BODY) on its quaternion (:func:`_rigid_step`).
 
-    ``work`` is scratch of shape (N_WORK, N_STATE) (rows W_*: k1..k4 and the stage state; the
-    last row is spare), so a step allocates nothing. Rotor speeds are clipped before forces
-    are formed; without motor lag the stored rotor speeds are the applied (clipped) ones.
+    ``work`` is scratch of shape (N_WORK, N_STATE) (rows W_*: k1..k4 and the stage state;
+    the last row, W_CARRY, the rigid body's attitude from step to step), so a step allocates
+    nothing. Rotor speeds are clipped before forces are formed; without motor lag the stored
+    rotor speeds are the applied (clipped) ones.
     """
+    if p[P_RIGID_BODY] > 0.5:
+        _rigid_step(x, omega_cmd, t_s, dt_s, p, dist, work)
+    else:
+        _euler_step(x, omega_cmd, t_s, dt_s, p, dist, work)
+    if p[P_TAU_MOTOR] <= 0.0:
+        wmax = p[P_OMEGA_MAX]
+        for i in range(4):
+            x[X_OMEGA0 + i] = _clip(omega_cmd[i], 0.0, wmax)
+    _ground_contact(x, omega_cmd, p)
+
+
+@noalloc_kernel
+def _euler_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped-def]
+    """The RK4 step of the paper's model (eqs 10-12 as Euler accelerations, typo 6)."""
     k1 = work[W_K1]
     k2 = work[W_K2]
     k3 = work[W_K3]
@@ -324,7 +503,6 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
     d_end = disturbance_scale(t_s + h, dist)
     _rigid_body(x, rotor[0], rotor[1], rotor[2], rotor[3], rotor[4], s0, c0, s1, c1, s2, c2,
                 dist, D_AMP0, d_start, dist[D_WIND], dist[D_WIND + 1], dist[D_WIND + 2], p, k1)
-    _rigid_body_rates(x, s0, c0, s1, c1, p, k1)
     for i in range(n):
         xs[i] = x[i] + 0.5 * h * k1[i]
     _stage(x, xs, 0.5 * h * k1[X_PHI], 0.5 * h * k1[X_THETA], 0.5 * h * k1[X_PSI], trig, lag,
@@ -339,11 +517,6 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
            dist, d_end, p, k4)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    if p[P_TAU_MOTOR] <= 0.0:
-        wmax = p[P_OMEGA_MAX]
-        for i in range(4):
-            x[X_OMEGA0 + i] = _clip(omega_cmd[i], 0.0, wmax)
-    _ground_contact(x, omega_cmd, p)
 
 
 def new_work() -> np.ndarray:
