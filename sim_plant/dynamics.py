@@ -14,8 +14,19 @@ derived from that model; it is fair near level only (at 90 deg of roll a pitch t
 vehicle about the world's vertical, which the approximation books as pitch). ``P_RIGID_BODY``
 reads the same torque balances as Euler's equations for the body rates (p, q, r) and turns
 their derivatives into Euler accelerations exactly, d(eta')/dt = W^-1 (dw/dt - W' eta') with
-w = W eta' (eq 6): a rigid body at any attitude, singular only at a pitch of 90 deg, where
-the Euler state itself is.
+w = W eta' (eq 6) (:func:`derivatives`, the accelerometer's). Integrated on the Euler state
+that would be singular at 90 deg of pitch, so the rigid body's RK4 step (:func:`_rigid_step`)
+integrates its attitude on (q, w) instead, regular everywhere (sim_plant.quaternion), the
+translation with R(q), and writes the Euler angles and W^-1 w back: the X_* state stays
+every reader's face (the wire, the FC, the sensors, the logs, the tuner's rollouts).
+
+(q, w) is carried between steps in the scratch array's last row (W_CARRY) with the Euler face
+it wrote, and used while the state still shows that face; a state written from outside (a
+reset, the ground, a crash, a test) is what the next step starts from. Converting the face
+back every step would be exact away from 90 deg but not at it: there roll and yaw, and the
+Euler rates, are undefined or held (_COS_PITCH_MIN), and the body would pick up what the
+face lost. The row is one the scratch already had (the rollouts allocate the same six rows),
+so no caller and no layout changes.
 """
 
 from __future__ import annotations

@@ -13,9 +13,17 @@ harness plus about 20 %:
 | roll 179 deg (inverted) | 0.51 s | 23.6 deg | 3.38 m |
 | pitch 179 deg (inverted, through 90 deg of pitch) | 0.51 s | 31.4 deg | 2.98 m |
 
-The pitch through 90 deg relies on passing quickly: the plant's state is Euler angles, whose
-rates are singular there; at MC_PITCHRATE_MAX 220 the crash check's body rates, computed
-from them, exceed its bound at that point (CRASH_RATE), at 720 (the default) they do not.
+The plant integrates the rigid body's attitude on (q, w), regular at 90 deg of pitch: the
+recoveries through it fly at PX4's default pitch rate limit too, MC_PITCHRATE_MAX 220
+(ours is 720), slower (measured, same harness):
+
+| released at, MC_PITCHRATE_MAX 220 | upright after | tilt after that | height lost |
+|---|---|---|---|
+| pitch 120 deg (through 90 deg of pitch) | 0.59 s | 45.0 deg | 1.84 m |
+| pitch 179 deg (inverted, through 90 deg of pitch) | 0.86 s | 45.0 deg | 5.68 m |
+
+(When the plant integrated Euler angles and rates, both ended in CRASH_RATE at 90 deg: the
+Euler rates are singular there.)
 
 The paper's loop cannot: its plant model is void past 90 deg of tilt (a crash there), which is
 shown too. The plant is stepped with the crash checks (sim_plant.crash.advance_checked)."""
@@ -87,6 +95,20 @@ def level_after_s(tilts: np.ndarray) -> float:
 def test_the_envelope_levels_from_any_attitude_within_its_bounds(
         roll_deg: float, pitch_deg: float, upright_s: float, loss_m: float) -> None:
     tilts, heights, code = release(roll_deg, pitch_deg, 6.0)
+    assert code == CRASH_NONE
+    t_up = level_after_s(tilts)
+    assert t_up <= upright_s
+    assert tilts[int(round(t_up / DT_S)):].max() <= 45.0  # then within MPC_TILTMAX_AIR
+    assert ALT_M - heights.min() <= loss_m
+    assert abs(heights[-1] - ALT_M) < 0.05 and tilts[-1] < 1.0  # the point held again
+
+
+@pytest.mark.parametrize(("pitch_deg", "upright_s", "loss_m"), [(120.0, 0.71, 2.2),
+                                                               (179.0, 1.03, 6.8)],
+                         ids=["pitch-120", "inverted-pitch"])
+def test_the_envelope_levels_through_90_deg_of_pitch_at_px4s_rate_limit(
+        pitch_deg: float, upright_s: float, loss_m: float) -> None:
+    tilts, heights, code = release(0.0, pitch_deg, 6.0, {"MC_PITCHRATE_MAX": 220.0})
     assert code == CRASH_NONE
     t_up = level_after_s(tilts)
     assert t_up <= upright_s
