@@ -16,6 +16,7 @@ measured on this harness plus about 20 %:
 | pid | roll 80 deg | 0.28 s | 32.0 deg | 0.35 m |
 | pid | pitch 80 deg | 0.28 s | 32.0 deg | 0.35 m |
 | pid | roll 179 deg (inverted) | 0.51 s | 44.7 deg | 2.58 m |
+| pid | pitch 179 deg (inverted, through 90 deg of pitch) | 0.51 s | 44.7 deg | 2.58 m |
 
 The plant integrates the rigid body's attitude on (q, w), regular at 90 deg of pitch: the
 recoveries through it fly at PX4's default pitch rate limit too, MC_PITCHRATE_MAX 220
@@ -23,8 +24,8 @@ recoveries through it fly at PX4's default pitch rate limit too, MC_PITCHRATE_MA
 
 | released at, MC_PITCHRATE_MAX 220 | upright after | tilt after that | height lost |
 |---|---|---|---|
-| pitch 120 deg (through 90 deg of pitch) | 0.59 s | 45.0 deg | 1.84 m |
-| pitch 179 deg (inverted, through 90 deg of pitch) | 0.86 s | 45.0 deg | 5.68 m |
+| pitch 120 deg (through 90 deg of pitch) | 0.60 s | 45.0 deg | 1.85 m |
+| pitch 179 deg (inverted, through 90 deg of pitch) | 0.87 s | 45.0 deg | 5.71 m |
 
 (When the plant integrated Euler angles and rates, both ended in CRASH_RATE at 90 deg: the
 Euler rates are singular there.)
@@ -97,9 +98,9 @@ def level_after_s(tilts: np.ndarray) -> float:
     ("paper-pso", 80.0, 0.0, 0.34, 0.44), ("paper-pso", 0.0, 80.0, 0.35, 0.44),
     ("paper-pso", 179.0, 0.0, 0.66, 3.2), ("paper-pso", 0.0, 179.0, 0.66, 3.2),
     ("pid", 80.0, 0.0, 0.33, 0.42), ("pid", 0.0, 80.0, 0.33, 0.42),
-    ("pid", 179.0, 0.0, 0.62, 3.1)],
+    ("pid", 179.0, 0.0, 0.62, 3.1), ("pid", 0.0, 179.0, 0.62, 3.1)],
     ids=["roll-80", "pitch-80", "inverted-roll", "inverted-pitch", "pid-roll-80",
-         "pid-pitch-80", "pid-inverted-roll"])
+         "pid-pitch-80", "pid-inverted-roll", "pid-inverted-pitch"])
 def test_the_envelope_levels_from_any_attitude_within_its_bounds(
         gains: str, roll_deg: float, pitch_deg: float, upright_s: float, loss_m: float) -> None:
     params = None if gains == "paper-pso" else read_parm(gains_dir() / f"{gains}.parm")
