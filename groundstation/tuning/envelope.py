@@ -2,15 +2,18 @@
 at, inside the envelope (the flight envelope's item 6).
 
     quad-tune envelope [--gains F.parm ...] [--tolerance 0.25] [--leg-m 150] [--alt-m 25]
-                       [--json FILE] [--markdown FILE]
+                       [--sensors truth|PROFILE] [--sensor-seed N] [--json FILE]
+                       [--markdown FILE]
 
 The mission: take off to ``--alt-m``, DO_CHANGE_SPEED v, three waypoints ``--leg-m`` apart
 with a 90 deg corner at the first two (east, north, west), then RTL; flown by the FC's
 `Flight` in process on the plant (groundstation.tuning.onplant: the declared defaults, the
-envelope; the true state, no wind). A flight passes when, all flight long (take-off
-included): the tilt stays within MPC_TILTMAX_AIR + 5 deg; the plant never crashes; the
-vehicle stays within TRACK_ERR_MAX_M of its reference; and it lands and disarms within 1 m
-of home, at most LATE_S after the plan's end. A flight stops at its first failure.
+envelope; no wind), on the true state or, with ``--sensors``, on the FC's EKF fed by that
+sensor profile (seeded ``--sensor-seed``), after it has aligned on the ground. A flight
+passes when, all flight long (take-off included): the tilt stays within MPC_TILTMAX_AIR + 5
+deg; the plant never crashes; the vehicle stays within TRACK_ERR_MAX_M of its reference;
+and it lands and disarms within 1 m of home, at most LATE_S after the plan's end. A flight
+stops at its first failure.
 
 The speed is bisected in [1, MPC_XY_VEL_MAX] m/s to ``--tolerance``: the top first (a pass
 ends it), then 1 m/s (a fail: the set flies no speed, 0), then halves, assuming a set that
@@ -38,9 +41,10 @@ from common.state_layout import X_PHI, X_POS, X_THETA, X_VEL, X_X, X_Y, X_Z
 from fc.core.control import R_POS
 from fc.core.controllers import controller_of_params
 from fc.core.guidance import NAV_RTL, NAV_TAKEOFF, NAV_WAYPOINT, SET_SPEED, NavItem
-from groundstation.tuning.onplant import TICK_S, Crashed, OnPlant
+from groundstation.tuning.onplant import TICK_S, Crashed, OnPlant, OnSensors
 from missions import gains_path, read_parm
 from missions.gains import gains_dir, write_text_atomic
+from sim_plant.sensor_profile import load_profile
 
 LEG_M = 150.0
 """Long enough for MPC_XY_VEL_MAX (12 m/s): 3 m/s^2 and 4 m/s^3 reach it in 40 m from rest
@@ -54,6 +58,7 @@ fly the mission keep within 0.05 m; the one that loses its reference is 80 m off
 LANDED_WITHIN_M = 1.0
 LATE_S = 60.0  # landed at most this long after the plan's end
 MIN_SPEED_MPS = 1.0
+TRUTH = "truth"  # --sensors: fly the true state
 TOLERANCE_MPS = 0.25
 
 
@@ -89,17 +94,18 @@ def _tilt_deg(x: np.ndarray) -> float:
 
 
 def fly_corner(params: Mapping[str, float], speed_mps: float, leg_m: float = LEG_M,
-               alt_m: float = ALT_M) -> CornerFlight:
-    """Fly the corner mission at ``speed_mps`` with ``params``; stop at the first failure."""
-    vehicle = OnPlant(params)
+               alt_m: float = ALT_M, sensors: str = TRUTH, seed: int = 0) -> CornerFlight:
+    """Fly the corner mission at ``speed_mps`` with ``params``, on the true state or the
+    EKF on the ``sensors`` profile; stop at the first failure."""
+    vehicle = OnPlant(params) if sensors == TRUTH else OnSensors(params, seed, sensors)
     f, x = vehicle.flight, vehicle.x
     tilt_max = f.registry.get("MPC_TILTMAX_AIR") + TILT_MARGIN_DEG
     why = f.arm(True)
     if why is not None:
         raise ValueError(why)
     f.fly_nav(MISSION, corner_mission(speed_mps, leg_m, alt_m))
-    end_s = (f.plan.end_s if f.plan is not None else 0.0) + LATE_S
-    t, tilt, err, peak, why = 0.0, 0.0, 0.0, 0.0, ""
+    t, tilt, err, peak, why = vehicle.t_s, 0.0, 0.0, 0.0, ""
+    end_s = (f.plan.end_s if f.plan is not None else t) + LATE_S
     while f.armed and not why:
         try:
             vehicle.step(t)
@@ -263,6 +269,10 @@ def add_parser(subparsers: Any) -> None:
                    help="bisect until the speed is known to this, m/s")
     p.add_argument("--leg-m", type=float, default=LEG_M, help="leg length, m")
     p.add_argument("--alt-m", type=float, default=ALT_M, help="mission altitude, m")
+    p.add_argument("--sensors", default=TRUTH, metavar="truth|PROFILE",
+                   help="fly the true state (truth) or the EKF on this sensor profile "
+                        "(px4-gazebo, ...)")
+    p.add_argument("--sensor-seed", type=int, default=0, help="the sensors' seed")
     p.add_argument("--json", help="write every flight as JSON here")
     p.add_argument("--markdown", help="write the table as Markdown here")
     p.set_defaults(func=cmd_envelope)
@@ -273,18 +283,25 @@ def cmd_envelope(args: argparse.Namespace, console: Console) -> int:
         raise ValueError(f"--tolerance {args.tolerance}: must be > 0 m/s")
     if not (args.leg_m > 0.0 and args.alt_m > 0.0):
         raise ValueError(f"--leg-m {args.leg_m} and --alt-m {args.alt_m}: must be > 0 m")
+    if args.sensors != TRUTH:
+        load_profile(args.sensors)  # a bad name or file fails here, naming it
+    if args.sensor_seed < 0:
+        raise ValueError(f"--sensor-seed {args.sensor_seed}: must be >= 0")
     paths = [gain_file(g) for g in args.gains] if args.gains else shipped_for_paper_airframe()
 
     def fly(params: Mapping[str, float], v: float) -> CornerFlight:
-        fl = fly_corner(params, v, args.leg_m, args.alt_m)
+        fl = fly_corner(params, v, args.leg_m, args.alt_m, args.sensors, args.sensor_seed)
         console.print(f"  {v:5.2f} m/s: " + ("passed" if fl.passed else fl.why))
         return fl
 
     rows = measure(paths, args.tolerance, fly, console.print)
-    title = (f"90 deg corner mission, {args.leg_m:g} m legs at {args.alt_m:g} m, RTL; "
-             f"speed to {args.tolerance:g} m/s")
+    flown = "the true state" if args.sensors == TRUTH else \
+        f"the EKF on {args.sensors} (seed {args.sensor_seed})"
+    title = (f"90 deg corner mission, {args.leg_m:g} m legs at {args.alt_m:g} m, RTL, on "
+             f"{flown}; speed to {args.tolerance:g} m/s")
     console.print(rich_table(rows, title))
     settings = {"leg_m": args.leg_m, "alt_m": args.alt_m, "tolerance_mps": args.tolerance,
+                "sensors": args.sensors, "sensor_seed": args.sensor_seed,
                 "tilt_margin_deg": TILT_MARGIN_DEG, "track_err_max_m": TRACK_ERR_MAX_M,
                 "landed_within_m": LANDED_WITHIN_M}
     if args.json:

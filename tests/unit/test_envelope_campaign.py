@@ -16,9 +16,9 @@ sensor models and the FC's EKF, in two harnesses:
   disarmed, within 1 m of home after an RTL.
 
 `make test` flies one seed per controller in each harness; `pytest -m envelope` flies
-ENVELOPE_SEEDS more of each. The paper's CS sets are left out: paper-cs tips over on the
-first leg, tuned-cs leaves its reference above 1.3 m/s (docs/controllers.md, "What the
-gains can fly in the envelope")."""
+ENVELOPE_SEEDS more of each. The CS sets are left out: on the EKF's estimate paper-cs tips
+over at take-off and tuned-cs leaves its reference (docs/controllers.md, "What the gains can
+fly in the envelope")."""
 
 from __future__ import annotations
 

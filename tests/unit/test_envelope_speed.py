@@ -1,12 +1,11 @@
 """`quad-tune envelope` (groundstation.tuning.envelope): the bisection of the largest cruise
 speed on the 90 deg corner mission, and the command flown on the FC's Flight in process
-(groundstation.tuning.onplant) for a set that flies PX4's default cruise and one that
-cannot fly at all."""
+(groundstation.tuning.onplant) for a set that flies PX4's default cruise (on the true state
+and on the EKF) and one that cannot."""
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -68,17 +67,28 @@ def test_paper_pso_flies_px4s_default_cruise_inside_the_envelope(
     assert best["peak_speed_mps"] >= 0.95 * best["speed_mps"]
 
 
-def test_a_set_that_cannot_fly_the_mission_reports_no_speed(
+def test_a_set_that_loses_its_reference_reports_a_low_speed_and_why(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    # paper-cs (Table II, tuned from a hover) tips over once the first leg starts.
-    row, said = _envelope(tmp_path, "paper-cs", capsys)
-    assert row["largest_mps"] == 0.0
-    speeds = [f["speed_mps"] for f in row["flights"]]  # type: ignore[attr-defined]
-    assert speeds == [12.0, MIN_SPEED_MPS]
-    assert all(not f["passed"] and "tilt" in f["why"] for f in row["flights"])  # type: ignore[attr-defined]
-    assert all(math.isnan(f["home_m"] if f["home_m"] is not None else math.nan)
-               for f in row["flights"])  # type: ignore[attr-defined]
-    assert "paper-cs (smc):" in said and "largest cruise: none (0 m/s)" in said
+    # tuned-cs (CS on the paper's hover step, our loop) drifts off its reference on a leg.
+    row, said = _envelope(tmp_path, "tuned-cs", capsys)
+    assert MIN_SPEED_MPS <= row["largest_mps"] < PX4_CRUISE_MPS  # type: ignore[operator]
+    failed = [f for f in row["flights"] if not f["passed"]]  # type: ignore[attr-defined]
+    assert failed and all("off its reference" in f["why"] for f in failed)
+    assert "tuned-cs (smc):" in said
+
+
+def test_on_the_ekf_and_px4_gazebo_sensors_paper_pso_flies_px4s_cruise(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "envelope.json"
+    assert main(["envelope", "--gains", "paper-pso", "--tolerance", "4", "--sensors",
+                 "px4-gazebo", "--sensor-seed", "1", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["settings"]["sensors"] == "px4-gazebo"
+    row = doc["sets"][0]
+    assert row["largest_mps"] >= PX4_CRUISE_MPS
+    best = next(f for f in row["flights"] if f["speed_mps"] == row["largest_mps"])
+    assert best["max_tilt_deg"] <= 45.0 + 5.0 and best["home_m"] <= 1.0
+    assert "on the EKF on px4-gazebo (seed 1)" in capsys.readouterr().out
 
 
 def test_the_default_sets_are_the_paper_airframes() -> None:

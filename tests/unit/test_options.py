@@ -193,6 +193,10 @@ ENVELOPE: dict[str, tuple[Row, ...]] = {
                                                        refused="--tolerance")),
     "--leg-m": rows(Row(("--leg-m", "60")), Row(("--leg-m", "-1"), refused="--leg-m")),
     "--alt-m": rows(Row(("--alt-m", "10")), Row(("--alt-m", "0"), refused="--alt-m")),
+    "--sensors": rows(Row(("--sensors", "px4-gazebo")), Row(("--sensors", "no-such-profile"),
+                                                           refused="no-such-profile")),
+    "--sensor-seed": rows(Row(("--sensors", "px4-gazebo", "--sensor-seed", "3")),
+                          Row(("--sensor-seed", "-1"), refused="--sensor-seed")),
     "--json": rows(Row(("--json", "OTHER_DIR/e.json"))),
     "--markdown": rows(Row(("--markdown", "OTHER_DIR/e.md"))),
 }
@@ -396,8 +400,10 @@ def run_envelope(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch,
 
     got: list[Any] = []
 
-    def fly(params: Any, v: float, leg_m: float, alt_m: float) -> Any:
-        got.append(("fly", len(params), params.get("CTRL_TYPE"), v, leg_m, alt_m))
+    def fly(params: Any, v: float, leg_m: float, alt_m: float, sensors: str,
+            seed: int) -> Any:
+        got.append(("fly", len(params), params.get("CTRL_TYPE"), v, leg_m, alt_m, sensors,
+                    seed))
         ok = v <= 6.0
         return envelope.CornerFlight(v, ok, "" if ok else "stub", 1.0, 0.01, v, 0.0, 1.0)
 
