@@ -65,13 +65,16 @@ def mode_name(custom_mode: int) -> str:
 
 
 def fmt32(x: float) -> str:
-    """The shortest text that reads back to the same float32 (how a REAL32 param was meant)."""
+    """The shortest text that reads back to the same float32 (how a REAL32 param was meant),
+    written as a ground station shows it: 10, 0.3, 1e-05 (not %g's 1e+01)."""
     if not math.isfinite(x):
         return repr(x)
     for digits in range(1, 10):
         s = f"{x:.{digits}g}"
         if struct.pack("<f", float(s)) == struct.pack("<f", x):
-            return s
+            # repr of the shortest decimal: plain notation from 1e-4 to 1e16, no ".0".
+            text = repr(float(s))
+            return text[:-2] if text.endswith(".0") else text
     return repr(x)
 
 

@@ -14,6 +14,7 @@ from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import FcMavlinkServices, MissionStore
 from fc.vehicle.services.params import f32
 from groundstation.gcs import cli as gcs_cli
+from groundstation.gcs.commands import fmt32
 from groundstation.sitl import runner
 from missions import gains_path, mission_path, read_mission_file, read_parm
 from tests.protocol.test_fc_params import Vehicle
@@ -182,11 +183,21 @@ def test_params_load_refused_by_vehicle_restores_the_rest(tmp_path, capsys):
     assert {n: f32(x) for n, x in reg.values().items()} == {n: f32(x) for n, x in before.items()}
 
 
+@pytest.mark.parametrize(("value", "text"), [
+    (10.0, "10"), (0.3, "0.3"), (1e-5, "1e-05"), (0.75, "0.75"), (123456.0, "123456"),
+    (1e16, "1e+16"), (0.33234, "0.33234"), (-2.5, "-2.5")])
+def test_fmt32_prints_a_float32_as_a_ground_station_does(value, text):
+    # The shortest text that reads back to the float32, in plain notation where a ground
+    # station uses it (%g wrote 10 as 1e+01).
+    got = fmt32(f32(value))
+    assert got == text and f32(float(got)) == f32(value)
+
+
 def test_params_get_set_save(sim, gcs, tmp_path, capsys):
     assert gcs("params", "get", "SMC_K_Z") == 0
     assert "SMC_K_Z = 0.33234" in capsys.readouterr().out
     assert gcs("params", "set", "NAV_ACC_RAD", "0.75") == 0
-    assert "NAV_ACC_RAD = 0.75 (was 1e+01)" in capsys.readouterr().out  # fmt32(10.0)
+    assert "NAV_ACC_RAD = 0.75 (was 10)" in capsys.readouterr().out  # fmt32(10.0)
     out = tmp_path / "all.parm"
     assert gcs("params", "save", out) == 0
     saved = read_parm(out)
