@@ -25,7 +25,6 @@ Pure: no I/O, plain floats and numpy.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -286,28 +285,6 @@ def _assemble(points: list[FloatArray], units: list[FloatArray], lengths: list[f
         else:
             run.reached_s.append(t)
     return run
-
-
-EMERGENCY_FACTOR = 1.3
-"""PX4 FlightTaskAuto::_checkEmergencyBraking: a plan starting faster than this times
-MPC_XY_VEL_MAX (horizontal), MPC_Z_VEL_MAX_UP or MPC_Z_VEL_MAX_DN brakes to a stop first..."""
-EMERGENCY_ACC_MPS2 = 9.80665
-"""...at 1 g on every axis and a jerk of 9.80665 m/s^3 (FlightTaskAuto::_updateTrajConstraints:
-"allow 1g of acceleration in 1s on all axes for fast braking")."""
-
-
-def emergency_limits(v0: FloatArray, lim: ShapingLimits) -> ShapingLimits | None:
-    """The limits a stop from ``v0`` (ENU m/s) may use when it is far beyond the speed
-    limits (PX4's emergency braking), else None. Never below the limits in force."""
-    vz = float(v0[2])
-    if math.hypot(v0[0], v0[1]) <= EMERGENCY_FACTOR * lim.xy_vel_max_mps and \
-            -EMERGENCY_FACTOR * lim.z_vel_dn_mps <= vz <= EMERGENCY_FACTOR * lim.z_vel_up_mps:
-        return None
-    g = EMERGENCY_ACC_MPS2
-    return dataclasses.replace(lim, acc_hor_mps2=max(g, lim.acc_hor_mps2),
-                               acc_up_mps2=max(g, lim.acc_up_mps2),
-                               acc_dn_mps2=max(g, lim.acc_dn_mps2),
-                               jerk_mps3=max(g, lim.jerk_mps3))
 
 
 def _quad_peak(c0: FloatArray, c1: FloatArray, c2: FloatArray) -> float:

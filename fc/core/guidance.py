@@ -23,8 +23,8 @@ import numpy.typing as npt
 
 from common.jit import inline_kernel, noalloc_kernel
 from fc.core.control import N_REF, R_ACC, R_POS, R_VEL, R_YAW, R_YAW_ACC, R_YAW_RATE
-from fc.core.cornering import Piece, Run, brake, emergency_limits, join, plan_run
-from fc.core.shaping import ShapingLimits
+from fc.core.cornering import Piece, Run, brake, join, plan_run
+from fc.core.shaping import ShapingLimits, emergency_limits
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -532,7 +532,7 @@ class _SmoothPlanner(_Planner):
     def settle(self) -> None:
         """Brake to rest within the limits from the velocity and acceleration in force, if
         moving (a plan started from a velocity); far beyond the speed limits, within PX4's
-        emergency-braking ones (fc.core.cornering.emergency_limits)."""
+        emergency-braking ones (fc.core.shaping.emergency_limits)."""
         if float(np.linalg.norm(self.vel)) < 1e-6 and float(np.linalg.norm(self.acc)) < 1e-9:
             return
         lim = emergency_limits(self.vel, self.cfg.limits) or self.cfg.limits

@@ -25,7 +25,9 @@ Pure: no I/O, no clock; plain floats (no numba: one call per control tick).
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +82,31 @@ class ShapingLimits:
                 raise ValueError(f"shaping limit {name} = {v!r}: must be finite and > 0")
 
 
+EMERGENCY_FACTOR = 1.3
+"""PX4 FlightTaskAuto::_checkEmergencyBraking: faster than this times MPC_XY_VEL_MAX
+(horizontal), MPC_Z_VEL_MAX_UP or MPC_Z_VEL_MAX_DN, a plan or a shaped target brakes to a
+stop first..."""
+EMERGENCY_ACC_MPS2 = 9.80665
+"""...at 1 g on every axis and a jerk of 9.80665 m/s^3 (FlightTaskAuto::_updateTrajConstraints:
+"allow 1g of acceleration in 1s on all axes for fast braking")..."""
+EMERGENCY_STOPPED_MPS = 0.01
+"""...until below this on every axis ("the vehicle has come to a full stop")."""
+
+
+def emergency_limits(v0: Sequence[float] | FloatArray, lim: ShapingLimits) -> ShapingLimits | None:
+    """The limits a stop from ``v0`` (ENU m/s) may use when it is far beyond the speed
+    limits (PX4's emergency braking), else None. Never below the limits in force."""
+    vz = float(v0[2])
+    if math.hypot(v0[0], v0[1]) <= EMERGENCY_FACTOR * lim.xy_vel_max_mps and \
+            -EMERGENCY_FACTOR * lim.z_vel_dn_mps <= vz <= EMERGENCY_FACTOR * lim.z_vel_up_mps:
+        return None
+    g = EMERGENCY_ACC_MPS2
+    return dataclasses.replace(lim, acc_hor_mps2=max(g, lim.acc_hor_mps2),
+                               acc_up_mps2=max(g, lim.acc_up_mps2),
+                               acc_dn_mps2=max(g, lim.acc_dn_mps2),
+                               jerk_mps3=max(g, lim.jerk_mps3))
+
+
 BRAKE_JERK_S = 0.375
 """The braking acceleration of the position level at most this times the jerk limit (s)."""
 
@@ -106,9 +133,10 @@ def _speed_to_stop(dist: float, vmax: float, acc: float, jerk: float) -> float:
 
 class Shaper:
     """The shaped reference's state (ENU position, velocity, acceleration; yaw, yaw rate)
-    and one :meth:`step` per control tick."""
+    and one :meth:`step` per control tick. ``braking``: PX4's emergency braking in force
+    (its limits), from a state far beyond the speed limits, until stopped."""
 
-    __slots__ = ("lim", "pos", "vel", "acc", "yaw", "yaw_rate")
+    __slots__ = ("lim", "pos", "vel", "acc", "yaw", "yaw_rate", "braking")
 
     def __init__(self, limits: ShapingLimits | None = None) -> None:
         self.lim = limits or ShapingLimits()
@@ -117,32 +145,40 @@ class Shaper:
         self.acc = [0.0, 0.0, 0.0]
         self.yaw = 0.0
         self.yaw_rate = 0.0
+        self.braking: ShapingLimits | None = None
 
     def reset(self, ref: FloatArray) -> None:
         """Start from reference ``ref`` (the layout of ``fc.core.control``), so the shaped
-        reference continues the one flown until now; speeds beyond the limits are cut."""
+        reference continues the one flown until now. The velocity is kept whatever it is (a
+        cut would be a step): beyond the limits it brakes to them, and beyond 1.3 times them
+        to a stop at 1 g first (PX4's emergency braking, :func:`emergency_limits`)."""
         self.pos = [float(v) for v in ref[R_POS_ENU]]
         self.vel = [float(v) for v in ref[R_VEL_ENU]]
         self.acc = [float(v) for v in ref[R_ACC_ENU]]
         self.yaw = wrap_pi(float(ref[R_YAW]))
         self.yaw_rate = float(ref[R_YAW_RATE])
-        self._clamp_velocity()
-        lim = self.lim
+        self.braking = emergency_limits(self.vel, self.lim)
+        lim = self.braking or self.lim
         self.acc[2] = min(max(self.acc[2], -lim.acc_dn_mps2), lim.acc_up_mps2)
         h = math.hypot(self.acc[0], self.acc[1])
         if h > lim.acc_hor_mps2:
             self.acc[0] *= lim.acc_hor_mps2 / h
             self.acc[1] *= lim.acc_hor_mps2 / h
-        self.yaw_rate = min(max(self.yaw_rate, -lim.yaw_rate_max_radps), lim.yaw_rate_max_radps)
+        rmax = self.lim.yaw_rate_max_radps
+        self.yaw_rate = min(max(self.yaw_rate, -rmax), rmax)
 
-    def _clamp_velocity(self) -> None:
+    def _clamp_velocity(self, h_was: float, vz_was: float) -> None:
+        """The speed within the limits, or, beyond them, no faster than it was (``h_was``
+        horizontal, ``vz_was`` vertical, m/s) before this tick: it brakes, never steps."""
         lim = self.lim
         v = self.vel
         h = math.hypot(v[0], v[1])
-        if h > lim.xy_vel_max_mps:
-            v[0] *= lim.xy_vel_max_mps / h
-            v[1] *= lim.xy_vel_max_mps / h
-        v[2] = min(max(v[2], -lim.z_vel_dn_mps), lim.z_vel_up_mps)
+        # A speed clamped last tick reads back up to an ulp above the limit: not "beyond".
+        h_max = h_was if h_was > lim.xy_vel_max_mps * (1.0 + 1e-9) else lim.xy_vel_max_mps
+        if h > h_max:
+            v[0] *= h_max / h
+            v[1] *= h_max / h
+        v[2] = min(max(v[2], min(-lim.z_vel_dn_mps, vz_was)), max(lim.z_vel_up_mps, vz_was))
 
     def step(self, dt_s: float, pos_t: FloatArray | None, vel_ff: FloatArray | None,
              yaw_t: float, yaw_rate_ff: float, ref: FloatArray,
@@ -152,14 +188,35 @@ class Shaper:
         without one; None: zero), yaw ``yaw_t`` (ENU rad; NaN: none, turn at the rate) and
         yaw rate ``yaw_rate_ff`` (rad/s); writes the reference into ``ref``.
         ``xy_speed_mps``: a lower horizontal speed for this target (a goto's speed);
-        ``acc_ff``: an acceleration feed-forward (ENU m/s^2), added within the limits."""
-        lim = self.lim
-        vxy = min(lim.xy_vel_max_mps, xy_speed_mps)
+        ``acc_ff``: an acceleration feed-forward (ENU m/s^2), added within the limits.
+        Emergency braking (far beyond the speed limits) stops first, whatever the target."""
+        if self.braking is None:  # PX4 checks every update (a limit lowered in flight too)
+            self.braking = emergency_limits(self.vel, self.lim)
+        if self.braking is not None:
+            self._accelerate(dt_s, (0.0, 0.0, 0.0), self.braking, None)
+            if max(abs(v) for v in self.vel) < EMERGENCY_STOPPED_MPS:
+                self.braking = None
+        else:
+            vxy = min(self.lim.xy_vel_max_mps, xy_speed_mps)
+            self._accelerate(dt_s, self._desired_velocity(pos_t, vel_ff, vxy), self.lim,
+                             acc_ff)
+        self._turn(dt_s, yaw_t, yaw_rate_ff)
         p, v, a = self.pos, self.vel, self.acc
-        vff = (0.0, 0.0, 0.0) if vel_ff is None else (
+        ref[R_POS], ref[R_POS + 1], ref[R_POS + 2] = p
+        ref[R_VEL], ref[R_VEL + 1], ref[R_VEL + 2] = v
+        ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2] = a
+        ref[R_YAW] = self.yaw
+        ref[R_YAW_RATE] = self.yaw_rate
+        ref[R_YAW_ACC] = 0.0
+
+    def _desired_velocity(self, pos_t: FloatArray | None, vel_ff: FloatArray | None,
+                          vxy: float) -> tuple[float, float, float]:
+        """The velocity wanted (ENU m/s): the feed-forward plus the braked approach to
+        ``pos_t``, within ``vxy`` horizontally and the vertical limits."""
+        lim = self.lim
+        p = self.pos
+        vdx, vdy, vdz = (0.0, 0.0, 0.0) if vel_ff is None else (
             float(vel_ff[0]), float(vel_ff[1]), float(vel_ff[2]))
-        # Desired velocity.
-        vdx, vdy, vdz = vff
         if pos_t is not None:
             ex, ey, ez = float(pos_t[0]) - p[0], float(pos_t[1]) - p[1], float(pos_t[2]) - p[2]
             eh = math.hypot(ex, ey)
@@ -177,9 +234,15 @@ class Shaper:
             vdx *= vxy / h
             vdy *= vxy / h
         vdz = min(max(vdz, -lim.z_vel_dn_mps), lim.z_vel_up_mps)
-        # Desired acceleration, braked so the jerk limit can bring it to zero in time.
+        return vdx, vdy, vdz
+
+    def _accelerate(self, dt_s: float, vel_d: tuple[float, float, float],
+                    lim: ShapingLimits, acc_ff: FloatArray | None) -> None:
+        """One tick towards velocity ``vel_d``: the acceleration braked so the jerk limit can
+        bring it to zero in time, moved by at most J dt, integrated (``lim``'s bounds)."""
         jerk = lim.jerk_mps3
-        dvx, dvy, dvz = vdx - v[0], vdy - v[1], vdz - v[2]
+        p, v, a = self.pos, self.vel, self.acc
+        dvx, dvy, dvz = vel_d[0] - v[0], vel_d[1] - v[1], vel_d[2] - v[2]
         adx = ady = adz = 0.0
         dh = math.hypot(dvx, dvy)
         if dh > 0.0:
@@ -204,12 +267,15 @@ class Shaper:
         a[0] += jx
         a[1] += jy
         a[2] += jz
+        h_was, vz_was = math.hypot(v[0], v[1]), v[2]
         for i in range(3):
             p[i] += dt_s * (v[i] + 0.5 * dt_s * a[i])
             v[i] += dt_s * a[i]
-        self._clamp_velocity()
-        # Yaw.
-        rmax = lim.yaw_rate_max_radps
+        self._clamp_velocity(h_was, vz_was)
+
+    def _turn(self, dt_s: float, yaw_t: float, yaw_rate_ff: float) -> None:
+        """One tick of yaw towards ``yaw_t`` (NaN: none) with the rate ``yaw_rate_ff``."""
+        rmax = self.lim.yaw_rate_max_radps
         rate = yaw_rate_ff
         if math.isfinite(yaw_t):
             e = wrap_pi(yaw_t - self.yaw)
@@ -217,9 +283,3 @@ class Shaper:
         rate = min(max(rate, -rmax), rmax)
         self.yaw_rate = rate
         self.yaw = wrap_pi(self.yaw + rate * dt_s)
-        ref[R_POS], ref[R_POS + 1], ref[R_POS + 2] = p
-        ref[R_VEL], ref[R_VEL + 1], ref[R_VEL + 2] = v
-        ref[R_ACC], ref[R_ACC + 1], ref[R_ACC + 2] = a
-        ref[R_YAW] = self.yaw
-        ref[R_YAW_RATE] = rate
-        ref[R_YAW_ACC] = 0.0

@@ -16,7 +16,7 @@ import pytest
 from common.mavlink.modes import MISSION
 from common.state_layout import X_DZ, X_Z
 from fc.core.control import R_ACC, R_POS, R_VEL
-from fc.core.cornering import EMERGENCY_ACC_MPS2, brake, change_time, emergency_limits, fits, join
+from fc.core.cornering import brake, change_time, fits, join
 from fc.core.guidance import (
     NAV_WAYPOINT,
     SEG_BLEND,
@@ -31,7 +31,7 @@ from fc.core.guidance import (
     plan_mission,
     reference_at,
 )
-from fc.core.shaping import ShapingLimits
+from fc.core.shaping import EMERGENCY_ACC_MPS2, ShapingLimits, emergency_limits
 from fc.vehicle.flight import Flight
 from fc.vehicle.navigation import change_speed
 from tests.unit.test_guidance_speed import DT, TILT_BOUND_DEG, flight_run

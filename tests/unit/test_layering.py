@@ -252,8 +252,6 @@ ALLOWED_LONG = (
               "error state; " + _KERNEL),
     Allowance("fc.core.ekf_steps._predict", "the nominal-state integration and its "
               "covariance call; " + _KERNEL),
-    Allowance("fc.core.shaping.Shaper.step", "one braking-curve update (desired velocity, "
-              "braked acceleration, jerk limit, yaw) on shared limits; next to cut into steps"),
     Allowance("fc.vehicle.streams.Streams.build", "one short branch per streamed message "
               "type; a table of builders is the next step"),
     Allowance("groundstation.gcs.commands.cmd_goto", "validate, stream setpoints, switch to "

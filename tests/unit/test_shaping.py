@@ -16,7 +16,13 @@ from common.airframe import QuadParams
 from common.frames import Home
 from common.mavlink.modes import HOLD, OFFBOARD
 from fc.core.control import R_ACC, R_POS, R_VEL, R_YAW, R_YAW_RATE
-from fc.core.shaping import Shaper, ShapingLimits, wrap_pi
+from fc.core.shaping import (
+    EMERGENCY_ACC_MPS2,
+    Shaper,
+    ShapingLimits,
+    emergency_limits,
+    wrap_pi,
+)
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from missions import Loop
@@ -58,6 +64,31 @@ def assert_within(rows: np.ndarray, lim: ShapingLimits) -> None:
     assert jerk.max() <= lim.jerk_mps3 * (1 + 1e-9)
     assert np.abs(rows[:, R_YAW_RATE]).max() <= lim.yaw_rate_max_radps + eps
     assert np.all(np.abs(rows[:, R_YAW]) <= math.pi + eps)
+
+
+def _within_speeds(ref: np.ndarray, lim: ShapingLimits) -> bool:
+    eps = 1e-9
+    return bool(math.hypot(ref[R_VEL], ref[R_VEL + 1]) <= lim.xy_vel_max_mps + eps and
+                -lim.z_vel_dn_mps - eps <= ref[R_VEL + 2] <= lim.z_vel_up_mps + eps)
+
+
+def assert_braking(rows: np.ndarray, lim: ShapingLimits) -> None:
+    """From a start beyond the speed limits (``rows[0]``): no part of the speed beyond its
+    limit grows, and the acceleration and jerk stay within the limits, or PX4's emergency
+    ones if the start is beyond 1.3 times the speed limits."""
+    eps = 1e-9
+    brake = emergency_limits(rows[0, R_VEL:R_VEL + 3], lim) or lim
+    vh = np.hypot(rows[:, R_VEL], rows[:, R_VEL + 1])
+    vz = rows[:, R_VEL + 2]
+    assert np.all(vh[1:] <= np.maximum(lim.xy_vel_max_mps, vh[:-1]) + eps)
+    assert np.all(vz[1:] <= np.maximum(lim.z_vel_up_mps, vz[:-1]) + eps)
+    assert np.all(vz[1:] >= np.minimum(-lim.z_vel_dn_mps, vz[:-1]) - eps)
+    a = rows[1:, R_ACC:R_ACC + 3]
+    assert np.hypot(a[:, 0], a[:, 1]).max() <= max(brake.acc_hor_mps2, lim.acc_hor_mps2) + eps
+    assert a[:, 2].max() <= brake.acc_up_mps2 + eps and a[:, 2].min() >= -brake.acc_dn_mps2 - eps
+    if len(a) > 1:
+        jerk = np.linalg.norm(np.diff(a, axis=0), axis=1) / DT
+        assert jerk.max() <= brake.jerk_mps3 * (1 + 1e-9)
 
 
 @pytest.mark.parametrize("target", [(5.0, 0.0, 0.0), (0.0, 10.0, 0.0), (50.0, 0.0, 10.0),
@@ -135,7 +166,7 @@ def test_limits_are_checked() -> None:
         ShapingLimits(xy_vel_max_mps=math.nan)
 
 
-def test_reset_continues_the_reference_and_cuts_speeds_past_the_limits() -> None:
+def test_reset_continues_the_reference_and_keeps_its_velocity() -> None:
     ref = np.zeros(12)
     ref[R_POS:R_POS + 3] = (1.0, 2.0, 3.0)
     ref[R_VEL:R_VEL + 3] = (40.0, 0.0, -20.0)
@@ -143,8 +174,36 @@ def test_reset_continues_the_reference_and_cuts_speeds_past_the_limits() -> None
     s = Shaper()
     s.reset(ref)
     assert s.pos == [1.0, 2.0, 3.0]
-    assert s.vel == [LIM.xy_vel_max_mps, 0.0, -LIM.z_vel_dn_mps]
+    assert s.vel == [40.0, 0.0, -20.0]  # no cut: that was a velocity step
+    assert s.braking == emergency_limits(s.vel, LIM) and s.braking is not None
     assert s.yaw == pytest.approx(4.0 - 2 * math.pi)
+
+
+@pytest.mark.parametrize("vel", [(15.0, 0.0, 0.0), (14.0, 5.0, 0.0), (13.0, 0.0, 0.0),
+                                 (0.0, 0.0, 10.0), (0.0, 0.0, -8.0), (0.0, 0.0, 3.5),
+                                 (12.0, 0.0, -2.0)])
+def test_a_reset_beyond_the_limits_brakes_without_a_step(vel: tuple[float, float, float]
+                                                         ) -> None:
+    # Beyond 1.3 x the limits PX4's emergency braking: to a stop at 1 g, jerk 1 g/s, the
+    # target ignored until stopped; between 1 and 1.3 x down to the limits at MPC_ACC_HOR /
+    # MPC_ACC_*. Then to the target as ever.
+    start = np.zeros(12)
+    start[R_POS:R_POS + 3] = (0.0, 0.0, 50.0)
+    start[R_VEL:R_VEL + 3] = vel
+    emergency = emergency_limits(np.array(vel), LIM) is not None
+    rows = fly((0.0, 0.0, 50.0), 40.0, start=start)
+    v, a = rows[:, R_VEL:R_VEL + 3], rows[:, R_ACC:R_ACC + 3]
+    acc = EMERGENCY_ACC_MPS2 if emergency else max(LIM.acc_hor_mps2, LIM.acc_up_mps2)
+    jerk = EMERGENCY_ACC_MPS2 if emergency else LIM.jerk_mps3
+    dv = np.linalg.norm(np.diff(np.vstack([start[R_VEL:R_VEL + 3], v]), axis=0), axis=1)
+    assert dv.max() <= math.sqrt(2.0) * acc * DT * (1.0 + 1e-9)  # no velocity step
+    assert np.hypot(a[:, 0], a[:, 1]).max() <= acc * (1.0 + 1e-9)
+    assert np.abs(a[:, 2]).max() <= acc * (1.0 + 1e-9)
+    assert (np.linalg.norm(np.diff(a, axis=0), axis=1) / DT).max() <= jerk * (1.0 + 1e-9)
+    speed = np.linalg.norm(v, axis=1)
+    stop = int(np.argmax(speed < 0.05))  # the first stop: it turns back to the target then
+    assert stop > 0 and np.all(np.diff(speed[:stop]) <= 1e-9)  # it brakes, never speeds up
+    np.testing.assert_allclose(rows[-1, R_POS:R_POS + 3], (0.0, 0.0, 50.0), atol=0.02)
 
 
 _coord = st.floats(-200.0, 200.0, allow_nan=False)
@@ -165,9 +224,10 @@ def test_property_never_beyond_the_limits_and_a_position_is_reached(lim, target,
     ref = np.zeros(12)
     ref[R_VEL:R_VEL + 3] = start[:3]
     ref[R_YAW] = start[3]
+    ref0 = ref.copy()
     s = Shaper(lim)
     s.reset(ref)
-    rows = []
+    rows, braked = [], []
     pos = np.array(target)
     for k in range(20000):
         # A velocity target for a while, then the position (with no feed-forward).
@@ -176,9 +236,13 @@ def test_property_never_beyond_the_limits_and_a_position_is_reached(lim, target,
         else:
             s.step(DT, pos, None, yaw, 0.0, ref)
         rows.append(ref.copy())
+        braked.append(s.braking is None and _within_speeds(ref, lim))
     arr = np.array(rows)
     assert np.isfinite(arr).all()
-    assert_within(arr[1:], lim)  # the first tick may still carry the reset's acceleration
+    # A start beyond the speed limits is braked to them first (no cut: a velocity step).
+    k0 = braked.index(True)
+    assert_braking(np.vstack([ref0, arr[:k0 + 1]]), lim)
+    assert_within(arr[k0 + 1:], lim)  # the first tick may still carry the reset's acceleration
     err = pos - arr[-1, R_POS:R_POS + 3]
     # Reached, unless the slowest limits leave too little time: then closing in.
     if np.linalg.norm(err) > 1e-2:
