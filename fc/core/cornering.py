@@ -26,7 +26,7 @@ Pure: no I/O, plain floats and numpy.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -222,10 +222,13 @@ def _leg_pieces(a: FloatArray, u: FloatArray, length: float, v_in: float, v_out:
 
 
 def plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
-             acc_rad_m: float, traj_p: float, v_start_mps: float = 0.0) -> Run | None:
+             acc_rad_m: float | Sequence[float], traj_p: float, v_start_mps: float = 0.0
+             ) -> Run | None:
     """The pieces from ``points[0]`` through each later point to a stop at the last: leg i
     (points[i] to points[i+1], none of zero length) at most ``speeds[i]`` m/s, entered at
     ``v_start_mps`` along the first leg. None if that entry speed cannot stop in the run.
+    ``acc_rad_m``: the acceptance radius of every corner, or of each point (its corner's:
+    a mission item's own, PX4's triplet acceptance_radius).
     Entered moving (a replan in flight: the first leg may be what is left of one, the rest
     of its blend included), the first corner's blend may take the whole first leg, which
     has no blend at its start; if the entry speed cannot slow to that corner's speed in
@@ -241,8 +244,8 @@ def plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
 
 
 def _plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
-              acc_rad_m: float, traj_p: float, v_start_mps: float, first_share: float,
-              first_cap_mps: float) -> Run | None:
+              acc_rad_m: float | Sequence[float], traj_p: float, v_start_mps: float,
+              first_share: float, first_cap_mps: float) -> Run | None:
     dirs = [(points[i + 1] - points[i]) for i in range(len(points) - 1)]
     lengths = [float(np.linalg.norm(d)) for d in dirs]
     units = [d / n for d, n in zip(dirs, lengths, strict=True)]
@@ -255,8 +258,9 @@ def _plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
         if i == 1 and first_cap_mps > v_cap:  # within the axis limits of both legs
             v_cap = min(axis_limits(units[0], first_cap_mps, lim)[0],
                         axis_limits(units[1], first_cap_mps, lim)[0])
+        radius = acc_rad_m if isinstance(acc_rad_m, (int, float)) else acc_rad_m[i]
         corners.append(_corner(units[i - 1], units[i], room_in, 0.5 * lengths[i], v_cap, lim,
-                               acc_rad_m, traj_p))
+                               float(radius), traj_p))
     corners.append(_Corner())
     _settle_speeds(lengths, caps, corners, jerk)
     if change_dist(corners[0].speed, corners[1].speed, caps[0][1], jerk) > \

@@ -222,7 +222,9 @@ class NavItem:
     for that coordinate; ``yaw_rad`` NaN means keep the current yaw.
 
     kind: NAV_* or SET_* above. LOITER: ``pos_enu_m`` is the centre, ``radius_m`` > 0,
-    ``turns`` > 0, ``clockwise`` seen from above. WAYPOINT: ``hold_s`` after arrival.
+    ``turns`` > 0, ``clockwise`` seen from above. WAYPOINT: ``hold_s`` after arrival,
+    ``acc_rad_m`` its acceptance radius (MAV_CMD_NAV_WAYPOINT param2; 0: NAV_ACC_RAD), which
+    sets its corner speed and how near it is passed (NAV_TRAJ 1).
     SET_SPEED: ``speed_mps``. SET_YAW: ``yaw_rad`` (absolute). ORBIT: ``pos_enu_m`` the
     centre, ``radius_m``, ``clockwise``, ``speed_mps`` the tangential speed (NaN: the
     cruise speed), ``orbit_yaw`` an ORBIT_YAW_* behaviour; flown without end.
@@ -239,6 +241,7 @@ class NavItem:
     speed_mps: float = math.nan
     seq: int = -1
     orbit_yaw: int = ORBIT_YAW_FACE_CENTRE
+    acc_rad_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -543,7 +546,7 @@ class _SmoothPlanner(_Planner):
         self.vel = np.zeros(3)
         self.acc = np.zeros(3)
 
-    def _flowing(self, pts: list[FloatArray], legs: list[float],
+    def _flowing(self, pts: list[FloatArray], legs: list[float], radii: list[float],
                  window: tuple[float, float, float, float]) -> Run | None:
         """The run from the velocity in force, without a stop (None: brake first): along the
         first leg as it is when the velocity points along it and nothing accelerates, else
@@ -555,11 +558,11 @@ class _SmoothPlanner(_Planner):
             return None
         if float(np.linalg.norm(self.acc)) < 1e-9 and float(self.vel @ first) >= \
                 ALIGNED_COS * speed0 * float(np.linalg.norm(first)):
-            return plan_run(pts, legs, lim, cfg.acc_rad_m, cfg.traj_p, speed0)
+            return plan_run(pts, legs, lim, radii, cfg.traj_p, speed0)
         p = join(self.pos, self.vel, self.acc, pts[1], lim)
         if p is None:
             return None
-        plan = plan_run([p.end_pos, *pts[1:]], legs, lim, cfg.acc_rad_m, cfg.traj_p,
+        plan = plan_run([p.end_pos, *pts[1:]], legs, lim, radii, cfg.traj_p,
                         float(np.linalg.norm(p.v0 + p.dv)))
         if plan is None:
             return None
@@ -567,21 +570,26 @@ class _SmoothPlanner(_Planner):
         self.pos, self.vel, self.acc = p.end_pos, p.v0 + p.dv, np.zeros(3)
         return plan
 
-    def run(self, targets: list[FloatArray], speeds: list[float], yaw1: float) -> list[float]:
-        """Fly through ``targets`` to a stop at the last, leg i at most ``speeds[i]``; the yaw
-        turns to ``yaw1`` over the run (and after it, at rest, if the run is too short for
-        the yaw rate). Returns the time each target is passed."""
+    def run(self, targets: list[FloatArray], speeds: list[float], yaw1: float,
+            radii: list[float] | None = None) -> list[float]:
+        """Fly through ``targets`` to a stop at the last, leg i at most ``speeds[i]``, the
+        corner at target i within its acceptance radius ``radii[i]`` (m; 0 or None:
+        NAV_ACC_RAD); the yaw turns to ``yaw1`` over the run (and after it, at rest, if the
+        run is too short for the yaw rate). Returns the time each target is passed."""
         pts, legs, index = [self.pos.copy()], [], []
-        for tgt, v in zip(targets, speeds, strict=True):
+        rad = [self.cfg.acc_rad_m]  # per point of pts (the start's is not used)
+        for k, (tgt, v) in enumerate(zip(targets, speeds, strict=True)):
             if float(np.linalg.norm(tgt - pts[-1])) > 1e-6:
                 pts.append(np.asarray(tgt, dtype=np.float64).copy())
                 legs.append(v)
+                r = radii[k] if radii is not None else 0.0
+                rad.append(r if r > 0.0 else self.cfg.acc_rad_m)  # PX4: 0 is NAV_ACC_RAD
             index.append(len(pts) - 2)  # the waypoint passed with it (-1: the start)
         cfg = self.cfg
         t_start = self.t
         yaw_s = abs(yaw1 - self.yaw) / cfg.yaw_rate_radps
         window = (self.yaw, yaw1, t_start, t_start + yaw_s)
-        plan = self._flowing(pts, legs, window) if legs else None
+        plan = self._flowing(pts, legs, rad, window) if legs else None
         if plan is None:
             self.settle()
             window = (self.yaw, yaw1, self.t, self.t + yaw_s)  # the turn starts after the stop
@@ -589,9 +597,10 @@ class _SmoothPlanner(_Planner):
             if legs and float(np.linalg.norm(pts[1] - pts[0])) <= 1e-6:  # braked onto it
                 pts.pop(1)
                 legs.pop(0)
+                rad.pop(1)
                 index = [max(i - 1, -1) for i in index]
             if legs:
-                plan = plan_run(pts, legs, cfg.limits, cfg.acc_rad_m, cfg.traj_p)
+                plan = plan_run(pts, legs, cfg.limits, rad, cfg.traj_p)
         t_run = self.t
         dur = t_run - window[2] + (plan.dur_s if plan is not None else 0.0)
         for p in plan.pieces if plan is not None else []:
@@ -643,12 +652,13 @@ def plan_smooth(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_
                         cfg, vel, acc)
     done: list[list[float]] = []
     home = np.asarray(home_enu_m, dtype=np.float64)
-    pending: list[tuple[FloatArray, float]] = []
+    pending: list[tuple[FloatArray, float, float]] = []  # (waypoint, speed, radius)
     waiting: list[tuple[int, int]] = []  # (entry of done, index of its pending waypoint)
 
     def flush(yaw1: float) -> None:
         if pending:
-            times = pl.run([p for p, _ in pending], [v for _, v in pending], yaw1)
+            times = pl.run([p for p, _, _ in pending], [v for _, v, _ in pending], yaw1,
+                           [r for _, _, r in pending])
             for d, k in waiting:
                 done[d][1] = times[k]
         pending.clear()
@@ -666,7 +676,7 @@ def plan_smooth(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_
             if abs(yaw1 - pl.yaw) > 1e-9:  # a yaw change: its own run, from rest
                 flush(pl.yaw)
             here = pending[-1][0] if pending else pl.pos
-            pending.append((_fill(it.pos_enu_m, here), pl.speed))
+            pending.append((_fill(it.pos_enu_m, here), pl.speed, it.acc_rad_m))
             waiting.append((len(done) - 1, len(pending) - 1))
             if abs(yaw1 - pl.yaw) > 1e-9 or it.hold_s > 0.0:
                 flush(yaw1)

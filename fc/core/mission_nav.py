@@ -55,8 +55,10 @@ def nav_items(mission: Mission, home: Home) -> list[NavItem]:
             out.append(NavItem(NAV_TAKEOFF, (math.nan, math.nan, it.alt_m),
                                yaw_rad=_yaw_enu(it.param4), seq=seq))
         elif cmd == MAV_CMD_NAV_WAYPOINT:
+            # param2: the item's acceptance radius (0: NAV_ACC_RAD, as PX4's navigator).
             out.append(NavItem(NAV_WAYPOINT, _pos(it, home), yaw_rad=_yaw_enu(it.param4),
-                               hold_s=max(it.param1, 0.0), seq=seq))
+                               hold_s=max(it.param1, 0.0), seq=seq,
+                               acc_rad_m=it.param2 if it.param2 > 0.0 else 0.0))
         elif cmd == MAV_CMD_NAV_LOITER_TURNS:
             # param3 > 0: clockwise seen from above (MAVLink); param1 turns.
             out.append(NavItem(NAV_LOITER, _pos(it, home), radius_m=abs(it.param3),
