@@ -635,6 +635,28 @@ class _SmoothPlanner(_Planner):
         self.run([target], [speed], yaw1)
 
 
+def _level_leg(it: NavItem, yaw1: float, yaw: float,
+               pending: list[tuple[FloatArray, float, float]], cfg: GuidanceConfig,
+               home: FloatArray, rally_enu_m: Sequence[tuple[float, float]]
+               ) -> FloatArray | None:
+    """Where a LAND or an RTL after a run of waypoints (``pending``) first flies, level: the
+    landing point, or home or the nearest rally point, at the last waypoint's altitude. PX4
+    does not stop at that waypoint: the LAND item is the triplet's next (its corner is
+    blended; MissionBase moves to the landing point at the current altitude first), and an
+    RTL item switches to RTL, which takes over the smoothed velocity and returns at the
+    current altitude if above RTL_RETURN_ALT. None (a stop first, as before): no run, a
+    yaw to turn on the way, or an RTL that must climb first."""
+    if it.kind not in (NAV_LAND, NAV_RTL) or not pending or abs(yaw1 - yaw) > 1e-9:
+        return None
+    here = pending[-1][0]
+    if it.kind == NAV_LAND:
+        return _fill((it.pos_enu_m[0], it.pos_enu_m[1], math.nan), here)
+    if here[2] < cfg.rtl_alt_m:
+        return None
+    dest = _nearest(here, home, rally_enu_m)
+    return np.array([dest[0], dest[1], here[2]])
+
+
 def plan_smooth(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_rad: float,
                 t0_s: float, cfg: GuidanceConfig,
                 home_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -683,6 +705,8 @@ def plan_smooth(items: list[NavItem], start_pos_enu_m: npt.ArrayLike, start_yaw_
                 pl.hold(it.hold_s)
                 done[-1][1] = pl.t
         else:
+            if (leg := _level_leg(it, yaw1, pl.yaw, pending, cfg, home, rally_enu_m)) is not None:
+                pending.append((leg, pl.speed, 0.0))  # on from the last waypoint, no stop
             flush(pl.yaw)
             pl.settle()
             _other_item(pl, it, yaw1, cfg, home, rally_enu_m)

@@ -22,6 +22,7 @@ from fc.core.config import configs_from_params
 from fc.core.control import R_ACC, R_POS, R_VEL
 from fc.core.cornering import brake, change_dist, change_time, corner_speed, plan_run
 from fc.core.guidance import (
+    NAV_LAND,
     NAV_RTL,
     NAV_WAYPOINT,
     SET_SPEED,
@@ -362,3 +363,51 @@ def test_property_a_plan_from_a_velocity_continues_it_within_the_limits(  # type
     np.testing.assert_allclose(rows[0, R_VEL:R_VEL + 3], v0, atol=2e-3)
     _within(rows, max(speed, v_start), LIM)
     np.testing.assert_allclose(rows[-1, R_POS:R_POS + 3], wps[-1], atol=1e-6)
+
+
+# --- the last waypoint flown on into RTL or LAND (PX4 does not stop there) -------------------
+
+RETURN_RUN = [NavItem(SET_SPEED, speed_mps=10.0), NavItem(NAV_WAYPOINT, (0.0, 0.0, 25.0), seq=0),
+              NavItem(NAV_WAYPOINT, (100.0, 0.0, 25.0), seq=1),
+              NavItem(NAV_WAYPOINT, (100.0, 100.0, 25.0), seq=2)]
+"""A run east and north; then RTL home (a 135 deg turn) or LAND at (0, 100) (90 deg)."""
+
+
+@pytest.mark.parametrize("last", [NavItem(NAV_RTL, seq=3),
+                                  NavItem(NAV_LAND, (0.0, 100.0, 0.0), seq=3)],
+                         ids=["rtl", "land"])
+def test_the_last_waypoint_is_flown_on_into_rtl_or_land_without_a_stop(last: NavItem) -> None:
+    # PX4: a LAND item is the triplet's next (its corner blended, the landing point reached
+    # at the current altitude first); an RTL item hands the smoothed velocity to RTL, which
+    # returns at the current altitude above RTL_RETURN_ALT. Before: a stop at (100, 100).
+    cfg = GuidanceConfig(traj=1, xy_cruise_mps=10.0, acc_rad_m=NAV_ACC_RAD_M)
+    plan = plan_mission([*RETURN_RUN, last], np.array([0.0, 0.0, 25.0]), 0.0, 0.0, cfg)
+    rows = _rows(plan.table, 0.0, plan.end_s + 0.5)
+    _within(rows, 10.0, LIM)
+    vh = np.hypot(rows[:, R_VEL], rows[:, R_VEL + 1])
+    fast = int(np.argmax(vh > 5.0))
+    stop = fast + int(np.argmax(vh[fast:] < 0.05))  # the first stop after the run is up
+    end = (0.0, 0.0) if last.kind == NAV_RTL else (0.0, 100.0)
+    np.testing.assert_allclose(rows[stop, R_POS:R_POS + 3], (*end, 25.0), atol=0.01)
+    corner = np.linalg.norm(rows[:, R_POS:R_POS + 2] - (100.0, 100.0), axis=1).argmin()
+    # Through the corner at its speed, v cos(turn / 2) mid-blend: measured 0.95 m/s (RTL, a
+    # 135 deg turn), 2.74 (LAND, 90 deg); before, a stop there.
+    assert vh[corner] > 0.9
+    np.testing.assert_allclose(rows[-1, R_POS:R_POS + 3], (*end, 0.0), atol=1e-6)
+    done = dict(plan.item_done_s)
+    assert done[2] == pytest.approx(corner * DT, abs=0.05)  # reached mid-blend, not stopped
+    assert done[2] < done[3]
+
+
+def test_a_mission_ending_rtl_flies_on_from_its_last_waypoint_and_lands_home() -> None:
+    def script(f: Flight, t: float) -> None:
+        if t == 0.0:
+            f.fly_nav(MISSION, [*RETURN_RUN, NavItem(NAV_RTL, seq=3)])
+    r = flight_run(script, 120.0)
+    assert not r["armed"] and np.linalg.norm(r["pos"][-1, :2]) < 1.0
+    assert r["tilt"].max() <= TILT_BOUND_DEG
+    err = np.linalg.norm(r["pos"] - r["ref"][:, R_POS:R_POS + 3], axis=1)
+    assert err.max() < 0.1
+    vh = np.hypot(r["ref"][:, R_VEL], r["ref"][:, R_VEL + 1])
+    corner = np.linalg.norm(r["pos"][:, :2] - (100.0, 100.0), axis=1).argmin()
+    assert vh[corner] > 0.9  # (a stop before)
