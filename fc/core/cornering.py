@@ -25,9 +25,8 @@ Pure: no I/O, plain floats and numpy.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -223,10 +222,13 @@ def _leg_pieces(a: FloatArray, u: FloatArray, length: float, v_in: float, v_out:
 
 
 def plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
-             acc_rad_m: float, traj_p: float, v_start_mps: float = 0.0) -> Run | None:
+             acc_rad_m: float | Sequence[float], traj_p: float, v_start_mps: float = 0.0
+             ) -> Run | None:
     """The pieces from ``points[0]`` through each later point to a stop at the last: leg i
     (points[i] to points[i+1], none of zero length) at most ``speeds[i]`` m/s, entered at
     ``v_start_mps`` along the first leg. None if that entry speed cannot stop in the run.
+    ``acc_rad_m``: the acceptance radius of every corner, or of each point (its corner's:
+    a mission item's own, PX4's triplet acceptance_radius).
     Entered moving (a replan in flight: the first leg may be what is left of one, the rest
     of its blend included), the first corner's blend may take the whole first leg, which
     has no blend at its start; if the entry speed cannot slow to that corner's speed in
@@ -242,8 +244,8 @@ def plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
 
 
 def _plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
-              acc_rad_m: float, traj_p: float, v_start_mps: float, first_share: float,
-              first_cap_mps: float) -> Run | None:
+              acc_rad_m: float | Sequence[float], traj_p: float, v_start_mps: float,
+              first_share: float, first_cap_mps: float) -> Run | None:
     dirs = [(points[i + 1] - points[i]) for i in range(len(points) - 1)]
     lengths = [float(np.linalg.norm(d)) for d in dirs]
     units = [d / n for d, n in zip(dirs, lengths, strict=True)]
@@ -256,8 +258,9 @@ def _plan_run(points: list[FloatArray], speeds: list[float], lim: ShapingLimits,
         if i == 1 and first_cap_mps > v_cap:  # within the axis limits of both legs
             v_cap = min(axis_limits(units[0], first_cap_mps, lim)[0],
                         axis_limits(units[1], first_cap_mps, lim)[0])
+        radius = acc_rad_m if isinstance(acc_rad_m, (int, float)) else acc_rad_m[i]
         corners.append(_corner(units[i - 1], units[i], room_in, 0.5 * lengths[i], v_cap, lim,
-                               acc_rad_m, traj_p))
+                               float(radius), traj_p))
     corners.append(_Corner())
     _settle_speeds(lengths, caps, corners, jerk)
     if change_dist(corners[0].speed, corners[1].speed, caps[0][1], jerk) > \
@@ -286,28 +289,6 @@ def _assemble(points: list[FloatArray], units: list[FloatArray], lengths: list[f
         else:
             run.reached_s.append(t)
     return run
-
-
-EMERGENCY_FACTOR = 1.3
-"""PX4 FlightTaskAuto::_checkEmergencyBraking: a plan starting faster than this times
-MPC_XY_VEL_MAX (horizontal), MPC_Z_VEL_MAX_UP or MPC_Z_VEL_MAX_DN brakes to a stop first..."""
-EMERGENCY_ACC_MPS2 = 9.80665
-"""...at 1 g on every axis and a jerk of 9.80665 m/s^3 (FlightTaskAuto::_updateTrajConstraints:
-"allow 1g of acceleration in 1s on all axes for fast braking")."""
-
-
-def emergency_limits(v0: FloatArray, lim: ShapingLimits) -> ShapingLimits | None:
-    """The limits a stop from ``v0`` (ENU m/s) may use when it is far beyond the speed
-    limits (PX4's emergency braking), else None. Never below the limits in force."""
-    vz = float(v0[2])
-    if math.hypot(v0[0], v0[1]) <= EMERGENCY_FACTOR * lim.xy_vel_max_mps and \
-            -EMERGENCY_FACTOR * lim.z_vel_dn_mps <= vz <= EMERGENCY_FACTOR * lim.z_vel_up_mps:
-        return None
-    g = EMERGENCY_ACC_MPS2
-    return dataclasses.replace(lim, acc_hor_mps2=max(g, lim.acc_hor_mps2),
-                               acc_up_mps2=max(g, lim.acc_up_mps2),
-                               acc_dn_mps2=max(g, lim.acc_dn_mps2),
-                               jerk_mps3=max(g, lim.jerk_mps3))
 
 
 def _quad_peak(c0: FloatArray, c1: FloatArray, c2: FloatArray) -> float:
