@@ -45,6 +45,13 @@ REJECTED_UNHEALTHY_S = 1.0
 # The arming checks' innovation tests read the test ratios low-passed with this time
 # constant (sim s), as PX4's pre-flight checker filters them: one noisy fusion is no failure.
 TEST_RATIO_TAU_S = 1.0
+# At rest (a crashed vehicle lying still, fc.vehicle.failsafes): every IMU sample with the
+# body rates under this norm and the specific force's norm within this of gravity. Well
+# above the sensors' noise and turn-on biases (px4-gazebo: 0.004 rad/s, 0.04 m/s^2 a sample),
+# well below what a vehicle that moves, tumbles or is carried shows.
+REST_GYRO_RADPS = 0.2
+REST_ACCEL_MPS2 = 1.0
+GRAVITY_MPS2 = 9.80665
 _RATIOS = (ekf.TR_VEL, ekf.TR_POS_H, ekf.TR_POS_V, ekf.TR_MAG)
 
 GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
@@ -78,6 +85,7 @@ class Estimation:
         self.restarts = 0
         self.ratio_lp = [0.0] * len(_RATIOS)  # the test ratios low-passed (TEST_RATIO_TAU_S)
         self.ratio_t_s = math.nan
+        self.rest_since_s: float | None = None  # sim s since the IMU says at rest
 
     def reload(self, armed: bool) -> None:
         """Parameters changed: the filter's noises and gates now; EKF2_EN only disarmed."""
@@ -105,10 +113,26 @@ class Estimation:
                     last[bits] = t_s
                     seen |= sys_bits
             self.seen = seen
+            if flags & ms.UPD_IMU == ms.UPD_IMU:
+                self._track_rest(t_s)
         ekf.estimator_update(self.est, meas, self.cfg, self.x12)
         self.samples += 1
         self._filter_ratios(float(meas[ms.M_T_S]))
         return True
+
+    def _track_rest(self, t_s: float) -> None:
+        m = self.meas
+        w = math.sqrt(sum(float(m[ms.M_GYRO + k]) ** 2 for k in range(3)))
+        f = math.sqrt(sum(float(m[ms.M_ACCEL + k]) ** 2 for k in range(3)))
+        still = w < REST_GYRO_RADPS and abs(f - GRAVITY_MPS2) < REST_ACCEL_MPS2
+        if not still:
+            self.rest_since_s = None
+        elif self.rest_since_s is None:
+            self.rest_since_s = t_s
+
+    def at_rest_s(self, t_s: float) -> float:
+        """Sim seconds the IMU has said at rest, without a break (0: not at rest)."""
+        return 0.0 if self.rest_since_s is None else max(0.0, t_s - self.rest_since_s)
 
     def _filter_ratios(self, t_s: float) -> None:
         dt = t_s - self.ratio_t_s
@@ -212,7 +236,9 @@ class Estimation:
 
     def restart(self) -> None:
         """A new filter, aligned from the next samples: after the IMU was lost the old
-        estimate coasted on a vehicle that did not (PX4 resets its EKF after an IMU fault)."""
+        estimate coasted on a vehicle that did not (PX4 resets its EKF after an IMU fault);
+        after a crash, once at rest, the old one has been through the impact (and our
+        plant's setting the vehicle down) and may never settle (fc.vehicle.failsafes)."""
         self.est = ekf.new_estimator_state()
         self.ratio_lp = [0.0] * len(_RATIOS)
         self.restarts += 1

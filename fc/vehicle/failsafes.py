@@ -46,9 +46,10 @@ are flown as, taken by name.
   crashed vehicle's HEARTBEAT says MAV_STATE_EMERGENCY until it is armed again, and
   arming is refused (``crashed_since_boot``, fc.vehicle.arming's COM_ARM_CRASH) until a
   reboot or a force arm (the plant lets the vehicle fly again once the FC has disarmed
-  and armed). Flying the EKF, the estimator is restarted once the crashed vehicle is at
-  rest on the ground (PX4's EKF2 resets on the ground): its estimate coasted through the
-  impact.
+  and armed). Disarmed, the estimator is restarted once the crashed vehicle has been at
+  rest for ``CRASH_REST_S`` (by the IMU; PX4's EKF2 resets on the ground): its estimate
+  went through the impact. It aligns again as at boot, so the vehicle reports a true
+  position and is ready (but for the crash flag) a few sim seconds later.
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ from fc.vehicle.flight import STALE_THRUST_FRAC, Flight
 from fc.vehicle.stores import FenceStore
 
 LOG_TEXT_EVERY_S = 10.0
+CRASH_REST_S = 1.0  # disarmed after a crash: at rest this long (sim s), a new estimator
 TAKEOFF_WINDOW_AFTER_SPOOLUP_S = 3.0  # PX4: the take-off window is arm + spool-up + this
 
 Text = tuple[int, str]
@@ -266,6 +268,7 @@ class CrashState:
     active: bool = False
     plant_reported: bool = False
     disarm_on_ground: bool = False  # reported in the air: disarmed once on the ground
+    estimator_restarted: bool = False  # at rest after it, the estimator started again
 
 
 @dataclass
@@ -439,11 +442,14 @@ class Failsafes:
             return FailsafeAction.TERMINATE
         return FailsafeAction.WARN
 
-    def plant_crashed(self, reason: str) -> list[Text]:
+    def plant_crashed(self, reason: str, truth: Any = None) -> list[Text]:
         """The plant's crash report (common.hil) with the state just taken, told once a
         crash: a vehicle on the ground is disarmed; one still in the air flies on and is
         disarmed when it is on the ground (as PX4, which never disarms a multicopter in the
-        air for a crash: its land detector ends the flight)."""
+        air for a crash: its land detector ends the flight). On the ground by the plant's
+        own state that came with its report (``truth``) or by the state flown: flying the
+        EKF, the estimate went through the impact and may read the vehicle metres up while
+        the plant has put it down."""
         c = self.crash
         if c.plant_reported:
             return []
@@ -451,12 +457,26 @@ class Failsafes:
         f = self.flight
         if not f.armed:
             return [(ml.MAV_SEVERITY_EMERGENCY, f"Vehicle crashed: {reason}")]
-        if f.grounded():
+        if f.grounded() or (truth is not None and f.grounded(truth)):
             f.disarm(force=True)
             return [(ml.MAV_SEVERITY_EMERGENCY, f"Vehicle crashed: {reason}: disarmed")]
         c.disarm_on_ground = True
         return [(ml.MAV_SEVERITY_EMERGENCY,
                  f"Vehicle crashed: {reason}: in the air, disarming on the ground")]
+
+    def check_crash_rest(self, est: Any, t_s: float) -> list[Text]:
+        """Each control tick: crashed, disarmed and at rest for CRASH_REST_S (the IMU says
+        so, fc.vehicle.estimation): the estimator starts again, once a crash (PX4's EKF2
+        is reset on the ground): the old estimate went through the impact. It aligns as at
+        boot; arming stays refused for the crash (COM_ARM_CRASH) until a reboot or a force
+        arm."""
+        c = self.crash
+        if not c.active or c.estimator_restarted or self.flight.armed or \
+                est.at_rest_s(t_s) < CRASH_REST_S:
+            return []
+        c.estimator_restarted = True
+        est.restart()
+        return [(ml.MAV_SEVERITY_INFO, "At rest after the crash: estimator restarted")]
 
     def crashed(self) -> bool:
         """Crashed and not armed since (HEARTBEAT system_status MAV_STATE_EMERGENCY)."""

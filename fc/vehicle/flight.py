@@ -631,9 +631,11 @@ class Flight:
         return self.mode == OFFBOARD and \
             now_wall_s - self.offboard_last_s > self.registry.get("COM_OF_LOSS_T")
 
-    def grounded(self) -> bool:
-        """The state taken is on the ground: below LANDED_Z_M, hardly moving vertically."""
-        return float(self.x[X_Z]) < LANDED_Z_M and abs(float(self.x[X_DZ])) < LANDED_VZ_MPS
+    def grounded(self, x: npt.NDArray[np.float64] | None = None) -> bool:
+        """The state taken (or ``x``) is on the ground: below LANDED_Z_M, hardly moving
+        vertically."""
+        x = self.x if x is None else x
+        return float(x[X_Z]) < LANDED_Z_M and abs(float(x[X_DZ])) < LANDED_VZ_MPS
 
     def tick(self) -> Events:
         """Run the controller on the latest state; returns what to report."""

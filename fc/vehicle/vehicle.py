@@ -348,7 +348,9 @@ class Vehicle:
         self.state_t_us = int(hil.time_usec)
         texts = self.failsafes.state_arrived(now_wall_s)
         if crash is not None:
-            texts = texts + self.failsafes.plant_crashed(crash)
+            # The plant's own state with its report, unless the step had none (a sample only)
+            truth = None if hil.get_type() == "HIL_SENSOR" else x12
+            texts = texts + self.failsafes.plant_crashed(crash, truth)
         if texts:
             self.texts(texts)
         self.state_bufs = (exact, lpos, sensor, *gps) + ((hil,) if hil is not sensor else ())
@@ -394,7 +396,8 @@ class Vehicle:
         """One control tick on the state just taken: failsafes, controller, rotor commands
         to the plant, the log record, and what the tick has to report."""
         self.wall_s = now_wall_s
-        texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude()
+        texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude() \
+            + self.failsafes.check_crash_rest(self.estimation, self.flight.t_s)
         blind, est_texts = self.failsafes.check_estimate(self.estimation, self.flight.t_s)
         texts += est_texts
         if blind:  # no attitude estimate: the controller is not run (flight.py, failsafes)

@@ -5,6 +5,7 @@ MavClient as the ground station; children ended by their PIDs (Sitl)."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -14,11 +15,16 @@ from common import mavlink as ml
 from common.errors import CommandRefused
 from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import Sitl, wait_armable
+from groundstation.sitl.setup import resume_plant
 from missions import mission_path, read_gains, read_mission_file
-from tests.sitl_helpers import PSO, ROOT, Vehicle
+from missions.model import MissionItem
+from tests.sitl_helpers import PSO, ROOT, Vehicle, quad_gcs
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
 ARMED = int(ml.MAV_MODE_FLAG_SAFETY_ARMED)
+# After a crash and a reboot, ready to arm within this (wall s, unpaced pair): the FC back
+# in 0.7 s, the new EKF aligned in about 3 s of sim time (the measured figures are below).
+CRASH_READY_BOUND_S = 10.0
 
 
 def wait_msg(c: MavClient, kind: str, pred: Any, timeout_s: float, what: str) -> Any:
@@ -138,3 +144,51 @@ def test_in_real_time_the_crash_is_reported_and_the_next_arm_flies(tmp_path: Pat
     finally:
         sitl.__exit__(None, None, None)
         gcs.close()
+
+
+def test_on_the_ekf_a_crash_then_a_reboot_gives_a_vehicle_that_flies_the_next_mission(
+        tmp_path: Path) -> None:
+    """Flying the EKF (px4-gazebo sensors): a crash; at rest the estimator starts again and
+    aligns (the estimate back on the ground, AHRS healthy) while arming stays refused for
+    the crash; `quad-gcs reboot` clears it, ready within the bound; the next mission flies."""
+    AHRS = int(ml.MAV_SYS_STATUS_AHRS)
+    PREARM = int(ml.MAV_SYS_STATUS_PREARM_CHECK)
+    with Vehicle(tmp_path, pacing=["--unpaced", "--inject-nan-at-s", "8.0"], paused=False,
+                 sensors="px4-gazebo", estimator="ekf") as veh:
+        c = veh.client
+        lat, lon = 47.397742, 8.545594  # the plant's home
+        c.mission_upload((
+            MissionItem(ml.MAV_CMD_NAV_TAKEOFF, lat_deg=lat, lon_deg=lon, alt_m=2.0),
+            MissionItem(ml.MAV_CMD_NAV_WAYPOINT, lat_deg=lat + 2e-5, lon_deg=lon, alt_m=2.0),
+            MissionItem(ml.MAV_CMD_NAV_LAND, lat_deg=lat + 2e-5, lon_deg=lon, alt_m=0.0)))
+        resume_plant(veh.gcs, veh.v["plant_port"], pause=True)  # armed before 8 s of sim time
+        try:
+            c.arm()
+            c.takeoff(5.0)
+        finally:
+            veh.resume()
+        texts = crash_texts(c, 60.0)
+        assert any(t.startswith("Vehicle crashed: state not finite") for t in texts), texts
+        restarted = "At rest after the crash: estimator restarted"
+        c.wait_for(lambda m: restarted in c.statustexts, 10.0, "the estimator's restart")
+        t0 = time.monotonic()
+        wait_msg(c, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & AHRS, 15.0,
+                 "the new estimate aligned")
+        print(f"crash: estimate aligned again {time.monotonic() - t0:.2f} s after the restart")
+        pos = wait_msg(c, "LOCAL_POSITION_NED", lambda m: True, 5.0, "position")
+        assert abs(pos.z) < 0.5 and abs(pos.vz) < 0.2  # the estimate: on the ground, still
+        status = wait_msg(c, "SYS_STATUS", lambda m: True, 5.0, "SYS_STATUS")
+        assert not status.onboard_control_sensors_health & PREARM  # the crash refuses
+        done = quad_gcs("--connect", veh.listen, "reboot")
+        assert done.returncode == 0, done.stdout + done.stderr
+        t0 = time.monotonic()
+        wait_msg(c, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & PREARM, 15.0,
+                 "ready after the reboot")
+        ready_s = time.monotonic() - t0
+        print(f"crash: ready to arm {ready_s:.2f} s after the reboot command")
+        assert ready_s < CRASH_READY_BOUND_S
+        c.arm()
+        c.mission_start()
+        wait_msg(c, "HEARTBEAT", lambda m: not m.base_mode & ARMED, 120.0, "the mission's end")
+        assert "Mission finished, landed" in c.statustexts
+        alive(veh)

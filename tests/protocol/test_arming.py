@@ -8,10 +8,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 
 from common import mavlink as ml
+from common import measurements as ms
 from common.frames import Home, LocalTangentPlane
 from common.hil import PLANT_COMPID, crash_report, state_messages
+from common.hil_sensors import sensor_fields
 from fc.vehicle import arming
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.stores import MissionStore
@@ -32,8 +35,23 @@ def _vehicle(**params: float) -> tuple[Vehicle, ml.MemoryLink]:
     return build_vehicle(reg, MissionStore(None), Home(), 1, fc), gcs
 
 
-def _step(v: Vehicle, t_us: int, report: str | None = None) -> None:
-    msgs: list[Any] = list(state_messages(np.zeros(12), t_us, LocalTangentPlane(v.home)))
+def _imu_sample(gyro_radps: float = 0.0) -> np.ndarray:
+    """An IMU and magnetometer sample of a level vehicle at rest (``gyro_radps``: turning
+    about z instead)."""
+    meas = ms.new_measurement()
+    meas[ms.M_GYRO + 2] = gyro_radps
+    meas[ms.M_ACCEL + 2] = 9.80665
+    meas[ms.M_MAG:ms.M_MAG + 3] = (0.21, 0.0, -0.42)
+    meas[ms.M_UPDATED] = ms.UPD_IMU | ms.UPD_MAG
+    return meas
+
+
+def _step(v: Vehicle, t_us: int, report: str | None = None,
+          sample: np.ndarray | None = None) -> None:
+    plane = LocalTangentPlane(v.home)
+    msgs: list[Any] = [] if sample is None else [
+        ml.message_from_fields(name, flat) for name, flat in sensor_fields(sample, t_us, plane)]
+    msgs += list(state_messages(np.zeros(12), t_us, plane))
     if report is not None:
         mav = ml.mavlink.MAVLink(None, srcSystem=1, srcComponent=PLANT_COMPID)
         msgs.insert(0, ml.mavlink.MAVLink(None).parse_char(crash_report(report).pack(mav)))
@@ -135,3 +153,34 @@ def test_reboot_is_refused_armed_and_asked_of_the_process_on_the_ground() -> Non
     assert not v.reboot_requested
     v.flight.disarm()
     assert reboot() == (ml.MAV_RESULT_ACCEPTED, ["Rebooting"]) and v.reboot_requested
+
+
+def test_after_a_crash_the_estimator_restarts_once_at_rest() -> None:
+    """Disarmed by a crash, the vehicle moving: no restart; at rest for CRASH_REST_S (sim s):
+    the estimator starts again, once, and says so; the crash still refuses arming."""
+    from fc.vehicle.failsafes import CRASH_REST_S
+
+    v, gcs = _vehicle()
+    _step(v, T0_US, sample=_imu_sample())
+    assert _arm(v, gcs)[0] == ml.MAV_RESULT_ACCEPTED
+    _step(v, T0_US + DT_US, report="hit the ground at 4.4 m/s (> 3)", sample=_imu_sample(1.0))
+    assert not v.flight.armed and v.estimation.restarts == 0
+    t_us = T0_US + 2 * DT_US
+    for _ in range(int(2 * CRASH_REST_S * 1e6 / DT_US)):  # still turning: not at rest
+        _step(v, t_us, sample=_imu_sample(1.0))
+        t_us += DT_US
+    assert v.estimation.restarts == 0
+    gcs.recv(0.0)
+    rest_from_us = t_us
+    while v.estimation.restarts == 0 and t_us - rest_from_us < 2 * CRASH_REST_S * 1e6:
+        _step(v, t_us, sample=_imu_sample())
+        t_us += DT_US
+    assert v.estimation.restarts == 1
+    assert (t_us - DT_US - rest_from_us) * 1e-6 == pytest.approx(CRASH_REST_S, abs=0.01)
+    texts = [str(m.text) for m, _ in gcs.recv(0.0) if m.get_type() == "STATUSTEXT"]
+    assert "At rest after the crash: estimator restarted" in texts
+    for _ in range(500):  # once a crash
+        _step(v, t_us, sample=_imu_sample())
+        t_us += DT_US
+    assert v.estimation.restarts == 1
+    assert _arm(v, gcs)[1] == ["Preflight Fail: crashed since the last reboot"]
