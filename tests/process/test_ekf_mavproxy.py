@@ -1,7 +1,9 @@
 """MAVProxy on a vehicle flying its EKF on px4-gazebo sensors (issue 13): MAVProxy's own
 ``status SYS_STATUS`` shows gyro, accelerometer, magnetometer, barometer, GPS and AHRS
 present and healthy, and the mission of test_mavproxy (params, ``wp load``, arm,
-MISSION_START) flies to the end on the estimate."""
+MISSION_START) flies to the end on the estimate; then MAVProxy's ``reboot`` restarts the FC
+in place (issue 26): the same process, the plant back home, every sensor healthy and ready
+to arm again."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from common import mavlink as ml
+from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import wait_armable
 from tests.mavproxy_helpers import MavProxy, mavproxy_on_sitl
 from tests.process.test_mavproxy import fly_mission_with
@@ -48,3 +51,20 @@ def test_mavproxy_shows_the_sensors_healthy_and_flies_on_the_ekf(tmp_path: Path)
         assert present & SENSORS == SENSORS
         wait_armable(observer)
         fly_mission_with(mp, tmp_path, observer)
+        ready_s = reboot_with_mavproxy(mp, observer)
+        print(f"MAVProxy reboot: ready to arm {ready_s:.2f} s after the command")
+        present, healthy = mavproxy_health(mp, 30)  # MAVProxy sees it healthy again
+        assert present & SENSORS == SENSORS
+
+
+def reboot_with_mavproxy(mp: MavProxy, observer: MavClient) -> float:
+    """MAVProxy's ``reboot`` (PREFLIGHT_REBOOT_SHUTDOWN, param1 1): accepted, the FC says
+    "Rebooting" and comes back in the same process, ready to arm; wall s to ready."""
+    t0 = time.monotonic()
+    mp.command("reboot", "PREFLIGHT_REBOOT_SHUTDOWN: ACCEPTED", "reboot accepted")
+    observer.wait_for(lambda m: "Rebooting" in observer.statustexts, 5.0, "Rebooting")
+    wait_armable(observer, 20.0)
+    ready_s = time.monotonic() - t0
+    pos = observer.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED", 5.0, "position")
+    assert abs(pos.x) < 0.5 and abs(pos.y) < 0.5  # our plant back at its start state
+    return ready_s
