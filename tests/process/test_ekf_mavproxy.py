@@ -53,6 +53,8 @@ def test_mavproxy_shows_the_sensors_healthy_and_flies_on_the_ekf(tmp_path: Path)
         fly_mission_with(mp, tmp_path, observer)
         ready_s = reboot_with_mavproxy(mp, observer)
         print(f"MAVProxy reboot: ready to arm {ready_s:.2f} s after the command")
+        # The parameter MAVProxy set before the flight is kept across the reboot.
+        assert observer.param_get("SMC_K_Z") == pytest.approx(0.4, rel=1e-6)
         present, healthy = mavproxy_health(mp, 30)  # MAVProxy sees it healthy again
         assert present & SENSORS == SENSORS
 
