@@ -26,7 +26,9 @@ reset, the ground, a crash, a test) is what the next step starts from. Convertin
 back every step would be exact away from 90 deg but not at it: there roll and yaw, and the
 Euler rates, are undefined or held (_COS_PITCH_MIN), and the body would pick up what the
 face lost. The row is one the scratch already had (the rollouts allocate the same six rows),
-so no caller and no layout changes.
+so no caller and no layout changes. The stage is one compiled function called four times,
+not inlined: inlining it made the rigid step 18 % faster and the plant's cold compile 8 s
+(CPU) longer, against a 60 s budget for READY.
 """
 
 from __future__ import annotations
@@ -377,9 +379,7 @@ def _write_face(x, q0, q1, q2, q3, pr, qr, rr, phi0, theta0, psi0, carry):  # ty
     rates W^-1 w into ``x``, and (q, w) with that face into ``carry``. Within _COS_PITCH_MIN
     of 90 deg the yaw rate is held as the Euler accelerations hold it (only the face: the
     next step starts from the carried w)."""
-    phi, theta, psi = euler_from_quat(q0, q1, q2, q3, phi0, theta0, psi0)
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
+    phi, theta, psi, sphi, cphi, sth, cth = euler_from_quat(q0, q1, q2, q3, phi0, theta0, psi0)
     c = cth if abs(cth) > _COS_PITCH_MIN else math.copysign(_COS_PITCH_MIN, cth)
     dpsi = (qr * sphi + rr * cphi) / c
     x[X_PHI], x[X_THETA], x[X_PSI] = phi, theta, psi

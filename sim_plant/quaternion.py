@@ -77,25 +77,29 @@ def _near(a, ref):  # type: ignore[no-untyped-def]
 def _branch_nearest(phi, theta, psi, phi0, theta0, psi0):  # type: ignore[no-untyped-def]
     """Of the two Euler triples of one attitude, (phi, theta, psi) and (phi + pi,
     pi - theta, psi + pi), each angle taken modulo 2 pi, the one nearest the previous
-    (phi0, theta0, psi0): the state's angles stay continuous through 90 deg of pitch and
-    round the loop, as the Euler integration had them."""
+    (phi0, theta0, psi0), and -1 if it is the second (else 1): the state's angles stay
+    continuous through 90 deg of pitch and round the loop, as the Euler integration had
+    them."""
     a0, a1, a2 = _near(phi, phi0), _near(theta, theta0), _near(psi, psi0)
+    da = (a0 - phi0) ** 2 + (a1 - theta0) ** 2 + (a2 - psi0) ** 2
+    if da < 0.25 * math.pi * math.pi:  # the other's roll is more than pi / 2 away
+        return a0, a1, a2, 1.0
     b0 = _near(phi + math.pi, phi0)
     b1 = _near(math.pi - theta, theta0)
     b2 = _near(psi + math.pi, psi0)
-    da = (a0 - phi0) ** 2 + (a1 - theta0) ** 2 + (a2 - psi0) ** 2
     db = (b0 - phi0) ** 2 + (b1 - theta0) ** 2 + (b2 - psi0) ** 2
     if db < da:
-        return b0, b1, b2
-    return a0, a1, a2
+        return b0, b1, b2, -1.0
+    return a0, a1, a2, 1.0
 
 
 @inline_kernel
 def euler_from_quat(q0, q1, q2, q3, phi0, theta0, psi0):  # type: ignore[no-untyped-def]
     """The Euler ZYX angles (rad) of the unit quaternion q, on the branch nearest the
-    previous angles (phi0, theta0, psi0). Pitch by atan2 against the horizontal part of the
-    body's z axis (asin would lose half the digits near 90 deg); at 90 deg itself
-    (|cos(theta)| < _GIMBAL_COS) roll stays as it was and yaw takes the rest."""
+    previous angles (phi0, theta0, psi0), and the sines and cosines of roll and pitch:
+    (phi, theta, psi, sin phi, cos phi, sin theta, cos theta). Pitch by atan2 against the
+    horizontal part of the body's z axis (asin would lose half the digits near 90 deg); at
+    90 deg itself (|cos(theta)| < _GIMBAL_COS) roll stays as it was and yaw takes the rest."""
     r31 = 2.0 * (q1 * q3 - q0 * q2)
     r32 = 2.0 * (q2 * q3 + q0 * q1)
     r33 = 1.0 - 2.0 * (q1 * q1 + q2 * q2)
@@ -104,9 +108,12 @@ def euler_from_quat(q0, q1, q2, q3, phi0, theta0, psi0):  # type: ignore[no-unty
     if cth > _GIMBAL_COS:
         phi = math.atan2(r32, r33)
         psi = math.atan2(2.0 * (q1 * q2 + q0 * q3), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
-    else:  # R12, R22 are sin, cos of phi - psi at +90 deg and -sin, cos of phi + psi at -90
-        r12 = 2.0 * (q1 * q2 - q0 * q3)
-        r22 = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
-        phi = phi0
-        psi = phi - math.atan2(r12, r22) if theta > 0.0 else math.atan2(-r12, r22) - phi
-    return _branch_nearest(phi, theta, psi, phi0, theta0, psi0)
+        phi, theta, psi, sign = _branch_nearest(phi, theta, psi, phi0, theta0, psi0)
+        # the second branch turns roll by pi and mirrors pitch about 90 deg
+        return (phi, theta, psi, sign * r32 / cth, sign * r33 / cth, -r31, sign * cth)
+    # R12, R22 are sin, cos of phi - psi at +90 deg and -sin, cos of phi + psi at -90
+    r12 = 2.0 * (q1 * q2 - q0 * q3)
+    r22 = 1.0 - 2.0 * (q1 * q1 + q3 * q3)
+    psi = phi0 - math.atan2(r12, r22) if theta > 0.0 else math.atan2(-r12, r22) - phi0
+    phi, theta, psi, _ = _branch_nearest(phi0, theta, psi, phi0, theta0, psi0)
+    return (phi, theta, psi, math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta))
