@@ -13,10 +13,11 @@ import pytest
 
 from common import mavlink as ml
 from common.errors import CommandRefused
+from common.parameters import SPEC_BY_NAME
 from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import Sitl, wait_armable
 from groundstation.sitl.setup import resume_plant
-from missions import mission_path, read_gains, read_mission_file
+from missions import Loop, mission_path, read_gains, read_mission_file
 from missions.model import MissionItem
 from tests.sitl_helpers import PSO, ROOT, Vehicle, quad_gcs
 
@@ -25,6 +26,10 @@ ARMED = int(ml.MAV_MODE_FLAG_SAFETY_ARMED)
 # After a crash and a reboot, ready to arm within this (wall s, unpaced pair): the FC back
 # in 0.7 s, the new EKF aligned in about 3 s of sim time (the measured figures are below).
 CRASH_READY_BOUND_S = 10.0
+# The paper's loop on the FC (the plant's SIM_RIGID_BODY is the plant's, set at its start),
+# and the declared defaults that undo it.
+PAPER_LOOP_FC = {k: v for k, v in Loop.PAPER.overlay().items() if k != "SIM_RIGID_BODY"}
+ENVELOPE_FC = {k: float(SPEC_BY_NAME[k].default) for k in PAPER_LOOP_FC}
 
 
 def wait_msg(c: MavClient, kind: str, pred: Any, timeout_s: float, what: str) -> Any:
@@ -89,11 +94,13 @@ def test_an_injected_non_finite_state_is_a_crash_and_the_vehicle_flies_again(
 def test_a_diverging_controller_crashes_in_flight_and_the_plant_lives_on(
         tmp_path: Path) -> None:
     # The paper's Table II CS gains diverge once the rotor speeds are clipped (docs/architecture.md
-    # section 6): circle_land with them tumbles after its take-off. Today's plant would
-    # have raised on the state that followed; now the flight ends as a crash.
+    # section 6): in the paper's loop circle_land with them tumbles after its take-off (the
+    # envelope's braking attitude surfaces fly it). Today's plant would have raised on the
+    # state that followed; now the flight ends as a crash.
     with Vehicle(tmp_path, paused=False) as veh:
         c = veh.client
-        for name, value in read_gains(ROOT / "missions/gains/paper-cs.parm").to_params().items():
+        for name, value in {**PAPER_LOOP_FC, **read_gains(
+                ROOT / "missions/gains/paper-cs.parm").to_params()}.items():
             c.param_set(name, value)
         c.mission_upload(read_mission_file(mission_path("circle_land"))[0])
         c.arm()
@@ -111,7 +118,7 @@ def test_a_diverging_controller_crashes_in_flight_and_the_plant_lives_on(
                    for t in failures if t not in lockdown), texts
         if not lockdown:
             assert crashes and "plant: CRASH at t=" in veh.v["plant"].stderr_now(), texts
-        for name, value in read_gains(PSO).to_params().items():  # gains that fly
+        for name, value in {**ENVELOPE_FC, **read_gains(PSO).to_params()}.items():  # that fly
             c.param_set(name, value)
         fly_again(veh)
         alive(veh)
