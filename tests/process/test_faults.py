@@ -102,6 +102,11 @@ def test_fc_killed_and_restarted_comes_back_disarmed_with_everything_kept(tmp_pa
         veh.sitl.children.append(fc2)
         hb = c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 20, "heartbeat of the new FC")
         assert not hb.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED
+        # Unflown, the vehicle fell from its climb: the new FC reports the crash, and arming
+        # stays refused (COM_ARM_CRASH) until a reboot, as after any crash.
+        c.wait_for(lambda m: any(t.startswith("Vehicle crashed") for t in c.statustexts), 20,
+                   "the fall reported as a crash")
+        assert c.reboot() == ml.MAV_RESULT_ACCEPTED
         wait_armable(c)  # the plant took the new FC's hello: state flows again
         from missions import read_gains
 
