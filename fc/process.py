@@ -285,6 +285,7 @@ class FcProcess:
             else None
         self.spin_s = a.spin_us * 1e-6
         self.rt_times = np.empty(REALTIME_RECORD_TICKS if a.realtime else 0)
+        self.tick_times_path = a.tick_times  # appended to at shutdown (None: not kept)
         self.n_rt = 0  # tick times recorded in rt_times
         self.started_wall = time.monotonic()
         self.hello_due = 0.0  # wall s
@@ -572,6 +573,15 @@ class FcProcess:
             self.next_poll = now + GCS_POLL_S
             self.poll_gcs(now)
 
+    def _save_tick_times(self, path: Path) -> None:
+        """Append this boot's tick times (little-endian float64, monotonic s)."""
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "ab") as f:
+                f.write(self.rt_times[:self.n_rt].astype("<f8").tobytes())
+        except OSError as exc:
+            print(f"fc: tick times not saved to {path}: {exc}", file=sys.stderr, flush=True)
+
     def shutdown(self) -> None:
         """The run's summary, then the observers, signing state, log and sockets closed."""
         wall = time.monotonic() - self.started_wall
@@ -585,6 +595,8 @@ class FcProcess:
         if self.clock is not None:
             print(realtime_summary(self.rt_times[:self.n_rt], self.clock.period_s,
                                    self.clock.overruns), file=sys.stderr, flush=True)
+            if self.tick_times_path:  # after the loop: the file costs no tick
+                self._save_tick_times(Path(self.tick_times_path))
         for ob in self.observers:
             ob.close()
         if self.signing is not None:
@@ -622,6 +634,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--home", default=None, help=f"lat,lon,alt (default "
                     f"{DEFAULT_HOME.as_arg()}; with --simulator the simulator's first fix)")
     ap.add_argument("--realtime", action="store_true", help="own fixed-rate loop")
+    ap.add_argument("--tick-times", help="real time: append each boot's control-tick times "
+                    "(monotonic s, float64) to this file at shutdown, for a jitter report "
+                    "per minute (bench/soak.py)")
     add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop; in real time its other "
                            "threads (log, telemetry, zenoh) one below (0 = normal; default "
                            f"{REALTIME_RT_PRIORITY} with --realtime where permitted, else 0)",
@@ -641,6 +656,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         fc_options.refuse_unused(a, asked)  # no option given and unused
     except OptionUnused as exc:
         ap.error(str(exc))
+    if a.tick_times and not a.realtime:
+        ap.error("--tick-times: only with --realtime (a lockstep loop keeps no tick times)")
     if a.realtime and "spin_us" in asked:
         ap.error("--spin-us: with --realtime the loop keeps its own clock and never polls "
                  "for the plant's next state; drop it, or run lockstep")

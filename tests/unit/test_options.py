@@ -151,6 +151,8 @@ FC: dict[str, tuple[Row, ...]] = {
     "--log-queue": rows(Row(("--log-queue", "100"))),
     "--home": rows(Row(("--home", "47.0,8.0,400"))),
     "--realtime": rows(Row(("--realtime",))),
+    "--tick-times": rows(Row(("--tick-times", "OTHER_DIR/ticks.f64"), ("--realtime",)),
+                         Row(("--tick-times", "OTHER_DIR/ticks.f64"), refused="--tick-times")),
     "--rt-priority": rows(Row(("--rt-priority", "5"))),
     "--spin-us": rows(Row(("--spin-us", "200")),
                       Row(("--spin-us", "200"), ("--realtime",), refused="--spin-us")),
@@ -314,6 +316,7 @@ def fc_record(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch) -> dict[str, A
             "listen": None if p.listen is None else (p.listen.port if "--listen" in argv
                                                      else "any"),
             "state": _normalise(str(p.state_dir), tmp),
+            "tick_times": p.tick_times_path and _normalise(p.tick_times_path, tmp),
             "log": _normalise(str(p.log_path.parent if "--log-file" not in argv
                                   else p.log_path), tmp),
             "log_queue": p.tlog.max_queued, "home": p.vehicle.home,
