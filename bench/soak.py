@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import logging
 import math
 import os
 import random
@@ -55,7 +56,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from common import mavlink as ml  # noqa: E402
-from common.errors import QuadError  # noqa: E402
+from common.errors import MissionRefused, QuadError  # noqa: E402
 from common.frames import DEFAULT_HOME, enu_to_geodetic  # noqa: E402
 from common.mavlink.modes import HOLD, OFFBOARD, RTL  # noqa: E402
 from groundstation.gcs.client import MavClient  # noqa: E402
@@ -143,9 +144,11 @@ class Rig:
         return child
 
     def _start_plant(self) -> runner.Child:
-        return self._start("plant", ["sim_plant", "--port", str(self.plant_port), "--realtime",
-                                     "--sensors", "px4-gazebo", "--sensor-seed",
-                                     str(self.seed)])
+        # Each plant its own name, so its stderr file is its own (a restart keeps the last).
+        self.plants = getattr(self, "plants", 0) + 1
+        return self._start(f"plant{self.plants}", [
+            "sim_plant", "--port", str(self.plant_port), "--realtime", "--sensors",
+            "px4-gazebo", "--sensor-seed", str(self.seed)])
 
     def restart_plant(self, down_s: float) -> None:
         """SIGKILL the plant (no goodbye), wait ``down_s``, start a new one on its port."""
@@ -362,10 +365,24 @@ def _verdict(rec: Recorder, landed: bool, extra_ok: bool, need: str | None) -> t
     return extra_ok, "" if extra_ok else "target not reached"
 
 
+def upload(client: MavClient, mission: tuple[MissionItem, ...], tries: int = 10) -> None:
+    """Upload, again after a DENIED: another client's transfer (a ground station's, the
+    fuzzer's MISSION_COUNT) holds the vehicle's one transfer until it ends or times out, as
+    PX4's does; a ground station tries again."""
+    for attempt in range(tries):
+        try:
+            client.mission_upload(mission)
+            return
+        except MissionRefused as exc:
+            if exc.result != ml.MAV_MISSION_DENIED or attempt == tries - 1:
+                raise
+            pump(client, 2.0)
+
+
 def fly_mission(client: MavClient, rec: Recorder, rng: random.Random,
                 fault: Callable[[], None] | None = None) -> tuple[bool, str]:
     mission = seeded_mission(rng)
-    client.mission_upload(mission)
+    upload(client, mission)
     rec.last_mission = mission
     if not wait_ready(client):
         return False, "never ready to arm"
@@ -756,8 +773,6 @@ def soak(out: Path, minutes: float, seed: int, minute_s: float = 60.0) -> dict[s
 def check_stores(run: Run) -> dict[str, Any]:
     """The stores in the state dir: JSON that parses, the witness parameter's last value, the
     last mission as the FC holds it; every log read to its end."""
-    from common.mavlink.tlog import read_tlog
-
     vdir, out = run.rig.vdir, dict[str, Any]()
     for name in ("params.json", "mission.json"):
         try:
@@ -773,14 +788,26 @@ def check_stores(run: Run) -> dict[str, Any]:
     out["mission_same"] = [i.command for i in held] == [i.command for i in last] and all(
         abs(a.lat_deg - b.lat_deg) < 1e-6 for a, b in zip(held, last, strict=False)
         if not math.isnan(b.lat_deg))
-    logs: dict[str, dict[str, Any]] = {}
-    for p in sorted((vdir / "logs").glob("*.tlog")):
-        try:
-            logs[p.name] = {"records": sum(1 for _ in read_tlog(p)), "bytes": p.stat().st_size}
-        except Exception as exc:  # noqa: BLE001 (any failure to read is the finding)
-            logs[p.name] = {"error": repr(exc)}
-    out["logs"] = logs
+    out["logs"] = {p.name: read_log(p) for p in sorted((vdir / "logs").glob("*.tlog"))}
     return out
+
+
+def read_log(path: Path) -> dict[str, Any]:
+    """A log read to its end: records, bytes, and what the reader warned of (a torn or
+    corrupt record, bad packets)."""
+    from common.mavlink import tlog
+
+    warned: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda record: warned.append(record.getMessage())  # type: ignore[method-assign]
+    tlog.log.addHandler(handler)
+    try:
+        n = sum(1 for _ in tlog.read_tlog(path))
+    except Exception as exc:  # noqa: BLE001 (any failure to read is the finding)
+        return {"error": repr(exc)}
+    finally:
+        tlog.log.removeHandler(handler)
+    return {"records": n, "bytes": path.stat().st_size, "warnings": warned}
 
 
 def slope_pct_per_h(rows: list[dict[str, Any]], key: str, skip: int = 1) -> float:
@@ -850,7 +877,8 @@ def done_means(s: dict[str, Any]) -> dict[str, bool]:
         "stores_intact": st["params.json"] == "ok" and st["mission.json"] == "ok"
         and w["set"] is not None and w["stored"] == w["read"]
         and abs(float(w["read"]) - w["set"]) < 1e-6 and bool(st["mission_same"])
-        and bool(st["logs"]) and all("error" not in v for v in st["logs"].values()),
+        and bool(st["logs"]) and all("error" not in v and not v["warnings"]
+                                     for v in st["logs"].values()),
         "fc_rss_flat": abs(s["fc_rss_slope_pct_h"]) < 1.0,
         "fc_fds_flat": abs(s["fc_fds_slope_pct_h"]) < 1.0,
         "no_traceback": not s["tracebacks"],

@@ -144,6 +144,7 @@ class TlogWriter:
         batch = self._take()
         if self._f is None or self.error is not None:
             return
+        start = self._offset() if batch else None
         try:
             if batch:
                 self._write_all(b"".join(batch))
@@ -154,7 +155,24 @@ class TlogWriter:
         except OSError as exc:
             if exc.errno == errno.EINVAL and not batch:
                 return  # fsync on something that cannot sync (a pipe, /dev/...): not an error
+            if batch and start is not None:
+                self._cut_back(start)
             self._fail(exc, len(batch))
+
+    def _offset(self) -> int | None:
+        """Where the next write lands (None: not a seekable file)."""
+        try:
+            return int(self._f.tell())
+        except (OSError, AttributeError, ValueError):
+            return None
+
+    def _cut_back(self, start: int) -> None:
+        """A write that failed part way (the disk filled) left a torn record: cut the file
+        back to the last whole one. Truncating frees space, so it works on a full disk."""
+        try:
+            self._f.truncate(start)
+        except (OSError, AttributeError, ValueError):
+            pass  # the torn tail stays; read_tlog stops there with a warning
 
     def _run(self) -> None:
         last_sync = time.monotonic()

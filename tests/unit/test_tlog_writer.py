@@ -122,6 +122,35 @@ def test_a_full_disk_is_counted_never_raised(tmp_path: Path) -> None:
     assert w.packets == 0 and w.dropped == 150 and w.write_errors >= 1 and not w.healthy()
 
 
+class FillingFile:
+    """A real file on a disk that fills after ``room`` bytes: the write that crosses it goes
+    part way (as write(2) does on a full disk), the next one fails with ENOSPC."""
+
+    def __init__(self, path: Path, room: int) -> None:
+        self.f = open(path, "ab", buffering=0)  # noqa: SIM115 (closed by close)
+        self.room = room
+
+    def write(self, data: Any) -> int:
+        left = self.room - self.f.tell()
+        if left <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return int(self.f.write(bytes(data)[:left]))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.f, name)
+
+
+def test_a_disk_that_fills_mid_record_leaves_only_whole_records(tmp_path: Path) -> None:
+    path = tmp_path / "filling.tlog"
+    w = ml.TlogWriter(path, drain_interval_s=0.01, open_fn=lambda p: FillingFile(p, 1000))
+    for i in range(100):
+        w.write_packet(packet(i), t_us=i)
+    w.close()
+    assert w.error is not None and w.error.errno == errno.ENOSPC
+    read = list(ml.read_tlog(path))
+    assert len(read) == w.packets and path.stat().st_size < 1000  # the torn batch cut off
+
+
 def test_a_log_that_cannot_be_opened_is_an_error_not_an_exception(tmp_path: Path) -> None:
     w = ml.TlogWriter(tmp_path / "no-such-dir" / "x.tlog")
     w.write_packet(packet(1))
