@@ -182,8 +182,10 @@ def test_on_the_ekf_a_crash_then_a_reboot_gives_a_vehicle_that_flies_the_next_mi
         wait_msg(c, "SYS_STATUS", lambda m: m.onboard_control_sensors_health & AHRS, 15.0,
                  "the new estimate aligned")
         print(f"crash: estimate aligned again {time.monotonic() - t0:.2f} s after the restart")
-        pos = wait_msg(c, "LOCAL_POSITION_NED", lambda m: True, 5.0, "position")
-        assert abs(pos.z) < 0.5 and abs(pos.vz) < 0.2  # the estimate: on the ground, still
+        # The new estimate settles on the ground, still (a SYS_STATUS sent before the restart
+        # may still show AHRS healthy: wait for the position itself, with a deadline).
+        wait_msg(c, "LOCAL_POSITION_NED", lambda m: abs(m.z) < 0.5 and abs(m.vz) < 0.2, 10.0,
+                 "the estimate on the ground, still")
         status = wait_msg(c, "SYS_STATUS", lambda m: True, 5.0, "SYS_STATUS")
         assert not status.onboard_control_sensors_health & PREARM  # the crash refuses
         done = quad_gcs("--connect", veh.listen, "reboot")
