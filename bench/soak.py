@@ -56,7 +56,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from common import mavlink as ml  # noqa: E402
-from common.errors import MissionRefused, QuadError  # noqa: E402
+from common.errors import QuadError  # noqa: E402
 from common.frames import DEFAULT_HOME, enu_to_geodetic  # noqa: E402
 from common.mavlink.modes import HOLD, OFFBOARD, RTL  # noqa: E402
 from groundstation.gcs.client import MavClient  # noqa: E402
@@ -68,6 +68,7 @@ FILL_S = 20.0  # how long the disk stays full
 ARMABLE_S = 90.0  # the longest wait for the pre-arm bit (EKF alignment after a restart)
 FLIGHT_S = 240.0  # the longest a flight may take
 VISIT_EVERY_S = 6.0  # a ground station arrives this often
+MAVPROXY_EXIT_S = 30.0  # MAVProxy's own time to unload its modules after `exit`
 FUZZ_RATE_HZ = 20.0
 SOAK_PARAM = "NAV_SETTLE_S"  # set once a minute: the store check's witness
 LINK = ("--loss", "0.01", "--dup", "0.01", "--jitter-s", "0.002")  # the fault proxy's faults
@@ -365,24 +366,10 @@ def _verdict(rec: Recorder, landed: bool, extra_ok: bool, need: str | None) -> t
     return extra_ok, "" if extra_ok else "target not reached"
 
 
-def upload(client: MavClient, mission: tuple[MissionItem, ...], tries: int = 10) -> None:
-    """Upload, again after a DENIED: another client's transfer (a ground station's, the
-    fuzzer's MISSION_COUNT) holds the vehicle's one transfer until it ends or times out, as
-    PX4's does; a ground station tries again."""
-    for attempt in range(tries):
-        try:
-            client.mission_upload(mission)
-            return
-        except MissionRefused as exc:
-            if exc.result != ml.MAV_MISSION_DENIED or attempt == tries - 1:
-                raise
-            pump(client, 2.0)
-
-
 def fly_mission(client: MavClient, rec: Recorder, rng: random.Random,
                 fault: Callable[[], None] | None = None) -> tuple[bool, str]:
     mission = seeded_mission(rng)
-    upload(client, mission)
+    client.mission_upload(mission)
     rec.last_mission = mission
     if not wait_ready(client):
         return False, "never ready to arm"
@@ -492,7 +479,7 @@ class Churn:
         self.rig, self.rec = rig, rec
         self.rng = random.Random(seed)
         self.stop_flag = threading.Event()
-        self.visits = {"started": 0, "heard": 0}
+        self.visits = {"started": 0, "heard": 0, "hung_on_exit": 0}
         self.tracebacks: list[str] = []
         self.fuzz_sent = 0
         self.threads = [threading.Thread(target=self._visitors, name="visitors", daemon=True),
@@ -530,10 +517,14 @@ class Churn:
             self.visits["started"] += 1
             with self.rec.lock:
                 self.rec.minute.visitors += 1
-            if kind == "mavproxy":  # leaves as a user does: `exit`
+            if kind == "mavproxy":  # leaves as a user does: `exit`, then the terminal closes
                 self.stop_flag.wait(stay_s)
                 child.send_line("exit")
-                if child.wait_exit(10.0) is None:
+                child.close_stdin()
+                if child.wait_exit(MAVPROXY_EXIT_S) is None:
+                    # MAVProxy's own second-signal path prints a traceback: a hang is the
+                    # finding, said as such.
+                    self.visits["hung_on_exit"] += 1
                     child.stop()
             elif child.wait_exit(stay_s + 30.0) is None:
                 child.stop()
@@ -612,8 +603,12 @@ class Sampler:
 
 def schedule(total_s: float) -> list[tuple[float, str]]:
     """When (s from the start) each fault comes: the plant killed on the ground about every
-    12 minutes (at least once), once in the air (runs of 20 min or more), the disk full once."""
+    12 minutes (at least once), once in the air (runs of 20 min or more), the disk full once,
+    and a reboot on the ground about every 15 minutes (runs of 15 min or more: whether one
+    leaves anything behind shows in the per-minute fds and RSS)."""
     events = [(total_s * 0.4, "disk_full")]
+    events += [(total_s * (i + 0.75) / (total_s // 900 + 0.5), "reboot")
+               for i in range(int(total_s // 900))]
     n_ground = max(1, int(total_s // 720))
     events += [(total_s * (i + 0.5) / (n_ground + 0.5) * 0.9, "plant_ground")
                for i in range(n_ground)]
@@ -707,6 +702,12 @@ def do_event(run: Run, kind: str) -> None:
         fill_disk(run.rig, run.client, rec, run.fill)
         run.fill["param_after_reboot"] = run.client.param_get(SOAK_PARAM)
         set_witness(run)
+    elif kind == "reboot":
+        rec.event("reboot")
+        run.client.reboot()
+        pump(run.client, 3.0)
+        if not wait_ready(run.client):
+            rec.event("not ready after the reboot")
     elif kind == "plant_ground":
         rec.event("plant killed on the ground")
         run.rig.restart_plant(2.0)

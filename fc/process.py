@@ -284,7 +284,9 @@ class FcProcess:
         self.clock = FixedRateClock(1.0 / registry.get("CTRL_RATE_HZ")) if a.realtime \
             else None
         self.spin_s = a.spin_us * 1e-6
-        self.rt_times = np.empty(REALTIME_RECORD_TICKS if a.realtime else 0)
+        # Filled now, so its pages are resident from the start: a memory watch over a long
+        # run sees the FC's own growth, not this record paging in as it fills.
+        self.rt_times = np.full(REALTIME_RECORD_TICKS if a.realtime else 0, np.nan)
         self.tick_times_path = a.tick_times  # appended to at shutdown (None: not kept)
         self.n_rt = 0  # tick times recorded in rt_times
         self.started_wall = time.monotonic()

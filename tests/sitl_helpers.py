@@ -27,16 +27,17 @@ class Vehicle:
                  disturbance: str = "off", fc_args: list[str] | None = None,
                  wait: str = "auto", sensors: str = "ideal", estimator: str = "truth",
                  plant_args: list[str] | None = None,
-                 params: dict[str, float] | None = None) -> None:
+                 params: dict[str, float] | None = None, api: str = "none") -> None:
         """``params``: a parameter set for the plant (at its start) and the FC (loaded over
-        MAVLink once it is up), as `quad-sitl` loads a `.parm`."""
+        MAVLink once it is up), as `quad-sitl` loads a `.parm`; ``api``: the FC's second
+        target (host:port, an API such as MAVSDK listening there)."""
         self.tmp = tmp
         self.gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
         self.sitl = Sitl(tmp, pacing or ["--unpaced"], disturbance, start_paused=paused,
                          wait=wait, sensors=sensors, estimator=estimator,
                          plant_args=plant_args)
         try:  # whatever fails (a timeout too), the processes started are stopped
-            self.v = self.sitl.add_vehicle(1, f"127.0.0.1:{self.gcs.port}", "none",
+            self.v = self.sitl.add_vehicle(1, f"127.0.0.1:{self.gcs.port}", api,
                                            params=params, fc_args=fc_args)
             self.client = MavClient(self.gcs)
             self.client.wait_heartbeat(30.0)

@@ -198,6 +198,14 @@ class Child:
         self.proc.stdin.write(text.encode() + b"\n")
         self.proc.stdin.flush()
 
+    def close_stdin(self) -> None:
+        """End its input (EOF, as a terminal closing): an interactive child's reader ends."""
+        if self.proc.stdin is not None and not self.proc.stdin.closed:
+            try:
+                self.proc.stdin.close()
+            except OSError:
+                pass
+
     # --- ending -----------------------------------------------------------------------------
 
     def wait_exit(self, timeout_s: float) -> int | None:
@@ -210,11 +218,7 @@ class Child:
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int | None:
         """End it by its PID (stdin closed, SIGTERM, a bounded wait, SIGKILL, a bounded
         wait), collect the rest of its output; its exit code. Safe to call twice."""
-        if self.proc.stdin is not None and not self.proc.stdin.closed:
-            try:
-                self.proc.stdin.close()  # EOF first: an interactive child may end on it
-            except OSError:
-                pass
+        self.close_stdin()  # EOF first: an interactive child may end on it
         if self.proc.poll() is None:
             self.proc.terminate()
             try:

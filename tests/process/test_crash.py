@@ -160,7 +160,9 @@ def test_on_the_ekf_a_crash_then_a_reboot_gives_a_vehicle_that_flies_the_next_mi
     the crash; `quad-gcs reboot` clears it, ready within the bound; the next mission flies."""
     AHRS = int(ml.MAV_SYS_STATUS_AHRS)
     PREARM = int(ml.MAV_SYS_STATUS_PREARM_CHECK)
-    with Vehicle(tmp_path, pacing=["--unpaced", "--inject-nan-at-s", "8.0"], paused=False,
+    # Paced (4x), the fault at 30 s of sim time: unpaced, a loaded machine let the plant
+    # reach the fault before the vehicle had been seen ready (a crash on the ground).
+    with Vehicle(tmp_path, pacing=["--speed", "4", "--inject-nan-at-s", "30.0"], paused=False,
                  sensors="px4-gazebo", estimator="ekf") as veh:
         c = veh.client
         lat, lon = 47.397742, 8.545594  # the plant's home
@@ -168,7 +170,7 @@ def test_on_the_ekf_a_crash_then_a_reboot_gives_a_vehicle_that_flies_the_next_mi
             MissionItem(ml.MAV_CMD_NAV_TAKEOFF, lat_deg=lat, lon_deg=lon, alt_m=2.0),
             MissionItem(ml.MAV_CMD_NAV_WAYPOINT, lat_deg=lat + 2e-5, lon_deg=lon, alt_m=2.0),
             MissionItem(ml.MAV_CMD_NAV_LAND, lat_deg=lat + 2e-5, lon_deg=lon, alt_m=0.0)))
-        resume_plant(veh.gcs, veh.v["plant_port"], pause=True)  # armed before 8 s of sim time
+        resume_plant(veh.gcs, veh.v["plant_port"], pause=True)  # armed well before 30 s
         try:
             c.arm()
             c.takeoff(5.0)

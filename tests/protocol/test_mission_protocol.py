@@ -8,6 +8,7 @@ from common import mavlink as ml
 from common.errors import MissionRefused
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import FcMavlinkServices, MissionStore
+from fc.vehicle.services.mission import MAX_UPLOADS
 from missions.model import MissionItem
 from tests.protocol.test_fc_params import Vehicle
 
@@ -58,7 +59,7 @@ def test_lost_request_is_retried():
         assert _same(v.store.get(), MISSION)
 
 
-def test_second_client_denied_while_first_completes():
+def test_two_clients_upload_at_once_the_last_to_end_holds():
     with Vehicle(item_timeout_s=1.0) as v:
         first, second = v.client(255, 190), v.client(254, 190)
         # The first client drives its upload by hand, so it can pause mid-transfer.
@@ -66,14 +67,46 @@ def test_second_client_denied_while_first_completes():
         for seq in range(len(MISSION)):
             req = first.wait_for(lambda m: m.get_type() == "MISSION_REQUEST_INT", 1.0, "req")
             assert req.seq == seq
-            if seq == 1:  # mid-transfer: a second client is refused, the first unaffected
-                with pytest.raises(MissionRefused) as err:
-                    second.mission_upload(MISSION[:1], timeout_s=0.5)
-                assert err.value.result == ml.MAV_MISSION_DENIED
+            if seq == 1:  # mid-transfer: a second client's whole upload goes through
+                second.mission_upload(MISSION[:1], timeout_s=0.5)
+                assert _same(v.store.get(), MISSION[:1])
             first.link.send(_wire(MISSION[seq], seq))
         ack = first.wait_for(lambda m: m.get_type() == "MISSION_ACK", 1.0, "ack")
         assert ack.type == ml.MAV_MISSION_ACCEPTED and _same(v.store.get(), MISSION)
-        assert v.svc.mission.counters["denied"] == 1
+        assert v.svc.mission.counters["accepted"] == 2
+
+
+def test_a_silent_stranger_blocks_no_upload():
+    """A lone MISSION_COUNT from each of many strangers (the fuzzer's): the ground station's
+    upload is answered at once, and at most MAX_UPLOADS transfers are held."""
+    svc, gcs, store = _direct()
+    for sysid in range(2, 2 + 3 * MAX_UPLOADS):
+        stranger = ml.MemoryLink.pair(1, 1, sysid, 190)[1]
+        svc.handle(_from(stranger, ml.mission_count(1, 1, 5)), f"s{sysid}", 0.01 * sysid)
+    assert len(svc.mission.uploads) == MAX_UPLOADS
+    assert svc.mission.counters["replaced"] == 2 * MAX_UPLOADS
+    _types(gcs)
+    svc.handle(_from(gcs, ml.mission_count(1, 1, 1)), "gcs", 1.0)
+    (req,) = _types(gcs)
+    assert req.get_type() == "MISSION_REQUEST_INT" and req.seq == 0
+    svc.handle(_from(gcs, _wire(MISSION[0], 0)), "gcs", 1.01)
+    (ack,) = [m for m in _types(gcs) if m.get_type() == "MISSION_ACK"]
+    assert ack.type == ml.MAV_MISSION_ACCEPTED and _same(store.get(), MISSION[:1])
+
+
+def test_partial_upload_refused_when_the_mission_changed_under_it():
+    svc, gcs, store = _direct()
+    store.set(MISSION)
+    other = ml.MemoryLink.pair(1, 1, 254, 190)[1]
+    svc.handle(_from(gcs, ml.mission_write_partial_list(1, 1, 1, 1)), "gcs", 0.0)
+    svc.handle(_from(other, ml.mission_count(1, 1, 1)), "other", 0.1)
+    svc.handle(_from(other, _wire(MISSION[0], 0)), "other", 0.2)
+    assert _same(store.get(), MISSION[:1])
+    _types(gcs)
+    svc.handle(_from(gcs, _wire(MISSION[2], 1)), "gcs", 0.3)
+    acks = [m for m in _types(gcs) if m.get_type() == "MISSION_ACK"]
+    assert acks[-1].type == ml.MAV_MISSION_INVALID_SEQUENCE
+    assert _same(store.get(), MISSION[:1])
 
 
 def test_failed_uploads_leave_mission_unchanged():
@@ -121,7 +154,7 @@ def test_partial_upload_cancel_timeout_and_sequence_errors():
     svc.handle(_from(gcs, ml.mission_count(1, 1, 3)), addr, 1.0)
     svc.handle(_from(gcs, _wire(MISSION[0], 0)), addr, 1.1)
     svc.handle(_from(gcs, ml.mission_ack(1, 1, ml.MAV_MISSION_OPERATION_CANCELLED)), addr, 1.2)
-    assert svc.mission.upload is None and _same(store.get(), MISSION)
+    assert not svc.mission.uploads and _same(store.get(), MISSION)
     # A silent client: retried, then given up.
     _types(gcs)
     svc.handle(_from(gcs, ml.mission_count(1, 1, 2)), addr, 10.0)
@@ -130,7 +163,7 @@ def test_partial_upload_cancel_timeout_and_sequence_errors():
     out = _types(gcs)
     assert sum(m.get_type() == "MISSION_REQUEST_INT" for m in out) == 3
     assert out[-2].get_type() == "MISSION_ACK" or out[-1].get_type() == "STATUSTEXT"
-    assert svc.mission.upload is None and _same(store.get(), MISSION)
+    assert not svc.mission.uploads and _same(store.get(), MISSION)
     # An upload of type ALL is no transfer: unsupported. No rally points yet: a rally
     # download is empty (the fence: test_fence_protocol.py; rally: test_rally.py).
     svc.handle(_from(gcs, ml.mission_count(1, 1, 2, ml.MAV_MISSION_TYPE_ALL)), addr, 20.0)

@@ -7,8 +7,13 @@ Upload: MISSION_COUNT -> MISSION_REQUEST_INT(seq) per item (re-sent after
 only when a whole, valid upload ends; every error or cancellation leaves it as it was.
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT/MISSION_REQUEST ->
 MISSION_ITEM_INT; the client's final MISSION_ACK ends it. Time comes in as ``now_s``.
-One transfer runs at a time, of any type; each type checks its items and keeps them in
-its own store. Partial lists (MISSION_WRITE_PARTIAL_LIST, MISSION_REQUEST_PARTIAL_LIST)
+Each client (system, component, address) has its own upload under way, of any type, so a
+client that starts a transfer and falls silent blocks no other (PX4 keeps one for all and
+answers the others busy: a stranger's lone MISSION_COUNT then locks every ground station
+out for the whole retry time); a client's new transfer replaces its own. Whichever upload
+ends first is kept first: the last one to end holds. At most ``MAX_UPLOADS`` run at once;
+one more replaces the one longest without news. Each type checks its items and keeps them
+in its own store. Partial lists (MISSION_WRITE_PARTIAL_LIST, MISSION_REQUEST_PARTIAL_LIST)
 are the mission's only.
 """
 
@@ -37,6 +42,9 @@ from missions.wire import item_from_wire
 
 __all__ = ["FenceStore", "MissionService", "MissionStore", "item_from_wire", "item_to_wire"]
 
+MAX_UPLOADS = 8  # uploads under way at once, one per client (the fuzzer's many senders)
+MAX_DONE_REMEMBERED = 16  # clients whose last ACK is sent again if their last item repeats
+
 
 class MissionService:
     """The mission protocol server over a MissionStore (the mission) and its fence and
@@ -62,11 +70,11 @@ class MissionService:
         self.mission = MissionProtocol(self, store)
         self.types: dict[int, ItemProtocol] = {p.mission_type: p for p in (
             self.mission, FenceProtocol(self, self.fences), RallyProtocol(self, self.rally))}
-        self.upload: Upload | None = None
+        self.uploads: dict[Client, Upload] = {}
         self.current_seq = 0
-        self.counters = {"denied": 0, "cancelled": 0, "timeouts": 0, "retries": 0,
+        self.counters = {"replaced": 0, "cancelled": 0, "timeouts": 0, "retries": 0,
                          "ignored": 0, "rejected": 0, "accepted": 0}
-        self._last_done: tuple[Client, int, int] | None = None  # client, last seq, type
+        self._last_done: dict[Client, tuple[int, int]] = {}  # client: last seq, type
 
     # replies -------------------------------------------------------------------------------
 
@@ -92,11 +100,15 @@ class MissionService:
         """What ``sender`` sent up to item ``last_seq`` is kept: counted and acknowledged (and
         acknowledged again if that item comes again, the ACK having been lost)."""
         self.counters["accepted"] += 1
-        self._last_done = (client_of(sender), last_seq, mission_type)
+        client = client_of(sender)
+        self._last_done.pop(client, None)
+        self._last_done[client] = (last_seq, mission_type)
+        if len(self._last_done) > MAX_DONE_REMEMBERED:
+            del self._last_done[next(iter(self._last_done))]
         self._ack(sender, ml.MAV_MISSION_ACCEPTED, mission_type)
 
     def _fail(self, up: Upload, result: int, why: str) -> None:
-        self.upload = None
+        self.uploads.pop(up.client, None)
         self.refuse(up.sender, result, up.proto.mission_type,
                     f"{up.proto.what} upload refused: {why}")
 
@@ -109,23 +121,20 @@ class MissionService:
 
     # upload --------------------------------------------------------------------------------
 
-    def _busy_for(self, sender: Sender) -> bool:
-        return self.upload is not None and self.upload.client != client_of(sender)
-
-    def _deny_if_busy(self, sender: Sender, mission_type: int) -> bool:
-        """True (and DENIED) if another client's upload runs; else any of the sender's own
-        is dropped: the same client starting again restarts the transfer."""
-        if self._busy_for(sender):
-            self.counters["denied"] += 1
-            self._ack(sender, ml.MAV_MISSION_DENIED, mission_type)
-            return True
-        self.upload = None
-        return False
+    def _start(self, up: Upload, now_s: float) -> None:
+        """Upload ``up`` runs in place of its client's own one; if MAX_UPLOADS already run,
+        in place of the one longest without news."""
+        self.uploads.pop(up.client, None)
+        if len(self.uploads) >= MAX_UPLOADS:
+            stale = min(self.uploads.values(), key=lambda u: u.last_sent_s)
+            del self.uploads[stale.client]
+            self.counters["replaced"] += 1
+        self.uploads[up.client] = up
+        self._request(up, now_s)
 
     def handle_count(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         count, mtype = int(msg.count), int(msg.mission_type)
-        if self._deny_if_busy(sender, mtype):
-            return
+        self.uploads.pop(client_of(sender), None)
         proto = self.types.get(mtype)
         if proto is None:  # a type we hold nothing of: an empty list is what we have
             self._ack(sender, ml.MAV_MISSION_ACCEPTED if count == 0 else
@@ -138,8 +147,7 @@ class MissionService:
         if count == 0:
             proto.commit(sender, ())
             return
-        self.upload = Upload(client_of(sender), sender, count, proto)
-        self._request(self.upload, now_s)
+        self._start(Upload(client_of(sender), sender, count, proto), now_s)
 
     def handle_write_partial_list(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """Replace items start..end of the stored mission (end -1 or = start: one item).
@@ -147,8 +155,7 @@ class MissionService:
         The spec's partial write; the new items are asked for one by one as in a full
         upload and stored only once all have arrived and the whole mission validates."""
         start, end, mtype = int(msg.start_index), int(msg.end_index), int(msg.mission_type)
-        if self._deny_if_busy(sender, mtype):
-            return
+        self.uploads.pop(client_of(sender), None)
         if mtype != self.mission.mission_type:
             self._ack(sender, ml.MAV_MISSION_UNSUPPORTED, mtype)
             return
@@ -159,16 +166,15 @@ class MissionService:
                         f"partial upload {start}..{end} refused: "
                         f"the mission has items 0..{n - 1}")
             return
-        self.upload = Upload(client_of(sender), sender, end - start + 1, self.mission,
-                             start=start, partial=True)
-        self._request(self.upload, now_s)
+        self._start(Upload(client_of(sender), sender, end - start + 1, self.mission,
+                           start=start, partial=True, base_count=n), now_s)
 
     def handle_item(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
-        up = self.upload
         client = client_of(sender)
-        if up is None or up.client != client:
+        up = self.uploads.get(client)
+        if up is None:
             # A repeat of the last item after our ACK got lost: ACK again.
-            if self._last_done == (client, int(msg.seq), int(msg.mission_type)):
+            if self._last_done.get(client) == (int(msg.seq), int(msg.mission_type)):
                 self._ack(sender, ml.MAV_MISSION_ACCEPTED, int(msg.mission_type))
             else:
                 self.counters["ignored"] += 1
@@ -187,8 +193,13 @@ class MissionService:
         if isinstance(item, Refusal):
             self._fail(up, item.result, item.why)
             return
-        if self._took_last(up, item, now_s):
-            up.proto.commit(sender, up.proto.uploaded(up), up)
+        if not self._took_last(up, item, now_s):
+            return
+        if up.partial and self.mission.count() != up.base_count:
+            self._fail(up, ml.MAV_MISSION_INVALID_SEQUENCE,
+                       "the mission changed during the partial upload")
+            return
+        up.proto.commit(sender, up.proto.uploaded(up), up)
 
     def _took_last(self, up: Upload, item: MissionItem, now_s: float) -> bool:
         """Keep an accepted item of an upload and ask for the next; True once it was the
@@ -198,31 +209,29 @@ class MissionService:
         if len(up.items) < up.count:
             self._request(up, now_s)
             return False
-        self.upload = None
+        self.uploads.pop(up.client, None)
         return True
 
     def handle_ack(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         """A client's MISSION_ACK: ends a download, or cancels its own upload."""
-        up = self.upload
-        if up is not None and up.client == client_of(sender):
-            self.upload = None
+        up = self.uploads.pop(client_of(sender), None)
+        if up is not None:
             self.counters["cancelled"] += 1
             self.status.send(ml.MAV_SEVERITY_WARNING,
                              f"{up.proto.what} upload cancelled by client (result {msg.type})")
 
     def tick(self, now_s: float) -> None:
         """Re-request a missing item after a timeout; give up after max_retries."""
-        up = self.upload
-        if up is None or now_s - up.last_sent_s < self.item_timeout_s:
-            return
-        if up.retries >= self.max_retries:
-            self.counters["timeouts"] += 1
-            self._fail(up, ml.MAV_MISSION_OPERATION_CANCELLED,
-                       f"no item {len(up.items)} after {up.retries} retries")
-            return
-        up.retries += 1
-        self.counters["retries"] += 1
-        self._request(up, now_s)
+        for up in [u for u in self.uploads.values()
+                   if now_s - u.last_sent_s >= self.item_timeout_s]:
+            if up.retries >= self.max_retries:
+                self.counters["timeouts"] += 1
+                self._fail(up, ml.MAV_MISSION_OPERATION_CANCELLED,
+                           f"no item {len(up.items)} after {up.retries} retries")
+                continue
+            up.retries += 1
+            self.counters["retries"] += 1
+            self._request(up, now_s)
 
     # download, clear, current --------------------------------------------------------------
 
@@ -257,16 +266,12 @@ class MissionService:
 
     def handle_clear_all(self, msg: MavMessage, sender: Sender, now_s: float) -> None:
         mtype = int(msg.mission_type)
-        if self._busy_for(sender):
-            self._ack(sender, ml.MAV_MISSION_DENIED, mtype)
-            return
+        self.uploads.pop(client_of(sender), None)
         proto = self.types.get(mtype)
         if proto is not None:
-            self.upload = None
             proto.commit(sender, ())
             return
         if mtype == ml.MAV_MISSION_TYPE_ALL:
-            self.upload = None
             self._clear_everything(sender)
             return
         self._ack(sender, ml.MAV_MISSION_ACCEPTED, mtype)  # nothing of that type is held

@@ -112,6 +112,7 @@ class Upload:
     retries: int = 0
     start: int = 0  # a partial upload (MISSION_WRITE_PARTIAL_LIST) replaces start..start+count-1
     partial: bool = False
+    base_count: int = 0  # a partial upload: the stored mission's length it was started on
 
 
 class Transfers(Protocol):
