@@ -46,6 +46,7 @@ class MavClient:
         self.ts, self.tc = target_sysid, target_compid
         self.on_message = on_message
         self.statustexts: collections.deque[str] = collections.deque(maxlen=100)
+        self.severities: collections.deque[int] = collections.deque(maxlen=100)  # of each
         self.last_heartbeat: MavMessage | None = None
         self._next_hb_s = 0.0
         # A recv returns a batch; what a wait did not consume stays here for the next one.
@@ -75,7 +76,14 @@ class MavClient:
             self.statustexts[-1] += text
         else:
             self.statustexts.append(text)
+            self.severities.append(int(m.severity))
         self._text_id = chunk_id
+
+    def texts_at_most(self, severity: int) -> tuple[str, ...]:
+        """The kept STATUSTEXTs of ``severity`` or worse (MAV_SEVERITY: lower is worse),
+        oldest first; paired newest with newest (a caller may have cleared the texts)."""
+        pairs = zip(reversed(self.statustexts), reversed(self.severities))  # noqa: B905
+        return tuple(reversed([t for t, sev in pairs if sev <= severity]))
 
     def wait_for(self, pred: Predicate, timeout_s: float, what: str) -> MavMessage:
         """The first message from the vehicle, addressed to us, for which ``pred`` holds."""

@@ -71,14 +71,16 @@ class FlySetup:
 
 @dataclass(frozen=True)
 class Flown:
-    """What a SITL flight left: the FC's log (.tlog), its status texts, the wall time (s) of
-    the whole run and of the scenario's run to the disarm, and the lockstep wait used."""
+    """What a SITL flight left: the FC's log (.tlog), its status texts (and those at
+    CRITICAL or worse: failsafes, crashes), the wall time (s) of the whole run and of the
+    scenario's run to the disarm, and the lockstep wait used."""
 
     log_path: str
     statustexts: list[str]
     wall_s: float
     flight_wall_s: float
     lockstep_wait: str
+    alerts: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -6,12 +6,16 @@
                  [FC telemetry options]
     quad-sitl fly hover|circle_land|FILE.plan --gains FILE.parm [--disturbance paper]
                   [--report DIR]
+    quad-sitl campaign hover|circle_land|FILE.plan --gains FILE.parm --seeds 0-63
+                  [--wind E,N,U] [--turbulence ...] [--sensors ...] [--jobs N]
+                  [--dask tcp://SCHEDULER:8786] [--report DIR]
 
 ``up`` runs lockstep paced to wall time (``--speed``, as PX4_SIM_SPEED_FACTOR) so people and
 ground stations can attach; with telemetry on (the default) it first starts the Zenoh hub
 on tcp/127.0.0.1:7447 (groundstation.telemetry.hub) that every FC connects to. ``fly`` runs
 unpaced, flies the scenario through a real MAVLink client, and compares the metrics of the
-FC's own log with the offline rollout.
+FC's own log with the offline rollout. ``campaign`` flies ``fly``'s flight once per seed, on
+a local process pool or a Dask cluster, into one table (groundstation.sitl.campaign).
 
 ``--gains FILE.parm`` is loaded the way ``quad-gcs params load`` loads it: every parameter of
 the file set over MAVLink (PARAM_SET, each read back) once the FC is up, before anything arms.
@@ -110,10 +114,12 @@ class Sitl:
                  start_paused: bool = False, fc_args: list[str] | None = None,
                  wait: str = "auto", vehicles: int = 1, sensors: str = "ideal",
                  estimator: str = "truth", sensor_seed: int = 0,
-                 plant_args: list[str] | None = None, simulator: str | None = None) -> None:
+                 plant_args: list[str] | None = None, simulator: str | None = None,
+                 pin_cpus: bool = True) -> None:
         """``simulator``: tcp:HOST:PORT of a simulator behind PX4's interface that is already
         running (RotorPy, Gazebo, ...): no plant is started, vehicle i's FC connects to
-        PORT + i - 1 (PX4's instance ports)."""
+        PORT + i - 1 (PX4's instance ports). ``pin_cpus`` False: no pair is pinned to a CPU
+        (several SITLs side by side on one machine would all pin CPU 0)."""
         self.workdir = workdir.resolve()  # the children run in the repository root
         self.simulator = None if simulator is None else ml.parse_tcp_url(simulator)
         # Sensors and estimator: by default the paper's idealised loop, which the
@@ -126,6 +132,7 @@ class Sitl:
         self.start_paused = start_paused
         self.realtime = "--realtime" in pacing
         self.wait = lockstep_wait(wait, pacing, vehicles)
+        self.pin_cpus = pin_cpus
         self.children: list[procs.Child] = []
         self.vehicles: list[dict[str, Any]] = []
 
@@ -139,7 +146,7 @@ class Sitl:
         plant_params = [f"--param={name}={value!r}" for name, value in (params or {}).items()]
         paused = ["--start-paused"] if self.start_paused else []
         spin: list[str] = []
-        if self.realtime:
+        if self.realtime or not self.pin_cpus:
             plant_cpu = fc_cpu = None
         elif self.wait == "spin":  # a CPU each
             plant_cpu, fc_cpu = 2 * (sysid - 1), 2 * (sysid - 1) + 1
@@ -363,8 +370,8 @@ def cmd_fly(a: argparse.Namespace, console: Console) -> int:
     disagree (on our plant: on a simulator the difference is reported, not judged)."""
     if (note := sensor_cli.pick_estimator(a)) is not None:
         console.print(note)
-    setup = _set_up_fly(a)
-    flown = _fly_sitl(a, setup, console)
+    setup = set_up_fly(a)
+    flown = fly_sitl(a, setup, console)
     comparison = compare_with_offline(setup, flown)
     print_comparison(setup, comparison, console)
     write_report(setup, flown, comparison, console)
@@ -389,7 +396,7 @@ def _write_rerun(path: str, setup: FlySetup, flown: Flown, console: Console) -> 
     console.print(f"Rerun recording: {path} ({n} ticks; open it with `rerun {path}`)")
 
 
-def _set_up_fly(a: argparse.Namespace) -> FlySetup:
+def set_up_fly(a: argparse.Namespace) -> FlySetup:
     """The gain file read and checked, the scenario planned with its parameters, the report
     directory made (an earlier flight's processes' directory in it removed)."""
     params = _with_airframe(with_controller(gain_file(a.gains), a.controller), a.airframe)
@@ -412,13 +419,15 @@ def _set_up_fly(a: argparse.Namespace) -> FlySetup:
                     a.sensor_seed, a.wind, a.turbulence, report)
 
 
-def _fly_sitl(a: argparse.Namespace, setup: FlySetup, console: Console) -> Flown:
+def fly_sitl(a: argparse.Namespace, setup: FlySetup, console: Console,
+             pin_cpus: bool = True) -> Flown:
     """Start a plant (paused) and an FC, load the gains, fly the scenario from the plant's
-    clock start to the disarm; the processes are stopped on the way out."""
+    clock start to the disarm; the processes are stopped on the way out. ``pin_cpus``
+    False: the pair runs on any CPU (flights side by side, groundstation.sitl.campaign)."""
     t_wall = time.monotonic()
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
             Sitl(setup.report_dir / "sitl", ["--unpaced"], a.disturbance, start_paused=True,
-                 wait=a.lockstep_wait, simulator=a.simulator,
+                 wait=a.lockstep_wait, simulator=a.simulator, pin_cpus=pin_cpus,
                  **sensor_cli.sitl_options(a)) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none", setup.params)
         clock = _PlantClock(gcs_link, v["plant_port"])
@@ -429,7 +438,9 @@ def _fly_sitl(a: argparse.Namespace, setup: FlySetup, console: Console) -> Flown
         _fly_scenario(client, setup, a.timeout, clock.resume, v["plant"] is None)
         flight_wall = time.monotonic() - clock.resumed_wall_s  # the scenario's run to disarmed
         texts = list(client.statustexts)
-    return Flown(str(v["log"]), texts, time.monotonic() - t_wall, flight_wall, sitl.wait)
+        alerts = client.texts_at_most(ml.MAV_SEVERITY_CRITICAL)
+    return Flown(str(v["log"]), texts, time.monotonic() - t_wall, flight_wall, sitl.wait,
+                 alerts)
 
 
 def _load_gains(client: MavClient, setup: FlySetup, clock: _PlantClock | None) -> None:
@@ -461,6 +472,78 @@ def _fly_scenario(client: MavClient, setup: FlySetup, timeout_s: float,
     except CommandRefused as exc:  # a LAND after a crash, say: tell why, not only that
         said = [t for t in client.statustexts if "crash" in t.lower() or "lost" in t.lower()]
         raise QuadError(f"{exc}; the vehicle said: {'; '.join(said) or 'nothing'}") from exc
+
+
+# --- campaign ---------------------------------------------------------------------------------
+
+CAMPAIGN_MAX_JOBS = 64
+
+
+def cmd_campaign(a: argparse.Namespace, console: Console) -> int:
+    """One `fly` flight per seed into one table; 4 if any flight failed or diverged."""
+    from groundstation.sitl import campaign  # it builds on this module's fly
+
+    seeds = campaign.parse_seeds(a.seeds)
+    if not 1 <= a.jobs <= CAMPAIGN_MAX_JOBS:
+        raise ValueError(f"--jobs {a.jobs}: 1..{CAMPAIGN_MAX_JOBS} flights at a time")
+    if "sensor_seed" in a.given:
+        raise ValueError("--sensor-seed with campaign: each flight's seed is its --seeds entry")
+    if a.dask and "jobs" in a.given:
+        raise ValueError("--jobs with --dask: the cluster's workers fly side by side")
+    if (note := sensor_cli.pick_estimator(a)) is not None:
+        console.print(note)
+    spec = campaign.CampaignSpec(a.scenario, a.gains, a.controller, a.airframe, a.loop,
+                                 a.disturbance, a.sensors, a.estimator, a.wind, a.turbulence,
+                                 a.hover_s, a.timeout)
+    report = Path(a.report) if a.report else Path(tempfile.mkdtemp(prefix="quad-campaign-"))
+    with tempfile.TemporaryDirectory() as check:  # a bad gain file or scenario: refused here
+        set_up_fly(spec.fly_args(seeds[0], Path(check)))
+    where = f"the Dask cluster at {a.dask}" if a.dask else f"this machine, {a.jobs} at a time"
+    console.print(f"campaign: {len(seeds)} flights of {a.scenario} with {a.gains} on {where}")
+    count = [0]
+
+    def done(r: campaign.SeedResult) -> None:
+        count[0] += 1
+        state = r.row["failed"] or ("DIVERGED" if r.row["diverged"] else "flown")
+        console.print(f"  [{count[0]}/{len(seeds)}] seed {r.seed}: {state} "
+                      f"({r.wall_s:.1f} s wall)")
+
+    results = campaign.fly_dask(spec, seeds, a.dask, done) if a.dask else \
+        campaign.fly_local(spec, seeds, report, a.jobs, done)
+    table, plots = campaign.write_campaign(spec, results, report, where)
+    console.print(table.read_text(), markup=False, highlight=False)
+    console.print(f"campaign: {table.resolve()} (and campaign.json"
+                  + "".join(f", {p.name}" for p in plots) + ")")
+    bad = [r.seed for r in results if r.row["failed"] or r.row["diverged"]]
+    if bad:
+        console.print(f"[red]flights that failed or diverged: seeds {bad}[/]")
+    return 4 if bad else 0
+
+
+def _add_campaign_parser(sub: Any) -> None:
+    camp = sub.add_parser("campaign", help="fly a scenario once per seed (locally or over "
+                                           "Dask) into one table")
+    camp.add_argument("scenario", help="hover, circle_land or a mission file")
+    camp.add_argument("--gains", required=True)
+    camp.add_argument("--seeds", required=True, metavar="0-63",
+                      help="the flights' seeds (sensor noise and turbulence): N-M, N,M,...")
+    _add_airframe(camp)
+    camp.add_argument("--loop", default=Loop.PAPER.value, choices=LOOP_NAMES,
+                      help="as for fly (default paper)")
+    camp.add_argument("--disturbance", default="off", choices=DISTURBANCE_KINDS)
+    camp.add_argument("--hover-s", type=float, default=None, metavar="S",
+                      help="hover: the step's length and metric window, s")
+    camp.add_argument("--jobs", type=int, default=1,
+                      help="flights side by side on this machine (default 1)")
+    camp.add_argument("--dask", metavar="tcp://HOST:PORT",
+                      help="fly on the Dask cluster of this scheduler instead (needs the "
+                           "cluster extra)")
+    camp.add_argument("--report", help="directory for the table and plots (default: a temp "
+                                       "dir)")
+    camp.add_argument("--timeout", type=float, default=180.0,
+                      help="wall-time limit of each flight, s")
+    sensor_cli.add_arguments(camp, "ideal", "truth")
+    camp.set_defaults(func=cmd_campaign)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -518,6 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--rerun", metavar="FILE.rrd",
                      help="also write the flight as a Rerun recording (as quad-gcs view)")
     fly.set_defaults(func=cmd_fly)
+    _add_campaign_parser(sub)
     return ap
 
 

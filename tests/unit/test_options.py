@@ -1,6 +1,6 @@
 """No option silently unused (issue 24): every option of `quad-sitl up`, `quad-sitl fly`,
-`quad-fc` and `quad-tune envelope` changes what the processes get, or is refused in the
-combination given with a message naming it.
+`quad-sitl campaign`, `quad-fc` and `quad-tune envelope` changes what the processes get,
+or is refused in the combination given with a message naming it.
 
 Table-driven: each program has a table, option string -> rows; a row is the option's
 arguments, the other options of the combination (``with_``), and either nothing (it must
@@ -15,6 +15,8 @@ replaced by a recorder, the launcher's MAVLink client by a stub):
   dir's stored key removed, say);
 - `fly`: the children's command lines, what the offline cross-check runs with (the
   FlySetup), the flight's wall-time limit and what `fly` prints;
+- `campaign`: what every flight flies (the CampaignSpec), the seeds, where they fly (the
+  jobs of the local pool or the Dask scheduler; none flown) and the report dir;
 - `quad-fc`: the FC process as built (fc.process.FcProcess, sockets on 127.0.0.1, its
   Zenoh publisher replaced by a recorder of its settings; for --simulator a stand-in
   simulator on TCP that sends the first state): its plant link and ground-station
@@ -128,6 +130,31 @@ FLY: dict[str, tuple[Row, ...]] = {
     # Sensors alone: flown on the EKF, as `up` does, and the offline run with it.
     "--sensors": rows(Row(("--sensors", "px4-gazebo"))),
     "--sensor-seed": rows(Row(("--sensor-seed", "3"))),
+    "--estimator": rows(Row(("--estimator", "ekf"))),
+    "--wind": rows(Row(("--wind", "1,0,0"))),
+    "--turbulence": rows(Row(("--turbulence", "light"))),
+}
+
+# --- quad-sitl campaign ------------------------------------------------------------------------
+
+CAMPAIGN: dict[str, tuple[Row, ...]] = {
+    "--gains": rows(Row(("--gains", OTHER_GAINS)),
+                    Row(("--gains", "OTHER_DIR/none.parm"), refused="none.parm")),
+    "--seeds": rows(Row(("--seeds", "3-4")), Row(("--seeds", "5-2"), refused="--seeds 5-2"),
+                    Row(("--seeds", "x"), refused="--seeds x")),
+    "--airframe": rows(Row(("--airframe", "rotorpy-hummingbird"))),
+    "--loop": rows(Row(("--loop", "envelope"))),
+    "--disturbance": rows(Row(("--disturbance", "paper"))),
+    "--hover-s": rows(Row(("--hover-s", "6")), Row(("--hover-s", "0.5"), refused="--hover-s")),
+    "--jobs": rows(Row(("--jobs", "2")), Row(("--jobs", "0"), refused="--jobs 0"),
+                   Row(("--jobs", "2"), ("--dask", "tcp://127.0.0.1:8786"),
+                       refused="--jobs with --dask")),
+    "--dask": rows(Row(("--dask", "tcp://127.0.0.1:8786"))),
+    "--report": rows(Row(("--report", "OTHER_DIR"))),
+    "--timeout": rows(Row(("--timeout", "30"))),
+    "--controller": rows(Row(("--controller", "pid"))),
+    "--sensors": rows(Row(("--sensors", "px4-gazebo"))),
+    "--sensor-seed": rows(Row(("--sensor-seed", "3"), refused="--sensor-seed with campaign")),
     "--estimator": rows(Row(("--estimator", "ekf"))),
     "--wind": rows(Row(("--wind", "1,0,0"))),
     "--turbulence": rows(Row(("--turbulence", "light"))),
@@ -365,6 +392,8 @@ def test_every_option_has_a_row(capsys: pytest.CaptureFixture[str]) -> None:
     fc_options = set(re.findall(r"(--[a-z][a-z0-9-]+)", capsys.readouterr().out)) - {"--help"}
     for name, table, options in (("quad-sitl up", UP, _options(_subparser("up"))),
                                  ("quad-sitl fly", FLY, _options(_subparser("fly"))),
+                                 ("quad-sitl campaign", CAMPAIGN,
+                                  _options(_subparser("campaign"))),
                                  ("quad-fc", FC, fc_options),
                                  ("quad-tune envelope", ENVELOPE, _options(_tune_subparser(
                                      "envelope")))):
@@ -419,6 +448,44 @@ def run_envelope(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch,
     for f in (tmp / "other").glob("e.*"):
         f.unlink()
     return code, got + written, _normalise(out.out + out.err, tmp)
+
+
+def run_campaign(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch,
+                 capsys: pytest.CaptureFixture[str]) -> tuple[int | None, list[Any], str]:
+    """`quad-sitl campaign` with its flights recorded, not flown: (exit code, what the
+    local pool or the Dask cluster was handed, what it printed)."""
+    from groundstation.sitl import campaign
+
+    got: list[Any] = []
+
+    def flown(seeds: Any) -> list[Any]:
+        nan = {c: float("nan") for c in campaign.COLUMNS}
+        return [campaign.SeedResult(s, {**nan, "diverged": None, "alerts": [], "failed": None},
+                                    0.0) for s in seeds]
+
+    def local(spec: Any, seeds: Any, report: Path, jobs: int, done: Any) -> list[Any]:
+        got.append(("local", spec, tuple(seeds), _normalise(str(report), tmp), jobs))
+        return flown(seeds)
+
+    def dask(spec: Any, seeds: Any, address: str, done: Any) -> list[Any]:
+        got.append(("dask", spec, tuple(seeds), address))
+        return flown(seeds)
+
+    mp.setattr(campaign, "fly_local", local)
+    mp.setattr(campaign, "fly_dask", dask)
+    code = launcher.main(_paths(argv, tmp))
+    out = capsys.readouterr()
+    return code, [tuple(str(x) for x in g) for g in got], _normalise(out.out + out.err, tmp)
+
+
+@pytest.mark.parametrize(("option", "row"), _cases(CAMPAIGN))
+def test_campaign_option(option: str, row: Row, tmp_path: Path,
+                         monkeypatch: pytest.MonkeyPatch,
+                         capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["campaign", "hover", "--gains", GAINS, "--seeds", "0-1", "--report",
+            str(tmp_path / "r"), *row.with_]
+    _check(option, row, base, lambda argv: run_campaign(argv, tmp_path, monkeypatch, capsys),
+           expect_code=0)
 
 
 @pytest.mark.parametrize(("option", "row"), _cases(ENVELOPE))
