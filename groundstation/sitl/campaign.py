@@ -181,9 +181,9 @@ def fly_dask(spec: CampaignSpec, seeds: Sequence[int], address: str,
              done: Done) -> list[SeedResult]:
     """Every seed as a task on the Dask cluster at ``address`` (a flight per task, in the
     worker's scratch dir); the results in seed order."""
+    client = dask_client(address)  # first: without the cluster extra, it says which one
     from distributed import as_completed
 
-    client = dask_client(address)
     try:
         futures = client.map(fly_seed, [spec] * len(seeds), list(seeds), pure=False)
         for f in as_completed(futures):  # type: ignore[no-untyped-call]

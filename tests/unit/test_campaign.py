@@ -5,11 +5,14 @@ and the tilt of a trace. The flights themselves: tests/process/test_campaign.py.
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from common.state_layout import X_PHI, X_THETA
+from groundstation.sitl import launcher
 from groundstation.sitl.campaign import (
     COLUMNS,
     MAX_SEEDS,
@@ -21,6 +24,8 @@ from groundstation.sitl.campaign import (
     worst_flight,
 )
 from groundstation.tuning.rollout import N_TRACE, TR_X
+
+GAINS = str(Path(__file__).resolve().parents[2] / "missions/gains/paper-pso.parm")
 
 
 def test_seeds_ranges_lists_order_and_refusals() -> None:
@@ -72,3 +77,14 @@ def test_max_tilt_of_a_trace() -> None:
     trace[2, TR_X + X_PHI] = trace[2, TR_X + X_THETA] = math.radians(20.0)
     expected = math.degrees(math.acos(math.cos(math.radians(20.0)) ** 2))
     assert max_tilt_deg(trace) == pytest.approx(max(30.0, expected))
+
+
+def test_dask_without_the_cluster_extra_says_which_extra_to_install(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if it were not installed
+    code = launcher.main(["campaign", "hover", "--gains", GAINS, "--seeds", "0-1", "--report",
+                          str(tmp_path / "r"), "--dask", "tcp://127.0.0.1:8786"])
+    err = capsys.readouterr().err
+    assert code == 2 and "pip install -e '.[cluster]'" in err, err
+    assert not (tmp_path / "r" / "campaign.md").exists()
