@@ -480,7 +480,8 @@ CAMPAIGN_MAX_JOBS = 64
 
 
 def cmd_campaign(a: argparse.Namespace, console: Console) -> int:
-    """One `fly` flight per seed into one table; 4 if any flight failed or diverged."""
+    """One `fly` flight per seed into one table; 4 if any flight failed, diverged or said
+    something CRITICAL (a failsafe, a crash)."""
     from groundstation.sitl import campaign  # it builds on this module's fly
 
     seeds = campaign.parse_seeds(a.seeds)
@@ -514,9 +515,9 @@ def cmd_campaign(a: argparse.Namespace, console: Console) -> int:
     console.print(table.read_text(), markup=False, highlight=False)
     console.print(f"campaign: {table.resolve()} (and campaign.json"
                   + "".join(f", {p.name}" for p in plots) + ")")
-    bad = [r.seed for r in results if r.row["failed"] or r.row["diverged"]]
+    bad = [r.seed for r in results if r.row["failed"] or r.row["diverged"] or r.row["alerts"]]
     if bad:
-        console.print(f"[red]flights that failed or diverged: seeds {bad}[/]")
+        console.print(f"[red]flights that failed, diverged or said CRITICAL: seeds {bad}[/]")
     return 4 if bad else 0
 
 
