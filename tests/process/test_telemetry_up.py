@@ -62,11 +62,19 @@ def listen_port(text: str, sysid: int) -> int:
     return int(m.group(1))
 
 
+READY_S = 30.0  # `up` flies the EKF: an ARM before its alignment is refused (Preflight Fail)
+
+
 def take_off(listen: int, sysid: int, alt_m: float = 2.0) -> None:
+    """Arm as a user's script does (again after "Preflight Fail" until ready), take off."""
     conn = ("--connect", f"udpout:127.0.0.1:{listen}", "--sysid", str(sysid))
-    for args in (("arm",), ("takeoff", str(alt_m))):
-        r = quad_gcs(*conn, *args)
-        assert r.returncode == 0, (args, r.stdout + r.stderr)
+    deadline = time.monotonic() + READY_S
+    while (r := quad_gcs(*conn, "arm")).returncode != 0 and time.monotonic() < deadline:
+        assert r.returncode == 1, r.stdout + r.stderr  # refused (not yet ready), not lost
+        time.sleep(0.5)
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = quad_gcs(*conn, "takeoff", str(alt_m))
+    assert r.returncode == 0, r.stdout + r.stderr
 
 
 def plain_samples(child: runner.Child) -> list[dict]:
