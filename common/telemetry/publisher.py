@@ -54,7 +54,18 @@ class VehiclePublisher:
         self._queryables.append(self.session.declare_queryable(k, on_query))
 
     def close(self) -> None:
+        """Undeclare everything, then close the session. The queryables go first and by
+        name: zenoh holds their callbacks, which hold whoever answers (the FC), a cycle
+        Python's collector cannot see through; left to the session's close, an FC rebooted
+        in its process kept the old one alive, with its session's shared-memory file
+        (one more fd a reboot)."""
         try:
+            for q in self._queryables:
+                q.undeclare()
+            for p in self._pubs.values():
+                p.undeclare()
             self._token.undeclare()
         finally:
+            self._queryables.clear()
+            self._pubs.clear()
             close_session(self.session)
