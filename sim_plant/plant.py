@@ -117,6 +117,7 @@ class Plant:
         self.disarmed_since_crash = False
         self.crashes = 0
         self.inject_nan_at_us: int | None = None  # tests: a non-finite state at this time
+        self.hold_at_us: int | None = None  # lockstep: pause once sim time reaches this
         # Sensors (what a real FC sees): sampled once per state step from the true state, sent as
         # HIL_SENSOR/HIL_GPS; the wind of each step goes into the disturbance's D_WIND slots.
         self.home_alt_m = home.alt_m
@@ -254,6 +255,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--home", default=DEFAULT_HOME.as_arg(), help="lat,lon,alt (deg, deg, m)")
     ap.add_argument("--start-paused", action="store_true",
                     help="lockstep: hold sim time at 0 until MAV_CMD_DO_PAUSE_CONTINUE")
+    ap.add_argument("--hold-at-s", type=float, default=None, metavar="T",
+                    help="lockstep: pause once sim time reaches T s, as "
+                         "MAV_CMD_DO_PAUSE_CONTINUE would there (continue with it): a "
+                         "launcher holds the flight at a known instant, not at whenever "
+                         "its pause arrived")
     ap.add_argument("--float32-state", action="store_true",
                     help="send only the standard float32 HIL messages, not STATE64")
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
@@ -275,9 +281,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                        "plant with a CPU of its own")
     a = ap.parse_args(argv)
     check_loop_arguments(ap, a)
-    t_nan = a.inject_nan_at_s
-    if t_nan is not None and not (math.isfinite(t_nan) and t_nan >= 0):
-        ap.error(f"--inject-nan-at-s {t_nan!r}: a sim time >= 0 s is needed")
+    return _checked(ap, a)
+
+
+def _checked(ap: argparse.ArgumentParser, a: argparse.Namespace) -> argparse.Namespace:
+    """The parsed options checked and turned into what the plant takes (exits on a bad one)."""
+    for option, t in (("--inject-nan-at-s", a.inject_nan_at_s), ("--hold-at-s", a.hold_at_s)):
+        if t is not None and not (math.isfinite(t) and t >= 0):
+            ap.error(f"{option} {t!r}: a sim time >= 0 s is needed")
     try:
         a.params = parse_params(a.param)
         a.faults = tuple(parse_fault(f) for f in a.fault)
@@ -340,6 +351,8 @@ def run(argv: list[str] | None = None) -> int:
     plant.warm_up()
     if a.inject_nan_at_s is not None:
         plant.inject_nan_at_us = int(math.ceil(a.inject_nan_at_s * 1e6))
+    if a.hold_at_s is not None:
+        plant.hold_at_us = int(math.ceil(a.hold_at_s * 1e6))
     print(f"plant: {prepare_realtime(a.rt_priority)}", file=sys.stderr, flush=True)
     plant.paused = a.start_paused
     stop = {"flag": False}
@@ -435,6 +448,9 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
     last_answer = wall0
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
         t_us = plant.t_us
+        if plant.hold_at_us is not None and t_us >= plant.hold_at_us:
+            plant.hold_at_us = None  # once: this state is answered, then time holds here
+            plant.paused = True
         _send_state(plant, sock, fc_addr)
         sent = time.monotonic()
         answered = False

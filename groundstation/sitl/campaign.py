@@ -11,10 +11,10 @@ seeded by the flight's seed (its ``--sensor-seed``), scored from the FC's log an
 offline run. Flights run on a local process pool (``--jobs``, each pair unpinned so that
 flights side by side share the CPUs) or as Dask tasks (``--dask``: a worker flies a seed in a
 scratch dir of its own and sends back the row and the flight's trace at 50 Hz, for the
-plots). The table is the same either way: on the true state a lockstep flight is the same
-bit for bit every time, and wall times are kept out of it (they are in campaign.json). On
-the EKF the scenario starts when the vehicle was seen ready, which a loaded machine moves by
-a few ticks: the rows agree to the metrics' noise, not bit for bit.
+plots). The table is the same either way: a lockstep flight is the same bit for bit every
+time (on the EKF too: the plant holds its clock at the same sim time for the scenario to
+start, groundstation.sitl.launcher EKF_HOLD_S), and wall times are kept out of it (they are
+in campaign.json).
 
 The table: per seed the ISE of each axis (the paper's Table III metric, rad^2 s and m^2 s),
 the largest tilt, F (the tuner's objective), the worst axis' SITL-offline ISE difference, a

@@ -42,7 +42,7 @@ from rich.console import Console
 
 from common import mavlink as ml
 from common.argv import given_options
-from common.errors import CommandRefused, QuadError
+from common.errors import CommandRefused, GcsTimeout, QuadError
 from common.mavlink.modes import OFFBOARD
 from common.signing import key_from_file
 from common.telemetry import fc_options as fc_telemetry
@@ -89,6 +89,13 @@ from sim_plant.params import DISTURBANCE_KINDS
 # for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
 LOCKSTEP_WAITS = ("auto", "spin", "block")
 SIMULATOR_READY_S = 180.0  # an FC waits for its simulator to listen before it is READY
+# `fly` on the EKF: our plant holds its clock here (--hold-at-s), the EKF aligned by then
+# (about 3 s on px4-gazebo), and the scenario starts at this sim time: the same tick every
+# run, so the flight is the same bit for bit (it started when the vehicle was seen ready,
+# which a machine's load moved by a few ticks).
+EKF_HOLD_S = 5.0
+HOLD_SEEN_S = 60.0  # wall s for the FC's clock to reach EKF_HOLD_S
+HELD_READY_S = 3.0  # wall s, the clock held, for the pre-arm check to be seen healthy
 SPIN_US = 1000
 
 
@@ -425,10 +432,13 @@ def fly_sitl(a: argparse.Namespace, setup: FlySetup, console: Console,
     clock start to the disarm; the processes are stopped on the way out. ``pin_cpus``
     False: the pair runs on any CPU (flights side by side, groundstation.sitl.campaign)."""
     t_wall = time.monotonic()
+    options = sensor_cli.sitl_options(a)
+    if setup.estimator == "ekf":
+        options["plant_args"] = [*options["plant_args"], "--hold-at-s", str(EKF_HOLD_S)]
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
             Sitl(setup.report_dir / "sitl", ["--unpaced"], a.disturbance, start_paused=True,
                  wait=a.lockstep_wait, simulator=a.simulator, pin_cpus=pin_cpus,
-                 **sensor_cli.sitl_options(a)) as sitl:
+                 **options) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none", setup.params)
         clock = _PlantClock(gcs_link, v["plant_port"])
         client = MavClient(gcs_link)
@@ -449,11 +459,21 @@ def _load_gains(client: MavClient, setup: FlySetup, clock: _PlantClock | None) -
     simulator's, which runs on its own)."""
     if clock is not None and setup.estimator == "ekf":
         # The EKF aligns on sensors that flow: the clock runs (with the parameters the
-        # offline run flies from t = 0) until it may arm, then stops while the flight is
-        # set up, so the scenario starts at a logged tick with the rotors off until then.
+        # offline run flies from t = 0) to EKF_HOLD_S, where the plant holds it while the
+        # flight is set up, so the scenario starts at that logged tick, the rotors off until
+        # then. Not ready by then (a slower profile): it runs on until ready, and stops.
         load_params(client, setup.params)
         clock.resume()
-        wait_armable(client)
+        client.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and
+                        m.time_boot_ms >= EKF_HOLD_S * 1e3, HOLD_SEEN_S,
+                        f"the FC's clock at the plant's hold ({EKF_HOLD_S:g} s)")
+        try:
+            wait_armable(client, HELD_READY_S)
+        except GcsTimeout:
+            print(f"quad-sitl: not ready to arm by sim t = {EKF_HOLD_S:g} s: the scenario "
+                  "starts when it is (not the same tick every run)", file=sys.stderr)
+            clock.resume()
+            wait_armable(client)
         clock.pause()
     else:
         wait_armable(client)

@@ -1,7 +1,7 @@
 """`quad-sitl campaign` (issue 23, item 5): the same seeds flown on this machine and on a real
 Dask cluster (a `dask scheduler` and two `dask worker` processes on 127.0.0.1, each flight
-its own plant and FC processes) give the same table: on the true state with seeded
-turbulence a lockstep flight is the same bit for bit wherever it flies."""
+its own plant and FC processes) give the same table, and so do two flights at a time on
+the EKF: a lockstep flight is the same bit for bit wherever and beside whatever it flies."""
 
 from __future__ import annotations
 
@@ -82,8 +82,12 @@ def test_the_same_table_locally_and_on_a_dask_cluster(tmp_path: Path) -> None:
     assert not (remote / "flights").exists()
 
 
-def test_two_jobs_side_by_side_fly_the_same_flights(tmp_path: Path) -> None:
+def test_two_jobs_side_by_side_fly_the_same_flights_on_the_ekf(tmp_path: Path) -> None:
+    """On px4-gazebo sensors and the EKF too: the scenario starts at the plant's hold, the
+    same tick every time, however loaded the machine (two flights at once here)."""
     one, two = tmp_path / "one", tmp_path / "two"
-    assert _campaign(one) == 0
-    assert _campaign(two, "--jobs", "2") == 0
+    ekf = ("--sensors", "px4-gazebo")
+    assert _campaign(one, *ekf) == 0
+    assert _campaign(two, *ekf, "--jobs", "2") == 0
     assert _flights(one) == _flights(two)
+    assert {f["seed"] for f in _flights(one)[0]} == {0, 1, 2}

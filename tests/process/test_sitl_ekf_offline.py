@@ -31,8 +31,9 @@ def test_a_flight_on_px4_gazebo_and_the_ekf_agrees_with_offline_within_1_percent
     doc = json.loads((report / "report.json").read_text())
     assert rc == 0, doc
     assert doc["diverged"] is None and doc["estimator"] == "ekf"
-    # The scenario started after the EKF had aligned on the ground, at a logged tick.
-    assert doc["scenario_start_s"] > 2.0
+    # The scenario started after the EKF had aligned on the ground, at the tick the plant
+    # held its clock (--hold-at-s): the same every run, whatever the machine's load.
+    assert doc["scenario_start_s"] == pytest.approx(launcher.EKF_HOLD_S, abs=0.005)
     assert max(doc["ise_rel_diff"].values()) <= 0.01, doc["ise_rel_diff"]
     sitl, offline = doc["sitl"], doc["offline"]
     for key in ("est_pos_rms_m", "est_vel_rms_mps", "est_att_rms_deg"):
