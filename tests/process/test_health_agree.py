@@ -26,7 +26,7 @@ from tests.sitl_helpers import Vehicle
 pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
 ARMED = int(ml.MAV_MODE_FLAG_SAFETY_ARMED)
 SYS_STATUS_PERIOD_US = 100_000  # 10 Hz while the test reads it (a GCS may ask for this)
-MAVSDK_CATCH_UP_S = 0.5  # five held SYS_STATUS reach MAVSDK in this time
+MAVSDK_CATCH_UP_S = 5.0  # wall s for MAVSDK to have read a held SYS_STATUS (50 at 10 Hz)
 LAT, LON = 47.397742, 8.545594
 MISSION = (MissionItem(ml.MAV_CMD_NAV_TAKEOFF, lat_deg=LAT, lon_deg=LON, alt_m=3.0),
            MissionItem(ml.MAV_CMD_NAV_WAYPOINT, lat_deg=LAT + 4e-5, lon_deg=LON, alt_m=3.0),
@@ -64,6 +64,11 @@ FLAGS = ("is_gyrometer_calibration_ok", "is_accelerometer_calibration_ok",
          "is_magnetometer_calibration_ok", "is_global_position_ok", "is_armable")
 
 
+def _mavsdk_flags(mav: MavsdkClient) -> dict[str, bool]:
+    health = mav.tel.health()
+    return {name: bool(getattr(health, name)) for name in FLAGS}
+
+
 def _status(c: MavClient, timeout_s: float = 5.0) -> Any:
     return c.wait_for(lambda m: m.get_type() == "SYS_STATUS", timeout_s, "SYS_STATUS")
 
@@ -84,12 +89,14 @@ def _held_agreement(veh: Vehicle, mav: MavsdkClient, label: str,
     try:
         _status(c)  # one sent before the hold may be in flight
         held = _status(c)
-        time.sleep(MAVSDK_CATCH_UP_S)
-        health = mav.tel.health()
+        # MAVSDK reads the same SYS_STATUS stream on its own link: held, it must come to
+        # say what that status says (it lags by its processing, more on a loaded machine).
+        expected = _mavsdk_expects(held, flags or _mavsdk_flags(mav))
+        deadline = time.monotonic() + MAVSDK_CATCH_UP_S
+        while (seen := _mavsdk_flags(mav)) != expected and time.monotonic() < deadline:
+            time.sleep(0.05)
         after = _status(c)
         assert _health_bits(after) == _health_bits(held), f"{label}: held state changed"
-        seen = {name: bool(getattr(health, name)) for name in FLAGS}
-        expected = _mavsdk_expects(held, flags or seen)
         assert seen == expected, (label, seen, _health_bits(held))
         flags.update(seen)
         ready = _bit(held, ml.MAV_SYS_STATUS_PREARM_CHECK)
