@@ -3,8 +3,9 @@
 - Three vehicles side by side (sysid 1, 2, 3), each flown by a different client at the same
   time: MAVSDK on vehicle 1's API port, MAVProxy on vehicle 2's GCS port, `quad-gcs` on
   vehicle 3's listen port; none disturbs another (each ends with its own mission and gains).
-- Two clients of one FC uploading missions at once: the second is refused
-  (MAV_MISSION_DENIED), the first completes and is what the FC holds.
+- Two clients of one FC uploading missions at once: each has its own transfer (the second
+  is not refused while the first is under way), and the one to end last is what the FC
+  holds.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from typing import Any
 import pytest
 
 from common import mavlink as ml
-from common.errors import MissionRefused
 from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import Sitl
 from missions import mission_path, read_mission_file
@@ -90,7 +90,10 @@ def test_three_vehicles_three_clients_at_once(tmp_path: Path) -> None:
             lk.close()
 
 
-def test_second_uploader_refused_first_completes(tmp_path: Path) -> None:
+def test_two_uploaders_at_once_each_completes_the_last_holds(tmp_path: Path) -> None:
+    """Two ground stations (the same ids, other addresses) upload at once: each has its own
+    transfer, so a second is not refused while the first is under way; the one to end last
+    is the mission."""
     a = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
     b = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)  # same ids, other address
     try:
@@ -102,14 +105,13 @@ def test_second_uploader_refused_first_completes(tmp_path: Path) -> None:
             ca.wait_heartbeat(30)
             cb.wait_heartbeat(30)
             mission = read_mission_file(mission_path("circle_land"))[0]
-            # A starts an upload and answers only the first request, then B tries.
+            # A starts an upload and answers only the first request, then B uploads whole.
             a.send(ml.mission_count(1, 1, len(mission)))
             req = ca.wait_for(lambda m: m.get_type() == "MISSION_REQUEST_INT", 3, "request 0")
             assert req.seq == 0
-            with pytest.raises(MissionRefused) as refused:
-                cb.mission_upload(mission[:2])
-            assert refused.value.result == ml.MAV_MISSION_DENIED
-            # A carries on from where it was and completes.
+            cb.mission_upload(mission[:2])
+            assert len(ca.mission_download()) == 2
+            # A starts again and completes: its mission is the one held.
             ca.mission_upload(mission)
             assert len(cb.mission_download()) == len(mission)
     finally:
