@@ -33,6 +33,9 @@ class Vehicle:
         target (host:port, an API such as MAVSDK listening there)."""
         self.tmp = tmp
         self.gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
+        # The plant's clock is held and run over a link of its own: on the GCS link the
+        # plant would become a peer, and every command sent there would reach it too.
+        self.clock_link = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=191)
         self.sitl = Sitl(tmp, pacing or ["--unpaced"], disturbance, start_paused=paused,
                          wait=wait, sensors=sensors, estimator=estimator,
                          plant_args=plant_args)
@@ -53,11 +56,15 @@ class Vehicle:
         return f"udpout:127.0.0.1:{self.v['listen']}"
 
     def resume(self) -> None:
-        resume_plant(self.gcs, self.v["plant_port"])
+        resume_plant(self.clock_link, self.v["plant_port"])
+
+    def pause(self) -> None:
+        resume_plant(self.clock_link, self.v["plant_port"], pause=True)
 
     def close(self) -> None:
         self.sitl.__exit__(None, None, None)
         self.gcs.close()
+        self.clock_link.close()
 
     def __enter__(self) -> Vehicle:
         return self

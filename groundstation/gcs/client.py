@@ -121,11 +121,16 @@ class MavClient:
 
         Raises CommandRefused unless ACCEPTED when ``require_accepted``; GcsTimeout if no ACK.
         """
+        def answer(m: MavMessage) -> bool:
+            # From the component asked: the simulator is a component of system 1 too, and
+            # a command that reached it (a link that also talks to it) is answered by it.
+            return m.get_type() == "COMMAND_ACK" and m.command == command and (
+                self.tc == 0 or m.get_srcComponent() == self.tc)
+
         for attempt in range(retries + 1):
             self.link.send(ml.command_long(self.ts, self.tc, command, params, attempt))
             try:
-                ack = self.wait_for(lambda m: m.get_type() == "COMMAND_ACK"
-                                    and m.command == command, timeout_s, f"ACK of {command}")
+                ack = self.wait_for(answer, timeout_s, f"ACK of {command}")
             except GcsTimeout:
                 continue
             result = int(ack.result)

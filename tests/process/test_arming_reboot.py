@@ -15,7 +15,6 @@ import pytest
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
-from groundstation.sitl.setup import resume_plant
 from missions.model import MissionItem
 from tests.sitl_helpers import Vehicle, quad_gcs
 
@@ -37,7 +36,7 @@ def _held_compare(veh: Vehicle) -> bool:
     answer must agree (DENIED with ``Preflight Fail:`` when the bit is clear). The clock
     runs on afterwards; True if the vehicle armed."""
     c = veh.client
-    resume_plant(veh.gcs, veh.v["plant_port"], pause=True)
+    veh.pause()
     try:
         _status(c)  # one sent before the hold may be in flight
         ready = bool(_status(c).onboard_control_sensors_health & PREARM)

@@ -16,7 +16,6 @@ from common.errors import CommandRefused
 from common.parameters import SPEC_BY_NAME
 from groundstation.gcs.client import MavClient
 from groundstation.sitl.launcher import Sitl, wait_armable
-from groundstation.sitl.setup import resume_plant
 from missions import Loop, mission_path, read_gains, read_mission_file
 from missions.model import MissionItem
 from tests.sitl_helpers import PSO, ROOT, Vehicle, quad_gcs
@@ -170,7 +169,7 @@ def test_on_the_ekf_a_crash_then_a_reboot_gives_a_vehicle_that_flies_the_next_mi
             MissionItem(ml.MAV_CMD_NAV_TAKEOFF, lat_deg=lat, lon_deg=lon, alt_m=2.0),
             MissionItem(ml.MAV_CMD_NAV_WAYPOINT, lat_deg=lat + 2e-5, lon_deg=lon, alt_m=2.0),
             MissionItem(ml.MAV_CMD_NAV_LAND, lat_deg=lat + 2e-5, lon_deg=lon, alt_m=0.0)))
-        resume_plant(veh.gcs, veh.v["plant_port"], pause=True)  # armed well before 30 s
+        veh.pause()  # armed well before 30 s
         try:
             c.arm()
             c.takeoff(5.0)

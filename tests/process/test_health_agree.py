@@ -18,7 +18,6 @@ import pytest
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
-from groundstation.sitl.setup import resume_plant
 from missions.model import MissionItem
 from tests.process.test_mavsdk import MavsdkClient, free_port
 from tests.sitl_helpers import Vehicle
@@ -85,7 +84,7 @@ def _held_agreement(veh: Vehicle, mav: MavsdkClient, label: str,
     must say the same. The clock runs on afterwards; ``flags`` (MAVSDK's, as last
     compared) updated; the pre-arm bit."""
     c = veh.client
-    resume_plant(veh.gcs, veh.v["plant_port"], pause=True)
+    veh.pause()
     try:
         _status(c)  # one sent before the hold may be in flight
         held = _status(c)
