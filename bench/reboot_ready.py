@@ -9,7 +9,8 @@ each reboot, once ready, the FC process's RSS and open file descriptors (psutil;
 PID: the FC restarts in its own process), so whatever a reboot leaves behind shows;
 ``--telemetry`` runs the FC with its Zenoh session on (no endpoints), as `up` does.
 
-    PYTHONPATH=. python bench/reboot_ready.py [--reboots 10] [--speed 1] [--telemetry]
+    PYTHONPATH=. python bench/reboot_ready.py [--reboots 10] [--speed 1 | --realtime]
+                                              [--telemetry]
 """
 
 from __future__ import annotations
@@ -111,10 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--reboots", type=int, default=10)
     p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--realtime", action="store_true",
+                   help="plant and FC in real time (their own clocks), as the soak runs them")
     p.add_argument("--telemetry", action="store_true", help="the FC's Zenoh session on")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="reboot-") as tmp:
-        rows = run(Path(tmp), a.reboots, ["--speed", str(a.speed)],
+        rows = run(Path(tmp), a.reboots, ["--realtime"] if a.realtime else
+                   ["--speed", str(a.speed)],
                    ZENOH_ON if a.telemetry else [])
     ready = [r for _, r, _, _ in rows[:-1]]
     print(f"ready after the reboot's ACK: median {statistics.median(ready):.2f} s, "

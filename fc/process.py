@@ -45,6 +45,7 @@ import signal
 import socket
 import sys
 import time
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
@@ -77,6 +78,7 @@ SPIN_RECENT_S = 0.01  # --spin-us: poll only if the last state came within this 
 REALTIME_RT_PRIORITY = 50  # real time: no telemetry thread or subscriber costs ticks (RESULTS)
 PLANT_HELLO_S = 0.2  # no plant talking to us: tell it we exist this often (wall, s)
 PLANT_RESET_WAIT_S = 1.0  # a reboot waits this long (wall) for the plant's reset answer
+OLD_BOOT_FREED_S = 3.0  # a reboot waits this long (wall) for the old boot to be freed
 
 
 class Observer(Protocol):
@@ -718,10 +720,30 @@ def main(argv: list[str] | None = None) -> int:
             return code
         argv = reboot_argv(argv, proc.listen.port if proc.listen is not None else None,
                            proc.setup.port if proc.setup is not None else None)
+        old = weakref.ref(proc)
         del proc
+        for sig in (signal.SIGTERM, signal.SIGINT):  # the old boot's handlers hold it
+            signal.signal(sig, signal.SIG_DFL)
         gc.unfreeze()  # the old FC's objects were frozen (prepare_realtime): let them go
-        gc.collect()
+        free_old_boot(old)
         print("fc: rebooting", file=sys.stderr, flush=True)
+
+
+def free_old_boot(old: weakref.ref[FcProcess]) -> None:
+    """Wait (bounded) until the old boot's objects are gone: its threads ended and its
+    cycles collected. The next boot freezes whatever exists (prepare_realtime), so an old
+    boot still held then (a thread not yet ended, zenoh not yet done with a callback) was
+    kept for good: 16 MB of tick record a reboot, in the soak."""
+    deadline = time.monotonic() + OLD_BOOT_FREED_S
+    while True:
+        gc.collect()
+        if old() is None:
+            return
+        if time.monotonic() >= deadline:
+            break
+        time.sleep(0.05)
+    print(f"fc: reboot: the previous boot still held after {OLD_BOOT_FREED_S:g} s: its memory "
+          "stays", file=sys.stderr, flush=True)
 
 
 def _run_once(a: argparse.Namespace) -> tuple[FcProcess, int]:

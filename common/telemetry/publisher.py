@@ -25,6 +25,7 @@ class VehiclePublisher:
         self.session = open_session(settings)
         self._pubs: dict[str, Any] = {}
         self._queryables: list[Any] = []
+        self._replies: dict[str, Callable[[], tuple[bytes, str]]] = {}
         try:
             for s in (*STREAMS.values(), TICK):
                 self._pubs[s.name] = self.session.declare_publisher(
@@ -43,10 +44,16 @@ class VehiclePublisher:
         """Declare a queryable on ``uav/<sysid>/<suffix>``; ``reply()`` -> (payload, encoding).
         It runs on a zenoh thread: it must only read."""
         k = key(self.sysid, suffix)
+        self._replies[k] = reply
+        replies = self._replies  # emptied by close(): zenoh may hold on_query for a while
 
         def on_query(q: Any) -> None:
+            answer = replies.get(k)
+            if answer is None:
+                q.reply_err(b"closed")
+                return
             try:
-                payload, enc = reply()
+                payload, enc = answer()
                 q.reply(k, payload, encoding=zenoh.Encoding(enc))
             except Exception as exc:  # noqa: BLE001 (an answer, not a crash of the FC)
                 q.reply_err(repr(exc).encode())
@@ -55,10 +62,11 @@ class VehiclePublisher:
 
     def close(self) -> None:
         """Undeclare everything, then close the session. The queryables go first and by
-        name: zenoh holds their callbacks, which hold whoever answers (the FC), a cycle
-        Python's collector cannot see through; left to the session's close, an FC rebooted
-        in its process kept the old one alive, with its session's shared-memory file
-        (one more fd a reboot)."""
+        name, and their answers are let go: zenoh holds their callbacks (for a while even
+        after the undeclare), which held whoever answers (the FC), a cycle Python's
+        collector cannot see through; an FC rebooted in its process kept the old one alive,
+        with its session's shared-memory file (one more fd a reboot) and its tick record."""
+        self._replies.clear()
         try:
             for q in self._queryables:
                 q.undeclare()
