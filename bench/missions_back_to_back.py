@@ -179,6 +179,17 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+def upload_short_mission(gcs: Gcs) -> tuple[float, float]:
+    """The vehicle's home (lat, lon deg), from its first GLOBAL_POSITION_INT, and the short
+    mission there uploaded."""
+    pos = gcs.recv(["GLOBAL_POSITION_INT"], 30.0)
+    if pos is None:
+        raise TimeoutError("no GLOBAL_POSITION_INT within 30 s")
+    home = (pos.lat * 1e-7, pos.lon * 1e-7)
+    gcs.upload(short_mission(*home))
+    return home
+
+
 def fly_missions(workdir: Path, n: int, pacing: list[str], report: Any = print) -> list[Flown]:
     """Start a vehicle in ``workdir``, fly ``n`` missions back to back, stop it (by PID)."""
     port = free_udp_port()
@@ -186,11 +197,7 @@ def fly_missions(workdir: Path, n: int, pacing: list[str], report: Any = print) 
         sitl.add_vehicle(1, f"127.0.0.1:{port}", "none")
         gcs = Gcs(port)
         try:
-            pos = gcs.recv(["GLOBAL_POSITION_INT"], 30.0)
-            if pos is None:
-                raise TimeoutError("no GLOBAL_POSITION_INT within 30 s")
-            home = (pos.lat * 1e-7, pos.lon * 1e-7)
-            gcs.upload(short_mission(*home))
+            home = upload_short_mission(gcs)
             out = []
             for i in range(n):
                 flown = fly_one(gcs, home)

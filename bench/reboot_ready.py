@@ -30,7 +30,7 @@ from bench.missions_back_to_back import (
     Gcs,
     fly_one,
     free_udp_port,
-    short_mission,
+    upload_short_mission,
     wait_ready,
 )
 from groundstation.sitl.launcher import Sitl
@@ -86,11 +86,7 @@ def run(workdir: Path, n: int, pacing: list[str],
         fc = psutil.Process(v["fc"].pid)
         gcs = Gcs(port)
         try:
-            pos = gcs.recv(["GLOBAL_POSITION_INT"], 30.0)
-            if pos is None:
-                raise TimeoutError("no GLOBAL_POSITION_INT within 30 s")
-            home = (pos.lat * 1e-7, pos.lon * 1e-7)
-            gcs.upload(short_mission(*home))
+            home = upload_short_mission(gcs)
             for i in range(n + 1):
                 flown = fly_one(gcs, home)
                 mem = (fc.memory_info().rss / 2**20, fc.num_fds())
