@@ -617,6 +617,14 @@ def schedule(total_s: float) -> list[tuple[float, str]]:
     return sorted(events)
 
 
+def reboot(client: MavClient, rec: Recorder, what: str) -> None:
+    """Reboot the vehicle and wait until it is ready to arm again (or say it is not)."""
+    client.reboot()
+    pump(client, 3.0)
+    if not wait_ready(client):
+        rec.event(f"not ready after {what}")
+
+
 def recover(client: MavClient, rec: Recorder, why: str) -> None:
     """Ready to arm again: wait, then reboot if it does not come (the user's way)."""
     if wait_ready(client, 30.0):
@@ -624,10 +632,7 @@ def recover(client: MavClient, rec: Recorder, why: str) -> None:
     rec.event(f"reboot ({why})")
     if not wait_landed(client, 1.0):
         client.disarm(force=True)
-    client.reboot()
-    pump(client, 3.0)
-    if not wait_ready(client):
-        rec.event("not ready after the reboot")
+    reboot(client, rec, "the reboot")
 
 
 def fill_disk(rig: Rig, client: MavClient, rec: Recorder, out: dict[str, Any]) -> None:
@@ -651,10 +656,7 @@ def fill_disk(rig: Rig, client: MavClient, rec: Recorder, out: dict[str, Any]) -
     finally:
         rig.disk_full(False)
     rec.event("disk freed, reboot")
-    client.reboot()
-    pump(client, 3.0)
-    if not wait_ready(client):
-        rec.event("not ready after the disk fill's reboot")
+    reboot(client, rec, "the disk fill's reboot")
 
 
 # --- the run ------------------------------------------------------------------------------
@@ -704,10 +706,7 @@ def do_event(run: Run, kind: str) -> None:
         set_witness(run)
     elif kind == "reboot":
         rec.event("reboot")
-        run.client.reboot()
-        pump(run.client, 3.0)
-        if not wait_ready(run.client):
-            rec.event("not ready after the reboot")
+        reboot(run.client, rec, "the reboot")
     elif kind == "plant_ground":
         rec.event("plant killed on the ground")
         run.rig.restart_plant(2.0)
