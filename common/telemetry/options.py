@@ -16,9 +16,13 @@ from common.telemetry.schema import TICK_STREAMS, TelemetryConfigError
 
 DEFAULT_HUB = "tcp/127.0.0.1:7447"
 DEFAULT_LEASE_MS = 1000
-# A put that meets a full transmit queue waits this long (us) before it is dropped (zenoh's
-# default is 1000 us; the publisher thread should not sit on a stalled link that long).
-WAIT_BEFORE_DROP_US = 100
+# A put that meets a full transmit queue waits this long (us) before zenoh drops it. A drop
+# inside zenoh is counted nowhere; a wait on the FC's publisher thread (off the control path)
+# fills the FC's own queue instead, whose drops it counts. At 100 us a loaded 2-core machine
+# lost samples in lockstep through two routers (7 of 14694 in CI); zenoh's default, 1000 us,
+# at the FC and 5000 us at a router (a hub: a descheduled hop must not drop) lost none.
+WAIT_BEFORE_DROP_US = 1000
+ROUTER_WAIT_BEFORE_DROP_US = 5000
 
 
 _ENDPOINT = re.compile(r"^(tcp|udp|quic|tls)/(\[[0-9a-fA-F:]+\]|[^:/\[\]]+):(\d{1,5})$")
@@ -75,7 +79,8 @@ class ZenohSettings:
             "transport": {"link": {"tx": {
                 "lease": self.lease_ms, "keep_alive": 4,
                 "queue": {"congestion_control": {"drop": {
-                    "wait_before_drop": WAIT_BEFORE_DROP_US}}}}}},
+                    "wait_before_drop": (ROUTER_WAIT_BEFORE_DROP_US if self.mode == "router"
+                                         else WAIT_BEFORE_DROP_US)}}}}}},
         }
 
 
