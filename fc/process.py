@@ -62,6 +62,7 @@ from common.clock import (
 )
 from common.frames import DEFAULT_HOME, Home
 from common.mavlink.transport import MultiLink
+from common.memory import release_freed_heap
 from common.telemetry import fc_options
 from fc import telemetry
 from fc.vehicle.failsafes import LockstepLoss
@@ -726,7 +727,8 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, signal.SIG_DFL)
         gc.unfreeze()  # the old FC's objects were frozen (prepare_realtime): let them go
         free_old_boot(old)
-        print("fc: rebooting", file=sys.stderr, flush=True)
+        # The freed boot's chunks stay in glibc's arenas unless given back (common/memory).
+        print(f"fc: rebooting: {release_freed_heap()}", file=sys.stderr, flush=True)
 
 
 def free_old_boot(old: weakref.ref[FcProcess]) -> None:

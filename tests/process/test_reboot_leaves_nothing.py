@@ -4,10 +4,12 @@ times; after each, the old boot's objects are freed before the new one starts (t
 so if they are not: "previous boot still held"), and its open file descriptors are the
 same. Before, the old boot was kept by the signal handlers' closures and by zenoh's hold on
 the queryables' callbacks: the soak's RSS grew 15 MB (the tick record) at some reboots and
-its fds by one at each."""
+its fds by one at each. The freed heap goes back to the system (malloc_trim): the RSS at
+which each reboot ends is the same."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import psutil
@@ -40,3 +42,7 @@ def test_reboots_in_real_time_free_the_old_boot_and_keep_the_fds(tmp_path: Path)
     assert said.count("fc: rebooting") == REBOOTS, said[-2000:]
     assert "previous boot still held" not in said, said[-2000:]
     assert len(set(fds)) == 1, fds
+    # The freed boot's heap is handed back: the RSS each reboot ends at is the same. Before
+    # malloc_trim, glibc kept the 15 MB tick record of every boot after the first resident.
+    after = [float(m) for m in re.findall(r"-> ([0-9.]+) MiB after malloc_trim", said)]
+    assert len(after) == REBOOTS and max(after) - min(after) < 2.0, after
