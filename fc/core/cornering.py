@@ -364,8 +364,9 @@ def join(p0: FloatArray, v0: FloatArray, a0: FloatArray, target: FloatArray,
     """The piece from the state (``p0`` m, ``v0`` m/s, ``a0`` m/s^2, ENU) in force to straight
     flight towards ``target`` (its end velocity points at it, its end acceleration is zero),
     within the limits: the acceleration in force ramps out while the velocity turns onto
-    the line, keeping the speed it is heading for, (v0 + a0 dur / 2) along the line. None if
-    that is a stop or overshoots the target."""
+    the line, keeping the speed it is heading for, (v0 + a0 dur / 2) along the line, at
+    most the line's own limit (:func:`axis_limits`). None if that is a stop or overshoots
+    the target."""
     def dv_at(dur: float) -> FloatArray | None:
         # The end point is c + s dur / 2 u with c independent of u: u points from c at it.
         c = p0 + 0.5 * dur * v0 + dur * dur / 12.0 * a0
@@ -374,7 +375,9 @@ def join(p0: FloatArray, v0: FloatArray, a0: FloatArray, target: FloatArray,
         if n < 1e-6:
             return None
         u = d / n
-        s = float((v0 + 0.5 * dur * a0) @ u)
+        # Not above the line's own speed limit: a descent that steepens the path would
+        # otherwise end the join faster down than MPC_Z_VEL_MAX_DN (hypothesis found one).
+        s = min(float((v0 + 0.5 * dur * a0) @ u), axis_limits(u, math.inf, lim)[0])
         if s < STOP_SPEED_MPS or 0.5 * s * dur >= n:
             return None
         return s * u - v0

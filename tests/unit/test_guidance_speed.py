@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from common.airframe import QuadParams
@@ -352,6 +352,8 @@ def test_a_switch_from_any_source_continues_its_velocity(before, switch) -> None
 @given(wps=st.lists(st.tuples(_xy, _xy, st.floats(2.0, 30.0)), min_size=1, max_size=3),
        speed=st.floats(1.0, 12.0), heading=st.floats(-math.pi, math.pi),
        v_start=st.floats(0.0, 10.0), vz_start=st.floats(-1.5, 3.0))
+# Found in CI: the join onto a steeper descent ended at 1.52 m/s down (limit 1.5).
+@example(wps=[(0.0, 11.0, 2.0)], speed=1.0, heading=2.0, v_start=4.0, vz_start=0.0)
 def test_property_a_plan_from_a_velocity_continues_it_within_the_limits(  # type: ignore[no-untyped-def]
         wps, speed, heading, v_start, vz_start) -> None:
     cfg = GuidanceConfig(traj=1)
