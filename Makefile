@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv warm test test-envelope demo lint typecheck bench clean
+.PHONY: venv warm test test-soak test-envelope demo lint typecheck bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -20,7 +20,11 @@ warm: $(STAMP)
 	$(BIN)/python -m groundstation.warm
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not envelope" --durations=10
+	$(BIN)/python -m pytest -q -m "not envelope and not soak" --durations=10
+
+# The three-minute soak in real time: its own step in CI (.ci/run), with its own budget.
+test-soak: $(STAMP)
+	$(BIN)/python -m pytest -q -m soak --durations=3
 
 test-envelope: $(STAMP)
 	$(BIN)/python -m pytest -q -m envelope
