@@ -85,6 +85,15 @@ class MavClient:
         pairs = zip(reversed(self.statustexts), reversed(self.severities))  # noqa: B905
         return tuple(reversed([t for t, sev in pairs if sev <= severity]))
 
+    def reason(self, *names: str) -> str:
+        """The newest kept STATUSTEXT that names one of ``names`` (case-insensitive), else the
+        newest: a vehicle tells every ground station its refusals, so with other clients
+        about (a fuzzer, in the soak) the newest text may answer someone else."""
+        for text in reversed(self.statustexts):
+            if any(n.lower() in text.lower() for n in names):
+                return text
+        return self.statustexts[-1] if self.statustexts else ""
+
     def wait_for(self, pred: Predicate, timeout_s: float, what: str) -> MavMessage:
         """The first message from the vehicle, addressed to us, for which ``pred`` holds."""
         deadline = time.monotonic() + timeout_s
@@ -218,7 +227,7 @@ class MavClient:
                 while echo != want and not (math.isnan(echo) and math.isnan(value)):
                     left = grace - time.monotonic()
                     if left <= 0:
-                        why = self.statustexts[-1] if self.statustexts else ""
+                        why = self.reason(name)
                         raise ParamRefused(name, value, echo, f"parameter {name}: asked "
                                            f"{value!r}, vehicle kept {echo!r}"
                                            + (f" ({why})" if why else ""))
@@ -262,7 +271,7 @@ class MavClient:
 
     def _mission_ack(self, m: MavMessage, what: str = "mission") -> None:
         if int(m.type) != ml.MAV_MISSION_ACCEPTED:
-            why = self.statustexts[-1] if self.statustexts else ""
+            why = self.reason(what)
             raise MissionRefused(int(m.type), f"{what} refused: MAV_MISSION_RESULT {m.type}"
                                  + (f" ({why})" if why else ""))
 

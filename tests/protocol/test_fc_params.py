@@ -102,6 +102,30 @@ def test_param_list_read_set_through_client():
         assert v.svc.params.unknown_reads == 1 and v.svc.params.unknown_sets == 1
 
 
+def test_a_refused_set_gives_its_own_reason_while_another_client_is_refused_too():
+    # The vehicle tells every link its refusals; the soak's fuzzer made "the newest text"
+    # someone else's. The reason given is the newest text that names the parameter.
+    with Vehicle() as v:
+        c, other = v.client(), v.client(sysid=200)
+        stop = threading.Event()
+
+        def refused_elsewhere() -> None:
+            while not stop.is_set():
+                other.link.send(ml.param_set(1, 1, "SMC_K_Z", -1.0))
+                time.sleep(0.01)
+
+        t = threading.Thread(target=refused_elsewhere, daemon=True)
+        t.start()
+        try:
+            with pytest.raises(ParamRefused) as err:
+                c.param_set("SMC_K_X", -3.0)
+        finally:
+            stop.set()
+            t.join(2.0)
+        assert any("SMC_K_Z" in text for text in c.statustexts)  # the other's were heard
+        assert "SMC_K_X" in str(err.value).split("(", 1)[1], str(err.value)
+
+
 def test_param_index_consistency_and_float32_bounds():
     reg = ParamRegistry(None)
     a, b = ml.MemoryLink.pair(1, 1, 255, 190)
