@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -22,15 +21,10 @@ from pathlib import Path
 
 from bench.missions_back_to_back import PREARM, Gcs, free_udp_port
 from bench.reboot_ready import fast_status
+from bench.soak import free_tcp_port
 
 READY_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 20.0
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _lines(proc: subprocess.Popen[str], t0: float, out: list[tuple[float, str]]) -> None:
