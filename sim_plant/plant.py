@@ -260,6 +260,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                          "MAV_CMD_DO_PAUSE_CONTINUE would there (continue with it): a "
                          "launcher holds the flight at a known instant, not at whenever "
                          "its pause arrived")
+    ap.add_argument("--ground-unpaced-s", type=float, default=0.0, metavar="T",
+                    help="lockstep at --speed: run unpaced while the rotors are stopped (the "
+                         "FC disarmed on the ground) until sim time T s, then paced: the "
+                         "FC's estimator aligns in a fraction of T in wall time (0: paced "
+                         "from the start)")
     ap.add_argument("--float32-state", action="store_true",
                     help="send only the standard float32 HIL messages, not STATE64")
     ap.add_argument("--max-sim-s", type=float, default=math.inf, help="stop after this sim time")
@@ -286,7 +291,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def _checked(ap: argparse.ArgumentParser, a: argparse.Namespace) -> argparse.Namespace:
     """The parsed options checked and turned into what the plant takes (exits on a bad one)."""
-    for option, t in (("--inject-nan-at-s", a.inject_nan_at_s), ("--hold-at-s", a.hold_at_s)):
+    for option, t in (("--inject-nan-at-s", a.inject_nan_at_s), ("--hold-at-s", a.hold_at_s),
+                      ("--ground-unpaced-s", a.ground_unpaced_s)):
         if t is not None and not (math.isfinite(t) and t >= 0):
             ap.error(f"{option} {t!r}: a sim time >= 0 s is needed")
     try:
@@ -377,8 +383,8 @@ def run(argv: list[str] | None = None) -> int:
         print(f"plant: FC at {fc_addr[0]}:{fc_addr[1]}", file=sys.stderr, flush=True)
         if a.realtime:
             return _realtime(plant, sock, fc_addr, stop, a.max_sim_s)
-        return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s,
-                         None if a.unpaced else a.speed, a.spin_us * 1e-6)
+        return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s, _pacer(a),
+                         a.spin_us * 1e-6)
 
 
 def _serve_tcp(plant: Plant, a: argparse.Namespace, stop: dict[str, bool]) -> int:
@@ -399,8 +405,12 @@ def _serve_tcp(plant: Plant, a: argparse.Namespace, stop: dict[str, bool]) -> in
             return 0
         print(f"plant: autopilot connected on tcp:{sock.addr[0]}:{sock.port}", file=sys.stderr,
               flush=True)
-        return _lockstep(plant, sock, sock.addr, stop, a.max_sim_s,
-                         None if a.unpaced else a.speed, 0.0)
+        return _lockstep(plant, sock, sock.addr, stop, a.max_sim_s, _pacer(a), 0.0)
+
+
+def _pacer(a: argparse.Namespace) -> LockstepPacer:
+    return LockstepPacer(None if a.unpaced else a.speed,
+                         int(math.ceil(a.ground_unpaced_s * 1e6)))
 
 
 def _udp(addr: object) -> tuple[str, int]:
@@ -440,12 +450,45 @@ def _control_message(plant: Plant, sock: link.UdpLink | link.TcpLink, msg: objec
     return True
 
 
+class LockstepPacer:
+    """Lockstep's pace: sim time at ``speed`` x wall time (None: unpaced), after a start on
+    the ground that runs unpaced up to sim time ``ground_until_us`` while the rotors are
+    stopped (the FC disarmed): its estimator aligns in a fraction of that in wall time,
+    and it is the same flight at any pace. A reset (the FC rebooted) starts on the ground
+    again; a pause starts the pace again from where it holds."""
+
+    def __init__(self, speed: float | None, ground_until_us: int = 0) -> None:
+        self.speed = speed
+        self.ground_until_us = ground_until_us
+        self.on_ground = ground_until_us > 0
+        self.wall0 = time.monotonic()
+        self.sim0_s = 0.0
+
+    def restart(self, sim_s: float, reset: bool = False) -> None:
+        """Pace from ``sim_s`` now (a reset: after the ground start again)."""
+        self.wall0, self.sim0_s = time.monotonic(), sim_s
+        if reset:
+            self.on_ground = self.ground_until_us > 0
+
+    def wait(self, plant: Plant) -> None:
+        """After a step: sleep until wall time catches up with sim time at the pace."""
+        if self.speed is None:
+            return
+        if self.on_ground:
+            if plant.t_us < self.ground_until_us and not plant.omega.any():
+                return
+            self.on_ground = False
+            self.restart(plant.k * plant.dt)
+        ahead = (plant.k * plant.dt - self.sim0_s) / self.speed - \
+            (time.monotonic() - self.wall0)
+        if ahead > 0:
+            time.sleep(ahead)
+
+
 def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[str, int],
-              stop: dict[str, bool],
-              max_sim_s: float, speed: float | None, spin_s: float = 0.0) -> int:
-    wall0 = time.monotonic()
-    sim0 = 0.0
-    last_answer = wall0
+              stop: dict[str, bool], max_sim_s: float, pacer: LockstepPacer,
+              spin_s: float = 0.0) -> int:
+    last_answer = time.monotonic()
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
         t_us = plant.t_us
         if plant.hold_at_us is not None and t_us >= plant.hold_at_us:
@@ -463,7 +506,8 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
                 addr = _udp(addr)
                 if _control_message(plant, sock, msg, addr):
                     if plant.k == 0:  # reset: the state to answer is the start state
-                        t_us, wall0, sim0 = plant.t_us, time.monotonic(), 0.0
+                        t_us = plant.t_us
+                        pacer.restart(0.0, reset=True)
                     continue
                 if msg.get_type() == "HEARTBEAT" and addr != fc_addr and \
                         time.monotonic() - last_answer > FC_SILENT_S:
@@ -485,14 +529,11 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
                 _send_state(plant, sock, fc_addr)
                 sent = time.monotonic()
             if plant.paused:
-                wall0, sim0 = time.monotonic(), plant.k * plant.dt
+                pacer.restart(plant.k * plant.dt)
         if not answered:
             break
         plant.advance()
-        if speed is not None:
-            ahead = (plant.k * plant.dt - sim0) / speed - (time.monotonic() - wall0)
-            if ahead > 0:
-                time.sleep(ahead)
+        pacer.wait(plant)
     return 0
 
 

@@ -92,14 +92,23 @@ from common.mavlink.modes import (
     px4_decode_custom_mode,
 )
 from common.mavlink.tlog import TlogWriter, read_tlog
-from common.mavlink.transport import Addr, Link, MemoryLink, TcpLink, UdpLink, parse_tcp_url
+from common.mavlink.transport import (
+    Addr,
+    Link,
+    MemoryLink,
+    TcpLink,
+    UdpLink,
+    free_udp_port,
+    parse_tcp_url,
+)
 
 __all__ = [
     # codec ("mavlink" is the dialect module, for the fuzzers that compare with pymavlink)
     "LinkStats", "MavMessage", "crc_extra", "mavlink", "message_from_fields",
     "signing_timestamp_now",
     # transport and tlog
-    "Addr", "Link", "MemoryLink", "TcpLink", "UdpLink", "TlogWriter", "parse_tcp_url",
+    "Addr", "Link", "MemoryLink", "TcpLink", "UdpLink", "TlogWriter", "free_udp_port",
+    "parse_tcp_url",
     "read_tlog",
     # modes
     "PX4_AUTO_LAND", "PX4_AUTO_LOITER", "PX4_AUTO_MISSION", "PX4_AUTO_RTL", "PX4_AUTO_TAKEOFF",

@@ -255,6 +255,15 @@ class UdpLink:
         self.close()
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago, for a child started with it, so
+    that its peer can be started at the same time instead of after the child's READY (a
+    port taken in between makes the child fail to bind and say so)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def parse_tcp_url(text: str) -> tuple[str, int]:
     """``tcp:HOST:PORT`` (PX4's simulator address, e.g. tcp:127.0.0.1:4560) -> (host, port),
     loopback only; ValueError saying what is expected otherwise."""

@@ -94,6 +94,10 @@ SIMULATOR_READY_S = 180.0  # an FC waits for its simulator to listen before it i
 # run, so the flight is the same bit for bit (it started when the vehicle was seen ready,
 # which a machine's load moved by a few ticks).
 EKF_HOLD_S = 5.0
+# `up` at --speed: sim s run unpaced on the ground first. The EKF aligns by about 3.1 s of
+# sim time (bench/RESULTS.md, issue 23 item 3); 5 s leaves it margin for another seed or
+# sensor profile, at a cost of a few tenths of a second of wall time.
+UP_GROUND_UNPACED_S = 5.0
 HOLD_SEEN_S = 60.0  # wall s for the FC's clock to reach EKF_HOLD_S
 HELD_READY_S = 3.0  # wall s, the clock held, for the pre-arm check to be seen healthy
 SPIN_US = 1000
@@ -146,58 +150,73 @@ class Sitl:
     def add_vehicle(self, sysid: int, gcs_target: str, api_target: str,
                     params: dict[str, float] | None = None,
                     fc_args: list[str] | None = None, listen: int = 0) -> dict[str, Any]:
-        """Start one plant+FC pair. ``params`` (a `.parm` file's) go to the plant here; the
-        caller loads them into the FC over MAVLink (:func:`load_params`) once it is up."""
+        """Start one plant+FC pair and wait for both. ``params`` (a `.parm` file's) go to the
+        plant here; the caller loads them into the FC over MAVLink (:func:`load_params`)
+        once it is up."""
+        return self.vehicle_ready(self.spawn_vehicle(sysid, gcs_target, api_target, params,
+                                                     fc_args, listen))
+
+    def spawn_vehicle(self, sysid: int, gcs_target: str, api_target: str,
+                      params: dict[str, float] | None = None,
+                      fc_args: list[str] | None = None, listen: int = 0) -> dict[str, Any]:
+        """Start one plant+FC pair side by side (the plant on a port chosen here, so the FC
+        need not wait for its READY) and return without waiting: :meth:`vehicle_ready`."""
         vdir = self.workdir / f"vehicle{sysid}"
         vdir.mkdir(parents=True, exist_ok=True)
+        if self.simulator is not None:
+            return self._spawn_fc(sysid, gcs_target, api_target, fc_args, listen, vdir)
+        plant_cpu, fc_cpu, spin = self._placement(sysid)
+        plant_port = ml.free_udp_port()
         plant_params = [f"--param={name}={value!r}" for name, value in (params or {}).items()]
         paused = ["--start-paused"] if self.start_paused else []
-        spin: list[str] = []
-        if self.realtime or not self.pin_cpus:
-            plant_cpu = fc_cpu = None
-        elif self.wait == "spin":  # a CPU each
-            plant_cpu, fc_cpu = 2 * (sysid - 1), 2 * (sysid - 1) + 1
-            spin = ["--spin-us", str(SPIN_US)]
-        else:  # a lockstep pair shares one CPU
-            plant_cpu = fc_cpu = sysid - 1
-        if self.simulator is not None:
-            return self._add_fc(sysid, gcs_target, api_target, fc_args, listen, vdir)
-        plant = procs.start(f"plant{sysid}", ["sim_plant", "--port", "0", *self.pacing, *paused,
-                                              "--disturbance", self.disturbance, *spin,
-                                              *self.plant_args, "--sensor-seed",
-                                              str(self.sensor_seed + sysid - 1),
-                                              *plant_params], vdir,
-                            cpu=plant_cpu)
+        plant = procs.launch(f"plant{sysid}", ["sim_plant", "--port", str(plant_port),
+                                               *self.pacing, *paused, "--disturbance",
+                                               self.disturbance, *spin, *self.plant_args,
+                                               "--sensor-seed",
+                                               str(self.sensor_seed + sysid - 1),
+                                               *plant_params], vdir, cpu=plant_cpu)
         self.children.append(plant)
-        fc = procs.start(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant.ready['port']}",
-                                        "--sysid", str(sysid), "--gcs-target", gcs_target,
-                                        "--api-target", api_target, "--listen", str(listen),
-                                        "--state-dir", str(vdir), *spin, *self.fc_args,
-                                        *(fc_args or [])], vdir, cpu=fc_cpu)
+        fc = procs.launch(f"fc{sysid}", ["fc", "--plant", f"127.0.0.1:{plant_port}",
+                                         "--sysid", str(sysid), "--gcs-target", gcs_target,
+                                         "--api-target", api_target, "--listen", str(listen),
+                                         "--state-dir", str(vdir), *spin, *self.fc_args,
+                                         *(fc_args or [])], vdir, cpu=fc_cpu)
         self.children.append(fc)
-        v = {"sysid": sysid, "plant": plant, "plant_port": int(plant.ready["port"]), "fc": fc,
-             "dir": vdir, "log": fc.ready["log"],
-             "listen": fc.ready["listen"], "gcs": gcs_target, "api": api_target}
+        return {"sysid": sysid, "plant": plant, "plant_port": plant_port, "fc": fc,
+                "dir": vdir, "gcs": gcs_target, "api": api_target}
+
+    def vehicle_ready(self, v: dict[str, Any]) -> dict[str, Any]:
+        """Wait for a spawned vehicle's children to say READY; the vehicle, now listed."""
+        if v["plant"] is not None:
+            v["plant"].wait_ready()
+        timeout_s = SIMULATOR_READY_S if v["plant"] is None else procs.READY_TIMEOUT_S
+        ready = v["fc"].wait_ready(timeout_s)
+        v.update(log=ready["log"], listen=ready["listen"])
         self.vehicles.append(v)
         return v
 
-    def _add_fc(self, sysid: int, gcs_target: str, api_target: str, fc_args: list[str] | None,
-                listen: int, vdir: Path) -> dict[str, Any]:
+    def _placement(self, sysid: int) -> tuple[int | None, int | None, list[str]]:
+        """(the plant's CPU, the FC's CPU, the spin options): a CPU each when they poll, one
+        for the pair when they sleep, none in real time (bench/RESULTS.md)."""
+        if self.realtime or not self.pin_cpus:
+            return None, None, []
+        if self.wait == "spin":
+            return 2 * (sysid - 1), 2 * (sysid - 1) + 1, ["--spin-us", str(SPIN_US)]
+        return sysid - 1, sysid - 1, []
+
+    def _spawn_fc(self, sysid: int, gcs_target: str, api_target: str,
+                  fc_args: list[str] | None, listen: int, vdir: Path) -> dict[str, Any]:
         """An FC for the simulator's instance ``sysid`` (no plant of ours)."""
         assert self.simulator is not None
         host, port = self.simulator
         sim = f"tcp:{host}:{port + sysid - 1}"
-        fc = procs.start(f"fc{sysid}", ["fc", "--simulator", sim, "--sysid", str(sysid),
-                                        "--gcs-target", gcs_target, "--api-target",
-                                        api_target, "--listen", str(listen), "--state-dir",
-                                        str(vdir), *self.fc_args, *(fc_args or [])], vdir,
-                         timeout_s=SIMULATOR_READY_S)
+        fc = procs.launch(f"fc{sysid}", ["fc", "--simulator", sim, "--sysid", str(sysid),
+                                         "--gcs-target", gcs_target, "--api-target",
+                                         api_target, "--listen", str(listen), "--state-dir",
+                                         str(vdir), *self.fc_args, *(fc_args or [])], vdir)
         self.children.append(fc)
-        v = {"sysid": sysid, "plant": None, "plant_port": None, "simulator": sim, "fc": fc,
-             "dir": vdir, "log": fc.ready["log"], "listen": fc.ready["listen"],
-             "gcs": gcs_target, "api": api_target}
-        self.vehicles.append(v)
-        return v
+        return {"sysid": sysid, "plant": None, "plant_port": None, "simulator": sim, "fc": fc,
+                "dir": vdir, "gcs": gcs_target, "api": api_target}
 
     def __enter__(self) -> Sitl:
         return self
@@ -237,8 +256,23 @@ def _pids(v: dict[str, Any]) -> str:
 
 # --- up ---------------------------------------------------------------------------------------
 
+def _up_pacing(a: argparse.Namespace) -> list[str]:
+    """The plants' pacing for `up`: unpaced, or at --speed after the unpaced start on the
+    ground (sim_plant --ground-unpaced-s); ValueError for a ground start that would do
+    nothing as combined."""
+    if "ground_unpaced_s" in a.given and (a.unpaced or a.simulator):
+        why = "--unpaced runs unpaced throughout" if a.unpaced else \
+            "--simulator: that simulator keeps its own pace"
+        raise ValueError(f"--ground-unpaced-s: {why}")
+    if not math.isfinite(a.ground_unpaced_s) or a.ground_unpaced_s < 0:
+        raise ValueError(f"--ground-unpaced-s {a.ground_unpaced_s!r}: a sim time >= 0 s")
+    if a.unpaced:
+        return ["--unpaced"]
+    return ["--speed", str(a.speed), "--ground-unpaced-s", str(a.ground_unpaced_s)]
+
+
 def cmd_up(a: argparse.Namespace, console: Console) -> int:
-    pacing = ["--unpaced"] if a.unpaced else ["--speed", str(a.speed)]
+    pacing = _up_pacing(a)
     params = _with_airframe(with_controller(gain_file(a.gains) if a.gains else None,
                                             a.controller), a.airframe)
     workdir = Path(a.state_dir)
@@ -257,37 +291,18 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
               vehicles=a.vehicles, simulator=a.simulator,
               **sensor_cli.sitl_options(a)) as sitl:
+        router = None
         if (hub := telemetry_hub.hub_endpoints(a)) is not None:  # + --zenoh-listen
-            router = telemetry_hub.start_hub(hub, workdir)
-            sitl.children.append(router)  # stopped last, after the vehicles
+            router = telemetry_hub.launch_hub(hub, workdir)
+            sitl.children.insert(0, router)  # stopped last, after the vehicles
+        # Every child starts at once (none needs another's READY): the hub, then each
+        # vehicle's plant and FC; then each is waited for in turn.
+        spawned = [_spawn_up_vehicle(a, sitl, i, params) for i in range(1, a.vehicles + 1)]
+        if router is not None:
+            telemetry_hub.hub_ready(router, hub)
             print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)
-        for i in range(1, a.vehicles + 1):
-            # As PX4 SITL instance i-1: the GCS port shared (vehicles told apart by sysid),
-            # the API port and the listen port offset by the instance number.
-            listen = a.listen_base + i - 1 if a.listen_base else 0
-            dropped = launcher_signing.drop_if_asked(workdir / f"vehicle{i}", a.no_signing)
-            v = sitl.add_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
-                                 listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1)
-                                 + telemetry_hub.fc_connect(a))
-            if key is not None:
-                launcher_signing.hand_over_key(int(v["fc"].ready["setup"]), i, key)
-            print(launcher_signing.vehicle_line(i, v["dir"], v["fc"].ready.get("signing", "?"),
-                                                a.signing_key, dropped), flush=True)
-            if params is not None:
-                with ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", int(v["listen"])),
-                                sysid=255, compid=190) as lk:
-                    if key is not None:
-                        lk.enable_signing(key)
-                    client = MavClient(lk, i)
-                    client.wait_heartbeat(30.0)
-                    load_params(client, params)
-            # Plain print, one line per vehicle: scripts read these lines.
-            print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
-                  f"udpin:{v['gcs']}) and API {v['api']}; listens on "
-                  f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; {_pids(v)}"
-                  f"{telemetry_hub.note(a, i - 1)}"
-                  + (f"; {len(params)} parameters of {a.gains} loaded" if params else ""),
-                  flush=True)
+        for i, pending in enumerate(spawned, start=1):
+            _up_vehicle_ready(a, sitl, i, pending, params, key)
         print("SITL up; Ctrl-C stops every process", flush=True)
         while not stop["flag"]:
             for c in sitl.children:
@@ -297,6 +312,45 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
                     return 1
             time.sleep(0.2)
     return 0
+
+
+def _spawn_up_vehicle(a: argparse.Namespace, sitl: Sitl, i: int,
+                      params: dict[str, float] | None) -> dict[str, Any]:
+    """Vehicle ``i``'s children started, as PX4 SITL instance i-1: the GCS port shared
+    (vehicles told apart by sysid), the API port and the listen port offset by i - 1.
+    A stored key --no-signing drops goes before its FC starts (and reads it)."""
+    listen = a.listen_base + i - 1 if a.listen_base else 0
+    dropped = launcher_signing.drop_if_asked(sitl.workdir / f"vehicle{i}", a.no_signing)
+    pending = sitl.spawn_vehicle(i, a.gcs_target, f"127.0.0.1:{a.api_base + i - 1}", params,
+                                 listen=listen, fc_args=fc_telemetry.forward_argv(a, i - 1)
+                                 + telemetry_hub.fc_connect(a))
+    pending["dropped"] = dropped
+    return pending
+
+
+def _up_vehicle_ready(a: argparse.Namespace, sitl: Sitl, i: int, pending: dict[str, Any],
+                      params: dict[str, float] | None, key: bytes | None) -> None:
+    """Vehicle ``i`` waited for, given its key and gains, and said (one plain line each:
+    scripts read them)."""
+    v = sitl.vehicle_ready(pending)
+    if key is not None:
+        launcher_signing.hand_over_key(int(v["fc"].ready["setup"]), i, key)
+    print(launcher_signing.vehicle_line(i, v["dir"], v["fc"].ready.get("signing", "?"),
+                                        a.signing_key, v["dropped"]), flush=True)
+    if params is not None:
+        with ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", int(v["listen"])),
+                        sysid=255, compid=190) as lk:
+            if key is not None:
+                lk.enable_signing(key)
+            client = MavClient(lk, i)
+            client.wait_heartbeat(30.0)
+            load_params(client, params)
+    print(f"vehicle {i}: sysid {i}; sends to GCS {v['gcs']} (quad-gcs --connect "
+          f"udpin:{v['gcs']}) and API {v['api']}; listens on "
+          f"udpout:127.0.0.1:{v['listen']}; log {v['log']}; {_pids(v)}"
+          f"{telemetry_hub.note(a, i - 1)}"
+          + (f"; {len(params)} parameters of {a.gains} loaded" if params else ""),
+          flush=True)
 
 
 # --- fly --------------------------------------------------------------------------------------
@@ -567,14 +621,16 @@ def _add_campaign_parser(sub: Any) -> None:
     camp.set_defaults(func=cmd_campaign)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="quad-sitl", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="command", required=True)
+def _add_up_parser(sub: Any) -> None:
     up = sub.add_parser("up", help="start plant+FC pairs for ground stations to attach")
     pace = up.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, default=1.0, help="sim speed factor (lockstep)")
     pace.add_argument("--unpaced", action="store_true", help="as fast as possible")
+    up.add_argument("--ground-unpaced-s", type=float, default=UP_GROUND_UNPACED_S,
+                    metavar="T", help="at --speed: the first T s of sim time run unpaced "
+                    "while the vehicle is disarmed on the ground (default %(default)g: its "
+                    "EKF aligns in a fraction of a second of wall time, not in 3 s); "
+                    "0: paced from the start")
     up.add_argument("--gains", help=".parm gain set for every vehicle")
     _add_airframe(up)
     _add_simulator(up)
@@ -601,6 +657,13 @@ def build_parser() -> argparse.ArgumentParser:
     telemetry_hub.add_arguments(up)
     sensor_cli.add_arguments(up, "px4-gazebo", "ekf")
     up.set_defaults(func=cmd_up)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="quad-sitl", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    _add_up_parser(sub)
     fly = sub.add_parser("fly", help="fly a scenario end to end and report its metrics")
     fly.add_argument("scenario", help="hover, circle_land or a mission file")
     fly.add_argument("--gains", required=True)

@@ -313,13 +313,21 @@ def spawn(name: str, args: list[str], *, script: Path | None = None,
     return Child(name, proc, err, stderr_path, terminal_fd=master)
 
 
-def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TIMEOUT_S,
-          env: dict[str, str] | None = None, cpu: int | None = None) -> Child:
-    """Start ``python -m <args>`` (stderr to ``log_dir/<name>.stderr``) and wait for its
-    READY line (fields key=value, in ``Child.ready``); stopped and ProcessFailed if none."""
+def launch(name: str, args: list[str], log_dir: Path, env: dict[str, str] | None = None,
+           cpu: int | None = None) -> Child:
+    """Start ``python -m <args>`` (stderr to ``log_dir/<name>.stderr``) and return at once:
+    children that do not need each other's READY start side by side (the caller then
+    waits for each with :meth:`Child.wait_ready`)."""
     log_dir = log_dir.resolve()
     log_dir.mkdir(parents=True, exist_ok=True)
-    child = spawn(name, args, stderr_path=log_dir / f"{name}.stderr", env=env, cpu=cpu)
+    return spawn(name, args, stderr_path=log_dir / f"{name}.stderr", env=env, cpu=cpu)
+
+
+def start(name: str, args: list[str], log_dir: Path, timeout_s: float = READY_TIMEOUT_S,
+          env: dict[str, str] | None = None, cpu: int | None = None) -> Child:
+    """:func:`launch`, then wait for its READY line (fields key=value, in ``Child.ready``);
+    stopped and ProcessFailed if none."""
+    child = launch(name, args, log_dir, env=env, cpu=cpu)
     child.wait_ready(timeout_s)
     return child
 

@@ -37,6 +37,8 @@ from common.telemetry.options import (
 )
 from groundstation.sitl import runner
 
+HUB_READY_S = 30.0  # wall s: a router says READY in about a second; this is its deadline
+
 _TCP = re.compile(r"^tcp/(\d+\.\d+\.\d+\.\d+):(\d+)$")
 
 
@@ -122,15 +124,27 @@ def taken_message(endpoint: str) -> str:
 def start_hub(endpoint: str, log_dir: Path) -> runner.Child:
     """The router child listening on ``endpoint`` (comma-separated: each of them), started
     and READY (HubTaken if a port is in use, before or as it starts)."""
+    return hub_ready(launch_hub(endpoint, log_dir), endpoint)
+
+
+def launch_hub(endpoint: str, log_dir: Path) -> runner.Child:
+    """The router child started, not waited for (HubTaken if a port is in use now): the
+    vehicles start beside it, their Zenoh clients wait for it (common.telemetry.session)."""
     for ep in split_endpoints(endpoint):
         check_free(ep)
+    return runner.launch("zenoh-hub", ["groundstation.telemetry.router", "--listen",
+                                       endpoint], log_dir)
+
+
+def hub_ready(router: runner.Child, endpoint: str) -> runner.Child:
+    """Wait for a launched router's READY (HubTaken if its port was taken as it started)."""
     try:
-        return runner.start("zenoh-hub", ["groundstation.telemetry.router", "--listen",
-                                          endpoint], log_dir, timeout_s=30.0)
+        router.wait_ready(HUB_READY_S)
     except runner.ProcessFailed as exc:
         if "is taken" in str(exc) or "already in use" in str(exc):
             raise HubTaken(taken_message(endpoint)) from None
         raise
+    return router
 
 
 def fc_connect(a: argparse.Namespace) -> list[str]:

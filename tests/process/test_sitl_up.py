@@ -1,5 +1,6 @@
-"""`quad-sitl up`: several vehicles side by side, paced to wall time, told apart by sysid,
-every child ended by its PID when the launcher gets SIGTERM."""
+"""`quad-sitl up`: several vehicles side by side, paced to wall time after an unpaced start
+on the ground, told apart by sysid, every child ended by its PID when the launcher gets
+SIGTERM."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from common import mavlink as ml
-from groundstation.sitl import runner
+from groundstation.sitl import launcher, runner
 from tests.sitl_helpers import ROOT
 
 pytestmark = [pytest.mark.timeout(180), pytest.mark.usefixtures("kernels_warm")]
@@ -65,17 +66,24 @@ def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> Non
         assert not any("telemetry hub" in line for line in lines), lines
         assert sum("; telemetry off" in line for line in lines) == 2, lines
         # Both vehicles reach the GCS port, told apart by sysid; vehicle 2 also reaches its
-        # API port (api-base + 1 = our second socket).
-        seen: dict[int, list[int]] = {1: [], 2: []}
-        t_end = time.monotonic() + 15
-        while time.monotonic() < t_end and not (len(seen[1]) > 3 and len(seen[2]) > 3):
+        # API port (api-base + 1 = our second socket). Samples: (wall s, sim ms).
+        seen: dict[int, list[tuple[float, int]]] = {1: [], 2: []}
+        ground_ms = launcher.UP_GROUND_UNPACED_S * 1e3
+        t_end = time.monotonic() + 20
+        while time.monotonic() < t_end and not all(
+                s and s[-1][1] > ground_ms + 200 for s in seen.values()):
             for m, _ in gcs.recv(0.2):
                 if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() in seen:
-                    seen[m.get_srcSystem()].append(m.time_boot_ms)
-        assert len(seen[1]) > 3 and len(seen[2]) > 3
+                    seen[m.get_srcSystem()].append((time.monotonic(), m.time_boot_ms))
+        assert all(s and s[-1][1] > ground_ms + 200 for s in seen.values()), seen
         assert any(m.get_srcSystem() == 2 for m, _ in api.recv(3.0))
-        # Paced lockstep (speed 1): sim time follows wall time.
-        t0_sim, t0_wall = seen[1][-1], time.monotonic()
+        # On the ground, disarmed, the first seconds of sim time ran unpaced (the EKF
+        # aligns in them): faster than wall time, however loaded the machine.
+        (w0, s0), (w1, s1) = seen[1][0], next(x for x in seen[1] if x[1] >= ground_ms)
+        assert s0 < ground_ms / 2, seen[1][:3]
+        assert (s1 - s0) / 1000 > 1.5 * (w1 - w0), (s0, s1, w1 - w0)
+        # Then paced lockstep (speed 1): sim time follows wall time.
+        t0_sim, t0_wall = seen[1][-1][1], time.monotonic()
         time.sleep(2.0)
         latest = t0_sim
         for m, _ in gcs.recv(0.5):

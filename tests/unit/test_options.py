@@ -68,6 +68,14 @@ ZENOH_NONE = ("--zenoh-hub", "none")
 UP: dict[str, tuple[Row, ...]] = {
     "--speed": rows(Row(("--speed", "3"))),
     "--unpaced": rows(Row(("--unpaced",))),
+    "--ground-unpaced-s": rows(Row(("--ground-unpaced-s", "0")),
+                               Row(("--ground-unpaced-s", "3"), ("--unpaced",),
+                                   refused="--ground-unpaced-s: --unpaced"),
+                               Row(("--ground-unpaced-s", "3"),
+                                   ("--simulator", "tcp:127.0.0.1:4561"),
+                                   refused="--ground-unpaced-s: --simulator"),
+                               Row(("--ground-unpaced-s", "-1"),
+                                   refused="--ground-unpaced-s -1.0")),
     "--gains": rows(Row(("--gains", GAINS))),
     "--airframe": rows(Row(("--airframe", "rotorpy-hummingbird"))),
     # A simulator of someone else's: no plant of ours, the FC connects to it.
@@ -248,6 +256,9 @@ class FakeChild:
     def poll(self) -> int:
         return 0
 
+    def wait_ready(self, timeout_s: float = 0.0) -> dict[str, str]:
+        return self.ready
+
     def stop(self, timeout_s: float = 5.0) -> None:
         pass
 
@@ -261,6 +272,8 @@ class Recorder:
     def __init__(self, mp: pytest.MonkeyPatch) -> None:
         self.got: list[Any] = []
         mp.setattr(runner, "start", self.start)
+        mp.setattr(runner, "launch", self.start)
+        mp.setattr(launcher.ml, "free_udp_port", lambda: 4560)
         mp.setattr(telemetry_hub, "check_free", lambda endpoint: None)
         mp.setattr(launcher.signal, "signal", lambda *a: None)
         mp.setattr(launcher, "MavClient", self.client)
