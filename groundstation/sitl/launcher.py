@@ -292,13 +292,14 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
               vehicles=a.vehicles, simulator=a.simulator,
               **sensor_cli.sitl_options(a)) as sitl:
         router = None
-        if (hub := telemetry_hub.hub_endpoints(a)) is not None:  # + --zenoh-listen
+        hub = telemetry_hub.hub_endpoints(a)  # + --zenoh-listen
+        if hub is not None:
             router = telemetry_hub.launch_hub(hub, workdir)
             sitl.children.insert(0, router)  # stopped last, after the vehicles
         # Every child starts at once (none needs another's READY): the hub, then each
         # vehicle's plant and FC; then each is waited for in turn.
         spawned = [_spawn_up_vehicle(a, sitl, i, params) for i in range(1, a.vehicles + 1)]
-        if router is not None:
+        if router is not None and hub is not None:
             telemetry_hub.hub_ready(router, hub)
             print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)
         for i, pending in enumerate(spawned, start=1):

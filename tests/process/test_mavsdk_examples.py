@@ -32,7 +32,6 @@ import re
 import shutil
 import signal
 import socket
-import subprocess
 import threading
 import time
 from dataclasses import dataclass
@@ -127,10 +126,12 @@ def api_port_free() -> bool:
     return True
 
 
-def run_example(name: str, tmp_path: Path, deadline_s: float, landed_within_s: float) -> Run:
+def run_example(name: str, tmp_path: Path, deadline_s: float, landed_within_s: float,
+                until: str | None = None) -> Run:
     """`quad-sitl up` at real time with paper-pso.parm, the example against it (ended with
-    its mavsdk_server, by process group, if it outlives ``deadline_s``), then up to
-    ``landed_within_s`` for the FC to report itself disarmed; the FC's log read."""
+    its mavsdk_server, by process group, if it outlives ``deadline_s`` or once it printed a
+    line holding ``until``), then up to ``landed_within_s`` for the FC to report itself
+    disarmed; the FC's log read."""
     assert api_port_free(), f"UDP port {API_PORT} is taken: the examples need it"
     shim = tmp_path / "grpc_as_mavsdk.py"
     shim.write_text(SHIM)
@@ -144,11 +145,7 @@ def run_example(name: str, tmp_path: Path, deadline_s: float, landed_within_s: f
         t0, sim0 = time.monotonic(), watch.sim_now()
         ex = runner.spawn(name, [str(EXAMPLES / name)], script=shim, merge_stderr=True,
                           cwd=tmp_path, new_session=True)
-        try:
-            code = ex.proc.wait(deadline_s)
-        except subprocess.TimeoutExpired:
-            os.killpg(ex.proc.pid, signal.SIGKILL)  # the example and its mavsdk_server
-            code = -9
+        code = wait_example(ex, deadline_s, until)
         ex.stop(10.0)
         paced = (time.monotonic() - t0, watch.sim_now() - sim0)
         watch.wait_disarmed(landed_within_s)
@@ -157,6 +154,21 @@ def run_example(name: str, tmp_path: Path, deadline_s: float, landed_within_s: f
         watch.close()
         watch.link.close()
     return read_run(Path(logs[0]), code, ex.tail(400), paced, watch.texts)
+
+
+def wait_example(ex: runner.Child, deadline_s: float, until: str | None) -> int:
+    """The example's exit code; -9 once it is killed, with its mavsdk_server (by process
+    group), at ``deadline_s`` or after a line holding ``until``."""
+    end = time.monotonic() + deadline_s
+    while (code := ex.proc.poll()) is None and time.monotonic() < end:
+        if until is not None and any(until in line for line in ex.lines()):
+            break
+        time.sleep(0.1)
+    if code is None:
+        os.killpg(ex.proc.pid, signal.SIGKILL)  # the example and its mavsdk_server
+        ex.proc.wait(10.0)
+        code = -9
+    return code
 
 
 class GcsWatch:
@@ -273,7 +285,10 @@ def test_geofence_py_is_refused_by_mavsdk_server_itself(tmp_path: Path) -> None:
     against any vehicle with this MAVSDK; this test pins that the refusal is MAVSDK's (the FC
     never saw an upload), and fails once a MAVSDK sends the upload: then it must pass with
     the circle stored as none."""
-    run = run_example("geofence.py", tmp_path, deadline_s=30.0, landed_within_s=0.0)
+    # After the refusal the example's process does not exit (its mavsdk_server lives on):
+    # it is ended once it has printed the error.
+    run = run_example("geofence.py", tmp_path, deadline_s=30.0, landed_within_s=0.0,
+                      until="GeofenceError")
     print(f"\n{run.summary()}\ntexts: {[t[2] for t in run.texts]}")
     assert "Geofence uploaded!" not in run.output
     assert "GeofenceError: INVALID_ARGUMENT" in run.output, run.output
