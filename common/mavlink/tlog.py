@@ -11,7 +11,7 @@ import os
 import struct
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -221,12 +221,29 @@ def _packet_length(head: bytes) -> int | None:
     return None
 
 
-def read_tlog(path: str | os.PathLike[str]) -> Iterator[tuple[int, MavMessage]]:
+def _message_id(packet: bytes) -> int:
+    """The message id in a v2 or v1 packet's header (complete: see _packet_length)."""
+    if packet[0] == mavlink.PROTOCOL_MARKER_V2:
+        return int.from_bytes(packet[7:10], "little")
+    return packet[5]
+
+
+def message_ids(names: Iterable[str]) -> frozenset[int]:
+    """The ids of the named message types (KeyError naming an unknown one)."""
+    by_name = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}
+    return frozenset(by_name[name] for name in names)
+
+
+def read_tlog(path: str | os.PathLike[str], types: Iterable[str] | None = None
+              ) -> Iterator[tuple[int, MavMessage]]:
     """Yield (t_us, message) from a .tlog; stops (with a warning) at a truncated or corrupt
-    record, skips packets that fail their CRC."""
+    record, skips packets that fail their CRC. ``types``: only messages of these types are
+    parsed and yielded, the rest passed over by the id in their header (a reader that wants
+    two types of the log's ten is several times faster)."""
     data = Path(path).read_bytes()
     stats = LinkStats()
     codec = Codec(255, 0, stats)
+    wanted = None if types is None else message_ids(types)
     i = 0
     while i + 8 + 3 <= len(data):
         (t_us,) = struct.unpack(">Q", data[i:i + 8])
@@ -234,9 +251,12 @@ def read_tlog(path: str | os.PathLike[str]) -> Iterator[tuple[int, MavMessage]]:
         if n is None or i + 8 + n > len(data):
             log.warning("%s: corrupt or truncated record at byte %d; stopping", path, i)
             return
-        for m in codec.parse_datagram(data[i + 8:i + 8 + n]):
-            yield t_us, m
+        packet = data[i + 8:i + 8 + n]
         i += 8 + n
+        if wanted is not None and _message_id(packet) not in wanted:
+            continue
+        for m in codec.parse_datagram(packet):
+            yield t_us, m
     if stats.bad_packets:
         log.warning("%s: %d bad packets skipped", path, stats.bad_packets)
 

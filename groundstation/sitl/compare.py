@@ -88,33 +88,37 @@ class FlightLog:
         return int(hit[0]) if hit.size else None
 
 
+FLIGHT_LOG_TYPES = ("DEBUG_FLOAT_ARRAY", "STATUSTEXT")  # what read_flight_log reads
+
+
 def read_flight_log(path: str | Path) -> FlightLog:
     t: list[float] = []
-    rows: list[list[float]] = []
+    rows: list[tuple[float, ...]] = []
     raw_texts: list[tuple[int, str]] = []  # (record stamp, Unix us; text)
-    truth_at: dict[int, list[float]] = {}
-    nan12 = [math.nan] * 12
-    truth: list[list[float]] = []
+    truth_at: dict[int, tuple[float, ...]] = {}
+    nan24 = (math.nan,) * 24
+    truth: list[tuple[float, ...]] = []  # (hi, lo) float32 pairs, summed below
     epoch_us: int | None = None  # the Unix time of sim time 0 (common.mavlink.TlogWriter)
-    for t_us, msg in read_tlog(path):
+    for t_us, msg in read_tlog(path, FLIGHT_LOG_TYPES):
         kind = msg.get_type()
         if kind == "DEBUG_FLOAT_ARRAY" and msg.name == flightlog.RECORD_NAME:
             if epoch_us is None:  # a record is stamped with its own sim time
                 epoch_us = t_us - int(msg.time_usec)
             t.append(msg.time_usec * 1e-6)
-            rows.append(list(msg.data[:flightlog.WIDTH]))
-            truth.append(truth_at.pop(int(msg.time_usec), nan12))
+            rows.append(msg.data[:flightlog.WIDTH])
+            truth.append(truth_at.pop(int(msg.time_usec), nan24))
         elif kind == "DEBUG_FLOAT_ARRAY" and msg.name == STATE64_NAME:
-            d = msg.data  # (hi, lo) float32 pairs: the plant's float64 state (common.hil)
-            truth_at[int(msg.time_usec)] = [d[i] + d[i + 1] for i in range(0, 24, 2)]
+            # (hi, lo) float32 pairs: the plant's float64 state (common.hil)
+            truth_at[int(msg.time_usec)] = msg.data[:24]
         elif kind == "STATUSTEXT":
             raw_texts.append((t_us, str(msg.text)))
     if not rows:
         raise ValueError(f"{path}: no controller records ({flightlog.RECORD_NAME}) in this log")
     assert epoch_us is not None
     texts = [((stamp - epoch_us) * 1e-6, text) for stamp, text in raw_texts]  # sim s
+    pairs = np.array(truth, dtype=np.float64)
     return FlightLog(np.array(t), np.array(rows, dtype=np.float64), texts,
-                     np.array(truth, dtype=np.float64))
+                     pairs[:, 0::2] + pairs[:, 1::2])
 
 
 def to_trace(log: FlightLog, start: int, n: int, truth: bool = False) -> FloatArray:

@@ -18,11 +18,12 @@ each example runs as written, with `mavsdk` and its submodules bound to `mavsdk_
 (SHIM below) in the example's own process; it starts its own mavsdk_server (gRPC port
 50051) on "udpin://0.0.0.0:14540", so the vehicle's API port is `up`'s default, 14540.
 
-Pacing: real time (`--speed 1`), as the issue's reproduction flew it. offboard_attitude.py
-sleeps in wall time (2 s per step) and MAVSDK resends its setpoints in wall time, so a
-faster sim would climb further and faster before offboard stops (at 2x: 4 s of 0.7 thrust
-instead of 2 s); mission.py waits on mission progress and landing only, but real time keeps
-both runs the same as a user's."""
+Pacing: offboard_attitude.py flies in real time (`--speed 1`), as the issue's reproduction
+flew it: it sleeps in wall time (2 s per step) and MAVSDK resends its setpoints in wall
+time, so a faster sim would climb further and faster before offboard stops (at 2x: 4 s of
+0.7 thrust instead of 2 s). mission.py waits on mission progress and landing only, never on
+the wall clock, so it flies at `--speed 3` (as PX4 users run MAVSDK against a sped-up
+SITL): the same lockstep flight, a third of the wait. The uploads run at 1x."""
 
 from __future__ import annotations
 
@@ -127,8 +128,8 @@ def api_port_free() -> bool:
 
 
 def run_example(name: str, tmp_path: Path, deadline_s: float, landed_within_s: float,
-                until: str | None = None) -> Run:
-    """`quad-sitl up` at real time with paper-pso.parm, the example against it (ended with
+                until: str | None = None, speed: float = 1.0) -> Run:
+    """`quad-sitl up` at ``speed`` with paper-pso.parm, the example against it (ended with
     its mavsdk_server, by process group, if it outlives ``deadline_s`` or once it printed a
     line holding ``until``), then up to ``landed_within_s`` for the FC to report itself
     disarmed; the FC's log read."""
@@ -136,7 +137,8 @@ def run_example(name: str, tmp_path: Path, deadline_s: float, landed_within_s: f
     shim = tmp_path / "grpc_as_mavsdk.py"
     shim.write_text(SHIM)
     watch = GcsWatch(ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190))
-    proc, lines = start_up("--gains", str(GAINS), "--speed", "1", "--api-base", str(API_PORT),
+    proc, lines = start_up("--gains", str(GAINS), "--speed", str(speed), "--api-base",
+                           str(API_PORT),
                            "--gcs-target", f"127.0.0.1:{watch.link.port}", "--state-dir",
                            str(tmp_path / "sitl"))
     try:
@@ -238,7 +240,8 @@ def in_mode(run: Run, mode: tuple[int, int]) -> np.ndarray:
 
 
 def test_mission_py_flies_its_corners_and_returns_home(tmp_path: Path) -> None:
-    run = run_example("mission.py", tmp_path, deadline_s=200.0, landed_within_s=20.0)
+    run = run_example("mission.py", tmp_path, deadline_s=200.0, landed_within_s=20.0,
+                      speed=3.0)
     x = check_common(run)
     out = run.output
     assert "-- Starting mission" in out and "Mission progress: 3/3" in out, out

@@ -283,3 +283,27 @@ def test_epoch_dates_sim_stamps_and_the_flight_reader_gives_sim_seconds(tmp_path
     assert flown.t_s.tolist() == pytest.approx([0.002, 0.004, 0.006])
     assert flown.texts == [(pytest.approx(0.001), "before the first tick"),
                            (pytest.approx(0.006), "at tick 3")]
+
+
+def test_reading_some_types_gives_just_those_of_the_whole_read(tmp_path: Path) -> None:
+    """read_tlog(path, types): the messages of those types the whole read gives, in order
+    with their stamps, the rest passed over by their header's id (v2 and v1 packets); an
+    unknown type name is an error naming it."""
+    path = tmp_path / "mixed.tlog"
+    with ml.UdpLink() as lk, ml.TlogWriter(path, flush_interval_s=0.0) as w:
+        for k in range(30):
+            msg = (ml.debug_float_array(k, "T", k, [float(k)]), ml.gcs_heartbeat(),
+                   ml.statustext(ml.MAV_SEVERITY_INFO, f"text {k}"))[k % 3]
+            w.write_packet(lk.pack(msg), t_us=10 * k)
+        v1 = ml.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)  # a MAVLink 1 packet
+        w.write_packet(bytes(v1.statustext_encode(6, b"v1 text").pack(v1, force_mavlink1=True)),
+                       t_us=400)
+    whole = [(t, m.get_type(), m.to_dict()) for t, m in ml.read_tlog(path)]
+    some = [(t, m.get_type(), m.to_dict())
+            for t, m in ml.read_tlog(path, ("STATUSTEXT", "DEBUG_FLOAT_ARRAY"))]
+    assert some == [r for r in whole if r[1] != "HEARTBEAT"] and len(some) == 21
+    assert some[-1][2]["text"] == "v1 text"
+    texts = [m.text for _, m in ml.read_tlog(path, ("STATUSTEXT",))]
+    assert texts == [f"text {k}" for k in range(2, 30, 3)] + ["v1 text"]
+    with pytest.raises(KeyError, match="NO_SUCH_MESSAGE"):
+        list(ml.read_tlog(path, ("NO_SUCH_MESSAGE",)))
