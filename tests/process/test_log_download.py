@@ -119,7 +119,7 @@ def test_mavproxy_log_list_and_download(tmp_path: Path) -> None:
             observer.wait_heartbeat(30)
             resume_plant(obs, v["plant_port"])
             wait_armable(observer)
-            time.sleep(1.0)  # some seconds of ticks in the log
+            time.sleep(0.25)  # some seconds of ticks in the log (unpaced: ~5 s of sim)
             pause_plant(obs, v["plant_port"])
             current = Path(v["log"])
             written = settled(current)
