@@ -15,6 +15,7 @@ share :mod:`groundstation.gcs.session`.
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -85,10 +86,8 @@ AT_HOME = ("--at-home", {"action": "store_true", "help": "move the plan from the
                          "to the vehicle's (HOME_POSITION), the same metres east and north"})
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``quad-gcs`` argument parser; each leaf sets ``func``."""
-    p = argparse.ArgumentParser(prog="quad-gcs", description="MAVLink ground station CLI. "
-                                "Exit: 0 ok, 1 refused, 2 bad input, 3 no answer in time.")
+def _global_options(p: argparse.ArgumentParser) -> None:
+    """The options before the command: the link, the ids, the wait, the signing key."""
     p.add_argument("--connect", default="udpin:127.0.0.1:14550",
                    help="udpin:HOST:PORT (bind, the vehicle sends to us; default "
                    "%(default)s) or udpout:HOST:PORT (send to the vehicle's listen port)")
@@ -97,6 +96,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-compid", type=int, default=190, help="our component id (default 190)")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds per wait (default 10)")
     p.add_argument("--signing-key", help="sign with this MAVLink 2 key file (as the FC's)")
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``quad-gcs`` argument parser; each leaf sets ``func``. ``argv``: the command
+    line it will parse (telemetry commands it does not name are not built whole)."""
+    p = argparse.ArgumentParser(prog="quad-gcs", description="MAVLink ground station CLI. "
+                                "Exit: 0 ok, 1 refused, 2 bad input, 3 no answer in time.")
+    _global_options(p)
     top = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     mis, fen, ral, par, lg = (top.add_parser(g, help=h).add_subparsers(
         dest="sub", required=True, metavar="ACTION")
@@ -143,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     _leaf(top, "status", cmd_status, "mode, armed, SYS_STATUS, landed state, positions, home")
     _leaf(top, "wait-landed", cmd_wait_landed, "wait until on the ground and disarmed",
           ("--timeout", {**real, "dest": "wait_timeout", "help": "seconds (default: --timeout)"}))
-    _telemetry_commands(top)
+    _telemetry_commands(top, argv)
     return p
 
 
@@ -164,17 +171,30 @@ def _log_commands(lg: Any) -> None:
           ("--every", {"type": int, "default": 5, "help": "one control tick in N (5)"}))
 
 
-def _telemetry_commands(top: Any) -> None:
-    """watch, view, record, report: Zenoh telemetry, no MAVLink link opened."""
-    from groundstation.telemetry import record, view, watch
-    from groundstation.telemetry import report as telemetry_report
+# Zenoh telemetry commands: name -> (module, its entry point, help). Their modules import
+# the flight-log layout and with it numba (about 0.3 s), so a parser is given a command's
+# arguments only when that command is asked for.
+TELEMETRY_COMMANDS = {
+    "watch": ("groundstation.telemetry.watch", "watch",
+              "live view of every vehicle on the Zenoh network"),
+    "view": ("groundstation.telemetry.view", "view",
+             "the flight in Rerun: 3-D scene, plots, texts (live)"),
+    "record": ("groundstation.telemetry.record", "record",
+               "record all telemetry to a Parquet file"),
+    "report": ("groundstation.telemetry.report", "run_report",
+               "flight summary from a recording (.parquet) or an FC log (.tlog)"),
+}
 
-    for name, mod, run_, help_ in (
-            ("watch", watch, watch.watch, "live view of every vehicle on the Zenoh network"),
-            ("view", view, view.view, "the flight in Rerun: 3-D scene, plots, texts (live)"),
-            ("record", record, record.record, "record all telemetry to a Parquet file"),
-            ("report", telemetry_report, telemetry_report.run_report,
-             "flight summary from a recording (.parquet) or an FC log (.tlog)")):
+
+def _telemetry_commands(top: Any, argv: Sequence[str] | None) -> None:
+    """watch, view, record, report: Zenoh telemetry, no MAVLink link opened. With ``argv``,
+    only the one it names is built whole (the others are listed by name and help)."""
+    for name, (module, entry, help_) in TELEMETRY_COMMANDS.items():
+        if argv is not None and name not in argv:
+            top.add_parser(name, help=help_)
+            continue
+        mod = importlib.import_module(module)
+        run_ = getattr(mod, entry)
         q = top.add_parser(name, help=help_, description=mod.__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(q)
@@ -208,7 +228,8 @@ def _fail(code: int, text: str) -> int:
 def run(argv: Sequence[str] | None = None, link_factory: LinkFactory = open_link) -> int:
     """Parse ``argv``, do the subcommand, print what happened; return the exit code."""
     try:
-        args = build_parser().parse_args(argv)
+        argv = list(sys.argv[1:] if argv is None else argv)
+        args = build_parser(argv).parse_args(argv)
     except SystemExit as exc:  # argparse printed the usage error
         return EXIT_USAGE if exc.code else EXIT_OK
     if not (args.timeout > 0 and math.isfinite(args.timeout)):

@@ -487,3 +487,32 @@ def test_flight_against_the_real_fc_process(tmp_path):
     finally:
         for proc in reversed(procs):
             _stop(proc)
+
+
+PARSER_PROBE = """import sys
+from groundstation.gcs.cli import build_parser
+p = build_parser(sys.argv[1:])
+print(sorted(m for m in ("numba", "groundstation.telemetry.view",
+                         "groundstation.telemetry.report", "zenoh") if m in sys.modules))
+print(p.format_help())
+p.parse_args(sys.argv[1:])
+"""
+
+
+@pytest.mark.process
+def test_a_mavlink_command_does_not_load_the_telemetry_commands_modules(tmp_path: Path) -> None:
+    """`quad-gcs arm` and the like start without the telemetry views' modules (they pull in
+    the flight-log layout and numba); `quad-gcs view ...` still gets view's own options, and
+    the top-level help still lists every command. In a fresh interpreter: this one has them
+    loaded already."""
+    probe = tmp_path / "probe.py"
+    probe.write_text(PARSER_PROBE)
+    light = runner.run(["--help"], 60, script=probe)
+    assert light.returncode == 0, light.stderr
+    assert light.stdout.partition("\n")[0] == "[]", light.stdout
+    assert all(name in light.stdout for name in gcs_cli.TELEMETRY_COMMANDS)
+    arm = runner.run(["arm"], 60, script=probe)
+    assert arm.returncode == 0 and arm.stdout.partition("\n")[0] == "[]", arm.stdout
+    view = runner.run(["view", "--help"], 60, script=probe)
+    assert "groundstation.telemetry.view" in view.stdout.partition("\n")[0], view.stdout
+    assert "--save FILE.rrd" in view.stdout, view.stdout
