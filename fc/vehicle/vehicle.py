@@ -14,6 +14,7 @@ the decoders refuse is counted, never flown; a resent or reordered one is not fl
 
 from __future__ import annotations
 
+import collections
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -45,6 +46,12 @@ from fc.vehicle.stores import MissionStore
 from fc.vehicle.streams import Streams
 
 COMPID = 1
+# A ground station heard for the first time, or again after this long (wall s), gets our
+# HEARTBEAT at once: its connect waits on one, and the 1 Hz stream made that 0.5 s on
+# average. At most one such early heartbeat every GREET_MIN_S; GCS_HEARD_MAX addresses kept.
+GREET_AFTER_S = 5.0
+GREET_MIN_S = 0.1
+GCS_HEARD_MAX = 64
 # The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
 _RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
 _RECORD_PAD = (0.0,) * (58 - flightlog.WIDTH)
@@ -181,6 +188,8 @@ class Vehicle:
         self.truth_x12 = np.zeros(12)  # the plant's true state of the step last taken
         self.reported_state: tuple[bool, tuple[int, int]] | None = None
         self._setpoint_text_due = 0.0
+        self._gcs_heard: collections.OrderedDict[Any, float] = collections.OrderedDict()
+        self._greet_due = 0.0
         # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN accepted: the process restarts the FC (fc.process).
         self.reboot_requested = False
 
@@ -446,6 +455,7 @@ class Vehicle:
         try:
             if msg.get_type() == "HEARTBEAT" and msg.type == ml.MAV_TYPE_GCS:
                 self.texts(self.failsafes.gcs_heartbeat(now_wall_s))
+                self._greet(addr, now_wall_s)
             if self.services.handle(msg, addr, now_wall_s):
                 return
             if is_offboard_message(msg.get_type()):
@@ -453,6 +463,17 @@ class Vehicle:
         except Exception as exc:  # the FC never dies of what arrives from the network
             self.services.errors += 1
             print(f"fc: error handling {msg.get_type()}: {exc!r}", file=sys.stderr, flush=True)
+
+    def _greet(self, addr: Any, now_wall_s: float) -> None:
+        """A ground station new to us (or back after GREET_AFTER_S): our HEARTBEAT now."""
+        last = self._gcs_heard.pop(addr, None)
+        self._gcs_heard[addr] = now_wall_s
+        if len(self._gcs_heard) > GCS_HEARD_MAX:
+            self._gcs_heard.popitem(last=False)
+        if (last is None or now_wall_s - last > GREET_AFTER_S) and \
+                now_wall_s >= self._greet_due:
+            self._greet_due = now_wall_s + GREET_MIN_S
+            self.streams.next_due["HEARTBEAT"] = 0.0
 
     def on_setpoint(self, msg: Any, now_wall_s: float) -> None:
         """SET_POSITION_TARGET_LOCAL_NED, _GLOBAL_INT, SET_ATTITUDE_TARGET

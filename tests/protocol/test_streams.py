@@ -205,3 +205,33 @@ def test_vfr_hud_and_altitude_say_where_the_vehicle_is() -> None:
     assert alt.altitude_local == pytest.approx(5.0)
     assert alt.altitude_amsl == pytest.approx(v.home.alt_m + 5.0, abs=0.01)
     assert alt.time_usec == 1_000_000
+
+
+def _heartbeats_after(v: Vehicle, fc: ml.MemoryLink, gcs: ml.MemoryLink, now_s: float,
+                      sender: ml.MemoryLink) -> int:
+    """A GCS heartbeat from ``sender`` handled at ``now_s``, then one poll: the FC's
+    HEARTBEATs that reached ``gcs``."""
+    sender.send(ml.gcs_heartbeat())
+    for msg, addr in fc.recv(0.0):
+        v.on_gcs(msg, addr, now_s)
+    v.poll(now_s)
+    return sum(m.get_type() == "HEARTBEAT" for m, _ in gcs.recv(0.0))
+
+
+def test_a_ground_station_new_to_the_vehicle_gets_a_heartbeat_at_once() -> None:
+    """Its connect waits on the vehicle's HEARTBEAT: one comes in answer to its first, not
+    at the next 1 Hz one; its later heartbeats change nothing, nor (within GREET_MIN_S)
+    does another newcomer's; after GREET_AFTER_S of silence it is greeted again."""
+    from fc.vehicle.vehicle import GREET_AFTER_S, GREET_MIN_S
+
+    v, fc, gcs = _vehicle()
+    other = ml.MemoryLink(254, 190, name="other")
+    fc.connect(other)
+    _counts(v, gcs, 0.0, 0.5)  # the start's heartbeat gone by
+    assert _heartbeats_after(v, fc, gcs, 0.6, gcs) == 1
+    assert _heartbeats_after(v, fc, gcs, 0.61, gcs) == 0  # the same station again
+    assert _heartbeats_after(v, fc, gcs, 0.6 + GREET_MIN_S / 2, other) == 0  # too soon
+    assert _heartbeats_after(v, fc, gcs, 0.6 + 2 * GREET_MIN_S, other) == 0  # heard already
+    later = 0.8 + GREET_AFTER_S + 0.5
+    _counts(v, gcs, 0.81, later - 0.81)
+    assert _heartbeats_after(v, fc, gcs, later, gcs) == 1
