@@ -111,10 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--realtime", action="store_true",
                    help="plant and FC in real time (their own clocks), as the soak runs them")
     p.add_argument("--telemetry", action="store_true", help="the FC's Zenoh session on")
+    p.add_argument("--ground-unpaced-s", type=float, default=0.0, metavar="T",
+                   help="at --speed: the plant's unpaced start on the ground, as `quad-sitl "
+                   "up` runs it (5); default 0, paced from the start")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="reboot-") as tmp:
         rows = run(Path(tmp), a.reboots, ["--realtime"] if a.realtime else
-                   ["--speed", str(a.speed)],
+                   ["--speed", str(a.speed), "--ground-unpaced-s", str(a.ground_unpaced_s)],
                    ZENOH_ON if a.telemetry else [])
     ready = [r for _, r, _, _ in rows[:-1]]
     print(f"ready after the reboot's ACK: median {statistics.median(ready):.2f} s, "
