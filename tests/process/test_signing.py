@@ -188,9 +188,10 @@ def test_a_key_left_by_an_earlier_run_is_said_and_no_signing_lets_mavsdk_fly(
     assert "signing on, key from " in fc_err and "set by a launcher in an earlier run" in fc_err
     assert fc_err.count(f"Signing on: unsigned from 127.0.0.1:{lk.port}") == 1, fc_err
 
-    # --no-signing: the key goes, the launcher says signing is off, MAVSDK flies.
+    # --no-signing: the key goes, the launcher says signing is off, MAVSDK flies (at 3x, as
+    # PX4 users run MAVSDK against a sped-up SITL: its waits are on the vehicle's state).
     api = free_port()
-    proc, lines = start_up(*base, "--no-signing", "--api-base", str(api))
+    proc, lines = start_up(*base, "--no-signing", "--api-base", str(api), "--speed", "3")
     sdk = None
     try:
         text = "".join(lines)
