@@ -86,6 +86,7 @@ class Estimation:
         self.ratio_lp = [0.0] * len(_RATIOS)  # the test ratios low-passed (TEST_RATIO_TAU_S)
         self.ratio_t_s = math.nan
         self.rest_since_s: float | None = None  # sim s since the IMU says at rest
+        self.converged_once = False  # ES_CONVERGED seen since the filter started (converged)
 
     def reload(self, armed: bool) -> None:
         """Parameters changed: the filter's noises and gates now; EKF2_EN only disarmed."""
@@ -154,7 +155,16 @@ class Estimation:
         return bool(self.est[index] > 0.5)
 
     def converged(self) -> bool:
-        return self.flag(ekf.ES_CONVERGED)
+        """The filter has converged (ES_CONVERGED) since it started, latched as PX4's EKF2
+        latches its tilt and yaw alignment: near the threshold the sigmas grow between GPS
+        fixes and shrink at each, and an arming check read between two would flicker (a
+        vehicle reported ready, then refused). Cleared when the filter starts again; GPS
+        and dead reckoning are checked on their own (fc.vehicle.arming)."""
+        if not self.flag(ekf.ES_INIT):
+            self.converged_once = False
+        elif self.flag(ekf.ES_CONVERGED):
+            self.converged_once = True
+        return self.converged_once
 
     def silent_s(self, bits: int, t_s: float) -> float:
         """Sim seconds since the last sample of ``bits`` (UPD_*); inf if none ever came."""
@@ -241,6 +251,7 @@ class Estimation:
         plant's setting the vehicle down) and may never settle (fc.vehicle.failsafes)."""
         self.est = ekf.new_estimator_state()
         self.ratio_lp = [0.0] * len(_RATIOS)
+        self.converged_once = False
         self.restarts += 1
 
     def gps_climb_rate_mps(self) -> float | None:
