@@ -11,6 +11,7 @@ import collections
 import ipaddress
 import logging
 import math
+import random
 import select
 import socket
 import threading
@@ -255,13 +256,38 @@ class UdpLink:
         self.close()
 
 
+EPHEMERAL_PORTS = "/proc/sys/net/ipv4/ip_local_port_range"
+FREE_PORT_SPAN = 8000  # ports below the ephemeral range free_udp_port picks from
+FREE_PORT_TRIES = 64
+
+
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands out for a bind to port 0 (Linux's default 32768)."""
+    try:
+        with open(EPHEMERAL_PORTS) as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_udp_port() -> int:
     """A UDP port on 127.0.0.1 that was free a moment ago, for a child started with it, so
-    that its peer can be started at the same time instead of after the child's READY (a
-    port taken in between makes the child fail to bind and say so)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    that its peer can be started at the same time instead of after the child's READY. It
+    is picked at random just below the kernel's ephemeral range, where no bind to port 0
+    (every other socket of ours, the peer's own) can land in the meantime; only a fixed
+    port there could take it, and the child would then fail to bind and say so."""
+    high = _ephemeral_low()
+    low = max(1024, high - FREE_PORT_SPAN)
+    pick = random.SystemRandom()
+    for _ in range(FREE_PORT_TRIES):
+        port = pick.randrange(low, high)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue  # in use: another
+            return port
+    raise LinkError(f"no free UDP port in {low}..{high - 1} after {FREE_PORT_TRIES} tries")
 
 
 def parse_tcp_url(text: str) -> tuple[str, int]:

@@ -417,3 +417,24 @@ def test_fast_path_packs_a_name_from_its_raw_bytes():
     msg = mavlink.MAVLink_debug_float_array_message(5, b"\xffab\x00c", 1, [0.5] * 58)
     ref = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     assert mlcodec.Codec(1, 1, ml.LinkStats()).pack(msg) == msg.pack(ref)
+
+
+def test_a_free_port_is_below_the_ephemeral_range_and_never_one_in_use(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """ml.free_udp_port: below the kernel's ephemeral range (where no bind to port 0 lands
+    while the child starts), bindable, and a port in use is passed over."""
+    low = transport._ephemeral_low()
+    for _ in range(20):
+        port = ml.free_udp_port()
+        assert low - transport.FREE_PORT_SPAN <= port < low
+    with ml.UdpLink(bind=("127.0.0.1", ml.free_udp_port())) as taken:
+        picks = iter([taken.port, taken.port, taken.port + 1 if taken.port + 1 < low
+                      else taken.port - 1])
+
+        class Pick:
+            def randrange(self, a: int, b: int) -> int:
+                return next(picks)
+
+        monkeypatch.setattr(transport.random, "SystemRandom", Pick)
+        got = ml.free_udp_port()
+        assert got != taken.port and abs(got - taken.port) == 1
