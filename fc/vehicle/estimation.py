@@ -117,6 +117,7 @@ class Estimation:
             if flags & ms.UPD_IMU == ms.UPD_IMU:
                 self._track_rest(t_s)
         ekf.estimator_update(self.est, meas, self.cfg, self.x12)
+        self._latch_convergence()  # every step: a flag up for a few steps is not missed
         self.samples += 1
         self._filter_ratios(float(meas[ms.M_T_S]))
         return True
@@ -159,12 +160,17 @@ class Estimation:
         latches its tilt and yaw alignment: near the threshold the sigmas grow between GPS
         fixes and shrink at each, and an arming check read between two would flicker (a
         vehicle reported ready, then refused). Cleared when the filter starts again; GPS
-        and dead reckoning are checked on their own (fc.vehicle.arming)."""
+        and dead reckoning are checked on their own (fc.vehicle.arming). The latch follows
+        every step (take), not only the moments something asks, which may all miss a short
+        spell of the flag up."""
+        self._latch_convergence()
+        return self.converged_once
+
+    def _latch_convergence(self) -> None:
         if not self.flag(ekf.ES_INIT):
             self.converged_once = False
         elif self.flag(ekf.ES_CONVERGED):
             self.converged_once = True
-        return self.converged_once
 
     def silent_s(self, bits: int, t_s: float) -> float:
         """Sim seconds since the last sample of ``bits`` (UPD_*); inf if none ever came."""

@@ -39,3 +39,23 @@ def test_a_filter_starting_again_clears_it() -> None:
     assert not e.converged()
     e.est[ekf.ES_INIT] = 1.0
     assert not e.converged()
+
+
+def test_a_step_converged_between_two_questions_is_not_missed(monkeypatch) -> None:
+    """ES_CONVERGED up on one step only, down again before anything asks (the step just
+    after a GPS fix, with SYS_STATUS and the arming check asking at other phases of the GPS
+    period): the latch has it, from the step itself."""
+    from fc.vehicle import estimation
+
+    flags = iter([(1.0, 0.0), (1.0, 1.0), (1.0, 0.0), (1.0, 0.0)])
+
+    def one_step(est, meas, cfg, x12) -> None:
+        est[ekf.ES_INIT], est[ekf.ES_CONVERGED] = next(flags)
+
+    monkeypatch.setattr(estimation, "take_sensor", lambda msg, meas: True)
+    monkeypatch.setattr(estimation.ekf, "estimator_update", one_step)
+    e = _estimation()
+    for _ in range(4):
+        assert e.take(object(), [])
+    assert not e.flag(ekf.ES_CONVERGED)
+    assert e.converged()
