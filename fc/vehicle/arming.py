@@ -126,8 +126,9 @@ def _sensors(v: ArmSource) -> str | None:
     return None
 
 
-def _aligned(v: ArmSource) -> str | None:
-    """The estimate's attitude, velocity and position valid, and converged."""
+def estimate_not_aligned(v: ArmSource) -> str | None:
+    """Why the estimate's attitude, velocity and position are not valid and converged yet;
+    None once they are (the arming check, and when home is set: fc.vehicle.vehicle)."""
     est = v.estimation
     if not est.flag(ekf.ES_INIT):
         return "attitude estimate not aligned (EKF initialising)"
@@ -183,7 +184,7 @@ CHECKS: tuple[ArmCheck, ...] = (
     ArmCheck("gains", None, _gains, forceable=False),
     ArmCheck("home", None, _home),
     ArmCheck("sensors", _EKF, _sensors),
-    ArmCheck("estimate", _EKF, _aligned, bits=es.AHRS_BIT),
+    ArmCheck("estimate", _EKF, estimate_not_aligned, bits=es.AHRS_BIT),
     ArmCheck("velocity innovation", "COM_ARM_EKF_VEL",
              _ratio_check(ekf.TR_VEL, "COM_ARM_EKF_VEL", "velocity"), bits=es.AHRS_BIT),
     ArmCheck("position innovation", "COM_ARM_EKF_POS",

@@ -285,9 +285,8 @@ def get_message_interval(p: CommandContext, a: Params, frame: int | None) -> int
 
 
 def get_home_position(p: CommandContext, a: Params, frame: int | None) -> int:
-    """GET_HOME_POSITION: a HOME_POSITION now."""
-    p.streams.send("HOME_POSITION")
-    return int(ml.MAV_RESULT_ACCEPTED)
+    """GET_HOME_POSITION: a HOME_POSITION now; DENIED until home is set."""
+    return accepted_or_denied(p, p.streams.request("HOME_POSITION"))
 
 
 def request_autopilot_capabilities(p: CommandContext, a: Params, frame: int | None) -> int:

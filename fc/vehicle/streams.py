@@ -196,6 +196,9 @@ def stream_name(msg_id: int) -> str | None:
     return _IDS.get(int(msg_id))
 
 
+HOME_NOT_SET = "Home not set yet: the estimate is aligning"  # one STATUSTEXT
+
+
 class StreamSource(Protocol):
     """What the streams read of a vehicle (fc.vehicle.vehicle), and their one way out."""
 
@@ -222,6 +225,8 @@ class StreamSource(Protocol):
     def load_permille(self) -> int: ...
 
     def comm_dropped(self) -> int: ...
+
+    def home_set(self) -> bool: ...
 
     def sensor_health(self) -> tuple[int, int]: ...
 
@@ -260,6 +265,8 @@ class Streams:
             for msg in msgs:
                 self.proc.send(msg)
             return None
+        if name == "HOME_POSITION" and not self.proc.home_set():
+            return HOME_NOT_SET
         self.send(name)
         return None
 
@@ -345,6 +352,8 @@ class Streams:
         if name == "ESTIMATOR_STATUS":
             return ml.message("ESTIMATOR_STATUS", **p.estimator_status())
         if name == "HOME_POSITION":
+            if not p.home_set():
+                return None
             return ml.home_position(p.home.lat_deg, p.home.lon_deg, p.home.alt_m,
                                     time_usec=int(f.t_s * 1e6))
         if name == "BATTERY_STATUS":

@@ -192,6 +192,7 @@ class Vehicle:
         self._greet_due = 0.0
         # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN accepted: the process restarts the FC (fc.process).
         self.reboot_requested = False
+        self.home_valid = False  # home_set's latch
 
     # --- what the services and streams read (commands.CommandContext, StreamSource) -------
     def text(self, severity: int, text: str) -> None:
@@ -271,6 +272,16 @@ class Vehicle:
         signatures (the links count those), and messages whose handler failed
         (SYS_STATUS.errors_comm, and the telemetry status)."""
         return self.link_errors() + self.services.errors
+
+    def home_set(self) -> bool:
+        """Home is set (and HOME_POSITION sent) once the estimate has a valid global position,
+        as PX4's commander sets it, and stays set: a ground station that waits for home (as
+        MAVSDK's health does) then finds the vehicle ready to arm. On the truth path the
+        state is valid from the start."""
+        if not self.home_valid:
+            self.home_valid = not self.estimation.use_ekf or \
+                arming.estimate_not_aligned(self) is None
+        return self.home_valid
 
     def sensor_health(self) -> tuple[int, int]:
         return self.estimation.health(self.flight.t_s)

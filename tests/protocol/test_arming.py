@@ -184,3 +184,41 @@ def test_after_a_crash_the_estimator_restarts_once_at_rest() -> None:
         t_us += DT_US
     assert v.estimation.restarts == 1
     assert _arm(v, gcs)[1] == ["Preflight Fail: crashed since the last reboot"]
+
+
+def _get_home(v: Vehicle, gcs: ml.MemoryLink) -> tuple[int, list[Any]]:
+    """A GET_HOME_POSITION over the link: (the ACK's result, what came with it)."""
+    gcs.send(ml.command_long(1, 1, ml.MAV_CMD_GET_HOME_POSITION, ()))
+    for msg, addr in v.gcs.recv(0.0):
+        v.on_gcs(msg, addr, v.wall_s)
+    got = [m for m, _ in gcs.recv(0.0)]
+    return int(next(m for m in got if m.get_type() == "COMMAND_ACK").result), got
+
+
+def test_home_is_set_once_the_estimate_is_valid_and_stays_set() -> None:
+    """PX4's commander sets home at the estimate's first valid global position: MAVSDK's
+    health (is_home_position_ok, from HOME_POSITION) then means ready to arm. On the EKF
+    before that: no HOME_POSITION, streamed or asked for."""
+    from fc.core import estimator as ekf
+    from fc.vehicle.streams import HOME_NOT_SET
+
+    v, gcs = _vehicle(EKF2_EN=1.0)
+    _step(v, T0_US, sample=_imu_sample())
+    result, got = _get_home(v, gcs)
+    assert result == ml.MAV_RESULT_DENIED
+    assert [str(m.text) for m in got if m.get_type() == "STATUSTEXT"] == [HOME_NOT_SET]
+    assert not any(m.get_type() == "HOME_POSITION" for m in got)
+    assert v.streams.build("HOME_POSITION") is None
+    for flag in (ekf.ES_INIT, ekf.ES_GPS_AIDED, ekf.ES_CONVERGED):
+        v.estimation.est[flag] = 1.0  # what the filter says once aligned on GPS
+    assert v.streams.build("HOME_POSITION") is not None
+    v.estimation.est[ekf.ES_GPS_AIDED] = 0.0  # GPS lost later: home stays where it was set
+    result, got = _get_home(v, gcs)
+    assert result == ml.MAV_RESULT_ACCEPTED
+    assert [m.get_type() for m in got].count("HOME_POSITION") == 1
+
+
+def test_on_the_truth_path_home_is_set_from_the_start() -> None:
+    v, gcs = _vehicle()
+    result, got = _get_home(v, gcs)
+    assert result == ml.MAV_RESULT_ACCEPTED and any(m.get_type() == "HOME_POSITION" for m in got)
