@@ -360,13 +360,16 @@ def brake(v0: FloatArray, lim: ShapingLimits, a0: FloatArray | None = None) -> P
 
 
 def join(p0: FloatArray, v0: FloatArray, a0: FloatArray, target: FloatArray,
-         lim: ShapingLimits) -> Piece | None:
+         lim: ShapingLimits, speed_mps: float = math.inf) -> Piece | None:
     """The piece from the state (``p0`` m, ``v0`` m/s, ``a0`` m/s^2, ENU) in force to straight
     flight towards ``target`` (its end velocity points at it, its end acceleration is zero),
     within the limits: the acceleration in force ramps out while the velocity turns onto
     the line, keeping the speed it is heading for, (v0 + a0 dur / 2) along the line, at
-    most the line's own limit (:func:`axis_limits`). None if that is a stop or overshoots
-    the target."""
+    most the line's own limit (:func:`axis_limits`) and no faster over the ground than
+    ``speed_mps`` (the line's speed) or the vehicle now. None if that is a stop or
+    overshoots the target."""
+    ground_cap_mps = max(speed_mps, math.hypot(float(v0[0]), float(v0[1])))
+
     def dv_at(dur: float) -> FloatArray | None:
         # The end point is c + s dur / 2 u with c independent of u: u points from c at it.
         c = p0 + 0.5 * dur * v0 + dur * dur / 12.0 * a0
@@ -376,8 +379,12 @@ def join(p0: FloatArray, v0: FloatArray, a0: FloatArray, target: FloatArray,
             return None
         u = d / n
         # Not above the line's own speed limit: a descent that steepens the path would
-        # otherwise end the join faster down than MPC_Z_VEL_MAX_DN (hypothesis found one).
-        s = min(float((v0 + 0.5 * dur * a0) @ u), axis_limits(u, math.inf, lim)[0])
+        # otherwise end the join faster down than MPC_Z_VEL_MAX_DN, and a climb that
+        # flattens it faster over the ground than before or the line's speed (hypothesis
+        # found both).
+        h = math.hypot(float(u[0]), float(u[1]))
+        s = min(float((v0 + 0.5 * dur * a0) @ u),
+                axis_limits(u, ground_cap_mps / h if h > 1e-9 else math.inf, lim)[0])
         if s < STOP_SPEED_MPS or 0.5 * s * dur >= n:
             return None
         return s * u - v0

@@ -559,7 +559,7 @@ class _SmoothPlanner(_Planner):
         if float(np.linalg.norm(self.acc)) < 1e-9 and float(self.vel @ first) >= \
                 ALIGNED_COS * speed0 * float(np.linalg.norm(first)):
             return plan_run(pts, legs, lim, radii, cfg.traj_p, speed0)
-        p = join(self.pos, self.vel, self.acc, pts[1], lim)
+        p = join(self.pos, self.vel, self.acc, pts[1], lim, legs[0])
         if p is None:
             return None
         plan = plan_run([p.end_pos, *pts[1:]], legs, lim, radii, cfg.traj_p,

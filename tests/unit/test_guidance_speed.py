@@ -354,6 +354,8 @@ def test_a_switch_from_any_source_continues_its_velocity(before, switch) -> None
        v_start=st.floats(0.0, 10.0), vz_start=st.floats(-1.5, 3.0))
 # Found in CI: the join onto a steeper descent ended at 1.52 m/s down (limit 1.5).
 @example(wps=[(0.0, 11.0, 2.0)], speed=1.0, heading=2.0, v_start=4.0, vz_start=0.0)
+# And: a climb at 1 m/s onto a flatter line ended the join 1.014 m/s over the ground (1.0).
+@example(wps=[(0.0, 3.0, 12.0)], speed=1.0, heading=1.0, v_start=1.0, vz_start=1.0)
 def test_property_a_plan_from_a_velocity_continues_it_within_the_limits(  # type: ignore[no-untyped-def]
         wps, speed, heading, v_start, vz_start) -> None:
     cfg = GuidanceConfig(traj=1)
