@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from common.mavlink.codec import Codec, LinkStats, MavMessage, mavlink
+from common.mavlink.messages import message_id
 
 log = logging.getLogger("common.mavlink")  # one logger for the package (codec.py)
 
@@ -230,8 +231,10 @@ def _message_id(packet: bytes) -> int:
 
 def message_ids(names: Iterable[str]) -> frozenset[int]:
     """The ids of the named message types (KeyError naming an unknown one)."""
-    by_name = {cls.msgname: msg_id for msg_id, cls in mavlink.mavlink_map.items()}
-    return frozenset(by_name[name] for name in names)
+    try:
+        return frozenset(message_id(name) for name in names)
+    except AttributeError as exc:
+        raise KeyError(str(exc)) from None
 
 
 def read_tlog(path: str | os.PathLike[str], types: Iterable[str] | None = None

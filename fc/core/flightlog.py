@@ -14,6 +14,9 @@ from fc.core.control import N_AXES, N_REF, O_ERR, O_OMEGA, O_SAT, O_SURF, O_USW
 
 FloatArray = npt.NDArray[np.float64]
 RECORD_NAME = "SMC"
+# The tlog's message types a reader of the flight needs: the records (DEBUG_FLOAT_ARRAY, the
+# plant's STATE64 among them) and the FC's texts; the rest it passes over by id.
+TLOG_TYPES = ("DEBUG_FLOAT_ARRAY", "STATUSTEXT")
 
 # (name, width) in order.
 FIELDS: tuple[tuple[str, int], ...] = (

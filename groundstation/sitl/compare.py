@@ -88,9 +88,6 @@ class FlightLog:
         return int(hit[0]) if hit.size else None
 
 
-FLIGHT_LOG_TYPES = ("DEBUG_FLOAT_ARRAY", "STATUSTEXT")  # what read_flight_log reads
-
-
 def read_flight_log(path: str | Path) -> FlightLog:
     t: list[float] = []
     rows: list[tuple[float, ...]] = []
@@ -99,7 +96,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
     nan24 = (math.nan,) * 24
     truth: list[tuple[float, ...]] = []  # (hi, lo) float32 pairs, summed below
     epoch_us: int | None = None  # the Unix time of sim time 0 (common.mavlink.TlogWriter)
-    for t_us, msg in read_tlog(path, FLIGHT_LOG_TYPES):
+    for t_us, msg in read_tlog(path, flightlog.TLOG_TYPES):
         kind = msg.get_type()
         if kind == "DEBUG_FLOAT_ARRAY" and msg.name == flightlog.RECORD_NAME:
             if epoch_us is None:  # a record is stamped with its own sim time

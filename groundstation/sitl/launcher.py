@@ -291,15 +291,12 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
     with Sitl(workdir, pacing, a.disturbance, fc_args=setup, wait=a.lockstep_wait,
               vehicles=a.vehicles, simulator=a.simulator,
               **sensor_cli.sitl_options(a)) as sitl:
-        router = None
-        hub = telemetry_hub.hub_endpoints(a)  # + --zenoh-listen
-        if hub is not None:
-            router = telemetry_hub.launch_hub(hub, workdir)
-            sitl.children.insert(0, router)  # stopped last, after the vehicles
         # Every child starts at once (none needs another's READY): the hub, then each
         # vehicle's plant and FC; then each is waited for in turn.
+        hub_started = _spawn_up_hub(a, sitl)
         spawned = [_spawn_up_vehicle(a, sitl, i, params) for i in range(1, a.vehicles + 1)]
-        if router is not None and hub is not None:
+        if hub_started is not None:
+            hub, router = hub_started
             telemetry_hub.hub_ready(router, hub)
             print(f"telemetry hub: Zenoh router on {hub}, pid {router.pid}", flush=True)
         for i, pending in enumerate(spawned, start=1):
@@ -313,6 +310,17 @@ def cmd_up(a: argparse.Namespace, console: Console) -> int:
                     return 1
             time.sleep(0.2)
     return 0
+
+
+def _spawn_up_hub(a: argparse.Namespace, sitl: Sitl) -> tuple[str, procs.Child] | None:
+    """The Zenoh hub's endpoints (with --zenoh-listen) and its router child, started; None
+    with no hub."""
+    hub = telemetry_hub.hub_endpoints(a)
+    if hub is None:
+        return None
+    router = telemetry_hub.launch_hub(hub, sitl.workdir)
+    sitl.children.insert(0, router)  # stopped last, after the vehicles
+    return hub, router
 
 
 def _spawn_up_vehicle(a: argparse.Namespace, sitl: Sitl, i: int,

@@ -193,7 +193,7 @@ def tlog_flight(path: str | Path) -> Flight:
     rows: list[list[float]] = []
     raw_texts: list[tuple[int, int, str]] = []
     sysid = 1
-    for stamp, msg in read_tlog(path, ("DEBUG_FLOAT_ARRAY", "STATUSTEXT")):
+    for stamp, msg in read_tlog(path, flightlog.TLOG_TYPES):
         kind = msg.get_type()
         if kind == "DEBUG_FLOAT_ARRAY" and msg.name == flightlog.RECORD_NAME:
             sysid = msg.get_srcSystem()
