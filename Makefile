@@ -19,8 +19,14 @@ venv: $(STAMP)
 warm: $(STAMP)
 	$(BIN)/python -m groundstation.warm
 
+# Three pytest-xdist workers on two cores: most process tests wait on a lockstep partner or the
+# wall clock, so three keep both cores busy; worksteal evens out the long tail.
+# TEST_WORKERS=0 runs the suite in one process.
+TEST_WORKERS ?= 3
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not envelope and not soak" --durations=10
+	$(BIN)/python -m pytest -q -m "not envelope and not soak" -n $(TEST_WORKERS) --dist worksteal \
+		--durations=10
 
 # The three-minute soak in real time: its own step in CI (.ci/run), with its own budget.
 test-soak: $(STAMP)

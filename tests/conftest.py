@@ -3,9 +3,13 @@ per test session, here, rather than inside whichever test happens to run first."
 
 from __future__ import annotations
 
+import fcntl
 import multiprocessing.util
 import os
 import subprocess
+import tempfile
+import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn
 
@@ -46,6 +50,44 @@ def _children_only_in_process_tests(request: pytest.FixtureRequest,
             monkeypatch.setattr(os, name, lambda path, *rest: refuse(path))
     monkeypatch.setattr(multiprocessing.util, "spawnv_passfds",
                         lambda path, args, *rest: refuse(args))
+
+
+# `make test` runs the tests in several pytest-xdist workers at once. A test marked
+# ``fixed_ports(P, ...)`` needs ports other tests use too (a default a user relies on, such as
+# the Zenoh hub's 7447 or MAVSDK's 14540): it holds a lock file per port, shared by every
+# worker, for as long as it runs, so that two such tests never overlap.
+FIXED_PORT_LOCKS = Path(tempfile.gettempdir()) / "quad-sitl-test-fixed-ports"
+FIXED_PORT_WAIT_S = 600.0  # the longest holder runs about a minute
+FIXED_PORT_POLL_S = 0.1
+
+
+@pytest.fixture(autouse=True)
+def _fixed_ports_held(request: pytest.FixtureRequest) -> Iterator[None]:
+    mark = request.node.get_closest_marker("fixed_ports")
+    if mark is None:
+        yield
+        return
+    FIXED_PORT_LOCKS.mkdir(exist_ok=True)
+    held = [_hold_port_lock(int(port)) for port in sorted(mark.args)]
+    try:
+        yield
+    finally:
+        for fd in held:
+            os.close(fd)  # closing the descriptor releases its lock
+
+
+def _hold_port_lock(port: int) -> int:
+    fd = os.open(FIXED_PORT_LOCKS / f"{port}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    deadline = time.monotonic() + FIXED_PORT_WAIT_S
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                os.close(fd)
+                pytest.fail(f"port {port}: another test held it for {FIXED_PORT_WAIT_S:.0f} s")
+            time.sleep(FIXED_PORT_POLL_S)
 
 
 @pytest.fixture(scope="session")

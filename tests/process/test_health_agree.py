@@ -121,6 +121,10 @@ def _fast_sys_status(c: MavClient) -> None:
                    (float(ml.MAVLINK_MSG_ID_SYS_STATUS), float(SYS_STATUS_PERIOD_US)))
 
 
+def _imu_present(status: Any) -> bool:
+    return bool(int(status.onboard_control_sensors_present) & ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
+
+
 def _disarmed(c: MavClient) -> bool:
     hb = c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 5.0, "HEARTBEAT")
     return not hb.base_mode & ARMED
@@ -153,6 +157,10 @@ def test_sys_status_mavsdk_health_and_arm_answer_agree(tmp_path: Path) -> None:
             c.reboot()
             c.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0, "the rebooted FC")
             _fast_sys_status(c)
+            # Held from the time the new FC has heard its sensors (a status sent before its
+            # first sensor message says them absent, and the hold does not stop that message).
+            c.wait_for(lambda m: m.get_type() == "SYS_STATUS" and _imu_present(m), 10.0,
+                       "the rebooted FC's sensors present")
             ready.append(_held_agreement(veh, mav, "just after the reboot", flags))
         finally:
             mav.close()

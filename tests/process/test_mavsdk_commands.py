@@ -217,7 +217,9 @@ def test_quad_gcs_uploads_and_flies_a_qgc_plan_with_rtl(tmp_path: Path) -> None:
         assert quad_gcs("--connect", v.listen, "arm").returncode == 0
         r = quad_gcs("--connect", v.listen, "mission", "start")
         assert r.returncode == 0, r.stdout + r.stderr
-        r = quad_gcs("--connect", v.listen, "wait-landed", timeout=120.0)
+        # The wait is the vehicle's flight: its wall time is the plant's pace, less on a
+        # loaded machine (quad-gcs's default, 10 s, is about the flight at --speed 4).
+        r = quad_gcs("--connect", v.listen, "wait-landed", "--timeout", "100", timeout=120.0)
         assert r.returncode == 0, r.stdout + r.stderr
         mission = v.client.mission_download()
         assert [(i.command, i.frame) for i in mission][-1] == (20, 2)

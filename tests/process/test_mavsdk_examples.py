@@ -49,7 +49,8 @@ from groundstation.sitl.compare import read_flight_log
 from tests.process.test_sitl_up import start_up, stop_up
 from tests.sitl_helpers import ROOT
 
-pytestmark = [pytest.mark.timeout(290), pytest.mark.usefixtures("kernels_warm")]
+pytestmark = [pytest.mark.timeout(290), pytest.mark.usefixtures("kernels_warm"),
+              pytest.mark.fixed_ports(14540, 50051)]
 pytest.importorskip("mavsdk_grpc")
 
 EXAMPLES = ROOT / "tests" / "vendor" / "mavsdk_examples"

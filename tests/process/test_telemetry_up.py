@@ -23,7 +23,8 @@ from groundstation.telemetry.watch import parse_plain_line
 from tests.process.test_mavsdk import free_port
 from tests.sitl_helpers import quad_gcs
 
-pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm")]
+pytestmark = [pytest.mark.timeout(240), pytest.mark.usefixtures("kernels_warm"),
+              pytest.mark.fixed_ports(7447)]
 HUB = ("127.0.0.1", 7447)
 PLAIN = Path(__file__).with_name("plain_zenoh_subscriber.py")
 
