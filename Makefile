@@ -2,21 +2,29 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+BASE_STAMP := $(VENV)/.installed-base
 STAMP := $(VENV)/.installed
 
 .PHONY: venv warm test test-soak test-envelope demo lint typecheck bench clean
 
-$(STAMP): pyproject.toml
+# The project and its run-time dependencies, then every numba kernel compiled and cached: what
+# `make demo` needs, and no more, so that a fresh clone flies it soon.
+$(BASE_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip >/dev/null
-	$(BIN)/python -m pip install -e '.[test,cluster]'
+	$(BIN)/python -m pip install -e .
 	$(BIN)/python -m groundstation.warm
+	touch $(BASE_STAMP)
+
+# The test and cluster extras on top.
+$(STAMP): $(BASE_STAMP)
+	$(BIN)/python -m pip install -e '.[test,cluster]'
 	touch $(STAMP)
 
 venv: $(STAMP)
 
 # Compile the numba kernels again (the install does it once; a source change recompiles on use).
-warm: $(STAMP)
+warm: $(BASE_STAMP)
 	$(BIN)/python -m groundstation.warm
 
 # Three pytest-xdist workers on two cores: most process tests wait on a lockstep partner or the
@@ -35,7 +43,7 @@ test-soak: $(STAMP)
 test-envelope: $(STAMP)
 	$(BIN)/python -m pytest -q -m envelope
 
-demo: $(STAMP)
+demo: $(BASE_STAMP)
 	$(BIN)/python -m groundstation.sitl.demo
 
 lint: $(STAMP)
