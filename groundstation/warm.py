@@ -15,11 +15,13 @@ from __future__ import annotations
 import dataclasses
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
 
 GROUP_DEADLINE_S = 900.0  # a cold compile on a loaded 2-core machine takes minutes
+TICK_S = 10.0  # a line this often until every group has ended: a cold install is not silent
 PROCESS_GROUPS = (("the plant's", "sim_plant.warm"), ("the flight controller's", "fc.warm"))
 ROLLOUTS = "the offline rollouts' and the tuner's"
 GROUPS = (*(name for name, _ in PROCESS_GROUPS), ROLLOUTS)
@@ -41,11 +43,18 @@ def _said(name: str, t0: float) -> None:
     print(f"compiling {name} kernels ... {time.perf_counter() - t0:.1f} s", flush=True)
 
 
+def _ticker(t0: float, done: threading.Event) -> None:
+    while not done.wait(TICK_S):
+        print(f"still compiling ... {time.perf_counter() - t0:.0f} s", flush=True)
+
+
 def main() -> int:
     t0 = time.perf_counter()
     print(f"compiling the numba kernels: {', '.join(GROUPS)}", flush=True)
     children = [(name, subprocess.Popen([sys.executable, "-m", module]))
                 for name, module in PROCESS_GROUPS]
+    done = threading.Event()
+    threading.Thread(target=_ticker, args=(t0, done), daemon=True).start()
     rc = 0
     try:
         _offline_rollouts()
@@ -58,6 +67,7 @@ def main() -> int:
             else:
                 _said(name, t0)
     finally:
+        done.set()
         for _, child in children:
             if child.poll() is None:
                 child.kill()
