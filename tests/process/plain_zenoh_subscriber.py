@@ -1,13 +1,15 @@
 """A plain Zenoh client, as a user would write one from the README: zenoh-python and a
 MessagePack decoder only, no project code (issue 15). Subscribes to KEY on ENDPOINT (the
-Zenoh defaults otherwise: peer mode) and prints one JSON line per sample, its fields named
-by the README's schema table, until SECONDS have passed.
+Zenoh defaults otherwise: peer mode; KEY may be several, comma-separated) and prints one
+JSON line per sample, its fields named by the README's schema table, until SECONDS have
+passed.
 
-    python plain_zenoh_subscriber.py ENDPOINT KEY SECONDS
+    python plain_zenoh_subscriber.py ENDPOINT KEY[,KEY...] SECONDS
 """
 
 import json
 import sys
+import threading
 import time
 
 import msgspec  # any MessagePack decoder would do
@@ -23,9 +25,11 @@ FIELDS = {
 
 
 def main() -> None:
-    endpoint, key, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    endpoint, keys, seconds = sys.argv[1], sys.argv[2].split(","), float(sys.argv[3])
     conf = zenoh.Config()
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+
+    printing = threading.Lock()  # each subscriber calls back on a thread of its own
 
     def on_sample(s: "zenoh.Sample") -> None:
         enc = str(s.encoding)  # application/msgpack;Attitude/1
@@ -34,11 +38,13 @@ def main() -> None:
         names = HEADER + FIELDS.get(schema, [])
         doc = dict(zip(names, values, strict=True)) if len(names) == len(values) \
             else {"raw": values}
-        print(json.dumps({"key": str(s.key_expr), "encoding": enc, **doc}), flush=True)
+        line = json.dumps({"key": str(s.key_expr), "encoding": enc, **doc})
+        with printing:
+            print(line, flush=True)
 
     with zenoh.open(conf) as session:
-        session.declare_subscriber(key, on_sample)
-        print("READY", flush=True)
+        subscribers = [session.declare_subscriber(key, on_sample) for key in keys]
+        print(f"READY {len(subscribers)}", flush=True)
         time.sleep(seconds)
 
 

@@ -205,8 +205,10 @@ def realtime_run(tmp: Path, stall: bool, seconds: float) -> tuple[float, int, di
     m = RT.search(err)
     assert m, err[-1000:]
     status["subscriber_state"] = proc_state
-    status["recorded_missing"] = trp.stream_stats(trp.read_recording(tmp / "rec.parquet"),
-                                                  1)["attitude"]["missing"]
+    # What the recorder missed, for the report (on a loaded machine a stalled one may have
+    # been stopped before its first attitude sample: none recorded).
+    recorded = trp.stream_stats(trp.read_recording(tmp / "rec.parquet"), 1)
+    status["recorded_missing"] = recorded.get("attitude", {}).get("missing")
     return float(m.group(1)), int(m.group(3)), status
 
 

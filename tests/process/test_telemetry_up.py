@@ -101,8 +101,11 @@ def test_up_with_no_options_reaches_watch_and_a_plain_zenoh_subscriber(tmp_path:
         f = parse_plain_line(line)
         assert f["vehicle"] == (1.0,) and len(f["pos_enu_m"]) == 3 and f["armed"] == "no"
         # A plain zenoh-python subscriber on the hub: attitude and position by the schema.
+        # The two streams it reads (the 500 Hz tick stream too would print 500 lines a
+        # second, which a loaded machine's reader falls behind).
         plain = runner.spawn("plain", ["tcp/127.0.0.1:7447",
-                                       "uav/1/telem/*", "60"], script=PLAIN)
+                                       "uav/1/telem/attitude,uav/1/telem/position", "60"],
+                             script=PLAIN)
         plain.wait_line("READY", 20)
         take_off(listen_port(text, 1), 1)
         deadline = time.monotonic() + 40
@@ -214,7 +217,8 @@ def test_zenoh_listen_beside_the_hub_is_where_a_plain_subscriber_hears(tmp_path:
         text = "".join(line + "\n" for line in proc.lines())
         assert f"telemetry hub: Zenoh router on {hub},{extra}" in text, text
         assert f"which also listens on {extra}" in text, text
-        plain = runner.spawn("plain", [extra, "uav/1/telem/*", "5"], script=PLAIN)
+        plain = runner.spawn("plain", [extra, "uav/1/telem/attitude,uav/1/telem/position", "5"],
+                             script=PLAIN)
         plain.wait_line("READY", 20)
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and plain.proc.poll() is None:
