@@ -88,6 +88,11 @@ from sim_plant.params import DISTURBANCE_KINDS
 # "auto": spin when unpaced and the machine has two CPUs per vehicle, else block. Asked
 # for with fewer CPUs, spin is refused: two pollers on one CPU wait out each other's poll.
 LOCKSTEP_WAITS = ("auto", "spin", "block")
+# Set (to anything but 0) when other SITLs run beside this one on the machine (the test
+# suite's xdist workers: tests/conftest.py): "auto" then blocks, and a blocking pair is not
+# pinned, since every one of them would pin CPU 0, and pollers would take the cores the
+# others wait for. A wait asked for by name is kept.
+SIDE_BY_SIDE_ENV = "QUAD_SITL_SIDE_BY_SIDE"
 SIMULATOR_READY_S = 180.0  # an FC waits for its simulator to listen before it is READY
 # `fly` on the EKF: our plant holds its clock here (--hold-at-s), the EKF aligned by then
 # (about 3 s on px4-gazebo), and the scenario starts at this sim time: the same tick every
@@ -103,6 +108,10 @@ HELD_READY_S = 3.0  # wall s, the clock held, for the pre-arm check to be seen h
 SPIN_US = 1000
 
 
+def side_by_side() -> bool:
+    return os.environ.get(SIDE_BY_SIDE_ENV, "0") not in ("", "0")
+
+
 def lockstep_wait(wanted: str, pacing: list[str], vehicles: int) -> str:
     """The wait "auto" stands for here; "block" in real time (no lockstep to wait in)."""
     if wanted not in LOCKSTEP_WAITS:
@@ -115,7 +124,8 @@ def lockstep_wait(wanted: str, pacing: list[str], vehicles: int) -> str:
                         f"this process may use {cpus}; use block")
     if wanted != "auto":
         return wanted
-    return "spin" if "--unpaced" in pacing and cpus >= 2 * vehicles else "block"
+    spin = "--unpaced" in pacing and cpus >= 2 * vehicles and not side_by_side()
+    return "spin" if spin else "block"
 
 
 class Sitl:
@@ -143,7 +153,7 @@ class Sitl:
         self.start_paused = start_paused
         self.realtime = "--realtime" in pacing
         self.wait = lockstep_wait(wait, pacing, vehicles)
-        self.pin_cpus = pin_cpus
+        self.pin_cpus = pin_cpus and not (self.wait == "block" and side_by_side())
         self.children: list[procs.Child] = []
         self.vehicles: list[dict[str, Any]] = []
 

@@ -11,14 +11,16 @@ import pytest
 
 from common.errors import QuadError
 from fc.process import parse_args as fc_args
-from groundstation.sitl.launcher import SPIN_US, lockstep_wait
+from groundstation.sitl.launcher import SIDE_BY_SIDE_ENV, SPIN_US, Sitl, lockstep_wait
 from sim_plant.plant import parse_args as plant_args
 from tests.sitl_helpers import Vehicle
 
 CPUS = len(os.sched_getaffinity(0))
 
 
-def test_auto_spins_only_unpaced_with_two_cpus_per_vehicle() -> None:
+def test_auto_spins_only_unpaced_with_two_cpus_per_vehicle(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(SIDE_BY_SIDE_ENV, raising=False)  # this SITL alone on the machine
     assert lockstep_wait("auto", ["--unpaced"], 1) == ("spin" if CPUS >= 2 else "block")
     assert lockstep_wait("auto", ["--unpaced"], CPUS) == "block"  # fewer than 2 a vehicle
     assert lockstep_wait("auto", ["--speed", "1.0"], 1) == "block"  # paced: mostly asleep
@@ -53,7 +55,9 @@ def _cmdline(pid: int) -> list[str]:
 
 @pytest.mark.timeout(120)
 @pytest.mark.skipif(CPUS < 2, reason="placement on a CPU each needs two CPUs")
-def test_spin_puts_plant_and_fc_on_a_cpu_each_and_block_on_one(tmp_path: Path) -> None:
+def test_spin_puts_plant_and_fc_on_a_cpu_each_and_block_on_one(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(SIDE_BY_SIDE_ENV, raising=False)  # this SITL alone on the machine
     with Vehicle(tmp_path / "spin", wait="spin") as veh:
         plant, fc = veh.v["plant"].pid, veh.v["fc"].pid
         assert len(_cpus(plant)) == 1 and len(_cpus(fc)) == 1 and _cpus(plant) != _cpus(fc)
@@ -64,3 +68,14 @@ def test_spin_puts_plant_and_fc_on_a_cpu_each_and_block_on_one(tmp_path: Path) -
         plant, fc = veh.v["plant"].pid, veh.v["fc"].pid
         assert len(_cpus(plant)) == 1 and _cpus(plant) == _cpus(fc)
         assert "--spin-us" not in _cmdline(plant) + _cmdline(fc)
+
+
+def test_beside_other_sitls_auto_blocks_and_a_blocking_pair_is_not_pinned(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(SIDE_BY_SIDE_ENV, "1")
+    assert lockstep_wait("auto", ["--unpaced"], 1) == "block"
+    assert lockstep_wait("spin", ["--unpaced"], 1) == "spin"  # asked for by name: kept
+    assert not Sitl(tmp_path, ["--unpaced"]).pin_cpus
+    assert Sitl(tmp_path, ["--unpaced"], wait="spin").pin_cpus == (CPUS >= 2)
+    monkeypatch.setenv(SIDE_BY_SIDE_ENV, "0")
+    assert Sitl(tmp_path, ["--unpaced"], wait="block").pin_cpus

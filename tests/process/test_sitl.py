@@ -17,7 +17,7 @@ import pytest
 from common import mavlink as ml
 from groundstation.sitl import runner
 from groundstation.sitl.compare import read_flight_log
-from groundstation.sitl.launcher import _fly_mission
+from groundstation.sitl.launcher import _fly_mission, lockstep_wait
 from missions import mission_path, read_gains
 from tests.sitl_helpers import PSO, Vehicle
 
@@ -117,5 +117,6 @@ def test_metrics_of_sitl_equal_offline_within_5_percent_with_disturbance(tmp_pat
     # The report tells the flight's own wall time (sim time 0 to the disarm) apart from
     # the run's, start-up and set-up included, and how the processes waited.
     assert 0 < doc["flight_wall_s"] < doc["wall_s"]
-    assert doc["lockstep_wait"] == ("spin" if len(os.sched_getaffinity(0)) >= 2 else "block")
+    # What auto means on this machine, beside other SITLs or not (test_lockstep_wait.py).
+    assert doc["lockstep_wait"] == lockstep_wait("auto", ["--unpaced"], 1)
     assert f"lockstep {doc['lockstep_wait']}" in fly.stdout
