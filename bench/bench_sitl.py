@@ -34,7 +34,7 @@ from fc.vehicle.params import ParamRegistry
 from groundstation.gcs.client import MavClient
 from groundstation.sitl import runner as procs
 from groundstation.sitl.compare import read_flight_log
-from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant
+from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant, wait_armable
 from missions import mission_path, read_gains
 from sim_plant.dynamics import new_work, rk4_advance
 from sim_plant.params import Disturbance, initial_state
@@ -50,6 +50,7 @@ def lockstep_speed(tmp: Path, wait: str = "auto") -> tuple[float, float, float]:
         c.wait_heartbeat(30)
         for name, value in read_gains(ROOT / "missions/gains/paper-pso.parm").to_params().items():
             c.param_set(name, value)
+        wait_armable(c)  # the HEARTBEAT comes at once, before the plant's first state
         t = {}
 
         def resume() -> None:

@@ -227,7 +227,7 @@ def lockstep_speed(tmp: Path, telemetry: bool) -> tuple[float, float]:
     from common.mavlink.modes import MISSION
     from groundstation.gcs.client import MavClient
     from groundstation.sitl.compare import read_flight_log
-    from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant
+    from groundstation.sitl.launcher import Sitl, _fly_mission, resume_plant, wait_armable
     from groundstation.telemetry import hub
     from missions import mission_path, read_gains
 
@@ -248,6 +248,7 @@ def lockstep_speed(tmp: Path, telemetry: bool) -> tuple[float, float]:
             for name, value in read_gains(ROOT / "missions/gains/paper-pso.parm") \
                     .to_params().items():
                 c.param_set(name, value)
+            wait_armable(c)  # the HEARTBEAT comes at once, before the plant's first state
             t: dict[str, float] = {}
 
             def resume() -> None:
