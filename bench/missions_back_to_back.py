@@ -17,7 +17,6 @@ tests/process/test_missions_back_to_back.py flies a few with the same code.
 from __future__ import annotations
 
 import argparse
-import socket
 import statistics
 import sys
 import tempfile
@@ -28,6 +27,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from common import mavlink as ml
 from groundstation.sitl.launcher import Sitl
 
 PREARM = mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
@@ -174,9 +174,7 @@ def fly_one(gcs: Gcs, home: tuple[float, float]) -> Flown:
 
 
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return ml.free_udp_port()
 
 
 def upload_short_mission(gcs: Gcs) -> tuple[float, float]:

@@ -5,19 +5,15 @@ recording read back by Rerun's own reader."""
 from __future__ import annotations
 
 import collections
-import socket
 from pathlib import Path
 from typing import Any
 
+from common import mavlink as ml
 from groundstation.sitl import runner
 
 
 def free_endpoint() -> str:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return f"tcp/127.0.0.1:{port}"
+    return f"tcp/127.0.0.1:{ml.free_tcp_port()}"
 
 
 def fc_zenoh_args(listen: str = "none", connect: str = "none", mode: str = "peer",

@@ -98,6 +98,7 @@ from common.mavlink.transport import (
     MemoryLink,
     TcpLink,
     UdpLink,
+    free_tcp_port,
     free_udp_port,
     parse_tcp_url,
 )
@@ -107,7 +108,8 @@ __all__ = [
     "LinkStats", "MavMessage", "crc_extra", "mavlink", "message_from_fields",
     "signing_timestamp_now",
     # transport and tlog
-    "Addr", "Link", "MemoryLink", "TcpLink", "UdpLink", "TlogWriter", "free_udp_port",
+    "Addr", "Link", "MemoryLink", "TcpLink", "UdpLink", "TlogWriter", "free_tcp_port",
+    "free_udp_port",
     "parse_tcp_url",
     "read_tlog",
     # modes

@@ -276,18 +276,29 @@ def free_udp_port() -> int:
     is picked at random just below the kernel's ephemeral range, where no bind to port 0
     (every other socket of ours, the peer's own) can land in the meantime; only a fixed
     port there could take it, and the child would then fail to bind and say so."""
+    return _free_port(socket.SOCK_DGRAM)
+
+
+def free_tcp_port() -> int:
+    """As :func:`free_udp_port`, for a TCP listener started later (a simulator's port, a
+    Zenoh endpoint): no bind to port 0 and no outgoing connection's port lands there."""
+    return _free_port(socket.SOCK_STREAM)
+
+
+def _free_port(kind: int) -> int:
     high = _ephemeral_low()
     low = max(1024, high - FREE_PORT_SPAN)
     pick = random.SystemRandom()
     for _ in range(FREE_PORT_TRIES):
         port = pick.randrange(low, high)
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        with socket.socket(socket.AF_INET, kind) as s:
             try:
                 s.bind(("127.0.0.1", port))
             except OSError:
                 continue  # in use: another
             return port
-    raise LinkError(f"no free UDP port in {low}..{high - 1} after {FREE_PORT_TRIES} tries")
+    what = "UDP" if kind == socket.SOCK_DGRAM else "TCP"
+    raise LinkError(f"no free {what} port in {low}..{high - 1} after {FREE_PORT_TRIES} tries")
 
 
 def parse_tcp_url(text: str) -> tuple[str, int]:

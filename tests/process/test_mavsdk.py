@@ -31,8 +31,9 @@ HOME = (47.397742, 8.545594)
 
 
 def free_port() -> int:
-    with ml.UdpLink(bind=("127.0.0.1", 0)) as lk:
-        return lk.port
+    # Below the ephemeral range: another worker's bind to port 0 cannot take it before
+    # MAVSDK binds it.
+    return ml.free_udp_port()
 
 
 class MavsdkClient:

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from common import mavlink as ml
 from common.frames import Home, geodetic_to_enu
 from fc.core import flightlog
 from groundstation.sitl import runner
@@ -43,9 +43,7 @@ LANDED_WITHIN_M = 0.5
 
 
 def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return ml.free_tcp_port()
 
 
 class Host:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from common import mavlink as ml
 from groundstation.sitl import runner
 from groundstation.telemetry.watch import parse_plain_line
 from tests.process.test_mavsdk import free_port
@@ -196,9 +197,7 @@ def test_a_taken_hub_port_is_refused_with_a_clear_error(tmp_path: Path) -> None:
 
 
 def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    return ml.free_tcp_port()
 
 
 def test_zenoh_listen_beside_the_hub_is_where_a_plain_subscriber_hears(tmp_path: Path) -> None:

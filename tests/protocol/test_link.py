@@ -438,3 +438,15 @@ def test_a_free_port_is_below_the_ephemeral_range_and_never_one_in_use(
         monkeypatch.setattr(transport.random, "SystemRandom", Pick)
         got = ml.free_udp_port()
         assert got != taken.port and abs(got - taken.port) == 1
+
+
+def test_a_free_tcp_port_is_below_the_ephemeral_range_and_listenable() -> None:
+    """ml.free_tcp_port: the same rule for a TCP listener started later (a simulator's port,
+    a Zenoh endpoint)."""
+    low = transport._ephemeral_low()
+    for _ in range(20):
+        port = ml.free_tcp_port()
+        assert low - transport.FREE_PORT_SPAN <= port < low
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", port))
+            s.listen()
