@@ -16,10 +16,12 @@ from typing import NoReturn
 import numpy as np
 import pytest
 
+from groundstation.sitl.launcher import SIDE_BY_SIDE_ENV
+
 # In an xdist worker (make test runs three), other tests' SITLs run beside this one's: no
 # lockstep pair polls or pins CPU 0 unless its test asks (groundstation.sitl.launcher).
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    os.environ.setdefault("QUAD_SITL_SIDE_BY_SIDE", "1")
+    os.environ.setdefault(SIDE_BY_SIDE_ENV, "1")
 
 # Tests under these folders start real processes (or real fuzzers); `pytest -m "not process"`
 # runs the rest: the pure core and the protocol logic over the in-memory link.

@@ -42,15 +42,11 @@ MAX_TILT_DEG = 35.0
 LANDED_WITHIN_M = 0.5
 
 
-def free_tcp_port() -> int:
-    return ml.free_tcp_port()
-
-
 class Host:
     """tests/rotorpy_host.py as a child (READY before RotorPy listens), stopped by PID."""
 
     def __init__(self, tmp: Path, *args: str) -> None:
-        self.port = free_tcp_port()
+        self.port = ml.free_tcp_port()
         self.child = runner.start("rotorpy", ["tests.rotorpy_host", "--port", str(self.port),
                                               "--duration-s", "600", *args], tmp)
 
@@ -114,7 +110,7 @@ def _armed_truth(log_path: str) -> tuple[np.ndarray, np.ndarray]:
 def test_rotorpys_hummingbird_flies_the_circle_mission_through_quad_gcs(tmp_path: Path) -> None:
     plan = ROOT / "missions" / "circle_land.plan"
     with Host(tmp_path, "--vehicle", "hummingbird", "--integrator", "rk45") as host:
-        up, listen = _up(tmp_path, host, free_tcp_port())
+        up, listen = _up(tmp_path, host, ml.free_tcp_port())
         try:
             gcs = ["--connect", listen, "--timeout", "300"]
             for cmd in (["mission", "upload", str(plan), "--at-home"], ["arm"],
@@ -141,7 +137,7 @@ def test_mavsdk_takes_rotorpys_hummingbird_off_and_lands_it(tmp_path: Path) -> N
     from mavsdk.plugins.telemetry import Telemetry
 
     with Host(tmp_path, "--vehicle", "hummingbird", "--integrator", "rk45") as host:
-        api = free_tcp_port()
+        api = ml.free_tcp_port()
         up, _listen = _up(tmp_path, host, api)
         try:
             cfg = mavsdk.Configuration.create_with_component_type(

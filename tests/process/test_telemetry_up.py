@@ -196,16 +196,12 @@ def test_a_taken_hub_port_is_refused_with_a_clear_error(tmp_path: Path) -> None:
     assert not list(tmp_path.glob("vehicle*/fc1.stderr"))
 
 
-def _free_tcp_port() -> int:
-    return ml.free_tcp_port()
-
-
 def test_zenoh_listen_beside_the_hub_is_where_a_plain_subscriber_hears(tmp_path: Path) -> None:
     """Issue 24: `up --zenoh-listen EP` with the hub on used to start, say nothing about EP
     and leave nothing listening there (a plain subscriber on it heard 0 samples). Now the
     hub listens there too, the vehicle line says so, and a plain subscriber on EP hears the
     vehicle. (Hub and EP on free ports, so 7447 need not be free.)"""
-    hub, extra = f"tcp/127.0.0.1:{_free_tcp_port()}", f"tcp/127.0.0.1:{_free_tcp_port()}"
+    hub, extra = f"tcp/127.0.0.1:{ml.free_tcp_port()}", f"tcp/127.0.0.1:{ml.free_tcp_port()}"
     proc = runner.spawn("quad-sitl-up", [
         "groundstation.sitl.launcher", "up", "--gcs-target", f"127.0.0.1:{free_port()}",
         "--api-base", str(free_port()), "--state-dir", str(tmp_path), "--zenoh-hub", hub,
