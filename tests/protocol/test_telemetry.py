@@ -21,6 +21,9 @@ from fc.core.control import C_B, C_D, N_CONFIG, N_OUT, N_REF
 from tests.telemetry_helpers import free_endpoint
 
 pytestmark = pytest.mark.timeout(60)
+# Wall s for a new subscription to reach the publisher: 0.3 s lost the first 16 of 100
+# ticks on a loaded machine (three xdist workers, a slow host hour).
+SUBSCRIPTION_SETTLE_S = 1.5
 
 
 def test_every_schema_round_trips_positionally_with_its_version_in_the_encoding() -> None:
@@ -137,7 +140,7 @@ def test_decimated_streams_and_queryables_over_a_real_session(layout: str) -> No
             while time.monotonic() < deadline and not alive:
                 time.sleep(0.02)
             assert alive == [(7, True)]
-            time.sleep(0.3)  # the subscription reaches the publisher
+            time.sleep(SUBSCRIPTION_SETTLE_S)  # the subscription reaches the publisher
             for _ in range(100):
                 proc.tick()
                 obs.on_tick(proc)
@@ -196,7 +199,7 @@ def test_a_gap_in_the_tick_seq_is_counted_lost_and_the_report_sees_it() -> None:
         with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
                                     lambda r: None,
                                     on_tick=lambda s, t, ns: ticks.append(t)) as sub:
-            time.sleep(0.3)  # the subscription reaches the publisher
+            time.sleep(SUBSCRIPTION_SETTLE_S)  # the subscription reaches the publisher
             for i in range(20):
                 if i == 10:
                     deadline = time.monotonic() + 10
@@ -241,7 +244,7 @@ def test_layout_both_by_default_per_stream_keys_decimated_and_not_handed_out_twi
     try:
         with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
                                     got.append) as sub:
-            time.sleep(0.3)  # the subscription reaches the publisher
+            time.sleep(SUBSCRIPTION_SETTLE_S)  # the subscription reaches the publisher
             for _ in range(100):
                 proc.tick()
                 obs.on_tick(proc)
