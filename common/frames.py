@@ -256,6 +256,9 @@ class LocalTangentPlane:
         _, lon_e, _ = enu_to_geodetic(d, 0.0, 0.0, home)
         self.deg_per_m_north = (lat_n - home.lat_deg) / d
         self.deg_per_m_east = (lon_e - home.lon_deg) / d
+        self.geo: FloatArray = np.array([home.lat_deg, home.lon_deg, home.alt_m,
+                                         self.deg_per_m_north, self.deg_per_m_east])
+        """The map for compiled code (common.hil): home (deg, deg, m), deg per m N and E."""
 
     def to_geodetic(self, e_m: float, n_m: float, u_m: float) -> tuple[float, float, float]:
         return (self.home.lat_deg + n_m * self.deg_per_m_north,

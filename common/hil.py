@@ -37,7 +37,6 @@ Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout
 from __future__ import annotations
 
 import math
-import struct
 from typing import Any
 
 import numpy as np
@@ -47,14 +46,16 @@ from common import mavlink as link
 from common.frames import (
     Home,
     LocalTangentPlane,
-    body_rates_flu_to_frd,
     body_rates_frd_to_flu,
     body_rates_to_euler_rates,
-    euler_enu_to_euler_ned,
     euler_rates_to_body_rates,
     euler_to_quat_tuple,
     quat_ned_to_euler_enu,
+    wrap_pi,
 )
+from common.hil_sensors import sensor_values_into
+from common.jit import exact_kernel, exact_twin
+from common.mavlink import compiled
 from common.state_layout import (
     N_RIGID,
     N_ROTORS,
@@ -69,7 +70,6 @@ from common.state_layout import (
     X_PHI,
     X_POS,
     X_PSI,
-    X_RIGID,
     X_THETA,
     X_VEL,
     X_X,
@@ -88,30 +88,91 @@ CRASH_PREFIX = "CRASH: "
 _MG_PER_MPS2 = 1000.0 / 9.80665
 _GRAVITY_FRD_MG = (0, 0, round(-9.80665 * _MG_PER_MPS2))  # at rest: -1 g on the z axis
 
+STATE64_NAME = "STATE64"
+_STATE64_BYTES = STATE64_NAME.encode("ascii")
+_STATE64_NAME_CODES = np.frombuffer(_STATE64_BYTES.ljust(10, b"\0"), np.uint8).astype(np.float64)
+# STATE64's floats: the (hi, lo) pair of rigid-body state i at 2 i and 2 i + 1, then zeros up
+# to DEBUG_FLOAT_ARRAY's capacity.
+_STATE64_HI = slice(0, 2 * N_RIGID, 2)
+_STATE64_LO = slice(1, 2 * N_RIGID, 2)
+
+# Where each message's values sit in a step's value vector (common.mavlink.compiled).
+V_STATE64 = 0
+V_LPOS = V_STATE64 + compiled.n_values("DEBUG_FLOAT_ARRAY")
+V_HSQ = V_LPOS + compiled.n_values("LOCAL_POSITION_NED")
+V_SENSOR = V_HSQ + compiled.n_values("HIL_STATE_QUATERNION")
+N_STEP_VALUES = V_SENSOR + compiled.n_values("HIL_SENSOR")
+STEP_BUF_BYTES = 4 * compiled.PACKET_MAX  # room for the step's packets
+_T_STATE64 = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
+_T_LPOS = compiled.TYPE_INDEX["LOCAL_POSITION_NED"]
+_T_HSQ = compiled.TYPE_INDEX["HIL_STATE_QUATERNION"]
+_T_SENSOR = compiled.TYPE_INDEX["HIL_SENSOR"]
+
+_quat = exact_twin(euler_to_quat_tuple)
+_body_rates = exact_twin(euler_rates_to_body_rates)
+_wrap_pi = exact_twin(wrap_pi)
+
+
+@exact_twin
+def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray) -> None:
+    """The values of a step's STATE64, LOCAL_POSITION_NED and HIL_STATE_QUATERNION at
+    ``v[V_STATE64:]``, ``v[V_LPOS:]``, ``v[V_HSQ:]``: geodetic from ``geo``
+    (LocalTangentPlane.geo), units on the wire 1e-7 deg, mm, cm/s, mG; integers rounded
+    half to even, as Python's round."""
+    phi, theta, psi = x[X_PHI], x[X_THETA], x[X_PSI]
+    # euler_enu_to_euler_ned, then FLU -> FRD body rates (common.frames)
+    qw, qx, qy, qz = _quat(phi, -theta, _wrap_pi(math.pi / 2.0 - psi))
+    p, q, r = _body_rates(phi, theta, x[X_DPHI], x[X_DTHETA], x[X_DPSI])
+    e, n, u = x[X_X], x[X_Y], x[X_Z]
+    ve, vn, vd = x[X_DX], x[X_DY], -x[X_DZ]
+    t = float(t_us)
+    v[V_STATE64] = t
+    v[V_STATE64 + 1] = 0.0
+    data = V_STATE64 + 2 + _STATE64_NAME_CODES.size
+    for k in range(_STATE64_NAME_CODES.size):
+        v[V_STATE64 + 2 + k] = _STATE64_NAME_CODES[k]
+    for k in range(data, V_LPOS):
+        v[k] = 0.0
+    for i in range(N_RIGID):
+        hi = float(np.float32(x[i]))  # beyond float32: inf, and the remainder nan or inf
+        v[data + 2 * i] = hi
+        v[data + 2 * i + 1] = x[i] - hi
+    lpos = (float(t_us // 1000), n, e, -u, vn, ve, vd)
+    for k in range(7):
+        v[V_LPOS + k] = lpos[k]
+    speed = np.rint(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
+    hsq = (t, qw, qx, qy, qz, p, -q, -r, np.rint((geo[0] + n * geo[3]) * 1e7),
+           np.rint((geo[1] + e * geo[4]) * 1e7), np.rint((geo[2] + u) * 1000.0),
+           np.rint(vn * 100.0), np.rint(ve * 100.0), np.rint(vd * 100.0), speed, speed,
+           float(_GRAVITY_FRD_MG[0]), float(_GRAVITY_FRD_MG[1]), float(_GRAVITY_FRD_MG[2]))
+    for k in range(19):
+        v[V_HSQ + k] = hsq[k]
+
+
+@exact_kernel
+def _state_values(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray) -> None:
+    _state_values_into(x, t_us, geo, v)
+
 
 def state_fields(x: FloatArray, t_us: int, plane: LocalTangentPlane,
                  exact: bool = True) -> list[tuple[str, tuple[Any, ...]]]:
     """The messages of one state step for core state ``x`` at sim time ``t_us``, as (name,
     field values in wire order): STATE64 (if ``exact``), LOCAL_POSITION_NED,
     HIL_STATE_QUATERNION (which closes the step). WGS84 positions come from ``plane``
-    (exact near home, and cheap). Units on the wire: 1e-7 deg, mm, cm/s, mG."""
-    phi, theta, psi = float(x[X_PHI]), float(x[X_THETA]), float(x[X_PSI])
-    q = euler_to_quat_tuple(*euler_enu_to_euler_ned(phi, theta, psi))
-    p, qr, r = body_rates_flu_to_frd(*euler_rates_to_body_rates(
-        phi, theta, float(x[X_DPHI]), float(x[X_DTHETA]), float(x[X_DPSI])))
-    e, n, u = float(x[X_X]), float(x[X_Y]), float(x[X_Z])
-    ve, vn, vu = float(x[X_DX]), float(x[X_DY]), float(x[X_DZ])
-    lat, lon, alt = plane.to_geodetic(e, n, u)
-    vd = -vu
-    speed = round(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
-    lpos = (t_us // 1000, n, e, -u, vn, ve, vd)
-    hil = (t_us, *q, float(p), float(qr), float(r), round(lat * 1e7), round(lon * 1e7),
-           round(alt * 1000.0), round(vn * 100.0), round(ve * 100.0), round(vd * 100.0), speed,
-           speed, *_GRAVITY_FRD_MG)
-    out: list[tuple[str, tuple[Any, ...]]] = [("LOCAL_POSITION_NED", lpos),
-                                              ("HIL_STATE_QUATERNION", hil)]
+    (exact near home, and cheap). The numbers are the compiled step's
+    (:func:`step_packets_into`), so both paths send the same. ValueError for a state that
+    is not finite (the plant's crash check never lets one out)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if not np.isfinite(x[:N_RIGID]).all():
+        raise ValueError("state_fields: a state that is not finite cannot be sent")
+    v = np.empty(N_STEP_VALUES)
+    _state_values(x, int(t_us), plane.geo, v)
+    out = [("LOCAL_POSITION_NED", compiled.fields_from_values("LOCAL_POSITION_NED", v[V_LPOS:])),
+           ("HIL_STATE_QUATERNION", compiled.fields_from_values("HIL_STATE_QUATERNION",
+                                                                v[V_HSQ:]))]
     if exact:
-        out.insert(0, ("DEBUG_FLOAT_ARRAY", (t_us, 0, _STATE64_BYTES, *_state64_data(x))))
+        out.insert(0, ("DEBUG_FLOAT_ARRAY", compiled.fields_from_values("DEBUG_FLOAT_ARRAY",
+                                                                        v[V_STATE64:])))
     return out
 
 
@@ -124,43 +185,46 @@ def state_messages(x: FloatArray, t_us: int, plane: LocalTangentPlane,
 
 def state_packets(sock: Any, x: FloatArray, t_us: int, plane: LocalTangentPlane,
                   exact: bool = True) -> bytes:
-    """:func:`state_fields` packed by ``sock`` (a UdpLink) into one datagram: what the plant
-    sends each step, without building message objects."""
+    """:func:`state_fields` packed by ``sock`` (a UdpLink) into one datagram, field by
+    field (the plant frames its whole step at once: :func:`step_packets_into`)."""
     return b"".join(sock.pack_fields(name, flat)
                     for name, flat in state_fields(x, t_us, plane, exact))
 
 
-STATE64_NAME = "STATE64"
-_STATE64_BYTES = STATE64_NAME.encode("ascii")
+@exact_kernel
+def step_packets_into(out: Any, layout: Any, x: FloatArray, t_us: int, geo: FloatArray,
+                      meas: FloatArray, exact: bool, sensor_last: bool, seq: int, sysid: int,
+                      compid: int, v: FloatArray) -> int:
+    """The plant's datagram of one state step without a GPS fix, framed at ``out[0:]`` by
+    :func:`common.mavlink.compiled.frame_into` (``v``: scratch of N_STEP_VALUES): HIL_SENSOR
+    then the state messages (``sensor_last``: the other way round), sequence numbers from
+    ``seq`` on. The end offset, or -1 where a value does not fit its field (the caller packs
+    field by field, which raises as pymavlink does) or a state that is not finite."""
+    for i in range(N_RIGID):
+        if not math.isfinite(x[i]):
+            return -1
+    _state_values_into(x, t_us, geo, v)
+    sensor_values_into(meas, t_us, v, V_SENSOR)
+    at = 0
+    if not sensor_last:
+        at = compiled.frame_into(out, at, layout, _T_SENSOR, v, V_SENSOR, seq, sysid, compid)
+        seq += 1
+    if exact and at >= 0:
+        at = compiled.frame_into(out, at, layout, _T_STATE64, v, V_STATE64, seq, sysid, compid)
+        seq += 1
+    if at >= 0:
+        at = compiled.frame_into(out, at, layout, _T_LPOS, v, V_LPOS, seq, sysid, compid)
+    if at >= 0:
+        at = compiled.frame_into(out, at, layout, _T_HSQ, v, V_HSQ, seq + 1, sysid, compid)
+    if sensor_last and at >= 0:
+        at = compiled.frame_into(out, at, layout, _T_SENSOR, v, V_SENSOR, seq + 2, sysid,
+                                 compid)
+    return at
 
 
-_FLOAT32_X12 = struct.Struct(f"<{N_RIGID}f")
-# STATE64's floats: the (hi, lo) pair of rigid-body state i at 2 i and 2 i + 1, then zeros up
-# to DEBUG_FLOAT_ARRAY's capacity.
-_STATE64_LEN = 58
-_STATE64_HI = slice(0, 2 * N_RIGID, 2)
-_STATE64_LO = slice(1, 2 * N_RIGID, 2)
-
-
-def _state64_data(x: FloatArray) -> list[float]:
-    """The 58 floats of STATE64: hi (the state rounded to float32) and lo (the remainder,
-    rounded to float32 when packed) for each of the 12 states, then zeros."""
-    xs = x[X_RIGID].tolist()
-    try:
-        hi = _FLOAT32_X12.unpack(_FLOAT32_X12.pack(*xs))
-    except OverflowError:  # beyond float32: what numpy's cast gives (inf), remainder nan
-        with np.errstate(over="ignore"):
-            hi = tuple(np.asarray(xs).astype(np.float32).tolist())
-    data = [0.0] * _STATE64_LEN
-    data[_STATE64_HI] = hi
-    data[_STATE64_LO] = [a - b for a, b in zip(xs, hi, strict=True)]
-    return data
-
-
-def exact_state_message(x: FloatArray, t_us: int) -> Any:
-    """DEBUG_FLOAT_ARRAY "STATE64": the 12 rigid-body states as float32 (hi, lo) pairs."""
-    return link.message_from_fields("DEBUG_FLOAT_ARRAY", (t_us, 0, _STATE64_BYTES,
-                                                          *_state64_data(x)))
+def step_packet_count(exact: bool) -> int:
+    """How many packets :func:`step_packets_into` frames."""
+    return 4 if exact else 3
 
 
 def exact_state(msg: Any) -> FloatArray:
@@ -327,16 +391,47 @@ def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home,
     return state_from_messages(hil, lpos, home, gyro)
 
 
+_T_ACTUATOR = compiled.TYPE_INDEX["HIL_ACTUATOR_CONTROLS"]
+N_ACTUATOR_VALUES = compiled.n_values("HIL_ACTUATOR_CONTROLS")
+
+
+@exact_twin
+def _actuator_values_into(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,
+                          armed: bool, lockstep: bool, v: FloatArray) -> None:
+    """HIL_ACTUATOR_CONTROLS' values in wire order (time_usec, flags, controls[16], mode):
+    rotor commands normalised to omega / omega_max in controls[0..3]."""
+    v[0] = float(t_us)
+    v[1] = float(LOCKSTEP_FLAG) if lockstep else 0.0
+    for k in range(_N_CONTROLS):
+        v[2 + k] = omega_cmd_radps[k] / omega_max_radps if armed and k < N_ROTORS else 0.0
+    v[2 + _N_CONTROLS] = float(ARMED_MODE_FLAG) if armed else 0.0
+
+
+@exact_kernel
+def _actuator_values(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,
+                     armed: bool, lockstep: bool, v: FloatArray) -> None:
+    _actuator_values_into(t_us, omega_cmd_radps, omega_max_radps, armed, lockstep, v)
+
+
+@exact_kernel
+def actuator_packet_into(out: Any, layout: Any, t_us: int, omega_cmd_radps: FloatArray,
+                         omega_max_radps: float, armed: bool, lockstep: bool, seq: int,
+                         sysid: int, compid: int, v: FloatArray) -> int:
+    """The FC's HIL_ACTUATOR_CONTROLS framed at ``out[0:]`` (``v``: scratch of
+    N_ACTUATOR_VALUES): the end offset, or -1 (a value that does not fit its field)."""
+    _actuator_values_into(t_us, omega_cmd_radps, omega_max_radps, armed, lockstep, v)
+    return int(compiled.frame_into(out, 0, layout, _T_ACTUATOR, v, 0, seq, sysid, compid))
+
+
 def actuator_fields(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,
                     armed: bool, lockstep: bool) -> tuple[Any, ...]:
     """HIL_ACTUATOR_CONTROLS field values in wire order (time_usec, flags, controls[16],
-    mode): rotor commands normalised to omega / omega_max in controls[0..3]."""
-    controls = (omega_cmd_radps / omega_max_radps).tolist() if armed else [0.0] * N_ROTORS
-    return (t_us, LOCKSTEP_FLAG if lockstep else 0, *controls, *_ZERO_CONTROLS,
-            ARMED_MODE_FLAG if armed else 0)
-
-
-_ZERO_CONTROLS = (0.0,) * (_N_CONTROLS - N_ROTORS)  # the controls after the rotors'
+    mode): rotor commands normalised to omega / omega_max in controls[0..3]; the numbers
+    of the compiled packet (:func:`actuator_packet_into`)."""
+    v = np.empty(N_ACTUATOR_VALUES)
+    _actuator_values(int(t_us), np.ascontiguousarray(omega_cmd_radps, dtype=np.float64),
+                     float(omega_max_radps), bool(armed), bool(lockstep), v)
+    return compiled.fields_from_values("HIL_ACTUATOR_CONTROLS", v)
 
 
 def actuator_message(t_us: int, omega_cmd_radps: FloatArray, omega_max_radps: float,

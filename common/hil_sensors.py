@@ -23,11 +23,32 @@ import numpy.typing as npt
 
 from common import measurements as ms
 from common.frames import LocalTangentPlane
+from common.jit import exact_kernel, exact_twin
+from common.mavlink import compiled
 
 FloatArray = npt.NDArray[np.float64]
 
 _SENSOR_BITS = 0x1FFF  # the HIL_SENSOR fields_updated bits we send (no reset bit)
 _U16_MAX = 65535
+_N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")
+
+
+@exact_twin
+def sensor_values_into(meas: FloatArray, t_us: int, v: FloatArray, at: int) -> None:
+    """HIL_SENSOR's values in wire order (common.mavlink.compiled) at ``v[at:]``, from
+    sample ``meas`` at sim time ``t_us``: body FLU -> FRD."""
+    g, a, b = ms.M_GYRO, ms.M_ACCEL, ms.M_MAG
+    flags = np.int64(meas[ms.M_UPDATED]) & _SENSOR_BITS
+    vals = (float(t_us), meas[a], -meas[a + 1], -meas[a + 2], meas[g], -meas[g + 1],
+            -meas[g + 2], meas[b], -meas[b + 1], -meas[b + 2], meas[ms.M_BARO_PRESS_HPA], 0.0,
+            meas[ms.M_BARO_ALT_M], meas[ms.M_TEMP_C], float(flags), 0.0)
+    for k in range(16):
+        v[at + k] = vals[k]
+
+
+@exact_kernel
+def _sensor_values(meas: FloatArray, t_us: int, v: FloatArray) -> None:
+    sensor_values_into(meas, t_us, v, 0)
 
 
 def sensor_fields(meas: FloatArray, t_us: int, plane: LocalTangentPlane
@@ -35,16 +56,18 @@ def sensor_fields(meas: FloatArray, t_us: int, plane: LocalTangentPlane
     """The sensor messages of one state step from sample ``meas`` (common.measurements) at
     sim time ``t_us``, as (name, field values in wire order): HIL_SENSOR, then HIL_GPS if
     a fix is delivered with this sample."""
-    m = meas.tolist()  # Python floats: cheaper than numpy scalars, one by one
-    flags = int(m[ms.M_UPDATED])
-    g, a, b = ms.M_GYRO, ms.M_ACCEL, ms.M_MAG
-    sensor = (t_us, m[a], -m[a + 1], -m[a + 2], m[g], -m[g + 1], -m[g + 2],
-              m[b], -m[b + 1], -m[b + 2], m[ms.M_BARO_PRESS_HPA], 0.0, m[ms.M_BARO_ALT_M],
-              m[ms.M_TEMP_C], flags & _SENSOR_BITS, 0)
-    out: list[tuple[str, tuple[Any, ...]]] = [("HIL_SENSOR", sensor)]
-    if flags & ms.UPD_GPS:
-        out.append(("HIL_GPS", gps_wire(m, plane)))
+    v = np.empty(_N_SENSOR_VALUES)
+    _sensor_values(np.ascontiguousarray(meas, dtype=np.float64), int(t_us), v)
+    out: list[tuple[str, tuple[Any, ...]]] = [
+        ("HIL_SENSOR", compiled.fields_from_values("HIL_SENSOR", v))]
+    if gps_due(meas):
+        out.append(("HIL_GPS", gps_wire(meas.tolist(), plane)))
     return out
+
+
+def gps_due(meas: FloatArray) -> bool:
+    """A fix is delivered with sample ``meas``."""
+    return bool(int(meas[ms.M_UPDATED]) & ms.UPD_GPS)
 
 
 def gps_wire(m: list[float], plane: LocalTangentPlane) -> tuple[Any, ...]:

@@ -10,9 +10,12 @@ divergence detection with math.isfinite stays valid.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
+import numpy as np
 from numba import njit
+from numba.extending import overload
 
 _FLAGS: dict[str, Any] = {"cache": True, "error_model": "numpy",
                           "fastmath": {"afn", "contract"}}
@@ -42,3 +45,29 @@ def inline_kernel(fn: Any) -> Any:
 def parallel_kernel(fn: Any) -> Any:
     """A kernel whose ``prange`` loops run on all cores."""
     return njit(parallel=True, **_FLAGS)(fn)
+
+
+# No fastmath: numba then calls the same libm as CPython's math, so a kernel's numbers are
+# those of the same code run by Python, bit for bit (the wire's fields, common.hil).
+_EXACT_FLAGS: dict[str, Any] = {"cache": True, "error_model": "numpy"}
+
+
+def exact_kernel(fn: Any) -> Any:
+    """Compile ``fn`` without fastmath and without NRT (it allocates no array): its results
+    are those of ``fn`` run by Python, to the bit."""
+    flags: dict[str, Any] = {"_nrt": False, **_EXACT_FLAGS}
+    return njit(**flags)(fn)
+
+
+def exact_twin(fn: Any) -> Any:
+    """The compiled twin of a pure-math Python function (math calls only), inlined into the
+    exact kernels that call it: one definition for Python callers and kernels alike."""
+    return njit(inline="always", **_EXACT_FLAGS)(fn)
+
+
+@overload(math.fmod)
+def _math_fmod(x: Any, y: Any) -> Any:
+    """math.fmod in kernels (numba has no own): C's fmod, as CPython's; it is exact."""
+    def impl(x: Any, y: Any) -> Any:  # the same parameters as the typing function's
+        return np.fmod(x, y)
+    return impl

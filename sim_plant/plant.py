@@ -41,12 +41,17 @@ from common.clock import add_loop_arguments, check_loop_arguments, prepare_realt
 from common.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from common.hil import (
     ARMED_MODE_FLAG,
+    N_STEP_VALUES,
     PLANT_COMPID,
+    STEP_BUF_BYTES,
     crash_report,
     rotor_commands,
     state_fields,
+    step_packet_count,
+    step_packets_into,
 )
-from common.hil_sensors import sensor_fields
+from common.hil_sensors import gps_due, sensor_fields
+from common.mavlink.compiled import LAYOUT
 from common.measurements import new_measurement
 from common.parameters import SPEC_BY_NAME
 from common.state_layout import X_X, X_Y
@@ -132,6 +137,8 @@ class Plant:
         self.wind = wind.as_array(self.dt * self.steps)
         self.wstate, self.wrng = new_wind_state(self.wind, seed)
         self.windy = wind != WindProfile()
+        self.step_buf = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)  # the compiled step's bytes
+        self.step_values = np.empty(N_STEP_VALUES)
         self._sample()
 
     def reset(self) -> None:
@@ -150,6 +157,7 @@ class Plant:
                         self.work)
         state_fields(x, 0, self.plane, self.exact)
         sensor_fields(self.meas, 0, self.plane)
+        self._frame_step(0, 1, PLANT_COMPID)
 
     def _sample(self) -> None:
         """The sensors' sample of the state now (once per step: a resent state is the same)."""
@@ -213,17 +221,33 @@ class Plant:
 
     def packets(self, sock: link.UdpLink | link.TcpLink) -> bytes:
         """This step's state messages, packed by ``sock`` into one datagram; after a crash,
-        the crash report first (common.hil)."""
+        the crash report first (common.hil). A step without a GPS fix is framed by one
+        compiled call (common.hil.step_packets_into); one with a fix (HIL_GPS's course and
+        speed use CPython's math.hypot), or one the kernel declines, field by field: the
+        same bytes either way."""
+        buf = None if gps_due(self.sent_meas) else sock.pack_compiled(self._frame_step)
+        if buf is None:
+            buf = self._packets_by_fields(sock)
+        if self.report_crash and self.crash is not None:
+            return sock.pack(crash_report(self.crash)) + buf
+        return buf
+
+    def _frame_step(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
+        end = step_packets_into(self.step_buf, LAYOUT, self.x, self.t_us, self.plane.geo,
+                                self.sent_meas, self.exact, self.sensor_last, seq, sysid,
+                                compid, self.step_values)
+        if end < 0:
+            return None
+        return self.step_buf[:end].tobytes(), step_packet_count(self.exact)
+
+    def _packets_by_fields(self, sock: link.UdpLink | link.TcpLink) -> bytes:
         t_us, pack = self.t_us, sock.pack_fields
         sensors = sensor_fields(self.sent_meas, t_us, self.plane)
         state = state_fields(self.x, t_us, self.plane, self.exact)
         # Our FC's UDP step ends with HIL_STATE_QUATERNION; PX4's simulator interface steps
         # on HIL_SENSOR, sent last (as RotorPy and Gazebo do).
         order = (*state, *sensors) if self.sensor_last else (*sensors, *state)
-        buf = b"".join([pack(name, flat) for name, flat in order])
-        if self.report_crash and self.crash is not None:
-            return sock.pack(crash_report(self.crash)) + buf
-        return buf
+        return b"".join([pack(name, flat) for name, flat in order])
 
 
 LISTEN_HELP = ("serve PX4's simulator interface instead: listen on TCP (PORT 0: any free one) "

@@ -170,6 +170,23 @@ class Codec:
             self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
+    def pack_compiled(self, frame: Callable[[int, int, int], tuple[bytes, int] | None]
+                      ) -> bytes | None:
+        """Packets a compiled kernel frames itself (common.mavlink.compiled):
+        ``frame(seq, sysid, compid)`` gives their bytes and how many they are, from sequence
+        number ``seq`` on, or None where the kernel declines. None also on a signed link:
+        the caller then packs by :meth:`pack_fields`."""
+        with self._lock:
+            if not self._fast():
+                return None
+            mav = self.mav
+            got = frame(mav.seq, mav.srcSystem, mav.srcComponent)
+            if got is None:
+                return None
+            buf, n = got
+            mav.seq = (mav.seq + n) % 256
+        return buf
+
     def _frame(self, lay: _FastLayout, payload: bytes) -> bytes:
         payload = payload.rstrip(b"\0") or b"\0"
         mav = self.mav

@@ -145,6 +145,11 @@ class UdpLink:
         """See :meth:`_Codec.pack_fields`."""
         return self._codec.pack_fields(name, flat)
 
+    def pack_compiled(self, frame: Callable[[int, int, int], tuple[bytes, int] | None]
+                      ) -> bytes | None:
+        """See :meth:`Codec.pack_compiled`."""
+        return self._codec.pack_compiled(frame)
+
     def send_packets(self, buf: bytes) -> None:
         """Send packed packets (one datagram) to the remote and every known peer."""
         self._send_all(lambda: buf)
@@ -406,6 +411,10 @@ class TcpLink:
 
     def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
         return self._codec.pack_fields(name, flat)
+
+    def pack_compiled(self, frame: Callable[[int, int, int], tuple[bytes, int] | None]
+                      ) -> bytes | None:
+        return self._codec.pack_compiled(frame)
 
     def pack(self, msg: MavMessage) -> bytes:
         return self._codec.pack(msg)

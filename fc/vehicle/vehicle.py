@@ -24,7 +24,15 @@ import numpy as np
 
 from common import mavlink as ml
 from common.frames import Home, LocalTangentPlane
-from common.hil import DECODE_ERRORS, StateAssembler, actuator_fields, step_state
+from common.hil import (
+    DECODE_ERRORS,
+    N_ACTUATOR_VALUES,
+    StateAssembler,
+    actuator_fields,
+    actuator_packet_into,
+    step_state,
+)
+from common.mavlink.compiled import LAYOUT, PACKET_MAX
 from common.mavlink.modes import MISSION
 from fc.core import flightlog
 from fc.core.control import O_OMEGA
@@ -62,6 +70,9 @@ class PlantPort(Protocol):
     (common.mavlink.UdpLink is one)."""
 
     def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes: ...
+
+    def pack_compiled(self, frame: Callable[[int, int, int], tuple[bytes, int] | None]
+                      ) -> bytes | None: ...
 
     def send_packets(self, buf: bytes) -> None: ...
 
@@ -109,6 +120,14 @@ class PlantRecorder:
 
     def pack_fields(self, name: str, flat: tuple[Any, ...]) -> bytes:
         return bytes(ml.message_from_fields(name, flat).pack(self.mav))
+
+    def pack_compiled(self, frame: Callable[[int, int, int], tuple[bytes, int] | None]
+                      ) -> bytes | None:
+        got = frame(self.mav.seq, self.mav.srcSystem, self.mav.srcComponent)
+        if got is None:
+            return None
+        self.mav.seq = (self.mav.seq + got[1]) % 256
+        return got[0]
 
     def send_packets(self, buf: bytes) -> None:
         self.sent = self.sent[-15:] + [buf]
@@ -180,6 +199,9 @@ class Vehicle:
         self.skipped_samples = 0  # a simulator's samples left unanswered (fc.process)
         self.state_bufs: tuple[Any, ...] = ()
         self.last_actuator = b""
+        self.actuator_buf = np.zeros(PACKET_MAX, dtype=np.uint8)  # the compiled packet's
+        self.actuator_values = np.empty(N_ACTUATOR_VALUES)
+        self.actuator_lockstep = False
         # simulator: a foreign one behind PX4's interface (fc.process --simulator): it steps on
         # HIL_SENSOR and every sample is answered, once.
         self.simulator = simulator
@@ -407,10 +429,25 @@ class Vehicle:
             self.text(ml.MAV_SEVERITY_INFO, f"Simulator steps at {hz:.0f} Hz: CTRL_RATE_HZ set")
 
     def send_actuator(self, lockstep: bool) -> None:
+        """The rotor commands to the plant: one compiled call frames the packet
+        (common.hil.actuator_packet_into); a signed link, or a value the kernel declines,
+        packs it field by field. The same bytes either way."""
+        self.actuator_lockstep = lockstep
+        buf = self.plant.pack_compiled(self.frame_actuator)
+        if buf is None:
+            f = self.flight
+            buf = self.plant.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(
+                self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4], f.omega_max, f.armed, lockstep))
+        self.last_actuator = buf
+        self.plant.send_packets(buf)
+
+    def frame_actuator(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
         f = self.flight
-        self.last_actuator = self.plant.pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(
-            self.state_t_us, f.out[O_OMEGA:O_OMEGA + 4], f.omega_max, f.armed, lockstep))
-        self.plant.send_packets(self.last_actuator)
+        end = actuator_packet_into(self.actuator_buf, LAYOUT, self.state_t_us,
+                                   f.out[O_OMEGA:O_OMEGA + 4], f.omega_max, f.armed,
+                                   self.actuator_lockstep, seq, sysid, compid,
+                                   self.actuator_values)
+        return None if end < 0 else (self.actuator_buf[:end].tobytes(), 1)
 
     def control_tick(self, now_wall_s: float) -> None:
         """One control tick on the state just taken: failsafes, controller, rotor commands

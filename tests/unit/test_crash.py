@@ -184,6 +184,13 @@ class _Packer:
     def pack_fields(self, name: str, flat: tuple[object, ...]) -> bytes:
         return self.pack(ml.message_from_fields(name, flat))
 
+    def pack_compiled(self, frame: Any) -> bytes | None:
+        got = frame(self.mav.seq, self.mav.srcSystem, self.mav.srcComponent)
+        if got is None:
+            return None
+        self.mav.seq = (self.mav.seq + got[1]) % 256
+        return bytes(got[0])
+
 
 def _messages(plant: Plant) -> list[Any]:
     parser = ml.mavlink.MAVLink(None)

@@ -1,0 +1,170 @@
+"""The compiled framing of the per-tick packets (common.mavlink.compiled, common.hil) against
+pymavlink: the same bytes for every value a field takes, the general path for every value
+it cannot take, and the plant's and the FC's per-tick packets as their field-by-field
+packing."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from common import mavlink as ml
+from common import measurements as ms
+from common.frames import Home, LocalTangentPlane
+from common.hil import (
+    N_ACTUATOR_VALUES,
+    N_STEP_VALUES,
+    STEP_BUF_BYTES,
+    actuator_fields,
+    actuator_packet_into,
+    state_fields,
+    step_packet_count,
+    step_packets_into,
+)
+from common.hil_sensors import sensor_fields
+from common.mavlink import codec as mlcodec
+from common.mavlink import compiled
+
+PLANE = LocalTangentPlane(Home())
+_INT_RANGE = {"B": (0, 255), "b": (-128, 127), "H": (0, 65535), "h": (-32768, 32767),
+              "I": (0, 2**32 - 1), "i": (-2**31, 2**31 - 1), "Q": (0, 2**53),
+              "q": (-2**53, 2**53)}
+
+
+def _codec(seq: int) -> mlcodec.Codec:
+    c = mlcodec.Codec(7, 51, ml.LinkStats())
+    c.mav.seq = seq
+    return c
+
+
+def _value(kind: str) -> st.SearchStrategy[float]:
+    if kind == "f":
+        return st.floats(width=32, allow_nan=True) | st.floats(-3.4e38, 3.4e38)
+    if kind == "d":
+        return st.floats(allow_nan=True)
+    lo, hi = _INT_RANGE[kind]
+    return st.integers(lo, hi).map(float)
+
+
+@st.composite
+def _message(draw: st.DrawFn) -> tuple[str, np.ndarray]:
+    name = draw(st.sampled_from(sorted(compiled.TYPE_INDEX)))
+    row = compiled.LAYOUT[compiled.TYPE_INDEX[name]]
+    kinds = [compiled.KINDS[int(k)] for k in
+             row[compiled.L_SLOTS:compiled.L_SLOTS + 2 * compiled.n_values(name):2]]
+    sparse = draw(st.booleans())  # mostly zeros: the payload's trailing zeros are trimmed
+    vals = [0.0 if sparse and draw(st.integers(0, 3)) else draw(_value(k)) for k in kinds]
+    return name, np.array(vals, dtype=np.float64)
+
+
+@settings(max_examples=400, deadline=None)
+@given(_message(), st.integers(0, 255))
+def test_a_framed_packet_is_pymavlinks_packet_of_the_same_fields(msg, seq) -> None:
+    name, vals = msg
+    out = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+    end = compiled.frame_one(out, compiled.LAYOUT, compiled.TYPE_INDEX[name], vals, seq, 7, 51)
+    want = _codec(seq).pack_fields(name, compiled.fields_from_values(name, vals))
+    assert bytes(out[:end]) == want
+    parsed = mlcodec.mavlink.MAVLink(None).parse_buffer(bytes(out[:end]))
+    assert parsed is not None and parsed[0].get_type() == name and parsed[0].get_seq() == seq
+
+
+@pytest.mark.parametrize("name, slot, value, refused", [
+    ("HIL_STATE_QUATERNION", 1, 1e39, True),  # past float32: struct's OverflowError
+    ("HIL_STATE_QUATERNION", 8, 2.0**31, True),  # lat: int32 overflow
+    ("HIL_STATE_QUATERNION", 11, 0.5, True),  # vx: not a whole number
+    ("HIL_SENSOR", 14, 2.0**32, True),  # fields_updated: uint32
+    ("HIL_ACTUATOR_CONTROLS", 0, -1.0, True),  # unsigned
+    # past what a float64 holds exactly: declined, and the general path packs it
+    ("HIL_ACTUATOR_CONTROLS", 0, 2.0**54, False),
+])
+def test_a_value_the_kernel_cannot_frame_is_left_to_the_general_path(name, slot, value,
+                                                                    refused) -> None:
+    vals = np.zeros(compiled.n_values(name))
+    out = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+    t = compiled.TYPE_INDEX[name]
+    assert compiled.frame_one(out, compiled.LAYOUT, t, vals, 0, 1, 1) > 0
+    vals[slot] = value
+    assert compiled.frame_one(out, compiled.LAYOUT, t, vals, 0, 1, 1) == -1
+    flat = list(compiled.fields_from_values(name, np.zeros(len(vals))))
+    flat[slot] = value if isinstance(flat[slot], float) or value != int(value) else int(value)
+    if refused:
+        with pytest.raises((struct.error, OverflowError)):
+            _codec(0).pack_fields(name, tuple(flat))
+    else:
+        assert _codec(0).pack_fields(name, tuple(flat))[0] == 253
+
+
+_FLOATS = st.floats(-50.0, 50.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3).map(
+           lambda a: [a[0], max(-1.5, min(1.5, a[1])), a[2]]),
+       st.lists(st.floats(-2000.0, 2000.0), min_size=3, max_size=3),
+       st.lists(_FLOATS, min_size=6, max_size=6),
+       st.lists(st.floats(-1e3, 1e3) | st.just(math.nan), min_size=ms.N_MEAS,
+                max_size=ms.N_MEAS),
+       st.integers(0, 2**13 - 1), st.integers(0, 2**40), st.booleans(), st.booleans(),
+       st.integers(0, 255))
+@example([0.1, 0.2, 0.3], [1.0, 2.0, 3.0], [0.0] * 6, [0.0] * ms.N_MEAS, 0, 0, True, False,
+         255)
+def test_the_plants_compiled_step_is_its_field_by_field_packing(
+        angles, pos, rates, meas, flags, t_us, exact, sensor_last, seq) -> None:
+    x = np.zeros(16)
+    x[0:3], x[3:6], x[6:12] = angles, pos, rates
+    m = np.array(meas)
+    m[ms.M_UPDATED] = float(flags & ~ms.UPD_GPS)  # a step with a fix is packed by fields
+    c = _codec(seq)
+    state = state_fields(x, t_us, PLANE, exact)
+    sensors = sensor_fields(m, t_us, PLANE)
+    assert [name for name, _ in sensors] == ["HIL_SENSOR"]
+    order = (*state, *sensors) if sensor_last else (*sensors, *state)
+    want = b"".join(c.pack_fields(name, flat) for name, flat in order)
+    out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
+    end = step_packets_into(out, compiled.LAYOUT, x, t_us, PLANE.geo, m, exact, sensor_last,
+                            seq, 7, 51, np.empty(N_STEP_VALUES))
+    assert bytes(out[:end]) == want
+    assert step_packet_count(exact) == len(order)
+
+
+def test_a_state_that_is_not_finite_is_declined_by_the_step_and_refused_by_the_fields() -> None:
+    x = np.zeros(16)
+    x[1] = math.inf
+    out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
+    assert step_packets_into(out, compiled.LAYOUT, x, 0, PLANE.geo, ms.new_measurement(), True,
+                             False, 0, 1, 1, np.empty(N_STEP_VALUES)) == -1
+    with pytest.raises(ValueError, match="not finite"):
+        state_fields(x, 0, PLANE)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 2000.0), min_size=4, max_size=4), st.floats(100.0, 2000.0),
+       st.booleans(), st.booleans(), st.integers(0, 2**45), st.integers(0, 255))
+def test_the_fcs_compiled_actuator_packet_is_its_field_by_field_packing(
+        omega, omega_max, armed, lockstep, t_us, seq) -> None:
+    w = np.array(omega)
+    out = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+    end = actuator_packet_into(out, compiled.LAYOUT, t_us, w, omega_max, armed, lockstep, seq,
+                               7, 51, np.empty(N_ACTUATOR_VALUES))
+    want = _codec(seq).pack_fields("HIL_ACTUATOR_CONTROLS",
+                                   actuator_fields(t_us, w, omega_max, armed, lockstep))
+    assert bytes(out[:end]) == want
+
+
+def test_a_signed_link_packs_field_by_field_and_the_sequence_runs_on() -> None:
+    """pack_compiled on a signed link: None (the caller packs, and signs, by fields); on an
+    unsigned one the sequence number moves on by the packets the kernel framed."""
+    with ml.UdpLink(bind=("127.0.0.1", 0)) as sock:
+        sock._codec.mav.seq = 254
+        assert sock.pack_compiled(lambda seq, sysid, compid: (bytes([seq]), 3)) == b"\xfe"
+        assert sock._codec.mav.seq == 1
+        assert sock.pack_compiled(lambda seq, sysid, compid: None) is None
+        assert sock._codec.mav.seq == 1
+        sock.enable_signing(bytes(range(32)))
+        assert sock.pack_compiled(lambda seq, sysid, compid: (b"x", 1)) is None
