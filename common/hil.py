@@ -56,6 +56,7 @@ from common.frames import (
 from common.hil_sensors import sensor_values_into
 from common.jit import exact_kernel, exact_twin
 from common.mavlink import compiled
+from common.measurements import new_measurement
 from common.state_layout import (
     N_RIGID,
     N_ROTORS,
@@ -107,6 +108,7 @@ _T_STATE64 = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
 _T_LPOS = compiled.TYPE_INDEX["LOCAL_POSITION_NED"]
 _T_HSQ = compiled.TYPE_INDEX["HIL_STATE_QUATERNION"]
 _T_SENSOR = compiled.TYPE_INDEX["HIL_SENSOR"]
+_N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")
 
 _quat = exact_twin(euler_to_quat_tuple)
 _body_rates = exact_twin(euler_rates_to_body_rates)
@@ -379,6 +381,107 @@ class StateAssembler:
         self.crash = None
         self.sensor = None
         self.gps = []
+
+    def empty(self) -> bool:
+        """Nothing of a step is kept (a whole step can be taken at once: :class:`PlantStep`)."""
+        return self.lpos is None and self.state64 is None and self.crash is None and \
+            self.sensor is None and not self.gps and self.truth is None
+
+
+# --- our plant's step, decoded by one compiled call ------------------------------------------
+
+_STEP_TYPES = (_T_SENSOR, _T_STATE64, _T_LPOS, _T_HSQ)  # the plant's order (sensor_last off)
+_STEP_AT = (V_SENSOR, V_STATE64, V_LPOS, V_HSQ)
+N_STEP_PACKETS = len(_STEP_TYPES)
+
+
+@exact_kernel
+def parse_step_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray,
+                    ends: Any, x12: FloatArray) -> int:
+    """Our plant's datagram of a step without a GPS fix or crash report (HIL_SENSOR,
+    STATE64, LOCAL_POSITION_NED, HIL_STATE_QUATERNION, nothing else), parsed at once: the
+    values at the V_* offsets of ``v``, each packet's end in ``ends``, the state (STATE64's
+    hi + lo, as :func:`exact_state`) in ``x12``; the step's time (us), or -1 for any other
+    datagram, one whose messages are not of one time stamp (as :class:`StateAssembler`
+    pairs them), or a state that is not finite. Those take the message path."""
+    at = 0
+    for i in range(N_STEP_PACKETS):
+        at = compiled.unframe_into(data, at, n, layout, _STEP_TYPES[i], scratch, v, _STEP_AT[i])
+        if at < 0:
+            return -1
+        ends[i] = at
+    if at != n:
+        return -1
+    for k in range(_STATE64_NAME_CODES.size):
+        if v[V_STATE64 + 2 + k] != _STATE64_NAME_CODES[k]:
+            return -1
+    t = v[V_HSQ]
+    if v[V_SENSOR] != t or v[V_STATE64] != t or v[V_LPOS] != float(np.int64(t) // 1000):
+        return -1
+    data0 = V_STATE64 + 2 + _STATE64_NAME_CODES.size
+    for i in range(N_RIGID):
+        x12[i] = v[data0 + 2 * i] + v[data0 + 2 * i + 1]
+        if not math.isfinite(x12[i]):
+            return -1
+    return int(np.int64(t))
+
+
+class PlantStep:
+    """One state step of our plant, decoded by :func:`parse_step_into` instead of as four
+    pymavlink messages: what the FC takes of them (fc.vehicle.vehicle.Vehicle.on_step).
+    A receiver that wants the messages gets them (:meth:`messages`)."""
+
+    __slots__ = ("data", "t_us", "x12", "sensor", "packets")
+    count = N_STEP_PACKETS  # the packets it stands for (the link's counters)
+
+    def __init__(self, data: bytes, t_us: int, x12: FloatArray, sensor: tuple[float, ...],
+                 packets: tuple[bytes, ...]) -> None:
+        self.data = data
+        self.t_us = t_us
+        self.x12 = x12  # the exact state (STATE64)
+        self.sensor = sensor  # HIL_SENSOR's field values in wire order
+        self.packets = packets  # STATE64, LOCAL_POSITION_NED, HIL_SENSOR, HIL_STATE_QUATERNION
+
+    def get_type(self) -> str:
+        return "PLANT_STEP"  # not a MAVLink message: loops that look for one pass it by
+
+    def messages(self) -> list[Any]:
+        """The datagram's four messages, as pymavlink parses them."""
+        return link.parse_unsigned(self.data)
+
+
+def warm_step_kernels() -> None:
+    """Load (or compile) the compiled step's kernels, both ways, as the plant and the FC
+    call them: a first-call JIT pause in a loop would look like a dead peer."""
+    out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
+    x = np.zeros(16)
+    end = step_packets_into(out, compiled.LAYOUT, x, 2000, LocalTangentPlane().geo,
+                            new_measurement(), True, False, 0, 1, PLANT_COMPID,
+                            np.empty(N_STEP_VALUES))
+    if StepDecoder()(out[:end].tobytes()) is None:
+        raise RuntimeError("warm_step_kernels: the compiled step does not read back")
+
+
+class StepDecoder:
+    """Decodes a datagram of our plant into a :class:`PlantStep` (None: not one), with its
+    buffers kept from call to call (common.mavlink's Codec calls it first)."""
+
+    def __init__(self) -> None:
+        self.scratch = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+        self.values = np.empty(N_STEP_VALUES)
+        self.ends = np.zeros(N_STEP_PACKETS, dtype=np.int64)
+
+    def __call__(self, data: bytes) -> PlantStep | None:
+        x12 = np.empty(N_RIGID)
+        t_us = parse_step_into(np.frombuffer(data, dtype=np.uint8), len(data), compiled.LAYOUT,
+                               self.scratch, self.values, self.ends, x12)
+        if t_us < 0:
+            return None
+        e = self.ends.tolist()
+        sensor = tuple(self.values[V_SENSOR:V_SENSOR + _N_SENSOR_VALUES].tolist())
+        # the log's order (fc.vehicle.vehicle): STATE64, LOCAL_POSITION_NED, HIL_SENSOR, HIL
+        packets = (data[e[0]:e[1]], data[e[1]:e[2]], data[:e[0]], data[e[2]:e[3]])
+        return PlantStep(data, t_us, x12, sensor, packets)
 
 
 def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home,

@@ -16,6 +16,7 @@ instant (PX4's EKF2 reaches the same end with the EKF2_GPS_DELAY parameter).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -103,22 +104,31 @@ def take_sensor(msg: Any, meas: FloatArray) -> bool:
     IMU always, magnetometer and barometer only if flagged; ``M_UPDATED`` becomes the
     message's bits (take the step's HIL_GPS after it). False (``meas`` unchanged) for
     a message whose time stamp is not a number of microseconds a plant can send."""
-    t_us = msg.time_usec
+    return take_sensor_values((msg.time_usec, msg.xacc, msg.yacc, msg.zacc, msg.xgyro,
+                               msg.ygyro, msg.zgyro, msg.xmag, msg.ymag, msg.zmag,
+                               msg.abs_pressure, msg.diff_pressure, msg.pressure_alt,
+                               msg.temperature, msg.fields_updated), meas)
+
+
+def take_sensor_values(v: Sequence[Any], meas: FloatArray) -> bool:
+    """:func:`take_sensor` from HIL_SENSOR's field values in wire order (common.hil's
+    compiled step decodes them so)."""
+    t_us = v[0]
     if not 0 <= t_us < 2 ** 62:
         return False
-    flags = int(msg.fields_updated) & _SENSOR_BITS
+    flags = int(v[14]) & _SENSOR_BITS
     meas[ms.M_T_S] = t_us * 1e-6
     if flags & 0x3F:
         a, g = ms.M_ACCEL, ms.M_GYRO
-        meas[a], meas[a + 1], meas[a + 2] = msg.xacc, -msg.yacc, -msg.zacc
-        meas[g], meas[g + 1], meas[g + 2] = msg.xgyro, -msg.ygyro, -msg.zgyro
+        meas[a], meas[a + 1], meas[a + 2] = v[1], -v[2], -v[3]
+        meas[g], meas[g + 1], meas[g + 2] = v[4], -v[5], -v[6]
     if flags & 0x1C0:
         b = ms.M_MAG
-        meas[b], meas[b + 1], meas[b + 2] = msg.xmag, -msg.ymag, -msg.zmag
+        meas[b], meas[b + 1], meas[b + 2] = v[7], -v[8], -v[9]
     if flags & 0x1E00:
-        meas[ms.M_BARO_PRESS_HPA] = msg.abs_pressure
-        meas[ms.M_BARO_ALT_M] = msg.pressure_alt
-        meas[ms.M_TEMP_C] = msg.temperature
+        meas[ms.M_BARO_PRESS_HPA] = v[10]
+        meas[ms.M_BARO_ALT_M] = v[12]
+        meas[ms.M_TEMP_C] = v[13]
     meas[ms.M_UPDATED] = float(flags)
     return True
 

@@ -61,6 +61,7 @@ from common.clock import (
     prepare_realtime,
 )
 from common.frames import DEFAULT_HOME, Home
+from common.hil import StepDecoder
 from common.mavlink.transport import MultiLink
 from common.memory import release_freed_heap
 from common.telemetry import fc_options
@@ -315,8 +316,10 @@ class FcProcess:
         """The link to our plant (UDP, home from --home) or to a simulator (TCP, connected
         before anything else, home its first fix)."""
         if a.simulator is None:
-            return ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
-                              compid=COMPID), Home.parse(a.home)
+            plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
+                               compid=COMPID)
+            plant.decode_steps_with(StepDecoder())  # a whole step in one compiled call
+            return plant, Home.parse(a.home)
         # Compiled first: a simulator that does not wait for its answers (RotorPy waits
         # 10 ms) runs on while the kernels load.
         Flight(ParamRegistry(), DEFAULT_HOME).warm_up()

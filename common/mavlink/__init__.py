@@ -25,6 +25,7 @@ from common.mavlink.codec import (
     crc_extra,
     mavlink,
     message_from_fields,
+    parse_unsigned,
     signing_timestamp_now,
 )
 from common.mavlink.messages import (
@@ -105,7 +106,7 @@ from common.mavlink.transport import (
 
 __all__ = [
     # codec ("mavlink" is the dialect module, for the fuzzers that compare with pymavlink)
-    "LinkStats", "MavMessage", "crc_extra", "mavlink", "message_from_fields",
+    "LinkStats", "MavMessage", "crc_extra", "mavlink", "message_from_fields", "parse_unsigned",
     "signing_timestamp_now",
     # transport and tlog
     "Addr", "Link", "MemoryLink", "TcpLink", "UdpLink", "TlogWriter", "free_tcp_port",

@@ -129,6 +129,44 @@ def message_from_fields(name: str, flat: Sequence[Any]) -> MavMessage:
     return _FAST_BY_NAME[name].build(flat)
 
 
+def _fast_parse(data: bytes) -> list[MavMessage] | None:
+    """The messages of a datagram of unsigned per-tick packets; None for anything else
+    (pymavlink then parses the datagram)."""
+    out: list[MavMessage] = []
+    at, end = 0, len(data)
+    while at < end:
+        if end - at < 12 or data[at] != 253 or data[at + 2] != 0:
+            return None
+        plen = data[at + 1]
+        msgid = data[at + 7] | (data[at + 8] << 8) | (data[at + 9] << 16)
+        lay = _FAST_BY_ID.get(msgid)
+        stop = at + 10 + plen + 2
+        if lay is None or stop > end:
+            return None
+        crc = _CRC16(lay.crc_extra, _CRC16(data[at + 1:stop - 2], 0xFFFF))
+        if crc != data[stop - 2] | (data[stop - 1] << 8):
+            return None
+        payload = data[at + 10:stop - 2]
+        size = lay.unpacker.size
+        if plen > size:
+            return None
+        m = lay.build(lay.unpacker.unpack(payload + bytes(size - plen)))
+        m._msgbuf = bytearray(data[at:stop])
+        m._payload = payload
+        m._crc = crc
+        m._header = mavlink.MAVLink_header(msgid, 0, data[at + 3], plen, data[at + 4],
+                                           data[at + 5], data[at + 6])
+        out.append(m)
+        at = stop
+    return out
+
+
+def parse_unsigned(data: bytes) -> list[MavMessage]:
+    """The messages of a datagram of unsigned per-tick packets, as the codec's fast path
+    parses them; [] for any other datagram."""
+    return _fast_parse(data) or []
+
+
 class Codec:
     """One pymavlink packer/parser; every failure is counted, none escapes.
 
@@ -143,6 +181,9 @@ class Codec:
         self.mav.robust_parsing = True  # garbage becomes BAD_DATA instead of an exception
         self.stats = stats
         self._lock = threading.Lock()
+        # A receiver's decoder of whole datagrams (common.hil.StepDecoder): what it returns
+        # (not None) stands for the datagram's messages; unsigned links only.
+        self.step_decoder: Callable[[bytes], Any] | None = None
 
     def _fast(self) -> bool:
         return self.mav.signing.secret_key is None
@@ -202,40 +243,15 @@ class Codec:
         msg._crc = buf[-2] | (buf[-1] << 8)
         return buf
 
-    def _fast_parse(self, data: bytes) -> list[MavMessage] | None:
-        """The messages of a datagram of unsigned per-tick packets; None for anything else
-        (pymavlink then parses the datagram)."""
-        out: list[MavMessage] = []
-        at, end = 0, len(data)
-        while at < end:
-            if end - at < 12 or data[at] != 253 or data[at + 2] != 0:
-                return None
-            plen = data[at + 1]
-            msgid = data[at + 7] | (data[at + 8] << 8) | (data[at + 9] << 16)
-            lay = _FAST_BY_ID.get(msgid)
-            stop = at + 10 + plen + 2
-            if lay is None or stop > end:
-                return None
-            crc = _CRC16(lay.crc_extra, _CRC16(data[at + 1:stop - 2], 0xFFFF))
-            if crc != data[stop - 2] | (data[stop - 1] << 8):
-                return None
-            payload = data[at + 10:stop - 2]
-            size = lay.unpacker.size
-            if plen > size:
-                return None
-            m = lay.build(lay.unpacker.unpack(payload + bytes(size - plen)))
-            m._msgbuf = bytearray(data[at:stop])
-            m._payload = payload
-            m._crc = crc
-            m._header = mavlink.MAVLink_header(msgid, 0, data[at + 3], plen, data[at + 4],
-                                               data[at + 5], data[at + 6])
-            out.append(m)
-            at = stop
-        return out
-
     def parse_datagram(self, data: bytes) -> list[MavMessage]:
         """Parse one datagram; a packet never spans datagrams, so leftovers are garbage."""
-        fast = self._fast_parse(data) if self._fast() else None
+        if self._fast() and self.step_decoder is not None:
+            step = self.step_decoder(data)
+            if step is not None:
+                self.stats.packets_in += step.count
+                self.stats.bytes_in += len(data)
+                return [step]
+        fast = _fast_parse(data) if self._fast() else None
         if fast is not None:
             self.stats.packets_in += len(fast)
             self.stats.bytes_in += len(data)

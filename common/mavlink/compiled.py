@@ -168,3 +168,65 @@ def frame_one(out: Any, layout: IntArray, t: int, values: FloatArray, seq: int, 
               compid: int) -> int:
     """:func:`frame_into` at the start of ``out``, callable from Python."""
     return int(frame_into(out, 0, layout, t, values, 0, seq, sysid, compid))
+
+
+@exact_twin
+def _get(buf: Any, at: int, kind: int) -> float:
+    """The value of ``kind`` at ``buf[at:]`` as a float64; NaN for a 64-bit integer past
+    2^53 (a float64 does not hold it exactly: the caller declines it)."""
+    if kind == K_F32:
+        return float(buf[at:at + 4].view(np.float32)[0])
+    if kind == K_F64:
+        return float(buf[at:at + 8].view(np.float64)[0])
+    size = _SIZE[kind]
+    u = np.uint64(0)
+    for k in range(size):
+        u |= np.uint64(buf[at + k]) << np.uint64(8 * k)
+    bits = 8 * size
+    if _SIGNED[kind] and u >> np.uint64(bits - 1):
+        if bits == 64:
+            neg = (~u) + np.uint64(1)  # two's complement magnitude
+            return -float(neg) if neg <= np.uint64(2 ** 53) else math.nan
+        return float(np.int64(u) - np.int64(1 << bits))
+    if u > np.uint64(2 ** 53):
+        return math.nan
+    return float(u)
+
+
+@exact_twin
+def unframe_into(data: Any, at: int, n: int, layout: IntArray, t: int, scratch: Any,
+                 values: FloatArray, v0: int) -> int:
+    """Parse the packet at ``data[at:n]`` as type row ``t``, its values into
+    ``values[v0:]`` (``scratch``: PACKET_MAX bytes): the end offset, or -1 if it is not an
+    unsigned MAVLink 2 packet of that type whose CRC checks, or holds a 64-bit integer past
+    2^53. A trimmed payload reads as zeros past its end, as pymavlink reads it."""
+    row = layout[t]
+    if n - at < _HEADER_LEN + _CRC_LEN or data[at] != 253 or data[at + 2] != 0:
+        return -1
+    plen = data[at + 1]
+    msgid = data[at + 7] | (data[at + 8] << 8) | (data[at + 9] << 16)
+    stop = at + _HEADER_LEN + plen + _CRC_LEN
+    if msgid != row[L_ID] or plen > row[L_SIZE] or stop > n:
+        return -1
+    crc = 0xFFFF
+    for k in range(at + 1, stop - _CRC_LEN):
+        crc = _crc_accumulate(crc, data[k])
+    crc = _crc_accumulate(crc, row[L_CRC_EXTRA])
+    if crc != (data[stop - 2] | (data[stop - 1] << 8)):
+        return -1
+    p = at + _HEADER_LEN
+    for k in range(row[L_SIZE]):
+        scratch[k] = data[p + k] if k < plen else 0
+    for s in range(row[L_VALUES]):
+        v = _get(scratch, row[L_SLOTS + 2 * s + 1], row[L_SLOTS + 2 * s])
+        if math.isnan(v) and row[L_SLOTS + 2 * s] > K_F64:
+            return -1
+        values[v0 + s] = v
+    return int(stop)
+
+
+@exact_kernel
+def unframe_one(data: Any, n: int, layout: IntArray, t: int, scratch: Any,
+                values: FloatArray) -> int:
+    """:func:`unframe_into` at the start of ``data``, callable from Python."""
+    return int(unframe_into(data, 0, n, layout, t, scratch, values, 0))

@@ -19,6 +19,7 @@ station sees is the same; a change of EKF2_EN takes effect at the next arm, neve
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,7 @@ import numpy.typing as npt
 from common import mavlink as ml
 from common import measurements as ms
 from common.frames import LocalTangentPlane
-from common.hil_sensors import take_gps, take_sensor
+from common.hil_sensors import take_gps, take_sensor, take_sensor_values
 from fc.core import estimator as ekf
 from fc.core.config import estimator_config_from_params
 from fc.vehicle.params import ParamRegistry
@@ -104,6 +105,17 @@ class Estimation:
         for fix in gps:
             if not take_gps(fix, self.meas, self.plane):
                 self.bad_messages += 1
+        return self._step()
+
+    def take_values(self, sensor: Sequence[Any]) -> bool:
+        """:meth:`take` of a step with a HIL_SENSOR (its field values in wire order: our
+        plant's compiled step, common.hil.PlantStep) and no GPS fix."""
+        if not take_sensor_values(sensor, self.meas):
+            self.bad_messages += 1
+            return False
+        return self._step()
+
+    def _step(self) -> bool:
         meas = self.meas
         flags = int(meas[ms.M_UPDATED])
         if flags & _ANY_UPD:  # the sensors whose data came: seen, and when (sim s)
@@ -124,8 +136,10 @@ class Estimation:
 
     def _track_rest(self, t_s: float) -> None:
         m = self.meas
-        w = math.sqrt(sum(float(m[ms.M_GYRO + k]) ** 2 for k in range(3)))
-        f = math.sqrt(sum(float(m[ms.M_ACCEL + k]) ** 2 for k in range(3)))
+        gx, gy, gz = m[ms.M_GYRO:ms.M_GYRO + 3].tolist()
+        ax, ay, az = m[ms.M_ACCEL:ms.M_ACCEL + 3].tolist()
+        w = math.sqrt(gx ** 2 + gy ** 2 + gz ** 2)
+        f = math.sqrt(ax ** 2 + ay ** 2 + az ** 2)
         still = w < REST_GYRO_RADPS and abs(f - GRAVITY_MPS2) < REST_ACCEL_MPS2
         if not still:
             self.rest_since_s = None

@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from common import mavlink as ml
 from common.frames import Home
-from common.hil import N_ACTUATOR_VALUES, actuator_packet_into
+from common.hil import N_ACTUATOR_VALUES, actuator_packet_into, warm_step_kernels
 from common.mavlink.compiled import LAYOUT, PACKET_MAX
 from common.mavlink.modes import HOLD, LAND, MISSION, OFFBOARD, RTL, TAKEOFF, Mode, mode_name
 from common.parameters import AXES
@@ -603,6 +603,7 @@ class Flight:
         actuator_packet_into(np.zeros(PACKET_MAX, dtype=np.uint8), LAYOUT, 0,
                              self.out[O_OMEGA:O_OMEGA + 4], self.omega_max, self.armed, True,
                              0, 1, 1, np.empty(N_ACTUATOR_VALUES))
+        warm_step_kernels()  # the plant's step as the FC decodes it
 
     # --- the tick -----------------------------------------------------------------------------
     def set_state(self, x12: FloatArray, t_s: float) -> None:

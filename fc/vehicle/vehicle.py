@@ -27,6 +27,7 @@ from common.frames import Home, LocalTangentPlane
 from common.hil import (
     DECODE_ERRORS,
     N_ACTUATOR_VALUES,
+    PlantStep,
     StateAssembler,
     actuator_fields,
     actuator_packet_into,
@@ -350,24 +351,10 @@ class Vehicle:
     # --- plant -------------------------------------------------------------------------
     def on_plant(self, msg: Any, now_wall_s: float) -> bool:
         """Take one plant message; True if it closed a state step (a tick is due)."""
+        if type(msg) is PlantStep:
+            return self.on_step(msg, now_wall_s)
         hil = self.assembler.take(msg)
-        if hil is None:
-            return False
-        self.wall_s = now_wall_s
-        pm = self.failsafes.plant
-        if self.ticks and hil.time_usec == self.state_t_us:
-            # The same state again (a resend, or a paused plant): answer as before, do not
-            # tick twice, so the flight does not depend on how often it was resent.
-            self.plant.send_packets(self.last_actuator)
-            self.assembler.forget()
-            pm.last_state_wall_s = now_wall_s  # the plant is alive, only paused
-            return False
-        if self.ticks and hil.time_usec < self.state_t_us and self.plant_alive():
-            # Older than the state last flown: a delayed or reordered duplicate (lockstep
-            # time never goes back). Dropped and counted. A plant that was lost and comes
-            # back starts again from 0: that one is taken (plant_alive() is then False).
-            self.stale_states += 1
-            self.assembler.forget()
+        if hil is None or not self._fresh(int(hil.time_usec), now_wall_s):
             return False
         exact, lpos = self.assembler.parts(hil)
         sensor, gps = self.assembler.sensors(hil)
@@ -381,22 +368,66 @@ class Vehicle:
             return False
         if self.simulator:
             self.follow_rate(int(hil.time_usec))
+        self.estimation.take(sensor, gps)
+        msgs = (exact, lpos, sensor, *gps) + ((hil,) if hil is not sensor else ())
+        # The plant's own state with its report, unless the step had none (a sample only)
+        crash_truth = None if hil.get_type() == "HIL_SENSOR" else x12
+        self._fly(x12, int(hil.time_usec), now_wall_s, crash, crash_truth,
+                  tuple(m.get_msgbuf() for m in msgs if m is not None))
+        return True
+
+    def on_step(self, step: PlantStep, now_wall_s: float) -> bool:
+        """Our plant's step without a GPS fix or crash report, decoded by one compiled call
+        (common.hil.PlantStep): what :meth:`on_plant` does with its four messages. Behind
+        a part of a step kept from before, its messages go that way."""
+        if not self.assembler.empty():
+            closed = False
+            for msg in step.messages():
+                closed = self.on_plant(msg, now_wall_s) or closed
+            return closed
+        if not self._fresh(step.t_us, now_wall_s):
+            return False
+        self.estimation.take_values(step.sensor)
+        self._fly(step.x12, step.t_us, now_wall_s, None, step.x12, step.packets)
+        return True
+
+    def _fresh(self, t_us: int, now_wall_s: float) -> bool:
+        """A step of time ``t_us`` closed: True if it is to be flown; a resend of the last
+        one is answered again, an older one dropped (both forgotten)."""
+        self.wall_s = now_wall_s
+        pm = self.failsafes.plant
+        if self.ticks and t_us == self.state_t_us:
+            # The same state again (a resend, or a paused plant): answer as before, do not
+            # tick twice, so the flight does not depend on how often it was resent.
+            self.plant.send_packets(self.last_actuator)
+            self.assembler.forget()
+            pm.last_state_wall_s = now_wall_s  # the plant is alive, only paused
+            return False
+        if self.ticks and t_us < self.state_t_us and self.plant_alive():
+            # Older than the state last flown: a delayed or reordered duplicate (lockstep
+            # time never goes back). Dropped and counted. A plant that was lost and comes
+            # back starts again from 0: that one is taken (plant_alive() is then False).
+            self.stale_states += 1
+            self.assembler.forget()
+            return False
+        return True
+
+    def _fly(self, x12: Any, t_us: int, now_wall_s: float, crash: str | None,
+             crash_truth: Any, packets: tuple[Any, ...]) -> None:
+        """The step's state taken (the estimator has had its sensors): the state flown, the
+        failsafes told, and the step's packets kept for the log."""
         est = self.estimation
-        est.take(sensor, gps)
         # The state flown: the estimate (EKF2_EN 1; it coasts on the last good IMU sample
         # when none came, fc.vehicle.failsafes acting on a lost IMU) or the true state.
-        self.flight.set_state(est.x12 if est.use_ekf else x12, hil.time_usec * 1e-6)
+        self.flight.set_state(est.x12 if est.use_ekf else x12, t_us * 1e-6)
         self.truth_x12 = x12
-        self.state_t_us = int(hil.time_usec)
+        self.state_t_us = t_us
         texts = self.failsafes.state_arrived(now_wall_s)
         if crash is not None:
-            # The plant's own state with its report, unless the step had none (a sample only)
-            truth = None if hil.get_type() == "HIL_SENSOR" else x12
-            texts = texts + self.failsafes.plant_crashed(crash, truth)
+            texts = texts + self.failsafes.plant_crashed(crash, crash_truth)
         if texts:
             self.texts(texts)
-        self.state_bufs = (exact, lpos, sensor, *gps) + ((hil,) if hil is not sensor else ())
-        return True
+        self.state_bufs = packets
 
     def _truth_of(self, hil: Any, exact: Any, lpos: Any, sensor: Any) -> Any:
         """The step's true state (12), or None for a step the FC cannot fly (counted): one
@@ -482,7 +513,7 @@ class Vehicle:
     def log_tick(self) -> None:
         f = self.flight
         t_us = self.state_t_us  # exact: the plant counts time in whole microseconds
-        bufs = [m.get_msgbuf() for m in self.state_bufs if m is not None]
+        bufs = list(self.state_bufs)
         bufs.append(self.plant.pack_fields("DEBUG_FLOAT_ARRAY", (
             t_us, 0, _RECORD_NAME, *flightlog.record(f.armed, f.mode, f.x, f.ref, f.out),
             *_RECORD_PAD)))

@@ -15,11 +15,14 @@ from hypothesis import strategies as st
 
 from common import mavlink as ml
 from common import measurements as ms
+from common.airframe import QuadParams
 from common.frames import Home, LocalTangentPlane
 from common.hil import (
     N_ACTUATOR_VALUES,
     N_STEP_VALUES,
+    PLANT_COMPID,
     STEP_BUF_BYTES,
+    StepDecoder,
     actuator_fields,
     actuator_packet_into,
     state_fields,
@@ -29,6 +32,12 @@ from common.hil import (
 from common.hil_sensors import sensor_fields
 from common.mavlink import codec as mlcodec
 from common.mavlink import compiled
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.stores import MissionStore
+from fc.vehicle.vehicle import Vehicle, build_vehicle
+from sim_plant.params import Disturbance
+from sim_plant.plant import Plant
+from sim_plant.sensor_profile import load_profile
 
 PLANE = LocalTangentPlane(Home())
 _INT_RANGE = {"B": (0, 255), "b": (-128, 127), "H": (0, 65535), "h": (-32768, 32767),
@@ -168,3 +177,89 @@ def test_a_signed_link_packs_field_by_field_and_the_sequence_runs_on() -> None:
         assert sock._codec.mav.seq == 1
         sock.enable_signing(bytes(range(32)))
         assert sock.pack_compiled(lambda seq, sysid, compid: (b"x", 1)) is None
+
+
+# --- the FC's side: our plant's step decoded at once, as the four messages are taken ---------
+
+class _KeepLog:
+    """A FlightLog that keeps what the vehicle writes."""
+
+    error: OSError | None = None
+    dropped = 0
+    path = None
+
+    def __init__(self) -> None:
+        self.records: list[tuple[int, list[bytes]]] = []
+
+    def write(self, msg: object, t_us: int | None = None) -> None:
+        pass
+
+    def write_packets(self, bufs: list[bytes | bytearray], t_us: int) -> None:
+        self.records.append((t_us, [bytes(b) for b in bufs]))
+
+    def healthy(self) -> bool:
+        return True
+
+
+def _pair() -> tuple[Vehicle, _KeepLog]:
+    log = _KeepLog()
+    fc, _gcs = ml.MemoryLink.pair(1, 1, 255, 190)
+    return build_vehicle(ParamRegistry(None), MissionStore(None), Home(), 1, fc, log=log), log
+
+
+def _same_vehicle(a: Vehicle, b: Vehicle) -> None:
+    assert np.array_equal(a.flight.x, b.flight.x) and np.array_equal(a.flight.out, b.flight.out)
+    assert a.state_t_us == b.state_t_us and np.array_equal(a.truth_x12, b.truth_x12)
+    assert np.array_equal(a.estimation.meas, b.estimation.meas, equal_nan=True)
+    assert np.array_equal(a.estimation.est, b.estimation.est, equal_nan=True)
+    assert (a.ticks, a.bad_states, a.stale_states, a.estimation.bad_messages) == \
+        (b.ticks, b.bad_states, b.stale_states, b.estimation.bad_messages)
+    assert a.last_actuator == b.last_actuator
+
+
+def _take(v: Vehicle, codec: mlcodec.Codec, data: bytes, now_s: float) -> list[str]:
+    kinds = []
+    for msg in codec.parse_datagram(data):
+        kinds.append(msg.get_type())
+        if v.on_plant(msg, now_s):
+            v.control_tick(now_s)
+    return kinds
+
+
+def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_four_messages() -> None:
+    """A vehicle fed the plant's datagrams through the compiled decoder (PlantStep) and one
+    fed their pymavlink messages stay the same to the bit over an armed flight on noisy
+    sensors and the EKF: state, estimator, rotor commands, counters, the log's packets;
+    resends, an old step and a step behind a kept part take their own ways."""
+    plant = Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(),
+                  sensors=load_profile("px4-gazebo", 500.0))
+    fast, slow = mlcodec.Codec(1, 1, ml.LinkStats()), mlcodec.Codec(1, 1, ml.LinkStats())
+    fast.step_decoder = StepDecoder()
+    (va, log_a), (vb, log_b) = _pair(), _pair()
+    seen: set[str] = set()
+    old = fix = b""
+    with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=PLANT_COMPID) as packer:
+        for k in range(1500):
+            data, now_s = plant.packets(packer), 10.0 + 0.002 * k
+            if k == 300:
+                for v in (va, vb):
+                    assert v.flight.arm(True) is None and v.flight.takeoff(2.0) is None
+            if k in (400, 401):
+                data = old if k == 401 else data  # the last step again, then an old one
+            if k == 500:  # a fix kept from before: the step goes the messages' way
+                for v, c in ((va, fast), (vb, slow)):
+                    assert _take(v, c, fix, now_s) == ["HIL_GPS"]
+            kinds = _take(va, fast, data, now_s)
+            assert _take(vb, slow, data, now_s) != kinds or "HIL_GPS" in kinds or k == 401
+            seen.update(kinds)
+            _same_vehicle(va, vb)
+            old = old or (data if k == 350 else b"")
+            fix = fix or b"".join(bytes(m.get_msgbuf()) for m in ml.parse_unsigned(data)
+                                  if m.get_type() == "HIL_GPS")
+            reply = ml.parse_unsigned(vb.last_actuator)[0]
+            plant.command(reply)
+            plant.advance()
+    assert log_a.records == log_b.records and len(log_a.records) > 1400
+    assert {"PLANT_STEP", "HIL_GPS"} <= seen
+    assert va.stale_states == 1 and vb.flight.x[5] > 1.0  # it flew, and the old step was dropped
+    assert fast.stats.packets_in == slow.stats.packets_in
