@@ -103,11 +103,12 @@ V_LPOS = V_STATE64 + compiled.n_values("DEBUG_FLOAT_ARRAY")
 V_HSQ = V_LPOS + compiled.n_values("LOCAL_POSITION_NED")
 V_SENSOR = V_HSQ + compiled.n_values("HIL_STATE_QUATERNION")
 N_STEP_VALUES = V_SENSOR + compiled.n_values("HIL_SENSOR")
-STEP_BUF_BYTES = 4 * compiled.PACKET_MAX  # room for the step's packets
+STEP_BUF_BYTES = 5 * compiled.PACKET_MAX  # room for the step's packets
 _T_STATE64 = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
 _T_LPOS = compiled.TYPE_INDEX["LOCAL_POSITION_NED"]
 _T_HSQ = compiled.TYPE_INDEX["HIL_STATE_QUATERNION"]
 _T_SENSOR = compiled.TYPE_INDEX["HIL_SENSOR"]
+_T_GPS = compiled.TYPE_INDEX["HIL_GPS"]
 _N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")
 
 _quat = exact_twin(euler_to_quat_tuple)
@@ -193,40 +194,65 @@ def state_packets(sock: Any, x: FloatArray, t_us: int, plane: LocalTangentPlane,
                     for name, flat in state_fields(x, t_us, plane, exact))
 
 
-@exact_kernel
-def step_packets_into(out: Any, layout: Any, x: FloatArray, t_us: int, geo: FloatArray,
-                      meas: FloatArray, exact: bool, sensor_last: bool, seq: int, sysid: int,
-                      compid: int, v: FloatArray) -> int:
-    """The plant's datagram of one state step without a GPS fix, framed at ``out[0:]`` by
-    :func:`common.mavlink.compiled.frame_into` (``v``: scratch of N_STEP_VALUES): HIL_SENSOR
-    then the state messages (``sensor_last``: the other way round), sequence numbers from
-    ``seq`` on. The end offset, or -1 where a value does not fit its field (the caller packs
-    field by field, which raises as pymavlink does) or a state that is not finite."""
-    for i in range(N_RIGID):
-        if not math.isfinite(x[i]):
-            return -1
-    _state_values_into(x, t_us, geo, v)
-    sensor_values_into(meas, t_us, v, V_SENSOR)
-    at = 0
-    if not sensor_last:
-        at = compiled.frame_into(out, at, layout, _T_SENSOR, v, V_SENSOR, seq, sysid, compid)
-        seq += 1
-    if exact and at >= 0:
+@exact_twin
+def _frame_state(out: Any, at: int, layout: Any, v: FloatArray, exact: bool, seq: int,
+                 sysid: int, compid: int) -> int:
+    if exact:
         at = compiled.frame_into(out, at, layout, _T_STATE64, v, V_STATE64, seq, sysid, compid)
         seq += 1
     if at >= 0:
         at = compiled.frame_into(out, at, layout, _T_LPOS, v, V_LPOS, seq, sysid, compid)
     if at >= 0:
         at = compiled.frame_into(out, at, layout, _T_HSQ, v, V_HSQ, seq + 1, sysid, compid)
-    if sensor_last and at >= 0:
-        at = compiled.frame_into(out, at, layout, _T_SENSOR, v, V_SENSOR, seq + 2, sysid,
-                                 compid)
     return at
 
 
-def step_packet_count(exact: bool) -> int:
+@exact_twin
+def _frame_sensors(out: Any, at: int, layout: Any, v: FloatArray, gps: FloatArray,
+                   with_gps: bool, seq: int, sysid: int, compid: int) -> int:
+    at = compiled.frame_into(out, at, layout, _T_SENSOR, v, V_SENSOR, seq, sysid, compid)
+    if with_gps and at >= 0:
+        at = compiled.frame_into(out, at, layout, _T_GPS, gps, 0, seq + 1, sysid, compid)
+    return int(at)
+
+
+@exact_kernel
+def step_packets_into(out: Any, layout: Any, x: FloatArray, t_us: int, geo: FloatArray,
+                      meas: FloatArray, gps: FloatArray, with_gps: bool, exact: bool,
+                      sensor_last: bool, seq: int, sysid: int, compid: int,
+                      v: FloatArray) -> int:
+    """The plant's datagram of one state step, framed at ``out[0:]`` by
+    :func:`common.mavlink.compiled.frame_into` (``v``: scratch of N_STEP_VALUES):
+    HIL_SENSOR, the fix if ``with_gps`` (HIL_GPS values ``gps``, from
+    :func:`common.hil_sensors.gps_wire`: its course and speed use CPython's hypot), then the
+    state messages (``sensor_last``: the state first), sequence numbers from ``seq`` on. The
+    end offset, or -1 where a value does not fit its field (the caller packs field by field,
+    which raises as pymavlink does) or a state that is not finite."""
+    for i in range(N_RIGID):
+        if not math.isfinite(x[i]):
+            return -1
+    _state_values_into(x, t_us, geo, v)
+    sensor_values_into(meas, t_us, v, V_SENSOR)
+    n_sensor = 2 if with_gps else 1
+    n_state = 3 if exact else 2
+    if sensor_last:
+        at = _frame_state(out, 0, layout, v, exact, seq, sysid, compid)
+        if at >= 0:
+            at = _frame_sensors(out, at, layout, v, gps, with_gps, seq + n_state, sysid, compid)
+        return int(at)
+    at = _frame_sensors(out, 0, layout, v, gps, with_gps, seq, sysid, compid)
+    if at >= 0:
+        at = _frame_state(out, at, layout, v, exact, seq + n_sensor, sysid, compid)
+    return int(at)
+
+
+def step_packet_count(exact: bool, with_gps: bool) -> int:
     """How many packets :func:`step_packets_into` frames."""
-    return 4 if exact else 3
+    return (3 if exact else 2) + (2 if with_gps else 1)
+
+
+NO_FIX = np.zeros(compiled.n_values("HIL_GPS"))
+"""The fix argument of a step without one."""
 
 
 def exact_state(msg: Any) -> FloatArray:
@@ -450,16 +476,61 @@ class PlantStep:
         return link.parse_unsigned(self.data)
 
 
+@exact_kernel
+def parse_actuator_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray) -> int:
+    """A datagram of one HIL_ACTUATOR_CONTROLS, its values into ``v``: 1, or -1 for any
+    other datagram (which the message path takes)."""
+    end = compiled.unframe_into(data, 0, n, layout, _T_ACTUATOR, scratch, v, 0)
+    return 1 if end == n else -1
+
+
+class ActuatorControls:
+    """The FC's HIL_ACTUATOR_CONTROLS as one compiled call decodes it for the plant
+    (:class:`ActuatorDecoder`): the message's fields, not a pymavlink message."""
+
+    __slots__ = ("time_usec", "flags", "controls", "mode")
+    count = 1  # the packets it stands for (the link's counters)
+
+    def __init__(self, values: list[float]) -> None:
+        self.time_usec = int(values[0])
+        self.flags = int(values[1])
+        self.controls = values[2:2 + _N_CONTROLS]
+        self.mode = int(values[2 + _N_CONTROLS])
+
+    def get_type(self) -> str:
+        return "HIL_ACTUATOR_CONTROLS"
+
+
+class ActuatorDecoder:
+    """Decodes a datagram of the FC's rotor commands into :class:`ActuatorControls` (None:
+    not one), for the plant's link (common.mavlink's Codec calls it first)."""
+
+    def __init__(self) -> None:
+        self.scratch = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+        self.values = np.empty(N_ACTUATOR_VALUES)
+
+    def __call__(self, data: bytes) -> ActuatorControls | None:
+        if parse_actuator_into(np.frombuffer(data, dtype=np.uint8), len(data),
+                               compiled.LAYOUT, self.scratch, self.values) < 0:
+            return None
+        return ActuatorControls(self.values.tolist())
+
+
 def warm_step_kernels() -> None:
     """Load (or compile) the compiled step's kernels, both ways, as the plant and the FC
     call them: a first-call JIT pause in a loop would look like a dead peer."""
     out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
     x = np.zeros(16)
     end = step_packets_into(out, compiled.LAYOUT, x, 2000, LocalTangentPlane().geo,
-                            new_measurement(), True, False, 0, 1, PLANT_COMPID,
+                            new_measurement(), NO_FIX, False, True, False, 0, 1, PLANT_COMPID,
                             np.empty(N_STEP_VALUES))
     if StepDecoder()(out[:end].tobytes()) is None:
         raise RuntimeError("warm_step_kernels: the compiled step does not read back")
+    # the FC's rotor commands, as fc.vehicle.vehicle.Vehicle.frame_actuator calls it
+    end = actuator_packet_into(out, compiled.LAYOUT, 2000, np.zeros(N_ROTORS), 1.0, True, True,
+                               0, 1, 1, np.empty(N_ACTUATOR_VALUES))
+    if ActuatorDecoder()(out[:end].tobytes()) is None:
+        raise RuntimeError("warm_step_kernels: the compiled rotor commands do not read back")
 
 
 class StepDecoder:

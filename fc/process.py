@@ -318,7 +318,7 @@ class FcProcess:
         if a.simulator is None:
             plant = ml.UdpLink(bind=("127.0.0.1", 0), remote=_addr(a.plant), sysid=a.sysid,
                                compid=COMPID)
-            plant.decode_steps_with(StepDecoder())  # a whole step in one compiled call
+            plant.decode_datagrams_with(StepDecoder())  # a whole step in one compiled call
             return plant, Home.parse(a.home)
         # Compiled first: a simulator that does not wait for its answers (RotorPy waits
         # 10 ms) runs on while the kernels load.
@@ -757,7 +757,7 @@ def _run_once(a: argparse.Namespace) -> tuple[FcProcess, int]:
     signal.signal(signal.SIGTERM, lambda *_: stopping.update(flag=True))
     signal.signal(signal.SIGINT, lambda *_: stopping.update(flag=True))
     proc = FcProcess(a, lambda: stopping["flag"])
-    proc.vehicle.flight.warm_up()
+    proc.vehicle.warm_up()
     # --rt-priority N: the control loop at N, the FC's other threads (log writer, telemetry
     # publisher, zenoh's) at N - 1: above ordinary work, below the loop. Only in real time,
     # where the loop sleeps to its clock: a lockstep loop hardly sleeps, and real-time

@@ -1,5 +1,6 @@
 """Compile and cache the flight controller's kernels (run by ``python -m groundstation.warm``
-at install): the controller, the attitude loop, the guidance and the estimator."""
+at install): the controller, the attitude loop, the guidance, the estimator and the
+compiled step (common.hil)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 
 from common import measurements as ms
 from common.frames import DEFAULT_HOME
+from common.hil import warm_step_kernels
 from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
@@ -18,6 +20,7 @@ def main() -> int:
     Flight(ParamRegistry(), DEFAULT_HOME).warm_up()
     estimator_update(new_estimator_state(), ms.new_measurement(), EstimatorConfig().as_array(),
                      np.zeros(12))
+    warm_step_kernels()
     return 0
 
 

@@ -42,8 +42,10 @@ from common.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from common.hil import (
     ARMED_MODE_FLAG,
     N_STEP_VALUES,
+    NO_FIX,
     PLANT_COMPID,
     STEP_BUF_BYTES,
+    ActuatorDecoder,
     crash_report,
     rotor_commands,
     state_fields,
@@ -51,7 +53,7 @@ from common.hil import (
     step_packets_into,
     warm_step_kernels,
 )
-from common.hil_sensors import gps_due, sensor_fields
+from common.hil_sensors import gps_due, gps_wire, sensor_fields
 from common.mavlink.compiled import LAYOUT
 from common.measurements import new_measurement
 from common.parameters import SPEC_BY_NAME
@@ -222,12 +224,11 @@ class Plant:
               "again", file=sys.stderr, flush=True)
 
     def packets(self, sock: link.UdpLink | link.TcpLink) -> bytes:
-        """This step's state messages, packed by ``sock`` into one datagram; after a crash,
-        the crash report first (common.hil). A step without a GPS fix is framed by one
-        compiled call (common.hil.step_packets_into); one with a fix (HIL_GPS's course and
-        speed use CPython's math.hypot), or one the kernel declines, field by field: the
-        same bytes either way."""
-        buf = None if gps_due(self.sent_meas) else sock.pack_compiled(self._frame_step)
+        """This step's state messages, packed by ``sock`` into one datagram by one compiled
+        call (common.hil.step_packets_into); after a crash, the crash report first
+        (common.hil). A step the kernel declines, or a signed link, packs field by field:
+        the same bytes."""
+        buf = sock.pack_compiled(self._frame_step)
         if buf is None:
             buf = self._packets_by_fields(sock)
         if self.report_crash and self.crash is not None:
@@ -235,12 +236,15 @@ class Plant:
         return buf
 
     def _frame_step(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
+        with_gps = gps_due(self.sent_meas)
+        fix = np.array(gps_wire(self.sent_meas.tolist(), self.plane), dtype=np.float64) \
+            if with_gps else NO_FIX
         end = step_packets_into(self.step_buf, LAYOUT, self.x, self.t_us, self.plane.geo,
-                                self.sent_meas, self.exact, self.sensor_last, seq, sysid,
-                                compid, self.step_values)
+                                self.sent_meas, fix, with_gps, self.exact, self.sensor_last,
+                                seq, sysid, compid, self.step_values)
         if end < 0:
             return None
-        return self.step_buf[:end].tobytes(), step_packet_count(self.exact)
+        return self.step_buf[:end].tobytes(), step_packet_count(self.exact, with_gps)
 
     def _packets_by_fields(self, sock: link.UdpLink | link.TcpLink) -> bytes:
         t_us, pack = self.t_us, sock.pack_fields
@@ -398,6 +402,7 @@ def run(argv: list[str] | None = None) -> int:
         plant.sensor_last = True
         return _serve_tcp(plant, a, stop)
     with link.UdpLink(bind=(a.host, a.port), sysid=1, compid=PLANT_COMPID) as sock:
+        sock.decode_datagrams_with(ActuatorDecoder())  # the rotor commands in one compiled call
         print(f"READY port={sock.port}", flush=True)
         fc_addr: tuple[str, int] | None = None
         # Wait for the FC to say hello (any packet).

@@ -150,12 +150,12 @@ class UdpLink:
         """See :meth:`Codec.pack_compiled`."""
         return self._codec.pack_compiled(frame)
 
-    def decode_steps_with(self, decoder: Callable[[bytes], Any]) -> None:
+    def decode_datagrams_with(self, decoder: Callable[[bytes], Any]) -> None:
         """Give each datagram to ``decoder`` first (common.hil.StepDecoder): what it returns
         (not None) is received instead of the datagram's messages. Not on a logged link:
         its log keeps packets."""
         if self.tlog is not None:
-            raise ValueError("decode_steps_with: the link keeps a tlog of its packets")
+            raise ValueError("decode_datagrams_with: the link keeps a tlog of its packets")
         self._codec.step_decoder = decoder
 
     def send_packets(self, buf: bytes) -> None:

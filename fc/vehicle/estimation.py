@@ -95,6 +95,12 @@ class Estimation:
         if not armed:
             self.use_ekf = self.registry.get("EKF2_EN") > 0.5
 
+    def warm_up(self) -> None:
+        """Load (or compile) the filter's kernel now, on copies: its first call in the loop
+        would stall the first tick."""
+        ekf.estimator_update(self.est.copy(), self.meas.copy(), self.cfg.copy(),
+                             self.x12.copy())
+
     # --- the step ------------------------------------------------------------------------
     def take(self, sensor: Any | None, gps: list[Any]) -> bool:
         """One state step's sensor messages; True if the estimator ran (an IMU sample)."""

@@ -20,8 +20,6 @@ import numpy.typing as npt
 
 from common import mavlink as ml
 from common.frames import Home
-from common.hil import N_ACTUATOR_VALUES, actuator_packet_into, warm_step_kernels
-from common.mavlink.compiled import LAYOUT, PACKET_MAX
 from common.mavlink.modes import HOLD, LAND, MISSION, OFFBOARD, RTL, TAKEOFF, Mode, mode_name
 from common.parameters import AXES
 from common.state_layout import N_STATE, X_DX, X_DZ, X_OMEGA0, X_PSI, X_X, X_Z
@@ -599,11 +597,6 @@ class Flight:
                           new_controller_state(), out)
         attitude_update(self.gains, self.cfg.copy(), AttitudeTarget().att, self.x.copy(),
                         new_controller_state(), out)
-        # the rotor commands' packet (fc.vehicle.vehicle.send_actuator), as it is called
-        actuator_packet_into(np.zeros(PACKET_MAX, dtype=np.uint8), LAYOUT, 0,
-                             self.out[O_OMEGA:O_OMEGA + 4], self.omega_max, self.armed, True,
-                             0, 1, 1, np.empty(N_ACTUATOR_VALUES))
-        warm_step_kernels()  # the plant's step as the FC decodes it
 
     # --- the tick -----------------------------------------------------------------------------
     def set_state(self, x12: FloatArray, t_s: float) -> None:

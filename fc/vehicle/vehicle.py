@@ -32,6 +32,7 @@ from common.hil import (
     actuator_fields,
     actuator_packet_into,
     step_state,
+    warm_step_kernels,
 )
 from common.mavlink.compiled import LAYOUT, PACKET_MAX
 from common.mavlink.modes import MISSION
@@ -347,6 +348,13 @@ class Vehicle:
     def texts(self, lines: list[tuple[int, str]]) -> None:
         for sev, text in lines:
             self.text(sev, text)
+
+    def warm_up(self) -> None:
+        """Load (or compile) every kernel of the tick before the first one: the controller's,
+        the filter's, the compiled step's (a first-call pause would look like a dead FC)."""
+        self.flight.warm_up()
+        self.estimation.warm_up()
+        warm_step_kernels()
 
     # --- plant -------------------------------------------------------------------------
     def on_plant(self, msg: Any, now_wall_s: float) -> bool:

@@ -20,16 +20,19 @@ from common.frames import Home, LocalTangentPlane
 from common.hil import (
     N_ACTUATOR_VALUES,
     N_STEP_VALUES,
+    NO_FIX,
     PLANT_COMPID,
     STEP_BUF_BYTES,
+    ActuatorDecoder,
     StepDecoder,
     actuator_fields,
     actuator_packet_into,
+    rotor_commands,
     state_fields,
     step_packet_count,
     step_packets_into,
 )
-from common.hil_sensors import sensor_fields
+from common.hil_sensors import gps_wire, sensor_fields
 from common.mavlink import codec as mlcodec
 from common.mavlink import compiled
 from fc.vehicle.params import ParamRegistry
@@ -128,26 +131,32 @@ def test_the_plants_compiled_step_is_its_field_by_field_packing(
     x = np.zeros(16)
     x[0:3], x[3:6], x[6:12] = angles, pos, rates
     m = np.array(meas)
-    m[ms.M_UPDATED] = float(flags & ~ms.UPD_GPS)  # a step with a fix is packed by fields
+    m[ms.M_UPDATED] = float(flags)
+    gps = bool(flags & ms.UPD_GPS)
+    if gps:  # a fix as a receiver gives it (sim_plant.sensors)
+        m[ms.M_GPS_T_S], m[ms.M_GPS_FIX], m[ms.M_GPS_SATS] = t_us * 1e-6, 3.0, 10.0
+        m[ms.M_GPS_EPH_M], m[ms.M_GPS_EPV_M] = abs(m[ms.M_GPS_EPH_M]) % 50, 1.5
+        m[ms.M_GPS_POS:ms.M_GPS_POS + 3] = np.nan_to_num(m[ms.M_GPS_POS:ms.M_GPS_POS + 3])
     c = _codec(seq)
     state = state_fields(x, t_us, PLANE, exact)
     sensors = sensor_fields(m, t_us, PLANE)
-    assert [name for name, _ in sensors] == ["HIL_SENSOR"]
+    assert [name for name, _ in sensors] == ["HIL_SENSOR"] + ["HIL_GPS"] * gps
     order = (*state, *sensors) if sensor_last else (*sensors, *state)
     want = b"".join(c.pack_fields(name, flat) for name, flat in order)
+    fix = np.array(gps_wire(m.tolist(), PLANE), dtype=np.float64) if gps else NO_FIX
     out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
-    end = step_packets_into(out, compiled.LAYOUT, x, t_us, PLANE.geo, m, exact, sensor_last,
-                            seq, 7, 51, np.empty(N_STEP_VALUES))
+    end = step_packets_into(out, compiled.LAYOUT, x, t_us, PLANE.geo, m, fix, gps, exact,
+                            sensor_last, seq, 7, 51, np.empty(N_STEP_VALUES))
     assert bytes(out[:end]) == want
-    assert step_packet_count(exact) == len(order)
+    assert step_packet_count(exact, gps) == len(order)
 
 
 def test_a_state_that_is_not_finite_is_declined_by_the_step_and_refused_by_the_fields() -> None:
     x = np.zeros(16)
     x[1] = math.inf
     out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
-    assert step_packets_into(out, compiled.LAYOUT, x, 0, PLANE.geo, ms.new_measurement(), True,
-                             False, 0, 1, 1, np.empty(N_STEP_VALUES)) == -1
+    assert step_packets_into(out, compiled.LAYOUT, x, 0, PLANE.geo, ms.new_measurement(),
+                             NO_FIX, False, True, False, 0, 1, 1, np.empty(N_STEP_VALUES)) == -1
     with pytest.raises(ValueError, match="not finite"):
         state_fields(x, 0, PLANE)
 
@@ -263,3 +272,21 @@ def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_four_messages() -
     assert {"PLANT_STEP", "HIL_GPS"} <= seen
     assert va.stale_states == 1 and vb.flight.x[5] > 1.0  # it flew, and the old step was dropped
     assert fast.stats.packets_in == slow.stats.packets_in
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-2.0, 2.0) | st.just(math.nan), min_size=4, max_size=4),
+       st.booleans(), st.booleans(), st.integers(0, 2**45))
+def test_the_plant_decodes_the_rotor_commands_as_pymavlink_does(controls, armed, lockstep,
+                                                                t_us) -> None:
+    """ActuatorDecoder's HIL_ACTUATOR_CONTROLS has pymavlink's field values, and the plant
+    turns both into the same rotor speeds; any other datagram is left to pymavlink."""
+    data = _codec(3).pack_fields("HIL_ACTUATOR_CONTROLS", actuator_fields(
+        t_us, np.array(controls) * 800.0, 800.0, armed, lockstep))
+    got, want = ActuatorDecoder()(data), mlcodec.mavlink.MAVLink(None).parse_buffer(data)[0]
+    assert got is not None and got.get_type() == want.get_type()
+    assert (got.time_usec, got.flags, got.mode) == (want.time_usec, want.flags, want.mode)
+    assert np.array_equal(got.controls, want.controls, equal_nan=True)
+    assert np.array_equal(rotor_commands(got, 800.0), rotor_commands(want, 800.0))
+    assert ActuatorDecoder()(data + b"\0") is None and ActuatorDecoder()(data[:-1]) is None
+    assert ActuatorDecoder()(_codec(0).pack(ml.heartbeat(0, 0, 0))) is None
