@@ -40,6 +40,11 @@ class VehiclePublisher:
     def put(self, stream: str, payload: bytes) -> None:
         self._pubs[stream].put(payload)
 
+    def all_matched(self) -> bool:
+        """Every stream's publisher has a subscriber that matches it (zenoh's matching
+        status): what a reader of every stream waits for before it counts samples."""
+        return all(p.matching_status.matching for p in self._pubs.values())
+
     def answer(self, suffix: str, reply: Callable[[], tuple[bytes, str]]) -> None:
         """Declare a queryable on ``uav/<sysid>/<suffix>``; ``reply()`` -> (payload, encoding).
         It runs on a zenoh thread: it must only read."""

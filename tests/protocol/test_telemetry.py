@@ -21,9 +21,16 @@ from fc.core.control import C_B, C_D, N_CONFIG, N_OUT, N_REF
 from tests.telemetry_helpers import free_endpoint
 
 pytestmark = pytest.mark.timeout(60)
-# Wall s for a new subscription to reach the publisher: 0.3 s lost the first 16 of 100
-# ticks on a loaded machine (three xdist workers, a slow host hour).
-SUBSCRIPTION_SETTLE_S = 1.5
+MATCH_WAIT_S = 10.0  # a deadline: a new subscription reaches the publisher in well under 1 s
+
+
+def wait_matched(obs: fct.ZenohTelemetry) -> None:
+    """Until every publisher of the FC's telemetry has the test's subscriber (zenoh's
+    matching status): a fixed 0.3 s once lost the first 16 of 100 ticks under load."""
+    deadline = time.monotonic() + MATCH_WAIT_S
+    while not obs.pub.all_matched():
+        assert time.monotonic() < deadline, "the subscription never reached the publisher"
+        time.sleep(0.01)
 
 
 def test_every_schema_round_trips_positionally_with_its_version_in_the_encoding() -> None:
@@ -140,7 +147,7 @@ def test_decimated_streams_and_queryables_over_a_real_session(layout: str) -> No
             while time.monotonic() < deadline and not alive:
                 time.sleep(0.02)
             assert alive == [(7, True)]
-            time.sleep(SUBSCRIPTION_SETTLE_S)  # the subscription reaches the publisher
+            wait_matched(obs)
             for _ in range(100):
                 proc.tick()
                 obs.on_tick(proc)
@@ -199,7 +206,7 @@ def test_a_gap_in_the_tick_seq_is_counted_lost_and_the_report_sees_it() -> None:
         with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
                                     lambda r: None,
                                     on_tick=lambda s, t, ns: ticks.append(t)) as sub:
-            time.sleep(SUBSCRIPTION_SETTLE_S)  # the subscription reaches the publisher
+            wait_matched(obs)
             for i in range(20):
                 if i == 10:
                     deadline = time.monotonic() + 10
@@ -244,7 +251,7 @@ def test_layout_both_by_default_per_stream_keys_decimated_and_not_handed_out_twi
     try:
         with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
                                     got.append) as sub:
-            time.sleep(SUBSCRIPTION_SETTLE_S)  # the subscription reaches the publisher
+            wait_matched(obs)
             for _ in range(100):
                 proc.tick()
                 obs.on_tick(proc)
