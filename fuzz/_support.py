@@ -18,6 +18,15 @@ from typing import Any
 import atheris
 
 PROJECT_PACKAGES = ["common", "fc", "missions"]
+# Not instrumented: numba compiles their functions from the bytecode, and cannot compile
+# the calls atheris adds (atheris._trace_branch); common.frames' functions are compiled as
+# twins inside common.hil's kernels.
+# atheris excludes modules by their exact names: fc.core's are listed one by one.
+COMPILED_MODULES = ["common.frames", "common.hil", "common.hil_sensors", "common.jit",
+                    "common.mavlink.compiled", "fc.core",
+                    *sorted(f"fc.core.{p.stem}" for p in
+                            (Path(__file__).resolve().parents[1] / "fc" / "core").glob("*.py")
+                            if p.stem != "__init__")]
 
 F32_MAX = 3.4028234663852886e38
 HOSTILE_FLOATS: tuple[float, ...] = (
@@ -30,7 +39,7 @@ def instrumented(as_program: bool) -> contextlib.AbstractContextManager[Any]:
     """atheris.instrument_imports over the project's packages when running as a fuzzer; a
     no-op when a test imports the harness (its modules are then left uninstrumented)."""
     if as_program:
-        return atheris.instrument_imports(include=PROJECT_PACKAGES)
+        return atheris.instrument_imports(include=PROJECT_PACKAGES, exclude=COMPILED_MODULES)
     return contextlib.nullcontext()
 
 

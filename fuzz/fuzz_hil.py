@@ -11,6 +11,10 @@ DEBUG_FLOAT_ARRAY, a HIL state with and without its position): each must return 
 float64 states or raise what the vehicle catches (DECODE_ERRORS), nothing else; and
 rotor_commands must give four finite speeds in [0, omega_max].
 
+The compiled decoders (common.hil StepDecoder, ActuatorDecoder) are held against
+pymavlink on every datagram: what they take parses to the same fields, and a vehicle fed
+the decoded step ends in the same state, to the bit, as one fed its four messages.
+
 The bytes are also a differential test of common.mavlink's fast path for these per-tick
 messages against pymavlink: every datagram must parse to the same messages (type and
 fields) as pymavlink alone gives, and in structured mode every message must pack to the
@@ -37,6 +41,8 @@ with instrumented(__name__ == "__main__"):
     from common.hil import (
         DECODE_ERRORS,
         STATE64_NAME,
+        ActuatorDecoder,
+        StepDecoder,
         exact_state,
         rotor_commands,
         state_from_messages,
@@ -105,8 +111,15 @@ def _floats(fdp: atheris.FuzzedDataProvider, n: int, extra: tuple[float, ...] = 
     return [hostile_float(fdp, extra) for _ in range(n)]
 
 
-def _message(fdp: atheris.FuzzedDataProvider, t_us: int) -> Any:
-    op = fdp.ConsumeIntInRange(0, 3)
+def _messages(fdp: atheris.FuzzedDataProvider, t_us: int) -> list[Any]:
+    """One message, or our plant's whole step (HIL_SENSOR, STATE64, LOCAL_POSITION_NED,
+    HIL_STATE_QUATERNION of one time: what the FC's compiled decoder takes)."""
+    if fdp.ConsumeIntInRange(0, 4):
+        return [_message(fdp, t_us, fdp.ConsumeIntInRange(0, 4))]
+    return [_message(fdp, t_us, op) for op in (4, 0, 1, 2)]
+
+
+def _message(fdp: atheris.FuzzedDataProvider, t_us: int, op: int) -> Any:
     if op == 0:
         # STATE64: hi/lo float32 pairs; a lo that is not small, a hi at the float32 edge
         data = _floats(fdp, fdp.ConsumeIntInRange(0, 58), (1e-8, -1e-8, F32_MAX / 2))
@@ -128,9 +141,48 @@ def _message(fdp: atheris.FuzzedDataProvider, t_us: int) -> Any:
         return ml.message("HIL_STATE_QUATERNION", time_usec=t_us, attitude_quaternion=q,
                           rollspeed=rates[0], pitchspeed=rates[1], yawspeed=rates[2],
                           ind_airspeed=hostile_int(fdp, 0, 65535), true_airspeed=0, **ints)
+    if op == 4:
+        f = _floats(fdp, 13)
+        return ml.message("HIL_SENSOR", time_usec=t_us, xacc=f[0], yacc=f[1], zacc=f[2],
+                          xgyro=f[3], ygyro=f[4], zgyro=f[5], xmag=f[6], ymag=f[7], zmag=f[8],
+                          abs_pressure=f[9], diff_pressure=f[10], pressure_alt=f[11],
+                          temperature=f[12],
+                          fields_updated=hostile_int(fdp, 0, 2**32 - 1, (0x1FFF, 0x3F, 0)),
+                          id=hostile_int(fdp, 0, 255, (0,)))
     return ml.message("HIL_ACTUATOR_CONTROLS", time_usec=t_us, controls=_floats(fdp, 16),
                       mode=hostile_int(fdp, 0, 255, (0, 128, 129)),
                       flags=hostile_int(fdp, 0, 2**64 - 1, (0, 1)))
+
+
+_STEP_TYPES = ["HIL_SENSOR", "DEBUG_FLOAT_ARRAY", "LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"]
+
+
+def _check_compiled(datagram: bytes, alone: list[Any] | None, home: Home) -> None:
+    """The compiled decoders (common.hil) against pymavlink: a datagram they take parses to
+    the same fields, and a vehicle fed the PlantStep ends as one fed its four messages."""
+    step = StepDecoder()(datagram)
+    if step is not None:
+        assert alone is not None and [m.get_type() for m in alone] == _STEP_TYPES, \
+            f"StepDecoder took {_signature(alone or [])}"
+        sensor, s64, _, hil = alone
+        assert step.t_us == hil.time_usec == sensor.time_usec == s64.time_usec
+        assert repr(step.sensor) == repr(tuple(float(getattr(sensor, f))
+                                               for f in sensor.ordered_fieldnames))
+        assert np.array_equal(step.x12, exact_state(s64))
+        fast, slow = OnPlant(home), OnPlant(home)
+        closed = [slow.vehicle.on_plant(m, 1.0) for m in alone]
+        assert fast.vehicle.on_plant(step, 1.0) == any(closed)
+        for a, b in ((fast.vehicle.flight.x, slow.vehicle.flight.x),
+                     (fast.vehicle.estimation.meas, slow.vehicle.estimation.meas),
+                     (fast.vehicle.estimation.est, slow.vehicle.estimation.est)):
+            assert np.array_equal(a, b, equal_nan=True)
+        assert fast.vehicle.state_bufs == tuple(bytes(b) for b in slow.vehicle.state_bufs)
+    act = ActuatorDecoder()(datagram)
+    if act is not None:
+        assert alone is not None and [m.get_type() for m in alone] == ["HIL_ACTUATOR_CONTROLS"]
+        m = alone[0]
+        assert (act.time_usec, act.flags, act.mode) == (m.time_usec, m.flags, m.mode)
+        assert repr(act.controls) == repr(list(m.controls))
 
 
 def _signature(msgs: list[Any]) -> list[str]:
@@ -193,7 +245,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
             # mostly the same step (so the messages pair up), sometimes a jump
             t_us = t_us if fdp.ConsumeIntInRange(0, 3) else hostile_int(
                 fdp, 0, 2**64 - 1, (t_us + 2000, 1000, 999))
-            bufs.append(packer.pack(_message(fdp, t_us)))
+            bufs.extend(packer.pack(msg) for msg in _messages(fdp, t_us))
         datagram = b"".join(bufs)
     fc.inject(datagram, "plant")
     msgs = [m for m, _ in fc.recv(0.0)]
@@ -201,6 +253,7 @@ def TestOneInput(data: bytes) -> None:  # noqa: N802 - the name atheris expects
     if alone is not None:
         assert _signature(msgs) == _signature(alone), \
             f"common.mavlink parsed {_signature(msgs)}, pymavlink {_signature(alone)}"
+    _check_compiled(datagram, alone, side.home)
     for msg in msgs:
         side.take(msg)
 

@@ -19,13 +19,16 @@ from pathlib import Path
 import numpy as np
 
 from common import mavlink as ml
-from common.frames import LocalTangentPlane
+from common.airframe import QuadParams
+from common.frames import Home, LocalTangentPlane
 from common.hil import actuator_message, state_messages
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.services import item_to_wire
 from fc.vehicle.stores import FenceStore, MissionStore
 from fuzz.fuzz_mavlink import GOOD_FENCE, GOOD_MISSION
 from missions.fence import fence_to_items
+from sim_plant.params import Disturbance
+from sim_plant.plant import Plant
 
 ROOT = Path(__file__).resolve().parents[1]
 CORPUS = ROOT / "fuzz" / "corpus"
@@ -109,6 +112,14 @@ def _hil_seeds() -> dict[str, bytes]:
                 mode = 1 if exact else 2
                 seeds[f"state-{i}-{'exact' if exact else 'float'}"] = \
                     bytes([mode]) + _pack(plant, msgs)
+        # what the FC's and the plant's compiled decoders take (common.hil): a whole step
+        # of our plant (HIL_SENSOR, STATE64, LOCAL_POSITION_NED, HIL_STATE_QUATERNION) and
+        # one HIL_ACTUATOR_CONTROLS, each a datagram of its own
+        sim = Plant(QuadParams(), Disturbance(), 1000.0, 500.0, Home())
+        sim.advance()  # the first sample carries a fix: the second does not
+        seeds["plant-step"] = bytes([1]) + sim.packets(plant)
+        seeds["rotor-commands"] = bytes([1]) + plant.pack(
+            actuator_message(2000, np.full(4, 300.0), 400.0, True, True))
     finally:
         plant.close()
     for i in range(3):
