@@ -54,6 +54,7 @@ REST_GYRO_RADPS = 0.2
 REST_ACCEL_MPS2 = 1.0
 GRAVITY_MPS2 = 9.80665
 _RATIOS = (ekf.TR_VEL, ekf.TR_POS_H, ekf.TR_POS_V, ekf.TR_MAG)
+_N_TR = max(_RATIOS) + 1  # the test ratios read, from ES_TEST_RATIO on
 
 GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
 ACCEL_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
@@ -141,9 +142,9 @@ class Estimation:
         return True
 
     def _track_rest(self, t_s: float) -> None:
-        m = self.meas
-        gx, gy, gz = m[ms.M_GYRO:ms.M_GYRO + 3].tolist()
-        ax, ay, az = m[ms.M_ACCEL:ms.M_ACCEL + 3].tolist()
+        m = self.meas.tolist()  # Python floats: one conversion, not one per element
+        gx, gy, gz = m[ms.M_GYRO:ms.M_GYRO + 3]
+        ax, ay, az = m[ms.M_ACCEL:ms.M_ACCEL + 3]
         w = math.sqrt(gx ** 2 + gy ** 2 + gz ** 2)
         f = math.sqrt(ax ** 2 + ay ** 2 + az ** 2)
         still = w < REST_GYRO_RADPS and abs(f - GRAVITY_MPS2) < REST_ACCEL_MPS2
@@ -162,9 +163,9 @@ class Estimation:
         if not 0.0 < dt < 1.0:
             return
         a = dt / (TEST_RATIO_TAU_S + dt)
-        e, tr, lp = self.est, ekf.ES_TEST_RATIO, self.ratio_lp
+        ratios, lp = self.est[ekf.ES_TEST_RATIO:ekf.ES_TEST_RATIO + _N_TR].tolist(), self.ratio_lp
         for i, index in enumerate(_RATIOS):
-            r = float(e[tr + index])
+            r = ratios[index]
             lp[i] += a * ((r if math.isfinite(r) else 1e9) - lp[i])
 
     def filtered_ratio(self, index: int) -> float:
@@ -187,9 +188,10 @@ class Estimation:
         return self.converged_once
 
     def _latch_convergence(self) -> None:
-        if not self.flag(ekf.ES_INIT):
+        e = self.est
+        if not e[ekf.ES_INIT] > 0.5:  # flag(ES_INIT), inline: this runs every step
             self.converged_once = False
-        elif self.flag(ekf.ES_CONVERGED):
+        elif e[ekf.ES_CONVERGED] > 0.5:
             self.converged_once = True
 
     def silent_s(self, bits: int, t_s: float) -> float:

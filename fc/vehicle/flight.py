@@ -82,7 +82,8 @@ class Battery:
     current_a: float = 0.4
 
     def update(self, dt_s: float, omega_radps: FloatArray, omega_max_radps: float) -> None:
-        load = sum(w * w for w in omega_radps.tolist()) / (omega_max_radps * omega_max_radps)
+        a, b, c, d = omega_radps.tolist()  # the sum as sum() adds it, without a generator
+        load = (a * a + b * b + c * c + d * d) / (omega_max_radps * omega_max_radps)
         self.current_a = self.idle_a + self.load_a * load
         self.consumed_mah += self.current_a * dt_s / 3.6
 
