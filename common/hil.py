@@ -516,21 +516,39 @@ class ActuatorDecoder:
         return ActuatorControls(self.values.tolist())
 
 
-def warm_step_kernels() -> None:
-    """Load (or compile) the compiled step's kernels, both ways, as the plant and the FC
-    call them: a first-call JIT pause in a loop would look like a dead peer."""
+def _zero_packet(name: str) -> bytes:
+    """A packet of ``name`` with every field 0 (STATE64's name set), framed by the codec
+    kernel: what the warm-ups decode."""
+    v = np.zeros(compiled.n_values(name))
+    if name == "DEBUG_FLOAT_ARRAY":
+        v[2:2 + _STATE64_NAME_CODES.size] = _STATE64_NAME_CODES
+    out = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+    end = compiled.frame_one(out, compiled.LAYOUT, compiled.TYPE_INDEX[name], v, 0, 1,
+                             PLANT_COMPID)
+    return out[:end].tobytes()
+
+
+def warm_plant_kernels() -> None:
+    """Load (or compile) the plant's compiled step, both ways, as it calls them: a
+    first-call JIT pause in its loop would look like a dead plant."""
     out = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
-    x = np.zeros(16)
-    end = step_packets_into(out, compiled.LAYOUT, x, 2000, LocalTangentPlane().geo,
-                            new_measurement(), NO_FIX, False, True, False, 0, 1, PLANT_COMPID,
-                            np.empty(N_STEP_VALUES))
-    if StepDecoder()(out[:end].tobytes()) is None:
-        raise RuntimeError("warm_step_kernels: the compiled step does not read back")
-    # the FC's rotor commands, as fc.vehicle.vehicle.Vehicle.frame_actuator calls it
-    end = actuator_packet_into(out, compiled.LAYOUT, 2000, np.zeros(N_ROTORS), 1.0, True, True,
-                               0, 1, 1, np.empty(N_ACTUATOR_VALUES))
-    if ActuatorDecoder()(out[:end].tobytes()) is None:
-        raise RuntimeError("warm_step_kernels: the compiled rotor commands do not read back")
+    step_packets_into(out, compiled.LAYOUT, np.zeros(16), 2000, LocalTangentPlane().geo,
+                      new_measurement(), NO_FIX, False, True, False, 0, 1, PLANT_COMPID,
+                      np.empty(N_STEP_VALUES))
+    if ActuatorDecoder()(_zero_packet("HIL_ACTUATOR_CONTROLS")) is None:
+        raise RuntimeError("warm_plant_kernels: the rotor commands do not read back")
+
+
+def warm_fc_kernels() -> None:
+    """Load (or compile) the FC's compiled step, both ways, as it calls them (only its
+    own: the plant's kernels are the plant's)."""
+    actuator_packet_into(np.zeros(compiled.PACKET_MAX, dtype=np.uint8), compiled.LAYOUT, 2000,
+                         np.zeros(N_ROTORS), 1.0, True, True, 0, 1, 1,
+                         np.empty(N_ACTUATOR_VALUES))
+    step = b"".join(_zero_packet(name) for name in (
+        "HIL_SENSOR", "DEBUG_FLOAT_ARRAY", "LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"))
+    if StepDecoder()(step) is None:
+        raise RuntimeError("warm_fc_kernels: the plant's step does not read back")
 
 
 class StepDecoder:

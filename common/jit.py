@@ -59,6 +59,14 @@ def exact_kernel(fn: Any) -> Any:
     return njit(**flags)(fn)
 
 
+def exact_function(fn: Any) -> Any:
+    """An exact kernel's callee compiled once and called, not inlined: numba's inlining
+    copies the callee into every call site, and the packet framer inlined five times into
+    the plant's step tripled that kernel's compile time (14 s against 5 s, cold)."""
+    flags: dict[str, Any] = {"_nrt": False, **_EXACT_FLAGS}
+    return njit(**flags)(fn)
+
+
 def exact_twin(fn: Any) -> Any:
     """The compiled twin of a pure-math Python function (math calls only), inlined into the
     exact kernels that call it: one definition for Python callers and kernels alike."""

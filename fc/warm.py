@@ -10,7 +10,7 @@ import numpy as np
 
 from common import measurements as ms
 from common.frames import DEFAULT_HOME
-from common.hil import warm_step_kernels
+from common.hil import warm_fc_kernels
 from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
@@ -20,7 +20,7 @@ def main() -> int:
     Flight(ParamRegistry(), DEFAULT_HOME).warm_up()
     estimator_update(new_estimator_state(), ms.new_measurement(), EstimatorConfig().as_array(),
                      np.zeros(12))
-    warm_step_kernels()
+    warm_fc_kernels()
     return 0
 
 

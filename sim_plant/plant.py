@@ -51,7 +51,7 @@ from common.hil import (
     state_fields,
     step_packet_count,
     step_packets_into,
-    warm_step_kernels,
+    warm_plant_kernels,
 )
 from common.hil_sensors import gps_due, gps_wire, sensor_fields
 from common.mavlink.compiled import LAYOUT
@@ -161,7 +161,7 @@ class Plant:
         state_fields(x, 0, self.plane, self.exact)
         sensor_fields(self.meas, 0, self.plane)
         self._frame_step(0, 1, PLANT_COMPID)
-        warm_step_kernels()
+        warm_plant_kernels()
 
     def _sample(self) -> None:
         """The sensors' sample of the state now (once per step: a resent state is the same)."""

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from common.jit import exact_kernel, exact_twin
+from common.jit import exact_function, exact_kernel, exact_twin
 from common.mavlink.codec import _FAST_TYPES
 from common.mavlink.dialect import mavlink
 
@@ -136,7 +136,7 @@ def _put(out: Any, at: int, kind: int, v: float) -> bool:
     return True
 
 
-@exact_twin
+@exact_function
 def frame_into(out: Any, at: int, layout: IntArray, t: int, values: FloatArray, v0: int,
                seq: int, sysid: int, compid: int) -> int:
     """Frame type row ``t``'s values ``values[v0:]`` as one packet at ``out[at:]`` (room for
@@ -193,7 +193,7 @@ def _get(buf: Any, at: int, kind: int) -> float:
     return float(u)
 
 
-@exact_twin
+@exact_function
 def unframe_into(data: Any, at: int, n: int, layout: IntArray, t: int, scratch: Any,
                  values: FloatArray, v0: int) -> int:
     """Parse the packet at ``data[at:n]`` as type row ``t``, its values into

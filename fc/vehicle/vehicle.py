@@ -32,7 +32,7 @@ from common.hil import (
     actuator_fields,
     actuator_packet_into,
     step_state,
-    warm_step_kernels,
+    warm_fc_kernels,
 )
 from common.mavlink.compiled import LAYOUT, PACKET_MAX
 from common.mavlink.modes import MISSION
@@ -354,7 +354,7 @@ class Vehicle:
         the filter's, the compiled step's (a first-call pause would look like a dead FC)."""
         self.flight.warm_up()
         self.estimation.warm_up()
-        warm_step_kernels()
+        warm_fc_kernels()
 
     # --- plant -------------------------------------------------------------------------
     def on_plant(self, msg: Any, now_wall_s: float) -> bool:
