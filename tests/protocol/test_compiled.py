@@ -86,6 +86,33 @@ def test_a_framed_packet_is_pymavlinks_packet_of_the_same_fields(msg, seq) -> No
     assert parsed is not None and parsed[0].get_type() == name and parsed[0].get_seq() == seq
 
 
+@settings(max_examples=300, deadline=None)
+@given(_message(), st.integers(0, 255), st.integers(0, 3))
+def test_a_parsed_packet_has_pymavlinks_field_values(msg, seq, cut) -> None:
+    """unframe_one reads back what pymavlink packed (floats as their float32, a trimmed
+    payload as zeros past its end); a packet cut short, or with one payload bit flipped,
+    is refused (the length or the CRC)."""
+    name, vals = msg
+    data = _codec(seq).pack_fields(name, compiled.fields_from_values(name, vals))
+    t = compiled.TYPE_INDEX[name]
+    got = np.full(compiled.n_values(name), -7.0)
+    buf = np.frombuffer(data, dtype=np.uint8)
+    scratch = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+    assert compiled.unframe_one(buf, len(data), compiled.LAYOUT, t, scratch, got) == len(data)
+    want = np.array(vals, dtype=np.float64)
+    kinds = compiled.LAYOUT[t, compiled.L_SLOTS:compiled.L_SLOTS + 2 * len(vals):2]
+    floats = kinds == compiled.K_F32
+    want[floats] = want[floats].astype(np.float32)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(np.signbit(got), np.signbit(want))
+    assert compiled.unframe_one(buf, len(data) - 1 - cut, compiled.LAYOUT, t, scratch,
+                                got) == -1
+    flipped = bytearray(data)
+    flipped[10 + cut % data[1]] ^= 0x10
+    assert compiled.unframe_one(np.frombuffer(bytes(flipped), dtype=np.uint8), len(data),
+                                compiled.LAYOUT, t, scratch, got) == -1
+
+
 @pytest.mark.parametrize("name, slot, value, refused", [
     ("HIL_STATE_QUATERNION", 1, 1e39, True),  # past float32: struct's OverflowError
     ("HIL_STATE_QUATERNION", 8, 2.0**31, True),  # lat: int32 overflow
