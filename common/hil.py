@@ -96,6 +96,10 @@ _STATE64_NAME_CODES = np.frombuffer(_STATE64_BYTES.ljust(10, b"\0"), np.uint8).a
 # to DEBUG_FLOAT_ARRAY's capacity.
 _STATE64_HI = slice(0, 2 * N_RIGID, 2)
 _STATE64_LO = slice(1, 2 * N_RIGID, 2)
+# In a value vector of DEBUG_FLOAT_ARRAY (time_usec, array_id, name[10], data[58]): where
+# the name's characters and the data start.
+_DFA_NAME = 2
+_DFA_DATA = _DFA_NAME + _STATE64_NAME_CODES.size
 
 # Where each message's values sit in a step's value vector (common.mavlink.compiled).
 V_STATE64 = 0
@@ -131,9 +135,9 @@ def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray)
     t = float(t_us)
     v[V_STATE64] = t
     v[V_STATE64 + 1] = 0.0
-    data = V_STATE64 + 2 + _STATE64_NAME_CODES.size
+    data = V_STATE64 + _DFA_DATA
     for k in range(_STATE64_NAME_CODES.size):
-        v[V_STATE64 + 2 + k] = _STATE64_NAME_CODES[k]
+        v[V_STATE64 + _DFA_NAME + k] = _STATE64_NAME_CODES[k]
     for k in range(data, V_LPOS):
         v[k] = 0.0
     for i in range(N_RIGID):
@@ -141,14 +145,14 @@ def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray)
         v[data + 2 * i] = hi
         v[data + 2 * i + 1] = x[i] - hi
     lpos = (float(t_us // 1000), n, e, -u, vn, ve, vd)
-    for k in range(7):
+    for k in range(len(lpos)):
         v[V_LPOS + k] = lpos[k]
     speed = np.rint(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
     hsq = (t, qw, qx, qy, qz, p, -q, -r, np.rint((geo[0] + n * geo[3]) * 1e7),
            np.rint((geo[1] + e * geo[4]) * 1e7), np.rint((geo[2] + u) * 1000.0),
            np.rint(vn * 100.0), np.rint(ve * 100.0), np.rint(vd * 100.0), speed, speed,
            float(_GRAVITY_FRD_MG[0]), float(_GRAVITY_FRD_MG[1]), float(_GRAVITY_FRD_MG[2]))
-    for k in range(19):
+    for k in range(len(hsq)):
         v[V_HSQ + k] = hsq[k]
 
 
@@ -439,14 +443,14 @@ def parse_step_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray,
     if at != n:
         return -1
     for k in range(_STATE64_NAME_CODES.size):
-        if v[V_STATE64 + 2 + k] != _STATE64_NAME_CODES[k]:
+        if v[V_STATE64 + _DFA_NAME + k] != _STATE64_NAME_CODES[k]:
             return -1
     t = v[V_HSQ]
     if v[V_SENSOR] != t or v[V_STATE64] != t or v[V_LPOS] != float(np.int64(t) // 1000):
         return -1
-    data0 = V_STATE64 + 2 + _STATE64_NAME_CODES.size
+    data = V_STATE64 + _DFA_DATA
     for i in range(N_RIGID):
-        x12[i] = v[data0 + 2 * i] + v[data0 + 2 * i + 1]
+        x12[i] = v[data + 2 * i] + v[data + 2 * i + 1]
         if not math.isfinite(x12[i]):
             return -1
     return int(np.int64(t))
@@ -521,7 +525,7 @@ def _zero_packet(name: str) -> bytes:
     kernel: what the warm-ups decode."""
     v = np.zeros(compiled.n_values(name))
     if name == "DEBUG_FLOAT_ARRAY":
-        v[2:2 + _STATE64_NAME_CODES.size] = _STATE64_NAME_CODES
+        v[_DFA_NAME:_DFA_DATA] = _STATE64_NAME_CODES
     out = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
     end = compiled.frame_one(out, compiled.LAYOUT, compiled.TYPE_INDEX[name], v, 0, 1,
                              PLANT_COMPID)

@@ -44,11 +44,15 @@ PACKET_MAX = _HEADER_LEN + 255 + _CRC_LEN
 L_ID, L_CRC_EXTRA, L_SIZE, L_VALUES, L_SLOTS = 0, 1, 2, 3, 4
 
 
-def _slots(fmt: str) -> list[tuple[int, int]]:
-    """(kind, byte offset) of every value of a little-endian struct format."""
+def _groups(fmt: str) -> list[tuple[int, str]]:
+    """(count, struct code) of each item of a little-endian struct format ("10s": 10, s)."""
+    return [(int(n or 1), code) for n, code in re.findall(r"(\d*)([a-zA-Z])", fmt.lstrip("<"))]
+
+
+def _slots(groups: list[tuple[int, str]]) -> list[tuple[int, int]]:
+    """(kind, byte offset) of every value of a struct format's items."""
     out, at = [], 0
-    for count, code in re.findall(r"(\d*)([a-zA-Z])", fmt.lstrip("<")):
-        n = int(count or 1)
+    for n, code in groups:
         kind = KINDS.index("B" if code in "sc" else code)
         for _ in range(n):
             out.append((kind, at))
@@ -56,21 +60,23 @@ def _slots(fmt: str) -> list[tuple[int, int]]:
     return out
 
 
-def _layout() -> tuple[IntArray, dict[str, int]]:
-    rows = []
+def _layout() -> tuple[IntArray, dict[str, int], dict[str, list[tuple[int, str]]]]:
+    rows, groups = [], {}
     for name in _FAST_TYPES:
         cls = mavlink.mavlink_map[getattr(mavlink, f"MAVLINK_MSG_ID_{name}")]
-        slots = _slots(cls.unpacker.format)
+        groups[name] = _groups(cls.unpacker.format)
+        slots = _slots(groups[name])
         rows.append([int(cls.id), int(cls.crc_extra), int(cls.unpacker.size), len(slots),
                      *(v for slot in slots for v in slot)])
     table = np.zeros((len(rows), max(map(len, rows))), dtype=np.int64)
     for i, row in enumerate(rows):
         table[i, :len(row)] = row
-    return table, {name: i for i, name in enumerate(_FAST_TYPES)}
+    return table, {name: i for i, name in enumerate(_FAST_TYPES)}, groups
 
 
-LAYOUT, TYPE_INDEX = _layout()
-"""One row per per-tick type; ``TYPE_INDEX[name]`` is its row."""
+LAYOUT, TYPE_INDEX, _GROUPS = _layout()
+"""One row per per-tick type; ``TYPE_INDEX[name]`` is its row (``_GROUPS[name]``: its struct
+format's items, for :func:`fields_from_values`)."""
 
 
 def n_values(name: str) -> int:
@@ -95,11 +101,6 @@ def fields_from_values(name: str, values: FloatArray) -> tuple[Any, ...]:
             out.extend(int(v) for v in vals[at:at + n])
         at += n
     return tuple(out)
-
-
-_GROUPS = {name: [(int(n or 1), code) for n, code in re.findall(
-    r"(\d*)([a-zA-Z])", mavlink.mavlink_map[int(LAYOUT[i, L_ID])].unpacker.format)]
-    for name, i in TYPE_INDEX.items()}
 
 
 # --- the kernels -----------------------------------------------------------------------------
