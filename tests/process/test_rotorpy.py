@@ -7,8 +7,9 @@ drives it with (`quad-sitl`, `quad-gcs`, MAVSDK).
   both sides) flies the hover step with Table II's PSO gains: its ISE per position axis is
   within 10 % of our plant's offline run of the same airframe: the first check of plant,
   FC and wire by code no one here wrote.
-- RotorPy's hummingbird, aerodynamics on, its own ground and 5 ms motor lag: `quad-sitl up`
-  with the airframe, the circle mission through `quad-gcs` (moved to the simulator's home),
+- RotorPy's hummingbird, aerodynamics on, its own ground and 5 ms motor lag, stepping at
+  250 Hz (PX4 Gazebo's rate): `quad-sitl up` with the airframe, the FC ticking at the
+  simulator's rate, the circle mission through `quad-gcs` (moved to the simulator's home),
   landed within 0.5 m of the mission's landing point, never past 35 deg of tilt.
 - MAVSDK takes the hummingbird off to 2 m and lands it.
 
@@ -40,6 +41,12 @@ HOVER_S = 6.0  # the hover's window: the step settles in ~2.5 s
 ISE_WITHIN = 0.10
 MAX_TILT_DEG = 35.0
 LANDED_WITHIN_M = 0.5
+# The hummingbird steps at 250 Hz, PX4 Gazebo's rate (its models' 4 ms max_step_size), and
+# the FC follows it (CTRL_RATE_HZ): a simulator rate other than our plant's 500 Hz, at half
+# RotorPy's cost per simulated second.
+HUMMINGBIRD_RATE_HZ = 250.0
+HUMMINGBIRD = ("--vehicle", "hummingbird", "--integrator", "rk45", "--sim-rate-hz",
+               f"{HUMMINGBIRD_RATE_HZ:g}")
 
 
 class Host:
@@ -109,7 +116,7 @@ def _armed_truth(log_path: str) -> tuple[np.ndarray, np.ndarray]:
 
 def test_rotorpys_hummingbird_flies_the_circle_mission_through_quad_gcs(tmp_path: Path) -> None:
     plan = ROOT / "missions" / "circle_land.plan"
-    with Host(tmp_path, "--vehicle", "hummingbird", "--integrator", "rk45") as host:
+    with Host(tmp_path, *HUMMINGBIRD) as host:
         up, listen = _up(tmp_path, host, ml.free_tcp_port())
         try:
             gcs = ["--connect", listen, "--timeout", "300"]
@@ -120,7 +127,9 @@ def test_rotorpys_hummingbird_flies_the_circle_mission_through_quad_gcs(tmp_path
             log_path = next((tmp_path / "sitl" / "vehicle1" / "logs").glob("*.tlog"))
         finally:
             up.stop()
-    x, _t = _armed_truth(str(log_path))
+    x, t = _armed_truth(str(log_path))
+    # The FC ticked at the simulator's rate, one tick a sample (PX4's lockstep).
+    assert np.allclose(np.diff(t), 1.0 / HUMMINGBIRD_RATE_HZ, atol=1e-6), np.unique(np.diff(t))
     tilt = np.degrees(np.arccos(np.cos(x[:, 0]) * np.cos(x[:, 1])))
     assert tilt.max() < MAX_TILT_DEG, tilt.max()
     mission, home = read_mission_file(plan)
@@ -129,6 +138,11 @@ def test_rotorpys_hummingbird_flies_the_circle_mission_through_quad_gcs(tmp_path
     e, n, _ = geodetic_to_enu(land.lat_deg, land.lon_deg, home[2], Home(*home))
     assert math.dist((x[-1, 3], x[-1, 4]), (e, n)) < LANDED_WITHIN_M
     assert x[:, 5].max() > 1.5  # it flew the mission's altitude
+    from tests.figures import record
+
+    record("rotorpy_hummingbird_circle", rate_hz=HUMMINGBIRD_RATE_HZ,
+           max_tilt_deg=round(float(tilt.max()), 2),
+           landed_from_point_m=round(math.dist((x[-1, 3], x[-1, 4]), (e, n)), 3))
 
 
 def test_mavsdk_takes_rotorpys_hummingbird_off_and_lands_it(tmp_path: Path) -> None:
@@ -136,7 +150,7 @@ def test_mavsdk_takes_rotorpys_hummingbird_off_and_lands_it(tmp_path: Path) -> N
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.telemetry import Telemetry
 
-    with Host(tmp_path, "--vehicle", "hummingbird", "--integrator", "rk45") as host:
+    with Host(tmp_path, *HUMMINGBIRD) as host:
         api = ml.free_tcp_port()
         up, _listen = _up(tmp_path, host, api)
         try:
