@@ -98,8 +98,8 @@ _STATE64_HI = slice(0, 2 * N_RIGID, 2)
 _STATE64_LO = slice(1, 2 * N_RIGID, 2)
 # In a value vector of DEBUG_FLOAT_ARRAY (time_usec, array_id, name[10], data[58]): where
 # the name's characters and the data start.
-_DFA_NAME = 2
-_DFA_DATA = _DFA_NAME + _STATE64_NAME_CODES.size
+DFA_NAME = 2
+DFA_DATA = DFA_NAME + _STATE64_NAME_CODES.size
 
 # Where each message's values sit in a step's value vector (common.mavlink.compiled).
 V_STATE64 = 0
@@ -135,9 +135,9 @@ def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray)
     t = float(t_us)
     v[V_STATE64] = t
     v[V_STATE64 + 1] = 0.0
-    data = V_STATE64 + _DFA_DATA
+    data = V_STATE64 + DFA_DATA
     for k in range(_STATE64_NAME_CODES.size):
-        v[V_STATE64 + _DFA_NAME + k] = _STATE64_NAME_CODES[k]
+        v[V_STATE64 + DFA_NAME + k] = _STATE64_NAME_CODES[k]
     for k in range(data, V_LPOS):
         v[k] = 0.0
     for i in range(N_RIGID):
@@ -443,12 +443,12 @@ def parse_step_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray,
     if at != n:
         return -1
     for k in range(_STATE64_NAME_CODES.size):
-        if v[V_STATE64 + _DFA_NAME + k] != _STATE64_NAME_CODES[k]:
+        if v[V_STATE64 + DFA_NAME + k] != _STATE64_NAME_CODES[k]:
             return -1
     t = v[V_HSQ]
     if v[V_SENSOR] != t or v[V_STATE64] != t or v[V_LPOS] != float(np.int64(t) // 1000):
         return -1
-    data = V_STATE64 + _DFA_DATA
+    data = V_STATE64 + DFA_DATA
     for i in range(N_RIGID):
         x12[i] = v[data + 2 * i] + v[data + 2 * i + 1]
         if not math.isfinite(x12[i]):
@@ -525,7 +525,7 @@ def _zero_packet(name: str) -> bytes:
     kernel: what the warm-ups decode."""
     v = np.zeros(compiled.n_values(name))
     if name == "DEBUG_FLOAT_ARRAY":
-        v[_DFA_NAME:_DFA_DATA] = _STATE64_NAME_CODES
+        v[DFA_NAME:DFA_DATA] = _STATE64_NAME_CODES
     out = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
     end = compiled.frame_one(out, compiled.LAYOUT, compiled.TYPE_INDEX[name], v, 0, 1,
                              PLANT_COMPID)

@@ -1,6 +1,6 @@
 """Compile and cache the flight controller's kernels (run by ``python -m groundstation.warm``
-at install): the controller, the attitude loop, the guidance, the estimator and the
-compiled step (common.hil)."""
+at install): the controller, the attitude loop, the guidance, the estimator, the
+compiled step (common.hil) and the log record (fc.vehicle.record)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from common.hil import warm_fc_kernels
 from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
+from fc.vehicle.record import RecordFramer
 
 
 def main() -> int:
@@ -21,6 +22,7 @@ def main() -> int:
     estimator_update(new_estimator_state(), ms.new_measurement(), EstimatorConfig().as_array(),
                      np.zeros(12))
     warm_fc_kernels()
+    RecordFramer().warm_up()
     return 0
 
 

@@ -23,7 +23,7 @@ PROJECT_PACKAGES = ["common", "fc", "missions"]
 # twins inside common.hil's kernels.
 # atheris excludes modules by their exact names: fc.core's are listed one by one.
 COMPILED_MODULES = ["common.frames", "common.hil", "common.hil_sensors", "common.jit",
-                    "common.mavlink.compiled", "fc.core",
+                    "common.mavlink.compiled", "fc.core", "fc.vehicle.record",
                     *sorted(f"fc.core.{p.stem}" for p in
                             (Path(__file__).resolve().parents[1] / "fc" / "core").glob("*.py")
                             if p.stem != "__init__")]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from common.jit import exact_kernel, exact_twin
 from common.state_layout import N_RIGID, N_ROTORS, X_RIGID
 from fc.core.control import N_AXES, N_REF, O_ERR, O_OMEGA, O_SAT, O_SURF, O_USW
 
@@ -37,17 +38,44 @@ for _name, _w in FIELDS:
 assert WIDTH <= 58  # DEBUG_FLOAT_ARRAY's capacity
 
 
+@exact_twin
+def record_into(armed: bool, main_mode: int, sub_mode: int, x: FloatArray, ref: FloatArray,
+                out: FloatArray, v: FloatArray, v0: int) -> None:
+    """The floats of one tick (FIELDS' order) at ``v[v0:v0 + WIDTH]``, from the controller's
+    state and output arrays: the log record's one definition, for Python (:func:`record`)
+    and for the FC's compiled record packet (fc.vehicle.record)."""
+    v[v0] = 1.0 if armed else 0.0
+    v[v0 + 1] = float(main_mode)
+    v[v0 + 2] = float(sub_mode)
+    k = v0 + 3
+    for i in range(X_RIGID.start, X_RIGID.stop):
+        v[k] = x[i]
+        k += 1
+    for i in range(N_REF):
+        v[k] = ref[i]
+        k += 1
+    for lo, hi in ((O_ERR, O_SURF + N_AXES), (O_USW, O_SAT + 1), (O_OMEGA, O_OMEGA + N_ROTORS)):
+        for i in range(lo, hi):
+            v[k] = out[i]
+            k += 1
+
+
+@exact_kernel
+def _record_values(armed: bool, main_mode: int, sub_mode: int, x: FloatArray, ref: FloatArray,
+                   out: FloatArray, v: FloatArray) -> None:
+    record_into(armed, main_mode, sub_mode, x, ref, out, v, 0)
+
+
 def record(armed: bool, mode: tuple[int, int], x: FloatArray, ref: FloatArray,
            out: FloatArray) -> list[float]:
     """The floats of one tick, from the controller's state and output arrays."""
-    main_mode, sub_mode = mode
-    data = [1.0 if armed else 0.0, float(main_mode), float(sub_mode)]
-    data += x[X_RIGID].tolist()
-    data += ref.tolist()
-    data += out[O_ERR:O_SURF + N_AXES].tolist()
-    data += out[O_USW:O_SAT + 1].tolist()
-    data += out[O_OMEGA:O_OMEGA + N_ROTORS].tolist()
-    return data
+    v = np.empty(WIDTH)
+    _record_values(bool(armed), int(mode[0]), int(mode[1]), _f64(x), _f64(ref), _f64(out), v)
+    return v.tolist()
+
+
+def _f64(a: FloatArray) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def columns(rows: FloatArray) -> dict[str, FloatArray]:

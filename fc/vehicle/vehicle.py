@@ -36,13 +36,13 @@ from common.hil import (
 )
 from common.mavlink.compiled import LAYOUT, PACKET_MAX
 from common.mavlink.modes import MISSION
-from fc.core import flightlog
 from fc.core.control import O_OMEGA
 from fc.vehicle import arming, commands, navigation
 from fc.vehicle.estimation import Estimation
 from fc.vehicle.failsafes import Failsafes
 from fc.vehicle.flight import Events, Flight
 from fc.vehicle.params import ParamRegistry
+from fc.vehicle.record import RecordFramer, record_fields
 from fc.vehicle.services import FcMavlinkServices
 from fc.vehicle.services.offboard import (
     AttitudeSetpoint,
@@ -63,8 +63,6 @@ GREET_AFTER_S = 5.0
 GREET_MIN_S = 0.1
 GCS_HEARD_MAX = 64
 # The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
-_RECORD_NAME = flightlog.RECORD_NAME.encode("ascii")
-_RECORD_PAD = (0.0,) * (58 - flightlog.WIDTH)
 
 
 class PlantPort(Protocol):
@@ -203,6 +201,7 @@ class Vehicle:
         self.last_actuator = b""
         self.actuator_buf = np.zeros(PACKET_MAX, dtype=np.uint8)  # the compiled packet's
         self.actuator_values = np.empty(N_ACTUATOR_VALUES)
+        self.record_framer = RecordFramer()
         self.actuator_lockstep = False
         # simulator: a foreign one behind PX4's interface (fc.process --simulator): it steps on
         # HIL_SENSOR and every sample is answered, once.
@@ -355,6 +354,7 @@ class Vehicle:
         self.flight.warm_up()
         self.estimation.warm_up()
         warm_fc_kernels()
+        self.record_framer.warm_up()
 
     # --- plant -------------------------------------------------------------------------
     def on_plant(self, msg: Any, now_wall_s: float) -> bool:
@@ -519,13 +519,22 @@ class Vehicle:
             self.send_actuator(False)
 
     def log_tick(self) -> None:
+        """The step's packets and the tick's record (fc.vehicle.record: one compiled call; a
+        signed link, or a value the kernel declines, packs it field by field) to the log."""
         f = self.flight
         t_us = self.state_t_us  # exact: the plant counts time in whole microseconds
         bufs = list(self.state_bufs)
-        bufs.append(self.plant.pack_fields("DEBUG_FLOAT_ARRAY", (
-            t_us, 0, _RECORD_NAME, *flightlog.record(f.armed, f.mode, f.x, f.ref, f.out),
-            *_RECORD_PAD)))
+        buf = self.plant.pack_compiled(self.frame_record)
+        if buf is None:
+            buf = self.plant.pack_fields("DEBUG_FLOAT_ARRAY", record_fields(
+                t_us, f.armed, f.mode, f.x, f.ref, f.out))
+        bufs.append(buf)
         self.log.write_packets(bufs, t_us)
+
+    def frame_record(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
+        f = self.flight
+        return self.record_framer.frame(self.state_t_us, f.armed, f.mode, f.x, f.ref, f.out,
+                                        seq, sysid, compid)
 
     def report(self, ev: Events) -> None:
         if ev.texts:

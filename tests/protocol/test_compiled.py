@@ -35,7 +35,10 @@ from common.hil import (
 from common.hil_sensors import gps_wire, sensor_fields
 from common.mavlink import codec as mlcodec
 from common.mavlink import compiled
+from common.state_layout import N_STATE
+from fc.core.control import N_OUT, N_REF
 from fc.vehicle.params import ParamRegistry
+from fc.vehicle.record import RecordFramer, record_fields
 from fc.vehicle.stores import MissionStore
 from fc.vehicle.vehicle import Vehicle, build_vehicle
 from sim_plant.params import Disturbance
@@ -200,6 +203,30 @@ def test_the_fcs_compiled_actuator_packet_is_its_field_by_field_packing(
     want = _codec(seq).pack_fields("HIL_ACTUATOR_CONTROLS",
                                    actuator_fields(t_us, w, omega_max, armed, lockstep))
     assert bytes(out[:end]) == want
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-3.4e38, 3.4e38) | st.floats(width=32, allow_nan=True),
+                min_size=N_STATE + N_REF + N_OUT, max_size=N_STATE + N_REF + N_OUT),
+       st.booleans(), st.sampled_from([(4, 3), (4, 6), (6, 0), (3, 0)]),
+       st.integers(0, 2**45), st.integers(0, 255))
+@example([0.0] * (N_STATE + N_REF + N_OUT), False, (4, 3), 0, 0)
+def test_the_fcs_compiled_log_record_is_its_field_by_field_packing(
+        values, armed, mode, t_us, seq) -> None:
+    a = np.array(values)
+    x, ref, out = a[:N_STATE], a[N_STATE:N_STATE + N_REF], a[N_STATE + N_REF:]
+    got = RecordFramer().frame(t_us, armed, mode, x, ref, out, seq, 7, 51)
+    want = _codec(seq).pack_fields("DEBUG_FLOAT_ARRAY",
+                                   record_fields(t_us, armed, mode, x, ref, out))
+    assert got == (want, 1)
+
+
+def test_a_log_record_past_float32_is_declined_and_pymavlink_refuses_it_too() -> None:
+    x, ref, out = np.zeros(N_STATE), np.zeros(N_REF), np.zeros(N_OUT)
+    x[3] = 1e39  # past float32's range: struct refuses it, and the kernel leaves it to it
+    assert RecordFramer().frame(0, True, (4, 3), x, ref, out, 0, 7, 51) is None
+    with pytest.raises(OverflowError):
+        _codec(0).pack_fields("DEBUG_FLOAT_ARRAY", record_fields(0, True, (4, 3), x, ref, out))
 
 
 def test_a_signed_link_packs_field_by_field_and_the_sequence_runs_on() -> None:

@@ -1,0 +1,69 @@
+"""The FC's per-tick log record (DEBUG_FLOAT_ARRAY "SMC", fc.core.flightlog) framed by one
+compiled call (issue 23): the same bytes as packing its fields (tests/protocol/
+test_compiled.py), without a Python value per float. A value past float32's range makes the
+kernel decline (-1), and the caller packs field by field, which keeps pymavlink's error."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from common.hil import DFA_DATA, DFA_NAME
+from common.jit import exact_kernel
+from common.mavlink import compiled
+from common.state_layout import N_STATE
+from fc.core import flightlog
+from fc.core.control import N_OUT, N_REF
+
+FloatArray = npt.NDArray[np.float64]
+
+N_RECORD_VALUES = compiled.n_values("DEBUG_FLOAT_ARRAY")
+NAME = flightlog.RECORD_NAME.encode("ascii")
+NAME_CODES = np.frombuffer(NAME.ljust(DFA_DATA - DFA_NAME, b"\0"), np.uint8).astype(np.float64)
+PAD = (0.0,) * (N_RECORD_VALUES - DFA_DATA - flightlog.WIDTH)  # the record's unused floats
+_T_RECORD = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
+
+
+@exact_kernel
+def record_packet_into(out: Any, layout: Any, t_us: int, armed: bool, main_mode: int,
+                       sub_mode: int, x: FloatArray, ref: FloatArray, ctrl_out: FloatArray,
+                       name_codes: FloatArray, seq: int, sysid: int, compid: int,
+                       v: FloatArray) -> int:
+    """The tick's record framed at ``out[0:]`` (``v``: scratch of N_RECORD_VALUES): the end
+    offset, or -1 (a value that does not fit its field)."""
+    v[0] = float(t_us)
+    v[1] = 0.0  # array_id
+    for k in range(name_codes.size):
+        v[DFA_NAME + k] = name_codes[k]
+    flightlog.record_into(armed, main_mode, sub_mode, x, ref, ctrl_out, v, DFA_DATA)
+    for k in range(DFA_DATA + flightlog.WIDTH, v.size):
+        v[k] = 0.0
+    return int(compiled.frame_into(out, 0, layout, _T_RECORD, v, 0, seq, sysid, compid))
+
+
+def record_fields(t_us: int, armed: bool, mode: tuple[int, int], x: FloatArray,
+                  ref: FloatArray, ctrl_out: FloatArray) -> tuple[Any, ...]:
+    """The record's field values in wire order, for :meth:`Codec.pack_fields` (a signed link,
+    or a value the kernel declines)."""
+    return (t_us, 0, NAME, *flightlog.record(armed, mode, x, ref, ctrl_out), *PAD)
+
+
+class RecordFramer:
+    """The buffers of :func:`record_packet_into`, kept from tick to tick."""
+
+    def __init__(self) -> None:
+        self.buf = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
+        self.values = np.empty(N_RECORD_VALUES)
+
+    def frame(self, t_us: int, armed: bool, mode: tuple[int, int], x: FloatArray,
+              ref: FloatArray, ctrl_out: FloatArray, seq: int, sysid: int,
+              compid: int) -> tuple[bytes, int] | None:
+        end = record_packet_into(self.buf, compiled.LAYOUT, t_us, armed, mode[0], mode[1], x,
+                                 ref, ctrl_out, NAME_CODES, seq, sysid, compid, self.values)
+        return None if end < 0 else (self.buf[:end].tobytes(), 1)
+
+    def warm_up(self) -> None:
+        """Load (or compile) the kernel, as the tick calls it."""
+        self.frame(0, False, (0, 0), np.zeros(N_STATE), np.zeros(N_REF), np.zeros(N_OUT), 0, 1, 1)
