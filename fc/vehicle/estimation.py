@@ -30,6 +30,7 @@ from common import measurements as ms
 from common.frames import LocalTangentPlane
 from common.hil_sensors import take_gps, take_sensor, take_sensor_values
 from fc.core import estimator as ekf
+from fc.core import sample_book as sb
 from fc.core.config import estimator_config_from_params
 from fc.vehicle.params import ParamRegistry
 
@@ -53,8 +54,9 @@ TEST_RATIO_TAU_S = 1.0
 REST_GYRO_RADPS = 0.2
 REST_ACCEL_MPS2 = 1.0
 GRAVITY_MPS2 = 9.80665
-_RATIOS = (ekf.TR_VEL, ekf.TR_POS_H, ekf.TR_POS_V, ekf.TR_MAG)
-_N_TR = max(_RATIOS) + 1  # the test ratios read, from ES_TEST_RATIO on
+# What the sample book (fc.core.sample_book) is kept with, in its C_* order.
+_BOOK_CONST = np.array([REST_GYRO_RADPS, REST_ACCEL_MPS2, GRAVITY_MPS2, TEST_RATIO_TAU_S])
+_LAST_AT = {bits: sb.B_LAST + j for j, bits in enumerate(sb.SENSOR_BITS)}
 
 GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
 ACCEL_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
@@ -66,7 +68,6 @@ SENSOR_BITS = GYRO_BIT | ACCEL_BIT | MAG_BIT | BARO_BIT | GPS_BIT | AHRS_BIT
 # The sample's update bits (common.measurements UPD_*) and the SYS_STATUS bits they stand for.
 _UPD_SYS_BITS = ((ms.UPD_IMU, GYRO_BIT | ACCEL_BIT), (ms.UPD_MAG, MAG_BIT), (ms.UPD_BARO, BARO_BIT),
                  (ms.UPD_GPS, GPS_BIT))
-_ANY_UPD = ms.UPD_IMU | ms.UPD_MAG | ms.UPD_BARO | ms.UPD_GPS
 
 
 class Estimation:
@@ -80,15 +81,12 @@ class Estimation:
         self.x12 = np.zeros(12)
         self.cfg = estimator_config_from_params(registry.values()).as_array()
         self.use_ekf = registry.get("EKF2_EN") > 0.5
-        self.last_s = {ms.UPD_IMU: -1.0, ms.UPD_MAG: -1.0, ms.UPD_BARO: -1.0, ms.UPD_GPS: -1.0}
-        self.seen = 0  # SYS_STATUS bits of the sensors whose data has come at least once
+        # The sensors' last times, the rest, the low-passed test ratios (TEST_RATIO_TAU_S)
+        # and the convergence latch (converged): fc.core.sample_book.
+        self.book = sb.new_book()
         self.samples = 0
         self.bad_messages = 0  # HIL_SENSOR/HIL_GPS the FC could not take (counted)
         self.restarts = 0
-        self.ratio_lp = [0.0] * len(_RATIOS)  # the test ratios low-passed (TEST_RATIO_TAU_S)
-        self.ratio_t_s = math.nan
-        self.rest_since_s: float | None = None  # sim s since the IMU says at rest
-        self.converged_once = False  # ES_CONVERGED seen since the filter started (converged)
 
     def reload(self, armed: bool) -> None:
         """Parameters changed: the filter's noises and gates now; EKF2_EN only disarmed."""
@@ -97,10 +95,12 @@ class Estimation:
             self.use_ekf = self.registry.get("EKF2_EN") > 0.5
 
     def warm_up(self) -> None:
-        """Load (or compile) the filter's kernel now, on copies: its first call in the loop
-        would stall the first tick."""
-        ekf.estimator_update(self.est.copy(), self.meas.copy(), self.cfg.copy(),
-                             self.x12.copy())
+        """Load (or compile) the filter's and the sample book's kernels now, on copies: their
+        first call in the loop would stall the first tick."""
+        est = self.est.copy()
+        ekf.estimator_update(est, self.meas.copy(), self.cfg.copy(), self.x12.copy())
+        sb.book_sample(self.meas.copy(), est, self.book.copy(), _BOOK_CONST)
+        sb.latch_convergence(est, self.book.copy())
 
     # --- the step ------------------------------------------------------------------------
     def take(self, sensor: Any | None, gps: list[Any]) -> bool:
@@ -123,54 +123,33 @@ class Estimation:
         return self._step()
 
     def _step(self) -> bool:
-        meas = self.meas
-        flags = int(meas[ms.M_UPDATED])
-        if flags & _ANY_UPD:  # the sensors whose data came: seen, and when (sim s)
-            t_s = float(meas[ms.M_T_S])
-            last, seen = self.last_s, self.seen
-            for bits, sys_bits in _UPD_SYS_BITS:
-                if flags & bits == bits:
-                    last[bits] = t_s
-                    seen |= sys_bits
-            self.seen = seen
-            if flags & ms.UPD_IMU == ms.UPD_IMU:
-                self._track_rest(t_s)
-        ekf.estimator_update(self.est, meas, self.cfg, self.x12)
-        self._latch_convergence()  # every step: a flag up for a few steps is not missed
+        ekf.estimator_update(self.est, self.meas, self.cfg, self.x12)
+        # Every step: a convergence flag up for a few steps is not missed (converged).
+        sb.book_sample(self.meas, self.est, self.book, _BOOK_CONST)
         self.samples += 1
-        self._filter_ratios(float(meas[ms.M_T_S]))
         return True
 
-    def _track_rest(self, t_s: float) -> None:
-        m = self.meas.tolist()  # Python floats: one conversion, not one per element
-        gx, gy, gz = m[ms.M_GYRO:ms.M_GYRO + 3]
-        ax, ay, az = m[ms.M_ACCEL:ms.M_ACCEL + 3]
-        w = math.sqrt(gx ** 2 + gy ** 2 + gz ** 2)
-        f = math.sqrt(ax ** 2 + ay ** 2 + az ** 2)
-        still = w < REST_GYRO_RADPS and abs(f - GRAVITY_MPS2) < REST_ACCEL_MPS2
-        if not still:
-            self.rest_since_s = None
-        elif self.rest_since_s is None:
-            self.rest_since_s = t_s
+    @property
+    def seen(self) -> int:
+        """SYS_STATUS bits of the sensors whose data has come at least once."""
+        upd, seen = int(self.book[sb.B_SEEN]), 0
+        for bits, sys_bits in _UPD_SYS_BITS:
+            if upd & bits == bits:
+                seen |= sys_bits
+        return seen
+
+    def last_s(self, bits: int) -> float:
+        """Sim s of the last data of sensor ``bits`` (UPD_*); -1 if none came."""
+        return float(self.book[_LAST_AT[bits]])
 
     def at_rest_s(self, t_s: float) -> float:
         """Sim seconds the IMU has said at rest, without a break (0: not at rest)."""
-        return 0.0 if self.rest_since_s is None else max(0.0, t_s - self.rest_since_s)
-
-    def _filter_ratios(self, t_s: float) -> None:
-        dt = t_s - self.ratio_t_s
-        self.ratio_t_s = t_s
-        if not 0.0 < dt < 1.0:
-            return
-        a = dt / (TEST_RATIO_TAU_S + dt)
-        ratios, lp = self.est[ekf.ES_TEST_RATIO:ekf.ES_TEST_RATIO + _N_TR].tolist(), self.ratio_lp
-        for i, index in enumerate(_RATIOS):
-            r = ratios[index]
-            lp[i] += a * ((r if math.isfinite(r) else 1e9) - lp[i])
+        since = float(self.book[sb.B_REST_SINCE])
+        return 0.0 if math.isnan(since) else max(0.0, t_s - since)
 
     def filtered_ratio(self, index: int) -> float:
         """The low-passed test ratio of ``index`` (fc.core.estimator TR_*): the arming checks'."""
-        return self.ratio_lp[_RATIOS.index(index)]
+        return float(self.book[sb.B_RATIO_LP + sb.RATIOS.index(index)])
 
     # --- what the vehicle asks ----------------------------------------------------------
     def flag(self, index: int) -> bool:
@@ -184,19 +163,12 @@ class Estimation:
         and dead reckoning are checked on their own (fc.vehicle.arming). The latch follows
         every step (take), not only the moments something asks, which may all miss a short
         spell of the flag up."""
-        self._latch_convergence()
-        return self.converged_once
-
-    def _latch_convergence(self) -> None:
-        e = self.est
-        if not e[ekf.ES_INIT] > 0.5:  # flag(ES_INIT), inline: this runs every step
-            self.converged_once = False
-        elif e[ekf.ES_CONVERGED] > 0.5:
-            self.converged_once = True
+        sb.latch_convergence(self.est, self.book)
+        return bool(self.book[sb.B_CONVERGED] > 0.5)
 
     def silent_s(self, bits: int, t_s: float) -> float:
         """Sim seconds since the last sample of ``bits`` (UPD_*); inf if none ever came."""
-        last = self.last_s[bits]
+        last = self.last_s(bits)
         return float("inf") if last < 0 else t_s - last
 
     def health(self, t_s: float) -> tuple[int, int]:
@@ -212,7 +184,7 @@ class Estimation:
         for bits, sys_bit, sensor in ((ms.UPD_MAG, MAG_BIT, ekf.SENSOR_MAG),
                                       (ms.UPD_BARO, BARO_BIT, ekf.SENSOR_BARO),
                                       (ms.UPD_GPS, GPS_BIT, ekf.SENSOR_GPS)):
-            if self.flag(ekf.ES_INIT) and self.last_s[bits] - \
+            if self.flag(ekf.ES_INIT) and self.last_s(bits) - \
                     self.est[ekf.ES_LAST_FUSED_T + sensor] > REJECTED_UNHEALTHY_S:
                 healthy &= ~sys_bit
         if self.converged():
@@ -245,7 +217,7 @@ class Estimation:
         """(fix type, satellites, eph m, epv m) of the receiver's last fix; no fix: zeros."""
         m = self.meas
         t_s = float(m[ms.M_T_S])
-        if self.last_s[ms.UPD_GPS] < 0 or self.silent_s(ms.UPD_GPS, t_s) > GPS_TIMEOUT_S:
+        if self.last_s(ms.UPD_GPS) < 0 or self.silent_s(ms.UPD_GPS, t_s) > GPS_TIMEOUT_S:
             return 0, 0, 99.99, 99.99
         return (int(m[ms.M_GPS_FIX]), int(m[ms.M_GPS_SATS]), float(m[ms.M_GPS_EPH_M]),
                 float(m[ms.M_GPS_EPV_M]))
@@ -259,7 +231,7 @@ class Estimation:
         """No IMU sample came, or none the estimator took, for ``timeout_s`` (sim s): the
         attitude only coasts."""
         fused = float(self.est[ekf.ES_LAST_FUSED_T + ekf.SENSOR_IMU])
-        came = self.last_s[ms.UPD_IMU]
+        came = self.last_s(ms.UPD_IMU)
         if fused < 0 and came < 0:
             return False  # never had one: not a loss (arming is refused without it)
         return t_s - min(fused, came) > timeout_s
@@ -278,8 +250,7 @@ class Estimation:
         after a crash, once at rest, the old one has been through the impact (and our
         plant's setting the vehicle down) and may never settle (fc.vehicle.failsafes)."""
         self.est = ekf.new_estimator_state()
-        self.ratio_lp = [0.0] * len(_RATIOS)
-        self.converged_once = False
+        sb.restart_book(self.book)
         self.restarts += 1
 
     def gps_climb_rate_mps(self) -> float | None:
