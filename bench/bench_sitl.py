@@ -28,9 +28,9 @@ from common import mavlink as ml
 from common.airframe import QuadParams
 from common.frames import Home, LocalTangentPlane
 from common.hil import actuator_fields, exact_state, state_packets
-from fc.core import flightlog
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
+from fc.vehicle.record import RecordFramer
 from groundstation.gcs.client import MavClient
 from groundstation.sitl import runner as procs
 from groundstation.sitl.compare import read_flight_log
@@ -84,8 +84,7 @@ def per_tick_costs() -> list[tuple[str, float]]:
                                                                          True))
     parser = ml.UdpLink(bind=("127.0.0.1", 0))
     msgs = parser._codec.parse_datagram(bufs)
-    name = flightlog.RECORD_NAME.encode()
-    pad = (0.0,) * (58 - flightlog.WIDTH)
+    framer = RecordFramer()
     rows: list[tuple[str, float]] = []
 
     def t(label: str, fn: object) -> None:
@@ -102,9 +101,9 @@ def per_tick_costs() -> list[tuple[str, float]]:
     t("fc: flight tick (reference + SMC kernel + mode logic)", lambda: fl.tick())
     t("fc: HIL_ACTUATOR_CONTROLS packed from field values", lambda: sock.pack_fields(
         "HIL_ACTUATOR_CONTROLS", actuator_fields(2000, w, 400.0, True, True)))
-    t("fc: log record packed (DEBUG_FLOAT_ARRAY)", lambda: sock.pack_fields(
-        "DEBUG_FLOAT_ARRAY", (0, 0, name, *flightlog.record(True, (4, 4), fl.x, fl.ref,
-                                                           fl.out), *pad)))
+    t("fc: log record framed (DEBUG_FLOAT_ARRAY, one compiled call)", lambda: sock.pack_compiled(
+        lambda seq, sysid, compid: framer.frame(0, True, (4, 4), fl.x, fl.ref, fl.out, seq,
+                                                sysid, compid)))
     sock.close()
     parser.close()
     return rows

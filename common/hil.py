@@ -91,7 +91,9 @@ _GRAVITY_FRD_MG = (0, 0, round(-9.80665 * _MG_PER_MPS2))  # at rest: -1 g on the
 
 STATE64_NAME = "STATE64"
 _STATE64_BYTES = STATE64_NAME.encode("ascii")
-_STATE64_NAME_CODES = np.frombuffer(_STATE64_BYTES.ljust(10, b"\0"), np.uint8).astype(np.float64)
+DFA_NAME_LEN = 10  # DEBUG_FLOAT_ARRAY's name[10]
+_STATE64_NAME_CODES = np.frombuffer(_STATE64_BYTES.ljust(DFA_NAME_LEN, b"\0"),
+                                    np.uint8).astype(np.float64)
 # STATE64's floats: the (hi, lo) pair of rigid-body state i at 2 i and 2 i + 1, then zeros up
 # to DEBUG_FLOAT_ARRAY's capacity.
 _STATE64_HI = slice(0, 2 * N_RIGID, 2)
@@ -99,7 +101,7 @@ _STATE64_LO = slice(1, 2 * N_RIGID, 2)
 # In a value vector of DEBUG_FLOAT_ARRAY (time_usec, array_id, name[10], data[58]): where
 # the name's characters and the data start.
 DFA_NAME = 2
-DFA_DATA = DFA_NAME + _STATE64_NAME_CODES.size
+DFA_DATA = DFA_NAME + DFA_NAME_LEN
 
 # Where each message's values sit in a step's value vector (common.mavlink.compiled).
 V_STATE64 = 0

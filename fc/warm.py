@@ -1,6 +1,7 @@
 """Compile and cache the flight controller's kernels (run by ``python -m groundstation.warm``
-at install): the controller, the attitude loop, the guidance, the estimator, the
-compiled step (common.hil) and the log record (fc.vehicle.record)."""
+at install): the controller, the attitude loop, the guidance, the estimator and its
+bookkeeping (fc.core.sample_book), the compiled step (common.hil) and the log record
+(fc.vehicle.record)."""
 
 from __future__ import annotations
 

@@ -174,7 +174,8 @@ def _check_compiled(datagram: bytes, alone: list[Any] | None, home: Home) -> Non
         assert fast.vehicle.on_plant(step, 1.0) == any(closed)
         for a, b in ((fast.vehicle.flight.x, slow.vehicle.flight.x),
                      (fast.vehicle.estimation.meas, slow.vehicle.estimation.meas),
-                     (fast.vehicle.estimation.est, slow.vehicle.estimation.est)):
+                     (fast.vehicle.estimation.est, slow.vehicle.estimation.est),
+                     (fast.vehicle.estimation.book, slow.vehicle.estimation.book)):
             assert np.array_equal(a, b, equal_nan=True)
         assert fast.vehicle.state_bufs == tuple(bytes(b) for b in slow.vehicle.state_bufs)
     act = ActuatorDecoder()(datagram)

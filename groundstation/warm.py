@@ -3,15 +3,21 @@ no command pays the JIT on first use: `quad-sitl up` would otherwise spend its f
 minute compiling, and a test's first flight its deadline (common.jit: ``cache=True`` keeps
 the machine code on disk beside the sources).
 
-The plant's and the FC's groups run as their own processes (``sim_plant.warm``,
-``fc.warm``: what those processes run first), beside this one's offline rollouts, so the
-cores compile side by side; one line per group as it ends:
+Two stages of processes side by side, one line per group as it ends:
+
+1. the plant's and the FC's groups (``sim_plant.warm``, ``fc.warm``: what those processes
+   run first);
+2. the offline rollouts', on the truth and on sensors and the EKF (the tuner's batches
+   among them). They call the plant's, the controller's and the filter's kernels, which
+   stage 1 has cached by then: run beside stage 1, each process compiled those again
+   itself (bench/RESULTS.md has the times).
 
     python -m groundstation.warm
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import subprocess
 import sys
@@ -22,21 +28,28 @@ import numpy as np
 
 GROUP_DEADLINE_S = 900.0  # a cold compile on a loaded 2-core machine takes minutes
 TICK_S = 10.0  # a line this often until every group has ended: a cold install is not silent
-PROCESS_GROUPS = (("the plant's", "sim_plant.warm"), ("the flight controller's", "fc.warm"))
-ROLLOUTS = "the offline rollouts' and the tuner's"
-GROUPS = (*(name for name, _ in PROCESS_GROUPS), ROLLOUTS)
+ROLLOUT_SENSING = {"the offline rollouts'": "truth",
+                   "the offline rollouts' on sensors and the EKF": "sensors"}
+STAGES: tuple[tuple[tuple[str, tuple[str, ...]], ...], ...] = (
+    (("the plant's", ("-m", "sim_plant.warm")),
+     ("the flight controller's", ("-m", "fc.warm"))),
+    tuple((name, ("-m", "groundstation.warm", "--rollouts", sensing))
+          for name, sensing in ROLLOUT_SENSING.items()),
+)
+"""Each stage's groups: (name, the Python arguments of the process that compiles it)."""
+GROUPS = tuple(name for stage in STAGES for name, _ in stage)
 
 
-def _offline_rollouts() -> None:
+def _offline_rollouts(sensing_name: str) -> None:
     from groundstation.tuning.scenarios import scenario_named
     from groundstation.tuning.sim import Sensing, evaluate_batch, simulate
     from missions import PAPER_PSO
 
     scn = dataclasses.replace(scenario_named("hover"), duration_s=0.1)
     gains = PAPER_PSO.as_array()
-    for sensing in (None, Sensing("px4-gazebo", "ekf", align_s=0.0)):
-        simulate(scn, gains, sensing=sensing)
-        evaluate_batch(scn, np.stack([gains, gains]), sensing=sensing)
+    sensing = None if sensing_name == "truth" else Sensing("px4-gazebo", "ekf", align_s=0.0)
+    simulate(scn, gains, sensing=sensing)
+    evaluate_batch(scn, np.stack([gains, gains]), sensing=sensing)
 
 
 def _said(name: str, t0: float) -> None:
@@ -48,17 +61,11 @@ def _ticker(t0: float, done: threading.Event) -> None:
         print(f"still compiling ... {time.perf_counter() - t0:.0f} s", flush=True)
 
 
-def main() -> int:
-    t0 = time.perf_counter()
-    print(f"compiling the numba kernels: {', '.join(GROUPS)}", flush=True)
-    children = [(name, subprocess.Popen([sys.executable, "-m", module]))
-                for name, module in PROCESS_GROUPS]
-    done = threading.Event()
-    threading.Thread(target=_ticker, args=(t0, done), daemon=True).start()
+def _run_stage(stage: tuple[tuple[str, tuple[str, ...]], ...], t0: float) -> int:
+    """The stage's groups side by side, each in a process of its own; 1 if one failed."""
+    children = [(name, subprocess.Popen([sys.executable, *args])) for name, args in stage]
     rc = 0
     try:
-        _offline_rollouts()
-        _said(ROLLOUTS, t0)
         for name, child in children:
             code = child.wait(timeout=max(1.0, GROUP_DEADLINE_S - (time.perf_counter() - t0)))
             if code != 0:
@@ -67,14 +74,34 @@ def main() -> int:
             else:
                 _said(name, t0)
     finally:
-        done.set()
         for _, child in children:
             if child.poll() is None:
                 child.kill()
                 child.wait(timeout=10.0)
+    return rc
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rollouts", choices=tuple(ROLLOUT_SENSING.values()),
+                    help="compile only this group of offline rollouts, here (a stage's process)")
+    a = ap.parse_args([] if argv is None else argv)
+    if a.rollouts is not None:
+        _offline_rollouts(a.rollouts)
+        return 0
+    t0 = time.perf_counter()
+    print(f"compiling the numba kernels: {', '.join(GROUPS)}", flush=True)
+    done = threading.Event()
+    threading.Thread(target=_ticker, args=(t0, done), daemon=True).start()
+    rc = 0
+    try:
+        for stage in STAGES:  # a stage that failed does not stop the next
+            rc = max(rc, _run_stage(stage, t0))
+    finally:
+        done.set()
     print(f"kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
     return rc
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

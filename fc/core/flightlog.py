@@ -40,7 +40,7 @@ assert WIDTH <= 58  # DEBUG_FLOAT_ARRAY's capacity
 
 @exact_twin
 def record_into(armed: bool, main_mode: int, sub_mode: int, x: FloatArray, ref: FloatArray,
-                out: FloatArray, v: FloatArray, v0: int) -> None:
+                ctrl_out: FloatArray, v: FloatArray, v0: int) -> None:
     """The floats of one tick (FIELDS' order) at ``v[v0:v0 + WIDTH]``, from the controller's
     state and output arrays: the log record's one definition, for Python (:func:`record`)
     and for the FC's compiled record packet (fc.vehicle.record)."""
@@ -56,14 +56,14 @@ def record_into(armed: bool, main_mode: int, sub_mode: int, x: FloatArray, ref: 
         k += 1
     for lo, hi in ((O_ERR, O_SURF + N_AXES), (O_USW, O_SAT + 1), (O_OMEGA, O_OMEGA + N_ROTORS)):
         for i in range(lo, hi):
-            v[k] = out[i]
+            v[k] = ctrl_out[i]
             k += 1
 
 
 @exact_kernel
 def _record_values(armed: bool, main_mode: int, sub_mode: int, x: FloatArray, ref: FloatArray,
-                   out: FloatArray, v: FloatArray) -> None:
-    record_into(armed, main_mode, sub_mode, x, ref, out, v, 0)
+                   ctrl_out: FloatArray, v: FloatArray) -> None:
+    record_into(armed, main_mode, sub_mode, x, ref, ctrl_out, v, 0)
 
 
 def record(armed: bool, mode: tuple[int, int], x: FloatArray, ref: FloatArray,

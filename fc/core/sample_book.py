@@ -24,29 +24,40 @@ from fc.core import ekf_math as em
 
 FloatArray = npt.NDArray[np.float64]
 
-# The sensors by their sample bits (common.measurements UPD_*), in the order of B_LAST.
+# The sensors by their sample bits (common.measurements UPD_*), in the order of B_LAST_S.
 SENSOR_BITS = (ms.UPD_IMU, ms.UPD_MAG, ms.UPD_BARO, ms.UPD_GPS)
-B_LAST = 0  # 4 (SENSOR_BITS' order): sim s of each sensor's last data; -1: none came yet
-B_SEEN = B_LAST + len(SENSOR_BITS)  # the UPD_* bits of the sensors whose data has come
-B_REST_SINCE = B_SEEN + 1  # sim s since the IMU has said at rest; NaN: not at rest
-B_CONVERGED = B_REST_SINCE + 1  # 1 once ES_CONVERGED was seen since the filter started
-B_RATIO_T = B_CONVERGED + 1  # sim s of the last sample low-passed into the ratios; NaN: none
-B_RATIO_LP = B_RATIO_T + 1  # RATIOS' test ratios, low-passed
+B_LAST_S = 0  # 4 (SENSOR_BITS' order): sim s of each sensor's last data; -1: none came yet
+B_SEEN = B_LAST_S + len(SENSOR_BITS)  # the UPD_* bits of the sensors whose data has come
+B_REST_SINCE_S = B_SEEN + 1  # sim s since the IMU has said at rest; NaN: not at rest
+B_CONVERGED = B_REST_SINCE_S + 1  # 1 once ES_CONVERGED was seen since the filter started
+B_RATIO_T_S = B_CONVERGED + 1  # sim s of the last sample low-passed into the ratios; NaN: none
+B_RATIO_LP = B_RATIO_T_S + 1  # RATIOS' test ratios, low-passed
 RATIOS = (em.TR_VEL, em.TR_POS_H, em.TR_POS_V, em.TR_MAG)
 N_BOOK = B_RATIO_LP + len(RATIOS)
 # A test ratio that is not finite is low-passed as this: a failed fusion, far past any gate.
 NOT_FINITE_RATIO = 1e9
 
-# The constants the book is kept with (fc.vehicle.estimation's names), in C_* order.
-C_REST_GYRO, C_REST_ACCEL, C_GRAVITY, C_RATIO_TAU = 0, 1, 2, 3
+# The constants the book is kept with (fc.vehicle.estimation's), by slot: book_constants.
+C_REST_GYRO_RADPS, C_REST_ACCEL_MPS2, C_GRAVITY_MPS2, C_RATIO_TAU_S = 0, 1, 2, 3
 N_CONST = 4
+
+
+def book_constants(rest_gyro_radps: float, rest_accel_mps2: float, gravity_mps2: float,
+                   ratio_tau_s: float) -> FloatArray:
+    """:func:`book_sample`'s constants: at rest below ``rest_gyro_radps`` of body rate and
+    within ``rest_accel_mps2`` of ``gravity_mps2``; the ratios low-passed over
+    ``ratio_tau_s``."""
+    c = np.empty(N_CONST)
+    c[C_REST_GYRO_RADPS], c[C_REST_ACCEL_MPS2] = rest_gyro_radps, rest_accel_mps2
+    c[C_GRAVITY_MPS2], c[C_RATIO_TAU_S] = gravity_mps2, ratio_tau_s
+    return c
 
 
 def new_book() -> FloatArray:
     book = np.zeros(N_BOOK)
-    book[B_LAST:B_LAST + len(SENSOR_BITS)] = -1.0
-    book[B_REST_SINCE] = math.nan
-    book[B_RATIO_T] = math.nan
+    book[B_LAST_S:B_LAST_S + len(SENSOR_BITS)] = -1.0
+    book[B_REST_SINCE_S] = math.nan
+    book[B_RATIO_T_S] = math.nan
     return book
 
 
@@ -66,12 +77,12 @@ def book_sample(meas: FloatArray, est: FloatArray, book: FloatArray,
     for j in range(len(SENSOR_BITS)):
         bits = SENSOR_BITS[j]
         if flags & bits == bits:
-            book[B_LAST + j] = t_s
+            book[B_LAST_S + j] = t_s
             book[B_SEEN] = float(int(book[B_SEEN]) | bits)
     if flags & ms.UPD_IMU == ms.UPD_IMU:
         _track_rest(meas, t_s, book, const)
     latch_convergence(est, book)
-    _filter_ratios(est, t_s, book, const[C_RATIO_TAU])
+    _filter_ratios(est, t_s, book, const[C_RATIO_TAU_S])
 
 
 @exact_kernel
@@ -80,10 +91,12 @@ def _track_rest(meas: FloatArray, t_s: float, book: FloatArray, const: FloatArra
     ax, ay, az = meas[ms.M_ACCEL], meas[ms.M_ACCEL + 1], meas[ms.M_ACCEL + 2]
     w = math.sqrt(gx * gx + gy * gy + gz * gz)
     f = math.sqrt(ax * ax + ay * ay + az * az)
-    if not (w < const[C_REST_GYRO] and abs(f - const[C_GRAVITY]) < const[C_REST_ACCEL]):
-        book[B_REST_SINCE] = math.nan
-    elif math.isnan(book[B_REST_SINCE]):
-        book[B_REST_SINCE] = t_s
+    still = w < const[C_REST_GYRO_RADPS] and \
+        abs(f - const[C_GRAVITY_MPS2]) < const[C_REST_ACCEL_MPS2]
+    if not still:
+        book[B_REST_SINCE_S] = math.nan
+    elif math.isnan(book[B_REST_SINCE_S]):
+        book[B_REST_SINCE_S] = t_s
 
 
 @exact_kernel
@@ -97,8 +110,8 @@ def latch_convergence(est: FloatArray, book: FloatArray) -> None:
 
 @exact_kernel
 def _filter_ratios(est: FloatArray, t_s: float, book: FloatArray, tau_s: float) -> None:
-    dt = t_s - book[B_RATIO_T]
-    book[B_RATIO_T] = t_s
+    dt = t_s - book[B_RATIO_T_S]
+    book[B_RATIO_T_S] = t_s
     if not 0.0 < dt < 1.0:
         return
     a = dt / (tau_s + dt)

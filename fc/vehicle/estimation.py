@@ -54,9 +54,10 @@ TEST_RATIO_TAU_S = 1.0
 REST_GYRO_RADPS = 0.2
 REST_ACCEL_MPS2 = 1.0
 GRAVITY_MPS2 = 9.80665
-# What the sample book (fc.core.sample_book) is kept with, in its C_* order.
-_BOOK_CONST = np.array([REST_GYRO_RADPS, REST_ACCEL_MPS2, GRAVITY_MPS2, TEST_RATIO_TAU_S])
-_LAST_AT = {bits: sb.B_LAST + j for j, bits in enumerate(sb.SENSOR_BITS)}
+# What the sample book (fc.core.sample_book) is kept with.
+_BOOK_CONST = sb.book_constants(REST_GYRO_RADPS, REST_ACCEL_MPS2, GRAVITY_MPS2,
+                                TEST_RATIO_TAU_S)
+_LAST_AT = {bits: sb.B_LAST_S + j for j, bits in enumerate(sb.SENSOR_BITS)}
 
 GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
 ACCEL_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
@@ -144,7 +145,7 @@ class Estimation:
 
     def at_rest_s(self, t_s: float) -> float:
         """Sim seconds the IMU has said at rest, without a break (0: not at rest)."""
-        since = float(self.book[sb.B_REST_SINCE])
+        since = float(self.book[sb.B_REST_SINCE_S])
         return 0.0 if math.isnan(since) else max(0.0, t_s - since)
 
     def filtered_ratio(self, index: int) -> float:

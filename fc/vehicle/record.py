@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from common.hil import DFA_DATA, DFA_NAME
+from common.hil import DFA_DATA, DFA_NAME, DFA_NAME_LEN
 from common.jit import exact_kernel
 from common.mavlink import compiled
 from common.state_layout import N_STATE
@@ -20,9 +20,10 @@ from fc.core.control import N_OUT, N_REF
 FloatArray = npt.NDArray[np.float64]
 
 N_RECORD_VALUES = compiled.n_values("DEBUG_FLOAT_ARRAY")
-NAME = flightlog.RECORD_NAME.encode("ascii")
-NAME_CODES = np.frombuffer(NAME.ljust(DFA_DATA - DFA_NAME, b"\0"), np.uint8).astype(np.float64)
-PAD = (0.0,) * (N_RECORD_VALUES - DFA_DATA - flightlog.WIDTH)  # the record's unused floats
+RECORD_NAME_BYTES = flightlog.RECORD_NAME.encode("ascii")
+RECORD_NAME_CODES = np.frombuffer(RECORD_NAME_BYTES.ljust(DFA_NAME_LEN, b"\0"),
+                                  np.uint8).astype(np.float64)
+RECORD_PAD = (0.0,) * (N_RECORD_VALUES - DFA_DATA - flightlog.WIDTH)  # the unused floats
 _T_RECORD = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
 
 
@@ -47,7 +48,8 @@ def record_fields(t_us: int, armed: bool, mode: tuple[int, int], x: FloatArray,
                   ref: FloatArray, ctrl_out: FloatArray) -> tuple[Any, ...]:
     """The record's field values in wire order, for :meth:`Codec.pack_fields` (a signed link,
     or a value the kernel declines)."""
-    return (t_us, 0, NAME, *flightlog.record(armed, mode, x, ref, ctrl_out), *PAD)
+    return (t_us, 0, RECORD_NAME_BYTES, *flightlog.record(armed, mode, x, ref, ctrl_out),
+            *RECORD_PAD)
 
 
 class RecordFramer:
@@ -60,10 +62,14 @@ class RecordFramer:
     def frame(self, t_us: int, armed: bool, mode: tuple[int, int], x: FloatArray,
               ref: FloatArray, ctrl_out: FloatArray, seq: int, sysid: int,
               compid: int) -> tuple[bytes, int] | None:
-        end = record_packet_into(self.buf, compiled.LAYOUT, t_us, armed, mode[0], mode[1], x,
-                                 ref, ctrl_out, NAME_CODES, seq, sysid, compid, self.values)
+        end = record_packet_into(self.buf, compiled.LAYOUT, t_us, bool(armed), int(mode[0]),
+                                 int(mode[1]), x, ref, ctrl_out, RECORD_NAME_CODES, seq, sysid,
+                                 compid, self.values)
         return None if end < 0 else (self.buf[:end].tobytes(), 1)
 
     def warm_up(self) -> None:
-        """Load (or compile) the kernel, as the tick calls it."""
-        self.frame(0, False, (0, 0), np.zeros(N_STATE), np.zeros(N_REF), np.zeros(N_OUT), 0, 1, 1)
+        """Load (or compile) the kernels, as the tick calls them: the packet's, and the
+        field-by-field path's (a signed link takes it every tick)."""
+        x, ref, ctrl_out = np.zeros(N_STATE), np.zeros(N_REF), np.zeros(N_OUT)
+        self.frame(0, False, (0, 0), x, ref, ctrl_out, 0, 1, 1)
+        record_fields(0, False, (0, 0), x, ref, ctrl_out)

@@ -62,7 +62,6 @@ COMPID = 1
 GREET_AFTER_S = 5.0
 GREET_MIN_S = 0.1
 GCS_HEARD_MAX = 64
-# The per-tick controller record as DEBUG_FLOAT_ARRAY fields (name, then 58 floats).
 
 
 class PlantPort(Protocol):

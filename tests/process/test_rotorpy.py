@@ -45,8 +45,8 @@ LANDED_WITHIN_M = 0.5
 # the FC follows it (CTRL_RATE_HZ): a simulator rate other than our plant's 500 Hz, at half
 # RotorPy's cost per simulated second.
 HUMMINGBIRD_RATE_HZ = 250.0
-HUMMINGBIRD = ("--vehicle", "hummingbird", "--integrator", "rk45", "--sim-rate-hz",
-               f"{HUMMINGBIRD_RATE_HZ:g}")
+HUMMINGBIRD_ARGS = ("--vehicle", "hummingbird", "--integrator", "rk45", "--sim-rate-hz",
+                    f"{HUMMINGBIRD_RATE_HZ:g}")
 
 
 class Host:
@@ -116,7 +116,7 @@ def _armed_truth(log_path: str) -> tuple[np.ndarray, np.ndarray]:
 
 def test_rotorpys_hummingbird_flies_the_circle_mission_through_quad_gcs(tmp_path: Path) -> None:
     plan = ROOT / "missions" / "circle_land.plan"
-    with Host(tmp_path, *HUMMINGBIRD) as host:
+    with Host(tmp_path, *HUMMINGBIRD_ARGS) as host:
         up, listen = _up(tmp_path, host, ml.free_tcp_port())
         try:
             gcs = ["--connect", listen, "--timeout", "300"]
@@ -129,11 +129,13 @@ def test_rotorpys_hummingbird_flies_the_circle_mission_through_quad_gcs(tmp_path
             up.stop()
     x, t = _armed_truth(str(log_path))
     # The FC ticked at the simulator's rate, one tick a sample (PX4's lockstep). On a loaded
-    # machine a sample RotorPy stepped past before the answer (its 10 ms wait) is not
-    # answered late (fc.process take_plant): a rare 8 ms gap.
-    dt = np.diff(t)
-    on_rate = np.abs(dt - 1.0 / HUMMINGBIRD_RATE_HZ) < 2e-6
-    assert on_rate.mean() > 0.99, np.unique(np.round(dt, 6), return_counts=True)
+    # machine RotorPy steps past a sample whose answer has not come within its 10 ms wait,
+    # with the rotors at 0 (tests/rotorpy_host.py counts them), and the FC does not answer
+    # it late (fc.process take_plant): a gap of whole periods, rare (2 of 7510 in a CI run).
+    periods = np.diff(t) * HUMMINGBIRD_RATE_HZ
+    whole = np.abs(periods - np.round(periods)) < 1e-3
+    assert whole.all() and np.all(np.round(periods) >= 1), np.unique(np.round(periods, 3))
+    assert np.mean(np.round(periods) > 1) < 0.01, np.unique(np.round(periods), return_counts=True)
     tilt = np.degrees(np.arccos(np.cos(x[:, 0]) * np.cos(x[:, 1])))
     assert tilt.max() < MAX_TILT_DEG, tilt.max()
     mission, home = read_mission_file(plan)
@@ -154,7 +156,7 @@ def test_mavsdk_takes_rotorpys_hummingbird_off_and_lands_it(tmp_path: Path) -> N
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.telemetry import Telemetry
 
-    with Host(tmp_path, *HUMMINGBIRD) as host:
+    with Host(tmp_path, *HUMMINGBIRD_ARGS) as host:
         api = ml.free_tcp_port()
         up, _listen = _up(tmp_path, host, api)
         try:

@@ -79,9 +79,9 @@ class _Reference:
 
 def _same(ref: _Reference, book: np.ndarray) -> None:
     for j, bits in enumerate(_BITS):
-        assert ref.last_s[bits] == book[sb.B_LAST + j]
+        assert ref.last_s[bits] == book[sb.B_LAST_S + j]
     assert ref.seen == int(book[sb.B_SEEN])
-    since = book[sb.B_REST_SINCE]
+    since = book[sb.B_REST_SINCE_S]
     assert (ref.rest_since_s is None and math.isnan(since)) or ref.rest_since_s == since
     assert ref.converged_once == (book[sb.B_CONVERGED] > 0.5)
     assert ref.ratio_lp == book[sb.B_RATIO_LP:sb.B_RATIO_LP + len(sb.RATIOS)].tolist()
@@ -99,9 +99,9 @@ def _sample(rng: np.random.Generator, t_s: float, meas: np.ndarray, est: np.ndar
     meas[ms.M_GYRO:ms.M_GYRO + 3] = gyro / np.linalg.norm(gyro) * rng.uniform(0.0, 0.4)
     acc = rng.normal(size=3)
     meas[ms.M_ACCEL:ms.M_ACCEL + 3] = acc / np.linalg.norm(acc) * rng.uniform(7.5, 12.0)
-    ratios = rng.exponential(0.5, size=4)
-    ratios[rng.random(4) < 0.05] = rng.choice([math.nan, math.inf, -math.inf])
-    est[ekf.ES_TEST_RATIO:ekf.ES_TEST_RATIO + 4] = ratios
+    ratios = rng.exponential(0.5, size=len(sb.RATIOS))
+    ratios[rng.random(len(sb.RATIOS)) < 0.05] = rng.choice([math.nan, math.inf, -math.inf])
+    est[ekf.ES_TEST_RATIO + np.array(sb.RATIOS)] = ratios
     est[ekf.ES_INIT] = float(rng.random() < 0.9)
     est[ekf.ES_CONVERGED] = float(rng.random() < 0.5)
 
@@ -110,8 +110,8 @@ def _sample(rng: np.random.Generator, t_s: float, meas: np.ndarray, est: np.ndar
 def test_the_compiled_book_keeps_what_the_python_kept_to_the_bit(seed: int) -> None:
     rng = np.random.default_rng(seed)
     meas, est, book = ms.new_measurement(), ekf.new_estimator_state(), sb.new_book()
-    const = np.array([est_mod.REST_GYRO_RADPS, est_mod.REST_ACCEL_MPS2, est_mod.GRAVITY_MPS2,
-                      est_mod.TEST_RATIO_TAU_S])
+    const = sb.book_constants(est_mod.REST_GYRO_RADPS, est_mod.REST_ACCEL_MPS2,
+                              est_mod.GRAVITY_MPS2, est_mod.TEST_RATIO_TAU_S)
     ref = _Reference()
     t_s = 0.0
     rest_spells = 0
@@ -140,5 +140,11 @@ def test_the_estimation_reads_its_book_as_it_read_its_own_fields() -> None:
         e.meas[ms.M_ACCEL + 2] = est_mod.GRAVITY_MPS2
         e._step()
     assert e.seen == est_mod.GYRO_BIT | est_mod.ACCEL_BIT
+    for bits, sys_bit in ((ms.UPD_MAG, est_mod.MAG_BIT), (ms.UPD_BARO, est_mod.BARO_BIT),
+                          (ms.UPD_GPS, est_mod.GPS_BIT)):
+        seen = e.seen
+        e.meas[ms.M_UPDATED] = float(bits)
+        e._step()
+        assert e.seen == seen | sys_bit and e.last_s(bits) == 1.004
     assert e.last_s(ms.UPD_IMU) == 1.004 and e.silent_s(ms.UPD_IMU, 1.01) == pytest.approx(0.006)
     assert e.at_rest_s(1.5) == 0.5
