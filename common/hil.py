@@ -89,23 +89,30 @@ CRASH_PREFIX = "CRASH: "
 _MG_PER_MPS2 = 1000.0 / 9.80665
 _GRAVITY_FRD_MG = (0, 0, round(-9.80665 * _MG_PER_MPS2))  # at rest: -1 g on the z axis
 
+# In a value vector of DEBUG_FLOAT_ARRAY (time_usec, array_id, name[10], data[58]): where
+# the name's characters and the data start.
+DFA_NAME_LEN = 10
+DFA_NAME = 2
+DFA_DATA = DFA_NAME + DFA_NAME_LEN
+N_DFA_VALUES = compiled.n_values("DEBUG_FLOAT_ARRAY")
+
+
+def dfa_name_codes(name: str) -> FloatArray:
+    """DEBUG_FLOAT_ARRAY's name[10] as values of a value vector (common.mavlink.compiled)."""
+    return np.frombuffer(name.encode("ascii").ljust(DFA_NAME_LEN, b"\0"),
+                         np.uint8).astype(np.float64)
+
+
 STATE64_NAME = "STATE64"
-_STATE64_BYTES = STATE64_NAME.encode("ascii")
-DFA_NAME_LEN = 10  # DEBUG_FLOAT_ARRAY's name[10]
-_STATE64_NAME_CODES = np.frombuffer(_STATE64_BYTES.ljust(DFA_NAME_LEN, b"\0"),
-                                    np.uint8).astype(np.float64)
+_STATE64_NAME_CODES = dfa_name_codes(STATE64_NAME)
 # STATE64's floats: the (hi, lo) pair of rigid-body state i at 2 i and 2 i + 1, then zeros up
 # to DEBUG_FLOAT_ARRAY's capacity.
 _STATE64_HI = slice(0, 2 * N_RIGID, 2)
 _STATE64_LO = slice(1, 2 * N_RIGID, 2)
-# In a value vector of DEBUG_FLOAT_ARRAY (time_usec, array_id, name[10], data[58]): where
-# the name's characters and the data start.
-DFA_NAME = 2
-DFA_DATA = DFA_NAME + DFA_NAME_LEN
 
 # Where each message's values sit in a step's value vector (common.mavlink.compiled).
 V_STATE64 = 0
-V_LPOS = V_STATE64 + compiled.n_values("DEBUG_FLOAT_ARRAY")
+V_LPOS = V_STATE64 + N_DFA_VALUES
 V_HSQ = V_LPOS + compiled.n_values("LOCAL_POSITION_NED")
 V_SENSOR = V_HSQ + compiled.n_values("HIL_STATE_QUATERNION")
 N_STEP_VALUES = V_SENSOR + compiled.n_values("HIL_SENSOR")
@@ -123,6 +130,18 @@ _wrap_pi = exact_twin(wrap_pi)
 
 
 @exact_twin
+def dfa_head_into(v: FloatArray, v0: int, t_us: int, name_codes: FloatArray) -> None:
+    """A DEBUG_FLOAT_ARRAY's time, array_id 0 and name (:func:`dfa_name_codes`) at
+    ``v[v0:]``, its data zeroed: what STATE64 and the FC's log record share."""
+    v[v0] = float(t_us)
+    v[v0 + 1] = 0.0
+    for k in range(DFA_NAME_LEN):
+        v[v0 + DFA_NAME + k] = name_codes[k]
+    for k in range(v0 + DFA_DATA, v0 + N_DFA_VALUES):
+        v[k] = 0.0
+
+
+@exact_twin
 def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray) -> None:
     """The values of a step's STATE64, LOCAL_POSITION_NED and HIL_STATE_QUATERNION at
     ``v[V_STATE64:]``, ``v[V_LPOS:]``, ``v[V_HSQ:]``: geodetic from ``geo``
@@ -135,13 +154,8 @@ def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray)
     e, n, u = x[X_X], x[X_Y], x[X_Z]
     ve, vn, vd = x[X_DX], x[X_DY], -x[X_DZ]
     t = float(t_us)
-    v[V_STATE64] = t
-    v[V_STATE64 + 1] = 0.0
+    dfa_head_into(v, V_STATE64, t_us, _STATE64_NAME_CODES)
     data = V_STATE64 + DFA_DATA
-    for k in range(_STATE64_NAME_CODES.size):
-        v[V_STATE64 + DFA_NAME + k] = _STATE64_NAME_CODES[k]
-    for k in range(data, V_LPOS):
-        v[k] = 0.0
     for i in range(N_RIGID):
         hi = float(np.float32(x[i]))  # beyond float32: inf, and the remainder nan or inf
         v[data + 2 * i] = hi

@@ -7,13 +7,9 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
-from common import measurements as ms
-from common.frames import DEFAULT_HOME
+from common.frames import DEFAULT_HOME, LocalTangentPlane
 from common.hil import warm_fc_kernels
-from fc.core import sample_book
-from fc.core.estimator import EstimatorConfig, estimator_update, new_estimator_state
+from fc.vehicle.estimation import Estimation
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.record import RecordFramer
@@ -21,10 +17,7 @@ from fc.vehicle.record import RecordFramer
 
 def main() -> int:
     Flight(ParamRegistry(), DEFAULT_HOME).warm_up()
-    est, meas = new_estimator_state(), ms.new_measurement()
-    estimator_update(est, meas, EstimatorConfig().as_array(), np.zeros(12))
-    sample_book.book_sample(meas, est, sample_book.new_book(), np.zeros(sample_book.N_CONST))
-    sample_book.latch_convergence(est, sample_book.new_book())
+    Estimation(ParamRegistry(), LocalTangentPlane(DEFAULT_HOME)).warm_up()
     warm_fc_kernels()
     RecordFramer().warm_up()
     return 0

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from common.hil import DFA_DATA, DFA_NAME, DFA_NAME_LEN
+from common.hil import DFA_DATA, N_DFA_VALUES, dfa_head_into, dfa_name_codes
 from common.jit import exact_kernel
 from common.mavlink import compiled
 from common.state_layout import N_STATE
@@ -19,11 +19,9 @@ from fc.core.control import N_OUT, N_REF
 
 FloatArray = npt.NDArray[np.float64]
 
-N_RECORD_VALUES = compiled.n_values("DEBUG_FLOAT_ARRAY")
 RECORD_NAME_BYTES = flightlog.RECORD_NAME.encode("ascii")
-RECORD_NAME_CODES = np.frombuffer(RECORD_NAME_BYTES.ljust(DFA_NAME_LEN, b"\0"),
-                                  np.uint8).astype(np.float64)
-RECORD_PAD = (0.0,) * (N_RECORD_VALUES - DFA_DATA - flightlog.WIDTH)  # the unused floats
+RECORD_NAME_CODES = dfa_name_codes(flightlog.RECORD_NAME)
+RECORD_PAD = (0.0,) * (N_DFA_VALUES - DFA_DATA - flightlog.WIDTH)  # the unused floats
 _T_RECORD = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
 
 
@@ -32,15 +30,10 @@ def record_packet_into(out: Any, layout: Any, t_us: int, armed: bool, main_mode:
                        sub_mode: int, x: FloatArray, ref: FloatArray, ctrl_out: FloatArray,
                        name_codes: FloatArray, seq: int, sysid: int, compid: int,
                        v: FloatArray) -> int:
-    """The tick's record framed at ``out[0:]`` (``v``: scratch of N_RECORD_VALUES): the end
+    """The tick's record framed at ``out[0:]`` (``v``: scratch of N_DFA_VALUES): the end
     offset, or -1 (a value that does not fit its field)."""
-    v[0] = float(t_us)
-    v[1] = 0.0  # array_id
-    for k in range(name_codes.size):
-        v[DFA_NAME + k] = name_codes[k]
+    dfa_head_into(v, 0, t_us, name_codes)
     flightlog.record_into(armed, main_mode, sub_mode, x, ref, ctrl_out, v, DFA_DATA)
-    for k in range(DFA_DATA + flightlog.WIDTH, v.size):
-        v[k] = 0.0
     return int(compiled.frame_into(out, 0, layout, _T_RECORD, v, 0, seq, sysid, compid))
 
 
@@ -57,7 +50,7 @@ class RecordFramer:
 
     def __init__(self) -> None:
         self.buf = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
-        self.values = np.empty(N_RECORD_VALUES)
+        self.values = np.empty(N_DFA_VALUES)
 
     def frame(self, t_us: int, armed: bool, mode: tuple[int, int], x: FloatArray,
               ref: FloatArray, ctrl_out: FloatArray, seq: int, sysid: int,
