@@ -22,6 +22,10 @@ from tests.telemetry_helpers import free_endpoint
 
 pytestmark = pytest.mark.timeout(60)
 MATCH_WAIT_S = 10.0  # a deadline: a new subscription reaches the publisher in well under 1 s
+# The FC's ticks come at its control rate, not in one burst: 100 ticks put at once (621
+# samples in the streams layout) once met a full zenoh transmit queue on a loaded CI host,
+# which drops (CongestionControl.DROP, counted nowhere) and lost 6 of 100 attitude samples.
+TICK_PERIOD_S = 1 / 500
 
 
 def wait_matched(obs: fct.ZenohTelemetry) -> None:
@@ -31,6 +35,14 @@ def wait_matched(obs: fct.ZenohTelemetry) -> None:
     while not obs.pub.all_matched():
         assert time.monotonic() < deadline, "the subscription never reached the publisher"
         time.sleep(0.01)
+
+
+def tick_at_the_control_rate(proc: FakeProc, obs: fct.ZenohTelemetry, n: int) -> None:
+    start = time.monotonic()
+    for i in range(n):
+        proc.tick()
+        obs.on_tick(proc)
+        time.sleep(max(0.0, start + (i + 1) * TICK_PERIOD_S - time.monotonic()))
 
 
 def test_every_schema_round_trips_positionally_with_its_version_in_the_encoding() -> None:
@@ -148,9 +160,7 @@ def test_decimated_streams_and_queryables_over_a_real_session(layout: str) -> No
                 time.sleep(0.02)
             assert alive == [(7, True)]
             wait_matched(obs)
-            for _ in range(100):
-                proc.tick()
-                obs.on_tick(proc)
+            tick_at_the_control_rate(proc, obs, 100)
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline and sub.counters.per_stream.get("attitude", 0) < 100:
                 time.sleep(0.02)
@@ -159,9 +169,10 @@ def test_decimated_streams_and_queryables_over_a_real_session(layout: str) -> No
             gains = sub.query(7, "gains")[7]
     finally:
         obs.close()
-    assert counts["attitude"] == 100 and counts["rotor_cmd"] == 20 and "mode" not in counts
     att = [r.value for r in got if r.stream == "attitude"]
-    assert [a.tick for a in att] == list(range(1, 101))
+    missing = sorted(set(range(1, 101)) - {a.tick for a in att})
+    assert [a.tick for a in att] == list(range(1, 101)), f"attitude ticks lost: {missing}"
+    assert counts["attitude"] == 100 and counts["rotor_cmd"] == 20 and "mode" not in counts
     assert (att[0].phi_rad, att[0].dphi_radps) == (0.0, 6.0)  # x[0], x[6]
     rotor = [r.value for r in got if r.stream == "rotor_cmd"]
     assert [r.tick for r in rotor] == list(range(5, 101, 5))
@@ -252,9 +263,7 @@ def test_layout_both_by_default_per_stream_keys_decimated_and_not_handed_out_twi
         with tm.TelemetrySubscriber(tm.ZenohSettings(connect=(ep,), listen=()), 7,
                                     got.append) as sub:
             wait_matched(obs)
-            for _ in range(100):
-                proc.tick()
-                obs.on_tick(proc)
+            tick_at_the_control_rate(proc, obs, 100)
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline and (
                     sub.counters.per_stream.get("attitude", 0) < 100 or sub.counters.copies < 80):
