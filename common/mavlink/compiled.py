@@ -138,10 +138,9 @@ def _put(out: Any, at: int, kind: int, v: float) -> bool:
 
 
 @exact_function
-def frame_into(out: Any, at: int, layout: IntArray, t: int, values: FloatArray, v0: int,
-               seq: int, sysid: int, compid: int) -> int:
-    """Frame type row ``t``'s values ``values[v0:]`` as one packet at ``out[at:]`` (room for
-    PACKET_MAX bytes); the end offset, or -1 if a value does not fit its field."""
+def _frame_at(out: Any, at: int, layout: IntArray, t: int, values: FloatArray, v0: int,
+              seq: int, sysid: int, compid: int) -> int:
+    """:func:`frame_into`'s body, compiled once."""
     row = layout[t]
     p = at + _HEADER_LEN
     for s in range(row[L_VALUES]):
@@ -162,6 +161,17 @@ def frame_into(out: Any, at: int, layout: IntArray, t: int, values: FloatArray, 
     out[p + plen] = crc & 0xFF
     out[p + plen + 1] = crc >> 8
     return int(p + plen + _CRC_LEN)
+
+
+@exact_twin
+def frame_into(out: Any, at: int, layout: IntArray, t: int, values: FloatArray, v0: int,
+               seq: int, sysid: int, compid: int) -> int:
+    """Frame type row ``t``'s values ``values[v0:]`` as one packet at ``out[at:]`` (room for
+    PACKET_MAX bytes); the end offset, or -1 if a value does not fit its field."""
+    # Run-time ints (np.int64): numba compiles a called kernel once per value of a constant
+    # argument, and the callers' type rows and offsets made nine copies of the framer.
+    return int(_frame_at(out, np.int64(at), layout, np.int64(t), values, np.int64(v0),
+                         np.int64(seq), np.int64(sysid), np.int64(compid)))
 
 
 @exact_kernel
@@ -195,12 +205,9 @@ def _get(buf: Any, at: int, kind: int) -> float:
 
 
 @exact_function
-def unframe_into(data: Any, at: int, n: int, layout: IntArray, t: int, scratch: Any,
-                 values: FloatArray, v0: int) -> int:
-    """Parse the packet at ``data[at:n]`` as type row ``t``, its values into
-    ``values[v0:]`` (``scratch``: PACKET_MAX bytes): the end offset, or -1 if it is not an
-    unsigned MAVLink 2 packet of that type whose CRC checks, or holds a 64-bit integer past
-    2^53. A trimmed payload reads as zeros past its end, as pymavlink reads it."""
+def _unframe_at(data: Any, at: int, n: int, layout: IntArray, t: int, scratch: Any,
+                values: FloatArray, v0: int) -> int:
+    """:func:`unframe_into`'s body, compiled once."""
     row = layout[t]
     if n - at < _HEADER_LEN + _CRC_LEN or data[at] != 253 or data[at + 2] != 0:
         return -1
@@ -224,6 +231,18 @@ def unframe_into(data: Any, at: int, n: int, layout: IntArray, t: int, scratch: 
             return -1
         values[v0 + s] = v
     return int(stop)
+
+
+@exact_twin
+def unframe_into(data: Any, at: int, n: int, layout: IntArray, t: int, scratch: Any,
+                 values: FloatArray, v0: int) -> int:
+    """Parse the packet at ``data[at:n]`` as type row ``t``, its values into
+    ``values[v0:]`` (``scratch``: PACKET_MAX bytes): the end offset, or -1 if it is not an
+    unsigned MAVLink 2 packet of that type whose CRC checks, or holds a 64-bit integer past
+    2^53. A trimmed payload reads as zeros past its end, as pymavlink reads it."""
+    # Run-time ints, as frame_into's.
+    return int(_unframe_at(data, np.int64(at), np.int64(n), layout, np.int64(t), scratch,
+                           values, np.int64(v0)))
 
 
 @exact_kernel

@@ -258,9 +258,17 @@ def wrap_pi(a):  # type: ignore[no-untyped-def]
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@noalloc_kernel
+@inline_kernel
 def _axis_law(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
     """Control u_i of axis i (0..5) by the configured law; fills the diagnostics of out."""
+    # i as a run-time int (np.int64): numba compiles a called kernel once per value of a
+    # constant argument, and the six axes' constants made six copies of every law.
+    return _axis_law_at(np.int64(i), e, de, xdd_d, f, inv_b, gains, cfg, cstate, out)
+
+
+@noalloc_kernel
+def _axis_law_at(i, e, de, xdd_d, f, inv_b, gains, cfg, cstate, out):  # type: ignore[no-untyped-def]
+    """:func:`_axis_law`'s body, compiled once."""
     dt = cfg[C_DT]
     kind = int(cfg[C_KIND])
     if kind == KIND_STA:
