@@ -5,7 +5,12 @@ BIN := $(VENV)/bin
 BASE_STAMP := $(VENV)/.installed-base
 STAMP := $(VENV)/.installed
 
-.PHONY: venv warm test test-soak test-envelope demo lint typecheck bench clean
+.PHONY: venv warm pyc test test-soak test-envelope demo lint typecheck bench clean
+
+# Byte-compile the project's modules into their __pycache__ (gitignored): with
+# PYTHONDONTWRITEBYTECODE set, as on these machines, every process would compile them from
+# source again, about 0.2-0.3 s of each FC, plant and tool start. Up to date, it takes 0.1 s.
+PYC := $(BIN)/python -m compileall -q common fc sim_plant groundstation missions tests bench fuzz
 
 # The project and its run-time dependencies, then every numba kernel compiled and cached: what
 # `make demo` needs, and no more, so that a fresh clone flies it soon.
@@ -13,6 +18,7 @@ $(BASE_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip >/dev/null
 	$(BIN)/python -m pip install -e .
+	$(PYC)
 	$(BIN)/python -m groundstation.warm
 	touch $(BASE_STAMP)
 
@@ -25,7 +31,11 @@ venv: $(STAMP)
 
 # Compile the numba kernels again (the install does it once; a source change recompiles on use).
 warm: $(BASE_STAMP)
+	$(PYC)
 	$(BIN)/python -m groundstation.warm
+
+pyc: $(BASE_STAMP)
+	$(PYC)
 
 # Three pytest-xdist workers on two cores: most process tests wait on a lockstep partner or the
 # wall clock, so three keep both cores busy; worksteal evens out the long tail.
@@ -33,17 +43,21 @@ warm: $(BASE_STAMP)
 TEST_WORKERS ?= 3
 
 test: $(STAMP)
+	$(PYC)
 	$(BIN)/python -m pytest -q -m "not envelope and not soak" -n $(TEST_WORKERS) --dist worksteal \
 		--durations=10
 
 # The three-minute soak in real time: its own step in CI (.ci/run), with its own budget.
 test-soak: $(STAMP)
+	$(PYC)
 	$(BIN)/python -m pytest -q -m soak --durations=3
 
 test-envelope: $(STAMP)
+	$(PYC)
 	$(BIN)/python -m pytest -q -m envelope
 
 demo: $(BASE_STAMP)
+	$(PYC)
 	$(BIN)/python -m groundstation.sitl.demo
 
 lint: $(STAMP)
