@@ -4,8 +4,9 @@ Run as ``python -m tests.udp_proxy --target 127.0.0.1:PLANT --loss 0.1 --seed 1`
 ``READY port=N``, ends on SIGTERM) or start :class:`FaultProxy` in a thread. The first
 peer that sends to the proxy is "the client" (the FC); datagrams from the client go to the
 target (the plant), the target's go back to the client. Each datagram, each way, may be
-dropped (``loss``), held back (``delay_s`` fixed plus ``jitter_s`` uniform; held datagrams
-overtaking one another is reordering) or sent twice (``dup``). Seeded: the same seed, the
+dropped (``loss``), held back (a share ``delayed`` of them, by ``delay_s`` fixed plus
+``jitter_s`` uniform; a datagram sent after one that left the sender later is counted
+reordered) or sent twice (``dup``). Seeded: the same seed, the
 same faults. Bounded: at most ``max_held`` datagrams are held.
 """
 
@@ -29,6 +30,7 @@ class Faults:
     dup: float = 0.0
     delay_s: float = 0.0
     jitter_s: float = 0.0
+    delayed: float = 1.0  # the share of datagrams held back by delay_s + jitter
     seed: int = 0
 
 
@@ -38,6 +40,7 @@ class Counts:
     dropped: int = 0
     duplicated: int = 0
     delayed: int = 0
+    reordered: int = 0
 
 
 @dataclass(order=True)
@@ -64,15 +67,20 @@ class FaultProxy:
         self.held: list[_Held] = []
         self.max_held = max_held
         self._n = 0
+        self._newest_sent: dict[tuple[str, int], int] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def _send(self, data: bytes, dest: tuple[str, int]) -> None:
+    def _send(self, data: bytes, dest: tuple[str, int], n: int) -> None:
         try:
             self.sock.sendto(data, dest)
             self.counts.forwarded += 1
         except OSError:
             self.counts.dropped += 1
+            return
+        if n < self._newest_sent.get(dest, 0):
+            self.counts.reordered += 1
+        self._newest_sent[dest] = max(n, self._newest_sent.get(dest, 0))
 
     def _route(self, data: bytes, dest: tuple[str, int]) -> None:
         f = self.faults
@@ -82,11 +90,13 @@ class FaultProxy:
         copies = 2 if self.rng.random() < f.dup else 1
         self.counts.duplicated += copies - 1
         for _ in range(copies):
-            delay = f.delay_s + (self.rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
+            self._n += 1
+            delay = 0.0
+            if f.delayed >= 1.0 or self.rng.random() < f.delayed:
+                delay = f.delay_s + (self.rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
             if delay <= 0.0:
-                self._send(data, dest)
+                self._send(data, dest, self._n)
             elif len(self.held) < self.max_held:
-                self._n += 1
                 self.counts.delayed += 1
                 heapq.heappush(self.held, _Held(time.monotonic() + delay, self._n, data, dest))
             else:
@@ -113,7 +123,7 @@ class FaultProxy:
             now = time.monotonic()
             while self.held and self.held[0].due <= now:
                 h = heapq.heappop(self.held)
-                self._send(h.data, h.dest)
+                self._send(h.data, h.dest, h.n)
 
     def start(self) -> FaultProxy:
         self._thread = threading.Thread(target=self.run, name="fault-proxy", daemon=True)
@@ -134,10 +144,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dup", type=float, default=0.0)
     ap.add_argument("--delay-s", type=float, default=0.0)
     ap.add_argument("--jitter-s", type=float, default=0.0)
+    ap.add_argument("--delayed", type=float, default=1.0, help="share of datagrams held back")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     host, _, port = a.target.rpartition(":")
-    proxy = FaultProxy((host, int(port)), Faults(a.loss, a.dup, a.delay_s, a.jitter_s, a.seed))
+    proxy = FaultProxy((host, int(port)), Faults(loss=a.loss, dup=a.dup, delay_s=a.delay_s,
+                                                 jitter_s=a.jitter_s, delayed=a.delayed,
+                                                 seed=a.seed))
     signal.signal(signal.SIGTERM, lambda *_: proxy._stop.set())
     print(f"READY port={proxy.port}", flush=True)
     try:

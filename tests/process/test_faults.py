@@ -50,12 +50,16 @@ def fly_through(tmp: Path, faults: Faults) -> tuple[Path, FaultProxy]:
 @pytest.mark.parametrize("faults", [
     Faults(loss=0.01, seed=1),
     Faults(loss=0.10, seed=2),
-    Faults(dup=0.05, delay_s=0.0002, jitter_s=0.002, seed=3),  # duplicated and reordered
+    # Duplicated and reordered: a tenth of the datagrams held back, as every one held back
+    # made each lockstep tick wait for its delay (59 s of a loaded host's flight).
+    Faults(dup=0.05, delay_s=0.0002, jitter_s=0.002, delayed=0.1, seed=3),
 ], ids=["loss-1pct", "loss-10pct", "dup-reorder"])
 def test_lockstep_flight_completes_through_a_faulty_plant_link(tmp_path: Path,
                                                                 faults: Faults) -> None:
     log_path, proxy = fly_through(tmp_path, faults)
     assert proxy.counts.dropped + proxy.counts.duplicated + proxy.counts.delayed > 50
+    if faults.dup > 0.0:  # a stale copy really came after a newer datagram
+        assert proxy.counts.reordered > 10, proxy.counts
     log = read_flight_log(log_path)
     t = log.t_s
     assert np.all(np.diff(t) > 0), "sim time went backwards in the FC's log"
