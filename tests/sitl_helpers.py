@@ -88,3 +88,41 @@ def wait_until(cond: Callable[[], Any], timeout_s: float, what: str,
             return v
         time.sleep(poll_s)
     raise AssertionError(f"not within {timeout_s:g} s: {what}")
+
+
+ONCE_WAIT_S = 600.0  # the longest flight made once runs about a minute
+ONCE_POLL_S = 0.1
+
+
+def once_per_run(factory: Any, name: str,
+                 make: Callable[[Path], dict[str, str]]) -> dict[str, str]:
+    """``make(dir)`` once per test run, not once per pytest-xdist worker (a module fixture is
+    made again in every worker that runs one of its tests, and worksteal spreads them): the
+    first worker to ask makes it under the run's shared temporary directory, the others wait
+    for it (a lock file) and read what it returned. ``factory``: pytest's tmp_path_factory."""
+    import fcntl
+    import json
+    import os
+
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return make(factory.mktemp(name))
+    root = factory.getbasetemp().parent / f"once-{name}"  # the run's, shared by its workers
+    root.mkdir(exist_ok=True)
+    result = root / "result.json"
+    with open(root / "lock", "w") as lock:
+        deadline = time.monotonic() + ONCE_WAIT_S
+        while True:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{name}: another worker held it {ONCE_WAIT_S:.0f} s") \
+                        from None
+                time.sleep(ONCE_POLL_S)
+        if result.exists():  # made by another worker (one that failed wrote nothing)
+            made: dict[str, str] = json.loads(result.read_text())
+            return made
+        made = make(root / f"by-{os.environ['PYTEST_XDIST_WORKER']}")
+        result.write_text(json.dumps(made))
+        return made

@@ -24,7 +24,7 @@ from groundstation.sitl import runner
 from groundstation.sitl.launcher import Sitl, resume_plant, wait_armable, wait_disarmed
 from groundstation.telemetry import scene, view
 from missions import mission_path, read_gains, read_mission_file, read_plan_fence
-from tests.sitl_helpers import PSO
+from tests.sitl_helpers import PSO, once_per_run
 from tests.telemetry_helpers import PLOTS, Proc, fc_zenoh_args, free_endpoint, read_rrd, recorder
 
 pytestmark = [pytest.mark.timeout(240),
@@ -33,9 +33,11 @@ pytestmark = [pytest.mark.timeout(240),
 FENCE_PLAN = runner.ROOT / "missions" / "fence_example.plan"
 
 
-def fly_viewed(tmp: Path) -> dict[str, Any]:
+def fly_viewed(tmp: Path) -> dict[str, str]:
     """circle_land in lockstep with a fence, watched by ``view --save`` from before the
-    upload; returns the vehicle record, the recording's path and the viewer's output."""
+    upload; returns the FC's log and state directory, the recordings' paths and the viewer's
+    output."""
+    tmp.mkdir(parents=True, exist_ok=True)
     ep = free_endpoint()
     rrd = tmp / "live.rrd"
     viewer = Proc("groundstation.telemetry.view", "--save", str(rrd), "--zenoh-connect", ep,
@@ -70,12 +72,13 @@ def fly_viewed(tmp: Path) -> dict[str, Any]:
     assert code == 0, out
     rcode, rout = rec.finish(30.0)
     assert rcode == 0, rout
-    return {"v": v, "rrd": rrd, "out": out, "parquet": tmp / "rec.parquet"}
+    return {"log": str(v["log"]), "dir": str(v["dir"]), "rrd": str(rrd), "out": out,
+            "parquet": str(tmp / "rec.parquet")}
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return fly_viewed(tmp_path_factory.mktemp("view"))
+def flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    return once_per_run(tmp_path_factory, "view", fly_viewed)
 
 
 def _from_tick(log: scene.Flight, first: int) -> scene.Records:
@@ -114,9 +117,9 @@ def assert_recording_is_the_flight(rrd: dict[str, dict[str, list[Any]]],
     return ticks
 
 
-def test_view_save_records_the_flight_that_rerun_reads_back(flight: dict[str, Any]) -> None:
-    log = scene.tlog_flight(flight["v"]["log"])
-    rrd = read_rrd(flight["rrd"])
+def test_view_save_records_the_flight_that_rerun_reads_back(flight: dict[str, str]) -> None:
+    log = scene.tlog_flight(flight["log"])
+    rrd = read_rrd(Path(flight["rrd"]))
     ticks = assert_recording_is_the_flight(rrd, log)
     assert ticks.size > 1000, ticks.size  # circle_land: about 40 s at 100 Hz
     plan = scene.plan_from_file(str(mission_path("circle_land")), DEFAULT_HOME)
@@ -139,23 +142,23 @@ def test_view_save_records_the_flight_that_rerun_reads_back(flight: dict[str, An
     pos = np.array([p[0] for p in rrd["/world/uav1/vehicle"]["Transform3D:translation"]])
     assert 1.8 < pos[:, 2].max() < 2.3 and pos[-1, 2] < 0.1, (pos[:, 2].max(), pos[-1])
     assert "view: " in flight["out"] and "lost 0 tick samples" in flight["out"], flight["out"]
-    fc_err = (Path(flight["v"]["dir"]) / "fc1.stderr").read_text()
+    fc_err = (Path(flight["dir"]) / "fc1.stderr").read_text()
     assert "dropped 0 ticks 0 frames 0 texts" in fc_err, fc_err[-800:]  # the FC kept up
 
 
-def test_the_log_written_as_a_recording_is_the_same_flight(flight: dict[str, Any],
+def test_the_log_written_as_a_recording_is_the_same_flight(flight: dict[str, str],
                                                            tmp_path: Path) -> None:
     """What ``quad-sitl fly --rerun`` writes (view.write_tlog), from the same flight."""
-    log = scene.tlog_flight(flight["v"]["log"])
+    log = scene.tlog_flight(flight["log"])
     out = tmp_path / "fromlog.rrd"
     plan = scene.plan_from_file(str(FENCE_PLAN), DEFAULT_HOME)
-    n = view.write_tlog(flight["v"]["log"], out, plan)
+    n = view.write_tlog(flight["log"], out, plan)
     rrd = read_rrd(out)
     ticks = assert_recording_is_the_flight(rrd, log)
     assert ticks[0] == view.DEFAULT_EVERY and n == ticks.size
     assert [t[0] for t in rrd["/log/uav1/text"]["TextLog:text"]] == \
         [t for _, _, t in log.texts]
-    live = read_rrd(flight["rrd"])
+    live = read_rrd(Path(flight["rrd"]))
     shared = np.isin(ticks, np.array(live["/world/uav1/vehicle"]["tick"]))
     a = np.array([p[0] for p in rrd["/world/uav1/vehicle"]["Transform3D:translation"]])
     b = np.array([p[0] for p in live["/world/uav1/vehicle"]["Transform3D:translation"]])
@@ -164,23 +167,23 @@ def test_the_log_written_as_a_recording_is_the_same_flight(flight: dict[str, Any
 
 
 def test_mcap_export_of_the_flight_reads_back_with_the_mcap_reader(
-        flight: dict[str, Any], tmp_path: Path) -> None:
+        flight: dict[str, str], tmp_path: Path) -> None:
     out = tmp_path / "flight.mcap"
-    done = runner.run(["groundstation.gcs.cli", "log", "export", str(flight["v"]["log"]),
+    done = runner.run(["groundstation.gcs.cli", "log", "export", str(flight["log"]),
                        "--mcap", str(out), "--plan", str(FENCE_PLAN)], 120.0)
     assert done.returncode == 0, done.stdout + done.stderr
-    log = scene.tlog_flight(flight["v"]["log"])
+    log = scene.tlog_flight(flight["log"])
     check_mcap(out, log, log)
 
 
-def test_mcap_export_of_a_zenoh_recording_is_the_same_flight(flight: dict[str, Any],
+def test_mcap_export_of_a_zenoh_recording_is_the_same_flight(flight: dict[str, str],
                                                               tmp_path: Path) -> None:
     out = tmp_path / "rec.mcap"
     done = runner.run(["groundstation.gcs.cli", "log", "export", str(flight["parquet"]),
                        "--mcap", str(out)], 120.0)
     assert done.returncode == 0, done.stdout + done.stderr
     rec = scene.recording_flight(flight["parquet"])
-    log = scene.tlog_flight(flight["v"]["log"])
+    log = scene.tlog_flight(flight["log"])
     # the recording holds every tick from its first one to the log's end
     np.testing.assert_array_equal(rec.records.ticks,
                                   np.arange(rec.records.ticks[0], log.records.ticks[-1] + 1))
