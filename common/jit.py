@@ -6,6 +6,11 @@ inf/NaN as in numpy instead of a Python exception check on every division (the r
 detect non-finite states themselves). fastmath is limited to flags that keep NaN and inf
 semantics ("afn": approximate math functions, "contract": fused multiply-add), so
 divergence detection with math.isfinite stays valid.
+
+A kernel called (not inlined) from other kernels is compiled once per value of each
+constant argument it is passed (numba types a constant as a literal): give it run-time
+ints, ``np.int64(AX_PHI)``, through an inline wrapper (``fc.core.control._axis_law``,
+``common.mavlink.compiled.frame_into``). ``bench/compile_times.py`` counts the copies.
 """
 
 from __future__ import annotations
