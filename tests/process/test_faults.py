@@ -405,7 +405,9 @@ def test_realtime_stale_state_lands_and_says_why(tmp_path: Path) -> None:
     log = read_flight_log(r["log"])
     t = log.t_s
     gap = int(np.argmax(np.diff(t)))
-    assert np.diff(t)[gap] > 0.25, "no blackout gap in the FC's log"
+    # The blackout is 0.3 s of wall time: a plant slowed by a loaded host steps less sim
+    # time in it (0.246 s once), so half of it, against the 2 ms of a tick.
+    assert np.diff(t)[gap] > 0.15, "no blackout gap in the FC's log"
     x = log.column("x")
     mode = log.column("sub_mode")[:, 0]
     armed = log.column("armed")[:, 0] > 0.5

@@ -59,15 +59,21 @@ def test_records_reach_the_file_within_the_drain_interval(tmp_path: Path) -> Non
         w.close()
 
 
-class SlowFile:
-    """A raw file whose every write takes ``delay_s`` (a disk that has stopped keeping up)."""
+STALL_S = 30.0  # a deadline: the test releases the stalled disk within seconds
 
-    def __init__(self, path: Path, delay_s: float) -> None:
+
+class StalledFile:
+    """A raw file whose writes wait until ``released`` is set (a disk that has stopped
+    keeping up), then take ``delay_s`` each."""
+
+    def __init__(self, path: Path, released: threading.Event, delay_s: float) -> None:
         self.f = open(path, "ab", buffering=0)  # noqa: SIM115
+        self.released = released
         self.delay_s = delay_s
         self.writes = 0
 
     def write(self, data: Any) -> int:
+        self.released.wait(STALL_S)
         time.sleep(self.delay_s)
         self.writes += 1
         return int(self.f.write(data))
@@ -81,24 +87,27 @@ class SlowFile:
 
 def test_a_slow_disk_never_blocks_the_writer_and_drops_are_counted(tmp_path: Path) -> None:
     path = tmp_path / "slow.tlog"
+    released = threading.Event()
     w = ml.TlogWriter(path, max_queued=200, drain_interval_s=0.01,
-                      open_fn=lambda p: SlowFile(p, 0.3))
+                      open_fn=lambda p: StalledFile(p, released, 0.01))
     worst = 0.0
-    n = 0
-    t_end = time.monotonic() + 1.5
-    while time.monotonic() < t_end:  # 1 kHz of records, as the FC's control loop makes
+    # 1500 records at up to 1 kHz, as the FC's control loop makes them, while the disk
+    # takes none: counted, not timed, as a loaded host's sleeps run long (a 0.3 s write
+    # once let all of a slowed loop's records fit the queue).
+    n = 1500
+    for i in range(n):
         t0 = time.perf_counter()
-        w.write_packet(packet(n % 100), t_us=n)
+        w.write_packet(packet(i % 100), t_us=i)
         worst = max(worst, time.perf_counter() - t0)
-        n += 1
         time.sleep(0.001)
     assert w.dropped > 0 and not w.healthy()
+    released.set()
     w.close(timeout_s=5.0)
     # Every record is either in the file or counted as dropped; the kept ones are in order.
     stamps = [t for t, _ in ml.read_tlog(path)]
     assert len(stamps) == w.packets and w.packets + w.dropped == n
     assert stamps == sorted(stamps)
-    # Generous for a shared VM; a blocked write would be 300 ms.
+    # Generous for a shared VM; a write_packet blocked on the disk would take seconds.
     assert worst < 0.05, f"write_packet took {worst * 1e3:.1f} ms"
     from tests.figures import record
 
