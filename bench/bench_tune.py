@@ -102,7 +102,7 @@ def dask_run() -> None:
     res = {}
     with tempfile.TemporaryDirectory() as tmp, \
             LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None) as cluster:
+                         dashboard_address="127.0.0.1:0") as cluster:
         for mode in ("local", "dask"):
             out = Path(tmp) / f"{mode}.parm"
             argv = ["run", "--algo", "pso", "--bounds", "wide-log", "--seed", "0",

@@ -174,7 +174,7 @@ def test_optimizer_on_the_quadrotor_fitness_is_the_same_code() -> None:
 def test_dask_localcluster_result_equals_local(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       host="127.0.0.1", dashboard_address=None)
+                                       host="127.0.0.1", dashboard_address="127.0.0.1:0")
     try:
         with distributed.Client(cluster, timeout=60) as client:
             g = np.stack([PAPER_PSO.as_array(), PAPER_CS.as_array()] * 3)
