@@ -146,10 +146,17 @@ def _mission_with_rtl(c: MavsdkClient, watch: Watch) -> None:
              for la, lo in ((HOME[0] + d, HOME[1]), (HOME[0] + d, HOME[1] + d))]
     c.mission.set_return_to_launch_after_mission(True)
     c.mission.upload_mission(MissionPlan(items))
+    texts_before = len(watch.texts)
     c.action.arm()
     c.mission.start_mission()
     wait_until(lambda: c.tel.flight_mode() == FlightMode.MISSION, 10, "MISSION mode")
     wait_until(lambda: not c.tel.armed(), 120, "mission and its RTL flown, landed, disarmed")
+    wait_until(lambda: "Landing detected: disarmed" in watch.texts[texts_before:], 10,
+               f"the landing detector's text ({watch.texts[texts_before:]})")
+    # The position MAVSDK holds may be a sample from the last of the descent: GLOBAL_POSITION_INT
+    # streams at 5 Hz of wall time, 0.6 s of sim time at 3x (CI once read 0.31 m up at the
+    # disarm, exactly over home). The next sample on the ground is waited for.
+    wait_until(lambda: c.rel_alt() < 0.15, 10, f"the position on the ground ({_enu(c)})")
     e, n, up = _enu(c)
     assert math.hypot(e, n) < 0.3 and up < 0.15, (e, n, up)  # home again
 
