@@ -3,12 +3,10 @@ per test session, here, rather than inside whichever test happens to run first."
 
 from __future__ import annotations
 
-import fcntl
 import multiprocessing.util
 import os
 import subprocess
 import tempfile
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn
@@ -17,6 +15,7 @@ import numpy as np
 import pytest
 
 from groundstation.sitl.launcher import SIDE_BY_SIDE_ENV
+from tests.sitl_helpers import hold_file_lock
 
 # In an xdist worker (make test runs three), other tests' SITLs run beside this one's: no
 # lockstep pair polls or pins CPU 0 unless its test asks (groundstation.sitl.launcher).
@@ -65,7 +64,6 @@ def _children_only_in_process_tests(request: pytest.FixtureRequest,
 # worker, for as long as it runs, so that two such tests never overlap.
 FIXED_PORT_LOCKS = Path(tempfile.gettempdir()) / "quad-sitl-test-fixed-ports"
 FIXED_PORT_WAIT_S = 600.0  # the longest holder runs about a minute
-FIXED_PORT_POLL_S = 0.1
 
 
 @pytest.fixture(autouse=True)
@@ -84,17 +82,7 @@ def _fixed_ports_held(request: pytest.FixtureRequest) -> Iterator[None]:
 
 
 def _hold_port_lock(port: int) -> int:
-    fd = os.open(FIXED_PORT_LOCKS / f"{port}.lock", os.O_RDWR | os.O_CREAT, 0o666)
-    deadline = time.monotonic() + FIXED_PORT_WAIT_S
-    while True:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return fd
-        except BlockingIOError:
-            if time.monotonic() > deadline:
-                os.close(fd)
-                pytest.fail(f"port {port}: another test held it for {FIXED_PORT_WAIT_S:.0f} s")
-            time.sleep(FIXED_PORT_POLL_S)
+    return hold_file_lock(FIXED_PORT_LOCKS / f"{port}.lock", FIXED_PORT_WAIT_S, f"port {port}")
 
 
 @pytest.fixture(scope="session")

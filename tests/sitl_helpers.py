@@ -5,11 +5,16 @@ PIDs in ``close``; use it as a context manager."""
 
 from __future__ import annotations
 
+import fcntl
+import json
+import os
 import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import pytest
 
 from common import mavlink as ml
 from groundstation.gcs.client import MavClient
@@ -90,8 +95,27 @@ def wait_until(cond: Callable[[], Any], timeout_s: float, what: str,
     raise AssertionError(f"not within {timeout_s:g} s: {what}")
 
 
+LOCK_POLL_S = 0.1
+
+
+def hold_file_lock(path: Path, wait_s: float, what: str) -> int:
+    """An exclusive lock on the file ``path`` (made if missing), which every pytest-xdist
+    worker sees; waits at most ``wait_s``, then fails the test. Returns the descriptor:
+    closing it releases the lock."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd
+        except BlockingIOError:
+            if time.monotonic() > deadline:
+                os.close(fd)
+                pytest.fail(f"{what}: another test held it for {wait_s:.0f} s")
+            time.sleep(LOCK_POLL_S)
+
+
 ONCE_WAIT_S = 600.0  # the longest flight made once runs about a minute
-ONCE_POLL_S = 0.1
 
 
 def once_per_run(factory: Any, name: str,
@@ -100,29 +124,18 @@ def once_per_run(factory: Any, name: str,
     made again in every worker that runs one of its tests, and worksteal spreads them): the
     first worker to ask makes it under the run's shared temporary directory, the others wait
     for it (a lock file) and read what it returned. ``factory``: pytest's tmp_path_factory."""
-    import fcntl
-    import json
-    import os
-
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         return make(factory.mktemp(name))
     root = factory.getbasetemp().parent / f"once-{name}"  # the run's, shared by its workers
     root.mkdir(exist_ok=True)
     result = root / "result.json"
-    with open(root / "lock", "w") as lock:
-        deadline = time.monotonic() + ONCE_WAIT_S
-        while True:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"{name}: another worker held it {ONCE_WAIT_S:.0f} s") \
-                        from None
-                time.sleep(ONCE_POLL_S)
+    fd = hold_file_lock(root / "lock", ONCE_WAIT_S, name)
+    try:
         if result.exists():  # made by another worker (one that failed wrote nothing)
             made: dict[str, str] = json.loads(result.read_text())
             return made
         made = make(root / f"by-{os.environ['PYTEST_XDIST_WORKER']}")
         result.write_text(json.dumps(made))
         return made
+    finally:
+        os.close(fd)  # closing the descriptor releases its lock
