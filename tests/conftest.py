@@ -14,6 +14,8 @@ from typing import NoReturn
 import numpy as np
 import pytest
 
+from groundstation.sitl import runner
+from groundstation.sitl.forkserver import FORKSERVER_ENV
 from groundstation.sitl.launcher import SIDE_BY_SIDE_ENV
 from tests.sitl_helpers import hold_file_lock
 
@@ -100,3 +102,30 @@ def kernels_warm() -> None:
     evaluate_batch(scn, g[None, :])
     # The FC's own kernels too, so that no FC process compiles them before its READY.
     Flight(ParamRegistry(), Home()).warm_up()
+
+
+# A process test's FCs and plants are forked by one fork server per worker, which has
+# imported them and loaded their kernels once (groundstation.sitl.forkserver): each would
+# otherwise spend about a second of CPU starting. A test that reads its children's command
+# lines from /proc (they show the server's) is marked ``fresh_processes``.
+FORKSERVER_READY_S = 600.0  # the first run after a kernel's source changed compiles it
+
+
+@pytest.fixture(scope="session")
+def _forkserver(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    where = tmp_path_factory.mktemp("forkserver")
+    socket_path = where / "socket"
+    server = runner.spawn("forkserver", ["groundstation.sitl.forkserver", str(socket_path)],
+                          stderr_path=where / "forkserver.stderr")
+    with server:
+        server.wait_ready(FORKSERVER_READY_S)
+        yield str(socket_path)
+
+
+@pytest.fixture(autouse=True)
+def _children_forked(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    if request.node.get_closest_marker("process") is None \
+            or request.node.get_closest_marker("fresh_processes") is not None:
+        monkeypatch.delenv(FORKSERVER_ENV, raising=False)
+        return
+    monkeypatch.setenv(FORKSERVER_ENV, request.getfixturevalue("_forkserver"))

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from common.errors import QuadError
+from groundstation.sitl.forkserver import FORKSERVER_ENV, ForkedChild, fork_child
 
 ROOT = Path(__file__).resolve().parents[2]
 READY_TIMEOUT_S = 60.0  # the first start compiles the numba kernels (cached afterwards)
@@ -48,7 +49,8 @@ def child_env(env: dict[str, str] | None = None) -> dict[str, str]:
     then ``env`` on top."""
     full = dict(os.environ)
     path = full.get("PYTHONPATH")
-    full["PYTHONPATH"] = str(ROOT) + (os.pathsep + path if path else "")
+    if not path or path.split(os.pathsep)[0] != str(ROOT):  # a child's child: already first
+        full["PYTHONPATH"] = str(ROOT) + (os.pathsep + path if path else "")
     full.setdefault("PYTHONUNBUFFERED", "1")
     full.update(env or {})
     return full
@@ -59,7 +61,8 @@ class Child:
 
     Made by :func:`spawn` (or :func:`start`, which also waits for READY)."""
 
-    def __init__(self, name: str, proc: subprocess.Popen[bytes], stderr: IO[bytes] | None,
+    def __init__(self, name: str, proc: subprocess.Popen[bytes] | ForkedChild,
+                 stderr: IO[bytes] | None,
                  stderr_path: Path | None, terminal_fd: int | None = None) -> None:
         self.name = name
         self.proc = proc
@@ -276,13 +279,13 @@ def spawn(name: str, args: list[str], *, script: Path | None = None,
             err = open(stderr_path, "w+b")  # noqa: SIM115 (closed in Child.stop)
         else:
             err = tempfile.TemporaryFile()  # noqa: SIM115 (closed in Child.stop)
-    pin = None
+    pin = target = None
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         cpus = sorted(os.sched_getaffinity(0))
-        target = {cpus[cpu % len(cpus)]}
+        target = cpus[cpu % len(cpus)]
 
         def pin() -> None:
-            os.sched_setaffinity(0, target)
+            os.sched_setaffinity(0, {target})
 
     argv = [sys.executable, str(script), *args] if script is not None \
         else [sys.executable, "-m", *args]
@@ -298,9 +301,12 @@ def spawn(name: str, args: list[str], *, script: Path | None = None,
         cols, rows = terminal
         fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
         streams = {"stdout": slave, "stderr": slave, "stdin": slave}
+    full_env = child_env(env)
     try:
-        proc = subprocess.Popen(argv, **streams, cwd=cwd, env=child_env(env), bufsize=0,
-                                preexec_fn=pin, start_new_session=new_session)
+        forked = None if script is not None or terminal is not None else \
+            _forked(args, streams, cwd, full_env, target, new_session)
+        proc = forked or subprocess.Popen(argv, **streams, cwd=cwd, env=full_env, bufsize=0,
+                                          preexec_fn=pin, start_new_session=new_session)
     except BaseException:
         if err is not None:
             err.close()
@@ -311,6 +317,39 @@ def spawn(name: str, args: list[str], *, script: Path | None = None,
         if terminal is not None:
             os.close(slave)
     return Child(name, proc, err, stderr_path, terminal_fd=master)
+
+
+def _forked(args: list[str], streams: dict[str, Any], cwd: Path, env: dict[str, str],
+            cpu: int | None, new_session: bool) -> ForkedChild | None:
+    """The child forked by the fork server ``env`` names (groundstation.sitl.forkserver), on
+    pipes and files like Popen's; None when there is none or it cannot start this one."""
+    if not env.get(FORKSERVER_ENV):
+        return None
+    ours: list[int] = []  # the descriptors the child takes; ours closed once it has them
+    stdin_w = None
+    if streams["stdin"] == subprocess.PIPE:
+        stdin_r, stdin_w = os.pipe()
+        ours.append(stdin_r)
+    else:
+        ours.append(os.open(os.devnull, os.O_RDONLY))
+    stdout_r, stdout_w = os.pipe()
+    ours.append(stdout_w)
+    err = streams["stderr"]
+    child_fds = (ours[0], stdout_w, stdout_w if err == subprocess.STDOUT else err.fileno())
+    try:
+        cpus = os.sched_getaffinity(0) if cpu is None else {cpu}
+        got = fork_child(args, child_fds, cwd=cwd, env=env, cpus=cpus, new_session=new_session)
+    finally:
+        for fd in ours:
+            os.close(fd)
+    if got is None:
+        os.close(stdout_r)
+        if stdin_w is not None:
+            os.close(stdin_w)
+        return None
+    conn, pid = got
+    return ForkedChild(conn, pid, args, open(stdin_w, "wb", buffering=0)  # noqa: SIM115
+                       if stdin_w is not None else None, open(stdout_r, "rb", buffering=0))
 
 
 def launch(name: str, args: list[str], log_dir: Path, env: dict[str, str] | None = None,

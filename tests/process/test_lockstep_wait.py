@@ -54,6 +54,7 @@ def _cmdline(pid: int) -> list[str]:
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.fresh_processes  # reads the children's command lines
 @pytest.mark.skipif(CPUS < 2, reason="placement on a CPU each needs two CPUs")
 def test_spin_puts_plant_and_fc_on_a_cpu_each_and_block_on_one(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -68,6 +69,7 @@ def test_spin_puts_plant_and_fc_on_a_cpu_each_and_block_on_one(
         plant, fc = veh.v["plant"].pid, veh.v["fc"].pid
         assert len(_cpus(plant)) == 1 and _cpus(plant) == _cpus(fc)
         assert "--spin-us" not in _cmdline(plant) + _cmdline(fc)
+        assert "sim_plant" in _cmdline(plant) and "fc" in _cmdline(fc)  # theirs, read
 
 
 def test_beside_other_sitls_auto_blocks_and_a_blocking_pair_is_not_pinned(

@@ -100,6 +100,7 @@ def test_up_runs_two_paced_vehicles_and_stops_them_by_pid(tmp_path: Path) -> Non
     assert pids and not any(alive(p) for p in pids)
 
 
+@pytest.mark.fresh_processes  # reads the FC's command line
 def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
     """`up --signing-key`: the key reaches each FC in SETUP_SIGNING on its setup port (not
     on its command line); unsigned writes are then refused, signed ones taken."""
@@ -123,6 +124,7 @@ def test_up_hands_the_signing_key_over_in_setup_signing(tmp_path: Path) -> None:
         assert listen is not None and fc_pid is not None, "".join(lines)
         cmdline = Path(f"/proc/{fc_pid}/cmdline").read_bytes()
         assert b"--signing-key" not in cmdline and str(keyfile).encode() not in cmdline
+        assert b"--plant" in cmdline  # the FC's own
         for signed, value in ((False, 0.9), (True, 0.8)):
             lk = ml.UdpLink(bind=("127.0.0.1", 0), remote=("127.0.0.1", listen), sysid=201,
                             compid=190)

@@ -68,7 +68,11 @@ RULES = (
     Rule("groundstation", "the ground station reaches the FC over MAVLink and Zenoh only "
          "(and its pure core, for offline rollouts)",
          forbid=("fc.vehicle", "fc.process", "fc.telemetry", "fc.__main__"),
-         exempt=("groundstation.tuning.onplant",)),
+         exempt=("groundstation.tuning.onplant", "groundstation.sitl.forkserver")),
+    Rule("groundstation.sitl.forkserver", "the fork server runs the FC and the plant as "
+         "`python -m` would (their process modules imported, their warm-ups run) and "
+         "reaches into nothing else of theirs",
+         forbid=("fc.vehicle", "fc.telemetry", "fc.core", "fc.__main__", "sim_plant.__main__")),
     Rule("groundstation.tuning.onplant", "the in-process harness flies the FC's Flight, "
          "never its processes", forbid=("fc.process", "fc.telemetry", "fc.__main__")),
 )

@@ -1,0 +1,105 @@
+"""The fork server (groundstation.sitl.forkserver): an FC or a plant forked by it is the
+child an exec would have made (the same output, exit code, descriptors and flight); what it
+cannot start the same way is started with Popen."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import psutil
+import pytest
+
+from common.mavlink import read_tlog
+from groundstation.sitl import launcher, runner
+from groundstation.sitl.forkserver import FORKSERVER_ENV, ForkedChild
+from groundstation.tuning.scenarios import scenario_named
+
+pytestmark = [pytest.mark.timeout(120), pytest.mark.usefixtures("kernels_warm")]
+ROOT = Path(__file__).resolve().parents[2]
+GAINS = str(ROOT / "missions/gains/paper-pso.parm")
+
+
+def _both(args: list[str], tmp: Path, server: str, wait_s: float = 30.0
+          ) -> list[tuple[int | None, list[str], str]]:
+    """(exit code, stdout lines, stderr) of ``python -m <args>`` forked, then exec'd."""
+    out = []
+    for env, kind in (({FORKSERVER_ENV: server}, ForkedChild), ({FORKSERVER_ENV: ""},
+                                                               subprocess.Popen)):
+        child = runner.spawn(f"{args[0]}-{kind.__name__}", args, env=env,
+                             stderr_path=tmp / f"{kind.__name__}.stderr")
+        assert isinstance(child.proc, kind)
+        code = child.finish(wait_s)
+        out.append((code, child.lines(), child.stderr_now()))
+    return out
+
+
+def test_a_forked_child_prints_and_exits_as_an_execd_one(tmp_path: Path,
+                                                         _forkserver: str) -> None:
+    forked, execd = _both(["sim_plant", "--help"], tmp_path, _forkserver)
+    assert forked == execd and forked[0] == 0 and any("--port" in s for s in forked[1])
+    forked, execd = _both(["fc", "--no-such-option"], tmp_path, _forkserver)
+    assert forked == execd and forked[0] == 2 and "--no-such-option" in forked[2]
+
+
+def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
+        tmp_path: Path, _forkserver: str) -> None:
+    """Ready on the same descriptors (none of the server's), on its CPU, ended by SIGTERM
+    and then SIGKILL with the exit codes an exec'd FC gives."""
+    got = []
+    for env, name in (({FORKSERVER_ENV: _forkserver}, "forked"), ({FORKSERVER_ENV: ""}, "execd")):
+        args = ["fc", "--plant", "127.0.0.1:9", "--sysid", "1", "--gcs-target", "none",
+                "--api-target", "none", "--state-dir", str(tmp_path / name)]
+        child = runner.spawn(name, args, env=env, stderr_path=tmp_path / f"{name}.stderr",
+                             cpu=1)
+        with child:
+            child.wait_ready(30.0)
+            fc = psutil.Process(child.pid)
+            fds = fc.num_fds()
+            cpus = fc.cpu_affinity()
+            os.kill(child.pid, signal.SIGTERM)
+            code = child.wait_exit(10.0)
+        got.append((fds, cpus, code))
+    assert got[0] == got[1], got
+    assert len(got[0][1]) == 1
+
+
+def test_what_the_server_cannot_honour_is_execd(tmp_path: Path, _forkserver: str) -> None:
+    other = runner.spawn("numba-env", ["fc", "--help"], env={
+        FORKSERVER_ENV: _forkserver, "NUMBA_OPT": "1"}, stderr_path=tmp_path / "a.stderr")
+    not_loaded = runner.spawn("launcher", ["groundstation.sitl.launcher", "--help"],
+                              env={FORKSERVER_ENV: _forkserver},
+                              stderr_path=tmp_path / "b.stderr")
+    gone = runner.spawn("gone", ["fc", "--help"], env={FORKSERVER_ENV: str(tmp_path / "x")},
+                        stderr_path=tmp_path / "c.stderr")
+    for child in (other, not_loaded, gone):
+        assert isinstance(child.proc, subprocess.Popen)
+        assert child.finish(30.0) == 0 and child.lines()
+
+
+def _flight(report: Path) -> tuple[dict[str, object], list[bytes]]:
+    """report.json's SITL figures and every state's payload in the scenario (its sequence
+    number counts the wall-clock streams; the landing after the scenario is
+    commanded at a wall-clock moment: no two runs land on the same tick)."""
+    sitl = json.loads((report / "report.json").read_text())["sitl"]
+    (log,) = (report / "sitl" / "vehicle1" / "logs").glob("*.tlog")
+    end_us = scenario_named("hover").duration_s * 1e6
+    states = [bytes(m.get_payload()) for _, m in read_tlog(log, ["HIL_STATE_QUATERNION"])
+              if m.time_usec <= end_us]
+    return sitl, states
+
+
+def test_a_lockstep_flight_of_forked_children_is_the_execd_ones_bit_for_bit(
+        tmp_path: Path, _forkserver: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    flights = []
+    for name, server in (("forked", _forkserver), ("execd", "")):
+        monkeypatch.setenv(FORKSERVER_ENV, server)
+        report = tmp_path / name
+        assert launcher.main(["fly", "hover", "--gains", GAINS, "--report", str(report)]) == 0
+        flights.append(_flight(report))
+    (sitl_f, states_f), (sitl_e, states_e) = flights
+    assert sitl_f == sitl_e
+    assert len(states_f) > 9000 and states_f == states_e
