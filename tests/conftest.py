@@ -108,22 +108,16 @@ def kernels_warm() -> None:
 # imported them and loaded their kernels once (groundstation.sitl.forkserver): each would
 # otherwise spend about a second of CPU starting. A test that reads its children's command
 # lines from /proc (they show the server's) is marked ``fresh_processes``.
-FORKSERVER_READY_S = 600.0  # the first run after a kernel's source changed compiles it
-
-
 @pytest.fixture(scope="session")
 def _forkserver(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    where = tmp_path_factory.mktemp("forkserver")
-    socket_path = where / "socket"
-    server = runner.spawn("forkserver", ["groundstation.sitl.forkserver", str(socket_path)],
-                          stderr_path=where / "forkserver.stderr")
-    with server:
-        server.wait_ready(FORKSERVER_READY_S)
-        yield str(socket_path)
+    with runner.forked_children(tmp_path_factory.mktemp("forkserver")) as socket_path:
+        assert socket_path is not None, f"{FORKSERVER_ENV} was set before the tests ran"
+        yield socket_path
 
 
 @pytest.fixture(autouse=True)
 def _children_forked(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The server is named in the environment while a process test runs, and only then."""
     if request.node.get_closest_marker("process") is None \
             or request.node.get_closest_marker("fresh_processes") is not None:
         monkeypatch.delenv(FORKSERVER_ENV, raising=False)

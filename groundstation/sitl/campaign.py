@@ -46,7 +46,7 @@ from rich.console import Console
 from common.errors import QuadError
 from common.state_layout import X_PHI, X_THETA
 from groundstation.report.table3 import divergence_message
-from groundstation.sitl import launcher
+from groundstation.sitl import launcher, runner
 from groundstation.sitl.flight_report import compare_with_offline
 from groundstation.tuning.metrics import AXIS_NAMES, M_F, M_ISE
 from groundstation.tuning.rollout import TR_X
@@ -162,19 +162,22 @@ Done = Callable[[SeedResult], None]
 
 def fly_local(spec: CampaignSpec, seeds: Sequence[int], report: Path, jobs: int,
               done: Done) -> list[SeedResult]:
-    """Every seed on this machine, ``jobs`` flights at a time (1: in this process)."""
+    """Every seed on this machine, ``jobs`` flights at a time (1: in this process), their
+    FCs and plants forked by one fork server (runner.forked_children)."""
     dirs = [str(report / "flights" / f"seed-{s}") for s in seeds]
-    if jobs == 1:
-        results = []
-        for s, d in zip(seeds, dirs, strict=True):
-            results.append(fly_seed(spec, s, d))
-            done(results[-1])
-        return results
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(fly_seed, spec, s, d) for s, d in zip(seeds, dirs, strict=True)]
-        for f in futures:
-            done(f.result())
-        return [f.result() for f in futures]
+    with runner.forked_children(report / "flights"):
+        if jobs == 1:
+            results = []
+            for s, d in zip(seeds, dirs, strict=True):
+                results.append(fly_seed(spec, s, d))
+                done(results[-1])
+            return results
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(fly_seed, spec, s, d)
+                       for s, d in zip(seeds, dirs, strict=True)]
+            for f in futures:
+                done(f.result())
+            return [f.result() for f in futures]
 
 
 def fly_dask(spec: CampaignSpec, seeds: Sequence[int], address: str,

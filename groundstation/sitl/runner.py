@@ -16,6 +16,7 @@ wait; :class:`Child` is a context manager that does so on exit."""
 from __future__ import annotations
 
 import collections
+import contextlib
 import fcntl
 import os
 import pty
@@ -27,6 +28,7 @@ import tempfile
 import termios
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -35,6 +37,7 @@ from groundstation.sitl.forkserver import FORKSERVER_ENV, ForkedChild, fork_chil
 
 ROOT = Path(__file__).resolve().parents[2]
 READY_TIMEOUT_S = 60.0  # the first start compiles the numba kernels (cached afterwards)
+FORKSERVER_READY_S = 600.0  # it loads the FC's and the plant's kernels: compiles them if stale
 STOP_TIMEOUT_S = 5.0
 _JOIN_TIMEOUT_S = 5.0  # a grandchild may hold the pipe open after the child is gone
 _CHUNK_BYTES = 65536
@@ -385,3 +388,30 @@ def stop_all(children: list[Child]) -> None:
     """Stop every child, the last started first."""
     for c in reversed(children):
         c.stop()
+
+
+@contextlib.contextmanager
+def forked_children(log_dir: Path) -> Iterator[str | None]:
+    """While in the block, this process's FCs and plants (and its children's) are forked
+    by a fork server (groundstation.sitl.forkserver) that has loaded them: about a second
+    of CPU less per child. It is named in the environment (``QUAD_SITL_FORKSERVER``) and
+    ended by its PID after; its stderr goes to ``log_dir``. Yields the socket's path, or
+    None when one already serves (then that one is used)."""
+    if os.environ.get(FORKSERVER_ENV):
+        yield None
+        return
+    where = Path(tempfile.mkdtemp(prefix="quad-forkserver-"))  # short: a socket's path is
+    socket_path = str(where / "socket")  # at most 107 bytes
+    try:
+        with start("forkserver", ["groundstation.sitl.forkserver", socket_path], log_dir,
+                   timeout_s=FORKSERVER_READY_S):
+            os.environ[FORKSERVER_ENV] = socket_path
+            try:
+                yield socket_path
+            finally:
+                os.environ.pop(FORKSERVER_ENV, None)
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(socket_path)
+        with contextlib.suppress(OSError):
+            where.rmdir()

@@ -103,3 +103,19 @@ def test_a_lockstep_flight_of_forked_children_is_the_execd_ones_bit_for_bit(
     (sitl_f, states_f), (sitl_e, states_e) = flights
     assert sitl_f == sitl_e
     assert len(states_f) > 9000 and states_f == states_e
+
+
+def test_forked_children_serves_its_block_and_ends_its_server(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """What `quad-sitl campaign` does for its flights, when no server is named yet."""
+    monkeypatch.delenv(FORKSERVER_ENV)
+    with runner.forked_children(tmp_path) as socket_path:
+        assert socket_path is not None and os.environ[FORKSERVER_ENV] == socket_path
+        server = next(p for p in psutil.Process().children()
+                      if socket_path in " ".join(p.cmdline()))
+        child = runner.spawn("fc", ["fc", "--help"], stderr_path=tmp_path / "fc.stderr")
+        assert isinstance(child.proc, ForkedChild) and child.finish(30.0) == 0
+        with runner.forked_children(tmp_path / "inner") as inner:
+            assert inner is None  # the one already serving is used
+    assert FORKSERVER_ENV not in os.environ and not Path(socket_path).exists()
+    assert not server.is_running() or server.status() == psutil.STATUS_ZOMBIE
