@@ -108,18 +108,34 @@ def kernels_warm() -> None:
 # imported them and loaded their kernels once (groundstation.sitl.forkserver): each would
 # otherwise spend about a second of CPU starting. A test that reads its children's command
 # lines from /proc (they show the server's) is marked ``fresh_processes``.
-@pytest.fixture(scope="session")
-def _forkserver(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+@pytest.fixture(scope="session", autouse=True)
+def _forkserver(request: pytest.FixtureRequest,
+                tmp_path_factory: pytest.TempPathFactory) -> Iterator[str | None]:
+    """Started first, when this run has process tests (module fixtures that start a
+    vehicle come before any test's own fixtures); named in the environment until the end."""
+    if not any(item.get_closest_marker("process") for item in request.session.items):
+        yield None
+        return
     with runner.forked_children(tmp_path_factory.mktemp("forkserver")) as socket_path:
         assert socket_path is not None, f"{FORKSERVER_ENV} was set before the tests ran"
         yield socket_path
 
 
 @pytest.fixture(autouse=True)
+def _environment_restored() -> Iterator[None]:
+    """Each test starts from the worker's environment: a library may change it for good
+    (distributed's Nanny sets PYTHONHASHSEED, and a fork server refuses to fork a child
+    whose start-up variables are not its own)."""
+    saved = dict(os.environ)
+    yield
+    if os.environ != saved:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+@pytest.fixture(autouse=True)
 def _children_forked(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The server is named in the environment while a process test runs, and only then."""
+    """Hidden from a test that may not start children, or that wants them exec'd."""
     if request.node.get_closest_marker("process") is None \
             or request.node.get_closest_marker("fresh_processes") is not None:
         monkeypatch.delenv(FORKSERVER_ENV, raising=False)
-        return
-    monkeypatch.setenv(FORKSERVER_ENV, request.getfixturevalue("_forkserver"))

@@ -115,6 +115,8 @@ class Server:
             return
         why = self._refusal(request, fds)
         if why is not None:
+            print(f"forkserver: refused {request.get('module')!r}: {why}", file=sys.stderr,
+                  flush=True)
             for fd in fds:
                 os.close(fd)
             _reply(conn, {"refused": why})
@@ -138,8 +140,11 @@ class Server:
             return f"module {request.get('module')!r} is not preloaded here"
         if request.get("cwd") != self.cwd:
             return f"working directory {request.get('cwd')!r}, this server's is {self.cwd!r}"
-        if _start_environment(request.get("env", {})) != self.environment:
-            return "the environment's start-up variables differ from this server's"
+        theirs = _start_environment(request["env"])
+        if theirs != self.environment:
+            differ = sorted(k for k in theirs.keys() | self.environment.keys()
+                            if theirs.get(k) != self.environment.get(k))
+            return f"start-up variables differ from this server's: {', '.join(differ)}"
         return None
 
     def _reap(self) -> None:
