@@ -15,6 +15,7 @@ lives in modules of one role each:
 from __future__ import annotations
 
 from common.telemetry.options import (
+    CLIENT_CONNECT_TIMEOUT_MS,
     DEFAULT_HUB,
     DEFAULT_LEASE_MS,
     WAIT_BEFORE_DROP_US,
@@ -80,7 +81,8 @@ __all__ = [
     "TelemetryConfigError", "Text", "Tick", "decode", "encode", "encode_json", "key",
     "parse_key", "schema_fields", "schema_types", "split_tick",
     # options
-    "DEFAULT_HUB", "DEFAULT_LEASE_MS", "WAIT_BEFORE_DROP_US", "ZenohSettings", "add_arguments",
+    "CLIENT_CONNECT_TIMEOUT_MS", "DEFAULT_HUB", "DEFAULT_LEASE_MS", "WAIT_BEFORE_DROP_US",
+    "ZenohSettings", "add_arguments",
     "check_endpoint", "offset_endpoints", "parse_decimation", "settings_from_args",
     "split_endpoints",
     # session, publisher, subscriber

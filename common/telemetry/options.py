@@ -23,6 +23,11 @@ DEFAULT_LEASE_MS = 1000
 # at the FC and 5000 us at a router (a hub: a descheduled hop must not drop) lost none.
 WAIT_BEFORE_DROP_US = 1000
 ROUTER_WAIT_BEFORE_DROP_US = 5000
+# A client opens its session only once it reaches a router; zenoh's default for a client
+# is one try (connect.timeout_ms 0), so an FC started beside its hub, as `quad-sitl up`
+# starts them, failed whenever it was ready before the router listened. It now retries (the
+# retry periods below) for this long before it gives up.
+CLIENT_CONNECT_TIMEOUT_MS = 10_000
 
 
 _ENDPOINT = re.compile(r"^(tcp|udp|quic|tls)/(\[[0-9a-fA-F:]+\]|[^:/\[\]]+):(\d{1,5})$")
@@ -72,7 +77,8 @@ class ZenohSettings:
         retry = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
         return {
             "mode": self.mode,
-            "connect": {"endpoints": list(self.connect), "retry": retry},
+            "connect": {"endpoints": list(self.connect), "retry": retry,
+                        "timeout_ms": {"client": CLIENT_CONNECT_TIMEOUT_MS}},
             "listen": {"endpoints": [] if self.mode == "client" else list(self.listen)},
             "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
             "adminspace": {"enabled": False},

@@ -83,6 +83,30 @@ def test_settings_refuse_wildcard_listen_and_keep_multicast_off() -> None:
     assert tm.ZenohSettings(mode="client").config_json()["listen"]["endpoints"] == []
 
 
+ROUTER_LATE_S = 1.0
+
+
+def test_a_client_opened_before_its_router_listens_waits_for_it() -> None:
+    """`quad-sitl up` starts the hub and the FCs side by side: a client FC ready first opens
+    its session once the router listens (zenoh's own default gives a client one try)."""
+    hub = free_endpoint()
+    router: list[Any] = []
+    late = threading.Timer(ROUTER_LATE_S, lambda: router.append(tm.open_session(
+        tm.ZenohSettings(mode="router", connect=(), listen=(hub,)))))
+    late.start()
+    t0 = time.monotonic()
+    try:
+        client = tm.open_session(tm.ZenohSettings(mode="client", connect=(hub,), listen=()))
+        waited_s = time.monotonic() - t0
+        assert list(client.info.routers_zid()), "the client has no router"
+        tm.close_session(client)
+    finally:
+        late.join(10.0)
+        for r in router:
+            tm.close_session(r)
+    assert ROUTER_LATE_S * 0.9 < waited_s < tm.CLIENT_CONNECT_TIMEOUT_MS / 1000
+
+
 class FakeProc:
     """What the observer reads of fc.process.FcProcess."""
 
