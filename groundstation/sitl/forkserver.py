@@ -109,24 +109,26 @@ class Server:
         try:
             msg, fds, _, _ = socket.recv_fds(conn, _MESSAGE_BYTES, 3)
             request = json.loads(msg)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError) as exc:  # nothing sent, or not JSON
             _reply(conn, {"refused": f"unreadable request: {exc}"})
             conn.close()
             return
         why = self._refusal(request, fds)
-        if why is not None:
-            print(f"forkserver: refused {request.get('module')!r}: {why}", file=sys.stderr,
-                  flush=True)
-            for fd in fds:
-                os.close(fd)
-            _reply(conn, {"refused": why})
-            conn.close()
-            return
-        pid = os.fork()
+        pid = None
+        if why is None:
+            try:
+                pid = os.fork()
+            except OSError as exc:  # out of processes or memory: the caller execs instead
+                why = f"fork failed: {exc}"
         if pid == 0:
             self._become_child(conn, request, fds)
         for fd in fds:
             os.close(fd)
+        if pid is None:
+            print(f"forkserver: refused a request: {why}", file=sys.stderr, flush=True)
+            _reply(conn, {"refused": why})
+            conn.close()
+            return
         self.children[pid] = conn
         _reply(conn, {"pid": pid})
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 from pathlib import Path
 
@@ -119,3 +120,27 @@ def test_forked_children_serves_its_block_and_ends_its_server(
             assert inner is None  # the one already serving is used
     assert FORKSERVER_ENV not in os.environ and not Path(socket_path).exists()
     assert not server.is_running() or server.status() == psutil.STATUS_ZOMBIE
+
+
+def test_a_malformed_request_is_refused_and_the_server_serves_on(
+        tmp_path: Path, _forkserver: str) -> None:
+    def ask(payload: bytes, fds: list[int]) -> dict[str, object]:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as conn:
+            conn.connect(_forkserver)
+            socket.send_fds(conn, [payload], fds)
+            return dict(json.loads(conn.recv(65536)))
+
+    null = os.open(os.devnull, os.O_RDWR)
+    try:
+        three = [null, null, null]
+        assert "unreadable" in str(ask(b"\xff not json", three)["refused"])
+        assert "needs module" in str(ask(b"[1, 2]", three)["refused"])
+        one = ask(json.dumps({"module": "fc"}).encode(), [null])
+        assert "descriptors" in str(one["refused"])
+        bad_module = {"module": "os", "args": [], "cwd": str(ROOT), "env": {}, "cpus": [0]}
+        assert "not preloaded" in str(ask(json.dumps(bad_module).encode(), three)["refused"])
+    finally:
+        os.close(null)
+    child = runner.spawn("fc", ["fc", "--help"], env={FORKSERVER_ENV: _forkserver},
+                         stderr_path=tmp_path / "fc.stderr")
+    assert isinstance(child.proc, ForkedChild) and child.finish(30.0) == 0
