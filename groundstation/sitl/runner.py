@@ -11,7 +11,11 @@ them, and the wait for the next one hangs.) The reader also keeps the pipe drain
 chatty child never blocks on a full pipe; every line is kept (the children print a few
 lines there, their logs go to files). stderr goes to a file (or into stdout), kept for
 error messages. A child is ended by its own PID: SIGTERM, a bounded wait, SIGKILL, a bounded
-wait; :class:`Child` is a context manager that does so on exit."""
+wait; :class:`Child` is a context manager that does so on exit.
+
+While a fork server is named (``QUAD_SITL_FORKSERVER``, :func:`forked_children`), an FC or
+a plant it can start as asked is forked by it instead of exec'd: the same process but for
+its start-up cost and its /proc command line (groundstation.sitl.forkserver)."""
 
 from __future__ import annotations
 
