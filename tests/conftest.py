@@ -105,8 +105,8 @@ def kernels_warm() -> None:
 
 
 # A process test's FCs and plants are forked by one fork server per worker, which has
-# imported them and loaded their kernels once (groundstation.sitl.forkserver): each would
-# otherwise spend about a second of CPU starting. A test that reads its children's command
+# imported them and loaded their kernels once (groundstation.sitl.forkserver), which spares
+# each its start-up (bench/RESULTS.md, "The suite's time"). A test that reads its children's command
 # lines from /proc (they show the server's) is marked ``fresh_processes``.
 @pytest.fixture(scope="session", autouse=True)
 def _forkserver(request: pytest.FixtureRequest,

@@ -2,10 +2,10 @@
 modules and loaded their cached kernels once, and forks a child for each ``python -m fc``
 or ``python -m sim_plant`` asked of it.
 
-Every such child starts by importing numpy, numba and the project (about 0.5 s of CPU) and
-then numba's CPU target and its cached kernels (about 0.5 s more: bench/RESULTS.md, issue
-23 item 4); a test suite starts a few hundred. A child forked from here skips all of that
-and is otherwise the same process: its own PID, the caller's stdin, stdout and stderr, its
+Every such child starts by importing numpy, numba and the project and then numba's CPU
+target and its cached kernels, most of its start-up CPU (bench/RESULTS.md, "The suite's
+time"); a test suite starts a few hundred. A child forked from here skips all of that and
+is otherwise the same process: its own PID, the caller's stdin, stdout and stderr, its
 environment, working directory and CPU, ended by its PID. What differs from an exec'd one
 is that ``/proc/PID/cmdline`` shows this server's command line; a test that reads it asks
 for fresh processes.

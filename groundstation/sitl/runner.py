@@ -397,10 +397,10 @@ def stop_all(children: list[Child]) -> None:
 @contextlib.contextmanager
 def forked_children(log_dir: Path) -> Iterator[str | None]:
     """While in the block, this process's FCs and plants (and its children's) are forked
-    by a fork server (groundstation.sitl.forkserver) that has loaded them: about a second
-    of CPU less per child. It is named in the environment (``QUAD_SITL_FORKSERVER``) and
-    ended by its PID after; its stderr goes to ``log_dir``. Yields the socket's path, or
-    None when one already serves (then that one is used)."""
+    by a fork server (groundstation.sitl.forkserver) that has loaded them, which spares
+    each its start-up (bench/RESULTS.md). It is named in the environment
+    (``QUAD_SITL_FORKSERVER``) and ended by its PID after; its stderr goes to ``log_dir``.
+    Yields the socket's path, or None when one already serves (then that one is used)."""
     if os.environ.get(FORKSERVER_ENV):
         yield None
         return
