@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from common.errors import QuadError
-from groundstation.sitl.forkserver import FORKSERVER_ENV, ForkedChild, fork_child
+from groundstation.sitl.forkserver import FORKSERVER_ENV, PRELOADED, ForkedChild, fork_child
 
 ROOT = Path(__file__).resolve().parents[2]
 READY_TIMEOUT_S = 60.0  # the first start compiles the numba kernels (cached afterwards)
@@ -330,8 +330,8 @@ def _forked(args: list[str], streams: dict[str, Any], cwd: Path, env: dict[str, 
             cpu: int | None, new_session: bool) -> ForkedChild | None:
     """The child forked by the fork server ``env`` names (groundstation.sitl.forkserver), on
     pipes and files like Popen's; None when there is none or it cannot start this one."""
-    if not env.get(FORKSERVER_ENV):
-        return None
+    if not env.get(FORKSERVER_ENV) or not args or args[0] not in PRELOADED:
+        return None  # before any pipe is made for it
     ours: list[int] = []  # the descriptors the child takes; ours closed once it has them
     stdin_w = None
     if streams["stdin"] == subprocess.PIPE:
