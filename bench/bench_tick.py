@@ -3,9 +3,10 @@ plant and the FC of each tree in one process, no sockets between them, stepping 
 paper's plant (ideal sensors, truth path) through a take-off and hold; the mean wall
 microseconds of each piece over the ticks after the first second:
 
-- plant: its state datagram packed (``Plant.packets``), the FC's answer parsed (the plant
-  link's codec), the rotor commands taken (``Plant.command``), the physics and sensors
-  (``Plant.advance``);
+- plant: its state datagram packed (``Plant.packets``; nothing left to do where the tree
+  frames it with the step), the FC's answer parsed (the plant link's codec), the rotor
+  commands taken (``Plant.command``), the physics and sensors (``Plant.advance``, or
+  ``Plant.advance_framed`` where the tree has it: the next datagram framed too);
 - FC: the state datagram parsed (the FC's plant link's codec), taken (``Vehicle.on_plant``),
   the control tick (``Vehicle.control_tick``: failsafes, controller, the actuator packet,
   the log record).
@@ -65,6 +66,7 @@ with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=1) as fc_port, \\
     v = build_vehicle(ParamRegistry(None), MissionStore(None), Home(), 1, gcs, plant=fc_port)
     (v.warm_up if hasattr(v, "warm_up") else v.flight.warm_up)()
     sums = [0] * 7
+    fused, framed = hasattr(plant, "advance_framed"), None  # the tree frames with the step
     clock = time.perf_counter_ns
     for k in range(ticks):
         now_s = 1.0 + 0.002 * k
@@ -72,7 +74,7 @@ with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=1) as fc_port, \\
             v.flight.arm(True)
             v.flight.takeoff(2.0)
         t0 = clock()
-        data = plant.packets(plant_port)
+        data = framed if framed is not None else plant.packets(plant_port)
         t1 = clock()
         msgs = fc_codec.parse_datagram(data)
         t2 = clock()
@@ -87,7 +89,10 @@ with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=1) as fc_port, \\
         t5 = clock()
         plant.command(reply)
         t6 = clock()
-        plant.advance()
+        if fused:
+            framed = plant.advance_framed(plant_port)
+        else:
+            plant.advance()
         t7 = clock()
         if k >= skip:
             for i, d in enumerate((t1 - t0, t5 - t4, t6 - t5, t7 - t6, t2 - t1, t3 - t2,

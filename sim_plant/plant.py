@@ -78,6 +78,7 @@ from sim_plant.sensors import (
     sensors_sample,
     true_acceleration,
 )
+from sim_plant.step import CRASHED, rotor_commands_into, step_and_frame
 from sim_plant.wind import WindProfile, new_wind_state, wind_step
 
 RESEND_S = 0.005
@@ -142,6 +143,7 @@ class Plant:
         self.windy = wind != WindProfile()
         self.step_buf = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)  # the compiled step's bytes
         self.step_values = np.empty(N_STEP_VALUES)
+        self._step_t0_s, self._stepped = 0.0, False  # advance_framed's, for its callback
         self._sample()
 
     def reset(self) -> None:
@@ -161,6 +163,13 @@ class Plant:
         state_fields(x, 0, self.plane, self.exact)
         sensor_fields(self.meas, 0, self.plane)
         self._frame_step(0, 1, PLANT_COMPID)
+        rotor_commands_into(0.0, 0.0, 0.0, 0.0, False, self.omega_max, np.zeros(4))
+        step_and_frame(x, x_prev, np.zeros(4), 0.0, self.steps, self.dt, self.p, self.dist,
+                       self.work.copy(), 0.0, self.accel_scratch.copy(), np.zeros(3),
+                       self.home_alt_m, self.prof, self.sstate.copy(), self.srng.copy(),
+                       self.meas.copy(), self.step_buf.copy(), LAYOUT, 0, self.plane.geo,
+                       NO_FIX, self.exact, self.sensor_last, 0, 1, PLANT_COMPID,
+                       self.step_values.copy())
         warm_plant_kernels()
 
     def _sample(self) -> None:
@@ -181,9 +190,12 @@ class Plant:
         """Take a HIL_ACTUATOR_CONTROLS: the rotor commands from now on. After a crash they
         are ignored; the FC's first disarmed command ends the crash report, its next armed
         one the crash (the vehicle flies again from where it lies)."""
-        self.omega = rotor_commands(msg, self.omega_max)
-        if self.crash is None:
+        if self.crash is None:  # rotor_commands by one compiled call, to the bit
+            c = msg.controls
+            rotor_commands_into(c[0], c[1], c[2], c[3], bool(msg.mode & ARMED_MODE_FLAG),
+                                self.omega_max, self.omega)
             return
+        self.omega = rotor_commands(msg, self.omega_max)
         if not msg.mode & ARMED_MODE_FLAG:
             self.report_crash = False
             self.disarmed_since_crash = True
@@ -195,10 +207,47 @@ class Plant:
     def advance(self) -> None:
         """One state period: ``steps`` physics steps with the command held; after a crash,
         time only (the vehicle lies still, whatever the rotors are told)."""
+        self._physics(self._start_step())
+
+    def advance_framed(self, sock: link.UdpLink | link.TcpLink) -> bytes | None:
+        """:meth:`advance`, and the next state's datagram framed in the same compiled call
+        (sim_plant.step) where it can be: the bytes :meth:`packets` would give now (the
+        caller sends them before it packs anything else), or None (it packs them at the
+        send, as :meth:`packets`)."""
+        if self.crash is not None or self.faults or self.inject_nan_at_us is not None:
+            self.advance()
+            return None
+        self._step_t0_s = self._start_step()
+        self._stepped = False
+        buf = sock.pack_compiled(self._step_and_frame)
+        if not self._stepped:  # a signed link: the codec framed nothing, nothing ran
+            self._physics(self._step_t0_s)
+        return buf
+
+    def _step_and_frame(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
+        self._stepped = True
+        end = step_and_frame(self.x, self.x_prev, self.omega, self._step_t0_s, self.steps,
+                             self.dt, self.p, self.dist, self.work, self.t_us * 1e-6,
+                             self.accel_scratch, self.accel, self.home_alt_m, self.prof,
+                             self.sstate, self.srng, self.meas, self.step_buf, LAYOUT,
+                             self.t_us, self.plane.geo, NO_FIX, self.exact, self.sensor_last,
+                             seq, sysid, compid, self.step_values)
+        if end >= 0:
+            return self.step_buf[:end].tobytes(), step_packet_count(self.exact, False)
+        if end <= CRASHED:  # as advance: the crash, then the sample of where it lies
+            self._crashed(CRASHED - end)
+            self._sample()
+        return None  # GPS_DUE, DECLINED: sampled; packets() frames it at the send
+
+    def _start_step(self) -> float:
+        """Sim time moves on a state period (the wind with it); the period's start (s)."""
         t0_s = self.k * self.dt
         self.k += self.steps
         if self.windy:
             wind_step(self.wind, self.wstate, self.wrng, self.dist[D_WIND:D_WIND + 3])
+        return t0_s
+
+    def _physics(self, t0_s: float) -> None:
         if self.crash is not None:
             self._sample()
             return
@@ -520,12 +569,14 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
               stop: dict[str, bool], max_sim_s: float, pacer: LockstepPacer,
               spin_s: float = 0.0) -> int:
     last_answer = time.monotonic()
+    framed: bytes | None = None  # the next state's datagram, framed with the step
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
         t_us = plant.t_us
         if plant.hold_at_us is not None and t_us >= plant.hold_at_us:
             plant.hold_at_us = None  # once: this state is answered, then time holds here
             plant.paused = True
-        _send_state(plant, sock, fc_addr)
+        sock.send_packets_to(framed if framed is not None else plant.packets(sock), fc_addr)
+        framed = None  # sent once: a resend is framed again (a sequence number of its own)
         sent = time.monotonic()
         answered = False
         while not (answered and not plant.paused) and not stop["flag"]:
@@ -563,7 +614,7 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
                 pacer.restart(plant.k * plant.dt)
         if not answered:
             break
-        plant.advance()
+        framed = plant.advance_framed(sock)
         pacer.wait(plant)
     return 0
 

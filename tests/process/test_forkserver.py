@@ -9,6 +9,7 @@ import os
 import signal
 import socket
 import subprocess
+import time
 from pathlib import Path
 
 import psutil
@@ -46,6 +47,20 @@ def test_a_forked_child_prints_and_exits_as_an_execd_one(tmp_path: Path,
     assert forked == execd and forked[0] == 2 and "--no-such-option" in forked[2]
 
 
+def _settled_fds(proc: psutil.Process, deadline_s: float = 5.0) -> int:
+    """The process's descriptor count once two reads 0.2 s apart agree: after READY its
+    threads may still be opening theirs (a loaded machine lets them run late)."""
+    end = time.monotonic() + deadline_s
+    n = proc.num_fds()
+    while time.monotonic() < end:
+        time.sleep(0.2)
+        m = proc.num_fds()
+        if m == n:
+            return n
+        n = m
+    return n
+
+
 def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
         tmp_path: Path, _forkserver: str) -> None:
     """Ready on the same descriptors (none of the server's), on its CPU, ended by SIGTERM
@@ -59,7 +74,7 @@ def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
         with child:
             child.wait_ready(30.0)
             fc = psutil.Process(child.pid)
-            fds = fc.num_fds()
+            fds = _settled_fds(fc)
             cpus = fc.cpu_affinity()
             os.kill(child.pid, signal.SIGTERM)
             code = child.wait_exit(10.0)
