@@ -17,12 +17,13 @@ wiring. It feeds the vehicle packets and time, and the vehicle answers through t
 - Signing (fc.vehicle.security): a key from ``--signing-key FILE`` or the launcher's
   SETUP_SIGNING on ``--setup-port``, kept owner-only in the state dir, never logged.
 - State kept in ``--state-dir``: params.json, mission.json and fence.json (atomic writes,
-  only on requests), signing.json and signing-key.bin, and logs/fc-<time>-<sysid>.tlog (or
-  ``--log-file``), every control tick. The log is written by a thread
-  (common.mavlink.TlogWriter): the control loop only queues; a slow disk drops records
-  (counted, reported), a full or failing disk stops logging with a STATUSTEXT and the
-  SYS_STATUS logging-health bit cleared, and the vehicle flies on. Records are fsynced
-  every LOG_FLUSH_S; ground stations download logs/*.tlog (fc.vehicle.services.log).
+  only on requests), signing.json and signing-key.bin, and logs/fc-<time>-<sysid>.tlog (a
+  new file each boot, boot_log_path; or ``--log-file``), every control tick. The log is
+  written by a thread (common.mavlink.TlogWriter): the control loop only queues; a slow
+  disk drops records (counted, reported), a full or failing disk stops logging with a
+  STATUSTEXT and the SYS_STATUS logging-health bit cleared, and the vehicle flies on.
+  Records are fsynced every LOG_FLUSH_S; ground stations download logs/*.tlog
+  (fc.vehicle.services.log).
 
 Prints one ``READY ...`` line with the ports, then runs until SIGTERM or SIGINT.
 
@@ -40,6 +41,7 @@ from __future__ import annotations
 import argparse
 import gc
 import math
+import os
 import select
 import signal
 import socket
@@ -81,6 +83,22 @@ REALTIME_RT_PRIORITY = 50  # real time: no telemetry thread or subscriber costs 
 PLANT_HELLO_S = 0.2  # no plant talking to us: tell it we exist this often (wall, s)
 PLANT_RESET_WAIT_S = 1.0  # a reboot waits this long (wall) for the plant's reset answer
 OLD_BOOT_FREED_S = 3.0  # a reboot waits this long (wall) for the old boot to be freed
+
+
+MAX_BOOTS_PER_SECOND = 99  # log names fc-TIME-SYSID_02 .. _99 after the first
+
+
+def boot_log_path(log_dir: Path, sysid: int, now: time.struct_time) -> Path:
+    """This boot's log, a file no boot has: logs/fc-TIME-SYSID.tlog, or, when a boot in
+    the same second took that name (an FC restarted or rebooted quickly),
+    fc-TIME-SYSID_NN.tlog, which sorts after it (the log list is in name order, oldest
+    first). An existing log is never appended to: its stamps date another boot."""
+    stem = f"fc-{time.strftime('%Y%m%d-%H%M%S', now)}-{sysid}"
+    for n in range(1, MAX_BOOTS_PER_SECOND + 1):
+        path = log_dir / (f"{stem}.tlog" if n == 1 else f"{stem}_{n:02d}.tlog")
+        if not path.exists():
+            return path
+    return log_dir / f"{stem}_{MAX_BOOTS_PER_SECOND}-{os.getpid()}.tlog"
 
 
 class Observer(Protocol):
@@ -265,7 +283,7 @@ class FcProcess:
         self.setup_refused = 0
         self.gcs = MultiLink(gcs_links, compid=COMPID)
         self.log_path = Path(a.log_file) if a.log_file else \
-            state / "logs" / f"fc-{time.strftime('%Y%m%d-%H%M%S')}-{a.sysid}.tlog"
+            boot_log_path(state / "logs", a.sysid, time.localtime())
         # Records are stamped with sim time; epoch_us dates them (tlog readers want Unix us).
         self.tlog = ml.TlogWriter(self.log_path, flush_interval_s=LOG_FLUSH_S,
                                   max_queued=a.log_queue, epoch_us=int(time.time() * 1e6))
