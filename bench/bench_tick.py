@@ -8,11 +8,13 @@ microseconds of each piece over the ticks after the first second:
   commands taken (``Plant.command``), the physics and sensors (``Plant.advance``, or
   ``Plant.advance_framed`` where the tree has it: the next datagram framed too);
 - FC: the state datagram parsed (the FC's plant link's codec), taken (``Vehicle.on_plant``),
-  the control tick (``Vehicle.control_tick``: failsafes, controller, the actuator packet,
-  the log record).
+  the control tick (``Vehicle.control_tick``) up to the actuator packet's send (failsafes,
+  controller, the packet framed and sent) and after it (the log record, the reports).
 
 A tick in lockstep costs the sum of the pieces before each side's send plus two datagram
-hops (bench/bench_pingpong.py); this measures the pieces, not the hops.
+hops (bench/bench_pingpong.py); this measures the pieces, not the hops. Polling on a CPU
+each, the FC's work after its send runs while the plant steps: the tick is then the longer
+of the FC's whole work and its work up to the send plus the plant's plus the two hops.
 
     git worktree add /tmp/before <commit>
     PYTHONPATH=. python bench/bench_tick.py --tree before=/tmp/before --tree after=. \
@@ -33,7 +35,8 @@ from pathlib import Path
 
 PIECES = ("plant: state datagram packed", "plant: rotor commands parsed",
           "plant: rotor commands taken", "plant: physics and sensors",
-          "fc: state datagram parsed", "fc: state taken", "fc: control tick")
+          "fc: state datagram parsed", "fc: state taken", "fc: control tick to the send",
+          "fc: after the send")
 SKIP_TICKS = 500  # the first second: kernels warm, the vehicle on the ground
 
 TICK_SNIPPET = """
@@ -65,7 +68,14 @@ with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=1) as fc_port, \\
         ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=hil.PLANT_COMPID) as plant_port:
     v = build_vehicle(ParamRegistry(None), MissionStore(None), Home(), 1, gcs, plant=fc_port)
     (v.warm_up if hasattr(v, "warm_up") else v.flight.warm_up)()
-    sums = [0] * 7
+    sums = [0] * 8
+    send_actuator, sent_at = v.send_actuator, [0]
+
+    def timed_send(lockstep):
+        send_actuator(lockstep)
+        sent_at[0] = clock()
+
+    v.send_actuator = timed_send  # the moment of the send, inside the control tick
     fused, framed = hasattr(plant, "advance_framed"), None  # the tree frames with the step
     clock = time.perf_counter_ns
     for k in range(ticks):
@@ -95,8 +105,9 @@ with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=1) as fc_port, \\
             plant.advance()
         t7 = clock()
         if k >= skip:
+            ts = sent_at[0] if due else t3
             for i, d in enumerate((t1 - t0, t5 - t4, t6 - t5, t7 - t6, t2 - t1, t3 - t2,
-                                   t4 - t3)):
+                                   ts - t3, t4 - ts)):
                 sums[i] += d
     assert v.flight.x[5] > 1.0, "the vehicle did not take off"
 print(json.dumps([s / (ticks - skip) / 1e3 for s in sums]))
