@@ -53,8 +53,8 @@ def _codec(signed: bool = False) -> mlcodec.Codec:
     return c
 
 
-def _plant(params: QuadParams, sensors: str, wind: WindProfile) -> Plant:
-    return Plant(params, Disturbance("off"), 1000.0, 500.0, Home(),
+def _plant(params: QuadParams, sensors: str, wind: WindProfile, exact: bool = True) -> Plant:
+    return Plant(params, Disturbance("off"), 1000.0, 500.0, Home(), exact=exact,
                  sensors=load_profile(sensors, 500.0), wind=wind, seed=3)
 
 
@@ -73,7 +73,8 @@ def _command(k: int, crash_at: int | None) -> ActuatorControls:
 
 CASES = {
     "paper, ideal": (QuadParams(), "ideal", WindProfile(), None),
-    "PX4's interface (HIL_SENSOR last)": (QuadParams(), "px4-gazebo", WindProfile(), None),
+    "PX4's interface (HIL_SENSOR last, float32 state)": (QuadParams(), "px4-gazebo",
+                                                         WindProfile(), None),
     "paper, px4-gazebo, wind": (QuadParams(), "px4-gazebo",
                                 WindProfile((2.0, -1.0, 0.0), "light"), None),
     "rigid body, px4-gazebo": (QuadParams(rigid_body=True), "px4-gazebo", WindProfile(), None),
@@ -84,8 +85,9 @@ CASES = {
 @pytest.mark.parametrize("case", CASES)
 def test_the_step_framed_with_the_physics_is_the_step_framed_at_the_send(case: str) -> None:
     params, sensors, wind, crash_at = CASES[case]
-    fused, split = _plant(params, sensors, wind), _plant(params, sensors, wind)
-    fused.sensor_last = split.sensor_last = case.startswith("PX4")
+    px4 = case.startswith("PX4")  # a simulator's order, and no STATE64 (--float32-state)
+    fused, split = (_plant(params, sensors, wind, exact=not px4) for _ in range(2))
+    fused.sensor_last = split.sensor_last = px4
     link_f, link_s = _codec(), _codec()
     framed: bytes | None = None
     n_framed = 0
