@@ -29,9 +29,13 @@ $(STAMP): $(BASE_STAMP)
 
 venv: $(STAMP)
 
-# Compile the numba kernels again (the install does it once; a source change recompiles on use).
+# Compile the numba kernels again, from scratch (the install does it once). An edit to a
+# kernel's own file recompiles it on use, but numba's cache checks only that file: a kernel
+# whose callee's file changed keeps the old callee until its cache is cleared, as here.
 warm: $(BASE_STAMP)
 	$(PYC)
+	find common fc sim_plant groundstation missions tests bench fuzz -name '*.nbi' -delete \
+		-o -name '*.nbc' -delete
 	$(BIN)/python -m groundstation.warm
 
 pyc: $(BASE_STAMP)

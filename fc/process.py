@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import gc
 import math
-import os
 import select
 import signal
 import socket
@@ -89,16 +88,24 @@ MAX_BOOTS_PER_SECOND = 99  # log names fc-TIME-SYSID_02 .. _99 after the first
 
 
 def boot_log_path(log_dir: Path, sysid: int, now: time.struct_time) -> Path:
-    """This boot's log, a file no boot has: logs/fc-TIME-SYSID.tlog, or, when a boot in
-    the same second took that name (an FC restarted or rebooted quickly),
-    fc-TIME-SYSID_NN.tlog, which sorts after it (the log list is in name order, oldest
-    first). An existing log is never appended to: its stamps date another boot."""
+    """This boot's log, created here empty so that no other boot takes it:
+    logs/fc-TIME-SYSID.tlog, or, when a boot in the same second has that name (an FC
+    restarted or rebooted quickly), fc-TIME-SYSID_NN.tlog, which sorts after it (the log
+    list is in name order, oldest first). An existing log is never appended to: its stamps
+    date another boot. Past MAX_BOOTS_PER_SECOND, _NN_<ns> (it sorts after _NN)."""
     stem = f"fc-{time.strftime('%Y%m%d-%H%M%S', now)}-{sysid}"
-    for n in range(1, MAX_BOOTS_PER_SECOND + 1):
-        path = log_dir / (f"{stem}.tlog" if n == 1 else f"{stem}_{n:02d}.tlog")
-        if not path.exists():
-            return path
-    return log_dir / f"{stem}_{MAX_BOOTS_PER_SECOND}-{os.getpid()}.tlog"
+    names = [f"{stem}.tlog", *(f"{stem}_{n:02d}.tlog"
+                               for n in range(2, MAX_BOOTS_PER_SECOND + 1))]
+    names += [f"{stem}_{MAX_BOOTS_PER_SECOND}_{time.time_ns() + k}.tlog" for k in range(100)]
+    for name in names:
+        try:
+            with open(log_dir / name, "xb"):  # exclusive: two FCs never share a name
+                return log_dir / name
+        except FileExistsError:
+            continue
+        except OSError:  # a full or read-only disk: the log writer says so when it opens
+            return log_dir / name
+    return log_dir / names[-1]
 
 
 class Observer(Protocol):
@@ -653,8 +660,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--api-target", default="127.0.0.1:14540", help="HOST:PORT or none")
     ap.add_argument("--listen", default="0", help="client listen port; 0 = any, none = off")
     ap.add_argument("--state-dir", default="fc-state", help="params, mission and logs")
-    ap.add_argument("--log-file", help="the on-board .tlog (default: STATE_DIR/logs/"
-                    "fc-TIME-SYSID.tlog)")
+    ap.add_argument("--log-file", help="the on-board .tlog, appended to by every boot "
+                    "(default: a new STATE_DIR/logs/fc-TIME-SYSID.tlog each boot)")
     ap.add_argument("--log-queue", type=int, default=LOG_QUEUE, help="log records held in "
                     "memory while the disk is busy; more are dropped (counted, reported)")
     ap.add_argument("--home", default=None, help=f"lat,lon,alt (default "

@@ -1,12 +1,14 @@
 """The plant's lockstep state step as one compiled call (issue 23 item 1, docs/architecture.md
-section 8): the FC's rotor commands taken, the physics advanced, the sensors sampled and
-the next state datagram framed, the same numbers and bytes as the separate calls
-(sim_plant.plant ``Plant.command``, ``Plant.advance`` and ``Plant.packets``; each callee is a
-compiled function of its own, called with its own flags, so nothing is recompiled
-differently). What the kernel does not do it says by its return, and the plant's Python
-does it as before: a crash (the code is returned, the state as the physics left it, not
-sampled), a GPS fix due (sampled, not framed: the fix's wire values are Python's) or a
-value the framer declines.
+section 8): after the FC's answer, the physics advanced, the sensors sampled and the next
+state datagram framed, the same numbers and bytes as the separate calls
+(sim_plant.plant ``Plant.advance`` then ``Plant.packets``); and the rotor commands taken by
+one call of their own (``Plant.command``), as common.hil.rotor_commands takes them. Each
+callee is a compiled function of its own, called (not inlined) with its own flags (the
+physics' fastmath ones too), and none is passed a constant, which would compile it again.
+What the kernel does not do it says by its return, and the plant's Python does it as
+before: a crash (the code is returned, the state as the physics left it, not sampled), a
+GPS fix due (sampled, not framed: the fix's wire values are Python's) or a value the
+framer declines.
 """
 
 from __future__ import annotations
@@ -65,8 +67,9 @@ def step_and_frame(x: FloatArray, x_prev: FloatArray, omega: FloatArray, t0_s: f
         return CRASHED - int(code)
     true_acceleration(x, omega, t_s, p, dist, accel_scratch, accel)
     sensors_sample(x, accel, t_s, home_alt_m, prof, ss, rng, meas)
-    if int(meas[M_UPDATED]) & UPD_GPS:
+    with_gps = (int(meas[M_UPDATED]) & UPD_GPS) != 0  # a run-time bool: no literal False
+    if with_gps:
         return GPS_DUE
-    end = step_packets_into(out, layout, x, t_us, geo, meas, no_fix, False, exact,
+    end = step_packets_into(out, layout, x, t_us, geo, meas, no_fix, with_gps, exact,
                             sensor_last, seq, sysid, compid, v)
     return int(end) if end >= 0 else DECLINED

@@ -101,13 +101,14 @@ def test_params_load_changes_the_flight_and_a_restart_keeps_it(tmp_path: Path) -
 
 def test_a_boot_in_the_same_second_as_another_logs_to_a_file_of_its_own(
         tmp_path: Path) -> None:
-    """Logs that an earlier boot left under this second's name (and the next ones') stay
-    as they were: the FC's log is a new file, which the log list gives after them."""
+    """Logs that an earlier boot left under this second's name (and the next minute's)
+    stay as they were: the FC's log is a new file, which the log list gives after the one
+    of its second."""
     logs = tmp_path / "logs"
     logs.mkdir()
     t0 = time.time()
     earlier = {logs / f"fc-{time.strftime('%Y%m%d-%H%M%S', time.localtime(t0 + k))}-1.tlog":
-               f"boot {k}".encode() for k in range(4)}
+               f"boot {k}".encode() for k in range(60)}
     for path, data in earlier.items():
         path.write_bytes(data)
     fc = procs.start("fc", ["fc", "--plant", "127.0.0.1:9", "--gcs-target", "none",
@@ -115,12 +116,11 @@ def test_a_boot_in_the_same_second_as_another_logs_to_a_file_of_its_own(
                             str(tmp_path)], tmp_path)
     try:
         log = Path(fc.ready["log"])
-        assert time.time() - t0 < 4.0, "the FC took too long to start for this check"
     finally:
         fc.stop()
-    assert log.parent == logs and log not in earlier and log.exists()
-    assert log.stem.split("-")[-1].startswith("1_")
-    assert sorted(earlier)[0] < log  # after its second's first boot, in the log list's order
+    assert log.parent == logs and log.name.endswith("-1_02.tlog"), log
+    first = logs / log.name.replace("_02.tlog", ".tlog")  # the boot before, in its second
+    assert first in earlier and first.name < log.name  # listed before it (name order)
     for path, data in earlier.items():
         assert path.read_bytes() == data
 

@@ -3,7 +3,7 @@ same rotor speeds, states, sensor samples and datagram bytes, sequence numbers i
 as the separate calls it replaces (``Plant.command``'s Python, ``Plant.advance`` then
 ``Plant.packets``), on the paper's plant and the rigid body, ideal and px4-gazebo sensors
 (its GPS fixes), wind, a crash, PX4's order of the step's messages (a simulator's, over
-TCP) and a signed link."""
+TCP), the float32 state without STATE64 and a signed link."""
 
 from __future__ import annotations
 
@@ -26,7 +26,9 @@ from sim_plant.step import rotor_commands_into
 from sim_plant.wind import WindProfile
 
 OMEGA_MAX = 838.0
-EDGES = (0.0, -0.0, 1.0, -1.0, 0.5, 1.5, 1e-300, -1e-300, math.inf, -math.inf, math.nan)
+EDGES = (0.0, -0.0, 1.0, -1.0, 0.5, 1.5, 1e-300, -1e-300, 5e-324, -5e-324, 2e-308,
+         math.nextafter(1.0, 2.0), math.nextafter(1.0, 0.0), 1e308, math.inf, -math.inf,
+         math.nan)
 
 
 def _controls(cs: tuple[float, ...], armed: bool, t_us: int = 0) -> ActuatorControls:
@@ -73,8 +75,9 @@ def _command(k: int, crash_at: int | None) -> ActuatorControls:
 
 CASES = {
     "paper, ideal": (QuadParams(), "ideal", WindProfile(), None),
-    "PX4's interface (HIL_SENSOR last, float32 state)": (QuadParams(), "px4-gazebo",
-                                                         WindProfile(), None),
+    "PX4's interface (HIL_SENSOR last)": (QuadParams(), "px4-gazebo", WindProfile(), None),
+    "PX4's interface, float32 state": (QuadParams(), "px4-gazebo", WindProfile(), None),
+    "float32 state": (QuadParams(), "px4-gazebo", WindProfile(), None),
     "paper, px4-gazebo, wind": (QuadParams(), "px4-gazebo",
                                 WindProfile((2.0, -1.0, 0.0), "light"), None),
     "rigid body, px4-gazebo": (QuadParams(rigid_body=True), "px4-gazebo", WindProfile(), None),
@@ -85,9 +88,9 @@ CASES = {
 @pytest.mark.parametrize("case", CASES)
 def test_the_step_framed_with_the_physics_is_the_step_framed_at_the_send(case: str) -> None:
     params, sensors, wind, crash_at = CASES[case]
-    px4 = case.startswith("PX4")  # a simulator's order, and no STATE64 (--float32-state)
-    fused, split = (_plant(params, sensors, wind, exact=not px4) for _ in range(2))
-    fused.sensor_last = split.sensor_last = px4
+    exact = "float32" not in case  # --float32-state: no STATE64
+    fused, split = (_plant(params, sensors, wind, exact) for _ in range(2))
+    fused.sensor_last = split.sensor_last = case.startswith("PX4")  # a simulator's order
     link_f, link_s = _codec(), _codec()
     framed: bytes | None = None
     n_framed = 0
