@@ -124,3 +124,35 @@ def test_on_a_signed_link_the_step_is_advanced_and_packed_at_the_send() -> None:
         assert fused.x.tobytes() == split.x.tobytes()
         assert fused.meas.tobytes() == split.meas.tobytes()
     assert fused.x[5] > 0.0  # it flew
+
+
+def test_a_nan_injected_then_a_reset_go_the_same_way_both_ways() -> None:
+    """``--inject-nan-at-s`` pending (the separate calls), the crash it makes, then the FC's
+    reboot resetting the plant (between a send and the answer, as in the loop)."""
+    fused, split = (_plant(QuadParams(), "px4-gazebo", WindProfile()) for _ in range(2))
+    link_f, link_s = _codec(), _codec()
+    framed: bytes | None = None
+    crashed_seen, framed_after_reset = False, 0
+    for k in range(900):
+        sent_f = framed if framed is not None else fused.packets(link_f)
+        framed = None
+        assert sent_f == split.packets(link_s), f"tick {k}"
+        if k == 300:
+            for p in (fused, split):
+                p.inject_nan_at_us = p.t_us + 10_000
+        if k == 600:
+            for p in (fused, split):
+                p.reset()
+        msg = _command(k, None)
+        fused.command(msg)
+        split.omega = rotor_commands(msg, split.omega_max)
+        if split.crash is not None:
+            split.command(msg)
+        framed = fused.advance_framed(link_f)
+        split.advance()
+        crashed_seen = crashed_seen or fused.crash == "state not finite"
+        framed_after_reset += k > 600 and framed is not None
+        assert fused.x.tobytes() == split.x.tobytes() and fused.crash == split.crash
+    assert crashed_seen and fused.crash is None and framed_after_reset > 250
+    assert (framed if framed is not None else fused.packets(link_f)) == split.packets(link_s)
+    assert link_f.mav.seq == link_s.mav.seq
