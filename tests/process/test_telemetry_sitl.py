@@ -24,10 +24,17 @@ from tests.telemetry_helpers import Proc, fc_zenoh_args, free_endpoint, recorder
 pytestmark = [pytest.mark.timeout(150), pytest.mark.usefixtures("kernels_warm")]
 
 
+# The recorded flights are paced: unpaced (15-20 k ticks/s), three recorder processes on
+# a loaded 2-core machine fell behind and Zenoh dropped samples (the FC's publishers drop
+# rather than wait for a subscriber, by design); a test of the fan-out, not of its rate.
+PACE = 4.0  # x real time: 2000 ticks/s
+
+
 def fly_circle(tmp: Path, fc_args: list[str], before_resume: object = None) -> dict:
-    """circle_land in lockstep from a paused start; returns the vehicle record."""
+    """circle_land in lockstep at PACE x real time from a paused start; returns the vehicle
+    record."""
     gcs = ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190)
-    sitl = Sitl(tmp, ["--unpaced"], "off", start_paused=True, fc_args=fc_args)
+    sitl = Sitl(tmp, ["--speed", str(PACE)], "off", start_paused=True, fc_args=fc_args)
     try:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs.port}", "none")
         c = MavClient(gcs)
