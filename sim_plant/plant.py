@@ -143,7 +143,6 @@ class Plant:
         self.windy = wind != WindProfile()
         self.step_buf = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)  # the compiled step's bytes
         self.step_values = np.empty(N_STEP_VALUES)
-        self._step_t0_s, self._stepped = 0.0, False  # advance_framed's, for its callback
         self._sample()
 
     def reset(self) -> None:
@@ -217,16 +216,22 @@ class Plant:
         if self.crash is not None or self.faults or self.inject_nan_at_us is not None:
             self.advance()
             return None
-        self._step_t0_s = self._start_step()
-        self._stepped = False
-        buf = sock.pack_compiled(self._step_and_frame)
-        if not self._stepped:  # a signed link: the codec framed nothing, nothing ran
-            self._physics(self._step_t0_s)
+        t0_s = self._start_step()
+        stepped = False
+
+        def frame(seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
+            nonlocal stepped
+            stepped = True
+            return self._step_and_frame(t0_s, seq, sysid, compid)
+
+        buf = sock.pack_compiled(frame)
+        if not stepped:  # a signed link: the codec framed nothing, nothing ran
+            self._physics(t0_s)
         return buf
 
-    def _step_and_frame(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
-        self._stepped = True
-        end = step_and_frame(self.x, self.x_prev, self.omega, self._step_t0_s, self.steps,
+    def _step_and_frame(self, t0_s: float, seq: int, sysid: int, compid: int
+                        ) -> tuple[bytes, int] | None:
+        end = step_and_frame(self.x, self.x_prev, self.omega, t0_s, self.steps,
                              self.dt, self.p, self.dist, self.work, self.t_us * 1e-6,
                              self.accel_scratch, self.accel, self.home_alt_m, self.prof,
                              self.sstate, self.srng, self.meas, self.step_buf, LAYOUT,
@@ -499,9 +504,10 @@ def _udp(addr: object) -> tuple[str, int]:
     return (str(addr[0]), int(addr[1]))
 
 
-def _send_state(plant: Plant, sock: link.UdpLink | link.TcpLink, addr: tuple[str, int]
-                ) -> None:
-    sock.send_packets_to(plant.packets(sock), addr)
+def _send_state(plant: Plant, sock: link.UdpLink | link.TcpLink, addr: tuple[str, int],
+                framed: bytes | None = None) -> None:
+    """The state's datagram: ``framed`` with the step (Plant.advance_framed), else packed now."""
+    sock.send_packets_to(framed if framed is not None else plant.packets(sock), addr)
 
 
 def _control_message(plant: Plant, sock: link.UdpLink | link.TcpLink, msg: object,
@@ -575,7 +581,7 @@ def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[st
         if plant.hold_at_us is not None and t_us >= plant.hold_at_us:
             plant.hold_at_us = None  # once: this state is answered, then time holds here
             plant.paused = True
-        sock.send_packets_to(framed if framed is not None else plant.packets(sock), fc_addr)
+        _send_state(plant, sock, fc_addr, framed)
         framed = None  # sent once: a resend is framed again (a sequence number of its own)
         sent = time.monotonic()
         answered = False
