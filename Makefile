@@ -19,6 +19,7 @@ $(BASE_STAMP): pyproject.toml
 	$(BIN)/python -m pip install --upgrade pip >/dev/null
 	$(BIN)/python -m pip install -e .
 	$(PYC)
+	$(BIN)/python -c "import matplotlib.font_manager"  # its font list, built once (fc-list)
 	$(BIN)/python -m groundstation.warm
 	touch $(BASE_STAMP)
 

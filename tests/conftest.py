@@ -35,6 +35,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.process)
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """matplotlib's font list is built on its first import on a machine (it runs fc-list):
+    built here, before any test, so that a unit test that plots does not start that child
+    (the guard below would fail it) on a fresh home directory."""
+    import matplotlib.font_manager  # noqa: F401
+
+
 @pytest.fixture(autouse=True)
 def _children_only_in_process_tests(request: pytest.FixtureRequest,
                                     monkeypatch: pytest.MonkeyPatch) -> None:
