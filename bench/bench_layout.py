@@ -1,6 +1,6 @@
 """Trees side by side in one run (issue 12's before/after): the lockstep SITL speed
 of `make demo`'s flight and the batched rollout throughput, each tree in its own processes
-with its own PYTHONPATH, runs interleaved (before, after, before, ...) so that the machine's
+with its own PYTHONPATH, runs interleaved (before, after, after, before, ...) so that the machine's
 drift hits all alike.
 
     git worktree add /tmp/before <commit>
@@ -94,7 +94,9 @@ def main() -> int:
     rate: dict[str, list[float]] = {k: [] for k in trees}
     ises: dict[str, dict[str, float]] = {}
     for i in range(a.repeat):
-        for name, tree in trees.items():
+        # in turn first and last: a run right after another can run faster (bench_tick)
+        order = list(trees.items())
+        for name, tree in (order if i % 2 == 0 else order[::-1]):
             s, wait, ises[name] = lockstep_speed(tree)
             speed[name].append(s)
             r = batch_rate(tree)

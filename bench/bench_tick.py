@@ -131,8 +131,10 @@ def main() -> None:
     a = ap.parse_args()
     trees = [(name, Path(p)) for name, p in (t.split("=", 1) for t in a.tree)]
     runs: dict[str, list[list[float]]] = {name: [] for name, _ in trees}
-    for _ in range(a.repeat):  # interleaved: the machine's state changes over minutes
-        for name, path in trees:
+    for r in range(a.repeat):  # interleaved: the machine's state changes over minutes
+        # ... and in turn first and last: a run right after another ran faster here (every
+        # piece, the same code in both trees), so a fixed order favoured the tree after
+        for name, path in (trees if r % 2 == 0 else trees[::-1]):
             runs[name].append(tree_pieces(path, a.ticks))
     med = {name: [statistics.median(r[i] for r in rs) for i in range(len(PIECES))]
            for name, rs in runs.items()}

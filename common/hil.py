@@ -37,6 +37,7 @@ Inside the core the state is ENU/FLU with Euler ZYX (sim_plant.params X_* layout
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -122,7 +123,6 @@ _T_LPOS = compiled.TYPE_INDEX["LOCAL_POSITION_NED"]
 _T_HSQ = compiled.TYPE_INDEX["HIL_STATE_QUATERNION"]
 _T_SENSOR = compiled.TYPE_INDEX["HIL_SENSOR"]
 _T_GPS = compiled.TYPE_INDEX["HIL_GPS"]
-_N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")
 
 _quat = exact_twin(euler_to_quat_tuple)
 _body_rates = exact_twin(euler_rates_to_body_rates)
@@ -477,16 +477,15 @@ class PlantStep:
     pymavlink messages: what the FC takes of them (fc.vehicle.vehicle.Vehicle.on_step).
     A receiver that wants the messages gets them (:meth:`messages`)."""
 
-    __slots__ = ("data", "t_us", "x12", "sensor", "packets")
+    __slots__ = ("data", "t_us", "x12", "values")
     count = N_STEP_PACKETS  # the packets it stands for (the link's counters)
+    sensor_at = V_SENSOR  # where HIL_SENSOR's field values begin in ``values``
 
-    def __init__(self, data: bytes, t_us: int, x12: FloatArray, sensor: tuple[float, ...],
-                 packets: tuple[bytes, ...]) -> None:
+    def __init__(self, data: bytes, t_us: int, x12: FloatArray, values: FloatArray) -> None:
         self.data = data
         self.t_us = t_us
         self.x12 = x12  # the exact state (STATE64)
-        self.sensor = sensor  # HIL_SENSOR's field values in wire order
-        self.packets = packets  # STATE64, LOCAL_POSITION_NED, HIL_SENSOR, HIL_STATE_QUATERNION
+        self.values = values  # the step's value vector (V_* offsets)
 
     def get_type(self) -> str:
         return "PLANT_STEP"  # not a MAVLink message: loops that look for one pass it by
@@ -494,6 +493,30 @@ class PlantStep:
     def messages(self) -> list[Any]:
         """The datagram's four messages, as pymavlink parses them."""
         return link.parse_unsigned(self.data)
+
+    @property
+    def packets(self) -> StepPackets:
+        """Its packets in the log's order (STATE64, LOCAL_POSITION_NED, HIL_SENSOR,
+        HIL_STATE_QUATERNION), cut when they are read: the FC logs them after its send."""
+        return StepPackets(self.data)
+
+
+class StepPackets:
+    """A step datagram's packets in the log's order, cut from it when iterated: each
+    unsigned MAVLink 2 packet is its payload's length and PACKET_OVERHEAD bytes, and the
+    last ends the datagram (parse_step_into has checked both)."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def __iter__(self) -> Iterator[bytes]:
+        d, over = self.data, compiled.PACKET_OVERHEAD
+        e1 = d[1] + over  # HIL_SENSOR's end, then STATE64's and LOCAL_POSITION_NED's
+        e2 = e1 + d[e1 + 1] + over
+        e3 = e2 + d[e2 + 1] + over
+        return iter((d[e1:e2], d[e2:e3], d[:e1], d[e3:]))
 
 
 @exact_kernel
@@ -577,20 +600,14 @@ class StepDecoder:
 
     def __init__(self) -> None:
         self.scratch = np.zeros(compiled.PACKET_MAX, dtype=np.uint8)
-        self.values = np.empty(N_STEP_VALUES)
         self.ends = np.zeros(N_STEP_PACKETS, dtype=np.int64)
 
     def __call__(self, data: bytes) -> PlantStep | None:
         x12 = np.empty(N_RIGID)
+        values = np.empty(N_STEP_VALUES)  # the step's own: a batch of steps is read at once
         t_us = parse_step_into(np.frombuffer(data, dtype=np.uint8), len(data), compiled.LAYOUT,
-                               self.scratch, self.values, self.ends, x12)
-        if t_us < 0:
-            return None
-        e = self.ends.tolist()
-        sensor = tuple(self.values[V_SENSOR:V_SENSOR + _N_SENSOR_VALUES].tolist())
-        # the log's order (fc.vehicle.vehicle): STATE64, LOCAL_POSITION_NED, HIL_SENSOR, HIL
-        packets = (data[e[0]:e[1]], data[e[1]:e[2]], data[:e[0]], data[e[2]:e[3]])
-        return PlantStep(data, t_us, x12, sensor, packets)
+                               self.scratch, values, self.ends, x12)
+        return None if t_us < 0 else PlantStep(data, t_us, x12, values)
 
 
 def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home,

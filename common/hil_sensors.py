@@ -31,7 +31,7 @@ FloatArray = npt.NDArray[np.float64]
 
 _SENSOR_BITS = 0x1FFF  # the HIL_SENSOR fields_updated bits we send (no reset bit)
 _U16_MAX = 65535
-_N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")
+N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")  # HIL_SENSOR's values in wire order
 
 
 @exact_twin
@@ -57,7 +57,7 @@ def sensor_fields(meas: FloatArray, t_us: int, plane: LocalTangentPlane
     """The sensor messages of one state step from sample ``meas`` (common.measurements) at
     sim time ``t_us``, as (name, field values in wire order): HIL_SENSOR, then HIL_GPS if
     a fix is delivered with this sample."""
-    v = np.empty(_N_SENSOR_VALUES)
+    v = np.empty(N_SENSOR_VALUES)
     _sensor_values(np.ascontiguousarray(meas, dtype=np.float64), int(t_us), v)
     out: list[tuple[str, tuple[Any, ...]]] = [
         ("HIL_SENSOR", compiled.fields_from_values("HIL_SENSOR", v))]
@@ -112,23 +112,32 @@ def take_sensor(msg: Any, meas: FloatArray) -> bool:
 
 def take_sensor_values(v: Sequence[Any], meas: FloatArray) -> bool:
     """:func:`take_sensor` from HIL_SENSOR's field values in wire order (common.hil's
-    compiled step decodes them so)."""
-    t_us = v[0]
+    compiled step decodes them so): :func:`sensor_values_taken` run by Python."""
+    return bool(sensor_values_taken.py_func(v, 0, meas))
+
+
+@exact_twin
+def sensor_values_taken(v: Any, at: int, meas: FloatArray) -> bool:
+    """HIL_SENSOR's field values in wire order at ``v[at:]`` into sample ``meas`` (FRD ->
+    FLU): the IMU always, magnetometer and barometer only if flagged; ``M_UPDATED`` becomes
+    the message's bits. False (``meas`` unchanged) for a time stamp that is not a number of
+    microseconds a plant can send. Kernels call it compiled; Python, as its ``py_func``."""
+    t_us = v[at]
     if not 0 <= t_us < 2 ** 62:
         return False
-    flags = int(v[14]) & _SENSOR_BITS
+    flags = int(v[at + 14]) & _SENSOR_BITS
     meas[ms.M_T_S] = t_us * 1e-6
     if flags & 0x3F:
         a, g = ms.M_ACCEL, ms.M_GYRO
-        meas[a], meas[a + 1], meas[a + 2] = v[1], -v[2], -v[3]
-        meas[g], meas[g + 1], meas[g + 2] = v[4], -v[5], -v[6]
+        meas[a], meas[a + 1], meas[a + 2] = v[at + 1], -v[at + 2], -v[at + 3]
+        meas[g], meas[g + 1], meas[g + 2] = v[at + 4], -v[at + 5], -v[at + 6]
     if flags & 0x1C0:
         b = ms.M_MAG
-        meas[b], meas[b + 1], meas[b + 2] = v[7], -v[8], -v[9]
+        meas[b], meas[b + 1], meas[b + 2] = v[at + 7], -v[at + 8], -v[at + 9]
     if flags & 0x1E00:
-        meas[ms.M_BARO_PRESS_HPA] = v[10]
-        meas[ms.M_BARO_ALT_M] = v[12]
-        meas[ms.M_TEMP_C] = v[13]
+        meas[ms.M_BARO_PRESS_HPA] = v[at + 10]
+        meas[ms.M_BARO_ALT_M] = v[at + 12]
+        meas[ms.M_TEMP_C] = v[at + 13]
     meas[ms.M_UPDATED] = float(flags)
     return True
 

@@ -166,18 +166,21 @@ def _check_compiled(datagram: bytes, alone: list[Any] | None, home: Home) -> Non
             f"StepDecoder took {_signature(alone or [])}"
         sensor, s64, _, hil = alone
         assert step.t_us == hil.time_usec == sensor.time_usec == s64.time_usec
-        assert repr(step.sensor) == repr(tuple(float(getattr(sensor, f))
-                                               for f in sensor.ordered_fieldnames))
+        values = step.values[step.sensor_at:step.sensor_at + len(sensor.ordered_fieldnames)]
+        assert repr(tuple(values.tolist())) == repr(tuple(float(getattr(sensor, f))
+                                                          for f in sensor.ordered_fieldnames))
         assert np.array_equal(step.x12, exact_state(s64))
         fast, slow = OnPlant(home), OnPlant(home)
         closed = [slow.vehicle.on_plant(m, 1.0) for m in alone]
         assert fast.vehicle.on_plant(step, 1.0) == any(closed)
+        if fast.vehicle.sample_after_send is not None:  # its tick's send would take it
+            fast.vehicle.take_sample_after_send()
         for a, b in ((fast.vehicle.flight.x, slow.vehicle.flight.x),
                      (fast.vehicle.estimation.meas, slow.vehicle.estimation.meas),
                      (fast.vehicle.estimation.est, slow.vehicle.estimation.est),
                      (fast.vehicle.estimation.book, slow.vehicle.estimation.book)):
             assert np.array_equal(a, b, equal_nan=True)
-        assert fast.vehicle.state_bufs == tuple(bytes(b) for b in slow.vehicle.state_bufs)
+        assert tuple(fast.vehicle.state_bufs) == tuple(bytes(b) for b in slow.vehicle.state_bufs)
     act = ActuatorDecoder()(datagram)
     if act is not None:
         assert alone is not None and [m.get_type() for m in alone] == ["HIL_ACTUATOR_CONTROLS"]

@@ -39,6 +39,7 @@ _SIGNED = np.array([0, 0, 0, 1, 0, 1, 0, 1, 0, 1], dtype=np.int64)
 _HEADER_LEN = 10  # MAVLink 2, unsigned
 _CRC_LEN = 2
 PACKET_MAX = _HEADER_LEN + 255 + _CRC_LEN
+PACKET_OVERHEAD = _HEADER_LEN + _CRC_LEN  # an unsigned packet's bytes besides its payload
 
 # LAYOUT columns: id, CRC_EXTRA, payload size, number of values, then (kind, offset) pairs.
 L_ID, L_CRC_EXTRA, L_SIZE, L_VALUES, L_SLOTS = 0, 1, 2, 3, 4

@@ -19,8 +19,10 @@ import numpy as np
 import numpy.typing as npt
 
 from common import measurements as ms
+from common.hil_sensors import sensor_values_taken
 from common.jit import exact_kernel
 from fc.core import ekf_math as em
+from fc.core.estimator import estimator_update
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -83,6 +85,21 @@ def book_sample(meas: FloatArray, est: FloatArray, book: FloatArray,
         _track_rest(meas, t_s, book, const)
     latch_convergence(est, book)
     _filter_ratios(est, t_s, book, const[C_RATIO_TAU_S])
+
+
+@exact_kernel
+def estimate_step(v: FloatArray, at: int, meas: FloatArray, est: FloatArray,
+                  cfg: FloatArray, x12: FloatArray, book: FloatArray,
+                  const: FloatArray) -> bool:
+    """One step's HIL_SENSOR field values (``v[at:]``, wire order) taken into sample
+    ``meas``, the filter run on it (fc.core.estimator.estimator_update, into ``x12``) and
+    the sample kept in ``book``: what fc.vehicle.estimation does with a step of our plant,
+    in one call. False: a time stamp no plant sends (nothing changed)."""
+    if not sensor_values_taken(v, at, meas):
+        return False
+    estimator_update(est, meas, cfg, x12)
+    book_sample(meas, est, book, const)
+    return True
 
 
 @exact_kernel

@@ -19,7 +19,6 @@ station sees is the same; a change of EKF2_EN takes effect at the next arm, neve
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -28,7 +27,7 @@ import numpy.typing as npt
 from common import mavlink as ml
 from common import measurements as ms
 from common.frames import LocalTangentPlane
-from common.hil_sensors import take_gps, take_sensor, take_sensor_values
+from common.hil_sensors import N_SENSOR_VALUES, take_gps, take_sensor
 from fc.core import estimator as ekf
 from fc.core import sample_book as sb
 from fc.core.config import estimator_config_from_params
@@ -102,6 +101,8 @@ class Estimation:
         ekf.estimator_update(est, self.meas.copy(), self.cfg.copy(), self.x12.copy())
         sb.book_sample(self.meas.copy(), est, self.book.copy(), _BOOK_CONST)
         sb.latch_convergence(est, self.book.copy())
+        sb.estimate_step(np.zeros(N_SENSOR_VALUES), 0, self.meas.copy(), est,
+                         self.cfg.copy(), self.x12.copy(), self.book.copy(), _BOOK_CONST)
 
     # --- the step ------------------------------------------------------------------------
     def take(self, sensor: Any | None, gps: list[Any]) -> bool:
@@ -115,13 +116,16 @@ class Estimation:
                 self.bad_messages += 1
         return self._step()
 
-    def take_values(self, sensor: Sequence[Any]) -> bool:
-        """:meth:`take` of a step with a HIL_SENSOR (its field values in wire order: our
-        plant's compiled step, common.hil.PlantStep) and no GPS fix."""
-        if not take_sensor_values(sensor, self.meas):
+    def take_step(self, values: FloatArray, at: int) -> bool:
+        """:meth:`take` of a step with a HIL_SENSOR (its field values in wire order at
+        ``values[at:]``: our plant's compiled step, common.hil.PlantStep) and no GPS fix:
+        the sample, the filter and the book in one call (fc.core.sample_book)."""
+        if not sb.estimate_step(values, at, self.meas, self.est, self.cfg, self.x12, self.book,
+                                _BOOK_CONST):
             self.bad_messages += 1
             return False
-        return self._step()
+        self.samples += 1
+        return True
 
     def _step(self) -> bool:
         ekf.estimator_update(self.est, self.meas, self.cfg, self.x12)

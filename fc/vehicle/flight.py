@@ -53,13 +53,19 @@ from fc.core.guidance import (
 )
 from fc.core.mission_nav import nav_items
 from fc.core.shaping import Shaper
+from fc.core.tick import (
+    BAT_CONSUMED_MAH,
+    BAT_CURRENT_A,
+    battery_update,
+    grounded,
+    new_battery_state,
+    plan_tick,
+)
 from fc.vehicle.params import ParamRegistry
 from missions.model import Mission
 
 FloatArray = npt.NDArray[np.float64]
 
-LANDED_Z_M = 0.05
-LANDED_VZ_MPS = 0.15
 STALE_THRUST_FRAC = 0.9
 """Blind descent (plant state stale): the share of the model's hover thrust it commands."""
 
@@ -70,7 +76,8 @@ class Battery:
     falls linearly with the charge used. Not a plant output: the FC's own estimate, so
     ground stations get an honest "simulated" battery rather than none.
 
-    current_a = idle_a + load_a * sum((omega_i / omega_max)^2); charge in mAh.
+    current_a = idle_a + load_a * sum((omega_i / omega_max)^2); charge in mAh. Its state
+    (charge used, current) is an array the tick's kernel keeps (fc.core.tick BAT_*).
     """
 
     capacity_mah: float = 5000.0
@@ -78,14 +85,23 @@ class Battery:
     empty_v: float = 13.6
     idle_a: float = 0.4
     load_a: float = 12.0
-    consumed_mah: float = 0.0
-    current_a: float = 0.4
+    state: FloatArray = field(init=False)
 
-    def update(self, dt_s: float, omega_radps: FloatArray, omega_max_radps: float) -> None:
-        a, b, c, d = omega_radps.tolist()  # the sum as sum() adds it, without a generator
-        load = (a * a + b * b + c * c + d * d) / (omega_max_radps * omega_max_radps)
-        self.current_a = self.idle_a + self.load_a * load
-        self.consumed_mah += self.current_a * dt_s / 3.6
+    def __post_init__(self) -> None:
+        self.state = new_battery_state(self.idle_a)
+
+    def update(self, dt_s: float, out: FloatArray, omega_max_radps: float) -> None:
+        """One tick on the rotor speeds of the controller's outputs ``out`` (O_OMEGA)."""
+        battery_update(self.state, self.idle_a, self.load_a, dt_s, out, O_OMEGA,
+                       omega_max_radps)
+
+    @property
+    def consumed_mah(self) -> float:
+        return float(self.state[BAT_CONSUMED_MAH])
+
+    @property
+    def current_a(self) -> float:
+        return float(self.state[BAT_CURRENT_A])
 
     @property
     def remaining_frac(self) -> float:
@@ -598,6 +614,11 @@ class Flight:
                           new_controller_state(), out)
         attitude_update(self.gains, self.cfg.copy(), AttitudeTarget().att, self.x.copy(),
                         new_controller_state(), out)
+        b = self.battery
+        plan_tick(self.table, 0.0, ref, self.gains, self.cfg.copy(), self.x.copy(),
+                  new_controller_state(), out, b.state.copy(), b.idle_a, b.load_a, 0.002,
+                  self.omega_max)
+        battery_update(b.state.copy(), b.idle_a, b.load_a, 0.002, out, O_OMEGA, self.omega_max)
 
     # --- the tick -----------------------------------------------------------------------------
     def set_state(self, x12: FloatArray, t_s: float) -> None:
@@ -635,22 +656,28 @@ class Flight:
     def grounded(self, x: npt.NDArray[np.float64] | None = None) -> bool:
         """The state taken (or ``x``) is on the ground: below LANDED_Z_M, hardly moving
         vertically."""
-        x = self.x if x is None else x
-        return float(x[X_Z]) < LANDED_Z_M and abs(float(x[X_DZ])) < LANDED_VZ_MPS
+        return bool(grounded.py_func(self.x if x is None else x))
 
     def tick(self) -> Events:
         """Run the controller on the latest state; returns what to report."""
         ev = Events()
-        self.on_ground = self.grounded()
         if not self.armed:
+            self.on_ground = self.grounded()
             self.out[:] = 0.0
             reference_at(self.table, self.t_s, self.ref)
             return ev
-        if self.source is Source.ATTITUDE:
-            self._attitude_control()
+        if self.source is Source.PLAN:  # the common case, in one call (fc.core.tick)
+            b = self.battery
+            self.on_ground = plan_tick(self.table, self.t_s, self.ref, self.gains, self.cfg,
+                                       self.x, self.cstate, self.out, b.state, b.idle_a,
+                                       b.load_a, self.dt_s, self.omega_max)
         else:
-            self._position_control()
-        self.battery.update(self.dt_s, self.out[O_OMEGA:O_OMEGA + 4], self.omega_max)
+            self.on_ground = self.grounded()
+            if self.source is Source.ATTITUDE:
+                self._attitude_control()
+            else:
+                self._position_control()
+            self.battery.update(self.dt_s, self.out, self.omega_max)
         self._plan_progress(ev)
         self._detect_landing(ev)
         return ev

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import collections
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -196,7 +196,10 @@ class Vehicle:
         self.bad_states = 0
         self.stale_states = 0
         self.skipped_samples = 0  # a simulator's samples left unanswered (fc.process)
-        self.state_bufs: tuple[Any, ...] = ()
+        self.state_bufs: Iterable[Any] = ()  # the step's packets, for the log
+        # Flying the truth, a step's sample waits here for the filter until the tick has
+        # sent its rotor commands (on_step): nothing before the send reads the filter then.
+        self.sample_after_send: PlantStep | None = None
         self.last_actuator = b""
         self.actuator_buf = np.zeros(PACKET_MAX, dtype=np.uint8)  # the compiled packet's
         self.actuator_values = np.empty(N_ACTUATOR_VALUES)
@@ -358,6 +361,8 @@ class Vehicle:
     # --- plant -------------------------------------------------------------------------
     def on_plant(self, msg: Any, now_wall_s: float) -> bool:
         """Take one plant message; True if it closed a state step (a tick is due)."""
+        if self.sample_after_send is not None:  # its tick did not run (fc.process)
+            self.take_sample_after_send()
         if type(msg) is PlantStep:
             return self.on_step(msg, now_wall_s)
         hil = self.assembler.take(msg)
@@ -394,7 +399,10 @@ class Vehicle:
             return closed
         if not self._fresh(step.t_us, now_wall_s):
             return False
-        self.estimation.take_values(step.sensor)
+        if self.estimation.use_ekf or self.failsafes.crash.active:
+            self.estimation.take_step(step.values, step.sensor_at)
+        else:  # the filter is not flown, nor (no crash) read by a failsafe before the send
+            self.sample_after_send = step
         self._fly(step.x12, step.t_us, now_wall_s, None, step.x12, step.packets)
         return True
 
@@ -420,7 +428,7 @@ class Vehicle:
         return True
 
     def _fly(self, x12: Any, t_us: int, now_wall_s: float, crash: str | None,
-             crash_truth: Any, packets: tuple[Any, ...]) -> None:
+             crash_truth: Any, packets: Iterable[Any]) -> None:
         """The step's state taken (the estimator has had its sensors): the state flown, the
         failsafes told, and the step's packets kept for the log."""
         est = self.estimation
@@ -491,8 +499,10 @@ class Vehicle:
         """One control tick on the state just taken: failsafes, controller, rotor commands
         to the plant, the log record, and what the tick has to report."""
         self.wall_s = now_wall_s
-        texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude() \
-            + self.failsafes.check_crash_rest(self.estimation, self.flight.t_s)
+        texts = self.failsafes.check_offboard(now_wall_s) + self.failsafes.check_attitude()
+        if self.sample_after_send is not None and self.failsafes.crash.active:
+            self.take_sample_after_send()  # a crash just now: the rest check reads the filter
+        texts += self.failsafes.check_crash_rest(self.estimation, self.flight.t_s)
         blind, est_texts = self.failsafes.check_estimate(self.estimation, self.flight.t_s)
         texts += est_texts
         if blind:  # no attitude estimate: the controller is not run (flight.py, failsafes)
@@ -505,9 +515,17 @@ class Vehicle:
         if fence:
             ev.texts.extend(fence)
         self.send_actuator(not self.realtime)
+        if self.sample_after_send is not None:
+            self.take_sample_after_send()
         self.ticks += 1
         self.log_tick()
         self.report(ev)
+
+    def take_sample_after_send(self) -> None:
+        """The filter on the sample :meth:`on_step` kept for after the send."""
+        step, self.sample_after_send = self.sample_after_send, None
+        assert step is not None
+        self.estimation.take_step(step.values, step.sensor_at)
 
     def stale_tick(self, now_wall_s: float) -> None:
         """Real time, armed, a clock tick without new state (fc.vehicle.failsafes)."""

@@ -42,7 +42,8 @@ from fc.core.guidance import (
     NavItem,
     plan_mission,
 )
-from fc.vehicle.flight import LANDED_VZ_MPS, LANDED_Z_M, Flight, Source
+from fc.core.tick import LANDED_VZ_MPS, LANDED_Z_M
+from fc.vehicle.flight import Flight, Source
 from groundstation.tuning.onplant import OnSensors
 from groundstation.tuning.rollout import TR_REF, TR_X
 from groundstation.tuning.scenarios import Scenario
