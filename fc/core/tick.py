@@ -32,7 +32,6 @@ LANDED_Z_M = 0.05
 LANDED_VZ_MPS = 0.15
 
 
-
 def new_battery_state(idle_a: float) -> FloatArray:
     """A full pack at rest: no charge used, the idle current flowing."""
     b = np.zeros(N_BATTERY)
