@@ -266,9 +266,14 @@ def step_packets_into(out: Any, layout: Any, x: FloatArray, t_us: int, geo: Floa
     return int(at)
 
 
-def step_packet_count(exact: bool, with_gps: bool) -> int:
-    """How many packets :func:`step_packets_into` frames."""
+@exact_twin
+def step_packets_framed(exact: bool, with_gps: bool) -> int:
+    """How many packets :func:`step_packets_into` frames (kernels call it compiled; Python,
+    as :func:`step_packet_count`)."""
     return (3 if exact else 2) + (2 if with_gps else 1)
+
+
+step_packet_count = step_packets_framed.py_func
 
 
 NO_FIX = np.zeros(compiled.n_values("HIL_GPS"))

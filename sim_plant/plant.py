@@ -58,6 +58,7 @@ from common.mavlink.compiled import LAYOUT
 from common.measurements import new_measurement
 from common.parameters import SPEC_BY_NAME
 from common.state_layout import X_X, X_Y
+from sim_plant.burst import STOP_FRAMED, STOP_STEP, BurstEnd, LockstepBurst
 from sim_plant.crash import (
     CRASH_NONE,
     CRASH_NONFINITE,
@@ -86,6 +87,7 @@ RESEND_S = 0.005
 an FC's answer takes, bench/RESULTS.md); a lost datagram (either way) costs this much, and a
 resend the FC has already answered is answered again without a second tick."""
 PAUSED_RESEND_S = 0.05
+LOCKSTEP_LOOPS = ("compiled", "python")
 FC_SILENT_S = 0.5
 """A hello from another address is taken only after the FC has been silent this long."""
 
@@ -170,6 +172,7 @@ class Plant:
                        NO_FIX, self.exact, self.sensor_last, 0, 1, PLANT_COMPID,
                        self.step_values.copy())
         warm_plant_kernels()
+        LockstepBurst(0.0, 0.0).warm_up(self)
 
     def _sample(self) -> None:
         """The sensors' sample of the state now (once per step: a resent state is the same)."""
@@ -237,12 +240,18 @@ class Plant:
                              self.sstate, self.srng, self.meas, self.step_buf, LAYOUT,
                              self.t_us, self.plane.geo, NO_FIX, self.exact, self.sensor_last,
                              seq, sysid, compid, self.step_values)
+        buf = self.finish_step(end)
+        return None if buf is None else (buf, step_packet_count(self.exact, False))
+
+    def finish_step(self, end: int) -> bytes | None:
+        """After the compiled step (sim_plant.step's end code): the datagram it framed, or
+        None (then :meth:`packets` frames it at the send)."""
         if end >= 0:
-            return self.step_buf[:end].tobytes(), step_packet_count(self.exact, False)
+            return self.step_buf[:end].tobytes()
         if end <= CRASHED:  # as advance: the crash, then the sample of where it lies
             self._crashed(CRASHED - end)
             self._sample()
-        return None  # GPS_DUE, DECLINED: sampled; packets() frames it at the send
+        return None  # GPS_DUE, DECLINED: sampled
 
     def _start_step(self) -> float:
         """Sim time moves on a state period (the wind with it); the period's start (s)."""
@@ -365,6 +374,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="Dryden turbulence: off, light, moderate, severe or sigma_w (m/s)")
     ap.add_argument("--fault", action="append", default=[], metavar="KIND@T[:D]",
                     help="inject a sensor fault (sim_plant.faults): " + ", ".join(FAULT_KINDS))
+    ap.add_argument("--lockstep-loop", default="compiled", choices=LOCKSTEP_LOOPS,
+                    help="lockstep on UDP: compiled (default): plain ticks in one compiled "
+                         "call (sim_plant.burst); python: every tick in Python, the same "
+                         "flight, for comparison")
     add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)",
                        "lockstep: poll for the FC's answer this long before sleeping, for a "
                        "plant with a CPU of its own")
@@ -455,6 +468,8 @@ def run(argv: list[str] | None = None) -> int:
     if a.listen is not None:
         plant.sensor_last = True
         return _serve_tcp(plant, a, stop)
+    spin_s = a.spin_us * 1e-6
+    burst = LockstepBurst(spin_s, RESEND_S) if a.lockstep_loop == "compiled" else None
     with link.UdpLink(bind=(a.host, a.port), sysid=1, compid=PLANT_COMPID) as sock:
         sock.decode_datagrams_with(ActuatorDecoder())  # the rotor commands in one compiled call
         print(f"READY port={sock.port}", flush=True)
@@ -468,8 +483,7 @@ def run(argv: list[str] | None = None) -> int:
         print(f"plant: FC at {fc_addr[0]}:{fc_addr[1]}", file=sys.stderr, flush=True)
         if a.realtime:
             return _realtime(plant, sock, fc_addr, stop, a.max_sim_s)
-        return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s, _pacer(a),
-                         a.spin_us * 1e-6)
+        return _lockstep(plant, sock, fc_addr, stop, a.max_sim_s, _pacer(a), spin_s, burst)
 
 
 def _serve_tcp(plant: Plant, a: argparse.Namespace, stop: dict[str, bool]) -> int:
@@ -573,56 +587,105 @@ class LockstepPacer:
 
 def _lockstep(plant: Plant, sock: link.UdpLink | link.TcpLink, fc_addr: tuple[str, int],
               stop: dict[str, bool], max_sim_s: float, pacer: LockstepPacer,
-              spin_s: float = 0.0) -> int:
-    last_answer = time.monotonic()
+              spin_s: float = 0.0, burst: LockstepBurst | None = None) -> int:
+    loop = _Wait(fc_addr, spin_s, burst, max_sim_s)
     framed: bytes | None = None  # the next state's datagram, framed with the step
     while not stop["flag"] and plant.k * plant.dt <= max_sim_s:
-        t_us = plant.t_us
-        if plant.hold_at_us is not None and t_us >= plant.hold_at_us:
+        if plant.hold_at_us is not None and plant.t_us >= plant.hold_at_us:
             plant.hold_at_us = None  # once: this state is answered, then time holds here
             plant.paused = True
-        _send_state(plant, sock, fc_addr, framed)
+        _send_state(plant, sock, loop.fc_addr, framed)
         framed = None  # sent once: a resend is framed again (a sequence number of its own)
-        sent = time.monotonic()
-        answered = False
+        loop.sent = time.monotonic()
+        stepped = loop.answer(plant, sock, stop, pacer)
+        if stepped is None:
+            break
+        # The burst stepped and framed (or declined to) itself; else the answer is taken.
+        framed = stepped.framed if isinstance(stepped, BurstEnd) else \
+            plant.advance_framed(sock)
+        pacer.wait(plant)
+    print(f"plant: lockstep ticks: {loop.burst_ticks} in the compiled loop ({loop.bursts} "
+          f"calls), {loop.python_ticks} in Python", file=sys.stderr, flush=True)
+    return 0
+
+
+class _Wait:
+    """The lockstep loop's wait for the FC's answer, and what it remembers across ticks:
+    the FC's address (an FC restarted on a new port moves it), when the state was sent and
+    when the FC last answered."""
+
+    def __init__(self, fc_addr: tuple[str, int], spin_s: float, burst: LockstepBurst | None,
+                 max_sim_s: float) -> None:
+        self.fc_addr, self.spin_s, self.burst, self.max_sim_s = fc_addr, spin_s, burst, max_sim_s
+        self.sent = self.last_answer = time.monotonic()
+        self.bursts = self.burst_ticks = self.python_ticks = 0
+
+    def answer(self, plant: Plant, sock: link.UdpLink | link.TcpLink, stop: dict[str, bool],
+               pacer: LockstepPacer) -> BurstEnd | bool | None:
+        """Wait for the answer to the state at sim time now (resending it when it is late,
+        serving pause and reset): True once taken (the caller steps), a BurstEnd when a
+        burst ran on to a step of its own (sim_plant.burst), None if stopped first."""
+        t_us, answered = plant.t_us, False
         while not (answered and not plant.paused) and not stop["flag"]:
             # Wait for the answer: poll first if asked (a plant and FC on CPUs of their
             # own), then block in select (bench/RESULTS.md). Paused, the same state is
             # resent now and then so the FC knows the plant is alive.
-            for msg, addr in sock.recv(PAUSED_RESEND_S if plant.paused else RESEND_S,
-                                       limit=1, spin_s=0.0 if plant.paused else spin_s):
-                addr = _udp(addr)
-                if _control_message(plant, sock, msg, addr):
+            got = self._burst(plant, sock, pacer) if not answered else None
+            if got is not None and got.why in (STOP_FRAMED, STOP_STEP):
+                return got
+            if got is not None and got.ticks:
+                t_us = plant.t_us  # the burst answered states up to this one's
+            msgs = got.foreign if got is not None else sock.recv(
+                PAUSED_RESEND_S if plant.paused else RESEND_S, limit=1,
+                spin_s=0.0 if plant.paused else self.spin_s)
+            for msg, addr in msgs:
+                if _control_message(plant, sock, msg, _udp(addr)):
                     if plant.k == 0:  # reset: the state to answer is the start state
                         t_us = plant.t_us
                         pacer.restart(0.0, reset=True)
                     continue
-                if msg.get_type() == "HEARTBEAT" and addr != fc_addr and \
-                        time.monotonic() - last_answer > FC_SILENT_S:
-                    # The FC went silent and one (re)started on a new port says hello:
-                    # state goes there now. While the FC answers, a hello is ignored.
-                    fc_addr = addr
-                    _send_state(plant, sock, fc_addr)
-                    sent = time.monotonic()
-                elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == t_us:
-                    # Only an answer to the state just sent moves the FC's address (an FC
-                    # restarted on a new port); any other actuator message is ignored, so a
-                    # stray or hostile sender cannot take the link over.
-                    fc_addr = addr
-                    plant.command(msg)
-                    answered = True
-                    last_answer = time.monotonic()
+                answered = self._take(plant, sock, msg, _udp(addr), t_us) or answered
             wait = PAUSED_RESEND_S if plant.paused else RESEND_S
-            if (not answered or plant.paused) and time.monotonic() - sent > wait:
-                _send_state(plant, sock, fc_addr)
-                sent = time.monotonic()
+            if (not answered or plant.paused) and time.monotonic() - self.sent > wait:
+                _send_state(plant, sock, self.fc_addr)
+                self.sent = time.monotonic()
             if plant.paused:
                 pacer.restart(plant.k * plant.dt)
-        if not answered:
-            break
-        framed = plant.advance_framed(sock)
-        pacer.wait(plant)
-    return 0
+        return True if answered else None
+
+    def _burst(self, plant: Plant, sock: link.UdpLink | link.TcpLink,
+               pacer: LockstepPacer) -> BurstEnd | None:
+        """Plain ticks in one compiled call, where they are plain (sim_plant.burst)."""
+        if self.burst is None or not isinstance(sock, link.UdpLink) or \
+                not LockstepBurst.plain(plant, sock, pacer.speed is not None):
+            return None
+        got = self.burst.run(plant, sock, self.fc_addr, self.sent, self.max_sim_s)
+        if got is not None and got.ticks:
+            self.sent, self.last_answer = got.sent_s, time.monotonic()
+            self.bursts += 1
+            self.burst_ticks += got.ticks
+        return got
+
+    def _take(self, plant: Plant, sock: link.UdpLink | link.TcpLink, msg: Any,
+              addr: tuple[str, int], t_us: int) -> bool:
+        """One message while waiting: True if it is the answer to the state at ``t_us``."""
+        if msg.get_type() == "HEARTBEAT" and addr != self.fc_addr and \
+                time.monotonic() - self.last_answer > FC_SILENT_S:
+            # The FC went silent and one (re)started on a new port says hello: state goes
+            # there now. While the FC answers, a hello is ignored.
+            self.fc_addr = addr
+            _send_state(plant, sock, self.fc_addr)
+            self.sent = time.monotonic()
+        elif msg.get_type() == "HIL_ACTUATOR_CONTROLS" and msg.time_usec == t_us:
+            # Only an answer to the state just sent moves the FC's address (an FC restarted
+            # on a new port); any other actuator message is ignored, so a stray or hostile
+            # sender cannot take the link over.
+            self.fc_addr = addr
+            plant.command(msg)
+            self.last_answer = time.monotonic()
+            self.python_ticks += 1
+            return True
+        return False
 
 
 def _realtime(plant: Plant, sock: link.UdpLink, fc_addr: tuple[str, int], stop: dict[str, bool],

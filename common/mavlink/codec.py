@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeAlias
+from typing import Any, TypeAlias, TypeVar
 
 from common.mavlink.dialect import mavlink
 
@@ -27,6 +27,8 @@ log = logging.getLogger("common.mavlink")
 
 __all__ = ["Codec", "LinkStats", "MavMessage", "crc_extra", "mavlink", "message_from_fields",
            "signing_timestamp_now"]
+
+T = TypeVar("T")
 
 MavMessage: TypeAlias = Any
 """A pymavlink message object (``mavlink.MAVLink_message``); typed Any because every message
@@ -217,16 +219,23 @@ class Codec:
         ``frame(seq, sysid, compid)`` gives their bytes and how many they are, from sequence
         number ``seq`` on, or None where the kernel declines. None also on a signed link:
         the caller then packs by :meth:`pack_fields`."""
+        return self.framed_by(frame)
+
+    def framed_by(self, run: Callable[[int, int, int], tuple[T, int] | None]) -> T | None:
+        """What a compiled kernel that frames packets itself gives: ``run(seq, sysid,
+        compid)`` frames from sequence number ``seq`` on and gives its result and how many
+        packets it framed (the sequence moves on by that many), or None. None, not run, on a
+        signed link."""
         with self._lock:
             if not self._fast():
                 return None
             mav = self.mav
-            got = frame(mav.seq, mav.srcSystem, mav.srcComponent)
+            got = run(mav.seq, mav.srcSystem, mav.srcComponent)
             if got is None:
                 return None
-            buf, n = got
+            result, n = got
             mav.seq = (mav.seq + n) % 256
-        return buf
+        return result
 
     def _frame(self, lay: _FastLayout, payload: bytes) -> bytes:
         payload = payload.rstrip(b"\0") or b"\0"

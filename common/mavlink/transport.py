@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 from common.errors import LinkError
-from common.mavlink.codec import Codec, LinkStats, MavMessage
+from common.mavlink.codec import Codec, LinkStats, MavMessage, T
 from common.mavlink.tlog import TlogWriter
 
 log = logging.getLogger("common.mavlink")  # one logger for the package (codec.py)
@@ -150,6 +150,10 @@ class UdpLink:
         """See :meth:`Codec.pack_compiled`."""
         return self._codec.pack_compiled(frame)
 
+    def framed_by(self, run: Callable[[int, int, int], tuple[T, int] | None]) -> T | None:
+        """See :meth:`Codec.framed_by`."""
+        return self._codec.framed_by(run)
+
     def decode_datagrams_with(self, decoder: Callable[[bytes], Any]) -> None:
         """Give each datagram to ``decoder`` first (common.hil.StepDecoder): what it returns
         (not None) is received instead of the datagram's messages. Not on a logged link:
@@ -209,15 +213,45 @@ class UdpLink:
                 self.stats.socket_errors += 1
                 log.debug("recvfrom: %s", exc)
                 continue
-            self.last_source = addr  # judged by the signing policy, which names it
-            msgs = self._codec.parse_datagram(data)
-            if msgs:
-                self._remember(addr)
-            for m in msgs:
-                if self.tlog is not None:
-                    self.tlog.write_packet(bytes(m.get_msgbuf()))
-                out.append((m, addr))
+            self._take(data, addr, out)
         return out
+
+    def checked_address(self, addr: tuple[str, int]) -> tuple[str, int]:
+        """``addr`` if this link may send to it (loopback only), else LinkError."""
+        return _check_loopback(addr)
+
+    def count_burst(self, datagrams_in: int, bytes_in: int, datagrams_out: int, bytes_out: int,
+                    send_errors: int, peer: tuple[str, int]) -> None:
+        """What a compiled loop did on this link's socket (sim_plant.burst): the counters as
+        :meth:`recv` and :meth:`send_packets_to` would have left them, one packet a
+        datagram, ``peer`` heard from if it sent any."""
+        st = self.stats
+        st.packets_in += datagrams_in
+        st.bytes_in += bytes_in
+        st.packets_out += datagrams_out
+        st.bytes_out += bytes_out
+        st.send_errors += send_errors
+        if datagrams_in:
+            self.last_source = peer
+            self._remember(peer)
+
+    def take_datagram(self, data: bytes, addr: tuple[str, int]) -> list[tuple[MavMessage, Addr]]:
+        """The messages of one datagram read from the socket, taken as :meth:`recv` takes
+        them (a compiled loop that read it hands it over here: sim_plant.burst)."""
+        out: list[tuple[MavMessage, Addr]] = []
+        self._take(data, addr, out)
+        return out
+
+    def _take(self, data: bytes, addr: tuple[str, int], out: list[tuple[MavMessage, Addr]]
+              ) -> None:
+        self.last_source = addr  # judged by the signing policy, which names it
+        msgs = self._codec.parse_datagram(data)
+        if msgs:
+            self._remember(addr)
+        for m in msgs:
+            if self.tlog is not None:
+                self.tlog.write_packet(bytes(m.get_msgbuf()))
+            out.append((m, addr))
 
     def _remember(self, addr: tuple[str, int]) -> None:
         self.peers[addr] = time.monotonic()
