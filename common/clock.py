@@ -121,12 +121,19 @@ def rt_priority_problem(priority: int, what: str = "--rt-priority") -> str | Non
     return f"{what} {priority}: expected 1..{RT_PRIORITY_MAX} (0 = normal scheduling)"
 
 
+LOCKSTEP_LOOPS = ("compiled", "python")
+
+
 def add_loop_arguments(ap: Any, rt_help: str, spin_help: str) -> None:
     """``--rt-priority`` and ``--spin-us`` of a process with a loop (the plant, the FC);
     :func:`check_loop_arguments` checks them after parsing."""
     ap.add_argument("--rt-priority", type=int, default=0, help=rt_help)
     ap.add_argument("--spin-us", type=float, default=0.0,
                     help=f"{spin_help} (0..{SPIN_US_MAX:g} us; default 0)")
+    ap.add_argument("--lockstep-loop", default="compiled", choices=LOCKSTEP_LOOPS,
+                    help="lockstep on UDP: compiled (default): plain ticks in one compiled "
+                         "call (sim_plant.burst, fc.vehicle.burst); python: every tick in "
+                         "Python, the same flight, for comparison")
 
 
 def check_loop_arguments(ap: Any, a: Any) -> None:

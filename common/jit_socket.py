@@ -110,6 +110,19 @@ def _poll_in(typingctx: Any, fd: Any, timeout_ms: Any) -> Any:
 
 
 @intrinsic
+def _poll(typingctx: Any, pollfds: Any, n: Any, timeout_ms: Any) -> Any:
+    """poll(pollfds, n, timeout_ms) on an int32 array of struct pollfd (POLLFD_INTS each)."""
+    sig = types.int64(pollfds, n, timeout_ms)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        fn = _libc(builder, "poll", _I32, [_I8P, _I64, _I32])
+        got = builder.call(fn, [_data(context, builder, signature.args[0], args[0]), args[1],
+                                builder.trunc(args[2], _I32)])
+        return builder.sext(got, _I64)
+    return sig, codegen
+
+
+@intrinsic
 def _monotonic_ns(typingctx: Any) -> Any:
     """clock_gettime(CLOCK_MONOTONIC) in ns: time.monotonic's clock."""
     sig = types.int64()
@@ -159,6 +172,34 @@ def wait_readable(fd: int, timeout_ns: int) -> int:
     ms = (timeout_ns + 999_999) // 1_000_000
     got = _poll_in(fd, ms if ms > 0 else 0)
     return int(got) if got >= 0 else -int(_errno())
+
+
+POLLFD_INTS = 2  # struct pollfd as int32s: fd; events | revents << 16 (little-endian)
+
+
+def pollfds_of(fds: list[int]) -> npt.NDArray[np.int32]:
+    """The struct pollfd array of :func:`wait_any_readable` for these descriptors."""
+    out = np.zeros(POLLFD_INTS * len(fds), dtype=np.int32)
+    out[0::POLLFD_INTS] = fds
+    return out
+
+
+@exact_function
+def wait_any_readable(pollfds: Any, timeout_ns: int) -> int:
+    """Sleep until one of the descriptors of ``pollfds`` (:func:`pollfds_of`) has input or
+    ``timeout_ns`` has passed (whole ms, rounded up): the index of the first ready, -1
+    timed out, or -errno - 1 (a signal: -EINTR - 1)."""
+    n = pollfds.size // POLLFD_INTS
+    for i in range(n):
+        pollfds[POLLFD_INTS * i + 1] = POLLIN  # events; revents cleared
+    ms = (timeout_ns + 999_999) // 1_000_000
+    got = _poll(pollfds, n, ms if ms > 0 else 0)
+    if got < 0:
+        return -int(_errno()) - 1
+    for i in range(n):
+        if (pollfds[POLLFD_INTS * i + 1] >> 16) & 0xFFFF:
+            return i
+    return -1
 
 
 @exact_function

@@ -67,6 +67,7 @@ from common.mavlink.transport import MultiLink
 from common.memory import release_freed_heap
 from common.telemetry import fc_options
 from fc import telemetry
+from fc.vehicle.burst import FcBurst
 from fc.vehicle.failsafes import LockstepLoss
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
@@ -313,6 +314,7 @@ class FcProcess:
         self.clock = FixedRateClock(1.0 / registry.get("CTRL_RATE_HZ")) if a.realtime \
             else None
         self.spin_s = a.spin_us * 1e-6
+        self.burst, self.burst_ticks = self._burst(a), 0  # ticks of the compiled loop
         # Filled now, so its pages are resident from the start: a memory watch over a long
         # run sees the FC's own growth, not this record paging in as it fills.
         self.rt_times = np.full(REALTIME_RECORD_TICKS if a.realtime else 0, np.nan)
@@ -323,6 +325,15 @@ class FcProcess:
         self.next_poll = 0.0  # wall s: the next GCS poll
         self.load_due = 0.0  # wall s: the next SYS_STATUS.load update
         self.idle_s = 0.0  # wall s asleep since the last load update
+
+    def _burst(self, a: argparse.Namespace) -> FcBurst | None:
+        """The compiled loop of plain lockstep ticks on our plant, loaded before READY as
+        the vehicle's kernels are (fc.vehicle.burst); None: every tick in Python."""
+        if a.lockstep_loop != "compiled" or a.realtime or not isinstance(self.plant, ml.UdpLink):
+            return None
+        burst = FcBurst()
+        burst.warm_up(self.vehicle)
+        return burst
 
     def _watch_plant_loss(self, a: argparse.Namespace) -> PlantProbe | None:
         """How a lockstep plant is known lost: a simulator's connection closed, or our plant's
@@ -500,6 +511,9 @@ class FcProcess:
         while not self.stop:
             now = time.monotonic()
             self.hello_plant(now)
+            if self.burst_ran(now):
+                self.between_ticks()
+                continue
             ready = self.wait_lockstep(now)
             if self.plant_fd in ready:
                 # One datagram (the plant's state step); more wait for the next select. A
@@ -508,6 +522,27 @@ class FcProcess:
             if len(ready) > (self.plant_fd in ready):
                 self.next_poll = 0.0  # a ground station spoke: serve it now
             self.between_ticks()
+
+    def burst_ran(self, now: float) -> bool:
+        """Plain ticks in one compiled call while they are plain (fc.vehicle.burst), up to
+        the next GCS poll or load figure: True if it ran (and waited), else the loop waits
+        and ticks in Python."""
+        v = self.vehicle
+        if self.burst is None or now >= self.next_poll or \
+                not FcBurst.plain(v, bool(self.observers)):
+            return False
+        recent = now - v.failsafes.plant.last_state_wall_s < SPIN_RECENT_S
+        end = self.burst.run(v, min(self.next_poll, self.load_due),
+                             self.spin_s if recent else 0.0, self.fds)
+        if end is None:
+            return False
+        self.idle_s += self.burst.idle_s
+        self.burst_ticks += end.ticks
+        if end.foreign:
+            self.take_plant(end.foreign)
+        if end.gcs_ready:
+            self.next_poll = 0.0  # a ground station spoke: serve it now
+        return True
 
     def wait_lockstep(self, now: float) -> list[Any]:
         """Wait for the plant or a ground station until the next GCS poll; the sockets
@@ -625,7 +660,10 @@ class FcProcess:
               f"{v.failsafes.plant.stale_spells}"
               + (f", simulator samples not answered (newer ones waiting) {v.skipped_samples}"
                  if isinstance(self.plant, ml.TcpLink) else ""), file=sys.stderr, flush=True)
-        if self.clock is not None:
+        if self.clock is None:
+            print(f"fc: lockstep ticks: {self.burst_ticks} in the compiled loop, "
+                  f"{self.ticks - self.burst_ticks} in Python", file=sys.stderr, flush=True)
+        else:
             print(realtime_summary(self.rt_times[:self.n_rt], self.clock.period_s,
                                    self.clock.overruns), file=sys.stderr, flush=True)
             if self.tick_times_path:  # after the loop: the file costs no tick
@@ -694,6 +732,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if a.realtime and "spin_us" in asked:
         ap.error("--spin-us: with --realtime the loop keeps its own clock and never polls "
                  "for the plant's next state; drop it, or run lockstep")
+    if (a.realtime or a.simulator is not None) and "lockstep_loop" in asked:
+        ap.error("--lockstep-loop: the compiled loop is lockstep on our plant's UDP link; "
+                 "with --realtime or --simulator every tick is Python's")
     a.rt_priority = a.rt_priority if a.rt_priority >= 0 else REALTIME_RT_PRIORITY * a.realtime
     check_loop_arguments(ap, a)
     if a.simulator is not None:

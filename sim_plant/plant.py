@@ -87,7 +87,6 @@ RESEND_S = 0.005
 an FC's answer takes, bench/RESULTS.md); a lost datagram (either way) costs this much, and a
 resend the FC has already answered is answered again without a second tick."""
 PAUSED_RESEND_S = 0.05
-LOCKSTEP_LOOPS = ("compiled", "python")
 FC_SILENT_S = 0.5
 """A hello from another address is taken only after the FC has been silent this long."""
 
@@ -374,10 +373,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="Dryden turbulence: off, light, moderate, severe or sigma_w (m/s)")
     ap.add_argument("--fault", action="append", default=[], metavar="KIND@T[:D]",
                     help="inject a sensor fault (sim_plant.faults): " + ", ".join(FAULT_KINDS))
-    ap.add_argument("--lockstep-loop", default="compiled", choices=LOCKSTEP_LOOPS,
-                    help="lockstep on UDP: compiled (default): plain ticks in one compiled "
-                         "call (sim_plant.burst); python: every tick in Python, the same "
-                         "flight, for comparison")
     add_loop_arguments(ap, "SCHED_FIFO priority 1..99 for the loop (0 = normal scheduling)",
                        "lockstep: poll for the FC's answer this long before sleeping, for a "
                        "plant with a CPU of its own")

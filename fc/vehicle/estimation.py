@@ -54,9 +54,10 @@ REST_GYRO_RADPS = 0.2
 REST_ACCEL_MPS2 = 1.0
 GRAVITY_MPS2 = 9.80665
 # What the sample book (fc.core.sample_book) is kept with.
-_BOOK_CONST = sb.book_constants(REST_GYRO_RADPS, REST_ACCEL_MPS2, GRAVITY_MPS2,
+BOOK_CONST = sb.book_constants(REST_GYRO_RADPS, REST_ACCEL_MPS2, GRAVITY_MPS2,
                                 TEST_RATIO_TAU_S)
 _LAST_AT = {bits: sb.B_LAST_S + j for j, bits in enumerate(sb.SENSOR_BITS)}
+IMU_LAST_AT = _LAST_AT[ms.UPD_IMU]  # the book's slot of the last IMU sample's time
 
 GYRO_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_GYRO)
 ACCEL_BIT = int(ml.MAV_SYS_STATUS_SENSOR_3D_ACCEL)
@@ -99,10 +100,10 @@ class Estimation:
         first call in the loop would stall the first tick."""
         est = self.est.copy()
         ekf.estimator_update(est, self.meas.copy(), self.cfg.copy(), self.x12.copy())
-        sb.book_sample(self.meas.copy(), est, self.book.copy(), _BOOK_CONST)
+        sb.book_sample(self.meas.copy(), est, self.book.copy(), BOOK_CONST)
         sb.latch_convergence(est, self.book.copy())
         sb.estimate_step(np.zeros(N_SENSOR_VALUES), 0, self.meas.copy(), est,
-                         self.cfg.copy(), self.x12.copy(), self.book.copy(), _BOOK_CONST)
+                         self.cfg.copy(), self.x12.copy(), self.book.copy(), BOOK_CONST)
 
     # --- the step ------------------------------------------------------------------------
     def take(self, sensor: Any | None, gps: list[Any]) -> bool:
@@ -121,7 +122,7 @@ class Estimation:
         ``values[at:]``: our plant's compiled step, common.hil.PlantStep) and no GPS fix:
         the sample, the filter and the book in one call (fc.core.sample_book)."""
         if not sb.estimate_step(values, at, self.meas, self.est, self.cfg, self.x12, self.book,
-                                _BOOK_CONST):
+                                BOOK_CONST):
             self.bad_messages += 1
             return False
         self.samples += 1
@@ -130,7 +131,7 @@ class Estimation:
     def _step(self) -> bool:
         ekf.estimator_update(self.est, self.meas, self.cfg, self.x12)
         # Every step: a convergence flag up for a few steps is not missed (converged).
-        sb.book_sample(self.meas, self.est, self.book, _BOOK_CONST)
+        sb.book_sample(self.meas, self.est, self.book, BOOK_CONST)
         self.samples += 1
         return True
 

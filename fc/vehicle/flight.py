@@ -682,6 +682,16 @@ class Flight:
         self._detect_landing(ev)
         return ev
 
+    def next_progress_s(self) -> float:
+        """The sim time from which :meth:`_plan_progress` has something to do: the plan's
+        next item done, else its end where the end changes the mode; inf: nothing ahead."""
+        if self.plan_items_left:
+            return float(self.plan_items_left[0][1])
+        if self.plan is not None and (self.mode == TAKEOFF or (
+                self.mode == MISSION and not self.landing)):
+            return float(self.plan.end_s)
+        return math.inf
+
     def _plan_progress(self, ev: Events) -> None:
         """Items of the plan reached (reported flying a mission); a take-off or a mission
         that does not end landing holds at its end."""

@@ -406,6 +406,12 @@ class Vehicle:
         self._fly(step.x12, step.t_us, now_wall_s, None, step.x12, step.packets)
         return True
 
+    def fly_sampled_step(self, step: PlantStep, now_wall_s: float) -> None:
+        """A step the filter has taken (flying the EKF, fc.vehicle.burst): the rest of
+        :meth:`on_step`."""
+        self.wall_s = now_wall_s
+        self._fly(step.x12, step.t_us, now_wall_s, None, step.x12, step.packets)
+
     def _fresh(self, t_us: int, now_wall_s: float) -> bool:
         """A step of time ``t_us`` closed: True if it is to be flown; a resend of the last
         one is answered again, an older one dropped (both forgotten)."""
@@ -514,6 +520,11 @@ class Vehicle:
         fence = self.failsafes.check_fence()
         if fence:
             ev.texts.extend(fence)
+        self.finish_tick(ev)
+
+    def finish_tick(self, ev: Events) -> None:
+        """A control tick after its controller: the rotor commands to the plant, the
+        sample kept for after the send, the log record, what the tick has to report."""
         self.send_actuator(not self.realtime)
         if self.sample_after_send is not None:
             self.take_sample_after_send()

@@ -99,7 +99,7 @@ class CampaignSpec:
         """`quad-sitl fly`'s parsed arguments for the flight of ``seed``."""
         return argparse.Namespace(
             **asdict(self), sensor_seed=seed, report=str(report), simulator=None,
-            lockstep_wait="block")
+            lockstep_wait="block", lockstep_loop="compiled")
 
 
 @dataclass

@@ -42,6 +42,7 @@ from rich.console import Console
 
 from common import mavlink as ml
 from common.argv import given_options
+from common.clock import LOCKSTEP_LOOPS
 from common.errors import CommandRefused, GcsTimeout, QuadError
 from common.mavlink.modes import OFFBOARD
 from common.signing import key_from_file
@@ -484,6 +485,9 @@ def set_up_fly(a: argparse.Namespace) -> FlySetup:
     params = Loop(a.loop).applied(params)
     vc = configs_from_params(params)
     scn = scenario_named(a.scenario, a.disturbance, vc.guidance)
+    if a.simulator is not None and a.lockstep_loop != "compiled":
+        raise ValueError("--lockstep-loop: the compiled loops are our plant's and its FC's "
+                         "on UDP; with --simulator every tick is Python's")
     if a.hover_s is not None:
         if scn.name != "hover" or not 1.0 <= a.hover_s <= 600.0:
             raise ValueError(f"--hover-s {a.hover_s:g}: the hover's length, 1..600 s (a "
@@ -506,12 +510,14 @@ def fly_sitl(a: argparse.Namespace, setup: FlySetup, console: Console,
     False: the pair runs on any CPU (flights side by side, groundstation.sitl.campaign)."""
     t_wall = time.monotonic()
     options = sensor_cli.sitl_options(a)
+    loop = [] if a.simulator is not None else ["--lockstep-loop", a.lockstep_loop]
+    options["plant_args"] = [*options["plant_args"], *loop]
     if setup.estimator == "ekf":
         options["plant_args"] = [*options["plant_args"], "--hold-at-s", str(EKF_HOLD_S)]
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=255, compid=190) as gcs_link, \
             Sitl(setup.report_dir / "sitl", ["--unpaced"], a.disturbance, start_paused=True,
-                 wait=a.lockstep_wait, simulator=a.simulator, pin_cpus=pin_cpus,
-                 **options) as sitl:
+                 fc_args=loop, wait=a.lockstep_wait, simulator=a.simulator,
+                 pin_cpus=pin_cpus, **options) as sitl:
         v = sitl.add_vehicle(1, f"127.0.0.1:{gcs_link.port}", "none", setup.params)
         clock = _PlantClock(gcs_link, v["plant_port"])
         client = MavClient(gcs_link)
@@ -700,6 +706,10 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--timeout", type=float, default=180.0, help="wall-time limit, s")
     fly.add_argument("--lockstep-wait", default="auto", choices=LOCKSTEP_WAITS,
                      help="as for up (default auto: spin on a machine with two CPUs)")
+    fly.add_argument("--lockstep-loop", default="compiled", choices=LOCKSTEP_LOOPS,
+                     help="compiled (default): the plant's and the FC's plain ticks in "
+                          "compiled loops; python: every tick in Python, the same flight "
+                          "(for comparison; not with --simulator)")
     sensor_cli.add_arguments(fly, "ideal", "truth")
     fly.add_argument("--rerun", metavar="FILE.rrd",
                      help="also write the flight as a Rerun recording (as quad-gcs view)")

@@ -15,10 +15,12 @@ from common.jit_socket import (
     SOCKADDR_BYTES,
     address_of,
     monotonic_ns,
+    pollfds_of,
     recv_from,
     same_address,
     send_to,
     sockaddr_of,
+    wait_any_readable,
     wait_readable,
 )
 
@@ -90,3 +92,14 @@ def test_addresses_round_trip() -> None:
     for addr in (("127.0.0.1", 4560), ("127.3.2.1", 65535), ("127.0.0.1", 0)):
         raw = sockaddr_of(addr)
         assert raw.size == SOCKADDR_BYTES and address_of(raw) == addr
+
+
+def test_the_wait_on_several_says_which_is_ready(pair: tuple[socket.socket, socket.socket]
+                                                 ) -> None:
+    a, b = pair
+    fds = pollfds_of([a.fileno(), b.fileno()])
+    assert wait_any_readable(fds, 10_000_000) == -1  # neither, after 10 ms
+    a.sendto(b"to b", b.getsockname())
+    assert wait_any_readable(fds, 1_000_000_000) == 1
+    b.sendto(b"to a", a.getsockname())
+    assert wait_any_readable(fds, 1_000_000_000) == 0  # both now: the first is said

@@ -34,7 +34,7 @@ from fc.core import sample_book as sb
 from fc.core.control import O_OMEGA, controller_update, new_controller_state
 from fc.core.guidance import reference_at
 from fc.core.tick import BAT_CONSUMED_MAH, BAT_CURRENT_A, new_battery_state, plan_tick
-from fc.vehicle.estimation import _BOOK_CONST
+from fc.vehicle.estimation import BOOK_CONST
 from fc.vehicle.flight import Flight
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.stores import MissionStore
@@ -126,11 +126,11 @@ def test_estimate_step_is_the_three_calls_it_joins() -> None:
               for _ in range(2)]
     for v in _sensor_stream(1500, np.random.default_rng(2)):
         meas, est, x12, book = states[0]
-        assert sb.estimate_step(v, 0, meas, est, cfg, x12, book, _BOOK_CONST)
+        assert sb.estimate_step(v, 0, meas, est, cfg, x12, book, BOOK_CONST)
         meas, est, x12, book = states[1]
         assert take_sensor_values(tuple(v.tolist()), meas)
         ekf.estimator_update(est, meas, cfg, x12)
-        sb.book_sample(meas, est, book, _BOOK_CONST)
+        sb.book_sample(meas, est, book, BOOK_CONST)
         for a, b in zip(states[0], states[1], strict=True):
             assert a.tobytes() == b.tobytes()
     assert states[0][1][ekf.ES_INIT] > 0.5  # the filter started

@@ -134,6 +134,10 @@ FLY: dict[str, tuple[Row, ...]] = {
     "--report": rows(Row(("--report", "OTHER_DIR"))),
     "--timeout": rows(Row(("--timeout", "30"))),
     "--lockstep-wait": rows(Row(("--lockstep-wait", "block"))),
+    "--lockstep-loop": rows(Row(("--lockstep-loop", "python")),
+                            Row(("--lockstep-loop", "python"),
+                                ("--simulator", "tcp:127.0.0.1:4561"),
+                                refused="--lockstep-loop")),
     "--controller": rows(Row(("--controller", "pid"))),
     # Sensors alone: flown on the EKF, as `up` does, and the offline run with it.
     "--sensors": rows(Row(("--sensors", "px4-gazebo"))),
@@ -191,6 +195,12 @@ FC: dict[str, tuple[Row, ...]] = {
     "--rt-priority": rows(Row(("--rt-priority", "5"))),
     "--spin-us": rows(Row(("--spin-us", "200")),
                       Row(("--spin-us", "200"), ("--realtime",), refused="--spin-us")),
+    "--lockstep-loop": rows(Row(("--lockstep-loop", "python")),
+                            Row(("--lockstep-loop", "python"), ("--realtime",),
+                                refused="--lockstep-loop"),
+                            Row(("--lockstep-loop", "python"),
+                                ("--simulator", "tcp:127.0.0.1:4561"),
+                                refused="--lockstep-loop")),
     "--setup-port": rows(Row(("--setup-port", "0"))),
     "--signing-key": rows(Row(("--signing-key", KEY))),
     "--estimator": rows(Row(("--estimator", "ekf"))),  # EKF2_EN is 0 (truth) by default
@@ -366,6 +376,7 @@ def fc_record(argv: list[str], tmp: Path, mp: pytest.MonkeyPatch) -> dict[str, A
             "log_queue": p.tlog.max_queued, "home": p.vehicle.home,
             "clock": None if p.clock is None else p.clock.period_s,
             "rt_priority": p.a.rt_priority, "spin_s": p.spin_s,
+            "compiled_loop": p.burst is not None,
             "setup": p.setup is not None, "signing": p.signing_from,
             "ekf": p.vehicle.registry.get("EKF2_EN"), "telemetry": (obs, published),
         }

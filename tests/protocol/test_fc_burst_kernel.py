@@ -1,0 +1,120 @@
+"""The FC's compiled lockstep loop (fc.vehicle.burst) tick by tick against the Python path,
+on a real UDP socket on 127.0.0.1: two vehicles take the same plant's steps (px4-gazebo
+sensors and their GPS fixes, the paper's disturbance) through a take-off, a hold and a
+landing, on the truth and on the EKF; one runs every tick it can in the compiled loop,
+the other every tick in Python.
+After every tick their state, estimator, controller, battery, rotor commands and log are
+the same to the bit."""
+
+from __future__ import annotations
+
+import socket
+
+import numpy as np
+import pytest
+
+from common import mavlink as ml
+from common.airframe import QuadParams
+from common.frames import Home
+from common.hil import PLANT_COMPID, StepDecoder
+from common.mavlink import codec as mlcodec
+from fc.vehicle.burst import STOP_FOREIGN, FcBurst
+from fc.vehicle.params import ParamRegistry
+from fc.vehicle.stores import MissionStore
+from fc.vehicle.vehicle import COMPID, build_vehicle
+from sim_plant.params import Disturbance
+from sim_plant.plant import Plant
+from sim_plant.sensors import load_profile
+from tests.unit.test_fc_tick import _Log, _Port
+
+TICKS, ARM_AT, LAND_AT = 6000, 300, 1900
+
+
+def _vehicle(plant_link: object | None, ekf_on: bool) -> tuple[object, _Log]:
+    reg = ParamRegistry(None)
+    reg.set("EKF2_EN", 1.0 if ekf_on else 0.0)
+    log = _Log()
+    v = build_vehicle(reg, MissionStore(None), Home(), 1, ml.MemoryLink(1, 1, name="gcs"),
+                      plant=plant_link, log=log)
+    v.warm_up()
+    return v, log
+
+
+def _same(fast: object, slow: object, k: int) -> None:
+    f, s = fast.flight, slow.flight  # type: ignore[attr-defined]
+    fe, se = fast.estimation, slow.estimation  # type: ignore[attr-defined]
+    for a, b in ((f.x, s.x), (f.out, s.out), (f.ref, s.ref), (f.cstate, s.cstate),
+                 (f.cfg, s.cfg), (f.battery.state, s.battery.state), (fe.est, se.est),
+                 (fe.book, se.book), (fe.meas, se.meas), (fe.x12, se.x12),
+                 (fast.truth_x12, slow.truth_x12)):  # type: ignore[attr-defined]
+        assert a.tobytes() == b.tobytes(), k
+    for name in ("t_s", "dt_s", "on_ground", "armed", "mode"):
+        assert getattr(f, name) == getattr(s, name), (k, name)
+    for name in ("ticks", "state_t_us", "last_actuator"):
+        assert getattr(fast, name) == getattr(slow, name), (k, name)
+    assert fe.samples == se.samples and fe.bad_messages == se.bad_messages, k
+
+
+def _fast_tick(v: object, burst: FcBurst, link: ml.UdpLink, now: float) -> int:
+    """One tick of the fast vehicle: the compiled loop's when it is plain, else Python's
+    (fc.process.FcProcess.take_plant); the compiled ticks run."""
+    if FcBurst.plain(v, False):
+        end = burst.run(v, now + 1.0, 0.0, [link.fileno()], max_ticks=1)
+        assert end is not None
+        if end.why != STOP_FOREIGN:
+            return end.ticks
+        msgs = end.foreign
+    else:
+        msgs = link.recv(1.0, limit=1)
+    due = False
+    for m, _ in msgs:
+        due = v.on_plant(m, now) or due  # type: ignore[attr-defined]
+    if due:
+        v.control_tick(now)  # type: ignore[attr-defined]
+    return 0
+
+
+@pytest.mark.parametrize("ekf_on", [False, True], ids=["truth", "ekf"])
+def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> None:
+    plant = Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(),
+                  sensors=load_profile("px4-gazebo", 500.0), seed=7)
+    plant.warm_up()
+    sender = mlcodec.Codec(1, PLANT_COMPID, ml.LinkStats())
+    parse = mlcodec.Codec(1, 1, ml.LinkStats())
+    plant_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    plant_sock.bind(("127.0.0.1", 0))
+    plant_sock.settimeout(5.0)
+    link = ml.UdpLink(bind=("127.0.0.1", 0), remote=plant_sock.getsockname(), sysid=1,
+                      compid=COMPID)
+    link.decode_datagrams_with(StepDecoder())
+    fast, fast_log = _vehicle(link, ekf_on)
+    slow, slow_log = _vehicle(None, ekf_on)
+    burst = FcBurst()
+    compiled = 0
+    try:
+        for k in range(TICKS):
+            if k == ARM_AT:
+                for v in (fast, slow):
+                    assert v.arm(force=True) is None and v.flight.takeoff(2.0) is None
+            if k == LAND_AT:
+                for v in (fast, slow):
+                    assert v.flight.land() is None
+            data = plant.packets(_Port(sender))
+            plant_sock.sendto(data, ("127.0.0.1", link.port))
+            now = 1.0 + 0.002 * k
+            compiled += _fast_tick(fast, burst, link, now)
+            for m in parse.parse_datagram(data):
+                if slow.on_plant(m, now):
+                    slow.control_tick(now)
+            answer, _ = plant_sock.recvfrom(1000)
+            assert answer == slow.last_actuator, k  # what the plant got from the fast one
+            _same(fast, slow, k)
+            plant.command(parse.parse_datagram(answer)[0])
+            plant.advance()
+    finally:
+        link.close()
+        plant_sock.close()
+    assert fast_log.records == slow_log.records
+    assert not fast.flight.armed and not slow.flight.armed  # landed and disarmed
+    assert compiled > 0.5 * (LAND_AT - ARM_AT), compiled  # it flew in the compiled loop
+    assert np.isfinite(fast.flight.x).all()
