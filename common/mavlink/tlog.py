@@ -57,6 +57,7 @@ class TlogWriter:
         self.max_queued = max_queued
         self._lock = threading.Lock()
         self._queue: list[bytes] = []
+        self._queued = 0  # records in the queue (an item may hold several: write_records)
         self._closed = False
         self._stop = threading.Event()
         self.packets = 0  # written to the file
@@ -85,9 +86,10 @@ class TlogWriter:
         rec = self._pack(int(time.time() * 1e6) if t_us is None
                          else self.epoch_us + int(t_us)) + bytes(buf)
         with self._lock:
-            if len(self._queue) < self.max_queued and self.error is None:
+            if self._queued < self.max_queued and self.error is None:
                 if not self._closed:
                     self._queue.append(rec)
+                    self._queued += 1
                 return
             self.dropped += 1
             self.last_drop_s = time.monotonic()
@@ -96,11 +98,25 @@ class TlogWriter:
         """Queue several packets with one time stamp (one lock for a control tick's)."""
         stamp = self._pack(self.epoch_us + int(t_us))
         with self._lock:
-            if len(self._queue) + len(bufs) <= self.max_queued and self.error is None:
+            if self._queued + len(bufs) <= self.max_queued and self.error is None:
                 if not self._closed:
                     self._queue.extend([stamp + bytes(b) for b in bufs])
+                    self._queued += len(bufs)
                 return
             self.dropped += len(bufs)
+            self.last_drop_s = time.monotonic()
+
+    def write_records(self, blob: bytes, n: int) -> None:
+        """Queue ``n`` records already in the log's layout (each stamp ``epoch_us + t_us``
+        and its packet), as a compiled loop frames them (fc.vehicle.burst): one item, with
+        the queue's bound and counts in records as ever."""
+        with self._lock:
+            if self._queued + n <= self.max_queued and self.error is None:
+                if not self._closed:
+                    self._queue.append(blob)
+                    self._queued += n
+                return
+            self.dropped += n
             self.last_drop_s = time.monotonic()
 
     def write(self, msg: MavMessage, t_us: int | None = None) -> None:
@@ -110,7 +126,7 @@ class TlogWriter:
     @property
     def queued(self) -> int:
         """Records waiting for the writer thread."""
-        return len(self._queue)
+        return self._queued
 
     def healthy(self, within_s: float = 5.0) -> bool:
         """No disk error, and no record dropped in the last ``within_s`` seconds."""
@@ -121,17 +137,17 @@ class TlogWriter:
     def _fail(self, exc: OSError, lost: int) -> None:
         with self._lock:
             self.write_errors += 1
-            self.dropped += lost + len(self._queue)
-            self._queue = []
+            self.dropped += lost + self._queued
+            self._queue, self._queued = [], 0
             if self.error is None:
                 self.error = exc
             self.last_drop_s = time.monotonic()
         log.error("%s: logging stopped: %s", self.path, exc)
 
-    def _take(self) -> list[bytes]:
+    def _take(self) -> tuple[list[bytes], int]:
         with self._lock:
-            batch, self._queue = self._queue, []
-        return batch
+            batch, n, self._queue, self._queued = self._queue, self._queued, [], 0
+        return batch, n
 
     def _write_all(self, data: bytes) -> None:
         view = memoryview(data)
@@ -142,15 +158,15 @@ class TlogWriter:
             view = view[n:]
 
     def _drain(self, sync: bool) -> None:
-        batch = self._take()
+        batch, n = self._take()
         if self._f is None or self.error is not None:
             return
         start = self._offset() if batch else None
         try:
             if batch:
                 self._write_all(b"".join(batch))
-                self.packets += len(batch)
-                batch = []
+                self.packets += n
+                batch, n = [], 0
             if sync:
                 os.fsync(self._f.fileno())
         except OSError as exc:
@@ -158,7 +174,7 @@ class TlogWriter:
                 return  # fsync on something that cannot sync (a pipe, /dev/...): not an error
             if batch and start is not None:
                 self._cut_back(start)
-            self._fail(exc, len(batch))
+            self._fail(exc, n)
 
     def _offset(self) -> int | None:
         """Where the next write lands (None: not a seekable file)."""
@@ -202,7 +218,7 @@ class TlogWriter:
             self._thread.join(timeout_s)
             if self._thread.is_alive():
                 log.error("%s: writer still busy after %.1f s; %d records left queued",
-                          self.path, timeout_s, len(self._queue))
+                          self.path, timeout_s, self._queued)
 
     def __enter__(self) -> TlogWriter:
         return self

@@ -15,8 +15,8 @@ cannot decide is handed back before anything of it is done (STOP_FOREIGN: Python
 the datagram as it would have), or, flying the EKF, once the filter has run on it
 (STOP_STAGE, STAGE_ESTIMATED: Python flies the rest); a packet a kernel declines mid-tick
 (a value past its field) stops it at that stage and Python finishes the tick. The log's
-records go into a ring Python writes to the log after the burst, stamped as the Python
-path stamps them.
+records are framed into an arena, stamped as the Python path stamps them, and handed to
+the log in one piece after the burst.
 
 Only while nothing needs Python every tick (:meth:`FcBurst.plain`): lockstep on our
 plant's unsigned UDP link, armed on the plan, no crash, no geofence, no telemetry
@@ -104,7 +104,10 @@ IO_MAIN_MODE = 18  # in: the record's mode
 IO_SUB_MODE = 19  # in
 IO_GCS_READY = 20  # out: 1 if a ground station's socket had input
 IO_T_US = 21  # out: the last step's time (a tick STOP_STAGE stopped: its own)
-N_IO = 22
+IO_EPOCH_US = 22  # in: the log's epoch (FlightLog.epoch_us)
+IO_LOG_BYTES = 23  # out: the log records' bytes in the arena
+IO_LAST_STEP_N = 24  # out: the last whole tick's step datagram's length
+N_IO = 25
 
 # Its float64 slots.
 F_T_S = 0  # in/out: Flight.t_s
@@ -119,12 +122,14 @@ F_IMU_LOSS_S = 8  # in: COM_IMU_LOSS_T (flying the EKF)
 F_GPS_LOSS_S = 9  # in: COM_POS_FS_DELAY (flying the EKF)
 N_F = 10
 
-# The log ring: per tick, the step's datagram and the record, at offsets of one arena.
-RING_T_US, RING_STEP_AT, RING_STEP_LEN, RING_REC_AT, RING_REC_LEN = range(5)
-N_RING = 5
 MAX_TICKS = 500
-"""A burst's tick budget: the ring's length, and how often Python looks at its stop flag."""
-_TICK_BYTES = STEP_BUF_BYTES + PACKET_MAX  # a step's datagram and a record, at most
+"""A burst's tick budget: how often Python looks at its stop flag, and the log's room."""
+# The log's records of a tick, in Vehicle.log_tick's order: the step's packets as
+# common.hil.StepPackets gives them (by their index in parse_step_into's order), the record.
+_LOGGED_PACKETS = (1, 2, 0, 3)
+RECORDS_PER_TICK = len(_LOGGED_PACKETS) + 1
+STAMP_BYTES = 8  # a .tlog record's big-endian us (common.mavlink.tlog)
+_TICK_BYTES = STEP_BUF_BYTES + PACKET_MAX + RECORDS_PER_TICK * STAMP_BYTES  # at most
 LANDED_REF_Z_M = 0.01  # Flight._detect_landing: the reference at the ground
 NO_EVENT_S = math.inf
 
@@ -217,17 +222,41 @@ def _take_sample(values: Any, at: int, meas: Any, est: Any, ecfg: Any, ex12: Any
 
 
 @exact_kernel
-def _keep(ring: Any, arena: Any, tick: int, at: int, t_us: int, inbuf: Any, n: int,
-          rec_buf: Any, rec_n: int) -> int:
-    """The tick's step datagram and record into the log ring; the arena's next offset."""
-    ring[tick, RING_T_US] = t_us
-    ring[tick, RING_STEP_AT], ring[tick, RING_STEP_LEN] = at, n
-    ring[tick, RING_REC_AT], ring[tick, RING_REC_LEN] = at + n, rec_n
+def _record_into(arena: Any, at: int, stamp_us: int, data: Any, start: int, end: int) -> int:
+    """One .tlog record at ``arena[at:]``: the big-endian stamp, then ``data[start:end]``."""
+    for k in range(STAMP_BYTES):
+        arena[at + k] = (stamp_us >> (8 * (STAMP_BYTES - 1 - k))) & 0xFF
+    at += STAMP_BYTES
+    for i in range(start, end):
+        arena[at] = data[i]
+        at += 1
+    return at
+
+
+@exact_kernel
+def _keep(arena: Any, stamp_us: int, inbuf: Any, n: int, ends: Any, rec_buf: Any,
+          rec_n: int, last_step: Any, io: Any) -> None:
+    """The tick's log records after the arena's IO_LOG_BYTES (the step's packets, then the
+    record, each stamped as TlogWriter.write_packets stamps them), and its step datagram
+    kept (Vehicle.state_bufs)."""
+    at = io[IO_LOG_BYTES]
+    for p in _LOGGED_PACKETS:
+        start = 0 if p == 0 else ends[p - 1]
+        at = _record_into(arena, at, stamp_us, inbuf, start, ends[p])
+    io[IO_LOG_BYTES] = _record_into(arena, at, stamp_us, rec_buf, 0, rec_n)
     for i in range(n):
-        arena[at + i] = inbuf[i]
-    for i in range(rec_n):
-        arena[at + n + i] = rec_buf[i]
-    return at + n + rec_n
+        last_step[i] = inbuf[i]
+    io[IO_LAST_STEP_N] = n
+
+
+@exact_kernel
+def _send(fd: int, buf: Any, n: int, addr: Any, io: Any) -> None:
+    """``buf[:n]`` to ``addr``, counted as UdpLink counts a send."""
+    if send_to(fd, buf, n, addr) < 0:
+        io[IO_SEND_ERRORS] += 1
+    else:
+        io[IO_PACKETS_OUT] += 1
+        io[IO_BYTES_OUT] += n
 
 
 @exact_kernel
@@ -238,11 +267,11 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
              out: Any, batt: Any, meas: Any, est: Any, ecfg: Any, ex12: Any, book: Any,
              const: Any, sensor_at: int, use_ekf: bool, imu_at: int, act_buf: Any,
              act_values: Any, rec_buf: Any, rec_values: Any, name_codes: Any, armed: bool,
-             sysid: int, compid: int, ring: Any, arena: Any, io: Any, f: Any) -> int:
+             sysid: int, compid: int, last_step: Any, arena: Any, io: Any,
+             f: Any) -> int:
     """Plain ticks, each on the next step of the plant, until one is not (module
     docstring): why it stopped (STOP_*)."""
-    at = 0
-    for tick in range(io[IO_MAX_TICKS]):
+    for _ in range(io[IO_MAX_TICKS]):
         n = _next_datagram(pollfds, fd, inbuf, src, src_len, io)
         io[IO_N] = n
         if n < 0:
@@ -272,11 +301,7 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
             return STOP_STAGE
         io[IO_SEQ] = (io[IO_SEQ] + 1) % 256
         io[IO_ACT_END] = end
-        if send_to(fd, act_buf, end, plant_addr) < 0:
-            io[IO_SEND_ERRORS] += 1
-        else:
-            io[IO_PACKETS_OUT] += 1
-            io[IO_BYTES_OUT] += end
+        _send(fd, act_buf, end, plant_addr, io)
         if not use_ekf:  # flying the truth: the filter after the send
             _take_sample(values, sensor_at, meas, est, ecfg, ex12, book, const, io)
         rec_n = record_packet_into(rec_buf, layout, t_us, armed, io[IO_MAIN_MODE],
@@ -286,7 +311,7 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
             io[IO_STAGE] = STAGE_SENT
             return STOP_STAGE
         io[IO_SEQ] = (io[IO_SEQ] + 1) % 256
-        at = _keep(ring, arena, tick, at, t_us, inbuf, n, rec_buf, rec_n)
+        _keep(arena, io[IO_EPOCH_US] + t_us, inbuf, n, ends, rec_buf, rec_n, last_step, io)
         io[IO_TICKS] += 1
     return STOP_TICKS
 
@@ -320,8 +345,8 @@ class FcBurst:
         self.act_values = np.empty(N_ACTUATOR_VALUES)
         self.rec_buf = np.zeros(PACKET_MAX, dtype=np.uint8)
         self.rec_values = np.empty(N_DFA_VALUES)
-        self.ring = np.zeros((MAX_TICKS, N_RING), dtype=np.int64)
-        self.arena = np.zeros(MAX_TICKS * _TICK_BYTES, dtype=np.uint8)
+        self.last_step = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)
+        self.arena = np.zeros(MAX_TICKS * _TICK_BYTES, dtype=np.uint8)  # the log's records
         self.io = np.zeros(N_IO, dtype=np.int64)
         self.f = np.zeros(N_F)
         self._plant: tuple[tuple[str, int], np.ndarray] | None = None
@@ -377,6 +402,7 @@ class FcBurst:
         io[IO_DEADLINE_NS] = int(deadline_s * 1e9)
         io[IO_SPIN_NS], io[IO_MAX_TICKS] = int(spin_s * 1e9), max_ticks
         io[IO_MAIN_MODE], io[IO_SUB_MODE] = int(f.mode[0]), int(f.mode[1])
+        io[IO_EPOCH_US] = int(v.log.epoch_us)
         fl[F_T_S], fl[F_DT_S] = f.t_s, f.dt_s
         fl[F_COS_TILT_MIN] = v.failsafes.attitude.cos_tilt_min
         fl[F_NEXT_PROGRESS_S] = f.next_progress_s()
@@ -395,7 +421,7 @@ class FcBurst:
             self.ref_scratch, f.gains, f.cstate, f.out, b.state, e.meas, e.est, e.cfg, e.x12,
             e.book, BOOK_CONST, PlantStep.sensor_at, e.use_ekf, IMU_LAST_AT, self.act_buf,
             self.act_values, self.rec_buf, self.rec_values, RECORD_NAME_CODES, True, sysid,
-            compid, self.ring, self.arena, self.io, self.f))
+            compid, self.last_step, self.arena, self.io, self.f))
 
     def _ended(self, v: Any, why: int) -> FcBurstEnd:
         """Everything the Python path leaves set, as it would have left it."""
@@ -435,18 +461,13 @@ class FcBurst:
         self._write_log(v, ticks)
 
     def _write_log(self, v: Any, ticks: int) -> None:
-        """The whole ticks' packets and records to the log, as Vehicle.log_tick writes them."""
-        ring, arena = self.ring, self.arena
-        for i in range(ticks):
-            at, n = int(ring[i, RING_STEP_AT]), int(ring[i, RING_STEP_LEN])
-            rat, rn = int(ring[i, RING_REC_AT]), int(ring[i, RING_REC_LEN])
-            bufs = list(StepPackets(arena[at:at + n].tobytes()))
-            bufs.append(arena[rat:rat + rn].tobytes())
-            v.log.write_packets(bufs, int(ring[i, RING_T_US]))
-        if ticks:
-            last = ticks - 1
-            at, n = int(ring[last, RING_STEP_AT]), int(ring[last, RING_STEP_LEN])
-            v.state_bufs = StepPackets(arena[at:at + n].tobytes())
+        """The whole ticks' records to the log, framed and stamped by the kernel as
+        Vehicle.log_tick writes them; the last step's packets kept as it keeps them."""
+        if not ticks:
+            return
+        v.log.write_records(self.arena[:int(self.io[IO_LOG_BYTES])].tobytes(),
+                            RECORDS_PER_TICK * ticks)
+        v.state_bufs = StepPackets(self.last_step[:int(self.io[IO_LAST_STEP_N])].tobytes())
 
     def _finish(self, v: Any, stage: int) -> None:
         """The tick the burst stopped at ``stage``: Python's from where it stopped (flying

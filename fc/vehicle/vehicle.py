@@ -81,6 +81,7 @@ class FlightLog(Protocol):
 
     error: OSError | None
     dropped: int
+    epoch_us: int  # a record stamped t_us (sim) is written stamped epoch_us + t_us
 
     @property
     def path(self) -> Path | None:
@@ -90,6 +91,9 @@ class FlightLog(Protocol):
 
     def write_packets(self, bufs: Sequence[bytes | bytearray], t_us: int) -> None: ...
 
+    def write_records(self, blob: bytes, n: int) -> None:
+        """``n`` records already stamped and framed (fc.vehicle.burst)."""
+
     def healthy(self) -> bool: ...
 
 
@@ -98,12 +102,16 @@ class NoLog:
 
     error: OSError | None = None
     dropped = 0
+    epoch_us = 0
     path: Path | None = None
 
     def write(self, msg: Any, t_us: int | None = None) -> None:
         pass
 
     def write_packets(self, bufs: Sequence[bytes | bytearray], t_us: int) -> None:
+        pass
+
+    def write_records(self, blob: bytes, n: int) -> None:
         pass
 
     def healthy(self) -> bool:

@@ -137,14 +137,36 @@ def test_estimate_step_is_the_three_calls_it_joins() -> None:
 
 
 class _Log:
+    """A FlightLog that keeps each tick's records: (stamp, packets)."""
+
+    epoch_us = 0
+
     def __init__(self) -> None:
-        self.records: list[list[bytes]] = []
+        self.records: list[tuple[int, list[bytes]]] = []
 
     def write(self, msg: object, t_us: int | None = None) -> None:
         pass
 
     def write_packets(self, bufs: list[bytes], t_us: int) -> None:
-        self.records.append([bytes(b) for b in bufs])
+        self.records.append((t_us, [bytes(b) for b in bufs]))
+
+    def write_records(self, blob: bytes, n: int) -> None:
+        """Records framed by fc.vehicle.burst: split as a .tlog reader splits them (an
+        unsigned MAVLink 2 packet is its payload and 12 bytes), a tick's together."""
+        from fc.vehicle.burst import RECORDS_PER_TICK
+
+        got: list[tuple[int, bytes]] = []
+        at = 0
+        while at < len(blob):
+            stamp = int.from_bytes(blob[at:at + 8], "big")
+            end = at + 8 + 12 + blob[at + 9]
+            got.append((stamp, blob[at + 8:end]))
+            at = end
+        assert len(got) == n and n % RECORDS_PER_TICK == 0
+        for i in range(0, n, RECORDS_PER_TICK):
+            tick = got[i:i + RECORDS_PER_TICK]
+            assert len({stamp for stamp, _ in tick}) == 1
+            self.records.append((tick[0][0], [p for _, p in tick]))
 
     def healthy(self) -> bool:
         return True

@@ -45,6 +45,30 @@ def test_records_are_written_in_order_and_close_drains(tmp_path: Path) -> None:
     assert w.dropped == 0
 
 
+def test_records_framed_elsewhere_are_queued_counted_and_bounded_as_records(
+        tmp_path: Path) -> None:
+    """write_records (fc.vehicle.burst's framed records): one item in the queue, counted,
+    bounded and written as the records it holds."""
+    path = tmp_path / "r.tlog"
+    w = ml.TlogWriter(path, max_queued=10, epoch_us=5_000_000)
+
+    def framed(first: int, n: int) -> bytes:
+        return b"".join((w.epoch_us + first + i).to_bytes(8, "big") + packet(first + i)
+                        for i in range(n))
+
+    w.write_packet(packet(0), t_us=0)
+    w.write_records(framed(1, 6), 6)
+    assert w.queued == 7
+    w.write_records(framed(7, 4), 4)  # 11 > 10: dropped whole, counted as 4
+    assert w.queued == 7 and w.dropped == 4
+    w.write_packets([packet(7), packet(8), packet(9)], 7)
+    w.close()
+    got = list(ml.read_tlog(path))
+    assert [t for t, _ in got] == [5_000_000 + t for t in (0, 1, 2, 3, 4, 5, 6, 7, 7, 7)]
+    assert [m.array_id for _, m in got] == list(range(10))
+    assert w.packets == 10 and w.dropped == 4
+
+
 def test_records_reach_the_file_within_the_drain_interval(tmp_path: Path) -> None:
     path = tmp_path / "b.tlog"
     w = ml.TlogWriter(path, flush_interval_s=0.5, drain_interval_s=0.05)
