@@ -7,8 +7,9 @@ in one call that returns to Python for anything that is not a plain tick.
 A plain tick is one fc.process and fc.vehicle.vehicle.Vehicle would run on a datagram from
 the plant's address that decodes as our plant's step (common.hil.parse_step_into) newer
 than the last, on the plan, with nothing for a failsafe or the flight's logic to do: the
-attitude within the failure detector's common case, no item of the plan due, no landing to
-detect, flying the EKF no IMU or GPS loss. The kernels are the ones the Python path calls,
+attitude within the failure detector's common case, no item of the plan due, no disarm
+on the ground (the time landed is kept as Flight._detect_landing keeps it), flying the EKF
+no IMU or GPS loss. The kernels are the ones the Python path calls,
 in its order (``estimate_step``, ``plan_tick``, ``actuator_packet_into``,
 ``record_packet_into``), so the numbers and the bytes are the same. A tick the burst
 cannot decide is handed back before anything of it is done (STOP_FOREIGN: Python takes
@@ -120,7 +121,10 @@ F_LOAD_A = 6
 F_OMEGA_MAX = 7  # in: rad/s
 F_IMU_LOSS_S = 8  # in: COM_IMU_LOSS_T (flying the EKF)
 F_GPS_LOSS_S = 9  # in: COM_POS_FS_DELAY (flying the EKF)
-N_F = 10
+F_LANDED_SINCE_S = 10  # in/out: Flight.landed_since (NaN: None)
+F_LANDED_NEXT_S = 11  # the tick ahead's landed_since, taken when it is flown
+F_DISARM_LAND_S = 12  # in: COM_DISARM_LAND
+N_F = 13
 
 MAX_TICKS = 500
 """A burst's tick budget: how often Python looks at its stop flag, and the log's room."""
@@ -160,11 +164,13 @@ def _next_datagram(pollfds: Any, fd: int, inbuf: Any, src: Any, src_len: Any,
 def _plain_ahead(x12: Any, t_s: float, xs: Any, x: Any, table: Any, ref_scratch: Any,
                  f: Any) -> bool:
     """Nothing of the tick at ``t_s`` on state ``x12`` is Python's: the attitude failure
-    detector's common case, no plan item due, no landing to detect (module docstring)."""
+    detector's common case, no plan item due, no disarm on the ground; the landed time it
+    would leave into F_LANDED_NEXT_S (Flight._detect_landing, module docstring)."""
     if not math.cos(x12[X_PHI]) * math.cos(x12[X_THETA]) > f[F_COS_TILT_MIN]:
         return False
     if t_s >= f[F_NEXT_PROGRESS_S]:
         return False
+    f[F_LANDED_NEXT_S] = math.nan
     if t_s >= f[F_LANDING_AFTER_S]:
         for i in range(N_STATE):
             xs[i] = x[i]
@@ -172,7 +178,10 @@ def _plain_ahead(x12: Any, t_s: float, xs: Any, x: Any, table: Any, ref_scratch:
             xs[i] = x12[i]
         reference_at(table, t_s, ref_scratch)
         if grounded(xs) and ref_scratch[R_POS + 2] <= LANDED_REF_Z_M:
-            return False
+            since = t_s if math.isnan(f[F_LANDED_SINCE_S]) else f[F_LANDED_SINCE_S]
+            if f[F_DISARM_LAND_S] > 0 and t_s - since >= f[F_DISARM_LAND_S]:
+                return False  # landed long enough: the disarm is Python's
+            f[F_LANDED_NEXT_S] = since
     return True
 
 
@@ -205,6 +214,7 @@ def _fly_step(x12: Any, truth: Any, flown_truth: Any, t_us: int, x: Any, cfg: An
     for i in range(X_OMEGA0):
         x[i] = x12[i]
     f[F_T_S] = t_s
+    f[F_LANDED_SINCE_S] = f[F_LANDED_NEXT_S]
     io[IO_STATE_T_US] = t_us
     on_ground = plan_tick(table, t_s, ref, gains, cfg, x, cstate, out, batt, f[F_IDLE_A],
                           f[F_LOAD_A], f[F_DT_S], f[F_OMEGA_MAX])
@@ -368,7 +378,7 @@ class FcBurst:
                 and all(p == plant.remote for p in plant.peers)
                 and v.ticks > 0 and v.sample_after_send is None and v.assembler.empty()
                 and f.armed and f.source is Source.PLAN and f.mode != OFFBOARD
-                and f.landed_since is None and f.have_state
+                and f.have_state
                 and not fs.crash.active and not fs.crash.disarm_on_ground
                 and a.roll_since_s is None and a.pitch_since_s is None and not a.reported
                 and em.imu_lost_since_s is None and em.gps_lost_since_s is None
@@ -409,6 +419,8 @@ class FcBurst:
         fl[F_LANDING_AFTER_S] = f.landing_after_s
         fl[F_IDLE_A], fl[F_LOAD_A] = f.battery.idle_a, f.battery.load_a
         fl[F_OMEGA_MAX] = f.omega_max
+        fl[F_LANDED_SINCE_S] = math.nan if f.landed_since is None else f.landed_since
+        fl[F_DISARM_LAND_S] = v.registry.get("COM_DISARM_LAND")
         fl[F_IMU_LOSS_S] = v.registry.get("COM_IMU_LOSS_T")
         fl[F_GPS_LOSS_S] = v.registry.get("COM_POS_FS_DELAY")
 
@@ -447,6 +459,8 @@ class FcBurst:
         """The scalars of the last tick flown, the log of the whole ticks."""
         f, io, fl = v.flight, self.io, self.f
         f.t_s, f.dt_s, f.on_ground = float(fl[F_T_S]), float(fl[F_DT_S]), bool(io[IO_ON_GROUND])
+        since = float(fl[F_LANDED_SINCE_S])
+        f.landed_since = None if math.isnan(since) else since
         v.state_t_us = int(io[IO_STATE_T_US])
         v.truth_x12 = self.flown_x12.copy()
         v.wall_s = float(io[IO_WALL_NS]) * 1e-9
