@@ -371,14 +371,16 @@ class FcBurst:
         """Nothing of the next tick needs Python every tick (module docstring): vehicle
         ``v`` (fc.vehicle.vehicle.Vehicle) in lockstep on our plant, no observer of its
         ticks (``observed``: telemetry)."""
-        f, fs, plant = v.flight, v.failsafes, v.plant
+        f = v.flight
+        if not (f.armed and f.source is Source.PLAN):  # the loop asks every tick: first
+            return False
+        fs, plant = v.failsafes, v.plant
         a, em = fs.attitude, fs.estimate
         return (not observed and not v.realtime and isinstance(plant, ml.UdpLink)
                 and plant.remote is not None and plant.tlog is None
                 and all(p == plant.remote for p in plant.peers)
                 and v.ticks > 0 and v.sample_after_send is None and v.assembler.empty()
-                and f.armed and f.source is Source.PLAN and f.mode != OFFBOARD
-                and f.have_state
+                and f.mode != OFFBOARD and f.have_state
                 and not fs.crash.active and not fs.crash.disarm_on_ground
                 and a.roll_since_s is None and a.pitch_since_s is None and not a.reported
                 and em.imu_lost_since_s is None and em.gps_lost_since_s is None
