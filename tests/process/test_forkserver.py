@@ -61,11 +61,22 @@ def _settled_fds(proc: psutil.Process, deadline_s: float = 5.0) -> int:
     return n
 
 
+def _fd_targets(pid: int) -> list[str]:
+    """What a process's descriptors are (their /proc links), for a failure's message."""
+    out = []
+    for fd in sorted(os.listdir(f"/proc/{pid}/fd"), key=int):
+        try:
+            out.append(f"{fd}:{os.readlink(f'/proc/{pid}/fd/{fd}')}")
+        except OSError:
+            out.append(f"{fd}:?")
+    return out
+
+
 def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
         tmp_path: Path, _forkserver: str) -> None:
     """Ready on the same descriptors (none of the server's), on its CPU, ended by SIGTERM
     and then SIGKILL with the exit codes an exec'd FC gives."""
-    got = []
+    got, what = [], {}
     for env, name in (({FORKSERVER_ENV: _forkserver}, "forked"), ({FORKSERVER_ENV: ""}, "execd")):
         args = ["fc", "--plant", "127.0.0.1:9", "--sysid", "1", "--gcs-target", "none",
                 "--api-target", "none", "--state-dir", str(tmp_path / name)]
@@ -76,10 +87,11 @@ def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
             fc = psutil.Process(child.pid)
             fds = _settled_fds(fc)
             cpus = fc.cpu_affinity()
+            what[name] = _fd_targets(child.pid)
             os.kill(child.pid, signal.SIGTERM)
             code = child.wait_exit(10.0)
         got.append((fds, cpus, code))
-    assert got[0] == got[1], got
+    assert got[0] == got[1], (got, what)  # which descriptors, should they differ
     assert len(got[0][1]) == 1
 
 
