@@ -415,6 +415,8 @@ class FcBurst:
         io[IO_SPIN_NS], io[IO_MAX_TICKS] = int(spin_s * 1e9), max_ticks
         io[IO_MAIN_MODE], io[IO_SUB_MODE] = int(f.mode[0]), int(f.mode[1])
         io[IO_EPOCH_US] = int(v.log.epoch_us)
+        io[IO_ON_GROUND] = int(f.on_ground)  # as it is, until a tick is flown
+        self.flown_x12[:] = v.truth_x12
         fl[F_T_S], fl[F_DT_S] = f.t_s, f.dt_s
         fl[F_COS_TILT_MIN] = v.failsafes.attitude.cos_tilt_min
         fl[F_NEXT_PROGRESS_S] = f.next_progress_s()
