@@ -106,10 +106,13 @@ class Server:
 
     def _accept(self) -> None:
         conn, _ = self.listener.accept()
+        fds: list[int] = []
         try:
             msg, fds, _, _ = socket.recv_fds(conn, _MESSAGE_BYTES, 3)
             request = json.loads(msg)
         except (OSError, ValueError) as exc:  # nothing sent, or not JSON
+            for fd in fds:  # the caller's descriptors: kept, every child would inherit them
+                os.close(fd)
             _reply(conn, {"refused": f"unreadable request: {exc}"})
             conn.close()
             return

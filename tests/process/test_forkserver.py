@@ -72,6 +72,21 @@ def _fd_targets(pid: int) -> list[str]:
     return out
 
 
+def _only_in(a: list[str], b: list[str]) -> list[str]:
+    """The descriptors of ``a`` whose kind (a socket, a pipe, a file by name) ``b`` lacks."""
+    def kind(link: str) -> str:
+        target = link.split(":", 1)[1]
+        return target.split("[")[0] if target.endswith("]") else Path(target).name
+    rest = [kind(x) for x in b]
+    out = []
+    for x in a:
+        if kind(x) in rest:
+            rest.remove(kind(x))
+        else:
+            out.append(x)
+    return out
+
+
 def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
         tmp_path: Path, _forkserver: str) -> None:
     """Ready on the same descriptors (none of the server's), on its CPU, ended by SIGTERM
@@ -91,7 +106,8 @@ def test_a_forked_fc_has_the_descriptors_and_the_end_of_an_execd_one(
             os.kill(child.pid, signal.SIGTERM)
             code = child.wait_exit(10.0)
         got.append((fds, cpus, code))
-    assert got[0] == got[1], (got, what)  # which descriptors, should they differ
+    assert got[0] == got[1], (got, _only_in(what["forked"], what["execd"]),
+                              _only_in(what["execd"], what["forked"]))
     assert len(got[0][1]) == 1
 
 
