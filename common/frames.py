@@ -240,6 +240,10 @@ def geodetic_to_enu(lat_deg: float, lon_deg: float, alt_m: float,
     return (float(e), float(n), float(u))
 
 
+# LocalTangentPlane.geo's layout, for compiled code: home, then the map's scale.
+GEO_LAT_DEG, GEO_LON_DEG, GEO_ALT_M, GEO_DEG_PER_M_N, GEO_DEG_PER_M_E = range(5)
+
+
 class LocalTangentPlane:
     """ENU <-> WGS84 near ``home`` by the first-order map pymap3d gives at home.
 
@@ -258,7 +262,8 @@ class LocalTangentPlane:
         self.deg_per_m_east = (lon_e - home.lon_deg) / d
         self.geo: FloatArray = np.array([home.lat_deg, home.lon_deg, home.alt_m,
                                          self.deg_per_m_north, self.deg_per_m_east])
-        """The map for compiled code (common.hil): home (deg, deg, m), deg per m N and E."""
+        """The map for compiled code (common.hil): home (deg, deg, m), deg per m N and E
+        (GEO_*)."""
 
     def to_geodetic(self, e_m: float, n_m: float, u_m: float) -> tuple[float, float, float]:
         return (self.home.lat_deg + n_m * self.deg_per_m_north,

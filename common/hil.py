@@ -45,6 +45,11 @@ import numpy.typing as npt
 
 from common import mavlink as link
 from common.frames import (
+    GEO_ALT_M,
+    GEO_DEG_PER_M_E,
+    GEO_DEG_PER_M_N,
+    GEO_LAT_DEG,
+    GEO_LON_DEG,
     Home,
     LocalTangentPlane,
     body_rates_frd_to_flu,
@@ -116,7 +121,8 @@ V_STATE64 = 0
 V_LPOS = V_STATE64 + N_DFA_VALUES
 V_HSQ = V_LPOS + compiled.n_values("LOCAL_POSITION_NED")
 V_SENSOR = V_HSQ + compiled.n_values("HIL_STATE_QUATERNION")
-N_STEP_VALUES = V_SENSOR + compiled.n_values("HIL_SENSOR")
+V_GPS = V_SENSOR + compiled.n_values("HIL_SENSOR")
+N_STEP_VALUES = V_GPS + compiled.n_values("HIL_GPS")
 STEP_BUF_BYTES = 5 * compiled.PACKET_MAX  # room for the step's packets
 _T_STATE64 = compiled.TYPE_INDEX["DEBUG_FLOAT_ARRAY"]
 _T_LPOS = compiled.TYPE_INDEX["LOCAL_POSITION_NED"]
@@ -164,8 +170,10 @@ def _state_values_into(x: FloatArray, t_us: int, geo: FloatArray, v: FloatArray)
     for k in range(len(lpos)):
         v[V_LPOS + k] = lpos[k]
     speed = np.rint(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0)
-    hsq = (t, qw, qx, qy, qz, p, -q, -r, np.rint((geo[0] + n * geo[3]) * 1e7),
-           np.rint((geo[1] + e * geo[4]) * 1e7), np.rint((geo[2] + u) * 1000.0),
+    hsq = (t, qw, qx, qy, qz, p, -q, -r,
+           np.rint((geo[GEO_LAT_DEG] + n * geo[GEO_DEG_PER_M_N]) * 1e7),
+           np.rint((geo[GEO_LON_DEG] + e * geo[GEO_DEG_PER_M_E]) * 1e7),
+           np.rint((geo[GEO_ALT_M] + u) * 1000.0),
            np.rint(vn * 100.0), np.rint(ve * 100.0), np.rint(vd * 100.0), speed, speed,
            float(_GRAVITY_FRD_MG[0]), float(_GRAVITY_FRD_MG[1]), float(_GRAVITY_FRD_MG[2]))
     for k in range(len(hsq)):
@@ -441,26 +449,34 @@ class StateAssembler:
 
 # --- our plant's step, decoded by one compiled call ------------------------------------------
 
-_STEP_TYPES = (_T_SENSOR, _T_STATE64, _T_LPOS, _T_HSQ)  # the plant's order (sensor_last off)
-_STEP_AT = (V_SENSOR, V_STATE64, V_LPOS, V_HSQ)
-N_STEP_PACKETS = len(_STEP_TYPES)
+# The plant's order (sensor_last off); a step without a fix has no HIL_GPS (its end is
+# the HIL_SENSOR's).
+_STEP_TYPES = (_T_SENSOR, _T_GPS, _T_STATE64, _T_LPOS, _T_HSQ)
+_STEP_AT = (V_SENSOR, V_GPS, V_STATE64, V_LPOS, V_HSQ)
+E_SENSOR, E_GPS, E_STATE64, E_LPOS, E_HSQ = range(5)  # each packet's end, in ``ends``
+N_STEP_PACKETS = len(_STEP_TYPES)  # at most
+LOG_ORDER = (E_STATE64, E_LPOS, E_SENSOR, E_GPS, E_HSQ)
+"""The step's packets in the log's order (fc.vehicle.vehicle.Vehicle.on_plant's)."""
 
 
 @exact_kernel
 def parse_step_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray,
                     ends: Any, x12: FloatArray) -> int:
-    """Our plant's datagram of a step without a GPS fix or crash report (HIL_SENSOR,
-    STATE64, LOCAL_POSITION_NED, HIL_STATE_QUATERNION, nothing else), parsed at once: the
-    values at the V_* offsets of ``v``, each packet's end in ``ends``, the state (STATE64's
-    hi + lo, as :func:`exact_state`) in ``x12``; the step's time (us), or -1 for any other
-    datagram, one whose messages are not of one time stamp (as :class:`StateAssembler`
-    pairs them), or a state that is not finite. Those take the message path."""
+    """Our plant's datagram of a step without a crash report (HIL_SENSOR, HIL_GPS if a fix
+    came, STATE64, LOCAL_POSITION_NED, HIL_STATE_QUATERNION, nothing else), parsed at once:
+    the values at the V_* offsets of ``v``, each packet's end in ``ends`` (E_*), the state
+    (STATE64's hi + lo, as :func:`exact_state`) in ``x12``; the step's time (us), or -1 for
+    any other datagram, one whose messages are not of one time stamp (as
+    :class:`StateAssembler` pairs them; a fix carries its own), or a state that is not
+    finite. Those take the message path."""
     at = 0
     for i in range(N_STEP_PACKETS):
-        at = compiled.unframe_into(data, at, n, layout, _STEP_TYPES[i], scratch, v, _STEP_AT[i])
-        if at < 0:
+        end = compiled.unframe_into(data, at, n, layout, _STEP_TYPES[i], scratch, v, _STEP_AT[i])
+        if end < 0 and i == E_GPS:
+            end = at  # no fix (or no HIL_GPS: the next packet's type decides)
+        if end < 0:
             return -1
-        ends[i] = at
+        at = ends[i] = end
     if at != n:
         return -1
     for k in range(_STATE64_NAME_CODES.size):
@@ -478,38 +494,40 @@ def parse_step_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray,
 
 
 class PlantStep:
-    """One state step of our plant, decoded by :func:`parse_step_into` instead of as four
+    """One state step of our plant, decoded by :func:`parse_step_into` instead of as its
     pymavlink messages: what the FC takes of them (fc.vehicle.vehicle.Vehicle.on_step).
     A receiver that wants the messages gets them (:meth:`messages`)."""
 
-    __slots__ = ("data", "t_us", "x12", "values")
-    count = N_STEP_PACKETS  # the packets it stands for (the link's counters)
+    __slots__ = ("data", "t_us", "x12", "values", "gps_at", "count")
     sensor_at = V_SENSOR  # where HIL_SENSOR's field values begin in ``values``
 
-    def __init__(self, data: bytes, t_us: int, x12: FloatArray, values: FloatArray) -> None:
+    def __init__(self, data: bytes, t_us: int, x12: FloatArray, values: FloatArray,
+                 with_gps: bool) -> None:
         self.data = data
         self.t_us = t_us
         self.x12 = x12  # the exact state (STATE64)
         self.values = values  # the step's value vector (V_* offsets)
+        self.gps_at = V_GPS if with_gps else -1  # HIL_GPS's values in ``values``; -1: none
+        self.count = N_STEP_PACKETS - (0 if with_gps else 1)  # packets (the link's counters)
 
     def get_type(self) -> str:
         return "PLANT_STEP"  # not a MAVLink message: loops that look for one pass it by
 
     def messages(self) -> list[Any]:
-        """The datagram's four messages, as pymavlink parses them."""
+        """The datagram's messages, as pymavlink parses them."""
         return link.parse_unsigned(self.data)
 
     @property
     def packets(self) -> StepPackets:
-        """Its packets in the log's order (STATE64, LOCAL_POSITION_NED, HIL_SENSOR,
-        HIL_STATE_QUATERNION), cut when they are read: the FC logs them after its send."""
+        """Its packets in the log's order (LOG_ORDER), cut when they are read: the FC logs
+        them after its send."""
         return StepPackets(self.data)
 
 
 class StepPackets:
-    """A step datagram's packets in the log's order, cut from it when iterated: each
-    unsigned MAVLink 2 packet is its payload's length and PACKET_OVERHEAD bytes, and the
-    last ends the datagram (parse_step_into has checked both)."""
+    """A step datagram's packets in the log's order (LOG_ORDER), cut from it when iterated:
+    each unsigned MAVLink 2 packet is its payload's length and PACKET_OVERHEAD bytes, and
+    the last ends the datagram (parse_step_into has checked both)."""
 
     __slots__ = ("data",)
 
@@ -518,10 +536,13 @@ class StepPackets:
 
     def __iter__(self) -> Iterator[bytes]:
         d, over = self.data, compiled.PACKET_OVERHEAD
-        e1 = d[1] + over  # HIL_SENSOR's end, then STATE64's and LOCAL_POSITION_NED's
-        e2 = e1 + d[e1 + 1] + over
-        e3 = e2 + d[e2 + 1] + over
-        return iter((d[e1:e2], d[e2:e3], d[:e1], d[e3:]))
+        cuts = [0]
+        while cuts[-1] < len(d):
+            cuts.append(cuts[-1] + d[cuts[-1] + 1] + over)
+        packets = [d[a:b] for a, b in zip(cuts, cuts[1:], strict=False)]
+        if len(packets) < N_STEP_PACKETS:
+            packets.insert(E_GPS, b"")  # no fix
+        return (packets[i] for i in LOG_ORDER if packets[i])
 
 
 @exact_kernel
@@ -610,9 +631,11 @@ class StepDecoder:
     def __call__(self, data: bytes) -> PlantStep | None:
         x12 = np.empty(N_RIGID)
         values = np.empty(N_STEP_VALUES)  # the step's own: a batch of steps is read at once
+        ends = self.ends
         t_us = parse_step_into(np.frombuffer(data, dtype=np.uint8), len(data), compiled.LAYOUT,
-                               self.scratch, values, self.ends, x12)
-        return None if t_us < 0 else PlantStep(data, t_us, x12, values)
+                               self.scratch, values, ends, x12)
+        return None if t_us < 0 else PlantStep(data, t_us, x12, values,
+                                               bool(ends[E_GPS] > ends[E_SENSOR]))
 
 
 def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home,

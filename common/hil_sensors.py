@@ -23,7 +23,14 @@ import numpy as np
 import numpy.typing as npt
 
 from common import measurements as ms
-from common.frames import LocalTangentPlane
+from common.frames import (
+    GEO_ALT_M,
+    GEO_DEG_PER_M_E,
+    GEO_DEG_PER_M_N,
+    GEO_LAT_DEG,
+    GEO_LON_DEG,
+    LocalTangentPlane,
+)
 from common.jit import exact_kernel, exact_twin
 from common.mavlink import compiled
 
@@ -32,6 +39,10 @@ FloatArray = npt.NDArray[np.float64]
 _SENSOR_BITS = 0x1FFF  # the HIL_SENSOR fields_updated bits we send (no reset bit)
 _U16_MAX = 65535
 N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")  # HIL_SENSOR's values in wire order
+N_GPS_VALUES = compiled.n_values("HIL_GPS")
+# Where HIL_GPS's fields sit among its values in wire order.
+G_TIME_US, G_LAT, G_LON, G_ALT, G_EPH, G_EPV, G_VEL, G_VN, G_VE, G_VD, G_COG, G_FIX, \
+    G_SATS = range(13)
 
 
 @exact_twin
@@ -146,19 +157,34 @@ def take_gps(msg: Any, meas: FloatArray, plane: LocalTangentPlane) -> bool:
     """Write a HIL_GPS fix into ``meas`` (ENU m from home, m/s) and set its bit; False
     (``meas`` unchanged) for a fix the FC cannot place: no fix, or a position off the
     Earth. Non-finite values cannot travel (the fields are integers)."""
-    if msg.fix_type < 2 or not (-900_000_000 <= msg.lat <= 900_000_000
-                                and -1_800_000_000 <= msg.lon <= 1_800_000_000):
+    values = (msg.time_usec, msg.lat, msg.lon, msg.alt, msg.eph, msg.epv, msg.vel, msg.vn,
+              msg.ve, msg.vd, msg.cog, msg.fix_type, msg.satellites_visible)
+    return bool(gps_values_taken.py_func(values, 0, meas, plane.geo))
+
+
+@exact_twin
+def gps_values_taken(v: Any, at: int, meas: FloatArray, geo: FloatArray) -> bool:
+    """:func:`take_gps` from HIL_GPS's field values in wire order at ``v[at:]`` (G_*),
+    placed by ``geo`` (LocalTangentPlane.geo, its ``to_enu``). Kernels call it compiled
+    (our plant's compiled step, common.hil); Python, as its ``py_func``."""
+    lat, lon = v[at + G_LAT], v[at + G_LON]
+    if v[at + G_FIX] < 2 or not (-900_000_000 <= lat <= 900_000_000
+                                 and -1_800_000_000 <= lon <= 1_800_000_000):
         return False
-    e, n, u = plane.to_enu(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+    e = (lon * 1e-7 - geo[GEO_LON_DEG]) / geo[GEO_DEG_PER_M_E]
+    n = (lat * 1e-7 - geo[GEO_LAT_DEG]) / geo[GEO_DEG_PER_M_N]
+    u = v[at + G_ALT] * 1e-3 - geo[GEO_ALT_M]
     if not (math.isfinite(e) and math.isfinite(n) and math.isfinite(u)):
         return False
-    p, v = ms.M_GPS_POS, ms.M_GPS_VEL
+    p, vel = ms.M_GPS_POS, ms.M_GPS_VEL
     meas[p], meas[p + 1], meas[p + 2] = e, n, u
-    meas[v], meas[v + 1], meas[v + 2] = msg.ve * 0.01, msg.vn * 0.01, -msg.vd * 0.01
-    meas[ms.M_GPS_T_S] = msg.time_usec * 1e-6
-    meas[ms.M_GPS_FIX] = msg.fix_type
-    meas[ms.M_GPS_SATS] = msg.satellites_visible
-    meas[ms.M_GPS_EPH_M] = msg.eph * 0.01
-    meas[ms.M_GPS_EPV_M] = msg.epv * 0.01
+    meas[vel] = v[at + G_VE] * 0.01
+    meas[vel + 1] = v[at + G_VN] * 0.01
+    meas[vel + 2] = 0.0 - v[at + G_VD] * 0.01  # the field is an integer: never -0.0
+    meas[ms.M_GPS_T_S] = v[at + G_TIME_US] * 1e-6
+    meas[ms.M_GPS_FIX] = v[at + G_FIX]
+    meas[ms.M_GPS_SATS] = v[at + G_SATS]
+    meas[ms.M_GPS_EPH_M] = v[at + G_EPH] * 0.01
+    meas[ms.M_GPS_EPV_M] = v[at + G_EPV] * 0.01
     meas[ms.M_UPDATED] = float(int(meas[ms.M_UPDATED]) | ms.UPD_GPS)
     return True

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from common import measurements as ms
-from common.hil_sensors import sensor_values_taken
+from common.hil_sensors import gps_values_taken, sensor_values_taken
 from common.jit import exact_kernel
 from fc.core import ekf_math as em
 from fc.core.estimator import estimator_update
@@ -87,19 +87,28 @@ def book_sample(meas: FloatArray, est: FloatArray, book: FloatArray,
     _filter_ratios(est, t_s, book, const[C_RATIO_TAU_S])
 
 
+# What :func:`estimate_step` did with a step.
+SAMPLE_REFUSED = -1  # a time stamp no plant sends: nothing changed
+SAMPLE_TAKEN = 0
+FIX_REFUSED = 1  # the sample was taken and the filter ran; the step's fix could not be placed
+
+
 @exact_kernel
-def estimate_step(v: FloatArray, at: int, meas: FloatArray, est: FloatArray,
-                  cfg: FloatArray, x12: FloatArray, book: FloatArray,
-                  const: FloatArray) -> bool:
+def estimate_step(v: FloatArray, at: int, gps_at: int, geo: FloatArray, meas: FloatArray,
+                  est: FloatArray, cfg: FloatArray, x12: FloatArray, book: FloatArray,
+                  const: FloatArray) -> int:
     """One step's HIL_SENSOR field values (``v[at:]``, wire order) taken into sample
-    ``meas``, the filter run on it (fc.core.estimator.estimator_update, into ``x12``) and
-    the sample kept in ``book``: what fc.vehicle.estimation does with a step of our plant,
-    in one call. False: a time stamp no plant sends (nothing changed)."""
+    ``meas``, then its HIL_GPS fix if ``gps_at`` >= 0 (``v[gps_at:]``, placed by ``geo``:
+    common.hil_sensors.gps_values_taken), the filter run on it
+    (fc.core.estimator.estimator_update, into ``x12``) and the sample kept in ``book``:
+    what fc.vehicle.estimation does with a step of our plant, in one call. SAMPLE_*,
+    FIX_REFUSED."""
     if not sensor_values_taken(v, at, meas):
-        return False
+        return SAMPLE_REFUSED
+    fix_refused = gps_at >= 0 and not gps_values_taken(v, gps_at, meas, geo)
     estimator_update(est, meas, cfg, x12)
     book_sample(meas, est, book, const)
-    return True
+    return FIX_REFUSED if fix_refused else SAMPLE_TAKEN
 
 
 @exact_kernel

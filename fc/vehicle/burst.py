@@ -35,11 +35,15 @@ import numpy as np
 
 from common import mavlink as ml
 from common.hil import (
+    E_GPS,
+    E_SENSOR,
+    LOG_ORDER,
     N_ACTUATOR_VALUES,
     N_DFA_VALUES,
     N_STEP_PACKETS,
     N_STEP_VALUES,
     STEP_BUF_BYTES,
+    V_GPS,
     PlantStep,
     StepPackets,
     actuator_packet_into,
@@ -64,7 +68,7 @@ from common.state_layout import N_STATE, X_OMEGA0, X_PHI, X_THETA
 from fc.core.control import C_DT, N_REF, O_OMEGA, R_POS
 from fc.core.ekf_math import ES_GPS_AIDED, ES_LAST_FUSED_T, SENSOR_GPS, SENSOR_IMU
 from fc.core.guidance import reference_at
-from fc.core.sample_book import estimate_step
+from fc.core.sample_book import SAMPLE_REFUSED, SAMPLE_TAKEN, estimate_step
 from fc.core.tick import grounded, plan_tick
 from fc.vehicle.estimation import BOOK_CONST, IMU_LAST_AT
 from fc.vehicle.failsafes import FailsafeAction
@@ -108,7 +112,9 @@ IO_T_US = 21  # out: the last step's time (a tick STOP_STAGE stopped: its own)
 IO_EPOCH_US = 22  # in: the log's epoch (FlightLog.epoch_us)
 IO_LOG_BYTES = 23  # out: the log records' bytes in the arena
 IO_LAST_STEP_N = 24  # out: the last whole tick's step datagram's length
-N_IO = 25
+IO_PACKETS_IN = 25  # out: the steps' packets
+IO_LOG_RECORDS = 26  # out: the log records in the arena
+N_IO = 27
 
 # Its float64 slots.
 F_T_S = 0  # in/out: Flight.t_s
@@ -129,9 +135,8 @@ N_F = 13
 MAX_TICKS = 500
 """A burst's tick budget: how often Python looks at its stop flag, and the log's room."""
 # The log's records of a tick, in Vehicle.log_tick's order: the step's packets as
-# common.hil.StepPackets gives them (by their index in parse_step_into's order), the record.
-_LOGGED_PACKETS = (1, 2, 0, 3)
-RECORDS_PER_TICK = len(_LOGGED_PACKETS) + 1
+# common.hil.StepPackets gives them (LOG_ORDER), then the record.
+RECORDS_PER_TICK = N_STEP_PACKETS + 1  # at most
 STAMP_BYTES = 8  # a .tlog record's big-endian us (common.mavlink.tlog)
 _TICK_BYTES = STEP_BUF_BYTES + PACKET_MAX + RECORDS_PER_TICK * STAMP_BYTES  # at most
 LANDED_REF_Z_M = 0.01  # Flight._detect_landing: the reference at the ground
@@ -222,13 +227,14 @@ def _fly_step(x12: Any, truth: Any, flown_truth: Any, t_us: int, x: Any, cfg: An
 
 
 @exact_kernel
-def _take_sample(values: Any, at: int, meas: Any, est: Any, ecfg: Any, ex12: Any, book: Any,
-                 const: Any, io: Any) -> None:
-    """Estimation.take_step after the send."""
-    if estimate_step(values, at, meas, est, ecfg, ex12, book, const):
-        io[IO_SAMPLES] += 1
-    else:
+def _take_sample(values: Any, at: int, gps_at: int, geo: Any, meas: Any, est: Any, ecfg: Any,
+                 ex12: Any, book: Any, const: Any, io: Any) -> None:
+    """Estimation.take_step (flying the truth: after the send)."""
+    taken = estimate_step(values, at, gps_at, geo, meas, est, ecfg, ex12, book, const)
+    if taken != SAMPLE_TAKEN:
         io[IO_BAD_SAMPLES] += 1
+    if taken != SAMPLE_REFUSED:
+        io[IO_SAMPLES] += 1
 
 
 @exact_kernel
@@ -250,10 +256,13 @@ def _keep(arena: Any, stamp_us: int, inbuf: Any, n: int, ends: Any, rec_buf: Any
     record, each stamped as TlogWriter.write_packets stamps them), and its step datagram
     kept (Vehicle.state_bufs)."""
     at = io[IO_LOG_BYTES]
-    for p in _LOGGED_PACKETS:
+    for p in LOG_ORDER:
         start = 0 if p == 0 else ends[p - 1]
-        at = _record_into(arena, at, stamp_us, inbuf, start, ends[p])
+        if ends[p] > start:  # HIL_GPS: only with a fix
+            at = _record_into(arena, at, stamp_us, inbuf, start, ends[p])
+            io[IO_LOG_RECORDS] += 1
     io[IO_LOG_BYTES] = _record_into(arena, at, stamp_us, rec_buf, 0, rec_n)
+    io[IO_LOG_RECORDS] += 1
     for i in range(n):
         last_step[i] = inbuf[i]
     io[IO_LAST_STEP_N] = n
@@ -275,7 +284,7 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
              xs: Any, x: Any,
              cfg: Any, table: Any, ref: Any, ref_scratch: Any, gains: Any, cstate: Any,
              out: Any, batt: Any, meas: Any, est: Any, ecfg: Any, ex12: Any, book: Any,
-             const: Any, sensor_at: int, use_ekf: bool, imu_at: int, act_buf: Any,
+             const: Any, geo: Any, sensor_at: int, use_ekf: bool, imu_at: int, act_buf: Any,
              act_values: Any, rec_buf: Any, rec_values: Any, name_codes: Any, armed: bool,
              sysid: int, compid: int, last_step: Any, arena: Any, io: Any,
              f: Any) -> int:
@@ -294,8 +303,12 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
             return STOP_FOREIGN  # not our plant's plain step (-1), a resend, or stale
         io[IO_T_US], io[IO_WALL_NS] = t_us, monotonic_ns()
         io[IO_BYTES_IN] += n
+        with_gps = ends[E_GPS] > ends[E_SENSOR]
+        io[IO_PACKETS_IN] += N_STEP_PACKETS if with_gps else N_STEP_PACKETS - 1
+        gps_at = V_GPS if with_gps else -1
         if use_ekf:  # the filter first: the tick flies its estimate (Vehicle.on_step)
-            _take_sample(values, sensor_at, meas, est, ecfg, ex12, book, const, io)
+            _take_sample(values, sensor_at, gps_at, geo, meas, est, ecfg, ex12, book, const,
+                         io)
             if not (_estimate_fine(est, book, imu_at, t_us * 1e-6, f) and
                     _plain_ahead(ex12, t_us * 1e-6, xs, x, table, ref_scratch, f)):
                 io[IO_STAGE] = STAGE_ESTIMATED
@@ -313,7 +326,8 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
         io[IO_ACT_END] = end
         _send(fd, act_buf, end, plant_addr, io)
         if not use_ekf:  # flying the truth: the filter after the send
-            _take_sample(values, sensor_at, meas, est, ecfg, ex12, book, const, io)
+            _take_sample(values, sensor_at, gps_at, geo, meas, est, ecfg, ex12, book, const,
+                         io)
         rec_n = record_packet_into(rec_buf, layout, t_us, armed, io[IO_MAIN_MODE],
                                    io[IO_SUB_MODE], x, ref, out, name_codes, io[IO_SEQ], sysid,
                                    compid, rec_values)
@@ -435,7 +449,8 @@ class FcBurst:
             pollfds, fd, plant_addr, self.inbuf, self.src, self.src_len, LAYOUT, self.scratch,
             self.values, self.ends, self.x12, self.flown_x12, self.xs, f.x, f.cfg, f.table, f.ref,
             self.ref_scratch, f.gains, f.cstate, f.out, b.state, e.meas, e.est, e.cfg, e.x12,
-            e.book, BOOK_CONST, PlantStep.sensor_at, e.use_ekf, IMU_LAST_AT, self.act_buf,
+            e.book, BOOK_CONST, e.plane.geo, PlantStep.sensor_at, e.use_ekf, IMU_LAST_AT,
+            self.act_buf,
             self.act_values, self.rec_buf, self.rec_values, RECORD_NAME_CODES, True, sysid,
             compid, self.last_step, self.arena, self.io, self.f))
 
@@ -444,7 +459,7 @@ class FcBurst:
         io, ticks = self.io, int(self.io[IO_TICKS])
         stage = int(io[IO_STAGE]) if why == STOP_STAGE else 0
         flown = ticks + (1 if stage else 0)
-        v.plant.count_burst(N_STEP_PACKETS * flown, int(io[IO_BYTES_IN]),
+        v.plant.count_burst(int(io[IO_PACKETS_IN]), int(io[IO_BYTES_IN]),
                             int(io[IO_PACKETS_OUT]), int(io[IO_BYTES_OUT]),
                             int(io[IO_SEND_ERRORS]), v.plant.remote)
         if flown:
@@ -484,7 +499,7 @@ class FcBurst:
         if not ticks:
             return
         v.log.write_records(self.arena[:int(self.io[IO_LOG_BYTES])].tobytes(),
-                            RECORDS_PER_TICK * ticks)
+                            int(self.io[IO_LOG_RECORDS]))
         v.state_bufs = StepPackets(self.last_step[:int(self.io[IO_LAST_STEP_N])].tobytes())
 
     def _finish(self, v: Any, stage: int) -> None:
@@ -493,7 +508,7 @@ class FcBurst:
         declined: Python's own packing)."""
         n = int(self.io[IO_N])
         step = PlantStep(self.inbuf[:n].tobytes(), int(self.io[IO_T_US]), self.x12.copy(),
-                         self.values.copy())
+                         self.values.copy(), bool(self.ends[E_GPS] > self.ends[E_SENSOR]))
         if stage == STAGE_ESTIMATED:
             now = float(self.io[IO_WALL_NS]) * 1e-9
             v.fly_sampled_step(step, now)

@@ -102,8 +102,8 @@ class Estimation:
         ekf.estimator_update(est, self.meas.copy(), self.cfg.copy(), self.x12.copy())
         sb.book_sample(self.meas.copy(), est, self.book.copy(), BOOK_CONST)
         sb.latch_convergence(est, self.book.copy())
-        sb.estimate_step(np.zeros(N_SENSOR_VALUES), 0, self.meas.copy(), est,
-                         self.cfg.copy(), self.x12.copy(), self.book.copy(), BOOK_CONST)
+        sb.estimate_step(np.zeros(N_SENSOR_VALUES), 0, -1, self.plane.geo, self.meas.copy(),
+                         est, self.cfg.copy(), self.x12.copy(), self.book.copy(), BOOK_CONST)
 
     # --- the step ------------------------------------------------------------------------
     def take(self, sensor: Any | None, gps: list[Any]) -> bool:
@@ -117,13 +117,16 @@ class Estimation:
                 self.bad_messages += 1
         return self._step()
 
-    def take_step(self, values: FloatArray, at: int) -> bool:
+    def take_step(self, values: FloatArray, at: int, gps_at: int) -> bool:
         """:meth:`take` of a step with a HIL_SENSOR (its field values in wire order at
-        ``values[at:]``: our plant's compiled step, common.hil.PlantStep) and no GPS fix:
-        the sample, the filter and the book in one call (fc.core.sample_book)."""
-        if not sb.estimate_step(values, at, self.meas, self.est, self.cfg, self.x12, self.book,
-                                BOOK_CONST):
+        ``values[at:]``: our plant's compiled step, common.hil.PlantStep) and a GPS fix if
+        ``gps_at`` >= 0 (at ``values[gps_at:]``): the sample, the fix, the filter and the
+        book in one call (fc.core.sample_book)."""
+        taken = sb.estimate_step(values, at, gps_at, self.plane.geo, self.meas, self.est,
+                                 self.cfg, self.x12, self.book, BOOK_CONST)
+        if taken != sb.SAMPLE_TAKEN:
             self.bad_messages += 1
+        if taken == sb.SAMPLE_REFUSED:
             return False
         self.samples += 1
         return True

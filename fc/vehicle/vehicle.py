@@ -397,9 +397,9 @@ class Vehicle:
         return True
 
     def on_step(self, step: PlantStep, now_wall_s: float) -> bool:
-        """Our plant's step without a GPS fix or crash report, decoded by one compiled call
-        (common.hil.PlantStep): what :meth:`on_plant` does with its four messages. Behind
-        a part of a step kept from before, its messages go that way."""
+        """Our plant's step without a crash report, decoded by one compiled call
+        (common.hil.PlantStep): what :meth:`on_plant` does with its messages. Behind a part
+        of a step kept from before, its messages go that way."""
         if not self.assembler.empty():
             closed = False
             for msg in step.messages():
@@ -408,7 +408,7 @@ class Vehicle:
         if not self._fresh(step.t_us, now_wall_s):
             return False
         if self.estimation.use_ekf or self.failsafes.crash.active:
-            self.estimation.take_step(step.values, step.sensor_at)
+            self.estimation.take_step(step.values, step.sensor_at, step.gps_at)
         else:  # the filter is not flown, nor (no crash) read by a failsafe before the send
             self.sample_after_send = step
         self._fly(step.x12, step.t_us, now_wall_s, None, step.x12, step.packets)
@@ -544,7 +544,7 @@ class Vehicle:
         """The filter on the sample :meth:`on_step` kept for after the send."""
         step, self.sample_after_send = self.sample_after_send, None
         assert step is not None
-        self.estimation.take_step(step.values, step.sensor_at)
+        self.estimation.take_step(step.values, step.sensor_at, step.gps_at)
 
     def stale_tick(self, now_wall_s: float) -> None:
         """Real time, armed, a clock tick without new state (fc.vehicle.failsafes)."""

@@ -37,6 +37,7 @@ from common.mavlink import codec as mlcodec
 from common.mavlink import compiled
 from common.state_layout import N_STATE
 from fc.core.control import N_OUT, N_REF
+from fc.core.ekf_math import ES_GPS_AIDED
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.record import RecordFramer, record_fields
 from fc.vehicle.stores import MissionStore
@@ -242,7 +243,7 @@ def test_a_signed_link_packs_field_by_field_and_the_sequence_runs_on() -> None:
         assert sock.pack_compiled(lambda seq, sysid, compid: (b"x", 1)) is None
 
 
-# --- the FC's side: our plant's step decoded at once, as the four messages are taken ---------
+# --- the FC's side: our plant's step decoded at once, as its messages are taken ------------
 
 class _KeepLog:
     """A FlightLog that keeps what the vehicle writes."""
@@ -289,11 +290,12 @@ def _take(v: Vehicle, codec: mlcodec.Codec, data: bytes, now_s: float) -> list[s
     return kinds
 
 
-def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_four_messages() -> None:
+def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_messages() -> None:
     """A vehicle fed the plant's datagrams through the compiled decoder (PlantStep) and one
     fed their pymavlink messages stay the same to the bit over an armed flight on noisy
     sensors and the EKF: state, estimator, rotor commands, counters, the log's packets;
-    resends, an old step and a step behind a kept part take their own ways."""
+    the steps with a GPS fix decoded at once too; resends, an old step and a step behind a
+    kept part take their own ways."""
     plant = Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(),
                   sensors=load_profile("px4-gazebo", 500.0))
     fast, slow = mlcodec.Codec(1, 1, ml.LinkStats()), mlcodec.Codec(1, 1, ml.LinkStats())
@@ -301,6 +303,7 @@ def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_four_messages() -
     (va, log_a), (vb, log_b) = _pair(), _pair()
     seen: set[str] = set()
     old = fix = b""
+    fixes_at_once = 0
     with ml.UdpLink(bind=("127.0.0.1", 0), sysid=1, compid=PLANT_COMPID) as packer:
         for k in range(1500):
             data, now_s = plant.packets(packer), 10.0 + 0.002 * k
@@ -315,6 +318,8 @@ def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_four_messages() -
             kinds = _take(va, fast, data, now_s)
             assert _take(vb, slow, data, now_s) != kinds or "HIL_GPS" in kinds or k == 401
             seen.update(kinds)
+            fixes_at_once += kinds == ["PLANT_STEP"] and any(
+                m.get_type() == "HIL_GPS" for m in ml.parse_unsigned(data))
             _same_vehicle(va, vb)
             old = old or (data if k == 350 else b"")
             fix = fix or b"".join(bytes(m.get_msgbuf()) for m in ml.parse_unsigned(data)
@@ -323,7 +328,8 @@ def test_the_fc_takes_our_plants_compiled_step_as_it_takes_its_four_messages() -
             plant.command(reply)
             plant.advance()
     assert log_a.records == log_b.records and len(log_a.records) > 1400
-    assert {"PLANT_STEP", "HIL_GPS"} <= seen
+    assert seen == {"PLANT_STEP"} and fixes_at_once >= 25  # px4-gazebo: 10 Hz, 30 in 3 s
+    assert va.estimation.est[ES_GPS_AIDED] > 0.5
     assert va.stale_states == 1 and vb.flight.x[5] > 1.0  # it flew, and the old step was dropped
     assert fast.stats.packets_in == slow.stats.packets_in
 

@@ -15,6 +15,7 @@ to the bit:
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,9 +24,16 @@ from hypothesis import strategies as st
 
 from common import mavlink as ml
 from common.airframe import QuadParams
-from common.frames import Home
+from common.frames import Home, LocalTangentPlane
 from common.hil import PLANT_COMPID, StepDecoder
-from common.hil_sensors import N_SENSOR_VALUES, sensor_values_taken, take_sensor_values
+from common.hil_sensors import (
+    N_GPS_VALUES,
+    N_SENSOR_VALUES,
+    gps_values_taken,
+    sensor_values_taken,
+    take_gps,
+    take_sensor_values,
+)
 from common.mavlink import codec as mlcodec
 from common.measurements import new_measurement
 from common.state_layout import X_DZ, X_Z
@@ -104,6 +112,36 @@ def test_sensor_values_compiled_are_pythons(t_us: float, fields: list[float],
     assert meas_k.tobytes() == meas_py.tobytes()
 
 
+GEO = LocalTangentPlane(Home()).geo
+_LAT = st.one_of(st.sampled_from((-900_000_001, -900_000_000, 900_000_000, 900_000_001, 0)),
+                 st.integers(-2**31, 2**31 - 1))
+_LON = st.one_of(st.sampled_from((-1_800_000_001, -1_800_000_000, 1_800_000_000,
+                                  1_800_000_001)), st.integers(-2**31, 2**31 - 1))
+
+
+@settings(max_examples=300, deadline=None)  # the first example loads the kernel
+@given(st.integers(0, 2**53), _LAT, _LON, st.integers(-2**31, 2**31 - 1),
+       st.lists(st.integers(0, 65535), min_size=3, max_size=3),
+       st.lists(st.integers(-32768, 32767), min_size=3, max_size=3), st.integers(0, 6),
+       st.integers(0, 255))
+def test_a_fix_compiled_is_take_gps(t_us: int, lat: int, lon: int, alt: int,
+                                    u16: list[int], vel: list[int], fix: int,
+                                    sats: int) -> None:
+    """gps_values_taken on a fix's values in wire order (as the compiled step decodes
+    them) writes the sample take_gps writes from the pymavlink message, to the bit, and
+    refuses what it refuses."""
+    msg = ml.message_from_fields("HIL_GPS", (t_us, lat, lon, alt, u16[0], u16[1], u16[2],
+                                             vel[0], vel[1], vel[2], 0, fix, sats, 0, 0))
+    v = np.array([float(getattr(msg, f)) for f in msg.ordered_fieldnames])
+    assert v.size == N_GPS_VALUES
+    meas_k, meas_py = new_measurement(), new_measurement()
+    meas_k[:] = meas_py[:] = 3.0
+    got = gps_values_taken(np.concatenate([np.zeros(3), v]), 3, meas_k, GEO)
+    want = take_gps(msg, meas_py, LocalTangentPlane(Home()))
+    assert bool(got) is want
+    assert meas_k.tobytes() == meas_py.tobytes()
+
+
 def _sensor_stream(n: int, rng: np.random.Generator) -> list[np.ndarray]:
     """HIL_SENSOR value vectors of a vehicle at rest, IMU every step, the rest at rates."""
     out = []
@@ -120,20 +158,45 @@ def _sensor_stream(n: int, rng: np.random.Generator) -> list[np.ndarray]:
     return out
 
 
-def test_estimate_step_is_the_three_calls_it_joins() -> None:
+def _fix(k: int, rng: np.random.Generator) -> Any:
+    """A HIL_GPS near home; at every 25th step, no fix (the FC cannot place it)."""
+    lat, lon = round(Home().lat_deg * 1e7), round(Home().lon_deg * 1e7)
+    return ml.message_from_fields("HIL_GPS", (
+        2000 * (k + 1) - 100_000, lat + int(rng.integers(-50, 50)),
+        lon + int(rng.integers(-50, 50)), round(Home().alt_m * 1000) + int(rng.integers(-500, 500)),
+        80, 120, 10, int(rng.integers(-20, 20)), int(rng.integers(-20, 20)),
+        int(rng.integers(-20, 20)), 65535, 1 if k % 25 == 0 else 3, 12, 0, 0))
+
+
+def test_estimate_step_is_the_calls_it_joins() -> None:
+    """estimate_step, with a fix every tenth step, is take_sensor, take_gps, the filter and
+    the book, to the bit, and says which fix it could not place."""
     cfg = ekf.EstimatorConfig().as_array()
+    plane = LocalTangentPlane(Home())
     states = [(new_measurement(), ekf.new_estimator_state(), np.zeros(12), sb.new_book())
               for _ in range(2)]
-    for v in _sensor_stream(1500, np.random.default_rng(2)):
+    rng = np.random.default_rng(2)
+    refused = 0
+    for k, v in enumerate(_sensor_stream(1500, rng)):
+        fix = _fix(k, rng) if k % 10 == 0 else None
         meas, est, x12, book = states[0]
-        assert sb.estimate_step(v, 0, meas, est, cfg, x12, book, BOOK_CONST)
+        gps = [] if fix is None else [float(getattr(fix, f)) for f in fix.ordered_fieldnames]
+        taken = sb.estimate_step(np.array([*v, *gps]), 0, -1 if fix is None else v.size,
+                                 plane.geo, meas, est, cfg, x12, book, BOOK_CONST)
         meas, est, x12, book = states[1]
         assert take_sensor_values(tuple(v.tolist()), meas)
+        placed = fix is None or take_gps(fix, meas, plane)
+        assert taken == (sb.SAMPLE_TAKEN if placed else sb.FIX_REFUSED)
+        refused += not placed
         ekf.estimator_update(est, meas, cfg, x12)
         sb.book_sample(meas, est, book, BOOK_CONST)
         for a, b in zip(states[0], states[1], strict=True):
             assert a.tobytes() == b.tobytes()
-    assert states[0][1][ekf.ES_INIT] > 0.5  # the filter started
+    assert states[0][1][ekf.ES_INIT] > 0.5 and states[0][1][ekf.ES_GPS_AIDED] > 0.5
+    assert refused == 30  # k = 0, 50, ... 1450: of the 150 fixes, those without a fix
+    meas, est, x12, book = states[0]
+    assert sb.estimate_step(np.full(N_SENSOR_VALUES, math.nan), 0, -1, plane.geo, meas, est,
+                            cfg, x12, book, BOOK_CONST) == sb.SAMPLE_REFUSED
 
 
 class _Log:
@@ -152,9 +215,8 @@ class _Log:
 
     def write_records(self, blob: bytes, n: int) -> None:
         """Records framed by fc.vehicle.burst: split as a .tlog reader splits them (an
-        unsigned MAVLink 2 packet is its payload and 12 bytes), a tick's together."""
-        from fc.vehicle.burst import RECORDS_PER_TICK
-
+        unsigned MAVLink 2 packet is its payload and 12 bytes), a tick's together (its
+        stamp: every tick's is its own)."""
         got: list[tuple[int, bytes]] = []
         at = 0
         while at < len(blob):
@@ -162,11 +224,12 @@ class _Log:
             end = at + 8 + 12 + blob[at + 9]
             got.append((stamp, blob[at + 8:end]))
             at = end
-        assert len(got) == n and n % RECORDS_PER_TICK == 0
-        for i in range(0, n, RECORDS_PER_TICK):
-            tick = got[i:i + RECORDS_PER_TICK]
-            assert len({stamp for stamp, _ in tick}) == 1
-            self.records.append((tick[0][0], [p for _, p in tick]))
+        assert len(got) == n
+        for stamp, packet in got:
+            if self.records and self.records[-1][0] == stamp:
+                self.records[-1][1].append(packet)
+            else:
+                self.records.append((stamp, [packet]))
 
     def healthy(self) -> bool:
         return True
