@@ -1,12 +1,14 @@
 """The FC's lockstep loop in compiled code while its ticks are plain (issue 23 item 1,
 docs/architecture.md section 8): wait for our plant's state step on the socket, take it,
-run the armed tick on the plan, send the rotor commands, take the sample (before the tick
+run the tick (armed on the plan, or disarmed), send the rotor commands, take the sample
+(before the tick
 flying the EKF, after the send flying the truth), frame the log record, tick after tick,
 in one call that returns to Python for anything that is not a plain tick.
 
 A plain tick is one fc.process and fc.vehicle.vehicle.Vehicle would run on a datagram from
 the plant's address that decodes as our plant's step (common.hil.parse_step_into) newer
-than the last, on the plan, with nothing for a failsafe or the flight's logic to do: the
+than the last, disarmed (Flight.tick zeroes the outputs; every failsafe check is armed
+only) or on the plan with nothing for a failsafe or the flight's logic to do: the
 attitude within the failure detector's common case, no item of the plan due, no disarm
 on the ground (the time landed is kept as Flight._detect_landing keeps it), flying the EKF
 no IMU or GPS loss. The kernels are the ones the Python path calls,
@@ -20,7 +22,7 @@ records are framed into an arena, stamped as the Python path stamps them, and ha
 the log in one piece after the burst.
 
 Only while nothing needs Python every tick (:meth:`FcBurst.plain`): lockstep on our
-plant's unsigned UDP link, armed on the plan, no crash, no geofence, no telemetry
+plant's unsigned UDP link, disarmed or armed on the plan, no crash, no geofence, no telemetry
 observer, nothing of a failsafe under way; and up to the next GCS poll or load figure
 (STOP_WAIT), or a ground station's datagram.
 """
@@ -167,10 +169,14 @@ def _next_datagram(pollfds: Any, fd: int, inbuf: Any, src: Any, src_len: Any,
 
 @exact_kernel
 def _plain_ahead(x12: Any, t_s: float, xs: Any, x: Any, table: Any, ref_scratch: Any,
-                 f: Any) -> bool:
-    """Nothing of the tick at ``t_s`` on state ``x12`` is Python's: the attitude failure
-    detector's common case, no plan item due, no disarm on the ground; the landed time it
-    would leave into F_LANDED_NEXT_S (Flight._detect_landing, module docstring)."""
+                 armed: bool, f: Any) -> bool:
+    """Nothing of the tick at ``t_s`` on state ``x12`` is Python's: disarmed (Flight.tick
+    only zeroes the outputs and the failsafes' checks are armed only), or the attitude
+    failure detector's common case, no plan item due, no disarm on the ground; the landed
+    time it would leave into F_LANDED_NEXT_S (Flight._detect_landing, module docstring)."""
+    if not armed:
+        f[F_LANDED_NEXT_S] = f[F_LANDED_SINCE_S]
+        return True
     if not math.cos(x12[X_PHI]) * math.cos(x12[X_THETA]) > f[F_COS_TILT_MIN]:
         return False
     if t_s >= f[F_NEXT_PROGRESS_S]:
@@ -205,10 +211,11 @@ def _estimate_fine(est: Any, book: Any, imu_at: int, t_s: float, f: Any) -> bool
 
 @exact_kernel
 def _fly_step(x12: Any, truth: Any, flown_truth: Any, t_us: int, x: Any, cfg: Any,
-              table: Any, ref: Any, gains: Any, cstate: Any, out: Any, batt: Any, io: Any,
-              f: Any) -> None:
-    """Flight.set_state on ``x12`` (the truth, or the estimate), then Flight.tick's armed
-    tick on the plan (fc.core.tick); the step's truth kept (Vehicle.truth_x12)."""
+              table: Any, ref: Any, gains: Any, cstate: Any, out: Any, batt: Any,
+              armed: bool, io: Any, f: Any) -> None:
+    """Flight.set_state on ``x12`` (the truth, or the estimate), then Flight.tick: armed,
+    its tick on the plan (fc.core.tick), else the outputs zeroed and the reference read;
+    the step's truth kept (Vehicle.truth_x12)."""
     for i in range(X_OMEGA0):
         flown_truth[i] = truth[i]
     t_s = t_us * 1e-6
@@ -221,8 +228,14 @@ def _fly_step(x12: Any, truth: Any, flown_truth: Any, t_us: int, x: Any, cfg: An
     f[F_T_S] = t_s
     f[F_LANDED_SINCE_S] = f[F_LANDED_NEXT_S]
     io[IO_STATE_T_US] = t_us
-    on_ground = plan_tick(table, t_s, ref, gains, cfg, x, cstate, out, batt, f[F_IDLE_A],
-                          f[F_LOAD_A], f[F_DT_S], f[F_OMEGA_MAX])
+    if armed:
+        on_ground = plan_tick(table, t_s, ref, gains, cfg, x, cstate, out, batt, f[F_IDLE_A],
+                              f[F_LOAD_A], f[F_DT_S], f[F_OMEGA_MAX])
+    else:
+        on_ground = grounded(x)
+        for i in range(out.size):
+            out[i] = 0.0
+        reference_at(table, t_s, ref)
     io[IO_ON_GROUND] = 1 if on_ground else 0
 
 
@@ -299,7 +312,7 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
             return STOP_FOREIGN
         t_us = parse_step_into(inbuf, n, layout, scratch, values, ends, x12)
         if t_us <= io[IO_STATE_T_US] or not (
-                use_ekf or _plain_ahead(x12, t_us * 1e-6, xs, x, table, ref_scratch, f)):
+                use_ekf or _plain_ahead(x12, t_us * 1e-6, xs, x, table, ref_scratch, armed, f)):
             return STOP_FOREIGN  # not our plant's plain step (-1), a resend, or stale
         io[IO_T_US], io[IO_WALL_NS] = t_us, monotonic_ns()
         io[IO_BYTES_IN] += n
@@ -309,15 +322,15 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
         if use_ekf:  # the filter first: the tick flies its estimate (Vehicle.on_step)
             _take_sample(values, sensor_at, gps_at, geo, meas, est, ecfg, ex12, book, const,
                          io)
-            if not (_estimate_fine(est, book, imu_at, t_us * 1e-6, f) and
-                    _plain_ahead(ex12, t_us * 1e-6, xs, x, table, ref_scratch, f)):
+            if not ((not armed or _estimate_fine(est, book, imu_at, t_us * 1e-6, f)) and
+                    _plain_ahead(ex12, t_us * 1e-6, xs, x, table, ref_scratch, armed, f)):
                 io[IO_STAGE] = STAGE_ESTIMATED
                 return STOP_STAGE
         flown = ex12 if use_ekf else x12
         _fly_step(flown, x12, flown_x12, t_us, x, cfg, table, ref, gains, cstate, out, batt,
-                  io, f)
+                  armed, io, f)
         end = actuator_packet_into(act_buf, layout, t_us, out[O_OMEGA:O_OMEGA + 4],
-                                   f[F_OMEGA_MAX], armed, armed, io[IO_SEQ], sysid, compid,
+                                   f[F_OMEGA_MAX], armed, True, io[IO_SEQ], sysid, compid,
                                    act_values)
         if end < 0:
             io[IO_STAGE] = STAGE_CONTROLLED
@@ -386,7 +399,7 @@ class FcBurst:
         ``v`` (fc.vehicle.vehicle.Vehicle) in lockstep on our plant, no observer of its
         ticks (``observed``: telemetry)."""
         f = v.flight
-        if not (f.armed and f.source is Source.PLAN):  # the loop asks every tick: first
+        if f.armed and f.source is not Source.PLAN:  # the loop asks every tick: first
             return False
         fs, plant = v.failsafes, v.plant
         a, em = fs.attitude, fs.estimate
@@ -451,7 +464,7 @@ class FcBurst:
             self.ref_scratch, f.gains, f.cstate, f.out, b.state, e.meas, e.est, e.cfg, e.x12,
             e.book, BOOK_CONST, e.plane.geo, PlantStep.sensor_at, e.use_ekf, IMU_LAST_AT,
             self.act_buf,
-            self.act_values, self.rec_buf, self.rec_values, RECORD_NAME_CODES, True, sysid,
+            self.act_values, self.rec_buf, self.rec_values, RECORD_NAME_CODES, f.armed, sysid,
             compid, self.last_step, self.arena, self.io, self.f))
 
     def _ended(self, v: Any, why: int) -> FcBurstEnd:

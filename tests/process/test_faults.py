@@ -80,7 +80,9 @@ def test_fc_killed_and_restarted_comes_back_disarmed_with_everything_kept(tmp_pa
     from missions import read_mission_file
     from tests.sitl_helpers import TUNED, Vehicle, quad_gcs
 
-    with Vehicle(tmp_path, paused=False) as veh:
+    # Paced: the log is drained in wall time (TlogWriter.drain_interval_s, 20 ms), so a kill
+    # loses wall time; unpaced at 150 x, 20 ms is 3 s of flight, at speed 2 it is 0.04 s.
+    with Vehicle(tmp_path, pacing=["--speed", "2"], paused=False) as veh:
         c = veh.client
         assert quad_gcs("--connect", veh.listen, "params", "load", str(TUNED)).returncode == 0
         assert quad_gcs("--connect", veh.listen, "mission", "upload",

@@ -1,8 +1,8 @@
 """The FC's compiled lockstep loop (fc.vehicle.burst) tick by tick against the Python path,
 on a real UDP socket on 127.0.0.1: two vehicles take the same plant's steps (px4-gazebo
 sensors and their GPS fixes, the paper's disturbance) through a take-off, a hold and a
-landing, on the truth and on the EKF; one runs every tick it can in the compiled loop,
-the other every tick in Python.
+landing and the ticks disarmed before and after, on the truth and on the EKF; one runs
+every tick it can in the compiled loop, the other every tick in Python.
 After every tick their state, estimator, controller, battery, rotor commands and log are
 the same to the bit."""
 
@@ -90,7 +90,7 @@ def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> 
     fast, fast_log = _vehicle(link, ekf_on)
     slow, slow_log = _vehicle(None, ekf_on)
     burst = FcBurst()
-    compiled = 0
+    compiled = compiled_disarmed = 0
     try:
         for k in range(TICKS):
             if k == ARM_AT:
@@ -102,7 +102,10 @@ def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> 
             data = plant.packets(_Port(sender))
             plant_sock.sendto(data, ("127.0.0.1", link.port))
             now = 1.0 + 0.002 * k
-            compiled += _fast_tick(fast, burst, link, now)
+            disarmed = not fast.flight.armed  # type: ignore[attr-defined]
+            ticks = _fast_tick(fast, burst, link, now)
+            compiled += ticks
+            compiled_disarmed += ticks if disarmed else 0
             for m in parse.parse_datagram(data):
                 if slow.on_plant(m, now):
                     slow.control_tick(now)
@@ -117,4 +120,5 @@ def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> 
     assert fast_log.records == slow_log.records
     assert not fast.flight.armed and not slow.flight.armed  # landed and disarmed
     assert compiled > 0.5 * (LAND_AT - ARM_AT), compiled  # it flew in the compiled loop
+    assert compiled_disarmed > 0.9 * ARM_AT, compiled_disarmed  # and ticked on the ground
     assert np.isfinite(fast.flight.x).all()
