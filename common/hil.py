@@ -252,7 +252,7 @@ def step_packets_into(out: Any, layout: Any, x: FloatArray, t_us: int, geo: Floa
     """The plant's datagram of one state step, framed at ``out[0:]`` by
     :func:`common.mavlink.compiled.frame_into` (``v``: scratch of N_STEP_VALUES):
     HIL_SENSOR, the fix if ``with_gps`` (HIL_GPS values ``gps``, from
-    :func:`common.hil_sensors.gps_wire`: its course and speed use CPython's hypot), then the
+    :func:`common.hil_sensors.gps_values_into`), then the
     state messages (``sensor_last``: the state first), sequence numbers from ``seq`` on. The
     end offset, or -1 where a value does not fit its field (the caller packs field by field,
     which raises as pymavlink does) or a state that is not finite."""

@@ -38,6 +38,7 @@ FloatArray = npt.NDArray[np.float64]
 
 _SENSOR_BITS = 0x1FFF  # the HIL_SENSOR fields_updated bits we send (no reset bit)
 _U16_MAX = 65535
+_DEG_PER_RAD = 180.0 / math.pi  # CPython's math.degrees multiplies by it
 N_SENSOR_VALUES = compiled.n_values("HIL_SENSOR")  # HIL_SENSOR's values in wire order
 N_GPS_VALUES = compiled.n_values("HIL_GPS")
 # Where HIL_GPS's fields sit among its values in wire order.
@@ -82,26 +83,68 @@ def gps_due(meas: FloatArray) -> bool:
     return bool(int(meas[ms.M_UPDATED]) & ms.UPD_GPS)
 
 
-def gps_wire(m: list[float], plane: LocalTangentPlane) -> tuple[Any, ...]:
-    """HIL_GPS field values in wire order from a sample's GPS part (a list of floats)."""
+def gps_wire(m: Sequence[float] | FloatArray, plane: LocalTangentPlane) -> tuple[Any, ...]:
+    """HIL_GPS field values in wire order from a sample's GPS part: :func:`gps_values_into`
+    (compiled, as the plant's step frames them) as integers. Raises as ``int`` does where a
+    value cannot be one (a fix type or satellite count that is not finite)."""
+    g = np.empty(N_GPS_VALUES)
+    if not _gps_values(np.ascontiguousarray(m, dtype=np.float64), plane.geo, g):
+        raise ValueError("a GPS fix type or satellite count that is not finite")
+    return compiled.fields_from_values("HIL_GPS", g)
+
+
+@exact_twin
+def _u16(v: float) -> float:
+    """A uint16 field of ours: rounded half to even into [0, 65534], UINT16_MAX unknown."""
+    if not math.isfinite(v):
+        return float(_U16_MAX)
+    return min(max(float(np.rint(v)), 0.0), float(_U16_MAX - 1))
+
+
+@exact_twin
+def _i16(v: float) -> float:
+    """An int16 field of ours: rounded half to even into [-32767, 32767], 0 unknown."""
+    if not math.isfinite(v):
+        return 0.0
+    return min(max(float(np.rint(v)), -32767.0), 32767.0)
+
+
+@exact_twin
+def gps_values_into(m: FloatArray, geo: FloatArray, g: FloatArray) -> bool:
+    """HIL_GPS's values in wire order (G_*) into ``g`` from sample ``m``'s GPS part
+    (common.measurements), WGS84 by ``geo`` (LocalTangentPlane.geo): 1e-7 deg, mm, cm/s,
+    cm, cdeg, rounded half to even as Python's ``round``; the course unknown (UINT16_MAX)
+    below 0.1 m/s. False where the fix type or satellite count is not finite (the caller
+    packs field by field, which raises)."""
     p, v = ms.M_GPS_POS, ms.M_GPS_VEL
-    lat, lon, alt = plane.to_geodetic(m[p], m[p + 1], m[p + 2])
+    e, n, u = m[p], m[p + 1], m[p + 2]
     ve, vn, vd = m[v], m[v + 1], -m[v + 2]
     ground = math.hypot(vn, ve)
-    cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0) % 36000 \
-        if ground > 0.1 else _U16_MAX  # UINT16_MAX: course unknown
-    return (round(m[ms.M_GPS_T_S] * 1e6), round(lat * 1e7), round(lon * 1e7), round(alt * 1000.0),
-            _u16(m[ms.M_GPS_EPH_M] * 100.0), _u16(m[ms.M_GPS_EPV_M] * 100.0), _u16(ground * 100.0),
-            _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, int(m[ms.M_GPS_FIX]),
-            int(m[ms.M_GPS_SATS]), 0, 0)
+    cog = float(_U16_MAX)
+    if ground > 0.1:
+        deg = math.atan2(ve, vn) * _DEG_PER_RAD  # math.degrees
+        cog = float(np.rint(deg % 360.0 * 100.0)) % 36000.0
+    g[G_TIME_US] = float(np.rint(m[ms.M_GPS_T_S] * 1e6))
+    g[G_LAT] = float(np.rint((geo[GEO_LAT_DEG] + n * geo[GEO_DEG_PER_M_N]) * 1e7))
+    g[G_LON] = float(np.rint((geo[GEO_LON_DEG] + e * geo[GEO_DEG_PER_M_E]) * 1e7))
+    g[G_ALT] = float(np.rint((geo[GEO_ALT_M] + u) * 1000.0))
+    g[G_EPH] = _u16(m[ms.M_GPS_EPH_M] * 100.0)
+    g[G_EPV] = _u16(m[ms.M_GPS_EPV_M] * 100.0)
+    g[G_VEL] = _u16(ground * 100.0)
+    g[G_VN], g[G_VE], g[G_VD] = _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0)
+    g[G_COG] = cog
+    fix, sats = m[ms.M_GPS_FIX], m[ms.M_GPS_SATS]
+    if not (math.isfinite(fix) and math.isfinite(sats)):
+        return False
+    g[G_FIX], g[G_SATS] = float(int(fix)), float(int(sats))
+    for k in range(G_SATS + 1, N_GPS_VALUES):  # id, yaw: 0
+        g[k] = 0.0
+    return True
 
 
-def _u16(v: float) -> int:
-    return min(max(round(v), 0), _U16_MAX - 1) if math.isfinite(v) else _U16_MAX
-
-
-def _i16(v: float) -> int:
-    return min(max(round(v), -32767), 32767) if math.isfinite(v) else 0
+@exact_kernel
+def _gps_values(m: FloatArray, geo: FloatArray, g: FloatArray) -> bool:
+    return bool(gps_values_into(m, geo, g))
 
 
 def sensor_packets(sock: Any, meas: FloatArray, t_us: int, plane: LocalTangentPlane) -> bytes:

@@ -12,7 +12,7 @@ Python does it as before:
 - STOP_FOREIGN: any other datagram (a ground station's command, a stale answer, a hello
   from a new FC), handed to the link as read (``UdpLink.take_datagram``);
 - STOP_WAIT: no datagram within the wait (a resend is due), or a signal came;
-- STOP_STEP: the step's kernel framed nothing (a crash, a GPS fix due, a declined value);
+- STOP_STEP: the step's kernel framed nothing (a crash, a declined value);
 - STOP_FRAMED: the next state framed and not sent (the burst's tick budget, which bounds
   the time between Python's looks at its stop flag; the end of the flight; the time the
   plant is to hold at).
@@ -32,7 +32,6 @@ from common import mavlink as link
 from common.hil import (
     ARMED_MODE_FLAG,
     N_ACTUATOR_VALUES,
-    NO_FIX,
     parse_actuator_into,
     step_packets_framed,
 )
@@ -50,6 +49,7 @@ from common.jit_socket import (
     wait_readable,
 )
 from common.mavlink.compiled import LAYOUT, PACKET_MAX
+from common.measurements import M_UPDATED, UPD_GPS
 from sim_plant.params import D_WIND
 from sim_plant.step import rotor_commands_into, step_and_frame
 from sim_plant.wind import wind_step
@@ -127,7 +127,7 @@ def lockstep_burst(fd: int, fc_addr: Any, inbuf: Any, src: Any, src_len: Any, la
                    omega: Any, steps: int, dt_s: float, dt_us: int, p: Any, dist: Any,
                    work: Any, windy: bool, wind: Any, wstate: Any, wrng: Any,
                    accel_scratch: Any, accel: Any, home_alt_m: float, prof: Any, ss: Any,
-                   rng: Any, meas: Any, out: Any, geo: Any, no_fix: Any, exact: bool,
+                   rng: Any, meas: Any, out: Any, geo: Any, fix: Any, exact: bool,
                    sensor_last: bool, sysid: int, compid: int, step_values: Any,
                    max_sim_s: float, io: Any) -> int:
     """Lockstep ticks from the answer to the state sent at IO_SENT_NS on, sending each next
@@ -159,12 +159,13 @@ def lockstep_burst(fd: int, fc_addr: Any, inbuf: Any, src: Any, src_len: Any, la
         t_us = k * dt_us
         end = step_and_frame(x, x_prev, omega, t0_s, steps, dt_s, p, dist, work, t_us * 1e-6,
                              accel_scratch, accel, home_alt_m, prof, ss, rng, meas, out, layout,
-                             t_us, geo, no_fix, exact, sensor_last, io[IO_SEQ], sysid, compid,
+                             t_us, geo, fix, exact, sensor_last, io[IO_SEQ], sysid, compid,
                              step_values)
         io[IO_END] = end
         if end < 0:
             return STOP_STEP
-        io[IO_SEQ] = (io[IO_SEQ] + step_packets_framed(exact, False)) % 256
+        with_gps = (int(meas[M_UPDATED]) & UPD_GPS) != 0
+        io[IO_SEQ] = (io[IO_SEQ] + step_packets_framed(exact, with_gps)) % 256
         if k * dt_s > max_sim_s or t_us >= io[IO_HOLD_US]:  # the flight's end, or the hold
             return STOP_FRAMED
     return STOP_FRAMED
@@ -251,7 +252,7 @@ class LockstepBurst:
             plant.dt_us, plant.p, plant.dist, plant.work, plant.windy, plant.wind,
             plant.wstate, plant.wrng, plant.accel_scratch, plant.accel, plant.home_alt_m,
             plant.prof, plant.sstate, plant.srng, plant.meas, plant.step_buf, plant.plane.geo,
-            NO_FIX, plant.exact, plant.sensor_last, sysid, compid, plant.step_values,
+            plant.fix_values, plant.exact, plant.sensor_last, sysid, compid, plant.step_values,
             max_sim_s, self.io))
 
     def warm_up(self, plant: Plant) -> None:

@@ -53,7 +53,7 @@ from common.hil import (
     step_packets_into,
     warm_plant_kernels,
 )
-from common.hil_sensors import gps_due, gps_wire, sensor_fields
+from common.hil_sensors import N_GPS_VALUES, gps_due, gps_wire, sensor_fields
 from common.mavlink.compiled import LAYOUT
 from common.measurements import new_measurement
 from common.parameters import SPEC_BY_NAME
@@ -144,6 +144,7 @@ class Plant:
         self.windy = wind != WindProfile()
         self.step_buf = np.zeros(STEP_BUF_BYTES, dtype=np.uint8)  # the compiled step's bytes
         self.step_values = np.empty(N_STEP_VALUES)
+        self.fix_values = np.zeros(N_GPS_VALUES)  # the step's HIL_GPS, framed with it
         self._sample()
 
     def reset(self) -> None:
@@ -168,7 +169,7 @@ class Plant:
                        self.work.copy(), 0.0, self.accel_scratch.copy(), np.zeros(3),
                        self.home_alt_m, self.prof, self.sstate.copy(), self.srng.copy(),
                        self.meas.copy(), self.step_buf.copy(), LAYOUT, 0, self.plane.geo,
-                       NO_FIX, self.exact, self.sensor_last, 0, 1, PLANT_COMPID,
+                       self.fix_values.copy(), self.exact, self.sensor_last, 0, 1, PLANT_COMPID,
                        self.step_values.copy())
         warm_plant_kernels()
         LockstepBurst(0.0, 0.0).warm_up(self)
@@ -237,10 +238,11 @@ class Plant:
                              self.dt, self.p, self.dist, self.work, self.t_us * 1e-6,
                              self.accel_scratch, self.accel, self.home_alt_m, self.prof,
                              self.sstate, self.srng, self.meas, self.step_buf, LAYOUT,
-                             self.t_us, self.plane.geo, NO_FIX, self.exact, self.sensor_last,
+                             self.t_us, self.plane.geo, self.fix_values, self.exact,
+                             self.sensor_last,
                              seq, sysid, compid, self.step_values)
         buf = self.finish_step(end)
-        return None if buf is None else (buf, step_packet_count(self.exact, False))
+        return None if buf is None else (buf, step_packet_count(self.exact, gps_due(self.meas)))
 
     def finish_step(self, end: int) -> bytes | None:
         """After the compiled step (sim_plant.step's end code): the datagram it framed, or
@@ -250,7 +252,7 @@ class Plant:
         if end <= CRASHED:  # as advance: the crash, then the sample of where it lies
             self._crashed(CRASHED - end)
             self._sample()
-        return None  # GPS_DUE, DECLINED: sampled
+        return None  # DECLINED: sampled
 
     def _start_step(self) -> float:
         """Sim time moves on a state period (the wind with it); the period's start (s)."""
@@ -299,7 +301,7 @@ class Plant:
 
     def _frame_step(self, seq: int, sysid: int, compid: int) -> tuple[bytes, int] | None:
         with_gps = gps_due(self.sent_meas)
-        fix = np.array(gps_wire(self.sent_meas.tolist(), self.plane), dtype=np.float64) \
+        fix = np.array(gps_wire(self.sent_meas, self.plane), dtype=np.float64) \
             if with_gps else NO_FIX
         end = step_packets_into(self.step_buf, LAYOUT, self.x, self.t_us, self.plane.geo,
                                 self.sent_meas, fix, with_gps, self.exact, self.sensor_last,

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from common import measurements as ms
 from common.frames import Home, LocalTangentPlane
-from common.hil_sensors import sensor_fields, take_gps, take_sensor
+from common.hil_sensors import gps_wire, sensor_fields, take_gps, take_sensor
 from common.mavlink import codec
 
 PLANE = LocalTangentPlane(Home(47.397742, 8.545594, 488.0))
@@ -68,3 +73,59 @@ def test_a_fix_without_a_position_is_refused():
     held = ms.new_measurement()
     assert not take_gps(codec.message_from_fields(name, flat), held, PLANE)
     assert not held.any()
+
+
+def _gps_wire_in_python(m: list[float], plane: LocalTangentPlane) -> tuple[int, ...]:
+    """The Python gps_wire the compiled values replaced (session 21), as it was."""
+    p, v = ms.M_GPS_POS, ms.M_GPS_VEL
+    lat, lon, alt = plane.to_geodetic(m[p], m[p + 1], m[p + 2])
+    ve, vn, vd = m[v], m[v + 1], -m[v + 2]
+    ground = math.hypot(vn, ve)
+    cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0) % 36000 \
+        if ground > 0.1 else 65535
+
+    def u16(x: float) -> int:
+        return min(max(round(x), 0), 65534) if math.isfinite(x) else 65535
+
+    def i16(x: float) -> int:
+        return min(max(round(x), -32767), 32767) if math.isfinite(x) else 0
+
+    return (round(m[ms.M_GPS_T_S] * 1e6), round(lat * 1e7), round(lon * 1e7),
+            round(alt * 1000.0), u16(m[ms.M_GPS_EPH_M] * 100.0), u16(m[ms.M_GPS_EPV_M] * 100.0),
+            u16(ground * 100.0), i16(vn * 100.0), i16(ve * 100.0), i16(vd * 100.0), cog,
+            int(m[ms.M_GPS_FIX]), int(m[ms.M_GPS_SATS]), 0, 0)
+
+
+def _outcome(wire: Any, m: Any, plane: LocalTangentPlane) -> object:
+    """The wire values, or "refused": a value no integer field can take (NaN: ValueError,
+    inf: OverflowError; which comes first is the order of the fields)."""
+    try:
+        return wire(m, plane)
+    except (ValueError, OverflowError):
+        return "refused"
+
+
+_M = st.floats(-1e4, 1e4) | st.sampled_from((0.0, -0.0, 0.005, -0.005, 0.125, 1e-9, 0.1,
+                                              math.nan, math.inf, -math.inf))
+
+
+@settings(max_examples=500, deadline=None)  # the first example loads the kernel
+@given(st.lists(_M, min_size=3, max_size=3), st.lists(_M, min_size=3, max_size=3),
+       st.floats(0.0, 1e6), st.lists(st.floats(0.0, 1e3) | st.just(math.nan), min_size=2,
+                                     max_size=2), st.integers(0, 6), st.integers(0, 255))
+def test_the_compiled_fix_values_are_the_python_ones(pos: list[float], vel: list[float],
+                                                     t_s: float, acc: list[float], fix: int,
+                                                     sats: int) -> None:
+    """gps_wire's values (gps_values_into, compiled: the plant's step frames them) are the
+    Python ones it replaced, field for field, at the half-cent and the 0.1 m/s course
+    boundaries, on NaN and inf too; a fix type that is not finite raises as int did."""
+    m = ms.new_measurement()
+    m[ms.M_GPS_POS:ms.M_GPS_POS + 3] = pos
+    m[ms.M_GPS_VEL:ms.M_GPS_VEL + 3] = vel
+    m[ms.M_GPS_T_S], m[ms.M_GPS_EPH_M], m[ms.M_GPS_EPV_M] = t_s, acc[0], acc[1]
+    m[ms.M_GPS_FIX], m[ms.M_GPS_SATS] = fix, sats
+    plane = LocalTangentPlane(Home())
+    assert _outcome(gps_wire, m, plane) == _outcome(_gps_wire_in_python, m.tolist(), plane)
+    m[ms.M_GPS_FIX] = math.nan
+    with pytest.raises(ValueError):
+        gps_wire(m, plane)
