@@ -116,7 +116,9 @@ IO_LOG_BYTES = 23  # out: the log records' bytes in the arena
 IO_LAST_STEP_N = 24  # out: the last whole tick's step datagram's length
 IO_PACKETS_IN = 25  # out: the steps' packets
 IO_LOG_RECORDS = 26  # out: the log records in the arena
-N_IO = 27
+IO_OFFBOARD_UNTIL_NS = 27  # in: a step that comes later is Python's (Flight.offboard_lost)
+N_IO = 28
+NEVER_NS = 2 ** 62
 
 # Its float64 slots.
 F_T_S = 0  # in/out: Flight.t_s
@@ -282,6 +284,16 @@ def _keep(arena: Any, stamp_us: int, inbuf: Any, n: int, ends: Any, rec_buf: Any
 
 
 @exact_kernel
+def _count_step(ends: Any, n: int, io: Any) -> int:
+    """The step's bytes and packets counted (the link's counters); where its fix's values
+    are in the step's value vector, -1: no fix."""
+    io[IO_BYTES_IN] += n
+    with_gps = ends[E_GPS] > ends[E_SENSOR]
+    io[IO_PACKETS_IN] += N_STEP_PACKETS if with_gps else N_STEP_PACKETS - 1
+    return V_GPS if with_gps else -1
+
+
+@exact_kernel
 def _send(fd: int, buf: Any, n: int, addr: Any, io: Any) -> None:
     """``buf[:n]`` to ``addr``, counted as UdpLink counts a send."""
     if send_to(fd, buf, n, addr) < 0:
@@ -314,11 +326,11 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
         if t_us <= io[IO_STATE_T_US] or not (
                 use_ekf or _plain_ahead(x12, t_us * 1e-6, xs, x, table, ref_scratch, armed, f)):
             return STOP_FOREIGN  # not our plant's plain step (-1), a resend, or stale
-        io[IO_T_US], io[IO_WALL_NS] = t_us, monotonic_ns()
-        io[IO_BYTES_IN] += n
-        with_gps = ends[E_GPS] > ends[E_SENSOR]
-        io[IO_PACKETS_IN] += N_STEP_PACKETS if with_gps else N_STEP_PACKETS - 1
-        gps_at = V_GPS if with_gps else -1
+        now_ns = monotonic_ns()
+        if now_ns > io[IO_OFFBOARD_UNTIL_NS]:
+            return STOP_FOREIGN  # OFFBOARD without a setpoint for COM_OF_LOSS_T: Python's
+        io[IO_T_US], io[IO_WALL_NS] = t_us, now_ns
+        gps_at = _count_step(ends, n, io)
         if use_ekf:  # the filter first: the tick flies its estimate (Vehicle.on_step)
             _take_sample(values, sensor_at, gps_at, geo, meas, est, ecfg, ex12, book, const,
                          io)
@@ -351,6 +363,15 @@ def fc_burst(pollfds: Any, fd: int, plant_addr: Any, inbuf: Any, src: Any, src_l
         _keep(arena, io[IO_EPOCH_US] + t_us, inbuf, n, ends, rec_buf, rec_n, last_step, io)
         io[IO_TICKS] += 1
     return STOP_TICKS
+
+
+def _offboard_until_ns(f: Any, loss_s: float) -> int:
+    """Armed in OFFBOARD, the wall time (monotonic ns) past which Flight.offboard_lost says
+    the setpoints are lost (Failsafes.check_offboard acts on it); else never."""
+    if not (f.armed and f.mode == OFFBOARD):
+        return NEVER_NS
+    until_s = f.offboard_last_s + loss_s
+    return int(until_s * 1e9) if math.isfinite(until_s) and until_s > 0 else 0
 
 
 @dataclass(slots=True)
@@ -407,7 +428,7 @@ class FcBurst:
                 and plant.remote is not None and plant.tlog is None
                 and all(p == plant.remote for p in plant.peers)
                 and v.ticks > 0 and v.sample_after_send is None and v.assembler.empty()
-                and f.mode != OFFBOARD and f.have_state
+                and f.have_state
                 and not fs.crash.active and not fs.crash.disarm_on_ground
                 and a.roll_since_s is None and a.pitch_since_s is None and not a.reported
                 and em.imu_lost_since_s is None and em.gps_lost_since_s is None
@@ -442,6 +463,7 @@ class FcBurst:
         io[IO_SPIN_NS], io[IO_MAX_TICKS] = int(spin_s * 1e9), max_ticks
         io[IO_MAIN_MODE], io[IO_SUB_MODE] = int(f.mode[0]), int(f.mode[1])
         io[IO_EPOCH_US] = int(v.log.epoch_us)
+        io[IO_OFFBOARD_UNTIL_NS] = _offboard_until_ns(f, v.registry.get("COM_OF_LOSS_T"))
         io[IO_ON_GROUND] = int(f.on_ground)  # as it is, until a tick is flown
         self.flown_x12[:] = v.truth_x12
         fl[F_T_S], fl[F_DT_S] = f.t_s, f.dt_s

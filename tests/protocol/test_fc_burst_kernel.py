@@ -9,6 +9,7 @@ the same to the bit."""
 from __future__ import annotations
 
 import socket
+import time
 
 import numpy as np
 import pytest
@@ -18,6 +19,8 @@ from common.airframe import QuadParams
 from common.frames import Home
 from common.hil import PLANT_COMPID, StepDecoder
 from common.mavlink import codec as mlcodec
+from common.mavlink.modes import OFFBOARD
+from common.state_layout import X_Z
 from fc.vehicle.burst import STOP_FOREIGN, FcBurst
 from fc.vehicle.params import ParamRegistry
 from fc.vehicle.stores import MissionStore
@@ -30,9 +33,12 @@ from tests.unit.test_fc_tick import _Log, _Port
 TICKS, ARM_AT, LAND_AT = 6000, 300, 1900
 
 
-def _vehicle(plant_link: object | None, ekf_on: bool) -> tuple[object, _Log]:
+def _vehicle(plant_link: object | None, ekf_on: bool,
+             params: dict[str, float] | None = None) -> tuple[object, _Log]:
     reg = ParamRegistry(None)
     reg.set("EKF2_EN", 1.0 if ekf_on else 0.0)
+    for name, value in (params or {}).items():
+        reg.set(name, value)
     log = _Log()
     v = build_vehicle(reg, MissionStore(None), Home(), 1, ml.MemoryLink(1, 1, name="gcs"),
                       plant=plant_link, log=log)
@@ -122,3 +128,59 @@ def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> 
     assert compiled > 0.5 * (LAND_AT - ARM_AT), compiled  # it flew in the compiled loop
     assert compiled_disarmed > 0.9 * ARM_AT, compiled_disarmed  # and ticked on the ground
     assert np.isfinite(fast.flight.x).all()
+
+
+def test_a_raw_offboard_step_ticks_in_the_compiled_loop_until_its_setpoints_stop() -> None:
+    """OFFBOARD on a raw position step (OFB_SHAPE 0: the paper's hover scenario, Source.PLAN)
+    runs in the compiled loop to the bit against the Python path while setpoints come
+    (wall time, as ground stations send them); once none has come for COM_OF_LOSS_T the
+    step is handed back and Python's failsafe holds, as the Python path does."""
+    plant = Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(), seed=3)
+    plant.warm_up()
+    sender = mlcodec.Codec(1, PLANT_COMPID, ml.LinkStats())
+    parse = mlcodec.Codec(1, 1, ml.LinkStats())
+    plant_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    plant_sock.bind(("127.0.0.1", 0))
+    plant_sock.settimeout(5.0)
+    link = ml.UdpLink(bind=("127.0.0.1", 0), remote=plant_sock.getsockname(), sysid=1,
+                      compid=COMPID)
+    link.decode_datagrams_with(StepDecoder())
+    raw = {"OFB_SHAPE": 0.0}  # the paper's hover scenario: a raw step
+    fast, _ = _vehicle(link, False, raw)
+    slow, _ = _vehicle(None, False, raw)
+    burst = FcBurst()
+    compiled = 0
+    target = np.array([1.0, 2.0, 2.0])  # the paper's hover target (ENU m)
+    loss_s = fast.registry.get("COM_OF_LOSS_T")  # type: ignore[attr-defined]
+    try:
+        for k in range(1600):
+            now = time.monotonic()
+            if k == 50:
+                for v in (fast, slow):
+                    assert v.arm(force=True) is None  # type: ignore[attr-defined]
+            if 50 <= k < 1200 and k % 10 == 0:  # setpoints, then none
+                for v in (fast, slow):
+                    v.flight.set_offboard_target(target, 0.0, now)  # type: ignore[attr-defined]
+            if k == 60:
+                for v in (fast, slow):
+                    assert v.flight.offboard(now) is None  # type: ignore[attr-defined]
+            if k == 1300:  # the setpoints' last is older than COM_OF_LOSS_T from here on
+                for v in (fast, slow):
+                    v.flight.offboard_last_s = now - loss_s - 1.0  # type: ignore[attr-defined]
+            data = plant.packets(_Port(sender))
+            plant_sock.sendto(data, ("127.0.0.1", link.port))
+            compiled += _fast_tick(fast, burst, link, now)
+            for m in parse.parse_datagram(data):
+                if slow.on_plant(m, now):  # type: ignore[attr-defined]
+                    slow.control_tick(now)  # type: ignore[attr-defined]
+            answer, _ = plant_sock.recvfrom(1000)
+            assert answer == slow.last_actuator, k  # type: ignore[attr-defined]
+            _same(fast, slow, k)
+            plant.command(parse.parse_datagram(answer)[0])
+            plant.advance()
+    finally:
+        link.close()
+        plant_sock.close()
+    assert compiled > 0.9 * (1300 - 60), compiled  # it flew OFFBOARD in the compiled loop
+    assert fast.flight.mode == slow.flight.mode != OFFBOARD  # type: ignore[attr-defined]
+    assert abs(fast.flight.x[X_Z] - 2.0) < 0.3  # type: ignore[attr-defined]  # it climbed
