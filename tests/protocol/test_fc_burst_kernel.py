@@ -80,22 +80,52 @@ def _fast_tick(v: object, burst: FcBurst, link: ml.UdpLink, now: float) -> int:
     return 0
 
 
+class _Pair:
+    """A plant on a real UDP socket on 127.0.0.1 and two vehicles on its steps: ``fast``
+    on a link the compiled loop reads, ``slow`` fed the pymavlink messages in Python."""
+
+    def __init__(self, plant: Plant, ekf_on: bool, params: dict[str, float] | None = None
+                 ) -> None:
+        plant.warm_up()
+        self.plant = plant
+        self.sender = mlcodec.Codec(1, PLANT_COMPID, ml.LinkStats())
+        self.parse = mlcodec.Codec(1, 1, ml.LinkStats())
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(5.0)
+        self.link = ml.UdpLink(bind=("127.0.0.1", 0), remote=self.sock.getsockname(), sysid=1,
+                               compid=COMPID)
+        self.link.decode_datagrams_with(StepDecoder())
+        self.fast, self.fast_log = _vehicle(self.link, ekf_on, params)
+        self.slow, self.slow_log = _vehicle(None, ekf_on, params)
+        self.burst = FcBurst()
+
+    def tick(self, k: int, now: float) -> int:
+        """One plant step to both vehicles, their answers compared; the compiled ticks."""
+        fast, slow = self.fast, self.slow
+        data = self.plant.packets(_Port(self.sender))
+        self.sock.sendto(data, ("127.0.0.1", self.link.port))
+        ticks = _fast_tick(fast, self.burst, self.link, now)
+        for m in self.parse.parse_datagram(data):
+            if slow.on_plant(m, now):  # type: ignore[attr-defined]
+                slow.control_tick(now)  # type: ignore[attr-defined]
+        answer, _ = self.sock.recvfrom(1000)
+        assert answer == slow.last_actuator, k  # type: ignore[attr-defined]
+        _same(fast, slow, k)
+        self.plant.command(self.parse.parse_datagram(answer)[0])
+        self.plant.advance()
+        return ticks
+
+    def close(self) -> None:
+        self.link.close()
+        self.sock.close()
+
+
 @pytest.mark.parametrize("ekf_on", [False, True], ids=["truth", "ekf"])
 def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> None:
-    plant = Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(),
-                  sensors=load_profile("px4-gazebo", 500.0), seed=7)
-    plant.warm_up()
-    sender = mlcodec.Codec(1, PLANT_COMPID, ml.LinkStats())
-    parse = mlcodec.Codec(1, 1, ml.LinkStats())
-    plant_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    plant_sock.bind(("127.0.0.1", 0))
-    plant_sock.settimeout(5.0)
-    link = ml.UdpLink(bind=("127.0.0.1", 0), remote=plant_sock.getsockname(), sysid=1,
-                      compid=COMPID)
-    link.decode_datagrams_with(StepDecoder())
-    fast, fast_log = _vehicle(link, ekf_on)
-    slow, slow_log = _vehicle(None, ekf_on)
-    burst = FcBurst()
+    pair = _Pair(Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(),
+                       sensors=load_profile("px4-gazebo", 500.0), seed=7), ekf_on)
+    fast, slow = pair.fast, pair.slow
     compiled = compiled_disarmed = 0
     try:
         for k in range(TICKS):
@@ -105,25 +135,13 @@ def test_the_compiled_loop_ticks_as_the_python_path_to_the_bit(ekf_on: bool) -> 
             if k == LAND_AT:
                 for v in (fast, slow):
                     assert v.flight.land() is None
-            data = plant.packets(_Port(sender))
-            plant_sock.sendto(data, ("127.0.0.1", link.port))
-            now = 1.0 + 0.002 * k
             disarmed = not fast.flight.armed  # type: ignore[attr-defined]
-            ticks = _fast_tick(fast, burst, link, now)
+            ticks = pair.tick(k, 1.0 + 0.002 * k)
             compiled += ticks
             compiled_disarmed += ticks if disarmed else 0
-            for m in parse.parse_datagram(data):
-                if slow.on_plant(m, now):
-                    slow.control_tick(now)
-            answer, _ = plant_sock.recvfrom(1000)
-            assert answer == slow.last_actuator, k  # what the plant got from the fast one
-            _same(fast, slow, k)
-            plant.command(parse.parse_datagram(answer)[0])
-            plant.advance()
     finally:
-        link.close()
-        plant_sock.close()
-    assert fast_log.records == slow_log.records
+        pair.close()
+    assert pair.fast_log.records == pair.slow_log.records
     assert not fast.flight.armed and not slow.flight.armed  # landed and disarmed
     assert compiled > 0.5 * (LAND_AT - ARM_AT), compiled  # it flew in the compiled loop
     assert compiled_disarmed > 0.9 * ARM_AT, compiled_disarmed  # and ticked on the ground
@@ -135,20 +153,9 @@ def test_a_raw_offboard_step_ticks_in_the_compiled_loop_until_its_setpoints_stop
     runs in the compiled loop to the bit against the Python path while setpoints come
     (wall time, as ground stations send them); once none has come for COM_OF_LOSS_T the
     step is handed back and Python's failsafe holds, as the Python path does."""
-    plant = Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(), seed=3)
-    plant.warm_up()
-    sender = mlcodec.Codec(1, PLANT_COMPID, ml.LinkStats())
-    parse = mlcodec.Codec(1, 1, ml.LinkStats())
-    plant_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    plant_sock.bind(("127.0.0.1", 0))
-    plant_sock.settimeout(5.0)
-    link = ml.UdpLink(bind=("127.0.0.1", 0), remote=plant_sock.getsockname(), sysid=1,
-                      compid=COMPID)
-    link.decode_datagrams_with(StepDecoder())
-    raw = {"OFB_SHAPE": 0.0}  # the paper's hover scenario: a raw step
-    fast, _ = _vehicle(link, False, raw)
-    slow, _ = _vehicle(None, False, raw)
-    burst = FcBurst()
+    pair = _Pair(Plant(QuadParams(), Disturbance("paper"), 1000.0, 500.0, Home(), seed=3),
+                 False, {"OFB_SHAPE": 0.0})  # the paper's hover scenario: a raw step
+    fast, slow = pair.fast, pair.slow
     compiled = 0
     target = np.array([1.0, 2.0, 2.0])  # the paper's hover target (ENU m)
     loss_s = fast.registry.get("COM_OF_LOSS_T")  # type: ignore[attr-defined]
@@ -167,20 +174,9 @@ def test_a_raw_offboard_step_ticks_in_the_compiled_loop_until_its_setpoints_stop
             if k == 1300:  # the setpoints' last is older than COM_OF_LOSS_T from here on
                 for v in (fast, slow):
                     v.flight.offboard_last_s = now - loss_s - 1.0  # type: ignore[attr-defined]
-            data = plant.packets(_Port(sender))
-            plant_sock.sendto(data, ("127.0.0.1", link.port))
-            compiled += _fast_tick(fast, burst, link, now)
-            for m in parse.parse_datagram(data):
-                if slow.on_plant(m, now):  # type: ignore[attr-defined]
-                    slow.control_tick(now)  # type: ignore[attr-defined]
-            answer, _ = plant_sock.recvfrom(1000)
-            assert answer == slow.last_actuator, k  # type: ignore[attr-defined]
-            _same(fast, slow, k)
-            plant.command(parse.parse_datagram(answer)[0])
-            plant.advance()
+            compiled += pair.tick(k, now)
     finally:
-        link.close()
-        plant_sock.close()
+        pair.close()
     assert compiled > 0.9 * (1300 - 60), compiled  # it flew OFFBOARD in the compiled loop
     assert fast.flight.mode == slow.flight.mode != OFFBOARD  # type: ignore[attr-defined]
     assert abs(fast.flight.x[X_Z] - 2.0) < 0.3  # type: ignore[attr-defined]  # it climbed
