@@ -93,6 +93,68 @@ def gps_wire(m: Sequence[float] | FloatArray, plane: LocalTangentPlane) -> tuple
     return compiled.fields_from_values("HIL_GPS", g)
 
 
+_T27 = 134217729.0  # 2^27 + 1: Veltkamp's split of a double into two halves
+
+
+@exact_twin
+def _split(x: float) -> tuple[float, float]:
+    """(hi, lo), hi + lo == x exactly, each half the mantissa (Veltkamp)."""
+    t = x * _T27
+    hi = t - (t - x)
+    return hi, x - hi
+
+
+@exact_twin
+def _fast_two_sum(csum: float, frac: float, x: float) -> tuple[float, float]:
+    """csum + x, and its rounding error added to ``frac`` (|csum| >= |x|)."""
+    old = csum
+    csum += x
+    return csum, frac + ((old - csum) + x)
+
+
+@exact_twin
+def _vector_norm2(x0: float, x1: float) -> float:
+    """CPython 3.11's vector_norm (Modules/mathmodule.c) of two finite, non-negative values,
+    not both zero and the larger not subnormal: the sum of squares in extended precision
+    (each square split exactly), its root, and one differential correction."""
+    _, max_e = math.frexp(x0 if x0 > x1 else x1)
+    scale = math.ldexp(1.0, -max_e)
+    csum, frac1, frac2, frac3 = 1.0, 0.0, 0.0, 0.0
+    for x in (x0 * scale, x1 * scale):
+        hi, lo = _split(x)
+        csum, frac1 = _fast_two_sum(csum, frac1, hi * hi)
+        csum, frac2 = _fast_two_sum(csum, frac2, 2.0 * hi * lo)
+        frac3 += lo * lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2 + frac3))
+    hi, lo = _split(h)
+    csum, frac1 = _fast_two_sum(csum, frac1, -hi * hi)
+    csum, frac2 = _fast_two_sum(csum, frac2, -2.0 * hi * lo)
+    csum, frac3 = _fast_two_sum(csum, frac3, -lo * lo)
+    x = csum - 1.0 + (frac1 + frac2 + frac3)
+    return float((h + x / (2.0 * h)) / scale)
+
+
+@exact_twin
+def hypot_as_cpython(a: float, b: float) -> float:
+    """CPython's ``math.hypot(a, b)`` to the bit, compiled (libm's hypot, which numba calls,
+    differs from it in the last bit for about 1 pair in 170, and so would a rounded field
+    on an edge: a speed of 5.715 m/s read as 5.714999999999999)."""
+    x0, x1 = abs(a), abs(b)
+    if math.isinf(x0) or math.isinf(x1):
+        return math.inf
+    if math.isnan(x0) or math.isnan(x1):
+        return math.nan
+    mx = x0 if x0 > x1 else x1
+    if mx == 0.0:
+        return mx
+    if math.frexp(mx)[1] < -1023:  # 2^1024 would overflow: divided by the larger instead
+        csum, frac1 = 1.0, 0.0
+        for x in (x0 / mx, x1 / mx):
+            csum, frac1 = _fast_two_sum(csum, frac1, x * x)
+        return float(mx * math.sqrt(csum - 1.0 + frac1))
+    return float(_vector_norm2(x0, x1))
+
+
 @exact_twin
 def _u16(v: float) -> float:
     """A uint16 field of ours: rounded half to even into [0, 65534], UINT16_MAX unknown."""
@@ -114,12 +176,13 @@ def gps_values_into(m: FloatArray, geo: FloatArray, g: FloatArray) -> bool:
     """HIL_GPS's values in wire order (G_*) into ``g`` from sample ``m``'s GPS part
     (common.measurements), WGS84 by ``geo`` (LocalTangentPlane.geo): 1e-7 deg, mm, cm/s,
     cm, cdeg, rounded half to even as Python's ``round``; the course unknown (UINT16_MAX)
-    below 0.1 m/s. False where the fix type or satellite count is not finite (the caller
-    packs field by field, which raises)."""
+    below 0.1 m/s, the ground speed CPython's hypot (:func:`hypot_as_cpython`). False where
+    the fix type or satellite count is not finite (the caller packs field by field, which
+    raises)."""
     p, v = ms.M_GPS_POS, ms.M_GPS_VEL
     e, n, u = m[p], m[p + 1], m[p + 2]
     ve, vn, vd = m[v], m[v + 1], -m[v + 2]
-    ground = math.hypot(vn, ve)
+    ground = hypot_as_cpython(vn, ve)
     cog = float(_U16_MAX)
     if ground > 0.1:
         deg = math.atan2(ve, vn) * _DEG_PER_RAD  # math.degrees

@@ -13,7 +13,8 @@ rotor_commands must give four finite speeds in [0, omega_max].
 
 The compiled decoders (common.hil StepDecoder, ActuatorDecoder) are held against
 pymavlink on every datagram: what they take parses to the same fields, and a vehicle fed
-the decoded step ends in the same state, to the bit, as one fed its four messages.
+the decoded step ends in the same state, to the bit, as one fed its messages (a GPS fix
+among them or not).
 
 The bytes are also a differential test of common.mavlink's fast path for these per-tick
 messages against pymavlink: every datagram must parse to the same messages (type and
@@ -112,11 +113,13 @@ def _floats(fdp: atheris.FuzzedDataProvider, n: int, extra: tuple[float, ...] = 
 
 
 def _messages(fdp: atheris.FuzzedDataProvider, t_us: int) -> list[Any]:
-    """One message, or our plant's whole step (HIL_SENSOR, STATE64, LOCAL_POSITION_NED,
-    HIL_STATE_QUATERNION of one time: what the FC's compiled decoder takes)."""
-    if fdp.ConsumeIntInRange(0, 4):
-        return [_message(fdp, t_us, fdp.ConsumeIntInRange(0, 4))]
-    return [_message(fdp, t_us, op) for op in (4, 0, 1, 2)]
+    """One message, or our plant's whole step (HIL_SENSOR, a HIL_GPS or not, STATE64,
+    LOCAL_POSITION_NED, HIL_STATE_QUATERNION of one time: what the FC's compiled decoder
+    takes)."""
+    if fdp.ConsumeIntInRange(0, 5):
+        return [_message(fdp, t_us, fdp.ConsumeIntInRange(0, 5))]
+    ops = (4, 5, 0, 1, 2) if fdp.ConsumeBool() else (4, 0, 1, 2)
+    return [_message(fdp, t_us, op) for op in ops]
 
 
 def _message(fdp: atheris.FuzzedDataProvider, t_us: int, op: int) -> Any:
@@ -149,26 +152,49 @@ def _message(fdp: atheris.FuzzedDataProvider, t_us: int, op: int) -> Any:
                           temperature=f[12],
                           fields_updated=hostile_int(fdp, 0, 2**32 - 1, (0x1FFF, 0x3F, 0)),
                           id=hostile_int(fdp, 0, 255, (0,)))
+    if op == 5:
+        return _fix(fdp)
     return ml.message("HIL_ACTUATOR_CONTROLS", time_usec=t_us, controls=_floats(fdp, 16),
                       mode=hostile_int(fdp, 0, 255, (0, 128, 129)),
                       flags=hostile_int(fdp, 0, 2**64 - 1, (0, 1)))
 
 
+def _fix(fdp: atheris.FuzzedDataProvider) -> Any:
+    """A HIL_GPS of any values: positions at and past the Earth's bounds, every fix type."""
+    i32, i16, u16 = (-(2**31), 2**31 - 1), (-32768, 32767), (0, 65535)
+    return ml.message(
+        "HIL_GPS", time_usec=hostile_int(fdp, 0, 2**64 - 1, (0, 2**53, 2**53 + 1)),
+        fix_type=hostile_int(fdp, 0, 255, (0, 1, 2, 3)),
+        lat=hostile_int(fdp, *i32, (473977420, 900000000, 900000001, -900000001)),
+        lon=hostile_int(fdp, *i32, (85455940, 1800000000, 1800000001, -1800000001)),
+        alt=hostile_int(fdp, *i32, (488000,)), eph=hostile_int(fdp, *u16),
+        epv=hostile_int(fdp, *u16), vel=hostile_int(fdp, *u16), vn=hostile_int(fdp, *i16, (0,)),
+        ve=hostile_int(fdp, *i16, (0,)), vd=hostile_int(fdp, *i16, (0,)),
+        cog=hostile_int(fdp, *u16), satellites_visible=hostile_int(fdp, 0, 255),
+        id=hostile_int(fdp, 0, 255, (0,)), yaw=hostile_int(fdp, *u16, (0,)))
+
+
 _STEP_TYPES = ["HIL_SENSOR", "DEBUG_FLOAT_ARRAY", "LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"]
+_STEP_TYPES_WITH_FIX = [*_STEP_TYPES[:1], "HIL_GPS", *_STEP_TYPES[1:]]
 
 
 def _check_compiled(datagram: bytes, alone: list[Any] | None, home: Home) -> None:
     """The compiled decoders (common.hil) against pymavlink: a datagram they take parses to
-    the same fields, and a vehicle fed the PlantStep ends as one fed its four messages."""
+    the same fields, and a vehicle fed the PlantStep ends as one fed its messages."""
     step = StepDecoder()(datagram)
     if step is not None:
-        assert alone is not None and [m.get_type() for m in alone] == _STEP_TYPES, \
+        kinds = [m.get_type() for m in alone or []]
+        assert alone is not None and kinds in (_STEP_TYPES, _STEP_TYPES_WITH_FIX), \
             f"StepDecoder took {_signature(alone or [])}"
-        sensor, s64, _, hil = alone
+        sensor, s64, hil = alone[0], alone[-3], alone[-1]
         assert step.t_us == hil.time_usec == sensor.time_usec == s64.time_usec
-        values = step.values[step.sensor_at:step.sensor_at + len(sensor.ordered_fieldnames)]
-        assert repr(tuple(values.tolist())) == repr(tuple(float(getattr(sensor, f))
-                                                          for f in sensor.ordered_fieldnames))
+        assert (step.gps_at >= 0) == (len(alone) == len(_STEP_TYPES_WITH_FIX))
+        for msg, at in ((sensor, step.sensor_at), (alone[1], step.gps_at)):
+            if at < 0 or msg.get_type() not in ("HIL_SENSOR", "HIL_GPS"):
+                continue
+            values = step.values[at:at + len(msg.ordered_fieldnames)]
+            assert repr(tuple(values.tolist())) == repr(tuple(
+                float(getattr(msg, f)) for f in msg.ordered_fieldnames))
         assert np.array_equal(step.x12, exact_state(s64))
         fast, slow = OnPlant(home), OnPlant(home)
         closed = [slow.vehicle.on_plant(m, 1.0) for m in alone]

@@ -551,7 +551,8 @@ class FcBurst:
             return
         v.state_bufs = step.packets
         if stage == STAGE_CONTROLLED:
-            v.sample_after_send = step
+            if not v.estimation.use_ekf:  # flying the EKF the kernel took it before the tick
+                v.sample_after_send = step
             v.finish_tick(Events())
         else:
             v.ticks += 1

@@ -7,12 +7,19 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from common import measurements as ms
 from common.frames import Home, LocalTangentPlane
-from common.hil_sensors import gps_wire, sensor_fields, take_gps, take_sensor
+from common.hil_sensors import (
+    gps_wire,
+    hypot_as_cpython,
+    sensor_fields,
+    take_gps,
+    take_sensor,
+)
 from common.mavlink import codec
 
 PLANE = LocalTangentPlane(Home(47.397742, 8.545594, 488.0))
@@ -129,3 +136,37 @@ def test_the_compiled_fix_values_are_the_python_ones(pos: list[float], vel: list
     m[ms.M_GPS_FIX] = math.nan
     with pytest.raises(ValueError):
         gps_wire(m, plane)
+
+
+@njit(cache=False)
+def _hypot_compiled(a: float, b: float) -> float:
+    return hypot_as_cpython(a, b)
+
+
+_EDGE_PAIRS = [(-2.0300264043709486, -5.342304539948724),  # 5.715 in CPython, libm 5.71499..
+               (0.04719396088049729, 0.08816308783391207)]  # 0.1 + 1 ulp in CPython, libm 0.1
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.floats(allow_nan=True, allow_infinity=True),
+       st.floats(allow_nan=True, allow_infinity=True) | st.floats(-1e-300, 1e-300))
+@example(*_EDGE_PAIRS[0])
+@example(*_EDGE_PAIRS[1])
+@example(4.107920129300955e-309, -8.7843588708e-314)  # subnormal: divided by the larger
+def test_hypot_compiled_is_cpythons_to_the_bit(a: float, b: float) -> None:
+    """hypot_as_cpython, compiled and as Python, is CPython's math.hypot (numba's calls
+    libm's, which differs in the last bit for about 1 pair in 170)."""
+    want = math.hypot(a, b)
+    for got in (_hypot_compiled(a, b), hypot_as_cpython.py_func(a, b)):
+        assert got == want or (math.isnan(got) and math.isnan(want)), (a, b, got, want)
+
+
+@pytest.mark.parametrize("vn_ve", _EDGE_PAIRS)
+def test_a_fix_on_a_rounding_edge_is_sent_as_before(vn_ve: tuple[float, float]) -> None:
+    """Where libm's hypot would move a rounded field (the speed by 1 cm/s, the course to
+    unknown), the fix's wire values are still the Python ones."""
+    m = ms.new_measurement()
+    m[ms.M_GPS_VEL], m[ms.M_GPS_VEL + 1] = vn_ve[1], vn_ve[0]  # ENU: east, north
+    m[ms.M_GPS_FIX], m[ms.M_GPS_SATS] = 3, 10
+    plane = LocalTangentPlane(Home())
+    assert gps_wire(m, plane) == _gps_wire_in_python(m.tolist(), plane)
