@@ -459,6 +459,13 @@ LOG_ORDER = (E_STATE64, E_LPOS, E_SENSOR, E_GPS, E_HSQ)
 """The step's packets in the log's order (fc.vehicle.vehicle.Vehicle.on_plant's)."""
 
 
+@exact_twin
+def step_has_fix(ends: Any) -> bool:
+    """The step whose packet ends :func:`parse_step_into` left in ``ends`` carried a HIL_GPS
+    (without one, its end is the HIL_SENSOR's)."""
+    return bool(ends[E_GPS] > ends[E_SENSOR])
+
+
 @exact_kernel
 def parse_step_into(data: Any, n: int, layout: Any, scratch: Any, v: FloatArray,
                     ends: Any, x12: FloatArray) -> int:
@@ -635,7 +642,7 @@ class StepDecoder:
         t_us = parse_step_into(np.frombuffer(data, dtype=np.uint8), len(data), compiled.LAYOUT,
                                self.scratch, values, ends, x12)
         return None if t_us < 0 else PlantStep(data, t_us, x12, values,
-                                               bool(ends[E_GPS] > ends[E_SENSOR]))
+                                               step_has_fix.py_func(ends))
 
 
 def step_state(hil: Any, exact: Any | None, lpos: Any | None, home: Home,

@@ -1,9 +1,8 @@
 """The FC's lockstep loop in compiled code while its ticks are plain (issue 23 item 1,
 docs/architecture.md section 8): wait for our plant's state step on the socket, take it,
 run the tick (armed on the plan, or disarmed), send the rotor commands, take the sample
-(before the tick
-flying the EKF, after the send flying the truth), frame the log record, tick after tick,
-in one call that returns to Python for anything that is not a plain tick.
+(before the tick flying the EKF, after the send flying the truth), frame the log record,
+tick after tick, in one call that returns to Python for anything that is not a plain tick.
 
 A plain tick is one fc.process and fc.vehicle.vehicle.Vehicle would run on a datagram from
 the plant's address that decodes as our plant's step (common.hil.parse_step_into) newer
@@ -37,8 +36,6 @@ import numpy as np
 
 from common import mavlink as ml
 from common.hil import (
-    E_GPS,
-    E_SENSOR,
     LOG_ORDER,
     N_ACTUATOR_VALUES,
     N_DFA_VALUES,
@@ -50,6 +47,7 @@ from common.hil import (
     StepPackets,
     actuator_packet_into,
     parse_step_into,
+    step_has_fix,
 )
 from common.jit import exact_kernel
 from common.jit_socket import (
@@ -288,7 +286,7 @@ def _count_step(ends: Any, n: int, io: Any) -> int:
     """The step's bytes and packets counted (the link's counters); where its fix's values
     are in the step's value vector, -1: no fix."""
     io[IO_BYTES_IN] += n
-    with_gps = ends[E_GPS] > ends[E_SENSOR]
+    with_gps = step_has_fix(ends)
     io[IO_PACKETS_IN] += N_STEP_PACKETS if with_gps else N_STEP_PACKETS - 1
     return V_GPS if with_gps else -1
 
@@ -485,9 +483,8 @@ class FcBurst:
             self.values, self.ends, self.x12, self.flown_x12, self.xs, f.x, f.cfg, f.table, f.ref,
             self.ref_scratch, f.gains, f.cstate, f.out, b.state, e.meas, e.est, e.cfg, e.x12,
             e.book, BOOK_CONST, e.plane.geo, PlantStep.sensor_at, e.use_ekf, IMU_LAST_AT,
-            self.act_buf,
-            self.act_values, self.rec_buf, self.rec_values, RECORD_NAME_CODES, f.armed, sysid,
-            compid, self.last_step, self.arena, self.io, self.f))
+            self.act_buf, self.act_values, self.rec_buf, self.rec_values, RECORD_NAME_CODES,
+            f.armed, sysid, compid, self.last_step, self.arena, self.io, self.f))
 
     def _ended(self, v: Any, why: int) -> FcBurstEnd:
         """Everything the Python path leaves set, as it would have left it."""
@@ -543,7 +540,7 @@ class FcBurst:
         declined: Python's own packing)."""
         n = int(self.io[IO_N])
         step = PlantStep(self.inbuf[:n].tobytes(), int(self.io[IO_T_US]), self.x12.copy(),
-                         self.values.copy(), bool(self.ends[E_GPS] > self.ends[E_SENSOR]))
+                         self.values.copy(), step_has_fix.py_func(self.ends))
         if stage == STAGE_ESTIMATED:
             now = float(self.io[IO_WALL_NS]) * 1e-9
             v.fly_sampled_step(step, now)
