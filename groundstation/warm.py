@@ -41,6 +41,7 @@ GROUPS = tuple(name for stage in STAGES for name, _ in stage)
 
 
 def _offline_rollouts(sensing_name: str) -> None:
+    from common.airframe import QuadParams
     from groundstation.tuning.scenarios import scenario_named
     from groundstation.tuning.sim import Sensing, evaluate_batch, simulate
     from missions import PAPER_PSO
@@ -50,6 +51,10 @@ def _offline_rollouts(sensing_name: str) -> None:
     sensing = None if sensing_name == "truth" else Sensing("px4-gazebo", "ekf", align_s=0.0)
     simulate(scn, gains, sensing=sensing)
     evaluate_batch(scn, np.stack([gains, gains]), sensing=sensing)
+    if sensing is None:  # the paper's loop flies in lanes, any other airframe one at a time
+        rigid = QuadParams(rigid_body=True)
+        simulate(scn, gains, plant=rigid)
+        evaluate_batch(scn, np.stack([gains, gains]), plants=rigid)
 
 
 def _said(name: str, t0: float) -> None:

@@ -100,7 +100,7 @@ C_Q, C_W, C_FACE, C_VALID = 0, 4, 7, 13
 
 
 @inline_kernel
-def _clip(v: float, lo: float, hi: float) -> float:
+def clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else (hi if v > hi else v)
 
 
@@ -109,9 +109,16 @@ def disturbance_scale(t_s, dist):  # type: ignore[no-untyped-def]
     """The factor every amplitude of ``dist`` is multiplied by at time ``t_s``: sin(w (t + t0))
     for the paper's sine, 1 for a constant disturbance, 0 when off. A scalar, so the RK4
     stages need no scratch array for it."""
-    kind = dist[D_KIND]
+    return disturbance_scale_at(t_s, dist, 0, 1)
+
+
+@inline_kernel
+def disturbance_scale_at(t_s, dist, at, stride):  # type: ignore[no-untyped-def]
+    """:func:`disturbance_scale` of the disturbance whose entry D_* is
+    ``dist[at + D_* * stride]``."""
+    kind = dist[at + D_KIND * stride]
     if kind == DIST_SINE:
-        return math.sin(dist[D_FREQ] * (t_s + dist[D_T0]))
+        return math.sin(dist[at + D_FREQ * stride] * (t_s + dist[at + D_T0 * stride]))
     if kind == DIST_CONST:
         return 1.0
     return 0.0
@@ -134,29 +141,37 @@ def _rotor_inputs(x, omega_cmd, p, dx):  # type: ignore[no-untyped-def]
     (their derivatives go into dx[X_OMEGA]), otherwise the clipped command is applied directly.
     """
     b, dk, wmax, tau = p[P_B], p[P_D], p[P_OMEGA_MAX], p[P_TAU_MOTOR]
-    w1 = _clip(omega_cmd[0], 0.0, wmax)
-    w2 = _clip(omega_cmd[1], 0.0, wmax)
-    w3 = _clip(omega_cmd[2], 0.0, wmax)
-    w4 = _clip(omega_cmd[3], 0.0, wmax)
+    w1 = clip(omega_cmd[0], 0.0, wmax)
+    w2 = clip(omega_cmd[1], 0.0, wmax)
+    w3 = clip(omega_cmd[2], 0.0, wmax)
+    w4 = clip(omega_cmd[3], 0.0, wmax)
     if tau > 0.0:
         dx[X_OMEGA0] = (w1 - x[X_OMEGA0]) / tau
         dx[X_OMEGA0 + 1] = (w2 - x[X_OMEGA0 + 1]) / tau
         dx[X_OMEGA0 + 2] = (w3 - x[X_OMEGA0 + 2]) / tau
         dx[X_OMEGA0 + 3] = (w4 - x[X_OMEGA0 + 3]) / tau
-        w1 = _clip(x[X_OMEGA0], 0.0, wmax)
-        w2 = _clip(x[X_OMEGA0 + 1], 0.0, wmax)
-        w3 = _clip(x[X_OMEGA0 + 2], 0.0, wmax)
-        w4 = _clip(x[X_OMEGA0 + 3], 0.0, wmax)
+        w1 = clip(x[X_OMEGA0], 0.0, wmax)
+        w2 = clip(x[X_OMEGA0 + 1], 0.0, wmax)
+        w3 = clip(x[X_OMEGA0 + 2], 0.0, wmax)
+        w4 = clip(x[X_OMEGA0 + 3], 0.0, wmax)
     else:
         dx[X_OMEGA0] = 0.0
         dx[X_OMEGA0 + 1] = 0.0
         dx[X_OMEGA0 + 2] = 0.0
         dx[X_OMEGA0 + 3] = 0.0
-    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
     if p[P_LAYOUT] == LAYOUT_PLUS:
-        return (b * (s1 + s2 + s3 + s4), b * (s4 - s2), b * (s3 - s1),
-                dk * (s1 - s2 + s3 - s4), w1 - w2 + w3 - w4)
+        return plus_inputs(w1, w2, w3, w4, b, dk)
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
     return _general_inputs(w1, w2, w3, w4, s1, s2, s3, s4, b, dk, p)
+
+
+@inline_kernel
+def plus_inputs(w1, w2, w3, w4, b, dk):  # type: ignore[no-untyped-def]
+    """(u1, u2, u3, u4, omega_r) of the paper's plus layout from the rotor speeds in effect
+    (rad/s): eq (16)."""
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    return (b * (s1 + s2 + s3 + s4), b * (s4 - s2), b * (s3 - s1),
+            dk * (s1 - s2 + s3 - s4), w1 - w2 + w3 - w4)
 
 
 @inline_kernel
@@ -236,42 +251,69 @@ def _translation(x, r13, r23, r33, u1, amp, at, scale, we, wn, wu, p, dx):  # ty
 
 
 @inline_kernel
-def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
-                we, wn, wu, p, dx):
-    """dx[X_RIGID] from the state, the rotor inputs, the sines and cosines of the angles, the
-    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU): eqs
-    (10)-(15) with p|p| friction (or the literal p^2 behind a flag), gyroscopic term, the
-    thrust rotated once (typos 1-3, 5) and the drag on the velocity relative to the air,
-    -K_ft (v - w) (zero wind gives the paper's -K_ft v exactly)."""
-    ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
-    l, m, jr = p[P_L], p[P_M], p[P_JR]
-    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
+def model_of(p, at, stride):  # type: ignore[no-untyped-def]
+    """The airframe's entries the rigid body reads, as :func:`rigid_accelerations` takes
+    them: (Ix, Iy, Iz, l, m, Jr, K_fax, K_fay, K_faz, K_ftx, K_fty, K_ftz, g, literal
+    friction flag); entry P_* at ``p[at + P_* * stride]`` (one airframe: 0, 1; the lanes
+    of sim_plant.lanes: their rows)."""
+    return (p[at + P_IX * stride], p[at + P_IY * stride], p[at + P_IZ * stride],
+            p[at + P_L * stride], p[at + P_M * stride], p[at + P_JR * stride],
+            p[at + P_KFAX * stride], p[at + P_KFAY * stride], p[at + P_KFAZ * stride],
+            p[at + P_KFTX * stride], p[at + P_KFTY * stride], p[at + P_KFTZ * stride],
+            p[at + P_G * stride], p[at + P_FRICTION_LITERAL * stride])
+
+
+@inline_kernel
+def rigid_accelerations(dphi, dtheta, dpsi, vx, vy, vz, rotor, trig, dist6, wind, model):  # type: ignore[no-untyped-def]
+    """The second derivatives (phi'', theta'', psi'', x'', y'', z'') of the rigid body: eqs
+    (10)-(15) with p|p| friction (or the literal p^2 behind a flag), the gyroscopic term,
+    the thrust rotated once (typos 1-3, 5) and the drag on the velocity relative to the air,
+    -K_ft (v - w) (zero wind gives the paper's -K_ft v exactly).
+
+    From the Euler rates and the velocity (m/s, ENU), ``rotor`` (u1, u2, u3, u4, omega_r),
+    ``trig`` (sin, cos of phi, theta, psi), ``dist6`` (d1..d6), ``wind`` (m/s, ENU) and
+    ``model`` (:func:`model_of`). Scalars in, scalars out: the one vehicle's step and the
+    vehicles side by side (sim_plant.lanes) call it alike."""
+    ix, iy, iz, l, m, jr, kfax, kfay, kfaz, kftx, kfty, kftz, g, literal = model
+    u1, u2, u3, u4, omega_r = rotor
+    sphi, cphi, sth, cth, spsi, cpsi = trig
+    d1, d2, d3, d4, d5, d6 = dist6
+    we, wn, wu = wind
     # Body rates from Euler rates (eq 6 with the missing c(theta) restored).
     pr = dphi - dpsi * sth
     qr = dtheta * cphi + dpsi * sphi * cth
     rr = -dtheta * sphi + dpsi * cphi * cth
-    if p[P_FRICTION_LITERAL] > 0.5:
+    if literal > 0.5:
         fp, fq, fr = pr * pr, qr * qr, rr * rr
     else:
         fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
+    return ((qr * rr * (iy - iz) - qr * jr * omega_r - kfax * fp + l * u2) / ix + d1,  # (10)
+            (rr * pr * (iz - ix) + pr * jr * omega_r - kfay * fq + l * u3) / iy + d2,  # (11)
+            (pr * qr * (ix - iy) - kfaz * fr + u4) / iz + d3,  # (12)
+            ((cpsi * sth * cphi + spsi * sphi) * u1 - kftx * (vx - we)) / m + d4,  # (13)
+            ((spsi * sth * cphi - cpsi * sphi) * u1 - kfty * (vy - wn)) / m + d5,  # (14)
+            -g + (cth * cphi * u1 - kftz * (vz - wu)) / m + d6)  # (15)
 
-    d1, d2, d3 = amp[at] * scale, amp[at + 1] * scale, amp[at + 2] * scale
-    d4, d5, d6 = amp[at + 3] * scale, amp[at + 4] * scale, amp[at + 5] * scale
 
-    dx[X_PHI] = dphi
-    dx[X_THETA] = dtheta
-    dx[X_PSI] = dpsi
+@inline_kernel
+def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
+                we, wn, wu, p, dx):
+    """dx[X_RIGID] from the state, the rotor inputs, the sines and cosines of the angles, the
+    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU):
+    :func:`rigid_accelerations`."""
+    dist6 = (amp[at] * scale, amp[at + 1] * scale, amp[at + 2] * scale,
+             amp[at + 3] * scale, amp[at + 4] * scale, amp[at + 5] * scale)
+    a = rigid_accelerations(x[X_DPHI], x[X_DTHETA], x[X_DPSI], x[X_DX], x[X_DY], x[X_DZ],
+                            (u1, u2, u3, u4, omega_r), (sphi, cphi, sth, cth, spsi, cpsi),
+                            dist6, (we, wn, wu), model_of(p, 0, 1))
+    dx[X_PHI] = x[X_DPHI]
+    dx[X_THETA] = x[X_DTHETA]
+    dx[X_PSI] = x[X_DPSI]
     dx[X_X] = x[X_DX]
     dx[X_Y] = x[X_DY]
     dx[X_Z] = x[X_DZ]
-    # eqs (10)-(12)
-    dx[X_DPHI] = (qr * rr * (iy - iz) - qr * jr * omega_r - p[P_KFAX] * fp + l * u2) / ix + d1
-    dx[X_DTHETA] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d2
-    dx[X_DPSI] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d3
-    # eqs (13)-(15)
-    dx[X_DX] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * (x[X_DX] - we)) / m + d4
-    dx[X_DY] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * (x[X_DY] - wn)) / m + d5
-    dx[X_DZ] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * (x[X_DZ] - wu)) / m + d6
+    dx[X_DPHI], dx[X_DTHETA], dx[X_DPSI] = a[0], a[1], a[2]
+    dx[X_DX], dx[X_DY], dx[X_DZ] = a[3], a[4], a[5]
 
 
 @inline_kernel
@@ -295,7 +337,7 @@ def derivatives(x, omega_cmd, d6, p, dx):  # type: ignore[no-untyped-def]
 
 # Below this increment (rad) sin/cos of a stage's angle come from the step's start by the
 # addition formulas with short series (truncation < 1e-16 relative); above it, from libm.
-_SMALL_ANGLE_RAD = 0.05
+SMALL_ANGLE_RAD = 0.05
 
 
 @inline_kernel
@@ -304,8 +346,15 @@ def _sin_cos_shifted(s0, c0, a, delta):  # type: ignore[no-untyped-def]
 
     The RK4 stages move each angle by a fraction of a milliradian, so this replaces 18 of
     the step's 24 calls to sin/cos (the kernel's main cost) by a few multiplications."""
-    if abs(delta) > _SMALL_ANGLE_RAD:
+    if abs(delta) > SMALL_ANGLE_RAD:
         return math.sin(a), math.cos(a)
+    return sin_cos_by_series(s0, c0, delta)
+
+
+@inline_kernel
+def sin_cos_by_series(s0, c0, delta):  # type: ignore[no-untyped-def]
+    """(sin(a0 + delta), cos(a0 + delta)) from s0 = sin(a0), c0 = cos(a0) by the addition
+    formulas, delta's sine and cosine by short series: for |delta| <= SMALL_ANGLE_RAD."""
     d2 = delta * delta
     sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
     cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))
@@ -449,7 +498,7 @@ def _rigid_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-unty
 
 
 @inline_kernel
-def _ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
+def ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
     """Keep the vehicle on or above z = 0: the ground pushes back and, while the thrust cannot
     lift the vehicle, holds it at rest and level (it stands on its legs)."""
     if x[X_Z] > 0.0:
@@ -461,7 +510,7 @@ def _ground_contact(x, omega_cmd, p):  # type: ignore[no-untyped-def]
     lag = p[P_TAU_MOTOR] > 0.0
     thrust = 0.0
     for i in range(4):
-        w = _clip(x[X_OMEGA0 + i] if lag else omega_cmd[i], 0.0, wmax)
+        w = clip(x[X_OMEGA0 + i] if lag else omega_cmd[i], 0.0, wmax)
         thrust += p[P_B] * w * w
     if thrust * math.cos(x[X_PHI]) * math.cos(x[X_THETA]) <= p[P_M] * p[P_G]:
         x[X_PHI] = 0.0
@@ -488,8 +537,8 @@ def rk4_step(x, omega_cmd, t_s, dt_s, p, dist, work):  # type: ignore[no-untyped
     if p[P_TAU_MOTOR] <= 0.0:
         wmax = p[P_OMEGA_MAX]
         for i in range(4):
-            x[X_OMEGA0 + i] = _clip(omega_cmd[i], 0.0, wmax)
-    _ground_contact(x, omega_cmd, p)
+            x[X_OMEGA0 + i] = clip(omega_cmd[i], 0.0, wmax)
+    ground_contact(x, omega_cmd, p)
 
 
 @noalloc_kernel

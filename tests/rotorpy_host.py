@@ -14,7 +14,7 @@ place for the paper's friction, drag or rotor inertia: they are left out).
 
 ``--ground rotorpy`` is RotorPy's ground contact; ``--ground plant`` turns it off and holds
 the vehicle at rest on z = 0 while its rotors cannot lift it, as our plant's ground does
-(sim_plant.dynamics._ground_contact), so a take-off is compared like with like. Every step's
+(sim_plant.dynamics.ground_contact), so a take-off is compared like with like. Every step's
 true state is written to ``--out`` (npz: t_s, x_enu_m, v_enu_mps, q_xyzw, w_flu_radps,
 rotor_radps) when the run ends (``--duration-s`` of sim time, SIGTERM, or the autopilot
 gone).

@@ -32,6 +32,7 @@ from groundstation.tuning.rollout import (
     rollout_one,
     steps_per_control,
 )
+from groundstation.tuning.rollout_lanes import rollout_lanes_batch, rollout_one_lanes
 from groundstation.tuning.rollout_sensors import (
     N_X12,
     rollout_sensed_batch,
@@ -39,6 +40,7 @@ from groundstation.tuning.rollout_sensors import (
     wire_geo,
 )
 from groundstation.tuning.scenarios import Scenario
+from sim_plant.lanes import lane_fits
 from sim_plant.params import Disturbance
 from sim_plant.sensors import SensorProfile, load_profile, new_sensor_states
 from sim_plant.wind import WindProfile, new_wind_states
@@ -193,14 +195,33 @@ def simulate(scn: Scenario, gains: npt.ArrayLike, ctrl: ControllerConfig | None 
     trace = np.zeros((n_ctrl, N_TRACE))
     out = np.zeros(N_METRICS)
     if sensing is None or sensing.idealised:
-        n = rollout_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
-                        scn.table, scn.x0, mc, spc, dt_phys, out, trace)
+        p = plant.as_array()
+        fly = rollout_one_lanes if lane_fits(p) else rollout_one
+        n = fly(as_gains18(gains), cfg, p, scn.disturbance.as_array(), scn.table, scn.x0, mc,
+                spc, dt_phys, out, trace)
         return RunResult(out, trace[:n])
     inp = _sensed_inputs(sensing, ctrl, plant, 1, 0, spc, dt_phys).row(0)
     est = np.zeros((n_ctrl, N_X12))
     n = rollout_sensed_one(as_gains18(gains), cfg, plant.as_array(), scn.disturbance.as_array(),
                            scn.table, scn.x0, mc, spc, *inp, out, trace, est)
     return RunResult(out, trace[:n], est[:n])
+
+
+def _fly_batch(g: FloatArray, cfg: FloatArray, p_n: FloatArray, d_n: FloatArray, scn: Scenario,
+               mc: FloatArray, spc: int, dt_phys: float, out: FloatArray) -> None:
+    """The paper's loop's rows side by side (rollout_lanes), any other airframe's one at a
+    time (rollout): each row's numbers are those :func:`simulate` gives it."""
+    fits = np.array([lane_fits(p) for p in p_n], dtype=bool)
+    if fits.any():
+        rollout_lanes_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_phys,
+                            np.flatnonzero(fits), out)
+    if not fits.all():
+        rest = np.flatnonzero(~fits)
+        part = np.zeros((len(rest), out.shape[1]))
+        rollout_batch(np.ascontiguousarray(g[rest]), cfg, np.ascontiguousarray(p_n[rest]),
+                      np.ascontiguousarray(d_n[rest]), scn.table, scn.x0, mc, spc, dt_phys,
+                      part)
+        out[rest] = part
 
 
 def evaluate_batch(scn: Scenario, gains_n: npt.ArrayLike, ctrl: ControllerConfig | None = None,
@@ -231,7 +252,7 @@ def evaluate_batch(scn: Scenario, gains_n: npt.ArrayLike, ctrl: ControllerConfig
         d_n = np.stack([d.as_array() for d in disturbances])
     out = np.zeros((n, N_METRICS))
     if sensing is None or sensing.idealised:
-        rollout_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_phys, out)
+        _fly_batch(g, cfg, p_n, d_n, scn, mc, spc, dt_phys, out)
         return out
     if first_index < 0:
         raise ValueError(f"first candidate index {first_index}: must be >= 0")

@@ -1,0 +1,232 @@
+"""The paper's model stepped for several vehicles side by side: the tuner's batched rollouts.
+
+One vehicle's RK4 step (sim_plant.dynamics) is a chain of dependent operations, each
+waiting on the one before, so a core runs it at a fraction of its width. Here the step is
+taken for LANES vehicles at once, each operation a loop over the lanes that the compiler
+turns into vector instructions. The arithmetic is the one vehicle's, by the same functions
+(:func:`sim_plant.dynamics.rigid_accelerations`, ``plus_inputs``, ``sin_cos_by_series``,
+``ground_contact``); the calls into libm (sin, cos) stay one lane at a time, outside the
+vector loops. A lane's numbers depend on its own inputs only, never on its neighbours'.
+They can differ from the one-vehicle step's in the last bit, where the compiler fuses a
+multiply and an add in one and not in the other, so the tuner flies every candidate of the
+paper's loop through the lanes, alone or in a batch.
+
+Only the paper's loop fits the lanes: the Euler state (not P_RIGID_BODY), no motor lag, the
+plus layout (:func:`lane_fits`); other airframes take the one-vehicle step.
+
+The lanes live in one flat float64 array, the block (:func:`new_block`): row r, lane j at
+``r * LANES + j``, the rows B_* below. One array with rows at constant offsets lets the
+compiler see that no row overlaps another, which it must know to vectorize the loops.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from common.airframe import (
+    LAYOUT_PLUS,
+    N_PARAMS,
+    P_B,
+    P_D,
+    P_LAYOUT,
+    P_OMEGA_MAX,
+    P_RIGID_BODY,
+    P_TAU_MOTOR,
+)
+from common.jit import inline_kernel, noalloc_kernel
+from common.state_layout import N_RIGID, N_STATE, X_DPHI, X_OMEGA0, X_PHI, X_Z
+from sim_plant.dynamics import (
+    SMALL_ANGLE_RAD,
+    clip,
+    disturbance_scale_at,
+    ground_contact,
+    model_of,
+    plus_inputs,
+    rigid_accelerations,
+    sin_cos_by_series,
+)
+from sim_plant.params import D_AMP0, D_WIND, N_DIST
+
+FloatArray = npt.NDArray[np.float64]
+
+LANES = 8
+"""Vehicles per block: one AVX-512 register of float64 (two of AVX2)."""
+
+# Rows of the block: the state (X_* order); the rotor commands (rad/s); the airframe (P_*)
+# and the disturbance (D_*) of each lane; the four stage derivatives and the stage state
+# (rigid-body rows only: without lag the rotor speeds are the command); the rotor inputs
+# (u1..u4, omega_r); sin and cos of phi, theta, psi at the step's start and at the stage;
+# the disturbance's factor at the step's start, middle and end.
+B_X = 0
+B_OMEGA_CMD = B_X + N_STATE
+B_P = B_OMEGA_CMD + 4
+B_DIST = B_P + N_PARAMS
+B_K1 = B_DIST + N_DIST
+B_K2 = B_K1 + N_RIGID
+B_K3 = B_K2 + N_RIGID
+B_K4 = B_K3 + N_RIGID
+B_STAGE = B_K4 + N_RIGID
+B_ROTOR = B_STAGE + N_RIGID
+B_TRIG0 = B_ROTOR + 5
+B_TRIG = B_TRIG0 + 6
+B_DSCALE = B_TRIG + 6
+N_BLOCK_ROWS = B_DSCALE + 3
+
+
+def new_block() -> FloatArray:
+    """An empty block of LANES vehicles."""
+    return np.zeros(N_BLOCK_ROWS * LANES)
+
+
+def lane_fits(p: FloatArray) -> bool:
+    """True if the airframe ``p`` (N_PARAMS) flies the loop the lanes take: the Euler
+    state, no motor lag, the plus layout."""
+    return bool(p[P_RIGID_BODY] <= 0.5 and p[P_TAU_MOTOR] <= 0.0 and p[P_LAYOUT] == LAYOUT_PLUS)
+
+
+@inline_kernel
+def row_of(b, row):  # type: ignore[no-untyped-def]
+    """Row ``row`` of the block ``b``: its LANES entries, a view."""
+    return b[row * LANES:(row + 1) * LANES]
+
+
+@inline_kernel
+def column_of(b, row, lane):  # type: ignore[no-untyped-def]
+    """Lane ``lane``'s entries of the rows from ``row`` on, a strided view (row + i is
+    entry i)."""
+    return b[row * LANES + lane::LANES]
+
+
+@inline_kernel
+def _rotor_lanes(b):  # type: ignore[no-untyped-def]
+    """The rotor inputs of every lane (eq 16) from the commands clipped to [0, omega_max]."""
+    for j in range(LANES):
+        wmax = b[(B_P + P_OMEGA_MAX) * LANES + j]
+        c = B_OMEGA_CMD * LANES + j
+        u = plus_inputs(clip(b[c], 0.0, wmax), clip(b[c + LANES], 0.0, wmax),
+                        clip(b[c + 2 * LANES], 0.0, wmax), clip(b[c + 3 * LANES], 0.0, wmax),
+                        b[(B_P + P_B) * LANES + j], b[(B_P + P_D) * LANES + j])
+        for i in range(5):
+            b[(B_ROTOR + i) * LANES + j] = u[i]
+
+
+@inline_kernel
+def _trig_lanes(b):  # type: ignore[no-untyped-def]
+    """sin and cos of each lane's three angles at the step's start (libm, lane by lane)."""
+    for i in range(3):
+        for j in range(LANES):
+            a = b[(B_X + X_PHI + i) * LANES + j]
+            b[(B_TRIG0 + 2 * i) * LANES + j] = math.sin(a)
+            b[(B_TRIG0 + 2 * i + 1) * LANES + j] = math.cos(a)
+
+
+@inline_kernel
+def _shifted_trig_lanes(b, k, f):  # type: ignore[no-untyped-def]
+    """sin and cos at the stage's angles x + f k (rows B_STAGE): by the series from the
+    step's start (a vector loop), then libm for the rare lane whose angle moved more than
+    SMALL_ANGLE_RAD: ``sim_plant.dynamics._sin_cos_shifted`` lane by lane."""
+    for i in range(3):
+        for j in range(LANES):
+            s, c = sin_cos_by_series(b[(B_TRIG0 + 2 * i) * LANES + j],
+                                     b[(B_TRIG0 + 2 * i + 1) * LANES + j],
+                                     f * b[(k + X_PHI + i) * LANES + j])
+            b[(B_TRIG + 2 * i) * LANES + j] = s
+            b[(B_TRIG + 2 * i + 1) * LANES + j] = c
+    for i in range(3):
+        for j in range(LANES):
+            if abs(f * b[(k + X_PHI + i) * LANES + j]) > SMALL_ANGLE_RAD:
+                a = b[(B_STAGE + X_PHI + i) * LANES + j]
+                b[(B_TRIG + 2 * i) * LANES + j] = math.sin(a)
+                b[(B_TRIG + 2 * i + 1) * LANES + j] = math.cos(a)
+
+
+@inline_kernel
+def _scales_lanes(b, t_s, h, shared):  # type: ignore[no-untyped-def]
+    """The disturbance's factor at the step's start, middle and end, per lane; one lane's,
+    copied, when ``shared`` (every lane's disturbance is the same)."""
+    for m in range(3):
+        t = t_s if m == 0 else (t_s + 0.5 * h if m == 1 else t_s + h)
+        for j in range(1 if shared else LANES):
+            b[(B_DSCALE + m) * LANES + j] = disturbance_scale_at(t, b, B_DIST * LANES + j, LANES)
+        if shared:
+            for j in range(1, LANES):
+                b[(B_DSCALE + m) * LANES + j] = b[(B_DSCALE + m) * LANES]
+
+
+@inline_kernel
+def _lane_dist6(b, j, s):  # type: ignore[no-untyped-def]
+    """Lane j's d1..d6 at the disturbance factor s."""
+    a = (B_DIST + D_AMP0) * LANES + j
+    return (b[a] * s, b[a + LANES] * s, b[a + 2 * LANES] * s, b[a + 3 * LANES] * s,
+            b[a + 4 * LANES] * s, b[a + 5 * LANES] * s)
+
+
+@inline_kernel
+def _derivatives_lanes(b, xs, trig, scale, dx):  # type: ignore[no-untyped-def]
+    """Rows dx (N_RIGID) of every lane at the state in rows xs: eqs (10)-(15), one vector
+    loop; ``trig``: the rows of sin and cos in effect; ``scale``: the disturbance's row."""
+    for j in range(LANES):
+        v = (xs + X_DPHI) * LANES + j
+        r = B_ROTOR * LANES + j
+        t = trig * LANES + j
+        w = (B_DIST + D_WIND) * LANES + j
+        a = rigid_accelerations(
+            b[v], b[v + LANES], b[v + 2 * LANES], b[v + 3 * LANES], b[v + 4 * LANES],
+            b[v + 5 * LANES],
+            (b[r], b[r + LANES], b[r + 2 * LANES], b[r + 3 * LANES], b[r + 4 * LANES]),
+            (b[t], b[t + LANES], b[t + 2 * LANES], b[t + 3 * LANES], b[t + 4 * LANES],
+             b[t + 5 * LANES]),
+            _lane_dist6(b, j, b[scale * LANES + j]),
+            (b[w], b[w + LANES], b[w + 2 * LANES]), model_of(b, B_P * LANES + j, LANES))
+        for i in range(6):
+            b[(dx + i) * LANES + j] = b[v + i * LANES]
+            b[(dx + X_DPHI + i) * LANES + j] = a[i]
+
+
+@inline_kernel
+def _stage_state(b, k, f):  # type: ignore[no-untyped-def]
+    """Rows B_STAGE = x + f k over the rigid-body rows, every lane."""
+    for i in range(N_RIGID * LANES):
+        b[B_STAGE * LANES + i] = b[B_X * LANES + i] + f * b[k * LANES + i]
+
+
+@inline_kernel
+def _finish_lanes(b, h):  # type: ignore[no-untyped-def]
+    """The RK4 sum, the rotor speeds in effect (the clipped command: no lag) and the ground,
+    every lane."""
+    for i in range(N_RIGID * LANES):
+        b[B_X * LANES + i] += h / 6.0 * (b[B_K1 * LANES + i] + 2.0 * b[B_K2 * LANES + i]
+                                         + 2.0 * b[B_K3 * LANES + i] + b[B_K4 * LANES + i])
+    for i in range(4):
+        for j in range(LANES):
+            b[(B_X + X_OMEGA0 + i) * LANES + j] = clip(b[(B_OMEGA_CMD + i) * LANES + j], 0.0,
+                                                       b[(B_P + P_OMEGA_MAX) * LANES + j])
+    for j in range(LANES):
+        if b[(B_X + X_Z) * LANES + j] <= 0.0:  # views made only on the ground
+            ground_contact(column_of(b, B_X, j), column_of(b, B_OMEGA_CMD, j),
+                           column_of(b, B_P, j))
+
+
+@noalloc_kernel
+def rk4_lanes(b, t_s, dt_s, shared_dist):  # type: ignore[no-untyped-def]
+    """Advance every lane of the block ``b`` by one RK4 step of ``dt_s`` from ``t_s`` with
+    its command held: ``sim_plant.dynamics.rk4_step`` (the paper's model, no lag) lane by
+    lane. ``shared_dist``: every lane's disturbance rows are the same."""
+    h = dt_s
+    _rotor_lanes(b)
+    _trig_lanes(b)
+    _scales_lanes(b, t_s, h, shared_dist)
+    _derivatives_lanes(b, B_X, B_TRIG0, B_DSCALE, B_K1)
+    _stage_state(b, B_K1, 0.5 * h)
+    _shifted_trig_lanes(b, B_K1, 0.5 * h)
+    _derivatives_lanes(b, B_STAGE, B_TRIG, B_DSCALE + 1, B_K2)
+    _stage_state(b, B_K2, 0.5 * h)
+    _shifted_trig_lanes(b, B_K2, 0.5 * h)
+    _derivatives_lanes(b, B_STAGE, B_TRIG, B_DSCALE + 1, B_K3)
+    _stage_state(b, B_K3, h)
+    _shifted_trig_lanes(b, B_K3, h)
+    _derivatives_lanes(b, B_STAGE, B_TRIG, B_DSCALE + 2, B_K4)
+    _finish_lanes(b, h)

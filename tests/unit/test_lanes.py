@@ -1,0 +1,129 @@
+"""The plant stepped LANES vehicles at a time (sim_plant.lanes) and the rollouts flown so
+(groundstation.tuning.rollout_lanes): each lane is the one-vehicle step's arithmetic, each
+candidate's numbers are its own whatever it shares a block with."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from common.airframe import QuadParams
+from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
+from common.state_layout import N_STATE, X_DPHI, X_PHI, X_Z
+from fc.core.control import ControllerConfig
+from groundstation.tuning.metrics import M_DIVERGED, M_ISE
+from groundstation.tuning.rollout import N_TRACE, rollout_one
+from groundstation.tuning.scenarios import circle_land, hover
+from groundstation.tuning.sim import _prepare, as_gains18, evaluate_batch, simulate
+from sim_plant.dynamics import new_work, rk4_step
+from sim_plant.lanes import B_DIST, B_OMEGA_CMD, B_P, B_X, LANES, lane_fits, new_block, rk4_lanes
+from sim_plant.params import Disturbance
+
+PSO = np.array(PAPER_PSO_LAMBDA + PAPER_PSO_K)
+pytestmark = pytest.mark.usefixtures("kernels_warm")
+
+
+def _lanes_case(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """LANES vehicles: varied airframes (one with the literal friction), each its own phase of
+    the paper's disturbance; one spinning fast enough that its stages leave the series, one
+    just below the ground."""
+    plants = [QuadParams(mass_kg=0.5 + 0.05 * j, friction_literal=j == 2) for j in range(LANES)]
+    p = np.stack([q.as_array() for q in plants])
+    d = np.stack([dataclasses.replace(Disturbance("paper"), t0_s=0.3 * j).as_array()
+                  for j in range(LANES)])
+    x = np.zeros((LANES, N_STATE))
+    x[:, :12] = rng.normal(0.0, 0.3, (LANES, 12))
+    x[:, X_Z] += 1.0
+    x[1, X_DPHI:X_DPHI + 3] = (150.0, -130.0, 120.0)  # 0.075 rad per half step
+    x[3, X_Z] = -1e-3
+    om = rng.uniform(250.0, 450.0, (LANES, 4))  # some beyond omega_max: clipped
+    return x, om, p, d
+
+
+def _block(x: np.ndarray, om: np.ndarray, p: np.ndarray, d: np.ndarray) -> np.ndarray:
+    b = new_block()
+    for row, a in ((B_X, x), (B_OMEGA_CMD, om), (B_P, p), (B_DIST, d)):
+        b[row * LANES:(row + a.shape[1]) * LANES] = a.T.ravel()
+    return b
+
+
+def _state(b: np.ndarray) -> np.ndarray:
+    return b[B_X * LANES:(B_X + N_STATE) * LANES].reshape(N_STATE, LANES).T
+
+
+def test_every_lane_takes_the_one_vehicle_step() -> None:
+    x, om, p, d = _lanes_case(np.random.default_rng(4))
+    for step in range(20):
+        t = 0.37 + step * 1e-3
+        b = _block(x, om, p, d)
+        rk4_lanes(b, t, 1e-3, False)
+        one = x.copy()
+        for j in range(LANES):
+            rk4_step(one[j], om[j].copy(), t, 1e-3, p[j].copy(), d[j].copy(), new_work())
+        # The same arithmetic; where the compiler fuses a multiply and an add in one and
+        # not in the other, an ulp or two.
+        np.testing.assert_allclose(_state(b), one, rtol=1e-14, atol=1e-15)
+        x = one
+    assert x[3, X_Z] >= 0.0
+
+
+def test_a_lane_does_not_depend_on_its_neighbours() -> None:
+    x, om, p, d = _lanes_case(np.random.default_rng(5))
+    order = np.random.default_rng(6).permutation(LANES)
+    b, shuffled = _block(x, om, p, d), _block(x[order], om[order], p[order], d[order])
+    for step in range(50):
+        rk4_lanes(b, step * 1e-3, 1e-3, False)
+        rk4_lanes(shuffled, step * 1e-3, 1e-3, False)
+    assert np.array_equal(_state(b)[order], _state(shuffled))
+    # One disturbance for all: the factor is taken once and shared, to the same bits.
+    d[:] = d[0]
+    b, shared = _block(x, om, p, d), _block(x, om, p, d)
+    for step in range(50):
+        rk4_lanes(b, step * 1e-3, 1e-3, False)
+        rk4_lanes(shared, step * 1e-3, 1e-3, True)
+    assert np.array_equal(_state(b), _state(shared))
+    assert np.isfinite(_state(b)).all() and np.abs(_state(b)[:, X_PHI]).max() > 0.0
+
+
+def test_only_the_papers_loop_takes_the_lanes() -> None:
+    assert lane_fits(QuadParams().as_array())
+    assert lane_fits(QuadParams(friction_literal=True).scaled(mass=1.3).as_array())
+    assert not lane_fits(QuadParams(rigid_body=True).as_array())
+    assert not lane_fits(QuadParams(tau_motor_s=0.02).as_array())
+    assert not lane_fits(QuadParams(rotor_px_m=(0.1, -0.1, -0.1, 0.1),
+                                    rotor_py_m=(0.1, 0.1, -0.1, -0.1)).as_array())
+
+
+def test_a_candidate_flies_the_same_numbers_alone_in_any_batch() -> None:
+    rng = np.random.default_rng(8)
+    n = 2 * LANES + 3  # a short last block
+    g = np.vstack([PSO, PSO * rng.uniform(0.6, 1.6, (n - 2, 12)), PSO * 8.0])  # the last diverges
+    plants = [[QuadParams(), QuadParams(rigid_body=True), QuadParams().scaled(mass=1.2),
+               QuadParams(tau_motor_s=0.02)][i % 4] for i in range(n)]
+    dists = [dataclasses.replace(Disturbance("paper"), t0_s=0.25 * i) for i in range(n)]
+    for scn in (hover(), circle_land()):
+        batch = evaluate_batch(scn, g, plants=plants, disturbances=dists)
+        alone = np.stack([simulate(scn.with_disturbance(dists[i]), g[i], plant=plants[i]).metrics
+                          for i in range(n)])
+        assert np.array_equal(batch, alone, equal_nan=True)
+        order = rng.permutation(n)
+        again = evaluate_batch(scn, g[order], plants=[plants[i] for i in order],
+                               disturbances=[dists[i] for i in order])
+        assert np.array_equal(again, batch[order], equal_nan=True)
+        assert batch[-1, M_DIVERGED] == 1.0 and not batch[:4, M_DIVERGED].any()
+
+
+def test_the_lanes_fly_the_one_vehicle_rollouts_flight() -> None:
+    # The reference kernel (rollout.rollout_one, the one-vehicle step) and the lanes agree
+    # to rounding on a flight that does not amplify it.
+    for scn in (hover(Disturbance("paper")), circle_land()):
+        ctrl = ControllerConfig()
+        cfg, mc, spc, dt = _prepare(scn, ctrl, 1000.0)
+        ref = np.zeros(len(simulate(scn, PSO).metrics))
+        trace = np.zeros((0, N_TRACE))
+        rollout_one(as_gains18(PSO), cfg, QuadParams().as_array(), scn.disturbance.as_array(),
+                    scn.table, scn.x0, mc, spc, dt, ref, trace)
+        lanes = simulate(scn, PSO).metrics
+        np.testing.assert_allclose(lanes[M_ISE:M_ISE + 6], ref[M_ISE:M_ISE + 6], rtol=1e-9)
