@@ -272,8 +272,8 @@ def rigid_accelerations(dphi, dtheta, dpsi, vx, vy, vz, rotor, trig, dist6, wind
 
     From the Euler rates and the velocity (m/s, ENU), ``rotor`` (u1, u2, u3, u4, omega_r),
     ``trig`` (sin, cos of phi, theta, psi), ``dist6`` (d1..d6), ``wind`` (m/s, ENU) and
-    ``model`` (:func:`model_of`). Scalars in, scalars out: the one vehicle's step and the
-    vehicles side by side (sim_plant.lanes) call it alike."""
+    ``model`` (:func:`model_of`). Scalars in, scalars out, for the vehicles side by side
+    (sim_plant.lanes); :func:`_rigid_body` is the one vehicle's copy."""
     ix, iy, iz, l, m, jr, kfax, kfay, kfaz, kftx, kfty, kftz, g, literal = model
     u1, u2, u3, u4, omega_r = rotor
     sphi, cphi, sth, cth, spsi, cpsi = trig
@@ -299,21 +299,40 @@ def rigid_accelerations(dphi, dtheta, dpsi, vx, vy, vz, rotor, trig, dist6, wind
 def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
                 we, wn, wu, p, dx):
     """dx[X_RIGID] from the state, the rotor inputs, the sines and cosines of the angles, the
-    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU):
-    :func:`rigid_accelerations`."""
-    dist6 = (amp[at] * scale, amp[at + 1] * scale, amp[at + 2] * scale,
-             amp[at + 3] * scale, amp[at + 4] * scale, amp[at + 5] * scale)
-    a = rigid_accelerations(x[X_DPHI], x[X_DTHETA], x[X_DPSI], x[X_DX], x[X_DY], x[X_DZ],
-                            (u1, u2, u3, u4, omega_r), (sphi, cphi, sth, cth, spsi, cpsi),
-                            dist6, (we, wn, wu), model_of(p, 0, 1))
-    dx[X_PHI] = x[X_DPHI]
-    dx[X_THETA] = x[X_DTHETA]
-    dx[X_PSI] = x[X_DPSI]
+    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU): the
+    arithmetic of :func:`rigid_accelerations`, kept here as written before the lanes came.
+    Calling that function instead gives the same operations, but the compiler then fuses
+    other multiplies with adds and the plant's flights would move in the last bit
+    (tests/unit/test_lanes.py holds the two to each other's rounding)."""
+    ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
+    l, m, jr = p[P_L], p[P_M], p[P_JR]
+    dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]
+    # Body rates from Euler rates (eq 6 with the missing c(theta) restored).
+    pr = dphi - dpsi * sth
+    qr = dtheta * cphi + dpsi * sphi * cth
+    rr = -dtheta * sphi + dpsi * cphi * cth
+    if p[P_FRICTION_LITERAL] > 0.5:
+        fp, fq, fr = pr * pr, qr * qr, rr * rr
+    else:
+        fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
+
+    d1, d2, d3 = amp[at] * scale, amp[at + 1] * scale, amp[at + 2] * scale
+    d4, d5, d6 = amp[at + 3] * scale, amp[at + 4] * scale, amp[at + 5] * scale
+
+    dx[X_PHI] = dphi
+    dx[X_THETA] = dtheta
+    dx[X_PSI] = dpsi
     dx[X_X] = x[X_DX]
     dx[X_Y] = x[X_DY]
     dx[X_Z] = x[X_DZ]
-    dx[X_DPHI], dx[X_DTHETA], dx[X_DPSI] = a[0], a[1], a[2]
-    dx[X_DX], dx[X_DY], dx[X_DZ] = a[3], a[4], a[5]
+    # eqs (10)-(12)
+    dx[X_DPHI] = (qr * rr * (iy - iz) - qr * jr * omega_r - p[P_KFAX] * fp + l * u2) / ix + d1
+    dx[X_DTHETA] = (rr * pr * (iz - ix) + pr * jr * omega_r - p[P_KFAY] * fq + l * u3) / iy + d2
+    dx[X_DPSI] = (pr * qr * (ix - iy) - p[P_KFAZ] * fr + u4) / iz + d3
+    # eqs (13)-(15)
+    dx[X_DX] = ((cpsi * sth * cphi + spsi * sphi) * u1 - p[P_KFTX] * (x[X_DX] - we)) / m + d4
+    dx[X_DY] = ((spsi * sth * cphi - cpsi * sphi) * u1 - p[P_KFTY] * (x[X_DY] - wn)) / m + d5
+    dx[X_DZ] = -p[P_G] + (cth * cphi * u1 - p[P_KFTZ] * (x[X_DZ] - wu)) / m + d6
 
 
 @inline_kernel

@@ -3,10 +3,10 @@
 One vehicle's RK4 step (sim_plant.dynamics) is a chain of dependent operations, each
 waiting on the one before, so a core runs it at a fraction of its width. Here the step is
 taken for LANES vehicles at once, each operation a loop over the lanes that the compiler
-turns into vector instructions. The arithmetic is the one vehicle's, by the same functions
-(:func:`sim_plant.dynamics.rigid_accelerations`, ``plus_inputs``, ``sin_cos_by_series``,
-``ground_contact``); the calls into libm (sin, cos) stay one lane at a time, outside the
-vector loops. A lane's numbers depend on its own inputs only, never on its neighbours'.
+turns into vector instructions. The arithmetic is the one vehicle's: its functions
+(``plus_inputs``, ``sin_cos_by_series``, ``ground_contact``) and its eqs (10)-(15) as a pure
+function (:func:`sim_plant.dynamics.rigid_accelerations`); the calls into libm (sin, cos)
+stay one lane at a time, outside the vector loops. A lane's numbers depend on its own inputs only, never on its neighbours'.
 They can differ from the one-vehicle step's in the last bit, where the compiler fuses a
 multiply and an add in one and not in the other, so the tuner flies every candidate of the
 paper's loop through the lanes, alone or in a batch.
