@@ -6,10 +6,10 @@ taken for LANES vehicles at once, each operation a loop over the lanes that the 
 turns into vector instructions. The arithmetic is the one vehicle's: its functions
 (``plus_inputs``, ``sin_cos_by_series``, ``ground_contact``) and its eqs (10)-(15) as a pure
 function (:func:`sim_plant.dynamics.rigid_accelerations`); the calls into libm (sin, cos)
-stay one lane at a time, outside the vector loops. A lane's numbers depend on its own inputs only, never on its neighbours'.
-They can differ from the one-vehicle step's in the last bit, where the compiler fuses a
-multiply and an add in one and not in the other, so the tuner flies every candidate of the
-paper's loop through the lanes, alone or in a batch.
+stay one lane at a time, outside the vector loops. A lane's numbers depend on its own
+inputs only, never on its neighbours'. They can differ from the one-vehicle step's in the
+last bit, where the compiler fuses a multiply and an add in one and not in the other, so
+the tuner flies every candidate of the paper's loop through the lanes, alone or in a batch.
 
 Only the paper's loop fits the lanes: the Euler state (not P_RIGID_BODY), no motor lag, the
 plus layout (:func:`lane_fits`); other airframes take the one-vehicle step.
