@@ -113,14 +113,60 @@ def _rotor_lanes(b):  # type: ignore[no-untyped-def]
             b[(B_ROTOR + i) * LANES + j] = u[i]
 
 
+# sin and cos by Cephes (S. L. Moshier, netlib cephes/double/sin.c): reduction by pi/4 in
+# three parts, minimax polynomials on [0, pi/4]; a relative error within 2.2e-16 (Cephes'
+# own figure) up to |a| = 1.07e9. Written branch-free, so that the lanes' loop vectorises;
+# beyond TRIG_REDUCTION_MAX libm takes over.
+_SINCOF = (1.58962301576546568060E-10, -2.50507477628578072866E-8, 2.75573136213857245213E-6,
+           -1.98412698295895385996E-4, 8.33333333332211858878E-3, -1.66666666666666307295E-1)
+_COSCOF = (-1.13585365213876817300E-11, 2.08757008419747316778E-9,
+           -2.75573141792967388112E-7, 2.48015872888517045348E-5,
+           -1.38888888888730564116E-3, 4.16666666666665929218E-2)
+_DP1, _DP2, _DP3 = 7.85398125648498535156E-1, 3.77489470793079817668E-8, 2.69515142907905952645E-15
+_FOUR_OVER_PI = 1.27323954473516268615
+TRIG_REDUCTION_MAX = 1.0e5
+"""|angle| (rad) above which the lanes take sin and cos from libm."""
+
+
+@inline_kernel
+def _poly(zz, c):  # type: ignore[no-untyped-def]
+    return ((((c[0] * zz + c[1]) * zz + c[2]) * zz + c[3]) * zz + c[4]) * zz + c[5]
+
+
+@inline_kernel
+def sin_cos_cephes(a):  # type: ignore[no-untyped-def]
+    """(sin(a), cos(a)) for |a| <= TRIG_REDUCTION_MAX, without a branch."""
+    x = abs(a)
+    y = math.floor(x * _FOUR_OVER_PI)
+    y = y + (y - 2.0 * math.floor(0.5 * y))  # to the even octant above
+    q = y - 8.0 * math.floor(0.125 * y)  # 0, 2, 4 or 6
+    z = ((x - y * _DP1) - y * _DP2) - y * _DP3
+    zz = z * z
+    ps = z + z * (zz * _poly(zz, _SINCOF))
+    pc = 1.0 - 0.5 * zz + zz * zz * _poly(zz, _COSCOF)
+    odd = q == 2.0 or q == 6.0  # the octants where sin is the cosine's polynomial
+    s = pc if odd else ps
+    c = ps if odd else pc
+    s = -s if q >= 4.0 else s
+    c = -c if q == 2.0 or q == 4.0 else c
+    return (-s if a < 0.0 else s), c
+
+
 @inline_kernel
 def _trig_lanes(b):  # type: ignore[no-untyped-def]
-    """sin and cos of each lane's three angles at the step's start (libm, lane by lane)."""
+    """sin and cos of each lane's three angles at the step's start (a vector loop; libm for
+    an angle beyond TRIG_REDUCTION_MAX, after)."""
+    for i in range(3):
+        for j in range(LANES):
+            s, c = sin_cos_cephes(b[(B_X + X_PHI + i) * LANES + j])
+            b[(B_TRIG0 + 2 * i) * LANES + j] = s
+            b[(B_TRIG0 + 2 * i + 1) * LANES + j] = c
     for i in range(3):
         for j in range(LANES):
             a = b[(B_X + X_PHI + i) * LANES + j]
-            b[(B_TRIG0 + 2 * i) * LANES + j] = math.sin(a)
-            b[(B_TRIG0 + 2 * i + 1) * LANES + j] = math.cos(a)
+            if not abs(a) <= TRIG_REDUCTION_MAX:  # NaN too
+                b[(B_TRIG0 + 2 * i) * LANES + j] = math.sin(a)
+                b[(B_TRIG0 + 2 * i + 1) * LANES + j] = math.cos(a)
 
 
 @inline_kernel

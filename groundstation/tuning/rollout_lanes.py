@@ -21,14 +21,36 @@ import numpy as np
 from numba import prange
 
 from common.airframe import N_PARAMS, P_D
-from common.jit import kernel, noalloc_kernel, parallel_kernel
+from common.jit import inline_kernel, kernel, noalloc_kernel, parallel_kernel
 from common.state_layout import N_STATE
-from fc.core.control import N_CSTATE, N_OUT, N_REF, O_ERR, O_OMEGA, O_SAT, controller_update
+from fc.core.control import (
+    N_CSTATE,
+    N_GAINS,
+    N_OUT,
+    N_REF,
+    O_ERR,
+    O_OMEGA,
+    O_SAT,
+    controller_update,
+)
 from fc.core.guidance import reference_at
+from groundstation.tuning.control_lanes import N_CONTROL_WORK, control_lanes
 from groundstation.tuning.metrics import (
+    A_ENERGY,
+    A_ISE,
+    A_MP,
+    A_N,
+    A_PREV,
+    A_RES,
+    A_SAT,
+    A_TS,
+    A_TV,
+    MC_DT,
     MC_DURATION,
+    MC_STEP,
     N_ACC,
     N_METRICS,
+    SETTLING_BAND,
     metrics_finish,
     metrics_update,
 )
@@ -78,9 +100,9 @@ def _control_lanes(b, live, gains, cfg, ref, t_s, xl, cstate, o, acc, mc):  # ty
 
 
 @noalloc_kernel
-def _check_lanes(b, live, ref, t_end_s, x0, xl, acc, mc, out):  # type: ignore[no-untyped-def]
-    """Finish the lanes that left the flight by ``t_end_s`` (rollout.state_diverged) and
-    park them on the ground at ``x0`` with the rotors stopped; the number still live."""
+def _check_lanes(b, live, ref, t_end_s, xl, acc, ab, vector, mc, out):  # type: ignore[no-untyped-def]
+    """Finish the lanes that left the flight by ``t_end_s`` (rollout.state_diverged); the
+    number still live. ``ab``: the accumulators' rows, which a ``vector`` tick keeps."""
     n_live = 0
     for j in range(LANES):
         if not live[j]:
@@ -89,14 +111,34 @@ def _check_lanes(b, live, ref, t_end_s, x0, xl, acc, mc, out):  # type: ignore[n
             xl[j, i] = b[(B_X + i) * LANES + j]
         if state_diverged(xl[j], ref):
             live[j] = False
+            if vector:
+                for i in range(N_ACC):
+                    acc[j, i] = ab[i * LANES + j]
             metrics_finish(acc[j], mc, True, t_end_s, out[j])
-            for i in range(N_STATE):
-                b[(B_X + i) * LANES + j] = x0[i]
-            for i in range(4):
-                b[(B_OMEGA_CMD + i) * LANES + j] = 0.0
         else:
             n_live += 1
     return n_live
+
+
+@noalloc_kernel
+def _park(b, live, gains, g):  # type: ignore[no-untyped-def]
+    """Each finished lane flies on as a copy of a live one (its plant rows and gains), so no
+    lane's numbers run off into the ground's or libm's slow paths. A lane's numbers are its
+    own alone, so the copy changes nobody's."""
+    src = -1
+    for j in range(LANES):
+        if live[j]:
+            src = j
+    if src < 0:
+        return
+    for j in range(LANES):
+        if live[j]:
+            continue
+        for r in range(N_BLOCK_ROWS):
+            b[r * LANES + j] = b[r * LANES + src]
+        for i in range(gains.shape[1]):
+            gains[j, i] = gains[src, i]
+            g[i * LANES + j] = g[i * LANES + src]
 
 
 @noalloc_kernel
@@ -111,13 +153,77 @@ def _trace_row(trace, k, t_s, xl, ref, o):  # type: ignore[no-untyped-def]
         trace[k, 1 + N_STATE + N_REF + i] = o[0, i]
 
 
+@inline_kernel
+def _metrics_lanes(a, mc, t_s, ob, b):  # type: ignore[no-untyped-def]
+    """groundstation.tuning.metrics.metrics_update for every lane, on rows: the
+    accumulators ``a[A_* * LANES + lane]``, the errors, rotor speeds and clip flag from the
+    outputs' block ``ob``. A finished lane's rows are updated too and never read again."""
+    dt = mc[MC_DT]
+    late = t_s >= 0.5 * mc[MC_DURATION]
+    for i in range(6):
+        step = mc[MC_STEP + i]
+        band = SETTLING_BAND * abs(step)
+        for j in range(LANES):
+            e = ob[(O_ERR + i) * LANES + j]
+            a[(A_ISE + i) * LANES + j] += e * e * dt
+            if step != 0.0:
+                if abs(e) > band:
+                    a[(A_TS + i) * LANES + j] = t_s + dt
+                v = e if step > 0.0 else -e
+                if v > a[(A_MP + i) * LANES + j]:
+                    a[(A_MP + i) * LANES + j] = v
+            if late and abs(e) > a[(A_RES + i) * LANES + j]:
+                a[(A_RES + i) * LANES + j] = abs(e)
+    for j in range(LANES):
+        d = b[(B_P + P_D) * LANES + j]
+        power = 0.0
+        for r in range(4):
+            w = ob[(O_OMEGA + r) * LANES + j]
+            if a[A_N * LANES + j] > 0.0:
+                a[A_TV * LANES + j] += abs(w - a[(A_PREV + r) * LANES + j])
+            a[(A_PREV + r) * LANES + j] = w
+            power += d * w * w * w
+        a[A_ENERGY * LANES + j] += power * dt
+        a[A_SAT * LANES + j] += ob[O_SAT * LANES + j] * dt
+        a[A_N * LANES + j] += 1.0
+
+
 @noalloc_kernel
-def _fly_block(b, live, gains, cfg, table, x0, mc, steps_per_ctrl, dt_phys_s, work, out,  # type: ignore[no-untyped-def]
-               trace):
+def _control_tick(b, live, gains, g, vector, cfg, ref, t_s, work, mc):  # type: ignore[no-untyped-def]
+    """The control tick at ``t_s``: the paper's controller and the metrics on the lanes'
+    rows (``vector``, groundstation.tuning.control_lanes), or controller_update and the
+    metrics lane by lane."""
+    xl, cstate, o, acc, ref_, ob, cw, ab = work
+    if vector:
+        control_lanes(b, g, cfg, ref, ob, cw)
+        _metrics_lanes(ab, mc, t_s, ob, b)
+    else:
+        _control_lanes(b, live, gains, cfg, ref, t_s, xl, cstate, o, acc, mc)
+
+
+@noalloc_kernel
+def _lane_rows(b, ob, ab, vector, xl, o, acc, lanes):  # type: ignore[no-untyped-def]
+    """After a vector tick: the state, outputs and accumulators of the first ``lanes``
+    lanes as rows of xl, o and acc (the trace's, and metrics_finish's)."""
+    if not vector:
+        return
+    for j in range(lanes):
+        for i in range(N_STATE):
+            xl[j, i] = b[(B_X + i) * LANES + j]
+        for i in range(N_OUT):
+            o[j, i] = ob[i * LANES + j]
+        for i in range(N_ACC):
+            acc[j, i] = ab[i * LANES + j]
+
+
+@noalloc_kernel
+def _fly_block(b, live, gains, g, vector, cfg, table, mc, steps_per_ctrl, dt_phys_s,  # type: ignore[no-untyped-def]
+               work, out, trace):
     """Fly the block's live lanes; metrics rows into ``out[j]``, lane 0's trace into
-    ``trace`` (its rows, if any). ``work``: (xl, cstate, o, acc, ref) scratch. Returns the
-    control ticks lane 0 flew."""
-    xl, cstate, o, acc, ref = work
+    ``trace`` (its rows, if any). ``gains``: (LANES, N_GAINS), ``g`` the same as a block of
+    rows; ``vector``: the paper's controller (control_lanes.lanes_control_fits);
+    ``work``: :func:`_block_work`'s scratch. Returns the control ticks lane 0 flew."""
+    xl, cstate, o, acc, ref, ob, cw, ab = work
     dt_ctrl = steps_per_ctrl * dt_phys_s
     n_ctrl = int(round(mc[MC_DURATION] / dt_ctrl))
     shared = _shared_scale(b)
@@ -125,15 +231,20 @@ def _fly_block(b, live, gains, cfg, table, x0, mc, steps_per_ctrl, dt_phys_s, wo
     for k in range(n_ctrl):
         t = k * dt_ctrl
         reference_at(table, t, ref)
-        _control_lanes(b, live, gains, cfg, ref, t, xl, cstate, o, acc, mc)
+        _control_tick(b, live, gains, g, vector, cfg, ref, t, work, mc)
         if k < trace.shape[0]:
+            _lane_rows(b, ob, ab, vector, xl, o, acc, 1)
             _trace_row(trace, k, t, xl, ref, o)
         if live[0]:
             k_done = k + 1
         for j in range(steps_per_ctrl):
             rk4_lanes(b, t + j * dt_phys_s, dt_phys_s, shared)
-        if _check_lanes(b, live, ref, t + dt_ctrl, x0, xl, acc, mc, out) == 0:
+        n_live = _check_lanes(b, live, ref, t + dt_ctrl, xl, acc, ab, vector, mc, out)
+        if n_live == 0:
             break
+        if n_live < LANES:
+            _park(b, live, gains, g)
+    _lane_rows(b, ob, ab, vector, xl, o, acc, LANES)
     for j in range(LANES):
         if live[j]:
             metrics_finish(acc[j], mc, False, math.nan, out[j])
@@ -142,32 +253,45 @@ def _fly_block(b, live, gains, cfg, table, x0, mc, steps_per_ctrl, dt_phys_s, wo
 
 @kernel
 def _block_work():  # type: ignore[no-untyped-def]
-    """A block's scratch: the block, the live flags and (xl, cstate, o, acc, ref)."""
+    """A block's scratch: the plant block, the live flags, the gains as rows and as a block,
+    and (xl, cstate, o, acc, ref, the outputs' block, control_lanes' scratch, the
+    accumulators' block)."""
     return (np.zeros(N_BLOCK_ROWS * LANES), np.zeros(LANES, dtype=np.bool_),
+            np.zeros((LANES, N_GAINS)), np.zeros(N_GAINS * LANES),
             (np.zeros((LANES, N_STATE)), np.zeros((LANES, N_CSTATE)), np.zeros((LANES, N_OUT)),
-             np.zeros((LANES, N_ACC)), np.zeros(N_REF)))
+             np.zeros((LANES, N_ACC)), np.zeros(N_REF), np.zeros(N_OUT * LANES),
+             np.zeros(N_CONTROL_WORK * LANES), np.zeros(N_ACC * LANES)))
+
+
+@noalloc_kernel
+def _fill_gains(gains, g, j, row):  # type: ignore[no-untyped-def]
+    """Lane j flies the gains ``row`` (N_GAINS)."""
+    for i in range(N_GAINS):
+        gains[j, i] = row[i]
+        g[i * LANES + j] = row[i]
 
 
 @kernel
-def rollout_one_lanes(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s, out,  # type: ignore[no-untyped-def]
-                      trace):
+def rollout_one_lanes(gains, cfg, p, dist, table, x0, mc, steps_per_ctrl, dt_phys_s, vector,  # type: ignore[no-untyped-def]
+                      out, trace):
     """:func:`groundstation.tuning.rollout.rollout_one` in lane 0 of a block (the other
-    lanes grounded copies): the same arguments, the candidate's batch numbers."""
-    b, live, work = _block_work()
-    g = np.zeros((LANES, gains.shape[0]))
+    lanes its copies), ``vector`` as :func:`_fly_block` takes it: the candidate's batch
+    numbers."""
+    b, live, g2, g, work = _block_work()
     for j in range(LANES):
         _fill_lane(b, j, x0, p, dist)
-        g[j] = gains
+        _fill_gains(g2, g, j, gains)
     live[0] = True
     rows = np.zeros((LANES, N_METRICS))
-    n = _fly_block(b, live, g, cfg, table, x0, mc, steps_per_ctrl, dt_phys_s, work, rows, trace)
+    n = _fly_block(b, live, g2, g, vector, cfg, table, mc, steps_per_ctrl, dt_phys_s, work,
+                   rows, trace)
     out[:] = rows[0]
     return n
 
 
 @parallel_kernel
 def rollout_lanes_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl, dt_phys_s,  # type: ignore[no-untyped-def]
-                        rows, out_n):
+                        vector, rows, out_n):
     """Rows ``rows`` of gains_n (N, 18) flown LANES at a time, each with its airframe
     p_n[i] and disturbance dist_n[i]; metrics into out_n[i]. Blocks run in parallel."""
     no_trace = np.zeros((0, N_TRACE))
@@ -175,15 +299,14 @@ def rollout_lanes_batch(gains_n, cfg, p_n, dist_n, table, x0, mc, steps_per_ctrl
     for blk in prange(n_blocks):
         first = blk * LANES
         n = min(LANES, rows.shape[0] - first)
-        b, live, work = _block_work()
-        g = np.zeros((LANES, gains_n.shape[1]))
+        b, live, g2, g, work = _block_work()
         for j in range(LANES):
-            i = rows[first + min(j, n - 1)]  # the spare lanes: grounded copies
+            i = rows[first + min(j, n - 1)]  # the spare lanes: copies
             _fill_lane(b, j, x0, p_n[i], dist_n[i])
-            g[j] = gains_n[i]
+            _fill_gains(g2, g, j, gains_n[i])
             live[j] = j < n
         block_out = np.zeros((LANES, N_METRICS))
-        _fly_block(b, live, g, cfg, table, x0, mc, steps_per_ctrl, dt_phys_s, work, block_out,
-                   no_trace)
+        _fly_block(b, live, g2, g, vector, cfg, table, mc, steps_per_ctrl, dt_phys_s, work,
+                   block_out, no_trace)
         for j in range(n):
             out_n[rows[first + j]] = block_out[j]

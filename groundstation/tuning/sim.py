@@ -24,6 +24,7 @@ from common.frames import Home, LocalTangentPlane
 from fc.core.config import estimator_config_from_params
 from fc.core.control import G_SMC, N_GAINS, N_SMC_GAINS, ControllerConfig
 from fc.core.estimator import EstimatorConfig, new_estimator_state
+from groundstation.tuning.control_lanes import lanes_control_fits
 from groundstation.tuning.metrics import N_METRICS, metric_config
 from groundstation.tuning.rollout import (
     N_TRACE,
@@ -196,9 +197,12 @@ def simulate(scn: Scenario, gains: npt.ArrayLike, ctrl: ControllerConfig | None 
     out = np.zeros(N_METRICS)
     if sensing is None or sensing.idealised:
         p = plant.as_array()
-        fly = rollout_one_lanes if lane_fits(p) else rollout_one
-        n = fly(as_gains18(gains), cfg, p, scn.disturbance.as_array(), scn.table, scn.x0, mc,
-                spc, dt_phys, out, trace)
+        g, d = as_gains18(gains), scn.disturbance.as_array()
+        if lane_fits(p):
+            n = rollout_one_lanes(g, cfg, p, d, scn.table, scn.x0, mc, spc, dt_phys,
+                                  lanes_control_fits(cfg), out, trace)
+        else:
+            n = rollout_one(g, cfg, p, d, scn.table, scn.x0, mc, spc, dt_phys, out, trace)
         return RunResult(out, trace[:n])
     inp = _sensed_inputs(sensing, ctrl, plant, 1, 0, spc, dt_phys).row(0)
     est = np.zeros((n_ctrl, N_X12))
@@ -214,7 +218,7 @@ def _fly_batch(g: FloatArray, cfg: FloatArray, p_n: FloatArray, d_n: FloatArray,
     fits = np.array([lane_fits(p) for p in p_n], dtype=bool)
     if fits.any():
         rollout_lanes_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_phys,
-                            np.flatnonzero(fits), out)
+                            lanes_control_fits(cfg), np.flatnonzero(fits), out)
     if not fits.all():
         rest = np.flatnonzero(~fits)
         part = np.zeros((len(rest), out.shape[1]))

@@ -11,9 +11,30 @@ import pytest
 
 from common.airframe import QuadParams
 from common.parameters import PAPER_PSO_K, PAPER_PSO_LAMBDA
-from common.state_layout import N_STATE, X_DPHI, X_PHI, X_Z
-from fc.core.control import ControllerConfig
-from groundstation.tuning.metrics import M_DIVERGED, M_ISE
+from common.state_layout import N_STATE, X_DPHI, X_DPSI, X_DX, X_DZ, X_PHI, X_PSI, X_X, X_Z
+from fc.core.control import (
+    G_2,
+    N_CSTATE,
+    N_GAINS,
+    N_OUT,
+    N_REF,
+    O_OMEGA,
+    O_PHI_D,
+    O_SAT,
+    R_POS,
+    R_YAW,
+    R_YAW_ACC,
+    R_YAW_RATE,
+    ControllerConfig,
+    controller_update,
+)
+from groundstation.tuning.control_lanes import (
+    control_lanes,
+    lanes_control_fits,
+    new_control_work,
+    new_output_block,
+)
+from groundstation.tuning.metrics import M_DIVERGED
 from groundstation.tuning.rollout import N_TRACE, rollout_one
 from groundstation.tuning.scenarios import circle_land, hover
 from groundstation.tuning.sim import _prepare, as_gains18, evaluate_batch, simulate
@@ -126,4 +147,72 @@ def test_the_lanes_fly_the_one_vehicle_rollouts_flight() -> None:
         rollout_one(as_gains18(PSO), cfg, QuadParams().as_array(), scn.disturbance.as_array(),
                     scn.table, scn.x0, mc, spc, dt, ref, trace)
         lanes = simulate(scn, PSO).metrics
-        np.testing.assert_allclose(lanes[M_ISE:M_ISE + 6], ref[M_ISE:M_ISE + 6], rtol=1e-9)
+            # Every metric: the lanes' controller and metrics are the FC's and metrics.py's.
+        flown = np.isfinite(ref)
+        assert np.array_equal(np.isfinite(lanes), flown) and lanes[M_DIVERGED] == 0.0
+        np.testing.assert_allclose(lanes[flown], ref[flown], rtol=1e-9, atol=1e-12)
+
+
+def _control_case(rng: np.random.Generator, switching: str) -> tuple:
+    """LANES random states and gains for the paper's controller, with the edges: a vanishing
+    force (level), a yaw error past pi (wrapped), rotors past both limits (clipped)."""
+    cfg = ControllerConfig(switching=switching).as_array()
+    x = np.zeros((LANES, N_STATE))
+    x[:, :12] = rng.normal(0.0, 0.5, (LANES, 12))
+    g = np.zeros((LANES, N_GAINS))
+    g[:, :12] = PSO * rng.uniform(0.5, 2.0, (LANES, 12))
+    ref = np.zeros(N_REF)
+    ref[R_POS:R_POS + 3] = (1.0, 2.0, 2.0)
+    ref[R_YAW], ref[R_YAW_RATE], ref[R_YAW_ACC] = 0.3, 0.1, -0.05
+    x[1, X_PSI] = ref[R_YAW] + 3.5  # past pi
+    x[2, X_DX:X_DZ + 1] = 0.0
+    x[2, X_X:X_Z + 1] = ref[R_POS:R_POS + 3]  # no error: the force is the weight ...
+    g[2, G_2 + 3:G_2 + 6] = 0.0
+    x[2, X_Z] += 9.806 / (g[2, 5] ** 2)  # ... cancelled by the height error: level
+    x[3, X_DPHI:X_DPSI + 1] = 40.0  # saturating rates
+    return cfg, x, g, ref
+
+
+@pytest.mark.parametrize("switching", ["sign", "sat"])
+def test_the_lanes_controller_is_the_fcs_to_rounding(switching: str) -> None:
+    rng = np.random.default_rng(12)
+    for _ in range(20):
+        cfg, x, g, ref = _control_case(rng, switching)
+        assert lanes_control_fits(cfg)
+        b = _block(x, np.zeros((LANES, 4)), np.tile(QuadParams().as_array(), (LANES, 1)),
+                   np.zeros((LANES, 12)))
+        gb = np.ascontiguousarray(g.T).ravel()
+        ob, w = new_output_block(), new_control_work()
+        control_lanes(b, gb, cfg, ref, ob, w)
+        lanes = ob.reshape(N_OUT, LANES).T
+        for j in range(LANES):
+            out = np.zeros(N_OUT)
+            controller_update(g[j], cfg, ref, x[j].copy(), np.zeros(N_CSTATE), out)
+            np.testing.assert_allclose(lanes[j], out, rtol=1e-12, atol=1e-12)
+        cmd = b[B_OMEGA_CMD * LANES:(B_OMEGA_CMD + 4) * LANES].reshape(4, LANES).T
+        assert np.array_equal(cmd, lanes[:, O_OMEGA:O_OMEGA + 4])
+    assert lanes[3, O_SAT] == 1.0 and lanes[2, O_PHI_D] == 0.0
+
+
+def test_only_the_papers_controller_takes_the_lanes() -> None:
+    assert lanes_control_fits(ControllerConfig().as_array())
+    for other in (ControllerConfig(kind="pid"), ControllerConfig(switching="tanh"),
+                  ControllerConfig(adaptive=True), ControllerConfig(tilt_max_rad=0.6),
+                  ControllerConfig(att_error="quaternion"), ControllerConfig(mixer="desaturate")):
+        assert not lanes_control_fits(other.as_array())
+
+
+@pytest.mark.parametrize("ctrl", [ControllerConfig(switching="sat"), ControllerConfig(kind="pid"),
+                                  ControllerConfig(adaptive=True)])
+def test_every_controller_flies_the_same_numbers_alone_and_in_a_batch(
+        ctrl: ControllerConfig) -> None:
+    rng = np.random.default_rng(9)
+    n = LANES + 2
+    if ctrl.kind == "pid":
+        g = np.abs(rng.normal(1.0, 0.3, (n, N_GAINS)))
+    else:
+        g = PSO * rng.uniform(0.6, 1.6, (n, 12))
+    scn = hover(Disturbance("paper"))
+    batch = evaluate_batch(scn, g, ctrl)
+    alone = np.stack([simulate(scn, gi, ctrl).metrics for gi in g])
+    assert np.array_equal(batch, alone, equal_nan=True)
