@@ -251,59 +251,18 @@ def _translation(x, r13, r23, r33, u1, amp, at, scale, we, wn, wu, p, dx):  # ty
 
 
 @inline_kernel
-def model_of(p, at, stride):  # type: ignore[no-untyped-def]
-    """The airframe's entries the rigid body reads, as :func:`rigid_accelerations` takes
-    them: (Ix, Iy, Iz, l, m, Jr, K_fax, K_fay, K_faz, K_ftx, K_fty, K_ftz, g, literal
-    friction flag); entry P_* at ``p[at + P_* * stride]`` (one airframe: 0, 1; the lanes
-    of sim_plant.lanes: their rows)."""
-    return (p[at + P_IX * stride], p[at + P_IY * stride], p[at + P_IZ * stride],
-            p[at + P_L * stride], p[at + P_M * stride], p[at + P_JR * stride],
-            p[at + P_KFAX * stride], p[at + P_KFAY * stride], p[at + P_KFAZ * stride],
-            p[at + P_KFTX * stride], p[at + P_KFTY * stride], p[at + P_KFTZ * stride],
-            p[at + P_G * stride], p[at + P_FRICTION_LITERAL * stride])
-
-
-@inline_kernel
-def rigid_accelerations(dphi, dtheta, dpsi, vx, vy, vz, rotor, trig, dist6, wind, model):  # type: ignore[no-untyped-def]
-    """The second derivatives (phi'', theta'', psi'', x'', y'', z'') of the rigid body: eqs
-    (10)-(15) with p|p| friction (or the literal p^2 behind a flag), the gyroscopic term,
-    the thrust rotated once (typos 1-3, 5) and the drag on the velocity relative to the air,
-    -K_ft (v - w) (zero wind gives the paper's -K_ft v exactly).
-
-    From the Euler rates and the velocity (m/s, ENU), ``rotor`` (u1, u2, u3, u4, omega_r),
-    ``trig`` (sin, cos of phi, theta, psi), ``dist6`` (d1..d6), ``wind`` (m/s, ENU) and
-    ``model`` (:func:`model_of`). Scalars in, scalars out, for the vehicles side by side
-    (sim_plant.lanes); :func:`_rigid_body` is the one vehicle's copy."""
-    ix, iy, iz, l, m, jr, kfax, kfay, kfaz, kftx, kfty, kftz, g, literal = model
-    u1, u2, u3, u4, omega_r = rotor
-    sphi, cphi, sth, cth, spsi, cpsi = trig
-    d1, d2, d3, d4, d5, d6 = dist6
-    we, wn, wu = wind
-    # Body rates from Euler rates (eq 6 with the missing c(theta) restored).
-    pr = dphi - dpsi * sth
-    qr = dtheta * cphi + dpsi * sphi * cth
-    rr = -dtheta * sphi + dpsi * cphi * cth
-    if literal > 0.5:
-        fp, fq, fr = pr * pr, qr * qr, rr * rr
-    else:
-        fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
-    return ((qr * rr * (iy - iz) - qr * jr * omega_r - kfax * fp + l * u2) / ix + d1,  # (10)
-            (rr * pr * (iz - ix) + pr * jr * omega_r - kfay * fq + l * u3) / iy + d2,  # (11)
-            (pr * qr * (ix - iy) - kfaz * fr + u4) / iz + d3,  # (12)
-            ((cpsi * sth * cphi + spsi * sphi) * u1 - kftx * (vx - we)) / m + d4,  # (13)
-            ((spsi * sth * cphi - cpsi * sphi) * u1 - kfty * (vy - wn)) / m + d5,  # (14)
-            -g + (cth * cphi * u1 - kftz * (vz - wu)) / m + d6)  # (15)
-
-
-@inline_kernel
 def _rigid_body(x, u1, u2, u3, u4, omega_r, sphi, cphi, sth, cth, spsi, cpsi, amp, at, scale,  # type: ignore[no-untyped-def]
                 we, wn, wu, p, dx):
     """dx[X_RIGID] from the state, the rotor inputs, the sines and cosines of the angles, the
-    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU): the
-    arithmetic of :func:`rigid_accelerations`, kept here as written before the lanes came.
-    Calling that function instead gives the same operations, but the compiler then fuses
-    other multiplies with adds and the plant's flights would move in the last bit
-    (tests/unit/test_lanes.py holds the two to each other's rounding)."""
+    disturbance (d_i = amp[at + i] * scale) and the wind (we, wn, wu; m/s, ENU): eqs
+    (10)-(15) with p|p| friction (or the literal p^2 behind a flag), gyroscopic term, the
+    thrust rotated once (typos 1-3, 5) and the drag on the velocity relative to the air,
+    -K_ft (v - w) (zero wind gives the paper's -K_ft v exactly).
+
+    sim_plant.lanes has these equations again, written for vector loops
+    (``rigid_accelerations``); this copy stays as it was, since the same operations
+    arranged otherwise let the compiler fuse other multiplies with adds, and the plant's
+    flights would move in the last bit. tests/unit/test_lanes.py holds the two together."""
     ix, iy, iz = p[P_IX], p[P_IY], p[P_IZ]
     l, m, jr = p[P_L], p[P_M], p[P_JR]
     dphi, dtheta, dpsi = x[X_DPHI], x[X_DTHETA], x[X_DPSI]

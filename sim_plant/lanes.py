@@ -3,13 +3,16 @@
 One vehicle's RK4 step (sim_plant.dynamics) is a chain of dependent operations, each
 waiting on the one before, so a core runs it at a fraction of its width. Here the step is
 taken for LANES vehicles at once, each operation a loop over the lanes that the compiler
-turns into vector instructions. The arithmetic is the one vehicle's: its functions
-(``plus_inputs``, ``sin_cos_by_series``, ``ground_contact``) and its eqs (10)-(15) as a pure
-function (:func:`sim_plant.dynamics.rigid_accelerations`); the calls into libm (sin, cos)
-stay one lane at a time, outside the vector loops. A lane's numbers depend on its own
-inputs only, never on its neighbours'. They can differ from the one-vehicle step's in the
-last bit, where the compiler fuses a multiply and an add in one and not in the other, so
-the tuner flies every candidate of the paper's loop through the lanes, alone or in a batch.
+turns into vector instructions.
+
+The arithmetic is the one vehicle's, written for vector loops: its ``plus_inputs`` and
+``ground_contact`` as they are; its eqs (10)-(15) (:func:`rigid_accelerations`) and its sine
+series with the divisions as products with reciprocals, which a vector loop does several
+times faster; sin and cos at the step's start by Cephes' polynomials (:func:`sin_cos_cephes`),
+libm only for an angle they do not cover. A lane's numbers are therefore the one vehicle's
+to rounding, not to the bit, and the tuner flies every candidate of the paper's loop through
+the lanes, alone or in a batch; they depend on the lane's own inputs only, never on its
+neighbours'.
 
 Only the paper's loop fits the lanes: the Euler state (not P_RIGID_BODY), no motor lag, the
 plus layout (:func:`lane_fits`); other airframes take the one-vehicle step.
@@ -31,7 +34,21 @@ from common.airframe import (
     N_PARAMS,
     P_B,
     P_D,
+    P_FRICTION_LITERAL,
+    P_G,
+    P_IX,
+    P_IY,
+    P_IZ,
+    P_JR,
+    P_KFAX,
+    P_KFAY,
+    P_KFAZ,
+    P_KFTX,
+    P_KFTY,
+    P_KFTZ,
+    P_L,
     P_LAYOUT,
+    P_M,
     P_OMEGA_MAX,
     P_RIGID_BODY,
     P_TAU_MOTOR,
@@ -43,23 +60,23 @@ from sim_plant.dynamics import (
     clip,
     disturbance_scale_at,
     ground_contact,
-    model_of,
     plus_inputs,
-    rigid_accelerations,
-    sin_cos_by_series,
 )
 from sim_plant.params import D_AMP0, D_WIND, N_DIST
 
 FloatArray = npt.NDArray[np.float64]
 
-LANES = 8
-"""Vehicles per block: one AVX-512 register of float64 (two of AVX2)."""
+LANES = 16
+"""Vehicles per block: two AVX-512 registers of float64 per operation (four of AVX2), so that
+two independent chains keep the core busy while each waits on the one before; 8 and 32 ran
+slower here (bench/RESULTS.md, session 22). The kernels that import it keep the value they
+were compiled with in numba's cache: after a change, ``make warm`` (which clears it)."""
 
 # Rows of the block: the state (X_* order); the rotor commands (rad/s); the airframe (P_*)
 # and the disturbance (D_*) of each lane; the four stage derivatives and the stage state
 # (rigid-body rows only: without lag the rotor speeds are the command); the rotor inputs
 # (u1..u4, omega_r); sin and cos of phi, theta, psi at the step's start and at the stage;
-# the disturbance's factor at the step's start, middle and end.
+# the disturbance's factor at the step's start, middle and end; 1/Ix, 1/Iy, 1/Iz, 1/m.
 B_X = 0
 B_OMEGA_CMD = B_X + N_STATE
 B_P = B_OMEGA_CMD + 4
@@ -73,7 +90,8 @@ B_ROTOR = B_STAGE + N_RIGID
 B_TRIG0 = B_ROTOR + 5
 B_TRIG = B_TRIG0 + 6
 B_DSCALE = B_TRIG + 6
-N_BLOCK_ROWS = B_DSCALE + 3
+B_INV = B_DSCALE + 3
+N_BLOCK_ROWS = B_INV + 4
 
 
 def new_block() -> FloatArray:
@@ -102,7 +120,9 @@ def column_of(b, row, lane):  # type: ignore[no-untyped-def]
 
 @inline_kernel
 def _rotor_lanes(b):  # type: ignore[no-untyped-def]
-    """The rotor inputs of every lane (eq 16) from the commands clipped to [0, omega_max]."""
+    """The rotor inputs of every lane (eq 16) from the commands clipped to [0, omega_max],
+    and the reciprocals the derivatives multiply by (a vector division costs the lanes
+    several multiplications' time; four per step instead of 24)."""
     for j in range(LANES):
         wmax = b[(B_P + P_OMEGA_MAX) * LANES + j]
         c = B_OMEGA_CMD * LANES + j
@@ -111,6 +131,8 @@ def _rotor_lanes(b):  # type: ignore[no-untyped-def]
                         b[(B_P + P_B) * LANES + j], b[(B_P + P_D) * LANES + j])
         for i in range(5):
             b[(B_ROTOR + i) * LANES + j] = u[i]
+        for i, k in enumerate((P_IX, P_IY, P_IZ, P_M)):
+            b[(B_INV + i) * LANES + j] = 1.0 / b[(B_P + k) * LANES + j]
 
 
 # sin and cos by Cephes (S. L. Moshier, netlib cephes/double/sin.c): reduction by pi/4 in
@@ -176,7 +198,7 @@ def _shifted_trig_lanes(b, k, f):  # type: ignore[no-untyped-def]
     SMALL_ANGLE_RAD: ``sim_plant.dynamics._sin_cos_shifted`` lane by lane."""
     for i in range(3):
         for j in range(LANES):
-            s, c = sin_cos_by_series(b[(B_TRIG0 + 2 * i) * LANES + j],
+            s, c = _series_lane(b[(B_TRIG0 + 2 * i) * LANES + j],
                                      b[(B_TRIG0 + 2 * i + 1) * LANES + j],
                                      f * b[(k + X_PHI + i) * LANES + j])
             b[(B_TRIG + 2 * i) * LANES + j] = s
@@ -187,6 +209,59 @@ def _shifted_trig_lanes(b, k, f):  # type: ignore[no-untyped-def]
                 a = b[(B_STAGE + X_PHI + i) * LANES + j]
                 b[(B_TRIG + 2 * i) * LANES + j] = math.sin(a)
                 b[(B_TRIG + 2 * i + 1) * LANES + j] = math.cos(a)
+
+
+@inline_kernel
+def _series_lane(s0, c0, delta):  # type: ignore[no-untyped-def]
+    """sim_plant.dynamics.sin_cos_by_series with its divisions by constants as products
+    with their reciprocals (within an ulp of it in terms below 1e-6)."""
+    d2 = delta * delta
+    sd = delta * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))
+    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0)))
+    return s0 * cd + c0 * sd, c0 * cd - s0 * sd
+
+
+@inline_kernel
+def _lane_model(b, j):  # type: ignore[no-untyped-def]
+    """Lane j's airframe entries as :func:`rigid_accelerations` takes them: (l, Jr, K_fax,
+    K_fay, K_faz, K_ftx, K_fty, K_ftz, g, literal friction flag, Ix, Iy, Iz)."""
+    at = B_P * LANES + j
+    return (b[at + P_L * LANES], b[at + P_JR * LANES], b[at + P_KFAX * LANES],
+            b[at + P_KFAY * LANES], b[at + P_KFAZ * LANES], b[at + P_KFTX * LANES],
+            b[at + P_KFTY * LANES], b[at + P_KFTZ * LANES], b[at + P_G * LANES],
+            b[at + P_FRICTION_LITERAL * LANES], b[at + P_IX * LANES], b[at + P_IY * LANES],
+            b[at + P_IZ * LANES])
+
+
+@inline_kernel
+def rigid_accelerations(dphi, dtheta, dpsi, vx, vy, vz, rotor, trig, dist6, wind, model, inv):  # type: ignore[no-untyped-def]
+    """(phi'', theta'', psi'', x'', y'', z'') of the rigid body:
+    sim_plant.dynamics._rigid_body's eqs (10)-(15), scalars in and out for a vector loop,
+    with the divisions by Ix, Iy, Iz and m as products with ``inv`` (their reciprocals).
+
+    From the Euler rates and the velocity (m/s, ENU), ``rotor`` (u1, u2, u3, u4, omega_r),
+    ``trig`` (sin, cos of phi, theta, psi), ``dist6`` (d1..d6), ``wind`` (m/s, ENU) and
+    ``model`` (:func:`_lane_model`)."""
+    l, jr, kfax, kfay, kfaz, kftx, kfty, kftz, g, literal, ix, iy, iz = model
+    inv_ix, inv_iy, inv_iz, inv_m = inv
+    u1, u2, u3, u4, omega_r = rotor
+    sphi, cphi, sth, cth, spsi, cpsi = trig
+    d1, d2, d3, d4, d5, d6 = dist6
+    we, wn, wu = wind
+    # Body rates from Euler rates (eq 6 with the missing c(theta) restored).
+    pr = dphi - dpsi * sth
+    qr = dtheta * cphi + dpsi * sphi * cth
+    rr = -dtheta * sphi + dpsi * cphi * cth
+    if literal > 0.5:
+        fp, fq, fr = pr * pr, qr * qr, rr * rr
+    else:
+        fp, fq, fr = pr * abs(pr), qr * abs(qr), rr * abs(rr)
+    return ((qr * rr * (iy - iz) - qr * jr * omega_r - kfax * fp + l * u2) * inv_ix + d1,  # (10)
+            (rr * pr * (iz - ix) + pr * jr * omega_r - kfay * fq + l * u3) * inv_iy + d2,  # (11)
+            (pr * qr * (ix - iy) - kfaz * fr + u4) * inv_iz + d3,  # (12)
+            ((cpsi * sth * cphi + spsi * sphi) * u1 - kftx * (vx - we)) * inv_m + d4,  # (13)
+            ((spsi * sth * cphi - cpsi * sphi) * u1 - kfty * (vy - wn)) * inv_m + d5,  # (14)
+            -g + (cth * cphi * u1 - kftz * (vz - wu)) * inv_m + d6)  # (15)
 
 
 @inline_kernel
@@ -219,6 +294,7 @@ def _derivatives_lanes(b, xs, trig, scale, dx):  # type: ignore[no-untyped-def]
         r = B_ROTOR * LANES + j
         t = trig * LANES + j
         w = (B_DIST + D_WIND) * LANES + j
+        n = B_INV * LANES + j
         a = rigid_accelerations(
             b[v], b[v + LANES], b[v + 2 * LANES], b[v + 3 * LANES], b[v + 4 * LANES],
             b[v + 5 * LANES],
@@ -226,7 +302,8 @@ def _derivatives_lanes(b, xs, trig, scale, dx):  # type: ignore[no-untyped-def]
             (b[t], b[t + LANES], b[t + 2 * LANES], b[t + 3 * LANES], b[t + 4 * LANES],
              b[t + 5 * LANES]),
             _lane_dist6(b, j, b[scale * LANES + j]),
-            (b[w], b[w + LANES], b[w + 2 * LANES]), model_of(b, B_P * LANES + j, LANES))
+            (b[w], b[w + LANES], b[w + 2 * LANES]), _lane_model(b, j),
+            (b[n], b[n + LANES], b[n + 2 * LANES], b[n + 3 * LANES]))
         for i in range(6):
             b[(dx + i) * LANES + j] = b[v + i * LANES]
             b[(dx + X_DPHI + i) * LANES + j] = a[i]
