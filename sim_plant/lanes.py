@@ -58,11 +58,10 @@ from common.state_layout import N_RIGID, N_STATE, X_DPHI, X_OMEGA0, X_PHI, X_Z
 from sim_plant.dynamics import (
     SMALL_ANGLE_RAD,
     clip,
-    disturbance_scale_at,
     ground_contact,
     plus_inputs,
 )
-from sim_plant.params import D_AMP0, D_WIND, N_DIST
+from sim_plant.params import D_AMP0, D_FREQ, D_KIND, D_T0, D_WIND, DIST_CONST, DIST_SINE, N_DIST
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -76,7 +75,8 @@ were compiled with in numba's cache: after a change, ``make warm`` (which clears
 # and the disturbance (D_*) of each lane; the four stage derivatives and the stage state
 # (rigid-body rows only: without lag the rotor speeds are the command); the rotor inputs
 # (u1..u4, omega_r); sin and cos of phi, theta, psi at the step's start and at the stage;
-# the disturbance's factor at the step's start, middle and end; 1/Ix, 1/Iy, 1/Iz, 1/m.
+# the disturbance's factor at the step's start, middle and end; 1/Ix, 1/Iy, 1/Iz, 1/m; the
+# lane's time at the step's start (s: each lane flies its own clock).
 B_X = 0
 B_OMEGA_CMD = B_X + N_STATE
 B_P = B_OMEGA_CMD + 4
@@ -91,7 +91,8 @@ B_TRIG0 = B_ROTOR + 5
 B_TRIG = B_TRIG0 + 6
 B_DSCALE = B_TRIG + 6
 B_INV = B_DSCALE + 3
-N_BLOCK_ROWS = B_INV + 4
+B_T = B_INV + 4
+N_BLOCK_ROWS = B_T + 1
 
 
 def new_block() -> FloatArray:
@@ -265,16 +266,19 @@ def rigid_accelerations(dphi, dtheta, dpsi, vx, vy, vz, rotor, trig, dist6, wind
 
 
 @inline_kernel
-def _scales_lanes(b, t_s, h, shared):  # type: ignore[no-untyped-def]
-    """The disturbance's factor at the step's start, middle and end, per lane; one lane's,
-    copied, when ``shared`` (every lane's disturbance is the same)."""
+def _scales_lanes(b, h):  # type: ignore[no-untyped-def]
+    """The disturbance's factor at each lane's step start, middle and end
+    (sim_plant.dynamics.disturbance_scale with the sine by Cephes: one vector loop)."""
     for m in range(3):
-        t = t_s if m == 0 else (t_s + 0.5 * h if m == 1 else t_s + h)
-        for j in range(1 if shared else LANES):
-            b[(B_DSCALE + m) * LANES + j] = disturbance_scale_at(t, b, B_DIST * LANES + j, LANES)
-        if shared:
-            for j in range(1, LANES):
-                b[(B_DSCALE + m) * LANES + j] = b[(B_DSCALE + m) * LANES]
+        f = 0.0 if m == 0 else (0.5 if m == 1 else 1.0)
+        for j in range(LANES):
+            t = b[B_T * LANES + j]
+            t = t if m == 0 else t + f * h
+            at = B_DIST * LANES + j
+            kind = b[at + D_KIND * LANES]
+            sine, _ = sin_cos_cephes(b[at + D_FREQ * LANES] * (t + b[at + D_T0 * LANES]))
+            b[(B_DSCALE + m) * LANES + j] = (sine if kind == DIST_SINE else
+                                             (1.0 if kind == DIST_CONST else 0.0))
 
 
 @inline_kernel
@@ -334,14 +338,14 @@ def _finish_lanes(b, h):  # type: ignore[no-untyped-def]
 
 
 @noalloc_kernel
-def rk4_lanes(b, t_s, dt_s, shared_dist):  # type: ignore[no-untyped-def]
-    """Advance every lane of the block ``b`` by one RK4 step of ``dt_s`` from ``t_s`` with
-    its command held: ``sim_plant.dynamics.rk4_step`` (the paper's model, no lag) lane by
-    lane. ``shared_dist``: every lane's disturbance rows are the same."""
+def rk4_lanes(b, dt_s):  # type: ignore[no-untyped-def]
+    """Advance every lane of the block ``b`` by one RK4 step of ``dt_s`` from its time (row
+    B_T) with its command held: ``sim_plant.dynamics.rk4_step`` (the paper's model, no lag)
+    lane by lane."""
     h = dt_s
     _rotor_lanes(b)
     _trig_lanes(b)
-    _scales_lanes(b, t_s, h, shared_dist)
+    _scales_lanes(b, h)
     _derivatives_lanes(b, B_X, B_TRIG0, B_DSCALE, B_K1)
     _stage_state(b, B_K1, 0.5 * h)
     _shifted_trig_lanes(b, B_K1, 0.5 * h)

@@ -4,8 +4,9 @@
 boundary layer, no adaptation, no tilt limit, the Euler attitude error, each rotor
 clipped, the plus layout: :func:`lanes_control_fits`), written on rows of lanes
 (sim_plant.lanes) so that each step of it is one vector loop: the position loop, eqs
-(23)-(24)'s arguments, then libm's asin and atan2 one lane at a time, then the attitude
-loop and eq 16's mixer. The laws are fc.core.smc's ``smc_axis``. Its numbers are
+(23)-(24)'s arguments (the yaw's sine and cosine by Cephes), then libm's asin and atan2 one
+lane at a time, then the attitude loop and eq 16's mixer. Each lane has its own reference
+(its candidate's clock). The laws are fc.core.smc's ``smc_axis``. Its numbers are
 controller_update's to rounding (the compiler fuses multiplies with adds differently in the
 two); every other configuration runs controller_update lane by lane
 (groundstation.tuning.rollout_lanes).
@@ -78,7 +79,7 @@ from fc.core.control import (
 )
 from fc.core.mixer import MIX_CLIP
 from fc.core.smc import SW_SAT, SW_SIGN, smc_axis
-from sim_plant.lanes import B_OMEGA_CMD, B_X, LANES
+from sim_plant.lanes import B_OMEGA_CMD, B_X, LANES, sin_cos_cephes
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -124,19 +125,21 @@ def _law(axis, j, e, de, xdd_d, f, inv_b, g, mode, cfg, o):  # type: ignore[no-u
 
 
 @inline_kernel
-def _position_lanes(b, g, mode, cfg, ref, o, w):  # type: ignore[no-untyped-def]
+def _position_lanes(b, g, mode, cfg, r, o, w):  # type: ignore[no-untyped-def]
     """The position loop (eq 38 on x, y, z: f4 = f5 = 0, f6 = -g, b4..6 = 1/m) and eq (23)'s
-    U1 into ``o``; eq (24)'s arguments into ``w`` (fc.core.control.desired_attitude)."""
+    U1 into ``o``; eq (24)'s arguments into ``w`` (fc.core.control.desired_attitude), the
+    sine and cosine of the yaw by Cephes (sim_plant.lanes)."""
     m, grav = cfg[C_M], cfg[C_G]
-    sp, cp = math.sin(ref[R_YAW]), math.cos(ref[R_YAW])
     for j in range(LANES):
         p = (B_X + X_X) * LANES + j
         v = (B_X + X_DX) * LANES + j
-        ux = _law(3, j, b[p] - ref[R_POS], b[v] - ref[R_VEL], ref[R_ACC], 0.0, m, g, mode, cfg, o)
-        uy = _law(4, j, b[p + LANES] - ref[R_POS + 1], b[v + LANES] - ref[R_VEL + 1],
-                  ref[R_ACC + 1], 0.0, m, g, mode, cfg, o)
-        uz = _law(5, j, b[p + 2 * LANES] - ref[R_POS + 2], b[v + 2 * LANES] - ref[R_VEL + 2],
-                  ref[R_ACC + 2], -grav, m, g, mode, cfg, o)
+        rp, rv, ra = R_POS * LANES + j, R_VEL * LANES + j, R_ACC * LANES + j
+        ux = _law(3, j, b[p] - r[rp], b[v] - r[rv], r[ra], 0.0, m, g, mode, cfg, o)
+        uy = _law(4, j, b[p + LANES] - r[rp + LANES], b[v + LANES] - r[rv + LANES],
+                  r[ra + LANES], 0.0, m, g, mode, cfg, o)
+        uz = _law(5, j, b[p + 2 * LANES] - r[rp + 2 * LANES], b[v + 2 * LANES] - r[rv + 2 * LANES],
+                  r[ra + 2 * LANES], -grav, m, g, mode, cfg, o)
+        sp, cp = sin_cos_cephes(r[R_YAW * LANES + j])
         u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
         arg = (ux * sp - uy * cp) / u1
         w[CW_ASIN * LANES + j] = -1.0 if arg < -1.0 else (1.0 if arg > 1.0 else arg)
@@ -147,7 +150,7 @@ def _position_lanes(b, g, mode, cfg, ref, o, w):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
-def _attitude_targets(b, ref, w):  # type: ignore[no-untyped-def]
+def _attitude_targets(b, r, w):  # type: ignore[no-untyped-def]
     """Eq (24)'s roll and pitch (level for a vanishing force) and the wrapped yaw error, lane
     by lane: the calls into libm."""
     for j in range(LANES):
@@ -158,11 +161,11 @@ def _attitude_targets(b, ref, w):  # type: ignore[no-untyped-def]
             theta_d = math.atan2(w[CW_ATAN_Y * LANES + j], w[CW_ATAN_X * LANES + j])
         w[CW_PHI_D * LANES + j] = phi_d
         w[CW_THETA_D * LANES + j] = theta_d
-        w[CW_E_PSI * LANES + j] = wrap_pi(b[(B_X + X_PSI) * LANES + j] - ref[R_YAW])
+        w[CW_E_PSI * LANES + j] = wrap_pi(b[(B_X + X_PSI) * LANES + j] - r[R_YAW * LANES + j])
 
 
 @inline_kernel
-def _attitude_lanes(b, g, mode, cfg, ref, o, w):  # type: ignore[no-untyped-def]
+def _attitude_lanes(b, g, mode, cfg, r, o, w):  # type: ignore[no-untyped-def]
     """The attitude loop (eq 38 with f and b of eqs 29-30, fc.core.control.attitude_loop's
     Euler branch) and eq 16's mixer, each rotor clipped (fc.core.mixer.mix)."""
     ix, iy, iz, arm = cfg[C_IX], cfg[C_IY], cfg[C_IZ], cfg[C_L]
@@ -178,8 +181,8 @@ def _attitude_lanes(b, g, mode, cfg, ref, o, w):  # type: ignore[no-untyped-def]
                   g, mode, cfg, o)
         u3 = _law(1, j, b[(B_X + X_THETA) * LANES + j] - theta_d, dtheta - 0.0, 0.0, f2,
                   iy / arm, g, mode, cfg, o)
-        u4 = _law(2, j, w[CW_E_PSI * LANES + j], dpsi - ref[R_YAW_RATE], ref[R_YAW_ACC], f3, iz,
-                  g, mode, cfg, o)
+        u4 = _law(2, j, w[CW_E_PSI * LANES + j], dpsi - r[R_YAW_RATE * LANES + j],
+                  r[R_YAW_ACC * LANES + j], f3, iz, g, mode, cfg, o)
         o[(O_U + 1) * LANES + j] = u2
         o[(O_U + 2) * LANES + j] = u3
         o[(O_U + 3) * LANES + j] = u4
@@ -212,16 +215,16 @@ def _mix_lane(j, u1, u2, u3, u4, cfg, o, b):  # type: ignore[no-untyped-def]
 
 
 @noalloc_kernel
-def control_lanes(b, g, cfg, ref, o, w):  # type: ignore[no-untyped-def]
+def control_lanes(b, g, cfg, r, o, w):  # type: ignore[no-untyped-def]
     """One update of the paper's controller for every lane of the plant block ``b`` towards
-    the reference ``ref`` (N_REF, shared): outputs into ``o``, rotor commands into ``b``;
-    ``w``: scratch (:func:`new_control_work`). The switching function is chosen here, once,
-    so that each vector loop is compiled for one and calls no tanh."""
+    its reference, the rows ``r[R_* * LANES + lane]``: outputs into ``o``, rotor commands
+    into ``b``; ``w``: scratch (:func:`new_control_work`). The switching function is chosen
+    here, once, so that each vector loop is compiled for one and calls no tanh."""
     if int(cfg[C_SW_MODE]) == SW_SAT:
-        _position_lanes(b, g, SW_SAT, cfg, ref, o, w)
-        _attitude_targets(b, ref, w)
-        _attitude_lanes(b, g, SW_SAT, cfg, ref, o, w)
+        _position_lanes(b, g, SW_SAT, cfg, r, o, w)
+        _attitude_targets(b, r, w)
+        _attitude_lanes(b, g, SW_SAT, cfg, r, o, w)
     else:
-        _position_lanes(b, g, SW_SIGN, cfg, ref, o, w)
-        _attitude_targets(b, ref, w)
-        _attitude_lanes(b, g, SW_SIGN, cfg, ref, o, w)
+        _position_lanes(b, g, SW_SIGN, cfg, r, o, w)
+        _attitude_targets(b, r, w)
+        _attitude_lanes(b, g, SW_SIGN, cfg, r, o, w)

@@ -33,7 +33,11 @@ from groundstation.tuning.rollout import (
     rollout_one,
     steps_per_control,
 )
-from groundstation.tuning.rollout_lanes import rollout_lanes_batch, rollout_one_lanes
+from groundstation.tuning.rollout_lanes import (
+    blocks_for,
+    rollout_lanes_batch,
+    rollout_one_lanes,
+)
 from groundstation.tuning.rollout_sensors import (
     N_X12,
     rollout_sensed_batch,
@@ -217,8 +221,9 @@ def _fly_batch(g: FloatArray, cfg: FloatArray, p_n: FloatArray, d_n: FloatArray,
     time (rollout): each row's numbers are those :func:`simulate` gives it."""
     fits = np.array([lane_fits(p) for p in p_n], dtype=bool)
     if fits.any():
+        rows = np.flatnonzero(fits)
         rollout_lanes_batch(g, cfg, p_n, d_n, scn.table, scn.x0, mc, spc, dt_phys,
-                            lanes_control_fits(cfg), np.flatnonzero(fits), out)
+                            lanes_control_fits(cfg), rows, blocks_for(len(rows)), out)
     if not fits.all():
         rest = np.flatnonzero(~fits)
         part = np.zeros((len(rest), out.shape[1]))

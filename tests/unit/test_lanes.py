@@ -34,12 +34,24 @@ from groundstation.tuning.control_lanes import (
     new_control_work,
     new_output_block,
 )
-from groundstation.tuning.metrics import M_DIVERGED
+from groundstation.tuning.metrics import M_DIVERGED, M_T_DIV
 from groundstation.tuning.rollout import N_TRACE, rollout_one
+from groundstation.tuning.rollout_lanes import blocks_for
 from groundstation.tuning.scenarios import circle_land, hover
 from groundstation.tuning.sim import _prepare, as_gains18, evaluate_batch, simulate
 from sim_plant.dynamics import new_work, rk4_step
-from sim_plant.lanes import B_DIST, B_OMEGA_CMD, B_P, B_X, LANES, lane_fits, new_block, rk4_lanes
+from sim_plant.lanes import (
+    B_DIST,
+    B_OMEGA_CMD,
+    B_P,
+    B_T,
+    B_X,
+    LANES,
+    lane_fits,
+    new_block,
+    rk4_lanes,
+    sin_cos_cephes,
+)
 from sim_plant.params import Disturbance
 
 PSO = np.array(PAPER_PSO_LAMBDA + PAPER_PSO_K)
@@ -63,10 +75,13 @@ def _lanes_case(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.nd
     return x, om, p, d
 
 
-def _block(x: np.ndarray, om: np.ndarray, p: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _block(x: np.ndarray, om: np.ndarray, p: np.ndarray, d: np.ndarray,
+           t: np.ndarray | None = None) -> np.ndarray:
     b = new_block()
     for row, a in ((B_X, x), (B_OMEGA_CMD, om), (B_P, p), (B_DIST, d)):
         b[row * LANES:(row + a.shape[1]) * LANES] = a.T.ravel()
+    if t is not None:
+        b[B_T * LANES:(B_T + 1) * LANES] = t
     return b
 
 
@@ -76,15 +91,15 @@ def _state(b: np.ndarray) -> np.ndarray:
 
 def test_every_lane_takes_the_one_vehicle_step() -> None:
     x, om, p, d = _lanes_case(np.random.default_rng(4))
+    clock = 0.37 + 0.61 * np.arange(LANES)  # each lane on its own clock
     for step in range(20):
-        t = 0.37 + step * 1e-3
-        b = _block(x, om, p, d)
-        rk4_lanes(b, t, 1e-3, False)
+        t = clock + step * 1e-3
+        b = _block(x, om, p, d, t)
+        rk4_lanes(b, 1e-3)
         one = x.copy()
         for j in range(LANES):
-            rk4_step(one[j], om[j].copy(), t, 1e-3, p[j].copy(), d[j].copy(), new_work())
-        # The same arithmetic; where the compiler fuses a multiply and an add in one and
-        # not in the other, an ulp or two.
+            rk4_step(one[j], om[j].copy(), t[j], 1e-3, p[j].copy(), d[j].copy(), new_work())
+        # The same model written for vector loops (reciprocals, Cephes' sine): to rounding.
         np.testing.assert_allclose(_state(b), one, rtol=1e-14, atol=1e-15)
         x = one
     assert x[3, X_Z] >= 0.0
@@ -92,20 +107,24 @@ def test_every_lane_takes_the_one_vehicle_step() -> None:
 
 def test_a_lane_does_not_depend_on_its_neighbours() -> None:
     x, om, p, d = _lanes_case(np.random.default_rng(5))
+    t = np.linspace(0.0, 3.0, LANES)
     order = np.random.default_rng(6).permutation(LANES)
-    b, shuffled = _block(x, om, p, d), _block(x[order], om[order], p[order], d[order])
-    for step in range(50):
-        rk4_lanes(b, step * 1e-3, 1e-3, False)
-        rk4_lanes(shuffled, step * 1e-3, 1e-3, False)
+    b = _block(x, om, p, d, t)
+    shuffled = _block(x[order], om[order], p[order], d[order], t[order])
+    for _ in range(50):
+        rk4_lanes(b, 1e-3)
+        rk4_lanes(shuffled, 1e-3)
+        for blk in (b, shuffled):
+            blk[B_T * LANES:(B_T + 1) * LANES] += 1e-3
     assert np.array_equal(_state(b)[order], _state(shuffled))
-    # One disturbance for all: the factor is taken once and shared, to the same bits.
-    d[:] = d[0]
-    b, shared = _block(x, om, p, d), _block(x, om, p, d)
-    for step in range(50):
-        rk4_lanes(b, step * 1e-3, 1e-3, False)
-        rk4_lanes(shared, step * 1e-3, 1e-3, True)
-    assert np.array_equal(_state(b), _state(shared))
     assert np.isfinite(_state(b)).all() and np.abs(_state(b)[:, X_PHI]).max() > 0.0
+
+
+def test_the_lanes_sine_is_libms_to_two_ulp() -> None:
+    a = np.random.default_rng(3).uniform(-1.6, 1.6, 200_000)
+    sc = np.array([sin_cos_cephes(v) for v in a[:2000]])
+    for got, want in ((sc[:, 0], np.sin(a[:2000])), (sc[:, 1], np.cos(a[:2000]))):
+        assert np.all(np.abs(got - want) <= 2 * np.spacing(np.abs(want)))
 
 
 def test_only_the_papers_loop_takes_the_lanes() -> None:
@@ -119,10 +138,14 @@ def test_only_the_papers_loop_takes_the_lanes() -> None:
 
 def test_a_candidate_flies_the_same_numbers_alone_in_any_batch() -> None:
     rng = np.random.default_rng(8)
-    n = 2 * LANES + 3  # a short last block
+    n = 5 * LANES + 3  # more than a block's lanes: lanes are taken again as candidates end
     g = np.vstack([PSO, PSO * rng.uniform(0.6, 1.6, (n - 2, 12)), PSO * 8.0])  # the last diverges
-    plants = [[QuadParams(), QuadParams(rigid_body=True), QuadParams().scaled(mass=1.2),
-               QuadParams(tau_motor_s=0.02)][i % 4] for i in range(n)]
+    g[5::3] *= rng.uniform(3.0, 12.0, (len(g[5::3]), 1))  # lost at many moments
+    plants = [[QuadParams(), QuadParams().scaled(mass=1.2), QuadParams(rigid_body=True),
+               QuadParams(), QuadParams().scaled(inertia=0.8), QuadParams(tau_motor_s=0.02)][i % 6]
+              for i in range(n)]
+    in_lanes = sum(lane_fits(q.as_array()) for q in plants)
+    assert in_lanes > LANES * blocks_for(in_lanes)  # every block takes lanes again
     dists = [dataclasses.replace(Disturbance("paper"), t0_s=0.25 * i) for i in range(n)]
     for scn in (hover(), circle_land()):
         batch = evaluate_batch(scn, g, plants=plants, disturbances=dists)
@@ -134,6 +157,8 @@ def test_a_candidate_flies_the_same_numbers_alone_in_any_batch() -> None:
                                disturbances=[dists[i] for i in order])
         assert np.array_equal(again, batch[order], equal_nan=True)
         assert batch[-1, M_DIVERGED] == 1.0 and not batch[:4, M_DIVERGED].any()
+        lost = batch[batch[:, M_DIVERGED] == 1.0, M_T_DIV]
+        assert len(np.unique(lost)) > 5  # lanes freed at many ticks, mid-flight
 
 
 def test_the_lanes_fly_the_one_vehicle_rollouts_flight() -> None:
@@ -183,7 +208,7 @@ def test_the_lanes_controller_is_the_fcs_to_rounding(switching: str) -> None:
                    np.zeros((LANES, 12)))
         gb = np.ascontiguousarray(g.T).ravel()
         ob, w = new_output_block(), new_control_work()
-        control_lanes(b, gb, cfg, ref, ob, w)
+        control_lanes(b, gb, cfg, np.repeat(ref, LANES), ob, w)
         lanes = ob.reshape(N_OUT, LANES).T
         for j in range(LANES):
             out = np.zeros(N_OUT)
