@@ -76,7 +76,9 @@ were compiled with in numba's cache: after a change, ``make warm`` (which clears
 # (rigid-body rows only: without lag the rotor speeds are the command); the rotor inputs
 # (u1..u4, omega_r); sin and cos of phi, theta, psi at the step's start and at the stage;
 # the disturbance's factor at the step's start, middle and end; 1/Ix, 1/Iy, 1/Iz, 1/m; the
-# lane's time at the step's start (s: each lane flies its own clock).
+# lane's time at the step's start (s: each lane flies its own clock); the stage's derivatives
+# and disturbance factor, which the stage's functions read and write at fixed rows, so that
+# each is compiled once and called at every stage.
 B_X = 0
 B_OMEGA_CMD = B_X + N_STATE
 B_P = B_OMEGA_CMD + 4
@@ -92,7 +94,9 @@ B_TRIG = B_TRIG0 + 6
 B_DSCALE = B_TRIG + 6
 B_INV = B_DSCALE + 3
 B_T = B_INV + 4
-N_BLOCK_ROWS = B_T + 1
+B_K_NOW = B_T + 1
+B_SCALE_NOW = B_K_NOW + N_RIGID
+N_BLOCK_ROWS = B_SCALE_NOW + 1
 
 
 def new_block() -> FloatArray:
@@ -193,20 +197,20 @@ def _trig_lanes(b):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
-def _shifted_trig_lanes(b, k, f):  # type: ignore[no-untyped-def]
-    """sin and cos at the stage's angles x + f k (rows B_STAGE): by the series from the
-    step's start (a vector loop), then libm for the rare lane whose angle moved more than
-    SMALL_ANGLE_RAD: ``sim_plant.dynamics._sin_cos_shifted`` lane by lane."""
+def _shifted_trig_lanes(b, f):  # type: ignore[no-untyped-def]
+    """sin and cos at the stage's angles x + f k (rows B_STAGE, k the rows B_K_NOW): by the
+    series from the step's start (a vector loop), then libm for the rare lane whose angle
+    moved more than SMALL_ANGLE_RAD: ``sim_plant.dynamics._sin_cos_shifted`` lane by lane."""
     for i in range(3):
         for j in range(LANES):
             s, c = _series_lane(b[(B_TRIG0 + 2 * i) * LANES + j],
-                                     b[(B_TRIG0 + 2 * i + 1) * LANES + j],
-                                     f * b[(k + X_PHI + i) * LANES + j])
+                                b[(B_TRIG0 + 2 * i + 1) * LANES + j],
+                                f * b[(B_K_NOW + X_PHI + i) * LANES + j])
             b[(B_TRIG + 2 * i) * LANES + j] = s
             b[(B_TRIG + 2 * i + 1) * LANES + j] = c
     for i in range(3):
         for j in range(LANES):
-            if abs(f * b[(k + X_PHI + i) * LANES + j]) > SMALL_ANGLE_RAD:
+            if abs(f * b[(B_K_NOW + X_PHI + i) * LANES + j]) > SMALL_ANGLE_RAD:
                 a = b[(B_STAGE + X_PHI + i) * LANES + j]
                 b[(B_TRIG + 2 * i) * LANES + j] = math.sin(a)
                 b[(B_TRIG + 2 * i + 1) * LANES + j] = math.cos(a)
@@ -289,14 +293,15 @@ def _lane_dist6(b, j, s):  # type: ignore[no-untyped-def]
             b[a + 4 * LANES] * s, b[a + 5 * LANES] * s)
 
 
-@inline_kernel
-def _derivatives_lanes(b, xs, trig, scale, dx):  # type: ignore[no-untyped-def]
-    """Rows dx (N_RIGID) of every lane at the state in rows xs: eqs (10)-(15), one vector
-    loop; ``trig``: the rows of sin and cos in effect; ``scale``: the disturbance's row."""
+@noalloc_kernel
+def _derivatives_lanes(b):  # type: ignore[no-untyped-def]
+    """Rows B_K_NOW of every lane at the stage (rows B_STAGE, B_TRIG, B_SCALE_NOW): eqs
+    (10)-(15), one vector loop."""
+    xs, scale, dx = B_STAGE, B_SCALE_NOW, B_K_NOW
     for j in range(LANES):
         v = (xs + X_DPHI) * LANES + j
         r = B_ROTOR * LANES + j
-        t = trig * LANES + j
+        t = B_TRIG * LANES + j
         w = (B_DIST + D_WIND) * LANES + j
         n = B_INV * LANES + j
         a = rigid_accelerations(
@@ -313,11 +318,20 @@ def _derivatives_lanes(b, xs, trig, scale, dx):  # type: ignore[no-untyped-def]
             b[(dx + X_DPHI + i) * LANES + j] = a[i]
 
 
-@inline_kernel
-def _stage_state(b, k, f):  # type: ignore[no-untyped-def]
-    """Rows B_STAGE = x + f k over the rigid-body rows, every lane."""
+@noalloc_kernel
+def _next_stage(b, f):  # type: ignore[no-untyped-def]
+    """The next stage from the one just taken (rows B_K_NOW, k): its state x + f k in rows
+    B_STAGE and its sines and cosines in rows B_TRIG."""
     for i in range(N_RIGID * LANES):
-        b[B_STAGE * LANES + i] = b[B_X * LANES + i] + f * b[k * LANES + i]
+        b[B_STAGE * LANES + i] = b[B_X * LANES + i] + f * b[B_K_NOW * LANES + i]
+    _shifted_trig_lanes(b, f)
+
+
+@inline_kernel
+def _copy_rows(b, src, dst, n):  # type: ignore[no-untyped-def]
+    """Rows dst .. dst + n - 1 = rows src .. src + n - 1."""
+    for i in range(n * LANES):
+        b[dst * LANES + i] = b[src * LANES + i]
 
 
 @inline_kernel
@@ -346,14 +360,20 @@ def rk4_lanes(b, dt_s):  # type: ignore[no-untyped-def]
     _rotor_lanes(b)
     _trig_lanes(b)
     _scales_lanes(b, h)
-    _derivatives_lanes(b, B_X, B_TRIG0, B_DSCALE, B_K1)
-    _stage_state(b, B_K1, 0.5 * h)
-    _shifted_trig_lanes(b, B_K1, 0.5 * h)
-    _derivatives_lanes(b, B_STAGE, B_TRIG, B_DSCALE + 1, B_K2)
-    _stage_state(b, B_K2, 0.5 * h)
-    _shifted_trig_lanes(b, B_K2, 0.5 * h)
-    _derivatives_lanes(b, B_STAGE, B_TRIG, B_DSCALE + 1, B_K3)
-    _stage_state(b, B_K3, h)
-    _shifted_trig_lanes(b, B_K3, h)
-    _derivatives_lanes(b, B_STAGE, B_TRIG, B_DSCALE + 2, B_K4)
+    _copy_rows(b, B_X, B_STAGE, N_RIGID)
+    _copy_rows(b, B_TRIG0, B_TRIG, 6)
+    _copy_rows(b, B_DSCALE, B_SCALE_NOW, 1)
+    _derivatives_lanes(b)
+    _copy_rows(b, B_K_NOW, B_K1, N_RIGID)
+    _next_stage(b, 0.5 * h)
+    _copy_rows(b, B_DSCALE + 1, B_SCALE_NOW, 1)
+    _derivatives_lanes(b)
+    _copy_rows(b, B_K_NOW, B_K2, N_RIGID)
+    _next_stage(b, 0.5 * h)
+    _derivatives_lanes(b)
+    _copy_rows(b, B_K_NOW, B_K3, N_RIGID)
+    _next_stage(b, h)
+    _copy_rows(b, B_DSCALE + 2, B_SCALE_NOW, 1)
+    _derivatives_lanes(b)
+    _copy_rows(b, B_K_NOW, B_K4, N_RIGID)
     _finish_lanes(b, h)

@@ -6,9 +6,9 @@ clipped, the plus layout: :func:`lanes_control_fits`), written on rows of lanes
 (sim_plant.lanes) so that each step of it is one vector loop: the position loop, eqs
 (23)-(24)'s arguments (the yaw's sine and cosine by Cephes), then libm's asin and atan2 one
 lane at a time, then the attitude loop and eq 16's mixer. Each lane has its own reference
-(its candidate's clock). The laws are fc.core.smc's ``smc_axis``. Its numbers are
-controller_update's to rounding (the compiler fuses multiplies with adds differently in the
-two); every other configuration runs controller_update lane by lane
+(its candidate's clock). The law is fc.core.smc's ``smc_axis``, its switching a select. Its
+numbers are controller_update's to rounding (Cephes; the compiler fuses multiplies with adds
+differently in the two); every other configuration runs controller_update lane by lane
 (groundstation.tuning.rollout_lanes).
 
 Outputs go into a block of rows ``o[O_* * LANES + lane]`` (fc.core.control's O_* layout),
@@ -78,7 +78,7 @@ from fc.core.control import (
     wrap_pi,
 )
 from fc.core.mixer import MIX_CLIP
-from fc.core.smc import SW_SAT, SW_SIGN, smc_axis
+from fc.core.smc import SW_SAT, SW_SIGN
 from sim_plant.lanes import B_OMEGA_CMD, B_X, LANES, sin_cos_cephes
 
 FloatArray = npt.NDArray[np.float64]
@@ -110,12 +110,19 @@ def new_gains_block() -> FloatArray:
 
 
 @inline_kernel
-def _law(axis, j, e, de, xdd_d, f, inv_b, g, mode, cfg, o):  # type: ignore[no-untyped-def]
+def _law(axis, j, e, de, xdd_d, f, inv_b, g, sat, cfg, o):  # type: ignore[no-untyped-def]
     """Eq 38 on axis ``axis`` of lane j (fc.core.control._axis_law's SMC branch without
-    adaptation) with the switching ``mode``: the control, its parts into the output rows."""
+    adaptation: fc.core.smc.smc_axis) with sat(s/phi) if ``sat`` else sgn(s) (switching's
+    two branches as one select, which a vector loop can take; its third, tanh, calls libm):
+    the control, its parts into the output rows."""
     lam = g[(G_1 + axis) * LANES + j]
     k = g[(G_2 + axis) * LANES + j]
-    s, u_eq, u_sw = smc_axis(e, de, xdd_d, f, inv_b, lam, k, mode, cfg[C_BL_PHI])
+    s = de + lam * e
+    u_eq = inv_b * (-f + xdd_d - 2.0 * lam * de - lam * lam * e)
+    v = s / cfg[C_BL_PHI]
+    sw_sat = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+    sw_sign = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    u_sw = -inv_b * k * (sw_sat if sat else sw_sign)
     o[(O_ERR + axis) * LANES + j] = e
     o[(O_SURF + axis) * LANES + j] = s
     o[(O_UEQ + axis) * LANES + j] = u_eq
@@ -125,7 +132,7 @@ def _law(axis, j, e, de, xdd_d, f, inv_b, g, mode, cfg, o):  # type: ignore[no-u
 
 
 @inline_kernel
-def _position_lanes(b, g, mode, cfg, r, o, w):  # type: ignore[no-untyped-def]
+def _position_lanes(b, g, sat, cfg, r, o, w):  # type: ignore[no-untyped-def]
     """The position loop (eq 38 on x, y, z: f4 = f5 = 0, f6 = -g, b4..6 = 1/m) and eq (23)'s
     U1 into ``o``; eq (24)'s arguments into ``w`` (fc.core.control.desired_attitude), the
     sine and cosine of the yaw by Cephes (sim_plant.lanes)."""
@@ -134,11 +141,11 @@ def _position_lanes(b, g, mode, cfg, r, o, w):  # type: ignore[no-untyped-def]
         p = (B_X + X_X) * LANES + j
         v = (B_X + X_DX) * LANES + j
         rp, rv, ra = R_POS * LANES + j, R_VEL * LANES + j, R_ACC * LANES + j
-        ux = _law(3, j, b[p] - r[rp], b[v] - r[rv], r[ra], 0.0, m, g, mode, cfg, o)
+        ux = _law(3, j, b[p] - r[rp], b[v] - r[rv], r[ra], 0.0, m, g, sat, cfg, o)
         uy = _law(4, j, b[p + LANES] - r[rp + LANES], b[v + LANES] - r[rv + LANES],
-                  r[ra + LANES], 0.0, m, g, mode, cfg, o)
+                  r[ra + LANES], 0.0, m, g, sat, cfg, o)
         uz = _law(5, j, b[p + 2 * LANES] - r[rp + 2 * LANES], b[v + 2 * LANES] - r[rv + 2 * LANES],
-                  r[ra + 2 * LANES], -grav, m, g, mode, cfg, o)
+                  r[ra + 2 * LANES], -grav, m, g, sat, cfg, o)
         sp, cp = sin_cos_cephes(r[R_YAW * LANES + j])
         u1 = math.sqrt(ux * ux + uy * uy + uz * uz)
         arg = (ux * sp - uy * cp) / u1
@@ -165,7 +172,7 @@ def _attitude_targets(b, r, w):  # type: ignore[no-untyped-def]
 
 
 @inline_kernel
-def _attitude_lanes(b, g, mode, cfg, r, o, w):  # type: ignore[no-untyped-def]
+def _attitude_lanes(b, g, sat, cfg, r, o, w):  # type: ignore[no-untyped-def]
     """The attitude loop (eq 38 with f and b of eqs 29-30, fc.core.control.attitude_loop's
     Euler branch) and eq 16's mixer, each rotor clipped (fc.core.mixer.mix)."""
     ix, iy, iz, arm = cfg[C_IX], cfg[C_IY], cfg[C_IZ], cfg[C_L]
@@ -178,11 +185,11 @@ def _attitude_lanes(b, g, mode, cfg, r, o, w):  # type: ignore[no-untyped-def]
         f2 = dphi * dpsi * (iz - ix) / iy
         f3 = dtheta * dphi * (ix - iy) / iz
         u2 = _law(0, j, b[(B_X + X_PHI) * LANES + j] - phi_d, dphi - 0.0, 0.0, f1, ix / arm,
-                  g, mode, cfg, o)
+                  g, sat, cfg, o)
         u3 = _law(1, j, b[(B_X + X_THETA) * LANES + j] - theta_d, dtheta - 0.0, 0.0, f2,
-                  iy / arm, g, mode, cfg, o)
+                  iy / arm, g, sat, cfg, o)
         u4 = _law(2, j, w[CW_E_PSI * LANES + j], dpsi - r[R_YAW_RATE * LANES + j],
-                  r[R_YAW_ACC * LANES + j], f3, iz, g, mode, cfg, o)
+                  r[R_YAW_ACC * LANES + j], f3, iz, g, sat, cfg, o)
         o[(O_U + 1) * LANES + j] = u2
         o[(O_U + 2) * LANES + j] = u3
         o[(O_U + 3) * LANES + j] = u4
@@ -218,13 +225,8 @@ def _mix_lane(j, u1, u2, u3, u4, cfg, o, b):  # type: ignore[no-untyped-def]
 def control_lanes(b, g, cfg, r, o, w):  # type: ignore[no-untyped-def]
     """One update of the paper's controller for every lane of the plant block ``b`` towards
     its reference, the rows ``r[R_* * LANES + lane]``: outputs into ``o``, rotor commands
-    into ``b``; ``w``: scratch (:func:`new_control_work`). The switching function is chosen
-    here, once, so that each vector loop is compiled for one and calls no tanh."""
-    if int(cfg[C_SW_MODE]) == SW_SAT:
-        _position_lanes(b, g, SW_SAT, cfg, r, o, w)
-        _attitude_targets(b, r, w)
-        _attitude_lanes(b, g, SW_SAT, cfg, r, o, w)
-    else:
-        _position_lanes(b, g, SW_SIGN, cfg, r, o, w)
-        _attitude_targets(b, r, w)
-        _attitude_lanes(b, g, SW_SIGN, cfg, r, o, w)
+    into ``b``; ``w``: scratch (:func:`new_control_work`)."""
+    sat = int(cfg[C_SW_MODE]) == SW_SAT
+    _position_lanes(b, g, sat, cfg, r, o, w)
+    _attitude_targets(b, r, w)
+    _attitude_lanes(b, g, sat, cfg, r, o, w)
