@@ -109,16 +109,9 @@ def disturbance_scale(t_s, dist):  # type: ignore[no-untyped-def]
     """The factor every amplitude of ``dist`` is multiplied by at time ``t_s``: sin(w (t + t0))
     for the paper's sine, 1 for a constant disturbance, 0 when off. A scalar, so the RK4
     stages need no scratch array for it."""
-    return disturbance_scale_at(t_s, dist, 0, 1)
-
-
-@inline_kernel
-def disturbance_scale_at(t_s, dist, at, stride):  # type: ignore[no-untyped-def]
-    """:func:`disturbance_scale` of the disturbance whose entry D_* is
-    ``dist[at + D_* * stride]``."""
-    kind = dist[at + D_KIND * stride]
+    kind = dist[D_KIND]
     if kind == DIST_SINE:
-        return math.sin(dist[at + D_FREQ * stride] * (t_s + dist[at + D_T0 * stride]))
+        return math.sin(dist[D_FREQ] * (t_s + dist[D_T0]))
     if kind == DIST_CONST:
         return 1.0
     return 0.0
@@ -326,13 +319,6 @@ def _sin_cos_shifted(s0, c0, a, delta):  # type: ignore[no-untyped-def]
     the step's 24 calls to sin/cos (the kernel's main cost) by a few multiplications."""
     if abs(delta) > SMALL_ANGLE_RAD:
         return math.sin(a), math.cos(a)
-    return sin_cos_by_series(s0, c0, delta)
-
-
-@inline_kernel
-def sin_cos_by_series(s0, c0, delta):  # type: ignore[no-untyped-def]
-    """(sin(a0 + delta), cos(a0 + delta)) from s0 = sin(a0), c0 = cos(a0) by the addition
-    formulas, delta's sine and cosine by short series: for |delta| <= SMALL_ANGLE_RAD."""
     d2 = delta * delta
     sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
     cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0))

@@ -111,12 +111,6 @@ def lane_fits(p: FloatArray) -> bool:
 
 
 @inline_kernel
-def row_of(b, row):  # type: ignore[no-untyped-def]
-    """Row ``row`` of the block ``b``: its LANES entries, a view."""
-    return b[row * LANES:(row + 1) * LANES]
-
-
-@inline_kernel
 def column_of(b, row, lane):  # type: ignore[no-untyped-def]
     """Lane ``lane``'s entries of the rows from ``row`` on, a strided view (row + i is
     entry i)."""
@@ -218,7 +212,7 @@ def _shifted_trig_lanes(b, f):  # type: ignore[no-untyped-def]
 
 @inline_kernel
 def _series_lane(s0, c0, delta):  # type: ignore[no-untyped-def]
-    """sim_plant.dynamics.sin_cos_by_series with its divisions by constants as products
+    """sim_plant.dynamics._sin_cos_shifted's series with its divisions by constants as products
     with their reciprocals (within an ulp of it in terms below 1e-6)."""
     d2 = delta * delta
     sd = delta * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))))

@@ -57,7 +57,6 @@ from fc.core.control import (
     G_1,
     G_2,
     KIND_SMC,
-    N_GAINS,
     N_OUT,
     O_ERR,
     O_KCUR,
@@ -103,10 +102,6 @@ def new_control_work() -> FloatArray:
 
 def new_output_block() -> FloatArray:
     return np.zeros(N_OUT * LANES)
-
-
-def new_gains_block() -> FloatArray:
-    return np.zeros(N_GAINS * LANES)
 
 
 @inline_kernel
